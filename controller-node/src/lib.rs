@@ -1,0 +1,146 @@
+//! The controller as a sans-I/O state machine: critic (45), (56), action (51), (65), and the
+//! zero-order hold of the last event's `xhat(k_s)`, `chi(k_s)`.
+//!
+//! Per step, in the spec's order: (1) the action weights `Wa(k)`; (2) `J(k) = Wc^T PhiC(chi(k_s))`;
+//! (3) at an event the critic update; (4) `u(k) = Wa(k)^T PhiA([xhat(k_s), yd(k+n)])`;
+//! (5) keep `PhiA(k)` and `J(k)` for step `k + n`.
+
+use honn::Basis;
+use nalgebra::DVector;
+use proto::{Control, Event, Pattern, Scenario};
+
+/// What one step produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The message to plant and observer.
+    pub control: Control,
+    /// `J(k)`, the critic's estimate of the long-term cost.
+    pub j: f64,
+}
+
+/// Critic and action weights, their histories, and the held event.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    scenario: Scenario,
+    pattern: Pattern,
+    critic: Basis,
+    action: Basis,
+    /// `Wc`.
+    wc: DVector<f64>,
+    /// `Wa` by residue `k mod n`: before step `k` slot `k mod n` holds `Wa(k-n)`, after it `Wa(k)`.
+    wa: Vec<DVector<f64>>,
+    /// `PhiA(j)` by residue, for the update at `j + n`.
+    phi_a: Vec<DVector<f64>>,
+    /// `J(j)` by residue.
+    j_at: Vec<f64>,
+    /// Whether an event fired at `j`, by residue (the centralized pattern's due rule).
+    fired: Vec<bool>,
+    /// `J(k-1)`, with `J(-1) = 0`.
+    j_prev: f64,
+    /// `xhat(k_s)`, `chi(k_s)`: the zero-order hold.
+    held: Event,
+    /// The step whose action weights are prepared (centralized pattern).
+    prepared: Option<u64>,
+}
+
+impl Controller {
+    pub fn new(s: &Scenario, pattern: Pattern) -> Self {
+        let n = s.n;
+        let action = Basis::new(n + 1, s.action.neurons);
+        Self {
+            pattern,
+            critic: Basis::new(n, s.critic.neurons),
+            wc: DVector::from_element(s.critic.neurons, s.critic.w0),
+            wa: vec![DVector::from_element(s.action.neurons, s.action.w0); n],
+            phi_a: vec![DVector::zeros(action.neurons()); n],
+            action,
+            j_at: vec![0.0; n],
+            fired: vec![false; n],
+            j_prev: 0.0,
+            held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n] },
+            prepared: None,
+            scenario: s.clone(),
+        }
+    }
+
+    fn n(&self) -> usize {
+        self.scenario.n
+    }
+
+    fn slot(&self, k: u64) -> usize {
+        (k % self.n() as u64) as usize
+    }
+
+    /// `|Wc|`.
+    pub fn critic_norm(&self) -> f64 {
+        self.wc.norm()
+    }
+
+    /// `|Wa(k)|` for the step last prepared or taken.
+    pub fn action_norm(&self, k: u64) -> f64 {
+        self.wa[self.slot(k)].norm()
+    }
+
+    /// `w` of the trigger before any step: `|Wa(0)|^2`, the initial vector's.
+    pub fn initial_w(&self) -> f64 {
+        self.wa[0].norm_squared()
+    }
+
+    /// Step 1, (65): `Wa(k) = Wa(k-n) - gamma_a PhiA(k-n) (z1(k) + J(k-n))` if `k >= n` and
+    /// `update` carries `z1(k)`, else `Wa(k) = Wa(k-n)`.
+    fn action_weights(&mut self, k: u64, update: Option<f64>) {
+        let r = self.slot(k);
+        if let Some(z1) = update.filter(|_| k >= self.n() as u64) {
+            let step = &self.phi_a[r] * (self.scenario.action.gamma_a * (z1 + self.j_at[r]));
+            self.wa[r] -= step;
+        }
+    }
+
+    /// Centralized pattern, step 1 before the trigger: the update is due when an event fired at
+    /// `k - n`, with `z1(k)` known everywhere. Returns `w(k) = |Wa(k)|^2`.
+    pub fn prepare(&mut self, k: u64, z1: f64) -> f64 {
+        assert_eq!(self.pattern, Pattern::Centralized, "prepare is the centralized pattern's");
+        let due = self.fired[self.slot(k)];
+        self.action_weights(k, due.then_some(z1));
+        self.prepared = Some(k);
+        self.wa[self.slot(k)].norm_squared()
+    }
+
+    /// Steps 2 to 5 at `k`, given the event of step `k` if one fired. Under the networked
+    /// pattern this first does step 1, due when `event` is present (it brings `z1(k)`); under the
+    /// centralized pattern [`Controller::prepare`] must have been called for `k`.
+    pub fn act(&mut self, k: u64, event: Option<&Event>) -> Step {
+        match self.pattern {
+            Pattern::Networked => self.action_weights(k, event.map(|e| e.chi[0])),
+            Pattern::Centralized => {
+                assert_eq!(self.prepared, Some(k), "prepare({k}) must come before act({k})");
+            }
+        }
+        if let Some(e) = event {
+            self.held.clone_from(e);
+        }
+        let c = &self.scenario.critic;
+        let phi_c = self.critic.eval(&self.held.chi);
+        let j = if c.enabled { self.wc.dot(&phi_c) } else { 0.0 };
+        if let Some(e) = event.filter(|_| c.enabled) {
+            let p = if e.chi[0].abs() <= c.tau { 0.0 } else { 1.0 };
+            let td = j - c.gamma * self.j_prev + c.gamma.powi(c.horizon as i32 + 1) * p;
+            self.wc -= phi_c * (c.gamma_c * td);
+        }
+        let n = self.n();
+        let mut xi = self.held.xhat.clone();
+        xi.push(self.scenario.yd(k + n as u64));
+        let phi_a = self.action.eval(&xi);
+        let r = self.slot(k);
+        let u = self.wa[r].dot(&phi_a);
+        self.phi_a[r] = phi_a;
+        self.j_at[r] = j;
+        self.fired[r] = event.is_some();
+        self.j_prev = j;
+        let w_next = self.wa[self.slot(k + 1)].norm_squared();
+        Step { control: Control { k, u, w_next }, j }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,119 @@
+//! The NN state observer (10) with the weight update (13).
+
+use honn::Basis;
+use nalgebra::DVector;
+use proto::scenario::ObserverConfig;
+
+/// `xhat(k)` and the weights `Theta_1 .. Theta_n`.
+#[derive(Debug, Clone)]
+pub struct Observer {
+    bases: Vec<Basis>,
+    theta: Vec<DVector<f64>>,
+    kappa: Vec<f64>,
+    g: Vec<f64>,
+    rho: Vec<f64>,
+    sigma: Vec<f64>,
+    xhat: DVector<f64>,
+}
+
+impl Observer {
+    /// The observer at `xhat(0)`, every weight `theta0`.
+    pub fn new(cfg: &ObserverConfig) -> Self {
+        // psi_i has dimension i + 1 (1-based), psi_n has n + 1: 0-based i has i + 2.
+        let bases: Vec<Basis> =
+            cfg.neurons.iter().enumerate().map(|(i, &l)| Basis::new(i + 2, l)).collect();
+        let theta = bases.iter().map(|b| DVector::from_element(b.neurons(), cfg.theta0)).collect();
+        Self {
+            bases,
+            theta,
+            kappa: cfg.kappa.clone(),
+            g: cfg.g.clone(),
+            rho: cfg.rho.clone(),
+            sigma: cfg.sigma.clone(),
+            xhat: DVector::from_column_slice(&cfg.xhat0),
+        }
+    }
+
+    /// `xhat(k)`.
+    pub fn estimate(&self) -> &DVector<f64> {
+        &self.xhat
+    }
+
+    /// `|Theta_i|` for each `i`.
+    pub fn weight_norms(&self) -> Vec<f64> {
+        self.theta.iter().map(|t| t.norm()).collect()
+    }
+
+    /// One step with `y(k)` and `u(k)`: `xhat(k+1)` by (10) with `Theta(k)`, then `Theta(k+1)`
+    /// by (13), both with the same `psi_i`.
+    pub fn step(&mut self, y: f64, u: f64) {
+        let n = self.xhat.len();
+        let e = self.xhat[0] - y;
+        let mut next = DVector::zeros(n);
+        for i in 0..n {
+            let psi = if i + 1 < n {
+                self.bases[i].eval(&self.xhat.as_slice()[..i + 2])
+            } else {
+                let mut input = self.xhat.as_slice().to_vec();
+                input.push(u);
+                self.bases[i].eval(&input)
+            };
+            let theta = &self.theta[i];
+            next[i] = if i + 1 < n {
+                theta.dot(&psi) + self.g[i] * self.xhat[i + 1] + self.kappa[i] * e
+            } else {
+                theta.dot(&psi) + self.kappa[i] * e
+            };
+            let scale = self.rho[i] * e / (1.0 + psi.norm_squared() * e * e);
+            self.theta[i] = theta * (1.0 - self.sigma[i]) - psi * scale;
+        }
+        self.xhat = next;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proto::Scenario;
+
+    #[test]
+    fn one_step_by_hand_for_n_2() {
+        let mut cfg = Scenario::load("paper", &[]).unwrap().observer;
+        cfg.neurons = vec![3, 4];
+        cfg.xhat0 = vec![0.2, -0.1];
+        let mut o = Observer::new(&cfg);
+        let (y, u) = (0.5, 0.3);
+        o.step(y, u);
+
+        let (x1, x2) = (0.2_f64, -0.1_f64);
+        let e = x1 - y;
+        let (t1, t2, tu) = (x1.tanh(), x2.tanh(), u.tanh());
+        // psi_1 over (xhat1, xhat2): 1, t1, t2.   psi_2 over (xhat1, xhat2, u): 1, t1, t2, tu.
+        let psi1 = [1.0, t1, t2];
+        let psi2 = [1.0, t1, t2, tu];
+        let th = 0.001;
+        let xhat1 = th * psi1.iter().sum::<f64>() + 0.4 * x2 + (-0.6) * e;
+        let xhat2 = th * psi2.iter().sum::<f64>() + (-0.2) * e;
+        assert!((o.estimate()[0] - xhat1).abs() < 1e-15);
+        assert!((o.estimate()[1] - xhat2).abs() < 1e-15);
+
+        let n1: f64 = psi1.iter().map(|p| p * p).sum();
+        let w1: Vec<f64> =
+            psi1.iter().map(|p| 0.999 * th - 0.058 * p * e / (1.0 + n1 * e * e)).collect();
+        let want = w1.iter().map(|w| w * w).sum::<f64>().sqrt();
+        assert!((o.weight_norms()[0] - want).abs() < 1e-15);
+    }
+
+    #[test]
+    fn no_error_and_zero_weights_leave_only_the_g_chain() {
+        let mut cfg = Scenario::load("third_order", &[]).unwrap().observer;
+        cfg.theta0 = 0.0;
+        cfg.sigma = vec![0.0; 3];
+        cfg.xhat0 = vec![1.0, 2.0, 3.0];
+        let mut o = Observer::new(&cfg);
+        o.step(1.0, 0.7);
+        // e = 0: xhat_i(k+1) = g_i xhat_{i+1}, xhat_n(k+1) = 0; weights stay at zero.
+        assert_eq!(o.estimate().as_slice(), &[0.4 * 2.0, 0.4 * 3.0, 0.0]);
+        assert!(o.weight_norms().iter().all(|&w| w == 0.0));
+    }
+}

@@ -1,0 +1,218 @@
+//! One codec for every channel: a fixed header, then the message in bincode 2.
+//!
+//! Frame: `magic (2 bytes "EC") | version (u8) | kind (u8) | payload length (u32 LE) | payload`.
+//! Decoding checks all four, that the payload is consumed exactly, and the vector lengths
+//! against the system order `n`.
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::message::{Control, Event, Output, Tick};
+
+/// The frame header's magic bytes.
+pub const MAGIC: [u8; 2] = *b"EC";
+/// The wire version; bumped whenever a message type changes.
+pub const VERSION: u8 = 1;
+/// Header length in bytes.
+pub const HEADER: usize = 8;
+/// The largest frame any channel carries (an [`Event`] of order up to 200 fits).
+pub const MAX_FRAME: usize = 4096;
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard()
+        .with_little_endian()
+        .with_fixed_int_encoding()
+        .with_limit::<MAX_FRAME>()
+}
+
+/// A message type with its kind byte and its checks against `n`.
+pub trait Message: Serialize + DeserializeOwned {
+    /// The frame's kind byte.
+    const KIND: u8;
+    /// For error messages.
+    const NAME: &'static str;
+    /// Checks what depends on the system order.
+    fn check(&self, _n: usize) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+impl Message for Output {
+    const KIND: u8 = 1;
+    const NAME: &'static str = "output";
+}
+
+impl Message for Event {
+    const KIND: u8 = 2;
+    const NAME: &'static str = "event";
+    fn check(&self, n: usize) -> Result<(), String> {
+        if self.xhat.len() != n || self.chi.len() != n {
+            return Err(format!(
+                "xhat has {} and chi {} values, expected n = {n}",
+                self.xhat.len(),
+                self.chi.len()
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Message for Control {
+    const KIND: u8 = 3;
+    const NAME: &'static str = "control";
+}
+
+impl Message for Tick {
+    const KIND: u8 = 4;
+    const NAME: &'static str = "tick";
+}
+
+/// Why a frame was rejected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("frame of {0} bytes is shorter than its {HEADER}-byte header")]
+    Short(usize),
+    #[error("bad magic {0:02x?}")]
+    Magic([u8; 2]),
+    #[error("wire version {got}, this build speaks {VERSION}")]
+    Version { got: u8 },
+    #[error("a {want} channel got a frame of kind {got}")]
+    Kind { want: &'static str, got: u8 },
+    #[error("header says {header} payload bytes, frame has {actual}")]
+    Length { header: usize, actual: usize },
+    #[error("{what} payload does not decode: {reason}")]
+    Payload { what: &'static str, reason: String },
+    #[error("{what} message is inconsistent: {reason}")]
+    Check { what: &'static str, reason: String },
+}
+
+/// Encodes `m` as one frame.
+pub fn encode<M: Message>(m: &M) -> Vec<u8> {
+    let payload =
+        bincode::serde::encode_to_vec(m, config()).expect("etcnet messages always encode");
+    let mut frame = Vec::with_capacity(HEADER + payload.len());
+    frame.extend_from_slice(&MAGIC);
+    frame.push(VERSION);
+    frame.push(M::KIND);
+    frame.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+    frame.extend_from_slice(&payload);
+    frame
+}
+
+/// Decodes one frame of type `M` for a system of order `n`.
+pub fn decode<M: Message>(frame: &[u8], n: usize) -> Result<M, DecodeError> {
+    if frame.len() < HEADER {
+        return Err(DecodeError::Short(frame.len()));
+    }
+    let magic = [frame[0], frame[1]];
+    if magic != MAGIC {
+        return Err(DecodeError::Magic(magic));
+    }
+    if frame[2] != VERSION {
+        return Err(DecodeError::Version { got: frame[2] });
+    }
+    if frame[3] != M::KIND {
+        return Err(DecodeError::Kind { want: M::NAME, got: frame[3] });
+    }
+    let header = u32::from_le_bytes([frame[4], frame[5], frame[6], frame[7]]) as usize;
+    let payload = &frame[HEADER..];
+    if header != payload.len() {
+        return Err(DecodeError::Length { header, actual: payload.len() });
+    }
+    let (m, used): (M, usize) = bincode::serde::decode_from_slice(payload, config())
+        .map_err(|e| DecodeError::Payload { what: M::NAME, reason: e.to_string() })?;
+    if used != payload.len() {
+        return Err(DecodeError::Payload {
+            what: M::NAME,
+            reason: format!("{} trailing bytes", payload.len() - used),
+        });
+    }
+    m.check(n).map_err(|reason| DecodeError::Check { what: M::NAME, reason })?;
+    Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn event() -> Event {
+        Event { k: 7, xhat: vec![0.25, -1.5], chi: vec![1e-300, f64::MIN_POSITIVE] }
+    }
+
+    #[test]
+    fn every_message_round_trips_bit_for_bit() {
+        let e = event();
+        assert_eq!(decode::<Event>(&encode(&e), 2).unwrap(), e);
+        let c = Control { k: u64::MAX, u: -0.0, w_next: 0.1 + 0.2 };
+        let back: Control = decode(&encode(&c), 2).unwrap();
+        assert_eq!(back.u.to_bits(), c.u.to_bits());
+        assert_eq!(back, c);
+        let o = Output { k: 3, y: std::f64::consts::PI };
+        assert_eq!(decode::<Output>(&encode(&o), 2).unwrap(), o);
+        assert_eq!(decode::<Tick>(&encode(&Tick { k: 9 }), 2).unwrap(), Tick { k: 9 });
+    }
+
+    #[test]
+    fn header_fields_are_checked() {
+        let good = encode(&event());
+        assert_eq!(decode::<Event>(&good[..5], 2), Err(DecodeError::Short(5)));
+        let mut f = good.clone();
+        f[0] = b'X';
+        assert!(matches!(decode::<Event>(&f, 2), Err(DecodeError::Magic(_))));
+        let mut f = good.clone();
+        f[2] = VERSION + 1;
+        assert_eq!(decode::<Event>(&f, 2), Err(DecodeError::Version { got: VERSION + 1 }));
+        assert!(matches!(decode::<Control>(&good, 2), Err(DecodeError::Kind { want: "control", got: 2 })));
+        let mut f = good.clone();
+        f.push(0);
+        assert!(matches!(decode::<Event>(&f, 2), Err(DecodeError::Length { .. })));
+        assert!(matches!(decode::<Event>(&good[..good.len() - 1], 2), Err(DecodeError::Length { .. })));
+    }
+
+    #[test]
+    fn vector_lengths_are_checked_against_n() {
+        let f = encode(&event());
+        assert!(matches!(decode::<Event>(&f, 3), Err(DecodeError::Check { what: "event", .. })));
+    }
+
+    #[test]
+    fn trailing_payload_bytes_are_refused() {
+        let mut f = encode(&Tick { k: 1 });
+        f.push(0);
+        let len = (f.len() - HEADER) as u32;
+        f[4..8].copy_from_slice(&len.to_le_bytes());
+        assert!(matches!(decode::<Tick>(&f, 2), Err(DecodeError::Payload { .. })));
+    }
+
+    proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
+            let _ = decode::<Event>(&bytes, 2);
+            let _ = decode::<Control>(&bytes, 2);
+            let _ = decode::<Output>(&bytes, 2);
+            let _ = decode::<Tick>(&bytes, 2);
+        }
+
+        #[test]
+        fn corrupted_valid_frames_are_rejected_or_well_formed(
+            cut in 0usize..64, flip in 0usize..64, bit in 0u8..8,
+        ) {
+            let mut f = encode(&event());
+            let i = flip % f.len();
+            f[i] ^= 1 << bit;
+            f.truncate(f.len() - cut.min(f.len()));
+            if let Ok(e) = decode::<Event>(&f, 2) {
+                prop_assert_eq!(e.xhat.len(), 2);
+                prop_assert_eq!(e.chi.len(), 2);
+            }
+        }
+
+        #[test]
+        fn truncated_frames_are_always_rejected(cut in 1usize..40) {
+            let f = encode(&event());
+            let cut = cut.min(f.len());
+            prop_assert!(decode::<Event>(&f[..f.len() - cut], 2).is_err());
+        }
+    }
+}

@@ -1,0 +1,79 @@
+//! The figures a run reports: steps, events, trigger rate, savings, MSTE.
+
+use serde::Serialize;
+
+use crate::sim::Run;
+
+/// The headline figures of one run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Figures {
+    /// `K`, or the steps done before a divergence.
+    pub steps: u64,
+    /// Events, `k = 0` included.
+    pub events: u64,
+    /// `events / K`.
+    pub trigger_rate: f64,
+    /// `1 - trigger_rate`.
+    pub savings: f64,
+    /// `(1/K) sum z1(k)^2`.
+    pub mste: f64,
+    /// Why the run stopped early, if it did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub diverged: Option<String>,
+}
+
+impl Figures {
+    pub fn of(run: &Run) -> Self {
+        let steps = run.records.len() as u64;
+        let events = run.records.iter().filter(|r| r.event).count() as u64;
+        let sum: f64 = run.records.iter().map(|r| r.z1 * r.z1).sum();
+        let k = steps.max(1) as f64;
+        Self {
+            steps,
+            events,
+            trigger_rate: events as f64 / k,
+            savings: 1.0 - events as f64 / k,
+            mste: sum / k,
+            diverged: run.divergence.as_ref().map(|d| d.to_string()),
+        }
+    }
+}
+
+/// The JSON summary of `etcnet sim`: the event-triggered run's figures at the top level, the
+/// time-triggered baseline of the same scenario beside them.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub pattern: String,
+    #[serde(flatten)]
+    pub figures: Figures,
+    pub time_triggered: Figures,
+}
+
+/// The table printed by `etcnet sim`.
+pub fn table(s: &Summary) -> String {
+    let (e, t) = (&s.figures, &s.time_triggered);
+    let mut out = format!(
+        "scenario {}, pattern {}, {} steps\n{:<14}{:>18}{:>18}\n",
+        s.scenario, s.pattern, e.steps, "", "event-triggered", "time-triggered"
+    );
+    let rows = [
+        ("events", e.events.to_string(), t.events.to_string()),
+        ("trigger rate", percent(e.trigger_rate), percent(t.trigger_rate)),
+        ("savings", percent(e.savings), percent(t.savings)),
+        ("MSTE", format!("{:.6}", e.mste), format!("{:.6}", t.mste)),
+    ];
+    for (name, a, b) in rows {
+        out += &format!("{name:<14}{a:>18}{b:>18}\n");
+    }
+    for (label, f) in [("event-triggered", e), ("time-triggered", t)] {
+        if let Some(d) = &f.diverged {
+            out += &format!("{label} run {d}\n");
+        }
+    }
+    out
+}
+
+fn percent(x: f64) -> String {
+    format!("{:.1} %", 100.0 * x)
+}
