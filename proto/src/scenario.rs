@@ -413,3 +413,59 @@ pub enum ScenarioError {
     #[error("--set {arg}: {reason}")]
     BadOverride { arg: String, reason: String },
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn set(items: &[&str]) -> Result<Scenario, ScenarioError> {
+        let o: Vec<Override> = items.iter().map(|s| s.parse().unwrap()).collect();
+        Scenario::load("paper", &o)
+    }
+
+    #[test]
+    fn the_paper_scenario_is_the_spec_s_section_6() {
+        let s = set(&[]).unwrap();
+        assert_eq!((s.n, s.steps, s.ts), (2, 3000, 0.01));
+        assert_eq!(s.observer.neurons, [12, 20]);
+        assert_eq!((s.critic.neurons, s.action.neurons), (10, 10));
+        assert_eq!((s.trigger.gamma, s.trigger.a, s.trigger.b, s.trigger.c), (2.85, 0.0022, 1.0, 1.5));
+        assert_eq!(s.trigger.kmax, None);
+        assert_eq!(s.critic.horizon, 10);
+        let k = 37;
+        let t = k as f64 * 0.01;
+        let pi = std::f64::consts::PI;
+        let want = 0.3 + 0.7 * (t * pi / 2.0).sin() + 0.5 * (t * pi).sin();
+        assert!((s.yd(k) - want).abs() < 1e-15);
+    }
+
+    #[test]
+    fn overrides_reach_nested_keys_arrays_and_optional_keys() {
+        let s = set(&["trigger.kmax=3", "critic.horizon=4", "trigger.mode=time", "reference.sine.1.amplitude=0.25"]).unwrap();
+        assert_eq!(s.trigger.kmax, Some(3));
+        assert_eq!(s.critic.horizon, 4);
+        assert_eq!(s.trigger.mode, TriggerMode::Time);
+        assert_eq!(s.reference.sine[1].amplitude, 0.25);
+        let s = set(&["trigger.kmax=3", "trigger.kmax=none"]).unwrap();
+        assert_eq!(s.trigger.kmax, None);
+        // An integer is accepted where a float is expected.
+        assert_eq!(set(&["trigger.gamma=0"]).unwrap().trigger.gamma, 0.0);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_errors() {
+        let e = set(&["trigger.gama=1"]).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Invalid { key, .. } if key == "trigger.gama"), "{e}");
+        let e = set(&["trigger.mode=sometimes"]).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Invalid { key, .. } if key == "trigger.mode"), "{e}");
+        let e = set(&["steps.x=1"]).unwrap_err();
+        assert!(matches!(&e, ScenarioError::BadOverride { .. }), "{e}");
+        assert!("novalue".parse::<Override>().is_err());
+    }
+
+    #[test]
+    fn a_scenario_round_trips_through_toml() {
+        let s = set(&["trigger.kmax=7"]).unwrap();
+        assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
+    }
+}

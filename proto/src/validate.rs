@@ -140,3 +140,44 @@ pub fn scenario(s: &Scenario) -> Check {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn observer_matrix_layout() {
+        let a = observer_matrix(&[1.0, 2.0, 3.0], &[4.0, 5.0]);
+        assert_eq!(a, DMatrix::from_row_slice(3, 3, &[1.0, 4.0, 0.0, 2.0, 0.0, 5.0, 3.0, 0.0, 0.0]));
+    }
+
+    #[test]
+    fn spectral_radius_by_hand() {
+        // Paper: l^2 + 0.6 l + 0.08 = 0, roots -0.2 and -0.4.
+        let r = spectral_radius(&observer_matrix(&[-0.6, -0.2], &[0.4]));
+        assert!((r - 0.4).abs() < 1e-12, "{r}");
+        // l^2 - 0 l + 0.81 = 0 (kappa = (0, -0.81), g = 1): roots +-0.9i, radius 0.9.
+        let r = spectral_radius(&observer_matrix(&[0.0, -0.81], &[1.0]));
+        assert!((r - 0.9).abs() < 1e-12, "{r}");
+        // kappa = (0, -1.21): radius 1.1, not Schur.
+        assert!(spectral_radius(&observer_matrix(&[0.0, -1.21], &[1.0])) > 1.0);
+    }
+
+    #[test]
+    fn a_marginally_stable_observer_is_refused() {
+        let mut s = crate::Scenario::load("paper", &[]).unwrap();
+        s.observer.kappa = vec![0.0, -1.0];
+        s.observer.g = vec![1.0];
+        let (key, reason) = scenario(&s).unwrap_err();
+        assert_eq!(key, "observer.kappa");
+        assert!(reason.contains("Schur"));
+    }
+
+    #[test]
+    fn the_shipped_scenarios_are_valid() {
+        for (name, _) in crate::scenario::BUILTIN {
+            let s = crate::Scenario::load(name, &[]).unwrap();
+            assert_eq!(&s.name, name);
+        }
+    }
+}

@@ -1,0 +1,93 @@
+//! The in-process simulator: the `paper` scenario's summary pinned in both patterns, and the
+//! relations between patterns and trigger modes that must hold whatever the numbers.
+
+use etcnet::sim::simulate;
+use etcnet::summary::Figures;
+use proto::{Override, Pattern, Scenario};
+
+fn paper(overrides: &[&str]) -> Scenario {
+    let o: Vec<Override> = overrides.iter().map(|s| s.parse().unwrap()).collect();
+    Scenario::load("paper", &o).unwrap()
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * b.abs()
+}
+
+/// Regression: the figures this reading of the spec gives for `paper`, measured with
+/// `etcnet sim --scenario paper --pattern P --summary s.json`. A change here is a change of the
+/// scheme, to be explained, not a test to update blindly.
+#[test]
+fn paper_summary_regression_in_both_patterns() {
+    let s = paper(&[]);
+    let c = Figures::of(&simulate(&s, Pattern::Centralized));
+    assert_eq!((c.steps, c.events), (3000, 27));
+    assert!(close(c.mste, 0.42305518324608654), "centralized MSTE {}", c.mste);
+    let n = Figures::of(&simulate(&s, Pattern::Networked));
+    assert_eq!((n.steps, n.events), (3000, 1));
+    assert!(close(n.mste, 0.47531537978318394), "networked MSTE {}", n.mste);
+    let t = Figures::of(&simulate(&s.time_triggered(), Pattern::Networked));
+    assert_eq!(t.events, 3000);
+    assert!(close(t.mste, 0.0028274398236249805), "time-triggered MSTE {}", t.mste);
+}
+
+#[test]
+fn time_triggered_runs_are_the_same_in_both_patterns() {
+    // With an event at every step, "due at k" and "due at k - n" coincide, and w is unused.
+    let s = paper(&["trigger.mode=time", "steps=400"]);
+    let c = simulate(&s, Pattern::Centralized);
+    let n = simulate(&s, Pattern::Networked);
+    assert!(c.records.iter().all(|r| r.event));
+    assert_eq!(c.records, n.records);
+}
+
+#[test]
+fn kmax_bounds_the_interval_between_events() {
+    let s = paper(&["trigger.kmax=4"]);
+    for pattern in [Pattern::Centralized, Pattern::Networked] {
+        let run = simulate(&s, pattern);
+        let ks: Vec<u64> = run.records.iter().filter(|r| r.event).map(|r| r.k).collect();
+        assert_eq!(ks[0], 0);
+        assert!(ks.windows(2).all(|w| w[1] - w[0] <= 4), "{pattern}: an interval above kmax");
+        assert!(2999 - ks.last().unwrap() < 4);
+    }
+}
+
+#[test]
+fn the_trace_follows_the_plant_and_the_reference() {
+    let s = paper(&["steps=50"]);
+    let run = simulate(&s, Pattern::Networked);
+    assert_eq!(run.records.len(), 50);
+    for r in &run.records {
+        assert_eq!(r.y, r.x[0]);
+        assert_eq!(r.yd, s.yd(r.k));
+        assert_eq!(r.z1, r.y - r.yd);
+    }
+    assert_eq!(run.records[0].xhat, s.observer.xhat0);
+}
+
+#[test]
+fn a_third_order_scenario_runs_generically_in_n() {
+    let s = Scenario::load("third_order", &[]).unwrap();
+    assert_eq!(s.n, 3);
+    let run = simulate(&s.time_triggered(), Pattern::Networked);
+    assert!(run.divergence.is_none());
+    assert!(run.records.iter().all(|r| r.x.len() == 3 && r.xhat.len() == 3 && r.theta.len() == 3));
+}
+
+#[test]
+fn divergence_stops_the_run_and_names_the_step_and_signal() {
+    let s = paper(&["trigger.mode=time", "action.gamma_a=50"]);
+    let run = simulate(&s, Pattern::Centralized);
+    let d = run.divergence.expect("this setting diverges");
+    assert_eq!(run.records.len() as u64, d.k + 1);
+    assert!(d.value.abs() > 1e6 || !d.value.is_finite());
+    let last = run.records.last().unwrap();
+    let column = match d.signal.as_str() {
+        "u" => last.u,
+        "J" => last.j,
+        s if s.starts_with("xhat") => last.xhat[s[4..].parse::<usize>().unwrap() - 1],
+        s => last.x[s[1..].parse::<usize>().unwrap() - 1],
+    };
+    assert_eq!(column, d.value);
+}
