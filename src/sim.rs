@@ -39,7 +39,7 @@ pub fn simulate(s: &Scenario, pattern: Pattern) -> Run {
     let mut plant = Plant::new(s);
     let mut sensor = Sensor::new(s);
     let mut controller = Controller::new(s, pattern);
-    let mut w = controller.initial_w();
+    let mut w = s.initial_w();
     let mut records = Vec::with_capacity(s.steps as usize);
     for k in 0..s.steps {
         let y = plant.output();

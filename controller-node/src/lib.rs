@@ -81,11 +81,6 @@ impl Controller {
         self.wa[self.slot(k)].norm()
     }
 
-    /// `w` of the trigger before any step: `|Wa(0)|^2`, the initial vector's.
-    pub fn initial_w(&self) -> f64 {
-        self.wa[0].norm_squared()
-    }
-
     /// Step 1, (65): `Wa(k) = Wa(k-n) - gamma_a PhiA(k-n) (z1(k) + J(k-n))` if `k >= n` and
     /// `update` carries `z1(k)`, else `Wa(k) = Wa(k-n)`.
     fn action_weights(&mut self, k: u64, update: Option<f64>) {

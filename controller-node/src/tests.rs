@@ -35,7 +35,6 @@ fn step0_by_hand() -> (f64, [f64; 3], f64) {
 fn step_zero_critic_and_action_by_hand() {
     let s = scenario();
     let mut c = Controller::new(&s, Pattern::Networked);
-    assert_eq!(c.initial_w(), 3.0 * W0 * W0);
     let out = c.act(0, Some(&event(0, [0.1, 0.2], [0.5, 0.0])));
     let (j0, wc, u0) = step0_by_hand();
     close(out.j, j0);

@@ -218,6 +218,11 @@ impl Scenario {
                 .sum::<f64>()
     }
 
+    /// `w(0) = |Wa(0)|^2`, the trigger's `w` before the controller has said anything.
+    pub fn initial_w(&self) -> f64 {
+        (0..self.action.neurons).map(|_| self.action.w0 * self.action.w0).sum()
+    }
+
     /// This scenario with the trigger switched to the time-triggered baseline.
     pub fn time_triggered(&self) -> Scenario {
         let mut s = self.clone();
