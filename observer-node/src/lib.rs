@@ -3,6 +3,7 @@
 
 pub mod observer;
 pub mod sensor;
+pub mod shell;
 pub mod trigger;
 
 pub use observer::Observer;

@@ -2,6 +2,7 @@
 //! Only `y` leaves the plant.
 
 pub mod model;
+pub mod shell;
 
 use nalgebra::DVector;
 use proto::Scenario;

@@ -8,4 +8,5 @@ pub mod scenario;
 pub mod validate;
 
 pub use message::{Channel, Control, Event, Output, Tick};
+pub use report::Clock;
 pub use scenario::{Override, Pattern, Scenario, ScenarioError, TriggerMode};

@@ -1,10 +1,32 @@
-//! What a node process leaves for the launcher when it ends: its transport counts and timings.
+//! What a node process leaves for the launcher when it ends: its transport counts, timings, the
+//! error that ended it if one did, and its part of the trace. Stored as one bincode file.
 
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
 use crate::message::Channel;
+
+/// How the three processes keep time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clock {
+    /// Each node waits for the message it needs next: deterministic, as fast as the transport.
+    Lockstep,
+    /// The plant samples on the wall clock at the period; the others use whatever has arrived.
+    Realtime,
+}
+
+impl std::str::FromStr for Clock {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "lockstep" => Ok(Clock::Lockstep),
+            "realtime" => Ok(Clock::Realtime),
+            _ => Err(format!("unknown clock `{s}` (expected lockstep or realtime)")),
+        }
+    }
+}
 
 /// Messages and bytes through one end of a channel.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -13,8 +35,45 @@ pub struct Count {
     pub bytes: u64,
 }
 
+/// The plant's columns of the trace at step `k`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantRow {
+    pub k: u64,
+    pub y: f64,
+    pub x: Vec<f64>,
+}
+
+/// The sensor side's columns of the trace at step `k`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObserverRow {
+    pub k: u64,
+    pub yd: f64,
+    pub z1: f64,
+    pub xhat: Vec<f64>,
+    pub event: bool,
+    pub theta: Vec<f64>,
+}
+
+/// The controller's columns of the trace at step `k`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerRow {
+    pub k: u64,
+    pub u: f64,
+    pub j: f64,
+    pub wc: f64,
+    pub wa: f64,
+}
+
+/// A node's part of the trace.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Rows {
+    Plant(Vec<PlantRow>),
+    Observer(Vec<ObserverRow>),
+    Controller(Vec<ControllerRow>),
+}
+
 /// One node's account of its run, as counted at the transport.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NodeReport {
     /// `plant`, `observer` or `controller`.
     pub node: String,
@@ -22,12 +81,44 @@ pub struct NodeReport {
     pub steps: u64,
     /// Sends by this node's publishers.
     pub sent: BTreeMap<Channel, Count>,
-    /// Receives by this node's subscribers (well-formed frames).
+    /// Receives by this node's subscribers, every frame (rejected ones included).
     pub received: BTreeMap<Channel, Count>,
     /// Frames that failed to decode, per channel.
     pub rejected: BTreeMap<Channel, u64>,
-    /// Real-time mode: steps whose input had not arrived by the deadline.
+    /// Real-time mode: steps whose input had not arrived when it was needed.
     pub deadline_misses: u64,
-    /// Real-time mode: lateness of each step's start against the wall-clock schedule, in ns.
+    /// Real-time mode (plant): lateness of each step's start against the schedule, in ns.
     pub lateness_ns: Vec<u64>,
+    /// The error that ended the node, if one did.
+    pub error: Option<String>,
+    pub rows: Rows,
+}
+
+impl NodeReport {
+    pub fn new(node: &str, rows: Rows) -> Self {
+        Self {
+            node: node.to_string(),
+            steps: 0,
+            sent: BTreeMap::new(),
+            received: BTreeMap::new(),
+            rejected: BTreeMap::new(),
+            deadline_misses: 0,
+            lateness_ns: Vec::new(),
+            error: None,
+            rows,
+        }
+    }
+
+    /// The report as bytes for its file.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        bincode::serde::encode_to_vec(self, bincode::config::standard())
+            .expect("a report always encodes")
+    }
+
+    /// A report read back from its file.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
+        bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+            .map(|(r, _)| r)
+            .map_err(|e| e.to_string())
+    }
 }

@@ -508,6 +508,11 @@ impl Publisher {
         self.counters
     }
 
+    /// Number of subscribers currently connected to this service.
+    pub fn subscribers(&self) -> usize {
+        self.services.data.dynamic_config().number_of_subscribers()
+    }
+
     /// Blocks until at least `subscribers` subscribers and as many wake-up listeners are
     /// connected to this service, then connects to them. Else, after `timeout`,
     /// [`Error::PeersMissing`].
@@ -629,3 +634,4 @@ impl Subscriber {
             .map_err(|e| iox_err("connect to publishers", &self.services.name, e))
     }
 }
+pub mod node;
