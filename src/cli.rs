@@ -14,14 +14,24 @@ use proto::{Override, Pattern, Scenario};
 #[derive(Parser)]
 #[command(name = "etcnet", version, about = "Event-triggered output-feedback optimal tracking control (Wang & Wang, IJNDI 2024)")]
 struct Cli {
+    /// Without a subcommand: `run` on its defaults.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the scheme as three processes (plant, observer, controller) over iceoryx2.
+    Run(crate::cli_run::RunArgs),
     /// Run the scheme in one process and compare it with its time-triggered baseline.
     Sim(SimArgs),
+    /// Draw the paper's Figures 2-7 of a trace (and 8-9 against a second trace) as PNG and SVG.
+    Plot(PlotArgs),
+    /// Run the in-process sim over a grid of scenario values; mark the trigger-rate/MSTE Pareto front.
+    Sweep(SweepArgs),
+    /// One node process of a run (what `run` starts; by hand, see each node crate's binary).
+    #[command(hide = true)]
+    Node(crate::cli_run::NodeCmd),
 }
 
 /// Which scenario, with which overrides.
@@ -29,14 +39,14 @@ enum Command {
 pub struct ScenarioArgs {
     /// A shipped scenario's name (paper, third_order) or a path to a .toml file.
     #[arg(long, default_value = "paper")]
-    scenario: String,
+    pub(crate) scenario: String,
     /// Override a scenario key by its dotted TOML path, e.g. trigger.kmax=3 or trigger.kmax=none.
     #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<Override>,
+    pub(crate) set: Vec<Override>,
 }
 
 impl ScenarioArgs {
-    fn load(&self) -> Result<Scenario, Failure> {
+    pub(crate) fn load(&self) -> Result<Scenario, Failure> {
         Scenario::load(&self.scenario, &self.set).map_err(|e| Failure::input(e.into()))
     }
 }
@@ -54,19 +64,22 @@ struct SimArgs {
     /// Write the summary here (JSON).
     #[arg(long, value_name = "FILE.json")]
     summary: Option<PathBuf>,
+    /// Draw the event-triggered run's Figures 2-7 into this directory (PNG and SVG).
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
 }
 
 /// An error with the exit code it deserves.
-struct Failure {
+pub(crate) struct Failure {
     code: u8,
     error: anyhow::Error,
 }
 
 impl Failure {
-    fn input(error: anyhow::Error) -> Self {
+    pub(crate) fn input(error: anyhow::Error) -> Self {
         Self { code: 2, error }
     }
-    fn run(error: anyhow::Error) -> Self {
+    pub(crate) fn run(error: anyhow::Error) -> Self {
         Self { code: 1, error }
     }
 }
@@ -80,7 +93,12 @@ impl From<anyhow::Error> for Failure {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Sim(args) => sim(args),
+        None => crate::cli_run::run(crate::cli_run::RunArgs::parse_from(["etcnet run"])),
+        Some(Command::Run(args)) => crate::cli_run::run(args),
+        Some(Command::Node(cmd)) => return crate::cli_run::node(cmd),
+        Some(Command::Sim(args)) => sim(args),
+        Some(Command::Plot(args)) => plot(args),
+        Some(Command::Sweep(args)) => sweep(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -91,7 +109,7 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
+pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;
     std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
 }
@@ -102,6 +120,10 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
     let baseline = simulate(&s.time_triggered(), args.pattern);
     if let Some(path) = &args.trace {
         trace::write_file(path, s.n, &run.records)?;
+    }
+    if let Some(dir) = &args.plots {
+        let title = format!("scenario {}, {}", s.name, args.pattern);
+        etcnet::plot::figures(etcnet::plot::Trace::records(&run.records).titled(title), dir)?;
     }
     let summary = Summary {
         scenario: s.name.clone(),
@@ -117,4 +139,81 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
         Some(d) => Err(Failure::run(anyhow::anyhow!("the event-triggered run {d}"))),
         None => Ok(()),
     }
+}
+
+#[derive(Args)]
+struct PlotArgs {
+    /// A trace written by `etcnet sim --trace`.
+    #[arg(value_name = "TRACE.csv")]
+    trace: PathBuf,
+    /// A second trace: also draw Figures 8 (tracking errors) and 9 (cumulative events) of both.
+    #[arg(long, value_name = "B.csv")]
+    compare: Option<PathBuf>,
+    /// What to call the runs, comma-separated (commas inside parentheses stay), e.g.
+    /// "this scheme,stand-in for [44] (critic off, J = 0)". Default: the file names.
+    #[arg(long)]
+    labels: Option<String>,
+    /// Directory for fig2.png, fig2.svg, ... (created if missing).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+}
+
+fn plot(args: PlotArgs) -> Result<(), Failure> {
+    use etcnet::plot::{Trace, compare, figures, read_trace};
+    let name = |p: &std::path::Path| p.file_name().map_or(p.display().to_string(), |s| s.to_string_lossy().into_owned());
+    let mut labels: Vec<String> = std::iter::once(&args.trace).chain(&args.compare).map(|p| name(p)).collect();
+    if let Some(given) = &args.labels {
+        let given: Vec<String> = etcnet::sweep::split_top_level(given).iter().map(|l| l.trim().to_string()).collect();
+        if given.len() != labels.len() || given.iter().any(String::is_empty) {
+            return Err(Failure::input(anyhow::anyhow!(
+                "--labels `{}`: expected {} non-empty label(s), one per trace",
+                args.labels.as_deref().unwrap_or_default(),
+                labels.len()
+            )));
+        }
+        labels = given;
+    }
+    let a = read_trace(&args.trace).map_err(Failure::input)?;
+    let b = args.compare.as_deref().map(read_trace).transpose().map_err(Failure::input)?;
+    let mut files = figures(Trace::records(&a).titled(labels[0].clone()), &args.out)?;
+    if let Some(b) = &b {
+        files.extend(compare(&a, b, [&labels[0], &labels[1]], &args.out)?);
+    }
+    for f in files {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+struct SweepArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// A scenario key and its values, e.g. trigger.gamma=0,0.5,2.85 or trigger.kmax=2,3,none;
+    /// repeat for a cartesian grid.
+    #[arg(long = "grid", value_name = "KEY=V1,V2,...", required = true)]
+    grid: Vec<etcnet::sweep::Axis>,
+    /// Information pattern of every run.
+    #[arg(long, default_value = "centralized")]
+    pattern: Pattern,
+    /// Directory for sweep.csv and pareto.png/.svg (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "sweep")]
+    out: PathBuf,
+}
+
+fn sweep(args: SweepArgs) -> Result<(), Failure> {
+    use etcnet::sweep;
+    let points = sweep::points(&args.scenario.scenario, &args.scenario.set, &args.grid).map_err(Failure::input)?;
+    let name = points[0].scenario.name.clone();
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let result = sweep::run(&name, args.pattern, &args.grid, points, true);
+    let csv = args.out.join("sweep.csv");
+    result.write_csv(&csv)?;
+    let plots = result.plot(&args.out)?;
+    print!("{}", result.front_table());
+    println!("wrote {}", csv.display());
+    for p in plots {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
 }

@@ -1,6 +1,10 @@
 //! etcnet: the event-triggered output-feedback optimal tracking scheme of Wang & Wang (IJNDI
 //! 2024), in process ([`sim`]) and as three processes over iceoryx2 (the launcher).
 
+pub mod plot;
+pub mod launch;
+pub mod run;
 pub mod sim;
 pub mod summary;
+pub mod sweep;
 pub mod trace;

@@ -1,0 +1,64 @@
+//! A sweep's points in the trigger-rate/MSTE plane, its Pareto front highlighted, with the
+//! paper's Table 1 beside them.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use plotters::prelude::SeriesLabelPosition;
+
+use super::chart::{GREY, INK, Figure, Panel, Series, Style, VERMILLION};
+
+/// One non-diverged point of a sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParetoPoint {
+    /// Trigger rate in `[0, 1]`.
+    pub rate: f64,
+    pub mste: f64,
+    pub front: bool,
+    /// Written beside the point when it is on the front, e.g. `gamma=0.5 kmax=3`.
+    pub label: String,
+}
+
+/// The paper's Table 1: (what, trigger rate, MSTE).
+pub const PAPER_TABLE1: [(&str, f64, f64); 2] =
+    [("paper (this scheme): 51.2 %, 0.0022", 0.512, 0.0022), ("paper [44]: 60.4 %, 0.0028", 0.604, 0.0028)];
+
+/// The figure: every point grey, the front in vermillion and labelled, the paper's two rows.
+pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Figure {
+    let pct = |p: &ParetoPoint| (100.0 * p.rate, p.mste);
+    let mut front: Vec<&ParetoPoint> = points.iter().filter(|p| p.front).collect();
+    front.sort_by(|a, b| a.rate.total_cmp(&b.rate));
+    let rest: Vec<(f64, f64)> = points.iter().filter(|p| !p.front).map(pct).collect();
+    let front_line = Series::new("", front.iter().map(|p| pct(p)).collect(), Style::Dashed, VERMILLION);
+    let mut front_pts = Series::new(
+        format!("Pareto front ({} points)", front.len()),
+        front.iter().map(|p| pct(p)).collect(),
+        Style::Points(7),
+        VERMILLION,
+    );
+    front_pts.point_labels = front.iter().map(|p| p.label.clone()).collect();
+    let mut paper = Series::new(
+        "paper, Table 1 (quoted)",
+        PAPER_TABLE1.iter().map(|&(_, r, m)| (100.0 * r, m)).collect(),
+        Style::Points(8),
+        INK,
+    );
+    paper.point_labels = PAPER_TABLE1.iter().map(|&(l, _, _)| l.to_string()).collect();
+    let mut panel = Panel::new("trigger rate against mean square tracking error", "trigger rate (%)", "MSTE (log scale)")
+        .legend_at(SeriesLabelPosition::UpperRight)
+        .with(Series::new(format!("sweep point ({})", rest.len()), rest, Style::Points(5), GREY))
+        .with(front_line)
+        .with(front_pts)
+        .with(paper);
+    panel.y_log = true;
+    panel.x_pad = true;
+    if diverged > 0 {
+        panel = panel.note(format!("{diverged} diverged point(s) not shown"));
+    }
+    Figure { name: "pareto".into(), title: title.to_string(), panels: vec![panel] }
+}
+
+/// Draws `dir/pareto.png` and `dir/pareto.svg`.
+pub fn pareto(points: &[ParetoPoint], diverged: usize, title: &str, dir: &Path) -> Result<Vec<PathBuf>> {
+    pareto_figure(points, diverged, title).save(dir)
+}
