@@ -91,3 +91,22 @@ fn divergence_stops_the_run_and_names_the_step_and_signal() {
     };
     assert_eq!(column, d.value);
 }
+
+/// The shipped `third_order` scenario tracks under its own event trigger in the networked pattern
+/// (measured: 1706 events, MSTE 0.0027; its time-triggered run 0.0015). The bounds are loose on
+/// purpose: 0.0035, below the untuned time-triggered MSTE of 0.0052, would fail a deadlocked trigger (0.23)
+/// by two orders of magnitude, and a trigger rate below 75 % is a real saving. The centralized
+/// pattern must not diverge either.
+#[test]
+fn third_order_tracks_under_its_own_event_trigger() {
+    let s = Scenario::load("third_order", &[]).unwrap();
+    let n = Figures::of(&simulate(&s, Pattern::Networked));
+    assert!(n.diverged.is_none(), "networked: {:?}", n.diverged);
+    assert!(n.mste < 0.0035, "networked MSTE {}", n.mste);
+    assert!(n.trigger_rate < 0.75, "networked trigger rate {}", n.trigger_rate);
+    let t = Figures::of(&simulate(&s.time_triggered(), Pattern::Networked));
+    assert!(n.mste < 2.5 * t.mste, "networked MSTE {} against time-triggered {}", n.mste, t.mste);
+    let c = Figures::of(&simulate(&s, Pattern::Centralized));
+    assert!(c.diverged.is_none(), "centralized: {:?}", c.diverged);
+    assert!(c.mste < 0.0035, "centralized MSTE {}", c.mste);
+}
