@@ -14,18 +14,24 @@ use proto::{Override, Pattern, Scenario};
 #[derive(Parser)]
 #[command(name = "etcnet", version, about = "Event-triggered output-feedback optimal tracking control (Wang & Wang, IJNDI 2024)")]
 struct Cli {
+    /// Without a subcommand: `run` on its defaults.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the scheme as three processes (plant, observer, controller) over iceoryx2.
+    Run(crate::cli_run::RunArgs),
     /// Run the scheme in one process and compare it with its time-triggered baseline.
     Sim(SimArgs),
     /// Draw the paper's Figures 2-7 of a trace (and 8-9 against a second trace) as PNG and SVG.
     Plot(PlotArgs),
     /// Run the in-process sim over a grid of scenario values; mark the trigger-rate/MSTE Pareto front.
     Sweep(SweepArgs),
+    /// One node process of a run (what `run` starts; by hand, see each node crate's binary).
+    #[command(hide = true)]
+    Node(crate::cli_run::NodeCmd),
 }
 
 /// Which scenario, with which overrides.
@@ -33,14 +39,14 @@ enum Command {
 pub struct ScenarioArgs {
     /// A shipped scenario's name (paper, third_order) or a path to a .toml file.
     #[arg(long, default_value = "paper")]
-    scenario: String,
+    pub(crate) scenario: String,
     /// Override a scenario key by its dotted TOML path, e.g. trigger.kmax=3 or trigger.kmax=none.
     #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<Override>,
+    pub(crate) set: Vec<Override>,
 }
 
 impl ScenarioArgs {
-    fn load(&self) -> Result<Scenario, Failure> {
+    pub(crate) fn load(&self) -> Result<Scenario, Failure> {
         Scenario::load(&self.scenario, &self.set).map_err(|e| Failure::input(e.into()))
     }
 }
@@ -64,16 +70,16 @@ struct SimArgs {
 }
 
 /// An error with the exit code it deserves.
-struct Failure {
+pub(crate) struct Failure {
     code: u8,
     error: anyhow::Error,
 }
 
 impl Failure {
-    fn input(error: anyhow::Error) -> Self {
+    pub(crate) fn input(error: anyhow::Error) -> Self {
         Self { code: 2, error }
     }
-    fn run(error: anyhow::Error) -> Self {
+    pub(crate) fn run(error: anyhow::Error) -> Self {
         Self { code: 1, error }
     }
 }
@@ -87,9 +93,12 @@ impl From<anyhow::Error> for Failure {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Sim(args) => sim(args),
-        Command::Plot(args) => plot(args),
-        Command::Sweep(args) => sweep(args),
+        None => crate::cli_run::run(crate::cli_run::RunArgs::parse_from(["etcnet run"])),
+        Some(Command::Run(args)) => crate::cli_run::run(args),
+        Some(Command::Node(cmd)) => return crate::cli_run::node(cmd),
+        Some(Command::Sim(args)) => sim(args),
+        Some(Command::Plot(args)) => plot(args),
+        Some(Command::Sweep(args)) => sweep(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -100,7 +109,7 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
+pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;
     std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
 }

@@ -2,6 +2,8 @@
 //! 2024), in process ([`sim`]) and as three processes over iceoryx2 (the launcher).
 
 pub mod plot;
+pub mod launch;
+pub mod run;
 pub mod sim;
 pub mod summary;
 pub mod sweep;

@@ -1,6 +1,7 @@
 //! The `etcnet` command line.
 
 mod cli;
+mod cli_run;
 
 fn main() -> std::process::ExitCode {
     cli::main()

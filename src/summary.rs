@@ -26,7 +26,7 @@ impl Figures {
     pub fn of(run: &Run) -> Self {
         let steps = run.records.len() as u64;
         let events = run.records.iter().filter(|r| r.event).count() as u64;
-        let sum: f64 = run.records.iter().map(|r| r.z1 * r.z1).sum();
+        let sum = run.records.iter().fold(0.0, |acc, r| acc + r.z1 * r.z1);
         let k = steps.max(1) as f64;
         Self {
             steps,

@@ -29,15 +29,25 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let mut controller = Controller::new(s, Pattern::Networked);
     let mut rows = Vec::with_capacity(s.steps as usize);
     let timeout = args.peer_timeout();
+    let mut pending = std::collections::VecDeque::new();
     let result = (|| {
         for k in 0..s.steps {
             let tick = clock.recv(timeout, k)?;
             clock.expect_step(k, tick.k)?;
-            // The observer publishes an event before the tick of its step, so it is here now.
-            let mut now = None;
+            // The observer publishes an event before the tick of its step, so it is here now;
+            // in real time a controller that fell behind may also find later steps' events.
             while let Some(e) = event.try_recv()? {
+                pending.push_back(e);
+            }
+            let mut now = None;
+            while let Some(e) = pending.pop_front_if(|e| e.k <= k) {
                 event.expect_step(k, e.k)?;
                 now = Some(e);
+            }
+            if args.clock == proto::Clock::Lockstep {
+                if let Some(e) = pending.front() {
+                    event.expect_step(k, e.k)?;
+                }
             }
             let step = controller.act(k, now.as_ref());
             check_finite(k, [("u".to_string(), step.control.u), ("J".to_string(), step.j)])?;

@@ -90,6 +90,12 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
             y_prev = o.y;
             report.steps = k + 1;
         }
+        if args.clock == Clock::Lockstep {
+            // u(K-1) ends the run; taking it keeps the channel's counts whole.
+            let last = s.steps - 1;
+            let c = control.recv(timeout, last)?;
+            control.expect_step(last, c.k)?;
+        }
         Ok(())
     })();
     event.count(report);

@@ -297,6 +297,7 @@ impl Scenario {
 /// The scenarios shipped in `scenarios/`.
 pub const BUILTIN: &[(&str, &str)] = &[
     ("paper", include_str!("../../scenarios/paper.toml")),
+    ("paper_kmax", include_str!("../../scenarios/paper_kmax.toml")),
     ("third_order", include_str!("../../scenarios/third_order.toml")),
 ];
 

@@ -1,0 +1,236 @@
+//! The launcher: starts the three node processes of one run, supervises them (tokio), forwards
+//! Ctrl-C and SIGTERM, enforces a per-run timeout, reaps every child, removes the run's shared
+//! memory, and gathers the nodes' reports.
+
+use std::path::{Path, PathBuf};
+use std::process::{ExitStatus, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use proto::Clock;
+use proto::report::NodeReport;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+use tokio::signal::unix::{SignalKind, signal};
+use tokio::sync::mpsc;
+
+/// The nodes of a run, in start order.
+pub const NODES: [&str; 3] = ["plant", "observer", "controller"];
+
+/// How to run the three processes.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    /// The program whose `node <name>` subcommand runs a node (the `etcnet` binary itself).
+    pub program: PathBuf,
+    /// The resolved scenario, as TOML.
+    pub scenario_toml: String,
+    pub clock: Clock,
+    pub period_ms: f64,
+    pub peer_timeout_ms: u64,
+    pub busy_poll: bool,
+    /// The whole run is stopped after this long.
+    pub timeout: Duration,
+}
+
+/// How one node ended.
+#[derive(Debug, Clone)]
+pub struct NodeEnd {
+    pub node: &'static str,
+    pub status: Option<ExitStatus>,
+    /// The node's own report, if it wrote one.
+    pub report: Option<NodeReport>,
+    /// The last line it logged at error level, if any.
+    pub last_error: Option<String>,
+}
+
+impl NodeEnd {
+    pub fn ok(&self) -> bool {
+        self.status.is_some_and(|s| s.success())
+    }
+
+    /// "exited with code 1: <its error>", "killed by signal 9", ...
+    pub fn how(&self) -> String {
+        use std::os::unix::process::ExitStatusExt;
+        let status = match self.status {
+            None => "could not be waited for".to_string(),
+            Some(s) => match (s.code(), s.signal()) {
+                (Some(c), _) => format!("exited with code {c}"),
+                (None, Some(sig)) => format!("was killed by signal {sig}"),
+                _ => s.to_string(),
+            },
+        };
+        match self.report.as_ref().and_then(|r| r.error.clone()).or_else(|| self.last_error.clone()) {
+            Some(e) => format!("{status}: {e}"),
+            None => status,
+        }
+    }
+}
+
+/// A finished run.
+#[derive(Debug)]
+pub struct Launched {
+    pub run_id: String,
+    pub nodes: Vec<NodeEnd>,
+    /// Set when the launcher stopped the run itself (signal, timeout).
+    pub stopped: Option<String>,
+    /// What the run left in shared memory after cleanup (should be nothing).
+    pub leftovers: Vec<PathBuf>,
+}
+
+impl Launched {
+    /// The node that failed first, by the order the launcher saw them end.
+    pub fn failure(&self) -> Option<&NodeEnd> {
+        self.nodes.iter().find(|n| !n.ok())
+    }
+
+    pub fn report(&self, node: &str) -> Option<&NodeReport> {
+        self.nodes.iter().find(|n| n.node == node).and_then(|n| n.report.as_ref())
+    }
+}
+
+/// A run id no other run on this machine has: pid and clock, within the transport's limit.
+pub fn fresh_run_id() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("r{}-{:x}", std::process::id(), nanos & 0xff_ffff)
+}
+
+fn spawn(opts: &LaunchOptions, node: &str, run_id: &str, dir: &Path) -> Result<Child> {
+    let mut cmd = Command::new(&opts.program);
+    cmd.arg("node")
+        .arg(node)
+        .arg("--scenario")
+        .arg(dir.join("scenario.toml"))
+        .args(["--run-id", run_id])
+        .args(["--clock", match opts.clock {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }])
+        .args(["--period-ms", &opts.period_ms.to_string()])
+        .args(["--peer-timeout-ms", &opts.peer_timeout_ms.to_string()])
+        .arg("--out")
+        .arg(dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true);
+    if std::env::var_os("RUST_LOG").is_none() {
+        cmd.env("RUST_LOG", "warn");
+    }
+    if opts.busy_poll {
+        cmd.arg("--busy-poll");
+    }
+    cmd.spawn().with_context(|| format!("cannot start the {node} node ({})", opts.program.display()))
+}
+
+fn signal_all(pids: &[Option<u32>], sig: Signal) {
+    for pid in pids.iter().flatten() {
+        let _ = kill(Pid::from_raw(*pid as i32), sig);
+    }
+}
+
+/// Runs the three nodes to their end.
+pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
+    let run_id = fresh_run_id();
+    let scope = transport::RunScope::new(&run_id)?;
+    let dir = std::env::temp_dir().join(format!("etcnet-{run_id}"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
+    tracing::info!(run_id, "starting plant, observer and controller nodes");
+
+    let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();
+    let mut pids = Vec::new();
+    for (i, node) in NODES.iter().enumerate() {
+        let mut child = match spawn(opts, node, &run_id, &dir) {
+            Ok(c) => c,
+            Err(e) => {
+                signal_all(&pids, Signal::SIGKILL);
+                return Err(e);
+            }
+        };
+        pids.push(child.id());
+        let stderr = child.stderr.take().expect("stderr is piped");
+        let tx = tx.clone();
+        tokio::spawn(async move {
+            let mut lines = BufReader::new(stderr).lines();
+            let mut last_error = None;
+            while let Ok(Some(line)) = lines.next_line().await {
+                if line.contains("ERROR") {
+                    last_error = Some(line.clone());
+                }
+                eprintln!("[{}] {line}", NODES[i]);
+            }
+            let status = child.wait().await.ok();
+            let _ = tx.send((i, status, last_error));
+        });
+    }
+    drop(tx);
+
+    let mut sigint = signal(SignalKind::interrupt())?;
+    let mut sigterm = signal(SignalKind::terminate())?;
+    let deadline = tokio::time::sleep(opts.timeout);
+    tokio::pin!(deadline);
+    // After the first failure or a stop, the others get this long to notice and end on their own.
+    let grace = Duration::from_millis(opts.peer_timeout_ms) + Duration::from_secs(2);
+    let mut escalate: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
+    let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
+    let mut stopped = None;
+    while ends.len() < NODES.len() {
+        tokio::select! {
+            end = rx.recv() => match end {
+                Some(end) => {
+                    let failed = !end.1.is_some_and(|s| s.success());
+                    pids[end.0] = None;
+                    ends.push(end);
+                    if failed && escalate.is_none() {
+                        escalate = Some(Box::pin(tokio::time::sleep(grace)));
+                    }
+                }
+                None => break,
+            },
+            _ = sigint.recv() => {
+                stopped.get_or_insert_with(|| "interrupted (SIGINT)".to_string());
+                signal_all(&pids, Signal::SIGTERM);
+                escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+            }
+            _ = sigterm.recv() => {
+                stopped.get_or_insert_with(|| "terminated (SIGTERM)".to_string());
+                signal_all(&pids, Signal::SIGTERM);
+                escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+            }
+            _ = &mut deadline, if stopped.is_none() => {
+                stopped = Some(format!("timed out after {:.0?}", opts.timeout));
+                signal_all(&pids, Signal::SIGTERM);
+                escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+            }
+            _ = async { escalate.as_mut().expect("guarded").await }, if escalate.is_some() => {
+                tracing::warn!("nodes still running after the grace period: killing them");
+                signal_all(&pids, Signal::SIGKILL);
+                escalate = None;
+            }
+        }
+    }
+
+    let cleanup = scope.cleanup();
+    let leftovers = scope.leftovers();
+    if let Err(e) = cleanup {
+        tracing::warn!("cleaning up run {run_id}: {e}");
+    }
+    let nodes = ends
+        .into_iter()
+        .map(|(i, status, last_error)| NodeEnd {
+            node: NODES[i],
+            status,
+            report: std::fs::read(dir.join(format!("{}.report", NODES[i])))
+                .ok()
+                .and_then(|b| NodeReport::from_bytes(&b).ok()),
+            last_error,
+        })
+        .collect();
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(Launched { run_id, nodes, stopped, leftovers })
+}

@@ -1,0 +1,321 @@
+//! The three-process system, tested by spawning the real processes (`etcnet run`, or one node
+//! with the test playing its peers over iceoryx2).
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use etcnet::sim::simulate;
+use proto::{Override, Pattern, Scenario};
+
+fn etcnet() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_etcnet"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("etcnet-it-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn scenario(name: &str, set: &[&str]) -> Scenario {
+    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+    Scenario::load(name, &o).unwrap()
+}
+
+/// `etcnet run` with `args`, writing its trace and summary to files tagged `tag`.
+fn run(tag: &str, args: &[&str]) -> (Output, PathBuf, PathBuf) {
+    let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
+    let out = etcnet()
+        .arg("run")
+        .args(args)
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--summary")
+        .arg(&summary)
+        .output()
+        .unwrap();
+    (out, trace, summary)
+}
+
+fn sim_trace_bytes(s: &Scenario) -> Vec<u8> {
+    let mut buf = Vec::new();
+    etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
+    buf
+}
+
+fn run_id(stdout: &[u8]) -> String {
+    let text = String::from_utf8_lossy(stdout);
+    let line = text.lines().find(|l| l.starts_with("run ")).expect("the table names the run");
+    line[4..].split(':').next().unwrap().to_string()
+}
+
+fn assert_nothing_left(id: &str) {
+    let scope = transport::RunScope::new(id).unwrap();
+    assert_eq!(scope.leftovers(), Vec::<PathBuf>::new(), "run {id} left shared memory behind");
+}
+
+#[test]
+fn lockstep_equals_the_in_process_networked_sim_bit_for_bit() {
+    for (tag, name, set) in [
+        ("eq-paper", "paper_kmax", vec!["steps=800"]),
+        ("eq-third", "third_order", vec!["steps=500", "trigger.kmax=4"]),
+    ] {
+        let mut args = vec!["--scenario", name];
+        for s in &set {
+            args.extend(["--set", s]);
+        }
+        let (out, trace, _) = run(tag, &args);
+        assert!(out.status.success(), "{tag}: {}", String::from_utf8_lossy(&out.stderr));
+        let got = std::fs::read(&trace).unwrap();
+        assert_eq!(got, sim_trace_bytes(&scenario(name, &set)), "{tag}: traces differ");
+        assert_nothing_left(&run_id(&out.stdout));
+    }
+}
+
+#[test]
+fn channel_counts_match_the_events_and_the_steps() {
+    let (out, trace, summary) = run("counts", &["--set", "steps=700", "--set", "trigger.kmax=5"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
+    let events = records.iter().filter(|r| r.event).count() as u64;
+    assert!(events > 1 && events < 700);
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    assert_eq!(j["events"].as_u64(), Some(events));
+    let ch = &j["channels"];
+    let sent = |c: &str| ch[c]["sent"]["messages"].as_u64().unwrap();
+    let got = |c: &str, n: &str| ch[c]["received"][n]["messages"].as_u64().unwrap();
+    assert_eq!(sent("event"), events, "one event message per event, none otherwise");
+    assert_eq!(got("event", "controller"), events);
+    assert_eq!((sent("output"), got("output", "observer")), (700, 700));
+    assert_eq!((sent("clock"), got("clock", "controller")), (700, 700));
+    assert_eq!((sent("control"), got("control", "plant"), got("control", "observer")), (700, 700, 700));
+    // Bytes too: every event frame has the same size for a given n.
+    let frame = proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
+    assert_eq!(ch["event"]["sent"]["bytes"].as_u64(), Some(events * frame));
+    assert_eq!(j["event_channel_savings"].as_f64(), Some(1.0 - events as f64 / 700.0));
+}
+
+#[test]
+fn parallel_runs_stay_apart() {
+    let kmax = ["2", "3", "7"];
+    let children: Vec<(Child, PathBuf, String)> = kmax
+        .iter()
+        .map(|k| {
+            let trace = tmp(&format!("par-{k}.csv"));
+            let set = format!("trigger.kmax={k}");
+            let child = etcnet()
+                .args(["run", "--set", "steps=1500", "--set", &set, "--trace"])
+                .arg(&trace)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            (child, trace, set)
+        })
+        .collect();
+    let mut ids = Vec::new();
+    for (child, trace, set) in children {
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{set}: {}", String::from_utf8_lossy(&out.stderr));
+        let s = scenario("paper_kmax", &["steps=1500", &set]);
+        assert_eq!(std::fs::read(&trace).unwrap(), sim_trace_bytes(&s), "{set}: cross-talk?");
+        ids.push(run_id(&out.stdout));
+    }
+    ids.sort();
+    ids.dedup();
+    assert_eq!(ids.len(), 3, "every run has its own id");
+}
+
+/// A long real-time run with its stderr read line by line.
+struct Live {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Live {
+    fn start() -> Live {
+        let mut child = etcnet()
+            .args(["run", "--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"])
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (tx, lines) = mpsc::channel();
+        let stderr = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let mut live = Live { child, lines, seen: Vec::new() };
+        for node in ["plant", "observer", "controller"] {
+            live.wait_for(&format!("{node} node connected"));
+        }
+        live
+    }
+
+    fn wait_for(&mut self, text: &str) {
+        let until = Instant::now() + Duration::from_secs(60);
+        while !self.seen.iter().any(|l| l.contains(text)) {
+            let left = until.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) => self.seen.push(l),
+                Err(_) => panic!("no `{text}` in the run's log: {:#?}", self.seen),
+            }
+        }
+    }
+
+    /// The pid of the node process `name`, a child of the launcher.
+    fn node_pid(&self, name: &str) -> i32 {
+        let children = std::fs::read_to_string(format!(
+            "/proc/{0}/task/{0}/children",
+            self.child.id()
+        ))
+        .unwrap();
+        children
+            .split_whitespace()
+            .map(|p| p.parse::<i32>().unwrap())
+            .find(|p| {
+                let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
+                String::from_utf8_lossy(&cmd).contains(&format!("node\0{name}\0"))
+            })
+            .unwrap_or_else(|| panic!("no {name} node among {children}"))
+    }
+
+    /// Waits for the launcher to exit (bounded), then gathers the rest of its output.
+    fn finish(mut self) -> (std::process::ExitStatus, String, String, Duration) {
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s;
+            }
+            if start.elapsed() > Duration::from_secs(30) {
+                let _ = self.child.kill();
+                panic!("the launcher did not end within 30 s of the fault");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let elapsed = start.elapsed();
+        let mut stdout = String::new();
+        std::io::Read::read_to_string(self.child.stdout.as_mut().unwrap(), &mut stdout).unwrap();
+        self.seen.extend(self.lines.iter());
+        (status, stdout, self.seen.join("\n"), elapsed)
+    }
+}
+
+fn pid_alive(pid: i32) -> bool {
+    std::fs::metadata(format!("/proc/{pid}")).is_ok()
+}
+
+fn fault_test(victim: &str, sig: &str, expect: &[&str]) {
+    let live = Live::start();
+    let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
+    let target = live.node_pid(victim);
+    let killed = Command::new("kill").args([sig, &target.to_string()]).status().unwrap();
+    assert!(killed.success());
+    let (status, stdout, stderr, elapsed) = live.finish();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    for e in expect {
+        assert!(stderr.contains(e), "expected `{e}` in:\n{stderr}");
+    }
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    // Peers notice within the 1 s peer timeout; the launcher's grace period bounds the rest.
+    assert!(elapsed < Duration::from_secs(10), "took {elapsed:?}");
+    for pid in pids {
+        assert!(!pid_alive(pid), "node process {pid} outlived the run");
+    }
+    assert_nothing_left(&run_id(stdout.as_bytes()));
+}
+
+#[test]
+fn a_killed_node_ends_the_run_with_a_clear_error_and_leaves_nothing() {
+    fault_test(
+        "controller",
+        "-KILL",
+        &["controller-node failed: it was killed by signal 9", "controller-node is not answering"],
+    );
+}
+
+#[test]
+fn a_hung_node_is_noticed_by_its_peers() {
+    // SIGSTOP: alive but silent. The others time out, the launcher kills the stopped one.
+    fault_test("observer", "-STOP", &["observer-node is not answering"]);
+}
+
+/// The test plays plant and controller for one real observer node, and slips garbage and
+/// truncated frames onto its input channels.
+#[test]
+fn garbage_frames_are_rejected_and_counted_not_a_crash() {
+    use proto::codec::{decode, encode};
+    use proto::report::NodeReport;
+    use proto::{Channel, Control, Event, Output, Tick};
+    use transport::{RunScope, Transport, Wait};
+
+    let id = format!("g{}", std::process::id());
+    let scope = RunScope::new(&id).unwrap();
+    let t = Transport::open(&scope, "peers").unwrap();
+    let mut output = t.publisher(Channel::Output.service(), 4096).unwrap();
+    let mut control = t.publisher(Channel::Control.service(), 4096).unwrap();
+    let mut event = t.subscriber(Channel::Event.service(), 4096, Wait::Blocking).unwrap();
+    let mut clock = t.subscriber(Channel::Clock.service(), 4096, Wait::Blocking).unwrap();
+    let dir = tmp("garbage");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut observer = etcnet()
+        .args(["node", "observer", "--run-id", &id, "--set", "steps=4", "--out"])
+        .arg(&dir)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let second = Duration::from_secs(10);
+    output.wait_for_subscribers(1, second).unwrap();
+    control.wait_for_subscribers(1, second).unwrap();
+    event.wait_for_publisher(second).unwrap();
+    clock.wait_for_publisher(second).unwrap();
+
+    let valid = encode(&Output { k: 0, y: 0.0 });
+    let mut events = 0;
+    for k in 0..4u64 {
+        output.send(b"not a frame").unwrap();
+        output.send(&valid[..valid.len() - 3]).unwrap();
+        output.send(&encode(&Output { k, y: 0.1 * k as f64 })).unwrap();
+        let tick = loop {
+            if let Some(f) = event.try_recv().unwrap() {
+                let e: Event = decode(&f, 2).unwrap();
+                assert_eq!(e.k, k);
+                events += 1;
+            }
+            if let Some(f) = clock.recv_timeout(Duration::from_millis(10)).unwrap() {
+                break decode::<Tick>(&f, 2).unwrap();
+            }
+        };
+        assert_eq!(tick.k, k);
+        while let Some(f) = event.try_recv().unwrap() {
+            assert_eq!(decode::<Event>(&f, 2).unwrap().k, k);
+            events += 1;
+        }
+        let mut bad_version = encode(&Control { k, u: 0.0, w_next: 0.0 });
+        bad_version[2] ^= 0xff;
+        control.send(&bad_version).unwrap();
+        control.send(&encode(&Control { k, u: 0.0, w_next: 0.0 })).unwrap();
+    }
+    let status = observer.wait().unwrap();
+    let mut log = String::new();
+    std::io::Read::read_to_string(observer.stderr.as_mut().unwrap(), &mut log).unwrap();
+    assert!(status.success(), "{log}");
+    let report = NodeReport::from_bytes(&std::fs::read(dir.join("observer.report")).unwrap()).unwrap();
+    assert_eq!(report.steps, 4);
+    assert_eq!(report.rejected[&Channel::Output], 8);
+    assert_eq!(report.rejected[&Channel::Control], 4);
+    assert_eq!(report.received[&Channel::Output].messages, 12);
+    assert_eq!(report.sent[&Channel::Event].messages, events);
+    assert!(events >= 1, "k = 0 is always an event");
+    assert!(log.contains("rejected a frame"), "{log}");
+    drop((output, control, event, clock, t));
+    scope.cleanup().unwrap();
+    assert_nothing_left(&id);
+}
