@@ -8,6 +8,7 @@ use plotters::coord::Shift;
 use plotters::coord::ranged1d::{Ranged, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// The font family every text uses; [`super::register_font`] binds it to the shipped TTF.
 pub const FONT: &str = "sans-serif";
@@ -44,13 +45,15 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
     pub style: Style,
     pub colour: RGBColor,
-    /// Text written beside individual points (same length as `points`, or empty).
+    /// Text written beside individual points (same length as `points`, or empty): above
+    /// the point, or below it with `labels_below`; to its left in the right third of the panel.
     pub point_labels: Vec<String>,
+    pub labels_below: bool,
 }
 
 impl Series {
     pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, style: Style, colour: RGBColor) -> Self {
-        Self { label: label.into(), points, style, colour, point_labels: Vec::new() }
+        Self { label: label.into(), points, style, colour, point_labels: Vec::new(), labels_below: false }
     }
 }
 
@@ -63,8 +66,11 @@ pub struct Panel {
     pub y_log: bool,
     /// Pad the x range too (scatter plots), not only y.
     pub x_pad: bool,
-    /// Lines of text at the top left of the plotting area.
+    /// A fixed x range instead of the data's.
+    pub x_range: Option<(f64, f64)>,
+    /// Lines of text at the top left of the plotting area (bottom left with `notes_below`).
     pub notes: Vec<String>,
+    pub notes_below: bool,
     pub legend: SeriesLabelPosition,
 }
 
@@ -77,7 +83,9 @@ impl Panel {
             series: Vec::new(),
             y_log: false,
             x_pad: false,
+            x_range: None,
             notes: Vec::new(),
+            notes_below: false,
             legend: SeriesLabelPosition::UpperRight,
         }
     }
@@ -168,7 +176,7 @@ fn range(vals: impl Iterator<Item = f64>, pad: f64, log: bool) -> (f64, f64) {
 }
 
 fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> Result<()> {
-    let (x0, x1) = range(values(p, |v| v.0, false), if p.x_pad { 0.06 } else { 0.0 }, false);
+    let (x0, x1) = p.x_range.unwrap_or_else(|| range(values(p, |v| v.0, false), if p.x_pad { 0.06 } else { 0.0 }, false));
     let (y0, y1) = range(values(p, |v| v.1, p.y_log), if p.y_log { 0.08 } else { 0.06 }, p.y_log);
     let mut b = ChartBuilder::on(area);
     b.caption(&p.title, (FONT, 22).into_font().color(&INK))
@@ -248,7 +256,7 @@ where
                 chart.draw_series(pts.iter().map(|&q| Circle::new(q, 2, c.filled()))).map_err(err)?
             }
         };
-        if !s.label.is_empty() {
+        if !s.label.is_empty() && !pts.is_empty() {
             labelled = true;
             match s.style {
                 Style::Points(_) => anno.label(&s.label).legend(move |(x, y)| Circle::new((x + 10, y), 6, legend_style)),
@@ -256,10 +264,14 @@ where
             };
         }
         if !s.point_labels.is_empty() {
+            let (xs, xe) = (chart.x_range().start, chart.x_range().end);
+            let right = xs + 0.67 * (xe - xs);
             let font = (FONT, 15).into_font().color(&c);
+            let (dy, v) = if s.labels_below { (10, VPos::Top) } else { (-10, VPos::Bottom) };
             chart
                 .draw_series(s.points.iter().zip(&s.point_labels).filter(|(_, l)| !l.is_empty()).map(|(&q, l)| {
-                    EmptyElement::at(q) + Text::new(l.clone(), (9, -20), font.clone())
+                    let (dx, h) = if q.0 > right { (-9, HPos::Right) } else { (9, HPos::Left) };
+                    EmptyElement::at(q) + Text::new(l.clone(), (dx, dy), font.clone().pos(Pos::new(h, v)))
                 }))
                 .map_err(err)?;
         }
@@ -276,9 +288,15 @@ where
             .map_err(err)?;
     }
     let pixels = chart.plotting_area().strip_coord_spec();
+    let h = 10 + 24 * p.notes.len() as i32;
+    let top = if p.notes_below { pixels.dim_in_pixel().1 as i32 - h - 6 } else { 6 };
+    if let Some(widest) = p.notes.iter().map(|l| l.chars().count()).max() {
+        let w = 20 + 10 * widest as i32;
+        pixels.draw(&Rectangle::new([(8, top), (8 + w, top + h)], WHITE.mix(0.85).filled())).map_err(err)?;
+    }
     for (i, line) in p.notes.iter().enumerate() {
         pixels
-            .draw(&Text::new(line.clone(), (14, 10 + 24 * i as i32), (FONT, 18).into_font().color(&INK)))
+            .draw(&Text::new(line.clone(), (14, top + 4 + 24 * i as i32), (FONT, 18).into_font().color(&INK)))
             .map_err(err)?;
     }
     Ok(())

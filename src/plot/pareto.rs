@@ -36,7 +36,19 @@ pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Fi
         Style::Points(7),
         VERMILLION,
     );
-    front_pts.point_labels = front.iter().map(|p| p.label.clone()).collect();
+    // Coincident points share one label, written once.
+    front_pts.point_labels = front
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let same = |q: &&&ParetoPoint| q.rate == p.rate && q.mste == p.mste;
+            if front[..i].iter().any(|q| same(&q)) {
+                String::new()
+            } else {
+                front[i..].iter().filter(|q| same(q)).map(|q| q.label.as_str()).collect::<Vec<_>>().join(" | ")
+            }
+        })
+        .collect();
     let mut paper = Series::new(
         "paper, Table 1 (quoted)",
         PAPER_TABLE1.iter().map(|&(_, r, m)| (100.0 * r, m)).collect(),
@@ -44,6 +56,7 @@ pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Fi
         INK,
     );
     paper.point_labels = PAPER_TABLE1.iter().map(|&(l, _, _)| l.to_string()).collect();
+    paper.labels_below = true;
     let mut panel = Panel::new("trigger rate against mean square tracking error", "trigger rate (%)", "MSTE (log scale)")
         .legend_at(SeriesLabelPosition::UpperRight)
         .with(Series::new(format!("sweep point ({})", rest.len()), rest, Style::Points(5), GREY))
@@ -52,6 +65,7 @@ pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Fi
         .with(paper);
     panel.y_log = true;
     panel.x_pad = true;
+    panel.notes_below = true;
     if diverged > 0 {
         panel = panel.note(format!("{diverged} diverged point(s) not shown"));
     }

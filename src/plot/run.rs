@@ -58,6 +58,7 @@ pub fn run_figures(records: &[Record], run: &str) -> Vec<Figure> {
     let mut p4 = Panel::new("interval k_s - k_(s-1) at each event instant k_s", "event instant k_s", "interval (steps)")
         .with(Series::new("", iv.iter().map(|&(k, d)| (k as f64, d as f64)).collect(), Style::Stems, BLUE))
         .note(format!("{events} events in {steps} steps (trigger rate {:.1} %)", 100.0 * events as f64 / steps.max(1) as f64));
+    p4.x_range = Some((0.0, records.last().map_or(1.0, |r| r.k as f64 + 1.0)));
     if let Some(max) = iv.iter().map(|v| v.1).max() {
         let mean = iv.iter().map(|v| v.1 as f64).sum::<f64>() / iv.len() as f64;
         p4 = p4.note(format!("interval: mean {mean:.1}, max {max} steps"));
