@@ -213,6 +213,19 @@ impl RunScope {
         config
     }
 
+    /// Number of this run's iceoryx2 nodes whose processes are alive (a zombie counts as alive:
+    /// reap children first).
+    pub fn live_nodes(&self) -> usize {
+        let mut alive = 0;
+        let _ = Node::<ipc::Service>::list(&self.config(), |state| {
+            if matches!(state, NodeState::Alive(_)) {
+                alive += 1;
+            }
+            CallbackProgression::Continue
+        });
+        alive
+    }
+
     /// Everything the run has left on disk: `/dev/shm/<prefix>*` and the root path with
     /// all its contents (parents before children).
     pub fn leftovers(&self) -> Vec<PathBuf> {

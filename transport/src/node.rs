@@ -269,6 +269,7 @@ pub fn finish(args: &NodeArgs, mut report: NodeReport, result: Result<(), NodeEr
             e.exit_code()
         }
     };
+    clean_if_last(args);
     if let Some(dir) = &args.out {
         let path = dir.join(format!("{}.report", report.node));
         if let Err(e) = std::fs::write(&path, report.to_bytes()) {
@@ -277,4 +278,21 @@ pub fn finish(args: &NodeArgs, mut report: NodeReport, result: Result<(), NodeEr
         }
     }
     ExitCode::from(code)
+}
+
+/// Without a launcher (nodes started by hand) nobody else removes the run's files: the node that
+/// ends last does, once no other node of the run is alive (waiting at most the peer timeout).
+fn clean_if_last(args: &NodeArgs) {
+    let Ok(scope) = RunScope::new(&args.run_id) else { return };
+    let until = Instant::now() + args.peer_timeout();
+    while scope.live_nodes() > 0 && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let alive = scope.live_nodes();
+    tracing::debug!(alive, "nodes of run {} still alive at exit", args.run_id);
+    if alive == 0 {
+        if let Err(e) = scope.cleanup() {
+            tracing::warn!("cleaning up run {}: {e}", args.run_id);
+        }
+    }
 }
