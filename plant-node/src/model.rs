@@ -8,6 +8,7 @@ pub fn f(model: PlantModel, x: &DVector<f64>, u: f64) -> DVector<f64> {
     match model {
         PlantModel::Paper => paper(x[0], x[1], u),
         PlantModel::ThirdOrder => third_order(x[0], x[1], x[2], u),
+        PlantModel::Chain => chain(x, u),
     }
 }
 
@@ -30,4 +31,63 @@ fn third_order(x1: f64, x2: f64, x3: f64, u: f64) -> DVector<f64> {
     let f2 = 0.2 * x1 / (1.0 + x2 * x2) + 0.5 * x3 + 0.1 * x3.sin();
     let f3 = 0.5 * x1 * x2 / (1.0 + x1 * x1 + x2 * x2 + x3 * x3) + u + 0.2 * u.sin();
     DVector::from_vec(vec![f1, f2, f3])
+}
+
+/// A pure-feedback chain of any order `n >= 2` (for cost benchmarks at larger `n`):
+///
+/// - `f_i = 0.5 x_{i+1} + 0.2 x_i^2 x_{i+1} / (1 + x_i^2)` for `i < n`, so `df_i/dx_{i+1}` is in
+///   `[0.5, 0.7]`;
+/// - `f_n = 0.3 x1 / (1 + |x|^2) + u + 0.2 sin(u)`, so `df_n/du` is in `[0.8, 1.2]`.
+fn chain(x: &DVector<f64>, u: f64) -> DVector<f64> {
+    let n = x.len();
+    DVector::from_fn(n, |i, _| {
+        if i + 1 < n {
+            let (xi, next) = (x[i], x[i + 1]);
+            0.5 * next + 0.2 * xi * xi * next / (1.0 + xi * xi)
+        } else {
+            0.3 * x[0] / (1.0 + x.norm_squared()) + u + 0.2 * u.sin()
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_chain_step_by_hand() {
+        let x = DVector::from_vec(vec![0.5, -0.4, 0.2, 1.0]);
+        let u = 0.3;
+        let f = f(PlantModel::Chain, &x, u);
+        let want = [
+            0.5 * -0.4 + 0.2 * 0.25 * -0.4 / 1.25,
+            0.5 * 0.2 + 0.2 * 0.16 * 0.2 / 1.16,
+            0.5 * 1.0 + 0.2 * 0.04 * 1.0 / 1.04,
+            0.3 * 0.5 / (1.0 + 0.25 + 0.16 + 0.04 + 1.0) + 0.3 + 0.2 * 0.3_f64.sin(),
+        ];
+        assert_eq!(f.len(), 4);
+        for (i, w) in want.iter().enumerate() {
+            assert!((f[i] - w).abs() < 1e-15, "f{} = {}, want {w}", i + 1, f[i]);
+        }
+    }
+
+    #[test]
+    fn a_chain6_plant_step_adds_the_disturbance_to_the_last_state() {
+        let mut s = proto::Scenario::load("chain6", &[]).unwrap();
+        s.plant.x0 = vec![0.1, 0.2, -0.3, 0.4, -0.5, 0.6];
+        let mut p = crate::Plant::new(&s);
+        let x = DVector::from_column_slice(&s.plant.x0);
+        p.step(-0.2);
+        let mut want = f(PlantModel::Chain, &x, -0.2);
+        want[5] += 0.01 * 0.1_f64.cos();
+        assert_eq!(p.state().len(), 6);
+        assert!((p.state() - want).amax() < 1e-15);
+    }
+
+    #[test]
+    fn the_second_order_chain_is_the_paper_s_first_row() {
+        let x = DVector::from_vec(vec![0.7, -0.3]);
+        let (c, p) = (f(PlantModel::Chain, &x, 0.1), f(PlantModel::Paper, &x, 0.1));
+        assert!((c[0] - p[0]).abs() < 1e-15);
+    }
 }

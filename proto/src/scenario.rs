@@ -45,7 +45,7 @@ pub struct PlantConfig {
     pub disturbance: f64,
 }
 
-/// The built-in plants. Each fixes its own order.
+/// The built-in plants. Each fixes its own order, except [`PlantModel::Chain`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PlantModel {
@@ -53,14 +53,17 @@ pub enum PlantModel {
     Paper,
     /// A third-order pure-feedback plant of this project's, `n = 3` (see `plant-node`).
     ThirdOrder,
+    /// A pure-feedback chain of any order `n >= 2` (see `plant-node`), for cost benchmarks.
+    Chain,
 }
 
 impl PlantModel {
-    /// The system order the model has.
-    pub fn order(self) -> usize {
+    /// The system order the model has, or `None` if it takes any `n >= 2`.
+    pub fn order(self) -> Option<usize> {
         match self {
-            PlantModel::Paper => 2,
-            PlantModel::ThirdOrder => 3,
+            PlantModel::Paper => Some(2),
+            PlantModel::ThirdOrder => Some(3),
+            PlantModel::Chain => None,
         }
     }
 }
@@ -299,6 +302,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("paper", include_str!("../../scenarios/paper.toml")),
     ("paper_kmax", include_str!("../../scenarios/paper_kmax.toml")),
     ("third_order", include_str!("../../scenarios/third_order.toml")),
+    ("chain6", include_str!("../../scenarios/chain6.toml")),
 ];
 
 /// The TOML text of a shipped scenario.

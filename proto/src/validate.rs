@@ -68,8 +68,7 @@ pub fn scenario(s: &Scenario) -> Check {
     if n < 2 {
         return fail("n", format!("the system order must be >= 2, got {n}"));
     }
-    let order = s.plant.model.order();
-    if order != n {
+    if let Some(order) = s.plant.model.order().filter(|&o| o != n) {
         return fail("plant.model", format!("{:?} is of order {order}, but n = {n}", s.plant.model));
     }
     if s.steps == 0 {
@@ -171,6 +170,17 @@ mod tests {
         let (key, reason) = scenario(&s).unwrap_err();
         assert_eq!(key, "observer.kappa");
         assert!(reason.contains("Schur"));
+    }
+
+    #[test]
+    fn a_fixed_order_model_must_match_n_and_the_chain_takes_any() {
+        let mut s = crate::Scenario::load("third_order", &[]).unwrap();
+        s.plant.model = crate::scenario::PlantModel::Paper;
+        let (key, reason) = scenario(&s).unwrap_err();
+        assert_eq!(key, "plant.model");
+        assert_eq!(reason, "Paper is of order 2, but n = 3");
+        s.plant.model = crate::scenario::PlantModel::Chain;
+        assert_eq!(scenario(&s), Ok(()));
     }
 
     #[test]
