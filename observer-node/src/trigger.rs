@@ -1,19 +1,31 @@
-//! The event trigger (6), (67).
+//! The event trigger (6), (67), and the laws beyond the paper that `docs/TRIGGERS.md` writes out:
+//! the heartbeat `kmax`, the minimum inter-event time, the dynamic form of (67) and the
+//! tracking-error watch. With none of them configured this is exactly (67).
 
 use nalgebra::DVector;
 use proto::TriggerMode;
 use proto::scenario::TriggerConfig;
 
-/// The trigger's memory: the last event instant `k_s` and the estimate sent then.
+/// What the trigger keeps of the last event: `k_s`, `xhat(k_s)` and `z1(k_s)`.
+#[derive(Debug, Clone)]
+struct Sent {
+    k: u64,
+    xhat: DVector<f64>,
+    z1: f64,
+}
+
+/// The trigger's memory: the last event and, for the dynamic form, its internal variable `eta`.
 #[derive(Debug, Clone)]
 pub struct Trigger {
     cfg: TriggerConfig,
-    last: Option<(u64, DVector<f64>)>,
+    last: Option<Sent>,
+    eta: f64,
 }
 
 impl Trigger {
     pub fn new(cfg: &TriggerConfig) -> Self {
-        Self { cfg: cfg.clone(), last: None }
+        let eta = cfg.dynamic.as_ref().map_or(0.0, |d| d.eta0);
+        Self { cfg: cfg.clone(), last: None, eta }
     }
 
     /// The right-hand side of (67): `(Gamma z1^2 + a) / (b w + c)`.
@@ -24,23 +36,54 @@ impl Trigger {
 
     /// `k_s`, the last event instant.
     pub fn last_event(&self) -> Option<u64> {
-        self.last.as_ref().map(|(k, _)| *k)
+        self.last.as_ref().map(|s| s.k)
     }
 
-    /// Decides step `k`: an event fires at the first step, in time-triggered mode at every step,
-    /// when `|xhat(k) - xhat(k_s)|^2` exceeds the threshold strictly, or when `k - k_s >= kmax`.
-    /// At an event `k_s := k` and `xhat(k)` is remembered.
+    /// `eta(k)` of the dynamic form before the next decision (`eta(0)` before the first; 0 when
+    /// the dynamic form is off).
+    pub fn eta(&self) -> f64 {
+        self.eta
+    }
+
+    /// Decides step `k`. An event fires at the first step, in time-triggered mode at every step,
+    /// and otherwise when `k - k_s >= min_interval` (if given) and any of:
+    /// - the test on `D = |xhat(k) - xhat(k_s)|^2` against `T` = [`Trigger::threshold`] (unless
+    ///   `delta_test = false`): (67) `D > T`, or in the dynamic form `eta + theta (sigma T - D) < 0`;
+    /// - the heartbeat `k - k_s >= kmax`;
+    /// - the watch `|z1(k)| > level` or `|z1(k) - z1(k_s)| > change`.
+    ///
+    /// At an event `k_s := k` and `xhat(k)`, `z1(k)` are remembered. The dynamic form then steps
+    /// `eta := lambda eta + sigma T - D`, with `D = 0` at an event (`Delta(k_s) = 0`, (6)).
     pub fn decide(&mut self, k: u64, xhat: &DVector<f64>, z1: f64, w: f64) -> bool {
+        let cfg = &self.cfg;
+        let threshold = self.threshold(z1, w);
+        let mut d = 0.0;
         let fire = match &self.last {
             None => true,
-            Some(_) if self.cfg.mode == TriggerMode::Time => true,
-            Some((ks, sent)) => {
-                (xhat - sent).norm_squared() > self.threshold(z1, w)
-                    || self.cfg.kmax.is_some_and(|kmax| k - ks >= kmax)
+            Some(_) if cfg.mode == TriggerMode::Time => true,
+            Some(sent) => {
+                let since = k - sent.k;
+                d = (xhat - &sent.xhat).norm_squared();
+                let delta = cfg.delta_test
+                    && match &cfg.dynamic {
+                        None => d > threshold,
+                        Some(dy) => self.eta + dy.theta * (dy.sigma * threshold - d) < 0.0,
+                    };
+                let heartbeat = cfg.kmax.is_some_and(|kmax| since >= kmax);
+                let watch = cfg.track.as_ref().is_some_and(|t| {
+                    t.level.is_some_and(|l| z1.abs() > l)
+                        || t.change.is_some_and(|c| (z1 - sent.z1).abs() > c)
+                });
+                let allowed = cfg.min_interval.is_none_or(|m| since >= m);
+                allowed && (delta || heartbeat || watch)
             }
         };
+        if let Some(dy) = &cfg.dynamic {
+            let d = if fire { 0.0 } else { d };
+            self.eta = dy.lambda * self.eta + dy.sigma * threshold - d;
+        }
         if fire {
-            self.last = Some((k, xhat.clone()));
+            self.last = Some(Sent { k, xhat: xhat.clone(), z1 });
         }
         fire
     }
@@ -50,6 +93,7 @@ impl Trigger {
 mod tests {
     use super::*;
     use proto::Scenario;
+    use proto::scenario::{DynamicTrigger, TrackTrigger};
 
     fn trigger(kmax: Option<u64>) -> Trigger {
         let mut cfg = Scenario::load("paper", &[]).unwrap().trigger;
@@ -106,6 +150,114 @@ mod tests {
         cfg.mode = TriggerMode::Time;
         let mut t = Trigger::new(&cfg);
         assert!((0..5).all(|k| t.decide(k, &v(0.0, 0.0), 0.0, 0.0)));
+    }
+
+    /// The paper's trigger with `Gamma = 0` and `a = c`: the threshold is 1 whenever `w = 0`.
+    fn unit_threshold() -> TriggerConfig {
+        let mut cfg = Scenario::load("paper", &[]).unwrap().trigger;
+        cfg.gamma = 0.0;
+        cfg.a = cfg.c;
+        cfg
+    }
+
+    #[test]
+    fn the_options_are_off_in_the_paper() {
+        let cfg = Scenario::load("paper", &[]).unwrap().trigger;
+        assert!(cfg.delta_test);
+        assert_eq!((cfg.min_interval, &cfg.dynamic, &cfg.track), (None, &None, &None));
+        assert_eq!(Trigger::new(&cfg).eta(), 0.0);
+    }
+
+    #[test]
+    fn min_interval_blocks_every_condition_until_exactly_min_interval_steps() {
+        // A watch at level 0 and a huge Delta would fire at every step; min_interval = 3 holds
+        // them back until k - k_s = 3 exactly.
+        let mut cfg = unit_threshold();
+        cfg.min_interval = Some(3);
+        cfg.track = Some(TrackTrigger { level: Some(0.0), change: None });
+        let mut t = Trigger::new(&cfg);
+        let fired: Vec<bool> = (0..8).map(|k| t.decide(k, &v(k as f64 * 10.0, 0.0), 1.0, 0.0)).collect();
+        assert_eq!(fired, [true, false, false, true, false, false, true, false]);
+        // With kmax = min_interval the heartbeat fires exactly then, even with nothing else.
+        let mut cfg = unit_threshold();
+        cfg.min_interval = Some(2);
+        cfg.kmax = Some(2);
+        let mut t = Trigger::new(&cfg);
+        let fired: Vec<bool> = (0..5).map(|k| t.decide(k, &v(0.0, 0.0), 0.0, 0.0)).collect();
+        assert_eq!(fired, [true, false, true, false, true]);
+    }
+
+    #[test]
+    fn the_dynamic_form_fires_exactly_when_eta_plus_theta_margin_goes_negative() {
+        // T = 1 throughout (z1 = 0, w = 0); lambda = 1/2, sigma = 1/2, theta = 2, eta(0) = 1.
+        // The test eta + 2 (1/2 - D) < 0 is D > 1/2 + eta/2. Every number below is exact in f64.
+        let mut cfg = unit_threshold();
+        cfg.dynamic = Some(DynamicTrigger { lambda: 0.5, sigma: 0.5, theta: 2.0, eta0: 1.0 });
+        let mut t = Trigger::new(&cfg);
+        assert_eq!(t.eta(), 1.0);
+        assert!(t.decide(0, &v(0.0, 0.0), 0.0, 0.0));
+        // At the event D = 0: eta(1) = 1/2 * 1 + 1/2 * 1 = 1.
+        assert_eq!(t.eta(), 1.0);
+        // k = 1, D = 1: 1 + 2 (1/2 - 1) = 0, not < 0, so no event although D > sigma T.
+        assert!(!t.decide(1, &v(1.0, 0.0), 0.0, 0.0));
+        // eta(2) = 1/2 + 1/2 - 1 = 0: the budget is spent.
+        assert_eq!(t.eta(), 0.0);
+        // k = 2, D = 1/2 exactly: 0 + 2 (1/2 - 1/2) = 0, no event; eta(3) = 0.
+        assert!(!t.decide(2, &v(0.5, 0.5), 0.0, 0.0));
+        assert_eq!(t.eta(), 0.0);
+        // k = 3, D just above 1/2: event, and eta(4) = 0 + 1/2 - 0.
+        let above = 0.5 + 2f64.powi(-20);
+        assert!(t.decide(3, &v(0.5, above), 0.0, 0.0));
+        assert_eq!(t.last_event(), Some(3));
+        assert_eq!(t.eta(), 0.5);
+        // Delta is measured from the new estimate: D = 0, no event; eta(5) = 1/4 + 1/2.
+        assert!(!t.decide(4, &v(0.5, above), 0.0, 0.0));
+        assert_eq!(t.eta(), 0.75);
+    }
+
+    #[test]
+    fn the_watch_fires_just_past_its_level() {
+        let mut cfg = unit_threshold();
+        cfg.delta_test = false;
+        cfg.track = Some(TrackTrigger { level: Some(0.5), change: None });
+        let mut t = Trigger::new(&cfg);
+        let x = v(0.0, 0.0);
+        assert!(t.decide(0, &x, 0.0, 0.0));
+        let above = 0.5 + f64::EPSILON;
+        let fired: Vec<bool> =
+            [0.5, -0.5, above, -above, 0.25].iter().zip(1..).map(|(&z, k)| t.decide(k, &x, z, 0.0)).collect();
+        assert_eq!(fired, [false, false, true, true, false]);
+        // With the test on Delta off, a huge Delta alone fires nothing.
+        assert!(!t.decide(6, &v(1e3, 1e3), 0.0, 0.0));
+    }
+
+    #[test]
+    fn the_watch_fires_just_past_a_change_since_the_last_event() {
+        let mut cfg = unit_threshold();
+        cfg.delta_test = false;
+        cfg.track = Some(TrackTrigger { level: None, change: Some(0.25) });
+        let mut t = Trigger::new(&cfg);
+        let x = v(0.0, 0.0);
+        assert!(t.decide(0, &x, 0.125, 0.0));
+        // |z1 - z1(k_s)| = 0.25 exactly, either way: no event.
+        assert!(!t.decide(1, &x, 0.375, 0.0));
+        assert!(!t.decide(2, &x, -0.125, 0.0));
+        // Just past: event, and z1(k_s) becomes 0.375 + 2^-40.
+        let z3 = 0.375 + 2f64.powi(-40);
+        assert!(t.decide(3, &x, z3, 0.0));
+        assert!(!t.decide(4, &x, 0.125 + 2f64.powi(-40), 0.0));
+        assert!(t.decide(5, &x, 0.125, 0.0));
+    }
+
+    #[test]
+    fn the_watch_and_the_delta_test_combine_by_or() {
+        let mut cfg = unit_threshold();
+        cfg.track = Some(TrackTrigger { level: Some(0.5), change: None });
+        let mut t = Trigger::new(&cfg);
+        assert!(t.decide(0, &v(0.0, 0.0), 0.0, 0.0));
+        assert!(!t.decide(1, &v(1.0, 0.0), 0.5, 0.0));
+        assert!(t.decide(2, &v(1.0, 0.0), 0.75, 0.0), "the watch");
+        assert!(t.decide(3, &v(2.5, 0.0), 0.0, 0.0), "the test on Delta");
     }
 
     #[test]

@@ -157,6 +157,10 @@ pub enum TriggerMode {
 
 /// The event trigger (6), (67): an event fires when
 /// `|xhat(k) - xhat(k_s)|^2 > (Gamma z1(k)^2 + a) / (b w(k) + c)`.
+///
+/// The laws beyond the paper (`docs/TRIGGERS.md`) are options, all off by default: the heartbeat
+/// `kmax`, the minimum inter-event time `min_interval`, the dynamic form of (67) `dynamic`, the
+/// tracking-error watch `track`, and `delta_test = false` to drop the test on `Delta` altogether.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TriggerConfig {
@@ -170,6 +174,67 @@ pub struct TriggerConfig {
     /// Heartbeat: an event also fires when `k - k_s >= kmax`. Absent in the paper.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub kmax: Option<u64>,
+    /// Time regularisation: no event fires while `k - k_s < min_interval` (`k = 0` excepted),
+    /// whatever the other conditions say. Absent in the paper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_interval: Option<u64>,
+    /// `false` drops the test on `|Delta(k)|^2` ((67), or its dynamic form), leaving the other
+    /// conditions. The paper's `true`.
+    #[serde(default = "yes", skip_serializing_if = "is_yes")]
+    pub delta_test: bool,
+    /// The dynamic (Girard-type) form of (67) in place of the static test. Absent in the paper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dynamic: Option<DynamicTrigger>,
+    /// The tracking-error watch: an event also fires when `z1` leaves a band. Absent in the paper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<TrackTrigger>,
+}
+
+fn is_yes(b: &bool) -> bool {
+    *b
+}
+
+/// The dynamic form of (67), with `T(k) = (Gamma z1(k)^2 + a) / (b w(k) + c)` and
+/// `D(k) = |Delta(k)|^2`: an event fires when `eta(k) + theta (sigma T(k) - D(k)) < 0`, and
+/// `eta(k+1) = lambda eta(k) + sigma T(k) - D(k)`, with `D(k) = 0` when `k` is an event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DynamicTrigger {
+    /// `lambda`, in `[0, 1)`: how fast the internal variable forgets.
+    #[serde(default = "DynamicTrigger::default_lambda")]
+    pub lambda: f64,
+    /// `sigma`, in `(0, 1]`: the share of the threshold `T` that the budget earns per step.
+    #[serde(default = "DynamicTrigger::default_sigma")]
+    pub sigma: f64,
+    /// `theta > 0`: the weight of this step's margin against the budget `eta`.
+    #[serde(default = "DynamicTrigger::default_theta")]
+    pub theta: f64,
+    /// `eta(0) >= 0`.
+    #[serde(default)]
+    pub eta0: f64,
+}
+
+impl DynamicTrigger {
+    fn default_lambda() -> f64 {
+        0.9
+    }
+    fn default_sigma() -> f64 {
+        1.0
+    }
+    fn default_theta() -> f64 {
+        10.0
+    }
+}
+
+/// The tracking-error watch: an event fires when `|z1(k)| > level` or `|z1(k) - z1(k_s)| > change`
+/// (either may be left out, not both).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackTrigger {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub change: Option<f64>,
 }
 
 /// Who knows which signal when (see the spec's "Information patterns").

@@ -137,6 +137,40 @@ pub fn scenario(s: &Scenario) -> Check {
     if t.kmax == Some(0) {
         return fail("trigger.kmax", "must be >= 1 (or none)");
     }
+    if let Some(m) = t.min_interval {
+        if m == 0 {
+            return fail("trigger.min_interval", "must be >= 1 (or none)");
+        }
+        if let Some(kmax) = t.kmax.filter(|&kmax| kmax < m) {
+            return fail("trigger.kmax", format!("must be >= trigger.min_interval = {m}, got {kmax}"));
+        }
+    }
+    if let Some(d) = &t.dynamic {
+        if !t.delta_test {
+            return fail("trigger.dynamic", "is the dynamic form of the test on Delta, but trigger.delta_test = false");
+        }
+        in_unit("trigger.dynamic.lambda", d.lambda, true)?;
+        positive("trigger.dynamic.sigma", d.sigma)?;
+        if d.sigma > 1.0 {
+            return fail("trigger.dynamic.sigma", format!("must be in (0, 1], got {}", d.sigma));
+        }
+        positive("trigger.dynamic.theta", d.theta)?;
+        non_negative("trigger.dynamic.eta0", d.eta0)?;
+    }
+    if let Some(w) = &t.track {
+        if w.level.is_none() && w.change.is_none() {
+            return fail("trigger.track", "give level, change or both");
+        }
+        if let Some(v) = w.level {
+            non_negative("trigger.track.level", v)?;
+        }
+        if let Some(v) = w.change {
+            non_negative("trigger.track.change", v)?;
+        }
+    }
+    if !t.delta_test && t.track.is_none() && t.kmax.is_none() {
+        return fail("trigger.delta_test", "is false, and neither trigger.track nor trigger.kmax is given: only k = 0 would fire");
+    }
     Ok(())
 }
 
@@ -189,5 +223,42 @@ mod tests {
             let s = crate::Scenario::load(name, &[]).unwrap();
             assert_eq!(&s.name, name);
         }
+    }
+
+    #[test]
+    fn the_trigger_options_are_checked_by_key() {
+        let load = |sets: &[&str]| {
+            let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
+            crate::Scenario::load("paper", &o)
+        };
+        let key_of = |sets: &[&str]| match load(sets) {
+            Err(crate::ScenarioError::Invalid { key, .. }) => key,
+            other => panic!("{sets:?}: expected a validation error, got {other:?}"),
+        };
+        assert_eq!(key_of(&["trigger.min_interval=0"]), "trigger.min_interval");
+        assert_eq!(key_of(&["trigger.min_interval=3", "trigger.kmax=2"]), "trigger.kmax");
+        assert_eq!(key_of(&["trigger.dynamic.lambda=1"]), "trigger.dynamic.lambda");
+        assert_eq!(key_of(&["trigger.dynamic.sigma=0"]), "trigger.dynamic.sigma");
+        assert_eq!(key_of(&["trigger.dynamic.sigma=1.5"]), "trigger.dynamic.sigma");
+        assert_eq!(key_of(&["trigger.dynamic.theta=0"]), "trigger.dynamic.theta");
+        assert_eq!(key_of(&["trigger.dynamic.eta0=-1"]), "trigger.dynamic.eta0");
+        assert_eq!(key_of(&["trigger.dynamic.theta=2", "trigger.delta_test=false", "trigger.kmax=3"]), "trigger.dynamic");
+        assert_eq!(key_of(&["trigger.track.level=-0.1"]), "trigger.track.level");
+        assert_eq!(key_of(&["trigger.track.change=-0.1"]), "trigger.track.change");
+        assert_eq!(key_of(&["trigger.track={}"]), "trigger.track");
+        assert_eq!(key_of(&["trigger.delta_test=false"]), "trigger.delta_test");
+        assert_eq!(key_of(&["trigger.dynamic.lamda=0.5"]), "trigger.dynamic.lamda");
+        // Accepted: equal kmax and min_interval; the watch alone; defaults filled in.
+        assert!(load(&["trigger.min_interval=3", "trigger.kmax=3"]).is_ok());
+        let s = load(&["trigger.delta_test=false", "trigger.track.level=0.03"]).unwrap();
+        assert_eq!(s.trigger.track.unwrap().level, Some(0.03));
+        let d = load(&["trigger.dynamic.lambda=0.5"]).unwrap().trigger.dynamic.unwrap();
+        assert_eq!((d.lambda, d.sigma, d.eta0), (0.5, 1.0, 0.0));
+        // Every option set survives the trip through TOML that hands a scenario to a node.
+        let all = ["trigger.kmax=9", "trigger.min_interval=2", "trigger.dynamic.theta=3", "trigger.track.change=0.1", "trigger.track.level=0.2"];
+        let s = load(&all).unwrap();
+        assert_eq!(crate::Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
+        let s = load(&["trigger.delta_test=false", "trigger.kmax=4"]).unwrap();
+        assert_eq!(crate::Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
     }
 }
