@@ -32,6 +32,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let t0 = Instant::now();
     let mut u = 0.0;
     let mut heard = t0;
+    let mut first_send = None;
     let result = (|| {
         for k in 0..s.steps {
             if k > 0 {
@@ -67,6 +68,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
             let x = plant.state().as_slice().to_vec();
             check_finite(k, x.iter().enumerate().map(|(i, v)| (format!("x{}", i + 1), *v)))?;
             rows.push(PlantRow { k, y, x });
+            first_send.get_or_insert_with(Instant::now);
             output.send(&Output { k, y })?;
             report.steps = k + 1;
         }
@@ -75,13 +77,17 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
             Clock::Lockstep => {
                 let last = s.steps - 1;
                 let c = control.recv(timeout, last)?;
-                control.expect_step(last, c.k)
+                control.expect_step(last, c.k)?;
             }
             Clock::Realtime => {
                 let end = t0 + args.period().mul_f64(s.steps as f64);
-                latest_until(&mut control, end, s.steps - 1, &mut u).map(|_| ())
+                latest_until(&mut control, end, s.steps - 1, &mut u)?;
             }
         }
+        if let Some(t) = first_send {
+            report.loop_ns = t.elapsed().as_nanos() as u64;
+        }
+        Ok(())
     })();
     output.count(report);
     control.count(report);

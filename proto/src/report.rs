@@ -89,6 +89,9 @@ pub struct NodeReport {
     pub deadline_misses: u64,
     /// Real-time mode (plant): lateness of each step's start against the schedule, in ns.
     pub lateness_ns: Vec<u64>,
+    /// Plant: ns from its first send to its last receive (the loop, without start-up); 0 if it
+    /// did not get that far.
+    pub loop_ns: u64,
     /// The error that ended the node, if one did.
     pub error: Option<String>,
     pub rows: Rows,
@@ -104,6 +107,7 @@ impl NodeReport {
             rejected: BTreeMap::new(),
             deadline_misses: 0,
             lateness_ns: Vec::new(),
+            loop_ns: 0,
             error: None,
             rows,
         }
