@@ -44,10 +44,8 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
                 event.expect_step(k, e.k)?;
                 now = Some(e);
             }
-            if args.clock == proto::Clock::Lockstep {
-                if let Some(e) = pending.front() {
-                    event.expect_step(k, e.k)?;
-                }
+            if let Some(e) = pending.front().filter(|_| args.clock == proto::Clock::Lockstep) {
+                event.expect_step(k, e.k)?;
             }
             let step = controller.act(k, now.as_ref());
             check_finite(k, [("u".to_string(), step.control.u), ("J".to_string(), step.j)])?;

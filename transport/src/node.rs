@@ -290,9 +290,10 @@ fn clean_if_last(args: &NodeArgs) {
     }
     let alive = scope.live_nodes();
     tracing::debug!(alive, "nodes of run {} still alive at exit", args.run_id);
-    if alive == 0 {
-        if let Err(e) = scope.cleanup() {
-            tracing::warn!("cleaning up run {}: {e}", args.run_id);
-        }
+    if alive > 0 {
+        return;
+    }
+    if let Err(e) = scope.cleanup() {
+        tracing::warn!("cleaning up run {}: {e}", args.run_id);
     }
 }
