@@ -124,8 +124,10 @@ impl Figure {
         let png = dir.join(format!("{}.png", self.name));
         let svg = dir.join(format!("{}.svg", self.name));
         let size = self.size();
-        self.draw(BitMapBackend::new(&png, size).into_drawing_area())
+        let mut rgb = vec![0u8; 3 * size.0 as usize * size.1 as usize];
+        self.draw(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())
             .with_context(|| format!("drawing {}", png.display()))?;
+        write_png(&png, size, &rgb).with_context(|| format!("writing {}", png.display()))?;
         self.draw(SVGBackend::new(&svg, size).into_drawing_area())
             .with_context(|| format!("drawing {}", svg.display()))?;
         Ok(vec![png, svg])
@@ -141,6 +143,21 @@ impl Figure {
         root.present().map_err(err)?;
         Ok(())
     }
+}
+
+/// Writes RGB pixels as a PNG with the best compression and adaptive filtering: about a third
+/// of the size of plotters' own encoder for these figures.
+fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<()> {
+    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut e = png::Encoder::new(file, w, h);
+    e.set_color(png::ColorType::Rgb);
+    e.set_depth(png::BitDepth::Eight);
+    e.set_compression(png::Compression::Best);
+    e.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+    let mut writer = e.write_header()?;
+    writer.write_image_data(rgb)?;
+    writer.finish()?;
+    Ok(())
 }
 
 fn err(e: impl std::fmt::Display) -> anyhow::Error {

@@ -36,19 +36,7 @@ pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Fi
         Style::Points(7),
         VERMILLION,
     );
-    // Coincident points share one label, written once.
-    front_pts.point_labels = front
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let same = |q: &&&ParetoPoint| q.rate == p.rate && q.mste == p.mste;
-            if front[..i].iter().any(|q| same(&q)) {
-                String::new()
-            } else {
-                front[i..].iter().filter(|q| same(q)).map(|q| q.label.as_str()).collect::<Vec<_>>().join(" | ")
-            }
-        })
-        .collect();
+    front_pts.point_labels = thin_labels(&front);
     let mut paper = Series::new(
         "paper, Table 1 (quoted)",
         PAPER_TABLE1.iter().map(|&(_, r, m)| (100.0 * r, m)).collect(),
@@ -70,6 +58,39 @@ pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Fi
         panel = panel.note(format!("{diverged} diverged point(s) not shown"));
     }
     Figure { name: "pareto".into(), title: title.to_string(), panels: vec![panel] }
+}
+
+/// The labels of the front's points (sorted by rate), thinned so that they stay legible:
+/// coincident points share one label, and a point close to an already labelled one (in the
+/// plot's own scale: linear rate, logarithmic MSTE) goes unlabelled.
+fn thin_labels(front: &[&ParetoPoint]) -> Vec<String> {
+    let span = |v: &mut dyn Iterator<Item = f64>| {
+        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        (hi - lo).max(1e-12)
+    };
+    let mste = |p: &ParetoPoint| p.mste.max(1e-300).log10();
+    let all = || front.iter().map(|p| (p.rate, mste(p))).chain(PAPER_TABLE1.iter().map(|&(_, r, m)| (r, m.log10())));
+    let (sx, sy) = (span(&mut all().map(|v| v.0)), span(&mut all().map(|v| v.1)));
+    let mut placed: Vec<(f64, f64)> = Vec::new();
+    front
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let here = (p.rate / sx, mste(p) / sy);
+            let near = placed.iter().any(|q| (q.0 - here.0).abs() < 0.12 && (q.1 - here.1).abs() < 0.07);
+            let same: Vec<&str> =
+                front.iter().filter(|q| q.rate == p.rate && q.mste == p.mste).map(|q| q.label.as_str()).collect();
+            if near || front[..i].iter().any(|q| q.rate == p.rate && q.mste == p.mste) {
+                return String::new();
+            }
+            placed.push(here);
+            match same.len() {
+                1 => same[0].to_string(),
+                2 => same.join(" | "),
+                n => format!("{} (and {} more)", same[0], n - 1),
+            }
+        })
+        .collect()
 }
 
 /// Draws `dir/pareto.png` and `dir/pareto.svg`.
