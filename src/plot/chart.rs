@@ -194,7 +194,10 @@ fn range(vals: impl Iterator<Item = f64>, pad: f64, log: bool) -> (f64, f64) {
 
 fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> Result<()> {
     let (x0, x1) = p.x_range.unwrap_or_else(|| range(values(p, |v| v.0, false), if p.x_pad { 0.06 } else { 0.0 }, false));
-    let (y0, y1) = range(values(p, |v| v.1, p.y_log), if p.y_log { 0.08 } else { 0.06 }, p.y_log);
+    // Stems stand on 0, so a linear axis with stems includes it.
+    let stems = !p.y_log && p.series.iter().any(|s| s.style == Style::Stems && !s.points.is_empty());
+    let ys = values(p, |v| v.1, p.y_log).chain(stems.then_some(0.0));
+    let (y0, y1) = range(ys, if p.y_log { 0.08 } else { 0.06 }, p.y_log);
     let mut b = ChartBuilder::on(area);
     b.caption(&p.title, (FONT, 22).into_font().color(&INK))
         .margin(12)

@@ -55,16 +55,27 @@ pub fn run_figures(records: &[Record], run: &str) -> Vec<Figure> {
     };
 
     let iv = intervals(records);
-    let mut p4 = Panel::new("interval k_s - k_(s-1) at each event instant k_s", "event instant k_s", "interval (steps)")
-        .with(Series::new("", iv.iter().map(|&(k, d)| (k as f64, d as f64)).collect(), Style::Stems, BLUE))
-        .note(format!("{events} events in {steps} steps (trigger rate {:.1} %)", 100.0 * events as f64 / steps.max(1) as f64));
+    let stats = match iv.iter().map(|v| v.1).max() {
+        Some(max) => {
+            let mean = iv.iter().map(|v| v.1 as f64).sum::<f64>() / iv.len() as f64;
+            format!("interval: mean {mean:.1}, max {max} steps")
+        }
+        None => "fewer than two events: no interval to show".to_string(),
+    };
+    // The figures go in the caption: a note box would hide the points at the top.
+    let caption = format!(
+        "{events} events in {steps} steps (trigger rate {:.1} %); {stats}",
+        100.0 * events as f64 / steps.max(1) as f64
+    );
+    let mut p4 = Panel::new(caption, "event instant k_s", "interval k_s - k_(s-1) (steps)")
+        // Stems while they stay apart; beyond a few hundred they would merge into a block.
+        .with(Series::new(
+            "",
+            iv.iter().map(|&(k, d)| (k as f64, d as f64)).collect(),
+            if iv.len() <= 300 { Style::Stems } else { Style::Points(3) },
+            BLUE,
+        ));
     p4.x_range = Some((0.0, records.last().map_or(1.0, |r| r.k as f64 + 1.0)));
-    if let Some(max) = iv.iter().map(|v| v.1).max() {
-        let mean = iv.iter().map(|v| v.1 as f64).sum::<f64>() / iv.len() as f64;
-        p4 = p4.note(format!("interval: mean {mean:.1}, max {max} steps"));
-    } else {
-        p4 = p4.note("fewer than two events: no interval to show");
-    }
     let fig4 = Figure { name: "fig4".into(), title: titled("Fig. 4: intervals between consecutive events", run), panels: vec![p4] };
 
     let fig5 = Figure {
