@@ -92,13 +92,18 @@ fn divergence_stops_the_run_and_names_the_step_and_signal() {
     assert_eq!(column, d.value);
 }
 
-/// The shipped `third_order` scenario tracks under its own event trigger in the networked pattern
-/// (measured: 1706 events, MSTE 0.0027; its time-triggered run 0.0015). The bounds are loose on
-/// purpose: 0.0035, below the untuned time-triggered MSTE of 0.0052, would fail a deadlocked trigger (0.23)
-/// by two orders of magnitude, and a trigger rate below 75 % is a real saving. The centralized
-/// pattern must not diverge either.
+/// The tuned shipped scenarios track under their own event triggers in the networked pattern.
+///
+/// `third_order` (measured: 1706 events, MSTE 0.0027; its time-triggered run 0.0015): the bounds
+/// are loose on purpose. MSTE 0.0035, below the untuned time-triggered 0.0052, fails a deadlocked
+/// trigger (0.23) by two orders of magnitude, and a rate below 75 % is a real saving. The
+/// centralized pattern must not diverge either.
+///
+/// `paper_watch` (issue 6; measured: 1019 events, 34.0 %, MSTE 0.00161): the bounds are the
+/// issue's target itself, the paper's Table 1 claim of MSTE 0.0022 at 51.2 %, so they fail if the
+/// scenario stops beating it.
 #[test]
-fn third_order_tracks_under_its_own_event_trigger() {
+fn the_tuned_scenarios_track_under_their_own_event_triggers() {
     let s = Scenario::load("third_order", &[]).unwrap();
     let n = Figures::of(&simulate(&s, Pattern::Networked));
     assert!(n.diverged.is_none(), "networked: {:?}", n.diverged);
@@ -109,4 +114,15 @@ fn third_order_tracks_under_its_own_event_trigger() {
     let c = Figures::of(&simulate(&s, Pattern::Centralized));
     assert!(c.diverged.is_none(), "centralized: {:?}", c.diverged);
     assert!(c.mste < 0.0035, "centralized MSTE {}", c.mste);
+
+    let s = Scenario::load("paper_watch", &[]).unwrap();
+    let n = Figures::of(&simulate(&s, Pattern::Networked));
+    assert!(n.diverged.is_none(), "paper_watch networked: {:?}", n.diverged);
+    assert!(n.mste <= 0.0022, "paper_watch networked MSTE {}", n.mste);
+    assert!(n.trigger_rate <= 0.50, "paper_watch networked trigger rate {}", n.trigger_rate);
+    // What makes it work: the same scenario without the watch deadlocks from rest.
+    let mut off = s.clone();
+    off.trigger.track = None;
+    let o = Figures::of(&simulate(&off, Pattern::Networked));
+    assert!(o.events < 30 && o.mste > 0.1, "without the watch: {} events, MSTE {}", o.events, o.mste);
 }

@@ -366,6 +366,7 @@ impl Scenario {
 pub const BUILTIN: &[(&str, &str)] = &[
     ("paper", include_str!("../../scenarios/paper.toml")),
     ("paper_kmax", include_str!("../../scenarios/paper_kmax.toml")),
+    ("paper_watch", include_str!("../../scenarios/paper_watch.toml")),
     ("third_order", include_str!("../../scenarios/third_order.toml")),
     ("chain6", include_str!("../../scenarios/chain6.toml")),
 ];
