@@ -29,6 +29,8 @@ enum Command {
     Plot(PlotArgs),
     /// Run the in-process sim over a grid of scenario values; mark the trigger-rate/MSTE Pareto front.
     Sweep(SweepArgs),
+    /// Measure the transport against its limit: raw ping-pong, the lock-step loop, real-time jitter.
+    Bench(crate::bench::BenchArgs),
     /// One node process of a run (what `run` starts; by hand, see each node crate's binary).
     #[command(hide = true)]
     Node(crate::cli_run::NodeCmd),
@@ -99,6 +101,7 @@ pub fn main() -> ExitCode {
         Some(Command::Sim(args)) => sim(args),
         Some(Command::Plot(args)) => plot(args),
         Some(Command::Sweep(args)) => sweep(args),
+        Some(Command::Bench(args)) => crate::bench::main(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,5 +1,6 @@
 //! The `etcnet` command line.
 
+mod bench;
 mod cli;
 mod cli_run;
 

@@ -1,0 +1,661 @@
+//! `etcnet bench`: the transport against its physical limit, measured side by side in one run.
+//!
+//! 1. Raw iceoryx2 ping-pong with a second process (`etcnet bench --pong`, hidden), one frame
+//!    size per real channel, blocking and busy-poll: the one-way latency is half the round trip.
+//! 2. The three-process lock-step loop (a real `etcnet run`), blocking and busy-poll: the time
+//!    per step as the plant node measured it (first send to last receive, so start-up is out),
+//!    against `hops x one-way latency` (hops = 3: output, tick, control) and against the same
+//!    steps in one process without transport (`etcnet::sim::simulate`).
+//! 3. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::{Args, ValueEnum};
+use etcnet::launch::{LaunchOptions, Launched, fresh_run_id, launch};
+use etcnet::run::{Timing, quantile, timing};
+use proto::codec::{self, encode};
+use proto::{Channel, Clock, Control, Event, Output, Pattern, Scenario, Tick};
+use serde::Serialize;
+use transport::{RunScope, Transport, Wait};
+
+use crate::cli::{Failure, write_json};
+
+/// Sequential transport hops per lock-step step: output, tick, control.
+pub const HOPS: usize = 3;
+/// What the ping side sends to end a pong process (shorter than any codec frame's header).
+const STOP: &[u8] = b"stop";
+/// A pong process that hears nothing for this long gives up.
+const PONG_IDLE: Duration = Duration::from_secs(10);
+const CONNECT: Duration = Duration::from_secs(10);
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Steps of each three-process run (lock-step and real-time); at least 3000 for the record.
+    #[arg(long, default_value_t = 3000)]
+    steps: u64,
+    /// Ping-pong round trips per frame size and wait mode (after 10 % more for warm-up).
+    #[arg(long, default_value_t = 20000)]
+    rounds: usize,
+    /// Measure each row this many times, interleaved, and keep the best (the least disturbed).
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+    /// The scenario of the three-process runs (`paper`: events are rare, so a step is the 3 hops).
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Skip the real-time runs (3000 steps at 10 ms take 30 s).
+    #[arg(long)]
+    no_realtime: bool,
+    /// Also write the table as JSON here.
+    #[arg(long, value_name = "F.json")]
+    json: Option<PathBuf>,
+    /// Internal: be this peer of a raw measurement (`pong`: echo every frame until `stop`;
+    /// `observer`, `controller`: the raw three-process ring).
+    #[arg(long, hide = true, value_enum, requires = "run_id")]
+    peer: Option<Peer>,
+    /// Internal: the peer's run id.
+    #[arg(long, hide = true)]
+    run_id: Option<String>,
+    /// Internal: the peer's wait mode.
+    #[arg(long, hide = true, value_enum, default_value = "blocking")]
+    wait: WaitMode,
+}
+
+/// The hidden peer processes of the raw measurements.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Peer {
+    Pong,
+    Observer,
+    Controller,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitMode {
+    Blocking,
+    BusyPoll,
+}
+
+impl WaitMode {
+    const BOTH: [WaitMode; 2] = [WaitMode::Blocking, WaitMode::BusyPoll];
+    fn wait(self) -> Wait {
+        match self {
+            WaitMode::Blocking => Wait::Blocking,
+            WaitMode::BusyPoll => Wait::BusyPoll,
+        }
+    }
+    fn as_str(self) -> &'static str {
+        match self {
+            WaitMode::Blocking => "blocking",
+            WaitMode::BusyPoll => "busy-poll",
+        }
+    }
+}
+
+/// Where the figures came from.
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    pub nproc: usize,
+    pub cpu: String,
+    pub kernel: String,
+    /// `/proc/loadavg`'s 1, 5, 15 minute averages when the bench started and when it ended.
+    pub load_start: String,
+    pub load_end: String,
+}
+
+fn read_trimmed(path: &str) -> String {
+    std::fs::read_to_string(path).map(|s| s.trim().to_string()).unwrap_or_else(|_| "?".into())
+}
+
+fn load() -> String {
+    read_trimmed("/proc/loadavg").split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+}
+
+fn machine(load_start: String) -> Machine {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
+        .unwrap_or_else(|| "?".into());
+    Machine {
+        nproc: std::thread::available_parallelism().map_or(0, |n| n.get()),
+        cpu,
+        kernel: read_trimmed("/proc/sys/kernel/osrelease"),
+        load_start,
+        load_end: load(),
+    }
+}
+
+/// One frame size over the raw transport, one wait mode.
+#[derive(Debug, Clone, Serialize)]
+pub struct PingPong {
+    /// The channel whose frame size this is.
+    pub frame: String,
+    pub bytes: usize,
+    pub wait: WaitMode,
+    pub rounds: usize,
+    /// One-way latency (half the round trip), in microseconds.
+    pub one_way_us_p50: f64,
+    pub one_way_us_p99: f64,
+    pub one_way_us_mean: f64,
+}
+
+/// The three-process lock-step loop, one wait mode.
+#[derive(Debug, Clone, Serialize)]
+pub struct Lockstep {
+    pub wait: WaitMode,
+    pub scenario: String,
+    pub steps: u64,
+    pub events: u64,
+    /// The plant's loop (first send to last receive) over the steps, in microseconds.
+    pub step_us: f64,
+    /// `hops x` the raw one-way latency: the sum of the median one-way latencies of the output,
+    /// tick and control frame sizes, same wait mode, in microseconds.
+    pub transport_limit_us: f64,
+    /// The raw ring: three processes passing the real channels' frames in the real order and
+    /// fan-out (control to two), no codec, no state machine; per step, in microseconds.
+    pub ring_us: f64,
+    /// The same steps in one process without transport (`simulate`), per step, in microseconds.
+    pub compute_us: f64,
+    /// `step_us / transport_limit_us`.
+    pub ratio: f64,
+    /// `step_us - ring_us - compute_us`: what the node shells add on top.
+    pub rest_us: f64,
+}
+
+/// A real-time run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Realtime {
+    pub scenario: String,
+    pub steps: u64,
+    pub wait: WaitMode,
+    #[serde(flatten)]
+    pub timing: Timing,
+}
+
+/// Everything `etcnet bench` measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    pub machine: Machine,
+    pub ping_pong: Vec<PingPong>,
+    pub hops: usize,
+    pub lockstep: Vec<Lockstep>,
+    pub realtime: Vec<Realtime>,
+}
+
+/// A real frame of each channel, as the nodes send it (the event for `n`).
+pub fn frames(n: usize) -> Vec<(String, Vec<u8>)> {
+    vec![
+        (Channel::Output.service().to_string(), encode(&Output { k: 1, y: 0.25 })),
+        (Channel::Clock.service().to_string(), encode(&Tick { k: 1 })),
+        (Channel::Control.service().to_string(), encode(&Control { k: 1, u: 0.5, w_next: 1e-5 })),
+        (format!("{} (n = {n})", Channel::Event.service()), encode(&Event { k: 1, xhat: vec![0.1; n], chi: vec![0.2; n] })),
+    ]
+}
+
+/// `step / sum(hops)`: how many times the raw transport's limit a step takes.
+pub fn ratio(step_us: f64, hop_us: &[f64]) -> f64 {
+    step_us / hop_us.iter().sum::<f64>()
+}
+
+/// The pong side: echo every frame on `pong` as it came on `ping`, until [`STOP`].
+fn pong(run_id: &str, wait: Wait) -> Result<()> {
+    transport::quiet_iceoryx_logs();
+    let scope = RunScope::new(run_id)?;
+    let t = Transport::open(&scope, "bench-pong")?;
+    let mut rx = t.subscriber("ping", codec::MAX_FRAME, wait)?;
+    let mut tx = t.publisher("pong", codec::MAX_FRAME)?;
+    tx.wait_for_subscribers(1, CONNECT)?;
+    rx.wait_for_publisher(CONNECT)?;
+    loop {
+        let frame = rx.recv_timeout(PONG_IDLE)?.ok_or_else(|| anyhow!("no frame for {PONG_IDLE:?}"))?;
+        if frame == STOP {
+            return Ok(());
+        }
+        tx.send(&frame)?;
+    }
+}
+
+/// Starts `etcnet bench --peer <peer>` in `scope`.
+fn spawn_peer(peer: Peer, scope: &RunScope, mode: WaitMode) -> Result<std::process::Child> {
+    let name = |v: Option<clap::builder::PossibleValue>| v.expect("no skipped variants").get_name().to_string();
+    Command::new(std::env::current_exe()?)
+        .args(["bench", "--peer", &name(peer.to_possible_value()), "--run-id", scope.run_id()])
+        .args(["--wait", &name(mode.to_possible_value())])
+        .stdin(Stdio::null())
+        .spawn()
+        .with_context(|| format!("cannot start the {peer:?} peer process"))
+}
+
+/// The ping side: `rounds` round trips per frame with a pong process in `mode`.
+fn ping_pong(mode: WaitMode, rounds: usize) -> Result<Vec<PingPong>> {
+    let scope = RunScope::new(&fresh_run_id())?;
+    let result = (|| {
+        let t = Transport::open(&scope, "bench-ping")?;
+        let mut rx = t.subscriber("pong", codec::MAX_FRAME, mode.wait())?;
+        let mut tx = t.publisher("ping", codec::MAX_FRAME)?;
+        let mut child = spawn_peer(Peer::Pong, &scope, mode)?;
+        let measured = (|| {
+            tx.wait_for_subscribers(1, CONNECT)?;
+            rx.wait_for_publisher(CONNECT)?;
+            let mut out = Vec::new();
+            for (name, frame) in frames(2) {
+                let mut one_way = Vec::with_capacity(rounds);
+                for i in 0..rounds + rounds / 10 {
+                    let start = Instant::now();
+                    tx.send(&frame)?;
+                    let back = rx.recv_timeout(CONNECT)?.ok_or_else(|| anyhow!("the pong process went silent"))?;
+                    let rtt = start.elapsed();
+                    if back != frame {
+                        bail!("the pong process echoed {} bytes for {}", back.len(), frame.len());
+                    }
+                    if i >= rounds / 10 {
+                        one_way.push(rtt.as_nanos() as u64 / 2);
+                    }
+                }
+                out.push(summarise(name, frame.len(), mode, one_way));
+            }
+            tx.send(STOP)?;
+            Ok(out)
+        })();
+        if measured.is_err() {
+            let _ = child.kill();
+        }
+        let status = child.wait()?;
+        let out = measured?;
+        if !status.success() {
+            bail!("the pong process {status}");
+        }
+        Ok(out)
+    })();
+    scope.cleanup()?;
+    result
+}
+
+fn summarise(frame: String, bytes: usize, wait: WaitMode, mut ns: Vec<u64>) -> PingPong {
+    ns.sort_unstable();
+    let us = |v: u64| v as f64 / 1000.0;
+    PingPong {
+        frame,
+        bytes,
+        wait,
+        rounds: ns.len(),
+        one_way_us_p50: us(quantile(&ns, 0.5)),
+        one_way_us_p99: us(quantile(&ns, 0.99)),
+        one_way_us_mean: ns.iter().sum::<u64>() as f64 / ns.len().max(1) as f64 / 1000.0,
+    }
+}
+
+fn recv(rx: &mut transport::Subscriber, what: &str) -> Result<Vec<u8>> {
+    rx.recv_timeout(PONG_IDLE)?.ok_or_else(|| anyhow!("no {what} frame for {PONG_IDLE:?}"))
+}
+
+/// The raw ring's observer: on each output frame (after the first, also the control frame of
+/// the step before, like the node), a tick; [`STOP`] is passed on.
+fn ring_observer(run_id: &str, wait: Wait) -> Result<()> {
+    transport::quiet_iceoryx_logs();
+    let scope = RunScope::new(run_id)?;
+    let t = Transport::open(&scope, "bench-observer")?;
+    let mut clock = t.publisher(Channel::Clock.service(), codec::MAX_FRAME)?;
+    let mut output = t.subscriber(Channel::Output.service(), codec::MAX_FRAME, wait)?;
+    let mut control = t.subscriber(Channel::Control.service(), codec::MAX_FRAME, wait)?;
+    clock.wait_for_subscribers(Channel::Clock.subscribers(), CONNECT)?;
+    output.wait_for_publisher(CONNECT)?;
+    control.wait_for_publisher(CONNECT)?;
+    let tick = encode(&Tick { k: 1 });
+    for k in 0.. {
+        if recv(&mut output, "output")? == STOP {
+            clock.send(STOP)?;
+            break;
+        }
+        if k > 0 {
+            recv(&mut control, "control")?;
+        }
+        clock.send(&tick)?;
+    }
+    drop((output, control));
+    let until = Instant::now() + PONG_IDLE;
+    while clock.subscribers() > 0 && Instant::now() < until {
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    Ok(())
+}
+
+/// The raw ring's controller: on each tick, a control frame to plant and observer.
+fn ring_controller(run_id: &str, wait: Wait) -> Result<()> {
+    transport::quiet_iceoryx_logs();
+    let scope = RunScope::new(run_id)?;
+    let t = Transport::open(&scope, "bench-controller")?;
+    let mut control = t.publisher(Channel::Control.service(), codec::MAX_FRAME)?;
+    let mut clock = t.subscriber(Channel::Clock.service(), codec::MAX_FRAME, wait)?;
+    control.wait_for_subscribers(Channel::Control.subscribers(), CONNECT)?;
+    clock.wait_for_publisher(CONNECT)?;
+    let frame = encode(&Control { k: 1, u: 0.5, w_next: 1e-5 });
+    while recv(&mut clock, "tick")? != STOP {
+        control.send(&frame)?;
+    }
+    Ok(())
+}
+
+/// The raw ring: this process as the plant, two peer processes as observer and controller, the
+/// real channels' frames, fan-out and order, and nothing else. Per step, in microseconds.
+fn ring(mode: WaitMode, steps: u64) -> Result<f64> {
+    let scope = RunScope::new(&fresh_run_id())?;
+    let result = (|| {
+        let t = Transport::open(&scope, "bench-plant")?;
+        let mut output = t.publisher(Channel::Output.service(), codec::MAX_FRAME)?;
+        let mut control = t.subscriber(Channel::Control.service(), codec::MAX_FRAME, mode.wait())?;
+        let mut children = Vec::new();
+        let measured: Result<f64> = (|| {
+            for peer in [Peer::Observer, Peer::Controller] {
+                children.push(spawn_peer(peer, &scope, mode)?);
+            }
+            output.wait_for_subscribers(Channel::Output.subscribers(), CONNECT)?;
+            control.wait_for_publisher(CONNECT)?;
+            let frame = encode(&Output { k: 1, y: 0.25 });
+            let start = Instant::now();
+            for _ in 0..steps {
+                output.send(&frame)?;
+                recv(&mut control, "control")?;
+            }
+            let per_step = start.elapsed().as_secs_f64() * 1e6 / steps as f64;
+            output.send(STOP)?;
+            Ok(per_step)
+        })();
+        if measured.is_err() {
+            children.iter_mut().for_each(|c| drop(c.kill()));
+        }
+        let statuses: Vec<_> = children.iter_mut().map(|c| c.wait()).collect::<Result<_, _>>()?;
+        let per_step = measured?;
+        if let Some(s) = statuses.iter().find(|s| !s.success()) {
+            bail!("a ring peer process {s}");
+        }
+        Ok(per_step)
+    })();
+    scope.cleanup()?;
+    result
+}
+
+/// One `etcnet run` of `s` through the launcher; fails unless all three nodes finished.
+fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) -> Result<Launched> {
+    let paced = if clock == Clock::Realtime { s.steps as f64 * period_ms / 1000.0 } else { 0.0 };
+    let opts = LaunchOptions {
+        program: std::env::current_exe()?,
+        scenario_toml: s.to_toml(),
+        clock,
+        period_ms,
+        peer_timeout_ms: 1000,
+        busy_poll,
+        timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
+    };
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let l = runtime.block_on(launch(&opts))?;
+    if let Some(why) = &l.stopped {
+        bail!("run {} {why}", l.run_id);
+    }
+    if let Some(f) = l.failure() {
+        bail!("run {}: the {} node {}", l.run_id, f.node, f.how());
+    }
+    if !l.leftovers.is_empty() {
+        tracing::warn!("run {} left {:?}", l.run_id, l.leftovers);
+    }
+    Ok(l)
+}
+
+/// One lock-step `etcnet run` of `s`: the plant's time per step in microseconds, and the
+/// number of events.
+fn lockstep_run(s: &Scenario, mode: WaitMode) -> Result<(f64, u64)> {
+    let l = three_processes(s, Clock::Lockstep, 10.0, mode == WaitMode::BusyPoll)?;
+    let plant = l.report("plant").ok_or_else(|| anyhow!("the plant node left no report"))?;
+    if plant.loop_ns == 0 || plant.steps != s.steps {
+        bail!("the plant node timed {} of {} steps", plant.steps, s.steps);
+    }
+    let events = l.report("observer").and_then(|r| r.sent.get(&Channel::Event)).map_or(0, |c| c.messages);
+    Ok((plant.loop_ns as f64 / s.steps as f64 / 1000.0, events))
+}
+
+/// The median one-way latency of `channel`'s frame in `mode`, from the ping-pong rows (the
+/// median: the mean of a few thousand round trips on a shared machine is its neighbours' load).
+fn hop(pp: &[PingPong], mode: WaitMode, channel: Channel) -> f64 {
+    pp.iter()
+        .find(|p| p.wait == mode && p.frame == channel.service())
+        .map(|p| p.one_way_us_p50)
+        .expect("every channel's frame was measured")
+}
+
+/// The lock-step row of `mode` from its measurements.
+fn lockstep_row(s: &Scenario, mode: WaitMode, pp: &[PingPong], (step_us, events): (f64, u64), ring_us: f64, compute_us: f64) -> Lockstep {
+    let hops: [f64; HOPS] = [Channel::Output, Channel::Clock, Channel::Control].map(|ch| hop(pp, mode, ch));
+    Lockstep {
+        wait: mode,
+        scenario: s.name.clone(),
+        steps: s.steps,
+        events,
+        step_us,
+        transport_limit_us: hops.iter().sum(),
+        ring_us,
+        compute_us,
+        ratio: ratio(step_us, &hops),
+        rest_us: step_us - ring_us - compute_us,
+    }
+}
+
+/// The in-process run of `s` (the state machines' work and the trace records, no transport),
+/// best of five, per step in microseconds.
+fn compute_per_step(s: &Scenario) -> f64 {
+    (0..5)
+        .map(|_| {
+            let start = Instant::now();
+            std::hint::black_box(etcnet::sim::simulate(s, Pattern::Networked));
+            start.elapsed().as_secs_f64() * 1e6 / s.steps as f64
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The printed table.
+pub fn table(r: &BenchReport) -> String {
+    let m = &r.machine;
+    let mut out = format!(
+        "machine: {} cores, {}, kernel {}; load {} at start, {} at end\n\n",
+        m.nproc, m.cpu, m.kernel, m.load_start, m.load_end
+    );
+    if let Some(p) = r.ping_pong.first() {
+        out += &format!("raw iceoryx2 ping-pong between two processes, one-way = RTT/2, {} rounds per row (us)\n", p.rounds);
+    }
+    out += &format!("{:<16}{:>6}  {:<10}{:>8}{:>8}{:>8}\n", "frame", "bytes", "wait", "p50", "p99", "mean");
+    for p in &r.ping_pong {
+        out += &format!(
+            "{:<16}{:>6}  {:<10}{:>8.2}{:>8.2}{:>8.2}\n",
+            p.frame,
+            p.bytes,
+            p.wait.as_str(),
+            p.one_way_us_p50,
+            p.one_way_us_p99,
+            p.one_way_us_mean
+        );
+    }
+    if let Some(l) = r.lockstep.first() {
+        out += &format!(
+            "\nthree-process lock-step loop, scenario {}, {} steps, per step (us; the plant's first send to last receive)\n",
+            l.scenario, l.steps
+        );
+        out += &format!(
+            "{:<10}{:>7}{:>9}{:>11}{:>10}{:>12}{:>9}{:>9}\n",
+            "wait", "events", "step", "3 x 1-way", "raw ring", "in-process", "rest", "ratio"
+        );
+    }
+    for l in &r.lockstep {
+        out += &format!(
+            "{:<10}{:>7}{:>9.2}{:>11.2}{:>10.2}{:>12.2}{:>9.2}{:>8.2}x\n",
+            l.wait.as_str(),
+            l.events,
+            l.step_us,
+            l.transport_limit_us,
+            l.ring_us,
+            l.compute_us,
+            l.rest_us,
+            l.ratio
+        );
+    }
+    if !r.lockstep.is_empty() {
+        out += &format!(
+            "{} x 1-way: the median one-way latencies of the output, tick and control frames above (the limit);\n\
+             raw ring: the same three hops between three processes, real frames and fan-out, nothing else;\n\
+             in-process: the same steps in one process by `simulate`, no transport;\n\
+             rest = step - raw ring - in-process (the node shells); ratio = step / ({} x 1-way)\n",
+            r.hops, r.hops
+        );
+    }
+    if let Some(t) = r.realtime.first() {
+        out += &format!(
+            "\nreal time, scenario {}, {} steps, {}: the plant's sampling lateness (us) and deadline misses\n",
+            t.scenario,
+            t.steps,
+            t.wait.as_str()
+        );
+        out += &format!("{:<10}{:>10}{:>10}{:>10}   {}\n", "period", "p50", "p99", "max", "deadline misses");
+    }
+    for t in &r.realtime {
+        let misses: Vec<String> = t.timing.deadline_misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
+        out += &format!(
+            "{:<10}{:>10.1}{:>10.1}{:>10.1}   {}\n",
+            format!("{} ms", t.timing.period_ms),
+            t.timing.jitter_us_p50,
+            t.timing.jitter_us_p99,
+            t.timing.jitter_us_max,
+            misses.join(", ")
+        );
+    }
+    out
+}
+
+fn measure(args: &BenchArgs) -> Result<BenchReport> {
+    if args.steps == 0 || args.rounds == 0 || args.repeat == 0 {
+        bail!("--steps, --rounds and --repeat must be >= 1");
+    }
+    let load_start = load();
+    let set = [format!("steps={}", args.steps).parse().map_err(|e: String| anyhow!(e))?];
+    let s = Scenario::load(&args.scenario, &set)?;
+    let compute_us = compute_per_step(&s);
+    let (mut pp, mut lock) = (Vec::new(), Vec::new());
+    for mode in WaitMode::BOTH {
+        // Best of `repeat`, interleaved, so that a burst of other load spoils one try, not a row.
+        let mut best_pp: Option<Vec<PingPong>> = None;
+        let (mut ring_us, mut step) = (f64::INFINITY, (f64::INFINITY, 0));
+        for i in 1..=args.repeat {
+            eprintln!("bench: {} {i}/{}: ping-pong, raw ring, lock-step", mode.as_str(), args.repeat);
+            let rows = ping_pong(mode, args.rounds)?;
+            let limit = |r: &[PingPong]| [Channel::Output, Channel::Clock, Channel::Control].map(|ch| hop(r, mode, ch)).iter().sum::<f64>();
+            if best_pp.as_deref().is_none_or(|b| limit(&rows) < limit(b)) {
+                best_pp = Some(rows);
+            }
+            ring_us = ring_us.min(ring(mode, s.steps)?);
+            let run = lockstep_run(&s, mode)?;
+            if run.0 < step.0 {
+                step = run;
+            }
+        }
+        let rows = best_pp.expect("repeat >= 1");
+        lock.push(lockstep_row(&s, mode, &rows, step, ring_us, compute_us));
+        pp.extend(rows);
+    }
+    let mut realtime = Vec::new();
+    if !args.no_realtime {
+        for period_ms in [10.0, 1.0] {
+            eprintln!("bench: real time at {period_ms} ms ({:.0} s)", s.steps as f64 * period_ms / 1000.0);
+            let l = three_processes(&s, Clock::Realtime, period_ms, false)?;
+            realtime.push(Realtime {
+                scenario: s.name.clone(),
+                steps: s.steps,
+                wait: WaitMode::Blocking,
+                timing: timing(&l, period_ms),
+            });
+        }
+    }
+    Ok(BenchReport { machine: machine(load_start), ping_pong: pp, hops: HOPS, lockstep: lock, realtime })
+}
+
+pub fn main(args: BenchArgs) -> Result<(), Failure> {
+    if let Some(peer) = args.peer {
+        let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");
+        let wait = args.wait.wait();
+        return match peer {
+            Peer::Pong => pong(id, wait),
+            Peer::Observer => ring_observer(id, wait),
+            Peer::Controller => ring_controller(id, wait),
+        }
+        .map_err(Failure::run);
+    }
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+    let report = measure(&args).map_err(Failure::run)?;
+    if let Some(path) = &args.json {
+        write_json(path, &report)?;
+    }
+    print!("{}", table(&report));
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_frames_are_the_real_channels_sizes() {
+        let sizes: Vec<usize> = frames(2).iter().map(|(_, f)| f.len()).collect();
+        assert_eq!(sizes, [24, 16, 32, 64]);
+        assert_eq!(frames(6)[3].1.len(), 8 + 8 + 2 * (8 + 6 * 8));
+        assert!(frames(2).iter().all(|(_, f)| f.len() > STOP.len()));
+    }
+
+    #[test]
+    fn the_ratio_is_the_step_over_the_sum_of_the_hops() {
+        assert_eq!(ratio(30.0, &[4.0, 5.0, 6.0]), 2.0);
+        assert_eq!(ratio(15.0, &[5.0; HOPS]), 1.0);
+    }
+
+    #[test]
+    fn the_lockstep_row_adds_up() {
+        // One-way p50 of output 1 us, tick 2 us, control 3 us, event 4 us: the limit is 6 us.
+        let pp: Vec<PingPong> = frames(2)
+            .into_iter()
+            .enumerate()
+            .map(|(i, (frame, f))| summarise(frame, f.len(), WaitMode::Blocking, vec![1000 * (i as u64 + 1); 4]))
+            .collect();
+        let s = Scenario::load("paper", &[]).unwrap();
+        let row = lockstep_row(&s, WaitMode::Blocking, &pp, (18.0, 1), 10.0, 1.5);
+        assert_eq!(row.transport_limit_us, 6.0);
+        assert_eq!(row.ratio, 3.0);
+        assert_eq!(row.rest_us, 6.5);
+        assert_eq!((row.steps, row.events), (3000, 1));
+    }
+
+    #[test]
+    fn the_table_shows_every_row() {
+        let pp = vec![summarise("output".into(), 24, WaitMode::BusyPoll, vec![1500, 2500])];
+        let r = BenchReport {
+            machine: Machine { nproc: 2, cpu: "cpu".into(), kernel: "k".into(), load_start: "1".into(), load_end: "2".into() },
+            ping_pong: pp,
+            hops: HOPS,
+            lockstep: vec![Lockstep {
+                wait: WaitMode::BusyPoll,
+                scenario: "paper".into(),
+                steps: 3000,
+                events: 1,
+                step_us: 20.0,
+                transport_limit_us: 5.0,
+                ring_us: 7.0,
+                compute_us: 3.0,
+                ratio: 4.0,
+                rest_us: 10.0,
+            }],
+            realtime: Vec::new(),
+        };
+        let t = table(&r);
+        assert!(t.contains("busy-poll"), "{t}");
+        assert!(t.contains("4.00x"), "{t}");
+        assert!(t.contains("output              24"), "{t}");
+    }
+}
