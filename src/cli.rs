@@ -39,7 +39,7 @@ enum Command {
 /// Which scenario, with which overrides.
 #[derive(Args, Clone)]
 pub struct ScenarioArgs {
-    /// A shipped scenario's name (paper, third_order) or a path to a .toml file.
+    /// A shipped scenario's name (the files in scenarios/, e.g. paper, paper_kmax, paper_watch, third_order) or a path to a .toml file.
     #[arg(long, default_value = "paper")]
     pub(crate) scenario: String,
     /// Override a scenario key by its dotted TOML path, e.g. trigger.kmax=3 or trigger.kmax=none.

@@ -188,7 +188,7 @@ impl Live {
     }
 
     /// Waits for the launcher to exit (bounded), then gathers the rest of its output.
-    fn finish(mut self) -> (std::process::ExitStatus, String, String, Duration) {
+    fn finish(mut self) -> (std::process::ExitStatus, String, String) {
         let start = Instant::now();
         let status = loop {
             if let Some(s) = self.child.try_wait().unwrap() {
@@ -200,11 +200,10 @@ impl Live {
             }
             std::thread::sleep(Duration::from_millis(20));
         };
-        let elapsed = start.elapsed();
         let mut stdout = String::new();
         std::io::Read::read_to_string(self.child.stdout.as_mut().unwrap(), &mut stdout).unwrap();
         self.seen.extend(self.lines.iter());
-        (status, stdout, self.seen.join("\n"), elapsed)
+        (status, stdout, self.seen.join("\n"))
     }
 }
 
@@ -218,14 +217,15 @@ fn fault_test(victim: &str, sig: &str, expect: &[&str]) {
     let target = live.node_pid(victim);
     let killed = Command::new("kill").args([sig, &target.to_string()]).status().unwrap();
     assert!(killed.success());
-    let (status, stdout, stderr, elapsed) = live.finish();
+    let (status, stdout, stderr) = live.finish();
     assert_eq!(status.code(), Some(1), "{stderr}");
     for e in expect {
         assert!(stderr.contains(e), "expected `{e}` in:\n{stderr}");
     }
     assert!(!stderr.contains("panicked"), "{stderr}");
-    // Peers notice within the 1 s peer timeout; the launcher's grace period bounds the rest.
-    assert!(elapsed < Duration::from_secs(10), "took {elapsed:?}");
+    // Peers give up after the 1 s peer timeout (a bound, not a measurement: `finish` only
+    // guards against a hang).
+    assert!(stderr.contains("within 1.0s"), "{stderr}");
     for pid in pids {
         assert!(!pid_alive(pid), "node process {pid} outlived the run");
     }
