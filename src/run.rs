@@ -84,7 +84,9 @@ pub fn channels(l: &Launched) -> BTreeMap<Channel, ChannelCount> {
 #[derive(Debug, Clone, Serialize)]
 pub struct Timing {
     pub period_ms: f64,
-    /// Steps whose control input had not arrived when needed, per node.
+    /// Steps whose control input had not arrived when needed, for the plant (at its sampling
+    /// instant) and the observer (when the next output came). The controller has no deadline:
+    /// it acts on each tick.
     pub deadline_misses: BTreeMap<String, u64>,
     /// Lateness of the plant's sampling instants against the schedule, in microseconds.
     pub jitter_us_p50: f64,
@@ -110,6 +112,7 @@ pub fn timing(l: &Launched, period_ms: f64) -> Timing {
         deadline_misses: l
             .nodes
             .iter()
+            .filter(|n| n.node != "controller")
             .filter_map(|n| n.report.as_ref().map(|r| (n.node.to_string(), r.deadline_misses)))
             .collect(),
         jitter_us_p50: us(quantile(&lateness, 0.5)),
