@@ -171,3 +171,33 @@ fn sim_plots_draw_the_event_triggered_run() {
     assert!(s.contains("scenario paper, centralized"), "title names the run");
     assert_eq!(png_size(&std::fs::read(dir.join("fig7.png")).unwrap()), (1200, 700));
 }
+
+#[test]
+fn a_zigzag_stays_inside_its_plot() {
+    // A signal that flips every step (as z1 and u do under the paper's parameters). Drawn as one
+    // wide path, plotters' bitmap rasteriser would join its segments with miters reaching far
+    // outside the plot, into the title and the axis labels.
+    use etcnet::plot::{Figure, Panel, Series, Style};
+    let dir = tmp("zigzag");
+    let zz: Vec<(f64, f64)> = (0..3000).map(|k| (k as f64, if k % 2 == 0 { 0.0 } else { 1.0 })).collect();
+    let fig = Figure {
+        name: "zz".into(),
+        title: "zigzag".into(),
+        panels: vec![
+            Panel::new("line", "k", "v").with(Series::new("solid", zz.clone(), Style::Line, plotters::style::RGBColor(0, 114, 178))),
+            Panel::new("dashed", "k", "v").with(Series::new("dashed", zz, Style::Dashed, plotters::style::RGBColor(0, 114, 178))),
+        ],
+    };
+    fig.save(&dir).unwrap();
+    let (w, h, px) = pixels(&dir.join("zz.png"));
+    let blue_rows: Vec<u32> = (0..h).filter(|y| (0..w).any(|x| px[(y * w + x) as usize] == BLUE)).collect();
+    assert!(!blue_rows.is_empty());
+    // The figure title band (top 40 rows), the panels' captions and the x axis labels stay clear.
+    assert!(blue_rows.iter().all(|&y| y >= 40), "blue in the title band: row {}", blue_rows[0]);
+    let blue_cols: Vec<u32> = (0..w).filter(|x| (0..h).any(|y| px[(y * w + x) as usize] == BLUE)).collect();
+    // The y labels occupy the left 96 px of each panel; the plot starts to their right.
+    assert!(blue_cols.iter().all(|&x| x >= 96), "blue left of the plot: column {}", blue_cols[0]);
+    // Each panel's own band: the solid line stays in the top half's plot, the dashed one in the
+    // bottom half's, with no pixel of either in the 30 rows around the boundary.
+    assert!(blue_rows.iter().all(|&y| !(h / 2 - 15..h / 2 + 15).contains(&y)), "blue across the panel boundary");
+}

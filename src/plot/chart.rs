@@ -125,20 +125,20 @@ impl Figure {
         let svg = dir.join(format!("{}.svg", self.name));
         let size = self.size();
         let mut rgb = vec![0u8; 3 * size.0 as usize * size.1 as usize];
-        self.draw(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())
+        self.draw(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(), Joins::Segments)
             .with_context(|| format!("drawing {}", png.display()))?;
         write_png(&png, size, &rgb).with_context(|| format!("writing {}", png.display()))?;
-        self.draw(SVGBackend::new(&svg, size).into_drawing_area())
+        self.draw(SVGBackend::new(&svg, size).into_drawing_area(), Joins::Native)
             .with_context(|| format!("drawing {}", svg.display()))?;
         Ok(vec![png, svg])
     }
 
-    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<()> {
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>, joins: Joins) -> Result<()> {
         root.fill(&WHITE).map_err(err)?;
         let body = root.titled(&self.title, (FONT, 30).into_font().color(&INK)).map_err(err)?;
         let areas = body.split_evenly((self.panels.len().max(1), 1));
         for (panel, area) in self.panels.iter().zip(&areas) {
-            draw_panel(panel, area)?;
+            draw_panel(panel, area, joins)?;
         }
         root.present().map_err(err)?;
         Ok(())
@@ -158,6 +158,40 @@ fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<()> {
     writer.write_image_data(rgb)?;
     writer.finish()?;
     Ok(())
+}
+
+/// How wide lines are drawn: as one path (SVG: the renderer joins segments properly) or as
+/// separate segments (bitmap: see [`draw_body`]).
+/// A pixel position on the backend.
+type Px = (i32, i32);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Joins {
+    Native,
+    Segments,
+}
+
+/// The dashes (`on` pixels drawn, `off` pixels skipped, measured along the path) of the pixel
+/// path `px`, each split at the path's vertices into straight pieces.
+fn dashes(px: &[Px], on: f64, off: f64) -> Vec<(Px, Px)> {
+    let mut out = Vec::new();
+    let mut phase = 0.0; // distance into the current on+off period
+    for w in px.windows(2) {
+        let (a, b) = ((w[0].0 as f64, w[0].1 as f64), (w[1].0 as f64, w[1].1 as f64));
+        let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
+        let at = |t: f64| ((a.0 + (b.0 - a.0) * t / len.max(1e-12)).round() as i32, (a.1 + (b.1 - a.1) * t / len.max(1e-12)).round() as i32);
+        let mut t = 0.0;
+        while t < len {
+            let (drawing, left) = if phase < on { (true, on - phase) } else { (false, on + off - phase) };
+            let step = left.min(len - t);
+            if drawing && step > 0.0 {
+                out.push((at(t), at(t + step)));
+            }
+            t += step;
+            phase = (phase + step) % (on + off);
+        }
+    }
+    out
 }
 
 fn err(e: impl std::fmt::Display) -> anyhow::Error {
@@ -192,7 +226,7 @@ fn range(vals: impl Iterator<Item = f64>, pad: f64, log: bool) -> (f64, f64) {
     (lo - pad * span, hi + pad * span)
 }
 
-fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> Result<()> {
+fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>, joins: Joins) -> Result<()> {
     let (x0, x1) = p.x_range.unwrap_or_else(|| range(values(p, |v| v.0, false), if p.x_pad { 0.06 } else { 0.0 }, false));
     // Stems stand on 0, so a linear axis with stems includes it.
     let stems = !p.y_log && p.series.iter().any(|s| s.style == Style::Stems && !s.points.is_empty());
@@ -206,10 +240,10 @@ fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>) -> R
         .y_label_area_size(96);
     if p.y_log {
         let chart = b.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(err)?;
-        draw_body(p, chart)
+        draw_body(p, chart, joins)
     } else {
         let chart = b.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?;
-        draw_body(p, chart)
+        draw_body(p, chart, joins)
     }
 }
 
@@ -227,7 +261,7 @@ pub fn tick(v: f64) -> String {
     }
 }
 
-fn draw_body<'a, DB, Y>(p: &Panel, mut chart: ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>) -> Result<()>
+fn draw_body<'a, DB, Y>(p: &Panel, mut chart: ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>, joins: Joins) -> Result<()>
 where
     DB: DrawingBackend + 'a,
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
@@ -260,15 +294,29 @@ where
             Style::Line | Style::Dashed | Style::Stems => c.stroke_width(3),
             Style::Points(_) => c.filled(),
         };
-        let anno = match s.style {
-            Style::Line => chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(err)?,
-            Style::Dashed => chart
+        let anno = match (s.style, joins) {
+            (Style::Line | Style::Dashed, Joins::Segments) => {
+                // One 2-point path per piece: plotters' bitmap rasteriser joins the segments of a
+                // wide path with unlimited miters, which shoot far out of the plot where a signal
+                // zig-zags from step to step.
+                let px: Vec<Px> = pts.iter().map(|q| chart.backend_coord(q)).collect();
+                let (bx, by) = chart.plotting_area().get_base_pixel();
+                let pieces = if s.style == Style::Dashed { dashes(&px, 9.0, 6.0) } else { px.windows(2).map(|w| (w[0], w[1])).collect() };
+                let area = chart.plotting_area().strip_coord_spec();
+                let style = c.stroke_width(2);
+                for (a, b) in pieces {
+                    area.draw(&PathElement::new(vec![(a.0 - bx, a.1 - by), (b.0 - bx, b.1 - by)], style)).map_err(err)?;
+                }
+                chart.draw_series(std::iter::empty::<PathElement<(f64, f64)>>()).map_err(err)?
+            }
+            (Style::Line, Joins::Native) => chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(err)?,
+            (Style::Dashed, Joins::Native) => chart
                 .draw_series(DashedLineSeries::new(pts.clone(), 9, 6, c.stroke_width(2)))
                 .map_err(err)?,
-            Style::Points(r) => chart
+            (Style::Points(r), _) => chart
                 .draw_series(pts.iter().map(|&q| Circle::new(q, r, c.filled())))
                 .map_err(err)?,
-            Style::Stems => {
+            (Style::Stems, _) => {
                 let base = if p.y_log { y_floor } else { 0.0 };
                 chart
                     .draw_series(pts.iter().map(|&(x, y)| PathElement::new(vec![(x, base), (x, y)], c.mix(0.6).stroke_width(1))))
@@ -334,6 +382,16 @@ mod tests {
         assert_eq!(range([0.0, 10.0].into_iter(), 0.1, false), (-1.0, 11.0));
         let (lo, hi) = range([1e-3, 1e-1].into_iter(), 0.0, true);
         assert!((lo - 1e-3).abs() < 1e-12 && (hi - 1e-1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn dashes_alternate_along_the_path_across_vertices() {
+        // 20 px right then 20 px down, dashes of 9 on and 6 off: the second dash bends round the
+        // corner, so it is two pieces.
+        let d = dashes(&[(0, 0), (20, 0), (20, 20)], 9.0, 6.0);
+        assert_eq!(d, [((0, 0), (9, 0)), ((15, 0), (20, 0)), ((20, 0), (20, 4)), ((20, 10), (20, 19))]);
+        assert!(dashes(&[(5, 5)], 9.0, 6.0).is_empty());
+        assert_eq!(dashes(&[(0, 0), (0, 0), (5, 0)], 9.0, 6.0), [((0, 0), (5, 0))]);
     }
 
     #[test]
