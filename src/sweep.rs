@@ -21,16 +21,27 @@ pub struct Axis {
 impl std::str::FromStr for Axis {
     type Err = String;
     fn from_str(raw: &str) -> Result<Self, String> {
-        let (key, values) = raw.split_once('=').ok_or_else(|| format!("--grid `{raw}`: expected KEY=V1,V2,..."))?;
+        let (key, values) = raw
+            .split_once('=')
+            .ok_or_else(|| format!("--grid `{raw}`: expected KEY=V1,V2,..."))?;
         let key = key.trim();
         if key.is_empty() {
             return Err(format!("--grid `{raw}`: empty key"));
         }
-        let values: Vec<String> = split_top_level(values).into_iter().map(|v| v.trim().to_string()).collect();
+        let values: Vec<String> = split_top_level(values)
+            .into_iter()
+            .map(|v| v.trim().to_string())
+            .collect();
         if let Some(i) = values.iter().position(String::is_empty) {
-            return Err(format!("--grid `{raw}`: value {} of `{key}` is empty", i + 1));
+            return Err(format!(
+                "--grid `{raw}`: value {} of `{key}` is empty",
+                i + 1
+            ));
         }
-        Ok(Axis { key: key.to_string(), values })
+        Ok(Axis {
+            key: key.to_string(),
+            values,
+        })
     }
 }
 
@@ -77,7 +88,11 @@ pub fn points(scenario: &str, set: &[Override], grid: &[Axis]) -> Result<Vec<Poi
     for a in grid {
         combos = combos
             .into_iter()
-            .flat_map(|c| a.values.iter().map(move |v| [c.clone(), vec![v.clone()]].concat()))
+            .flat_map(|c| {
+                a.values
+                    .iter()
+                    .map(move |v| [c.clone(), vec![v.clone()]].concat())
+            })
             .collect();
     }
     combos
@@ -86,17 +101,24 @@ pub fn points(scenario: &str, set: &[Override], grid: &[Axis]) -> Result<Vec<Poi
             let here = describe(grid, &values);
             let mut overrides = set.to_vec();
             for (a, v) in grid.iter().zip(&values) {
-                let o: Override = format!("{}={v}", a.key).parse().map_err(|e: String| anyhow::anyhow!("grid point {here}: {e}"))?;
+                let o: Override = format!("{}={v}", a.key)
+                    .parse()
+                    .map_err(|e: String| anyhow::anyhow!("grid point {here}: {e}"))?;
                 overrides.push(o);
             }
-            let scenario = Scenario::load(scenario, &overrides).with_context(|| format!("grid point {here}"))?;
+            let scenario = Scenario::load(scenario, &overrides)
+                .with_context(|| format!("grid point {here}"))?;
             Ok(Point { values, scenario })
         })
         .collect()
 }
 
 fn describe(grid: &[Axis], values: &[String]) -> String {
-    grid.iter().zip(values).map(|(a, v)| format!("{}={v}", a.key)).collect::<Vec<_>>().join(", ")
+    grid.iter()
+        .zip(values)
+        .map(|(a, v)| format!("{}={v}", a.key))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// One row of `sweep.csv`.
@@ -141,7 +163,10 @@ pub fn pareto_front(outcomes: &[Outcome]) -> Vec<bool> {
         .map(|p| {
             eligible(p)
                 && !outcomes.iter().any(|q| {
-                    eligible(q) && q.rate <= p.rate && q.mste <= p.mste && (q.rate < p.rate || q.mste < p.mste)
+                    eligible(q)
+                        && q.rate <= p.rate
+                        && q.mste <= p.mste
+                        && (q.rate < p.rate || q.mste < p.mste)
                 })
         })
         .collect()
@@ -149,33 +174,54 @@ pub fn pareto_front(outcomes: &[Outcome]) -> Vec<bool> {
 
 /// Runs every point under `pattern` in parallel, with a progress bar on stderr when `progress`
 /// (drawn only if stderr is a terminal), and marks the Pareto front.
-pub fn run(scenario: &str, pattern: Pattern, grid: &[Axis], points: Vec<Point>, progress: bool) -> Sweep {
+pub fn run(
+    scenario: &str,
+    pattern: Pattern,
+    grid: &[Axis],
+    points: Vec<Point>,
+    progress: bool,
+) -> Sweep {
     let bar = if progress {
         indicatif::ProgressBar::new(points.len() as u64)
     } else {
         indicatif::ProgressBar::hidden()
     };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("sweep {bar:40} {pos}/{len} points, {elapsed} elapsed, eta {eta}")
-            .expect("a valid template"),
+        indicatif::ProgressStyle::with_template(
+            "sweep {bar:40} {pos}/{len} points, {elapsed} elapsed, eta {eta}",
+        )
+        .expect("a valid template"),
     );
     let mut rows: Vec<Row> = points
         .into_par_iter()
         .map(|p| {
             let figures = Figures::of(&simulate(&p.scenario, pattern));
             bar.inc(1);
-            Row { values: p.values, figures, pareto: false }
+            Row {
+                values: p.values,
+                figures,
+                pareto: false,
+            }
         })
         .collect();
     bar.finish_and_clear();
     let outcomes: Vec<Outcome> = rows
         .iter()
-        .map(|r| Outcome { rate: r.figures.trigger_rate, mste: r.figures.mste, diverged: r.diverged() })
+        .map(|r| Outcome {
+            rate: r.figures.trigger_rate,
+            mste: r.figures.mste,
+            diverged: r.diverged(),
+        })
         .collect();
     for (r, on) in rows.iter_mut().zip(pareto_front(&outcomes)) {
         r.pareto = on;
     }
-    Sweep { scenario: scenario.to_string(), pattern, keys: grid.iter().map(|a| a.key.clone()).collect(), rows }
+    Sweep {
+        scenario: scenario.to_string(),
+        pattern,
+        keys: grid.iter().map(|a| a.key.clone()).collect(),
+        rows,
+    }
 }
 
 impl Sweep {
@@ -187,7 +233,8 @@ impl Sweep {
     }
 
     pub fn write_csv(&self, path: &Path) -> Result<()> {
-        let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let mut w = csv::Writer::from_path(path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
         w.write_record(self.header())?;
         for r in &self.rows {
             let mut row = r.values.clone();
@@ -200,7 +247,8 @@ impl Sweep {
             ]);
             w.write_record(&row)?;
         }
-        w.flush().with_context(|| format!("writing {}", path.display()))?;
+        w.flush()
+            .with_context(|| format!("writing {}", path.display()))?;
         Ok(())
     }
 
@@ -220,10 +268,21 @@ impl Sweep {
             .rows
             .iter()
             .filter(|r| !r.diverged())
-            .map(|r| ParetoPoint { rate: r.figures.trigger_rate, mste: r.figures.mste, front: r.pareto, label: self.label(r) })
+            .map(|r| ParetoPoint {
+                rate: r.figures.trigger_rate,
+                mste: r.figures.mste,
+                front: r.pareto,
+                label: self.label(r),
+            })
             .collect();
         let diverged = self.rows.iter().filter(|r| r.diverged()).count();
-        let title = format!("Sweep of {} over {} ({}, {} points)", self.scenario, self.keys.join(" × "), self.pattern, self.rows.len());
+        let title = format!(
+            "Sweep of {} over {} ({}, {} points)",
+            self.scenario,
+            self.keys.join(" × "),
+            self.pattern,
+            self.rows.len()
+        );
         plot::pareto(&points, diverged, &title, dir)
     }
 
@@ -240,7 +299,11 @@ impl Sweep {
             diverged,
             front.len()
         );
-        let width = self.keys.iter().map(|k| k.len().max(8) + 2).collect::<Vec<_>>();
+        let width = self
+            .keys
+            .iter()
+            .map(|k| k.len().max(8) + 2)
+            .collect::<Vec<_>>();
         for (k, w) in self.keys.iter().zip(&width) {
             out += &format!("{k:<w$}");
         }
@@ -265,25 +328,42 @@ mod tests {
     use super::*;
 
     fn o(rate: f64, mste: f64) -> Outcome {
-        Outcome { rate, mste, diverged: false }
+        Outcome {
+            rate,
+            mste,
+            diverged: false,
+        }
     }
 
     #[test]
     fn the_front_keeps_ties_drops_dominated_and_diverged_points() {
         let set = [
-            o(0.2, 0.010),                                   // 0 front: lowest rate
-            o(0.5, 0.003),                                   // 1 front
-            o(0.5, 0.003),                                   // 2 front: tie with 1
-            o(0.5, 0.004),                                   // 3 dominated by 1 (same rate, worse MSTE)
-            o(0.6, 0.003),                                   // 4 dominated by 1 (same MSTE, higher rate)
-            o(0.9, 0.020),                                   // 5 dominated by 0 in both
-            Outcome { rate: 0.1, mste: 0.001, diverged: true }, // 6 diverged: excluded, dominates nothing
-            o(1.0, 0.001),                                   // 7 front: lowest MSTE among the rest
-            o(0.3, f64::NAN),                                // 8 not finite: excluded
+            o(0.2, 0.010), // 0 front: lowest rate
+            o(0.5, 0.003), // 1 front
+            o(0.5, 0.003), // 2 front: tie with 1
+            o(0.5, 0.004), // 3 dominated by 1 (same rate, worse MSTE)
+            o(0.6, 0.003), // 4 dominated by 1 (same MSTE, higher rate)
+            o(0.9, 0.020), // 5 dominated by 0 in both
+            Outcome {
+                rate: 0.1,
+                mste: 0.001,
+                diverged: true,
+            }, // 6 diverged: excluded, dominates nothing
+            o(1.0, 0.001), // 7 front: lowest MSTE among the rest
+            o(0.3, f64::NAN), // 8 not finite: excluded
         ];
-        assert_eq!(pareto_front(&set), [true, true, true, false, false, false, false, true, false]);
+        assert_eq!(
+            pareto_front(&set),
+            [true, true, true, false, false, false, false, true, false]
+        );
         assert_eq!(pareto_front(&[]), Vec::<bool>::new());
-        assert_eq!(pareto_front(&[Outcome { diverged: true, ..o(0.1, 0.1) }]), [false]);
+        assert_eq!(
+            pareto_front(&[Outcome {
+                diverged: true,
+                ..o(0.1, 0.1)
+            }]),
+            [false]
+        );
     }
 
     #[test]
@@ -291,7 +371,10 @@ mod tests {
         let a: Axis = "observer.kappa=[-0.6, -0.2],[-0.5, -0.1]".parse().unwrap();
         assert_eq!(a.values, ["[-0.6, -0.2]", "[-0.5, -0.1]"]);
         let a: Axis = " trigger.kmax = 2, 3 ,none".parse().unwrap();
-        assert_eq!((a.key.as_str(), a.values.as_slice()), ("trigger.kmax", &["2", "3", "none"].map(String::from)[..]));
+        assert_eq!(
+            (a.key.as_str(), a.values.as_slice()),
+            ("trigger.kmax", &["2", "3", "none"].map(String::from)[..])
+        );
         assert!("trigger.gamma".parse::<Axis>().is_err());
         assert!("trigger.gamma=1,,2".parse::<Axis>().is_err());
         assert!("=1".parse::<Axis>().is_err());
@@ -299,19 +382,50 @@ mod tests {
 
     #[test]
     fn points_are_the_cartesian_product_first_axis_slowest() {
-        let grid: Vec<Axis> = ["trigger.gamma=0,1", "trigger.kmax=2,none,5"].iter().map(|s| s.parse().unwrap()).collect();
+        let grid: Vec<Axis> = ["trigger.gamma=0,1", "trigger.kmax=2,none,5"]
+            .iter()
+            .map(|s| s.parse().unwrap())
+            .collect();
         let ps = points("paper", &["steps=10".parse().unwrap()], &grid).unwrap();
-        let got: Vec<(f64, Option<u64>)> = ps.iter().map(|p| (p.scenario.trigger.gamma, p.scenario.trigger.kmax)).collect();
-        assert_eq!(got, [(0.0, Some(2)), (0.0, None), (0.0, Some(5)), (1.0, Some(2)), (1.0, None), (1.0, Some(5))]);
+        let got: Vec<(f64, Option<u64>)> = ps
+            .iter()
+            .map(|p| (p.scenario.trigger.gamma, p.scenario.trigger.kmax))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                (0.0, Some(2)),
+                (0.0, None),
+                (0.0, Some(5)),
+                (1.0, Some(2)),
+                (1.0, None),
+                (1.0, Some(5))
+            ]
+        );
         assert!(ps.iter().all(|p| p.scenario.steps == 10));
     }
 
     #[test]
     fn a_bad_grid_point_is_named() {
-        let grid: Vec<Axis> = ["trigger.gamma=0,-1", "trigger.kmax=2"].iter().map(|s| s.parse().unwrap()).collect();
+        let grid: Vec<Axis> = ["trigger.gamma=0,-1", "trigger.kmax=2"]
+            .iter()
+            .map(|s| s.parse().unwrap())
+            .collect();
         let e = format!("{:#}", points("paper", &[], &grid).unwrap_err());
-        assert!(e.contains("grid point trigger.gamma=-1, trigger.kmax=2") && e.contains("`trigger.gamma`"), "{e}");
-        let dup: Vec<Axis> = ["trigger.a=1", "trigger.a=2"].iter().map(|s| s.parse().unwrap()).collect();
-        assert!(points("paper", &[], &dup).unwrap_err().to_string().contains("twice"));
+        assert!(
+            e.contains("grid point trigger.gamma=-1, trigger.kmax=2")
+                && e.contains("`trigger.gamma`"),
+            "{e}"
+        );
+        let dup: Vec<Axis> = ["trigger.a=1", "trigger.a=2"]
+            .iter()
+            .map(|s| s.parse().unwrap())
+            .collect();
+        assert!(
+            points("paper", &[], &dup)
+                .unwrap_err()
+                .to_string()
+                .contains("twice")
+        );
     }
 }

@@ -17,7 +17,10 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn etcnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_etcnet")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_etcnet"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn direct(sets: &[String], pattern: Pattern) -> Figures {
@@ -29,16 +32,37 @@ fn direct(sets: &[String], pattern: Pattern) -> Figures {
 fn each_row_is_a_direct_simulate_of_its_point() {
     let out = tmp("rows").join("out");
     let o = etcnet(&[
-        "sweep", "--set", "steps=250", "--pattern", "networked",
-        "--grid", "trigger.gamma=0,2.85", "--grid", "trigger.kmax=2,5,none",
+        "sweep",
+        "--set",
+        "steps=250",
+        "--pattern",
+        "networked",
+        "--grid",
+        "trigger.gamma=0,2.85",
+        "--grid",
+        "trigger.kmax=2,5,none",
         // gamma_a = 50 makes the points that trigger often diverge: see the diverged column.
-        "--grid", "action.gamma_a=0.28,50",
-        "--out", out.to_str().unwrap(),
+        "--grid",
+        "action.gamma_a=0.28,50",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let mut r = csv::Reader::from_path(out.join("sweep.csv")).unwrap();
     let head: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
-    assert_eq!(head, ["trigger.gamma", "trigger.kmax", "action.gamma_a", "events", "trigger_rate", "mste", "diverged", "pareto"]);
+    assert_eq!(
+        head,
+        [
+            "trigger.gamma",
+            "trigger.kmax",
+            "action.gamma_a",
+            "events",
+            "trigger_rate",
+            "mste",
+            "diverged",
+            "pareto"
+        ]
+    );
     let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
     assert_eq!(rows.len(), 2 * 3 * 2, "one row per grid point");
     let mut points = Vec::new();
@@ -51,7 +75,11 @@ fn each_row_is_a_direct_simulate_of_its_point() {
         }
     }
     for (row, p) in rows.iter().zip(&points) {
-        assert_eq!(&row.iter().take(3).collect::<Vec<_>>(), p, "first axis slowest");
+        assert_eq!(
+            &row.iter().take(3).collect::<Vec<_>>(),
+            p,
+            "first axis slowest"
+        );
         let sets = vec![
             "steps=250".to_string(),
             format!("trigger.gamma={}", p[0]),
@@ -60,13 +88,28 @@ fn each_row_is_a_direct_simulate_of_its_point() {
         ];
         let f = direct(&sets, Pattern::Networked);
         assert_eq!(row[3].parse::<u64>().unwrap(), f.events, "events of {p:?}");
-        assert_eq!(row[4].parse::<f64>().unwrap(), f.trigger_rate, "trigger rate of {p:?}");
+        assert_eq!(
+            row[4].parse::<f64>().unwrap(),
+            f.trigger_rate,
+            "trigger rate of {p:?}"
+        );
         assert_eq!(row[5].parse::<f64>().unwrap(), f.mste, "MSTE of {p:?}");
-        assert_eq!(&row[6], if f.diverged.is_some() { "1" } else { "0" }, "diverged of {p:?}");
-        outcomes.push(Outcome { rate: f.trigger_rate, mste: f.mste, diverged: f.diverged.is_some() });
+        assert_eq!(
+            &row[6],
+            if f.diverged.is_some() { "1" } else { "0" },
+            "diverged of {p:?}"
+        );
+        outcomes.push(Outcome {
+            rate: f.trigger_rate,
+            mste: f.mste,
+            diverged: f.diverged.is_some(),
+        });
     }
     let front: Vec<&str> = rows.iter().map(|r| &r[7]).collect();
-    let want: Vec<&str> = pareto_front(&outcomes).into_iter().map(|b| if b { "1" } else { "0" }).collect();
+    let want: Vec<&str> = pareto_front(&outcomes)
+        .into_iter()
+        .map(|b| if b { "1" } else { "0" })
+        .collect();
     assert_eq!(front, want);
     assert!(front.contains(&"1"));
     // The grid was chosen so that some points diverge and none of those is on the front.
@@ -76,16 +119,32 @@ fn each_row_is_a_direct_simulate_of_its_point() {
     let png = std::fs::read(out.join("pareto.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     assert_eq!(&png[12..16], b"IHDR");
-    assert_eq!((u32::from_be_bytes(png[16..20].try_into().unwrap()), u32::from_be_bytes(png[20..24].try_into().unwrap())), (1200, 700));
+    assert_eq!(
+        (
+            u32::from_be_bytes(png[16..20].try_into().unwrap()),
+            u32::from_be_bytes(png[20..24].try_into().unwrap())
+        ),
+        (1200, 700)
+    );
     let svg = std::fs::read_to_string(out.join("pareto.svg")).unwrap();
     assert!(svg.trim_start().starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-    for t in ["paper (this scheme): 51.2 %, 0.0022", "paper [44]: 60.4 %, 0.0028", "Pareto front", "trigger rate (%)", "MSTE (log scale)"] {
+    for t in [
+        "paper (this scheme): 51.2 %, 0.0022",
+        "paper [44]: 60.4 %, 0.0028",
+        "Pareto front",
+        "trigger rate (%)",
+        "MSTE (log scale)",
+    ] {
         assert!(svg.contains(t), "pareto.svg lacks `{t}`");
     }
     // The stdout table lists exactly the front.
     let table = String::from_utf8_lossy(&o.stdout);
     let on = front.iter().filter(|f| **f == "1").count();
-    assert!(table.contains(&format!("{} points, ", rows.len())) && table.contains(&format!("{on} on the Pareto front")), "{table}");
+    assert!(
+        table.contains(&format!("{} points, ", rows.len()))
+            && table.contains(&format!("{on} on the Pareto front")),
+        "{table}"
+    );
 }
 
 #[test]
@@ -99,14 +158,30 @@ fn a_bad_grid_fails_before_running_with_exit_2() {
         ("trigger.gamma=0,,1", "empty"),
     ] {
         let out = tmp("bad").join("out");
-        let o = etcnet(&["sweep", "--set", "steps=50", "--grid", grid, "--out", out.to_str().unwrap()]);
+        let o = etcnet(&[
+            "sweep",
+            "--set",
+            "steps=50",
+            "--grid",
+            grid,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{grid}: {e}");
         assert!(e.contains(named), "{grid}: {e}");
         assert!(!e.contains("panicked"), "{grid}: {e}");
         assert!(!out.exists(), "{grid}: nothing written");
     }
-    let o = etcnet(&["sweep", "--grid", "trigger.a=1", "--grid", "trigger.a=2", "--out", tmp("dup").join("o").to_str().unwrap()]);
+    let o = etcnet(&[
+        "sweep",
+        "--grid",
+        "trigger.a=1",
+        "--grid",
+        "trigger.a=2",
+        "--out",
+        tmp("dup").join("o").to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("given twice"));
 }

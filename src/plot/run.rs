@@ -2,7 +2,7 @@
 
 use plotters::prelude::SeriesLabelPosition;
 
-use super::chart::{BLUE, GREEN, Figure, Panel, Series, Style, VERMILLION, colour};
+use super::chart::{BLUE, Figure, GREEN, Panel, Series, Style, VERMILLION, colour};
 use crate::trace::Record;
 
 const K: &str = "k (step)";
@@ -12,7 +12,11 @@ fn series(records: &[Record], f: impl Fn(&Record) -> f64) -> Vec<(f64, f64)> {
 }
 
 fn titled(what: &str, run: &str) -> String {
-    if run.is_empty() { what.to_string() } else { format!("{what} — {run}") }
+    if run.is_empty() {
+        what.to_string()
+    } else {
+        format!("{what} — {run}")
+    }
 }
 
 /// The instants of the events and, for each event after the first, the interval since the
@@ -34,10 +38,25 @@ pub fn run_figures(records: &[Record], run: &str) -> Vec<Figure> {
         title: titled("Fig. 2: output, reference and tracking error", run),
         panels: vec![
             Panel::new("output y(k) and reference yd(k)", K, "y, yd")
-                .with(Series::new("y(k)", series(records, |r| r.y), Style::Line, BLUE))
-                .with(Series::new("yd(k)", series(records, |r| r.yd), Style::Dashed, VERMILLION)),
+                .with(Series::new(
+                    "y(k)",
+                    series(records, |r| r.y),
+                    Style::Line,
+                    BLUE,
+                ))
+                .with(Series::new(
+                    "yd(k)",
+                    series(records, |r| r.yd),
+                    Style::Dashed,
+                    VERMILLION,
+                )),
             Panel::new("tracking error z1(k) = y(k) - yd(k)", K, "z1")
-                .with(Series::new("z1(k)", series(records, |r| r.z1), Style::Line, GREEN))
+                .with(Series::new(
+                    "z1(k)",
+                    series(records, |r| r.z1),
+                    Style::Line,
+                    GREEN,
+                ))
                 .note(format!("MSTE = {mste:.6}")),
         ],
     };
@@ -47,9 +66,23 @@ pub fn run_figures(records: &[Record], run: &str) -> Vec<Figure> {
         title: titled("Fig. 3: plant states and observer estimates", run),
         panels: (0..n)
             .map(|i| {
-                Panel::new(format!("x{0}(k) and its estimate xhat{0}(k)", i + 1), K, format!("x{}", i + 1))
-                    .with(Series::new(format!("x{}(k)", i + 1), series(records, |r| r.x[i]), Style::Line, BLUE))
-                    .with(Series::new(format!("xhat{}(k)", i + 1), series(records, |r| r.xhat[i]), Style::Dashed, VERMILLION))
+                Panel::new(
+                    format!("x{0}(k) and its estimate xhat{0}(k)", i + 1),
+                    K,
+                    format!("x{}", i + 1),
+                )
+                .with(Series::new(
+                    format!("x{}(k)", i + 1),
+                    series(records, |r| r.x[i]),
+                    Style::Line,
+                    BLUE,
+                ))
+                .with(Series::new(
+                    format!("xhat{}(k)", i + 1),
+                    series(records, |r| r.xhat[i]),
+                    Style::Dashed,
+                    VERMILLION,
+                ))
             })
             .collect(),
     };
@@ -67,38 +100,83 @@ pub fn run_figures(records: &[Record], run: &str) -> Vec<Figure> {
         "{events} events in {steps} steps (trigger rate {:.1} %); {stats}",
         100.0 * events as f64 / steps.max(1) as f64
     );
-    let mut p4 = Panel::new(caption, "event instant k_s", "interval k_s - k_(s-1) (steps)")
-        // Stems while they stay apart; beyond a few hundred they would merge into a block.
-        .with(Series::new(
-            "",
-            iv.iter().map(|&(k, d)| (k as f64, d as f64)).collect(),
-            if iv.len() <= 300 { Style::Stems } else { Style::Points(3) },
-            BLUE,
-        ));
+    let mut p4 = Panel::new(
+        caption,
+        "event instant k_s",
+        "interval k_s - k_(s-1) (steps)",
+    )
+    // Stems while they stay apart; beyond a few hundred they would merge into a block.
+    .with(Series::new(
+        "",
+        iv.iter().map(|&(k, d)| (k as f64, d as f64)).collect(),
+        if iv.len() <= 300 {
+            Style::Stems
+        } else {
+            Style::Points(3)
+        },
+        BLUE,
+    ));
     p4.x_range = Some((0.0, records.last().map_or(1.0, |r| r.k as f64 + 1.0)));
-    let fig4 = Figure { name: "fig4".into(), title: titled("Fig. 4: intervals between consecutive events", run), panels: vec![p4] };
+    let fig4 = Figure {
+        name: "fig4".into(),
+        title: titled("Fig. 4: intervals between consecutive events", run),
+        panels: vec![p4],
+    };
 
     let fig5 = Figure {
         name: "fig5".into(),
-        title: titled("Fig. 5: control input and long-term performance estimate", run),
+        title: titled(
+            "Fig. 5: control input and long-term performance estimate",
+            run,
+        ),
         panels: vec![
-            Panel::new("control input u(k)", K, "u").with(Series::new("u(k)", series(records, |r| r.u), Style::Line, BLUE)),
-            Panel::new("critic estimate J(k)", K, "J").with(Series::new("J(k)", series(records, |r| r.j), Style::Line, VERMILLION)),
+            Panel::new("control input u(k)", K, "u").with(Series::new(
+                "u(k)",
+                series(records, |r| r.u),
+                Style::Line,
+                BLUE,
+            )),
+            Panel::new("critic estimate J(k)", K, "J").with(Series::new(
+                "J(k)",
+                series(records, |r| r.j),
+                Style::Line,
+                VERMILLION,
+            )),
         ],
     };
 
-    let mut p6 = Panel::new("norms of the observer weights", K, "|Theta_i|").legend_at(SeriesLabelPosition::LowerRight);
+    let mut p6 = Panel::new("norms of the observer weights", K, "|Theta_i|")
+        .legend_at(SeriesLabelPosition::LowerRight);
     for i in 0..n {
-        p6 = p6.with(Series::new(format!("|Theta_{}(k)|", i + 1), series(records, |r| r.theta[i]), Style::Line, colour(i)));
+        p6 = p6.with(Series::new(
+            format!("|Theta_{}(k)|", i + 1),
+            series(records, |r| r.theta[i]),
+            Style::Line,
+            colour(i),
+        ));
     }
-    let fig6 = Figure { name: "fig6".into(), title: titled("Fig. 6: observer NN weight norms", run), panels: vec![p6] };
+    let fig6 = Figure {
+        name: "fig6".into(),
+        title: titled("Fig. 6: observer NN weight norms", run),
+        panels: vec![p6],
+    };
 
     let fig7 = Figure {
         name: "fig7".into(),
         title: titled("Fig. 7: critic and action NN weight norms", run),
         panels: vec![
-            Panel::new("critic weights", K, "|Wc|").with(Series::new("|Wc(k)|", series(records, |r| r.wc), Style::Line, BLUE)),
-            Panel::new("action weights", K, "|Wa|").with(Series::new("|Wa(k)|", series(records, |r| r.wa), Style::Line, VERMILLION)),
+            Panel::new("critic weights", K, "|Wc|").with(Series::new(
+                "|Wc(k)|",
+                series(records, |r| r.wc),
+                Style::Line,
+                BLUE,
+            )),
+            Panel::new("action weights", K, "|Wa|").with(Series::new(
+                "|Wa(k)|",
+                series(records, |r| r.wa),
+                Style::Line,
+                VERMILLION,
+            )),
         ],
     };
 
