@@ -51,6 +51,10 @@ pub struct BenchArgs {
     /// Also write the table as JSON here.
     #[arg(long, value_name = "F.json")]
     json: Option<PathBuf>,
+    /// Subscribers of the raw ring's control frame: 2 as in the real system (plant and
+    /// observer); 1 (plant only) shows what the second costs.
+    #[arg(long, default_value_t = 2, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=2))]
+    ring_fanout: usize,
     /// Internal: be this peer of a raw measurement (`pong`: echo every frame until `stop`;
     /// `observer`, `controller`: the raw three-process ring).
     #[arg(long, hide = true, value_enum, requires = "run_id")]
@@ -218,11 +222,12 @@ fn pong(run_id: &str, wait: Wait) -> Result<()> {
 }
 
 /// Starts `etcnet bench --peer <peer>` in `scope`.
-fn spawn_peer(peer: Peer, scope: &RunScope, mode: WaitMode) -> Result<std::process::Child> {
+fn spawn_peer(peer: Peer, scope: &RunScope, mode: WaitMode, fanout: usize) -> Result<std::process::Child> {
     let name = |v: Option<clap::builder::PossibleValue>| v.expect("no skipped variants").get_name().to_string();
     Command::new(std::env::current_exe()?)
         .args(["bench", "--peer", &name(peer.to_possible_value()), "--run-id", scope.run_id()])
         .args(["--wait", &name(mode.to_possible_value())])
+        .args(["--ring-fanout", &fanout.to_string()])
         .stdin(Stdio::null())
         .spawn()
         .with_context(|| format!("cannot start the {peer:?} peer process"))
@@ -235,7 +240,7 @@ fn ping_pong(mode: WaitMode, rounds: usize) -> Result<Vec<PingPong>> {
         let t = Transport::open(&scope, "bench-ping")?;
         let mut rx = t.subscriber("pong", codec::MAX_FRAME, mode.wait())?;
         let mut tx = t.publisher("ping", codec::MAX_FRAME)?;
-        let mut child = spawn_peer(Peer::Pong, &scope, mode)?;
+        let mut child = spawn_peer(Peer::Pong, &scope, mode, 1)?;
         let measured = (|| {
             tx.wait_for_subscribers(1, CONNECT)?;
             rx.wait_for_publisher(CONNECT)?;
@@ -292,25 +297,27 @@ fn recv(rx: &mut transport::Subscriber, what: &str) -> Result<Vec<u8>> {
 }
 
 /// The raw ring's observer: on each output frame (after the first, also the control frame of
-/// the step before, like the node), a tick; [`STOP`] is passed on.
-fn ring_observer(run_id: &str, wait: Wait) -> Result<()> {
+/// the step before, like the node, unless `fanout` is 1), a tick; [`STOP`] is passed on.
+fn ring_observer(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
     transport::quiet_iceoryx_logs();
     let scope = RunScope::new(run_id)?;
     let t = Transport::open(&scope, "bench-observer")?;
     let mut clock = t.publisher(Channel::Clock.service(), codec::MAX_FRAME)?;
     let mut output = t.subscriber(Channel::Output.service(), codec::MAX_FRAME, wait)?;
-    let mut control = t.subscriber(Channel::Control.service(), codec::MAX_FRAME, wait)?;
+    let mut control = (fanout > 1).then(|| t.subscriber(Channel::Control.service(), codec::MAX_FRAME, wait)).transpose()?;
     clock.wait_for_subscribers(Channel::Clock.subscribers(), CONNECT)?;
     output.wait_for_publisher(CONNECT)?;
-    control.wait_for_publisher(CONNECT)?;
+    if let Some(control) = &mut control {
+        control.wait_for_publisher(CONNECT)?;
+    }
     let tick = encode(&Tick { k: 1 });
     for k in 0.. {
         if recv(&mut output, "output")? == STOP {
             clock.send(STOP)?;
             break;
         }
-        if k > 0 {
-            recv(&mut control, "control")?;
+        if let Some(control) = control.as_mut().filter(|_| k > 0) {
+            recv(control, "control")?;
         }
         clock.send(&tick)?;
     }
@@ -322,14 +329,15 @@ fn ring_observer(run_id: &str, wait: Wait) -> Result<()> {
     Ok(())
 }
 
-/// The raw ring's controller: on each tick, a control frame to plant and observer.
-fn ring_controller(run_id: &str, wait: Wait) -> Result<()> {
+/// The raw ring's controller: on each tick, a control frame to plant and observer (to the
+/// plant only if `fanout` is 1).
+fn ring_controller(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
     transport::quiet_iceoryx_logs();
     let scope = RunScope::new(run_id)?;
     let t = Transport::open(&scope, "bench-controller")?;
     let mut control = t.publisher(Channel::Control.service(), codec::MAX_FRAME)?;
     let mut clock = t.subscriber(Channel::Clock.service(), codec::MAX_FRAME, wait)?;
-    control.wait_for_subscribers(Channel::Control.subscribers(), CONNECT)?;
+    control.wait_for_subscribers(fanout, CONNECT)?;
     clock.wait_for_publisher(CONNECT)?;
     let frame = encode(&Control { k: 1, u: 0.5, w_next: 1e-5 });
     while recv(&mut clock, "tick")? != STOP {
@@ -339,8 +347,9 @@ fn ring_controller(run_id: &str, wait: Wait) -> Result<()> {
 }
 
 /// The raw ring: this process as the plant, two peer processes as observer and controller, the
-/// real channels' frames, fan-out and order, and nothing else. Per step, in microseconds.
-fn ring(mode: WaitMode, steps: u64) -> Result<f64> {
+/// real channels' frames, fan-out (`fanout` 2: control to plant and observer) and order, and
+/// nothing else. Per step, in microseconds.
+fn ring(mode: WaitMode, steps: u64, fanout: usize) -> Result<f64> {
     let scope = RunScope::new(&fresh_run_id())?;
     let result = (|| {
         let t = Transport::open(&scope, "bench-plant")?;
@@ -349,7 +358,7 @@ fn ring(mode: WaitMode, steps: u64) -> Result<f64> {
         let mut children = Vec::new();
         let measured: Result<f64> = (|| {
             for peer in [Peer::Observer, Peer::Controller] {
-                children.push(spawn_peer(peer, &scope, mode)?);
+                children.push(spawn_peer(peer, &scope, mode, fanout)?);
             }
             output.wait_for_subscribers(Channel::Output.subscribers(), CONNECT)?;
             control.wait_for_publisher(CONNECT)?;
@@ -550,7 +559,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
             if best_pp.as_deref().is_none_or(|b| limit(&rows) < limit(b)) {
                 best_pp = Some(rows);
             }
-            ring_us = ring_us.min(ring(mode, s.steps)?);
+            ring_us = ring_us.min(ring(mode, s.steps, args.ring_fanout)?);
             let run = lockstep_run(&s, mode)?;
             if run.0 < step.0 {
                 step = run;
@@ -582,8 +591,8 @@ pub fn main(args: BenchArgs) -> Result<(), Failure> {
         let wait = args.wait.wait();
         return match peer {
             Peer::Pong => pong(id, wait),
-            Peer::Observer => ring_observer(id, wait),
-            Peer::Controller => ring_controller(id, wait),
+            Peer::Observer => ring_observer(id, wait, args.ring_fanout),
+            Peer::Controller => ring_controller(id, wait, args.ring_fanout),
         }
         .map_err(Failure::run);
     }
