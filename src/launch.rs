@@ -118,6 +118,13 @@ fn spawn(opts: &LaunchOptions, node: &str, run_id: &str, dir: &Path) -> Result<C
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .kill_on_drop(true);
+    // If the launcher itself dies (even by kill -9), its nodes get SIGTERM and stop cleanly.
+    // SAFETY: prctl is async-signal-safe and touches nothing of the parent's.
+    unsafe {
+        cmd.pre_exec(|| {
+            nix::sys::prctl::set_pdeathsig(Some(Signal::SIGTERM)).map_err(std::io::Error::from)
+        });
+    }
     if std::env::var_os("RUST_LOG").is_none() {
         cmd.env("RUST_LOG", "warn");
     }

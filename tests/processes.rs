@@ -319,3 +319,54 @@ fn garbage_frames_are_rejected_and_counted_not_a_crash() {
     scope.cleanup().unwrap();
     assert_nothing_left(&id);
 }
+
+#[test]
+fn sigterm_to_the_launcher_stops_every_node_cleanly() {
+    let live = Live::start();
+    let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
+    let launcher = live.child.id() as i32;
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(launcher), nix::sys::signal::Signal::SIGTERM).unwrap();
+    let (status, stdout, stderr) = live.finish();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("terminated (SIGTERM)"), "{stderr}");
+    // Each node ended on its own, with its report, rather than being killed.
+    assert!(stderr.matches("stopped by a signal").count() >= 1, "{stderr}");
+    assert!(!stderr.contains("killed by signal"), "{stderr}");
+    for pid in pids {
+        assert!(!pid_alive(pid), "node process {pid} outlived the run");
+    }
+    assert_nothing_left(&run_id(stdout.as_bytes()));
+}
+
+/// Reaps `pid` (a child of this process) within `limit`; true if it ended.
+fn reap_within(pid: i32, limit: Duration) -> bool {
+    use nix::sys::wait::{WaitPidFlag, WaitStatus, waitpid};
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        match waitpid(nix::unistd::Pid::from_raw(pid), Some(WaitPidFlag::WNOHANG)) {
+            Ok(WaitStatus::StillAlive) => std::thread::sleep(Duration::from_millis(10)),
+            Ok(_) => return true,
+            Err(_) => return !pid_alive(pid),
+        }
+    }
+    false
+}
+
+#[test]
+fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
+    // Orphaned nodes are re-parented to this test process, which reaps them as init would.
+    nix::sys::prctl::set_child_subreaper(true).unwrap();
+    let mut live = Live::start();
+    let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
+    let cmdline = std::fs::read(format!("/proc/{}/cmdline", pids[0])).unwrap();
+    let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+    let id = args[args.iter().position(|a| a == "--run-id").unwrap() + 1].clone();
+    live.child.kill().unwrap();
+    live.child.wait().unwrap();
+    for pid in pids {
+        assert!(reap_within(pid, Duration::from_secs(20)), "node {pid} outlived its launcher");
+    }
+    let scope = transport::RunScope::new(&id).unwrap();
+    assert_eq!(scope.live_nodes(), 0);
+    assert_nothing_left(&id);
+}

@@ -3,7 +3,7 @@
 
 use proto::report::{ControllerRow, NodeReport, Rows};
 use proto::{Channel, Control, Event, Pattern, Tick};
-use transport::node::{Node, NodeArgs, NodeError, check_finite};
+use transport::node::{Node, NodeArgs, NodeError, check_finite, check_stop};
 
 use crate::Controller;
 
@@ -32,6 +32,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let mut pending = std::collections::VecDeque::new();
     let result = (|| {
         for k in 0..s.steps {
+            check_stop(k)?;
             let tick = clock.recv(timeout, k)?;
             clock.expect_step(k, tick.k)?;
             // The observer publishes an event before the tick of its step, so it is here now;

@@ -4,7 +4,7 @@
 
 use proto::report::{NodeReport, ObserverRow, Rows};
 use proto::{Channel, Clock, Control, Event, Output, Tick};
-use transport::node::{Node, NodeArgs, NodeError, check_finite};
+use transport::node::{Node, NodeArgs, NodeError, check_finite, check_stop};
 
 use crate::Sensor;
 
@@ -38,6 +38,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let mut heard = std::time::Instant::now();
     let result = (|| {
         for k in 0..s.steps {
+            check_stop(k)?;
             let o = output.recv(timeout, k)?;
             output.expect_step(k, o.k)?;
             if k > 0 {

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use proto::report::{NodeReport, PlantRow, Rows};
 use proto::{Channel, Clock, Control, Output};
-use transport::node::{Node, NodeArgs, NodeError, check_finite};
+use transport::node::{Node, NodeArgs, NodeError, check_finite, check_stop};
 
 use crate::Plant;
 
@@ -35,6 +35,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let mut first_send = None;
     let result = (|| {
         for k in 0..s.steps {
+            check_stop(k)?;
             if k > 0 {
                 match args.clock {
                     Clock::Lockstep => {

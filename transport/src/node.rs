@@ -2,6 +2,8 @@
 //! over the run's channels, peer-loss detection, and the report each leaves behind.
 
 use std::marker::PhantomData;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, LazyLock};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -77,6 +79,8 @@ pub enum NodeError {
     Diverged { k: u64, signal: String, value: f64 },
     #[error("cannot write the report: {0}")]
     Report(std::io::Error),
+    #[error("stopped by a signal at step {step}")]
+    Stopped { step: u64 },
 }
 
 impl NodeError {
@@ -85,6 +89,35 @@ impl NodeError {
         match self {
             NodeError::Scenario(_) | NodeError::Argument(_) => 2,
             _ => 1,
+        }
+    }
+}
+
+/// Set by SIGTERM or SIGINT (see [`init_logging`]): the node ends at its next wait, cleanly.
+static STOP: LazyLock<Arc<AtomicBool>> = LazyLock::new(|| Arc::new(AtomicBool::new(false)));
+
+/// How long a wait runs before it looks at the stop flag again.
+const STOP_POLL: Duration = Duration::from_millis(50);
+
+/// Fails with [`NodeError::Stopped`] once a stop signal has arrived.
+pub fn check_stop(step: u64) -> Result<(), NodeError> {
+    if STOP.load(Ordering::Relaxed) { Err(NodeError::Stopped { step }) } else { Ok(()) }
+}
+
+/// Retries `wait` in slices of [`STOP_POLL`] until it succeeds, `timeout` passes (its last
+/// error) or a stop signal arrives.
+fn until_stopped(
+    timeout: Duration,
+    mut wait: impl FnMut(Duration) -> Result<(), Error>,
+) -> Result<(), NodeError> {
+    let until = Instant::now() + timeout;
+    loop {
+        check_stop(0)?;
+        let remaining = until.saturating_duration_since(Instant::now());
+        match wait(remaining.min(STOP_POLL)) {
+            Ok(()) => return Ok(()),
+            Err(Error::PeersMissing { .. }) if !remaining.is_zero() => {}
+            Err(e) => return Err(e.into()),
         }
     }
 }
@@ -150,7 +183,8 @@ impl<M: Message> Outbox<M> {
 
     /// Waits until the channel's subscribers are connected.
     pub fn connect(&mut self, timeout: Duration) -> Result<(), NodeError> {
-        Ok(self.publisher.wait_for_subscribers(self.channel.subscribers(), timeout)?)
+        let want = self.channel.subscribers();
+        until_stopped(timeout, |slice| self.publisher.wait_for_subscribers(want, slice))
     }
 
     /// Waits (up to `timeout`) until every subscriber has left, so that the last message is
@@ -181,7 +215,7 @@ pub struct Inbox<M> {
 impl<M: Message> Inbox<M> {
     /// Waits until the publisher is connected.
     pub fn connect(&mut self, timeout: Duration) -> Result<(), NodeError> {
-        Ok(self.subscriber.wait_for_publisher(timeout)?)
+        until_stopped(timeout, |slice| self.subscriber.wait_for_publisher(slice))
     }
 
     fn decode(&mut self, frame: Vec<u8>) -> Option<M> {
@@ -200,13 +234,15 @@ impl<M: Message> Inbox<M> {
     pub fn recv(&mut self, timeout: Duration, step: u64) -> Result<M, NodeError> {
         let until = Instant::now() + timeout;
         loop {
+            check_stop(step)?;
             let remaining = until.saturating_duration_since(Instant::now());
-            match self.subscriber.recv_timeout(remaining)? {
+            match self.subscriber.recv_timeout(remaining.min(STOP_POLL))? {
                 Some(frame) => {
                     if let Some(m) = self.decode(frame) {
                         return Ok(m);
                     }
                 }
+                None if !remaining.is_zero() => {}
                 None => {
                     return Err(NodeError::PeerLost {
                         peer: self.peer,
@@ -245,8 +281,18 @@ impl<M: Message> Inbox<M> {
     }
 }
 
-/// Logs to stderr, filtered by `RUST_LOG` (default `info`).
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`), and turns SIGTERM and SIGINT into
+/// a clean stop: the node ends at its next wait with [`NodeError::Stopped`], writes its report
+/// and, if it is the last of its run, removes the run's files. A second signal terminates at once.
 pub fn init_logging() {
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        // The first signal sets the flag; a second one terminates at once.
+        let installed = signal_hook::flag::register_conditional_default(sig, Arc::clone(&STOP))
+            .and_then(|_| signal_hook::flag::register(sig, Arc::clone(&STOP)));
+        if let Err(e) = installed {
+            eprintln!("cannot install the handler of signal {sig}: {e}");
+        }
+    }
     crate::quiet_iceoryx_logs();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -256,6 +302,9 @@ pub fn init_logging() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
+        // The launcher reads the logs through a pipe; if it is gone, a node must still end
+        // cleanly rather than panic on "failed printing to stderr".
+        .log_internal_errors(false)
         .init();
 }
 
