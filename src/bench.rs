@@ -45,7 +45,8 @@ pub struct BenchArgs {
     /// The scenario of the three-process runs (`paper`: events are rare, so a step is the 3 hops).
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// Skip the real-time runs (3000 steps at 10 ms take 30 s).
+    /// Skip the real-time runs (3000 steps at 10 ms take 30 s, and as long again for the
+    /// sleep-only baseline).
     #[arg(long)]
     no_realtime: bool,
     /// Also write the table as JSON here.
@@ -176,6 +177,34 @@ pub struct Realtime {
     pub wait: WaitMode,
     #[serde(flatten)]
     pub timing: Timing,
+    /// The platform alone: one process keeping the plant's schedule the plant's way (sleep,
+    /// then spin through the last 100 us), no transport, no work; lateness in microseconds.
+    pub sleep_only_us_p50: f64,
+    pub sleep_only_us_p99: f64,
+    pub sleep_only_us_max: f64,
+}
+
+/// The lateness of `steps` wake-ups every `period`, kept the way the plant node keeps its
+/// schedule, in one process with nothing else to do: the OS's (or VM's) own jitter.
+fn sleep_only(period: Duration, steps: u64) -> [f64; 3] {
+    let spin = Duration::from_micros(100);
+    let t0 = Instant::now();
+    let mut late: Vec<u64> = (1..=steps)
+        .map(|k| {
+            let t = t0 + period.mul_f64(k as f64);
+            let now = Instant::now();
+            if t > now + spin {
+                std::thread::sleep(t - now - spin);
+            }
+            while Instant::now() < t {
+                std::hint::spin_loop();
+            }
+            Instant::now().duration_since(t).as_nanos() as u64
+        })
+        .collect();
+    late.sort_unstable();
+    let us = |v: u64| v as f64 / 1000.0;
+    [us(quantile(&late, 0.5)), us(quantile(&late, 0.99)), us(*late.last().unwrap_or(&0))]
 }
 
 /// Everything `etcnet bench` measured.
@@ -518,21 +547,28 @@ pub fn table(r: &BenchReport) -> String {
     }
     if let Some(t) = r.realtime.first() {
         out += &format!(
-            "\nreal time, scenario {}, {} steps, {}: the plant's sampling lateness (us) and deadline misses\n",
+            "\nreal time, scenario {}, {} steps, {}: the plant's sampling lateness (us) and deadline misses;\n\
+             sleep only: the same schedule kept by one process with nothing else to do (the platform's jitter)\n",
             t.scenario,
             t.steps,
             t.wait.as_str()
         );
-        out += &format!("{:<10}{:>10}{:>10}{:>10}   {}\n", "period", "p50", "p99", "max", "deadline misses");
+        out += &format!(
+            "{:<8}{:>9}{:>10}{:>10}{:>17}{:>10}{:>10}   {}\n",
+            "period", "p50", "p99", "max", "sleep-only p50", "p99", "max", "deadline misses"
+        );
     }
     for t in &r.realtime {
         let misses: Vec<String> = t.timing.deadline_misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
         out += &format!(
-            "{:<10}{:>10.1}{:>10.1}{:>10.1}   {}\n",
+            "{:<8}{:>9.1}{:>10.1}{:>10.1}{:>17.1}{:>10.1}{:>10.1}   {}\n",
             format!("{} ms", t.timing.period_ms),
             t.timing.jitter_us_p50,
             t.timing.jitter_us_p99,
             t.timing.jitter_us_max,
+            t.sleep_only_us_p50,
+            t.sleep_only_us_p99,
+            t.sleep_only_us_max,
             misses.join(", ")
         );
     }
@@ -572,13 +608,17 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
     let mut realtime = Vec::new();
     if !args.no_realtime {
         for period_ms in [10.0, 1.0] {
-            eprintln!("bench: real time at {period_ms} ms ({:.0} s)", s.steps as f64 * period_ms / 1000.0);
+            eprintln!("bench: real time at {period_ms} ms ({:.0} s, twice)", s.steps as f64 * period_ms / 1000.0);
+            let [p50, p99, max] = sleep_only(Duration::from_secs_f64(period_ms / 1000.0), s.steps);
             let l = three_processes(&s, Clock::Realtime, period_ms, false)?;
             realtime.push(Realtime {
                 scenario: s.name.clone(),
                 steps: s.steps,
                 wait: WaitMode::Blocking,
                 timing: timing(&l, period_ms),
+                sleep_only_us_p50: p50,
+                sleep_only_us_p99: p99,
+                sleep_only_us_max: max,
             });
         }
     }
