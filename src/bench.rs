@@ -1,12 +1,17 @@
 //! `etcnet bench`: the transport against its physical limit, measured side by side in one run.
 //!
-//! 1. Raw iceoryx2 ping-pong with a second process (`etcnet bench --pong`, hidden), one frame
-//!    size per real channel, blocking and busy-poll: the one-way latency is half the round trip.
-//! 2. The three-process lock-step loop (a real `etcnet run`), blocking and busy-poll: the time
+//! 1. Raw iceoryx2 ping-pong with a second process (`etcnet bench --peer pong`, hidden), one
+//!    frame size per real channel, blocking and busy-poll: one-way is half the round trip.
+//! 2. The raw ring: this process as the plant, two peer processes (`--peer observer`,
+//!    `--peer controller`) passing the real frames in the real order and fan-out, nothing else.
+//! 3. The three-process lock-step loop (a real `etcnet run`), blocking and busy-poll: the time
 //!    per step as the plant node measured it (first send to last receive, so start-up is out),
-//!    against `hops x one-way latency` (hops = 3: output, tick, control) and against the same
-//!    steps in one process without transport (`etcnet::sim::simulate`).
-//! 3. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses.
+//!    against `hops x one-way latency` (hops = 3: output, tick, control), the raw ring, and the
+//!    same steps in one process without transport (`etcnet::sim::simulate`).
+//! 4. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses, beside the jitter
+//!    of the same schedule kept by one idle process (the platform's own).
+//!
+//! Each peer process is reaped and each measurement's [`RunScope`] removed before the next.
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
