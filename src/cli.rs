@@ -39,17 +39,23 @@ enum Command {
 /// Which scenario, with which overrides.
 #[derive(Args, Clone)]
 pub struct ScenarioArgs {
-    /// A shipped scenario's name (the files in scenarios/, e.g. paper, paper_kmax, paper_watch, third_order) or a path to a .toml file.
-    #[arg(long, default_value = "paper")]
-    pub(crate) scenario: String,
+    /// A shipped scenario's name (the files in scenarios/: paper, paper_kmax, paper_watch,
+    /// third_order, chain6) or a path to a .toml file [default: paper; for `run`: paper_kmax].
+    #[arg(long)]
+    scenario: Option<String>,
     /// Override a scenario key by its dotted TOML path, e.g. trigger.kmax=3 or trigger.kmax=none.
     #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub(crate) set: Vec<Override>,
+    set: Vec<Override>,
 }
 
 impl ScenarioArgs {
-    pub(crate) fn load(&self) -> Result<Scenario, Failure> {
-        Scenario::load(&self.scenario, &self.set).map_err(|e| Failure::input(e.into()))
+    /// The scenario's name or path, `default` if none was given.
+    pub(crate) fn name<'a>(&'a self, default: &'a str) -> &'a str {
+        self.scenario.as_deref().unwrap_or(default)
+    }
+
+    pub(crate) fn load(&self, default: &str) -> Result<Scenario, Failure> {
+        Scenario::load(self.name(default), &self.set).map_err(|e| Failure::input(e.into()))
     }
 }
 
@@ -118,7 +124,7 @@ pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) 
 }
 
 fn sim(args: SimArgs) -> Result<(), Failure> {
-    let s = args.scenario.load()?;
+    let s = args.scenario.load("paper")?;
     let run = simulate(&s, args.pattern);
     let baseline = simulate(&s.time_triggered(), args.pattern);
     if let Some(path) = &args.trace {
@@ -206,7 +212,7 @@ struct SweepArgs {
 
 fn sweep(args: SweepArgs) -> Result<(), Failure> {
     use etcnet::sweep;
-    let points = sweep::points(&args.scenario.scenario, &args.scenario.set, &args.grid).map_err(Failure::input)?;
+    let points = sweep::points(args.scenario.name("paper"), &args.scenario.set, &args.grid).map_err(Failure::input)?;
     let name = points[0].scenario.name.clone();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let result = sweep::run(&name, args.pattern, &args.grid, points, true);

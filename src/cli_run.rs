@@ -11,7 +11,7 @@ use etcnet::run::{RunSummary, as_run, channels, join, table, timing};
 use etcnet::sim::simulate;
 use etcnet::summary::Figures;
 use etcnet::trace;
-use proto::{Channel, Clock, Override, Pattern};
+use proto::{Channel, Clock, Pattern};
 use transport::node::NodeArgs;
 
 use crate::cli::{Failure, ScenarioArgs, write_json};
@@ -21,12 +21,8 @@ pub const DEFAULT_SCENARIO: &str = "paper_kmax";
 
 #[derive(Parser)]
 pub struct RunArgs {
-    /// A shipped scenario's name or a path to a .toml file.
-    #[arg(long, default_value = DEFAULT_SCENARIO)]
-    scenario: String,
-    /// Override a scenario key by its dotted TOML path, e.g. trigger.kmax=3.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<Override>,
+    #[command(flatten)]
+    scenario: ScenarioArgs,
     /// lockstep: each node waits for what it needs (deterministic); realtime: the plant samples
     /// on the wall clock every --period-ms and the others use whatever has arrived.
     #[arg(long, default_value = "lockstep")]
@@ -79,7 +75,7 @@ pub fn node(cmd: NodeCmd) -> ExitCode {
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
     init_logging();
-    let scenario = ScenarioArgs { scenario: args.scenario.clone(), set: args.set.clone() }.load()?;
+    let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
     if !(args.period_ms > 0.0 && args.period_ms.is_finite()) {
         return Err(Failure::input(anyhow!("--period-ms must be > 0, got {}", args.period_ms)));
     }

@@ -9,10 +9,7 @@ use crate::Controller;
 
 /// Runs the controller node to its end; returns its exit code.
 pub fn main(args: NodeArgs) -> std::process::ExitCode {
-    transport::node::init_logging();
-    let mut report = NodeReport::new("controller", Rows::Controller(Vec::new()));
-    let result = run(&args, &mut report);
-    transport::node::finish(&args, report, result)
+    transport::node::main(args, NodeReport::new("controller", Rows::Controller(Vec::new())), run)
 }
 
 fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {

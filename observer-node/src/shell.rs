@@ -10,10 +10,7 @@ use crate::Sensor;
 
 /// Runs the observer node to its end; returns its exit code.
 pub fn main(args: NodeArgs) -> std::process::ExitCode {
-    transport::node::init_logging();
-    let mut report = NodeReport::new("observer", Rows::Observer(Vec::new()));
-    let result = run(&args, &mut report);
-    transport::node::finish(&args, report, result)
+    transport::node::main(args, NodeReport::new("observer", Rows::Observer(Vec::new())), run)
 }
 
 fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {

@@ -11,10 +11,7 @@ use crate::Plant;
 
 /// Runs the plant node to its end; returns its exit code.
 pub fn main(args: NodeArgs) -> std::process::ExitCode {
-    transport::node::init_logging();
-    let mut report = NodeReport::new("plant", Rows::Plant(Vec::new()));
-    let result = run(&args, &mut report);
-    transport::node::finish(&args, report, result)
+    transport::node::main(args, NodeReport::new("plant", Rows::Plant(Vec::new())), run)
 }
 
 fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {

@@ -284,7 +284,7 @@ impl<M: Message> Inbox<M> {
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`), and turns SIGTERM and SIGINT into
 /// a clean stop: the node ends at its next wait with [`NodeError::Stopped`], writes its report
 /// and, if it is the last of its run, removes the run's files. A second signal terminates at once.
-pub fn init_logging() {
+fn init_logging() {
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         // The first signal sets the flag; a second one terminates at once.
         let installed = signal_hook::flag::register_conditional_default(sig, Arc::clone(&STOP))
@@ -308,8 +308,21 @@ pub fn init_logging() {
         .init();
 }
 
+/// A node process from start to end: logging and signals, `run` (which fills `report`), then the
+/// error if any, the report in `--out`, the run's cleanup if this node is its last, and the
+/// exit code.
+pub fn main(
+    args: NodeArgs,
+    mut report: NodeReport,
+    run: impl FnOnce(&NodeArgs, &mut NodeReport) -> Result<(), NodeError>,
+) -> ExitCode {
+    init_logging();
+    let result = run(&args, &mut report);
+    finish(&args, report, result)
+}
+
 /// Ends a node: records the error, writes the report to `--out`, and returns the exit code.
-pub fn finish(args: &NodeArgs, mut report: NodeReport, result: Result<(), NodeError>) -> ExitCode {
+fn finish(args: &NodeArgs, mut report: NodeReport, result: Result<(), NodeError>) -> ExitCode {
     let code = match &result {
         Ok(()) => 0,
         Err(e) => {
