@@ -66,15 +66,22 @@ struct SimArgs {
     /// Information pattern: centralized (the paper's idealisation) or networked.
     #[arg(long, default_value = "centralized")]
     pattern: Pattern,
-    /// Write the event-triggered run's per-step trace here (CSV).
+    #[command(flatten)]
+    out: OutputArgs,
+}
+
+/// What a run writes besides its table.
+#[derive(Args)]
+pub(crate) struct OutputArgs {
+    /// Write the (event-triggered) run's per-step trace here (CSV).
     #[arg(long, value_name = "FILE.csv")]
-    trace: Option<PathBuf>,
+    pub(crate) trace: Option<PathBuf>,
     /// Write the summary here (JSON).
     #[arg(long, value_name = "FILE.json")]
-    summary: Option<PathBuf>,
-    /// Draw the event-triggered run's Figures 2-7 into this directory (PNG and SVG).
+    pub(crate) summary: Option<PathBuf>,
+    /// Draw the (event-triggered) run's Figures 2-7 into this directory (PNG and SVG).
     #[arg(long, value_name = "DIR")]
-    plots: Option<PathBuf>,
+    pub(crate) plots: Option<PathBuf>,
 }
 
 /// An error with the exit code it deserves.
@@ -127,10 +134,10 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
     let s = args.scenario.load("paper")?;
     let run = simulate(&s, args.pattern);
     let baseline = simulate(&s.time_triggered(), args.pattern);
-    if let Some(path) = &args.trace {
+    if let Some(path) = &args.out.trace {
         trace::write_file(path, s.n, &run.records)?;
     }
-    if let Some(dir) = &args.plots {
+    if let Some(dir) = &args.out.plots {
         let title = format!("scenario {}, {}", s.name, args.pattern);
         etcnet::plot::figures(etcnet::plot::Trace::records(&run.records).titled(title), dir)?;
     }
@@ -140,7 +147,7 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
         figures: Figures::of(&run),
         time_triggered: Figures::of(&baseline),
     };
-    if let Some(path) = &args.summary {
+    if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;
     }
     print!("{}", table(&summary));

@@ -1,6 +1,5 @@
 //! `etcnet run` and the hidden `etcnet node`: the three-process system from the command line.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -14,7 +13,7 @@ use etcnet::trace;
 use proto::{Channel, Clock, Pattern};
 use transport::node::NodeArgs;
 
-use crate::cli::{Failure, ScenarioArgs, write_json};
+use crate::cli::{Failure, OutputArgs, ScenarioArgs, write_json};
 
 /// The scenario `etcnet run` uses by default: one that tracks under the networked pattern.
 pub const DEFAULT_SCENARIO: &str = "paper_kmax";
@@ -39,15 +38,8 @@ pub struct RunArgs {
     /// Nodes busy-poll for messages instead of sleeping on wake-up events.
     #[arg(long)]
     busy_poll: bool,
-    /// Write the joined per-step trace here (CSV).
-    #[arg(long, value_name = "FILE.csv")]
-    trace: Option<PathBuf>,
-    /// Write the summary here (JSON).
-    #[arg(long, value_name = "FILE.json")]
-    summary: Option<PathBuf>,
-    /// Draw Figures 2-7 of the run into this directory.
-    #[arg(long, value_name = "DIR")]
-    plots: Option<PathBuf>,
+    #[command(flatten)]
+    out: OutputArgs,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -118,11 +110,11 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let reports: Option<Vec<_>> =
         ["plant", "observer", "controller"].iter().map(|n| launched.report(n)).collect();
     let records = reports.as_ref().map_or_else(Vec::new, |r| join(r[0], r[1], r[2]));
-    if let Some(path) = &args.trace {
+    if let Some(path) = &args.out.trace {
         trace::write_file(path, scenario.n, &records)?;
     }
     let run = as_run(records);
-    if let Some(dir) = &args.plots {
+    if let Some(dir) = &args.out.plots {
         let title = format!("scenario {}, three processes ({})", scenario.name, Pattern::Networked);
         etcnet::plot::figures(etcnet::plot::Trace::records(&run.records).titled(title), dir)?;
     }
@@ -143,7 +135,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         channels,
         realtime: (args.clock == Clock::Realtime).then(|| timing(&launched, args.period_ms)),
     };
-    if let Some(path) = &args.summary {
+    if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;
     }
     print!("{}", table(&summary));
