@@ -215,17 +215,34 @@ struct SweepArgs {
     /// Directory for sweep.csv and pareto.png/.svg (created if missing).
     #[arg(long, value_name = "DIR", default_value = "sweep")]
     out: PathBuf,
+    /// Also run this scenario (name or path, as shipped) and mark it on the plot; repeatable.
+    #[arg(long, value_name = "SCENARIO")]
+    mark: Vec<String>,
 }
 
 fn sweep(args: SweepArgs) -> Result<(), Failure> {
     use etcnet::sweep;
     let points = sweep::points(args.scenario.name("paper"), &args.scenario.set, &args.grid).map_err(Failure::input)?;
+    let marked: Vec<Scenario> = args
+        .mark
+        .iter()
+        .map(|m| Scenario::load(m, &[]))
+        .collect::<Result<_, _>>()
+        .map_err(|e| Failure::input(e.into()))?;
     let name = points[0].scenario.name.clone();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let result = sweep::run(&name, args.pattern, &args.grid, points, true);
     let csv = args.out.join("sweep.csv");
     result.write_csv(&csv)?;
-    let plots = result.plot(&args.out)?;
+    let marks: Vec<etcnet::plot::ParetoPoint> = marked
+        .iter()
+        .map(|s| {
+            let f = Figures::of(&simulate(s, args.pattern));
+            let label = format!("{}: {:.1} %, {:.4}", s.name, 100.0 * f.trigger_rate, f.mste);
+            etcnet::plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, label }
+        })
+        .collect();
+    let plots = result.plot(&args.out, &marks)?;
     print!("{}", result.front_table());
     println!("wrote {}", csv.display());
     for p in plots {

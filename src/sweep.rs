@@ -262,8 +262,8 @@ impl Sweep {
             .join(" ")
     }
 
-    /// Draws `dir/pareto.png` and `dir/pareto.svg`.
-    pub fn plot(&self, dir: &Path) -> Result<Vec<PathBuf>> {
+    /// Draws `dir/pareto.png` and `dir/pareto.svg`, with the named runs `marks` beside the grid.
+    pub fn plot(&self, dir: &Path, marks: &[plot::ParetoPoint]) -> Result<Vec<PathBuf>> {
         let points: Vec<ParetoPoint> = self
             .rows
             .iter()
@@ -283,7 +283,7 @@ impl Sweep {
             self.pattern,
             self.rows.len()
         );
-        plot::pareto(&points, diverged, &title, dir)
+        plot::pareto(&points, marks, diverged, &title, dir)
     }
 
     /// The front's rows, by trigger rate, as a text table.

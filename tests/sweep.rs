@@ -185,3 +185,23 @@ fn a_bad_grid_fails_before_running_with_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("given twice"));
 }
+
+#[test]
+fn a_marked_scenario_is_measured_and_drawn_and_a_bad_one_refused() {
+    let out = tmp("mark").join("out");
+    let o = etcnet(&[
+        "sweep", "--set", "steps=200", "--pattern", "networked", "--grid", "trigger.kmax=3,5",
+        "--mark", "paper_watch", "--out", out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let f = Figures::of(&simulate(&Scenario::load("paper_watch", &[]).unwrap(), Pattern::Networked));
+    let label = format!("paper_watch: {:.1} %, {:.4}", 100.0 * f.trigger_rate, f.mste);
+    let svg = std::fs::read_to_string(out.join("pareto.svg")).unwrap();
+    assert!(svg.contains(&label), "no `{label}` in the plot");
+    assert!(svg.contains("named runs (measured)"));
+    let bad = tmp("mark-bad").join("out");
+    let o = etcnet(&["sweep", "--grid", "trigger.kmax=3", "--mark", "no_such", "--out", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown scenario `no_such`"));
+    assert!(!bad.join("sweep.csv").exists(), "a refused sweep writes nothing");
+}

@@ -258,7 +258,11 @@ fn range(vals: impl Iterator<Item = f64>, pad: f64, log: bool) -> (f64, f64) {
     if log {
         let (l, h) = (lo.log10(), hi.log10());
         let span = (h - l).max(0.5);
-        return (10f64.powf(l - pad * span), 10f64.powf(h + pad * span));
+        // plotters labels a log axis from the first power of ten inside it upwards: start the
+        // axis at one, so that a range narrower than a decade still gets its 1-2-3-...-9 ticks.
+        // (Just below it: plotters finds the power by a rounded-up logarithm.)
+        let bottom = 10f64.powf((l - pad * span).floor()) * (1.0 - 1e-9);
+        return (bottom, 10f64.powf(h + pad * span));
     }
     let span = hi - lo;
     if span <= f64::EPSILON * hi.abs().max(lo.abs()).max(1e-300) {
@@ -332,7 +336,8 @@ where
         .x_desc(&p.x_label)
         .y_desc(&p.y_label)
         .x_labels(10)
-        .y_labels(8)
+        // A log axis needs 10 or more for its 2..9 minor labels inside a decade.
+        .y_labels(if p.y_log { 12 } else { 8 })
         .x_label_formatter(&|v| tick(*v))
         .y_label_formatter(&|v| tick(*v))
         .label_style((FONT, 17).into_font().color(&INK))
@@ -512,6 +517,17 @@ mod tests {
             dashes(&[(0, 0), (0, 0), (5, 0)], 9.0, 6.0),
             [((0, 0), (5, 0))]
         );
+    }
+
+    #[test]
+    fn a_narrow_log_range_still_holds_a_labelled_power_of_ten() {
+        // plotters labels a log axis from 10^ceil(log10(start)) upwards.
+        for (lo, hi) in [(0.0016, 0.0041), (0.02, 0.03), (3.0, 700.0)] {
+            let (a, b) = range([lo, hi].into_iter(), 0.08, true);
+            let first = 10f64.powf(a.log10().ceil());
+            assert!(a <= lo && hi <= b, "{lo}..{hi} -> {a}..{b}");
+            assert!(first <= lo, "{lo}..{hi}: first labelled power {first} is above the data");
+        }
     }
 
     #[test]

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use plotters::prelude::SeriesLabelPosition;
 
-use super::chart::{Figure, GREY, INK, Panel, Series, Style, VERMILLION};
+use super::chart::{BLUE, Figure, GREY, INK, Panel, Series, Style, VERMILLION};
 
 /// One non-diverged point of a sweep.
 #[derive(Debug, Clone, PartialEq)]
@@ -25,8 +25,14 @@ pub const PAPER_TABLE1: [(&str, f64, f64); 2] = [
     ("paper [44]: 60.4 %, 0.0028", 0.604, 0.0028),
 ];
 
-/// The figure: every point grey, the front in vermillion and labelled, the paper's two rows.
-pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Figure {
+/// The figure: every point grey, the front in vermillion and labelled, the named runs of
+/// `marks` (e.g. a shipped scenario) in blue and labelled, the paper's two rows.
+pub fn pareto_figure(
+    points: &[ParetoPoint],
+    marks: &[ParetoPoint],
+    diverged: usize,
+    title: &str,
+) -> Figure {
     let pct = |p: &ParetoPoint| (100.0 * p.rate, p.mste);
     let mut front: Vec<&ParetoPoint> = points.iter().filter(|p| p.front).collect();
     front.sort_by(|a, b| a.rate.total_cmp(&b.rate));
@@ -58,6 +64,14 @@ pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Fi
         .map(|&(l, _, _)| l.to_string())
         .collect();
     paper.labels_below = true;
+    let mut marked = Series::new(
+        "named runs (measured)",
+        marks.iter().map(pct).collect(),
+        Style::Points(8),
+        BLUE,
+    );
+    marked.point_labels = marks.iter().map(|m| m.label.clone()).collect();
+    marked.labels_below = true;
     let mut panel = Panel::new(
         "trigger rate against mean square tracking error",
         "trigger rate (%)",
@@ -73,6 +87,9 @@ pub fn pareto_figure(points: &[ParetoPoint], diverged: usize, title: &str) -> Fi
     .with(front_line)
     .with(front_pts)
     .with(paper);
+    if !marks.is_empty() {
+        panel = panel.with(marked);
+    }
     panel.y_log = true;
     panel.x_pad = true;
     panel.notes_below = true;
@@ -138,9 +155,10 @@ fn thin_labels(front: &[&ParetoPoint]) -> Vec<String> {
 /// Draws `dir/pareto.png` and `dir/pareto.svg`.
 pub fn pareto(
     points: &[ParetoPoint],
+    marks: &[ParetoPoint],
     diverged: usize,
     title: &str,
     dir: &Path,
 ) -> Result<Vec<PathBuf>> {
-    pareto_figure(points, diverged, title).save(dir)
+    pareto_figure(points, marks, diverged, title).save(dir)
 }

@@ -16,26 +16,26 @@ L="--set critic.horizon=20 --set action.neurons=4 --set action.gamma_a=0.7"
 # 1. The winner's family: (67) with a = 0.1 plus the tracking-error watch, and the watch alone.
 $E sweep --scenario paper --pattern networked $L --set trigger.a=0.1 \
     --grid 'trigger.track.level=0.01,0.02,0.03,0.04,0.05,0.06,0.08' --grid 'trigger.delta_test=true,false' \
-    --out $D/watch
+    --mark paper_watch --out $D/watch
 # 2. Without the watch: (67) and the heartbeat, with the same learning.
 $E sweep --scenario paper --pattern networked $L \
     --grid 'trigger.kmax=2,3,5,7,10' --grid 'trigger.gamma=0,2.85' --grid 'trigger.a=0.0022,0.01' \
-    --out $D/heartbeat
+    --mark paper_watch --out $D/heartbeat
 # 3. Without the watch: the dynamic form of (67) and the heartbeat, Gamma = 0.
 $E sweep --scenario paper --pattern networked $L --set trigger.gamma=0 \
     --grid 'trigger.dynamic={lambda=0.5},{lambda=0.9},{lambda=0.9,theta=2}' --grid 'trigger.kmax=3,5,7' --grid 'trigger.a=0.0022,0.01' \
-    --out $D/dynamic
+    --mark paper_watch --out $D/dynamic
 # 4. The learning, with the winner's trigger fixed.
 $E sweep --scenario paper --pattern networked --set trigger.a=0.1 --set trigger.track.level=0.04 \
     --grid 'action.neurons=4,10' --grid 'action.gamma_a=0.28,0.4,0.55,0.7,0.85,1' --grid 'critic.horizon=10,20' \
-    --out $D/learning
+    --mark paper_watch --out $D/learning
 # 5. The paper's learning (N = 10, 10 action neurons, gamma_a = 0.28) under the new triggers.
 $E sweep --scenario paper --pattern networked \
     --grid 'trigger.track=none,{level=0.01},{level=0.02},{level=0.03},{level=0.05}' --grid 'trigger.kmax=2,3,5' \
-    --out $D/paper_learning
+    --mark paper_watch --out $D/paper_learning
 # 6. Minimum inter-event time, on the winner: removes events where they are needed.
 $E sweep --scenario paper_watch --pattern networked --grid 'trigger.min_interval=1,2,3' --grid 'trigger.kmax=none,5' \
-    --out $D/min_interval
+    --mark paper_watch --out $D/min_interval
 
 # The winner, both patterns, and its Figures 2-9 against paper_kmax (the paper's trigger with kmax = 3).
 for P in networked centralized; do
