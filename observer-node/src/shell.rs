@@ -88,13 +88,15 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
             y_prev = o.y;
             report.steps = k + 1;
         }
-        if args.clock == Clock::Lockstep {
-            // u(K-1) ends the run; taking it keeps the channel's counts whole.
-            let last = s.steps - 1;
+        // u(K-1) ends the run; taking it keeps the channel's counts whole. In real time older
+        // control messages may still be queued before it.
+        let last = s.steps - 1;
+        loop {
             let c = control.recv(timeout, last)?;
-            control.expect_step(last, c.k)?;
+            if args.clock == Clock::Lockstep || c.k >= last {
+                return control.expect_step(last, c.k);
+            }
         }
-        Ok(())
     })();
     event.count(report);
     clock.count(report);
