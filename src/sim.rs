@@ -40,7 +40,7 @@ pub fn simulate(s: &Scenario, pattern: Pattern) -> Run {
     let mut sensor = Sensor::new(s);
     let mut controller = Controller::new(s, pattern);
     let mut w = s.initial_w();
-    let mut records = Vec::with_capacity(s.steps as usize);
+    let mut records = Vec::with_capacity(s.step_capacity());
     for k in 0..s.steps {
         let y = plant.output();
         let z1 = sensor.measure(k, y);

@@ -24,7 +24,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     tracing::info!(scenario = %s.name, steps = s.steps, "controller node connected");
 
     let mut controller = Controller::new(s, Pattern::Networked);
-    let mut rows = Vec::with_capacity(s.steps as usize);
+    let mut rows = Vec::with_capacity(s.step_capacity());
     let timeout = args.peer_timeout();
     let mut pending = std::collections::VecDeque::new();
     let result = (|| {

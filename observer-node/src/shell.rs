@@ -27,7 +27,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     tracing::info!(scenario = %s.name, steps = s.steps, "observer node connected");
 
     let mut sensor = Sensor::new(s);
-    let mut rows = Vec::with_capacity(s.steps as usize);
+    let mut rows = Vec::with_capacity(s.step_capacity());
     let timeout = args.peer_timeout();
     let mut w = s.initial_w();
     let mut u = 0.0;

@@ -24,7 +24,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     tracing::info!(scenario = %s.name, steps = s.steps, "plant node connected");
 
     let mut plant = Plant::new(s);
-    let mut rows = Vec::with_capacity(s.steps as usize);
+    let mut rows = Vec::with_capacity(s.step_capacity());
     let timeout = args.peer_timeout();
     let t0 = Instant::now();
     let mut u = 0.0;

@@ -286,6 +286,12 @@ impl Scenario {
                 .sum::<f64>()
     }
 
+    /// A capacity for per-step buffers: `K`, but no more than a million up front (the buffer
+    /// grows past it; a huge `K` must not be one huge allocation before the first step).
+    pub fn step_capacity(&self) -> usize {
+        self.steps.min(1 << 20) as usize
+    }
+
     /// `w(0) = |Wa(0)|^2`, the trigger's `w` before the controller has said anything.
     pub fn initial_w(&self) -> f64 {
         (0..self.action.neurons).map(|_| self.action.w0 * self.action.w0).sum()
