@@ -160,6 +160,10 @@ pub struct Lockstep {
     pub events: u64,
     /// The plant's loop (first send to last receive) over the steps, in microseconds.
     pub step_us: f64,
+    /// Percentiles of one round, the plant's `y(k)` sent to its `u(k)` received, in
+    /// microseconds (`NodeReport::round_ns`).
+    pub round_us_p50: f64,
+    pub round_us_p99: f64,
     /// `hops x` the raw one-way latency: the sum of the median one-way latencies of the output,
     /// tick and control frame sizes, same wait mode, in microseconds.
     pub transport_limit_us: f64,
@@ -446,16 +450,34 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) 
     Ok(l)
 }
 
-/// One lock-step `etcnet run` of `s`: the plant's time per step in microseconds, and the
-/// number of events.
-fn lockstep_run(s: &Scenario, mode: WaitMode) -> Result<(f64, u64)> {
+/// What one lock-step `etcnet run` measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LockstepRun {
+    /// The plant's loop per step, in microseconds.
+    pub step_us: f64,
+    /// One round's median and 99th percentile, in microseconds.
+    pub round_us_p50: f64,
+    pub round_us_p99: f64,
+    pub events: u64,
+}
+
+/// One lock-step `etcnet run` of `s`, timed by its plant node.
+fn lockstep_run(s: &Scenario, mode: WaitMode) -> Result<LockstepRun> {
     let l = three_processes(s, Clock::Lockstep, 10.0, mode == WaitMode::BusyPoll)?;
     let plant = l.report("plant").ok_or_else(|| anyhow!("the plant node left no report"))?;
     if plant.loop_ns == 0 || plant.steps != s.steps {
         bail!("the plant node timed {} of {} steps", plant.steps, s.steps);
     }
     let events = l.report("observer").and_then(|r| r.sent.get(&Channel::Event)).map_or(0, |c| c.messages);
-    Ok((plant.loop_ns as f64 / s.steps as f64 / 1000.0, events))
+    let mut rounds = plant.round_ns.clone();
+    rounds.sort_unstable();
+    let us = |q| quantile(&rounds, q) as f64 / 1000.0;
+    Ok(LockstepRun {
+        step_us: plant.loop_ns as f64 / s.steps as f64 / 1000.0,
+        round_us_p50: us(0.5),
+        round_us_p99: us(0.99),
+        events,
+    })
 }
 
 /// The median one-way latency of `channel`'s frame in `mode`, from the ping-pong rows (the
@@ -468,14 +490,17 @@ fn hop(pp: &[PingPong], mode: WaitMode, channel: Channel) -> f64 {
 }
 
 /// The lock-step row of `mode` from its measurements.
-fn lockstep_row(s: &Scenario, mode: WaitMode, pp: &[PingPong], (step_us, events): (f64, u64), ring_us: f64, compute_us: f64) -> Lockstep {
+fn lockstep_row(s: &Scenario, mode: WaitMode, pp: &[PingPong], run: LockstepRun, ring_us: f64, compute_us: f64) -> Lockstep {
+    let step_us = run.step_us;
     let hops: [f64; HOPS] = [Channel::Output, Channel::Clock, Channel::Control].map(|ch| hop(pp, mode, ch));
     Lockstep {
         wait: mode,
         scenario: s.name.clone(),
         steps: s.steps,
-        events,
+        events: run.events,
         step_us,
+        round_us_p50: run.round_us_p50,
+        round_us_p99: run.round_us_p99,
         transport_limit_us: hops.iter().sum(),
         ring_us,
         compute_us,
@@ -524,13 +549,13 @@ pub fn table(r: &BenchReport) -> String {
             l.scenario, l.steps
         );
         out += &format!(
-            "{:<10}{:>7}{:>9}{:>11}{:>10}{:>12}{:>9}{:>9}\n",
-            "wait", "events", "step", "3 x 1-way", "raw ring", "in-process", "rest", "ratio"
+            "{:<10}{:>7}{:>9}{:>11}{:>10}{:>12}{:>9}{:>9}{:>12}{:>12}\n",
+            "wait", "events", "step", "3 x 1-way", "raw ring", "in-process", "rest", "ratio", "round p50", "round p99"
         );
     }
     for l in &r.lockstep {
         out += &format!(
-            "{:<10}{:>7}{:>9.2}{:>11.2}{:>10.2}{:>12.2}{:>9.2}{:>8.2}x\n",
+            "{:<10}{:>7}{:>9.2}{:>11.2}{:>10.2}{:>12.2}{:>9.2}{:>8.2}x{:>12.2}{:>12.2}\n",
             l.wait.as_str(),
             l.events,
             l.step_us,
@@ -538,7 +563,9 @@ pub fn table(r: &BenchReport) -> String {
             l.ring_us,
             l.compute_us,
             l.rest_us,
-            l.ratio
+            l.ratio,
+            l.round_us_p50,
+            l.round_us_p99
         );
     }
     if !r.lockstep.is_empty() {
@@ -592,7 +619,8 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
     for mode in WaitMode::BOTH {
         // Best of `repeat`, interleaved, so that a burst of other load spoils one try, not a row.
         let mut best_pp: Option<Vec<PingPong>> = None;
-        let (mut ring_us, mut step) = (f64::INFINITY, (f64::INFINITY, 0));
+        let mut ring_us = f64::INFINITY;
+        let mut step: Option<LockstepRun> = None;
         for i in 1..=args.repeat {
             eprintln!("bench: {} {i}/{}: ping-pong, raw ring, lock-step", mode.as_str(), args.repeat);
             let rows = ping_pong(mode, args.rounds)?;
@@ -602,12 +630,12 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
             }
             ring_us = ring_us.min(ring(mode, s.steps, args.ring_fanout)?);
             let run = lockstep_run(&s, mode)?;
-            if run.0 < step.0 {
-                step = run;
+            if step.is_none_or(|b| run.step_us < b.step_us) {
+                step = Some(run);
             }
         }
         let rows = best_pp.expect("repeat >= 1");
-        lock.push(lockstep_row(&s, mode, &rows, step, ring_us, compute_us));
+        lock.push(lockstep_row(&s, mode, &rows, step.expect("repeat >= 1"), ring_us, compute_us));
         pp.extend(rows);
     }
     let mut realtime = Vec::new();
@@ -679,11 +707,13 @@ mod tests {
             .map(|(i, (frame, f))| summarise(frame, f.len(), WaitMode::Blocking, vec![1000 * (i as u64 + 1); 4]))
             .collect();
         let s = Scenario::load("paper", &[]).unwrap();
-        let row = lockstep_row(&s, WaitMode::Blocking, &pp, (18.0, 1), 10.0, 1.5);
+        let run = LockstepRun { step_us: 18.0, round_us_p50: 17.0, round_us_p99: 40.0, events: 1 };
+        let row = lockstep_row(&s, WaitMode::Blocking, &pp, run, 10.0, 1.5);
         assert_eq!(row.transport_limit_us, 6.0);
         assert_eq!(row.ratio, 3.0);
         assert_eq!(row.rest_us, 6.5);
         assert_eq!((row.steps, row.events), (3000, 1));
+        assert_eq!((row.round_us_p50, row.round_us_p99), (17.0, 40.0));
     }
 
     #[test]
@@ -699,6 +729,8 @@ mod tests {
                 steps: 3000,
                 events: 1,
                 step_us: 20.0,
+                round_us_p50: 19.0,
+                round_us_p99: 61.5,
                 transport_limit_us: 5.0,
                 ring_us: 7.0,
                 compute_us: 3.0,
@@ -710,6 +742,7 @@ mod tests {
         let t = table(&r);
         assert!(t.contains("busy-poll"), "{t}");
         assert!(t.contains("4.00x"), "{t}");
+        assert!(t.contains("61.50"), "{t}");
         assert!(t.contains("output              24"), "{t}");
     }
 }

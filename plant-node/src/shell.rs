@@ -30,6 +30,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let mut u = 0.0;
     let mut heard = t0;
     let mut first_send = None;
+    let mut sent_at = t0;
     let result = (|| {
         for k in 0..s.steps {
             check_stop(k)?;
@@ -37,6 +38,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
                 match args.clock {
                     Clock::Lockstep => {
                         let c = control.recv(timeout, k - 1)?;
+                        report.round_ns.push(sent_at.elapsed().as_nanos() as u64);
                         control.expect_step(k - 1, c.k)?;
                         u = c.u;
                     }
@@ -66,7 +68,8 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
             let x = plant.state().as_slice().to_vec();
             check_finite(k, x.iter().enumerate().map(|(i, v)| (format!("x{}", i + 1), *v)))?;
             rows.push(PlantRow { k, y, x });
-            first_send.get_or_insert_with(Instant::now);
+            sent_at = Instant::now();
+            first_send.get_or_insert(sent_at);
             output.send(&Output { k, y })?;
             report.steps = k + 1;
         }
@@ -75,6 +78,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
             Clock::Lockstep => {
                 let last = s.steps - 1;
                 let c = control.recv(timeout, last)?;
+                report.round_ns.push(sent_at.elapsed().as_nanos() as u64);
                 control.expect_step(last, c.k)?;
             }
             Clock::Realtime => {

@@ -92,6 +92,9 @@ pub struct NodeReport {
     /// Plant: ns from its first send to its last receive (the loop, without start-up); 0 if it
     /// did not get that far.
     pub loop_ns: u64,
+    /// Lock-step (plant): per step, from sending `y(k)` to receiving `u(k)` (one round through
+    /// observer and controller), in ns.
+    pub round_ns: Vec<u64>,
     /// The error that ended the node, if one did.
     pub error: Option<String>,
     pub rows: Rows,
@@ -108,6 +111,7 @@ impl NodeReport {
             deadline_misses: 0,
             lateness_ns: Vec::new(),
             loop_ns: 0,
+            round_ns: Vec::new(),
             error: None,
             rows,
         }
