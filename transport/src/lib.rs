@@ -413,17 +413,19 @@ impl Transport {
     /// [`Publisher::wait_for_subscribers`] counts.
     pub fn subscriber(&self, name: &str, max_len: usize, wait: Wait) -> Result<Subscriber, Error> {
         let services = self.services(name)?;
-        let listener = services
-            .wake
-            .listener_builder()
-            .create()
-            .map_err(|e| iox_err("create listener", &services.name, e))?;
+        // The port first, its listener second: a publisher that has seen the listener (see
+        // `wait_for_subscribers`) knows the port is fully set up, not half-registered.
         let port = services
             .data
             .subscriber_builder()
             .buffer_size(QUEUE_DEPTH)
             .create()
             .map_err(|e| iox_err("create subscriber", &services.name, e))?;
+        let listener = services
+            .wake
+            .listener_builder()
+            .create()
+            .map_err(|e| iox_err("create listener", &services.name, e))?;
         Ok(Subscriber {
             port,
             listener,
@@ -481,11 +483,11 @@ pub struct Publisher {
 
 impl Publisher {
     /// Sends `frame` to every subscriber connected now (none is fine) and wakes them.
-    /// Counts it on success.
+    /// Counts it on success and returns how many subscribers it reached.
     ///
     /// Errors: [`Error::FrameTooLong`] if `frame` is longer than `max_len` (nothing sent);
     /// [`Error::SubscriberStalled`] if a subscriber's queue stayed full for [`SEND_TIMEOUT`].
-    pub fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
+    pub fn send(&mut self, frame: &[u8]) -> Result<usize, Error> {
         let service = &self.services.name;
         if frame.len() > self.max_len {
             return Err(Error::FrameTooLong {
@@ -502,18 +504,18 @@ impl Publisher {
         let sent = sample.send();
         // Wake the subscribers even if one of them stalled: the others got the frame.
         let woken = self.notifier.notify();
-        match sent {
+        let delivered = match sent {
             Err(SendError::UnableToDeliver) => {
                 return Err(Error::SubscriberStalled {
                     service: service.clone(),
                 });
             }
             Err(e) => return Err(iox_err("send", service, e)),
-            Ok(_) => {}
-        }
+            Ok(n) => n,
+        };
         woken.map_err(|e| iox_err("notify", service, e))?;
         self.counters.count(frame.len());
-        Ok(())
+        Ok(delivered)
     }
 
     /// Frames and bytes sent successfully so far.
@@ -632,16 +634,24 @@ impl Subscriber {
         self.services.data.dynamic_config().number_of_publishers()
     }
 
-    /// Blocks until at least one publisher is connected to this service, then connects to
-    /// it. Else, after `timeout`, [`Error::PeersMissing`].
+    /// Blocks until at least one publisher and its wake-up notifier are connected to this
+    /// service, then connects to it. Else, after `timeout`, [`Error::PeersMissing`].
     pub fn wait_for_publisher(&mut self, timeout: Duration) -> Result<(), Error> {
-        wait_until(1, timeout, || self.publishers()).map_err(|have| Error::PeersMissing {
+        let missing = |peers, have| Error::PeersMissing {
             service: self.services.name.clone(),
-            peers: "publishers",
+            peers,
             have,
             want: 1,
             timeout,
-        })?;
+        };
+        let start = Instant::now();
+        wait_until(1, timeout, || self.publishers()).map_err(|have| missing("publishers", have))?;
+        // A publisher creates its notifier after its port: once the notifier is there, the
+        // port is fully set up and connecting to it cannot catch it half-registered.
+        wait_until(1, timeout.saturating_sub(start.elapsed()), || {
+            self.services.wake.dynamic_config().number_of_notifiers()
+        })
+        .map_err(|have| missing("wake-up notifiers", have))?;
         self.port
             .update_connections()
             .map_err(|e| iox_err("connect to publishers", &self.services.name, e))

@@ -178,7 +178,12 @@ pub struct Outbox<M> {
 
 impl<M: Message> Outbox<M> {
     pub fn send(&mut self, m: &M) -> Result<(), NodeError> {
-        Ok(self.publisher.send(&codec::encode(m))?)
+        let reached = self.publisher.send(&codec::encode(m))?;
+        let want = self.channel.subscribers();
+        if reached < want {
+            tracing::warn!(channel = self.channel.service(), "a frame reached {reached} of {want} subscribers");
+        }
+        Ok(())
     }
 
     /// Waits until the channel's subscribers are connected.
