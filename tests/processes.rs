@@ -40,6 +40,11 @@ fn run(tag: &str, args: &[&str]) -> (Output, PathBuf, PathBuf) {
     (out, trace, summary)
 }
 
+/// A failed run's table (its per-channel counts) and log, for the failure message.
+fn both(out: &Output) -> String {
+    format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
 fn sim_trace_bytes(s: &Scenario) -> Vec<u8> {
     let mut buf = Vec::new();
     etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
@@ -68,7 +73,7 @@ fn lockstep_equals_the_in_process_networked_sim_bit_for_bit() {
             args.extend(["--set", s]);
         }
         let (out, trace, _) = run(tag, &args);
-        assert!(out.status.success(), "{tag}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "{tag}: {}", both(&out));
         let got = std::fs::read(&trace).unwrap();
         assert_eq!(got, sim_trace_bytes(&scenario(name, &set)), "{tag}: traces differ");
         assert_nothing_left(&run_id(&out.stdout));
@@ -78,7 +83,7 @@ fn lockstep_equals_the_in_process_networked_sim_bit_for_bit() {
 #[test]
 fn channel_counts_match_the_events_and_the_steps() {
     let (out, trace, summary) = run("counts", &["--set", "steps=700", "--set", "trigger.kmax=5"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{}", both(&out));
     let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
     let events = records.iter().filter(|r| r.event).count() as u64;
     assert!(events > 1 && events < 700);
@@ -119,7 +124,7 @@ fn parallel_runs_stay_apart() {
     let mut ids = Vec::new();
     for (child, trace, set) in children {
         let out = child.wait_with_output().unwrap();
-        assert!(out.status.success(), "{set}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "{set}: {}", both(&out));
         let s = scenario("paper_kmax", &["steps=1500", &set]);
         assert_eq!(std::fs::read(&trace).unwrap(), sim_trace_bytes(&s), "{set}: cross-talk?");
         ids.push(run_id(&out.stdout));

@@ -465,3 +465,28 @@ fn dead_peer_is_noticed_and_cleaned_up() {
     scope.cleanup().unwrap();
     assert!(scope.leftovers().is_empty());
 }
+
+/// Start-up races: a subscriber and a publisher coming up at the same time, each waiting for
+/// the other as the nodes do; the first frame must reach the subscriber every time.
+#[test]
+fn the_first_frame_after_a_simultaneous_start_always_arrives() {
+    let second = Duration::from_secs(10);
+    for i in 0..100 {
+        let scope = scope(&format!("fa{i}"));
+        let theirs = scope.clone();
+        let subscriber = std::thread::spawn(move || {
+            let t = Transport::open(&theirs, "sub").unwrap();
+            let mut sub = t.subscriber("x", 64, Wait::Blocking).unwrap();
+            sub.wait_for_publisher(second).unwrap();
+            sub.recv_timeout(second).unwrap()
+        });
+        let t = Transport::open(&scope, "pub").unwrap();
+        let mut publisher = t.publisher("x", 64).unwrap();
+        publisher.wait_for_subscribers(1, second).unwrap();
+        assert_eq!(publisher.send(b"first").unwrap(), 1, "start {i}: the frame reached no subscriber");
+        let got = subscriber.join().unwrap();
+        assert_eq!(got.as_deref(), Some(&b"first"[..]), "start {i}");
+        drop((publisher, t));
+        scope.cleanup().unwrap();
+    }
+}
