@@ -4,6 +4,7 @@
 
 use proto::report::{NodeReport, ObserverRow, Rows};
 use proto::{Channel, Clock, Control, Event, Output, Tick};
+use proto::divergence::components;
 use transport::node::{Node, NodeArgs, NodeError, check_finite, check_stop};
 
 use crate::Sensor;
@@ -72,7 +73,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
             let z1 = sensor.measure(k, o.y);
             let sent = sensor.decide(k, w);
             let xhat = sensor.estimate().as_slice().to_vec();
-            check_finite(k, xhat.iter().enumerate().map(|(i, v)| (format!("xhat{}", i + 1), *v)))?;
+            check_finite(k, components("xhat", &xhat))?;
             if let Some(e) = &sent {
                 event.send(e)?;
             }

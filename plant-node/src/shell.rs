@@ -5,6 +5,7 @@ use std::time::{Duration, Instant};
 
 use proto::report::{NodeReport, PlantRow, Rows};
 use proto::{Channel, Clock, Control, Output};
+use proto::divergence::components;
 use transport::node::{Node, NodeArgs, NodeError, check_finite, check_stop};
 
 use crate::Plant;
@@ -66,7 +67,7 @@ fn run(args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
             }
             let y = plant.output();
             let x = plant.state().as_slice().to_vec();
-            check_finite(k, x.iter().enumerate().map(|(i, v)| (format!("x{}", i + 1), *v)))?;
+            check_finite(k, components("x", &x))?;
             rows.push(PlantRow { k, y, x });
             sent_at = Instant::now();
             first_send.get_or_insert(sent_at);

@@ -2,6 +2,7 @@
 //! channel (service) names, and the report each node leaves for the launcher.
 
 pub mod codec;
+pub mod divergence;
 pub mod message;
 pub mod report;
 pub mod scenario;

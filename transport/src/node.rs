@@ -124,7 +124,7 @@ fn until_stopped(
 
 /// Fails with [`NodeError::Diverged`] on the first non-finite or too large value.
 pub fn check_finite(k: u64, named: impl IntoIterator<Item = (String, f64)>) -> Result<(), NodeError> {
-    match named.into_iter().find(|(_, v)| !v.is_finite() || v.abs() > 1e6) {
+    match proto::divergence::first(named) {
         Some((signal, value)) => Err(NodeError::Diverged { k, signal, value }),
         None => Ok(()),
     }

@@ -1,0 +1,72 @@
+//! One step of the sensor side (`measure`, `decide`, `learn`) and one `Controller::act`
+//! (networked: at an event, and holding between events) per scenario, in the state a
+//! time-triggered closed loop (`etcnet::sim::Loop`) has reached after 1000 steps:
+//! `cargo bench -p etcnet --bench step`.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use etcnet::sim::Loop;
+use proto::{Pattern, Scenario};
+
+const SCENARIOS: [&str; 3] = ["paper", "third_order", "chain6"];
+const WARM: u64 = 1000;
+
+/// `s` time-triggered, and its loop after [`WARM`] steps, with the last `u`.
+fn warm(name: &str) -> (Scenario, Loop, f64) {
+    let s = Scenario::load(name, &[]).unwrap().time_triggered();
+    let mut closed = Loop::new(&s, Pattern::Networked);
+    let u = (0..WARM).map(|k| closed.step(&s, k).u).last().unwrap_or(0.0);
+    (s, closed, u)
+}
+
+fn sensor(c: &mut Criterion) {
+    let mut g = c.benchmark_group("sensor_step");
+    for name in SCENARIOS {
+        let (_, closed, u) = warm(name);
+        let (y, w, k) = (closed.plant.output(), closed.w(), WARM);
+        g.bench_function(name, |b| {
+            b.iter_batched_ref(
+                || closed.sensor.clone(),
+                |sensor| {
+                    sensor.measure(k, black_box(y));
+                    let event = sensor.decide(k, black_box(w));
+                    sensor.learn(y, black_box(u));
+                    event
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    g.finish();
+}
+
+fn controller(c: &mut Criterion) {
+    let mut g = c.benchmark_group("controller_act");
+    for name in SCENARIOS {
+        let (_, closed, _) = warm(name);
+        let k = WARM;
+        let mut sensor = closed.sensor.clone();
+        sensor.measure(k, closed.plant.output());
+        let event = sensor.decide(k, closed.w()).expect("time-triggered: an event at every step");
+        g.bench_function(format!("{name}/event"), |b| {
+            b.iter_batched_ref(
+                || closed.controller.clone(),
+                |c| c.act(black_box(k), Some(black_box(&event))),
+                BatchSize::SmallInput,
+            )
+        });
+        g.bench_function(format!("{name}/hold"), |b| {
+            b.iter_batched_ref(|| closed.controller.clone(), |c| c.act(black_box(k), None), BatchSize::SmallInput)
+        });
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots().warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(2));
+    targets = sensor, controller
+}
+criterion_main!(benches);
