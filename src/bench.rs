@@ -24,7 +24,8 @@ use etcnet::run::{Timing, quantile, timing};
 use proto::codec::{self, encode};
 use proto::{Channel, Clock, Control, Event, Output, Pattern, Scenario, Tick};
 use serde::Serialize;
-use transport::{RunScope, Transport, Wait};
+use transport::iox2::Ports;
+use transport::{RunScope, Wait};
 
 use crate::cli::{Failure, write_json};
 
@@ -230,7 +231,7 @@ pub struct BenchReport {
 pub fn frames(n: usize) -> Vec<(String, Vec<u8>)> {
     vec![
         (Channel::Output.service().to_string(), encode(&Output { k: 1, y: 0.25 })),
-        (Channel::Clock.service().to_string(), encode(&Tick { k: 1 })),
+        (Channel::SimClock.service().to_string(), encode(&Tick { k: 1, event: false })),
         (Channel::Control.service().to_string(), encode(&Control { k: 1, u: 0.5, w_next: 1e-5 })),
         (format!("{} (n = {n})", Channel::Event.service()), encode(&Event { k: 1, xhat: vec![0.1; n], chi: vec![0.2; n] })),
     ]
@@ -245,7 +246,7 @@ pub fn ratio(step_us: f64, hop_us: &[f64]) -> f64 {
 fn pong(run_id: &str, wait: Wait) -> Result<()> {
     transport::quiet_iceoryx_logs();
     let scope = RunScope::new(run_id)?;
-    let t = Transport::open(&scope, "bench-pong")?;
+    let t = Ports::open(&scope, "bench-pong")?;
     let mut rx = t.subscriber("ping", codec::MAX_FRAME, wait)?;
     let mut tx = t.publisher("pong", codec::MAX_FRAME)?;
     tx.wait_for_subscribers(1, CONNECT)?;
@@ -275,7 +276,7 @@ fn spawn_peer(peer: Peer, scope: &RunScope, mode: WaitMode, fanout: usize) -> Re
 fn ping_pong(mode: WaitMode, rounds: usize) -> Result<Vec<PingPong>> {
     let scope = RunScope::new(&fresh_run_id())?;
     let result = (|| {
-        let t = Transport::open(&scope, "bench-ping")?;
+        let t = Ports::open(&scope, "bench-ping")?;
         let mut rx = t.subscriber("pong", codec::MAX_FRAME, mode.wait())?;
         let mut tx = t.publisher("ping", codec::MAX_FRAME)?;
         let mut child = spawn_peer(Peer::Pong, &scope, mode, 1)?;
@@ -330,7 +331,7 @@ fn summarise(frame: String, bytes: usize, wait: WaitMode, mut ns: Vec<u64>) -> P
     }
 }
 
-fn recv(rx: &mut transport::Subscriber, what: &str) -> Result<Vec<u8>> {
+fn recv(rx: &mut transport::iox2::Subscriber, what: &str) -> Result<Vec<u8>> {
     rx.recv_timeout(PONG_IDLE)?.ok_or_else(|| anyhow!("no {what} frame for {PONG_IDLE:?}"))
 }
 
@@ -339,16 +340,16 @@ fn recv(rx: &mut transport::Subscriber, what: &str) -> Result<Vec<u8>> {
 fn ring_observer(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
     transport::quiet_iceoryx_logs();
     let scope = RunScope::new(run_id)?;
-    let t = Transport::open(&scope, "bench-observer")?;
-    let mut clock = t.publisher(Channel::Clock.service(), codec::MAX_FRAME)?;
+    let t = Ports::open(&scope, "bench-observer")?;
+    let mut clock = t.publisher(Channel::SimClock.service(), codec::MAX_FRAME)?;
     let mut output = t.subscriber(Channel::Output.service(), codec::MAX_FRAME, wait)?;
     let mut control = (fanout > 1).then(|| t.subscriber(Channel::Control.service(), codec::MAX_FRAME, wait)).transpose()?;
-    clock.wait_for_subscribers(Channel::Clock.subscribers(), CONNECT)?;
+    clock.wait_for_subscribers(Channel::SimClock.subscribers().len(), CONNECT)?;
     output.wait_for_publisher(CONNECT)?;
     if let Some(control) = &mut control {
         control.wait_for_publisher(CONNECT)?;
     }
-    let tick = encode(&Tick { k: 1 });
+    let tick = encode(&Tick { k: 1, event: false });
     for k in 0.. {
         if recv(&mut output, "output")? == STOP {
             clock.send(STOP)?;
@@ -372,9 +373,9 @@ fn ring_observer(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
 fn ring_controller(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
     transport::quiet_iceoryx_logs();
     let scope = RunScope::new(run_id)?;
-    let t = Transport::open(&scope, "bench-controller")?;
+    let t = Ports::open(&scope, "bench-controller")?;
     let mut control = t.publisher(Channel::Control.service(), codec::MAX_FRAME)?;
-    let mut clock = t.subscriber(Channel::Clock.service(), codec::MAX_FRAME, wait)?;
+    let mut clock = t.subscriber(Channel::SimClock.service(), codec::MAX_FRAME, wait)?;
     control.wait_for_subscribers(fanout, CONNECT)?;
     clock.wait_for_publisher(CONNECT)?;
     let frame = encode(&Control { k: 1, u: 0.5, w_next: 1e-5 });
@@ -390,7 +391,7 @@ fn ring_controller(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
 fn ring(mode: WaitMode, steps: u64, fanout: usize) -> Result<f64> {
     let scope = RunScope::new(&fresh_run_id())?;
     let result = (|| {
-        let t = Transport::open(&scope, "bench-plant")?;
+        let t = Ports::open(&scope, "bench-plant")?;
         let mut output = t.publisher(Channel::Output.service(), codec::MAX_FRAME)?;
         let mut control = t.subscriber(Channel::Control.service(), codec::MAX_FRAME, mode.wait())?;
         let mut children = Vec::new();
@@ -398,7 +399,7 @@ fn ring(mode: WaitMode, steps: u64, fanout: usize) -> Result<f64> {
             for peer in [Peer::Observer, Peer::Controller] {
                 children.push(spawn_peer(peer, &scope, mode, fanout)?);
             }
-            output.wait_for_subscribers(Channel::Output.subscribers(), CONNECT)?;
+            output.wait_for_subscribers(Channel::Output.subscribers().len(), CONNECT)?;
             control.wait_for_publisher(CONNECT)?;
             let frame = encode(&Output { k: 1, y: 0.25 });
             let start = Instant::now();
@@ -432,6 +433,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) 
         scenario_toml: s.to_toml(),
         clock,
         period_ms,
+        offset: 0.5,
         peer_timeout_ms: 1000,
         busy_poll,
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
@@ -464,11 +466,11 @@ pub struct LockstepRun {
 /// One lock-step `etcnet run` of `s`, timed by its plant node.
 fn lockstep_run(s: &Scenario, mode: WaitMode) -> Result<LockstepRun> {
     let l = three_processes(s, Clock::Lockstep, 10.0, mode == WaitMode::BusyPoll)?;
-    let plant = l.report("plant").ok_or_else(|| anyhow!("the plant node left no report"))?;
+    let plant = l.report(proto::NodeId::Plant).ok_or_else(|| anyhow!("the plant node left no report"))?;
     if plant.loop_ns == 0 || plant.steps != s.steps {
         bail!("the plant node timed {} of {} steps", plant.steps, s.steps);
     }
-    let events = l.report("observer").and_then(|r| r.sent.get(&Channel::Event)).map_or(0, |c| c.messages);
+    let events = l.report(proto::NodeId::Observer).and_then(|r| r.sent.get(&Channel::Event)).map_or(0, |c| c.messages);
     let mut rounds = plant.round_ns.clone();
     rounds.sort_unstable();
     let us = |q| quantile(&rounds, q) as f64 / 1000.0;
@@ -492,7 +494,7 @@ fn hop(pp: &[PingPong], mode: WaitMode, channel: Channel) -> f64 {
 /// The lock-step row of `mode` from its measurements.
 fn lockstep_row(s: &Scenario, mode: WaitMode, pp: &[PingPong], run: LockstepRun, ring_us: f64, compute_us: f64) -> Lockstep {
     let step_us = run.step_us;
-    let hops: [f64; HOPS] = [Channel::Output, Channel::Clock, Channel::Control].map(|ch| hop(pp, mode, ch));
+    let hops: [f64; HOPS] = [Channel::Output, Channel::SimClock, Channel::Control].map(|ch| hop(pp, mode, ch));
     Lockstep {
         wait: mode,
         scenario: s.name.clone(),
@@ -624,7 +626,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         for i in 1..=args.repeat {
             eprintln!("bench: {} {i}/{}: ping-pong, raw ring, lock-step", mode.as_str(), args.repeat);
             let rows = ping_pong(mode, args.rounds)?;
-            let limit = |r: &[PingPong]| [Channel::Output, Channel::Clock, Channel::Control].map(|ch| hop(r, mode, ch)).iter().sum::<f64>();
+            let limit = |r: &[PingPong]| [Channel::Output, Channel::SimClock, Channel::Control].map(|ch| hop(r, mode, ch)).iter().sum::<f64>();
             if best_pp.as_deref().is_none_or(|b| limit(&rows) < limit(b)) {
                 best_pp = Some(rows);
             }

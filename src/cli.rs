@@ -31,8 +31,8 @@ enum Command {
     Sweep(SweepArgs),
     /// Measure the transport against its limit: raw ping-pong, the lock-step loop, real-time jitter.
     Bench(crate::bench::BenchArgs),
-    /// One node process of a run (what `run` starts; by hand, see each node crate's binary).
-    #[command(hide = true)]
+    /// One node of a run as its own process: what `run` starts, and how to start the three by
+    /// hand (same --run-id, --scenario, --set and --clock for all three).
     Node(crate::cli_run::NodeCmd),
 }
 
@@ -141,11 +141,13 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
         let title = format!("scenario {}, {}", s.name, args.pattern);
         etcnet::plot::figures(etcnet::plot::Trace::records(&run.records).titled(title), dir)?;
     }
+    let (figures, time_triggered) = (Figures::of(&run), Figures::of(&baseline));
     let summary = Summary {
         scenario: s.name.clone(),
         pattern: args.pattern.to_string(),
-        figures: Figures::of(&run),
-        time_triggered: Figures::of(&baseline),
+        warning: etcnet::summary::tracking_warning(&figures, &time_triggered),
+        figures,
+        time_triggered,
     };
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;

@@ -4,14 +4,15 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::anyhow;
-use clap::{Args, Parser, ValueEnum};
-use etcnet::launch::{LaunchOptions, launch};
-use etcnet::run::{RunSummary, as_run, channels, join, table, timing};
-use etcnet::sim::simulate;
-use etcnet::summary::Figures;
+use clap::{Args, Parser};
+use etcnet::launch::{LaunchOptions, Launched, launch};
+use etcnet::node::NodeArgs;
+use etcnet::run::{Baseline, RunSummary, Savings, as_run, event_link, join, links, pacing, table, timing};
+use etcnet::sim::Run;
+use etcnet::summary::{Figures, tracking_warning};
 use etcnet::trace;
-use proto::{Channel, Clock, Pattern};
-use transport::node::NodeArgs;
+use proto::report::NodeReport;
+use proto::{Clock, NodeId, Pattern, Scenario};
 
 use crate::cli::{Failure, OutputArgs, ScenarioArgs, write_json};
 
@@ -23,150 +24,163 @@ pub struct RunArgs {
     #[command(flatten)]
     scenario: ScenarioArgs,
     /// lockstep: each node waits for what it needs (deterministic); realtime: the plant samples
-    /// on the wall clock every --period-ms and the others use whatever has arrived.
+    /// on the wall clock every --period-ms, the controller acts on its own clock and the
+    /// observer with whatever has arrived.
     #[arg(long, default_value = "lockstep")]
     clock: Clock,
     /// The sampling period in real-time mode, in milliseconds.
     #[arg(long, default_value_t = 10.0)]
     period_ms: f64,
+    /// Real time: the controller acts on step k this fraction of a period after its sampling
+    /// instant; an event that arrives later is late.
+    #[arg(long, default_value_t = 0.5)]
+    offset: f64,
     /// A node whose peer is silent this long says so and exits, in milliseconds.
     #[arg(long, default_value_t = 1000)]
     peer_timeout_ms: u64,
-    /// Stop the whole run after this many seconds (default: generous for the scenario and clock).
+    /// Stop each run (the event-triggered one, then its baseline) after this many seconds
+    /// (default: generous for the scenario and clock).
     #[arg(long)]
     timeout_s: Option<f64>,
     /// Nodes busy-poll for messages instead of sleeping on wake-up events.
     #[arg(long)]
     busy_poll: bool,
+    /// Skip the time-triggered baseline run (then no savings are measured).
+    #[arg(long)]
+    no_baseline: bool,
     #[command(flatten)]
     out: OutputArgs,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-pub enum NodeName {
-    Plant,
-    Observer,
-    Controller,
-}
-
 #[derive(Args)]
 pub struct NodeCmd {
-    #[arg(value_enum)]
-    node: NodeName,
+    /// plant, observer or controller.
+    node: NodeId,
     #[command(flatten)]
     args: NodeArgs,
 }
 
 pub fn node(cmd: NodeCmd) -> ExitCode {
-    match cmd.node {
-        NodeName::Plant => plant_node::shell::main(cmd.args),
-        NodeName::Observer => observer_node::shell::main(cmd.args),
-        NodeName::Controller => controller_node::shell::main(cmd.args),
+    etcnet::node::main(cmd.node, cmd.args)
+}
+
+/// What one launched run adds up to.
+struct Outcome {
+    launched: Launched,
+    run: Run,
+    figures: Figures,
+    links: Vec<etcnet::run::LinkCount>,
+    /// Why it failed, if it did.
+    error: Option<String>,
+}
+
+impl Outcome {
+    fn of(launched: Launched, scenario: &Scenario) -> Self {
+        let reports: Vec<&NodeReport> = NodeId::ALL.iter().filter_map(|&n| launched.report(n)).collect();
+        let records = match reports[..] {
+            [p, o, c] => join(p, o, c),
+            _ => Vec::new(),
+        };
+        let run = as_run(records);
+        let figures = Figures::of(&run);
+        let links = links(&reports);
+        let error = failure(&launched, &run, scenario);
+        Self { launched, run, figures, links, error }
     }
+}
+
+fn failure(l: &Launched, run: &Run, scenario: &Scenario) -> Option<String> {
+    if let Some(why) = &l.stopped {
+        return Some(format!("run {} {why}", l.run_id));
+    }
+    if let Some(failed) = l.failure() {
+        let others: Vec<String> =
+            l.nodes.iter().filter(|n| n.node != failed.node).map(|n| format!("{} {}", n.node, n.how())).collect();
+        return Some(format!("{} failed: it {}\n(then {})", failed.node, failed.how(), others.join("; ")));
+    }
+    (run.records.len() as u64 != scenario.steps)
+        .then(|| format!("the nodes logged {} of {} steps", run.records.len(), scenario.steps))
 }
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
     init_logging();
     let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
-    if !(args.period_ms > 0.0 && args.period_ms.is_finite()) {
-        return Err(Failure::input(anyhow!("--period-ms must be > 0, got {}", args.period_ms)));
-    }
-    if args.clock == Clock::Realtime && args.period_ms >= args.peer_timeout_ms as f64 {
-        return Err(Failure::input(anyhow!(
-            "--period-ms {} must be shorter than --peer-timeout-ms {}",
-            args.period_ms,
-            args.peer_timeout_ms
-        )));
-    }
+    etcnet::node::pace(args.clock, args.period_ms, args.offset, args.peer_timeout_ms)
+        .map_err(|e| Failure::input(anyhow!(e)))?;
     let timeout = match args.timeout_s {
-        Some(t) if t > 0.0 && t.is_finite() => Duration::from_secs_f64(t),
-        Some(t) => return Err(Failure::input(anyhow!("--timeout-s must be > 0, got {t}"))),
+        Some(t) if t > 0.0 && t <= 1e9 => Duration::from_secs_f64(t),
+        Some(t) => return Err(Failure::input(anyhow!("--timeout-s must be in (0, 1e9], got {t}"))),
         None => {
             let paced = match args.clock {
                 Clock::Lockstep => 0.0,
                 Clock::Realtime => scenario.steps as f64 * args.period_ms / 1000.0,
             };
-            Duration::from_secs_f64(60.0 + 2.0 * paced + scenario.steps as f64 * 1e-3)
+            Duration::from_secs_f64((60.0 + 2.0 * paced + scenario.steps as f64 * 1e-3).min(1e9))
         }
     };
-    let opts = LaunchOptions {
-        program: std::env::current_exe().map_err(|e| Failure::run(e.into()))?,
-        scenario_toml: scenario.to_toml(),
-        clock: args.clock,
-        period_ms: args.period_ms,
-        peer_timeout_ms: args.peer_timeout_ms,
-        busy_poll: args.busy_poll,
-        timeout,
+    let opts = |s: &Scenario| -> Result<LaunchOptions, Failure> {
+        Ok(LaunchOptions {
+            program: std::env::current_exe().map_err(|e| Failure::run(e.into()))?,
+            scenario_toml: s.to_toml(),
+            clock: args.clock,
+            period_ms: args.period_ms,
+            offset: args.offset,
+            peer_timeout_ms: args.peer_timeout_ms,
+            busy_poll: args.busy_poll,
+            timeout,
+        })
     };
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .map_err(|e| Failure::run(e.into()))?;
-    let launched = runtime.block_on(launch(&opts))?;
-    if !launched.leftovers.is_empty() {
-        tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
-    }
-
-    let reports: Option<Vec<_>> =
-        ["plant", "observer", "controller"].iter().map(|n| launched.report(n)).collect();
-    let records = reports.as_ref().map_or_else(Vec::new, |r| join(r[0], r[1], r[2]));
+    let launch_one = |s: &Scenario| -> Result<Outcome, Failure> {
+        let launched = runtime.block_on(launch(&opts(s)?))?;
+        if !launched.leftovers.is_empty() {
+            tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
+        }
+        Ok(Outcome::of(launched, s))
+    };
+    let et = launch_one(&scenario)?;
     if let Some(path) = &args.out.trace {
-        trace::write_file(path, scenario.n, &records)?;
+        trace::write_file(path, scenario.n, &et.run.records)?;
     }
-    let run = as_run(records);
     if let Some(dir) = &args.out.plots {
         let title = format!("scenario {}, three processes ({})", scenario.name, Pattern::Networked);
-        etcnet::plot::figures(etcnet::plot::Trace::records(&run.records).titled(title), dir)?;
+        etcnet::plot::figures(etcnet::plot::Trace::records(&et.run.records).titled(title), dir)?;
     }
-    let figures = Figures::of(&run);
-    let channels = channels(&launched);
-    let event_msgs = channels.get(&Channel::Event).map_or(0, |c| c.sent.messages);
-    // Steps the sensor side decided: each would have been one message if time-triggered.
-    let decided = launched.report("observer").map_or(0, |r| r.steps);
+    // The baseline is the same experiment with the trigger off: only worth running (and only
+    // comparable) when this run completed.
+    let tt = if args.no_baseline || et.error.is_some() { None } else { Some(launch_one(&scenario.time_triggered())?) };
+    if let Some(e) = tt.as_ref().and_then(|b| b.error.as_ref()) {
+        return Err(Failure::run(anyhow!("the time-triggered baseline failed: {e}")));
+    }
+    let reports: Vec<&NodeReport> = NodeId::ALL.iter().filter_map(|&n| et.launched.report(n)).collect();
+    let decided = et.launched.report(NodeId::Observer).map_or(0, |r| r.steps);
     let summary = RunSummary {
         scenario: scenario.name.clone(),
         pattern: Pattern::Networked.to_string(),
         clock: args.clock,
-        run_id: launched.run_id.clone(),
+        run_id: et.launched.run_id.clone(),
+        error: et.error.clone(),
         decided_steps: decided,
-        event_channel_savings: 1.0 - event_msgs as f64 / decided.max(1) as f64,
-        time_triggered: Figures::of(&simulate(&scenario.time_triggered(), Pattern::Networked)),
-        figures,
-        channels,
-        realtime: (args.clock == Clock::Realtime).then(|| timing(&launched, args.period_ms)),
+        pacing: pacing(&reports, args.clock),
+        savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
+        warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
+        realtime: (args.clock == Clock::Realtime).then(|| timing(&et.launched, args.period_ms)),
+        time_triggered: tt.map(|b| Baseline { run_id: b.launched.run_id.clone(), figures: b.figures, links: b.links }),
+        figures: et.figures.clone(),
+        links: et.links.clone(),
     };
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;
     }
     print!("{}", table(&summary));
-
-    if let Some(why) = &launched.stopped {
-        return Err(Failure::run(anyhow!("run {} {why}", launched.run_id)));
+    match et.error {
+        Some(e) => Err(Failure::run(anyhow!(e))),
+        None => Ok(()),
     }
-    if let Some(failed) = launched.failure() {
-        let others: Vec<String> = launched
-            .nodes
-            .iter()
-            .filter(|n| n.node != failed.node)
-            .map(|n| format!("{}-node {}", n.node, n.how()))
-            .collect();
-        return Err(Failure::run(anyhow!(
-            "{}-node failed: it {}\n(then {})",
-            failed.node,
-            failed.how(),
-            others.join("; ")
-        )));
-    }
-    if run.records.len() as u64 != scenario.steps {
-        return Err(Failure::run(anyhow!(
-            "the nodes logged {} of {} steps",
-            run.records.len(),
-            scenario.steps
-        )));
-    }
-    Ok(())
 }
-
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));

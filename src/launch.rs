@@ -9,15 +9,12 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
-use proto::Clock;
+use proto::{Clock, NodeId};
 use proto::report::NodeReport;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
-
-/// The nodes of a run, in start order.
-pub const NODES: [&str; 3] = ["plant", "observer", "controller"];
 
 /// How to run the three processes.
 #[derive(Debug, Clone)]
@@ -28,6 +25,8 @@ pub struct LaunchOptions {
     pub scenario_toml: String,
     pub clock: Clock,
     pub period_ms: f64,
+    /// The controller's offset inside the period, as a fraction of it.
+    pub offset: f64,
     pub peer_timeout_ms: u64,
     pub busy_poll: bool,
     /// The whole run is stopped after this long.
@@ -37,7 +36,7 @@ pub struct LaunchOptions {
 /// How one node ended.
 #[derive(Debug, Clone)]
 pub struct NodeEnd {
-    pub node: &'static str,
+    pub node: NodeId,
     pub status: Option<ExitStatus>,
     /// The node's own report, if it wrote one.
     pub report: Option<NodeReport>,
@@ -85,7 +84,7 @@ impl Launched {
         self.nodes.iter().find(|n| !n.ok())
     }
 
-    pub fn report(&self, node: &str) -> Option<&NodeReport> {
+    pub fn report(&self, node: NodeId) -> Option<&NodeReport> {
         self.nodes.iter().find(|n| n.node == node).and_then(|n| n.report.as_ref())
     }
 }
@@ -99,10 +98,10 @@ pub fn fresh_run_id() -> String {
     format!("r{}-{:x}", std::process::id(), nanos & 0xff_ffff)
 }
 
-fn spawn(opts: &LaunchOptions, node: &str, run_id: &str, dir: &Path) -> Result<Child> {
+fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result<Child> {
     let mut cmd = Command::new(&opts.program);
     cmd.arg("node")
-        .arg(node)
+        .arg(node.name())
         .arg("--scenario")
         .arg(dir.join("scenario.toml"))
         .args(["--run-id", run_id])
@@ -111,6 +110,7 @@ fn spawn(opts: &LaunchOptions, node: &str, run_id: &str, dir: &Path) -> Result<C
             Clock::Realtime => "realtime",
         }])
         .args(["--period-ms", &opts.period_ms.to_string()])
+        .args(["--offset", &opts.offset.to_string()])
         .args(["--peer-timeout-ms", &opts.peer_timeout_ms.to_string()])
         .arg("--out")
         .arg(dir)
@@ -131,7 +131,7 @@ fn spawn(opts: &LaunchOptions, node: &str, run_id: &str, dir: &Path) -> Result<C
     if opts.busy_poll {
         cmd.arg("--busy-poll");
     }
-    cmd.spawn().with_context(|| format!("cannot start the {node} node ({})", opts.program.display()))
+    cmd.spawn().with_context(|| format!("cannot start the {node} ({})", opts.program.display()))
 }
 
 fn signal_all(pids: &[Option<u32>], sig: Signal) {
@@ -151,7 +151,7 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
 
     let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();
     let mut pids = Vec::new();
-    for (i, node) in NODES.iter().enumerate() {
+    for (i, &node) in NodeId::ALL.iter().enumerate() {
         let mut child = match spawn(opts, node, &run_id, &dir) {
             Ok(c) => c,
             Err(e) => {
@@ -169,7 +169,7 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
                 if line.contains("ERROR") {
                     last_error = Some(line.clone());
                 }
-                eprintln!("[{}] {line}", NODES[i]);
+                eprintln!("[{}] {line}", NodeId::ALL[i].name());
             }
             let status = child.wait().await.ok();
             let _ = tx.send((i, status, last_error));
@@ -186,7 +186,7 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let mut escalate: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
     let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
     let mut stopped = None;
-    while ends.len() < NODES.len() {
+    while ends.len() < NodeId::ALL.len() {
         tokio::select! {
             end = rx.recv() => match end {
                 Some(end) => {
@@ -230,9 +230,9 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let nodes = ends
         .into_iter()
         .map(|(i, status, last_error)| NodeEnd {
-            node: NODES[i],
+            node: NodeId::ALL[i],
             status,
-            report: std::fs::read(dir.join(format!("{}.report", NODES[i])))
+            report: std::fs::read(dir.join(format!("{}.report", NodeId::ALL[i].name())))
                 .ok()
                 .and_then(|b| NodeReport::from_bytes(&b).ok()),
             last_error,

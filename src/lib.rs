@@ -1,8 +1,9 @@
 //! etcnet: the event-triggered output-feedback optimal tracking scheme of Wang & Wang (IJNDI
-//! 2024), in process ([`sim`]) and as three processes over iceoryx2 (the launcher).
+//! 2024), in process ([`sim`]) and as three processes over iceoryx2 ([`node`], [`launch`]).
 
 pub mod plot;
 pub mod launch;
+pub mod node;
 pub mod run;
 pub mod sim;
 pub mod summary;

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use proto::report::{Count, NodeReport, Rows};
-use proto::{Channel, Clock};
+use proto::{Channel, Clock, Link, NodeId};
 use serde::Serialize;
 
 use crate::launch::Launched;
@@ -39,45 +39,86 @@ pub fn join(plant: &NodeReport, observer: &NodeReport, controller: &NodeReport) 
         .collect()
 }
 
-/// One channel as both of its ends counted it.
+/// One link, one direction, as both of its ends counted it.
 #[derive(Debug, Clone, Serialize)]
-pub struct ChannelCount {
-    pub publisher: String,
+pub struct LinkCount {
+    pub from: NodeId,
+    pub to: NodeId,
+    pub channel: Channel,
+    /// Frames the sender sent on the link's channel (each reaches every subscriber), and their
+    /// bytes (the whole frame: header and bincode payload).
     pub sent: Count,
-    /// Per subscribing node: every frame it took off the channel.
-    pub received: BTreeMap<String, Count>,
-    /// Per subscribing node: frames that failed to decode.
-    pub rejected: BTreeMap<String, u64>,
+    /// Frames the receiver took off the channel, rejected ones included.
+    pub received: Count,
+    /// Frames that failed to decode at the receiver.
+    pub rejected: u64,
+    /// Well-formed frames older than the receiver needed, discarded.
+    pub stale: u64,
 }
 
-/// Publisher and subscribers of each channel.
-pub fn route(channel: Channel) -> (&'static str, &'static [&'static str]) {
-    match channel {
-        Channel::Output => ("plant", &["observer"]),
-        Channel::Event => ("observer", &["controller"]),
-        Channel::Control => ("controller", &["plant", "observer"]),
-        Channel::Clock => ("observer", &["controller"]),
+/// Frames a channel that is not a link carried, as its sender counted them.
+fn sent(reports: &[&NodeReport], channel: Channel) -> Count {
+    reports.iter().find(|r| r.node == channel.publisher()).and_then(|r| r.sent.get(&channel).copied()).unwrap_or_default()
+}
+
+/// The per-link counts from the nodes' reports.
+pub fn links(reports: &[&NodeReport]) -> Vec<LinkCount> {
+    let of = |node: NodeId| reports.iter().find(|r| r.node == node);
+    Link::all()
+        .map(|l| {
+            let to = of(l.to);
+            LinkCount {
+                from: l.from,
+                to: l.to,
+                channel: l.channel,
+                sent: sent(reports, l.channel),
+                received: to.and_then(|r| r.received.get(&l.channel).copied()).unwrap_or_default(),
+                rejected: to.and_then(|r| r.rejected.get(&l.channel).copied()).unwrap_or(0),
+                stale: to.and_then(|r| r.stale.get(&l.channel).copied()).unwrap_or(0),
+            }
+        })
+        .collect()
+}
+
+/// What the run's pacing cost apart from the links: the simulation clock's ticks (lock-step) or
+/// the start handshake (real time).
+#[derive(Debug, Clone, Serialize)]
+pub struct Pacing {
+    pub channel: Channel,
+    pub sent: Count,
+}
+
+pub fn pacing(reports: &[&NodeReport], clock: Clock) -> Pacing {
+    let channel = if clock == Clock::Lockstep { Channel::SimClock } else { Channel::Start };
+    Pacing { channel, sent: sent(reports, channel) }
+}
+
+/// The observer -> controller link of the event-triggered run against the time-triggered run's.
+#[derive(Debug, Clone, Serialize)]
+pub struct Savings {
+    pub event_triggered: Count,
+    pub time_triggered: Count,
+    /// `1 - event-triggered / time-triggered`, in frames.
+    pub frames: f64,
+    /// The same in bytes.
+    pub bytes: f64,
+}
+
+impl Savings {
+    pub fn of(event_triggered: Count, time_triggered: Count) -> Self {
+        let saved = |a: u64, b: u64| 1.0 - a as f64 / b.max(1) as f64;
+        Self {
+            event_triggered,
+            time_triggered,
+            frames: saved(event_triggered.messages, time_triggered.messages),
+            bytes: saved(event_triggered.bytes, time_triggered.bytes),
+        }
     }
 }
 
-/// The per-channel counts from the nodes' reports.
-pub fn channels(l: &Launched) -> BTreeMap<Channel, ChannelCount> {
-    Channel::ALL
-        .iter()
-        .map(|&ch| {
-            let (publisher, subscribers) = route(ch);
-            let sent = l.report(publisher).and_then(|r| r.sent.get(&ch).copied()).unwrap_or_default();
-            let received = subscribers
-                .iter()
-                .map(|s| (s.to_string(), l.report(s).and_then(|r| r.received.get(&ch).copied()).unwrap_or_default()))
-                .collect();
-            let rejected = subscribers
-                .iter()
-                .map(|s| (s.to_string(), l.report(s).and_then(|r| r.rejected.get(&ch).copied()).unwrap_or(0)))
-                .collect();
-            (ch, ChannelCount { publisher: publisher.to_string(), sent, received, rejected })
-        })
-        .collect()
+/// The event link's count in `links`.
+pub fn event_link(links: &[LinkCount]) -> Count {
+    links.iter().find(|l| (l.from, l.to, l.channel) == (Link::EVENT.from, Link::EVENT.to, Link::EVENT.channel)).map_or_else(Count::default, |l| l.sent)
 }
 
 /// Real-time mode figures.
@@ -85,9 +126,10 @@ pub fn channels(l: &Launched) -> BTreeMap<Channel, ChannelCount> {
 pub struct Timing {
     pub period_ms: f64,
     /// Steps whose control input had not arrived when needed, for the plant (at its sampling
-    /// instant) and the observer (when the next output came). The controller has no deadline:
-    /// it acts on each tick.
+    /// instant) and the observer (when the next output came).
     pub deadline_misses: BTreeMap<String, u64>,
+    /// Events that reached the controller after the instant of their step.
+    pub late_events: u64,
     /// Lateness of the plant's sampling instants against the schedule, in microseconds.
     pub jitter_us_p50: f64,
     pub jitter_us_p99: f64,
@@ -104,7 +146,7 @@ pub fn quantile(sorted: &[u64], q: f64) -> u64 {
 }
 
 pub fn timing(l: &Launched, period_ms: f64) -> Timing {
-    let mut lateness = l.report("plant").map(|r| r.lateness_ns.clone()).unwrap_or_default();
+    let mut lateness = l.report(NodeId::Plant).map(|r| r.lateness_ns.clone()).unwrap_or_default();
     lateness.sort_unstable();
     let us = |ns: u64| ns as f64 / 1000.0;
     Timing {
@@ -112,9 +154,10 @@ pub fn timing(l: &Launched, period_ms: f64) -> Timing {
         deadline_misses: l
             .nodes
             .iter()
-            .filter(|n| n.node != "controller")
-            .filter_map(|n| n.report.as_ref().map(|r| (n.node.to_string(), r.deadline_misses)))
+            .filter(|n| n.node != NodeId::Controller)
+            .filter_map(|n| n.report.as_ref().map(|r| (n.node.name().to_string(), r.deadline_misses)))
             .collect(),
+        late_events: l.report(NodeId::Controller).map_or(0, |r| r.late_events),
         jitter_us_p50: us(quantile(&lateness, 0.5)),
         jitter_us_p99: us(quantile(&lateness, 0.99)),
         jitter_us_max: us(lateness.last().copied().unwrap_or(0)),
@@ -130,15 +173,35 @@ pub struct RunSummary {
     pub run_id: String,
     #[serde(flatten)]
     pub figures: Figures,
-    /// The time-triggered baseline (in-process, same scenario and pattern).
-    pub time_triggered: Figures,
+    /// Why the run failed, if it did: then there are no savings.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The time-triggered baseline: a second run, same transport, clock and scenario with
+    /// `trigger.mode = time`; absent when it was not run (`--no-baseline`, or this run failed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_triggered: Option<Baseline>,
     /// Steps the sensor side decided (`K` unless the run failed).
     pub decided_steps: u64,
-    /// `1 - event messages / decided steps`: against the time-triggered count of one per step.
-    pub event_channel_savings: f64,
-    pub channels: BTreeMap<Channel, ChannelCount>,
+    pub links: Vec<LinkCount>,
+    /// The run's pacing, apart from the links.
+    pub pacing: Pacing,
+    /// The event link against the baseline's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub savings: Option<Savings>,
+    /// Set when the event-triggered loop does not track ([`crate::summary::tracking_warning`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<Timing>,
+}
+
+/// The time-triggered baseline run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Baseline {
+    pub run_id: String,
+    #[serde(flatten)]
+    pub figures: Figures,
+    pub links: Vec<LinkCount>,
 }
 
 /// The run's trace as a [`Run`], with the first divergence found in it, if any.
@@ -160,49 +223,68 @@ pub fn table(s: &RunSummary) -> String {
             Clock::Realtime => "real-time",
         }
     );
-    out += &format!(
-        "steps {}   events {}   trigger rate {:.1} %   MSTE {:.6}   (time-triggered: MSTE {:.6})\n",
-        f.steps, f.events, 100.0 * f.trigger_rate, f.mste, s.time_triggered.mste
-    );
-    let event_msgs = s.channels.get(&Channel::Event).map_or(0, |c| c.sent.messages);
-    out += &format!(
-        "savings on the event channel: {:.1} % ({} messages instead of {} time-triggered)\n\n",
-        100.0 * s.event_channel_savings,
-        event_msgs,
-        s.decided_steps
-    );
-    out += &format!(
-        "{:<9}{:<30}{:>10}{:>12}   {}\n",
-        "channel", "route", "sent", "bytes", "received (rejected)"
-    );
-    for (ch, c) in &s.channels {
-        let (_, subs) = route(*ch);
-        let received: Vec<String> = subs
-            .iter()
-            .map(|n| format!("{n} {} ({})", c.received[*n].messages, c.rejected[*n]))
-            .collect();
-        let note = if *ch == Channel::Clock { "   [stand-in for a shared sampling clock]" } else { "" };
+    out += &format!("steps {}   events {}   trigger rate {:.1} %   MSTE {:.6}", f.steps, f.events, 100.0 * f.trigger_rate, f.mste);
+    match &s.time_triggered {
+        Some(b) => out += &format!("   (time-triggered run {}: MSTE {:.6})\n", b.run_id, b.figures.mste),
+        None => out += "\n",
+    }
+    match (&s.error, &s.savings) {
+        (Some(e), _) => out += &format!("FAILED at step {}: {e}\n", s.decided_steps),
+        (None, Some(v)) => {
+            out += &format!(
+                "savings on the observer -> controller link: {:.1} % of frames ({} instead of {}), {:.1} % of bytes ({} instead of {})\n",
+                100.0 * v.frames,
+                v.event_triggered.messages,
+                v.time_triggered.messages,
+                100.0 * v.bytes,
+                v.event_triggered.bytes,
+                v.time_triggered.bytes
+            );
+        }
+        (None, None) => out += "savings: not measured (no time-triggered baseline run)\n",
+    }
+    if let Some(w) = &s.warning {
+        out += &format!("WARNING: {w}\n");
+    }
+    out += &format!("\n{:<9}{:<26}{:>10}{:>12}{:>10}{:>10}{:>8}\n", "channel", "link", "sent", "bytes", "received", "rejected", "stale");
+    for l in &s.links {
         out += &format!(
-            "{:<9}{:<30}{:>10}{:>12}   {}{note}\n",
-            ch.service(),
-            format!("{} -> {}", c.publisher, subs.join(", ")),
-            c.sent.messages,
-            c.sent.bytes,
-            received.join(", ")
+            "{:<9}{:<26}{:>10}{:>12}{:>10}{:>10}{:>8}\n",
+            l.channel.service(),
+            format!("{} -> {}", l.from.name(), l.to.name()),
+            l.sent.messages,
+            l.sent.bytes,
+            l.received.messages,
+            l.rejected,
+            l.stale
         );
     }
+    let p = &s.pacing;
+    out += &match p.channel {
+        Channel::SimClock => format!(
+            "simulation clock (lock-step pacing, not link traffic): {} ticks, {} bytes\n",
+            p.sent.messages, p.sent.bytes
+        ),
+        _ => format!("start handshake (plant -> controller): {} {}\n", p.sent.messages, plural(p.sent.messages, "frame")),
+    };
     if let Some(t) = &s.realtime {
         let misses: Vec<String> = t.deadline_misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
         out += &format!(
-            "\nreal time at {} ms: deadline misses {}; sampling jitter p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
+            "\nreal time at {} ms: deadline misses {}; late events {}; sampling jitter p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
             t.period_ms,
             misses.join(", "),
+            t.late_events,
             t.jitter_us_p50,
             t.jitter_us_p99,
             t.jitter_us_max
         );
     }
     out
+}
+
+/// `n` and the noun, in the plural unless `n` is 1.
+pub fn plural(n: u64, noun: &str) -> String {
+    if n == 1 { noun.to_string() } else { format!("{noun}s") }
 }
 
 #[cfg(test)]

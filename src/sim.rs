@@ -1,10 +1,16 @@
-//! The in-process simulator: the three nodes' state machines wired directly, in the spec's
-//! order within one step, under either information pattern.
+//! The in-process simulator. Under the networked pattern it is the three node machines
+//! ([`PlantNode`], [`ObserverNode`], [`ControllerNode`]) over the in-memory transport, in
+//! lock-step: the same step protocol, codec and shell as the three processes. The centralized
+//! pattern is the paper's idealisation, where the sensor knows the controller's `Wa(k)` within
+//! the step: no network can carry that, so it wires the state machines directly ([`Loop`]).
 
-use controller_node::Controller;
-use observer_node::Sensor;
-use plant_node::Plant;
-use proto::{Pattern, Scenario};
+use controller_node::{Controller, ControllerNode};
+use observer_node::{ObserverNode, Sensor};
+use plant_node::{Plant, PlantNode};
+use proto::report::{Clock, NodeReport};
+use proto::{Machine, NodeId, Pace, Pattern, Scenario};
+use transport::endpoint::Endpoint;
+use transport::memory::{Hub, Memory};
 
 use crate::trace::Record;
 
@@ -91,6 +97,61 @@ impl Loop {
 
 /// Runs `s` for `s.steps` steps, or until a signal diverges (that step's record is kept).
 pub fn simulate(s: &Scenario, pattern: Pattern) -> Run {
+    match pattern {
+        Pattern::Networked => networked(s).run,
+        Pattern::Centralized => centralized(s),
+    }
+}
+
+/// A networked simulation: the trace, and the three nodes' reports with their counts.
+#[derive(Debug)]
+pub struct Networked {
+    pub run: Run,
+    pub reports: [NodeReport; 3],
+}
+
+/// The three node machines over the in-memory transport, lock-step, until every node is done or
+/// one has failed and nothing moves any more.
+pub fn networked(s: &Scenario) -> Networked {
+    let hub = Hub::new();
+    let pace = Pace::lockstep(u64::MAX);
+    let endpoint = |node| Endpoint::new(hub.attach(node, Clock::Lockstep), s.n);
+    let mut plant = (PlantNode::new(s, pace), endpoint(NodeId::Plant));
+    let mut observer = (ObserverNode::new(s, pace), endpoint(NodeId::Observer));
+    let mut controller = (ControllerNode::new(s, pace), endpoint(NodeId::Controller));
+    plant.0.start(0);
+    observer.0.start(0);
+    controller.0.start(0);
+    loop {
+        let moved = [pump(&mut plant), pump(&mut observer), pump(&mut controller)];
+        if !moved.contains(&true) {
+            break;
+        }
+    }
+    let reports = [report(plant), report(observer), report(controller)];
+    let records = crate::run::join(&reports[0], &reports[1], &reports[2]);
+    let run = crate::run::as_run(records);
+    Networked { run, reports }
+}
+
+/// Sends what one node has to send, then feeds it what has arrived; true if anything had. A
+/// round in which no node got anything is the end: nothing was sent in it either.
+fn pump(node: &mut (impl Machine, Endpoint<Memory>)) -> bool {
+    let (machine, endpoint) = node;
+    // The in-memory transport fails only on a channel the node does not publish: a bug.
+    endpoint.flush(machine).expect("a node sends on its own channels");
+    endpoint.pump(machine, || 0).expect("a node sends on its own channels")
+}
+
+fn report((mut machine, endpoint): (impl Machine, Endpoint<Memory>)) -> NodeReport {
+    let node = machine.node();
+    let mut report = std::mem::replace(machine.report(), NodeReport::new(node));
+    endpoint.count_into(&mut report);
+    report
+}
+
+fn centralized(s: &Scenario) -> Run {
+    let pattern = Pattern::Centralized;
     let mut closed = Loop::new(s, pattern);
     let mut records = Vec::with_capacity(s.step_capacity());
     for k in 0..s.steps {

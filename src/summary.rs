@@ -5,7 +5,7 @@ use serde::Serialize;
 use crate::sim::Run;
 
 /// The headline figures of one run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct Figures {
     /// `K`, or the steps done before a divergence.
     pub steps: u64,
@@ -39,6 +39,22 @@ impl Figures {
     }
 }
 
+/// A warning when the event-triggered loop does not track: it deadlocked (one event: the loop
+/// never learned), or its MSTE is more than 3 times the time-triggered one. Savings beside such
+/// a loop mean nothing.
+pub fn tracking_warning(event_triggered: &Figures, time_triggered: &Figures) -> Option<String> {
+    if event_triggered.steps > 1 && event_triggered.events == 1 {
+        return Some("the loop deadlocked: one event in the whole run, so it never learned; the savings mean nothing".into());
+    }
+    let ratio = event_triggered.mste / time_triggered.mste;
+    (ratio > 3.0).then(|| {
+        format!(
+            "the loop does not track: MSTE {:.6} is {ratio:.1} times the time-triggered {:.6}; the savings mean nothing",
+            event_triggered.mste, time_triggered.mste
+        )
+    })
+}
+
 /// The JSON summary of `etcnet sim`: the event-triggered run's figures at the top level, the
 /// time-triggered baseline of the same scenario beside them.
 #[derive(Debug, Clone, Serialize)]
@@ -48,6 +64,9 @@ pub struct Summary {
     #[serde(flatten)]
     pub figures: Figures,
     pub time_triggered: Figures,
+    /// [`tracking_warning`], if it applies.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
 }
 
 /// The table printed by `etcnet sim`.
@@ -66,6 +85,9 @@ pub fn table(s: &Summary) -> String {
     for (name, a, b) in rows {
         out += &format!("{name:<14}{a:>18}{b:>18}\n");
     }
+    if let Some(w) = &s.warning {
+        out += &format!("WARNING: {w}\n");
+    }
     for (label, f) in [("event-triggered", e), ("time-triggered", t)] {
         if let Some(d) = &f.diverged {
             out += &format!("{label} run {d}\n");
@@ -76,4 +98,21 @@ pub fn table(s: &Summary) -> String {
 
 fn percent(x: f64) -> String {
     format!("{:.1} %", 100.0 * x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn figures(events: u64, mste: f64) -> Figures {
+        Figures { steps: 100, events, trigger_rate: events as f64 / 100.0, savings: 0.0, mste, diverged: None }
+    }
+
+    #[test]
+    fn a_deadlocked_or_untracking_loop_is_flagged_and_a_tracking_one_not() {
+        let tt = figures(100, 0.01);
+        assert!(tracking_warning(&figures(1, 0.011), &tt).unwrap().contains("deadlocked"));
+        assert!(tracking_warning(&figures(40, 0.0301), &tt).unwrap().contains("3.0 times"));
+        assert_eq!(tracking_warning(&figures(40, 0.0299), &tt), None);
+    }
 }

@@ -5,7 +5,9 @@
 //! (3) at an event the critic update; (4) `u(k) = Wa(k)^T PhiA([xhat(k_s), yd(k+n)])`;
 //! (5) keep `PhiA(k)` and `J(k)` for step `k + n`.
 
-pub mod shell;
+pub mod node;
+
+pub use node::ControllerNode;
 
 use honn::Basis;
 use nalgebra::DVector;

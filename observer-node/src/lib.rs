@@ -3,9 +3,10 @@
 
 pub mod observer;
 pub mod sensor;
-pub mod shell;
+pub mod node;
 pub mod trigger;
 
+pub use node::ObserverNode;
 pub use observer::Observer;
 pub use sensor::Sensor;
 pub use trigger::Trigger;

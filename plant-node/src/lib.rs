@@ -2,7 +2,9 @@
 //! Only `y` leaves the plant.
 
 pub mod model;
-pub mod shell;
+pub mod node;
+
+pub use node::PlantNode;
 
 use nalgebra::DVector;
 use proto::Scenario;

@@ -7,12 +7,12 @@
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::message::{Control, Event, Output, Tick};
+use crate::message::{Channel, Control, Event, Msg, Output, Start, Tick};
 
 /// The frame header's magic bytes.
 pub const MAGIC: [u8; 2] = *b"EC";
 /// The wire version; bumped whenever a message type changes.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Header length in bytes.
 pub const HEADER: usize = 8;
 /// The largest frame any channel carries (an [`Event`] of order up to 200 fits).
@@ -64,7 +64,18 @@ impl Message for Control {
 
 impl Message for Tick {
     const KIND: u8 = 4;
-    const NAME: &'static str = "tick";
+    const NAME: &'static str = "sim_clock";
+}
+
+impl Message for Start {
+    const KIND: u8 = 5;
+    const NAME: &'static str = "start";
+    fn check(&self, _n: usize) -> Result<(), String> {
+        if self.period == 0 {
+            return Err("period is 0".into());
+        }
+        Ok(())
+    }
 }
 
 /// Why a frame was rejected.
@@ -88,15 +99,43 @@ pub enum DecodeError {
 
 /// Encodes `m` as one frame.
 pub fn encode<M: Message>(m: &M) -> Vec<u8> {
-    let payload =
-        bincode::serde::encode_to_vec(m, config()).expect("etcnet messages always encode");
-    let mut frame = Vec::with_capacity(HEADER + payload.len());
+    let mut frame = Vec::new();
+    encode_into(m, &mut frame);
+    frame
+}
+
+/// Encodes `m` as one frame into `frame` (cleared first; its capacity is reused).
+pub fn encode_into<M: Message>(m: &M, frame: &mut Vec<u8>) {
+    frame.clear();
     frame.extend_from_slice(&MAGIC);
     frame.push(VERSION);
     frame.push(M::KIND);
-    frame.extend_from_slice(&(payload.len() as u32).to_le_bytes());
-    frame.extend_from_slice(&payload);
-    frame
+    frame.extend_from_slice(&[0; 4]);
+    let len = bincode::serde::encode_into_std_write(m, frame, config())
+        .expect("etcnet messages always encode");
+    frame[4..HEADER].copy_from_slice(&(len as u32).to_le_bytes());
+}
+
+/// Encodes a message of any channel into `frame`.
+pub fn encode_msg(m: &Msg, frame: &mut Vec<u8>) {
+    match m {
+        Msg::Output(m) => encode_into(m, frame),
+        Msg::Event(m) => encode_into(m, frame),
+        Msg::Control(m) => encode_into(m, frame),
+        Msg::Tick(m) => encode_into(m, frame),
+        Msg::Start(m) => encode_into(m, frame),
+    }
+}
+
+/// Decodes a frame taken off `channel`: it must be that channel's message type.
+pub fn decode_msg(channel: Channel, frame: &[u8], n: usize) -> Result<Msg, DecodeError> {
+    Ok(match channel {
+        Channel::Output => Msg::Output(decode(frame, n)?),
+        Channel::Event => Msg::Event(decode(frame, n)?),
+        Channel::Control => Msg::Control(decode(frame, n)?),
+        Channel::SimClock => Msg::Tick(decode(frame, n)?),
+        Channel::Start => Msg::Start(decode(frame, n)?),
+    })
 }
 
 /// Decodes one frame of type `M` for a system of order `n`.
@@ -150,7 +189,15 @@ mod tests {
         assert_eq!(back, c);
         let o = Output { k: 3, y: std::f64::consts::PI };
         assert_eq!(decode::<Output>(&encode(&o), 2).unwrap(), o);
-        assert_eq!(decode::<Tick>(&encode(&Tick { k: 9 }), 2).unwrap(), Tick { k: 9 });
+        let t = Tick { k: 9, event: true };
+        assert_eq!(decode::<Tick>(&encode(&t), 2).unwrap(), t);
+        let st = Start { t0: 1 << 60, period: 2_000_000 };
+        assert_eq!(decode::<Start>(&encode(&st), 2).unwrap(), st);
+        for m in [Msg::Output(o.clone()), Msg::Event(e.clone()), Msg::Tick(t.clone()), Msg::Start(st.clone())] {
+            let mut f = vec![0xAA; 3];
+            encode_msg(&m, &mut f);
+            assert_eq!(decode_msg(m.channel(), &f, 2).unwrap(), m);
+        }
     }
 
     #[test]
@@ -171,6 +218,14 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_on_the_wrong_channel_is_refused() {
+        let f = encode(&Output { k: 1, y: 0.5 });
+        assert!(matches!(decode_msg(Channel::Control, &f, 2), Err(DecodeError::Kind { want: "control", got: 1 })));
+        let zero = encode(&Start { t0: 5, period: 0 });
+        assert!(matches!(decode_msg(Channel::Start, &zero, 2), Err(DecodeError::Check { what: "start", .. })));
+    }
+
+    #[test]
     fn vector_lengths_are_checked_against_n() {
         let f = encode(&event());
         assert!(matches!(decode::<Event>(&f, 3), Err(DecodeError::Check { what: "event", .. })));
@@ -178,7 +233,7 @@ mod tests {
 
     #[test]
     fn trailing_payload_bytes_are_refused() {
-        let mut f = encode(&Tick { k: 1 });
+        let mut f = encode(&Tick { k: 1, event: false });
         f.push(0);
         let len = (f.len() - HEADER) as u32;
         f[4..8].copy_from_slice(&len.to_le_bytes());

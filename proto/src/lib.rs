@@ -1,13 +1,18 @@
-//! The contract every etcnet node agrees on: scenario types, message types, codec and framing,
-//! channel (service) names, and the report each node leaves for the launcher.
+//! The contract every etcnet node agrees on: the topology (nodes, channels, links), message
+//! types, codec and framing, the state-machine interface, scenario types, and the report each
+//! node leaves for the launcher.
 
 pub mod codec;
 pub mod divergence;
+pub mod machine;
 pub mod message;
 pub mod report;
 pub mod scenario;
+pub mod topology;
 pub mod validate;
 
-pub use message::{Channel, Control, Event, Output, Tick};
+pub use machine::{Fault, Machine, Pace, Status, Time};
+pub use message::{Control, Event, Msg, Output, Start, Tick};
 pub use report::Clock;
 pub use scenario::{Override, Pattern, Scenario, ScenarioError, TriggerMode};
+pub use topology::{Channel, ChannelKind, Link, NodeId};

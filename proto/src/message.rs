@@ -1,44 +1,8 @@
-//! The messages the three nodes exchange, one type per channel.
+//! The messages the three nodes exchange, one type per [`Channel`].
 
 use serde::{Deserialize, Serialize};
 
-/// A channel of the three-process system: one iceoryx2 publish-subscribe service each.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Channel {
-    /// Plant to observer: `y(k)`, every step (the sensor is at the plant).
-    Output,
-    /// Observer to controller: `(k, xhat(k), chi(k))`, only at events.
-    Event,
-    /// Controller to plant and observer: `(k, u(k), w(k+1))`, every step.
-    Control,
-    /// Observer to controller: "step `k` is decided". The stand-in for a sampling clock shared
-    /// by sensor and controller: it tells the controller that no event is coming for `k`. It
-    /// carries nothing else and is counted apart from the event channel.
-    Clock,
-}
-
-impl Channel {
-    pub const ALL: [Channel; 4] = [Channel::Output, Channel::Event, Channel::Control, Channel::Clock];
-
-    /// The service name, below the run's own prefix.
-    pub fn service(self) -> &'static str {
-        match self {
-            Channel::Output => "output",
-            Channel::Event => "event",
-            Channel::Control => "control",
-            Channel::Clock => "clock",
-        }
-    }
-
-    /// How many subscribers the channel has.
-    pub fn subscribers(self) -> usize {
-        match self {
-            Channel::Control => 2,
-            _ => 1,
-        }
-    }
-}
+pub use crate::topology::Channel;
 
 /// `y(k)`, plant to observer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,8 +30,47 @@ pub struct Control {
     pub w_next: f64,
 }
 
-/// Step `k` is decided on the sensor side (see [`Channel::Clock`]).
+/// Lock-step only: the simulation clock's tick for step `k`, sent by the sensor side once it
+/// has decided `k` ([`Channel::SimClock`]). `event` says whether an event of step `k` was sent,
+/// so that the controller acts on `k` once it has both, whatever order they arrive in: the
+/// knowledge that a shared wall clock gives the controller in real time ("the instant has
+/// passed"), made deterministic.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Tick {
     pub k: u64,
+    pub event: bool,
+}
+
+/// Real time only: the sampling instants `t0 + k T`, fixed by the plant at the start
+/// ([`Channel::Start`]). Times are nanoseconds of the clock the run's nodes share (see
+/// [`crate::machine::Time`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Start {
+    /// `t0`, the instant of step 0.
+    pub t0: u64,
+    /// `T`, the sampling period.
+    pub period: u64,
+}
+
+/// A message of any channel.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Msg {
+    Output(Output),
+    Event(Event),
+    Control(Control),
+    Tick(Tick),
+    Start(Start),
+}
+
+impl Msg {
+    /// The channel that carries it.
+    pub fn channel(&self) -> Channel {
+        match self {
+            Msg::Output(_) => Channel::Output,
+            Msg::Event(_) => Channel::Event,
+            Msg::Control(_) => Channel::Control,
+            Msg::Tick(_) => Channel::SimClock,
+            Msg::Start(_) => Channel::Start,
+        }
+    }
 }

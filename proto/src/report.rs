@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::message::Channel;
+use crate::topology::{Channel, NodeId};
 
 /// How the three processes keep time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -75,8 +75,7 @@ pub enum Rows {
 /// One node's account of its run, as counted at the transport.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NodeReport {
-    /// `plant`, `observer` or `controller`.
-    pub node: String,
+    pub node: NodeId,
     /// Steps completed.
     pub steps: u64,
     /// Sends by this node's publishers.
@@ -85,7 +84,12 @@ pub struct NodeReport {
     pub received: BTreeMap<Channel, Count>,
     /// Frames that failed to decode, per channel.
     pub rejected: BTreeMap<Channel, u64>,
-    /// Real-time mode: steps whose input had not arrived when it was needed.
+    /// Well-formed messages older than the one the node needed, discarded, per channel.
+    pub stale: BTreeMap<Channel, u64>,
+    /// Real time (controller): events that arrived after the instant of their step.
+    pub late_events: u64,
+    /// Real-time mode: steps whose input had not arrived when it was needed (plant and
+    /// observer: `u(k-1)`).
     pub deadline_misses: u64,
     /// Real-time mode (plant): lateness of each step's start against the schedule, in ns.
     pub lateness_ns: Vec<u64>,
@@ -101,13 +105,20 @@ pub struct NodeReport {
 }
 
 impl NodeReport {
-    pub fn new(node: &str, rows: Rows) -> Self {
+    pub fn new(node: NodeId) -> Self {
+        let rows = match node {
+            NodeId::Plant => Rows::Plant(Vec::new()),
+            NodeId::Observer => Rows::Observer(Vec::new()),
+            NodeId::Controller => Rows::Controller(Vec::new()),
+        };
         Self {
-            node: node.to_string(),
+            node,
             steps: 0,
             sent: BTreeMap::new(),
             received: BTreeMap::new(),
             rejected: BTreeMap::new(),
+            stale: BTreeMap::new(),
+            late_events: 0,
             deadline_misses: 0,
             lateness_ns: Vec::new(),
             loop_ns: 0,

@@ -1,0 +1,361 @@
+//! The observer node's step protocol as a sans-I/O machine ([`proto::Machine`]).
+//!
+//! Step `k` needs `y(k)` and, for `k > 0`, `u(k-1)` and `w(k)` (the control message of `k-1`):
+//! with them the observer steps (10), (13) on `y(k-1), u(k-1)`, the sensor forms `z1(k)` and
+//! the trigger (67) decides; at an event `(k, xhat(k), chi(k))` goes out. In lock-step the node
+//! waits for both inputs, whatever order they arrive in, and then ticks the simulation clock
+//! ([`proto::Tick`]). In real time it steps when `y(k)` arrives, with the newest control message
+//! it has (a deadline miss if that is not of `k-1`). The run ends when `u(K-1)` has arrived.
+
+use std::collections::VecDeque;
+
+use proto::divergence::components;
+use proto::machine::after;
+use proto::report::{Clock, NodeReport, ObserverRow, Rows};
+use proto::{Channel, Control, Fault, Machine, Msg, NodeId, Output, Pace, Scenario, Status, Tick, Time};
+
+use crate::Sensor;
+
+/// The observer node.
+#[derive(Debug)]
+pub struct ObserverNode {
+    sensor: Sensor,
+    scenario: Scenario,
+    pace: Pace,
+    /// The next step to decide.
+    k: u64,
+    /// `y(k)`, once it has arrived.
+    output: Option<Output>,
+    /// The newest control message taken, and (lock-step) whether it is the one step `k` needs
+    /// and has not been used yet.
+    control: Option<Control>,
+    control_pending: bool,
+    w: f64,
+    y_prev: f64,
+    heard_plant: Time,
+    heard_controller: Time,
+    outbox: VecDeque<Msg>,
+    status: Status,
+    report: NodeReport,
+}
+
+impl ObserverNode {
+    pub fn new(s: &Scenario, pace: Pace) -> Self {
+        let mut report = NodeReport::new(NodeId::Observer);
+        report.rows = Rows::Observer(Vec::with_capacity(s.step_capacity()));
+        Self {
+            sensor: Sensor::new(s),
+            scenario: s.clone(),
+            pace,
+            k: 0,
+            output: None,
+            control: None,
+            control_pending: false,
+            w: s.initial_w(),
+            y_prev: 0.0,
+            heard_plant: 0,
+            heard_controller: 0,
+            outbox: VecDeque::new(),
+            status: Status::Running,
+            report,
+        }
+    }
+
+    fn stale(&mut self, channel: Channel) {
+        *self.report.stale.entry(channel).or_default() += 1;
+    }
+
+    fn fail(&mut self, fault: Fault) {
+        self.status = Status::Failed(fault);
+    }
+
+    fn lost(&self, peer: NodeId, channel: Channel, step: u64) -> Fault {
+        Fault::PeerLost { peer, channel, step, waited: self.pace.peer_timeout }
+    }
+
+    fn on_output(&mut self, now: Time, o: Output) {
+        self.heard_plant = now;
+        if o.k < self.k || (o.k == self.k && self.output.is_some()) {
+            return self.stale(Channel::Output);
+        }
+        if o.k > self.k || self.k == self.scenario.steps {
+            let (want, got) = (self.k, o.k);
+            return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got });
+        }
+        self.output = Some(o);
+        match self.pace.clock {
+            Clock::Lockstep => self.try_step(),
+            Clock::Realtime => {
+                if self.k > 0 && self.control.as_ref().is_none_or(|c| c.k + 1 != self.k) {
+                    self.report.deadline_misses += 1;
+                    if now.saturating_sub(self.heard_controller) > self.pace.peer_timeout {
+                        let k = self.k;
+                        return self.fail(self.lost(NodeId::Controller, Channel::Control, k - 1));
+                    }
+                }
+                self.step();
+            }
+        }
+    }
+
+    fn on_control(&mut self, now: Time, c: Control) {
+        self.heard_controller = now;
+        let last = self.scenario.steps - 1;
+        match self.pace.clock {
+            Clock::Lockstep => {
+                // Step k (k > 0) needs the control message of k - 1; after the last step, K - 1.
+                let want = self.k.min(self.scenario.steps).checked_sub(1);
+                let fresh = want == Some(c.k) && !self.control_pending && self.k < self.scenario.steps;
+                let ends = self.k == self.scenario.steps && c.k == last;
+                if fresh {
+                    self.control = Some(c);
+                    self.control_pending = true;
+                    self.try_step();
+                } else if ends {
+                    self.status = Status::Done;
+                } else if want.is_none_or(|w| c.k > w) {
+                    let want = want.unwrap_or(0);
+                    self.fail(Fault::OutOfStep { peer: NodeId::Controller, channel: Channel::Control, want, got: c.k });
+                } else {
+                    self.stale(Channel::Control);
+                }
+            }
+            Clock::Realtime => {
+                if self.control.as_ref().is_some_and(|held| c.k <= held.k) {
+                    return self.stale(Channel::Control);
+                }
+                let ends = c.k >= last && self.k == self.scenario.steps;
+                self.control = Some(c);
+                if ends {
+                    self.status = Status::Done;
+                }
+            }
+        }
+    }
+
+    /// Lock-step: step once both inputs are there.
+    fn try_step(&mut self) {
+        if self.output.is_some() && (self.k == 0 || self.control_pending) {
+            self.step();
+        }
+    }
+
+    /// Step `k` with `y(k)` and the control message held.
+    fn step(&mut self) {
+        let Some(o) = self.output.take() else { return };
+        let k = self.k;
+        if k > 0 {
+            let (u, w) = self.control.as_ref().map_or((0.0, self.w), |c| (c.u, c.w_next));
+            self.w = w;
+            self.sensor.learn(self.y_prev, u);
+            self.control_pending = false;
+        }
+        let z1 = self.sensor.measure(k, o.y);
+        let event = self.sensor.decide(k, self.w);
+        let xhat = self.sensor.estimate().as_slice().to_vec();
+        let diverged = proto::divergence::first(components("xhat", &xhat));
+        let fired = event.is_some();
+        if let Some(e) = event {
+            self.outbox.push_back(Msg::Event(e));
+        }
+        if self.pace.clock == Clock::Lockstep {
+            self.outbox.push_back(Msg::Tick(Tick { k, event: fired }));
+        }
+        let theta = self.sensor.observer_norms();
+        if let Rows::Observer(rows) = &mut self.report.rows {
+            rows.push(ObserverRow { k, yd: self.scenario.yd(k), z1, xhat, event: fired, theta });
+        }
+        self.y_prev = o.y;
+        self.k += 1;
+        self.report.steps = self.k;
+        if let Some((signal, value)) = diverged {
+            self.fail(Fault::Diverged { k, signal, value });
+        }
+    }
+
+    /// The peer this node is waiting for now, by when it must be heard from, and what it owes.
+    fn awaited(&self) -> (Time, Fault) {
+        let steps = self.scenario.steps;
+        let waiting_for_control = match self.pace.clock {
+            Clock::Lockstep => self.k == steps || (self.k > 0 && !self.control_pending && self.output.is_some()),
+            Clock::Realtime => self.k == steps,
+        };
+        if waiting_for_control {
+            let step = self.k.min(steps) - 1;
+            (after(self.heard_controller, self.pace.peer_timeout), self.lost(NodeId::Controller, Channel::Control, step))
+        } else {
+            (after(self.heard_plant, self.pace.peer_timeout), self.lost(NodeId::Plant, Channel::Output, self.k))
+        }
+    }
+}
+
+impl Machine for ObserverNode {
+    fn node(&self) -> NodeId {
+        NodeId::Observer
+    }
+
+    fn start(&mut self, now: Time) {
+        self.heard_plant = now;
+        self.heard_controller = now;
+    }
+
+    fn handle_message(&mut self, now: Time, msg: Msg) {
+        if self.status != Status::Running {
+            return;
+        }
+        match msg {
+            Msg::Output(o) => self.on_output(now, o),
+            Msg::Control(c) => self.on_control(now, c),
+            _ => {}
+        }
+    }
+
+    fn handle_timeout(&mut self, now: Time) {
+        if self.status != Status::Running {
+            return;
+        }
+        let (deadline, fault) = self.awaited();
+        if now >= deadline {
+            self.fail(fault);
+        }
+    }
+
+    fn poll_transmit(&mut self) -> Option<Msg> {
+        self.outbox.pop_front()
+    }
+
+    fn poll_timeout(&self) -> Option<Time> {
+        (self.status == Status::Running).then(|| self.awaited().0)
+    }
+
+    fn status(&self) -> &Status {
+        &self.status
+    }
+
+    fn report(&mut self) -> &mut NodeReport {
+        &mut self.report
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proto::Event;
+
+    const MS: u64 = 1_000_000;
+
+    fn scenario(steps: u64) -> Scenario {
+        let set: Vec<proto::Override> = [format!("steps={steps}"), "trigger.kmax=2".into()].iter().map(|s| s.parse().unwrap()).collect();
+        Scenario::load("paper", &set).unwrap()
+    }
+
+    fn output(k: u64, y: f64) -> Msg {
+        Msg::Output(Output { k, y })
+    }
+
+    fn control(k: u64, u: f64, w_next: f64) -> Msg {
+        Msg::Control(Control { k, u, w_next })
+    }
+
+    fn drain(m: &mut ObserverNode) -> Vec<Msg> {
+        std::iter::from_fn(|| m.poll_transmit()).collect()
+    }
+
+    /// What the sensor alone gives for the same inputs, in the spec's order.
+    fn by_hand(s: &Scenario, ys: &[f64], us: &[(f64, f64)]) -> Vec<Option<Event>> {
+        let mut sensor = Sensor::new(s);
+        let mut w = s.initial_w();
+        let mut out = Vec::new();
+        for (k, &y) in ys.iter().enumerate() {
+            if k > 0 {
+                sensor.learn(ys[k - 1], us[k - 1].0);
+                w = us[k - 1].1;
+            }
+            sensor.measure(k as u64, y);
+            out.push(sensor.decide(k as u64, w));
+        }
+        out
+    }
+
+    #[test]
+    fn lockstep_steps_on_both_inputs_in_either_order_and_ticks_each_step() {
+        let s = scenario(3);
+        let ys = [0.3, 0.1, -0.2];
+        let us = [(0.05, 0.2), (-0.1, 0.3), (0.0, 0.0)];
+        let want = by_hand(&s, &ys, &us);
+        let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
+        m.start(0);
+        m.handle_message(1, output(0, ys[0]));
+        let tick = |k: u64, e: &Option<Event>| Msg::Tick(Tick { k, event: e.is_some() });
+        let mut step0: Vec<Msg> = want[0].iter().cloned().map(Msg::Event).collect();
+        step0.push(tick(0, &want[0]));
+        assert_eq!(drain(&mut m), step0);
+        // Control first, then output.
+        m.handle_message(2, control(0, us[0].0, us[0].1));
+        assert!(drain(&mut m).is_empty(), "step 1 also needs y(1)");
+        m.handle_message(3, output(1, ys[1]));
+        assert_eq!(drain(&mut m).last(), Some(&tick(1, &want[1])));
+        // Output first, then control.
+        m.handle_message(4, output(2, ys[2]));
+        assert!(drain(&mut m).is_empty(), "step 2 also needs u(1)");
+        m.handle_message(5, control(1, us[1].0, us[1].1));
+        let sent = drain(&mut m);
+        assert_eq!(sent.last(), Some(&tick(2, &want[2])));
+        assert_eq!(sent.len(), 1 + usize::from(want[2].is_some()));
+        if let Some(e) = &want[2] {
+            assert_eq!(sent[0], Msg::Event(e.clone()));
+        }
+        assert_eq!(m.status(), &Status::Running, "the run ends on u(K-1)");
+        m.handle_message(6, control(2, 0.0, 0.0));
+        assert_eq!(m.status(), &Status::Done);
+        assert_eq!(m.report().steps, 3);
+    }
+
+    #[test]
+    fn real_time_steps_on_the_output_with_the_newest_control_and_counts_misses() {
+        let s = scenario(3);
+        let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
+        let mut m = ObserverNode::new(&s, pace);
+        m.start(0);
+        m.handle_message(1, output(0, 0.3));
+        assert!(drain(&mut m).iter().all(|f| !matches!(f, Msg::Tick(_))), "no clock tick in real time");
+        // y(1) before u(0): a miss, stepped with what it has.
+        m.handle_message(2, output(1, 0.1));
+        assert_eq!(m.report().deadline_misses, 1);
+        m.handle_message(3, control(0, 0.1, 0.2));
+        m.handle_message(4, control(1, 0.2, 0.2));
+        m.handle_message(5, control(0, 0.1, 0.2));
+        assert_eq!(m.report().stale[&Channel::Control], 1, "an older control message is stale");
+        m.handle_message(6, output(2, 0.0));
+        assert_eq!(m.report().deadline_misses, 1);
+        m.handle_message(7, control(2, 0.0, 0.0));
+        assert_eq!(m.status(), &Status::Done);
+    }
+
+    #[test]
+    fn a_silent_plant_or_controller_is_named_after_the_peer_timeout() {
+        let s = scenario(3);
+        let mut m = ObserverNode::new(&s, Pace::lockstep(10 * MS));
+        m.start(0);
+        m.handle_timeout(10 * MS - 1);
+        assert_eq!(m.status(), &Status::Running);
+        m.handle_timeout(10 * MS);
+        assert!(matches!(m.status(), Status::Failed(Fault::PeerLost { peer: NodeId::Plant, step: 0, .. })));
+
+        let mut m = ObserverNode::new(&s, Pace::lockstep(10 * MS));
+        m.start(0);
+        m.handle_message(5, output(0, 0.3));
+        m.handle_message(6, output(1, 0.3));
+        assert_eq!(m.poll_timeout(), Some(10 * MS), "waiting for u(0) since the start");
+        m.handle_timeout(10 * MS);
+        assert!(matches!(m.status(), Status::Failed(Fault::PeerLost { peer: NodeId::Controller, step: 0, .. })));
+    }
+
+    #[test]
+    fn an_output_from_the_future_is_out_of_step() {
+        let mut m = ObserverNode::new(&scenario(5), Pace::lockstep(MS));
+        m.start(0);
+        m.handle_message(1, output(3, 0.0));
+        assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 3, .. })));
+    }
+}

@@ -1,0 +1,323 @@
+//! The plant node's step protocol as a sans-I/O machine ([`proto::Machine`]).
+//!
+//! Lock-step: `y(0)` at the start, then on `u(k)` the plant steps and sends `y(k+1)`; the run
+//! ends when `u(K-1)` has arrived. Real time: the plant is the sampling clock. At the start it
+//! fixes `t0` (one period ahead) and sends it on [`Channel::Start`]; at `t0 + k T` it applies
+//! the newest `u` that has arrived (zero-order hold, a deadline miss if `u(k-1)` has not), steps
+//! and sends `y(k)`; the run ends at `t0 + K T`.
+
+use std::collections::VecDeque;
+
+use proto::divergence::components;
+use proto::machine::after;
+use proto::report::{Clock, NodeReport, PlantRow, Rows};
+use proto::{Channel, Fault, Machine, Msg, NodeId, Output, Pace, Scenario, Start, Status, Time};
+
+use crate::Plant;
+
+/// The plant node.
+#[derive(Debug)]
+pub struct PlantNode {
+    plant: Plant,
+    steps: u64,
+    pace: Pace,
+    /// Outputs `y(0..sampled)` sent so far.
+    sampled: u64,
+    /// The `u` applied at the next step, and the step it is of.
+    u: f64,
+    u_of: Option<u64>,
+    /// Last time the controller was heard from.
+    heard: Time,
+    sent_at: Time,
+    first_send: Option<Time>,
+    /// Real time: `t0`, fixed at the start.
+    t0: Option<Time>,
+    outbox: VecDeque<Msg>,
+    status: Status,
+    report: NodeReport,
+}
+
+impl PlantNode {
+    pub fn new(s: &Scenario, pace: Pace) -> Self {
+        let mut report = NodeReport::new(NodeId::Plant);
+        report.rows = Rows::Plant(Vec::with_capacity(s.step_capacity()));
+        Self {
+            plant: Plant::new(s),
+            steps: s.steps,
+            pace,
+            sampled: 0,
+            u: 0.0,
+            u_of: None,
+            heard: 0,
+            sent_at: 0,
+            first_send: None,
+            t0: None,
+            outbox: VecDeque::new(),
+            status: Status::Running,
+            report,
+        }
+    }
+
+    /// Samples `y(k)`, `k = sampled`, logs the row and sends it; a diverged state ends the run
+    /// after the step (its row and frame still go out, as the simulator keeps that step).
+    fn sample(&mut self, now: Time) {
+        let k = self.sampled;
+        let y = self.plant.output();
+        let x = self.plant.state().as_slice().to_vec();
+        let diverged = proto::divergence::first(components("x", &x));
+        if let Rows::Plant(rows) = &mut self.report.rows {
+            rows.push(PlantRow { k, y, x });
+        }
+        self.outbox.push_back(Msg::Output(Output { k, y }));
+        self.sent_at = now;
+        self.first_send.get_or_insert(now);
+        self.sampled += 1;
+        self.report.steps = self.sampled;
+        if let Some((signal, value)) = diverged {
+            self.status = Status::Failed(Fault::Diverged { k, signal, value });
+        }
+    }
+
+    fn finish(&mut self, now: Time) {
+        if let Some(t) = self.first_send {
+            self.report.loop_ns = now.saturating_sub(t);
+        }
+        self.status = Status::Done;
+    }
+
+    fn lost(&self) -> Fault {
+        Fault::PeerLost {
+            peer: NodeId::Controller,
+            channel: Channel::Control,
+            step: self.sampled.saturating_sub(1),
+            waited: self.pace.peer_timeout,
+        }
+    }
+
+    /// Real time: the instant of step `k`.
+    fn instant(&self, t0: Time, k: u64) -> Time {
+        after(t0, k.saturating_mul(self.pace.period))
+    }
+
+    fn on_control(&mut self, now: Time, k: u64, u: f64) {
+        self.heard = now;
+        let want = self.sampled - 1;
+        match self.pace.clock {
+            Clock::Lockstep if k == want => {
+                self.report.round_ns.push(now - self.sent_at);
+                if self.sampled == self.steps {
+                    return self.finish(now);
+                }
+                self.plant.step(u);
+                self.sample(now);
+            }
+            Clock::Lockstep if k > want => {
+                let got = k;
+                self.status = Status::Failed(Fault::OutOfStep {
+                    peer: NodeId::Controller,
+                    channel: Channel::Control,
+                    want,
+                    got,
+                });
+            }
+            Clock::Realtime if self.u_of.is_none_or(|of| k > of) => {
+                (self.u, self.u_of) = (u, Some(k));
+            }
+            _ => *self.report.stale.entry(Channel::Control).or_default() += 1,
+        }
+    }
+
+    /// Real time, at the instant of step `sampled` (or of the end).
+    fn on_instant(&mut self, now: Time, due: Time) {
+        if self.sampled == self.steps {
+            return self.finish(now);
+        }
+        if self.sampled > 0 {
+            if self.u_of != Some(self.sampled - 1) {
+                self.report.deadline_misses += 1;
+                if now.saturating_sub(self.heard) > self.pace.peer_timeout {
+                    self.status = Status::Failed(self.lost());
+                    return;
+                }
+            }
+            self.report.lateness_ns.push(now - due);
+            self.plant.step(self.u);
+        }
+        self.sample(now);
+    }
+}
+
+impl Machine for PlantNode {
+    fn node(&self) -> NodeId {
+        NodeId::Plant
+    }
+
+    fn start(&mut self, now: Time) {
+        self.heard = now;
+        match self.pace.clock {
+            Clock::Lockstep => self.sample(now),
+            Clock::Realtime => {
+                let t0 = after(now, self.pace.period);
+                self.t0 = Some(t0);
+                self.outbox.push_back(Msg::Start(Start { t0, period: self.pace.period }));
+            }
+        }
+    }
+
+    fn handle_message(&mut self, now: Time, msg: Msg) {
+        if self.status != Status::Running {
+            return;
+        }
+        if let Msg::Control(c) = msg {
+            self.on_control(now, c.k, c.u);
+        }
+    }
+
+    fn handle_timeout(&mut self, now: Time) {
+        if self.status != Status::Running {
+            return;
+        }
+        match self.t0 {
+            None => {
+                if now >= after(self.heard, self.pace.peer_timeout) {
+                    self.status = Status::Failed(self.lost());
+                }
+            }
+            Some(t0) => {
+                let due = self.instant(t0, self.sampled);
+                if now >= due {
+                    self.on_instant(now, due);
+                }
+            }
+        }
+    }
+
+    fn poll_transmit(&mut self) -> Option<Msg> {
+        self.outbox.pop_front()
+    }
+
+    fn poll_timeout(&self) -> Option<Time> {
+        if self.status != Status::Running {
+            return None;
+        }
+        Some(match self.t0 {
+            None => after(self.heard, self.pace.peer_timeout),
+            Some(t0) => self.instant(t0, self.sampled),
+        })
+    }
+
+    fn status(&self) -> &Status {
+        &self.status
+    }
+
+    fn report(&mut self) -> &mut NodeReport {
+        &mut self.report
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proto::Control;
+
+    const MS: u64 = 1_000_000;
+
+    fn scenario(steps: u64) -> Scenario {
+        Scenario::load("paper", &[format!("steps={steps}").parse().unwrap()]).unwrap()
+    }
+
+    fn control(k: u64, u: f64) -> Msg {
+        Msg::Control(Control { k, u, w_next: 0.0 })
+    }
+
+    fn drain(m: &mut PlantNode) -> Vec<Msg> {
+        std::iter::from_fn(|| m.poll_transmit()).collect()
+    }
+
+    #[test]
+    fn lockstep_sends_y0_then_one_output_per_control_and_ends_on_the_last() {
+        let s = scenario(3);
+        let mut m = PlantNode::new(&s, Pace::lockstep(1000 * MS));
+        m.start(0);
+        let mut reference = Plant::new(&s);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 0, y: reference.output() })]);
+        m.handle_message(5, control(0, 0.3));
+        reference.step(0.3);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 1, y: reference.output() })]);
+        // A repeated control is stale, not a step.
+        m.handle_message(6, control(0, 9.0));
+        assert!(drain(&mut m).is_empty());
+        assert_eq!(m.report().stale[&Channel::Control], 1);
+        m.handle_message(7, control(1, 0.1));
+        assert_eq!(drain(&mut m).len(), 1);
+        assert_eq!(m.status(), &Status::Running);
+        m.handle_message(9, control(2, 0.0));
+        assert_eq!(m.status(), &Status::Done);
+        assert!(drain(&mut m).is_empty(), "u(K-1) ends the run without a K-th output");
+        assert_eq!(m.report().round_ns, [5, 2, 2]);
+        assert_eq!(m.report().steps, 3);
+    }
+
+    #[test]
+    fn lockstep_a_control_from_the_future_is_out_of_step() {
+        let mut m = PlantNode::new(&scenario(5), Pace::lockstep(MS));
+        m.start(0);
+        m.handle_message(1, control(2, 0.0));
+        assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 2, .. })));
+    }
+
+    #[test]
+    fn a_silent_controller_is_lost_after_the_peer_timeout_not_before() {
+        let mut m = PlantNode::new(&scenario(5), Pace::lockstep(10 * MS));
+        m.start(100);
+        assert_eq!(m.poll_timeout(), Some(100 + 10 * MS));
+        m.handle_timeout(100 + 10 * MS - 1);
+        assert_eq!(m.status(), &Status::Running);
+        m.handle_timeout(100 + 10 * MS);
+        let Status::Failed(f) = m.status() else { panic!() };
+        assert_eq!(f.to_string(), "controller-node is not answering: no control message for step 0 within 10.0ms");
+    }
+
+    #[test]
+    fn real_time_samples_on_the_clock_and_holds_u_through_a_miss() {
+        let period = 2 * MS;
+        let pace = Pace { clock: Clock::Realtime, period, offset: MS, peer_timeout: 100 * MS };
+        let s = scenario(3);
+        let mut m = PlantNode::new(&s, pace);
+        m.start(1000);
+        let t0 = 1000 + period;
+        assert_eq!(drain(&mut m), [Msg::Start(Start { t0, period })]);
+        assert_eq!(m.poll_timeout(), Some(t0));
+        m.handle_timeout(t0);
+        let mut reference = Plant::new(&s);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 0, y: reference.output() })]);
+        m.handle_message(t0 + 10, control(0, 0.25));
+        m.handle_timeout(t0 + period + 7);
+        reference.step(0.25);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 1, y: reference.output() })]);
+        // No u(1) by the next instant: a miss, and u(0) is held.
+        m.handle_timeout(t0 + 2 * period);
+        reference.step(0.25);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 2, y: reference.output() })]);
+        assert_eq!(m.report().deadline_misses, 1);
+        assert_eq!(m.report().lateness_ns, [7, 0]);
+        // A late u(1) after u(2) is stale.
+        m.handle_message(t0 + 2 * period + 1, control(2, 0.5));
+        m.handle_message(t0 + 2 * period + 2, control(1, 0.4));
+        assert_eq!(m.report().stale[&Channel::Control], 1);
+        m.handle_timeout(t0 + 3 * period);
+        assert_eq!(m.status(), &Status::Done);
+    }
+
+    #[test]
+    fn a_diverged_state_is_sent_and_logged_then_ends_the_run() {
+        let mut s = scenario(5);
+        s.plant.x0 = vec![f64::NAN, 0.0];
+        let mut m = PlantNode::new(&s, Pace::lockstep(MS));
+        m.start(0);
+        assert_eq!(drain(&mut m).len(), 1);
+        assert!(matches!(m.status(), Status::Failed(Fault::Diverged { k: 0, .. })));
+        m.handle_message(1, control(0, 0.0));
+        assert!(drain(&mut m).is_empty(), "inputs after the end are ignored");
+    }
+}

@@ -1,0 +1,81 @@
+//! What every node's state machine is, in the manner of quinn-proto's `Connection`: messages
+//! and timeouts in, frames (as messages) and the next timeout out, no clock and no I/O. A shell
+//! (a process over a transport, or the in-process simulator) moves the messages.
+//!
+//! Call order: [`Machine::start`] once, then any number of [`Machine::handle_message`] and
+//! [`Machine::handle_timeout`] in any order; after each, drain [`Machine::poll_transmit`] and
+//! look at [`Machine::status`] and [`Machine::poll_timeout`]. Inputs after the machine has
+//! ended are ignored.
+
+use crate::message::Msg;
+use crate::report::{Clock, NodeReport};
+use crate::topology::{Channel, NodeId};
+
+/// A point in time: nanoseconds on a clock every node of the run shares (the shells use the
+/// system's real-time clock; nodes on different hosts need synchronised clocks, NTP or PTP, as
+/// any distributed sampled system does).
+pub type Time = u64;
+
+/// How a node keeps time; the same for every node of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pace {
+    pub clock: Clock,
+    /// `T`, the sampling period (real time), in ns.
+    pub period: u64,
+    /// Real time: the controller acts on step `k` at `t0 + k T + offset`; an event of step `k`
+    /// that arrives later is late. In ns, below `period`.
+    pub offset: u64,
+    /// A peer silent for this long (when it owes a message) is lost, in ns.
+    pub peer_timeout: u64,
+}
+
+impl Pace {
+    /// Lock-step with the given peer timeout.
+    pub fn lockstep(peer_timeout: u64) -> Self {
+        Self { clock: Clock::Lockstep, period: 0, offset: 0, peer_timeout }
+    }
+}
+
+/// Why a node stopped early.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Fault {
+    #[error("{peer} is not answering: no {channel} message for step {step} within {:.1?}", std::time::Duration::from_nanos(*waited))]
+    PeerLost { peer: NodeId, channel: Channel, step: u64, waited: u64 },
+    #[error("{peer} is out of step: expected its {channel} message for step {want}, got step {got}")]
+    OutOfStep { peer: NodeId, channel: Channel, want: u64, got: u64 },
+    #[error("diverged at step {k}: {signal} = {value}")]
+    Diverged { k: u64, signal: String, value: f64 },
+}
+
+/// Where a machine is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Status {
+    Running,
+    /// Every step done, the run's last message taken.
+    Done,
+    Failed(Fault),
+}
+
+/// A node's state machine.
+pub trait Machine {
+    /// Which node this is.
+    fn node(&self) -> NodeId;
+    /// Every peer is connected; the run starts at `now`.
+    fn start(&mut self, now: Time);
+    /// A well-formed message arrived at `now` on one of the node's channels.
+    fn handle_message(&mut self, now: Time, msg: Msg);
+    /// `now` has reached (or passed) the instant [`Machine::poll_timeout`] gave.
+    fn handle_timeout(&mut self, now: Time);
+    /// The next message to send, if any.
+    fn poll_transmit(&mut self) -> Option<Msg>;
+    /// When the machine wants [`Machine::handle_timeout`] at the latest, if at all.
+    fn poll_timeout(&self) -> Option<Time>;
+    fn status(&self) -> &Status;
+    /// The node's account so far (the shell adds the transport's counts).
+    fn report(&mut self) -> &mut NodeReport;
+}
+
+/// `t + d`, saturating.
+pub fn after(t: Time, d: u64) -> Time {
+    t.saturating_add(d)
+}

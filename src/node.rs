@@ -1,0 +1,204 @@
+//! `etcnet node plant|observer|controller`: one node as its own process. It loads the scenario,
+//! opens the node's transport, runs the node's state machine in the generic shell loop
+//! ([`transport::endpoint::run`]), and leaves its report for the launcher.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, LazyLock};
+use std::time::{Duration, Instant};
+
+use controller_node::ControllerNode;
+use observer_node::ObserverNode;
+use plant_node::PlantNode;
+use proto::report::NodeReport;
+use proto::{Clock, Machine, NodeId, Override, Pace, Scenario, ScenarioError};
+use transport::endpoint::{self, Endpoint, Stop};
+use transport::iox2::Iox2;
+use transport::{RunScope, Transport, Wait};
+
+/// The arguments every node takes. The launcher passes them all; by hand, only `--run-id` is
+/// needed (and the same `--scenario`, `--set` and `--clock` for all three).
+#[derive(clap::Args, Debug, Clone)]
+pub struct NodeArgs {
+    /// A shipped scenario's name or a path to a .toml file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Override a scenario key, e.g. trigger.kmax=3.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<Override>,
+    /// The run's id: the three nodes of one run share it, and no other run may.
+    #[arg(long)]
+    pub run_id: String,
+    /// lockstep (deterministic) or realtime (the plant samples on the wall clock).
+    #[arg(long, default_value = "lockstep")]
+    pub clock: Clock,
+    /// The sampling period in real-time mode, in milliseconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub period_ms: f64,
+    /// Real time: the controller acts on step k this long after its sampling instant, as a
+    /// fraction of the period; an event arriving later is late.
+    #[arg(long, default_value_t = 0.5)]
+    pub offset: f64,
+    /// A peer silent for this long is taken as lost, in milliseconds.
+    #[arg(long, default_value_t = 1000)]
+    pub peer_timeout_ms: u64,
+    /// How long to wait for the other nodes to come up, in milliseconds.
+    #[arg(long, default_value_t = 30000)]
+    pub connect_timeout_ms: u64,
+    /// Busy-poll for messages instead of sleeping on a wake-up event.
+    #[arg(long)]
+    pub busy_poll: bool,
+    /// Write this node's report (counts, timings, its part of the trace) into this directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// Why a node could not run or stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("bad argument: {0}")]
+    Argument(String),
+    #[error(transparent)]
+    Transport(#[from] transport::Error),
+    #[error(transparent)]
+    Run(#[from] Stop),
+}
+
+impl NodeError {
+    /// 2 for bad input, 1 for everything else.
+    fn exit_code(&self) -> u8 {
+        match self {
+            NodeError::Scenario(_) | NodeError::Argument(_) => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// The run's pace from the command line's values, checked: the message names the flag.
+pub fn pace(clock: Clock, period_ms: f64, offset: f64, peer_timeout_ms: u64) -> Result<Pace, String> {
+    if !(period_ms > 0.0 && period_ms <= 3.6e6) {
+        return Err(format!("--period-ms must be in (0, 3600000], got {period_ms}"));
+    }
+    if !(0.0..1.0).contains(&offset) {
+        return Err(format!("--offset must be in [0, 1), got {offset}"));
+    }
+    if !(1..=86_400_000).contains(&peer_timeout_ms) {
+        return Err(format!("--peer-timeout-ms must be in [1, 86400000], got {peer_timeout_ms}"));
+    }
+    if clock == Clock::Realtime && period_ms >= peer_timeout_ms as f64 {
+        return Err(format!("--period-ms {period_ms} must be shorter than --peer-timeout-ms {peer_timeout_ms}"));
+    }
+    let period = (period_ms * 1e6) as u64;
+    Ok(Pace { clock, period, offset: (period as f64 * offset) as u64, peer_timeout: peer_timeout_ms * 1_000_000 })
+}
+
+impl NodeArgs {
+    /// The run's pace, checked.
+    pub fn pace(&self) -> Result<Pace, NodeError> {
+        pace(self.clock, self.period_ms, self.offset, self.peer_timeout_ms).map_err(NodeError::Argument)
+    }
+
+    fn wait(&self) -> Wait {
+        if self.busy_poll { Wait::BusyPoll } else { Wait::Blocking }
+    }
+}
+
+/// Set by SIGTERM or SIGINT (see [`init`]): the node ends at its next wait, cleanly.
+static STOP: LazyLock<Arc<AtomicBool>> = LazyLock::new(|| Arc::new(AtomicBool::new(false)));
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`), and turns SIGTERM and SIGINT into
+/// a clean stop: the node ends at its next wait, writes its report and, if it is the last of
+/// its run, removes the run's files. A second signal terminates at once.
+fn init() {
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        let installed = signal_hook::flag::register_conditional_default(sig, Arc::clone(&STOP))
+            .and_then(|_| signal_hook::flag::register(sig, Arc::clone(&STOP)));
+        if let Err(e) = installed {
+            eprintln!("cannot install the handler of signal {sig}: {e}");
+        }
+    }
+    transport::quiet_iceoryx_logs();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    use std::io::IsTerminal;
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        // The launcher reads the logs through a pipe; if it is gone, a node must still end
+        // cleanly rather than panic on "failed printing to stderr".
+        .log_internal_errors(false)
+        .init();
+}
+
+/// A node process from start to end; returns its exit code.
+pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
+    init();
+    let mut report = NodeReport::new(node);
+    let result = run(node, &args, &mut report);
+    let code = match &result {
+        Ok(()) => 0,
+        Err(e) => {
+            tracing::error!("{node}: {e}");
+            report.error = Some(e.to_string());
+            e.exit_code()
+        }
+    };
+    clean_if_last(&args);
+    if let Some(dir) = &args.out {
+        let path = dir.join(format!("{}.report", node.name()));
+        if let Err(e) = std::fs::write(&path, report.to_bytes()) {
+            tracing::error!("cannot write the report {}: {e}", path.display());
+            return ExitCode::from(1);
+        }
+    }
+    ExitCode::from(code)
+}
+
+fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+    let scenario = Scenario::load(&args.scenario, &args.set)?;
+    let pace = args.pace()?;
+    let scope = RunScope::new(&args.run_id)?;
+    let transport = Iox2::open(&scope, node, args.clock, args.wait())?;
+    let endpoint = Endpoint::new(transport, scenario.n);
+    match node {
+        NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),
+        NodeId::Observer => drive(ObserverNode::new(&scenario, pace), endpoint, args, report),
+        NodeId::Controller => drive(ControllerNode::new(&scenario, pace), endpoint, args, report),
+    }
+}
+
+fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Iox2>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+    let node = machine.node();
+    let connect = Duration::from_millis(args.connect_timeout_ms);
+    let result = endpoint::run(&mut machine, &mut endpoint, connect, &STOP, || {
+        tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected", node.name());
+    });
+    *report = std::mem::replace(machine.report(), NodeReport::new(node));
+    endpoint.count_into(report);
+    tracing::info!(steps = report.steps, "{} node ended", node.name());
+    // Leave the peers' channels first, so that each side's linger ends.
+    endpoint.transport().close_inputs();
+    endpoint.transport().linger(Duration::from_millis(args.peer_timeout_ms));
+    Ok(result?)
+}
+
+/// Without a launcher (nodes started by hand) nobody else removes the run's files: the node that
+/// ends last does, once no other node of the run is alive (waiting at most the peer timeout).
+fn clean_if_last(args: &NodeArgs) {
+    let Ok(scope) = RunScope::new(&args.run_id) else { return };
+    let until = Instant::now() + Duration::from_millis(args.peer_timeout_ms);
+    while scope.live_nodes() > 0 && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    if scope.live_nodes() > 0 {
+        return;
+    }
+    if let Err(e) = scope.cleanup() {
+        tracing::warn!("cleaning up run {}: {e}", args.run_id);
+    }
+}

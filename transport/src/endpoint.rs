@@ -1,0 +1,150 @@
+//! The one shell loop of every node: it joins a [`Machine`] to a [`Transport`], encoding what
+//! the machine sends, decoding what arrives (a frame that does not decode is rejected, logged and
+//! counted, never a crash), counting both at the transport, and waiting for the next frame or the
+//! machine's next timeout.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use proto::codec::{decode_msg, encode_msg};
+use proto::report::{Count, NodeReport};
+use proto::{Channel, Fault, Machine, Status, Time};
+
+use crate::{Error, Transport};
+
+/// Why a node ended early.
+#[derive(Debug, thiserror::Error)]
+pub enum Stop {
+    #[error(transparent)]
+    Transport(#[from] Error),
+    #[error(transparent)]
+    Fault(#[from] Fault),
+    #[error("stopped by a signal at step {step}")]
+    Signal { step: u64 },
+}
+
+/// A timeout closer than this is waited for by yielding the CPU rather than by blocking, so
+/// that a real-time step starts on time (a blocking wake-up can be late by far more).
+const SPIN_BELOW: Duration = Duration::from_micros(200);
+
+/// Nanoseconds since the Unix epoch on the system's real-time clock: the [`Time`] of the shells.
+pub fn now() -> Time {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// A machine's transport with its codec and counters.
+#[derive(Debug)]
+pub struct Endpoint<T> {
+    transport: T,
+    /// The system order, which the decoder checks vector lengths against.
+    n: usize,
+    frame: Vec<u8>,
+    sent: BTreeMap<Channel, Count>,
+    received: BTreeMap<Channel, Count>,
+    rejected: BTreeMap<Channel, u64>,
+}
+
+impl<T: Transport> Endpoint<T> {
+    pub fn new(transport: T, n: usize) -> Self {
+        Self {
+            transport,
+            n,
+            frame: Vec::with_capacity(proto::codec::MAX_FRAME),
+            sent: BTreeMap::new(),
+            received: BTreeMap::new(),
+            rejected: BTreeMap::new(),
+        }
+    }
+
+    pub fn transport(&mut self) -> &mut T {
+        &mut self.transport
+    }
+
+    /// Sends everything `machine` has to send.
+    pub fn flush(&mut self, machine: &mut impl Machine) -> Result<(), Error> {
+        while let Some(msg) = machine.poll_transmit() {
+            let channel = msg.channel();
+            encode_msg(&msg, &mut self.frame);
+            self.transport.send(channel, &self.frame)?;
+            count(&mut self.sent, channel, self.frame.len());
+        }
+        Ok(())
+    }
+
+    /// Hands every queued frame to `machine`, sending what it answers after each; true if there
+    /// was any.
+    pub fn pump(&mut self, machine: &mut impl Machine, now: impl Fn() -> Time) -> Result<bool, Error> {
+        let mut any = false;
+        while let Some(channel) = self.transport.try_recv(&mut self.frame)? {
+            any = true;
+            count(&mut self.received, channel, self.frame.len());
+            match decode_msg(channel, &self.frame, self.n) {
+                Ok(msg) => machine.handle_message(now(), msg),
+                Err(e) => {
+                    *self.rejected.entry(channel).or_default() += 1;
+                    tracing::warn!(%channel, "rejected a frame: {e}");
+                }
+            }
+            self.flush(machine)?;
+        }
+        Ok(any)
+    }
+
+    /// Writes the transport's counts into `report`.
+    pub fn count_into(&self, report: &mut NodeReport) {
+        report.sent.clone_from(&self.sent);
+        report.received.clone_from(&self.received);
+        report.rejected.clone_from(&self.rejected);
+    }
+}
+
+fn count(counts: &mut BTreeMap<Channel, Count>, channel: Channel, len: usize) {
+    let c = counts.entry(channel).or_default();
+    c.messages += 1;
+    c.bytes += len as u64;
+}
+
+/// Runs `machine` over `endpoint` to its end: connects, starts it, then moves frames and
+/// timeouts until it is done or failed, or `stop` is set (checked whenever a wait returns: a
+/// signal interrupts the wait). `connected` is told once every peer is there.
+pub fn run<T: Transport>(
+    machine: &mut impl Machine,
+    endpoint: &mut Endpoint<T>,
+    connect_timeout: Duration,
+    stop: &AtomicBool,
+    connected: impl FnOnce(),
+) -> Result<(), Stop> {
+    let stopped = || stop.load(Ordering::Relaxed);
+    match endpoint.transport.connect(connect_timeout, &stopped) {
+        Err(Error::Stopped) => return Err(Stop::Signal { step: 0 }),
+        other => other?,
+    }
+    connected();
+    machine.start(now());
+    loop {
+        endpoint.flush(machine)?;
+        match machine.status() {
+            Status::Done => return Ok(()),
+            Status::Failed(f) => return Err(f.clone().into()),
+            Status::Running => {}
+        }
+        if endpoint.pump(machine, now)? {
+            continue;
+        }
+        if stopped() {
+            return Err(Stop::Signal { step: machine.report().steps });
+        }
+        let t = now();
+        let left = machine.poll_timeout().map_or(Duration::from_secs(1), |d| Duration::from_nanos(d.saturating_sub(t)));
+        if left.is_zero() {
+            machine.handle_timeout(t);
+        } else if left > SPIN_BELOW {
+            endpoint.transport.wait(left - SPIN_BELOW / 2)?;
+        } else {
+            std::thread::yield_now();
+        }
+    }
+}
