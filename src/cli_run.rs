@@ -165,7 +165,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         error: et.error.clone(),
         decided_steps: decided,
         pacing: pacing(&reports, args.clock),
-        savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
+        event_link_savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
         realtime: (args.clock == Clock::Realtime).then(|| timing(&et.launched, args.period_ms)),
         time_triggered: tt.map(|b| Baseline { run_id: b.launched.run_id.clone(), figures: b.figures, links: b.links }),

@@ -187,7 +187,7 @@ pub struct RunSummary {
     pub pacing: Pacing,
     /// The event link against the baseline's.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub savings: Option<Savings>,
+    pub event_link_savings: Option<Savings>,
     /// Set when the event-triggered loop does not track ([`crate::summary::tracking_warning`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
@@ -228,7 +228,7 @@ pub fn table(s: &RunSummary) -> String {
         Some(b) => out += &format!("   (time-triggered run {}: MSTE {:.6})\n", b.run_id, b.figures.mste),
         None => out += "\n",
     }
-    match (&s.error, &s.savings) {
+    match (&s.error, &s.event_link_savings) {
         (Some(e), _) => out += &format!("FAILED at step {}: {e}\n", s.decided_steps),
         (None, Some(v)) => {
             out += &format!(

@@ -6,7 +6,8 @@ use std::time::Duration;
 
 use proto::codec::encode;
 use proto::{Control, Event, Output, Tick};
-use transport::{RunScope, Transport, Wait};
+use transport::iox2::Ports;
+use transport::{RunScope, Wait};
 
 const T: Duration = Duration::from_secs(10);
 
@@ -16,7 +17,7 @@ fn the_pong_peer_echoes_every_frame_byte_identical_and_stops_on_stop() {
         let id = format!("bt{}-{}", std::process::id(), &wait[..2]);
         let scope = RunScope::new(&id).unwrap();
         {
-            let t = Transport::open(&scope, "test-ping").unwrap();
+            let t = Ports::open(&scope, "test-ping").unwrap();
             let mut rx = t.subscriber("pong", 4096, Wait::Blocking).unwrap();
             let mut tx = t.publisher("ping", 4096).unwrap();
             let mut child = Command::new(env!("CARGO_BIN_EXE_etcnet"))
@@ -28,7 +29,7 @@ fn the_pong_peer_echoes_every_frame_byte_identical_and_stops_on_stop() {
             rx.wait_for_publisher(T).unwrap();
             let frames = [
                 encode(&Output { k: 3, y: -0.125 }),
-                encode(&Tick { k: u64::MAX }),
+                encode(&Tick { k: u64::MAX, event: true }),
                 encode(&Control { k: 9, u: f64::MIN_POSITIVE, w_next: 1e300 }),
                 encode(&Event { k: 1, xhat: vec![0.5, -1.5], chi: vec![1e-9, 2.0] }),
                 vec![0xff; 4000],
@@ -58,7 +59,7 @@ fn a_short_bench_writes_every_row() {
     let _ = std::fs::remove_file(&json);
     let pp = v["ping_pong"].as_array().unwrap();
     let bytes: Vec<u64> = pp.iter().map(|r| r["bytes"].as_u64().unwrap()).collect();
-    assert_eq!(bytes, [24, 16, 32, 64, 24, 16, 32, 64]);
+    assert_eq!(bytes, [24, 17, 32, 64, 24, 17, 32, 64]);
     let lock = v["lockstep"].as_array().unwrap();
     assert_eq!(lock.len(), 2);
     for (row, wait) in lock.iter().zip(["blocking", "busy-poll"]) {

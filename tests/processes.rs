@@ -68,7 +68,7 @@ fn lockstep_equals_the_in_process_networked_sim_bit_for_bit() {
         ("eq-paper", "paper_kmax", vec!["steps=800"]),
         ("eq-third", "third_order", vec!["steps=500", "trigger.kmax=4"]),
     ] {
-        let mut args = vec!["--scenario", name];
+        let mut args = vec!["--scenario", name, "--no-baseline"];
         for s in &set {
             args.extend(["--set", s]);
         }
@@ -80,8 +80,20 @@ fn lockstep_equals_the_in_process_networked_sim_bit_for_bit() {
     }
 }
 
+/// `links[]` of a summary: (sent frames, sent bytes, received frames) of the link `from -> to`.
+fn link(links: &serde_json::Value, from: &str, to: &str) -> (u64, u64, u64) {
+    let l = links
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|l| l["from"] == from && l["to"] == to)
+        .unwrap_or_else(|| panic!("no link {from} -> {to} in {links}"));
+    let n = |v: &serde_json::Value| v.as_u64().unwrap();
+    (n(&l["sent"]["messages"]), n(&l["sent"]["bytes"]), n(&l["received"]["messages"]))
+}
+
 #[test]
-fn channel_counts_match_the_events_and_the_steps() {
+fn link_counts_match_the_events_and_the_steps_and_savings_compare_two_real_runs() {
     let (out, trace, summary) = run("counts", &["--set", "steps=700", "--set", "trigger.kmax=5"]);
     assert!(out.status.success(), "{}", both(&out));
     let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
@@ -89,18 +101,47 @@ fn channel_counts_match_the_events_and_the_steps() {
     assert!(events > 1 && events < 700);
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     assert_eq!(j["events"].as_u64(), Some(events));
-    let ch = &j["channels"];
-    let sent = |c: &str| ch[c]["sent"]["messages"].as_u64().unwrap();
-    let got = |c: &str, n: &str| ch[c]["received"][n]["messages"].as_u64().unwrap();
-    assert_eq!(sent("event"), events, "one event message per event, none otherwise");
-    assert_eq!(got("event", "controller"), events);
-    assert_eq!((sent("output"), got("output", "observer")), (700, 700));
-    assert_eq!((sent("clock"), got("clock", "controller")), (700, 700));
-    assert_eq!((sent("control"), got("control", "plant"), got("control", "observer")), (700, 700, 700));
-    // Bytes too: every event frame has the same size for a given n.
     let frame = proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
-    assert_eq!(ch["event"]["sent"]["bytes"].as_u64(), Some(events * frame));
-    assert_eq!(j["event_channel_savings"].as_f64(), Some(1.0 - events as f64 / 700.0));
+    // One event frame per event and nothing else on the observer -> controller link.
+    assert_eq!(link(&j["links"], "observer", "controller"), (events, events * frame, events));
+    assert_eq!(link(&j["links"], "plant", "observer").0, 700);
+    assert_eq!(link(&j["links"], "controller", "plant").2, 700);
+    assert_eq!(link(&j["links"], "controller", "observer").2, 700);
+    // The lock-step pacing is reported apart, as the simulation clock.
+    assert_eq!(j["pacing"]["channel"], "sim_clock");
+    assert_eq!(j["pacing"]["sent"]["messages"].as_u64(), Some(700));
+    // The baseline is a second three-process run with the trigger off: an event every step.
+    let tt = &j["time_triggered"];
+    assert_ne!(tt["run_id"], j["run_id"]);
+    assert_eq!(tt["events"].as_u64(), Some(700));
+    assert_eq!(link(&tt["links"], "observer", "controller"), (700, 700 * frame, 700));
+    assert_eq!(j["event_link_savings"]["frames"].as_f64(), Some(1.0 - events as f64 / 700.0));
+    assert_eq!(j["event_link_savings"]["bytes"].as_f64(), Some(1.0 - (events * frame) as f64 / (700 * frame) as f64));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains(&format!("({events} instead of 700)")), "{stdout}");
+}
+
+#[test]
+fn real_time_carries_nothing_but_events_from_observer_to_controller() {
+    let (out, _, summary) = run("rt-links", &["--clock", "realtime", "--period-ms", "2", "--set", "steps=300", "--no-baseline"]);
+    assert!(out.status.success(), "{}", both(&out));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let events = j["events"].as_u64().unwrap();
+    let (sent, _, received) = link(&j["links"], "observer", "controller");
+    assert_eq!((sent, received), (events, events));
+    assert_eq!(j["pacing"]["channel"], "start");
+    assert_eq!(j["pacing"]["sent"]["messages"].as_u64(), Some(1), "one start handshake, then no clock traffic");
+    assert!(j.get("event_link_savings").is_none(), "no baseline, no savings");
+}
+
+#[test]
+fn a_loop_that_does_not_track_is_said_so() {
+    let (out, _, summary) = run("deadlock", &["--scenario", "paper", "--set", "steps=400"]);
+    assert!(out.status.success(), "{}", both(&out));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    assert_eq!(j["events"].as_u64(), Some(1));
+    assert!(j["warning"].as_str().unwrap().contains("deadlocked"), "{j}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("WARNING: the loop deadlocked"));
 }
 
 #[test]
@@ -112,7 +153,7 @@ fn parallel_runs_stay_apart() {
             let trace = tmp(&format!("par-{k}.csv"));
             let set = format!("trigger.kmax={k}");
             let child = etcnet()
-                .args(["run", "--set", "steps=1500", "--set", &set, "--trace"])
+                .args(["run", "--no-baseline", "--set", "steps=1500", "--set", &set, "--trace"])
                 .arg(&trace)
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())
@@ -259,15 +300,16 @@ fn garbage_frames_are_rejected_and_counted_not_a_crash() {
     use proto::codec::{decode, encode};
     use proto::report::NodeReport;
     use proto::{Channel, Control, Event, Output, Tick};
-    use transport::{RunScope, Transport, Wait};
+    use transport::iox2::Ports;
+    use transport::{RunScope, Wait};
 
     let id = format!("g{}", std::process::id());
     let scope = RunScope::new(&id).unwrap();
-    let t = Transport::open(&scope, "peers").unwrap();
+    let t = Ports::open(&scope, "peers").unwrap();
     let mut output = t.publisher(Channel::Output.service(), 4096).unwrap();
     let mut control = t.publisher(Channel::Control.service(), 4096).unwrap();
     let mut event = t.subscriber(Channel::Event.service(), 4096, Wait::Blocking).unwrap();
-    let mut clock = t.subscriber(Channel::Clock.service(), 4096, Wait::Blocking).unwrap();
+    let mut clock = t.subscriber(Channel::SimClock.service(), 4096, Wait::Blocking).unwrap();
     let dir = tmp("garbage");
     std::fs::create_dir_all(&dir).unwrap();
     let mut observer = etcnet()
@@ -288,19 +330,11 @@ fn garbage_frames_are_rejected_and_counted_not_a_crash() {
         output.send(b"not a frame").unwrap();
         output.send(&valid[..valid.len() - 3]).unwrap();
         output.send(&encode(&Output { k, y: 0.1 * k as f64 })).unwrap();
-        let tick = loop {
-            if let Some(f) = event.try_recv().unwrap() {
-                let e: Event = decode(&f, 2).unwrap();
-                assert_eq!(e.k, k);
-                events += 1;
-            }
-            if let Some(f) = clock.recv_timeout(Duration::from_millis(10)).unwrap() {
-                break decode::<Tick>(&f, 2).unwrap();
-            }
-        };
+        let tick = decode::<Tick>(&clock.recv_timeout(second).unwrap().expect("a tick per step"), 2).unwrap();
         assert_eq!(tick.k, k);
-        while let Some(f) = event.try_recv().unwrap() {
-            assert_eq!(decode::<Event>(&f, 2).unwrap().k, k);
+        if tick.event {
+            let e: Event = decode(&event.recv_timeout(second).unwrap().expect("the event the tick announces"), 2).unwrap();
+            assert_eq!(e.k, k);
             events += 1;
         }
         let mut bad_version = encode(&Control { k, u: 0.0, w_next: 0.0 });

@@ -24,9 +24,12 @@ pub enum Stop {
     Signal { step: u64 },
 }
 
-/// A timeout closer than this is waited for by yielding the CPU rather than by blocking, so
-/// that a real-time step starts on time (a blocking wake-up can be late by far more).
+/// A timeout closer than this is waited for by yielding the CPU rather than by sleeping, so
+/// that a real-time step starts on time (a sleep can wake late by about this much).
 const SPIN_BELOW: Duration = Duration::from_micros(200);
+/// Transports may round a wait up to whole milliseconds (iceoryx2's epoll does): a timeout
+/// closer than this is slept for instead, frames arriving meanwhile are taken right after.
+const COARSE: Duration = Duration::from_millis(2);
 
 /// Nanoseconds since the Unix epoch on the system's real-time clock: the [`Time`] of the shells.
 pub fn now() -> Time {
@@ -141,8 +144,10 @@ pub fn run<T: Transport>(
         let left = machine.poll_timeout().map_or(Duration::from_secs(1), |d| Duration::from_nanos(d.saturating_sub(t)));
         if left.is_zero() {
             machine.handle_timeout(t);
+        } else if left >= COARSE {
+            endpoint.transport.wait(left - COARSE / 2)?;
         } else if left > SPIN_BELOW {
-            endpoint.transport.wait(left - SPIN_BELOW / 2)?;
+            std::thread::sleep(left - SPIN_BELOW / 2);
         } else {
             std::thread::yield_now();
         }

@@ -141,6 +141,13 @@ pub enum Error {
     /// A node sent on a channel it does not publish (see `proto::topology`).
     #[error("this node does not publish on channel {0}")]
     NotPublished(Channel),
+    /// A peer node's queue on a channel stayed full for [`SEND_TIMEOUT`]: it is hung or dead.
+    #[error("{peers} is not answering: its {channel} queue stayed full for {SEND_TIMEOUT:?} (hung or dead?)")]
+    PeerStalled {
+        /// The channel's subscribers, e.g. `observer-node` or `plant-node or observer-node`.
+        peers: String,
+        channel: Channel,
+    },
     /// A stop signal arrived while waiting.
     #[error("stopped by a signal")]
     Stopped,
@@ -780,7 +787,13 @@ impl crate::Transport for Iox2 {
         let Some((_, p)) = self.publishers.iter_mut().find(|(c, _)| *c == channel) else {
             return Err(Error::NotPublished(channel));
         };
-        let reached = p.send(frame)?;
+        let reached = p.send(frame).map_err(|e| match e {
+            Error::SubscriberStalled { .. } => Error::PeerStalled {
+                peers: channel.subscribers().iter().map(|n| n.process()).collect::<Vec<_>>().join(" or "),
+                channel,
+            },
+            e => e,
+        })?;
         let want = channel.subscribers().len();
         if reached < want {
             tracing::warn!(%channel, "a frame reached {reached} of {want} subscribers");

@@ -5,8 +5,8 @@ use std::os::unix::process::ExitStatusExt;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use transport::{
-    Counters, Error, MAX_RUN_ID_LEN, QUEUE_DEPTH, RunScope, SEND_TIMEOUT, Transport, Wait,
+use transport::iox2::{
+    Counters, Error, MAX_RUN_ID_LEN, Ports, QUEUE_DEPTH, RunScope, SEND_TIMEOUT, Wait,
     quiet_iceoryx_logs,
 };
 
@@ -33,7 +33,7 @@ fn frame(len: usize, seed: u8) -> Vec<u8> {
 fn frames_arrive_byte_identical_and_counters_agree() {
     for (tag, wait) in [("rt-b", Wait::Blocking), ("rt-p", Wait::BusyPoll)] {
         let scope = scope(tag);
-        let t = Transport::open(&scope, "node").unwrap();
+        let t = Ports::open(&scope, "node").unwrap();
         let mut publisher = t.publisher("output", 4096).unwrap();
         let mut subscriber = t.subscriber("output", 4096, wait).unwrap();
         publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
@@ -62,7 +62,7 @@ fn frames_arrive_byte_identical_and_counters_agree() {
 fn recv_timeout_returns_none_after_the_timeout() {
     for (tag, wait) in [("to-b", Wait::Blocking), ("to-p", Wait::BusyPoll)] {
         let scope = scope(tag);
-        let t = Transport::open(&scope, "node").unwrap();
+        let t = Ports::open(&scope, "node").unwrap();
         let mut publisher = t.publisher("event", 64).unwrap();
         let mut subscriber = t.subscriber("event", 64, wait).unwrap();
         publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
@@ -90,12 +90,12 @@ fn recv_timeout_returns_none_after_the_timeout() {
 #[test]
 fn blocked_receiver_is_woken_by_a_sender_in_another_thread() {
     let scope = scope("wake");
-    let t = Transport::open(&scope, "receiver").unwrap();
+    let t = Ports::open(&scope, "receiver").unwrap();
     let mut subscriber = t.subscriber("clock", 64, Wait::Blocking).unwrap();
     let sender_scope = scope.clone();
     let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
     let sender = std::thread::spawn(move || {
-        let t = Transport::open(&sender_scope, "sender").unwrap();
+        let t = Ports::open(&sender_scope, "sender").unwrap();
         let mut publisher = t.publisher("clock", 64).unwrap();
         publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
         publisher.send(b"tick").unwrap();
@@ -118,7 +118,7 @@ fn runs_with_different_ids_do_not_cross_talk() {
     let scopes = [scope("iso-a"), scope("iso-b")];
     let transports = scopes
         .each_ref()
-        .map(|s| Transport::open(s, "node").unwrap());
+        .map(|s| Ports::open(s, "node").unwrap());
     let mut publishers = transports
         .each_ref()
         .map(|t| t.publisher("output", 64).unwrap());
@@ -155,7 +155,7 @@ fn runs_with_different_ids_do_not_cross_talk() {
 #[test]
 fn cleanup_removes_all_leftovers() {
     let scope = scope("clean");
-    let t = Transport::open(&scope, "node").unwrap();
+    let t = Ports::open(&scope, "node").unwrap();
     let mut publisher = t.publisher("output", 64).unwrap();
     let mut subscriber = t.subscriber("output", 64, Wait::Blocking).unwrap();
     publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
@@ -183,7 +183,7 @@ fn cleanup_removes_all_leftovers() {
 #[test]
 fn cleanup_after_a_simulated_crash() {
     let scope = scope("crash");
-    let t = Transport::open(&scope, "node").unwrap();
+    let t = Ports::open(&scope, "node").unwrap();
     let mut publisher = t.publisher("output", 64).unwrap();
     let subscriber = t.subscriber("output", 64, Wait::Blocking).unwrap();
     publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
@@ -205,7 +205,7 @@ fn cleanup_after_a_simulated_crash() {
 #[test]
 fn oversized_frames_are_errors() {
     let scope = scope("big");
-    let t = Transport::open(&scope, "node").unwrap();
+    let t = Ports::open(&scope, "node").unwrap();
     let mut publisher = t.publisher("control", 8).unwrap();
     let mut subscriber = t.subscriber("control", 8, Wait::BusyPoll).unwrap();
     let mut small_subscriber = t.subscriber("control", 4, Wait::BusyPoll).unwrap();
@@ -257,7 +257,7 @@ fn oversized_frames_are_errors() {
 #[test]
 fn full_queue_blocks_the_sender_then_errors_without_losing_queued_frames() {
     let scope = scope("full");
-    let t = Transport::open(&scope, "node").unwrap();
+    let t = Ports::open(&scope, "node").unwrap();
     let mut publisher = t.publisher("output", 8).unwrap();
     let mut subscriber = t.subscriber("output", 8, Wait::Blocking).unwrap();
     publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
@@ -311,7 +311,7 @@ fn run_ids_are_validated() {
     assert_eq!(longest.len(), MAX_RUN_ID_LEN);
     let scope = RunScope::new(&longest).unwrap();
     scope.cleanup().unwrap();
-    let t = Transport::open(&scope, "node").unwrap();
+    let t = Ports::open(&scope, "node").unwrap();
     let mut publisher = t.publisher("output", 8).unwrap();
     let mut subscriber = t.subscriber("output", 8, Wait::Blocking).unwrap();
     publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
@@ -327,7 +327,7 @@ fn run_ids_are_validated() {
 #[test]
 fn waiting_for_a_missing_publisher_times_out() {
     let scope = scope("nopub");
-    let t = Transport::open(&scope, "node").unwrap();
+    let t = Ports::open(&scope, "node").unwrap();
     let mut subscriber = t.subscriber("output", 8, Wait::Blocking).unwrap();
     let err = subscriber
         .wait_for_publisher(Duration::from_millis(100))
@@ -373,7 +373,7 @@ fn child_process() {
     quiet_iceoryx_logs();
     let (role, run_id) = spec.split_once(':').unwrap();
     let scope = RunScope::new(run_id).unwrap();
-    let t = Transport::open(&scope, role).unwrap();
+    let t = Ports::open(&scope, role).unwrap();
     match role {
         // Answers every ping with the reversed frame, busy-polling.
         "pong" => {
@@ -403,7 +403,7 @@ fn child_process() {
 #[test]
 fn cross_process_ping_pong() {
     let scope = scope("pp");
-    let t = Transport::open(&scope, "ping").unwrap();
+    let t = Ports::open(&scope, "ping").unwrap();
     let mut pongs = t.subscriber("pong", 256, Wait::Blocking).unwrap();
     let mut pings = t.publisher("ping", 256).unwrap();
     let mut child = spawn_child("pong", &scope);
@@ -436,7 +436,7 @@ fn cross_process_ping_pong() {
 #[test]
 fn dead_peer_is_noticed_and_cleaned_up() {
     let scope = scope("dead");
-    let t = Transport::open(&scope, "parent").unwrap();
+    let t = Ports::open(&scope, "parent").unwrap();
     let mut publisher = t.publisher("output", 8).unwrap();
     let mut child = spawn_child("hold", &scope);
     publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
@@ -475,12 +475,12 @@ fn the_first_frame_after_a_simultaneous_start_always_arrives() {
         let scope = scope(&format!("fa{i}"));
         let theirs = scope.clone();
         let subscriber = std::thread::spawn(move || {
-            let t = Transport::open(&theirs, "sub").unwrap();
+            let t = Ports::open(&theirs, "sub").unwrap();
             let mut sub = t.subscriber("x", 64, Wait::Blocking).unwrap();
             sub.wait_for_publisher(second).unwrap();
             sub.recv_timeout(second).unwrap()
         });
-        let t = Transport::open(&scope, "pub").unwrap();
+        let t = Ports::open(&scope, "pub").unwrap();
         let mut publisher = t.publisher("x", 64).unwrap();
         publisher.wait_for_subscribers(1, second).unwrap();
         assert_eq!(publisher.send(b"first").unwrap(), 1, "start {i}: the frame reached no subscriber");
