@@ -121,7 +121,7 @@ impl Controller {
         let j = if c.enabled { self.wc.dot(&phi_c) } else { 0.0 };
         if let Some(e) = event.filter(|_| c.enabled) {
             let p = if e.chi[0].abs() <= c.tau { 0.0 } else { 1.0 };
-            let td = j - c.gamma * self.j_prev + c.gamma.powi(c.horizon as i32 + 1) * p;
+            let td = j - c.gamma * self.j_prev + discount(c.gamma, c.horizon) * p;
             self.wc -= phi_c * (c.gamma_c * td);
         }
         let n = self.n();
@@ -137,6 +137,12 @@ impl Controller {
         let w_next = self.wa[self.slot(k + 1)].norm_squared();
         Step { control: Control { k, u, w_next }, j }
     }
+}
+
+/// `gamma^(N+1)`, the weight of `p(k)` in the critic's update (56), right for every horizon `N`
+/// a scenario can hold (any `u32`): `N + 1` need not fit the `i32` of `powi`, so in `f64`.
+fn discount(gamma: f64, horizon: u32) -> f64 {
+    gamma.powf(f64::from(horizon) + 1.0)
 }
 
 #[cfg(test)]

@@ -123,3 +123,24 @@ fn a_switched_off_critic_gives_j_zero_and_still_acts() {
     close(c.critic_norm(), (3.0 * W0 * W0).sqrt());
     close(out.control.u, W0 * (1.0 + 0.1_f64.tanh() + 0.2_f64.tanh()));
 }
+
+#[test]
+fn the_critic_update_is_right_up_to_the_largest_horizon() {
+    // gamma^(N+1) = exp((N+1) ln gamma): with gamma = 1 - 2^-33, about e^-0.25 at N = 2^31 - 1
+    // (one past i32::MAX) and e^-0.5 at N = u32::MAX; N = 10 is the paper's.
+    let gamma = 1.0 - 2f64.powi(-33);
+    for horizon in [10, i32::MAX as u32, u32::MAX] {
+        let mut s = scenario();
+        s.critic.gamma = gamma;
+        s.critic.horizon = horizon;
+        let mut c = Controller::new(&s, Pattern::Networked);
+        let out = c.act(0, Some(&event(0, [0.1, 0.2], [0.5, 0.0])));
+        let discount = ((f64::from(horizon) + 1.0) * (-(2f64.powi(-33))).ln_1p()).exp();
+        let phi_c = [1.0, 0.5_f64.tanh(), 0.0];
+        // |z1| = 0.5 > tau: p = 1, and J(-1) = 0.
+        let td = out.j + discount;
+        let norm = phi_c.map(|p| W0 - 0.21 * p * td).iter().map(|w| w * w).sum::<f64>().sqrt();
+        let got = c.critic_norm();
+        assert!((got - norm).abs() <= 1e-12 * norm, "N = {horizon}: |Wc| = {got}, want {norm} (gamma^(N+1) = {discount})");
+    }
+}
