@@ -3,7 +3,9 @@
 //! A scenario is named (one of the files shipped in `scenarios/`, compiled into the binaries) or
 //! given by path. Loading applies `--set KEY=VALUE` overrides by dotted TOML path, then validates:
 //! dimensions against `n`, neuron counts and rates positive, the observer matrix `A` Schur, every
-//! number finite. Each failure is one [`ScenarioError`] that names the key and the reason.
+//! number finite, every count under its cap (`validate`; the ranges are in `docs/SCENARIOS.md`).
+//! A file is read up to [`MAX_FILE`] bytes. Each failure is one [`ScenarioError`] that names the
+//! key (or file) and the reason, quoting the input at most 200 characters a line.
 
 use std::path::Path;
 
@@ -311,9 +313,10 @@ impl Scenario {
         text: &str,
         overrides: &[Override],
     ) -> Result<Scenario, ScenarioError> {
+        let origin = &clip(origin);
         let parse_err = |message: String| ScenarioError::Parse {
-            origin: origin.to_string(),
-            message,
+            origin: origin.clone(),
+            message: clip(&message),
         };
         let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
             parse_err(e.to_string().trim_end().to_string())
@@ -321,8 +324,8 @@ impl Scenario {
         for o in overrides {
             o.apply(&mut table)
                 .map_err(|reason| ScenarioError::BadOverride {
-                    arg: o.to_string(),
-                    reason,
+                    arg: clip(&o.to_string()),
+                    reason: clip(&reason),
                 })?;
         }
         let text = toml::to_string(&table).map_err(|e| parse_err(e.to_string()))?;
@@ -330,13 +333,13 @@ impl Scenario {
         let scenario: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {
             let key = e.path().to_string();
             ScenarioError::Invalid {
-                origin: origin.to_string(),
-                key: if key == "." { "(top level)".into() } else { key },
-                reason: e.into_inner().message().to_string(),
+                origin: origin.clone(),
+                key: if key == "." { "(top level)".into() } else { clip(&key) },
+                reason: clip(e.into_inner().message()),
             }
         })?;
         validate::scenario(&scenario).map_err(|(key, reason)| ScenarioError::Invalid {
-            origin: origin.to_string(),
+            origin: origin.clone(),
             key,
             reason,
         })?;
@@ -347,16 +350,14 @@ impl Scenario {
     /// `.toml`), and applies `overrides`.
     pub fn load(name_or_path: &str, overrides: &[Override]) -> Result<Scenario, ScenarioError> {
         if name_or_path.contains('/') || name_or_path.ends_with(".toml") {
-            let text = std::fs::read_to_string(Path::new(name_or_path)).map_err(|e| {
-                ScenarioError::Read {
-                    path: name_or_path.to_string(),
-                    reason: e.to_string(),
-                }
+            let text = read_capped(Path::new(name_or_path)).map_err(|reason| ScenarioError::Read {
+                path: clip(name_or_path),
+                reason,
             })?;
             return Self::from_toml(name_or_path, &text, overrides);
         }
         let text = builtin(name_or_path).ok_or_else(|| ScenarioError::Unknown {
-            name: name_or_path.to_string(),
+            name: clip(name_or_path),
             available: BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", "),
         })?;
         Self::from_toml(name_or_path, text, overrides)
@@ -366,6 +367,54 @@ impl Scenario {
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a scenario always serialises")
     }
+}
+
+/// The largest scenario file, in bytes (1 MiB; the shipped ones are under 3 KiB). A file is
+/// read no further than this, so a device or a huge file fails fast.
+pub const MAX_FILE: u64 = 1 << 20;
+
+/// The text of the file at `path`, or why not: missing, unreadable, over [`MAX_FILE`], not UTF-8.
+fn read_capped(path: &Path) -> Result<String, String> {
+    use std::io::Read;
+    let too_big = || format!("larger than the {MAX_FILE}-byte (1 MiB) cap on scenario files");
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    if file.metadata().is_ok_and(|m| m.len() > MAX_FILE) {
+        return Err(too_big());
+    }
+    let mut bytes = Vec::new();
+    file.take(MAX_FILE + 1).read_to_end(&mut bytes).map_err(|e| e.to_string())?;
+    if bytes.len() as u64 > MAX_FILE {
+        return Err(too_big());
+    }
+    String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text ({e})"))
+}
+
+/// At most this many lines of an error's text are shown, each at most [`CLIP_LINE`] characters:
+/// a parser's message quotes the offending line, and a scenario line can be a megabyte long.
+const CLIP_LINES: usize = 12;
+const CLIP_LINE: usize = 200;
+
+/// `text` cut to [`CLIP_LINES`] lines of [`CLIP_LINE`] characters, saying how much was left out.
+fn clip(text: &str) -> String {
+    let mut out = String::new();
+    let mut lines = text.lines();
+    for (i, line) in lines.by_ref().enumerate() {
+        if i == CLIP_LINES {
+            out.push_str(&format!("\n... ({} more lines)", 1 + lines.count()));
+            break;
+        }
+        if i > 0 {
+            out.push('\n');
+        }
+        match line.char_indices().nth(CLIP_LINE) {
+            Some((cut, _)) => {
+                out.push_str(&line[..cut]);
+                out.push_str(&format!("... ({} more characters)", line[cut..].chars().count()));
+            }
+            None => out.push_str(line),
+        }
+    }
+    out
 }
 
 /// The scenarios shipped in `scenarios/`.
@@ -381,6 +430,9 @@ pub const BUILTIN: &[(&str, &str)] = &[
 pub fn builtin(name: &str) -> Option<&'static str> {
     BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
 }
+
+/// The most parts of a `--set` key; the deepest scenario key has 4 (`reference.sine.0.amplitude`).
+pub const MAX_KEY_PARTS: usize = 8;
 
 /// One `--set KEY=VALUE`: `KEY` a dotted TOML path (array elements by index), `VALUE` a TOML
 /// value, a bare word taken as a string, or `none` to remove an optional key.
@@ -407,6 +459,9 @@ impl std::str::FromStr for Override {
         let path: Vec<String> = key.split('.').map(|p| p.trim().to_string()).collect();
         if path.iter().any(|p| p.is_empty()) {
             return Err(format!("`{raw}`: empty part in key `{key}`"));
+        }
+        if path.len() > MAX_KEY_PARTS {
+            return Err(format!("the key has {} parts, a scenario key at most {MAX_KEY_PARTS}", path.len()));
         }
         let value = value.trim();
         let value = if value == "none" {
@@ -543,6 +598,69 @@ mod tests {
         let e = set(&["steps.x=1"]).unwrap_err();
         assert!(matches!(&e, ScenarioError::BadOverride { .. }), "{e}");
         assert!("novalue".parse::<Override>().is_err());
+    }
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("etcnet-proto-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    #[test]
+    fn a_scenario_file_is_read_up_to_its_cap_and_no_further() {
+        // The paper's scenario padded with a comment to exactly MAX_FILE bytes loads; a byte more not.
+        let text = builtin("paper").unwrap();
+        let pad = MAX_FILE as usize - text.len() - 2;
+        let full = format!("{text}#{}\n", "x".repeat(pad));
+        assert_eq!(full.len() as u64, MAX_FILE);
+        let path = scratch("at_cap.toml");
+        std::fs::write(&path, &full).unwrap();
+        assert_eq!(Scenario::load(path.to_str().unwrap(), &[]).unwrap(), set(&[]).unwrap());
+        std::fs::write(&path, format!("{full}\n")).unwrap();
+        let e = Scenario::load(path.to_str().unwrap(), &[]).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Read { path: p, reason } if *p == path.to_str().unwrap() && reason.contains("1 MiB")), "{e}");
+        // A device is never read past the cap, however long it is.
+        let start = std::time::Instant::now();
+        let e = Scenario::load("/dev/zero", &[]).unwrap_err();
+        assert!(e.to_string().contains("`/dev/zero`") && e.to_string().contains("cap"), "{e}");
+        assert!(start.elapsed() < std::time::Duration::from_secs(5), "{:?}", start.elapsed());
+        std::fs::remove_file(&path).unwrap();
+        let e = Scenario::load(path.to_str().unwrap(), &[]).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Read { .. }), "{e}");
+    }
+
+    #[test]
+    fn errors_quote_a_long_line_only_in_part() {
+        let long = 200_000;
+        let cases = [
+            format!("a = {}", "[".repeat(long)),
+            format!("a = {}1{}", "{a=".repeat(long / 3), "}".repeat(long / 3)),
+            format!("{} = 1", "k".repeat(long)),
+            format!("name = {}", "9".repeat(long)),
+        ];
+        for (i, text) in cases.iter().enumerate() {
+            let e = Scenario::from_toml("long", text, &[]).unwrap_err().to_string();
+            assert!(e.len() < 4000, "case {i}: {} bytes of error", e.len());
+            assert!(e.contains("more characters"), "case {i}: {e}");
+        }
+        let e = Scenario::from_toml("long", &cases[2], &[]).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Invalid { key, .. } if key.starts_with("kkk") && key.len() < 300), "{e}");
+        // What fits is quoted whole.
+        assert_eq!(clip("line one\nline two"), "line one\nline two");
+        let many = (0..100).map(|i| i.to_string()).collect::<Vec<_>>().join("\n");
+        assert!(clip(&many).ends_with(&format!("({} more lines)", 100 - CLIP_LINES)), "{}", clip(&many));
+    }
+
+    #[test]
+    fn an_override_key_has_a_depth_cap() {
+        let deep = |parts: usize| format!("{}=1", vec!["a"; parts].join("."));
+        let e = deep(MAX_KEY_PARTS + 1).parse::<Override>().unwrap_err();
+        assert!(e.contains(&format!("at most {MAX_KEY_PARTS}")), "{e}");
+        // Far deeper once overflowed the stack.
+        assert!(deep(50_000).parse::<Override>().is_err());
+        let o: Override = deep(MAX_KEY_PARTS).parse().unwrap();
+        let e = Scenario::load("paper", &[o]).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Invalid { key, .. } if key == "a"), "{e}");
     }
 
     #[test]

@@ -1,8 +1,41 @@
 //! The checks a scenario must pass before anything runs. Each failure is `(key, reason)`.
+//!
+//! Every value has a range (the table in `docs/SCENARIOS.md`). The caps below are what keeps a
+//! scenario that passes from asking for more than a run can have: they are checked before any
+//! node allocates by them.
 
 use nalgebra::DMatrix;
 
+use crate::divergence;
 use crate::scenario::Scenario;
+
+/// The largest system order `n`. The shipped scenarios go to 6; 32 leaves room for chains of
+/// order 10 and beyond. What grows with `n`: the `n + 2` HONN bases each store up to `n + 1`
+/// exponents per neuron (see [`MAX_NEURONS`]), the controller keeps `n` copies of `Wa` and
+/// `PhiA`, and an event frame is `32 + 16 n` bytes (it fits the codec's 4096 up to `n = 254`).
+pub const MAX_ORDER: usize = 32;
+
+/// The most neurons of one HONN basis (each `observer.neurons[i]`, `critic.neurons`,
+/// `action.neurons`); the shipped scenarios use at most 120 (chain6, 389 in all), a full quartic
+/// over 11 inputs (n = 10's action NN) is 1365. `honn::Basis::new(m, l)` keeps one exponent
+/// vector of `m` entries per neuron, about `24 + 8 m` bytes, and each node one weight and one
+/// regressor value per neuron (8 bytes each; the controller `n` of each for the action NN). At
+/// `n = MAX_ORDER` and every basis at this cap that is about 60 MB in all (`etcnet sim` peaks at
+/// 80 MB resident on such a scenario), and a step evaluates a few hundred thousand monomials.
+pub const MAX_NEURONS: usize = 10_000;
+
+/// The largest number of steps `K`: 1e9, 116 days at a 10 ms period. Per-step buffers do not
+/// start this long ([`Scenario::step_capacity`]).
+pub const MAX_STEPS: u64 = 1_000_000_000;
+
+/// The most terms of the reference: `yd` sums them at every step.
+pub const MAX_SINES: usize = 64;
+
+/// The longest scenario name, in characters (it is printed in tables and titles).
+pub const MAX_NAME: usize = 64;
+
+/// The longest scenario description, in characters.
+pub const MAX_DESCRIPTION: usize = 500;
 
 type Check = Result<(), (String, String)>;
 
@@ -31,6 +64,34 @@ fn in_unit(key: &str, v: f64, closed_at_zero: bool) -> Check {
     if ok { Ok(()) } else { fail(key, format!("must be in {range}, got {v}")) }
 }
 
+fn at_most_bound(key: &str, v: f64) -> Check {
+    finite(key, v)?;
+    if v.abs() <= divergence::BOUND {
+        Ok(())
+    } else {
+        fail(key, format!("must be in [-{b:e}, {b:e}] (beyond it a signal counts as diverged), got {v:e}", b = divergence::BOUND))
+    }
+}
+
+fn neurons(key: &str, l: usize) -> Check {
+    if (1..=MAX_NEURONS).contains(&l) {
+        Ok(())
+    } else {
+        fail(key, format!("must be in [1, {MAX_NEURONS}] (neurons of one HONN basis), got {l}"))
+    }
+}
+
+fn text(key: &str, v: &str, min: usize, max: usize) -> Check {
+    let len = v.chars().count();
+    if !(min..=max).contains(&len) {
+        return fail(key, format!("must be {min} to {max} characters long, got {len}"));
+    }
+    if let Some(c) = v.chars().find(|c| c.is_control()) {
+        return fail(key, format!("must not contain control characters, got {c:?}"));
+    }
+    Ok(())
+}
+
 fn length<T>(key: &str, v: &[T], want: usize, what: &str) -> Check {
     if v.len() == want {
         Ok(())
@@ -57,39 +118,62 @@ pub fn observer_matrix(kappa: &[f64], g: &[f64]) -> DMatrix<f64> {
     })
 }
 
-/// The spectral radius of a square matrix.
+/// The spectral radius of a square matrix; NaN if an eigenvalue is (entries too large for the
+/// computation), where `f64::max` would quietly drop it.
 pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
-    a.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max)
+    a.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, |r, l| if l > r || l.is_nan() { l } else { r })
 }
 
 /// All of a scenario's checks, in file order; the first failure is returned.
 pub fn scenario(s: &Scenario) -> Check {
+    text("name", &s.name, 1, MAX_NAME)?;
+    text("description", &s.description, 0, MAX_DESCRIPTION)?;
     let n = s.n;
-    if n < 2 {
-        return fail("n", format!("the system order must be >= 2, got {n}"));
+    if !(2..=MAX_ORDER).contains(&n) {
+        return fail("n", format!("the system order must be in [2, {MAX_ORDER}], got {n}"));
     }
     if let Some(order) = s.plant.model.order().filter(|&o| o != n) {
         return fail("plant.model", format!("{:?} is of order {order}, but n = {n}", s.plant.model));
     }
-    if s.steps == 0 {
-        return fail("steps", "must be >= 1");
+    if !(1..=MAX_STEPS).contains(&s.steps) {
+        return fail("steps", format!("must be in [1, {MAX_STEPS}], got {}", s.steps));
     }
     positive("ts", s.ts)?;
+    // yd is evaluated up to k = K - 1 + n.
+    let t_end = (s.steps + n as u64) as f64 * s.ts;
+    if !t_end.is_finite() {
+        return fail("ts", format!("(steps + n) * ts must be finite, got {t_end}"));
+    }
     let with_n = format!("n = {n}");
     length("plant.x0", &s.plant.x0, n, &with_n)?;
-    each("plant.x0", &s.plant.x0, finite)?;
+    each("plant.x0", &s.plant.x0, at_most_bound)?;
     finite("plant.disturbance", s.plant.disturbance)?;
 
     finite("reference.offset", s.reference.offset)?;
+    if s.reference.sine.len() > MAX_SINES {
+        return fail("reference.sine", format!("at most {MAX_SINES} terms, got {}", s.reference.sine.len()));
+    }
     for (i, sine) in s.reference.sine.iter().enumerate() {
         finite(&format!("reference.sine[{i}].amplitude"), sine.amplitude)?;
-        finite(&format!("reference.sine[{i}].omega_pi"), sine.omega_pi)?;
+        let key = format!("reference.sine[{i}].omega_pi");
+        finite(&key, sine.omega_pi)?;
+        let phase = sine.omega_pi * std::f64::consts::PI * t_end;
+        if !phase.is_finite() {
+            return fail(&key, format!("omega_pi * pi * (steps + n) * ts must be finite, got {phase}"));
+        }
+    }
+    let reach = s.reference.offset.abs() + s.reference.sine.iter().map(|t| t.amplitude.abs()).sum::<f64>();
+    if !(reach <= divergence::BOUND) {
+        return fail(
+            "reference",
+            format!("|offset| + the sum of |amplitude| is {reach:e}: yd must stay within the divergence bound {:e}", divergence::BOUND),
+        );
     }
 
     let o = &s.observer;
     length("observer.neurons", &o.neurons, n, &with_n)?;
-    if let Some(i) = o.neurons.iter().position(|&l| l == 0) {
-        return fail(&format!("observer.neurons[{i}]"), "must be >= 1");
+    for (i, &l) in o.neurons.iter().enumerate() {
+        neurons(&format!("observer.neurons[{i}]"), l)?;
     }
     length("observer.kappa", &o.kappa, n, &with_n)?;
     each("observer.kappa", &o.kappa, finite)?;
@@ -101,19 +185,23 @@ pub fn scenario(s: &Scenario) -> Check {
     each("observer.sigma", &o.sigma, |k, v| in_unit(k, v, true))?;
     finite("observer.theta0", o.theta0)?;
     length("observer.xhat0", &o.xhat0, n, &with_n)?;
-    each("observer.xhat0", &o.xhat0, finite)?;
+    each("observer.xhat0", &o.xhat0, at_most_bound)?;
     let radius = spectral_radius(&observer_matrix(&o.kappa, &o.g));
-    if radius >= 1.0 {
+    // Not `radius >= 1`: entries too large for the eigenvalue computation give NaN.
+    if !(radius < 1.0) {
+        let shown = match radius {
+            r if r.is_nan() => "not a number (entries too large)".to_string(),
+            r if r < 1e6 => format!("{r:.4} >= 1"),
+            r => format!("{r:.4e} >= 1"),
+        };
         return fail(
             "observer.kappa",
-            format!("the observer matrix A (first column kappa, superdiagonal g) must be Schur, but its spectral radius is {radius:.4} >= 1"),
+            format!("the observer matrix A (first column kappa, superdiagonal g) must be Schur, but its spectral radius is {shown}"),
         );
     }
 
     let c = &s.critic;
-    if c.neurons == 0 {
-        return fail("critic.neurons", "must be >= 1");
-    }
+    neurons("critic.neurons", c.neurons)?;
     positive("critic.gamma_c", c.gamma_c)?;
     in_unit("critic.gamma", c.gamma, false)?;
     non_negative("critic.tau", c.tau)?;
@@ -123,9 +211,7 @@ pub fn scenario(s: &Scenario) -> Check {
     finite("critic.w0", c.w0)?;
 
     let a = &s.action;
-    if a.neurons == 0 {
-        return fail("action.neurons", "must be >= 1");
-    }
+    neurons("action.neurons", a.neurons)?;
     positive("action.gamma_a", a.gamma_a)?;
     finite("action.w0", a.w0)?;
 
@@ -223,6 +309,92 @@ mod tests {
             let s = crate::Scenario::load(name, &[]).unwrap();
             assert_eq!(&s.name, name);
         }
+    }
+
+    fn key_of(sets: &[String]) -> String {
+        let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
+        match crate::Scenario::load("paper", &o) {
+            Err(crate::ScenarioError::Invalid { key, .. }) => key,
+            other => panic!("{sets:?}: expected a validation error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn every_count_has_a_cap_named_by_its_key() {
+        let one = |set: String| key_of(&[set]);
+        assert_eq!(one("critic.neurons=100000000000".into()), "critic.neurons");
+        assert_eq!(one(format!("critic.neurons={}", MAX_NEURONS + 1)), "critic.neurons");
+        assert_eq!(one(format!("action.neurons={}", MAX_NEURONS + 1)), "action.neurons");
+        assert_eq!(one(format!("observer.neurons=[12, {}]", i64::MAX)), "observer.neurons[1]");
+        assert_eq!(one(format!("n={}", MAX_ORDER + 1)), "n");
+        assert_eq!(one(format!("steps={}", MAX_STEPS + 1)), "steps");
+        assert_eq!(one("steps=9223372036854775807".into()), "steps");
+        let sines = vec!["{ amplitude = 0.0, omega_pi = 1.0 }"; MAX_SINES + 1].join(", ");
+        assert_eq!(one(format!("reference.sine=[{sines}]")), "reference.sine");
+        assert_eq!(one(String::from("name=\"\"")), "name");
+        assert_eq!(one(format!("name=\"{}\"", "x".repeat(MAX_NAME + 1))), "name");
+        assert_eq!(one(String::from("name=\"a\\u001b[2Jb\"")), "name");
+        assert_eq!(one(format!("description=\"{}\"", "x".repeat(MAX_DESCRIPTION + 1))), "description");
+        // At the caps, accepted (validation only: nothing is built here).
+        let at_caps = |sets: &[String]| {
+            let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
+            crate::Scenario::load("paper", &o)
+        };
+        let s = at_caps(&[
+            format!("critic.neurons={MAX_NEURONS}"),
+            format!("action.neurons={MAX_NEURONS}"),
+            format!("observer.neurons=[{MAX_NEURONS}, {MAX_NEURONS}]"),
+            format!("steps={MAX_STEPS}"),
+            format!("critic.horizon={}", u32::MAX),
+            format!("reference.sine=[{}]", vec!["{ amplitude = 0.0, omega_pi = 1.0 }"; MAX_SINES].join(", ")),
+            format!("name=\"{}\"", "x".repeat(MAX_NAME)),
+        ])
+        .unwrap();
+        assert_eq!((s.critic.neurons, s.steps, s.critic.horizon), (MAX_NEURONS, MAX_STEPS, u32::MAX));
+        // One past u32 is refused by the type, by key.
+        assert_eq!(one(format!("critic.horizon={}", u64::from(u32::MAX) + 1)), "critic.horizon");
+    }
+
+    #[test]
+    fn the_largest_order_is_accepted_and_its_event_fits_a_frame() {
+        let n = MAX_ORDER;
+        let list = |v: f64, len: usize| format!("[{}]", vec![v.to_string(); len].join(", "));
+        let sets: Vec<String> = vec![
+            "plant.model=\"chain\"".into(),
+            format!("n={n}"),
+            format!("plant.x0={}", list(0.0, n)),
+            format!("observer.neurons={}", list(3.0, n)),
+            format!("observer.kappa={}", list(-0.1, n)),
+            format!("observer.g={}", list(0.4, n - 1)),
+            format!("observer.rho={}", list(0.1, n)),
+            format!("observer.sigma={}", list(0.001, n)),
+            format!("observer.xhat0={}", list(0.0, n)),
+        ];
+        let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
+        let s = crate::Scenario::load("paper", &o).unwrap();
+        assert_eq!(s.n, MAX_ORDER);
+        let frame = crate::codec::encode(&crate::Event { k: u64::MAX, xhat: vec![1.0; n], chi: vec![1.0; n] });
+        assert!(frame.len() <= crate::codec::MAX_FRAME, "{} > {}", frame.len(), crate::codec::MAX_FRAME);
+        let mut sets = sets;
+        sets[1] = format!("n={}", n + 1);
+        assert_eq!(key_of(&sets), "n");
+    }
+
+    #[test]
+    fn values_are_refused_where_the_run_would_break() {
+        let one = |set: &str| key_of(&[set.to_string()]);
+        // Beyond the divergence bound a start counts as diverged at k = 0.
+        assert_eq!(one("plant.x0=[0.0, 2e6]"), "plant.x0[1]");
+        assert_eq!(one("observer.xhat0=[-2e6, 0.0]"), "observer.xhat0[0]");
+        assert_eq!(one("reference.offset=1e7"), "reference");
+        assert_eq!(one("reference.sine.0.amplitude=1e308"), "reference");
+        // yd(k) for k up to K - 1 + n must be finite: the time, then each phase.
+        assert_eq!(one("ts=1e306"), "ts");
+        assert_eq!(one("reference.sine.1.omega_pi=1e307"), "reference.sine[1].omega_pi");
+        // Entries too large for the eigenvalues: NaN is not < 1.
+        let a = observer_matrix(&[1e308, -1e308], &[0.4]);
+        assert!(spectral_radius(&a).is_nan(), "{}", spectral_radius(&a));
+        assert_eq!(one("observer.kappa=[1e308, -1e308]"), "observer.kappa");
     }
 
     #[test]
