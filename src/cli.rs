@@ -1,6 +1,7 @@
 //! Argument parsing and the subcommands' top level: exit code 0 on success, 1 when a run fails
 //! (diverges, a node fails), 2 on bad input (arguments, scenario files).
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -125,9 +126,10 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// Writes `value` as pretty JSON to `path`, whole or not at all.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
+    etcnet::files::write_atomic(path, |w| Ok(w.write_all((text + "\n").as_bytes())?))
 }
 
 fn sim(args: SimArgs) -> Result<(), Failure> {

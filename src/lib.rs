@@ -1,6 +1,7 @@
 //! etcnet: the event-triggered output-feedback optimal tracking scheme of Wang & Wang (IJNDI
 //! 2024), in process ([`sim`]) and as three processes over iceoryx2 (the launcher).
 
+pub mod files;
 pub mod plot;
 pub mod launch;
 pub mod run;

@@ -233,8 +233,11 @@ impl Sweep {
     }
 
     pub fn write_csv(&self, path: &Path) -> Result<()> {
-        let mut w = csv::Writer::from_path(path)
-            .with_context(|| format!("cannot create {}", path.display()))?;
+        crate::files::write_atomic(path, |out| self.write_rows(out))
+    }
+
+    fn write_rows(&self, out: impl std::io::Write) -> Result<()> {
+        let mut w = csv::Writer::from_writer(out);
         w.write_record(self.header())?;
         for r in &self.rows {
             let mut row = r.values.clone();
@@ -247,8 +250,7 @@ impl Sweep {
             ]);
             w.write_record(&row)?;
         }
-        w.flush()
-            .with_context(|| format!("writing {}", path.display()))?;
+        w.flush()?;
         Ok(())
     }
 

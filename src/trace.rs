@@ -56,10 +56,9 @@ pub fn write(out: impl Write, n: usize, records: &[Record]) -> Result<()> {
     Ok(())
 }
 
-/// Writes `records` to the file `path`.
+/// Writes `records` to the file `path`, whole or not at all ([`crate::files::write_atomic`]).
 pub fn write_file(path: &std::path::Path, n: usize, records: &[Record]) -> Result<()> {
-    let f = std::fs::File::create(path).with_context(|| format!("cannot create trace {}", path.display()))?;
-    write(std::io::BufWriter::new(f), n, records).with_context(|| format!("writing trace {}", path.display()))
+    crate::files::write_atomic(path, |w| write(w, n, records))
 }
 
 /// Reads a trace written by [`write`]; `n` is taken from the header.

@@ -22,7 +22,7 @@ fn bad_scenario_values_exit_2_naming_the_key() {
         ("trigger.gamma=-1", "trigger.gamma", ">= 0"),
         ("observer.kappa=[1.2, -0.2]", "observer.kappa", "Schur"),
         ("observer.rho=[0.1]", "observer.rho", "expected 2 values"),
-        ("critic.neurons=0", "critic.neurons", ">= 1"),
+        ("critic.neurons=0", "critic.neurons", "[1, 10000]"),
         ("ts=nan", "ts", "finite"),
         ("trigger.bogus=1", "trigger.bogus", "unknown field"),
         ("trigger.kmax=0", "trigger.kmax", ">= 1"),
@@ -83,4 +83,118 @@ fn a_diverging_run_exits_1_naming_step_and_signal_and_keeps_its_trace() {
     let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
     let k: u64 = e.split("step ").nth(1).unwrap().split(':').next().unwrap().parse().unwrap();
     assert_eq!(records.last().unwrap().k, k);
+}
+
+/// A fresh, empty directory for one test.
+fn fresh_dir(test: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("etcnet-cli-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn listing(dir: &std::path::Path) -> Vec<String> {
+    let mut names: Vec<String> =
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn values_past_their_caps_exit_2_naming_the_key_before_anything_is_built() {
+    for (set, key, reason) in [
+        ("critic.neurons=100000000000", "critic.neurons", "[1, 10000]"),
+        ("observer.neurons=[12, 10001]", "observer.neurons[1]", "[1, 10000]"),
+        ("n=33", "n", "[2, 32]"),
+        ("plant.x0=[0.0, 2e6]", "plant.x0[1]", "diverged"),
+        ("observer.kappa=[1e308, -1e308]", "observer.kappa", "Schur"),
+        ("ts=1e306", "ts", "finite"),
+    ] {
+        let o = etcnet(&["sim", "--set", set]);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{set}: {e}");
+        assert!(e.contains(&format!("`{key}`")) && e.contains(reason), "{set}: {e}");
+    }
+    // A neuron count in a file that once panicked with "capacity overflow".
+    let path = tmp("huge_neurons.toml");
+    let text = proto::scenario::builtin("paper").unwrap().replace("neurons = 10\n", &format!("neurons = {}\n", i64::MAX));
+    std::fs::write(&path, text).unwrap();
+    let o = etcnet(&["sim", "--scenario", path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("key `critic.neurons`"), "{}", stderr(&o));
+    // A --set key deep enough to overflow the stack once.
+    let deep = format!("{}=1", vec!["a"; 20_000].join("."));
+    let o = etcnet(&["sim", "--set", &deep]);
+    assert_eq!(o.status.code(), Some(2), "{}", &stderr(&o)[..300.min(stderr(&o).len())]);
+    assert!(stderr(&o).contains("a scenario key at most 8"), "{}", &stderr(&o)[..300.min(stderr(&o).len())]);
+}
+
+#[test]
+fn a_device_or_a_huge_line_as_scenario_fails_fast_and_briefly() {
+    let start = std::time::Instant::now();
+    let o = etcnet(&["sim", "--scenario", "/dev/zero"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("`/dev/zero`") && stderr(&o).contains("1 MiB"), "{}", stderr(&o));
+    assert!(start.elapsed() < std::time::Duration::from_secs(10), "{:?}", start.elapsed());
+    let path = tmp("nested.toml");
+    std::fs::write(&path, format!("a = {}", "[".repeat(200_000))).unwrap();
+    let o = etcnet(&["sim", "--scenario", path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("not valid TOML") && e.contains("more characters"), "{}", &e[..300.min(e.len())]);
+    assert!(e.len() < 2000, "{} bytes of error", e.len());
+}
+
+/// `etcnet ARGS` with every file it writes capped at `blocks` of 512 bytes (`ulimit -f` of dash)
+/// and SIGXFSZ ignored: a write past the cap fails with EFBIG, as one on a full disk fails.
+fn etcnet_on_a_full_disk(blocks: u32, args: &[&str]) -> Output {
+    Command::new("/bin/sh")
+        .arg("-c")
+        .arg(format!("trap '' XFSZ; ulimit -f {blocks}; exec \"$0\" \"$@\""))
+        .arg(env!("CARGO_BIN_EXE_etcnet"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn on_a_full_disk_no_partial_file_is_left_and_an_old_one_is_kept() {
+    let dir = fresh_dir("full-disk");
+    let at = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    // The trace of 300 steps and the figures are far over one block; the summary over none.
+    for (flag, name, blocks) in [("--trace", "t.csv", 1), ("--plots", "figs", 1), ("--summary", "s.json", 0)] {
+        let o = etcnet_on_a_full_disk(blocks, &["sim", "--set", "steps=300", flag, &at(name)]);
+        assert_eq!(o.status.code(), Some(1), "{flag}: {}", stderr(&o));
+        assert!(stderr(&o).contains(name) && stderr(&o).contains("File too large"), "{flag}: {}", stderr(&o));
+    }
+    assert_eq!(listing(&dir), ["figs"]);
+    assert_eq!(listing(&dir.join("figs")), Vec::<String>::new());
+    // A summary that was there before stays whole.
+    std::fs::write(dir.join("s.json"), "old\n").unwrap();
+    let o = etcnet_on_a_full_disk(0, &["sim", "--set", "steps=300", "--summary", &at("s.json")]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(dir.join("s.json")).unwrap(), "old\n");
+    assert_eq!(listing(&dir), ["figs", "s.json"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_run_leaves_exactly_its_files_and_writes_a_device_in_place() {
+    let dir = fresh_dir("exact");
+    let at = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let o = etcnet(&["sim", "--set", "steps=50", "--trace", &at("t.csv"), "--summary", &at("s.json"), "--plots", &at("figs")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(listing(&dir), ["figs", "s.json", "t.csv"]);
+    let figs: Vec<String> = (2..=7).flat_map(|i| [format!("fig{i}.png"), format!("fig{i}.svg")]).collect();
+    let mut figs = figs;
+    figs.sort();
+    assert_eq!(listing(&dir.join("figs")), figs);
+    // A device is no file to rename over: the summary goes to stdout as before.
+    let o = etcnet(&["sim", "--set", "steps=50", "--summary", "/dev/stdout"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let json = &out[..out.rfind('}').unwrap() + 1];
+    let v: serde_json::Value = serde_json::from_str(json).unwrap();
+    assert_eq!(v["steps"].as_u64(), Some(50));
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,6 +1,7 @@
 //! A small description of a figure (panels stacked vertically, each with its series) and the one
 //! renderer that draws it, to PNG and to SVG alike.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow};
@@ -146,12 +147,14 @@ impl Figure {
             Joins::Segments,
         )
         .with_context(|| format!("drawing {}", png.display()))?;
-        write_png(&png, size, &rgb).with_context(|| format!("writing {}", png.display()))?;
+        crate::files::write_atomic(&png, |w| write_png(w, size, &rgb))?;
+        let mut text = String::new();
         self.draw(
-            SVGBackend::new(&svg, size).into_drawing_area(),
+            SVGBackend::with_string(&mut text, size).into_drawing_area(),
             Joins::Native,
         )
         .with_context(|| format!("drawing {}", svg.display()))?;
+        crate::files::write_atomic(&svg, |w| Ok(w.write_all(text.as_bytes())?))?;
         Ok(vec![png, svg])
     }
 
@@ -171,9 +174,8 @@ impl Figure {
 
 /// Writes RGB pixels as a PNG with the best compression and adaptive filtering: about a third
 /// of the size of plotters' own encoder for these figures.
-fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<()> {
-    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let mut e = png::Encoder::new(file, w, h);
+fn write_png(out: impl Write, (w, h): (u32, u32), rgb: &[u8]) -> Result<()> {
+    let mut e = png::Encoder::new(out, w, h);
     e.set_color(png::ColorType::Rgb);
     e.set_depth(png::BitDepth::Eight);
     e.set_compression(png::Compression::Best);
