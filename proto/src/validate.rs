@@ -163,7 +163,8 @@ pub fn scenario(s: &Scenario) -> Check {
         }
     }
     let reach = s.reference.offset.abs() + s.reference.sine.iter().map(|t| t.amplitude.abs()).sum::<f64>();
-    if !(reach <= divergence::BOUND) {
+    // The terms are finite and non-negative: the sum can overflow to infinity, never be NaN.
+    if reach > divergence::BOUND {
         return fail(
             "reference",
             format!("|offset| + the sum of |amplitude| is {reach:e}: yd must stay within the divergence bound {:e}", divergence::BOUND),
@@ -187,8 +188,8 @@ pub fn scenario(s: &Scenario) -> Check {
     length("observer.xhat0", &o.xhat0, n, &with_n)?;
     each("observer.xhat0", &o.xhat0, at_most_bound)?;
     let radius = spectral_radius(&observer_matrix(&o.kappa, &o.g));
-    // Not `radius >= 1`: entries too large for the eigenvalue computation give NaN.
-    if !(radius < 1.0) {
+    // Entries too large for the eigenvalue computation give NaN: refused too.
+    if radius.is_nan() || radius >= 1.0 {
         let shown = match radius {
             r if r.is_nan() => "not a number (entries too large)".to_string(),
             r if r < 1e6 => format!("{r:.4} >= 1"),
