@@ -142,9 +142,13 @@ impl Controller {
 }
 
 /// `gamma^(N+1)`, the weight of `p(k)` in the critic's update (56), right for every horizon `N`
-/// a scenario can hold (any `u32`): `N + 1` need not fit the `i32` of `powi`, so in `f64`.
+/// a scenario can hold (any `u32`): `powi` where `N + 1` fits its `i32` (the results of every
+/// shipped scenario stay bit for bit what they were), `powf` beyond.
 fn discount(gamma: f64, horizon: u32) -> f64 {
-    gamma.powf(f64::from(horizon) + 1.0)
+    match i32::try_from(u64::from(horizon) + 1) {
+        Ok(e) => gamma.powi(e),
+        Err(_) => gamma.powf(f64::from(horizon) + 1.0),
+    }
 }
 
 #[cfg(test)]
