@@ -163,7 +163,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     let scope = RunScope::new(&args.run_id)?;
-    let transport = Iox2::open(&scope, node, args.clock, args.wait())?;
+    let transport = Iox2::open(&scope, node, args.clock, args.wait(), Duration::from_millis(args.peer_timeout_ms))?;
     let endpoint = Endpoint::new(transport, scenario.n);
     match node {
         NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),

@@ -103,7 +103,7 @@ impl ControllerNode {
         self.report.steps = self.k;
         if let Some((signal, value)) = diverged {
             self.fail(Fault::Diverged { k, signal, value });
-        } else if self.k == self.steps {
+        } else if self.k == self.steps && self.pace.clock == Clock::Lockstep {
             self.status = Status::Done;
         }
     }
@@ -145,9 +145,10 @@ impl ControllerNode {
         }
     }
 
-    /// Real time: the instant of step `k`.
+    /// Real time: the instant of step `k` (`k < K`), or the run's end (`k = K`).
     fn instant(&self, start: &Start, k: u64) -> Time {
-        after(start.t0, k.saturating_mul(start.period)).saturating_add(self.pace.offset)
+        let at = after(start.t0, k.saturating_mul(start.period));
+        if k < self.steps { at.saturating_add(self.pace.offset) } else { at }
     }
 
     /// Real time: by when the observer must have sent its next event (a bounded trigger only).
@@ -180,8 +181,14 @@ impl ControllerNode {
         }
     }
 
-    /// Real time, at the instant of step `k`: the newest event of a step up to `k`.
+    /// Real time, at the instant of step `k`: the newest event of a step up to `k`. After the
+    /// last step the run ends at `t0 + K T`, as the plant's does: an event of the last step that
+    /// comes late is still taken (and counted late) until then.
     fn act_on_clock(&mut self) {
+        if self.k == self.steps {
+            self.status = Status::Done;
+            return;
+        }
         let mut newest = None;
         while let Some(e) = self.events.pop_front_if(|e| e.k <= self.k) {
             if newest.replace(e).is_some() {
@@ -342,11 +349,17 @@ mod tests {
         reference.act(1, None);
         m.handle_timeout(t0 + 2 * period + offset);
         assert_eq!(drain(&mut m).last(), Some(&Msg::Control(reference.act(2, Some(&event(1))).control)));
-        // Two events queued for one step: the newest counts, the older is stale.
+        // Two events queued for one step: the newest counts, the older (late, too) is stale.
         m.handle_message(t0 + 3 * period, Msg::Event(event(2)));
         m.handle_message(t0 + 3 * period + 1, Msg::Event(event(3)));
         m.handle_timeout(t0 + 3 * period + offset);
         assert_eq!(m.report().stale[&Channel::Event], 1);
+        // The run ends at t0 + K T: a late event of the last step is still taken.
+        assert_eq!(m.poll_timeout(), Some(t0 + 4 * period));
+        m.handle_message(t0 + 4 * period - 1, Msg::Event(event(3)));
+        assert_eq!(m.report().late_events, 3);
+        assert_eq!(m.status(), &Status::Running);
+        m.handle_timeout(t0 + 4 * period);
         assert_eq!(m.status(), &Status::Done);
     }
 

@@ -170,6 +170,9 @@ impl ObserverNode {
         self.report.steps = self.k;
         if let Some((signal, value)) = diverged {
             self.fail(Fault::Diverged { k, signal, value });
+        } else if self.k == self.scenario.steps && self.control.as_ref().is_some_and(|c| c.k + 1 >= self.k && !self.control_pending) && self.pace.clock == Clock::Realtime {
+            // In real time the controller keeps its own clock: u(K-1) may be here already.
+            self.status = Status::Done;
         }
     }
 
@@ -329,6 +332,15 @@ mod tests {
         m.handle_message(6, output(2, 0.0));
         assert_eq!(m.report().deadline_misses, 1);
         m.handle_message(7, control(2, 0.0, 0.0));
+        assert_eq!(m.status(), &Status::Done);
+
+        // u(K-1) before y(K-1): the controller keeps its own clock, so the run ends on the output.
+        let mut m = ObserverNode::new(&s, pace);
+        m.start(0);
+        for k in 0..3 {
+            m.handle_message(k, control(k, 0.0, 0.0));
+            m.handle_message(k, output(k, 0.1));
+        }
         assert_eq!(m.status(), &Status::Done);
     }
 

@@ -101,9 +101,11 @@ impl PlantNode {
 
     fn on_control(&mut self, now: Time, k: u64, u: f64) {
         self.heard = now;
-        let want = self.sampled - 1;
+        // Lock-step: `u(k)` of the last output sent. (In real time the controller keeps its own
+        // clock, and `u(0)` may come before the plant has woken for `y(0)`.)
+        let want = self.sampled.checked_sub(1);
         match self.pace.clock {
-            Clock::Lockstep if k == want => {
+            Clock::Lockstep if Some(k) == want => {
                 self.report.round_ns.push(now - self.sent_at);
                 if self.sampled == self.steps {
                     return self.finish(now);
@@ -111,13 +113,12 @@ impl PlantNode {
                 self.plant.step(u);
                 self.sample(now);
             }
-            Clock::Lockstep if k > want => {
-                let got = k;
+            Clock::Lockstep if want.is_none_or(|w| k > w) => {
                 self.status = Status::Failed(Fault::OutOfStep {
                     peer: NodeId::Controller,
                     channel: Channel::Control,
-                    want,
-                    got,
+                    want: want.unwrap_or(0),
+                    got: k,
                 });
             }
             Clock::Realtime if self.u_of.is_none_or(|of| k > of) => {
@@ -288,10 +289,11 @@ mod tests {
         let t0 = 1000 + period;
         assert_eq!(drain(&mut m), [Msg::Start(Start { t0, period })]);
         assert_eq!(m.poll_timeout(), Some(t0));
+        // u(0) may come before the plant has woken for y(0): it is held for step 1.
+        m.handle_message(t0, control(0, 0.25));
         m.handle_timeout(t0);
         let mut reference = Plant::new(&s);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 0, y: reference.output() })]);
-        m.handle_message(t0 + 10, control(0, 0.25));
         m.handle_timeout(t0 + period + 7);
         reference.step(0.25);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 1, y: reference.output() })]);

@@ -55,8 +55,8 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 /// Frames a subscriber can hold per publisher before the publisher blocks.
 pub const QUEUE_DEPTH: usize = 64;
-/// How long [`Publisher::send`] waits for space in a full subscriber queue before it
-/// returns [`Error::SubscriberStalled`].
+/// How long [`Publisher::send`] waits by default for space in a full subscriber queue before
+/// it returns [`Error::SubscriberStalled`] ([`Ports::set_send_timeout`] changes it).
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(1);
 /// [`Wait::BusyPoll`] spins this long per call, then yields the CPU between polls (on a
 /// 2-core machine pure spinning could starve the very peer it waits for).
@@ -141,12 +141,13 @@ pub enum Error {
     /// A node sent on a channel it does not publish (see `proto::topology`).
     #[error("this node does not publish on channel {0}")]
     NotPublished(Channel),
-    /// A peer node's queue on a channel stayed full for [`SEND_TIMEOUT`]: it is hung or dead.
-    #[error("{peers} is not answering: its {channel} queue stayed full for {SEND_TIMEOUT:?} (hung or dead?)")]
+    /// A peer node's queue on a channel stayed full for the send timeout: it is hung or dead.
+    #[error("{peers} is not answering: its {channel} queue stayed full, no frame taken within {waited:.1?}")]
     PeerStalled {
         /// The channel's subscribers, e.g. `observer-node` or `plant-node or observer-node`.
         peers: String,
         channel: Channel,
+        waited: Duration,
     },
     /// A stop signal arrived while waiting.
     #[error("stopped by a signal")]
@@ -332,6 +333,7 @@ impl Counters {
 #[derive(Debug)]
 pub struct Ports {
     node: Node<ipc::Service>,
+    send_timeout: Duration,
 }
 
 #[derive(Debug)]
@@ -355,7 +357,7 @@ impl Ports {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| iox_err("create node", node_name, e))?;
-        Ok(Self { node })
+        Ok(Self { node, send_timeout: SEND_TIMEOUT })
     }
 
     /// Opens (or creates) service `etcnet/<name>` and its wake-up event service
@@ -396,15 +398,21 @@ impl Ports {
 
     /// Publisher on service `name` for frames of up to `max_len` bytes. Each
     /// [`Publisher::send`] also notifies the paired wake-up service.
+    /// How long the publishers created from now on wait for space in a full subscriber queue.
+    pub fn set_send_timeout(&mut self, timeout: Duration) {
+        self.send_timeout = timeout;
+    }
+
     pub fn publisher(&self, name: &str, max_len: usize) -> Result<Publisher, Error> {
+        let send_timeout = self.send_timeout;
         let services = self.services(name)?;
         let port = services
             .data
             .publisher_builder()
             .initial_max_slice_len(max_len.max(1))
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .set_backpressure_handler(|info: &iceoryx2::port::BackpressureInfo| {
-                if info.elapsed_time < SEND_TIMEOUT {
+            .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
+                if info.elapsed_time < send_timeout {
                     BackpressureAction::Retry
                 } else {
                     BackpressureAction::DiscardDataAndFail
@@ -739,9 +747,11 @@ pub struct Iox2 {
 }
 
 impl Iox2 {
-    /// `node`'s ports in `scope` under `clock`.
-    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, wait: Wait) -> Result<Self, Error> {
-        let ports = Ports::open(scope, node.process())?;
+    /// `node`'s ports in `scope` under `clock`; a subscriber whose queue stays full for
+    /// `peer_timeout` is taken as lost ([`Error::PeerStalled`]).
+    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, wait: Wait, peer_timeout: Duration) -> Result<Self, Error> {
+        let mut ports = Ports::open(scope, node.process())?;
+        ports.set_send_timeout(peer_timeout);
         let publishers = node
             .publishes(clock)
             .map(|c| Ok((c, ports.publisher(c.service(), proto::codec::MAX_FRAME)?)))
@@ -791,6 +801,7 @@ impl crate::Transport for Iox2 {
             Error::SubscriberStalled { .. } => Error::PeerStalled {
                 peers: channel.subscribers().iter().map(|n| n.process()).collect::<Vec<_>>().join(" or "),
                 channel,
+                waited: self.ports.send_timeout,
             },
             e => e,
         })?;
