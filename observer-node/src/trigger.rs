@@ -1,10 +1,11 @@
 //! The event trigger (6), (67), and the laws beyond the paper that `docs/TRIGGERS.md` writes out:
 //! the heartbeat `kmax`, the minimum inter-event time, the dynamic form of (67) and the
-//! tracking-error watch. With none of them configured this is exactly (67).
+//! tracking-error watch; and a second reading of (67)'s threshold, `gamma_term = "denominator"`.
+//! With none of them configured this is exactly (67).
 
 use nalgebra::DVector;
 use proto::TriggerMode;
-use proto::scenario::TriggerConfig;
+use proto::scenario::{GammaTerm, TriggerConfig};
 
 /// What the trigger keeps of the last event: `k_s`, `xhat(k_s)` and `z1(k_s)`.
 #[derive(Debug, Clone)]
@@ -28,10 +29,15 @@ impl Trigger {
         Self { cfg: cfg.clone(), last: None, eta }
     }
 
-    /// The right-hand side of (67): `(Gamma z1^2 + a) / (b w + c)`.
+    /// The threshold `T` of the test on `Delta`: the right-hand side of (67),
+    /// `(Gamma z1^2 + a) / (b w + c)`, or with `gamma_term = "denominator"` the reading
+    /// `a / (b w + c + Gamma z1^2)`.
     pub fn threshold(&self, z1: f64, w: f64) -> f64 {
         let t = &self.cfg;
-        (t.gamma * z1 * z1 + t.a) / (t.b * w + t.c)
+        match t.gamma_term {
+            GammaTerm::Numerator => (t.gamma * z1 * z1 + t.a) / (t.b * w + t.c),
+            GammaTerm::Denominator => t.a / (t.b * w + t.c + t.gamma * z1 * z1),
+        }
     }
 
     /// `k_s`, the last event instant.
@@ -165,6 +171,7 @@ mod tests {
         let cfg = Scenario::load("paper", &[]).unwrap().trigger;
         assert!(cfg.delta_test);
         assert_eq!((cfg.min_interval, &cfg.dynamic, &cfg.track), (None, &None, &None));
+        assert_eq!(cfg.gamma_term, GammaTerm::Numerator);
         assert_eq!(Trigger::new(&cfg).eta(), 0.0);
     }
 
@@ -258,6 +265,55 @@ mod tests {
         assert!(!t.decide(1, &v(1.0, 0.0), 0.5, 0.0));
         assert!(t.decide(2, &v(1.0, 0.0), 0.75, 0.0), "the watch");
         assert!(t.decide(3, &v(2.5, 0.0), 0.0, 0.0), "the test on Delta");
+    }
+
+    /// `Gamma = 1`, `a = 3`, `b = c = 1` in the reading `gamma_term = "denominator"`: at `z1 = 1`,
+    /// `w = 1` the threshold is `3 / (1 + 1 + 1) = 1`, and `(1 + 3) / (1 + 1) = 2` in (67).
+    fn denominator() -> TriggerConfig {
+        let mut cfg = Scenario::load("paper", &["trigger.gamma_term=denominator".parse().unwrap()]).unwrap().trigger;
+        (cfg.gamma, cfg.a, cfg.b, cfg.c) = (1.0, 3.0, 1.0, 1.0);
+        cfg
+    }
+
+    #[test]
+    fn the_denominator_reading_puts_gamma_z1_squared_under_a() {
+        let mut cfg = denominator();
+        assert_eq!(Trigger::new(&cfg).threshold(1.0, 1.0), 1.0);
+        assert_eq!(Trigger::new(&cfg).threshold(2.0, 0.5), 3.0 / 5.5);
+        cfg.gamma_term = GammaTerm::Numerator;
+        assert_eq!(Trigger::new(&cfg).threshold(1.0, 1.0), 2.0);
+        // At z1 = 0 the two readings are the same threshold a / (b w + c).
+        let numerator = Trigger::new(&cfg).threshold(0.0, 1.0);
+        assert_eq!((numerator, Trigger::new(&denominator()).threshold(0.0, 1.0)), (1.5, 1.5));
+    }
+
+    #[test]
+    fn the_denominator_reading_is_strict_at_the_boundary() {
+        let mut t = Trigger::new(&denominator());
+        assert!(t.decide(0, &v(0.0, 0.0), 1.0, 1.0));
+        // |Delta|^2 = 1 = T exactly: no event.
+        assert!(!t.decide(1, &v(1.0, 0.0), 1.0, 1.0));
+        // Just above: event.
+        let above = 1.0 + f64::EPSILON * 4.0;
+        assert!(t.decide(2, &v(above, 0.0), 1.0, 1.0));
+        assert_eq!(t.last_event(), Some(2));
+    }
+
+    #[test]
+    fn a_larger_error_fires_in_the_denominator_reading_and_holds_back_in_67() {
+        // The same |Delta|^2 = 1.44 after the event at k = 0, at z1 = 0 (T = 1.5 in both readings)
+        // and at z1 = 1 (T = 1 in the denominator reading, 2 in (67)).
+        let d = v(1.2, 0.0);
+        let mut t = Trigger::new(&denominator());
+        t.decide(0, &v(0.0, 0.0), 0.0, 1.0);
+        assert!(!t.decide(1, &d, 0.0, 1.0));
+        assert!(t.decide(2, &d, 1.0, 1.0));
+        let mut cfg = denominator();
+        cfg.gamma_term = GammaTerm::Numerator;
+        let mut t = Trigger::new(&cfg);
+        t.decide(0, &v(0.0, 0.0), 0.0, 1.0);
+        assert!(!t.decide(1, &d, 0.0, 1.0));
+        assert!(!t.decide(2, &d, 1.0, 1.0));
     }
 
     #[test]

@@ -160,7 +160,8 @@ pub enum TriggerMode {
 ///
 /// The laws beyond the paper (`docs/TRIGGERS.md`) are options, all off by default: the heartbeat
 /// `kmax`, the minimum inter-event time `min_interval`, the dynamic form of (67) `dynamic`, the
-/// tracking-error watch `track`, and `delta_test = false` to drop the test on `Delta` altogether.
+/// tracking-error watch `track`, `delta_test = false` to drop the test on `Delta` altogether, and
+/// `gamma_term = "denominator"`, another reading of (67)'s threshold.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TriggerConfig {
@@ -171,6 +172,10 @@ pub struct TriggerConfig {
     pub a: f64,
     pub b: f64,
     pub c: f64,
+    /// Where `Gamma z1^2` sits in the threshold: in the numerator, (67) as printed and the spec's
+    /// reading (the default), or in the denominator. See [`GammaTerm`].
+    #[serde(default, skip_serializing_if = "GammaTerm::is_numerator")]
+    pub gamma_term: GammaTerm,
     /// Heartbeat: an event also fires when `k - k_s >= kmax`. Absent in the paper.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub kmax: Option<u64>,
@@ -194,7 +199,28 @@ fn is_yes(b: &bool) -> bool {
     *b
 }
 
-/// The dynamic form of (67), with `T(k) = (Gamma z1(k)^2 + a) / (b w(k) + c)` and
+/// Where the term `Gamma z1(k)^2` sits in the threshold `T(k)` of the test on `Delta`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GammaTerm {
+    /// (67) as printed, and the proof's (80): `T = (Gamma z1^2 + a) / (b w + c)`. A large
+    /// tracking error raises the threshold: fewer events.
+    #[default]
+    Numerator,
+    /// `T = a / (b w + c + Gamma z1^2)`: not (67) nor (80), but what the prose of the paper's
+    /// contribution 1 describes ("improves transient control performance and reduces unnecessary
+    /// triggered events in steady state"): a large tracking error lowers the threshold, more events.
+    Denominator,
+}
+
+impl GammaTerm {
+    fn is_numerator(&self) -> bool {
+        *self == GammaTerm::Numerator
+    }
+}
+
+/// The dynamic form of (67), with `T(k) = (Gamma z1(k)^2 + a) / (b w(k) + c)` (or the reading
+/// [`GammaTerm::Denominator`] of it) and
 /// `D(k) = |Delta(k)|^2`: an event fires when `eta(k) + theta (sigma T(k) - D(k)) < 0`, and
 /// `eta(k+1) = lambda eta(k) + sigma T(k) - D(k)`, with `D(k) = 0` when `k` is an event.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -543,6 +569,19 @@ mod tests {
         let e = set(&["steps.x=1"]).unwrap_err();
         assert!(matches!(&e, ScenarioError::BadOverride { .. }), "{e}");
         assert!("novalue".parse::<Override>().is_err());
+    }
+
+    #[test]
+    fn gamma_term_defaults_to_67_is_left_out_of_the_toml_and_refuses_other_words() {
+        let paper = set(&[]).unwrap();
+        assert_eq!(paper.trigger.gamma_term, GammaTerm::Numerator);
+        assert!(!paper.to_toml().contains("gamma_term"), "the default is not written");
+        let s = set(&["trigger.gamma_term=denominator"]).unwrap();
+        assert_eq!(s.trigger.gamma_term, GammaTerm::Denominator);
+        assert!(s.to_toml().contains("gamma_term = \"denominator\""));
+        assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
+        let e = set(&["trigger.gamma_term=middle"]).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Invalid { key, reason, .. } if key == "trigger.gamma_term" && reason.contains("denominator")), "{e}");
     }
 
     #[test]
