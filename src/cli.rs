@@ -182,9 +182,9 @@ fn plot(args: PlotArgs) -> Result<(), Failure> {
         let given: Vec<String> = etcnet::sweep::split_top_level(given).iter().map(|l| l.trim().to_string()).collect();
         if given.len() != labels.len() || given.iter().any(String::is_empty) {
             return Err(Failure::input(anyhow::anyhow!(
-                "--labels `{}`: expected {} non-empty label(s), one per trace",
+                "--labels `{}`: expected {}, one per trace",
                 args.labels.as_deref().unwrap_or_default(),
-                labels.len()
+                etcnet::summary::count(labels.len() as u64, "non-empty label")
             )));
         }
         labels = given;
@@ -239,7 +239,7 @@ fn sweep(args: SweepArgs) -> Result<(), Failure> {
         .map(|s| {
             let f = Figures::of(&simulate(s, args.pattern));
             let label = format!("{}: {:.1} %, {:.4}", s.name, 100.0 * f.trigger_rate, f.mste);
-            etcnet::plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, label }
+            etcnet::plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, deadlocked: f.deadlocked(), label }
         })
         .collect();
     let plots = result.plot(&args.out, &marks)?;

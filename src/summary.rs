@@ -1,4 +1,5 @@
-//! The figures a run reports: steps, events, trigger rate, savings, MSTE.
+//! The figures a run reports: steps, events, trigger rate, savings, MSTE; and [`count`], the
+//! plurals of the text that shows them.
 
 use serde::Serialize;
 
@@ -15,25 +16,37 @@ pub struct Figures {
     pub trigger_rate: f64,
     /// `1 - trigger_rate`.
     pub savings: f64,
-    /// `(1/K) sum z1(k)^2`.
+    /// `(1/K) sum z1(k)^2`, the spec's MSTE.
     pub mste: f64,
+    /// `(1/2K) sum z1(k)^2 = mste / 2`: the paper never defines MSTE, and this is the other
+    /// reading its Table 1 is compared with (docs/REPORT.md). In the JSON only, not in the tables.
+    pub half_mste: f64,
     /// Why the run stopped early, if it did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub diverged: Option<String>,
 }
 
 impl Figures {
+    /// A run that did not diverge and fired only the event at `k = 0` in more than one step:
+    /// the loop is deadlocked. The critic and action weights, updated only at an event or `n`
+    /// steps after one ((56), (65)), learn from that one event at most.
+    pub fn deadlocked(&self) -> bool {
+        self.diverged.is_none() && self.events == 1 && self.steps > 1
+    }
+
     pub fn of(run: &Run) -> Self {
         let steps = run.records.len() as u64;
         let events = run.records.iter().filter(|r| r.event).count() as u64;
         let sum = run.records.iter().fold(0.0, |acc, r| acc + r.z1 * r.z1);
         let k = steps.max(1) as f64;
+        let mste = sum / k;
         Self {
             steps,
             events,
             trigger_rate: events as f64 / k,
             savings: 1.0 - events as f64 / k,
-            mste: sum / k,
+            mste,
+            half_mste: mste / 2.0,
             diverged: run.divergence.as_ref().map(|d| d.to_string()),
         }
     }
@@ -54,8 +67,8 @@ pub struct Summary {
 pub fn table(s: &Summary) -> String {
     let (e, t) = (&s.figures, &s.time_triggered);
     let mut out = format!(
-        "scenario {}, pattern {}, {} steps\n{:<14}{:>18}{:>18}\n",
-        s.scenario, s.pattern, e.steps, "", "event-triggered", "time-triggered"
+        "scenario {}, pattern {}, {}\n{:<14}{:>18}{:>18}\n",
+        s.scenario, s.pattern, count(e.steps, "step"), "", "event-triggered", "time-triggered"
     );
     let rows = [
         ("events", e.events.to_string(), t.events.to_string()),
@@ -72,6 +85,14 @@ pub fn table(s: &Summary) -> String {
         }
     }
     out
+}
+
+/// `n` and the noun, in the plural unless `n` is 1: `1 step`, `3000 steps`, `0 points`.
+pub fn count(n: u64, noun: &str) -> String {
+    match n {
+        1 => format!("1 {noun}"),
+        n => format!("{n} {noun}s"),
+    }
 }
 
 fn percent(x: f64) -> String {

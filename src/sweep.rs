@@ -1,5 +1,7 @@
 //! Parameter sweeps: the in-process simulator over the cartesian product of a few scenario keys'
-//! values, in parallel, with the trigger-rate/MSTE Pareto front marked.
+//! values, in parallel, with the trigger-rate/MSTE Pareto front marked. Diverged and deadlocked
+//! points ([`Figures::deadlocked`]: one event, the loop never learns) are marked apart and kept
+//! off the front.
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +11,7 @@ use rayon::prelude::*;
 
 use crate::plot::{self, ParetoPoint};
 use crate::sim::simulate;
-use crate::summary::Figures;
+use crate::summary::{Figures, count};
 
 /// One `--grid KEY=V1,V2,...`: a scenario key (as for `--set`) and the values it takes.
 #[derive(Debug, Clone, PartialEq)]
@@ -133,6 +135,10 @@ impl Row {
     pub fn diverged(&self) -> bool {
         self.figures.diverged.is_some()
     }
+
+    pub fn deadlocked(&self) -> bool {
+        self.figures.deadlocked()
+    }
 }
 
 /// A finished sweep.
@@ -150,14 +156,18 @@ pub struct Outcome {
     pub rate: f64,
     pub mste: f64,
     pub diverged: bool,
+    /// One event in the whole run ([`Figures::deadlocked`]): its trigger rate is the lowest
+    /// there is, for a loop that never learned.
+    pub deadlocked: bool,
 }
 
 /// Which outcomes are on the Pareto front of minimising both trigger rate and MSTE, over the
-/// outcomes that did not diverge (and have finite figures). An outcome is on the front when no
-/// other such outcome is at least as good in both and strictly better in one; equal outcomes
-/// do not dominate each other, so ties are all on the front.
+/// outcomes that neither diverged nor deadlocked (and have finite figures). An outcome is on the
+/// front when no other such outcome is at least as good in both and strictly better in one;
+/// equal outcomes do not dominate each other, so ties are all on the front.
 pub fn pareto_front(outcomes: &[Outcome]) -> Vec<bool> {
-    let eligible = |o: &Outcome| !o.diverged && o.rate.is_finite() && o.mste.is_finite();
+    let eligible =
+        |o: &Outcome| !o.diverged && !o.deadlocked && o.rate.is_finite() && o.mste.is_finite();
     outcomes
         .iter()
         .map(|p| {
@@ -211,6 +221,7 @@ pub fn run(
             rate: r.figures.trigger_rate,
             mste: r.figures.mste,
             diverged: r.diverged(),
+            deadlocked: r.deadlocked(),
         })
         .collect();
     for (r, on) in rows.iter_mut().zip(pareto_front(&outcomes)) {
@@ -225,10 +236,21 @@ pub fn run(
 }
 
 impl Sweep {
-    /// The CSV header: one column per grid key, then the figures.
+    /// The CSV header: one column per grid key, then the figures, then 0/1 flags: `diverged`,
+    /// `deadlocked` (one event: [`Figures::deadlocked`]) and `pareto` (on the front).
     pub fn header(&self) -> Vec<String> {
         let mut h = self.keys.clone();
-        h.extend(["events", "trigger_rate", "mste", "diverged", "pareto"].map(String::from));
+        h.extend(
+            [
+                "events",
+                "trigger_rate",
+                "mste",
+                "diverged",
+                "deadlocked",
+                "pareto",
+            ]
+            .map(String::from),
+        );
         h
     }
 
@@ -243,6 +265,7 @@ impl Sweep {
                 r.figures.trigger_rate.to_string(),
                 r.figures.mste.to_string(),
                 u8::from(r.diverged()).to_string(),
+                u8::from(r.deadlocked()).to_string(),
                 u8::from(r.pareto).to_string(),
             ]);
             w.write_record(&row)?;
@@ -272,16 +295,17 @@ impl Sweep {
                 rate: r.figures.trigger_rate,
                 mste: r.figures.mste,
                 front: r.pareto,
+                deadlocked: r.deadlocked(),
                 label: self.label(r),
             })
             .collect();
         let diverged = self.rows.iter().filter(|r| r.diverged()).count();
         let title = format!(
-            "Sweep of {} over {} ({}, {} points)",
+            "Sweep of {} over {} ({}, {})",
             self.scenario,
             self.keys.join(" × "),
             self.pattern,
-            self.rows.len()
+            count(self.rows.len() as u64, "point")
         );
         plot::pareto(&points, marks, diverged, &title, dir)
     }
@@ -291,12 +315,12 @@ impl Sweep {
         let mut front: Vec<&Row> = self.rows.iter().filter(|r| r.pareto).collect();
         front.sort_by(|a, b| a.figures.trigger_rate.total_cmp(&b.figures.trigger_rate));
         let diverged = self.rows.iter().filter(|r| r.diverged()).count();
+        let deadlocked = self.rows.iter().filter(|r| r.deadlocked()).count();
         let mut out = format!(
-            "sweep of {} ({}): {} points, {} diverged, {} on the Pareto front\n",
+            "sweep of {} ({}): {}, {diverged} diverged, {deadlocked} deadlocked (one event), {} on the Pareto front\n",
             self.scenario,
             self.pattern,
-            self.rows.len(),
-            diverged,
+            count(self.rows.len() as u64, "point"),
             front.len()
         );
         let width = self
@@ -332,11 +356,12 @@ mod tests {
             rate,
             mste,
             diverged: false,
+            deadlocked: false,
         }
     }
 
     #[test]
-    fn the_front_keeps_ties_drops_dominated_and_diverged_points() {
+    fn the_front_keeps_ties_drops_dominated_diverged_and_deadlocked_points() {
         let set = [
             o(0.2, 0.010), // 0 front: lowest rate
             o(0.5, 0.003), // 1 front
@@ -345,16 +370,25 @@ mod tests {
             o(0.6, 0.003), // 4 dominated by 1 (same MSTE, higher rate)
             o(0.9, 0.020), // 5 dominated by 0 in both
             Outcome {
-                rate: 0.1,
-                mste: 0.001,
                 diverged: true,
+                ..o(0.1, 0.001)
             }, // 6 diverged: excluded, dominates nothing
             o(1.0, 0.001), // 7 front: lowest MSTE among the rest
             o(0.3, f64::NAN), // 8 not finite: excluded
+            Outcome {
+                deadlocked: true,
+                ..o(0.0004, 0.47)
+            }, // 9 deadlocked: excluded although its rate is the lowest
+            Outcome {
+                deadlocked: true,
+                ..o(0.1, 0.0001)
+            }, // 10 deadlocked: excluded, dominates nothing (it would dominate 0 and 7)
         ];
         assert_eq!(
             pareto_front(&set),
-            [true, true, true, false, false, false, false, true, false]
+            [
+                true, true, true, false, false, false, false, true, false, false, false
+            ]
         );
         assert_eq!(pareto_front(&[]), Vec::<bool>::new());
         assert_eq!(

@@ -66,6 +66,10 @@ fn sim_writes_the_trace_and_a_summary_that_agree() {
     assert_eq!(json["pattern"], "networked");
     let mste = records.iter().map(|r| r.z1 * r.z1).sum::<f64>() / 300.0;
     assert_eq!(json["mste"].as_f64(), Some(mste));
+    assert_eq!(json["half_mste"].as_f64(), Some(mste / 2.0));
+    let tt = &json["time_triggered"];
+    assert_eq!(tt["half_mste"].as_f64().unwrap(), tt["mste"].as_f64().unwrap() / 2.0);
+    assert!(!table.contains("half"), "half-MSTE is in the JSON only: {table}");
     assert_eq!(json["trigger_rate"].as_f64(), Some(events as f64 / 300.0));
     assert_eq!(json["time_triggered"]["events"].as_u64(), Some(300));
 }

@@ -67,6 +67,17 @@ fn the_trace_follows_the_plant_and_the_reference() {
 }
 
 #[test]
+fn a_run_that_fires_only_at_k_0_is_deadlocked() {
+    let figures = |sets: &[&str]| Figures::of(&simulate(&paper(sets), Pattern::Networked));
+    let stuck = figures(&["steps=300"]);
+    assert_eq!((stuck.events, stuck.deadlocked()), (1, true));
+    let fed = figures(&["steps=300", "trigger.kmax=5"]);
+    assert!(fed.events > 1 && !fed.deadlocked());
+    let one = figures(&["steps=1"]);
+    assert_eq!((one.events, one.deadlocked()), (1, false), "one step: every step an event");
+}
+
+#[test]
 fn a_third_order_scenario_runs_generically_in_n() {
     let s = Scenario::load("third_order", &[]).unwrap();
     assert_eq!(s.n, 3);

@@ -1,5 +1,6 @@
 //! `etcnet sweep`: one CSV row per grid point, each agreeing with a direct `simulate` of that
-//! point; the Pareto column agreeing with `pareto_front`; bad grids refused before any run.
+//! point; the Pareto column agreeing with `pareto_front`, with neither diverged nor deadlocked
+//! points on it; every point of the front named in the plot; bad grids refused before any run.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -42,6 +43,7 @@ fn each_row_is_a_direct_simulate_of_its_point() {
         "--grid",
         "trigger.kmax=2,5,none",
         // gamma_a = 50 makes the points that trigger often diverge: see the diverged column.
+        // kmax = none deadlocks from rest (one event) in the networked pattern.
         "--grid",
         "action.gamma_a=0.28,50",
         "--out",
@@ -60,6 +62,7 @@ fn each_row_is_a_direct_simulate_of_its_point() {
             "trigger_rate",
             "mste",
             "diverged",
+            "deadlocked",
             "pareto"
         ]
     );
@@ -99,22 +102,38 @@ fn each_row_is_a_direct_simulate_of_its_point() {
             if f.diverged.is_some() { "1" } else { "0" },
             "diverged of {p:?}"
         );
+        let deadlocked = f.diverged.is_none() && f.events == 1;
+        assert_eq!(
+            &row[7],
+            if deadlocked { "1" } else { "0" },
+            "deadlocked of {p:?}"
+        );
         outcomes.push(Outcome {
             rate: f.trigger_rate,
             mste: f.mste,
             diverged: f.diverged.is_some(),
+            deadlocked,
         });
     }
-    let front: Vec<&str> = rows.iter().map(|r| &r[7]).collect();
+    let front: Vec<&str> = rows.iter().map(|r| &r[8]).collect();
     let want: Vec<&str> = pareto_front(&outcomes)
         .into_iter()
         .map(|b| if b { "1" } else { "0" })
         .collect();
     assert_eq!(front, want);
     assert!(front.contains(&"1"));
-    // The grid was chosen so that some points diverge and none of those is on the front.
+    // The grid was chosen so that some points diverge, some deadlock, and none of those is on
+    // the front, although a deadlocked point has the lowest trigger rate of all.
     assert!(rows.iter().any(|r| &r[6] == "1"), "some point diverges");
-    assert!(rows.iter().all(|r| !(&r[6] == "1" && &r[7] == "1")));
+    assert!(rows.iter().all(|r| !(&r[6] == "1" && &r[8] == "1")));
+    let deadlocked = rows.iter().filter(|r| &r[7] == "1").count();
+    assert!(deadlocked > 0, "some point deadlocks");
+    assert!(rows.iter().all(|r| !(&r[7] == "1" && &r[8] == "1")));
+    let lowest = rows
+        .iter()
+        .min_by(|a, b| a[4].parse::<f64>().unwrap().total_cmp(&b[4].parse().unwrap()))
+        .unwrap();
+    assert_eq!(&lowest[7], "1", "the lowest rate is a deadlocked point's");
 
     let png = std::fs::read(out.join("pareto.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
@@ -134,14 +153,25 @@ fn each_row_is_a_direct_simulate_of_its_point() {
         "Pareto front",
         "trigger rate (%)",
         "MSTE (log scale)",
+        &format!("deadlocked: only the event at k = 0 ({deadlocked})"),
     ] {
         assert!(svg.contains(t), "pareto.svg lacks `{t}`");
+    }
+    // Every point on the front is named in the plot, beside it or in a numbered legend entry.
+    for (row, p) in rows.iter().zip(&points) {
+        let label = format!("gamma={} kmax={} gamma_a={}", p[0], p[1], p[2]);
+        assert_eq!(
+            svg.contains(&label),
+            &row[8] == "1",
+            "`{label}` is named in pareto.svg exactly when it is on the front"
+        );
     }
     // The stdout table lists exactly the front.
     let table = String::from_utf8_lossy(&o.stdout);
     let on = front.iter().filter(|f| **f == "1").count();
     assert!(
         table.contains(&format!("{} points, ", rows.len()))
+            && table.contains(&format!("{deadlocked} deadlocked (one event)"))
             && table.contains(&format!("{on} on the Pareto front")),
         "{table}"
     );

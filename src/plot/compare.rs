@@ -7,6 +7,7 @@ use plotters::prelude::SeriesLabelPosition;
 
 use super::Trace;
 use super::chart::{BLUE, Figure, Panel, Series, Style, VERMILLION};
+use crate::summary::count;
 use crate::trace::Record;
 
 /// `(k, events so far, k included)`.
@@ -57,13 +58,23 @@ pub fn comparison_figures(a: &[Record], b: &[Record], labels: [&str; 2]) -> Vec<
             Panel::new("events up to step k (k = 0 counts)", "k (step)", "events")
                 .legend_at(SeriesLabelPosition::UpperLeft)
                 .with(Series::new(
-                    format!("{} ({} events in {} steps)", labels[0], total(&ca), a.len()),
+                    format!(
+                        "{} ({} in {})",
+                        labels[0],
+                        count(total(&ca) as u64, "event"),
+                        count(a.len() as u64, "step")
+                    ),
                     ca.clone(),
                     Style::Line,
                     BLUE,
                 ))
                 .with(Series::new(
-                    format!("{} ({} events in {} steps)", labels[1], total(&cb), b.len()),
+                    format!(
+                        "{} ({} in {})",
+                        labels[1],
+                        count(total(&cb) as u64, "event"),
+                        count(b.len() as u64, "step")
+                    ),
                     cb.clone(),
                     Style::Dashed,
                     VERMILLION,

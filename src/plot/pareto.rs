@@ -1,12 +1,13 @@
-//! A sweep's points in the trigger-rate/MSTE plane, its Pareto front highlighted, with the
-//! paper's Table 1 beside them.
+//! A sweep's points in the trigger-rate/MSTE plane, its Pareto front highlighted and every point
+//! on it named, its deadlocked points apart, with the paper's Table 1 beside them.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use plotters::prelude::SeriesLabelPosition;
 
-use super::chart::{BLUE, Figure, GREY, INK, Panel, Series, Style, VERMILLION};
+use super::chart::{BLUE, Figure, GREY, INK, PURPLE, Panel, Series, Style, VERMILLION};
+use crate::summary::count;
 
 /// One non-diverged point of a sweep.
 #[derive(Debug, Clone, PartialEq)]
@@ -15,7 +16,11 @@ pub struct ParetoPoint {
     pub rate: f64,
     pub mste: f64,
     pub front: bool,
-    /// Written beside the point when it is on the front, e.g. `gamma=0.5 kmax=3`.
+    /// Fired only the event at `k = 0` ([`crate::summary::Figures::deadlocked`]): drawn apart,
+    /// never on the front.
+    pub deadlocked: bool,
+    /// Names the point when it is on the front, e.g. `gamma=0.5 kmax=3`: beside it, or in a
+    /// numbered legend entry where the plot has no room.
     pub label: String,
 }
 
@@ -25,7 +30,8 @@ pub const PAPER_TABLE1: [(&str, f64, f64); 2] = [
     ("paper [44]: 60.4 %, 0.0028", 0.604, 0.0028),
 ];
 
-/// The figure: every point grey, the front in vermillion and labelled, the named runs of
+/// The figure: the dominated points grey, the deadlocked ones purple, the front in vermillion with
+/// every point of it named (beside it, or by a number and a legend entry), the named runs of
 /// `marks` (e.g. a shipped scenario) in blue and labelled, the paper's two rows.
 pub fn pareto_figure(
     points: &[ParetoPoint],
@@ -36,7 +42,12 @@ pub fn pareto_figure(
     let pct = |p: &ParetoPoint| (100.0 * p.rate, p.mste);
     let mut front: Vec<&ParetoPoint> = points.iter().filter(|p| p.front).collect();
     front.sort_by(|a, b| a.rate.total_cmp(&b.rate));
-    let rest: Vec<(f64, f64)> = points.iter().filter(|p| !p.front).map(pct).collect();
+    let rest: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|p| !p.front && !p.deadlocked)
+        .map(pct)
+        .collect();
+    let deadlocked: Vec<(f64, f64)> = points.iter().filter(|p| p.deadlocked).map(pct).collect();
     let front_line = Series::new(
         "",
         front.iter().map(|p| pct(p)).collect(),
@@ -44,12 +55,13 @@ pub fn pareto_figure(
         VERMILLION,
     );
     let mut front_pts = Series::new(
-        format!("Pareto front ({} points)", front.len()),
+        format!("Pareto front ({})", count(front.len() as u64, "point")),
         front.iter().map(|p| pct(p)).collect(),
         Style::Points(7),
         VERMILLION,
     );
-    front_pts.point_labels = thin_labels(&front);
+    let (labels, numbered) = front_labels(&front);
+    front_pts.point_labels = labels;
     let mut paper = Series::new(
         "paper, Table 1 (quoted)",
         PAPER_TABLE1
@@ -84,9 +96,23 @@ pub fn pareto_figure(
         Style::Points(5),
         GREY,
     ))
+    .with(Series::new(
+        format!("deadlocked: only the event at k = 0 ({})", deadlocked.len()),
+        deadlocked,
+        Style::Points(5),
+        PURPLE,
+    ))
     .with(front_line)
-    .with(front_pts)
-    .with(paper);
+    .with(front_pts);
+    for (text, p) in numbered {
+        panel = panel.with(Series::new(
+            text,
+            vec![pct(p)],
+            Style::Points(7),
+            VERMILLION,
+        ));
+    }
+    panel = panel.with(paper);
     if !marks.is_empty() {
         panel = panel.with(marked);
     }
@@ -94,7 +120,10 @@ pub fn pareto_figure(
     panel.x_pad = true;
     panel.notes_below = true;
     if diverged > 0 {
-        panel = panel.note(format!("{diverged} diverged point(s) not shown"));
+        panel = panel.note(format!(
+            "{} not shown",
+            count(diverged as u64, "diverged point")
+        ));
     }
     Figure {
         name: "pareto".into(),
@@ -103,10 +132,13 @@ pub fn pareto_figure(
     }
 }
 
-/// The labels of the front's points (sorted by rate), thinned so that they stay legible:
-/// coincident points share one label, and a point close to an already labelled one (in the
-/// plot's own scale: linear rate, logarithmic MSTE) goes unlabelled.
-fn thin_labels(front: &[&ParetoPoint]) -> Vec<String> {
+/// The names of the front's points (sorted by rate), laid out so that they stay legible:
+/// coincident points are one spot, named by all their labels; a spot far enough from the ones
+/// already named (in the plot's own scale: linear rate, logarithmic MSTE) and of at most two
+/// points gets its names beside it; every other spot gets a number beside it and a legend entry
+/// `number: names`. Returns the text beside each point (empty for a coincident point after the
+/// first) and the numbered legend entries with their spots.
+fn front_labels<'a>(front: &[&'a ParetoPoint]) -> (Vec<String>, Vec<(String, &'a ParetoPoint)>) {
     let span = |v: &mut dyn Iterator<Item = f64>| {
         let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
             (a.min(x), b.max(x))
@@ -122,34 +154,34 @@ fn thin_labels(front: &[&ParetoPoint]) -> Vec<String> {
     };
     let (sx, sy) = (span(&mut all().map(|v| v.0)), span(&mut all().map(|v| v.1)));
     let mut placed: Vec<(f64, f64)> = Vec::new();
-    front
+    let mut numbered = Vec::new();
+    let labels = front
         .iter()
         .enumerate()
-        .map(|(i, p)| {
+        .map(|(i, &p)| {
+            let coincident = |q: &&&ParetoPoint| q.rate == p.rate && q.mste == p.mste;
+            if front[..i].iter().any(|q| coincident(&q)) {
+                return String::new();
+            }
+            let same: Vec<&str> = front
+                .iter()
+                .filter(coincident)
+                .map(|q| q.label.as_str())
+                .collect();
             let here = (p.rate / sx, mste(p) / sy);
             let near = placed
                 .iter()
                 .any(|q| (q.0 - here.0).abs() < 0.12 && (q.1 - here.1).abs() < 0.07);
-            let same: Vec<&str> = front
-                .iter()
-                .filter(|q| q.rate == p.rate && q.mste == p.mste)
-                .map(|q| q.label.as_str())
-                .collect();
-            if near
-                || front[..i]
-                    .iter()
-                    .any(|q| q.rate == p.rate && q.mste == p.mste)
-            {
-                return String::new();
+            if near || same.len() > 2 {
+                let number = numbered.len() + 1;
+                numbered.push((format!("{number}: {}", same.join(" | ")), p));
+                return number.to_string();
             }
             placed.push(here);
-            match same.len() {
-                1 => same[0].to_string(),
-                2 => same.join(" | "),
-                n => format!("{} (and {} more)", same[0], n - 1),
-            }
+            same.join(" | ")
         })
-        .collect()
+        .collect();
+    (labels, numbered)
 }
 
 /// Draws `dir/pareto.png` and `dir/pareto.svg`.
@@ -161,4 +193,127 @@ pub fn pareto(
     dir: &Path,
 ) -> Result<Vec<PathBuf>> {
     pareto_figure(points, marks, diverged, title).save(dir)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(rate: f64, mste: f64, front: bool, deadlocked: bool, label: &str) -> ParetoPoint {
+        ParetoPoint {
+            rate,
+            mste,
+            front,
+            deadlocked,
+            label: label.to_string(),
+        }
+    }
+
+    fn series<'a>(f: &'a Figure, starts: &str) -> Vec<&'a Series> {
+        f.panels[0]
+            .series
+            .iter()
+            .filter(|s| s.label.starts_with(starts))
+            .collect()
+    }
+
+    #[test]
+    fn every_front_point_is_named_beside_it_or_by_a_numbered_legend_entry() {
+        // Twelve front points crowded together, three coincident ones, one far off, a dominated
+        // point and a deadlocked one.
+        let mut points: Vec<ParetoPoint> = (0..12)
+            .map(|i| {
+                let r = 0.30 + 0.01 * i as f64;
+                point(
+                    r,
+                    0.005 - 0.0001 * i as f64,
+                    true,
+                    false,
+                    &format!("crowd={i}"),
+                )
+            })
+            .collect();
+        for t in ["tie=a", "tie=b", "tie=c"] {
+            points.push(point(0.6, 0.002, true, false, t));
+        }
+        points.push(point(0.95, 0.0009, true, false, "far=1"));
+        points.push(point(0.7, 0.01, false, false, "dominated=1"));
+        points.push(point(0.0004, 0.47, false, true, "stuck=1"));
+        let f = pareto_figure(&points, &[], 0, "t");
+        let front = series(&f, "Pareto front (16 points)");
+        assert_eq!(front.len(), 1);
+        let front = front[0];
+        let numbered: Vec<(&str, &str)> = f.panels[0]
+            .series
+            .iter()
+            .filter_map(|s| s.label.split_once(": "))
+            .filter(|(n, _)| n.parse::<usize>().is_ok())
+            .collect();
+        let (mut beside, mut by_number) = (0, 0);
+        for p in points.iter().filter(|p| p.front) {
+            let first = front
+                .points
+                .iter()
+                .position(|&q| q == (100.0 * p.rate, p.mste))
+                .expect("every front point is drawn");
+            let text = &front.point_labels[first];
+            if text.split(" | ").any(|l| l == p.label) {
+                beside += 1;
+                continue;
+            }
+            let entry = numbered.iter().find(|(n, _)| n == text);
+            let (_, names) =
+                entry.unwrap_or_else(|| panic!("`{}` is not named: `{text}`", p.label));
+            assert!(
+                names.split(" | ").any(|l| l == p.label),
+                "{}: {names}",
+                p.label
+            );
+            by_number += 1;
+        }
+        assert!(
+            beside > 0 && by_number > 0,
+            "{beside} beside, {by_number} numbered"
+        );
+        // Numbers run 1, 2, ... and each numbered entry is drawn at its spot.
+        let numbers: Vec<usize> = numbered.iter().map(|(n, _)| n.parse().unwrap()).collect();
+        assert_eq!(numbers, (1..=numbers.len()).collect::<Vec<_>>());
+        // The three coincident points are one spot with one number, naming all three.
+        assert!(
+            numbered
+                .iter()
+                .any(|(_, names)| *names == "tie=a | tie=b | tie=c"),
+            "{numbered:?}"
+        );
+        // Nobody else's label is written anywhere.
+        let all: String = f.panels[0]
+            .series
+            .iter()
+            .flat_map(|s| s.point_labels.iter().chain([&s.label]))
+            .cloned()
+            .collect();
+        assert!(!all.contains("dominated=1") && !all.contains("stuck=1"));
+    }
+
+    #[test]
+    fn deadlocked_points_are_drawn_apart_from_the_dominated_ones() {
+        let points = [
+            point(0.0004, 0.47, false, true, "a"),
+            point(0.0004, 0.48, false, true, "b"),
+            point(0.5, 0.01, false, false, "c"),
+            point(0.4, 0.005, true, false, "d"),
+        ];
+        let f = pareto_figure(&points, &[], 2, "t");
+        let stuck = series(&f, "deadlocked");
+        assert_eq!(stuck.len(), 1);
+        assert_eq!(stuck[0].label, "deadlocked: only the event at k = 0 (2)");
+        assert_eq!(
+            stuck[0].points,
+            [(100.0 * 0.0004, 0.47), (100.0 * 0.0004, 0.48)]
+        );
+        assert_eq!(series(&f, "sweep point")[0].points, [(50.0, 0.01)]);
+        assert_eq!(f.panels[0].notes, ["2 diverged points not shown"]);
+        let f = pareto_figure(&points, &[], 1, "t");
+        assert_eq!(f.panels[0].notes, ["1 diverged point not shown"]);
+    }
 }

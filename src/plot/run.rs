@@ -3,6 +3,7 @@
 use plotters::prelude::SeriesLabelPosition;
 
 use super::chart::{BLUE, Figure, GREEN, Panel, Series, Style, VERMILLION, colour};
+use crate::summary::count;
 use crate::trace::Record;
 
 const K: &str = "k (step)";
@@ -91,13 +92,15 @@ pub fn run_figures(records: &[Record], run: &str) -> Vec<Figure> {
     let stats = match iv.iter().map(|v| v.1).max() {
         Some(max) => {
             let mean = iv.iter().map(|v| v.1 as f64).sum::<f64>() / iv.len() as f64;
-            format!("interval: mean {mean:.1}, max {max} steps")
+            format!("interval: mean {mean:.1}, max {}", count(max, "step"))
         }
         None => "fewer than two events: no interval to show".to_string(),
     };
     // The figures go in the caption: a note box would hide the points at the top.
     let caption = format!(
-        "{events} events in {steps} steps (trigger rate {:.1} %); {stats}",
+        "{} in {} (trigger rate {:.1} %); {stats}",
+        count(events as u64, "event"),
+        count(steps as u64, "step"),
         100.0 * events as f64 / steps.max(1) as f64
     );
     let mut p4 = Panel::new(
