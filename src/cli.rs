@@ -29,6 +29,8 @@ enum Command {
     Plot(PlotArgs),
     /// Run the in-process sim over a grid of scenario values; mark the trigger-rate/MSTE Pareto front.
     Sweep(SweepArgs),
+    /// List the shipped scenarios, or show one resolved (every default written out).
+    Scenario(crate::cli_scenario::ScenarioCmd),
     /// Measure the transport against its limit: raw ping-pong, the lock-step loop, real-time jitter.
     Bench(crate::bench::BenchArgs),
     /// One node process of a run (what `run` starts; by hand, see each node crate's binary).
@@ -115,6 +117,7 @@ pub fn main() -> ExitCode {
         Some(Command::Plot(args)) => plot(args),
         Some(Command::Sweep(args)) => sweep(args),
         Some(Command::Bench(args)) => crate::bench::main(args),
+        Some(Command::Scenario(cmd)) => crate::cli_scenario::main(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

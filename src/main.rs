@@ -3,6 +3,7 @@
 mod bench;
 mod cli;
 mod cli_run;
+mod cli_scenario;
 
 fn main() -> std::process::ExitCode {
     cli::main()

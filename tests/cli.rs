@@ -88,3 +88,73 @@ fn a_diverging_run_exits_1_naming_step_and_signal_and_keeps_its_trace() {
     let k: u64 = e.split("step ").nth(1).unwrap().split(':').next().unwrap().parse().unwrap();
     assert_eq!(records.last().unwrap().k, k);
 }
+
+#[test]
+fn scenario_list_names_every_shipped_file_with_its_order_and_description() {
+    let o = etcnet(&["scenario", "list"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = out.lines().skip(1).collect();
+    assert_eq!(lines.len(), proto::scenario::BUILTIN.len(), "{out}");
+    for ((name, _), line) in proto::scenario::BUILTIN.iter().zip(&lines) {
+        let s = proto::Scenario::load(name, &[]).unwrap();
+        let words: Vec<&str> = line.split_whitespace().collect();
+        assert_eq!(words[..2], [*name, &s.n.to_string()], "{line}");
+        assert!(!s.description.is_empty() && line.ends_with(&s.description), "{line}");
+    }
+}
+
+#[test]
+fn scenario_show_writes_a_file_that_loads_back_to_the_same_scenario_and_run() {
+    let sets = ["steps=300", "trigger.gamma_term=denominator", "trigger.kmax=7", "trigger.track.level=0.05"];
+    fn with_sets<'a>(args: &[&'a str], sets: &[&'a str]) -> Vec<&'a str> {
+        let mut all = args.to_vec();
+        for s in sets {
+            all.extend(["--set", s]);
+        }
+        all
+    }
+    let o = etcnet(&with_sets(&["scenario", "show", "paper"], &sets));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let path = tmp("shown.toml");
+    std::fs::write(&path, &o.stdout).unwrap();
+    let overrides: Vec<proto::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
+    let want = proto::Scenario::load("paper", &overrides).unwrap();
+    let file = path.to_str().unwrap();
+    assert_eq!(proto::Scenario::load(file, &[]).unwrap(), want);
+    // Shown again from the file, the TOML is the same (only the comment naming the origin differs).
+    let again = etcnet(&["scenario", "show", file]);
+    let body = |b: &[u8]| String::from_utf8_lossy(b).lines().filter(|l| !l.starts_with('#')).collect::<Vec<_>>().join("\n");
+    assert_eq!(body(&again.stdout), body(&o.stdout));
+    // Every default is written out, and the options that are off are named.
+    let text = String::from_utf8_lossy(&o.stdout);
+    for line in ["mode = \"event\"", "delta_test = true", "gamma_term = \"denominator\"", "enabled = true"] {
+        assert!(text.lines().any(|l| l == line), "no `{line}` in\n{text}");
+    }
+    assert!(text.contains("# off (absent, no value to write): trigger.min_interval, trigger.dynamic, trigger.track.change\n"), "{text}");
+    // The sim of the file gives the identical summary.
+    let (a, b) = (tmp("shown-a.json"), tmp("shown-b.json"));
+    for pattern in ["centralized", "networked"] {
+        let from_file = etcnet(&["sim", "--scenario", file, "--pattern", pattern, "--summary", a.to_str().unwrap()]);
+        let direct = etcnet(&with_sets(&["sim", "--scenario", "paper", "--pattern", pattern, "--summary", b.to_str().unwrap()], &sets));
+        assert!(from_file.status.success() && direct.status.success(), "{}{}", stderr(&from_file), stderr(&direct));
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "{pattern}");
+        assert_eq!(from_file.stdout, direct.stdout, "{pattern}");
+    }
+}
+
+#[test]
+fn scenario_show_of_a_bad_name_or_key_exits_2_naming_it() {
+    for (args, named) in [
+        (&["scenario", "show", "no_such_scenario"][..], "unknown scenario `no_such_scenario`"),
+        (&["scenario", "show", "missing/dir/x.toml"], "cannot read scenario file `missing/dir/x.toml`"),
+        (&["scenario", "show", "paper", "--set", "trigger.gamma_term=middle"], "`trigger.gamma_term`"),
+        (&["scenario", "show", "paper", "--set", "trigger.gama=1"], "`trigger.gama`"),
+    ] {
+        let o = etcnet(args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(e.contains(named), "{args:?}: {e}");
+        assert!(!e.contains("panicked") && o.stdout.is_empty(), "{args:?}: {e}");
+    }
+}

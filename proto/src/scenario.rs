@@ -392,6 +392,51 @@ impl Scenario {
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a scenario always serialises")
     }
+
+    /// The scenario as TOML with every default written out: [`Scenario::to_toml`] leaves out
+    /// `trigger.gamma_term` and `trigger.delta_test` at their defaults; here they are written
+    /// (after `trigger.c` and at the end of the trigger's values). The optional keys that are
+    /// absent have no value to write: [`Scenario::absent_options`] names them. Loads back to the
+    /// same scenario.
+    pub fn to_toml_resolved(&self) -> String {
+        let mut table = toml::Table::try_from(self).expect("a scenario always serialises");
+        let old = match table.get_mut("trigger") {
+            Some(toml::Value::Table(t)) => std::mem::take(t),
+            _ => unreachable!("a scenario always has a trigger table"),
+        };
+        let mut trigger = toml::Table::new();
+        for (k, v) in old {
+            let after_c = k == "c";
+            trigger.insert(k, v);
+            if after_c {
+                let term = toml::Value::try_from(self.trigger.gamma_term).expect("a unit variant");
+                trigger.insert("gamma_term".into(), term);
+            }
+        }
+        trigger.insert("delta_test".into(), toml::Value::Boolean(self.trigger.delta_test));
+        table.insert("trigger".into(), toml::Value::Table(trigger));
+        toml::to_string(&table).expect("a scenario always serialises")
+    }
+
+    /// The optional keys this scenario leaves out (the options that are off), by dotted path.
+    pub fn absent_options(&self) -> Vec<&'static str> {
+        let t = &self.trigger;
+        let mut absent = Vec::new();
+        let mut off = |key, is_off: bool| {
+            if is_off {
+                absent.push(key)
+            }
+        };
+        off("trigger.kmax", t.kmax.is_none());
+        off("trigger.min_interval", t.min_interval.is_none());
+        off("trigger.dynamic", t.dynamic.is_none());
+        off("trigger.track", t.track.is_none());
+        if let Some(w) = &t.track {
+            off("trigger.track.level", w.level.is_none());
+            off("trigger.track.change", w.change.is_none());
+        }
+        absent
+    }
 }
 
 /// The scenarios shipped in `scenarios/`.
@@ -582,6 +627,64 @@ mod tests {
         assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
         let e = set(&["trigger.gamma_term=middle"]).unwrap_err();
         assert!(matches!(&e, ScenarioError::Invalid { key, reason, .. } if key == "trigger.gamma_term" && reason.contains("denominator")), "{e}");
+    }
+
+    /// The trigger's keys in `to_toml` of a scenario with every option on and away from its
+    /// default: all the keys a trigger table can have.
+    fn every_trigger_key() -> Vec<String> {
+        let all = [
+            "trigger.gamma_term=denominator",
+            "trigger.kmax=9",
+            "trigger.min_interval=2",
+            "trigger.delta_test=false",
+            "trigger.track.level=0.2",
+            "trigger.track.change=0.1",
+        ];
+        let mut s = set(&all).unwrap();
+        s.trigger.dynamic = Some(DynamicTrigger { lambda: 0.5, sigma: 1.0, theta: 2.0, eta0: 0.0 });
+        let table: toml::Table = s.to_toml().parse().unwrap();
+        let mut keys = Vec::new();
+        for (k, v) in table["trigger"].as_table().unwrap() {
+            keys.push(format!("trigger.{k}"));
+            if k == "track" {
+                keys.extend(v.as_table().unwrap().keys().map(|k| format!("trigger.track.{k}")));
+            }
+        }
+        keys.sort();
+        keys
+    }
+
+    #[test]
+    fn the_resolved_toml_writes_every_default_names_the_absent_options_and_loads_back() {
+        for sets in [&[][..], &["trigger.track.level=0.03", "trigger.kmax=4"], &["trigger.gamma_term=denominator", "trigger.delta_test=false", "trigger.track.change=0.1"]] {
+            let s = set(sets).unwrap();
+            let text = s.to_toml_resolved();
+            assert_eq!(Scenario::from_toml("copy", &text, &[]).unwrap(), s, "{sets:?}");
+            let table: toml::Table = text.parse().unwrap();
+            let mut keys: Vec<String> = s.absent_options().iter().map(|k| k.to_string()).collect();
+            for (k, v) in table["trigger"].as_table().unwrap() {
+                keys.push(format!("trigger.{k}"));
+                if k == "track" {
+                    keys.extend(v.as_table().unwrap().keys().map(|k| format!("trigger.track.{k}")));
+                }
+            }
+            if s.trigger.track.is_none() {
+                // An absent table's keys are absent with it.
+                keys.extend(every_trigger_key().into_iter().filter(|k| k.starts_with("trigger.track.")));
+            }
+            keys.sort();
+            assert_eq!(keys, every_trigger_key(), "{sets:?}: written and absent keys are all the keys");
+        }
+        let paper = set(&[]).unwrap().to_toml_resolved();
+        for line in ["gamma_term = \"numerator\"", "delta_test = true", "mode = \"event\"", "enabled = true"] {
+            assert!(paper.lines().any(|l| l == line), "no `{line}` in\n{paper}");
+        }
+        assert_eq!(set(&[]).unwrap().absent_options(), ["trigger.kmax", "trigger.min_interval", "trigger.dynamic", "trigger.track"]);
+        // Every shipped scenario, too.
+        for (name, _) in BUILTIN {
+            let s = Scenario::load(name, &[]).unwrap();
+            assert_eq!(Scenario::from_toml(name, &s.to_toml_resolved(), &[]).unwrap(), s, "{name}");
+        }
     }
 
     #[test]
