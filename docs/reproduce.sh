@@ -14,6 +14,23 @@ for P in centralized networked; do
     $E sim --scenario paper --pattern $P --set trigger.kmax=3 --set critic.enabled=false --trace "$OUT/kmax3-standin-$P.csv" --summary "$OUT/kmax3-standin-$P.json"
     $E sim --scenario paper --pattern $P --set trigger.gamma=0 --summary "$OUT/gamma0-$P.json"
 done
+# Other readings (REPORT.md, "Other readings of (67) and of MSTE"): Gamma z1^2 in the denominator;
+# half_mste is in every summary.
+for P in centralized networked; do
+    for C in true false; do
+        $E sim --scenario paper --pattern $P --set trigger.gamma_term=denominator --set critic.enabled=$C --summary "$OUT/denominator-critic$C-$P.json"
+    done
+done
+for K in 5 10; do
+    $E sim --scenario paper --pattern networked --set trigger.gamma_term=denominator --set trigger.kmax=$K --summary "$OUT/denominator-kmax$K-networked.json"
+done
+for N in 5 20; do
+    $E sim --scenario paper --pattern centralized --set trigger.gamma_term=denominator --set critic.horizon=$N --summary "$OUT/denominator-horizon$N-centralized.json"
+done
+for P in centralized networked; do
+    $E sim --scenario paper --pattern $P --set trigger.gamma_term=denominator --trace "$OUT/denominator-$P.csv" --summary "$OUT/denominator-$P.json"
+    python3 docs/trigger_margin.py "$OUT/denominator-$P.csv" --gamma-term denominator > "$OUT/margin-denominator-$P.txt"
+done
 $E sweep --scenario paper --pattern networked \
     --grid 'trigger.gamma=0,0.01,0.1,0.5,1,2.85' --grid 'trigger.kmax=2,3,4,5,6,8,10,15,20,none' --out "$OUT/sweep-networked"
 $E sweep --scenario paper --pattern centralized \

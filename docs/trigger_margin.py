@@ -2,11 +2,14 @@
 """Why the paper's trigger (67) starves, measured on a trace of `etcnet sim --trace`.
 
 usage: python3 docs/trigger_margin.py TRACE.csv [--gamma 2.85 --a 0.0022 --b 1 --c 1.5 --n 2]
+                                               [--gamma-term numerator|denominator]
 
-Reads a trace of the centralized pattern (there w(k) = |Wa(k)|^2, the trace's `wa` squared) and
-prints: how far the signals move, the threshold (Gamma z1^2 + a) / (b w + c) against
-|xhat(k) - xhat(k_s)|^2, where the events fall, and which weights change at which steps.
-Standard library only.
+Reads a trace of the centralized pattern (there w(k) = |Wa(k)|^2, the trace's `wa` squared; in
+the networked pattern it is the same while Wa does not change) and prints: how far the signals
+move, the threshold (Gamma z1^2 + a) / (b w + c) of (67) (or, with --gamma-term denominator,
+a / (b w + c + Gamma z1^2)) against |xhat(k) - xhat(k_s)|^2, where the events fall, which weights
+change at which steps, and the MSTE, (1/K) sum z1^2, and half of it, of the run and of its second
+half. Standard library only.
 """
 import argparse
 import csv
@@ -21,6 +24,7 @@ def main():
     ap.add_argument("--b", type=float, default=1.0)
     ap.add_argument("--c", type=float, default=1.5)
     ap.add_argument("--n", type=int, default=2)
+    ap.add_argument("--gamma-term", choices=["numerator", "denominator"], default="numerator")
     o = ap.parse_args()
     rows = list(csv.DictReader(open(o.trace)))
     n = o.n
@@ -37,6 +41,11 @@ def main():
     th = [[f(r, f"theta{i}") for i in range(1, n + 1)] for r in rows]
 
     print(f"steps {K}, events {sum(ev)} ({100 * sum(ev) / K:.1f} %)")
+    mste = sum(v * v for v in z1) / K
+    late = z1[K // 2:]
+    late_mste = sum(v * v for v in late) / len(late)
+    print(f"MSTE {mste:.6f} (half: {mste / 2:.6f}); over k >= {K // 2}: {late_mste:.6f} "
+          f"(half: {late_mste / 2:.6f}), {sum(ev[K // 2:])} events")
     print(f"max |u| = {max(map(abs, u)):.4f}; max |y| = {max(map(abs, y)):.4f}; "
           f"yd in [{min(yd):.3f}, {max(yd):.3f}]; max |xhat_i| = "
           + ", ".join(f"{max(abs(v[i]) for v in xh):.4f}" for i in range(n)))
@@ -45,7 +54,10 @@ def main():
     ks = None
     margin = []  # (k, |Delta|^2, threshold, event)
     for k in range(K):
-        thr = (o.gamma * z1[k] ** 2 + o.a) / (o.b * wa[k] ** 2 + o.c)
+        if o.gamma_term == "numerator":
+            thr = (o.gamma * z1[k] ** 2 + o.a) / (o.b * wa[k] ** 2 + o.c)
+        else:
+            thr = o.a / (o.b * wa[k] ** 2 + o.c + o.gamma * z1[k] ** 2)
         if ks is None:
             d2 = float("nan")
         else:
@@ -69,7 +81,7 @@ def main():
     # |Delta|^2 needed vs possible: the threshold where |z1| > 0.5
     big = [m for m in later if abs(z1[m[0]]) > 0.5]
     if big:
-        print(f"steps with |z1| > 0.5: {len(big)}; threshold there >= {min(m[2] for m in big):.3f}, "
+        print(f"steps with |z1| > 0.5: {len(big)}; threshold there >= {min(m[2] for m in big):.3g}, "
               f"i.e. xhat would have to move by >= {min(m[2] for m in big) ** 0.5:.3f}")
 
     # Which weights learn when. Wc changes only at events; Wa(k) differs from Wa(k-n) only when

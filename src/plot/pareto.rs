@@ -19,8 +19,9 @@ pub struct ParetoPoint {
     /// Fired only the event at `k = 0` ([`crate::summary::Figures::deadlocked`]): drawn apart,
     /// never on the front.
     pub deadlocked: bool,
-    /// Names the point when it is on the front, e.g. `gamma=0.5 kmax=3`: beside it, or in a
-    /// numbered legend entry where the plot has no room.
+    /// Names the point when it is on the front, e.g. `gamma=0.5 kmax=3`: beside it, or by a
+    /// number beside it and a numbered entry in the key at the bottom left where the plot has
+    /// no room.
     pub label: String,
 }
 
@@ -31,7 +32,8 @@ pub const PAPER_TABLE1: [(&str, f64, f64); 2] = [
 ];
 
 /// The figure: the dominated points grey, the deadlocked ones purple, the front in vermillion with
-/// every point of it named (beside it, or by a number and a legend entry), the named runs of
+/// every point of it named (beside it, or by a number and a numbered entry in the key at the
+/// bottom left, which no point of a front can be below and to the left of), the named runs of
 /// `marks` (e.g. a shipped scenario) in blue and labelled, the paper's two rows.
 pub fn pareto_figure(
     points: &[ParetoPoint],
@@ -60,8 +62,17 @@ pub fn pareto_figure(
         Style::Points(7),
         VERMILLION,
     );
-    let (labels, numbered) = front_labels(&front);
-    front_pts.point_labels = labels;
+    let names = front_names(&front);
+    front_pts.point_labels = names.beside;
+    // The numbers, below their points (the names beside are above theirs); no legend entry.
+    let mut numbers = Series::new("", Vec::new(), Style::Points(7), VERMILLION);
+    for (p, n) in front.iter().zip(names.number) {
+        if !n.is_empty() {
+            numbers.points.push(pct(p));
+            numbers.point_labels.push(n);
+        }
+    }
+    numbers.labels_below = true;
     let mut paper = Series::new(
         "paper, Table 1 (quoted)",
         PAPER_TABLE1
@@ -103,16 +114,10 @@ pub fn pareto_figure(
         PURPLE,
     ))
     .with(front_line)
-    .with(front_pts);
-    for (text, p) in numbered {
-        panel = panel.with(Series::new(
-            text,
-            vec![pct(p)],
-            Style::Points(7),
-            VERMILLION,
-        ));
-    }
-    panel = panel.with(paper);
+    .with(front_pts)
+    .with(numbers)
+    .with(paper);
+    panel.notes = names.key;
     if !marks.is_empty() {
         panel = panel.with(marked);
     }
@@ -132,13 +137,20 @@ pub fn pareto_figure(
     }
 }
 
-/// The names of the front's points (sorted by rate), laid out so that they stay legible:
-/// coincident points are one spot, named by all their labels; a spot far enough from the ones
-/// already named (in the plot's own scale: linear rate, logarithmic MSTE) and of at most two
-/// points gets its names beside it; every other spot gets a number beside it and a legend entry
-/// `number: names`. Returns the text beside each point (empty for a coincident point after the
-/// first) and the numbered legend entries with their spots.
-fn front_labels<'a>(front: &[&'a ParetoPoint]) -> (Vec<String>, Vec<(String, &'a ParetoPoint)>) {
+/// How the front's points (sorted by rate) are named, one entry per point in `beside` and
+/// `number` (at most one of the two non-empty): coincident points are one spot, named by all
+/// their labels at its first point; a spot far enough from the ones already named (in the plot's
+/// own scale: linear rate, logarithmic MSTE) and of at most two points gets its names `beside`
+/// it (above); every other spot gets a `number` (below it) and the entry `number: names` in the
+/// `key`.
+#[derive(Debug, Default)]
+struct FrontNames {
+    beside: Vec<String>,
+    number: Vec<String>,
+    key: Vec<String>,
+}
+
+fn front_names(front: &[&ParetoPoint]) -> FrontNames {
     let span = |v: &mut dyn Iterator<Item = f64>| {
         let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
             (a.min(x), b.max(x))
@@ -154,15 +166,11 @@ fn front_labels<'a>(front: &[&'a ParetoPoint]) -> (Vec<String>, Vec<(String, &'a
     };
     let (sx, sy) = (span(&mut all().map(|v| v.0)), span(&mut all().map(|v| v.1)));
     let mut placed: Vec<(f64, f64)> = Vec::new();
-    let mut numbered = Vec::new();
-    let labels = front
-        .iter()
-        .enumerate()
-        .map(|(i, &p)| {
-            let coincident = |q: &&&ParetoPoint| q.rate == p.rate && q.mste == p.mste;
-            if front[..i].iter().any(|q| coincident(&q)) {
-                return String::new();
-            }
+    let mut names = FrontNames::default();
+    for (i, &p) in front.iter().enumerate() {
+        let coincident = |q: &&&ParetoPoint| q.rate == p.rate && q.mste == p.mste;
+        let (mut beside, mut number) = (String::new(), String::new());
+        if !front[..i].iter().any(|q| coincident(&q)) {
             let same: Vec<&str> = front
                 .iter()
                 .filter(coincident)
@@ -173,15 +181,17 @@ fn front_labels<'a>(front: &[&'a ParetoPoint]) -> (Vec<String>, Vec<(String, &'a
                 .iter()
                 .any(|q| (q.0 - here.0).abs() < 0.12 && (q.1 - here.1).abs() < 0.07);
             if near || same.len() > 2 {
-                let number = numbered.len() + 1;
-                numbered.push((format!("{number}: {}", same.join(" | ")), p));
-                return number.to_string();
+                number = (names.key.len() + 1).to_string();
+                names.key.push(format!("{number}: {}", same.join(" | ")));
+            } else {
+                placed.push(here);
+                beside = same.join(" | ");
             }
-            placed.push(here);
-            same.join(" | ")
-        })
-        .collect();
-    (labels, numbered)
+        }
+        names.beside.push(beside);
+        names.number.push(number);
+    }
+    names
 }
 
 /// Draws `dir/pareto.png` and `dir/pareto.svg`.
@@ -218,7 +228,7 @@ mod tests {
     }
 
     #[test]
-    fn every_front_point_is_named_beside_it_or_by_a_numbered_legend_entry() {
+    fn every_front_point_is_named_beside_it_or_by_a_numbered_entry_in_the_key() {
         // Twelve front points crowded together, three coincident ones, one far off, a dominated
         // point and a deadlocked one.
         let mut points: Vec<ParetoPoint> = (0..12)
@@ -244,23 +254,29 @@ mod tests {
         assert_eq!(front.len(), 1);
         let front = front[0];
         let numbered: Vec<(&str, &str)> = f.panels[0]
-            .series
+            .notes
             .iter()
-            .filter_map(|s| s.label.split_once(": "))
+            .filter_map(|l| l.split_once(": "))
             .filter(|(n, _)| n.parse::<usize>().is_ok())
             .collect();
+        // The numbers' series: no legend entry, one number below each numbered point.
+        let numbers = f.panels[0]
+            .series
+            .iter()
+            .find(|s| s.label.is_empty() && s.labels_below)
+            .unwrap();
         let (mut beside, mut by_number) = (0, 0);
         for p in points.iter().filter(|p| p.front) {
-            let first = front
-                .points
-                .iter()
-                .position(|&q| q == (100.0 * p.rate, p.mste))
-                .expect("every front point is drawn");
-            let text = &front.point_labels[first];
+            let at = (100.0 * p.rate, p.mste);
+            let first = front.points.iter().position(|&q| q == at);
+            let text = &front.point_labels[first.expect("every front point is drawn")];
             if text.split(" | ").any(|l| l == p.label) {
                 beside += 1;
                 continue;
             }
+            let n = numbers.points.iter().position(|&q| q == at);
+            let text =
+                &numbers.point_labels[n.unwrap_or_else(|| panic!("`{}` is not named", p.label))];
             let entry = numbered.iter().find(|(n, _)| n == text);
             let (_, names) =
                 entry.unwrap_or_else(|| panic!("`{}` is not named: `{text}`", p.label));
@@ -275,7 +291,7 @@ mod tests {
             beside > 0 && by_number > 0,
             "{beside} beside, {by_number} numbered"
         );
-        // Numbers run 1, 2, ... and each numbered entry is drawn at its spot.
+        // Numbers run 1, 2, ..., one key entry each.
         let numbers: Vec<usize> = numbered.iter().map(|(n, _)| n.parse().unwrap()).collect();
         assert_eq!(numbers, (1..=numbers.len()).collect::<Vec<_>>());
         // The three coincident points are one spot with one number, naming all three.
@@ -285,11 +301,17 @@ mod tests {
                 .any(|(_, names)| *names == "tie=a | tie=b | tie=c"),
             "{numbered:?}"
         );
+        assert_eq!(
+            f.panels[0].notes.len(),
+            numbers.len(),
+            "the key holds only the numbered entries"
+        );
         // Nobody else's label is written anywhere.
         let all: String = f.panels[0]
             .series
             .iter()
             .flat_map(|s| s.point_labels.iter().chain([&s.label]))
+            .chain(&f.panels[0].notes)
             .cloned()
             .collect();
         assert!(!all.contains("dominated=1") && !all.contains("stuck=1"));
