@@ -30,6 +30,8 @@ enum Command {
     Plot(PlotArgs),
     /// Run the in-process sim over a grid of scenario values; mark the trigger-rate/MSTE Pareto front.
     Sweep(SweepArgs),
+    /// List the shipped scenarios, or show one resolved (every default written out).
+    Scenario(crate::cli_scenario::ScenarioCmd),
     /// Measure the transport against its limit: raw ping-pong, the lock-step loop, real-time jitter.
     Bench(crate::bench::BenchArgs),
     /// One node of a run as its own process: what `run` starts, and how to start the three by
@@ -116,6 +118,7 @@ pub fn main() -> ExitCode {
         Some(Command::Plot(args)) => plot(args),
         Some(Command::Sweep(args)) => sweep(args),
         Some(Command::Bench(args)) => crate::bench::main(args),
+        Some(Command::Scenario(cmd)) => crate::cli_scenario::main(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -186,9 +189,9 @@ fn plot(args: PlotArgs) -> Result<(), Failure> {
         let given: Vec<String> = etcnet::sweep::split_top_level(given).iter().map(|l| l.trim().to_string()).collect();
         if given.len() != labels.len() || given.iter().any(String::is_empty) {
             return Err(Failure::input(anyhow::anyhow!(
-                "--labels `{}`: expected {} non-empty label(s), one per trace",
+                "--labels `{}`: expected {}, one per trace",
                 args.labels.as_deref().unwrap_or_default(),
-                labels.len()
+                etcnet::summary::count(labels.len() as u64, "non-empty label")
             )));
         }
         labels = given;
@@ -243,7 +246,7 @@ fn sweep(args: SweepArgs) -> Result<(), Failure> {
         .map(|s| {
             let f = Figures::of(&simulate(s, args.pattern));
             let label = format!("{}: {:.1} %, {:.4}", s.name, 100.0 * f.trigger_rate, f.mste);
-            etcnet::plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, label }
+            etcnet::plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, deadlocked: f.deadlocked(), label }
         })
         .collect();
     let plots = result.plot(&args.out, &marks)?;

@@ -262,10 +262,11 @@ pub fn table(s: &RunSummary) -> String {
     let p = &s.pacing;
     out += &match p.channel {
         Channel::SimClock => format!(
-            "simulation clock (lock-step pacing, not link traffic): {} ticks, {} bytes\n",
-            p.sent.messages, p.sent.bytes
+            "simulation clock (lock-step pacing, not link traffic): {}, {} bytes\n",
+            crate::summary::count(p.sent.messages, "tick"),
+            p.sent.bytes
         ),
-        _ => format!("start handshake (plant -> controller): {} {}\n", p.sent.messages, plural(p.sent.messages, "frame")),
+        _ => format!("start handshake (plant -> controller): {}\n", crate::summary::count(p.sent.messages, "frame")),
     };
     if let Some(t) = &s.realtime {
         let misses: Vec<String> = t.deadline_misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
@@ -280,11 +281,6 @@ pub fn table(s: &RunSummary) -> String {
         );
     }
     out
-}
-
-/// `n` and the noun, in the plural unless `n` is 1.
-pub fn plural(n: u64, noun: &str) -> String {
-    if n == 1 { noun.to_string() } else { format!("{noun}s") }
 }
 
 #[cfg(test)]
