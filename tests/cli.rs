@@ -201,6 +201,8 @@ fn a_run_leaves_exactly_its_files_and_writes_a_device_in_place() {
     let v: serde_json::Value = serde_json::from_str(json).unwrap();
     assert_eq!(v["steps"].as_u64(), Some(50));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn scenario_list_names_every_shipped_file_with_its_order_and_description() {
     let o = etcnet(&["scenario", "list"]);
