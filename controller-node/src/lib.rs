@@ -43,8 +43,6 @@ pub struct Controller {
     j_prev: f64,
     /// `xhat(k_s)`, `chi(k_s)`: the zero-order hold.
     held: Event,
-    /// The step whose action weights are prepared (centralized pattern).
-    prepared: Option<u64>,
 }
 
 impl Controller {
@@ -62,7 +60,6 @@ impl Controller {
             fired: vec![false; n],
             j_prev: 0.0,
             held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n] },
-            prepared: None,
             scenario: s.clone(),
         }
     }
@@ -96,24 +93,22 @@ impl Controller {
     }
 
     /// Centralized pattern, step 1 before the trigger: the update is due when an event fired at
-    /// `k - n`, with `z1(k)` known everywhere. Returns `w(k) = |Wa(k)|^2`.
+    /// `k - n`, with `z1(k)` known everywhere. Returns `w(k) = |Wa(k)|^2`. (Under the networked
+    /// pattern step 1 is part of [`Controller::act`]: this only returns `w(k)`.)
     pub fn prepare(&mut self, k: u64, z1: f64) -> f64 {
-        assert_eq!(self.pattern, Pattern::Centralized, "prepare is the centralized pattern's");
-        let due = self.fired[self.slot(k)];
-        self.action_weights(k, due.then_some(z1));
-        self.prepared = Some(k);
+        if self.pattern == Pattern::Centralized {
+            let due = self.fired[self.slot(k)];
+            self.action_weights(k, due.then_some(z1));
+        }
         self.wa[self.slot(k)].norm_squared()
     }
 
     /// Steps 2 to 5 at `k`, given the event of step `k` if one fired. Under the networked
     /// pattern this first does step 1, due when `event` is present (it brings `z1(k)`); under the
-    /// centralized pattern [`Controller::prepare`] must have been called for `k`.
+    /// centralized pattern step 1 is [`Controller::prepare`] (without it, `Wa(k) = Wa(k-n)`).
     pub fn act(&mut self, k: u64, event: Option<&Event>) -> Step {
-        match self.pattern {
-            Pattern::Networked => self.action_weights(k, event.map(|e| e.chi[0])),
-            Pattern::Centralized => {
-                assert_eq!(self.prepared, Some(k), "prepare({k}) must come before act({k})");
-            }
+        if self.pattern == Pattern::Networked {
+            self.action_weights(k, event.map(|e| e.chi[0]));
         }
         if let Some(e) = event {
             self.held.clone_from(e);
