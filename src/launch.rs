@@ -42,6 +42,8 @@ pub struct NodeEnd {
     pub report: Option<NodeReport>,
     /// The last line it logged at error level, if any.
     pub last_error: Option<String>,
+    /// The launcher killed it (it had not ended within the grace period).
+    pub killed: bool,
 }
 
 impl NodeEnd {
@@ -51,6 +53,9 @@ impl NodeEnd {
 
     /// "exited with code 1: <its error>", "killed by signal 9", ...
     pub fn how(&self) -> String {
+        if self.killed {
+            return "stopped answering and was killed by the launcher after the grace period".to_string();
+        }
         use std::os::unix::process::ExitStatusExt;
         let status = match self.status {
             None => "could not be waited for".to_string(),
@@ -79,9 +84,23 @@ pub struct Launched {
 }
 
 impl Launched {
-    /// The node that failed first, by the order the launcher saw them end.
+    /// The node whose failure caused the others': the one that diverged first, if any did; else,
+    /// of the nodes that failed, the first (in the order they ended) that blames no peer (it was
+    /// killed, hung, or had an error of its own); else the first that failed. A peer that only
+    /// noticed the failure ("X is not answering") is never named first while X itself failed.
     pub fn failure(&self) -> Option<&NodeEnd> {
-        self.nodes.iter().find(|n| !n.ok())
+        fn blames(n: &NodeEnd) -> &[NodeId] {
+            n.report.as_ref().map_or(&[], |r| &r.blames)
+        }
+        let failed = || self.nodes.iter().filter(|n| !n.ok());
+        let blamed = |n: &NodeEnd| self.nodes.iter().any(|m| blames(m).contains(&n.node));
+        let diverged = |n: &&NodeEnd| n.report.as_ref().and_then(|r| r.diverged_at);
+        failed()
+            .filter(|n| diverged(n).is_some())
+            .min_by_key(diverged)
+            .or_else(|| failed().find(|n| blames(n).is_empty() && (blamed(n) || !n.killed)))
+            .or_else(|| failed().find(|n| blames(n).is_empty()))
+            .or_else(|| failed().next())
     }
 
     pub fn report(&self, node: NodeId) -> Option<&NodeReport> {
@@ -185,6 +204,7 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let grace = Duration::from_millis(opts.peer_timeout_ms) + Duration::from_secs(2);
     let mut escalate: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
     let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
+    let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];
     let mut stopped = None;
     while ends.len() < NodeId::ALL.len() {
         tokio::select! {
@@ -216,6 +236,9 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
             }
             _ = async { escalate.as_mut().expect("guarded").await }, if escalate.is_some() => {
                 tracing::warn!("nodes still running after the grace period: killing them");
+                for (i, pid) in pids.iter().enumerate() {
+                    killed[i] |= pid.is_some();
+                }
                 signal_all(&pids, Signal::SIGKILL);
                 escalate = None;
             }
@@ -236,6 +259,7 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
                 .ok()
                 .and_then(|b| NodeReport::from_bytes(&b).ok()),
             last_error,
+            killed: killed[i],
         })
         .collect();
     let _ = std::fs::remove_dir_all(&dir);

@@ -68,6 +68,15 @@ pub enum NodeError {
 }
 
 impl NodeError {
+    /// The peers this error says are lost.
+    fn blames(&self) -> Vec<NodeId> {
+        match self {
+            NodeError::Run(Stop::Fault(proto::Fault::PeerLost { peer, .. })) => vec![*peer],
+            NodeError::Run(Stop::Transport(transport::Error::PeerStalled { channel, .. })) => channel.subscribers().to_vec(),
+            _ => Vec::new(),
+        }
+    }
+
     /// 2 for bad input, 1 for everything else.
     fn exit_code(&self) -> u8 {
         match self {
@@ -145,6 +154,10 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
         Err(e) => {
             tracing::error!("{node}: {e}");
             report.error = Some(e.to_string());
+            report.blames = e.blames();
+            if let NodeError::Run(Stop::Fault(proto::Fault::Diverged { k, .. })) = e {
+                report.diverged_at = Some(*k);
+            }
             e.exit_code()
         }
     };

@@ -183,9 +183,17 @@ struct Live {
 }
 
 impl Live {
+    /// A long real-time run, its nodes connected.
     fn start() -> Live {
+        Live::start_with(&["--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"])
+    }
+
+    /// `etcnet run ARGS --no-baseline`, its nodes connected.
+    fn start_with(args: &[&str]) -> Live {
         let mut child = etcnet()
-            .args(["run", "--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"])
+            .arg("run")
+            .args(args)
+            .arg("--no-baseline")
             .env("RUST_LOG", "info")
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -258,13 +266,18 @@ fn pid_alive(pid: i32) -> bool {
 }
 
 fn fault_test(victim: &str, sig: &str, expect: &[&str]) {
-    let live = Live::start();
+    fault_test_in(Live::start(), victim, sig, expect);
+}
+
+fn fault_test_in(live: Live, victim: &str, sig: &str, expect: &[&str]) {
     let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
     let target = live.node_pid(victim);
     let killed = Command::new("kill").args([sig, &target.to_string()]).status().unwrap();
     assert!(killed.success());
     let (status, stdout, stderr) = live.finish();
     assert_eq!(status.code(), Some(1), "{stderr}");
+    // A failed run says so, and claims no savings.
+    assert!(stdout.contains("FAILED at step") && !stdout.contains("savings on"), "{stdout}");
     for e in expect {
         assert!(stderr.contains(e), "expected `{e}` in:\n{stderr}");
     }
@@ -291,6 +304,21 @@ fn a_killed_node_ends_the_run_with_a_clear_error_and_leaves_nothing() {
 fn a_hung_node_is_noticed_by_its_peers() {
     // SIGSTOP: alive but silent. The others time out, the launcher kills the stopped one.
     fault_test("observer", "-STOP", &["observer-node is not answering"]);
+}
+
+#[test]
+fn the_headline_names_the_node_that_failed_first_not_the_peer_that_noticed() {
+    // A hung observer in lock-step: plant and controller notice; the observer is to blame.
+    let lockstep = Live::start_with(&["--set", "steps=100000000"]);
+    fault_test_in(lockstep, "observer", "-STOP", &["error: observer-node failed: it stopped answering and was killed by the launcher"]);
+    // A divergence: the controller's u diverges first, then the plant's state; the observer only
+    // loses the plant. The headline names the controller, however the three happen to end.
+    for _ in 0..3 {
+        let (out, _, _) = run("diverges", &["--no-baseline", "--scenario", "paper", "--set", "trigger.mode=time", "--set", "action.gamma_a=50"]);
+        let log = both(&out);
+        assert_eq!(out.status.code(), Some(1), "{log}");
+        assert!(log.contains("error: controller-node failed: it exited with code 1: diverged at step 8: u = "), "{log}");
+    }
 }
 
 /// The test plays plant and controller for one real observer node, and slips garbage and

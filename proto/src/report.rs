@@ -101,6 +101,10 @@ pub struct NodeReport {
     pub round_ns: Vec<u64>,
     /// The error that ended the node, if one did.
     pub error: Option<String>,
+    /// The peers that error says are lost (not answering, or their queue stayed full).
+    pub blames: Vec<NodeId>,
+    /// The step at which this node's own signals diverged, if they did.
+    pub diverged_at: Option<u64>,
     pub rows: Rows,
 }
 
@@ -124,6 +128,8 @@ impl NodeReport {
             loop_ns: 0,
             round_ns: Vec::new(),
             error: None,
+            blames: Vec::new(),
+            diverged_at: None,
             rows,
         }
     }
