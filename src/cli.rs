@@ -7,8 +7,8 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use etcnet::sim::simulate;
-use etcnet::summary::{Figures, Summary, table};
+use etcnet::sim::{simulate, simulate_with};
+use etcnet::summary::{Figures, Summary, Tally, table};
 use etcnet::trace;
 use proto::{Override, Pattern, Scenario};
 
@@ -136,17 +136,49 @@ pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) 
 }
 
 fn sim(args: SimArgs) -> Result<(), Failure> {
+    use std::ops::ControlFlow::{Break, Continue};
     let s = args.scenario.load("paper")?;
-    let run = simulate(&s, args.pattern);
-    let baseline = simulate(&s.time_triggered(), args.pattern);
-    if let Some(path) = &args.out.trace {
-        trace::write_file(path, s.n, &run.records)?;
+    etcnet::stop::flag();
+    // The trace streams to its file and the figures are running sums: memory does not grow with
+    // the steps, unless --plots asks for the whole trace.
+    let file = args.out.trace.as_deref().map(etcnet::files::AtomicFile::create).transpose()?;
+    let mut writer = file.map(|f| trace::Writer::new(f, s.n)).transpose()?;
+    let mut kept = args.out.plots.as_ref().map(|_| Vec::new());
+    let (mut tally, mut failed) = (Tally::default(), None);
+    let end = simulate_with(&s, args.pattern, |r| {
+        tally.add(r);
+        if let Some(e) = writer.as_mut().and_then(|w| w.record(r).err()) {
+            failed = Some(e);
+            return Break(());
+        }
+        if let Some(k) = &mut kept {
+            k.push(r.clone());
+        }
+        if etcnet::stop::requested() { Break(()) } else { Continue(()) }
+    });
+    if let Some(e) = failed {
+        return Err(Failure::run(e.context(format!("writing trace {}", args.out.trace.as_ref().map_or(String::new(), |p| p.display().to_string())))));
     }
-    if let Some(dir) = &args.out.plots {
+    if let Some(w) = writer {
+        w.finish()?.commit()?;
+    }
+    if end.stopped {
+        return Err(Failure::run(anyhow::anyhow!("interrupted by a signal at step {}; the trace up to there is written", end.steps)));
+    }
+    if let (Some(dir), Some(records)) = (&args.out.plots, &kept) {
         let title = format!("scenario {}, {}", s.name, args.pattern);
-        etcnet::plot::figures(etcnet::plot::Trace::records(&run.records).titled(title), dir)?;
+        etcnet::plot::figures(etcnet::plot::Trace::records(records).titled(title), dir)?;
     }
-    let (figures, time_triggered) = (Figures::of(&run), Figures::of(&baseline));
+    let mut baseline = Tally::default();
+    let tt = simulate_with(&s.time_triggered(), args.pattern, |r| {
+        baseline.add(r);
+        if etcnet::stop::requested() { Break(()) } else { Continue(()) }
+    });
+    if tt.stopped {
+        return Err(Failure::run(anyhow::anyhow!("interrupted by a signal in the time-triggered baseline at step {}", tt.steps)));
+    }
+    let figures = tally.figures(end.divergence.as_ref().map(|d| d.to_string()));
+    let time_triggered = baseline.figures(tt.divergence.as_ref().map(|d| d.to_string()));
     let summary = Summary {
         scenario: s.name.clone(),
         pattern: args.pattern.to_string(),
@@ -158,7 +190,7 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
         write_json(path, &summary)?;
     }
     print!("{}", table(&summary));
-    match run.divergence {
+    match end.divergence {
         Some(d) => Err(Failure::run(anyhow::anyhow!("the event-triggered run {d}"))),
         None => Ok(()),
     }

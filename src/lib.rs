@@ -7,6 +7,7 @@ pub mod launch;
 pub mod node;
 pub mod run;
 pub mod sim;
+pub mod stop;
 pub mod summary;
 pub mod sweep;
 pub mod trace;

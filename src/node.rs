@@ -4,8 +4,6 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, LazyLock};
 use std::time::{Duration, Instant};
 
 use controller_node::ControllerNode;
@@ -115,20 +113,11 @@ impl NodeArgs {
     }
 }
 
-/// Set by SIGTERM or SIGINT (see [`init`]): the node ends at its next wait, cleanly.
-static STOP: LazyLock<Arc<AtomicBool>> = LazyLock::new(|| Arc::new(AtomicBool::new(false)));
-
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`), and turns SIGTERM and SIGINT into
 /// a clean stop: the node ends at its next wait, writes its report and, if it is the last of
 /// its run, removes the run's files. A second signal terminates at once.
 fn init() {
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        let installed = signal_hook::flag::register_conditional_default(sig, Arc::clone(&STOP))
-            .and_then(|_| signal_hook::flag::register(sig, Arc::clone(&STOP)));
-        if let Err(e) = installed {
-            eprintln!("cannot install the handler of signal {sig}: {e}");
-        }
-    }
+    crate::stop::flag();
     transport::quiet_iceoryx_logs();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -188,7 +177,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
 fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Iox2>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let node = machine.node();
     let connect = Duration::from_millis(args.connect_timeout_ms);
-    let result = endpoint::run(&mut machine, &mut endpoint, connect, &STOP, || {
+    let result = endpoint::run(&mut machine, &mut endpoint, connect, crate::stop::flag(), || {
         tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected", node.name());
     });
     *report = std::mem::replace(machine.report(), NodeReport::new(node));

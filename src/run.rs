@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use proto::report::{Count, NodeReport, Rows};
+use proto::report::{ControllerRow, Count, NodeReport, Rows};
 use proto::{Channel, Clock, Link, NodeId};
 use serde::Serialize;
 
@@ -11,6 +11,48 @@ use crate::launch::Launched;
 use crate::sim::{Divergence, Run, find_divergence};
 use crate::summary::Figures;
 use crate::trace::Record;
+
+/// Joins the nodes' parts of the trace as they come, step by step: a record once all three
+/// nodes have logged its step.
+#[derive(Debug, Default)]
+pub struct Joiner {
+    plant: std::collections::VecDeque<proto::report::PlantRow>,
+    observer: std::collections::VecDeque<proto::report::ObserverRow>,
+    controller: std::collections::VecDeque<ControllerRow>,
+}
+
+impl Joiner {
+    /// Takes the rows `report` holds (leaving it none).
+    pub fn take(&mut self, report: &mut NodeReport) {
+        match &mut report.rows {
+            Rows::Plant(r) => self.plant.extend(r.drain(..)),
+            Rows::Observer(r) => self.observer.extend(r.drain(..)),
+            Rows::Controller(r) => self.controller.extend(r.drain(..)),
+        }
+    }
+
+    /// The next step's record, once all three have logged it.
+    pub fn next(&mut self) -> Option<Record> {
+        if self.plant.is_empty() || self.observer.is_empty() || self.controller.is_empty() {
+            return None;
+        }
+        let (p, o, c) = (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
+        Some(Record {
+            k: p.k,
+            y: p.y,
+            yd: o.yd,
+            z1: o.z1,
+            x: p.x,
+            xhat: o.xhat,
+            u: c.u,
+            j: c.j,
+            event: o.event,
+            theta: o.theta,
+            wc: c.wc,
+            wa: c.wa,
+        })
+    }
+}
 
 /// Joins the nodes' parts of the trace, step by step, up to the last step all three logged.
 pub fn join(plant: &NodeReport, observer: &NodeReport, controller: &NodeReport) -> Vec<Record> {

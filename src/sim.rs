@@ -7,10 +7,12 @@
 use controller_node::{Controller, ControllerNode};
 use observer_node::{ObserverNode, Sensor};
 use plant_node::{Plant, PlantNode};
-use proto::report::{Clock, NodeReport};
+use proto::report::Clock;
 use proto::{Machine, NodeId, Pace, Pattern, Scenario};
 use transport::endpoint::Endpoint;
 use transport::memory::{Hub, Memory};
+
+use std::ops::ControlFlow;
 
 use crate::trace::Record;
 
@@ -97,22 +99,47 @@ impl Loop {
 
 /// Runs `s` for `s.steps` steps, or until a signal diverges (that step's record is kept).
 pub fn simulate(s: &Scenario, pattern: Pattern) -> Run {
-    match pattern {
-        Pattern::Networked => networked(s).run,
-        Pattern::Centralized => centralized(s),
-    }
+    let mut records = Vec::with_capacity(s.step_capacity());
+    let end = simulate_with(s, pattern, |r| {
+        records.push(r.clone());
+        ControlFlow::Continue(())
+    });
+    Run { pattern, records, divergence: end.divergence }
 }
 
-/// A networked simulation: the trace, and the three nodes' reports with their counts.
-#[derive(Debug)]
-pub struct Networked {
-    pub run: Run,
-    pub reports: [NodeReport; 3],
+/// How a streamed run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ended {
+    /// Records handed out.
+    pub steps: u64,
+    /// The divergence that ended it (its record was handed out), if one did.
+    pub divergence: Option<Divergence>,
+    /// `each` asked to stop.
+    pub stopped: bool,
+}
+
+/// Runs `s` as [`simulate`] does, handing each step's record to `each` as soon as it is made
+/// and keeping none: memory does not grow with the number of steps. `each` returns
+/// `ControlFlow::Break` to stop the run early.
+pub fn simulate_with(s: &Scenario, pattern: Pattern, mut each: impl FnMut(&Record) -> ControlFlow<()>) -> Ended {
+    let mut ended = Ended { steps: 0, divergence: None, stopped: false };
+    let mut take = |r: &Record| {
+        ended.steps += 1;
+        ended.divergence = find_divergence(r);
+        ended.stopped = each(r).is_break();
+        if ended.divergence.is_some() || ended.stopped { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    };
+    match pattern {
+        Pattern::Networked => networked(s, &mut take),
+        Pattern::Centralized => centralized(s, &mut take),
+    }
+    ended
 }
 
 /// The three node machines over the in-memory transport, lock-step, until every node is done or
-/// one has failed and nothing moves any more.
-pub fn networked(s: &Scenario) -> Networked {
+/// one has failed and nothing moves any more, or `each` breaks. Each step's rows are joined into
+/// its record as soon as all three nodes have logged it.
+fn networked(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) {
     let hub = Hub::new();
     let pace = Pace::lockstep(u64::MAX);
     let endpoint = |node| Endpoint::new(hub.attach(node, Clock::Lockstep), s.n);
@@ -122,16 +149,23 @@ pub fn networked(s: &Scenario) -> Networked {
     plant.0.start(0);
     observer.0.start(0);
     controller.0.start(0);
+    let mut rows = crate::run::Joiner::default();
     loop {
         let moved = [pump(&mut plant), pump(&mut observer), pump(&mut controller)];
+        for report in [plant.0.report(), observer.0.report(), controller.0.report()] {
+            rows.take(report);
+            // The in-process run keeps no timings.
+            report.round_ns.clear();
+        }
+        while let Some(record) = rows.next() {
+            if each(&record).is_break() {
+                return;
+            }
+        }
         if !moved.contains(&true) {
-            break;
+            return;
         }
     }
-    let reports = [report(plant), report(observer), report(controller)];
-    let records = crate::run::join(&reports[0], &reports[1], &reports[2]);
-    let run = crate::run::as_run(records);
-    Networked { run, reports }
 }
 
 /// Sends what one node has to send, then feeds it what has arrived; true if anything had. A
@@ -143,26 +177,13 @@ fn pump(node: &mut (impl Machine, Endpoint<Memory>)) -> bool {
     endpoint.pump(machine, || 0).expect("a node sends on its own channels")
 }
 
-fn report((mut machine, endpoint): (impl Machine, Endpoint<Memory>)) -> NodeReport {
-    let node = machine.node();
-    let mut report = std::mem::replace(machine.report(), NodeReport::new(node));
-    endpoint.count_into(&mut report);
-    report
-}
-
-fn centralized(s: &Scenario) -> Run {
-    let pattern = Pattern::Centralized;
-    let mut closed = Loop::new(s, pattern);
-    let mut records = Vec::with_capacity(s.step_capacity());
+fn centralized(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) {
+    let mut closed = Loop::new(s, Pattern::Centralized);
     for k in 0..s.steps {
-        let record = closed.step(s, k);
-        let divergence = find_divergence(&record);
-        records.push(record);
-        if divergence.is_some() {
-            return Run { pattern, records, divergence };
+        if each(&closed.step(s, k)).is_break() {
+            return;
         }
     }
-    Run { pattern, records, divergence: None }
 }
 
 /// The first signal of `r` that has diverged (`proto::divergence`).

@@ -4,6 +4,7 @@
 use serde::Serialize;
 
 use crate::sim::Run;
+use crate::trace::Record;
 
 /// The headline figures of one run.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -35,19 +36,42 @@ impl Figures {
     }
 
     pub fn of(run: &Run) -> Self {
-        let steps = run.records.len() as u64;
-        let events = run.records.iter().filter(|r| r.event).count() as u64;
-        let sum = run.records.iter().fold(0.0, |acc, r| acc + r.z1 * r.z1);
+        let mut tally = Tally::default();
+        run.records.iter().for_each(|r| tally.add(r));
+        tally.figures(run.divergence.as_ref().map(|d| d.to_string()))
+    }
+}
+
+/// The running sums behind [`Figures`], kept one record at a time: a run of any length is
+/// summed without holding its trace.
+#[derive(Debug, Clone, Default)]
+pub struct Tally {
+    steps: u64,
+    events: u64,
+    /// `sum z1(k)^2`.
+    sum: f64,
+}
+
+impl Tally {
+    pub fn add(&mut self, r: &Record) {
+        self.steps += 1;
+        self.events += u64::from(r.event);
+        self.sum += r.z1 * r.z1;
+    }
+
+    /// The figures so far, with the divergence that ended the run, if one did.
+    pub fn figures(&self, diverged: Option<String>) -> Figures {
+        let (steps, events) = (self.steps, self.events);
         let k = steps.max(1) as f64;
-        let mste = sum / k;
-        Self {
+        let mste = self.sum / k;
+        Figures {
             steps,
             events,
             trigger_rate: events as f64 / k,
             savings: 1.0 - events as f64 / k,
             mste,
             half_mste: mste / 2.0,
-            diverged: run.divergence.as_ref().map(|d| d.to_string()),
+            diverged,
         }
     }
 }
@@ -56,7 +80,7 @@ impl Figures {
 /// never learned), or its MSTE is more than 3 times the time-triggered one. Savings beside such
 /// a loop mean nothing.
 pub fn tracking_warning(event_triggered: &Figures, time_triggered: &Figures) -> Option<String> {
-    if event_triggered.steps > 1 && event_triggered.events == 1 {
+    if event_triggered.deadlocked() {
         return Some("the loop deadlocked: one event in the whole run, so it never learned; the savings mean nothing".into());
     }
     let ratio = event_triggered.mste / time_triggered.mste;

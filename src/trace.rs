@@ -40,20 +40,44 @@ pub fn header(n: usize) -> Vec<String> {
     h
 }
 
+/// A trace written one record at a time, so that a run of any length needs no memory for it.
+pub struct Writer<W: Write> {
+    csv: csv::Writer<W>,
+    row: Vec<String>,
+}
+
+impl<W: Write> Writer<W> {
+    /// Writes the header for order `n`.
+    pub fn new(out: W, n: usize) -> Result<Self> {
+        let mut csv = csv::Writer::from_writer(out);
+        csv.write_record(header(n))?;
+        Ok(Self { csv, row: Vec::new() })
+    }
+
+    pub fn record(&mut self, r: &Record) -> Result<()> {
+        self.row.clear();
+        self.row.extend([r.k.to_string(), r.y.to_string(), r.yd.to_string(), r.z1.to_string()]);
+        self.row.extend(r.x.iter().chain(&r.xhat).map(f64::to_string));
+        self.row.extend([r.u.to_string(), r.j.to_string(), u8::from(r.event).to_string()]);
+        self.row.extend(r.theta.iter().map(f64::to_string));
+        self.row.extend([r.wc.to_string(), r.wa.to_string()]);
+        self.csv.write_record(&self.row)?;
+        Ok(())
+    }
+
+    /// Flushes the trace and hands back what it was written into.
+    pub fn finish(self) -> Result<W> {
+        self.csv.into_inner().map_err(|e| anyhow::anyhow!("{}", e.error()))
+    }
+}
+
 /// Writes `records` as CSV.
 pub fn write(out: impl Write, n: usize, records: &[Record]) -> Result<()> {
-    let mut w = csv::Writer::from_writer(out);
-    w.write_record(header(n))?;
+    let mut w = Writer::new(out, n)?;
     for r in records {
-        let mut row = vec![r.k.to_string(), r.y.to_string(), r.yd.to_string(), r.z1.to_string()];
-        row.extend(r.x.iter().chain(&r.xhat).map(f64::to_string));
-        row.extend([r.u.to_string(), r.j.to_string(), u8::from(r.event).to_string()]);
-        row.extend(r.theta.iter().map(f64::to_string));
-        row.extend([r.wc.to_string(), r.wa.to_string()]);
-        w.write_record(&row)?;
+        w.record(r)?;
     }
-    w.flush()?;
-    Ok(())
+    w.finish().map(drop)
 }
 
 /// Writes `records` to the file `path`, whole or not at all ([`crate::files::write_atomic`]).

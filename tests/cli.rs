@@ -272,3 +272,30 @@ fn scenario_show_of_a_bad_name_or_key_exits_2_naming_it() {
         assert!(!e.contains("panicked") && o.stdout.is_empty(), "{args:?}: {e}");
     }
 }
+
+#[test]
+fn ctrl_c_ends_a_long_sim_with_a_message_and_its_trace_so_far() {
+    let dir = fresh_dir("ctrl-c");
+    let trace = dir.join("t.csv");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_etcnet"))
+        .args(["sim", "--set", "steps=100000000", "--trace"])
+        .arg(&trace)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The run is under way once its trace has its first rows (in the temporary beside it).
+    let started = std::time::Instant::now();
+    while std::fs::read_dir(&dir).unwrap().flatten().all(|e| e.metadata().map_or(0, |m| m.len()) < 100_000) {
+        assert!(started.elapsed() < std::time::Duration::from_secs(60), "the trace never grew");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGINT).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{e}");
+    let k: u64 = e.split("interrupted by a signal at step ").nth(1).expect(&e).split(';').next().unwrap().parse().unwrap();
+    let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
+    assert_eq!(records.len() as u64, k, "the trace holds every step done");
+    assert_eq!(listing(&dir), ["t.csv"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -46,8 +46,7 @@ pub struct ControllerNode {
 
 impl ControllerNode {
     pub fn new(s: &Scenario, pace: Pace) -> Self {
-        let mut report = NodeReport::new(NodeId::Controller);
-        report.rows = Rows::Controller(Vec::with_capacity(s.step_capacity()));
+        let report = NodeReport::new(NodeId::Controller);
         let t = &s.trigger;
         let max_silence = match t.mode {
             proto::TriggerMode::Time => Some(1),

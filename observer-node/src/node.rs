@@ -41,8 +41,7 @@ pub struct ObserverNode {
 
 impl ObserverNode {
     pub fn new(s: &Scenario, pace: Pace) -> Self {
-        let mut report = NodeReport::new(NodeId::Observer);
-        report.rows = Rows::Observer(Vec::with_capacity(s.step_capacity()));
+        let report = NodeReport::new(NodeId::Observer);
         Self {
             sensor: Sensor::new(s),
             scenario: s.clone(),

@@ -39,8 +39,7 @@ pub struct PlantNode {
 
 impl PlantNode {
     pub fn new(s: &Scenario, pace: Pace) -> Self {
-        let mut report = NodeReport::new(NodeId::Plant);
-        report.rows = Rows::Plant(Vec::with_capacity(s.step_capacity()));
+        let report = NodeReport::new(NodeId::Plant);
         Self {
             plant: Plant::new(s),
             steps: s.steps,
