@@ -277,7 +277,7 @@ fn scenario_show_of_a_bad_name_or_key_exits_2_naming_it() {
 fn ctrl_c_ends_a_long_sim_with_a_message_and_its_trace_so_far() {
     let dir = fresh_dir("ctrl-c");
     let trace = dir.join("t.csv");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_etcnet"))
+    let child = Command::new(env!("CARGO_BIN_EXE_etcnet"))
         .args(["sim", "--set", "steps=100000000", "--trace"])
         .arg(&trace)
         .stderr(std::process::Stdio::piped())
