@@ -7,7 +7,7 @@ use anyhow::anyhow;
 use clap::{Args, Parser};
 use etcnet::launch::{LaunchOptions, Launched, launch};
 use etcnet::node::NodeArgs;
-use etcnet::run::{Baseline, RunSummary, Savings, as_run, event_link, join, links, pacing, table, timing};
+use etcnet::run::{Baseline, RunSummary, Savings, Timing, as_run, event_link, join, links, pacing, table, timing};
 use etcnet::sim::Run;
 use etcnet::summary::{Figures, tracking_warning};
 use etcnet::trace;
@@ -75,7 +75,7 @@ struct Outcome {
 }
 
 impl Outcome {
-    fn of(launched: Launched, scenario: &Scenario) -> Self {
+    fn of(launched: Launched, scenario: &Scenario, clock: Clock) -> Self {
         let reports: Vec<&NodeReport> = NodeId::ALL.iter().filter_map(|&n| launched.report(n)).collect();
         let records = match reports[..] {
             [p, o, c] => join(p, o, c),
@@ -84,12 +84,12 @@ impl Outcome {
         let run = as_run(records);
         let figures = Figures::of(&run);
         let links = links(&reports);
-        let error = failure(&launched, &run, scenario);
+        let error = failure(&launched, &run, scenario, clock);
         Self { launched, run, figures, links, error }
     }
 }
 
-fn failure(l: &Launched, run: &Run, scenario: &Scenario) -> Option<String> {
+fn failure(l: &Launched, run: &Run, scenario: &Scenario, clock: Clock) -> Option<String> {
     if let Some(why) = &l.stopped {
         return Some(format!("run {} {why}", l.run_id));
     }
@@ -98,7 +98,9 @@ fn failure(l: &Launched, run: &Run, scenario: &Scenario) -> Option<String> {
             l.nodes.iter().filter(|n| n.node != failed.node).map(|n| format!("{} {}", n.node, n.how())).collect();
         return Some(format!("{} failed: it {}\n(then {})", failed.node, failed.how(), others.join("; ")));
     }
-    (run.records.len() as u64 != scenario.steps)
+    // In real time a node woken too late for a step skips it (counted): the trace then has no
+    // record of that step. In lock-step every step is logged by all three.
+    (clock == Clock::Lockstep && run.records.len() as u64 != scenario.steps)
         .then(|| format!("the nodes logged {} of {} steps", run.records.len(), scenario.steps))
 }
 
@@ -139,7 +141,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         if !launched.leftovers.is_empty() {
             tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
         }
-        Ok(Outcome::of(launched, s))
+        Ok(Outcome::of(launched, s, args.clock))
     };
     let et = launch_one(&scenario)?;
     if let Some(path) = &args.out.trace {
@@ -167,7 +169,10 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         pacing: pacing(&reports, args.clock),
         event_link_savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
-        realtime: (args.clock == Clock::Realtime).then(|| timing(&et.launched, args.period_ms)),
+        realtime: (args.clock == Clock::Realtime).then(|| Timing {
+            skipped_steps: scenario.steps.saturating_sub(et.run.records.len() as u64),
+            ..timing(&et.launched, args.period_ms)
+        }),
         time_triggered: tt.map(|b| Baseline { run_id: b.launched.run_id.clone(), figures: b.figures, links: b.links }),
         figures: et.figures.clone(),
         links: et.links.clone(),

@@ -70,7 +70,6 @@ impl NodeError {
     fn blames(&self) -> Vec<NodeId> {
         match self {
             NodeError::Run(Stop::Fault(proto::Fault::PeerLost { peer, .. })) => vec![*peer],
-            NodeError::Run(Stop::Transport(transport::Error::PeerStalled { channel, .. })) => channel.subscribers().to_vec(),
             _ => Vec::new(),
         }
     }
@@ -165,7 +164,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     let scope = RunScope::new(&args.run_id)?;
-    let transport = Iox2::open(&scope, node, args.clock, args.wait(), Duration::from_millis(args.peer_timeout_ms))?;
+    let transport = Iox2::open(&scope, node, args.clock, args.wait())?;
     let endpoint = Endpoint::new(transport, scenario.n);
     match node {
         NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),

@@ -31,10 +31,18 @@ impl Joiner {
         }
     }
 
-    /// The next step's record, once all three have logged it.
+    /// The next step's record, once all three have logged it. A step that one of them skipped
+    /// (real time, after a pause) has no record: the others' rows of it are dropped.
     pub fn next(&mut self) -> Option<Record> {
-        if self.plant.is_empty() || self.observer.is_empty() || self.controller.is_empty() {
-            return None;
+        loop {
+            let ks = [self.plant.front()?.k, self.observer.front()?.k, self.controller.front()?.k];
+            let k = ks.into_iter().max()?;
+            if ks == [k; 3] {
+                break;
+            }
+            self.plant.pop_front_if(|r| r.k < k);
+            self.observer.pop_front_if(|r| r.k < k);
+            self.controller.pop_front_if(|r| r.k < k);
         }
         let (p, o, c) = (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
         Some(Record {
@@ -56,29 +64,11 @@ impl Joiner {
 
 /// Joins the nodes' parts of the trace, step by step, up to the last step all three logged.
 pub fn join(plant: &NodeReport, observer: &NodeReport, controller: &NodeReport) -> Vec<Record> {
-    let (Rows::Plant(p), Rows::Observer(o), Rows::Controller(c)) =
-        (&plant.rows, &observer.rows, &controller.rows)
-    else {
-        return Vec::new();
-    };
-    p.iter()
-        .zip(o)
-        .zip(c)
-        .map(|((p, o), c)| Record {
-            k: p.k,
-            y: p.y,
-            yd: o.yd,
-            z1: o.z1,
-            x: p.x.clone(),
-            xhat: o.xhat.clone(),
-            u: c.u,
-            j: c.j,
-            event: o.event,
-            theta: o.theta.clone(),
-            wc: c.wc,
-            wa: c.wa,
-        })
-        .collect()
+    let mut joiner = Joiner::default();
+    for r in [plant, observer, controller] {
+        joiner.take(&mut r.clone());
+    }
+    std::iter::from_fn(|| joiner.next()).collect()
 }
 
 /// One link, one direction, as both of its ends counted it.
@@ -172,6 +162,8 @@ pub struct Timing {
     pub deadline_misses: BTreeMap<String, u64>,
     /// Events that reached the controller after the instant of their step.
     pub late_events: u64,
+    /// Steps of the run with no record, because a node woken too late for them skipped them.
+    pub skipped_steps: u64,
     /// Lateness of the plant's sampling instants against the schedule, in microseconds.
     pub jitter_us_p50: f64,
     pub jitter_us_p99: f64,
@@ -200,6 +192,7 @@ pub fn timing(l: &Launched, period_ms: f64) -> Timing {
             .filter_map(|n| n.report.as_ref().map(|r| (n.node.name().to_string(), r.deadline_misses)))
             .collect(),
         late_events: l.report(NodeId::Controller).map_or(0, |r| r.late_events),
+        skipped_steps: l.nodes.iter().filter_map(|n| n.report.as_ref()).map(|r| r.skipped_steps).max().unwrap_or(0),
         jitter_us_p50: us(quantile(&lateness, 0.5)),
         jitter_us_p99: us(quantile(&lateness, 0.99)),
         jitter_us_max: us(lateness.last().copied().unwrap_or(0)),
@@ -313,10 +306,11 @@ pub fn table(s: &RunSummary) -> String {
     if let Some(t) = &s.realtime {
         let misses: Vec<String> = t.deadline_misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
         out += &format!(
-            "\nreal time at {} ms: deadline misses {}; late events {}; sampling jitter p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
+            "\nreal time at {} ms: deadline misses {}; late events {}; steps skipped (a node woke too late for them) {}; sampling jitter p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
             t.period_ms,
             misses.join(", "),
             t.late_events,
+            t.skipped_steps,
             t.jitter_us_p50,
             t.jitter_us_p99,
             t.jitter_us_max

@@ -126,9 +126,15 @@ fn real_time_carries_nothing_but_events_from_observer_to_controller() {
     let (out, _, summary) = run("rt-links", &["--clock", "realtime", "--period-ms", "2", "--set", "steps=300", "--no-baseline"]);
     assert!(out.status.success(), "{}", both(&out));
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-    let events = j["events"].as_u64().unwrap();
-    let (sent, _, received) = link(&j["links"], "observer", "controller");
-    assert_eq!((sent, received), (events, events));
+    let (trace, _) = etcnet::trace::read(std::fs::File::open(tmp("rt-links.csv")).unwrap()).map(|(_, r)| (r, ())).unwrap();
+    let (sent, bytes, received) = link(&j["links"], "observer", "controller");
+    assert_eq!(received, sent, "every event frame reached the controller");
+    let frame = proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
+    assert_eq!(bytes, sent * frame, "nothing but event frames");
+    // The trace leaves out the steps a node skipped (woken too late), and the events among them.
+    let events = trace.iter().filter(|r| r.event).count() as u64;
+    let skipped = j["realtime"]["skipped_steps"].as_u64().unwrap();
+    assert!(events <= sent && sent - events <= skipped, "{events} events in the trace, {sent} sent, {skipped} steps skipped");
     assert_eq!(j["pacing"]["channel"], "start");
     assert_eq!(j["pacing"]["sent"]["messages"].as_u64(), Some(1), "one start handshake, then no clock traffic");
     assert!(j.get("event_link_savings").is_none(), "no baseline, no savings");
@@ -321,6 +327,73 @@ fn the_headline_names_the_node_that_failed_first_not_the_peer_that_noticed() {
     }
 }
 
+#[test]
+fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
+    for victim in ["plant", "observer", "controller"] {
+        let (trace, summary) = (tmp(&format!("pause-{victim}.csv")), tmp(&format!("pause-{victim}.json")));
+        let trace_s = trace.to_str().unwrap().to_string();
+        let summary_s = summary.to_str().unwrap().to_string();
+        let live = Live::start_with(&[
+            "--clock", "realtime", "--period-ms", "2", "--set", "steps=2000", "--trace", &trace_s, "--summary", &summary_s,
+        ]);
+        let pid = nix::unistd::Pid::from_raw(live.node_pid(victim));
+        // The fault: one second into the run, the node stops for half a second (250 periods).
+        std::thread::sleep(Duration::from_secs(1));
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGCONT).unwrap();
+        let (status, stdout, stderr) = live.finish();
+        assert_eq!(status.code(), Some(0), "{victim}: {stdout}\n{stderr}");
+        let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+        let skipped = j["realtime"]["skipped_steps"].as_u64().unwrap();
+        assert!(skipped >= 200, "{victim}: {skipped} steps skipped: {j}");
+        // Undisturbed the loop tracks at MSTE 0.0105 (release); a replayed backlog diverged.
+        let mste = j["mste"].as_f64().unwrap();
+        assert!(mste < 0.05, "{victim}: MSTE {mste}");
+        // Recovery: after the gap, the tracking error's RMS over 100 records is back within twice
+        // its RMS over the 300 records before the gap.
+        let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
+        let at = records.windows(2).enumerate().max_by_key(|(_, w)| w[1].k - w[0].k).unwrap().0 + 1;
+        let rms = |r: &[etcnet::trace::Record]| (r.iter().map(|r| r.z1 * r.z1).sum::<f64>() / r.len() as f64).sqrt();
+        let before = rms(&records[at.saturating_sub(300)..at]);
+        let recovered = (at..records.len().saturating_sub(100)).position(|i| rms(&records[i..i + 100]) < 2.0 * before);
+        assert!(recovered.is_some_and(|n| n < 300), "{victim}: recovered {recovered:?} records after the gap at k = {}", records[at].k);
+        eprintln!(
+            "{victim}: {skipped} steps skipped, MSTE {mste:.6}, RMS z1 back within 2x of {before:.4} {} steps after the gap at k = {}",
+            recovered.unwrap(),
+            records[at].k
+        );
+    }
+}
+
+#[test]
+fn a_second_publisher_is_refused_and_a_reader_that_never_reads_cannot_stall_the_loop() {
+    use transport::iox2::{Ports, ServiceSettings};
+    let mut live = Live::start_with(&["--set", "steps=20000", "--summary", tmp("intruded.json").to_str().unwrap()]);
+    let cmdline = std::fs::read(format!("/proc/{}/cmdline", live.node_pid("plant"))).unwrap();
+    let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+    let id = args[args.iter().position(|a| a == "--run-id").unwrap() + 1].clone();
+    let scope = transport::RunScope::new(&id).unwrap();
+    let mut ports = Ports::open(&scope, "intruder").unwrap();
+    ports.set_service_settings(ServiceSettings::RUN);
+    // A second publisher on the control channel is refused: it cannot feed the plant.
+    let refused = ports.publisher(proto::Channel::Control.service(), 4096).unwrap_err().to_string();
+    assert!(refused.contains("\"etcnet/control\" already has its 1 publisher(s)"), "{refused}");
+    // A read-only subscriber that never reads: the publisher drops its oldest frame for it.
+    let _deaf = ports.subscriber(proto::Channel::Output.service(), 4096, transport::Wait::Blocking).unwrap();
+    // A node started twice: the second plant is refused and says why; the run goes on.
+    let twice = etcnet().args(["node", "plant", "--run-id", &id]).output().unwrap();
+    assert_eq!(twice.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&twice.stderr).contains("\"etcnet/output\" already has its 1 publisher(s): is this node already running"), "{}", both(&twice));
+    live.seen.clear();
+    let (status, stdout, stderr) = live.finish();
+    assert_eq!(status.code(), Some(0), "{stdout}\n{stderr}");
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp("intruded.json")).unwrap()).unwrap();
+    assert_eq!(j["steps"].as_u64(), Some(20000));
+    assert_eq!(link(&j["links"], "controller", "plant").2, 20000, "the plant got every control frame, only the run's");
+    drop(ports);
+}
+
 /// The test plays plant and controller for one real observer node, and slips garbage and
 /// truncated frames onto its input channels.
 #[test]
@@ -333,7 +406,8 @@ fn garbage_frames_are_rejected_and_counted_not_a_crash() {
 
     let id = format!("g{}", std::process::id());
     let scope = RunScope::new(&id).unwrap();
-    let t = Ports::open(&scope, "peers").unwrap();
+    let mut t = Ports::open(&scope, "peers").unwrap();
+    t.set_service_settings(transport::iox2::ServiceSettings::RUN);
     let mut output = t.publisher(Channel::Output.service(), 4096).unwrap();
     let mut control = t.publisher(Channel::Control.service(), 4096).unwrap();
     let mut event = t.subscriber(Channel::Event.service(), 4096, Wait::Blocking).unwrap();

@@ -180,6 +180,19 @@ impl ControllerNode {
         }
     }
 
+    /// Real time, woken after later instants have passed too (the process was paused): the
+    /// steps of those instants are missed, and skipped rather than acted on as if current.
+    fn skip_missed(&mut self, now: Time) {
+        let Some(start) = &self.clock else { return };
+        let since = now.saturating_sub(start.t0.saturating_add(self.pace.offset));
+        let current = (since / start.period).min(self.steps);
+        if current > self.k && self.k < self.steps {
+            let to = current.min(self.steps - 1).max(self.k);
+            self.report.skipped_steps += to - self.k;
+            self.k = to;
+        }
+    }
+
     /// Real time, at the instant of step `k`: the newest event of a step up to `k`. After the
     /// last step the run ends at `t0 + K T`, as the plant's does: an event of the last step that
     /// comes late is still taken (and counted late) until then.
@@ -237,7 +250,10 @@ impl Machine for ControllerNode {
         }
         match fault {
             Some(f) => self.fail(f),
-            None => self.act_on_clock(),
+            None => {
+                self.skip_missed(now);
+                self.act_on_clock();
+            }
         }
     }
 
@@ -360,6 +376,24 @@ mod tests {
         assert_eq!(m.status(), &Status::Running);
         m.handle_timeout(t0 + 4 * period);
         assert_eq!(m.status(), &Status::Done);
+    }
+
+    #[test]
+    fn real_time_woken_late_it_acts_on_the_current_step_not_the_missed_ones() {
+        let s = scenario(20, &[]);
+        let (period, offset) = (2 * MS, MS);
+        let pace = Pace { clock: Clock::Realtime, period, offset, peer_timeout: 100 * MS };
+        let mut m = ControllerNode::new(&s, pace);
+        m.start(0);
+        m.handle_message(0, Msg::Start(Start { t0: 0, period }));
+        m.handle_message(1, Msg::Event(event(0)));
+        m.handle_timeout(offset);
+        assert_eq!(controls(&drain(&mut m)), [0]);
+        // Paused until just after the instant of step 7: steps 1 to 6 are skipped.
+        m.handle_timeout(7 * period + offset + 5);
+        assert_eq!(controls(&drain(&mut m)), [7]);
+        assert_eq!(m.report().skipped_steps, 6);
+        assert_eq!(m.poll_timeout(), Some(8 * period + offset));
     }
 
     #[test]

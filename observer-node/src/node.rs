@@ -30,6 +30,8 @@ pub struct ObserverNode {
     /// and has not been used yet.
     control: Option<Control>,
     control_pending: bool,
+    /// Real time: when the held output arrived.
+    output_at: Time,
     w: f64,
     y_prev: f64,
     heard_plant: Time,
@@ -50,6 +52,7 @@ impl ObserverNode {
             output: None,
             control: None,
             control_pending: false,
+            output_at: 0,
             w: s.initial_w(),
             y_prev: 0.0,
             heard_plant: 0,
@@ -74,27 +77,51 @@ impl ObserverNode {
 
     fn on_output(&mut self, now: Time, o: Output) {
         self.heard_plant = now;
-        if o.k < self.k || (o.k == self.k && self.output.is_some()) {
-            return self.stale(Channel::Output);
+        match self.pace.clock {
+            Clock::Lockstep => {
+                if o.k < self.k || (o.k == self.k && self.output.is_some()) {
+                    return self.stale(Channel::Output);
+                }
+                if o.k > self.k || self.k == self.scenario.steps {
+                    let (want, got) = (self.k, o.k);
+                    return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got });
+                }
+                self.output = Some(o);
+                self.try_step();
+            }
+            // Held until the shell has handed over everything queued (the timeout at `now`): a
+            // node that wakes late to a backlog steps once, on the newest output, and counts the
+            // older ones stale instead of replaying them as if they were current.
+            Clock::Realtime => {
+                if o.k < self.k || self.output.as_ref().is_some_and(|held| o.k <= held.k) {
+                    return self.stale(Channel::Output);
+                }
+                if self.output.replace(o).is_some() {
+                    self.stale(Channel::Output);
+                }
+                self.output_at = now;
+            }
         }
-        if o.k > self.k || self.k == self.scenario.steps {
+    }
+
+    /// Real time: step on the newest output, skipping the steps whose outputs never came (the
+    /// plant was paused) or came stale (this node was).
+    fn step_on_newest(&mut self, now: Time) {
+        let Some(o) = &self.output else { return };
+        if o.k >= self.scenario.steps {
             let (want, got) = (self.k, o.k);
             return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got });
         }
-        self.output = Some(o);
-        match self.pace.clock {
-            Clock::Lockstep => self.try_step(),
-            Clock::Realtime => {
-                if self.k > 0 && self.control.as_ref().is_none_or(|c| c.k + 1 != self.k) {
-                    self.report.deadline_misses += 1;
-                    if now.saturating_sub(self.heard_controller) > self.pace.peer_timeout {
-                        let k = self.k;
-                        return self.fail(self.lost(NodeId::Controller, Channel::Control, k - 1));
-                    }
-                }
-                self.step();
+        self.report.skipped_steps += o.k - self.k;
+        self.k = o.k;
+        if self.k > 0 && self.control.as_ref().is_none_or(|c| c.k + 1 != self.k) {
+            self.report.deadline_misses += 1;
+            if now.saturating_sub(self.heard_controller) > self.pace.peer_timeout {
+                let k = self.k;
+                return self.fail(self.lost(NodeId::Controller, Channel::Control, k - 1));
             }
         }
+        self.step();
     }
 
     fn on_control(&mut self, now: Time, c: Control) {
@@ -216,6 +243,9 @@ impl Machine for ObserverNode {
         if self.status != Status::Running {
             return;
         }
+        if self.pace.clock == Clock::Realtime && self.output.is_some() {
+            return self.step_on_newest(now);
+        }
         let (deadline, fault) = self.awaited();
         if now >= deadline {
             self.fail(fault);
@@ -227,7 +257,8 @@ impl Machine for ObserverNode {
     }
 
     fn poll_timeout(&self) -> Option<Time> {
-        (self.status == Status::Running).then(|| self.awaited().0)
+        let held = self.pace.clock == Clock::Realtime && self.output.is_some();
+        (self.status == Status::Running).then(|| if held { self.output_at } else { self.awaited().0 })
     }
 
     fn status(&self) -> &Status {
@@ -320,15 +351,19 @@ mod tests {
         let mut m = ObserverNode::new(&s, pace);
         m.start(0);
         m.handle_message(1, output(0, 0.3));
+        assert_eq!(m.poll_timeout(), Some(1), "an output is stepped on once everything queued is in");
+        m.handle_timeout(1);
         assert!(drain(&mut m).iter().all(|f| !matches!(f, Msg::Tick(_))), "no clock tick in real time");
         // y(1) before u(0): a miss, stepped with what it has.
         m.handle_message(2, output(1, 0.1));
+        m.handle_timeout(2);
         assert_eq!(m.report().deadline_misses, 1);
         m.handle_message(3, control(0, 0.1, 0.2));
         m.handle_message(4, control(1, 0.2, 0.2));
         m.handle_message(5, control(0, 0.1, 0.2));
         assert_eq!(m.report().stale[&Channel::Control], 1, "an older control message is stale");
         m.handle_message(6, output(2, 0.0));
+        m.handle_timeout(6);
         assert_eq!(m.report().deadline_misses, 1);
         m.handle_message(7, control(2, 0.0, 0.0));
         assert_eq!(m.status(), &Status::Done);
@@ -339,8 +374,31 @@ mod tests {
         for k in 0..3 {
             m.handle_message(k, control(k, 0.0, 0.0));
             m.handle_message(k, output(k, 0.1));
+            m.handle_timeout(k);
         }
         assert_eq!(m.status(), &Status::Done);
+    }
+
+    #[test]
+    fn real_time_a_backlog_is_stepped_once_on_the_newest_output() {
+        let s = scenario(10);
+        let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
+        let mut m = ObserverNode::new(&s, pace);
+        m.start(0);
+        m.handle_message(1, output(0, 0.3));
+        m.handle_timeout(1);
+        drain(&mut m);
+        // Woken late: outputs 1 to 4 queued. Only y(4) counts; 1 to 3 are stale, and skipped.
+        for k in 1..5 {
+            m.handle_message(50, output(k, 0.1 * k as f64));
+        }
+        m.handle_timeout(50);
+        assert_eq!(m.report().stale[&Channel::Output], 3);
+        assert_eq!(m.report().skipped_steps, 3);
+        assert_eq!(m.report().steps, 5, "the next step is 5");
+        let Rows::Observer(rows) = &m.report().rows else { panic!() };
+        assert_eq!(rows.iter().map(|r| r.k).collect::<Vec<_>>(), [0, 4]);
+        assert_eq!(rows[1].z1, 0.4 - s.yd(4));
     }
 
     #[test]

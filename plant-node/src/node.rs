@@ -128,10 +128,26 @@ impl PlantNode {
     }
 
     /// Real time, at the instant of step `sampled` (or of the end).
-    fn on_instant(&mut self, now: Time, due: Time) {
+    fn on_instant(&mut self, now: Time, t0: Time, due: Time) {
         if self.sampled == self.steps {
             return self.finish(now);
         }
+        // Woken after later instants have passed too (the process was paused): those samples
+        // are missed. The plant itself went on under the held u (the actuator's zero-order
+        // hold), so it steps through them unsampled, and sampling resumes at the current one.
+        let current = ((now - t0) / self.pace.period).min(self.steps);
+        while self.sampled < current {
+            if self.sampled > 0 {
+                self.plant.step(self.u);
+            }
+            self.sampled += 1;
+            self.report.skipped_steps += 1;
+        }
+        self.report.steps = self.sampled;
+        if self.sampled == self.steps {
+            return self.finish(now);
+        }
+        let due = due.max(self.instant(t0, self.sampled));
         if self.sampled > 0 {
             if self.u_of != Some(self.sampled - 1) {
                 self.report.deadline_misses += 1;
@@ -186,7 +202,7 @@ impl Machine for PlantNode {
             Some(t0) => {
                 let due = self.instant(t0, self.sampled);
                 if now >= due {
-                    self.on_instant(now, due);
+                    self.on_instant(now, t0, due);
                 }
             }
         }
@@ -307,6 +323,32 @@ mod tests {
         m.handle_message(t0 + 2 * period + 2, control(1, 0.4));
         assert_eq!(m.report().stale[&Channel::Control], 1);
         m.handle_timeout(t0 + 3 * period);
+        assert_eq!(m.status(), &Status::Done);
+    }
+
+    #[test]
+    fn real_time_woken_late_it_skips_the_missed_samples_and_the_plant_goes_on_under_the_hold() {
+        let period = 2 * MS;
+        let pace = Pace { clock: Clock::Realtime, period, offset: MS, peer_timeout: 100 * MS };
+        let s = scenario(10);
+        let mut m = PlantNode::new(&s, pace);
+        m.start(0);
+        let t0 = period;
+        drain(&mut m);
+        m.handle_timeout(t0);
+        m.handle_message(t0 + 1, control(0, 0.3));
+        drain(&mut m);
+        // Paused through instants 1 to 4: woken in the middle of the period of step 5.
+        m.handle_timeout(t0 + 5 * period + period / 2);
+        let mut reference = Plant::new(&s);
+        for _ in 0..5 {
+            reference.step(0.3);
+        }
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 5, y: reference.output() })]);
+        assert_eq!(m.report().skipped_steps, 4);
+        assert_eq!(m.poll_timeout(), Some(t0 + 6 * period));
+        // Woken after the last instant: the run ends.
+        m.handle_timeout(t0 + 20 * period);
         assert_eq!(m.status(), &Status::Done);
     }
 

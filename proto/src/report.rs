@@ -88,6 +88,9 @@ pub struct NodeReport {
     pub stale: BTreeMap<Channel, u64>,
     /// Real time (controller): events that arrived after the instant of their step.
     pub late_events: u64,
+    /// Real time: steps this node missed, woken too late for them (a pause, a stop), and skipped
+    /// rather than replayed as if they were current.
+    pub skipped_steps: u64,
     /// Real-time mode: steps whose input had not arrived when it was needed (plant and
     /// observer: `u(k-1)`).
     pub deadline_misses: u64,
@@ -123,6 +126,7 @@ impl NodeReport {
             rejected: BTreeMap::new(),
             stale: BTreeMap::new(),
             late_events: 0,
+            skipped_steps: 0,
             deadline_misses: 0,
             lateness_ns: Vec::new(),
             loop_ns: 0,

@@ -141,14 +141,10 @@ pub enum Error {
     /// A node sent on a channel it does not publish (see `proto::topology`).
     #[error("this node does not publish on channel {0}")]
     NotPublished(Channel),
-    /// A peer node's queue on a channel stayed full for the send timeout: it is hung or dead.
-    #[error("{peers} is not answering: its {channel} queue stayed full, no frame taken within {waited:.1?}")]
-    PeerStalled {
-        /// The channel's subscribers, e.g. `observer-node` or `plant-node or observer-node`.
-        peers: String,
-        channel: Channel,
-        waited: Duration,
-    },
+    /// The service already has all the publishers it admits (a run's channel has one: a node
+    /// started twice, or another process publishing into the run).
+    #[error("service {service:?} already has its {max} publisher(s): is this node already running in this run, or another process publishing into it?")]
+    PublisherTaken { service: String, max: usize },
     /// A stop signal arrived while waiting.
     #[error("stopped by a signal")]
     Stopped,
@@ -334,6 +330,25 @@ impl Counters {
 pub struct Ports {
     node: Node<ipc::Service>,
     send_timeout: Duration,
+    services: ServiceSettings,
+}
+
+/// How the services a [`Ports`] opens behave; every side of a service must open it alike.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSettings {
+    /// A full subscriber queue drops its oldest frame (newest data wins: a slow or stopped
+    /// reader never holds up its sender), instead of back-pressure on the sender.
+    pub safe_overflow: bool,
+    /// Publishers a service admits; one more is refused.
+    pub max_publishers: usize,
+}
+
+impl ServiceSettings {
+    /// Back-pressure and up to [`MAX_PUBLISHERS`] publishers: [`Ports::open`]'s default.
+    pub const STRICT: Self = Self { safe_overflow: false, max_publishers: MAX_PUBLISHERS };
+    /// The run's channels ([`Iox2`]): newest data wins, and exactly the one publisher the
+    /// topology has, so that a second one (an intruder, a node started twice) is refused.
+    pub const RUN: Self = Self { safe_overflow: true, max_publishers: 1 };
 }
 
 #[derive(Debug)]
@@ -357,7 +372,7 @@ impl Ports {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| iox_err("create node", node_name, e))?;
-        Ok(Self { node, send_timeout: SEND_TIMEOUT })
+        Ok(Self { node, send_timeout: SEND_TIMEOUT, services: ServiceSettings::STRICT })
     }
 
     /// Opens (or creates) service `etcnet/<name>` and its wake-up event service
@@ -375,11 +390,11 @@ impl Ports {
             .node
             .service_builder(&service_name(&full)?)
             .publish_subscribe::<[u8]>()
-            .enable_safe_overflow(false)
+            .enable_safe_overflow(self.services.safe_overflow)
             .subscriber_max_buffer_size(QUEUE_DEPTH)
             .history_size(0)
             .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(MAX_PUBLISHERS)
+            .max_publishers(self.services.max_publishers)
             .open_or_create()
             .map_err(|e| iox_err("open service", &full, e))?;
         let wake_name = format!("{full}/wake");
@@ -398,6 +413,11 @@ impl Ports {
 
     /// Publisher on service `name` for frames of up to `max_len` bytes. Each
     /// [`Publisher::send`] also notifies the paired wake-up service.
+    /// How the services opened from now on behave.
+    pub fn set_service_settings(&mut self, settings: ServiceSettings) {
+        self.services = settings;
+    }
+
     /// How long the publishers created from now on wait for space in a full subscriber queue.
     pub fn set_send_timeout(&mut self, timeout: Duration) {
         self.send_timeout = timeout;
@@ -419,7 +439,12 @@ impl Ports {
                 }
             })
             .create()
-            .map_err(|e| iox_err("create publisher", &services.name, e))?;
+            .map_err(|e| match e {
+                iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                    Error::PublisherTaken { service: services.name.clone(), max: self.services.max_publishers }
+                }
+                e => iox_err("create publisher", &services.name, e),
+            })?;
         let notifier = services
             .wake
             .notifier_builder()
@@ -747,11 +772,12 @@ pub struct Iox2 {
 }
 
 impl Iox2 {
-    /// `node`'s ports in `scope` under `clock`; a subscriber whose queue stays full for
-    /// `peer_timeout` is taken as lost ([`Error::PeerStalled`]).
-    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, wait: Wait, peer_timeout: Duration) -> Result<Self, Error> {
+    /// `node`'s ports in `scope` under `clock`, on services with [`ServiceSettings::RUN`]: a
+    /// sender is never held up by a reader (a lost peer is noticed by what it owes, within the
+    /// peer timeout), and a second publisher on a channel is refused.
+    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, wait: Wait) -> Result<Self, Error> {
         let mut ports = Ports::open(scope, node.process())?;
-        ports.set_send_timeout(peer_timeout);
+        ports.set_service_settings(ServiceSettings::RUN);
         let publishers = node
             .publishes(clock)
             .map(|c| Ok((c, ports.publisher(c.service(), proto::codec::MAX_FRAME)?)))
@@ -797,14 +823,7 @@ impl crate::Transport for Iox2 {
         let Some((_, p)) = self.publishers.iter_mut().find(|(c, _)| *c == channel) else {
             return Err(Error::NotPublished(channel));
         };
-        let reached = p.send(frame).map_err(|e| match e {
-            Error::SubscriberStalled { .. } => Error::PeerStalled {
-                peers: channel.subscribers().iter().map(|n| n.process()).collect::<Vec<_>>().join(" or "),
-                channel,
-                waited: self.ports.send_timeout,
-            },
-            e => e,
-        })?;
+        let reached = p.send(frame)?;
         let want = channel.subscribers().len();
         if reached < want {
             tracing::warn!(%channel, "a frame reached {reached} of {want} subscribers");
