@@ -163,8 +163,8 @@ fn signal_all(pids: &[Option<u32>], sig: Signal) {
 pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let run_id = fresh_run_id();
     let scope = transport::RunScope::new(&run_id)?;
-    let dir = std::env::temp_dir().join(format!("etcnet-{run_id}"));
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // The run's files sit in its own directory inside the user's private runtime directory.
+    let dir = scope.files_dir()?;
     std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
     tracing::info!(run_id, "starting plant, observer and controller nodes");
 

@@ -510,4 +510,13 @@ fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
     let scope = transport::RunScope::new(&id).unwrap();
     assert_eq!(scope.live_nodes(), 0);
     assert_nothing_left(&id);
+    // What the dead launcher could not remove is private: in a 0700 directory of its own, in the
+    // user's 0700 runtime directory.
+    use std::os::unix::fs::PermissionsExt;
+    let runtime = transport::iox2::runtime_dir().unwrap();
+    let mode = |p: &std::path::Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode(&runtime), 0o700);
+    let files = runtime.join(format!("{id}.run"));
+    assert_eq!(mode(&files), 0o700, "{}", files.display());
+    std::fs::remove_dir_all(files).unwrap();
 }

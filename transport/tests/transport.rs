@@ -6,7 +6,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use transport::iox2::{
-    Counters, Error, MAX_RUN_ID_LEN, Ports, QUEUE_DEPTH, RunScope, SEND_TIMEOUT, Wait,
+    Counters, Error, Ports, QUEUE_DEPTH, RunScope, SEND_TIMEOUT, Wait, max_run_id_len, runtime_dir,
     quiet_iceoryx_logs,
 };
 
@@ -288,27 +288,25 @@ fn full_queue_blocks_the_sender_then_errors_without_losing_queued_frames() {
 
 #[test]
 fn run_ids_are_validated() {
+    let max = max_run_id_len(&runtime_dir().unwrap());
     for bad in [
         "",
         "a/b",
         "a b",
         "ä",
         "../x",
-        &"x".repeat(MAX_RUN_ID_LEN + 1),
+        &"x".repeat(max + 1),
     ] {
         match RunScope::new(bad) {
-            Err(e @ Error::BadRunId(_)) => {
+            Err(e @ Error::BadRunId { .. }) => {
                 assert!(e.to_string().contains(&format!("{bad:?}")), "{e}")
             }
             other => panic!("{bad:?}: expected BadRunId, got {other:?}"),
         }
     }
     // The longest id must still fit the listener socket path (sun_path, 108 bytes).
-    let longest = format!(
-        "{:L<MAX_RUN_ID_LEN$}",
-        format!("long-{}-", std::process::id())
-    );
-    assert_eq!(longest.len(), MAX_RUN_ID_LEN);
+    let longest = format!("{:L<max$}", format!("long-{}-", std::process::id()));
+    assert_eq!(longest.len(), max);
     let scope = RunScope::new(&longest).unwrap();
     scope.cleanup().unwrap();
     let t = Ports::open(&scope, "node").unwrap();
