@@ -70,8 +70,8 @@ pub struct BenchArgs {
     #[arg(long, hide = true)]
     run_id: Option<String>,
     /// Internal: the peer's wait mode.
-    #[arg(long, hide = true, value_enum, default_value = "blocking")]
-    wait: WaitMode,
+    #[arg(long, hide = true, default_value_t = Wait::Blocking)]
+    wait: Wait,
 }
 
 /// The hidden peer processes of the raw measurements.
@@ -82,27 +82,9 @@ pub enum Peer {
     Controller,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum WaitMode {
-    Blocking,
-    BusyPoll,
-}
-
-impl WaitMode {
-    const BOTH: [WaitMode; 2] = [WaitMode::Blocking, WaitMode::BusyPoll];
-    fn wait(self) -> Wait {
-        match self {
-            WaitMode::Blocking => Wait::Blocking,
-            WaitMode::BusyPoll => Wait::BusyPoll,
-        }
-    }
-    fn as_str(self) -> &'static str {
-        match self {
-            WaitMode::Blocking => "blocking",
-            WaitMode::BusyPoll => "busy-poll",
-        }
-    }
+/// A wait mode in the JSON, as on the command line.
+fn wait_name<S: serde::Serializer>(w: &Wait, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(w.as_str())
 }
 
 /// Where the figures came from.
@@ -144,7 +126,8 @@ pub struct PingPong {
     /// The channel whose frame size this is.
     pub frame: String,
     pub bytes: usize,
-    pub wait: WaitMode,
+    #[serde(serialize_with = "wait_name")]
+    pub wait: Wait,
     pub rounds: usize,
     /// One-way latency (half the round trip), in microseconds.
     pub one_way_us_p50: f64,
@@ -155,7 +138,8 @@ pub struct PingPong {
 /// The three-process lock-step loop, one wait mode.
 #[derive(Debug, Clone, Serialize)]
 pub struct Lockstep {
-    pub wait: WaitMode,
+    #[serde(serialize_with = "wait_name")]
+    pub wait: Wait,
     pub scenario: String,
     pub steps: u64,
     pub events: u64,
@@ -177,6 +161,9 @@ pub struct Lockstep {
     pub ratio: f64,
     /// `step_us - ring_us - compute_us`: what the node shells add on top.
     pub rest_us: f64,
+    /// `step_us / (busy-poll's 3 x 1-way + compute_us)`: against the best the hardware
+    /// allows (the busy-poll hops, and the in-process step).
+    pub hardware_ratio: f64,
 }
 
 /// A real-time run.
@@ -184,7 +171,8 @@ pub struct Lockstep {
 pub struct Realtime {
     pub scenario: String,
     pub steps: u64,
-    pub wait: WaitMode,
+    #[serde(serialize_with = "wait_name")]
+    pub wait: Wait,
     #[serde(flatten)]
     pub timing: Timing,
     /// The platform alone: one process keeping the plant's schedule the plant's way (sleep,
@@ -261,11 +249,11 @@ fn pong(run_id: &str, wait: Wait) -> Result<()> {
 }
 
 /// Starts `etcnet bench --peer <peer>` in `scope`.
-fn spawn_peer(peer: Peer, scope: &RunScope, mode: WaitMode, fanout: usize) -> Result<std::process::Child> {
+fn spawn_peer(peer: Peer, scope: &RunScope, mode: Wait, fanout: usize) -> Result<std::process::Child> {
     let name = |v: Option<clap::builder::PossibleValue>| v.expect("no skipped variants").get_name().to_string();
     Command::new(std::env::current_exe()?)
         .args(["bench", "--peer", &name(peer.to_possible_value()), "--run-id", scope.run_id()])
-        .args(["--wait", &name(mode.to_possible_value())])
+        .args(["--wait", mode.as_str()])
         .args(["--ring-fanout", &fanout.to_string()])
         .stdin(Stdio::null())
         .spawn()
@@ -273,11 +261,11 @@ fn spawn_peer(peer: Peer, scope: &RunScope, mode: WaitMode, fanout: usize) -> Re
 }
 
 /// The ping side: `rounds` round trips per frame with a pong process in `mode`.
-fn ping_pong(mode: WaitMode, rounds: usize) -> Result<Vec<PingPong>> {
+fn ping_pong(mode: Wait, rounds: usize) -> Result<Vec<PingPong>> {
     let scope = RunScope::new(&fresh_run_id())?;
     let result = (|| {
         let t = Ports::open(&scope, "bench-ping")?;
-        let mut rx = t.subscriber("pong", codec::MAX_FRAME, mode.wait())?;
+        let mut rx = t.subscriber("pong", codec::MAX_FRAME, mode)?;
         let mut tx = t.publisher("ping", codec::MAX_FRAME)?;
         let mut child = spawn_peer(Peer::Pong, &scope, mode, 1)?;
         let measured = (|| {
@@ -317,7 +305,7 @@ fn ping_pong(mode: WaitMode, rounds: usize) -> Result<Vec<PingPong>> {
     result
 }
 
-fn summarise(frame: String, bytes: usize, wait: WaitMode, mut ns: Vec<u64>) -> PingPong {
+fn summarise(frame: String, bytes: usize, wait: Wait, mut ns: Vec<u64>) -> PingPong {
     ns.sort_unstable();
     let us = |v: u64| v as f64 / 1000.0;
     PingPong {
@@ -388,12 +376,12 @@ fn ring_controller(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
 /// The raw ring: this process as the plant, two peer processes as observer and controller, the
 /// real channels' frames, fan-out (`fanout` 2: control to plant and observer) and order, and
 /// nothing else. Per step, in microseconds.
-fn ring(mode: WaitMode, steps: u64, fanout: usize) -> Result<f64> {
+fn ring(mode: Wait, steps: u64, fanout: usize) -> Result<f64> {
     let scope = RunScope::new(&fresh_run_id())?;
     let result = (|| {
         let t = Ports::open(&scope, "bench-plant")?;
         let mut output = t.publisher(Channel::Output.service(), codec::MAX_FRAME)?;
-        let mut control = t.subscriber(Channel::Control.service(), codec::MAX_FRAME, mode.wait())?;
+        let mut control = t.subscriber(Channel::Control.service(), codec::MAX_FRAME, mode)?;
         let mut children = Vec::new();
         let measured: Result<f64> = (|| {
             for peer in [Peer::Observer, Peer::Controller] {
@@ -426,7 +414,7 @@ fn ring(mode: WaitMode, steps: u64, fanout: usize) -> Result<f64> {
 }
 
 /// One `etcnet run` of `s` through the launcher; fails unless all three nodes finished.
-fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) -> Result<Launched> {
+fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait) -> Result<Launched> {
     let paced = if clock == Clock::Realtime { s.steps as f64 * period_ms / 1000.0 } else { 0.0 };
     let opts = LaunchOptions {
         program: std::env::current_exe()?,
@@ -435,7 +423,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) 
         period_ms,
         offset: 0.5,
         peer_timeout_ms: 1000,
-        busy_poll,
+        wait,
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
     };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
@@ -464,8 +452,8 @@ pub struct LockstepRun {
 }
 
 /// One lock-step `etcnet run` of `s`, timed by its plant node.
-fn lockstep_run(s: &Scenario, mode: WaitMode) -> Result<LockstepRun> {
-    let l = three_processes(s, Clock::Lockstep, 10.0, mode == WaitMode::BusyPoll)?;
+fn lockstep_run(s: &Scenario, mode: Wait) -> Result<LockstepRun> {
+    let l = three_processes(s, Clock::Lockstep, 10.0, mode)?;
     let plant = l.report(proto::NodeId::Plant).ok_or_else(|| anyhow!("the plant node left no report"))?;
     if plant.loop_ns == 0 || plant.steps != s.steps {
         bail!("the plant node timed {} of {} steps", plant.steps, s.steps);
@@ -484,7 +472,7 @@ fn lockstep_run(s: &Scenario, mode: WaitMode) -> Result<LockstepRun> {
 
 /// The median one-way latency of `channel`'s frame in `mode`, from the ping-pong rows (the
 /// median: the mean of a few thousand round trips on a shared machine is its neighbours' load).
-fn hop(pp: &[PingPong], mode: WaitMode, channel: Channel) -> f64 {
+fn hop(pp: &[PingPong], mode: Wait, channel: Channel) -> f64 {
     pp.iter()
         .find(|p| p.wait == mode && p.frame == channel.service())
         .map(|p| p.one_way_us_p50)
@@ -492,7 +480,7 @@ fn hop(pp: &[PingPong], mode: WaitMode, channel: Channel) -> f64 {
 }
 
 /// The lock-step row of `mode` from its measurements.
-fn lockstep_row(s: &Scenario, mode: WaitMode, pp: &[PingPong], run: LockstepRun, ring_us: f64, compute_us: f64) -> Lockstep {
+fn lockstep_row(s: &Scenario, mode: Wait, pp: &[PingPong], run: LockstepRun, ring_us: f64, compute_us: f64) -> Lockstep {
     let step_us = run.step_us;
     let hops: [f64; HOPS] = [Channel::Output, Channel::SimClock, Channel::Control].map(|ch| hop(pp, mode, ch));
     Lockstep {
@@ -508,6 +496,9 @@ fn lockstep_row(s: &Scenario, mode: WaitMode, pp: &[PingPong], run: LockstepRun,
         compute_us,
         ratio: ratio(step_us, &hops),
         rest_us: step_us - ring_us - compute_us,
+        hardware_ratio: step_us
+            / ([Channel::Output, Channel::SimClock, Channel::Control].map(|ch| hop(pp, Wait::BusyPoll, ch)).iter().sum::<f64>()
+                + compute_us),
     }
 }
 
@@ -551,13 +542,13 @@ pub fn table(r: &BenchReport) -> String {
             l.scenario, l.steps
         );
         out += &format!(
-            "{:<10}{:>7}{:>9}{:>11}{:>10}{:>12}{:>9}{:>9}{:>12}{:>12}\n",
-            "wait", "events", "step", "3 x 1-way", "raw ring", "in-process", "rest", "ratio", "round p50", "round p99"
+            "{:<10}{:>7}{:>9}{:>11}{:>10}{:>12}{:>9}{:>9}{:>12}{:>12}{:>8}\n",
+            "wait", "events", "step", "3 x 1-way", "raw ring", "in-process", "rest", "ratio", "round p50", "round p99", "vs hw"
         );
     }
     for l in &r.lockstep {
         out += &format!(
-            "{:<10}{:>7}{:>9.2}{:>11.2}{:>10.2}{:>12.2}{:>9.2}{:>8.2}x{:>12.2}{:>12.2}\n",
+            "{:<10}{:>7}{:>9.2}{:>11.2}{:>10.2}{:>12.2}{:>9.2}{:>8.2}x{:>12.2}{:>12.2}{:>7.2}x\n",
             l.wait.as_str(),
             l.events,
             l.step_us,
@@ -567,7 +558,8 @@ pub fn table(r: &BenchReport) -> String {
             l.rest_us,
             l.ratio,
             l.round_us_p50,
-            l.round_us_p99
+            l.round_us_p99,
+            l.hardware_ratio
         );
     }
     if !r.lockstep.is_empty() {
@@ -575,8 +567,9 @@ pub fn table(r: &BenchReport) -> String {
             "{} x 1-way: the median one-way latencies of the output, tick and control frames above (the limit);\n\
              raw ring: the same three hops between three processes, real frames and fan-out, nothing else;\n\
              in-process: the same steps in one process by `simulate`, no transport;\n\
-             rest = step - raw ring - in-process (the node shells); ratio = step / ({} x 1-way)\n",
-            r.hops, r.hops
+             rest = step - raw ring - in-process (the node shells); ratio = step / ({} x 1-way);\n\
+             vs hw = step / ({} x busy-poll 1-way + in-process): against the best this hardware allows\n",
+            r.hops, r.hops, r.hops
         );
     }
     if let Some(t) = r.realtime.first() {
@@ -617,8 +610,8 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
     let set = [format!("steps={}", args.steps).parse().map_err(|e: String| anyhow!(e))?];
     let s = Scenario::load(&args.scenario, &set)?;
     let compute_us = compute_per_step(&s);
-    let (mut pp, mut lock) = (Vec::new(), Vec::new());
-    for mode in WaitMode::BOTH {
+    let (mut pp, mut measured) = (Vec::new(), Vec::new());
+    for mode in Wait::ALL {
         // Best of `repeat`, interleaved, so that a burst of other load spoils one try, not a row.
         let mut best_pp: Option<Vec<PingPong>> = None;
         let mut ring_us = f64::INFINITY;
@@ -636,20 +629,21 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
                 step = Some(run);
             }
         }
-        let rows = best_pp.expect("repeat >= 1");
-        lock.push(lockstep_row(&s, mode, &rows, step.expect("repeat >= 1"), ring_us, compute_us));
-        pp.extend(rows);
+        pp.extend(best_pp.expect("repeat >= 1"));
+        measured.push((mode, step.expect("repeat >= 1"), ring_us));
     }
+    // Each row is also set against the best hops of all (busy-poll's): all are measured first.
+    let lock = measured.into_iter().map(|(mode, step, ring_us)| lockstep_row(&s, mode, &pp, step, ring_us, compute_us)).collect();
     let mut realtime = Vec::new();
     if !args.no_realtime {
         for period_ms in [10.0, 1.0] {
             eprintln!("bench: real time at {period_ms} ms ({:.0} s, twice)", s.steps as f64 * period_ms / 1000.0);
             let [p50, p99, max] = sleep_only(Duration::from_secs_f64(period_ms / 1000.0), s.steps);
-            let l = three_processes(&s, Clock::Realtime, period_ms, false)?;
+            let l = three_processes(&s, Clock::Realtime, period_ms, Wait::Blocking)?;
             realtime.push(Realtime {
                 scenario: s.name.clone(),
                 steps: s.steps,
-                wait: WaitMode::Blocking,
+                wait: Wait::Blocking,
                 timing: timing(&l, period_ms),
                 sleep_only_us_p50: p50,
                 sleep_only_us_p99: p99,
@@ -663,7 +657,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
 pub fn main(args: BenchArgs) -> Result<(), Failure> {
     if let Some(peer) = args.peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");
-        let wait = args.wait.wait();
+        let wait = args.wait;
         return match peer {
             Peer::Pong => pong(id, wait),
             Peer::Observer => ring_observer(id, wait, args.ring_fanout),
@@ -703,30 +697,33 @@ mod tests {
     #[test]
     fn the_lockstep_row_adds_up() {
         // One-way p50 of output 1 us, tick 2 us, control 3 us, event 4 us: the limit is 6 us.
-        let pp: Vec<PingPong> = frames(2)
+        // Busy-poll, half of that: its limit is 3 us.
+        let pp: Vec<PingPong> = [(Wait::Blocking, 1000), (Wait::BusyPoll, 500)]
             .into_iter()
-            .enumerate()
-            .map(|(i, (frame, f))| summarise(frame, f.len(), WaitMode::Blocking, vec![1000 * (i as u64 + 1); 4]))
+            .flat_map(|(wait, ns)| {
+                frames(2).into_iter().enumerate().map(move |(i, (frame, f))| summarise(frame, f.len(), wait, vec![ns * (i as u64 + 1); 4]))
+            })
             .collect();
         let s = Scenario::load("paper", &[]).unwrap();
         let run = LockstepRun { step_us: 18.0, round_us_p50: 17.0, round_us_p99: 40.0, events: 1 };
-        let row = lockstep_row(&s, WaitMode::Blocking, &pp, run, 10.0, 1.5);
+        let row = lockstep_row(&s, Wait::Blocking, &pp, run, 10.0, 1.5);
         assert_eq!(row.transport_limit_us, 6.0);
         assert_eq!(row.ratio, 3.0);
         assert_eq!(row.rest_us, 6.5);
+        assert_eq!(row.hardware_ratio, 18.0 / (3.0 + 1.5));
         assert_eq!((row.steps, row.events), (3000, 1));
         assert_eq!((row.round_us_p50, row.round_us_p99), (17.0, 40.0));
     }
 
     #[test]
     fn the_table_shows_every_row() {
-        let pp = vec![summarise("output".into(), 24, WaitMode::BusyPoll, vec![1500, 2500])];
+        let pp = vec![summarise("output".into(), 24, Wait::BusyPoll, vec![1500, 2500])];
         let r = BenchReport {
             machine: Machine { nproc: 2, cpu: "cpu".into(), kernel: "k".into(), load_start: "1".into(), load_end: "2".into() },
             ping_pong: pp,
             hops: HOPS,
             lockstep: vec![Lockstep {
-                wait: WaitMode::BusyPoll,
+                wait: Wait::BusyPoll,
                 scenario: "paper".into(),
                 steps: 3000,
                 events: 1,
@@ -738,6 +735,7 @@ mod tests {
                 compute_us: 3.0,
                 ratio: 4.0,
                 rest_us: 10.0,
+                hardware_ratio: 2.5,
             }],
             realtime: Vec::new(),
         };
@@ -745,6 +743,7 @@ mod tests {
         assert!(t.contains("busy-poll"), "{t}");
         assert!(t.contains("4.00x"), "{t}");
         assert!(t.contains("61.50"), "{t}");
+        assert!(t.contains("2.50x"), "{t}");
         assert!(t.contains("output              24"), "{t}");
     }
 }

@@ -42,9 +42,10 @@ pub struct RunArgs {
     /// (default: generous for the scenario and clock).
     #[arg(long)]
     timeout_s: Option<f64>,
-    /// Nodes busy-poll for messages instead of sleeping on wake-up events.
-    #[arg(long)]
-    busy_poll: bool,
+    /// How the nodes wait for their next frame: blocking (sleep on the wake-up event),
+    /// busy-poll, or adaptive (spin a short, adaptive budget, then sleep).
+    #[arg(long, default_value_t = transport::Wait::Blocking)]
+    wait: transport::Wait,
     /// Skip the time-triggered baseline run (then no savings are measured).
     #[arg(long)]
     no_baseline: bool,
@@ -128,7 +129,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             period_ms: args.period_ms,
             offset: args.offset,
             peer_timeout_ms: args.peer_timeout_ms,
-            busy_poll: args.busy_poll,
+            wait: args.wait,
             timeout,
         })
     };

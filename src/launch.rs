@@ -28,7 +28,8 @@ pub struct LaunchOptions {
     /// The controller's offset inside the period, as a fraction of it.
     pub offset: f64,
     pub peer_timeout_ms: u64,
-    pub busy_poll: bool,
+    /// How the nodes wait for their next frame.
+    pub wait: transport::Wait,
     /// The whole run is stopped after this long.
     pub timeout: Duration,
 }
@@ -147,9 +148,7 @@ fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result
     if std::env::var_os("RUST_LOG").is_none() {
         cmd.env("RUST_LOG", "warn");
     }
-    if opts.busy_poll {
-        cmd.arg("--busy-poll");
-    }
+    cmd.args(["--wait", opts.wait.as_str()]);
     cmd.spawn().with_context(|| format!("cannot start the {node} ({})", opts.program.display()))
 }
 

@@ -44,9 +44,10 @@ pub struct NodeArgs {
     /// How long to wait for the other nodes to come up, in milliseconds.
     #[arg(long, default_value_t = 30000)]
     pub connect_timeout_ms: u64,
-    /// Busy-poll for messages instead of sleeping on a wake-up event.
-    #[arg(long)]
-    pub busy_poll: bool,
+    /// How to wait for the next frame: blocking (sleep on the wake-up event), busy-poll, or
+    /// adaptive (spin a short, adaptive budget, then sleep).
+    #[arg(long, default_value_t = Wait::Blocking)]
+    pub wait: Wait,
     /// Write this node's report (counts, timings, its part of the trace) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -106,10 +107,6 @@ impl NodeArgs {
     pub fn pace(&self) -> Result<Pace, NodeError> {
         pace(self.clock, self.period_ms, self.offset, self.peer_timeout_ms).map_err(NodeError::Argument)
     }
-
-    fn wait(&self) -> Wait {
-        if self.busy_poll { Wait::BusyPoll } else { Wait::Blocking }
-    }
 }
 
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`), and turns SIGTERM and SIGINT into
@@ -164,7 +161,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     let scope = RunScope::new(&args.run_id)?;
-    let transport = Iox2::open(&scope, node, args.clock, args.wait())?;
+    let transport = Iox2::open(&scope, node, args.clock, args.wait)?;
     let endpoint = Endpoint::new(transport, scenario.n);
     match node {
         NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),

@@ -13,7 +13,7 @@ const T: Duration = Duration::from_secs(10);
 
 #[test]
 fn the_pong_peer_echoes_every_frame_byte_identical_and_stops_on_stop() {
-    for wait in ["blocking", "busy-poll"] {
+    for wait in ["blocking", "busy-poll", "adaptive"] {
         let id = format!("bt{}-{}", std::process::id(), &wait[..2]);
         let scope = RunScope::new(&id).unwrap();
         {
@@ -59,10 +59,10 @@ fn a_short_bench_writes_every_row() {
     let _ = std::fs::remove_file(&json);
     let pp = v["ping_pong"].as_array().unwrap();
     let bytes: Vec<u64> = pp.iter().map(|r| r["bytes"].as_u64().unwrap()).collect();
-    assert_eq!(bytes, [24, 17, 32, 64, 24, 17, 32, 64]);
+    assert_eq!(bytes, [24, 17, 32, 64].repeat(3));
     let lock = v["lockstep"].as_array().unwrap();
-    assert_eq!(lock.len(), 2);
-    for (row, wait) in lock.iter().zip(["blocking", "busy-poll"]) {
+    assert_eq!(lock.len(), 3);
+    for (row, wait) in lock.iter().zip(["blocking", "busy-poll", "adaptive"]) {
         assert_eq!(row["wait"], wait);
         assert_eq!(row["steps"], 200);
         let (step, limit) = (row["step_us"].as_f64().unwrap(), row["transport_limit_us"].as_f64().unwrap());

@@ -358,14 +358,89 @@ fn ignore_not_found(result: io::Result<()>) -> io::Result<()> {
     }
 }
 
-/// How a [`Subscriber`] waits in [`Subscriber::recv_timeout`].
+/// How a node (or a [`Subscriber`]) waits for its next frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wait {
-    /// Sleep on the paired wake-up listener (costs a kernel wake-up, frees the core).
+    /// Sleep on the wake-up listeners (costs a kernel wake-up, frees the core).
     Blocking,
-    /// Poll the queue: spin for [`BUSY_SPIN`], then poll with `yield_now` in between
-    /// (lowest latency, burns a core).
+    /// Poll the queues: spin for [`BUSY_SPIN`], then poll with `yield_now` in between
+    /// (lowest latency while it has a core of its own, burns it).
     BusyPoll,
+    /// Spin a short budget (a CPU relax, then yields), then sleep as [`Wait::Blocking`] does. The
+    /// budget adapts: it grows toward twice what waits that ended in the spin took, and halves
+    /// after a wait that had to sleep, between [`SPIN_MIN`] and [`SPIN_MAX`].
+    Adaptive,
+}
+
+impl Wait {
+    pub const ALL: [Wait; 3] = [Wait::Blocking, Wait::BusyPoll, Wait::Adaptive];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Wait::Blocking => "blocking",
+            Wait::BusyPoll => "busy-poll",
+            Wait::Adaptive => "adaptive",
+        }
+    }
+}
+
+impl std::fmt::Display for Wait {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Wait {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Wait::ALL
+            .into_iter()
+            .find(|w| w.as_str() == s)
+            .ok_or_else(|| format!("unknown wait `{s}` (expected blocking, busy-poll or adaptive)"))
+    }
+}
+
+/// The shortest spin of [`Wait::Adaptive`].
+pub const SPIN_MIN: Duration = Duration::from_micros(1);
+/// The longest spin of [`Wait::Adaptive`].
+pub const SPIN_MAX: Duration = Duration::from_micros(10);
+
+/// The spin budget of [`Wait::Adaptive`].
+#[derive(Debug, Clone, Copy)]
+struct Spin {
+    budget: Duration,
+}
+
+impl Default for Spin {
+    fn default() -> Self {
+        Self { budget: SPIN_MAX / 2 }
+    }
+}
+
+impl Spin {
+    /// Spins until `ready` says so (true) or the budget, at most `limit`, is spent (false): a
+    /// CPU relax between looks through the first half, a yield through the second, so that a
+    /// peer on the same core can run.
+    fn spin(&mut self, limit: Duration, mut ready: impl FnMut() -> Result<bool, Error>) -> Result<bool, Error> {
+        let start = Instant::now();
+        let budget = self.budget.min(limit);
+        loop {
+            if ready()? {
+                self.budget = self.budget.max(start.elapsed() * 2).min(SPIN_MAX);
+                return Ok(true);
+            }
+            let spent = start.elapsed();
+            if spent >= budget {
+                self.budget = (self.budget / 2).max(SPIN_MIN);
+                return Ok(false);
+            }
+            if spent < budget / 2 {
+                spin_loop();
+            } else {
+                thread::yield_now();
+            }
+        }
+    }
 }
 
 /// Messages and bytes moved through one port.
@@ -542,6 +617,7 @@ impl Ports {
             services,
             max_len,
             wait,
+            spin: Spin::default(),
             counters: Counters::default(),
         })
     }
@@ -701,6 +777,7 @@ pub struct Subscriber {
     services: Services,
     max_len: usize,
     wait: Wait,
+    spin: Spin,
     counters: Counters,
 }
 
@@ -746,13 +823,25 @@ impl Subscriber {
             match self.wait {
                 // A wake-up that raced with the `try_recv` above is kept by the listener, so
                 // this returns at once and the loop receives the frame.
-                Wait::Blocking => match self.listener.timed_wait(|_| {}, remaining) {
-                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                    Err(e) => return Err(iox_err("wait for wake-up", &self.services.name, e)),
-                },
+                Wait::Blocking => self.sleep(remaining)?,
+                Wait::Adaptive => {
+                    let (port, name) = (&self.port, &self.services.name);
+                    let came = self.spin.spin(remaining, || port.has_samples().map_err(|e| iox_err("look at the queue", name, e)))?;
+                    if !came {
+                        self.sleep(deadline.saturating_duration_since(Instant::now()))?;
+                    }
+                }
                 Wait::BusyPoll if now - start < BUSY_SPIN => spin_loop(),
                 Wait::BusyPoll => thread::yield_now(),
             }
+        }
+    }
+
+    /// Sleeps on the wake-up listener, at most `timeout`.
+    fn sleep(&self, timeout: Duration) -> Result<(), Error> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(iox_err("wait for wake-up", &self.services.name, e)),
         }
     }
 
@@ -823,6 +912,7 @@ pub struct Iox2 {
     publishers: Vec<(Channel, Publisher)>,
     subscribers: Vec<(Channel, Subscriber)>,
     wait: Wait,
+    spin: Spin,
     /// Where the next [`crate::Transport::try_recv`] starts looking (round robin).
     next: usize,
     /// Last, so that it is dropped last: once the node is gone, peers may take the run as
@@ -845,7 +935,7 @@ impl Iox2 {
             .subscribes(clock)
             .map(|c| Ok((c, ports.subscriber(c.service(), proto::codec::MAX_FRAME, wait)?)))
             .collect::<Result<_, Error>>()?;
-        Ok(Self { publishers, subscribers, wait, next: 0, ports })
+        Ok(Self { publishers, subscribers, wait, spin: Spin::default(), next: 0, ports })
     }
 
     /// Blocks on the WaitSet until a listener is notified, `timeout` passes, or a signal.
@@ -914,8 +1004,24 @@ impl crate::Transport for Iox2 {
                 return Ok(());
             }
         }
+        let queued = |subscribers: &[(Channel, Subscriber)]| -> Result<bool, Error> {
+            for (_, s) in subscribers {
+                if s.has_frames()? {
+                    return Ok(true);
+                }
+            }
+            Ok(false)
+        };
         match self.wait {
             Wait::Blocking => self.block(timeout),
+            Wait::Adaptive => {
+                let start = Instant::now();
+                let subscribers = &self.subscribers;
+                if self.spin.spin(timeout, || queued(subscribers))? {
+                    return Ok(());
+                }
+                self.block(timeout.saturating_sub(start.elapsed()))
+            }
             Wait::BusyPoll => {
                 let start = Instant::now();
                 while start.elapsed() < timeout {
