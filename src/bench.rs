@@ -422,6 +422,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait) -> Re
         clock,
         period_ms,
         offset: 0.5,
+        rt: etcnet::rt::RtArgs::default(),
         peer_timeout_ms: 1000,
         wait,
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),

@@ -46,6 +46,8 @@ pub struct RunArgs {
     /// busy-poll, or adaptive (spin a short, adaptive budget, then sleep).
     #[arg(long, default_value_t = transport::Wait::Blocking)]
     wait: transport::Wait,
+    #[command(flatten)]
+    rt: etcnet::rt::RtArgs,
     /// Skip the time-triggered baseline run (then no savings are measured).
     #[arg(long)]
     no_baseline: bool,
@@ -130,6 +132,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             offset: args.offset,
             peer_timeout_ms: args.peer_timeout_ms,
             wait: args.wait,
+            rt: args.rt.clone(),
             timeout,
         })
     };
@@ -177,6 +180,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         time_triggered: tt.map(|b| Baseline { run_id: b.launched.run_id.clone(), figures: b.figures, links: b.links }),
         figures: et.figures.clone(),
         links: et.links.clone(),
+        knobs: reports.iter().filter(|r| !r.knobs.is_empty()).map(|r| (r.node.name().to_string(), r.knobs.clone())).collect(),
     };
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;

@@ -30,6 +30,8 @@ pub struct LaunchOptions {
     pub peer_timeout_ms: u64,
     /// How the nodes wait for their next frame.
     pub wait: transport::Wait,
+    /// Real-time knobs for every node; a CPU list is dealt out, one CPU per node, round robin.
+    pub rt: crate::rt::RtArgs,
     /// The whole run is stopped after this long.
     pub timeout: Duration,
 }
@@ -149,6 +151,16 @@ fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result
         cmd.env("RUST_LOG", "warn");
     }
     cmd.args(["--wait", opts.wait.as_str()]);
+    if let Some(p) = opts.rt.rt_priority {
+        cmd.args(["--rt-priority", &p.to_string()]);
+    }
+    if let Some(cpus) = opts.rt.cpus.as_ref().filter(|c| !c.0.is_empty()) {
+        let i = NodeId::ALL.iter().position(|&n| n == node).unwrap_or(0);
+        cmd.args(["--cpus", &cpus.0[i % cpus.0.len()].to_string()]);
+    }
+    if opts.rt.lock_memory {
+        cmd.arg("--lock-memory");
+    }
     cmd.spawn().with_context(|| format!("cannot start the {node} ({})", opts.program.display()))
 }
 

@@ -5,6 +5,7 @@ pub mod files;
 pub mod plot;
 pub mod launch;
 pub mod node;
+pub mod rt;
 pub mod run;
 pub mod sim;
 pub mod stop;

@@ -48,6 +48,8 @@ pub struct NodeArgs {
     /// adaptive (spin a short, adaptive budget, then sleep).
     #[arg(long, default_value_t = Wait::Blocking)]
     pub wait: Wait,
+    #[command(flatten)]
+    pub rt: crate::rt::RtArgs,
     /// Write this node's report (counts, timings, its part of the trace) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -173,10 +175,13 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
 fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Iox2>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let node = machine.node();
     let connect = Duration::from_millis(args.connect_timeout_ms);
+    let mut knobs = Vec::new();
     let result = endpoint::run(&mut machine, &mut endpoint, connect, crate::stop::flag(), || {
         tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected", node.name());
+        knobs = crate::rt::apply(&args.rt).iter().map(ToString::to_string).collect();
     });
     *report = std::mem::replace(machine.report(), NodeReport::new(node));
+    report.knobs = knobs;
     endpoint.count_into(report);
     tracing::info!(steps = report.steps, "{} node ended", node.name());
     // Leave the peers' channels first, so that each side's linger ends.

@@ -228,6 +228,9 @@ pub struct RunSummary {
     pub warning: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<Timing>,
+    /// Per node, the real-time knobs asked for and how each went.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub knobs: BTreeMap<String, Vec<String>>,
 }
 
 /// The time-triggered baseline run.
@@ -303,6 +306,9 @@ pub fn table(s: &RunSummary) -> String {
         ),
         _ => format!("start handshake (plant -> controller): {}\n", crate::summary::count(p.sent.messages, "frame")),
     };
+    for (node, knobs) in &s.knobs {
+        out += &format!("real-time knobs, {node}: {}\n", knobs.join("; "));
+    }
     if let Some(t) = &s.realtime {
         let misses: Vec<String> = t.deadline_misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
         out += &format!(

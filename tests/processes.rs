@@ -141,6 +141,31 @@ fn real_time_carries_nothing_but_events_from_observer_to_controller() {
 }
 
 #[test]
+fn real_time_knobs_are_applied_after_start_up_or_reported_as_refused() {
+    // SCHED_FIFO is tested on its own (src/rt.rs): three FIFO nodes sharing one of this VM's two
+    // vCPUs have been seen to hang it, so a test must not risk that on a CI machine.
+    let args = ["--clock", "realtime", "--period-ms", "2", "--set", "steps=200", "--no-baseline", "--cpus", "0", "--lock-memory"];
+    let (out, _, summary) = run("knobs", &args);
+    assert!(out.status.success(), "{}", both(&out));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    for node in ["plant", "observer", "controller"] {
+        let knobs: Vec<&str> = j["knobs"][node].as_array().unwrap().iter().map(|k| k.as_str().unwrap()).collect();
+        assert_eq!(knobs.len(), 2, "{node}: {knobs:?}");
+        for (knob, name) in knobs.iter().zip(["mlockall ", "cpus 0 "]) {
+            assert!(knob.starts_with(name), "{node}: {knob}");
+            // As root every knob takes effect (and is read back); otherwise a refusal says so.
+            assert!(if root { knob.contains(" applied (") } else { knob.contains(" applied (") || knob.contains(" REFUSED (") }, "{node}: {knob}");
+        }
+        if root {
+            assert!(knobs[1].contains("allowed now: 0"), "{knobs:?}");
+        }
+    }
+    assert!(String::from_utf8_lossy(&out.stdout).contains("real-time knobs, plant: mlockall applied"), "{}", both(&out));
+}
+
+#[test]
 fn a_loop_that_does_not_track_is_said_so() {
     let (out, _, summary) = run("deadlock", &["--scenario", "paper", "--set", "steps=400"]);
     assert!(out.status.success(), "{}", both(&out));

@@ -108,6 +108,8 @@ pub struct NodeReport {
     pub blames: Vec<NodeId>,
     /// The step at which this node's own signals diverged, if they did.
     pub diverged_at: Option<u64>,
+    /// The real-time knobs asked for and how each went, e.g. `SCHED_FIFO 50 applied (...)`.
+    pub knobs: Vec<String>,
     pub rows: Rows,
 }
 
@@ -134,6 +136,7 @@ impl NodeReport {
             error: None,
             blames: Vec::new(),
             diverged_at: None,
+            knobs: Vec::new(),
             rows,
         }
     }

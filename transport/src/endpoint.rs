@@ -24,11 +24,11 @@ pub enum Stop {
     Signal { step: u64 },
 }
 
-/// A timeout closer than this is waited for by yielding the CPU rather than by sleeping, so
-/// that a real-time step starts on time (a sleep can wake late by about this much).
-const SPIN_BELOW: Duration = Duration::from_micros(200);
 /// Transports may round a wait up to whole milliseconds (iceoryx2's epoll does): a timeout
-/// closer than this is slept for instead, frames arriving meanwhile are taken right after.
+/// closer than this is slept for instead (to the nanosecond, less the timer slack: 50 us for
+/// ordinary threads, none under a real-time policy), and frames arriving meanwhile are taken
+/// right after. The loop never spins: a spinning thread under SCHED_FIFO starves everything
+/// else on its CPU.
 const COARSE: Duration = Duration::from_millis(2);
 
 /// Nanoseconds since the Unix epoch on the system's real-time clock: the [`Time`] of the shells.
@@ -146,10 +146,8 @@ pub fn run<T: Transport>(
             machine.handle_timeout(t);
         } else if left >= COARSE {
             endpoint.transport.wait(left - COARSE / 2)?;
-        } else if left > SPIN_BELOW {
-            std::thread::sleep(left - SPIN_BELOW / 2);
         } else {
-            std::thread::yield_now();
+            std::thread::sleep(left);
         }
     }
 }

@@ -1,0 +1,167 @@
+//! Real-time knobs of a node, as robotics middleware offers them (ROS 2 `realtime_tools`,
+//! `dora daemon --rt`): a SCHED_FIFO priority, CPU affinity and locked memory. Each is applied
+//! once the node has connected, before its first step, and reported as it took effect: a knob the system
+//! refuses (no permission) is a warning and a line of the report, never a silent no-op and never
+//! a crash.
+
+use serde::{Deserialize, Serialize};
+
+/// The knobs asked for on the command line.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct RtArgs {
+    /// Run the node under SCHED_FIFO at this priority (1 to 99; needs CAP_SYS_NICE or root).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub rt_priority: Option<i32>,
+    /// Pin the node to these CPUs, e.g. `1` or `0,2-3` (`etcnet run` deals one list out over
+    /// the three nodes, one CPU each, round robin).
+    #[arg(long, value_name = "LIST", value_parser = parse_cpus)]
+    pub cpus: Option<Cpus>,
+    /// Lock the node's memory (mlockall, current and future pages): no page faults to disk.
+    #[arg(long)]
+    pub lock_memory: bool,
+}
+
+/// A CPU list, `0,2-3`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Cpus(pub Vec<usize>);
+
+impl std::fmt::Display for Cpus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let list: Vec<String> = self.0.iter().map(usize::to_string).collect();
+        f.write_str(&list.join(","))
+    }
+}
+
+/// Parses `0,2-3` into `[0, 2, 3]`.
+pub fn parse_cpus(s: &str) -> Result<Cpus, String> {
+    let mut cpus = Vec::new();
+    for part in s.split(',') {
+        let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("bad CPU `{t}` in `{s}` (expected e.g. 0,2-3)"));
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (num(a)?, num(b)?);
+                if a > b {
+                    return Err(format!("bad CPU range `{part}` in `{s}`"));
+                }
+                cpus.extend(a..=b);
+            }
+            None => cpus.push(num(part)?),
+        }
+    }
+    if let Some(&c) = cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
+        return Err(format!("CPU {c} in `{s}` is past the largest CPU number {}", libc::CPU_SETSIZE - 1));
+    }
+    Ok(Cpus(cpus))
+}
+
+/// How one knob went.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Knob {
+    /// `SCHED_FIFO 50`, `cpus 1`, `mlockall`.
+    pub knob: String,
+    /// Whether it took effect.
+    pub applied: bool,
+    /// What the system said (the state read back, or why it refused).
+    pub detail: String,
+}
+
+impl std::fmt::Display for Knob {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let how = if self.applied { "applied" } else { "REFUSED" };
+        write!(f, "{} {how} ({})", self.knob, self.detail)
+    }
+}
+
+/// Applies the knobs to this process and says how each went (a refusal is also logged as a
+/// warning). Call it once the node's memory is set up (its transport connected): pages are
+/// locked first, and the priority raised last, so that no set-up work (page faults, the shared
+/// memory's creation) runs at real-time priority and starves the kernel's own threads.
+pub fn apply(args: &RtArgs) -> Vec<Knob> {
+    let mut knobs = Vec::new();
+    if args.lock_memory {
+        knobs.push(lock_memory());
+    }
+    if let Some(cpus) = &args.cpus {
+        knobs.push(affinity(cpus));
+    }
+    if let Some(p) = args.rt_priority {
+        knobs.push(fifo(p));
+    }
+    for k in knobs.iter().filter(|k| !k.applied) {
+        tracing::warn!("real-time knob refused: {k}");
+    }
+    knobs
+}
+
+fn errno() -> String {
+    std::io::Error::last_os_error().to_string()
+}
+
+fn affinity(cpus: &Cpus) -> Knob {
+    let knob = format!("cpus {cpus}");
+    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET stays within it (checked at parse).
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in &cpus.0 {
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    // SAFETY: pid 0 is this thread's process; `set` is a valid cpu_set_t of the size given.
+    if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) } != 0 {
+        return Knob { knob, applied: false, detail: errno() };
+    }
+    let mut now: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: as above, reading the mask back.
+    unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut now) };
+    let allowed: Vec<usize> = (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &now) }).collect();
+    Knob { knob, applied: allowed == cpus.0, detail: format!("allowed now: {}", Cpus(allowed)) }
+}
+
+fn fifo(priority: i32) -> Knob {
+    let knob = format!("SCHED_FIFO {priority}");
+    let param = libc::sched_param { sched_priority: priority };
+    // SAFETY: pid 0 is this process; `param` is a valid sched_param.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Knob { knob, applied: false, detail: format!("{} (needs CAP_SYS_NICE or root)", errno()) };
+    }
+    // SAFETY: reading this process's policy back.
+    let policy = unsafe { libc::sched_getscheduler(0) };
+    Knob { knob, applied: policy == libc::SCHED_FIFO, detail: format!("policy now {policy} (SCHED_FIFO = {})", libc::SCHED_FIFO) }
+}
+
+fn lock_memory() -> Knob {
+    let knob = "mlockall".to_string();
+    // SAFETY: mlockall takes flags only.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        return Knob { knob, applied: false, detail: format!("{} (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)", errno()) };
+    }
+    Knob { knob, applied: true, detail: "current and future pages locked".into() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_lists_parse_and_bad_ones_name_the_part() {
+        assert_eq!(parse_cpus("0,2-3").unwrap(), Cpus(vec![0, 2, 3]));
+        assert_eq!(parse_cpus("1").unwrap().to_string(), "1");
+        assert!(parse_cpus("0,x").unwrap_err().contains("`x`"));
+        assert!(parse_cpus("3-1").unwrap_err().contains("`3-1`"));
+        assert!(parse_cpus("99999").unwrap_err().contains("largest CPU"));
+    }
+
+    #[test]
+    fn sched_fifo_is_applied_and_read_back_or_refused_with_the_reason() {
+        let k = fifo(5);
+        // SAFETY: geteuid has no preconditions.
+        if unsafe { libc::geteuid() } == 0 {
+            assert!(k.applied, "{k}");
+            assert!(k.detail.contains(&format!("policy now {}", libc::SCHED_FIFO)), "{k}");
+        } else {
+            assert!(!k.applied && k.detail.contains("CAP_SYS_NICE"), "{k}");
+        }
+        // Back to the ordinary policy, so that nothing else in this test binary runs at FIFO.
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: this thread, a valid sched_param.
+        assert_eq!(unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) }, 0);
+    }
+}
