@@ -40,7 +40,7 @@ enum Command {
 #[derive(Args, Clone)]
 pub struct ScenarioArgs {
     /// A shipped scenario's name (the files in scenarios/: paper, paper_kmax, paper_watch,
-    /// third_order, chain6) or a path to a .toml file [default: paper; for `run`: paper_kmax].
+    /// third_order, chain6, chain10) or a path to a .toml file [default: paper; for `run`: paper_kmax].
     #[arg(long)]
     scenario: Option<String>,
     /// Override a scenario key by its dotted TOML path, e.g. trigger.kmax=3 or trigger.kmax=none.

@@ -375,6 +375,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("paper_watch", include_str!("../../scenarios/paper_watch.toml")),
     ("third_order", include_str!("../../scenarios/third_order.toml")),
     ("chain6", include_str!("../../scenarios/chain6.toml")),
+    ("chain10", include_str!("../../scenarios/chain10.toml")),
 ];
 
 /// The TOML text of a shipped scenario.
