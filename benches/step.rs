@@ -1,7 +1,7 @@
-//! One step of the sensor side (`measure`, `decide`, `learn`) and one `Controller::act`
-//! (networked: at an event, and holding between events) per scenario, in the state a
-//! time-triggered closed loop (`etcnet::sim::Loop`) has reached after 1000 steps:
-//! `cargo bench -p etcnet --bench step`.
+//! One step of the sensor side (`measure`, `decide`, `learn`), one `Controller::act`
+//! (networked: at an event, and holding between events) and one whole in-process step
+//! (`Loop::step`, as `simulate` takes it) per scenario, in the state a time-triggered closed loop
+//! (`etcnet::sim::Loop`) has reached after 1000 steps: `cargo bench -p etcnet --bench step`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -10,7 +10,7 @@ use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use etcnet::sim::Loop;
 use proto::{Pattern, Scenario};
 
-const SCENARIOS: [&str; 3] = ["paper", "third_order", "chain6"];
+const SCENARIOS: [&str; 4] = ["paper", "third_order", "chain6", "chain10"];
 const WARM: u64 = 1000;
 
 /// `s` time-triggered, and its loop after [`WARM`] steps, with the last `u`.
@@ -64,9 +64,20 @@ fn controller(c: &mut Criterion) {
     g.finish();
 }
 
+fn closed_loop(c: &mut Criterion) {
+    let mut g = c.benchmark_group("loop_step");
+    for name in SCENARIOS {
+        let (s, closed, _) = warm(name);
+        g.bench_function(name, |b| {
+            b.iter_batched_ref(|| closed.clone(), |l| l.step(&s, black_box(WARM)), BatchSize::SmallInput)
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().without_plots().warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(2));
-    targets = sensor, controller
+    targets = sensor, controller, closed_loop
 }
 criterion_main!(benches);

@@ -9,7 +9,7 @@ use proto::Scenario;
 
 fn step(c: &mut Criterion) {
     let mut g = c.benchmark_group("plant_step");
-    for name in ["paper", "third_order", "chain6"] {
+    for name in ["paper", "third_order", "chain6", "chain10"] {
         let s = Scenario::load(name, &[]).unwrap();
         let mut plant = Plant::new(&s);
         for k in 0..100 {
