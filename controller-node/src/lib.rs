@@ -43,6 +43,9 @@ pub struct Controller {
     held: Event,
     /// The step whose action weights are prepared (centralized pattern).
     prepared: Option<u64>,
+    /// Reused by each step: `PhiC(chi(k_s))` and the action's input `[xhat(k_s), yd(k+n)]`.
+    phi_c: DVector<f64>,
+    xi: Vec<f64>,
 }
 
 impl Controller {
@@ -61,6 +64,8 @@ impl Controller {
             j_prev: 0.0,
             held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n] },
             prepared: None,
+            phi_c: DVector::zeros(s.critic.neurons),
+            xi: Vec::with_capacity(n + 1),
             scenario: s.clone(),
         }
     }
@@ -88,8 +93,10 @@ impl Controller {
     fn action_weights(&mut self, k: u64, update: Option<f64>) {
         let r = self.slot(k);
         if let Some(z1) = update.filter(|_| k >= self.n() as u64) {
-            let step = &self.phi_a[r] * (self.scenario.action.gamma_a * (z1 + self.j_at[r]));
-            self.wa[r] -= step;
+            let scale = self.scenario.action.gamma_a * (z1 + self.j_at[r]);
+            for (w, p) in self.wa[r].as_mut_slice().iter_mut().zip(self.phi_a[r].as_slice()) {
+                *w -= p * scale;
+            }
         }
     }
 
@@ -117,20 +124,23 @@ impl Controller {
             self.held.clone_from(e);
         }
         let c = &self.scenario.critic;
-        let phi_c = self.critic.eval(&self.held.chi);
-        let j = if c.enabled { self.wc.dot(&phi_c) } else { 0.0 };
+        self.critic.eval_into(&self.held.chi, self.phi_c.as_mut_slice());
+        let j = if c.enabled { self.wc.dot(&self.phi_c) } else { 0.0 };
         if let Some(e) = event.filter(|_| c.enabled) {
             let p = if e.chi[0].abs() <= c.tau { 0.0 } else { 1.0 };
             let td = j - c.gamma * self.j_prev + c.gamma.powi(c.horizon as i32 + 1) * p;
-            self.wc -= phi_c * (c.gamma_c * td);
+            let scale = c.gamma_c * td;
+            for (w, p) in self.wc.as_mut_slice().iter_mut().zip(self.phi_c.as_slice()) {
+                *w -= p * scale;
+            }
         }
         let n = self.n();
-        let mut xi = self.held.xhat.clone();
-        xi.push(self.scenario.yd(k + n as u64));
-        let phi_a = self.action.eval(&xi);
+        self.xi.clear();
+        self.xi.extend_from_slice(&self.held.xhat);
+        self.xi.push(self.scenario.yd(k + n as u64));
         let r = self.slot(k);
-        let u = self.wa[r].dot(&phi_a);
-        self.phi_a[r] = phi_a;
+        self.action.eval_into(&self.xi, self.phi_a[r].as_mut_slice());
+        let u = self.wa[r].dot(&self.phi_a[r]);
         self.j_at[r] = j;
         self.fired[r] = event.is_some();
         self.j_prev = j;

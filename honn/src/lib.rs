@@ -5,6 +5,8 @@
 //! the first neuron), inside one degree in descending lexicographic order, and the first `l` are
 //! kept. For `m = 2`: `(0,0) (1,0) (0,1) (2,0) (1,1) (0,2) (3,0) ...`.
 
+use std::collections::HashMap;
+
 use nalgebra::DVector;
 
 /// A HONN basis `Phi: R^m -> R^l`.
@@ -12,6 +14,27 @@ use nalgebra::DVector;
 pub struct Basis {
     inputs: usize,
     exponents: Vec<Vec<u32>>,
+    /// How each neuron of (4) is formed from the inputs and the neurons before it.
+    terms: Vec<Term>,
+}
+
+/// Neuron `i` of (4) from `xi` and the neurons before it, one operation each.
+///
+/// (4) is the product, over the inputs `j` in order with `e_ij > 0`, of `tanh(xi_j).powi(e_ij)`.
+/// Splitting off the last factor, `e_i = e' + p u_j` (`j` the last input in `e_i`, `u_j` its unit
+/// vector), gives `phi_{e'} * phi_{p u_j}` with exactly the same roundings, and both are neurons
+/// of a lower degree, so they come earlier: a graded basis holds every monomial of a lower degree
+/// than any it holds. The values are those of the product itself, bit for bit.
+#[derive(Debug, Clone, PartialEq)]
+enum Term {
+    /// `e = 0`: `1`.
+    One,
+    /// `e = u_j`: `tanh(xi_j)`.
+    Tanh(usize),
+    /// `e = p u_j`, `p >= 2`: `phi_b.powi(p)`, neuron `b` being `tanh(xi_j)`.
+    Power(usize, i32),
+    /// `e = e' + p u_j`, `e' != 0`: `phi_{e'} * phi_{p u_j}`, by their indices.
+    Product(usize, usize),
 }
 
 impl Basis {
@@ -28,7 +51,28 @@ impl Basis {
             push_degree(inputs, degree, &mut prefix, &mut exponents, neurons);
             degree += 1;
         }
-        Self { inputs, exponents }
+        let index: HashMap<&[u32], usize> =
+            exponents.iter().enumerate().map(|(i, e)| (e.as_slice(), i)).collect();
+        let terms = exponents
+            .iter()
+            .map(|e| {
+                let Some(j) = e.iter().rposition(|&p| p > 0) else {
+                    return Term::One;
+                };
+                let mut unit = vec![0; inputs];
+                unit[j] = 1;
+                let mut power = vec![0; inputs];
+                power[j] = e[j];
+                let mut rest = e.clone();
+                rest[j] = 0;
+                match (rest.iter().any(|&p| p > 0), e[j]) {
+                    (false, 1) => Term::Tanh(j),
+                    (false, p) => Term::Power(index[unit.as_slice()], p as i32),
+                    (true, _) => Term::Product(index[rest.as_slice()], index[power.as_slice()]),
+                }
+            })
+            .collect();
+        Self { inputs, exponents, terms }
     }
 
     /// `m`, the input dimension.
@@ -46,23 +90,32 @@ impl Basis {
         &self.exponents[i]
     }
 
-    /// `Phi(xi)`.
+    /// `Phi(xi)`, (4).
     ///
     /// # Panics
     /// If `xi.len() != self.inputs()`.
     pub fn eval(&self, xi: &[f64]) -> DVector<f64> {
+        let mut phi = DVector::zeros(self.neurons());
+        self.eval_into(xi, phi.as_mut_slice());
+        phi
+    }
+
+    /// `Phi(xi)`, (4), written into `phi`: one `tanh` an input, one `powi` a pure power, one
+    /// multiplication every other neuron, and no allocation.
+    ///
+    /// # Panics
+    /// If `xi.len() != self.inputs()` or `phi.len() != self.neurons()`.
+    pub fn eval_into(&self, xi: &[f64], phi: &mut [f64]) {
         assert_eq!(xi.len(), self.inputs, "HONN input dimension");
-        let t: Vec<f64> = xi.iter().map(|v| v.tanh()).collect();
-        DVector::from_iterator(
-            self.exponents.len(),
-            self.exponents.iter().map(|e| {
-                e.iter()
-                    .zip(&t)
-                    .filter(|(p, _)| **p > 0)
-                    .map(|(p, tj)| tj.powi(*p as i32))
-                    .product::<f64>()
-            }),
-        )
+        assert_eq!(phi.len(), self.terms.len(), "HONN output dimension");
+        for (i, term) in self.terms.iter().enumerate() {
+            phi[i] = match *term {
+                Term::One => 1.0,
+                Term::Tanh(j) => xi[j].tanh(),
+                Term::Power(b, p) => phi[b].powi(p),
+                Term::Product(a, b) => phi[a] * phi[b],
+            };
+        }
     }
 }
 
@@ -141,6 +194,37 @@ mod tests {
         let want = [1.0, tx, ty, tx * tx, tx * ty, ty * ty];
         for (i, w) in want.iter().enumerate() {
             assert!((phi[i] - w).abs() < 1e-15, "phi[{i}] = {} != {w}", phi[i]);
+        }
+    }
+
+    /// (4) as written: the product over the inputs in order of `tanh(xi_j)^{e_ij}`.
+    fn product_of_powers(b: &Basis, xi: &[f64]) -> Vec<f64> {
+        (0..b.neurons())
+            .map(|i| {
+                b.exponent(i)
+                    .iter()
+                    .zip(xi)
+                    .filter(|(p, _)| **p > 0)
+                    .map(|(p, x)| x.tanh().powi(*p as i32))
+                    .product::<f64>()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn eval_is_the_product_of_powers_bit_for_bit() {
+        // Full degrees 4 (m = 1), 6 (m = 2), 4 (m = 3), 3 (m = 11: chain10's last), and part of
+        // degree 4 (m = 4).
+        for (m, l) in [(1, 5), (2, 28), (3, 35), (4, 40), (11, 364)] {
+            let b = Basis::new(m, l);
+            for s in 0..50 {
+                let xi: Vec<f64> = (0..m).map(|j| ((s * 7 + j * 13) % 41) as f64 * 0.17 - 3.4).collect();
+                let want = product_of_powers(&b, &xi);
+                let got = b.eval(&xi);
+                for i in 0..l {
+                    assert_eq!(got[i].to_bits(), want[i].to_bits(), "m {m}, neuron {i}, xi {xi:?}");
+                }
+            }
         }
     }
 

@@ -14,6 +14,10 @@ pub struct Observer {
     rho: Vec<f64>,
     sigma: Vec<f64>,
     xhat: DVector<f64>,
+    /// Reused by each step: `psi_i`, the input of `psi_n` (`[xhat, u]`), and `xhat(k+1)`.
+    psi: Vec<DVector<f64>>,
+    input: Vec<f64>,
+    next: DVector<f64>,
 }
 
 impl Observer {
@@ -23,9 +27,14 @@ impl Observer {
         let bases: Vec<Basis> =
             cfg.neurons.iter().enumerate().map(|(i, &l)| Basis::new(i + 2, l)).collect();
         let theta = bases.iter().map(|b| DVector::from_element(b.neurons(), cfg.theta0)).collect();
+        let psi = bases.iter().map(|b| DVector::zeros(b.neurons())).collect();
+        let n = cfg.xhat0.len();
         Self {
             bases,
             theta,
+            psi,
+            input: Vec::with_capacity(n + 1),
+            next: DVector::zeros(n),
             kappa: cfg.kappa.clone(),
             g: cfg.g.clone(),
             rho: cfg.rho.clone(),
@@ -49,25 +58,29 @@ impl Observer {
     pub fn step(&mut self, y: f64, u: f64) {
         let n = self.xhat.len();
         let e = self.xhat[0] - y;
-        let mut next = DVector::zeros(n);
         for i in 0..n {
-            let psi = if i + 1 < n {
-                self.bases[i].eval(&self.xhat.as_slice()[..i + 2])
+            let psi = &mut self.psi[i];
+            if i + 1 < n {
+                self.bases[i].eval_into(&self.xhat.as_slice()[..i + 2], psi.as_mut_slice());
             } else {
-                let mut input = self.xhat.as_slice().to_vec();
-                input.push(u);
-                self.bases[i].eval(&input)
-            };
-            let theta = &self.theta[i];
-            next[i] = if i + 1 < n {
-                theta.dot(&psi) + self.g[i] * self.xhat[i + 1] + self.kappa[i] * e
+                self.input.clear();
+                self.input.extend_from_slice(self.xhat.as_slice());
+                self.input.push(u);
+                self.bases[i].eval_into(&self.input, psi.as_mut_slice());
+            }
+            let theta = &mut self.theta[i];
+            self.next[i] = if i + 1 < n {
+                theta.dot(psi) + self.g[i] * self.xhat[i + 1] + self.kappa[i] * e
             } else {
-                theta.dot(&psi) + self.kappa[i] * e
+                theta.dot(psi) + self.kappa[i] * e
             };
             let scale = self.rho[i] * e / (1.0 + psi.norm_squared() * e * e);
-            self.theta[i] = theta * (1.0 - self.sigma[i]) - psi * scale;
+            let decay = 1.0 - self.sigma[i];
+            for (w, p) in theta.as_mut_slice().iter_mut().zip(psi.as_slice()) {
+                *w = *w * decay - p * scale;
+            }
         }
-        self.xhat = next;
+        std::mem::swap(&mut self.xhat, &mut self.next);
     }
 }
 
