@@ -5,7 +5,7 @@
 //! the first neuron), inside one degree in descending lexicographic order, and the first `l` are
 //! kept. For `m = 2`: `(0,0) (1,0) (0,1) (2,0) (1,1) (0,2) (3,0) ...`.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 
 use nalgebra::DVector;
 
@@ -51,7 +51,7 @@ impl Basis {
             push_degree(inputs, degree, &mut prefix, &mut exponents, neurons);
             degree += 1;
         }
-        let index: HashMap<&[u32], usize> =
+        let index: BTreeMap<&[u32], usize> =
             exponents.iter().enumerate().map(|(i, e)| (e.as_slice(), i)).collect();
         let terms = exponents
             .iter()
