@@ -10,31 +10,25 @@ use std::collections::BTreeMap;
 use nalgebra::DVector;
 
 /// A HONN basis `Phi: R^m -> R^l`.
+///
+/// Neuron 0 is the constant and neurons `1 ..= m` are `tanh(xi_1) .. tanh(xi_m)` (as far as `l`
+/// goes); every later one is the product of two earlier ones, with exactly the roundings of (4) as
+/// written, the product over the inputs `j` in order (`e_ij > 0`) of `tanh(xi_j).powi(e_ij)`:
+///
+/// - a mixed monomial `e = e' + p u_j`, `j` its last input (`u_j` the unit vector, `e' != 0`), is
+///   `phi_{e'} * phi_{p u_j}`: the product with its last factor split off;
+/// - a pure power `p u_j`, `p >= 2`, is what `powi` computes, binary exponentiation: for
+///   `p = 2^k` the square `phi_{p/2 u_j} * phi_{p/2 u_j}`, else `phi_{(p - 2^k) u_j} * phi_{2^k u_j}`
+///   with `2^k` the highest power of two in `p` (so `x^3 = x (x x)`, `x^4 = (x x)(x x)`).
+///
+/// Both factors are of a lower degree, so they come earlier: a graded basis holds every monomial of
+/// a lower degree than any it holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Basis {
     inputs: usize,
     exponents: Vec<Vec<u32>>,
-    /// How each neuron of (4) is formed from the inputs and the neurons before it.
-    terms: Vec<Term>,
-}
-
-/// Neuron `i` of (4) from `xi` and the neurons before it, one operation each.
-///
-/// (4) is the product, over the inputs `j` in order with `e_ij > 0`, of `tanh(xi_j).powi(e_ij)`.
-/// Splitting off the last factor, `e_i = e' + p u_j` (`j` the last input in `e_i`, `u_j` its unit
-/// vector), gives `phi_{e'} * phi_{p u_j}` with exactly the same roundings, and both are neurons
-/// of a lower degree, so they come earlier: a graded basis holds every monomial of a lower degree
-/// than any it holds. The values are those of the product itself, bit for bit.
-#[derive(Debug, Clone, PartialEq)]
-enum Term {
-    /// `e = 0`: `1`.
-    One,
-    /// `e = u_j`: `tanh(xi_j)`.
-    Tanh(usize),
-    /// `e = p u_j`, `p >= 2`: `phi_b.powi(p)`, neuron `b` being `tanh(xi_j)`.
-    Power(usize, i32),
-    /// `e = e' + p u_j`, `e' != 0`: `phi_{e'} * phi_{p u_j}`, by their indices.
-    Product(usize, usize),
+    /// The factors `(a, b)` of each neuron past `1 + m`: `phi_i = phi_a * phi_b`.
+    products: Vec<(usize, usize)>,
 }
 
 impl Basis {
@@ -53,26 +47,29 @@ impl Basis {
         }
         let index: BTreeMap<&[u32], usize> =
             exponents.iter().enumerate().map(|(i, e)| (e.as_slice(), i)).collect();
-        let terms = exponents
+        let pure = |j: usize, p: u32| {
+            let mut e = vec![0; inputs];
+            e[j] = p;
+            index[e.as_slice()]
+        };
+        let products = exponents
             .iter()
+            .skip(1 + inputs)
             .map(|e| {
-                let Some(j) = e.iter().rposition(|&p| p > 0) else {
-                    return Term::One;
-                };
-                let mut unit = vec![0; inputs];
-                unit[j] = 1;
-                let mut power = vec![0; inputs];
-                power[j] = e[j];
+                let j = e.iter().rposition(|&p| p > 0).expect("degree >= 2");
+                let p = e[j];
                 let mut rest = e.clone();
                 rest[j] = 0;
-                match (rest.iter().any(|&p| p > 0), e[j]) {
-                    (false, 1) => Term::Tanh(j),
-                    (false, p) => Term::Power(index[unit.as_slice()], p as i32),
-                    (true, _) => Term::Product(index[rest.as_slice()], index[power.as_slice()]),
+                if rest.iter().any(|&q| q > 0) {
+                    (index[rest.as_slice()], pure(j, p))
+                } else {
+                    let top = 1 << p.ilog2();
+                    let low = if top == p { top / 2 } else { p - top };
+                    (pure(j, low), pure(j, p - low))
                 }
             })
             .collect();
-        Self { inputs, exponents, terms }
+        Self { inputs, exponents, products }
     }
 
     /// `m`, the input dimension.
@@ -100,21 +97,21 @@ impl Basis {
         phi
     }
 
-    /// `Phi(xi)`, (4), written into `phi`: one `tanh` an input, one `powi` a pure power, one
-    /// multiplication every other neuron, and no allocation.
+    /// `Phi(xi)`, (4), written into `phi`: one `tanh` an input, one multiplication every other
+    /// neuron, and no allocation.
     ///
     /// # Panics
     /// If `xi.len() != self.inputs()` or `phi.len() != self.neurons()`.
     pub fn eval_into(&self, xi: &[f64], phi: &mut [f64]) {
         assert_eq!(xi.len(), self.inputs, "HONN input dimension");
-        assert_eq!(phi.len(), self.terms.len(), "HONN output dimension");
-        for (i, term) in self.terms.iter().enumerate() {
-            phi[i] = match *term {
-                Term::One => 1.0,
-                Term::Tanh(j) => xi[j].tanh(),
-                Term::Power(b, p) => phi[b].powi(p),
-                Term::Product(a, b) => phi[a] * phi[b],
-            };
+        assert_eq!(phi.len(), self.exponents.len(), "HONN output dimension");
+        let head = phi.len().min(1 + self.inputs);
+        phi[0] = 1.0;
+        for (p, x) in phi[1..head].iter_mut().zip(xi) {
+            *p = x.tanh();
+        }
+        for (i, &(a, b)) in (head..).zip(&self.products) {
+            phi[i] = phi[a] * phi[b];
         }
     }
 }
@@ -213,9 +210,9 @@ mod tests {
 
     #[test]
     fn eval_is_the_product_of_powers_bit_for_bit() {
-        // Full degrees 4 (m = 1), 6 (m = 2), 4 (m = 3), 3 (m = 11: chain10's last), and part of
+        // Full degrees 16 (m = 1), 6 (m = 2), 4 (m = 3), 3 (m = 11: chain10's last), and part of
         // degree 4 (m = 4).
-        for (m, l) in [(1, 5), (2, 28), (3, 35), (4, 40), (11, 364)] {
+        for (m, l) in [(1, 17), (2, 28), (3, 35), (4, 40), (11, 364)] {
             let b = Basis::new(m, l);
             for s in 0..50 {
                 let xi: Vec<f64> = (0..m).map(|j| ((s * 7 + j * 13) % 41) as f64 * 0.17 - 3.4).collect();
