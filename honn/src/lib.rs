@@ -5,13 +5,30 @@
 //! the first neuron), inside one degree in descending lexicographic order, and the first `l` are
 //! kept. For `m = 2`: `(0,0) (1,0) (0,1) (2,0) (1,1) (0,2) (3,0) ...`.
 
+use std::collections::BTreeMap;
+
 use nalgebra::DVector;
 
 /// A HONN basis `Phi: R^m -> R^l`.
+///
+/// Neuron 0 is the constant and neurons `1 ..= m` are `tanh(xi_1) .. tanh(xi_m)` (as far as `l`
+/// goes); every later one is the product of two earlier ones, with exactly the roundings of (4) as
+/// written, the product over the inputs `j` in order (`e_ij > 0`) of `tanh(xi_j).powi(e_ij)`:
+///
+/// - a mixed monomial `e = e' + p u_j`, `j` its last input (`u_j` the unit vector, `e' != 0`), is
+///   `phi_{e'} * phi_{p u_j}`: the product with its last factor split off;
+/// - a pure power `p u_j`, `p >= 2`, is what `powi` computes, binary exponentiation: for
+///   `p = 2^k` the square `phi_{p/2 u_j} * phi_{p/2 u_j}`, else `phi_{(p - 2^k) u_j} * phi_{2^k u_j}`
+///   with `2^k` the highest power of two in `p` (so `x^3 = x (x x)`, `x^4 = (x x)(x x)`).
+///
+/// Both factors are of a lower degree, so they come earlier: a graded basis holds every monomial of
+/// a lower degree than any it holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Basis {
     inputs: usize,
     exponents: Vec<Vec<u32>>,
+    /// The factors `(a, b)` of each neuron past `1 + m`: `phi_i = phi_a * phi_b`.
+    products: Vec<(usize, usize)>,
 }
 
 impl Basis {
@@ -28,7 +45,31 @@ impl Basis {
             push_degree(inputs, degree, &mut prefix, &mut exponents, neurons);
             degree += 1;
         }
-        Self { inputs, exponents }
+        let index: BTreeMap<&[u32], usize> =
+            exponents.iter().enumerate().map(|(i, e)| (e.as_slice(), i)).collect();
+        let pure = |j: usize, p: u32| {
+            let mut e = vec![0; inputs];
+            e[j] = p;
+            index[e.as_slice()]
+        };
+        let products = exponents
+            .iter()
+            .skip(1 + inputs)
+            .map(|e| {
+                let j = e.iter().rposition(|&p| p > 0).expect("degree >= 2");
+                let p = e[j];
+                let mut rest = e.clone();
+                rest[j] = 0;
+                if rest.iter().any(|&q| q > 0) {
+                    (index[rest.as_slice()], pure(j, p))
+                } else {
+                    let top = 1 << p.ilog2();
+                    let low = if top == p { top / 2 } else { p - top };
+                    (pure(j, low), pure(j, p - low))
+                }
+            })
+            .collect();
+        Self { inputs, exponents, products }
     }
 
     /// `m`, the input dimension.
@@ -46,23 +87,32 @@ impl Basis {
         &self.exponents[i]
     }
 
-    /// `Phi(xi)`.
+    /// `Phi(xi)`, (4).
     ///
     /// # Panics
     /// If `xi.len() != self.inputs()`.
     pub fn eval(&self, xi: &[f64]) -> DVector<f64> {
+        let mut phi = DVector::zeros(self.neurons());
+        self.eval_into(xi, phi.as_mut_slice());
+        phi
+    }
+
+    /// `Phi(xi)`, (4), written into `phi`: one `tanh` an input, one multiplication every other
+    /// neuron, and no allocation.
+    ///
+    /// # Panics
+    /// If `xi.len() != self.inputs()` or `phi.len() != self.neurons()`.
+    pub fn eval_into(&self, xi: &[f64], phi: &mut [f64]) {
         assert_eq!(xi.len(), self.inputs, "HONN input dimension");
-        let t: Vec<f64> = xi.iter().map(|v| v.tanh()).collect();
-        DVector::from_iterator(
-            self.exponents.len(),
-            self.exponents.iter().map(|e| {
-                e.iter()
-                    .zip(&t)
-                    .filter(|(p, _)| **p > 0)
-                    .map(|(p, tj)| tj.powi(*p as i32))
-                    .product::<f64>()
-            }),
-        )
+        assert_eq!(phi.len(), self.exponents.len(), "HONN output dimension");
+        let head = phi.len().min(1 + self.inputs);
+        phi[0] = 1.0;
+        for (p, x) in phi[1..head].iter_mut().zip(xi) {
+            *p = x.tanh();
+        }
+        for (i, &(a, b)) in (head..).zip(&self.products) {
+            phi[i] = phi[a] * phi[b];
+        }
     }
 }
 
@@ -141,6 +191,37 @@ mod tests {
         let want = [1.0, tx, ty, tx * tx, tx * ty, ty * ty];
         for (i, w) in want.iter().enumerate() {
             assert!((phi[i] - w).abs() < 1e-15, "phi[{i}] = {} != {w}", phi[i]);
+        }
+    }
+
+    /// (4) as written: the product over the inputs in order of `tanh(xi_j)^{e_ij}`.
+    fn product_of_powers(b: &Basis, xi: &[f64]) -> Vec<f64> {
+        (0..b.neurons())
+            .map(|i| {
+                b.exponent(i)
+                    .iter()
+                    .zip(xi)
+                    .filter(|(p, _)| **p > 0)
+                    .map(|(p, x)| x.tanh().powi(*p as i32))
+                    .product::<f64>()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn eval_is_the_product_of_powers_bit_for_bit() {
+        // Full degrees 16 (m = 1), 6 (m = 2), 4 (m = 3), 3 (m = 11: chain10's last), and part of
+        // degree 4 (m = 4).
+        for (m, l) in [(1, 17), (2, 28), (3, 35), (4, 40), (11, 364)] {
+            let b = Basis::new(m, l);
+            for s in 0..50 {
+                let xi: Vec<f64> = (0..m).map(|j| ((s * 7 + j * 13) % 41) as f64 * 0.17 - 3.4).collect();
+                let want = product_of_powers(&b, &xi);
+                let got = b.eval(&xi);
+                for i in 0..l {
+                    assert_eq!(got[i].to_bits(), want[i].to_bits(), "m {m}, neuron {i}, xi {xi:?}");
+                }
+            }
         }
     }
 
