@@ -34,11 +34,19 @@
 //! created with [`SignalHandlingMode::Disabled`], so SIGINT/SIGTERM keep their default
 //! effect (terminate the process) and a launcher can stop a node by signal.
 //!
+//! # Monitors
+//!
+//! A [`Monitor`] attaches to a live run read-only: a subscriber port named [`MONITOR_PORT`],
+//! no wake-up listener. Publishers count only the other subscribers (the topology's) when they
+//! wait for their peers or linger, and drop a frame for a monitor whose queue is full at once
+//! instead of waiting: a monitor that falls behind loses frames, the run never waits for it.
+//!
 //! [iceoryx2]: https://docs.rs/iceoryx2/0.10
 
 use std::hint::spin_loop;
 use std::io;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
@@ -53,6 +61,9 @@ use iceoryx2::port::{BackpressureAction, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+mod monitor;
+pub use monitor::Monitor;
+
 /// Frames a subscriber can hold per publisher before the publisher blocks.
 pub const QUEUE_DEPTH: usize = 64;
 /// How long [`Publisher::send`] waits by default for space in a full subscriber queue before
@@ -63,6 +74,8 @@ pub const SEND_TIMEOUT: Duration = Duration::from_secs(1);
 pub const BUSY_SPIN: Duration = Duration::from_micros(100);
 /// Maximum number of subscribers per service.
 pub const MAX_SUBSCRIBERS: usize = 4;
+/// The port name of a [`Monitor`]'s subscriber, by which publishers tell it from their peers.
+pub const MONITOR_PORT: &str = "etcnet-monitor";
 /// Maximum number of publishers per service.
 pub const MAX_PUBLISHERS: usize = 2;
 /// Directory under which every run gets its own iceoryx2 root path.
@@ -161,6 +174,10 @@ pub enum Error {
         /// The service concerned.
         service: String,
     },
+}
+
+fn service_name(name: &str) -> Result<ServiceName, Error> {
+    ServiceName::new(name).map_err(|e| Error::BadName { kind: "service", name: name.to_owned(), reason: format!("{e:?}") })
 }
 
 fn iox_err(what: &'static str, subject: &str, reason: impl std::fmt::Debug) -> Error {
@@ -364,24 +381,7 @@ impl Ports {
     /// `etcnet/<name>/wake`, with the same settings from every side.
     fn services(&self, name: &str) -> Result<Services, Error> {
         let full = format!("{SERVICE_NAMESPACE}/{name}");
-        let service_name = |n: &str| {
-            ServiceName::new(n).map_err(|e| Error::BadName {
-                kind: "service",
-                name: n.to_owned(),
-                reason: format!("{e:?}"),
-            })
-        };
-        let data = self
-            .node
-            .service_builder(&service_name(&full)?)
-            .publish_subscribe::<[u8]>()
-            .enable_safe_overflow(false)
-            .subscriber_max_buffer_size(QUEUE_DEPTH)
-            .history_size(0)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(MAX_PUBLISHERS)
-            .open_or_create()
-            .map_err(|e| iox_err("open service", &full, e))?;
+        let data = self.data_service(&full)?.open_or_create().map_err(|e| iox_err("open service", &full, e))?;
         let wake_name = format!("{full}/wake");
         let wake = self
             .node
@@ -396,23 +396,43 @@ impl Ports {
         })
     }
 
-    /// Publisher on service `name` for frames of up to `max_len` bytes. Each
-    /// [`Publisher::send`] also notifies the paired wake-up service.
+    /// The builder of the data service `full`, with the settings every side uses.
+    fn data_service(&self, full: &str) -> Result<iceoryx2::service::builder::publish_subscribe::Builder<[u8], (), ipc::Service>, Error> {
+        Ok(self
+            .node
+            .service_builder(&service_name(full)?)
+            .publish_subscribe::<[u8]>()
+            .enable_safe_overflow(false)
+            .subscriber_max_buffer_size(QUEUE_DEPTH)
+            .history_size(0)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(MAX_PUBLISHERS))
+    }
+
     /// How long the publishers created from now on wait for space in a full subscriber queue.
     pub fn set_send_timeout(&mut self, timeout: Duration) {
         self.send_timeout = timeout;
     }
 
+    /// Publisher on service `name` for frames of up to `max_len` bytes. Each
+    /// [`Publisher::send`] also notifies the paired wake-up service.
     pub fn publisher(&self, name: &str, max_len: usize) -> Result<Publisher, Error> {
         let send_timeout = self.send_timeout;
         let services = self.services(name)?;
+        let peers: Arc<Mutex<Option<Vec<u128>>>> = Arc::default();
+        let known = Arc::clone(&peers);
         let port = services
             .data
             .publisher_builder()
             .initial_max_slice_len(max_len.max(1))
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
-                if info.elapsed_time < send_timeout {
+                // Once connected, a full queue of anyone but the peers connected to (a monitor)
+                // loses the frame at once.
+                let peer = known.lock().map_or(true, |k| k.as_ref().is_none_or(|ids| ids.contains(&info.receiver_port_id)));
+                if !peer {
+                    BackpressureAction::DiscardData
+                } else if info.elapsed_time < send_timeout {
                     BackpressureAction::Retry
                 } else {
                     BackpressureAction::DiscardDataAndFail
@@ -431,6 +451,7 @@ impl Ports {
             services,
             max_len,
             counters: Counters::default(),
+            peers,
         })
     }
 
@@ -522,6 +543,9 @@ pub struct Publisher {
     services: Services,
     max_len: usize,
     counters: Counters,
+    /// The subscribers connected to by [`Publisher::wait_for_subscribers`] (port ids), once
+    /// it has returned; the backpressure handler shares it.
+    peers: Arc<Mutex<Option<Vec<u128>>>>,
 }
 
 impl Publisher {
@@ -566,9 +590,21 @@ impl Publisher {
         self.counters
     }
 
-    /// Number of subscribers currently connected to this service.
+    /// Number of subscribers currently connected to this service, monitors not counted.
     pub fn subscribers(&self) -> usize {
-        self.services.data.dynamic_config().number_of_subscribers()
+        self.peer_ids().len()
+    }
+
+    /// The port ids of the subscribers that are not monitors.
+    fn peer_ids(&self) -> Vec<u128> {
+        let mut ids = Vec::with_capacity(MAX_SUBSCRIBERS);
+        self.services.data.dynamic_config().list_subscribers(|d| {
+            if d.subscriber_name != MONITOR_PORT {
+                ids.push(d.subscriber_id.value());
+            }
+            CallbackProgression::Continue
+        });
+        ids
     }
 
     /// Blocks until at least `subscribers` subscribers and as many wake-up listeners are
@@ -585,7 +621,7 @@ impl Publisher {
     /// Whether `subscribers` subscribers and as many wake-up listeners are there; else what is
     /// missing and how many of it there are.
     fn missing(&self, subscribers: usize) -> Option<(&'static str, usize)> {
-        let have = self.services.data.dynamic_config().number_of_subscribers();
+        let have = self.subscribers();
         if have < subscribers {
             return Some(("subscribers", have));
         }
@@ -600,6 +636,9 @@ impl Publisher {
                 Error::PeersMissing { service: self.services.name.clone(), peers, have, want: subscribers, timeout }
             })
         })?;
+        if let Ok(mut peers) = self.peers.lock() {
+            *peers = Some(self.peer_ids());
+        }
         self.port
             .update_connections()
             .map_err(|e| iox_err("connect to subscribers", &self.services.name, e))?;

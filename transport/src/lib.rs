@@ -2,11 +2,12 @@
 //! bytes, receive, wait with a deadline), its backends side by side ([`memory`] for the
 //! in-process simulator, [`iox2`] for processes on one host), and [`endpoint`], the one shell
 //! loop that joins any node's [`proto::Machine`] to any transport: encoding, decoding,
-//! counting, waiting.
+//! counting, waiting; [`tap`] records what a node's shell does.
 
 pub mod endpoint;
 pub mod iox2;
 pub mod memory;
+pub mod tap;
 
 use std::time::Duration;
 
