@@ -3,6 +3,7 @@
 
 pub mod files;
 pub mod plot;
+pub mod record;
 pub mod launch;
 pub mod node;
 pub mod run;

@@ -7,10 +7,13 @@
 use controller_node::{Controller, ControllerNode};
 use observer_node::{ObserverNode, Sensor};
 use plant_node::{Plant, PlantNode};
+use std::cell::Cell;
+
 use proto::report::{Clock, NodeReport};
-use proto::{Machine, NodeId, Pace, Pattern, Scenario};
+use proto::{Machine, NodeId, Pace, Pattern, Scenario, Time};
+use transport::Transport;
 use transport::endpoint::Endpoint;
-use transport::memory::{Hub, Memory};
+use transport::memory::Hub;
 
 use crate::trace::Record;
 
@@ -110,23 +113,44 @@ pub struct Networked {
     pub reports: [NodeReport; 3],
 }
 
+/// The simulated clock of the in-process run: it starts at 0 and each round of the loop (every
+/// node takes what is queued for it, in the order plant, observer, controller) lasts this long.
+pub const ROUND_NS: Time = 1_000;
+
+/// The pace of the in-process run: lock-step, no peer is ever lost.
+pub const PACE: Pace = Pace { clock: Clock::Lockstep, period: 0, offset: 0, peer_timeout: u64::MAX };
+
 /// The three node machines over the in-memory transport, lock-step, until every node is done or
 /// one has failed and nothing moves any more.
 pub fn networked(s: &Scenario) -> Networked {
     let hub = Hub::new();
-    let pace = Pace::lockstep(u64::MAX);
     let endpoint = |node| Endpoint::new(hub.attach(node, Clock::Lockstep), s.n);
-    let mut plant = (PlantNode::new(s, pace), endpoint(NodeId::Plant));
-    let mut observer = (ObserverNode::new(s, pace), endpoint(NodeId::Observer));
-    let mut controller = (ControllerNode::new(s, pace), endpoint(NodeId::Controller));
-    plant.0.start(0);
-    observer.0.start(0);
-    controller.0.start(0);
+    networked_over(
+        (PlantNode::new(s, PACE), endpoint(NodeId::Plant)),
+        (ObserverNode::new(s, PACE), endpoint(NodeId::Observer)),
+        (ControllerNode::new(s, PACE), endpoint(NodeId::Controller)),
+        &Cell::new(0),
+    )
+}
+
+/// [`networked`] with any three machines and transports (e.g. recorded ones), on the simulated
+/// `clock` ([`ROUND_NS`] per round).
+pub fn networked_over<T: Transport>(
+    mut plant: (impl Machine, Endpoint<T>),
+    mut observer: (impl Machine, Endpoint<T>),
+    mut controller: (impl Machine, Endpoint<T>),
+    clock: &Cell<Time>,
+) -> Networked {
+    plant.0.start(clock.get());
+    observer.0.start(clock.get());
+    controller.0.start(clock.get());
     loop {
-        let moved = [pump(&mut plant), pump(&mut observer), pump(&mut controller)];
+        let now = || clock.get();
+        let moved = [pump(&mut plant, now), pump(&mut observer, now), pump(&mut controller, now)];
         if !moved.contains(&true) {
             break;
         }
+        clock.set(clock.get() + ROUND_NS);
     }
     let reports = [report(plant), report(observer), report(controller)];
     let records = crate::run::join(&reports[0], &reports[1], &reports[2]);
@@ -136,14 +160,14 @@ pub fn networked(s: &Scenario) -> Networked {
 
 /// Sends what one node has to send, then feeds it what has arrived; true if anything had. A
 /// round in which no node got anything is the end: nothing was sent in it either.
-fn pump(node: &mut (impl Machine, Endpoint<Memory>)) -> bool {
+fn pump<T: Transport>(node: &mut (impl Machine, Endpoint<T>), now: impl Fn() -> Time) -> bool {
     let (machine, endpoint) = node;
     // The in-memory transport fails only on a channel the node does not publish: a bug.
     endpoint.flush(machine).expect("a node sends on its own channels");
-    endpoint.pump(machine, || 0).expect("a node sends on its own channels")
+    endpoint.pump(machine, now).expect("a node sends on its own channels")
 }
 
-fn report((mut machine, endpoint): (impl Machine, Endpoint<Memory>)) -> NodeReport {
+fn report<T: Transport>((mut machine, endpoint): (impl Machine, Endpoint<T>)) -> NodeReport {
     let node = machine.node();
     let mut report = std::mem::replace(machine.report(), NodeReport::new(node));
     endpoint.count_into(&mut report);

@@ -72,6 +72,19 @@ pub enum Rows {
     Controller(Vec<ControllerRow>),
 }
 
+/// Which run a node's report is of, as its process was started.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunInfo {
+    pub run_id: String,
+    /// The scenario's name.
+    pub scenario: String,
+    /// `K`, the steps the run was to take.
+    pub steps: u64,
+    pub clock: Clock,
+    /// `T`, the sampling period (real time), in ns.
+    pub period: u64,
+}
+
 /// One node's account of its run, as counted at the transport.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NodeReport {
@@ -102,6 +115,8 @@ pub struct NodeReport {
     /// The error that ended the node, if one did.
     pub error: Option<String>,
     pub rows: Rows,
+    /// The run, written by the node's process (none in the simulator).
+    pub run: Option<RunInfo>,
 }
 
 impl NodeReport {
@@ -125,6 +140,7 @@ impl NodeReport {
             round_ns: Vec::new(),
             error: None,
             rows,
+            run: None,
         }
     }
 
