@@ -437,6 +437,8 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) 
         peer_timeout_ms: 1000,
         busy_poll,
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
+        record_dir: None,
+        live: false,
     };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let l = runtime.block_on(launch(&opts))?;
@@ -650,7 +652,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
                 scenario: s.name.clone(),
                 steps: s.steps,
                 wait: WaitMode::Blocking,
-                timing: timing(&l, period_ms),
+                timing: timing(&l.reports(), period_ms),
                 sleep_only_us_p50: p50,
                 sleep_only_us_p99: p99,
                 sleep_only_us_max: max,

@@ -37,6 +37,14 @@ enum Command {
     /// One node of a run as its own process: what `run` starts, and how to start the three by
     /// hand (same --run-id, --scenario, --set and --clock for all three).
     Node(crate::cli_run::NodeCmd),
+    /// Feed one node's recorded inputs to its state machine and check its outputs bit for bit.
+    Replay(crate::cli_record::ReplayArgs),
+    /// What a recording holds: channels, counts, bytes, rates, steps, latencies, the scenario.
+    Inspect(crate::cli_record::InspectArgs),
+    /// One channel of a live run, attached read-only: its frames decoded (echo) or their rate (hz).
+    Topic(crate::cli_topic::TopicCmd),
+    /// The table of `run` from the .report files of nodes started by hand with --out DIR.
+    Report(crate::cli_record::ReportArgs),
 }
 
 /// Which scenario, with which overrides.
@@ -71,6 +79,10 @@ struct SimArgs {
     pattern: Pattern,
     #[command(flatten)]
     out: OutputArgs,
+    /// Record every frame of the (event-triggered, networked) run into this MCAP file; its times
+    /// are the simulator's clock (1 us per round of its loop, from 0).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
 }
 
 /// What a run writes besides its table.
@@ -119,6 +131,10 @@ pub fn main() -> ExitCode {
         Some(Command::Sweep(args)) => sweep(args),
         Some(Command::Bench(args)) => crate::bench::main(args),
         Some(Command::Scenario(cmd)) => crate::cli_scenario::main(cmd),
+        Some(Command::Replay(args)) => crate::cli_record::replay(args),
+        Some(Command::Inspect(args)) => crate::cli_record::inspect(args),
+        Some(Command::Topic(cmd)) => crate::cli_topic::main(cmd),
+        Some(Command::Report(args)) => crate::cli_record::report(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -137,7 +153,10 @@ pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) 
 
 fn sim(args: SimArgs) -> Result<(), Failure> {
     let s = args.scenario.load("paper")?;
-    let run = simulate(&s, args.pattern);
+    let run = match &args.record {
+        None => simulate(&s, args.pattern),
+        Some(path) => crate::cli_record::record_sim(&s, args.pattern, path)?,
+    };
     let baseline = simulate(&s.time_triggered(), args.pattern);
     if let Some(path) = &args.out.trace {
         trace::write_file(path, s.n, &run.records)?;

@@ -48,6 +48,10 @@ pub struct RunArgs {
     /// Skip the time-triggered baseline run (then no savings are measured).
     #[arg(long)]
     no_baseline: bool,
+    /// Record every frame of the (event-triggered) run, with its send and receive times, into
+    /// this MCAP file (see `etcnet replay` and `etcnet inspect`).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<std::path::PathBuf>,
     #[command(flatten)]
     out: OutputArgs,
 }
@@ -118,7 +122,8 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             Duration::from_secs_f64((60.0 + 2.0 * paced + scenario.steps as f64 * 1e-3).min(1e9))
         }
     };
-    let opts = |s: &Scenario| -> Result<LaunchOptions, Failure> {
+    let parts = args.record.as_ref().map(|_| etcnet::record::Parts::create()).transpose()?;
+    let opts = |s: &Scenario, record_dir: Option<&std::path::Path>| -> Result<LaunchOptions, Failure> {
         Ok(LaunchOptions {
             program: std::env::current_exe().map_err(|e| Failure::run(e.into()))?,
             scenario_toml: s.to_toml(),
@@ -128,20 +133,25 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             peer_timeout_ms: args.peer_timeout_ms,
             busy_poll: args.busy_poll,
             timeout,
+            record_dir: record_dir.map(Into::into),
+            live: true,
         })
     };
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .map_err(|e| Failure::run(e.into()))?;
-    let launch_one = |s: &Scenario| -> Result<Outcome, Failure> {
-        let launched = runtime.block_on(launch(&opts(s)?))?;
+    let launch_one = |s: &Scenario, record_dir: Option<&std::path::Path>| -> Result<Outcome, Failure> {
+        let launched = runtime.block_on(launch(&opts(s, record_dir)?))?;
         if !launched.leftovers.is_empty() {
             tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
         }
         Ok(Outcome::of(launched, s))
     };
-    let et = launch_one(&scenario)?;
+    let et = launch_one(&scenario, parts.as_ref().map(|p| p.path()))?;
+    if let (Some(path), Some(parts)) = (&args.record, &parts) {
+        crate::cli_record::save(path, parts)?;
+    }
     if let Some(path) = &args.out.trace {
         trace::write_file(path, scenario.n, &et.run.records)?;
     }
@@ -151,7 +161,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     }
     // The baseline is the same experiment with the trigger off: only worth running (and only
     // comparable) when this run completed.
-    let tt = if args.no_baseline || et.error.is_some() { None } else { Some(launch_one(&scenario.time_triggered())?) };
+    let tt = if args.no_baseline || et.error.is_some() { None } else { Some(launch_one(&scenario.time_triggered(), None)?) };
     if let Some(e) = tt.as_ref().and_then(|b| b.error.as_ref()) {
         return Err(Failure::run(anyhow!("the time-triggered baseline failed: {e}")));
     }
@@ -167,7 +177,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         pacing: pacing(&reports, args.clock),
         event_link_savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
-        realtime: (args.clock == Clock::Realtime).then(|| timing(&et.launched, args.period_ms)),
+        realtime: (args.clock == Clock::Realtime).then(|| timing(&reports, args.period_ms)),
         time_triggered: tt.map(|b| Baseline { run_id: b.launched.run_id.clone(), figures: b.figures, links: b.links }),
         figures: et.figures.clone(),
         links: et.links.clone(),

@@ -31,6 +31,10 @@ pub struct LaunchOptions {
     pub busy_poll: bool,
     /// The whole run is stopped after this long.
     pub timeout: Duration,
+    /// The nodes record into this directory (`etcnet node --record-dir`).
+    pub record_dir: Option<PathBuf>,
+    /// Write the run's iceoryx2 config and say how to attach to the run live.
+    pub live: bool,
 }
 
 /// How one node ended.
@@ -87,6 +91,11 @@ impl Launched {
     pub fn report(&self, node: NodeId) -> Option<&NodeReport> {
         self.nodes.iter().find(|n| n.node == node).and_then(|n| n.report.as_ref())
     }
+
+    /// The reports the nodes wrote, in [`NodeId::ALL`] order.
+    pub fn reports(&self) -> Vec<&NodeReport> {
+        NodeId::ALL.iter().filter_map(|&n| self.report(n)).collect()
+    }
 }
 
 /// A run id no other run on this machine has: pid and clock, within the transport's limit.
@@ -131,6 +140,9 @@ fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result
     if opts.busy_poll {
         cmd.arg("--busy-poll");
     }
+    if let Some(d) = &opts.record_dir {
+        cmd.arg("--record-dir").arg(d);
+    }
     cmd.spawn().with_context(|| format!("cannot start the {node} ({})", opts.program.display()))
 }
 
@@ -147,6 +159,10 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let dir = std::env::temp_dir().join(format!("etcnet-{run_id}"));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
+    if opts.live {
+        crate::live::write_iceoryx2_config(&scope, &dir)?;
+        eprintln!("{}", crate::live::hint(&run_id, &dir));
+    }
     tracing::info!(run_id, "starting plant, observer and controller nodes");
 
     let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();

@@ -4,7 +4,9 @@
 pub mod files;
 pub mod plot;
 pub mod record;
+pub mod reports;
 pub mod launch;
+pub mod live;
 pub mod node;
 pub mod run;
 pub mod sim;

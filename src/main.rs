@@ -2,8 +2,10 @@
 
 mod bench;
 mod cli;
+mod cli_record;
 mod cli_run;
 mod cli_scenario;
+mod cli_topic;
 
 fn main() -> std::process::ExitCode {
     cli::main()

@@ -11,11 +11,15 @@ use std::time::{Duration, Instant};
 use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
-use proto::report::NodeReport;
+use proto::report::{NodeReport, RunInfo};
 use proto::{Clock, Machine, NodeId, Override, Pace, Scenario, ScenarioError};
 use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::Iox2;
+use transport::tap::{Tap, Traced};
 use transport::{RunScope, Transport, Wait};
+
+use crate::record::NodeRecorder;
+use crate::record::log::{Header, Run, TimeBase};
 
 /// The arguments every node takes. The launcher passes them all; by hand, only `--run-id` is
 /// needed (and the same `--scenario`, `--set` and `--clock` for all three).
@@ -52,6 +56,10 @@ pub struct NodeArgs {
     /// Write this node's report (counts, timings, its part of the trace) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Record every frame this node sends and receives, and the shell's calls into its state
+    /// machine, into DIR/<node>.rec (what `etcnet run --record` merges into MCAP).
+    #[arg(long, value_name = "DIR")]
+    pub record_dir: Option<PathBuf>,
 }
 
 /// Why a node could not run or stopped early.
@@ -65,6 +73,8 @@ pub enum NodeError {
     Transport(#[from] transport::Error),
     #[error(transparent)]
     Run(#[from] Stop),
+    #[error("{0}")]
+    Recording(String),
 }
 
 impl NodeError {
@@ -163,16 +173,58 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     let scope = RunScope::new(&args.run_id)?;
+    let recorder = match &args.record_dir {
+        Some(dir) => {
+            let run = Run {
+                run_id: args.run_id.clone(),
+                scenario: scenario.to_toml(),
+                clock: pace.clock,
+                period: pace.period,
+                offset: pace.offset,
+                peer_timeout: pace.peer_timeout,
+                time: TimeBase::RealTime,
+            };
+            Some(NodeRecorder::create(dir, &Header { node, run }).map_err(NodeError::Argument)?)
+        }
+        None => None,
+    };
     let transport = Iox2::open(&scope, node, args.clock, args.wait(), Duration::from_millis(args.peer_timeout_ms))?;
-    let endpoint = Endpoint::new(transport, scenario.n);
-    match node {
-        NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),
-        NodeId::Observer => drive(ObserverNode::new(&scenario, pace), endpoint, args, report),
-        NodeId::Controller => drive(ControllerNode::new(&scenario, pace), endpoint, args, report),
+    let (s, r) = (&scenario, recorder.as_ref());
+    let result = match node {
+        NodeId::Plant => drive(PlantNode::new(s, pace), transport, s.n, r, args, report),
+        NodeId::Observer => drive(ObserverNode::new(s, pace), transport, s.n, r, args, report),
+        NodeId::Controller => drive(ControllerNode::new(s, pace), transport, s.n, r, args, report),
+    };
+    report.run = Some(RunInfo {
+        run_id: args.run_id.clone(),
+        scenario: scenario.name.clone(),
+        steps: scenario.steps,
+        clock: pace.clock,
+        period: pace.period,
+    });
+    let recorded = recorder.map_or(Ok(()), |r| r.finish().map_err(NodeError::Recording));
+    result.and(recorded)
+}
+
+/// Runs `machine` over `transport`, through a tap and traced when recording.
+fn drive(
+    machine: impl Machine,
+    transport: Iox2,
+    n: usize,
+    recorder: Option<&NodeRecorder>,
+    args: &NodeArgs,
+    report: &mut NodeReport,
+) -> Result<(), NodeError> {
+    match recorder {
+        None => shell(machine, Endpoint::new(transport, n), args, report),
+        Some(r) => {
+            let transport = Tap::new(transport, r.log(), endpoint::now);
+            shell(Traced::new(machine, r.log()), Endpoint::new(transport, n), args, report)
+        }
     }
 }
 
-fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Iox2>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+fn shell(mut machine: impl Machine, mut endpoint: Endpoint<impl Transport>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let node = machine.node();
     let connect = Duration::from_millis(args.connect_timeout_ms);
     let result = endpoint::run(&mut machine, &mut endpoint, connect, &STOP, || {

@@ -7,7 +7,6 @@ use proto::report::{Count, NodeReport, Rows};
 use proto::{Channel, Clock, Link, NodeId};
 use serde::Serialize;
 
-use crate::launch::Launched;
 use crate::sim::{Divergence, Run, find_divergence};
 use crate::summary::Figures;
 use crate::trace::Record;
@@ -145,19 +144,19 @@ pub fn quantile(sorted: &[u64], q: f64) -> u64 {
     sorted[rank - 1]
 }
 
-pub fn timing(l: &Launched, period_ms: f64) -> Timing {
-    let mut lateness = l.report(NodeId::Plant).map(|r| r.lateness_ns.clone()).unwrap_or_default();
+pub fn timing(reports: &[&NodeReport], period_ms: f64) -> Timing {
+    let of = |node: NodeId| reports.iter().find(|r| r.node == node);
+    let mut lateness = of(NodeId::Plant).map(|r| r.lateness_ns.clone()).unwrap_or_default();
     lateness.sort_unstable();
     let us = |ns: u64| ns as f64 / 1000.0;
     Timing {
         period_ms,
-        deadline_misses: l
-            .nodes
+        deadline_misses: reports
             .iter()
-            .filter(|n| n.node != NodeId::Controller)
-            .filter_map(|n| n.report.as_ref().map(|r| (n.node.name().to_string(), r.deadline_misses)))
+            .filter(|r| r.node != NodeId::Controller)
+            .map(|r| (r.node.name().to_string(), r.deadline_misses))
             .collect(),
-        late_events: l.report(NodeId::Controller).map_or(0, |r| r.late_events),
+        late_events: of(NodeId::Controller).map_or(0, |r| r.late_events),
         jitter_us_p50: us(quantile(&lateness, 0.5)),
         jitter_us_p99: us(quantile(&lateness, 0.99)),
         jitter_us_max: us(lateness.last().copied().unwrap_or(0)),

@@ -169,13 +169,20 @@ fn schema(kind: TopicKind) -> Value {
 
 /// The decoded fields of a frame of `channel`, or why it does not decode.
 pub fn fields(channel: Channel, frame: &[u8], n: usize) -> Map<String, Value> {
-    let value = match decode_msg(channel, frame, n) {
-        Ok(Msg::Output(m)) => serde_json::to_value(m),
-        Ok(Msg::Event(m)) => serde_json::to_value(m),
-        Ok(Msg::Control(m)) => serde_json::to_value(m),
-        Ok(Msg::Tick(m)) => serde_json::to_value(m),
-        Ok(Msg::Start(m)) => serde_json::to_value(m),
-        Err(e) => Ok(json!({"rejected": e.to_string()})),
+    match decode_msg(channel, frame, n) {
+        Ok(msg) => msg_fields(&msg),
+        Err(e) => Map::from_iter([("rejected".to_string(), Value::String(e.to_string()))]),
+    }
+}
+
+/// A message's fields as JSON (a float that is not finite is null).
+pub fn msg_fields(msg: &Msg) -> Map<String, Value> {
+    let value = match msg {
+        Msg::Output(m) => serde_json::to_value(m),
+        Msg::Event(m) => serde_json::to_value(m),
+        Msg::Control(m) => serde_json::to_value(m),
+        Msg::Tick(m) => serde_json::to_value(m),
+        Msg::Start(m) => serde_json::to_value(m),
     };
     match value {
         Ok(Value::Object(m)) => m,

@@ -72,6 +72,31 @@ pub fn merge_dir(dir: &Path, command_line: String) -> Result<(Recording, Vec<Str
     Ok((Recording { run, command_line, nodes }, warnings))
 }
 
+/// A fresh temporary directory for the nodes' logs of one run, removed when dropped.
+#[derive(Debug)]
+pub struct Parts(std::path::PathBuf);
+
+impl Parts {
+    pub fn create() -> anyhow::Result<Self> {
+        use std::sync::atomic::{AtomicU64, Ordering};
+        static NEXT: AtomicU64 = AtomicU64::new(0);
+        let n = NEXT.fetch_add(1, Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("etcnet-record-{}-{n}", std::process::id()));
+        std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+        Ok(Self(dir))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Parts {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// Writes `rec` to `path` as MCAP, whole or not at all.
 pub fn write_file(path: &Path, rec: &Recording) -> anyhow::Result<()> {
     let bytes = file::to_bytes(rec).map_err(anyhow::Error::msg)?;

@@ -1,0 +1,123 @@
+//! `etcnet replay`, `etcnet inspect` and `etcnet report`: reading back what runs leave, and
+//! saving a run's recording.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::anyhow;
+use clap::Args;
+use etcnet::record::log::Item;
+use etcnet::record::{Parts, command_line, inspect, merge_dir, read_file, replay, write_file};
+use proto::{NodeId, Override};
+
+use crate::cli::{Failure, write_json};
+
+/// Merges the nodes' logs in `parts` into the MCAP file `path`.
+pub fn save(path: &Path, parts: &Parts) -> Result<(), Failure> {
+    let (rec, warnings) = merge_dir(parts.path(), command_line()).map_err(|e| Failure::run(anyhow!(e)))?;
+    for w in warnings {
+        eprintln!("warning: {w}");
+    }
+    write_file(path, &rec)?;
+    let frames = rec.nodes.iter().flat_map(|l| &l.items).filter(|i| matches!(i, Item::Sent { .. })).count();
+    eprintln!("recorded {frames} frames of run {} into {}", rec.run.run_id, path.display());
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct ReplayArgs {
+    /// A recording (`etcnet run --record`, `etcnet sim --record`).
+    #[arg(value_name = "FILE.mcap")]
+    file: PathBuf,
+    /// The node to replay: plant, observer or controller.
+    #[arg(long)]
+    node: NodeId,
+    /// Replay with a changed scenario key (e.g. critic.gamma_a=0.5): then say how the outputs
+    /// diverge instead of failing.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<Override>,
+}
+
+pub fn replay(args: ReplayArgs) -> Result<(), Failure> {
+    let input = |e: String| Failure::input(anyhow!(e));
+    let contents = read_file(&args.file).map_err(input)?;
+    let rec = contents.recording().map_err(|e| input(format!("{}: {e}", args.file.display())))?;
+    let r = replay::replay(&rec, args.node, &args.set).map_err(|e| input(format!("{}: {e}", args.file.display())))?;
+    println!(
+        "replayed the {} of run {} ({} inputs): {} frames recorded, {} replayed",
+        args.node.name(),
+        rec.run.run_id,
+        r.inputs,
+        r.recorded.len(),
+        r.replayed.len()
+    );
+    if !args.set.is_empty() {
+        let set: Vec<String> = args.set.iter().map(ToString::to_string).collect();
+        println!("with {}:", set.join(" "));
+        for d in r.divergence() {
+            println!("  {d}");
+        }
+        return Ok(());
+    }
+    match r.first_difference() {
+        None => {
+            println!("identical: {} frames", r.recorded.len());
+            Ok(())
+        }
+        Some(d) => Err(Failure::run(anyhow!("the {}'s replay differs from the recording: {d}", args.node.name()))),
+    }
+}
+
+#[derive(Args)]
+pub struct InspectArgs {
+    #[arg(value_name = "FILE.mcap")]
+    file: PathBuf,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn inspect(args: InspectArgs) -> Result<(), Failure> {
+    let input = |e: String| Failure::input(anyhow!(e));
+    let contents = read_file(&args.file).map_err(input)?;
+    let i = inspect::inspect(&contents).map_err(|e| input(format!("{}: {e}", args.file.display())))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&i).map_err(|e| Failure::run(e.into()))?);
+    } else {
+        print!("{}", inspect::table(&i));
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct ReportArgs {
+    /// The `--out` directory of nodes started by hand (`etcnet node ... --out DIR`).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// Write the summary here (JSON), as `etcnet run --summary` does.
+    #[arg(long, value_name = "FILE.json")]
+    summary: Option<PathBuf>,
+}
+
+pub fn report(args: ReportArgs) -> Result<(), Failure> {
+    let input = |e: String| Failure::input(anyhow!(e));
+    let reports = etcnet::reports::read_dir(&args.dir).map_err(input)?;
+    let summary = etcnet::reports::summary(&reports).map_err(input)?;
+    if let Some(path) = &args.summary {
+        write_json(path, &summary)?;
+    }
+    print!("{}", etcnet::run::table(&summary));
+    match &summary.error {
+        Some(e) => Err(Failure::run(anyhow!("run {} failed: {e}", summary.run_id))),
+        None => Ok(()),
+    }
+}
+
+/// `etcnet sim --record`: the networked run, recorded into `path`.
+pub fn record_sim(s: &proto::Scenario, pattern: proto::Pattern, path: &Path) -> Result<etcnet::sim::Run, Failure> {
+    if pattern != proto::Pattern::Networked {
+        return Err(Failure::input(anyhow!("--record needs --pattern networked: the {pattern} pattern sends no frames")));
+    }
+    let (networked, rec) = etcnet::record::sim::record(s, command_line());
+    write_file(path, &rec)?;
+    Ok(networked.run)
+}

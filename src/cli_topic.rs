@@ -1,0 +1,126 @@
+//! `etcnet topic echo|hz CHANNEL --run-id ID`: one channel of a live run, attached read-only.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, LazyLock};
+use std::time::{Duration, Instant};
+
+use anyhow::anyhow;
+use clap::{Args, Subcommand};
+use etcnet::live::{Rate, attach, detach, follow, show};
+use proto::Channel;
+
+use crate::cli::Failure;
+
+#[derive(Args)]
+pub struct TopicCmd {
+    #[command(subcommand)]
+    what: Topic,
+}
+
+#[derive(Subcommand)]
+enum Topic {
+    /// Print every frame of CHANNEL, decoded, as it comes.
+    Echo(EchoArgs),
+    /// Print the rate of CHANNEL's frames, once per window.
+    Hz(HzArgs),
+}
+
+#[derive(Args)]
+struct Target {
+    /// output, event, control, sim_clock (lock-step) or start (real time).
+    #[arg(value_parser = parse_channel)]
+    channel: Channel,
+    /// The run to attach to (`etcnet run` prints it; nodes started by hand were given it).
+    #[arg(long)]
+    run_id: String,
+    /// How long to wait for the run's channel to come up, in seconds.
+    #[arg(long, default_value_t = 30.0)]
+    wait_s: f64,
+}
+
+#[derive(Args)]
+struct EchoArgs {
+    #[command(flatten)]
+    target: Target,
+    /// One JSON object per frame.
+    #[arg(long)]
+    json: bool,
+    /// Stop after this many frames.
+    #[arg(long)]
+    count: Option<u64>,
+}
+
+#[derive(Args)]
+struct HzArgs {
+    #[command(flatten)]
+    target: Target,
+    /// Seconds per printed rate.
+    #[arg(long, default_value_t = 1.0)]
+    window_s: f64,
+}
+
+fn parse_channel(s: &str) -> Result<Channel, String> {
+    let names: Vec<&str> = Channel::ALL.iter().map(|c| c.service()).collect();
+    Channel::ALL.into_iter().find(|c| c.service() == s).ok_or_else(|| format!("unknown channel `{s}` (expected {})", names.join(", ")))
+}
+
+/// Set by SIGINT or SIGTERM: the monitor detaches and the command ends.
+static STOP: LazyLock<Arc<AtomicBool>> = LazyLock::new(|| Arc::new(AtomicBool::new(false)));
+
+fn seconds(flag: &str, s: f64) -> Result<Duration, Failure> {
+    if s > 0.0 && s <= 86_400.0 {
+        Ok(Duration::from_secs_f64(s))
+    } else {
+        Err(Failure::input(anyhow!("--{flag} must be in (0, 86400], got {s}")))
+    }
+}
+
+pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
+    transport::quiet_iceoryx_logs();
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&STOP)).map_err(|e| Failure::run(e.into()))?;
+    }
+    let stop = || STOP.load(Ordering::Relaxed);
+    let target = match &cmd.what {
+        Topic::Echo(a) => &a.target,
+        Topic::Hz(a) => &a.target,
+    };
+    let wait = seconds("wait-s", target.wait_s)?;
+    let channel = target.channel;
+    let (scope, mut monitor) = attach(&target.run_id, channel, wait, &stop).map_err(Failure::input)?;
+    eprintln!("attached to {} of run {}", monitor.service(), target.run_id);
+    let taken = match cmd.what {
+        Topic::Echo(a) => {
+            let mut left = a.count;
+            follow(&mut monitor, &stop, |frame, _| {
+                println!("{channel} {}", show(channel, &frame, a.json));
+                left = left.map(|l| l - 1);
+                left != Some(0)
+            })
+        }
+        Topic::Hz(a) => {
+            let window = seconds("window-s", a.window_s)?;
+            let mut at: Vec<Instant> = Vec::new();
+            let mut all = 0;
+            let mut since = Instant::now();
+            let taken = follow(&mut monitor, &stop, |_, t| {
+                at.push(t);
+                all += 1;
+                if t - since >= window {
+                    if let Some(r) = Rate::of(&at) {
+                        println!("{channel}: {r}");
+                    }
+                    at = vec![t];
+                    since = t;
+                }
+                true
+            });
+            taken
+        }
+    };
+    let taken = taken.map_err(Failure::run)?;
+    let why = if stop() { "stopped" } else if monitor.publishers() == 0 { "the run's publisher has left" } else { "done" };
+    eprintln!("{taken} frames of {} ({why})", monitor.service());
+    detach(&scope, monitor);
+    Ok(())
+}

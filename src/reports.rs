@@ -1,0 +1,62 @@
+//! The `.report` files that node processes leave in `--out DIR`, read back: what `etcnet report`
+//! prints for nodes started by hand, the same summary as `etcnet run`'s.
+
+use std::path::Path;
+
+use proto::report::NodeReport;
+use proto::{Clock, NodeId, Pattern};
+
+use crate::run::{RunSummary, as_run, join, links, pacing, timing};
+use crate::summary::Figures;
+
+/// The three nodes' reports in `dir` (`plant.report`, ...), in [`NodeId::ALL`] order.
+pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
+    NodeId::ALL
+        .iter()
+        .map(|node| {
+            let path = dir.join(format!("{}.report", node.name()));
+            let bytes = std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            let report = NodeReport::from_bytes(&bytes).map_err(|e| format!("{}: not a node report: {e}", path.display()))?;
+            if report.node != *node {
+                return Err(format!("{}: the report of the {}", path.display(), report.node.name()));
+            }
+            Ok(report)
+        })
+        .collect()
+}
+
+/// What the reports of one run add up to (no baseline: that is a second run).
+pub fn summary(reports: &[NodeReport]) -> Result<RunSummary, String> {
+    let [plant, observer, controller] = reports else {
+        return Err(format!("expected the reports of the three nodes, got {}", reports.len()));
+    };
+    let info = |r: &NodeReport| r.run.clone().ok_or_else(|| format!("the {}'s report does not say which run it is of", r.node.name()));
+    let run = info(plant)?;
+    for r in [observer, controller] {
+        let other = info(r)?;
+        if other.run_id != run.run_id {
+            return Err(format!("the {}'s report is of run {}, the plant's of run {}", r.node.name(), other.run_id, run.run_id));
+        }
+    }
+    let refs: Vec<&NodeReport> = reports.iter().collect();
+    let trace = as_run(join(plant, observer, controller));
+    let error = reports
+        .iter()
+        .find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())))
+        .or_else(|| (trace.records.len() as u64 != run.steps).then(|| format!("the nodes logged {} of {} steps", trace.records.len(), run.steps)));
+    Ok(RunSummary {
+        scenario: run.scenario,
+        pattern: Pattern::Networked.to_string(),
+        clock: run.clock,
+        run_id: run.run_id,
+        figures: Figures::of(&trace),
+        error,
+        time_triggered: None,
+        decided_steps: observer.steps,
+        links: links(&refs),
+        pacing: pacing(&refs, run.clock),
+        event_link_savings: None,
+        warning: None,
+        realtime: (run.clock == Clock::Realtime).then(|| timing(&refs, run.period as f64 / 1e6)),
+    })
+}
