@@ -54,3 +54,312 @@ fn a_flipped_byte_in_a_sent_frame_is_named() {
     assert_eq!((d.number, d.channel, d.k), (8, Channel::Control, Some(7)), "{d}");
     assert!(d.what.starts_with("field u: recorded"), "{d}");
 }
+
+// ---- The command line and the three processes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn etcnet() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_etcnet"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("etcnet-rec-it-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn text(out: &Output) -> String {
+    format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
+/// Whether the Python `mcap` reader is there to check files with.
+fn python_mcap() -> bool {
+    Command::new("python3").args(["-c", "import mcap"]).output().is_ok_and(|o| o.status.success())
+}
+
+/// Checks `file` with the Python `mcap` reader (tests/mcap_check.py), if it is installed.
+fn python_check(file: &Path) {
+    if !python_mcap() {
+        eprintln!("python3 with the mcap package is not installed: {} not checked by it", file.display());
+        return;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/mcap_check.py");
+    let out = Command::new("python3").arg(script).arg(file).output().unwrap();
+    assert!(out.status.success(), "the Python mcap reader refuses {}: {}", file.display(), text(&out));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("ok: "), "{}", text(&out));
+}
+
+fn replay_cli(file: &Path, node: &str, set: &[&str]) -> Output {
+    let mut cmd = etcnet();
+    cmd.arg("replay").arg(file).args(["--node", node]);
+    for s in set {
+        cmd.args(["--set", s]);
+    }
+    cmd.output().unwrap()
+}
+
+fn assert_identical(file: &Path) {
+    for node in ["plant", "observer", "controller"] {
+        let out = replay_cli(file, node, &[]);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{node}: {}", text(&out));
+        let frames: u64 = stdout
+            .lines()
+            .find_map(|l| l.strip_prefix("identical: "))
+            .and_then(|l| l.strip_suffix(" frames"))
+            .unwrap_or_else(|| panic!("{node}: {stdout}"))
+            .parse()
+            .unwrap();
+        assert!(frames > 0, "{node}: {stdout}");
+    }
+}
+
+fn inspect_json(file: &Path) -> serde_json::Value {
+    let out = etcnet().arg("inspect").arg(file).arg("--json").output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn topic<'a>(inspection: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    inspection["topics"].as_array().unwrap().iter().find(|t| t["topic"] == name).unwrap_or_else(|| panic!("no {name}"))
+}
+
+#[test]
+fn a_recorded_run_replays_identical_node_by_node_in_lock_step_and_real_time() {
+    for (tag, args) in [
+        ("rec-ls", vec!["--set", "steps=300"]),
+        ("rec-rt", vec!["--clock", "realtime", "--period-ms", "2", "--set", "steps=200"]),
+    ] {
+        let (file, summary) = (tmp(&format!("{tag}.mcap")), tmp(&format!("{tag}.json")));
+        let out = etcnet()
+            .arg("run")
+            .args(&args)
+            .arg("--no-baseline")
+            .arg("--record")
+            .arg(&file)
+            .arg("--summary")
+            .arg(&summary)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{tag}: {}", text(&out));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("recorded "), "{tag}: {}", text(&out));
+        assert_identical(&file);
+        python_check(&file);
+        // Every frame the nodes counted is in the recording, once per receiver.
+        let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+        let inspection = inspect_json(&file);
+        for link in summary["links"].as_array().unwrap() {
+            let t = topic(&inspection, &format!("/{}/{}", link["channel"].as_str().unwrap(), link["to"].as_str().unwrap()));
+            assert_eq!(t["messages"], link["sent"]["messages"], "{tag}: {t}");
+            assert_eq!(t["bytes"], link["sent"]["bytes"], "{tag}: {t}");
+            assert_eq!(t["received"], link["received"]["messages"], "{tag}: {t}");
+        }
+        assert_eq!(inspection["run_id"], summary["run_id"]);
+    }
+}
+
+/// `rec` with one byte of the controller's 8th control frame flipped, written to a file.
+fn with_a_flipped_byte(rec: &Recording, name: &str) -> PathBuf {
+    let mut rec = rec.clone();
+    let log = rec.nodes.iter_mut().find(|l| l.node == NodeId::Controller).unwrap();
+    let mut controls = log.items.iter_mut().filter_map(|i| match i {
+        Item::Sent { channel: Channel::Control, frame, .. } => Some(frame),
+        _ => None,
+    });
+    controls.nth(7).unwrap()[16] ^= 0x01;
+    let path = tmp(name);
+    std::fs::write(&path, file::to_bytes(&rec).unwrap()).unwrap();
+    path
+}
+
+#[test]
+fn replay_names_the_frame_that_differs_and_exits_1() {
+    let good = tmp("flip-good.mcap");
+    let out = etcnet().args(["run", "--set", "steps=40", "--no-baseline", "--record"]).arg(&good).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let rec = file::read(&std::fs::read(&good).unwrap()).unwrap().recording().unwrap();
+    let bad = with_a_flipped_byte(&rec, "flip-bad.mcap");
+    let out = replay_cli(&bad, "controller", &[]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("frame 8 differs: control k = 7: field u: recorded "), "{err}");
+    assert!(err.contains(", replayed "), "{err}");
+    // The others did not send it: the plant and the observer received it, as recorded.
+    assert_eq!(replay_cli(&bad, "plant", &[]).status.code(), Some(0));
+}
+
+#[test]
+fn inspect_of_a_truncated_or_corrupt_file_says_what_is_wrong_and_exits_2() {
+    let s = scenario("paper_kmax", &["steps=60"]);
+    let bytes = file::to_bytes(&sim_recording(&s)).unwrap();
+    for cut in (0..bytes.len()).step_by((bytes.len() / 400).max(1)).chain(bytes.len() - 16..bytes.len()) {
+        assert!(file::read(&bytes[..cut]).is_err(), "a file cut at {cut} of {} bytes was read", bytes.len());
+    }
+    for at in (0..bytes.len()).step_by((bytes.len() / 400).max(1)) {
+        let mut flipped = bytes.clone();
+        flipped[at] ^= 0x5a;
+        // Read, rebuilt and summed up, or refused: never a panic.
+        if let Ok(c) = file::read(&flipped) {
+            let _ = c.recording().map(|r| NodeId::ALL.map(|n| replay(&r, n, &[]).map(|x| x.first_difference())));
+            let _ = etcnet::record::inspect::inspect(&c);
+        }
+    }
+    let cut = tmp("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let not = tmp("not.mcap");
+    std::fs::write(&not, b"name = \"paper\"\n").unwrap();
+    for (path, says) in [(&cut, "truncated"), (&not, "not an MCAP file"), (&tmp("none.mcap"), "cannot read")] {
+        for cmd in [vec!["inspect"], vec!["replay", "--node", "plant"]] {
+            let out = etcnet().args(&cmd[..1]).arg(path).args(&cmd[1..]).output().unwrap();
+            assert_eq!(out.status.code(), Some(2), "{cmd:?} {}: {}", path.display(), text(&out));
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(err.contains(says) && err.contains(&path.display().to_string()), "{err}");
+        }
+    }
+}
+
+#[test]
+fn replay_with_a_changed_parameter_says_how_the_outputs_diverge() {
+    let file = tmp("set.mcap");
+    let out = etcnet()
+        .args(["sim", "--pattern", "networked", "--scenario", "paper_kmax", "--set", "steps=200", "--record"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    python_check(&file);
+    let out = replay_cli(&file, "controller", &["action.gamma_a=0.5"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(stdout.contains("with action.gamma_a=0.5:"), "{stdout}");
+    let line = stdout.lines().find(|l| l.trim_start().starts_with("control: ")).unwrap_or_else(|| panic!("{stdout}"));
+    assert!(line.contains("200 recorded, 200 replayed;") && line.contains("the first at k = ") && line.contains("largest difference"), "{line}");
+    // Unchanged, the same command says nothing differs.
+    let same = replay_cli(&file, "controller", &["action.gamma_a=0.28"]);
+    assert!(String::from_utf8_lossy(&same.stdout).contains("control: 200 recorded, 200 replayed, all identical"), "{}", text(&same));
+    let out = replay_cli(&file, "controller", &["n=3"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("n = 3"), "{}", text(&out));
+}
+
+/// Waits for `child` to exit, at most `limit`.
+fn wait(child: &mut Child, limit: Duration, what: &str) -> std::process::ExitStatus {
+    let until = Instant::now() + limit;
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            panic!("{what} did not end within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Starts the three nodes of run `id` by hand, reports into `dir`.
+fn nodes_by_hand(id: &str, set: &[&str], dir: &Path) -> Vec<Child> {
+    ["plant", "observer", "controller"]
+        .iter()
+        .map(|node| {
+            let mut cmd = etcnet();
+            cmd.args(["node", node, "--run-id", id, "--scenario", "paper_kmax", "--out"]).arg(dir);
+            for s in set {
+                cmd.args(["--set", s]);
+            }
+            cmd.stderr(Stdio::null()).spawn().unwrap()
+        })
+        .collect()
+}
+
+/// The node reports in `dir` against the in-process run's: trace rows and counts bit for bit.
+fn assert_same_as_sim(dir: &Path, s: &Scenario) {
+    let sim = etcnet::sim::networked(s).reports;
+    let got = etcnet::reports::read_dir(dir).unwrap();
+    for (g, w) in got.iter().zip(&sim) {
+        assert_eq!(g.error, None, "{}", g.node);
+        assert_eq!((g.steps, &g.rows), (w.steps, &w.rows), "{}: trace differs", g.node);
+        assert_eq!((&g.sent, &g.received, &g.rejected, &g.stale), (&w.sent, &w.received, &w.rejected, &w.stale), "{}: counts differ", g.node);
+    }
+}
+
+fn assert_nothing_left(id: &str) {
+    let scope = transport::RunScope::new(id).unwrap();
+    let until = Instant::now() + Duration::from_secs(10);
+    while !scope.leftovers().is_empty() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(scope.leftovers(), Vec::<PathBuf>::new(), "run {id} left files behind");
+}
+
+#[test]
+fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_its_table() {
+    let id = format!("echo{}", std::process::id());
+    let set = ["steps=300"];
+    let s = scenario("paper_kmax", &set);
+    let dir = tmp("echo-out");
+    std::fs::create_dir_all(&dir).unwrap();
+    // The echo comes first and waits for the run: it sees every frame.
+    let echo = etcnet().args(["topic", "echo", "output", "--json", "--run-id", &id]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut nodes = nodes_by_hand(&id, &set, &dir);
+    for (n, child) in nodes.iter_mut().enumerate() {
+        assert!(wait(child, Duration::from_secs(60), &format!("node {n}")).success());
+    }
+    let out = echo.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let plant = etcnet::sim::networked(&s).reports[0].clone();
+    let proto::report::Rows::Plant(rows) = &plant.rows else { panic!() };
+    let echoed: Vec<(u64, f64)> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l.strip_prefix("output ").unwrap()).unwrap();
+            (v["k"].as_u64().unwrap(), v["y"].as_f64().unwrap())
+        })
+        .collect();
+    let want: Vec<(u64, f64)> = rows.iter().map(|r| (r.k, r.y)).collect();
+    assert_eq!(echoed, want, "the echo shows every output frame as sent");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("300 frames of etcnet/output (the run's publisher has left)"), "{}", text(&out));
+    assert_same_as_sim(&dir, &s);
+    assert_nothing_left(&id);
+
+    let out = etcnet().arg("report").arg(&dir).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let table = String::from_utf8_lossy(&out.stdout);
+    let sim = simulate(&s, Pattern::Networked);
+    let events = sim.records.iter().filter(|r| r.event).count();
+    assert!(table.starts_with(&format!("run {id}: scenario paper_kmax, networked pattern, lock-step clock\n")), "{table}");
+    assert!(table.contains(&format!("steps 300   events {events}   ")), "{table}");
+    assert!(table.contains(&format!("MSTE {:.6}", etcnet::summary::Figures::of(&sim).mste)), "{table}");
+    assert!(table.contains("output   plant -> observer                300"), "{table}");
+    let missing = etcnet().arg("report").arg(tmp("no-such-dir")).output().unwrap();
+    assert_eq!(missing.status.code(), Some(2), "{}", text(&missing));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("plant.report"), "{}", text(&missing));
+}
+
+#[test]
+fn a_monitor_that_never_reads_neither_holds_up_nor_changes_a_run() {
+    use transport::iox2::{Monitor, QUEUE_DEPTH};
+    let id = format!("stall{}", std::process::id());
+    let set = ["steps=1000"];
+    let s = scenario("paper_kmax", &set);
+    let dir = tmp("stall-out");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scope = transport::RunScope::new(&id).unwrap();
+    let mut nodes = nodes_by_hand(&id, &set, &dir);
+    // Attached as soon as the controller publishes control, then never read: its queue fills
+    // after QUEUE_DEPTH frames, and the controller must go on regardless.
+    let mut stalled = Monitor::attach(&scope, "control", Duration::from_secs(30), &|| false).unwrap();
+    for (n, child) in nodes.iter_mut().enumerate() {
+        assert!(wait(child, Duration::from_secs(60), &format!("node {n}")).success());
+    }
+    assert_same_as_sim(&dir, &s);
+    let held = std::iter::from_fn(|| stalled.try_recv().unwrap()).count();
+    assert_eq!(held, QUEUE_DEPTH, "the monitor's queue was full");
+    drop(stalled);
+    // The nodes left the run's files to the last one out: the monitor's owner.
+    scope.cleanup().unwrap();
+    assert_nothing_left(&id);
+}

@@ -412,14 +412,32 @@ pub struct Contents {
 /// CRC, not a recording of this format, a message that does not parse) is an error naming it.
 pub fn read(bytes: &[u8]) -> Result<Contents, String> {
     use ::mcap::records::Record;
-    let options = ::mcap::read::Options::ValidateChunkCrcs.into();
-    let reader = ::mcap::read::ChunkFlattener::new_with_options(bytes, options).map_err(|e| describe(&e))?;
+    use ::mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    // The sans-I/O reader with a record length limit, which `read::ChunkFlattener` has not: a
+    // corrupt length must be an error, not an allocation that aborts.
+    let options = LinearReaderOptions::default()
+        .with_record_length_limit(RECORD_LIMIT)
+        .with_prevalidate_chunk_crcs(true)
+        .with_validate_data_section_crc(true)
+        .with_validate_summary_section_crc(true);
+    let mut reader = LinearReader::new_with_options(options);
+    let mut rest = bytes;
     let mut channels: BTreeMap<u16, usize> = BTreeMap::new();
     let mut topics = Vec::new();
     let mut metadata = None;
     let mut messages = Vec::new();
-    for record in reader {
-        match record.map_err(|e| describe(&e))? {
+    while let Some(event) = reader.next_event() {
+        let (opcode, data) = match event.map_err(|e| describe(&e))? {
+            LinearReadEvent::ReadRequest(need) => {
+                let len = need.min(rest.len());
+                reader.insert(len).copy_from_slice(&rest[..len]);
+                reader.notify_read(len);
+                rest = &rest[len..];
+                continue;
+            }
+            LinearReadEvent::Record { opcode, data } => (opcode, data),
+        };
+        match ::mcap::read::parse_record(opcode, data).map_err(|e| describe(&e))? {
             Record::Channel(c) => {
                 let kind = TopicKind::of(&c.metadata).ok_or_else(|| format!("topic {}: not a topic of an etcnet recording", c.topic))?;
                 if kind.topic() != c.topic {
@@ -443,6 +461,9 @@ pub fn read(bytes: &[u8]) -> Result<Contents, String> {
     let run = run_of(&metadata)?;
     Ok(Contents { metadata, run, topics, messages })
 }
+
+/// The longest record accepted when reading, decompressed chunks included (ours are well below).
+const RECORD_LIMIT: usize = 64 << 20;
 
 /// Says what is wrong with a file the MCAP reader refused.
 fn describe(e: &::mcap::McapError) -> String {
