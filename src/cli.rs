@@ -45,6 +45,8 @@ enum Command {
     Topic(crate::cli_topic::TopicCmd),
     /// The table of `run` from the .report files of nodes started by hand with --out DIR.
     Report(crate::cli_record::ReportArgs),
+    /// Merge the logs of nodes started by hand with --record-dir DIR into one MCAP file.
+    Merge(crate::cli_record::MergeArgs),
 }
 
 /// Which scenario, with which overrides.
@@ -135,6 +137,7 @@ pub fn main() -> ExitCode {
         Some(Command::Inspect(args)) => crate::cli_record::inspect(args),
         Some(Command::Topic(cmd)) => crate::cli_topic::main(cmd),
         Some(Command::Report(args)) => crate::cli_record::report(args),
+        Some(Command::Merge(args)) => crate::cli_record::merge(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

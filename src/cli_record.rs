@@ -13,7 +13,11 @@ use crate::cli::{Failure, write_json};
 
 /// Merges the nodes' logs in `parts` into the MCAP file `path`.
 pub fn save(path: &Path, parts: &Parts) -> Result<(), Failure> {
-    let (rec, warnings) = merge_dir(parts.path(), command_line()).map_err(|e| Failure::run(anyhow!(e)))?;
+    merge_into(parts.path(), path).map_err(Failure::run)
+}
+
+fn merge_into(dir: &Path, path: &Path) -> anyhow::Result<()> {
+    let (rec, warnings) = merge_dir(dir, command_line()).map_err(anyhow::Error::msg)?;
     for w in warnings {
         eprintln!("warning: {w}");
     }
@@ -21,6 +25,23 @@ pub fn save(path: &Path, parts: &Parts) -> Result<(), Failure> {
     let frames = rec.nodes.iter().flat_map(|l| &l.items).filter(|i| matches!(i, Item::Sent { .. })).count();
     eprintln!("recorded {frames} frames of run {} into {}", rec.run.run_id, path.display());
     Ok(())
+}
+
+#[derive(Args)]
+pub struct MergeArgs {
+    /// The `--record-dir` of nodes started by hand (`etcnet node ... --record-dir DIR`).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// The MCAP file to write.
+    #[arg(long, value_name = "FILE.mcap")]
+    out: PathBuf,
+}
+
+pub fn merge(args: MergeArgs) -> Result<(), Failure> {
+    if !args.dir.is_dir() {
+        return Err(Failure::input(anyhow!("{}: not a directory", args.dir.display())));
+    }
+    merge_into(&args.dir, &args.out).map_err(Failure::input)
 }
 
 #[derive(Args)]

@@ -1,5 +1,6 @@
 //! `etcnet topic echo|hz CHANNEL --run-id ID`: one channel of a live run, attached read-only.
 
+use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, LazyLock};
 use std::time::{Duration, Instant};
@@ -89,13 +90,14 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
     let channel = target.channel;
     let (scope, mut monitor) = attach(&target.run_id, channel, wait, &stop).map_err(Failure::input)?;
     eprintln!("attached to {} of run {}", monitor.service(), target.run_id);
+    // Printing stops at the first failed write (`| head`): the output is closed.
+    let mut out = std::io::stdout().lock();
     let taken = match cmd.what {
         Topic::Echo(a) => {
             let mut left = a.count;
             follow(&mut monitor, &stop, |frame, _| {
-                println!("{channel} {}", show(channel, &frame, a.json));
                 left = left.map(|l| l - 1);
-                left != Some(0)
+                writeln!(out, "{channel} {}", show(channel, &frame, a.json)).is_ok() && left != Some(0)
             })
         }
         Topic::Hz(a) => {
@@ -106,14 +108,15 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
             let taken = follow(&mut monitor, &stop, |_, t| {
                 at.push(t);
                 all += 1;
+                let mut printed = Ok(());
                 if t - since >= window {
                     if let Some(r) = Rate::of(&at) {
-                        println!("{channel}: {r}");
+                        printed = writeln!(out, "{channel}: {r}");
                     }
                     at = vec![t];
                     since = t;
                 }
-                true
+                printed.is_ok()
             });
             taken
         }

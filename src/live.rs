@@ -41,16 +41,23 @@ pub fn show(channel: Channel, frame: &[u8], json: bool) -> String {
     if json {
         return serde_json::Value::Object(fields).to_string();
     }
-    let pairs: Vec<String> = fields.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    // The step first, then the rest in name order.
+    let (step, rest): (Vec<_>, Vec<_>) = fields.iter().partition(|(k, _)| *k == "k");
+    let pairs: Vec<String> = step.into_iter().chain(rest).map(|(k, v)| format!("{k}={v}")).collect();
     pairs.join(" ")
 }
 
-/// Attaches to `channel` of run `run_id`, waiting at most `wait` for it to come up.
+/// Attaches to `channel` of run `run_id`, waiting at most `wait` for it to come up. If it does
+/// not (the run has ended, or never started), what the attempt created is removed.
 pub fn attach(run_id: &str, channel: Channel, wait: Duration, stop: &dyn Fn() -> bool) -> Result<(RunScope, Monitor)> {
     let scope = RunScope::new(run_id)?;
-    let monitor = Monitor::attach(&scope, channel.service(), wait, stop)
-        .with_context(|| format!("cannot attach to {channel} of run {run_id}"))?;
-    Ok((scope, monitor))
+    match Monitor::attach(&scope, channel.service(), wait, stop) {
+        Ok(monitor) => Ok((scope, monitor)),
+        Err(e) => {
+            clean_if_last(&scope);
+            Err(anyhow::Error::new(e).context(format!("cannot attach to {channel} of run {run_id}")))
+        }
+    }
 }
 
 /// How often a monitor looks whether the run's publisher has left.
@@ -78,6 +85,10 @@ pub fn follow(monitor: &mut Monitor, stop: &dyn Fn() -> bool, mut each: impl FnM
 /// (the last one out cleans up, as a node started by hand does).
 pub fn detach(scope: &RunScope, monitor: Monitor) {
     drop(monitor);
+    clean_if_last(scope);
+}
+
+fn clean_if_last(scope: &RunScope) {
     if scope.live_nodes() == 0
         && let Err(e) = scope.cleanup()
     {
@@ -151,5 +162,7 @@ mod tests {
         assert_eq!(show(Channel::Output, &f, false), "k=3 y=0.25");
         assert_eq!(show(Channel::Output, &f, true), r#"{"k":3,"y":0.25}"#);
         assert!(show(Channel::Control, &f, false).starts_with("(a frame that does not decode"));
+        let e = proto::codec::encode(&proto::Event { k: 7, xhat: vec![0.5], chi: vec![1.0] });
+        assert_eq!(show(Channel::Event, &e, false), "k=7 chi=[1.0] xhat=[0.5]", "the step first");
     }
 }

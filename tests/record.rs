@@ -260,13 +260,13 @@ fn wait(child: &mut Child, limit: Duration, what: &str) -> std::process::ExitSta
     }
 }
 
-/// Starts the three nodes of run `id` by hand, reports into `dir`.
+/// Starts the three nodes of run `id` by hand, reports and recordings into `dir`.
 fn nodes_by_hand(id: &str, set: &[&str], dir: &Path) -> Vec<Child> {
     ["plant", "observer", "controller"]
         .iter()
         .map(|node| {
             let mut cmd = etcnet();
-            cmd.args(["node", node, "--run-id", id, "--scenario", "paper_kmax", "--out"]).arg(dir);
+            cmd.args(["node", node, "--run-id", id, "--scenario", "paper_kmax", "--out"]).arg(dir).arg("--record-dir").arg(dir);
             for s in set {
                 cmd.args(["--set", s]);
             }
@@ -334,6 +334,12 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
     assert!(table.contains(&format!("steps 300   events {events}   ")), "{table}");
     assert!(table.contains(&format!("MSTE {:.6}", etcnet::summary::Figures::of(&sim).mste)), "{table}");
     assert!(table.contains("output   plant -> observer                300"), "{table}");
+    // What the nodes recorded meanwhile, merged, replays identical.
+    let file = tmp("by-hand.mcap");
+    let out = etcnet().arg("merge").arg(&dir).arg("--out").arg(&file).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert_identical(&file);
+    python_check(&file);
     let missing = etcnet().arg("report").arg(tmp("no-such-dir")).output().unwrap();
     assert_eq!(missing.status.code(), Some(2), "{}", text(&missing));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("plant.report"), "{}", text(&missing));

@@ -138,8 +138,25 @@ pub fn decode_msg(channel: Channel, frame: &[u8], n: usize) -> Result<Msg, Decod
     })
 }
 
+/// Decodes a frame taken off `channel` without knowing the system order (a monitor of a run):
+/// an event's vectors are checked against each other's length instead.
+pub fn decode_msg_any(channel: Channel, frame: &[u8]) -> Result<Msg, DecodeError> {
+    let n = match channel {
+        Channel::Event => parse::<Event>(frame)?.xhat.len(),
+        _ => 0,
+    };
+    decode_msg(channel, frame, n)
+}
+
 /// Decodes one frame of type `M` for a system of order `n`.
 pub fn decode<M: Message>(frame: &[u8], n: usize) -> Result<M, DecodeError> {
+    let m: M = parse(frame)?;
+    m.check(n).map_err(|reason| DecodeError::Check { what: M::NAME, reason })?;
+    Ok(m)
+}
+
+/// Decodes one frame of type `M`, without the checks against `n`.
+fn parse<M: Message>(frame: &[u8]) -> Result<M, DecodeError> {
     if frame.len() < HEADER {
         return Err(DecodeError::Short(frame.len()));
     }
@@ -166,7 +183,6 @@ pub fn decode<M: Message>(frame: &[u8], n: usize) -> Result<M, DecodeError> {
             reason: format!("{} trailing bytes", payload.len() - used),
         });
     }
-    m.check(n).map_err(|reason| DecodeError::Check { what: M::NAME, reason })?;
     Ok(m)
 }
 
@@ -229,6 +245,9 @@ mod tests {
     fn vector_lengths_are_checked_against_n() {
         let f = encode(&event());
         assert!(matches!(decode::<Event>(&f, 3), Err(DecodeError::Check { what: "event", .. })));
+        assert_eq!(decode_msg_any(Channel::Event, &f), Ok(Msg::Event(event())), "without n, xhat gives it");
+        let odd = encode(&Event { k: 1, xhat: vec![0.0; 2], chi: vec![0.0; 3] });
+        assert!(matches!(decode_msg_any(Channel::Event, &odd), Err(DecodeError::Check { .. })));
     }
 
     #[test]
