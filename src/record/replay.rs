@@ -320,7 +320,7 @@ impl std::fmt::Display for Divergence {
             Some(k) => {
                 write!(f, "; {} steps differ, the first at k = {k}", self.differing)?;
                 match &self.largest {
-                    Some((name, gap, at)) => write!(f, "; largest difference {gap:e} in {name} at k = {at}"),
+                    Some((name, gap, at)) => write!(f, "; largest difference {gap:.3e} in {name} at k = {at}"),
                     None => Ok(()),
                 }
             }
