@@ -87,6 +87,10 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
         Topic::Hz(a) => &a.target,
     };
     let wait = seconds("wait-s", target.wait_s)?;
+    let window = match &cmd.what {
+        Topic::Hz(a) => seconds("window-s", a.window_s)?,
+        Topic::Echo(_) => Duration::ZERO,
+    };
     let channel = target.channel;
     let (scope, mut monitor) = attach(&target.run_id, channel, wait, &stop).map_err(Failure::input)?;
     eprintln!("attached to {} of run {}", monitor.service(), target.run_id);
@@ -100,14 +104,11 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
                 writeln!(out, "{channel} {}", show(channel, &frame, a.json)).is_ok() && left != Some(0)
             })
         }
-        Topic::Hz(a) => {
-            let window = seconds("window-s", a.window_s)?;
+        Topic::Hz(_) => {
             let mut at: Vec<Instant> = Vec::new();
-            let mut all = 0;
             let mut since = Instant::now();
-            let taken = follow(&mut monitor, &stop, |_, t| {
+            follow(&mut monitor, &stop, |_, t| {
                 at.push(t);
-                all += 1;
                 let mut printed = Ok(());
                 if t - since >= window {
                     if let Some(r) = Rate::of(&at) {
@@ -117,8 +118,7 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
                     since = t;
                 }
                 printed.is_ok()
-            });
-            taken
+            })
         }
     };
     let taken = taken.map_err(Failure::run)?;
