@@ -37,6 +37,16 @@ enum Command {
     /// One node of a run as its own process: what `run` starts, and how to start the three by
     /// hand (same --run-id, --scenario, --set and --clock for all three).
     Node(crate::cli_run::NodeCmd),
+    /// Feed one node's recorded inputs to its state machine and check its outputs bit for bit.
+    Replay(crate::cli_record::ReplayArgs),
+    /// What a recording holds: channels, counts, bytes, rates, steps, latencies, the scenario.
+    Inspect(crate::cli_record::InspectArgs),
+    /// One channel of a live run, attached read-only: its frames decoded (echo) or their rate (hz).
+    Topic(crate::cli_topic::TopicCmd),
+    /// The table of `run` from the .report files of nodes started by hand with --out DIR.
+    Report(crate::cli_record::ReportArgs),
+    /// Merge the logs of nodes started by hand with --record-dir DIR into one MCAP file.
+    Merge(crate::cli_record::MergeArgs),
 }
 
 /// Which scenario, with which overrides.
@@ -71,6 +81,10 @@ struct SimArgs {
     pattern: Pattern,
     #[command(flatten)]
     out: OutputArgs,
+    /// Record every frame of the (event-triggered, networked) run into this MCAP file; its times
+    /// are the simulator's clock (1 us per round of its loop, from 0).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
 }
 
 /// What a run writes besides its table.
@@ -119,6 +133,11 @@ pub fn main() -> ExitCode {
         Some(Command::Sweep(args)) => sweep(args),
         Some(Command::Bench(args)) => crate::bench::main(args),
         Some(Command::Scenario(cmd)) => crate::cli_scenario::main(cmd),
+        Some(Command::Replay(args)) => crate::cli_record::replay(args),
+        Some(Command::Inspect(args)) => crate::cli_record::inspect(args),
+        Some(Command::Topic(cmd)) => crate::cli_topic::main(cmd),
+        Some(Command::Report(args)) => crate::cli_record::report(args),
+        Some(Command::Merge(args)) => crate::cli_record::merge(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -145,7 +164,7 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
     let mut writer = file.map(|f| trace::Writer::new(f, s.n)).transpose()?;
     let mut kept = args.out.plots.as_ref().map(|_| Vec::new());
     let (mut tally, mut failed) = (Tally::default(), None);
-    let end = simulate_with(&s, args.pattern, |r| {
+    let mut sink = |r: &etcnet::trace::Record| {
         tally.add(r);
         if let Some(e) = writer.as_mut().and_then(|w| w.record(r).err()) {
             failed = Some(e);
@@ -155,7 +174,23 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
             k.push(r.clone());
         }
         if etcnet::stop::requested() { Break(()) } else { Continue(()) }
-    });
+    };
+    let end = match &args.record {
+        None => simulate_with(&s, args.pattern, &mut sink),
+        // A recorded run keeps its frames (and so its trace) until it is written out.
+        Some(path) => {
+            let run = crate::cli_record::record_sim(&s, args.pattern, path)?;
+            let mut end = etcnet::sim::Ended { steps: 0, divergence: run.divergence.clone(), stopped: false };
+            for r in &run.records {
+                end.steps += 1;
+                if sink(r).is_break() {
+                    end.stopped = etcnet::stop::requested();
+                    break;
+                }
+            }
+            end
+        }
+    };
     if let Some(e) = failed {
         return Err(Failure::run(e.context(format!("writing trace {}", args.out.trace.as_ref().map_or(String::new(), |p| p.display().to_string())))));
     }

@@ -34,6 +34,10 @@ pub struct LaunchOptions {
     pub rt: crate::rt::RtArgs,
     /// The whole run is stopped after this long.
     pub timeout: Duration,
+    /// The nodes record into this directory (`etcnet node --record-dir`).
+    pub record_dir: Option<PathBuf>,
+    /// Write the run's iceoryx2 config and say how to attach to the run live.
+    pub live: bool,
 }
 
 /// How one node ended.
@@ -109,6 +113,11 @@ impl Launched {
     pub fn report(&self, node: NodeId) -> Option<&NodeReport> {
         self.nodes.iter().find(|n| n.node == node).and_then(|n| n.report.as_ref())
     }
+
+    /// The reports the nodes wrote, in [`NodeId::ALL`] order.
+    pub fn reports(&self) -> Vec<&NodeReport> {
+        NodeId::ALL.iter().filter_map(|&n| self.report(n)).collect()
+    }
 }
 
 /// A run id no other run on this machine has: pid and clock, within the transport's limit.
@@ -161,6 +170,9 @@ fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result
     if opts.rt.lock_memory {
         cmd.arg("--lock-memory");
     }
+    if let Some(d) = &opts.record_dir {
+        cmd.arg("--record-dir").arg(d);
+    }
     cmd.spawn().with_context(|| format!("cannot start the {node} ({})", opts.program.display()))
 }
 
@@ -177,6 +189,10 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     // The run's files sit in its own directory inside the user's private runtime directory.
     let dir = scope.files_dir()?;
     std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
+    if opts.live {
+        crate::live::write_iceoryx2_config(&scope, &dir)?;
+        eprintln!("{}", crate::live::hint(&run_id, &dir));
+    }
     tracing::info!(run_id, "starting plant, observer and controller nodes");
 
     let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();

@@ -3,7 +3,10 @@
 
 pub mod files;
 pub mod plot;
+pub mod record;
+pub mod reports;
 pub mod launch;
+pub mod live;
 pub mod node;
 pub mod rt;
 pub mod run;

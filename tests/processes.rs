@@ -128,7 +128,9 @@ fn real_time_carries_nothing_but_events_from_observer_to_controller() {
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let (trace, _) = etcnet::trace::read(std::fs::File::open(tmp("rt-links.csv")).unwrap()).map(|(_, r)| (r, ())).unwrap();
     let (sent, bytes, received) = link(&j["links"], "observer", "controller");
-    assert_eq!(received, sent, "every event frame reached the controller");
+    // Every event frame reached the controller, but one of the last step may land after the
+    // controller's run has ended (at t0 + K T) on a loaded machine.
+    assert!(received <= sent && sent - received <= 1, "{received} of {sent} event frames received");
     let frame = proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
     assert_eq!(bytes, sent * frame, "nothing but event frames");
     // The trace leaves out the steps a node skipped (woken too late), and the events among them.

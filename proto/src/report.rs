@@ -72,6 +72,19 @@ pub enum Rows {
     Controller(Vec<ControllerRow>),
 }
 
+/// Which run a node's report is of, as its process was started.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunInfo {
+    pub run_id: String,
+    /// The scenario's name.
+    pub scenario: String,
+    /// `K`, the steps the run was to take.
+    pub steps: u64,
+    pub clock: Clock,
+    /// `T`, the sampling period (real time), in ns.
+    pub period: u64,
+}
+
 /// One node's account of its run, as counted at the transport.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NodeReport {
@@ -111,6 +124,8 @@ pub struct NodeReport {
     /// The real-time knobs asked for and how each went, e.g. `SCHED_FIFO 50 applied (...)`.
     pub knobs: Vec<String>,
     pub rows: Rows,
+    /// The run, written by the node's process (none in the simulator).
+    pub run: Option<RunInfo>,
 }
 
 impl NodeReport {
@@ -138,6 +153,7 @@ impl NodeReport {
             diverged_at: None,
             knobs: Vec::new(),
             rows,
+            run: None,
         }
     }
 
