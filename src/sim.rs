@@ -4,11 +4,11 @@
 //! pattern is the paper's idealisation, where the sensor knows the controller's `Wa(k)` within
 //! the step: no network can carry that, so it wires the state machines directly ([`Loop`]).
 
+use std::cell::Cell;
+
 use controller_node::{Controller, ControllerNode};
 use observer_node::{ObserverNode, Sensor};
 use plant_node::{Plant, PlantNode};
-use std::cell::Cell;
-
 use proto::report::{Clock, NodeReport};
 use proto::{Machine, NodeId, Pace, Pattern, Scenario, Time};
 use transport::Transport;

@@ -40,6 +40,11 @@ fn a_monitor_is_not_a_peer_and_a_full_monitor_never_holds_a_publisher_up() {
     publisher.send(&[frames]).unwrap();
     assert_eq!(monitor.recv_timeout(LONG).unwrap(), Some(vec![frames]), "once drained, it gets frames again");
 
+    // A peer is still waited for: one that takes nothing stalls the publisher, which says so
+    // after the send timeout (the monitor, full again meanwhile, loses those frames).
+    let stalled = (0..=QUEUE_DEPTH).map(|i| publisher.send(&[i as u8])).find(Result::is_err);
+    assert!(matches!(stalled, Some(Err(Error::SubscriberStalled { .. }))), "{stalled:?}");
+
     assert_eq!(monitor.publishers(), 1);
     drop(publisher);
     assert_eq!(monitor.publishers(), 0, "the monitor sees the run's publisher leave");
