@@ -158,6 +158,7 @@ fn a_recorded_run_replays_identical_node_by_node_in_lock_step_and_real_time() {
             assert_eq!(t["received"], link["received"]["messages"], "{tag}: {t}");
         }
         assert_eq!(inspection["run_id"], summary["run_id"]);
+        assert_nothing_left(summary["run_id"].as_str().unwrap());
     }
 }
 
