@@ -150,7 +150,10 @@ impl ObserverNode {
                 if self.control.as_ref().is_some_and(|held| c.k <= held.k) {
                     return self.stale(Channel::Control);
                 }
-                let ends = c.k >= last && self.k == self.scenario.steps;
+                // The controller has acted on the last step: the run is over, also when the
+                // plant's last outputs were skipped (a step this node has no record of is counted
+                // as skipped by the run).
+                let ends = c.k >= last;
                 self.control = Some(c);
                 if ends {
                     self.status = Status::Done;
