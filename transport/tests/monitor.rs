@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use transport::iox2::{Error, Monitor, Ports, QUEUE_DEPTH, RunScope, Wait, quiet_iceoryx_logs};
+use transport::iox2::{Error, Monitor, Ports, QUEUE_DEPTH, RunScope, ServiceSettings, Wait, quiet_iceoryx_logs};
 
 const LONG: Duration = Duration::from_secs(10);
 
@@ -12,6 +12,7 @@ fn a_monitor_is_not_a_peer_and_a_full_monitor_never_holds_a_publisher_up() {
     let scope = RunScope::new(&format!("mon-{}", std::process::id())).unwrap();
     scope.cleanup().unwrap();
     let mut ports = Ports::open(&scope, "plant-node").unwrap();
+    ports.set_service_settings(ServiceSettings::RUN);
     // A publisher that waited on a full queue would fail after this long: every send below
     // must succeed although the monitor takes nothing.
     ports.set_send_timeout(Duration::from_millis(20));
@@ -24,7 +25,8 @@ fn a_monitor_is_not_a_peer_and_a_full_monitor_never_holds_a_publisher_up() {
         Err(Error::PeersMissing { have: 0, want: 1, .. }) => {}
         other => panic!("a monitor was taken for a peer: {other:?}"),
     }
-    let peer_ports = Ports::open(&scope, "observer-node").unwrap();
+    let mut peer_ports = Ports::open(&scope, "observer-node").unwrap();
+    peer_ports.set_service_settings(ServiceSettings::RUN);
     let mut peer = peer_ports.subscriber("output", 64, Wait::Blocking).unwrap();
     publisher.wait_for_subscribers(1, LONG).unwrap();
     assert_eq!(publisher.subscribers(), 1);
@@ -35,15 +37,17 @@ fn a_monitor_is_not_a_peer_and_a_full_monitor_never_holds_a_publisher_up() {
         assert_eq!(peer.recv_timeout(LONG).unwrap(), Some(vec![i]));
     }
     let kept: Vec<Vec<u8>> = std::iter::from_fn(|| monitor.try_recv().unwrap()).collect();
-    let first: Vec<Vec<u8>> = (0..QUEUE_DEPTH as u8).map(|i| vec![i]).collect();
-    assert_eq!(kept, first, "the monitor keeps what fit in its queue and loses the rest");
+    let newest: Vec<Vec<u8>> = (frames - QUEUE_DEPTH as u8..frames).map(|i| vec![i]).collect();
+    assert_eq!(kept, newest, "the monitor's full queue dropped its oldest frames: it holds the newest");
     publisher.send(&[frames]).unwrap();
     assert_eq!(monitor.recv_timeout(LONG).unwrap(), Some(vec![frames]), "once drained, it gets frames again");
 
-    // A peer is still waited for: one that takes nothing stalls the publisher, which says so
-    // after the send timeout (the monitor, full again meanwhile, loses those frames).
-    let stalled = (0..=QUEUE_DEPTH).map(|i| publisher.send(&[i as u8])).find(Result::is_err);
-    assert!(matches!(stalled, Some(Err(Error::SubscriberStalled { .. }))), "{stalled:?}");
+    // Nor does a peer that takes nothing hold the run's publisher up: its queue drops its
+    // oldest frame (the peer is noticed by what it owes, within the peer timeout).
+    for i in 0..=QUEUE_DEPTH {
+        publisher.send(&[i as u8]).unwrap();
+    }
+    assert_eq!(peer.try_recv().unwrap(), Some(vec![1]), "the oldest frame (0) was dropped for the newest");
 
     assert_eq!(monitor.publishers(), 1);
     drop(publisher);

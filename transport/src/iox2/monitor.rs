@@ -29,7 +29,8 @@ impl Monitor {
     /// waiting at most `timeout` ([`Error::PeersMissing`]); `stop` ends the wait
     /// ([`Error::Stopped`]). It never creates the service.
     pub fn attach(scope: &RunScope, service: &str, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Self, Error> {
-        let ports = Ports::open(scope, MONITOR_PORT)?;
+        let mut ports = Ports::open(scope, MONITOR_PORT)?;
+        ports.set_service_settings(super::ServiceSettings::RUN);
         let full = format!("{SERVICE_NAMESPACE}/{service}");
         let mut data = None;
         let mut why = String::from("no such service");
