@@ -231,8 +231,8 @@ pub struct BenchReport {
 pub fn frames(n: usize) -> Vec<(String, Vec<u8>)> {
     vec![
         (Channel::Output.service().to_string(), encode(&Output { k: 1, y: 0.25 })),
-        (Channel::SimClock.service().to_string(), encode(&Tick { k: 1, event: false })),
-        (Channel::Control.service().to_string(), encode(&Control { k: 1, u: 0.5, w_next: 1e-5 })),
+        (Channel::SimClock.service().to_string(), encode(&Tick { k: 1, events: 0 })),
+        (Channel::Control.service().to_string(), encode(&Control { k: 1, u: 0.5, w_next: 1e-5, ack: Some(1) })),
         (format!("{} (n = {n})", Channel::Event.service()), encode(&Event { k: 1, xhat: vec![0.1; n], chi: vec![0.2; n] })),
     ]
 }
@@ -349,7 +349,7 @@ fn ring_observer(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
     if let Some(control) = &mut control {
         control.wait_for_publisher(CONNECT)?;
     }
-    let tick = encode(&Tick { k: 1, event: false });
+    let tick = encode(&Tick { k: 1, events: 0 });
     for k in 0.. {
         if recv(&mut output, "output")? == STOP {
             clock.send(STOP)?;
@@ -378,7 +378,7 @@ fn ring_controller(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
     let mut clock = t.subscriber(Channel::SimClock.service(), codec::MAX_FRAME, wait)?;
     control.wait_for_subscribers(fanout, CONNECT)?;
     clock.wait_for_publisher(CONNECT)?;
-    let frame = encode(&Control { k: 1, u: 0.5, w_next: 1e-5 });
+    let frame = encode(&Control { k: 1, u: 0.5, w_next: 1e-5, ack: Some(1) });
     while recv(&mut clock, "tick")? != STOP {
         control.send(&frame)?;
     }

@@ -15,6 +15,7 @@ use proto::report::NodeReport;
 use proto::{Clock, Machine, NodeId, Override, Pace, Scenario, ScenarioError};
 use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::Iox2;
+use transport::link::Lossy;
 use transport::{RunScope, Transport, Wait};
 
 /// The arguments every node takes. The launcher passes them all; by hand, only `--run-id` is
@@ -61,6 +62,8 @@ pub enum NodeError {
     Scenario(#[from] ScenarioError),
     #[error("bad argument: {0}")]
     Argument(String),
+    #[error("scenario key `{0}`: {1}")]
+    Link(String, String),
     #[error(transparent)]
     Transport(#[from] transport::Error),
     #[error(transparent)]
@@ -71,7 +74,7 @@ impl NodeError {
     /// 2 for bad input, 1 for everything else.
     fn exit_code(&self) -> u8 {
         match self {
-            NodeError::Scenario(_) | NodeError::Argument(_) => 2,
+            NodeError::Scenario(_) | NodeError::Argument(_) | NodeError::Link(..) => 2,
             _ => 1,
         }
     }
@@ -162,9 +165,10 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
 fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
+    scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
     let scope = RunScope::new(&args.run_id)?;
     let transport = Iox2::open(&scope, node, args.clock, args.wait(), Duration::from_millis(args.peer_timeout_ms))?;
-    let endpoint = Endpoint::new(transport, scenario.n);
+    let endpoint = Endpoint::new(Lossy::new(transport, &scenario.link, node, &pace), scenario.n);
     match node {
         NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),
         NodeId::Observer => drive(ObserverNode::new(&scenario, pace), endpoint, args, report),
@@ -172,7 +176,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     }
 }
 
-fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Iox2>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Lossy<Iox2>>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let node = machine.node();
     let connect = Duration::from_millis(args.connect_timeout_ms);
     let result = endpoint::run(&mut machine, &mut endpoint, connect, &STOP, || {
@@ -180,6 +184,7 @@ fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Iox2>, args: &NodeArg
     });
     *report = std::mem::replace(machine.report(), NodeReport::new(node));
     endpoint.count_into(report);
+    endpoint.transport().count_into(report);
     tracing::info!(steps = report.steps, "{} node ended", node.name());
     // Leave the peers' channels first, so that each side's linger ends.
     endpoint.transport().close_inputs();

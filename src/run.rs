@@ -12,7 +12,9 @@ use crate::sim::{Divergence, Run, find_divergence};
 use crate::summary::Figures;
 use crate::trace::Record;
 
-/// Joins the nodes' parts of the trace, step by step, up to the last step all three logged.
+/// Joins the nodes' parts of the trace, step by step, up to the last step all three logged. The
+/// tracking error is the plant's: `z1 = y - yd` (the observer's own `z1` is the same unless the
+/// link lost `y(k)`, when the observer had only its prediction).
 pub fn join(plant: &NodeReport, observer: &NodeReport, controller: &NodeReport) -> Vec<Record> {
     let (Rows::Plant(p), Rows::Observer(o), Rows::Controller(c)) =
         (&plant.rows, &observer.rows, &controller.rows)
@@ -26,7 +28,7 @@ pub fn join(plant: &NodeReport, observer: &NodeReport, controller: &NodeReport) 
             k: p.k,
             y: p.y,
             yd: o.yd,
-            z1: o.z1,
+            z1: p.y - o.yd,
             x: p.x.clone(),
             xhat: o.xhat.clone(),
             u: c.u,
@@ -46,8 +48,12 @@ pub struct LinkCount {
     pub to: NodeId,
     pub channel: Channel,
     /// Frames the sender sent on the link's channel (each reaches every subscriber), and their
-    /// bytes (the whole frame: header and bincode payload).
+    /// bytes (the whole frame: header and bincode payload): what the node offered the link.
     pub sent: Count,
+    /// Of those, frames the link model lost (`docs/NETWORK.md`).
+    pub dropped: u64,
+    /// Frames it held back: delivered late, or not at all if the run ended first.
+    pub delayed: u64,
     /// Frames the receiver took off the channel, rejected ones included.
     pub received: Count,
     /// Frames that failed to decode at the receiver.
@@ -61,6 +67,11 @@ fn sent(reports: &[&NodeReport], channel: Channel) -> Count {
     reports.iter().find(|r| r.node == channel.publisher()).and_then(|r| r.sent.get(&channel).copied()).unwrap_or_default()
 }
 
+/// A per-channel figure of the channel's publisher.
+fn of_sender(reports: &[&NodeReport], channel: Channel, figure: impl Fn(&NodeReport) -> Option<u64>) -> u64 {
+    reports.iter().find(|r| r.node == channel.publisher()).and_then(|r| figure(r)).unwrap_or(0)
+}
+
 /// The per-link counts from the nodes' reports.
 pub fn links(reports: &[&NodeReport]) -> Vec<LinkCount> {
     let of = |node: NodeId| reports.iter().find(|r| r.node == node);
@@ -72,6 +83,8 @@ pub fn links(reports: &[&NodeReport]) -> Vec<LinkCount> {
                 to: l.to,
                 channel: l.channel,
                 sent: sent(reports, l.channel),
+                dropped: of_sender(reports, l.channel, |r| r.dropped.get(&l.channel).copied()),
+                delayed: of_sender(reports, l.channel, |r| r.delayed.get(&l.channel).copied()),
                 received: to.and_then(|r| r.received.get(&l.channel).copied()).unwrap_or_default(),
                 rejected: to.and_then(|r| r.rejected.get(&l.channel).copied()).unwrap_or(0),
                 stale: to.and_then(|r| r.stale.get(&l.channel).copied()).unwrap_or(0),
@@ -86,11 +99,21 @@ pub fn links(reports: &[&NodeReport]) -> Vec<LinkCount> {
 pub struct Pacing {
     pub channel: Channel,
     pub sent: Count,
+    /// Lock-step: the gaps the link sent in place of frames not delivered at their step, as their
+    /// receivers counted them (the control channel's twice, one per subscriber), per channel.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub gaps: BTreeMap<Channel, u64>,
 }
 
 pub fn pacing(reports: &[&NodeReport], clock: Clock) -> Pacing {
     let channel = if clock == Clock::Lockstep { Channel::SimClock } else { Channel::Start };
-    Pacing { channel, sent: sent(reports, channel) }
+    let mut gaps = BTreeMap::new();
+    for r in reports {
+        for (c, n) in &r.gaps {
+            *gaps.entry(*c).or_default() += n;
+        }
+    }
+    Pacing { channel, sent: sent(reports, channel), gaps }
 }
 
 /// The observer -> controller link of the event-triggered run against the time-triggered run's.
@@ -246,23 +269,30 @@ pub fn table(s: &RunSummary) -> String {
     if let Some(w) = &s.warning {
         out += &format!("WARNING: {w}\n");
     }
-    out += &format!("\n{:<9}{:<26}{:>10}{:>12}{:>10}{:>10}{:>8}\n", "channel", "link", "sent", "bytes", "received", "rejected", "stale");
+    out += &format!(
+        "\n{:<9}{:<24}{:>9}{:>11}{:>9}{:>9}{:>10}{:>10}{:>7}\n",
+        "channel", "link", "sent", "bytes", "dropped", "delayed", "received", "rejected", "stale"
+    );
     for l in &s.links {
         out += &format!(
-            "{:<9}{:<26}{:>10}{:>12}{:>10}{:>10}{:>8}\n",
+            "{:<9}{:<24}{:>9}{:>11}{:>9}{:>9}{:>10}{:>10}{:>7}\n",
             l.channel.service(),
             format!("{} -> {}", l.from.name(), l.to.name()),
             l.sent.messages,
             l.sent.bytes,
+            l.dropped,
+            l.delayed,
             l.received.messages,
             l.rejected,
             l.stale
         );
     }
     let p = &s.pacing;
+    let gaps: Vec<String> = p.gaps.iter().map(|(c, n)| format!("{} on {c}", crate::summary::count(*n, "gap"))).collect();
+    let gaps = if gaps.is_empty() { String::new() } else { format!("; {}", gaps.join(", ")) };
     out += &match p.channel {
         Channel::SimClock => format!(
-            "simulation clock (lock-step pacing, not link traffic): {}, {} bytes\n",
+            "simulation clock (lock-step pacing, not link traffic): {}, {} bytes{gaps}\n",
             crate::summary::count(p.sent.messages, "tick"),
             p.sent.bytes
         ),

@@ -1,6 +1,7 @@
 //! The in-process simulator. Under the networked pattern it is the three node machines
-//! ([`PlantNode`], [`ObserverNode`], [`ControllerNode`]) over the in-memory transport, in
-//! lock-step: the same step protocol, codec and shell as the three processes. The centralized
+//! ([`PlantNode`], [`ObserverNode`], [`ControllerNode`]) over the in-memory transport behind the
+//! scenario's link model ([`Lossy`]), in lock-step: the same step protocol, codec, link and shell
+//! as the three processes. The centralized
 //! pattern is the paper's idealisation, where the sensor knows the controller's `Wa(k)` within
 //! the step: no network can carry that, so it wires the state machines directly ([`Loop`]).
 
@@ -10,6 +11,7 @@ use plant_node::{Plant, PlantNode};
 use proto::report::{Clock, NodeReport};
 use proto::{Machine, NodeId, Pace, Pattern, Scenario};
 use transport::endpoint::Endpoint;
+use transport::link::Lossy;
 use transport::memory::{Hub, Memory};
 
 use crate::trace::Record;
@@ -110,12 +112,13 @@ pub struct Networked {
     pub reports: [NodeReport; 3],
 }
 
-/// The three node machines over the in-memory transport, lock-step, until every node is done or
-/// one has failed and nothing moves any more.
+/// The three node machines over the in-memory transport and the link model, lock-step, until
+/// every node is done or one has failed and nothing moves any more. (A `delay_ms` of the link,
+/// real time only, has no effect here: the command line refuses it in lock-step.)
 pub fn networked(s: &Scenario) -> Networked {
     let hub = Hub::new();
     let pace = Pace::lockstep(u64::MAX);
-    let endpoint = |node| Endpoint::new(hub.attach(node, Clock::Lockstep), s.n);
+    let endpoint = |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &pace), s.n);
     let mut plant = (PlantNode::new(s, pace), endpoint(NodeId::Plant));
     let mut observer = (ObserverNode::new(s, pace), endpoint(NodeId::Observer));
     let mut controller = (ControllerNode::new(s, pace), endpoint(NodeId::Controller));
@@ -136,17 +139,18 @@ pub fn networked(s: &Scenario) -> Networked {
 
 /// Sends what one node has to send, then feeds it what has arrived; true if anything had. A
 /// round in which no node got anything is the end: nothing was sent in it either.
-fn pump(node: &mut (impl Machine, Endpoint<Memory>)) -> bool {
+fn pump(node: &mut (impl Machine, Endpoint<Lossy<Memory>>)) -> bool {
     let (machine, endpoint) = node;
     // The in-memory transport fails only on a channel the node does not publish: a bug.
     endpoint.flush(machine).expect("a node sends on its own channels");
     endpoint.pump(machine, || 0).expect("a node sends on its own channels")
 }
 
-fn report((mut machine, endpoint): (impl Machine, Endpoint<Memory>)) -> NodeReport {
+fn report((mut machine, mut endpoint): (impl Machine, Endpoint<Lossy<Memory>>)) -> NodeReport {
     let node = machine.node();
     let mut report = std::mem::replace(machine.report(), NodeReport::new(node));
     endpoint.count_into(&mut report);
+    endpoint.transport().count_into(&mut report);
     report
 }
 

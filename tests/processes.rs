@@ -332,15 +332,15 @@ fn garbage_frames_are_rejected_and_counted_not_a_crash() {
         output.send(&encode(&Output { k, y: 0.1 * k as f64 })).unwrap();
         let tick = decode::<Tick>(&clock.recv_timeout(second).unwrap().expect("a tick per step"), 2).unwrap();
         assert_eq!(tick.k, k);
-        if tick.event {
+        if tick.events == 1 {
             let e: Event = decode(&event.recv_timeout(second).unwrap().expect("the event the tick announces"), 2).unwrap();
             assert_eq!(e.k, k);
             events += 1;
         }
-        let mut bad_version = encode(&Control { k, u: 0.0, w_next: 0.0 });
+        let mut bad_version = encode(&Control { k, u: 0.0, w_next: 0.0, ack: None });
         bad_version[2] ^= 0xff;
         control.send(&bad_version).unwrap();
-        control.send(&encode(&Control { k, u: 0.0, w_next: 0.0 })).unwrap();
+        control.send(&encode(&Control { k, u: 0.0, w_next: 0.0, ack: None })).unwrap();
     }
     let status = observer.wait().unwrap();
     let mut log = String::new();

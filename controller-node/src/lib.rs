@@ -1,9 +1,15 @@
 //! The controller as a sans-I/O state machine: critic (45), (56), action (51), (65), and the
-//! zero-order hold of the last event's `xhat(k_s)`, `chi(k_s)`.
+//! zero-order hold of the newest event's `xhat(k_s)`, `chi(k_s)`.
 //!
 //! Per step, in the spec's order: (1) the action weights `Wa(k)`; (2) `J(k) = Wc^T PhiC(chi(k_s))`;
 //! (3) at an event the critic update; (4) `u(k) = Wa(k)^T PhiA([xhat(k_s), yd(k+n)])`;
 //! (5) keep `PhiA(k)` and `J(k)` for step `k + n`.
+//!
+//! Over a lossy or late link (networked pattern, `docs/NETWORK.md`): the controller holds the
+//! newest event it has; an event no newer than the one held is stale and discarded; an event of
+//! step `j` taken at a later step `k` still feeds the update (65) of its own step,
+//! `-gamma_a PhiA(j-n) (z1(j) + J(j-n))`, added to the weights of residue `j mod n` as they
+//! stand, provided `k - j` is within the lateness the controller keeps `PhiA`, `J` for.
 
 pub mod node;
 
@@ -31,35 +37,63 @@ pub struct Controller {
     action: Basis,
     /// `Wc`.
     wc: DVector<f64>,
-    /// `Wa` by residue `k mod n`: before step `k` slot `k mod n` holds `Wa(k-n)`, after it `Wa(k)`.
+    /// `Wa` by residue `k mod n`: before step `k` slot `k mod n` holds `Wa(k-n)` (with the late
+    /// updates that came since), after it `Wa(k)`.
     wa: Vec<DVector<f64>>,
-    /// `PhiA(j)` by residue, for the update at `j + n`.
+    /// `PhiA(j)` of the last `n + late` steps, by `j mod (n + late)`, for the update of `j + n`
+    /// (on time, or up to `late` steps late).
     phi_a: Vec<DVector<f64>>,
-    /// `J(j)` by residue.
+    /// `J(j)`, likewise.
     j_at: Vec<f64>,
     /// Whether an event fired at `j`, by residue (the centralized pattern's due rule).
     fired: Vec<bool>,
     /// `J(k-1)`, with `J(-1) = 0`.
     j_prev: f64,
-    /// `xhat(k_s)`, `chi(k_s)`: the zero-order hold.
+    /// `xhat(k_s)`, `chi(k_s)`: the zero-order hold (`xhat(0)`, zeros before the first event).
     held: Event,
+    /// `k_s`, the step of the held event, once one has come.
+    held_k: Option<u64>,
+    /// The most steps an event may be late and still feed (65).
+    late: u64,
+}
+
+/// What became of an event the controller got (networked pattern).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Receipt {
+    /// Of the step it is taken at: held, and its update (65) due now.
+    Fresh,
+    /// Of an earlier step, newer than the one held: held; its update (65) applied if it is at
+    /// most `late` steps late.
+    Late,
+    /// No newer than the one held: discarded.
+    Stale,
 }
 
 impl Controller {
+    /// A controller whose events all come on time.
     pub fn new(s: &Scenario, pattern: Pattern) -> Self {
+        Self::with_lateness(s, pattern, 0)
+    }
+
+    /// A controller that keeps `PhiA(j)`, `J(j)` long enough for an event up to `late` steps late
+    /// to feed its update (65).
+    pub fn with_lateness(s: &Scenario, pattern: Pattern, late: u64) -> Self {
         let n = s.n;
+        let depth = n + late as usize;
         let action = Basis::new(n + 1, s.action.neurons);
         Self {
             pattern,
             critic: Basis::new(n, s.critic.neurons),
             wc: DVector::from_element(s.critic.neurons, s.critic.w0),
             wa: vec![DVector::from_element(s.action.neurons, s.action.w0); n],
-            phi_a: vec![DVector::zeros(action.neurons()); n],
+            phi_a: vec![DVector::zeros(action.neurons()); depth],
             action,
-            j_at: vec![0.0; n],
+            j_at: vec![0.0; depth],
             fired: vec![false; n],
             j_prev: 0.0,
             held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n] },
+            held_k: None,
+            late,
             scenario: s.clone(),
         }
     }
@@ -72,6 +106,16 @@ impl Controller {
         (k % self.n() as u64) as usize
     }
 
+    /// Where `PhiA(j)` and `J(j)` are kept.
+    fn history(&self, j: u64) -> usize {
+        (j % self.phi_a.len() as u64) as usize
+    }
+
+    /// `k_s`, the step of the newest event held, if one has come.
+    pub fn held_event(&self) -> Option<u64> {
+        self.held_k
+    }
+
     /// `|Wc|`.
     pub fn critic_norm(&self) -> f64 {
         self.wc.norm()
@@ -82,41 +126,71 @@ impl Controller {
         self.wa[self.slot(k)].norm()
     }
 
-    /// Step 1, (65): `Wa(k) = Wa(k-n) - gamma_a PhiA(k-n) (z1(k) + J(k-n))` if `k >= n` and
-    /// `update` carries `z1(k)`, else `Wa(k) = Wa(k-n)`.
-    fn action_weights(&mut self, k: u64, update: Option<f64>) {
-        let r = self.slot(k);
-        if let Some(z1) = update.filter(|_| k >= self.n() as u64) {
-            let step = &self.phi_a[r] * (self.scenario.action.gamma_a * (z1 + self.j_at[r]));
-            self.wa[r] -= step;
+    /// (65) of step `j >= n` with `z1(j)`: `-gamma_a PhiA(j-n) (z1(j) + J(j-n))` added to the
+    /// weights of residue `j mod n` (before step `j` they are `Wa(j-n)`, and this is step 1).
+    fn action_update(&mut self, j: u64, z1: f64) {
+        let n = self.n() as u64;
+        if j < n {
+            return;
         }
+        let h = self.history(j - n);
+        let step = &self.phi_a[h] * (self.scenario.action.gamma_a * (z1 + self.j_at[h]));
+        let r = self.slot(j);
+        self.wa[r] -= step;
     }
 
     /// Centralized pattern, step 1 before the trigger: the update is due when an event fired at
     /// `k - n`, with `z1(k)` known everywhere. Returns `w(k) = |Wa(k)|^2`. (Under the networked
     /// pattern step 1 is part of [`Controller::act`]: this only returns `w(k)`.)
     pub fn prepare(&mut self, k: u64, z1: f64) -> f64 {
-        if self.pattern == Pattern::Centralized {
-            let due = self.fired[self.slot(k)];
-            self.action_weights(k, due.then_some(z1));
+        if self.pattern == Pattern::Centralized && self.fired[self.slot(k)] {
+            self.action_update(k, z1);
         }
         self.wa[self.slot(k)].norm_squared()
     }
 
-    /// Steps 2 to 5 at `k`, given the event of step `k` if one fired. Under the networked
-    /// pattern this first does step 1, due when `event` is present (it brings `z1(k)`); under the
-    /// centralized pattern step 1 is [`Controller::prepare`] (without it, `Wa(k) = Wa(k-n)`).
+    /// Networked pattern, before [`Controller::decide`] at step `k`: an event that reached the
+    /// controller for step `k`, of step `e.k <= k`. Unless it is stale it is held from now on
+    /// and feeds the update (65) of its own step (step 1 when it is on time; see the module's
+    /// doc when it is late).
+    pub fn receive(&mut self, k: u64, e: &Event) -> Receipt {
+        if self.held_k.is_some_and(|h| e.k <= h) {
+            return Receipt::Stale;
+        }
+        let lateness = k.saturating_sub(e.k);
+        if lateness <= self.late {
+            self.action_update(e.k, e.chi[0]);
+        }
+        self.held.clone_from(e);
+        self.held_k = Some(e.k);
+        if lateness == 0 { Receipt::Fresh } else { Receipt::Late }
+    }
+
+    /// Steps 1 to 5 at `k`, given the event of step `k` if one fired: under the networked pattern
+    /// [`Controller::receive`] (step 1 due when `event` is present, it brings `z1(k)`) and
+    /// [`Controller::decide`]; under the centralized pattern step 1 is [`Controller::prepare`]
+    /// (without it, `Wa(k) = Wa(k-n)`).
     pub fn act(&mut self, k: u64, event: Option<&Event>) -> Step {
-        if self.pattern == Pattern::Networked {
-            self.action_weights(k, event.map(|e| e.chi[0]));
-        }
-        if let Some(e) = event {
-            self.held.clone_from(e);
-        }
+        let fresh = match (event, self.pattern) {
+            (None, _) => false,
+            (Some(e), Pattern::Networked) => self.receive(k, e) != Receipt::Stale,
+            (Some(e), Pattern::Centralized) => {
+                self.held.clone_from(e);
+                self.held_k = Some(e.k);
+                true
+            }
+        };
+        self.decide(k, fresh)
+    }
+
+    /// Steps 2 to 5 at `k` with the held event; `event` says whether one was taken at this step
+    /// (then the critic update (56) is due, with `p` of the held `z1(k_s)`).
+    pub fn decide(&mut self, k: u64, event: bool) -> Step {
         let c = &self.scenario.critic;
         let phi_c = self.critic.eval(&self.held.chi);
         let j = if c.enabled { self.wc.dot(&phi_c) } else { 0.0 };
-        if let Some(e) = event.filter(|_| c.enabled) {
+        if event && c.enabled {
+            let e = &self.held;
             let p = if e.chi[0].abs() <= c.tau { 0.0 } else { 1.0 };
             let td = j - c.gamma * self.j_prev + discount(c.gamma, c.horizon) * p;
             self.wc -= phi_c * (c.gamma_c * td);
@@ -127,12 +201,13 @@ impl Controller {
         let phi_a = self.action.eval(&xi);
         let r = self.slot(k);
         let u = self.wa[r].dot(&phi_a);
-        self.phi_a[r] = phi_a;
-        self.j_at[r] = j;
-        self.fired[r] = event.is_some();
+        let h = self.history(k);
+        self.phi_a[h] = phi_a;
+        self.j_at[h] = j;
+        self.fired[r] = event;
         self.j_prev = j;
         let w_next = self.wa[self.slot(k + 1)].norm_squared();
-        Step { control: Control { k, u, w_next }, j }
+        Step { control: Control { k, u, w_next, ack: self.held_k }, j }
     }
 }
 
@@ -148,3 +223,5 @@ fn discount(gamma: f64, horizon: u32) -> f64 {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_late;

@@ -1,13 +1,15 @@
 //! The controller node's step protocol as a sans-I/O machine ([`proto::Machine`]), networked
 //! pattern.
 //!
-//! Step `k` acts on the event of step `k` if one came, else holds the last (zero-order hold),
-//! and sends `(k, u(k), w(k+1))`. In lock-step it acts on `k` once the simulation clock's tick
-//! of `k` is there and, if the tick says an event was sent, that event too. In real time it
-//! keeps its own sampling clock: the plant's start message fixes `t0` and `T`, and at
-//! `t0 + k T + offset` the controller acts with the newest event that has arrived; an event that
-//! arrives after its step's instant is counted late and used at the next step as the newest
-//! estimate. The run ends after step `K-1`.
+//! Step `k` acts on the events that reached it for step `k` (normally the event of step `k`, if
+//! one fired), else holds the newest (zero-order hold), and sends `(k, u(k), w(k+1), ack)`. In
+//! lock-step it acts on `k` once the simulation clock's tick of `k` is there and as many events
+//! as the tick announces (what the link delivers at this step, late ones included). In real time
+//! it keeps its own sampling clock: the plant's start message fixes `t0` and `T`, and at
+//! `t0 + k T + offset` the controller acts with the events that have arrived; an event that
+//! arrives after its step's instant is counted late and taken at the next step. An event no
+//! newer than the one held is stale; a late one feeds the update (65) of its own step
+//! ([`crate::Controller::receive`], `docs/NETWORK.md`). The run ends after step `K-1`.
 
 use std::collections::VecDeque;
 
@@ -16,7 +18,7 @@ use proto::machine::after;
 use proto::report::{Clock, ControllerRow, NodeReport, Rows};
 use proto::{Channel, Event, Fault, Machine, Msg, NodeId, Pace, Pattern, Scenario, Start, Status, Tick, Time};
 
-use crate::Controller;
+use crate::{Controller, Receipt};
 
 /// The controller node.
 #[derive(Debug)]
@@ -54,7 +56,7 @@ impl ControllerNode {
             proto::TriggerMode::Event => t.kmax.map(|m| m.max(t.min_interval.unwrap_or(0))),
         };
         Self {
-            controller: Controller::new(s, Pattern::Networked),
+            controller: Controller::with_lateness(s, Pattern::Networked, lateness(s, &pace)),
             steps: s.steps,
             pace,
             max_silence,
@@ -79,13 +81,21 @@ impl ControllerNode {
         self.status = Status::Failed(fault);
     }
 
-    /// Acts on step `k` with `event`, sends the control message and logs the row.
-    fn act(&mut self, event: Option<Event>) {
+    /// Acts on step `k` with the events that reached it for `k`, oldest first, sends the control
+    /// message and logs the row.
+    fn act(&mut self, events: Vec<Event>) {
         let k = self.k;
-        if let Some(e) = &event {
-            self.last_event = e.k;
+        let mut taken = false;
+        for e in &events {
+            match self.controller.receive(k, e) {
+                Receipt::Stale => self.stale(Channel::Event),
+                Receipt::Late if self.pace.clock == Clock::Lockstep => self.report.late_events += 1,
+                Receipt::Fresh | Receipt::Late => {}
+            }
+            taken |= self.controller.held_event() == Some(e.k);
+            self.last_event = self.last_event.max(e.k);
         }
-        let step = self.controller.act(k, event.as_ref());
+        let step = self.controller.decide(k, taken);
         let diverged = proto::divergence::first(
             components("u", &[step.control.u]).map(|(_, v)| ("u".to_string(), v)).chain([("J".to_string(), step.j)]),
         );
@@ -108,16 +118,16 @@ impl ControllerNode {
         }
     }
 
-    /// Lock-step: act once the tick of `k` and the event it announces are both here.
+    /// Lock-step: act once the tick of `k` and the events it announces are all here.
     fn try_act(&mut self) {
         let Some(tick) = &self.tick else { return };
-        let event = match (tick.event, self.events.front()) {
-            (false, _) => None,
-            (true, Some(e)) if e.k == self.k => self.events.pop_front(),
-            (true, _) => return,
-        };
+        let announced = tick.events as usize;
+        if self.events.len() < announced {
+            return;
+        }
+        let events = self.events.drain(..announced).collect();
         self.tick = None;
-        self.act(event);
+        self.act(events);
     }
 
     fn on_tick(&mut self, tick: Tick) {
@@ -133,11 +143,13 @@ impl ControllerNode {
     }
 
     fn on_event(&mut self, e: Event) {
-        if e.k < self.k {
-            match self.pace.clock {
-                Clock::Lockstep => return self.stale(Channel::Event),
-                Clock::Realtime => self.report.late_events += 1,
+        match self.pace.clock {
+            Clock::Lockstep if e.k > self.k => {
+                let (want, got) = (self.k, e.k);
+                return self.fail(Fault::OutOfStep { peer: NodeId::Observer, channel: Channel::Event, want, got });
             }
+            Clock::Realtime if e.k < self.k => self.report.late_events += 1,
+            _ => {}
         }
         self.events.push_back(e);
         if self.pace.clock == Clock::Lockstep {
@@ -181,21 +193,30 @@ impl ControllerNode {
         }
     }
 
-    /// Real time, at the instant of step `k`: the newest event of a step up to `k`. After the
-    /// last step the run ends at `t0 + K T`, as the plant's does: an event of the last step that
-    /// comes late is still taken (and counted late) until then.
+    /// Real time, at the instant of step `k`: the events of steps up to `k` that have arrived.
+    /// After the last step the run ends at `t0 + K T`, as the plant's does: an event of the last
+    /// step that comes late is still counted late until then.
     fn act_on_clock(&mut self) {
         if self.k == self.steps {
             self.status = Status::Done;
             return;
         }
-        let mut newest = None;
+        let mut arrived = Vec::new();
         while let Some(e) = self.events.pop_front_if(|e| e.k <= self.k) {
-            if newest.replace(e).is_some() {
-                self.stale(Channel::Event);
-            }
+            arrived.push(e);
         }
-        self.act(newest);
+        self.act(arrived);
+    }
+}
+
+/// The most steps an event can be late under the scenario's link, for which the controller keeps
+/// its history of `PhiA`, `J` (`Controller::with_lateness`): lock-step, the event link's delay;
+/// real time, its delay in periods rounded up, plus 2 for the transport's own latency.
+fn lateness(s: &Scenario, pace: &Pace) -> u64 {
+    let (delay, ms) = s.link.channel(Channel::Event).map_or((0, 0.0), |l| (l.delay, l.delay_ms));
+    match pace.clock {
+        Clock::Lockstep => delay,
+        Clock::Realtime => delay + (ms * 1e6 / pace.period.max(1) as f64).ceil() as u64 + 2,
     }
 }
 
@@ -276,7 +297,7 @@ mod tests {
     }
 
     fn tick(k: u64, event: bool) -> Msg {
-        Msg::Tick(Tick { k, event })
+        Msg::Tick(Tick { k, events: u32::from(event) })
     }
 
     fn drain(m: &mut ControllerNode) -> Vec<Msg> {
@@ -344,20 +365,27 @@ mod tests {
         m.handle_message(t0 + period + offset + 5, Msg::Event(event(1)));
         assert_eq!(m.report().late_events, 1);
         // Step 2 acts with the late event as the newest estimate.
-        let mut reference = Controller::new(&s, Pattern::Networked);
+        let mut reference = Controller::with_lateness(&s, Pattern::Networked, 2);
         reference.act(0, Some(&event(0)));
         reference.act(1, None);
         m.handle_timeout(t0 + 2 * period + offset);
         assert_eq!(drain(&mut m).last(), Some(&Msg::Control(reference.act(2, Some(&event(1))).control)));
-        // Two events queued for one step: the newest counts, the older (late, too) is stale.
+        // Three events queued for one step: the two newer than the one held are both taken (the
+        // older late, feeding the update (65) of its own step), the one older than it is stale.
         m.handle_message(t0 + 3 * period, Msg::Event(event(2)));
         m.handle_message(t0 + 3 * period + 1, Msg::Event(event(3)));
+        m.handle_message(t0 + 3 * period + 2, Msg::Event(event(1)));
         m.handle_timeout(t0 + 3 * period + offset);
         assert_eq!(m.report().stale[&Channel::Event], 1);
-        // The run ends at t0 + K T: a late event of the last step is still taken.
+        assert_eq!(reference.receive(3, &event(2)), Receipt::Late);
+        assert_eq!(reference.receive(3, &event(3)), Receipt::Fresh);
+        assert_eq!(reference.receive(3, &event(1)), Receipt::Stale);
+        assert_eq!(drain(&mut m).last(), Some(&Msg::Control(reference.decide(3, true).control)));
+        assert_eq!(m.report().late_events, 3, "events 1, 2 and 1 again arrived after their instants");
+        // The run ends at t0 + K T: a late event of the last step is still counted.
         assert_eq!(m.poll_timeout(), Some(t0 + 4 * period));
         m.handle_message(t0 + 4 * period - 1, Msg::Event(event(3)));
-        assert_eq!(m.report().late_events, 3);
+        assert_eq!(m.report().late_events, 4);
         assert_eq!(m.status(), &Status::Running);
         m.handle_timeout(t0 + 4 * period);
         assert_eq!(m.status(), &Status::Done);

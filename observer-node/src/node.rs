@@ -1,11 +1,19 @@
 //! The observer node's step protocol as a sans-I/O machine ([`proto::Machine`]).
 //!
-//! Step `k` needs `y(k)` and, for `k > 0`, `u(k-1)` and `w(k)` (the control message of `k-1`):
+//! Step `k` needs `y(k)` and, for `k > 0`, the control message of `k-1` (`u(k-1)`, `w(k)`):
 //! with them the observer steps (10), (13) on `y(k-1), u(k-1)`, the sensor forms `z1(k)` and
 //! the trigger (67) decides; at an event `(k, xhat(k), chi(k))` goes out. In lock-step the node
 //! waits for both inputs, whatever order they arrive in, and then ticks the simulation clock
 //! ([`proto::Tick`]). In real time it steps when `y(k)` arrives, with the newest control message
-//! it has (a deadline miss if that is not of `k-1`). The run ends when `u(K-1)` has arrived.
+//! it has (a deadline miss if that is not of `k-1`).
+//!
+//! Over a lossy or late link (`docs/NETWORK.md`): the observer always uses the newest control
+//! message it has (a late one too; in lock-step a [`proto::Gap`] stands for a control message
+//! not delivered at its step). Without `y(k)` (a gap in lock-step; in real time a later output
+//! arriving first) it takes its own prediction `xhat1(k)` for `y(k)`, so that the correction of
+//! (10), (13) is zero for that step. Every control message's acknowledgement is handed to the
+//! trigger (`trigger.ack`). The run ends when the control channel's step `K-1` has arrived
+//! (lock-step) or after the last step (real time).
 
 use std::collections::VecDeque;
 
@@ -24,10 +32,10 @@ pub struct ObserverNode {
     pace: Pace,
     /// The next step to decide.
     k: u64,
-    /// `y(k)`, once it has arrived.
-    output: Option<Output>,
-    /// The newest control message taken, and (lock-step) whether it is the one step `k` needs
-    /// and has not been used yet.
+    /// Step `k`'s output once it is known: `Some(y)`, or `None` when it was not delivered.
+    output: Option<Option<f64>>,
+    /// The newest control message taken, and (lock-step) whether the control channel's step
+    /// `k-1` has come (its message or its gap) and has not been used yet.
     control: Option<Control>,
     control_pending: bool,
     w: f64,
@@ -73,62 +81,83 @@ impl ObserverNode {
         Fault::PeerLost { peer, channel, step, waited: self.pace.peer_timeout }
     }
 
-    fn on_output(&mut self, now: Time, o: Output) {
+    /// Step `k`'s output (`None`: not delivered), or its gap; in real time `o.k` may be ahead of
+    /// `k`, the outputs in between lost.
+    fn on_output(&mut self, now: Time, k: u64, y: Option<f64>) {
         self.heard_plant = now;
-        if o.k < self.k || (o.k == self.k && self.output.is_some()) {
+        if k < self.k || (k == self.k && self.output.is_some()) {
             return self.stale(Channel::Output);
         }
-        if o.k > self.k || self.k == self.scenario.steps {
-            let (want, got) = (self.k, o.k);
-            return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got });
+        let ahead = self.pace.clock == Clock::Lockstep && k > self.k;
+        if ahead || k >= self.scenario.steps {
+            let want = self.k;
+            return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got: k });
         }
-        self.output = Some(o);
         match self.pace.clock {
-            Clock::Lockstep => self.try_step(),
+            Clock::Lockstep => {
+                self.output = Some(y);
+                self.try_step();
+            }
             Clock::Realtime => {
-                if self.k > 0 && self.control.as_ref().is_none_or(|c| c.k + 1 != self.k) {
-                    self.report.deadline_misses += 1;
-                    if now.saturating_sub(self.heard_controller) > self.pace.peer_timeout {
-                        let k = self.k;
-                        return self.fail(self.lost(NodeId::Controller, Channel::Control, k - 1));
-                    }
+                while self.k < k && self.status == Status::Running {
+                    self.output = Some(None);
+                    self.step_on_time(now);
                 }
-                self.step();
+                if self.status == Status::Running {
+                    self.output = Some(y);
+                    self.step_on_time(now);
+                }
             }
         }
     }
 
-    fn on_control(&mut self, now: Time, c: Control) {
+    /// Real time: step `k` now, with the newest control message (a deadline miss if it is not
+    /// that of `k-1`; a controller silent past the peer timeout is lost).
+    fn step_on_time(&mut self, now: Time) {
+        if self.k > 0 && self.control.as_ref().is_none_or(|c| c.k + 1 != self.k) {
+            self.report.deadline_misses += 1;
+            if now.saturating_sub(self.heard_controller) > self.pace.peer_timeout {
+                let k = self.k;
+                return self.fail(self.lost(NodeId::Controller, Channel::Control, k - 1));
+            }
+        }
+        self.step();
+    }
+
+    /// A control message (`Some`), or in lock-step the gap of the control channel's step `k`.
+    fn on_control(&mut self, now: Time, k: u64, c: Option<Control>) {
         self.heard_controller = now;
-        let last = self.scenario.steps - 1;
+        if let Some(c) = &c {
+            self.sensor.acknowledge(c.ack);
+        }
+        let newer = |held: &Option<Control>| held.as_ref().is_none_or(|h| h.k < k);
         match self.pace.clock {
             Clock::Lockstep => {
-                // Step k (k > 0) needs the control message of k - 1; after the last step, K - 1.
+                // Step k (k > 0) needs the control channel's step k - 1; after the last, K - 1.
                 let want = self.k.min(self.scenario.steps).checked_sub(1);
-                let fresh = want == Some(c.k) && !self.control_pending && self.k < self.scenario.steps;
-                let ends = self.k == self.scenario.steps && c.k == last;
-                if fresh {
-                    self.control = Some(c);
+                let fresh = want == Some(k) && !self.control_pending;
+                if !fresh && want.is_none_or(|w| k > w) {
+                    let want = want.unwrap_or(0);
+                    return self.fail(Fault::OutOfStep { peer: NodeId::Controller, channel: Channel::Control, want, got: k });
+                }
+                // Late or on time, the newest message is the one used.
+                if c.is_some() && newer(&self.control) {
+                    self.control = c;
+                } else if !fresh {
+                    return self.stale(Channel::Control);
+                }
+                if fresh && self.k < self.scenario.steps {
                     self.control_pending = true;
                     self.try_step();
-                } else if ends {
+                } else if fresh {
                     self.status = Status::Done;
-                } else if want.is_none_or(|w| c.k > w) {
-                    let want = want.unwrap_or(0);
-                    self.fail(Fault::OutOfStep { peer: NodeId::Controller, channel: Channel::Control, want, got: c.k });
-                } else {
-                    self.stale(Channel::Control);
                 }
             }
             Clock::Realtime => {
-                if self.control.as_ref().is_some_and(|held| c.k <= held.k) {
+                if c.is_none() || !newer(&self.control) {
                     return self.stale(Channel::Control);
                 }
-                let ends = c.k >= last && self.k == self.scenario.steps;
-                self.control = Some(c);
-                if ends {
-                    self.status = Status::Done;
-                }
+                self.control = c;
             }
         }
     }
@@ -140,9 +169,10 @@ impl ObserverNode {
         }
     }
 
-    /// Step `k` with `y(k)` and the control message held.
+    /// Step `k` with its output (or, without it, the prediction `xhat1(k)`) and the control
+    /// message held.
     fn step(&mut self) {
-        let Some(o) = self.output.take() else { return };
+        let Some(measured) = self.output.take() else { return };
         let k = self.k;
         if k > 0 {
             let (u, w) = self.control.as_ref().map_or((0.0, self.w), |c| (c.u, c.w_next));
@@ -150,7 +180,8 @@ impl ObserverNode {
             self.sensor.learn(self.y_prev, u);
             self.control_pending = false;
         }
-        let z1 = self.sensor.measure(k, o.y);
+        let y = measured.unwrap_or_else(|| self.sensor.estimate()[0]);
+        let z1 = self.sensor.measure(k, y);
         let event = self.sensor.decide(k, self.w);
         let xhat = self.sensor.estimate().as_slice().to_vec();
         let diverged = proto::divergence::first(components("xhat", &xhat));
@@ -159,19 +190,19 @@ impl ObserverNode {
             self.outbox.push_back(Msg::Event(e));
         }
         if self.pace.clock == Clock::Lockstep {
-            self.outbox.push_back(Msg::Tick(Tick { k, event: fired }));
+            self.outbox.push_back(Msg::Tick(Tick { k, events: u32::from(fired) }));
         }
         let theta = self.sensor.observer_norms();
         if let Rows::Observer(rows) = &mut self.report.rows {
             rows.push(ObserverRow { k, yd: self.scenario.yd(k), z1, xhat, event: fired, theta });
         }
-        self.y_prev = o.y;
+        self.y_prev = y;
         self.k += 1;
         self.report.steps = self.k;
         if let Some((signal, value)) = diverged {
             self.fail(Fault::Diverged { k, signal, value });
-        } else if self.k == self.scenario.steps && self.control.as_ref().is_some_and(|c| c.k + 1 >= self.k && !self.control_pending) && self.pace.clock == Clock::Realtime {
-            // In real time the controller keeps its own clock: u(K-1) may be here already.
+        } else if self.k == self.scenario.steps && self.pace.clock == Clock::Realtime {
+            // The controller keeps its own clock, and u(K-1) is of no use here.
             self.status = Status::Done;
         }
     }
@@ -179,10 +210,8 @@ impl ObserverNode {
     /// The peer this node is waiting for now, by when it must be heard from, and what it owes.
     fn awaited(&self) -> (Time, Fault) {
         let steps = self.scenario.steps;
-        let waiting_for_control = match self.pace.clock {
-            Clock::Lockstep => self.k == steps || (self.k > 0 && !self.control_pending && self.output.is_some()),
-            Clock::Realtime => self.k == steps,
-        };
+        let waiting_for_control = self.pace.clock == Clock::Lockstep
+            && (self.k == steps || (self.k > 0 && !self.control_pending && self.output.is_some()));
         if waiting_for_control {
             let step = self.k.min(steps) - 1;
             (after(self.heard_controller, self.pace.peer_timeout), self.lost(NodeId::Controller, Channel::Control, step))
@@ -207,8 +236,10 @@ impl Machine for ObserverNode {
             return;
         }
         match msg {
-            Msg::Output(o) => self.on_output(now, o),
-            Msg::Control(c) => self.on_control(now, c),
+            Msg::Output(Output { k, y }) => self.on_output(now, k, Some(y)),
+            Msg::Gap(Channel::Output, g) if self.pace.clock == Clock::Lockstep => self.on_output(now, g.k, None),
+            Msg::Control(c) => self.on_control(now, c.k, Some(c)),
+            Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => self.on_control(now, g.k, None),
             _ => {}
         }
     }
@@ -257,7 +288,7 @@ mod tests {
     }
 
     fn control(k: u64, u: f64, w_next: f64) -> Msg {
-        Msg::Control(Control { k, u, w_next })
+        Msg::Control(Control { k, u, w_next, ack: None })
     }
 
     fn drain(m: &mut ObserverNode) -> Vec<Msg> {
@@ -289,7 +320,7 @@ mod tests {
         let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
         m.start(0);
         m.handle_message(1, output(0, ys[0]));
-        let tick = |k: u64, e: &Option<Event>| Msg::Tick(Tick { k, event: e.is_some() });
+        let tick = |k: u64, e: &Option<Event>| Msg::Tick(Tick { k, events: u32::from(e.is_some()) });
         let mut step0: Vec<Msg> = want[0].iter().cloned().map(Msg::Event).collect();
         step0.push(tick(0, &want[0]));
         assert_eq!(drain(&mut m), step0);

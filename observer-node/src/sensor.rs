@@ -19,7 +19,7 @@ impl Sensor {
         Self {
             scenario: s.clone(),
             observer: Observer::new(&s.observer),
-            trigger: Trigger::new(&s.trigger),
+            trigger: Trigger::new(&s.trigger).holding(&s.observer.xhat0),
             chi: DVector::zeros(s.n),
         }
     }
@@ -53,6 +53,11 @@ impl Sensor {
             xhat: xhat.as_slice().to_vec(),
             chi: self.chi.as_slice().to_vec(),
         })
+    }
+
+    /// The controller holds the event of step `ack` (`trigger.ack`, [`Trigger::acknowledge`]).
+    pub fn acknowledge(&mut self, ack: Option<u64>) {
+        self.trigger.acknowledge(ack);
     }
 
     /// The observer's step with `y(k)` and `u(k)`.

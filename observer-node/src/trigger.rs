@@ -1,7 +1,10 @@
 //! The event trigger (6), (67), and the laws beyond the paper that `docs/TRIGGERS.md` writes out:
 //! the heartbeat `kmax`, the minimum inter-event time, the dynamic form of (67) and the
-//! tracking-error watch; and a second reading of (67)'s threshold, `gamma_term = "denominator"`.
-//! With none of them configured this is exactly (67).
+//! tracking-error watch; a second reading of (67)'s threshold, `gamma_term = "denominator"`; and
+//! the loss-aware reference of `ack = true` (`docs/NETWORK.md`). With none of them configured this
+//! is exactly (67).
+
+use std::collections::VecDeque;
 
 use nalgebra::DVector;
 use proto::TriggerMode;
@@ -15,18 +18,55 @@ struct Sent {
     z1: f64,
 }
 
-/// The trigger's memory: the last event and, for the dynamic form, its internal variable `eta`.
+/// With `ack`: at most this many events sent and not yet acknowledged are remembered (the oldest
+/// is forgotten first; an acknowledgement of a forgotten one is ignored).
+pub const MAX_UNACKED: usize = 4096;
+
+/// The trigger's memory: the last event, for the dynamic form its internal variable `eta`, and
+/// with `ack` what the controller is known to hold.
 #[derive(Debug, Clone)]
 pub struct Trigger {
     cfg: TriggerConfig,
     last: Option<Sent>,
     eta: f64,
+    /// With `ack`: the newest acknowledged event, or what the controller holds before any
+    /// ([`Trigger::holding`]).
+    acked: Option<Sent>,
+    /// With `ack`: the events sent since, not yet acknowledged, oldest first.
+    unacked: VecDeque<Sent>,
 }
 
 impl Trigger {
     pub fn new(cfg: &TriggerConfig) -> Self {
         let eta = cfg.dynamic.as_ref().map_or(0.0, |d| d.eta0);
-        Self { cfg: cfg.clone(), last: None, eta }
+        Self { cfg: cfg.clone(), last: None, eta, acked: None, unacked: VecDeque::new() }
+    }
+
+    /// With `ack`: the estimate the controller holds before any event reaches it (`xhat(0)`,
+    /// with `z1 = 0`), the reference until the first acknowledgement. Without it, the reference
+    /// before the first acknowledgement is the last event sent.
+    pub fn holding(mut self, xhat0: &[f64]) -> Self {
+        self.acked = Some(Sent { k: 0, xhat: DVector::from_column_slice(xhat0), z1: 0.0 });
+        self
+    }
+
+    /// With `ack`: the controller holds the event of step `ack` (from a control message). The
+    /// trigger's reference becomes that event, if it is one sent since the last acknowledgement;
+    /// anything else (none, an older or unknown step) changes nothing. Without `ack`, ignored.
+    pub fn acknowledge(&mut self, ack: Option<u64>) {
+        let Some(j) = ack.filter(|_| self.cfg.ack) else { return };
+        while let Some(sent) = self.unacked.pop_front_if(|s| s.k <= j) {
+            if sent.k == j {
+                self.acked = Some(sent);
+            }
+        }
+    }
+
+    /// The event `Delta` and the watch's change are measured from: with `ack` the acknowledged
+    /// one (or the last sent, before anything is acknowledged and without [`Trigger::holding`]),
+    /// else the last sent.
+    fn reference(&self) -> Option<&Sent> {
+        if self.cfg.ack { self.acked.as_ref().or(self.last.as_ref()) } else { self.last.as_ref() }
     }
 
     /// The threshold `T` of the test on `Delta`: the right-hand side of (67),
@@ -60,15 +100,19 @@ impl Trigger {
     ///
     /// At an event `k_s := k` and `xhat(k)`, `z1(k)` are remembered. The dynamic form then steps
     /// `eta := lambda eta + sigma T - D`, with `D = 0` at an event (`Delta(k_s) = 0`, (6)).
+    ///
+    /// With `ack = true`, `xhat(k_s)` and `z1(k_s)` in `D` and the watch's change are those of
+    /// the acknowledged event ([`Trigger::acknowledge`]) instead of the last sent; the heartbeat
+    /// and the minimum interval still count from the last sent.
     pub fn decide(&mut self, k: u64, xhat: &DVector<f64>, z1: f64, w: f64) -> bool {
         let cfg = &self.cfg;
         let threshold = self.threshold(z1, w);
         let mut d = 0.0;
-        let fire = match &self.last {
-            None => true,
-            Some(_) if cfg.mode == TriggerMode::Time => true,
-            Some(sent) => {
-                let since = k - sent.k;
+        let fire = match (&self.last, self.reference()) {
+            (None, _) | (_, None) => true,
+            (Some(_), _) if cfg.mode == TriggerMode::Time => true,
+            (Some(last), Some(sent)) => {
+                let since = k - last.k;
                 d = (xhat - &sent.xhat).norm_squared();
                 let delta = cfg.delta_test
                     && match &cfg.dynamic {
@@ -89,11 +133,21 @@ impl Trigger {
             self.eta = dy.lambda * self.eta + dy.sigma * threshold - d;
         }
         if fire {
-            self.last = Some(Sent { k, xhat: xhat.clone(), z1 });
+            let sent = Sent { k, xhat: xhat.clone(), z1 };
+            if cfg.ack {
+                if self.unacked.len() == MAX_UNACKED {
+                    self.unacked.pop_front();
+                }
+                self.unacked.push_back(sent.clone());
+            }
+            self.last = Some(sent);
         }
         fire
     }
 }
+
+#[cfg(test)]
+mod tests_ack;
 
 #[cfg(test)]
 mod tests {
@@ -172,6 +226,7 @@ mod tests {
         assert!(cfg.delta_test);
         assert_eq!((cfg.min_interval, &cfg.dynamic, &cfg.track), (None, &None, &None));
         assert_eq!(cfg.gamma_term, GammaTerm::Numerator);
+        assert!(!cfg.ack);
         assert_eq!(Trigger::new(&cfg).eta(), 0.0);
     }
 

@@ -4,7 +4,9 @@
 //! ends when `u(K-1)` has arrived. Real time: the plant is the sampling clock. At the start it
 //! fixes `t0` (one period ahead) and sends it on [`Channel::Start`]; at `t0 + k T` it applies
 //! the newest `u` that has arrived (zero-order hold, a deadline miss if `u(k-1)` has not), steps
-//! and sends `y(k)`; the run ends at `t0 + K T`.
+//! and sends `y(k)`; the run ends at `t0 + K T`. Over a lossy or late link (`docs/NETWORK.md`) the
+//! lock-step plant steps on the gap of a control message not delivered at its step, holding the
+//! newest `u` it has (a late one too).
 
 use std::collections::VecDeque;
 
@@ -99,18 +101,24 @@ impl PlantNode {
         after(t0, k.saturating_mul(self.pace.period))
     }
 
-    fn on_control(&mut self, now: Time, k: u64, u: f64) {
+    /// The control message of step `k` (`Some(u)`), or in lock-step its gap (`None`): not
+    /// delivered at its step, the plant holds the newest `u` it has (zero-order hold; 0 before any).
+    fn on_control(&mut self, now: Time, k: u64, u: Option<f64>) {
         self.heard = now;
         // Lock-step: `u(k)` of the last output sent. (In real time the controller keeps its own
         // clock, and `u(0)` may come before the plant has woken for `y(0)`.)
         let want = self.sampled.checked_sub(1);
+        let newer = u.is_some() && self.u_of.is_none_or(|of| k > of);
         match self.pace.clock {
             Clock::Lockstep if Some(k) == want => {
+                if let (Some(u), true) = (u, newer) {
+                    (self.u, self.u_of) = (u, Some(k));
+                }
                 self.report.round_ns.push(now - self.sent_at);
                 if self.sampled == self.steps {
                     return self.finish(now);
                 }
-                self.plant.step(u);
+                self.plant.step(self.u);
                 self.sample(now);
             }
             Clock::Lockstep if want.is_none_or(|w| k > w) => {
@@ -121,9 +129,8 @@ impl PlantNode {
                     got: k,
                 });
             }
-            Clock::Realtime if self.u_of.is_none_or(|of| k > of) => {
-                (self.u, self.u_of) = (u, Some(k));
-            }
+            // Late (lock-step) or early (real time): the newest is held for the next step.
+            _ if newer => (self.u, self.u_of) = (u.unwrap_or(self.u), Some(k)),
             _ => *self.report.stale.entry(Channel::Control).or_default() += 1,
         }
     }
@@ -169,8 +176,10 @@ impl Machine for PlantNode {
         if self.status != Status::Running {
             return;
         }
-        if let Msg::Control(c) = msg {
-            self.on_control(now, c.k, c.u);
+        match msg {
+            Msg::Control(c) => self.on_control(now, c.k, Some(c.u)),
+            Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => self.on_control(now, g.k, None),
+            _ => {}
         }
     }
 
@@ -228,7 +237,7 @@ mod tests {
     }
 
     fn control(k: u64, u: f64) -> Msg {
-        Msg::Control(Control { k, u, w_next: 0.0 })
+        Msg::Control(Control { k, u, w_next: 0.0, ack: None })
     }
 
     fn drain(m: &mut PlantNode) -> Vec<Msg> {

@@ -7,12 +7,13 @@
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::message::{Channel, Control, Event, Msg, Output, Start, Tick};
+use crate::message::{Channel, Control, Event, Gap, Msg, Output, Start, Tick};
 
 /// The frame header's magic bytes.
 pub const MAGIC: [u8; 2] = *b"EC";
-/// The wire version; bumped whenever a message type changes.
-pub const VERSION: u8 = 2;
+/// The wire version; bumped whenever a message type changes (3: `Control::ack`, `Tick::events`,
+/// [`Gap`]).
+pub const VERSION: u8 = 3;
 /// Header length in bytes.
 pub const HEADER: usize = 8;
 /// The largest frame any channel carries (an [`Event`] of order up to 200 fits).
@@ -65,6 +66,11 @@ impl Message for Control {
 impl Message for Tick {
     const KIND: u8 = 4;
     const NAME: &'static str = "sim_clock";
+}
+
+impl Message for Gap {
+    const KIND: u8 = 6;
+    const NAME: &'static str = "gap";
 }
 
 impl Message for Start {
@@ -124,11 +130,28 @@ pub fn encode_msg(m: &Msg, frame: &mut Vec<u8>) {
         Msg::Control(m) => encode_into(m, frame),
         Msg::Tick(m) => encode_into(m, frame),
         Msg::Start(m) => encode_into(m, frame),
+        Msg::Gap(_, m) => encode_into(m, frame),
     }
 }
 
-/// Decodes a frame taken off `channel`: it must be that channel's message type.
+/// Whether `channel` may carry a [`Gap`]: the data channels with a frame every step.
+pub fn carries_gaps(channel: Channel) -> bool {
+    matches!(channel, Channel::Output | Channel::Control)
+}
+
+/// The step `k` of a frame of any message but [`Start`]: bytes 8..16 (bincode's fixed-int `u64`
+/// right after the header). `None` if the frame is shorter.
+pub fn frame_step(frame: &[u8]) -> Option<u64> {
+    let bytes: [u8; 8] = frame.get(HEADER..HEADER + 8)?.try_into().ok()?;
+    Some(u64::from_le_bytes(bytes))
+}
+
+/// Decodes a frame taken off `channel`: it must be that channel's message type, or a [`Gap`] on
+/// a channel that [`carries_gaps`].
 pub fn decode_msg(channel: Channel, frame: &[u8], n: usize) -> Result<Msg, DecodeError> {
+    if carries_gaps(channel) && frame.get(3) == Some(&Gap::KIND) {
+        return Ok(Msg::Gap(channel, decode(frame, n)?));
+    }
     Ok(match channel {
         Channel::Output => Msg::Output(decode(frame, n)?),
         Channel::Event => Msg::Event(decode(frame, n)?),
@@ -183,17 +206,29 @@ mod tests {
     fn every_message_round_trips_bit_for_bit() {
         let e = event();
         assert_eq!(decode::<Event>(&encode(&e), 2).unwrap(), e);
-        let c = Control { k: u64::MAX, u: -0.0, w_next: 0.1 + 0.2 };
+        let c = Control { k: u64::MAX, u: -0.0, w_next: 0.1 + 0.2, ack: Some(u64::MAX - 1) };
         let back: Control = decode(&encode(&c), 2).unwrap();
         assert_eq!(back.u.to_bits(), c.u.to_bits());
         assert_eq!(back, c);
         let o = Output { k: 3, y: std::f64::consts::PI };
         assert_eq!(decode::<Output>(&encode(&o), 2).unwrap(), o);
-        let t = Tick { k: 9, event: true };
+        let none = Control { ack: None, ..c.clone() };
+        assert_eq!(decode::<Control>(&encode(&none), 2).unwrap(), none);
+        let t = Tick { k: 9, events: 2 };
         assert_eq!(decode::<Tick>(&encode(&t), 2).unwrap(), t);
         let st = Start { t0: 1 << 60, period: 2_000_000 };
         assert_eq!(decode::<Start>(&encode(&st), 2).unwrap(), st);
-        for m in [Msg::Output(o.clone()), Msg::Event(e.clone()), Msg::Tick(t.clone()), Msg::Start(st.clone())] {
+        let gap = Gap { k: 11 };
+        assert_eq!(decode::<Gap>(&encode(&gap), 2).unwrap(), gap);
+        for m in [
+            Msg::Output(o.clone()),
+            Msg::Event(e.clone()),
+            Msg::Control(c.clone()),
+            Msg::Tick(t.clone()),
+            Msg::Start(st.clone()),
+            Msg::Gap(Channel::Output, gap.clone()),
+            Msg::Gap(Channel::Control, gap.clone()),
+        ] {
             let mut f = vec![0xAA; 3];
             encode_msg(&m, &mut f);
             assert_eq!(decode_msg(m.channel(), &f, 2).unwrap(), m);
@@ -226,6 +261,34 @@ mod tests {
     }
 
     #[test]
+    fn a_gap_is_taken_only_on_a_channel_with_a_frame_every_step() {
+        let gap = encode(&Gap { k: 4 });
+        for c in [Channel::Event, Channel::SimClock, Channel::Start] {
+            assert!(matches!(decode_msg(c, &gap, 2), Err(DecodeError::Kind { got: 6, .. })), "{c}");
+        }
+        assert_eq!(decode_msg(Channel::Control, &gap, 2), Ok(Msg::Gap(Channel::Control, Gap { k: 4 })));
+        let mut old = gap.clone();
+        old[2] = 2;
+        assert_eq!(decode_msg(Channel::Output, &old, 2), Err(DecodeError::Version { got: 2 }));
+    }
+
+    #[test]
+    fn every_step_numbered_frame_has_its_step_at_bytes_8_to_16() {
+        let k = 0x0102_0304_0506_0708;
+        let frames = [
+            encode(&Output { k, y: 1.0 }),
+            encode(&Event { k, xhat: vec![0.0; 2], chi: vec![0.0; 2] }),
+            encode(&Control { k, u: 1.0, w_next: 2.0, ack: None }),
+            encode(&Tick { k, events: 1 }),
+            encode(&Gap { k }),
+        ];
+        for f in &frames {
+            assert_eq!(frame_step(f), Some(k));
+        }
+        assert_eq!(frame_step(&frames[0][..15]), None);
+    }
+
+    #[test]
     fn vector_lengths_are_checked_against_n() {
         let f = encode(&event());
         assert!(matches!(decode::<Event>(&f, 3), Err(DecodeError::Check { what: "event", .. })));
@@ -233,7 +296,7 @@ mod tests {
 
     #[test]
     fn trailing_payload_bytes_are_refused() {
-        let mut f = encode(&Tick { k: 1, event: false });
+        let mut f = encode(&Tick { k: 1, events: 0 });
         f.push(0);
         let len = (f.len() - HEADER) as u32;
         f[4..8].copy_from_slice(&len.to_le_bytes());
@@ -247,6 +310,7 @@ mod tests {
             let _ = decode::<Control>(&bytes, 2);
             let _ = decode::<Output>(&bytes, 2);
             let _ = decode::<Tick>(&bytes, 2);
+            let _ = decode_msg(Channel::Control, &bytes, 2);
         }
 
         #[test]

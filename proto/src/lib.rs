@@ -4,6 +4,7 @@
 
 pub mod codec;
 pub mod divergence;
+pub mod link;
 pub mod machine;
 pub mod message;
 pub mod report;
@@ -12,7 +13,7 @@ pub mod topology;
 pub mod validate;
 
 pub use machine::{Fault, Machine, Pace, Status, Time};
-pub use message::{Control, Event, Msg, Output, Start, Tick};
+pub use message::{Control, Event, Gap, Msg, Output, Start, Tick};
 pub use report::Clock;
 pub use scenario::{Override, Pattern, Scenario, ScenarioError, TriggerMode};
 pub use topology::{Channel, ChannelKind, Link, NodeId};

@@ -21,24 +21,40 @@ pub struct Event {
     pub chi: Vec<f64>,
 }
 
-/// `(k, u(k), w(k+1))`, controller to plant and observer. `w_next` is `|Wa(k+1-n)|^2`, the
+/// `(k, u(k), w(k+1), ack)`, controller to plant and observer. `w_next` is `|Wa(k+1-n)|^2`, the
 /// `w` of the trigger (67) at `k + 1` under the networked pattern.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Control {
     pub k: u64,
     pub u: f64,
     pub w_next: f64,
+    /// The step of the newest event the controller holds after step `k` (none before the first
+    /// event reaches it): what `trigger.ack` measures `Delta` against (`docs/NETWORK.md`).
+    pub ack: Option<u64>,
 }
 
 /// Lock-step only: the simulation clock's tick for step `k`, sent by the sensor side once it
-/// has decided `k` ([`Channel::SimClock`]). `event` says whether an event of step `k` was sent,
-/// so that the controller acts on `k` once it has both, whatever order they arrive in: the
-/// knowledge that a shared wall clock gives the controller in real time ("the instant has
-/// passed"), made deterministic.
+/// has decided `k` ([`Channel::SimClock`]). `events` is the number of event frames the link
+/// delivers to the controller at step `k` (sent before the tick): over a perfect link 1 if an
+/// event of step `k` was sent, else 0; the link model (`transport::link`) sets it to what it
+/// released, late frames included. The controller acts on `k` once it has the tick and that many
+/// events, whatever order they arrive in: the knowledge that a shared wall clock gives the
+/// controller in real time ("the instant has passed, and what has come has come"), made
+/// deterministic.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Tick {
     pub k: u64,
-    pub event: bool,
+    pub events: u32,
+}
+
+/// Lock-step only: the frame of step `k` on a channel that has one every step ([`Channel::Output`],
+/// [`Channel::Control`]) is not delivered at its step (lost, or held back by the link's delay).
+/// The link model sends it in the frame's place, so that the receiver passes step `k` without it,
+/// as the wall clock's instant passing tells it in real time. Simulation-clock pacing, counted
+/// apart (`NodeReport::gaps`), never a frame of the link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Gap {
+    pub k: u64,
 }
 
 /// Real time only: the sampling instants `t0 + k T`, fixed by the plant at the start
@@ -60,6 +76,8 @@ pub enum Msg {
     Control(Control),
     Tick(Tick),
     Start(Start),
+    /// A [`Gap`] on the data channel it came on.
+    Gap(Channel, Gap),
 }
 
 impl Msg {
@@ -71,6 +89,7 @@ impl Msg {
             Msg::Control(_) => Channel::Control,
             Msg::Tick(_) => Channel::SimClock,
             Msg::Start(_) => Channel::Start,
+            Msg::Gap(c, _) => *c,
         }
     }
 }

@@ -86,7 +86,15 @@ pub struct NodeReport {
     pub rejected: BTreeMap<Channel, u64>,
     /// Well-formed messages older than the one the node needed, discarded, per channel.
     pub stale: BTreeMap<Channel, u64>,
-    /// Real time (controller): events that arrived after the instant of their step.
+    /// The link model at this node's sends (`transport::link`): frames it lost, per channel.
+    pub dropped: BTreeMap<Channel, u64>,
+    /// Frames it held back (delivered late, or never if the run ended first), per channel.
+    pub delayed: BTreeMap<Channel, u64>,
+    /// Lock-step: [`crate::Gap`]s received in place of a frame not delivered at its step, per
+    /// channel (simulation-clock pacing, not counted in `received`).
+    pub gaps: BTreeMap<Channel, u64>,
+    /// Controller: events taken at a step after their own (real time: arrived after the instant
+    /// of their step; lock-step: held back by the link's delay).
     pub late_events: u64,
     /// Real-time mode: steps whose input had not arrived when it was needed (plant and
     /// observer: `u(k-1)`).
@@ -118,6 +126,9 @@ impl NodeReport {
             received: BTreeMap::new(),
             rejected: BTreeMap::new(),
             stale: BTreeMap::new(),
+            dropped: BTreeMap::new(),
+            delayed: BTreeMap::new(),
+            gaps: BTreeMap::new(),
             late_events: 0,
             deadline_misses: 0,
             lateness_ns: Vec::new(),

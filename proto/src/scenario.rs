@@ -11,6 +11,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::link::LinkConfig;
 use crate::validate;
 
 /// Everything a run needs, shared by every node.
@@ -34,6 +35,9 @@ pub struct Scenario {
     pub critic: CriticConfig,
     pub action: ActionConfig,
     pub trigger: TriggerConfig,
+    /// The link model (`crate::link`): absent, every link is perfect.
+    #[serde(default, skip_serializing_if = "LinkConfig::is_default")]
+    pub link: LinkConfig,
 }
 
 /// The plant (1), one of the built-in pure-feedback models.
@@ -195,6 +199,14 @@ pub struct TriggerConfig {
     /// The tracking-error watch: an event also fires when `z1` leaves a band. Absent in the paper.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub track: Option<TrackTrigger>,
+    /// `true` measures `Delta(k)` (and the watch's change) against the last estimate the
+    /// controller acknowledged, not the last one sent (`docs/NETWORK.md`). The paper's `false`.
+    #[serde(default, skip_serializing_if = "is_no")]
+    pub ack: bool,
+}
+
+fn is_no(b: &bool) -> bool {
+    !*b
 }
 
 fn is_yes(b: &bool) -> bool {
@@ -415,6 +427,7 @@ impl Scenario {
             }
         }
         trigger.insert("delta_test".into(), toml::Value::Boolean(self.trigger.delta_test));
+        trigger.insert("ack".into(), toml::Value::Boolean(self.trigger.ack));
         table.insert("trigger".into(), toml::Value::Table(trigger));
         toml::to_string(&table).expect("a scenario always serialises")
     }
@@ -436,6 +449,7 @@ impl Scenario {
             off("trigger.track.level", w.level.is_none());
             off("trigger.track.change", w.change.is_none());
         }
+        off("link", self.link.is_default());
         absent
     }
 }
@@ -757,6 +771,7 @@ mod tests {
             "trigger.delta_test=false",
             "trigger.track.level=0.2",
             "trigger.track.change=0.1",
+            "trigger.ack=true",
         ];
         let mut s = set(&all).unwrap();
         s.trigger.dynamic = Some(DynamicTrigger { lambda: 0.5, sigma: 1.0, theta: 2.0, eta0: 0.0 });
@@ -779,7 +794,7 @@ mod tests {
             let text = s.to_toml_resolved();
             assert_eq!(Scenario::from_toml("copy", &text, &[]).unwrap(), s, "{sets:?}");
             let table: toml::Table = text.parse().unwrap();
-            let mut keys: Vec<String> = s.absent_options().iter().map(|k| k.to_string()).collect();
+            let mut keys: Vec<String> = s.absent_options().iter().filter(|k| k.starts_with("trigger.")).map(|k| k.to_string()).collect();
             for (k, v) in table["trigger"].as_table().unwrap() {
                 keys.push(format!("trigger.{k}"));
                 if k == "track" {
@@ -794,10 +809,10 @@ mod tests {
             assert_eq!(keys, every_trigger_key(), "{sets:?}: written and absent keys are all the keys");
         }
         let paper = set(&[]).unwrap().to_toml_resolved();
-        for line in ["gamma_term = \"numerator\"", "delta_test = true", "mode = \"event\"", "enabled = true"] {
+        for line in ["gamma_term = \"numerator\"", "delta_test = true", "ack = false", "mode = \"event\"", "enabled = true"] {
             assert!(paper.lines().any(|l| l == line), "no `{line}` in\n{paper}");
         }
-        assert_eq!(set(&[]).unwrap().absent_options(), ["trigger.kmax", "trigger.min_interval", "trigger.dynamic", "trigger.track"]);
+        assert_eq!(set(&[]).unwrap().absent_options(), ["trigger.kmax", "trigger.min_interval", "trigger.dynamic", "trigger.track", "link"]);
         // Every shipped scenario, too.
         for (name, _) in BUILTIN {
             let s = Scenario::load(name, &[]).unwrap();

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use proto::codec::{decode_msg, encode_msg};
 use proto::report::{Count, NodeReport};
-use proto::{Channel, Fault, Machine, Status, Time};
+use proto::{Channel, Fault, Machine, Msg, Status, Time};
 
 use crate::{Error, Transport};
 
@@ -48,6 +48,7 @@ pub struct Endpoint<T> {
     sent: BTreeMap<Channel, Count>,
     received: BTreeMap<Channel, Count>,
     rejected: BTreeMap<Channel, u64>,
+    gaps: BTreeMap<Channel, u64>,
 }
 
 impl<T: Transport> Endpoint<T> {
@@ -59,6 +60,7 @@ impl<T: Transport> Endpoint<T> {
             sent: BTreeMap::new(),
             received: BTreeMap::new(),
             rejected: BTreeMap::new(),
+            gaps: BTreeMap::new(),
         }
     }
 
@@ -78,13 +80,17 @@ impl<T: Transport> Endpoint<T> {
     }
 
     /// Hands every queued frame to `machine`, sending what it answers after each; true if there
-    /// was any.
+    /// was any. A [`proto::Gap`] is counted apart from the frames received (it is pacing).
     pub fn pump(&mut self, machine: &mut impl Machine, now: impl Fn() -> Time) -> Result<bool, Error> {
         let mut any = false;
         while let Some(channel) = self.transport.try_recv(&mut self.frame)? {
             any = true;
-            count(&mut self.received, channel, self.frame.len());
-            match decode_msg(channel, &self.frame, self.n) {
+            let decoded = decode_msg(channel, &self.frame, self.n);
+            match &decoded {
+                Ok(Msg::Gap(..)) => *self.gaps.entry(channel).or_default() += 1,
+                _ => count(&mut self.received, channel, self.frame.len()),
+            }
+            match decoded {
                 Ok(msg) => machine.handle_message(now(), msg),
                 Err(e) => {
                     *self.rejected.entry(channel).or_default() += 1;
@@ -101,6 +107,7 @@ impl<T: Transport> Endpoint<T> {
         report.sent.clone_from(&self.sent);
         report.received.clone_from(&self.received);
         report.rejected.clone_from(&self.rejected);
+        report.gaps.clone_from(&self.gaps);
     }
 }
 

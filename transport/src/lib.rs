@@ -1,11 +1,12 @@
 //! How etcnet nodes move frames: one [`Transport`] trait (publish and subscribe by channel, send
 //! bytes, receive, wait with a deadline), its backends side by side ([`memory`] for the
-//! in-process simulator, [`iox2`] for processes on one host), and [`endpoint`], the one shell
-//! loop that joins any node's [`proto::Machine`] to any transport: encoding, decoding,
-//! counting, waiting.
+//! in-process simulator, [`iox2`] for processes on one host), [`link`], the link model that
+//! decorates any of them (loss and delay), and [`endpoint`], the one shell loop that joins any
+//! node's [`proto::Machine`] to any transport: encoding, decoding, counting, waiting.
 
 pub mod endpoint;
 pub mod iox2;
+pub mod link;
 pub mod memory;
 
 use std::time::Duration;

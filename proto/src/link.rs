@@ -1,0 +1,236 @@
+//! The scenario's link model (`[link]`): per data channel, frame loss (Bernoulli, or
+//! Gilbert-Elliott bursts) and delay, and the seed of the draws. Every key is optional and off by
+//! default: a scenario without `[link]` runs over a perfect link. What the keys mean, and what
+//! each node does about a lost or late frame, is `docs/NETWORK.md`; the model itself is
+//! `transport::link`.
+//!
+//! ```toml
+//! [link]
+//! seed = 7
+//! [link.event]
+//! loss = 0.1                                    # Bernoulli (the good state's, with a burst)
+//! burst = { p_gb = 0.05, p_bg = 0.5, loss = 0.8 } # Gilbert-Elliott
+//! delay = 2                                     # steps
+//! [link.control]
+//! delay_ms = 3.5                                # real time only
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+use crate::report::Clock;
+use crate::topology::Channel;
+
+/// The largest `delay`, in steps: a sender holds up to this many frames per channel, and the
+/// controller keeps `n + delay` action regressors for late events.
+pub const MAX_DELAY: u64 = 1000;
+
+/// The largest `delay_ms`: one minute.
+pub const MAX_DELAY_MS: f64 = 60_000.0;
+
+/// `[link]`: the seed and each data channel's model.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    /// The seed of every draw: channel `c` draws from its own ChaCha8 stream of this seed, so
+    /// that channels do not perturb each other (`transport::link`).
+    #[serde(default)]
+    pub seed: u64,
+    /// Plant to observer, `y(k)`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output: Option<ChannelLink>,
+    /// Observer to controller, the events.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub event: Option<ChannelLink>,
+    /// Controller to plant and observer, `u(k)` (one draw per frame: both get it or neither).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control: Option<ChannelLink>,
+}
+
+/// One channel's loss and delay.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelLink {
+    /// The probability that a frame is lost, in `[0, 1]`; with a `burst`, in the good state.
+    #[serde(default)]
+    pub loss: f64,
+    /// Gilbert-Elliott bursts: a good and a bad state, switching once per step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub burst: Option<Burst>,
+    /// Whole steps a frame is held back: lock-step, a frame of step `j` goes out when the
+    /// sender's frames of step `j + delay` do; real time, `delay` periods.
+    #[serde(default)]
+    pub delay: u64,
+    /// Real time only: milliseconds a frame is held back, on top of `delay` periods.
+    #[serde(default)]
+    pub delay_ms: f64,
+}
+
+/// The Gilbert-Elliott chain: per step, good to bad with `p_gb`, bad to good with `p_bg`; a frame
+/// in the bad state is lost with `loss` (in the good state with [`ChannelLink::loss`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Burst {
+    pub p_gb: f64,
+    pub p_bg: f64,
+    pub loss: f64,
+}
+
+impl ChannelLink {
+    /// Whether this channel may lose or hold back a frame.
+    pub fn is_perfect(&self) -> bool {
+        self.loss == 0.0 && self.burst.as_ref().is_none_or(|b| b.loss == 0.0 || b.p_gb == 0.0) && self.delay == 0 && self.delay_ms == 0.0
+    }
+}
+
+impl LinkConfig {
+    /// The model of `channel`, if it has one (only the data channels do).
+    pub fn channel(&self, channel: Channel) -> Option<&ChannelLink> {
+        match channel {
+            Channel::Output => self.output.as_ref(),
+            Channel::Event => self.event.as_ref(),
+            Channel::Control => self.control.as_ref(),
+            Channel::SimClock | Channel::Start => None,
+        }
+    }
+
+    /// The model of `channel` if it may lose or hold back a frame.
+    pub fn imperfect(&self, channel: Channel) -> Option<&ChannelLink> {
+        self.channel(channel).filter(|l| !l.is_perfect())
+    }
+
+    /// Whether every channel is perfect: then nothing differs from a run without `[link]`.
+    pub fn is_perfect(&self) -> bool {
+        [Channel::Output, Channel::Event, Channel::Control].into_iter().all(|c| self.imperfect(c).is_none())
+    }
+
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The channels that have a model, with their key prefix.
+    fn channels(&self) -> impl Iterator<Item = (Channel, &ChannelLink)> {
+        [Channel::Output, Channel::Event, Channel::Control].into_iter().filter_map(|c| self.channel(c).map(|l| (c, l)))
+    }
+
+    /// Checks what depends on the clock, which a scenario does not know: `delay_ms` is a real-time
+    /// delay and is refused in lock-step. The error is `(key, reason)`.
+    pub fn check_clock(&self, clock: Clock) -> Result<(), (String, String)> {
+        if clock == Clock::Realtime {
+            return Ok(());
+        }
+        match self.channels().find(|(_, l)| l.delay_ms != 0.0) {
+            Some((c, _)) => Err((
+                format!("link.{c}.delay_ms"),
+                format!("a delay in milliseconds applies in real time only (--clock realtime); in lock-step the delay is link.{c}.delay, in steps"),
+            )),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The checks of `[link]`, as [`crate::validate`] runs them: `(key, reason)` of the first failure.
+pub fn validate(link: &LinkConfig) -> Result<(), (String, String)> {
+    let probability = |key: String, p: f64| {
+        if (0.0..=1.0).contains(&p) { Ok(()) } else { Err((key, format!("must be a probability in [0, 1], got {p}"))) }
+    };
+    for (c, l) in link.channels() {
+        probability(format!("link.{c}.loss"), l.loss)?;
+        if let Some(b) = &l.burst {
+            probability(format!("link.{c}.burst.p_gb"), b.p_gb)?;
+            probability(format!("link.{c}.burst.p_bg"), b.p_bg)?;
+            probability(format!("link.{c}.burst.loss"), b.loss)?;
+        }
+        if l.delay > MAX_DELAY {
+            return Err((format!("link.{c}.delay"), format!("must be in [0, {MAX_DELAY}] steps, got {}", l.delay)));
+        }
+        if !(0.0..=MAX_DELAY_MS).contains(&l.delay_ms) {
+            return Err((format!("link.{c}.delay_ms"), format!("must be in [0, {MAX_DELAY_MS}] ms, got {}", l.delay_ms)));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Override, Scenario, ScenarioError};
+
+    fn load(set: &[&str]) -> Result<Scenario, ScenarioError> {
+        let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+        Scenario::load("paper", &o)
+    }
+
+    fn refused_key(set: &[&str]) -> (String, String) {
+        match load(set) {
+            Err(ScenarioError::Invalid { key, reason, .. }) => (key, reason),
+            other => panic!("{set:?}: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_link_is_off_by_default_and_left_out_of_the_toml() {
+        for (name, _) in crate::scenario::BUILTIN {
+            let s = Scenario::load(name, &[]).unwrap();
+            assert!(s.link.is_default() && s.link.is_perfect(), "{name}");
+            assert!(!s.to_toml().contains("link"), "{name}");
+        }
+    }
+
+    #[test]
+    fn every_key_is_usable_with_set_and_round_trips() {
+        let s = load(&[
+            "link.seed=42",
+            "link.event.loss=0.1",
+            "link.event.delay=3",
+            "link.control.burst={p_gb=0.05, p_bg=0.5, loss=0.9}",
+            "link.control.delay_ms=2.5",
+            "link.output.loss=1",
+        ])
+        .unwrap();
+        assert_eq!(s.link.seed, 42);
+        let e = s.link.channel(Channel::Event).unwrap();
+        assert_eq!((e.loss, e.delay, e.burst.as_ref()), (0.1, 3, None));
+        let c = s.link.imperfect(Channel::Control).unwrap();
+        assert_eq!(c.burst, Some(Burst { p_gb: 0.05, p_bg: 0.5, loss: 0.9 }));
+        assert_eq!(c.delay_ms, 2.5);
+        assert_eq!(s.link.channel(Channel::Output).unwrap().loss, 1.0);
+        assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
+        assert!(!s.link.is_perfect());
+    }
+
+    #[test]
+    fn a_channel_without_loss_or_delay_is_perfect() {
+        let s = load(&["link.seed=3", "link.event.loss=0", "link.control.burst={p_gb=0.5, p_bg=0.5, loss=0}"]).unwrap();
+        assert!(s.link.is_perfect());
+        assert!(s.link.imperfect(Channel::Event).is_none());
+        assert!(!load(&["link.event.delay=1"]).unwrap().link.is_perfect());
+    }
+
+    #[test]
+    fn bad_settings_are_refused_naming_the_key() {
+        assert_eq!(refused_key(&["link.event.loss=1.5"]).0, "link.event.loss");
+        assert_eq!(refused_key(&["link.control.loss=-0.1"]).0, "link.control.loss");
+        assert_eq!(refused_key(&["link.event.loss=nan"]).0, "link.event.loss");
+        assert_eq!(refused_key(&["link.event.burst={p_gb=2, p_bg=0.5, loss=1}"]).0, "link.event.burst.p_gb");
+        assert_eq!(refused_key(&["link.event.burst={p_gb=0.1, p_bg=0.5}"]).0, "link.event.burst");
+        let (key, reason) = refused_key(&["link.event.delay=-1"]);
+        assert_eq!(key, "link.event.delay", "{reason}");
+        assert_eq!(refused_key(&["link.event.delay=1001"]).0, "link.event.delay");
+        assert_eq!(refused_key(&["link.output.delay_ms=-2"]).0, "link.output.delay_ms");
+        let (key, reason) = refused_key(&["link.sim_clock.loss=0.1"]);
+        assert!(key.starts_with("link"), "{key}");
+        assert!(reason.contains("sim_clock") && reason.contains("event"), "{reason}");
+        let (key, _) = refused_key(&["link.event.jitter=1"]);
+        assert!(key.starts_with("link.event"), "{key}");
+    }
+
+    #[test]
+    fn a_delay_in_milliseconds_is_refused_in_lock_step() {
+        let s = load(&["link.event.delay_ms=4"]).unwrap();
+        assert_eq!(s.link.check_clock(Clock::Realtime), Ok(()));
+        let (key, reason) = s.link.check_clock(Clock::Lockstep).unwrap_err();
+        assert_eq!(key, "link.event.delay_ms");
+        assert!(reason.contains("link.event.delay, in steps"), "{reason}");
+        assert_eq!(load(&["link.event.delay=4"]).unwrap().link.check_clock(Clock::Lockstep), Ok(()));
+    }
+}
