@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use proto::report::{Count, NodeReport, Rows};
+use proto::report::{ControllerRow, Count, NodeReport, Rows};
 use proto::{Channel, Clock, Link, NodeId};
 use serde::Serialize;
 
@@ -12,9 +12,51 @@ use crate::sim::{Divergence, Run, find_divergence};
 use crate::summary::Figures;
 use crate::trace::Record;
 
-/// Joins the nodes' parts of the trace, step by step, up to the last step all three logged. The
-/// tracking error is the plant's: `z1 = y - yd` (the observer's own `z1` is the same unless the
-/// link lost `y(k)`, when the observer had only its prediction).
+/// Joins the nodes' parts of the trace as they come, step by step: a record once all three
+/// nodes have logged its step. The tracking error is the plant's, `z1 = y - yd` (the observer's
+/// own `z1` is the same unless the link lost `y(k)`, when the observer had only its prediction).
+#[derive(Debug, Default)]
+pub struct Joiner {
+    plant: std::collections::VecDeque<proto::report::PlantRow>,
+    observer: std::collections::VecDeque<proto::report::ObserverRow>,
+    controller: std::collections::VecDeque<ControllerRow>,
+}
+
+impl Joiner {
+    /// Takes the rows `report` holds (leaving it none).
+    pub fn take(&mut self, report: &mut NodeReport) {
+        match &mut report.rows {
+            Rows::Plant(r) => self.plant.extend(r.drain(..)),
+            Rows::Observer(r) => self.observer.extend(r.drain(..)),
+            Rows::Controller(r) => self.controller.extend(r.drain(..)),
+        }
+    }
+
+    /// The next step's record, once all three have logged it.
+    pub fn next(&mut self) -> Option<Record> {
+        if self.plant.is_empty() || self.observer.is_empty() || self.controller.is_empty() {
+            return None;
+        }
+        let (p, o, c) = (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
+        Some(Record {
+            k: p.k,
+            y: p.y,
+            yd: o.yd,
+            z1: p.y - o.yd,
+            x: p.x,
+            xhat: o.xhat,
+            u: c.u,
+            j: c.j,
+            event: o.event,
+            theta: o.theta,
+            wc: c.wc,
+            wa: c.wa,
+        })
+    }
+}
+
+/// Joins the nodes' parts of the trace, step by step, up to the last step all three logged; the
+/// tracking error is the plant's, as in [`Joiner`].
 pub fn join(plant: &NodeReport, observer: &NodeReport, controller: &NodeReport) -> Vec<Record> {
     let (Rows::Plant(p), Rows::Observer(o), Rows::Controller(c)) =
         (&plant.rows, &observer.rows, &controller.rows)
@@ -42,7 +84,7 @@ pub fn join(plant: &NodeReport, observer: &NodeReport, controller: &NodeReport) 
 }
 
 /// One link, one direction, as both of its ends counted it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LinkCount {
     pub from: NodeId,
     pub to: NodeId,

@@ -14,6 +14,9 @@ use transport::endpoint::Endpoint;
 use transport::link::Lossy;
 use transport::memory::{Hub, Memory};
 
+use std::ops::ControlFlow;
+
+use crate::run::LinkCount;
 use crate::trace::Record;
 
 /// A signal that left the finite, bounded range.
@@ -99,23 +102,56 @@ impl Loop {
 
 /// Runs `s` for `s.steps` steps, or until a signal diverges (that step's record is kept).
 pub fn simulate(s: &Scenario, pattern: Pattern) -> Run {
-    match pattern {
-        Pattern::Networked => networked(s).run,
-        Pattern::Centralized => centralized(s),
-    }
+    let mut records = Vec::with_capacity(s.step_capacity());
+    let end = simulate_with(s, pattern, |r| {
+        records.push(r.clone());
+        ControlFlow::Continue(())
+    });
+    Run { pattern, records, divergence: end.divergence }
 }
 
-/// A networked simulation: the trace, and the three nodes' reports with their counts.
-#[derive(Debug)]
-pub struct Networked {
-    pub run: Run,
-    pub reports: [NodeReport; 3],
+/// How a streamed run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ended {
+    /// Records handed out.
+    pub steps: u64,
+    /// The divergence that ended it (its record was handed out), if one did.
+    pub divergence: Option<Divergence>,
+    /// `each` asked to stop.
+    pub stopped: bool,
+    /// Networked: each link's counts, as the nodes counted them at the transport and the link
+    /// model (empty under the centralized pattern, which has no links).
+    pub links: Vec<LinkCount>,
+}
+
+/// Runs `s` as [`simulate`] does, handing each step's record to `each` as soon as it is made
+/// and keeping none: memory does not grow with the number of steps. `each` returns
+/// `ControlFlow::Break` to stop the run early.
+pub fn simulate_with(s: &Scenario, pattern: Pattern, mut each: impl FnMut(&Record) -> ControlFlow<()>) -> Ended {
+    let mut ended = Ended { steps: 0, divergence: None, stopped: false, links: Vec::new() };
+    let mut take = |r: &Record| {
+        ended.steps += 1;
+        ended.divergence = find_divergence(r);
+        ended.stopped = each(r).is_break();
+        if ended.divergence.is_some() || ended.stopped { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    };
+    let links = match pattern {
+        Pattern::Networked => networked(s, &mut take),
+        Pattern::Centralized => {
+            centralized(s, &mut take);
+            Vec::new()
+        }
+    };
+    ended.links = links;
+    ended
 }
 
 /// The three node machines over the in-memory transport and the link model, lock-step, until
-/// every node is done or one has failed and nothing moves any more. (A `delay_ms` of the link,
-/// real time only, has no effect here: the command line refuses it in lock-step.)
-pub fn networked(s: &Scenario) -> Networked {
+/// every node is done or one has failed and nothing moves any more, or `each` breaks. Each step's
+/// rows are joined into its record as soon as all three nodes have logged it. Returns the links'
+/// counts. (A `delay_ms` of the link, real time only, has no effect here: the command line refuses
+/// it in lock-step.)
+fn networked(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) -> Vec<LinkCount> {
     let hub = Hub::new();
     let pace = Pace::lockstep(u64::MAX);
     let endpoint = |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &pace), s.n);
@@ -125,16 +161,20 @@ pub fn networked(s: &Scenario) -> Networked {
     plant.0.start(0);
     observer.0.start(0);
     controller.0.start(0);
+    let mut rows = crate::run::Joiner::default();
     loop {
         let moved = [pump(&mut plant), pump(&mut observer), pump(&mut controller)];
-        if !moved.contains(&true) {
-            break;
+        for report in [plant.0.report(), observer.0.report(), controller.0.report()] {
+            rows.take(report);
+            // The in-process run keeps no timings.
+            report.round_ns.clear();
+        }
+        let stopped = std::iter::from_fn(|| rows.next()).any(|record| each(&record).is_break());
+        if stopped || !moved.contains(&true) {
+            let reports = [report(plant), report(observer), report(controller)];
+            return crate::run::links(&reports.iter().collect::<Vec<_>>());
         }
     }
-    let reports = [report(plant), report(observer), report(controller)];
-    let records = crate::run::join(&reports[0], &reports[1], &reports[2]);
-    let run = crate::run::as_run(records);
-    Networked { run, reports }
 }
 
 /// Sends what one node has to send, then feeds it what has arrived; true if anything had. A
@@ -146,6 +186,7 @@ fn pump(node: &mut (impl Machine, Endpoint<Lossy<Memory>>)) -> bool {
     endpoint.pump(machine, || 0).expect("a node sends on its own channels")
 }
 
+/// A node's report with its endpoint's and its link's counts (its rows were taken already).
 fn report((mut machine, mut endpoint): (impl Machine, Endpoint<Lossy<Memory>>)) -> NodeReport {
     let node = machine.node();
     let mut report = std::mem::replace(machine.report(), NodeReport::new(node));
@@ -154,19 +195,13 @@ fn report((mut machine, mut endpoint): (impl Machine, Endpoint<Lossy<Memory>>)) 
     report
 }
 
-fn centralized(s: &Scenario) -> Run {
-    let pattern = Pattern::Centralized;
-    let mut closed = Loop::new(s, pattern);
-    let mut records = Vec::with_capacity(s.step_capacity());
+fn centralized(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) {
+    let mut closed = Loop::new(s, Pattern::Centralized);
     for k in 0..s.steps {
-        let record = closed.step(s, k);
-        let divergence = find_divergence(&record);
-        records.push(record);
-        if divergence.is_some() {
-            return Run { pattern, records, divergence };
+        if each(&closed.step(s, k)).is_break() {
+            return;
         }
     }
-    Run { pattern, records, divergence: None }
 }
 
 /// The first signal of `r` that has diverged (`proto::divergence`).
