@@ -135,9 +135,22 @@ pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) 
     etcnet::files::write_atomic(path, |w| Ok(w.write_all((text + "\n").as_bytes())?))
 }
 
+/// The link model's settings that only real time takes are refused in lock-step (`sim`, `sweep`,
+/// and `run --clock lockstep`), naming the key.
+pub(crate) fn link_for(s: &Scenario, clock: proto::Clock) -> Result<(), Failure> {
+    s.link
+        .check_clock(clock)
+        .map_err(|(key, reason)| Failure::input(anyhow::anyhow!("scenario `{}`: key `{key}`: {reason}", s.name)))
+}
+
+fn lockstep_link(s: &Scenario) -> Result<(), Failure> {
+    link_for(s, proto::Clock::Lockstep)
+}
+
 fn sim(args: SimArgs) -> Result<(), Failure> {
     use std::ops::ControlFlow::{Break, Continue};
     let s = args.scenario.load("paper")?;
+    lockstep_link(&s)?;
     etcnet::stop::flag();
     // The trace streams to its file and the figures are running sums: memory does not grow with
     // the steps, unless --plots asks for the whole trace.
@@ -185,6 +198,7 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
         warning: etcnet::summary::tracking_warning(&figures, &time_triggered),
         figures,
         time_triggered,
+        links: end.links,
     };
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;
@@ -262,6 +276,9 @@ struct SweepArgs {
 fn sweep(args: SweepArgs) -> Result<(), Failure> {
     use etcnet::sweep;
     let points = sweep::points(args.scenario.name("paper"), &args.scenario.set, &args.grid).map_err(Failure::input)?;
+    for p in &points {
+        lockstep_link(&p.scenario)?;
+    }
     let marked: Vec<Scenario> = args
         .mark
         .iter()

@@ -105,6 +105,7 @@ fn failure(l: &Launched, run: &Run, scenario: &Scenario) -> Option<String> {
 pub fn run(args: RunArgs) -> Result<(), Failure> {
     init_logging();
     let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
+    crate::cli::link_for(&scenario, args.clock)?;
     etcnet::node::pace(args.clock, args.period_ms, args.offset, args.peer_timeout_ms)
         .map_err(|e| Failure::input(anyhow!(e)))?;
     let timeout = match args.timeout_s {

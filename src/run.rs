@@ -275,6 +275,30 @@ pub fn as_run(records: Vec<Record>) -> Run {
     Run { pattern: proto::Pattern::Networked, records, divergence }
 }
 
+/// One line per link: what its sender sent, what the link model dropped and held back, what its
+/// receiver took, rejected and discarded as stale.
+pub fn links_table(links: &[LinkCount]) -> String {
+    let mut out = format!(
+        "{:<9}{:<24}{:>9}{:>11}{:>9}{:>9}{:>10}{:>10}{:>7}\n",
+        "channel", "link", "sent", "bytes", "dropped", "delayed", "received", "rejected", "stale"
+    );
+    for l in links {
+        out += &format!(
+            "{:<9}{:<24}{:>9}{:>11}{:>9}{:>9}{:>10}{:>10}{:>7}\n",
+            l.channel.service(),
+            format!("{} -> {}", l.from.name(), l.to.name()),
+            l.sent.messages,
+            l.sent.bytes,
+            l.dropped,
+            l.delayed,
+            l.received.messages,
+            l.rejected,
+            l.stale
+        );
+    }
+    out
+}
+
 /// The table printed by `etcnet run`.
 pub fn table(s: &RunSummary) -> String {
     let f = &s.figures;
@@ -311,24 +335,8 @@ pub fn table(s: &RunSummary) -> String {
     if let Some(w) = &s.warning {
         out += &format!("WARNING: {w}\n");
     }
-    out += &format!(
-        "\n{:<9}{:<24}{:>9}{:>11}{:>9}{:>9}{:>10}{:>10}{:>7}\n",
-        "channel", "link", "sent", "bytes", "dropped", "delayed", "received", "rejected", "stale"
-    );
-    for l in &s.links {
-        out += &format!(
-            "{:<9}{:<24}{:>9}{:>11}{:>9}{:>9}{:>10}{:>10}{:>7}\n",
-            l.channel.service(),
-            format!("{} -> {}", l.from.name(), l.to.name()),
-            l.sent.messages,
-            l.sent.bytes,
-            l.dropped,
-            l.delayed,
-            l.received.messages,
-            l.rejected,
-            l.stale
-        );
-    }
+    out += "\n";
+    out += &links_table(&s.links);
     let p = &s.pacing;
     let gaps: Vec<String> = p.gaps.iter().map(|(c, n)| format!("{} on {c}", crate::summary::count(*n, "gap"))).collect();
     let gaps = if gaps.is_empty() { String::new() } else { format!("; {}", gaps.join(", ")) };

@@ -104,6 +104,10 @@ pub struct Summary {
     /// [`tracking_warning`], if it applies.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
+    /// Networked: the event-triggered run's links, as the in-process nodes counted them (sent,
+    /// dropped and delayed by the link model, received); none under the centralized pattern.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub links: Vec<crate::run::LinkCount>,
 }
 
 /// The table printed by `etcnet sim`.
@@ -129,6 +133,9 @@ pub fn table(s: &Summary) -> String {
         if let Some(d) = &f.diverged {
             out += &format!("{label} run {d}\n");
         }
+    }
+    if !s.links.is_empty() {
+        out += &format!("\nlinks of the event-triggered run:\n{}", crate::run::links_table(&s.links));
     }
     out
 }

@@ -1,0 +1,169 @@
+//! The link model (`[link]`, `docs/NETWORK.md`) end to end: a lock-step three-process run under
+//! loss and delay equals the in-process sim bit for bit, a real-time run gets through a lossy
+//! and late link, a perfect link changes nothing, and bad settings exit 2 naming the key.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+use etcnet::sim::{simulate, simulate_with};
+use proto::{Override, Pattern, Scenario};
+
+fn etcnet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_etcnet")).args(args).output().unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("etcnet-links-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn scenario(name: &str, set: &[&str]) -> Scenario {
+    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+    Scenario::load(name, &o).unwrap()
+}
+
+fn both(out: &Output) -> String {
+    format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
+fn with_sets<'a>(mut args: Vec<&'a str>, set: &[&'a str]) -> Vec<&'a str> {
+    for s in set {
+        args.extend(["--set", s]);
+    }
+    args
+}
+
+fn trace_bytes(s: &Scenario) -> Vec<u8> {
+    let mut buf = Vec::new();
+    etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
+    buf
+}
+
+fn run_id(stdout: &[u8]) -> String {
+    let text = String::from_utf8_lossy(stdout);
+    let line = text.lines().find(|l| l.starts_with("run ")).expect("the table names the run");
+    line[4..].split(':').next().unwrap().to_string()
+}
+
+/// Every link's `(sent, dropped, delayed, received)` frames, in the summary's order.
+fn counts(links: &serde_json::Value) -> Vec<(u64, u64, u64, u64)> {
+    let n = |v: &serde_json::Value| v.as_u64().unwrap();
+    links
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| (n(&l["sent"]["messages"]), n(&l["dropped"]), n(&l["delayed"]), n(&l["received"]["messages"])))
+        .collect()
+}
+
+#[test]
+fn lockstep_run_equals_the_sim_bit_for_bit_under_loss_and_delay() {
+    for (tag, name, set) in [
+        (
+            "all",
+            "paper_watch",
+            vec![
+                "steps=900",
+                "link.seed=5",
+                "link.event.loss=0.2",
+                "link.event.delay=1",
+                "link.control.burst={p_gb=0.05, p_bg=0.5, loss=0.8}",
+                "link.output.loss=0.05",
+                "trigger.ack=true",
+            ],
+        ),
+        ("late", "paper_kmax", vec!["steps=700", "link.seed=2", "link.event.loss=0.3", "link.event.delay=2", "link.control.loss=0.1"]),
+    ] {
+        let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
+        let mut args = with_sets(vec!["run", "--scenario", name, "--no-baseline"], &set);
+        args.extend(["--trace", trace.to_str().unwrap(), "--summary", summary.to_str().unwrap()]);
+        let out = etcnet(&args);
+        assert!(out.status.success(), "{tag}: {}", both(&out));
+        let s = scenario(name, &set);
+        assert_eq!(std::fs::read(&trace).unwrap(), trace_bytes(&s), "{tag}: traces differ");
+        // The same counts, link by link, as the in-process nodes counted them.
+        let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+        let sim = simulate_with(&s, Pattern::Networked, |_| std::ops::ControlFlow::Continue(()));
+        let sim_links: serde_json::Value = serde_json::to_value(&sim.links).unwrap();
+        assert_eq!(counts(&j["links"]), counts(&sim_links), "{tag}");
+        let event = counts(&j["links"])[1];
+        assert!(event.1 > 0 && event.2 > 0, "{tag}: the event link lost and delayed frames: {event:?}");
+        assert!(event.1 + event.3 <= event.0 && event.0 <= event.1 + event.3 + 3, "{tag}: {event:?}");
+        assert!(j["pacing"]["gaps"]["control"].as_u64().unwrap() > 0, "{tag}: {}", j["pacing"]);
+        let scope = transport::RunScope::new(&run_id(&out.stdout)).unwrap();
+        assert_eq!(scope.leftovers(), Vec::<PathBuf>::new());
+    }
+}
+
+#[test]
+fn real_time_runs_through_a_lossy_and_late_link() {
+    let set = ["steps=400", "link.seed=3", "link.event.loss=0.3", "link.event.delay_ms=3", "link.control.loss=0.2", "link.output.loss=0.1"];
+    let summary = tmp("rt.json");
+    let mut args = with_sets(vec!["run", "--clock", "realtime", "--period-ms", "2", "--no-baseline"], &set);
+    args.extend(["--summary", summary.to_str().unwrap()]);
+    let out = etcnet(&args);
+    assert!(out.status.success(), "{}", both(&out));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let links = counts(&j["links"]);
+    for (i, (sent, dropped, delayed, received)) in links.iter().enumerate() {
+        assert!(*dropped > 0, "link {i} lost nothing: {links:?}");
+        assert!(dropped + received <= *sent, "link {i}: {links:?}");
+        if i == 1 {
+            assert_eq!(dropped + delayed, *sent, "every event frame not lost is held 3 ms: {links:?}");
+        }
+    }
+    assert!(j.get("pacing").and_then(|p| p.get("gaps")).is_none(), "no gaps in real time: {}", j["pacing"]);
+    assert_eq!(j["steps"].as_u64(), Some(400));
+}
+
+#[test]
+fn a_perfect_link_and_an_ack_over_it_change_nothing() {
+    let base = scenario("paper_watch", &["steps=600"]);
+    let want = trace_bytes(&base);
+    for set in [
+        vec!["steps=600", "link.seed=99"],
+        vec!["steps=600", "link.event.loss=0", "link.control.delay=0", "link.output.burst={p_gb=0, p_bg=1, loss=1}"],
+        vec!["steps=600", "trigger.ack=true"],
+    ] {
+        assert_eq!(trace_bytes(&scenario("paper_watch", &set)), want, "{set:?}");
+    }
+}
+
+#[test]
+fn the_ack_makes_a_lost_event_be_followed_by_another() {
+    // The same losses (seed, channel, step) with and without the ack: with it the trigger keeps
+    // firing until the controller holds an estimate close to the observer's.
+    let set = ["link.seed=4", "link.event.loss=0.3"];
+    let plain = scenario("paper_watch", &set);
+    let mut ack = plain.clone();
+    ack.trigger.ack = true;
+    let events = |s: &Scenario| simulate(s, Pattern::Networked).records.iter().filter(|r| r.event).count();
+    assert!(events(&ack) > events(&plain), "{} events with the ack, {} without", events(&ack), events(&plain));
+}
+
+#[test]
+fn bad_link_settings_exit_2_naming_the_key() {
+    for (cmd, set, key, reason) in [
+        ("sim", "link.event.loss=1.5", "link.event.loss", "[0, 1]"),
+        ("sim", "link.control.loss=-0.01", "link.control.loss", "[0, 1]"),
+        ("sim", "link.output.burst={p_gb=0.1, p_bg=2, loss=1}", "link.output.burst.p_bg", "[0, 1]"),
+        ("sim", "link.event.delay=-1", "link.event.delay", "expected u64"),
+        ("sim", "link.event.delay=5000", "link.event.delay", "[0, 1000]"),
+        ("sim", "link.sim_clock.loss=0.1", "link.sim_clock", "unknown field `sim_clock`"),
+        ("sim", "link.start.delay=1", "link.start", "unknown field `start`"),
+        ("sim", "link.event.delay_ms=2", "link.event.delay_ms", "real time only"),
+        ("run", "link.event.delay_ms=2", "link.event.delay_ms", "real time only"),
+        ("run", "link.control.loss=7", "link.control.loss", "[0, 1]"),
+    ] {
+        let o = etcnet(&[cmd, "--set", set]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{cmd} {set}: {e}");
+        assert!(e.contains(&format!("`{key}`")) && e.contains(reason), "{cmd} {set}: {e}");
+        assert!(!e.contains("panicked"), "{cmd} {set}: {e}");
+    }
+    // One node by hand: the same refusal before it opens anything.
+    let o = etcnet(&["node", "plant", "--run-id", "badlink", "--set", "link.output.delay_ms=1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", both(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("link.output.delay_ms"), "{}", both(&o));
+}
