@@ -30,6 +30,9 @@ enum Command {
     Plot(PlotArgs),
     /// Run the in-process sim over a grid of scenario values; mark the trigger-rate/MSTE Pareto front.
     Sweep(SweepArgs),
+    /// The networked loop's MSTE and event-link frames against one link setting (loss, delay),
+    /// for several schemes, over several seeds (docs/NETWORK.md).
+    LinkSweep(crate::cli_link::LinkSweepArgs),
     /// List the shipped scenarios, or show one resolved (every default written out).
     Scenario(crate::cli_scenario::ScenarioCmd),
     /// Measure the transport against its limit: raw ping-pong, the lock-step loop, real-time jitter.
@@ -119,6 +122,7 @@ pub fn main() -> ExitCode {
         Some(Command::Sweep(args)) => sweep(args),
         Some(Command::Bench(args)) => crate::bench::main(args),
         Some(Command::Scenario(cmd)) => crate::cli_scenario::main(cmd),
+        Some(Command::LinkSweep(args)) => crate::cli_link::main(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

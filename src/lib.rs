@@ -4,6 +4,7 @@
 pub mod files;
 pub mod plot;
 pub mod launch;
+pub mod link_sweep;
 pub mod node;
 pub mod run;
 pub mod sim;

@@ -2,6 +2,7 @@
 
 mod bench;
 mod cli;
+mod cli_link;
 mod cli_run;
 mod cli_scenario;
 

@@ -332,6 +332,46 @@ mod tests {
         assert_eq!(m.status(), &Status::Done);
     }
 
+    fn ticks(k: u64, events: u32) -> Msg {
+        Msg::Tick(Tick { k, events })
+    }
+
+    #[test]
+    fn lockstep_acts_on_the_events_the_tick_announces_late_ones_too() {
+        let s = scenario(5, &["link.event.delay=1"]);
+        let mut reference = Controller::with_lateness(&s, Pattern::Networked, 1);
+        let mut m = ControllerNode::new(&s, Pace::lockstep(MS));
+        m.start(0);
+        // Step 0: the event of step 0 is held back a step; the tick says none came.
+        m.handle_message(1, ticks(0, 0));
+        assert_eq!(drain(&mut m), [Msg::Control(reference.act(0, None).control)]);
+        // Step 1: the event of step 0 comes with the tick of 1: late, taken.
+        m.handle_message(2, Msg::Event(event(0)));
+        assert!(drain(&mut m).is_empty(), "the tick of step 1 is not here yet");
+        m.handle_message(3, ticks(1, 1));
+        assert_eq!(reference.receive(1, &event(0)), Receipt::Late);
+        let want = reference.decide(1, true).control;
+        assert_eq!(want.ack, Some(0));
+        assert_eq!(drain(&mut m), [Msg::Control(want)]);
+        assert_eq!(m.report().late_events, 1);
+        // Step 2: the tick first, then the event it announces; then one older than the held: stale.
+        m.handle_message(4, ticks(2, 2));
+        m.handle_message(5, Msg::Event(event(1)));
+        assert!(drain(&mut m).is_empty(), "two announced, one here");
+        m.handle_message(6, Msg::Event(event(0)));
+        reference.receive(2, &event(1));
+        assert_eq!(drain(&mut m), [Msg::Control(reference.decide(2, true).control)]);
+        assert_eq!((m.report().late_events, m.report().stale[&Channel::Event]), (2, 1));
+    }
+
+    #[test]
+    fn lockstep_an_event_from_the_future_is_out_of_step() {
+        let mut m = ControllerNode::new(&scenario(5, &[]), Pace::lockstep(MS));
+        m.start(0);
+        m.handle_message(1, Msg::Event(event(1)));
+        assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { channel: Channel::Event, want: 0, got: 1, .. })));
+    }
+
     #[test]
     fn lockstep_a_tick_from_the_future_is_out_of_step_and_a_silent_observer_lost() {
         let s = scenario(5, &[]);

@@ -393,6 +393,96 @@ mod tests {
         assert!(matches!(m.status(), Status::Failed(Fault::PeerLost { peer: NodeId::Controller, step: 0, .. })));
     }
 
+    fn gap(channel: Channel, k: u64) -> Msg {
+        Msg::Gap(channel, proto::Gap { k })
+    }
+
+    /// The observer's rows: `(k, z1, event)`.
+    fn rows(m: &mut ObserverNode) -> Vec<(u64, f64, bool)> {
+        match &m.report().rows {
+            Rows::Observer(r) => r.iter().map(|r| (r.k, r.z1, r.event)).collect(),
+            _ => unreachable!(),
+        }
+    }
+
+    #[test]
+    fn lockstep_without_y_the_observer_takes_its_prediction_and_steps_with_the_newest_u() {
+        let s = scenario(4);
+        let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
+        let mut sensor = Sensor::new(&s);
+        m.start(0);
+        m.handle_message(1, output(0, 0.3));
+        sensor.measure(0, 0.3);
+        sensor.decide(0, s.initial_w());
+        m.handle_message(2, control(0, 0.05, 0.2));
+        // y(1) lost: xhat1(1) stands in for it.
+        m.handle_message(3, gap(Channel::Output, 1));
+        sensor.learn(0.3, 0.05);
+        let y1 = sensor.estimate()[0];
+        let z1 = sensor.measure(1, y1);
+        sensor.decide(1, 0.2);
+        assert_eq!(rows(&mut m)[1].1, z1);
+        assert_eq!(z1, y1 - s.yd(1));
+        // u(1) lost, then u(0) again late (stale) : step 2 uses u(0), the newest held.
+        m.handle_message(4, gap(Channel::Control, 1));
+        m.handle_message(5, control(0, 9.0, 9.0));
+        assert_eq!(m.report().stale[&Channel::Control], 1);
+        m.handle_message(6, output(2, 0.1));
+        // The correction of step 1 was zero: the observer learned from y(1) = xhat1(1).
+        sensor.learn(y1, 0.05);
+        let z2 = sensor.measure(2, 0.1);
+        assert_eq!(rows(&mut m)[2].1, z2);
+        assert_eq!(m.report().steps, 3);
+        // A late control message newer than the held is held for the next step.
+        m.handle_message(7, control(1, 0.07, 0.3));
+        m.handle_message(8, gap(Channel::Control, 2));
+        m.handle_message(9, output(3, 0.0));
+        sensor.learn(0.1, 0.07);
+        assert_eq!(rows(&mut m)[3].1, sensor.measure(3, 0.0));
+        m.handle_message(10, gap(Channel::Control, 3));
+        assert_eq!(m.status(), &Status::Done);
+    }
+
+    #[test]
+    fn real_time_outputs_that_never_came_are_passed_with_the_prediction() {
+        let s = scenario(5);
+        let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
+        let mut m = ObserverNode::new(&s, pace);
+        m.start(0);
+        m.handle_message(1, output(0, 0.3));
+        m.handle_message(2, control(0, 0.0, 0.0));
+        // y(1) and y(2) lost: y(3) arrives; steps 1 and 2 are taken with the prediction.
+        m.handle_message(3, output(3, 0.2));
+        assert_eq!(rows(&mut m).iter().map(|r| r.0).collect::<Vec<_>>(), [0, 1, 2, 3]);
+        assert_eq!(m.report().deadline_misses, 2, "steps 2 and 3 had no control of their k - 1");
+        m.handle_message(4, gap(Channel::Output, 4));
+        assert_eq!(m.report().steps, 4, "no gaps in real time");
+        m.handle_message(5, output(4, 0.1));
+        assert_eq!(m.status(), &Status::Done, "real time ends after the last step");
+    }
+
+    #[test]
+    fn every_control_message_s_acknowledgement_reaches_the_trigger() {
+        // trigger.ack with only the watch's change: z1(0) = 0.2, z1(1) about 0.19. Measured from
+        // the held z1 = 0 (event 0 not acknowledged) that is a change of 0.19 > 0.1: an event;
+        // from the acknowledged z1(0) a change of 0.01: none.
+        let set: Vec<proto::Override> = ["steps=3", "trigger.ack=true", "trigger.delta_test=false", "trigger.track.change=0.1"]
+            .iter()
+            .map(|s| s.parse().unwrap())
+            .collect();
+        let s = Scenario::load("paper", &set).unwrap();
+        let fired_at_1 = |ack: Option<u64>| {
+            let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
+            m.start(0);
+            m.handle_message(1, output(0, 0.5));
+            m.handle_message(2, Msg::Control(Control { k: 0, u: 0.0, w_next: 0.0, ack }));
+            m.handle_message(3, output(1, 0.5));
+            rows(&mut m)[1].2
+        };
+        assert!(fired_at_1(None));
+        assert!(!fired_at_1(Some(0)));
+    }
+
     #[test]
     fn an_output_from_the_future_is_out_of_step() {
         let mut m = ObserverNode::new(&scenario(5), Pace::lockstep(MS));

@@ -267,6 +267,56 @@ mod tests {
         assert_eq!(m.report().steps, 3);
     }
 
+    fn gap(k: u64) -> Msg {
+        Msg::Gap(Channel::Control, proto::Gap { k })
+    }
+
+    #[test]
+    fn lockstep_a_gap_steps_with_the_newest_u_held_and_a_late_u_is_held_for_the_next() {
+        let s = scenario(5);
+        let mut m = PlantNode::new(&s, Pace::lockstep(1000 * MS));
+        m.start(0);
+        let mut reference = Plant::new(&s);
+        drain(&mut m);
+        // u(0) lost: the plant steps on its gap with u = 0, nothing held yet.
+        m.handle_message(1, gap(0));
+        reference.step(0.0);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 1, y: reference.output() })]);
+        m.handle_message(2, control(1, 0.3));
+        reference.step(0.3);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 2, y: reference.output() })]);
+        // u(2) lost: the zero-order hold of u(1).
+        m.handle_message(3, gap(2));
+        reference.step(0.3);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 3, y: reference.output() })]);
+        // u(2) comes late, before the gap of step 3: held, and used for step 3.
+        m.handle_message(4, control(2, -0.2));
+        assert!(drain(&mut m).is_empty(), "a late u is no step");
+        m.handle_message(5, gap(3));
+        reference.step(-0.2);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 4, y: reference.output() })]);
+        // Older than the one held: stale. A gap of a step passed: stale too.
+        m.handle_message(6, control(1, 9.0));
+        m.handle_message(6, gap(1));
+        assert_eq!(m.report().stale[&Channel::Control], 2);
+        m.handle_message(7, gap(4));
+        assert_eq!(m.status(), &Status::Done, "the gap of step K-1 ends the run");
+    }
+
+    #[test]
+    fn lockstep_a_gap_from_the_future_is_out_of_step_and_gaps_mean_nothing_in_real_time() {
+        let mut m = PlantNode::new(&scenario(5), Pace::lockstep(MS));
+        m.start(0);
+        m.handle_message(1, gap(1));
+        assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 1, .. })));
+        let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
+        let mut m = PlantNode::new(&scenario(5), pace);
+        m.start(0);
+        m.handle_message(1, gap(0));
+        assert_eq!(m.status(), &Status::Running);
+        assert!(m.report().stale.is_empty());
+    }
+
     #[test]
     fn lockstep_a_control_from_the_future_is_out_of_step() {
         let mut m = PlantNode::new(&scenario(5), Pace::lockstep(MS));

@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 
 use crate::trace::{self, Record};
 
-pub use chart::{Figure, Panel, Series, Style};
+pub use chart::{Figure, Panel, Series, Style, colour, tick};
 pub use compare::compare;
 pub use pareto::{ParetoPoint, pareto};
 pub use run::run_figures;
