@@ -22,8 +22,8 @@ pub struct LinkSweepArgs {
     #[arg(long, value_name = "KEY=V1,V2,...")]
     axis: Axis,
     /// A scheme to compare: [LABEL=]SCENARIO[,KEY=VALUE...], repeatable [default: the
-    /// time-triggered loop (paper_kmax with trigger.mode=time), paper_kmax, paper_watch, and
-    /// paper_watch with trigger.ack=true].
+    /// time-triggered loops of paper and paper_watch (trigger.mode=time), paper_kmax,
+    /// paper_watch, and paper_watch with trigger.ack=true].
     #[arg(long = "scheme", value_name = "SCHEME")]
     schemes: Vec<Scheme>,
     /// Override a scenario key for every scheme, e.g. steps=1000 or link.control.loss=0.1.

@@ -42,10 +42,17 @@ impl std::str::FromStr for Scheme {
     }
 }
 
-/// The schemes the issue compares: the time-triggered loop, `paper_kmax`, `paper_watch`, and
+/// The schemes the issue compares: the time-triggered loop (of `paper`, which is `paper_kmax`'s,
+/// and of `paper_watch`, whose learning is retuned), `paper_kmax`, `paper_watch`, and
 /// `paper_watch` with the acknowledgement-aware trigger.
 pub fn default_schemes() -> Vec<Scheme> {
-    ["time-triggered=paper_kmax,trigger.mode=time", "paper_kmax", "paper_watch", "paper_watch + ack=paper_watch,trigger.ack=true"]
+    [
+        "time-triggered (paper)=paper,trigger.mode=time",
+        "time-triggered (paper_watch)=paper_watch,trigger.mode=time",
+        "paper_kmax",
+        "paper_watch",
+        "paper_watch + ack=paper_watch,trigger.ack=true",
+    ]
         .iter()
         .map(|s| s.parse().expect("a valid scheme"))
         .collect()
@@ -152,6 +159,8 @@ pub struct Cell {
     /// Mean event-link frames over all runs.
     pub sent: f64,
     pub received: f64,
+    /// The earliest step a run diverged at, if one did.
+    pub diverged_at: Option<u64>,
 }
 
 fn finish(plan: Plan, rows: Vec<Row>, processes: bool) -> LinkSweep {
@@ -202,6 +211,8 @@ impl LinkSweep {
             mste_max: ok.iter().copied().fold(f64::NAN, f64::max),
             sent: runs.iter().map(|r| r.event.sent as f64).sum::<f64>() / n,
             received: runs.iter().map(|r| r.event.received as f64).sum::<f64>() / n,
+            // A diverged run's last step is the one it diverged at.
+            diverged_at: runs.iter().filter(|r| r.figures.diverged.is_some()).map(|r| r.figures.steps.saturating_sub(1)).min(),
         }
     }
 
@@ -262,15 +273,17 @@ impl LinkSweep {
     fn cell_text(&self, i: usize, j: usize) -> String {
         let c = self.cell(i, j);
         let frames = format!("{:.0} → {:.0}", c.sent, c.received);
+        let at = c.diverged_at.map_or(String::new(), |k| format!(" at step {k}"));
         if c.diverged == c.runs {
-            return format!("**diverged** · {frames}");
+            let all = if c.runs > 1 { format!(", all {}, first", c.runs) } else { String::new() };
+            return format!("**diverged**{all}{at} · {frames}");
         }
         let mut mste = format!("{:.6}", c.mste);
         if c.runs > 1 {
             mste += &format!(" [{:.6}, {:.6}]", c.mste_min, c.mste_max);
         }
         if c.diverged > 0 {
-            mste += &format!(" (**{} of {} diverged**)", c.diverged, c.runs);
+            mste += &format!(" (**{} of {} diverged**, first{at})", c.diverged, c.runs);
         }
         format!("{mste} · {frames}")
     }
@@ -293,16 +306,16 @@ mod tests {
         assert_eq!((s.label.as_str(), s.scenario.as_str(), s.set.len()), ("paper_kmax", "paper_kmax", 0));
         assert!("=paper".parse::<Scheme>().is_err());
         assert!("x=paper,novalue".parse::<Scheme>().is_err());
-        assert_eq!(default_schemes().len(), 4);
+        assert_eq!(default_schemes().len(), 5);
     }
 
     #[test]
     fn a_plan_has_every_scheme_value_and_seed_and_names_a_bad_one() {
         let axis: Axis = "link.event.loss=0,0.5".parse().unwrap();
         let p = plan(default_schemes(), &["steps=10".parse().unwrap()], &axis, 2, 7).unwrap();
-        assert_eq!(p.points.len(), 4 * 2 * 2);
+        assert_eq!(p.points.len(), 5 * 2 * 2);
         let last = p.points.last().unwrap();
-        assert_eq!((last.scheme, last.value, last.seed), (3, 1, 8));
+        assert_eq!((last.scheme, last.value, last.seed), (4, 1, 8));
         assert!(last.scenario.trigger.ack && last.scenario.link.seed == 8 && last.scenario.steps == 10);
         assert_eq!(last.scenario.link.event.as_ref().unwrap().loss, 0.5);
         let bad: Axis = "link.event.loss=0,1.5".parse().unwrap();
@@ -328,7 +341,7 @@ mod tests {
                     scheme: 0,
                     value: 0,
                     seed: seed as u64,
-                    figures: Figures { mste, diverged, ..Figures::default() },
+                    figures: Figures { mste, steps: if diverged.is_some() { 4 } else { 100 }, diverged, ..Figures::default() },
                     event: EventLink { sent: 10, dropped: 2, delayed: 0, received: 8 },
                 })
                 .collect(),
@@ -336,7 +349,8 @@ mod tests {
         };
         let c = sweep.cell(0, 0);
         assert_eq!((c.runs, c.diverged, c.mste, c.mste_min, c.mste_max, c.sent, c.received), (3, 1, 1.0, 0.5, 1.5, 10.0, 8.0));
+        assert_eq!(c.diverged_at, Some(3));
         let table = sweep.markdown();
-        assert!(table.contains("| 0 | 1.000000 [0.500000, 1.500000] (**1 of 3 diverged**) · 10 → 8 |"), "{table}");
+        assert!(table.contains("| 0 | 1.000000 [0.500000, 1.500000] (**1 of 3 diverged**, first at step 3) · 10 → 8 |"), "{table}");
     }
 }

@@ -1,50 +1,57 @@
 //! The figure of a link sweep: MSTE (log scale) and the event link's frames against the swept
-//! setting, one colour per scheme; a point where a run diverged is drawn on the MSTE panel's top
-//! line, so that it shows as diverged rather than missing.
+//! setting, one colour per scheme. Where a run diverged, a large dot of the scheme's colour sits
+//! in a row of its own above the MSTE curves (so that it shows as diverged rather than missing),
+//! and on the frames panel (a diverged run's frames are those sent until it stopped).
 
 use plotters::prelude::SeriesLabelPosition;
 
-use super::LinkSweep;
+use super::{Cell, LinkSweep};
 use crate::plot::{Figure, Panel, Series, Style};
+
+/// How much room above the highest frame count the frames panel leaves for its key.
+const KEY_ROOM: f64 = 1.9;
 
 /// The figure `name` of `sweep`.
 pub fn figure(sweep: &LinkSweep, name: &str) -> Figure {
     let xs: Vec<f64> = sweep.values.iter().map(|(_, x)| *x).collect();
-    let cells: Vec<Vec<super::Cell>> = (0..sweep.schemes.len()).map(|i| (0..xs.len()).map(|j| sweep.cell(i, j)).collect()).collect();
-    let finite = cells.iter().flatten().map(|c| c.mste).filter(|m| m.is_finite() && *m > 0.0);
-    let top = finite.fold(f64::NAN, f64::max) * 3.0;
-    let top = if top.is_finite() { top } else { 1.0 };
+    let cells: Vec<Vec<Cell>> = (0..sweep.schemes.len()).map(|i| (0..xs.len()).map(|j| sweep.cell(i, j)).collect()).collect();
+    let highest = cells.iter().flatten().map(|c| c.mste).filter(|m| m.is_finite() && *m > 0.0).fold(f64::NAN, f64::max);
+    let top = if highest.is_finite() { highest * 3.0 } else { 1.0 };
     let seeds = sweep.rows.iter().map(|r| r.seed).collect::<std::collections::BTreeSet<_>>().len() as u64;
     let mut mste = Panel::new(
-        format!("MSTE, mean over {} (networked{})", crate::summary::count(seeds, "seed"), if sweep.processes { ", three processes" } else { "" }),
+        format!(
+            "MSTE, mean over {}{}; large dots above the curves: a run diverged",
+            crate::summary::count(seeds, "seed"),
+            if sweep.processes { ", three processes per run" } else { "" }
+        ),
         sweep.key.clone(),
         "MSTE",
-    )
-    .legend_at(SeriesLabelPosition::UpperLeft);
+    );
     mste.y_log = true;
     let mut frames = Panel::new("event-link frames: sent (solid), received by the controller (dashed)", sweep.key.clone(), "frames")
-        .legend_at(SeriesLabelPosition::LowerLeft);
-    let mut any_diverged = false;
+        .legend_at(SeriesLabelPosition::UpperRight);
+    let mut most = 0.0f64;
     for (i, label) in sweep.schemes.iter().enumerate() {
         let colour = crate::plot::colour(i);
         let row = &cells[i];
-        let ok: Vec<(f64, f64)> = xs.iter().zip(row).filter(|(_, c)| c.diverged < c.runs).map(|(&x, c)| (x, c.mste)).collect();
-        let diverged: Vec<(f64, f64)> = xs.iter().zip(row).filter(|(_, c)| c.diverged > 0).map(|(&x, _)| (x, top)).collect();
-        any_diverged |= !diverged.is_empty();
+        let at = |keep: fn(&Cell) -> bool, y: &dyn Fn(&Cell) -> f64| -> Vec<(f64, f64)> {
+            xs.iter().zip(row).filter(|(_, c)| keep(c)).map(|(&x, c)| (x, y(c))).collect()
+        };
+        let ok = at(|c| c.diverged < c.runs, &|c| c.mste);
+        let diverged = at(|c| c.diverged > 0, &|_| top * 1.6f64.powi(i as i32));
         mste = mste
-            .with(Series::new(label.clone(), ok.clone(), Style::Line, colour))
+            .with(Series::new("", ok.clone(), Style::Line, colour))
             .with(Series::new("", ok, Style::Points(4), colour))
             .with(Series::new("", diverged, Style::Points(7), colour));
-        let sent = xs.iter().zip(row).map(|(&x, c)| (x, c.sent)).collect();
-        let received = xs.iter().zip(row).map(|(&x, c)| (x, c.received)).collect();
-        frames = frames.with(Series::new(label.clone(), sent, Style::Line, colour)).with(Series::new("", received, Style::Dashed, colour));
+        most = most.max(row.iter().map(|c| c.sent).fold(0.0, f64::max));
+        frames = frames
+            .with(Series::new(label.clone(), at(|_| true, &|c| c.sent), Style::Line, colour))
+            .with(Series::new("", at(|_| true, &|c| c.received), Style::Dashed, colour))
+            .with(Series::new("", at(|c| c.diverged > 0, &|c| c.sent), Style::Points(7), colour));
     }
-    if any_diverged {
-        mste = mste.note(format!("large dots on the top line ({}): a run diverged there", crate::plot::tick(top)));
+    // An invisible one-point line: room above the curves for the key.
+    if let Some(&x) = xs.first() {
+        frames = frames.with(Series::new("", vec![(x, most * KEY_ROOM)], Style::Line, crate::plot::colour(0)));
     }
-    Figure {
-        name: name.to_string(),
-        title: format!("{} against {}", sweep.schemes.join(", "), sweep.key),
-        panels: vec![mste, frames],
-    }
+    Figure { name: name.to_string(), title: format!("Over a lossy or late event link: {}", sweep.key), panels: vec![mste, frames] }
 }
