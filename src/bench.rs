@@ -689,7 +689,7 @@ mod tests {
     #[test]
     fn the_frames_are_the_real_channels_sizes() {
         let sizes: Vec<usize> = frames(2).iter().map(|(_, f)| f.len()).collect();
-        assert_eq!(sizes, [24, 8 + 8 + 1, 32, 64]);
+        assert_eq!(sizes, [24, 8 + 8 + 4, 8 + 24 + 9, 64]);
         assert_eq!(frames(6)[3].1.len(), 8 + 8 + 2 * (8 + 6 * 8));
         assert!(frames(2).iter().all(|(_, f)| f.len() > STOP.len()));
     }

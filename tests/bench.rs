@@ -59,7 +59,7 @@ fn a_short_bench_writes_every_row() {
     let _ = std::fs::remove_file(&json);
     let pp = v["ping_pong"].as_array().unwrap();
     let bytes: Vec<u64> = pp.iter().map(|r| r["bytes"].as_u64().unwrap()).collect();
-    assert_eq!(bytes, [24, 17, 32, 64, 24, 17, 32, 64]);
+    assert_eq!(bytes, [24, 20, 41, 64, 24, 20, 41, 64]);
     let lock = v["lockstep"].as_array().unwrap();
     assert_eq!(lock.len(), 2);
     for (row, wait) in lock.iter().zip(["blocking", "busy-poll"]) {

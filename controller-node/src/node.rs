@@ -86,12 +86,14 @@ impl ControllerNode {
         let k = self.k;
         let mut taken = false;
         for e in &events {
-            match self.controller.receive(k, e) {
+            let receipt = self.controller.receive(k, e);
+            match receipt {
                 Receipt::Stale => self.stale(Channel::Event),
+                // Real time counts an event late where it arrives, after its instant.
                 Receipt::Late if self.pace.clock == Clock::Lockstep => self.report.late_events += 1,
                 Receipt::Fresh | Receipt::Late => {}
             }
-            taken |= self.controller.held_event() == Some(e.k);
+            taken |= receipt != Receipt::Stale;
             self.last_event = self.last_event.max(e.k);
         }
         let step = self.controller.decide(k, taken);
@@ -362,6 +364,12 @@ mod tests {
         reference.receive(2, &event(1));
         assert_eq!(drain(&mut m), [Msg::Control(reference.decide(2, true).control)]);
         assert_eq!((m.report().late_events, m.report().stale[&Channel::Event]), (2, 1));
+        // Step 3: a duplicate of the held event is stale, and no event is taken (no critic update).
+        m.handle_message(7, Msg::Event(event(1)));
+        m.handle_message(8, ticks(3, 1));
+        assert_eq!(reference.receive(3, &event(1)), Receipt::Stale);
+        assert_eq!(drain(&mut m), [Msg::Control(reference.decide(3, false).control)]);
+        assert_eq!(m.report().stale[&Channel::Event], 2);
     }
 
     #[test]

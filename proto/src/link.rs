@@ -107,7 +107,7 @@ impl LinkConfig {
         *self == Self::default()
     }
 
-    /// The channels that have a model, with their key prefix.
+    /// The channels that have a model, and their models.
     fn channels(&self) -> impl Iterator<Item = (Channel, &ChannelLink)> {
         [Channel::Output, Channel::Event, Channel::Control].into_iter().filter_map(|c| self.channel(c).map(|l| (c, l)))
     }

@@ -92,10 +92,6 @@ impl<T: Transport> Lossy<T> {
         Self { inner, clock: pace.clock, wires, events: 0, scratch: Vec::new() }
     }
 
-    pub fn inner(&mut self) -> &mut T {
-        &mut self.inner
-    }
-
     /// Writes the link's counts (`dropped`, `delayed` per imperfect channel) into `report`.
     pub fn count_into(&self, report: &mut NodeReport) {
         for w in &self.wires {

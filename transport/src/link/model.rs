@@ -72,11 +72,6 @@ impl Losses {
         };
         self.draw < p
     }
-
-    /// Whether the chain is in its bad state.
-    pub fn in_burst(&self) -> bool {
-        self.bad
-    }
 }
 
 #[cfg(test)]
