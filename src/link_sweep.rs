@@ -186,7 +186,10 @@ pub fn run_sim(plan: Plan) -> LinkSweep {
 }
 
 /// Runs every point as three processes (lock-step), one after the other, with `launch`: a run's
-/// figures and links (`etcnet run`'s, without its baseline).
+/// figures and links (`etcnet run`'s, without its baseline). The rows are the sim's, bit for bit,
+/// but for the frame counts of a run that diverged: those are the frames sent until each node
+/// stopped, and the sim stops all three at the step that diverged, the processes each on its own
+/// (a step later at most).
 pub fn run_processes(plan: Plan, mut launch: impl FnMut(&Scenario) -> Result<(Figures, Vec<LinkCount>)>) -> Result<LinkSweep> {
     let mut rows = Vec::with_capacity(plan.points.len());
     for p in &plan.points {

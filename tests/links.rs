@@ -167,3 +167,59 @@ fn bad_link_settings_exit_2_naming_the_key() {
     assert_eq!(o.status.code(), Some(2), "{}", both(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("link.output.delay_ms"), "{}", both(&o));
 }
+
+#[test]
+fn link_sweep_shows_diverged_points_and_gives_the_same_figures_as_three_processes() {
+    let (sim, procs) = (tmp("sweep-sim"), tmp("sweep-processes"));
+    let args = |dir: &PathBuf| {
+        vec![
+            "link-sweep".to_string(),
+            "--axis".into(),
+            "link.event.delay=0,1".into(),
+            "--scheme".into(),
+            "paper_kmax".into(),
+            "--scheme".into(),
+            "watch=paper_watch".into(),
+            "--set".into(),
+            "steps=300".into(),
+            "--out".into(),
+            dir.to_str().unwrap().into(),
+        ]
+    };
+    let run = |a: Vec<String>| Command::new(env!("CARGO_BIN_EXE_etcnet")).args(a).output().unwrap();
+    let a = run(args(&sim));
+    assert!(a.status.success(), "{}", both(&a));
+    let mut with = args(&procs);
+    with.push("--processes".into());
+    let b = run(with);
+    assert!(b.status.success(), "{}", both(&b));
+    let name = "link_event_delay";
+    let csv = |d: &PathBuf| std::fs::read_to_string(d.join(format!("{name}.csv"))).unwrap();
+    // Three processes give the sim's rows; of a run that diverged, the figures (its frames are
+    // those sent until each node stopped: the sim stops all three at the step that diverged, the
+    // processes each on its own, a step later at most).
+    for (s, p) in csv(&sim).lines().zip(csv(&procs).lines()) {
+        let (s, p): (Vec<&str>, Vec<&str>) = (s.split(',').collect(), p.split(',').collect());
+        let n = if s[7].is_empty() { s.len() } else { 8 };
+        assert_eq!(s[..n], p[..n]);
+    }
+    for ext in ["png", "svg"] {
+        assert!(std::fs::metadata(sim.join(format!("{name}.{ext}"))).unwrap().len() > 1000);
+    }
+    // paper_watch diverges under one step of delay: its row says so, and so does the table.
+    let rows: Vec<Vec<String>> = csv(&sim).lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
+    let watch_late = rows.iter().find(|r| r[0] == "watch" && r[1] == "1").unwrap();
+    assert!(watch_late[7].starts_with("diverged at step"), "{watch_late:?}");
+    let table = String::from_utf8_lossy(&a.stdout);
+    let line = table.lines().find(|l| l.starts_with("| 1 |")).unwrap();
+    assert!(line.contains("**diverged** at step"), "{table}");
+    for (args, named) in [
+        (vec!["link-sweep", "--axis", "trigger.mode=time,event"], "not a number"),
+        (vec!["link-sweep", "--axis", "link.event.loss=0,2"], "link.event.loss"),
+        (vec!["link-sweep", "--axis", "link.event.loss=0", "--scheme", "=paper"], "--scheme"),
+    ] {
+        let o = etcnet(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", both(&o));
+        assert!(String::from_utf8_lossy(&o.stderr).contains(named), "{args:?}: {}", both(&o));
+    }
+}
