@@ -78,7 +78,7 @@ fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path,
         period_ms: 10.0,
         offset: 0.5,
         peer_timeout_ms: 1000,
-        busy_poll: false,
+        wait: transport::Wait::Blocking,
         timeout: Duration::from_secs_f64(60.0 + s.steps as f64 * 1e-3),
     };
     let launched = runtime.block_on(launch(&opts))?;

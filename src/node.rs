@@ -45,9 +45,10 @@ pub struct NodeArgs {
     /// How long to wait for the other nodes to come up, in milliseconds.
     #[arg(long, default_value_t = 30000)]
     pub connect_timeout_ms: u64,
-    /// Busy-poll for messages instead of sleeping on a wake-up event.
-    #[arg(long)]
-    pub busy_poll: bool,
+    /// How to wait for the next frame: blocking (sleep on the wake-up event), busy-poll, or
+    /// adaptive (spin a short, adaptive budget, then sleep).
+    #[arg(long, default_value_t = Wait::Blocking)]
+    pub wait: Wait,
     /// Write this node's report (counts, timings, its part of the trace) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -73,7 +74,6 @@ impl NodeError {
     fn blames(&self) -> Vec<NodeId> {
         match self {
             NodeError::Run(Stop::Fault(proto::Fault::PeerLost { peer, .. })) => vec![*peer],
-            NodeError::Run(Stop::Transport(transport::Error::PeerStalled { channel, .. })) => channel.subscribers().to_vec(),
             _ => Vec::new(),
         }
     }
@@ -109,10 +109,6 @@ impl NodeArgs {
     /// The run's pace, checked.
     pub fn pace(&self) -> Result<Pace, NodeError> {
         pace(self.clock, self.period_ms, self.offset, self.peer_timeout_ms).map_err(NodeError::Argument)
-    }
-
-    fn wait(&self) -> Wait {
-        if self.busy_poll { Wait::BusyPoll } else { Wait::Blocking }
     }
 }
 
@@ -169,7 +165,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let pace = args.pace()?;
     scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
     let scope = RunScope::new(&args.run_id)?;
-    let transport = Iox2::open(&scope, node, args.clock, args.wait(), Duration::from_millis(args.peer_timeout_ms))?;
+    let transport = Iox2::open(&scope, node, args.clock, args.wait)?;
     let endpoint = Endpoint::new(Lossy::new(transport, &scenario.link, node, &pace), scenario.n);
     match node {
         NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),

@@ -45,6 +45,9 @@ pub struct Controller {
     phi_a: Vec<DVector<f64>>,
     /// `J(j)`, likewise.
     j_at: Vec<f64>,
+    /// The step each slot of `phi_a` and `j_at` holds, once written (a step a real-time
+    /// controller skipped after a pause leaves its slot to an older step).
+    at: Vec<Option<u64>>,
     /// Whether an event fired at `j`, by residue (the centralized pattern's due rule).
     fired: Vec<bool>,
     /// `J(k-1)`, with `J(-1) = 0`.
@@ -53,8 +56,6 @@ pub struct Controller {
     held: Event,
     /// `k_s`, the step of the held event, once one has come.
     held_k: Option<u64>,
-    /// The most steps an event may be late and still feed (65).
-    late: u64,
 }
 
 /// What became of an event the controller got (networked pattern).
@@ -89,11 +90,11 @@ impl Controller {
             phi_a: vec![DVector::zeros(action.neurons()); depth],
             action,
             j_at: vec![0.0; depth],
+            at: vec![None; depth],
             fired: vec![false; n],
             j_prev: 0.0,
             held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n] },
             held_k: None,
-            late,
             scenario: s.clone(),
         }
     }
@@ -127,13 +128,11 @@ impl Controller {
     }
 
     /// (65) of step `j >= n` with `z1(j)`: `-gamma_a PhiA(j-n) (z1(j) + J(j-n))` added to the
-    /// weights of residue `j mod n` (before step `j` they are `Wa(j-n)`, and this is step 1).
+    /// weights of residue `j mod n` (before step `j` they are `Wa(j-n)`, and this is step 1);
+    /// nothing if `PhiA(j-n)` is not kept (too old, or a step that was skipped).
     fn action_update(&mut self, j: u64, z1: f64) {
         let n = self.n() as u64;
-        if j < n {
-            return;
-        }
-        let h = self.history(j - n);
+        let Some(h) = j.checked_sub(n).map(|i| self.history(i)).filter(|&h| self.at[h] == Some(j - n)) else { return };
         let step = &self.phi_a[h] * (self.scenario.action.gamma_a * (z1 + self.j_at[h]));
         let r = self.slot(j);
         self.wa[r] -= step;
@@ -157,13 +156,11 @@ impl Controller {
         if self.held_k.is_some_and(|h| e.k <= h) {
             return Receipt::Stale;
         }
-        let lateness = k.saturating_sub(e.k);
-        if lateness <= self.late {
-            self.action_update(e.k, e.chi[0]);
-        }
+        // Nothing if the event is later than the history reaches (`late` steps).
+        self.action_update(e.k, e.chi[0]);
         self.held.clone_from(e);
         self.held_k = Some(e.k);
-        if lateness == 0 { Receipt::Fresh } else { Receipt::Late }
+        if e.k == k { Receipt::Fresh } else { Receipt::Late }
     }
 
     /// Steps 1 to 5 at `k`, given the event of step `k` if one fired: under the networked pattern
@@ -204,6 +201,7 @@ impl Controller {
         let h = self.history(k);
         self.phi_a[h] = phi_a;
         self.j_at[h] = j;
+        self.at[h] = Some(k);
         self.fired[r] = event;
         self.j_prev = j;
         let w_next = self.wa[self.slot(k + 1)].norm_squared();

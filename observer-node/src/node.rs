@@ -1,6 +1,6 @@
 //! The observer node's step protocol as a sans-I/O machine ([`proto::Machine`]).
 //!
-//! Step `k` needs `y(k)` and, for `k > 0`, the control message of `k-1` (`u(k-1)`, `w(k)`):
+//! Step `k` needs `y(k)` and, for `k > 0`, `u(k-1)` and `w(k)` (the control message of `k-1`):
 //! with them the observer steps (10), (13) on `y(k-1), u(k-1)`, the sensor forms `z1(k)` and
 //! the trigger (67) decides; at an event `(k, xhat(k), chi(k))` goes out. In lock-step the node
 //! waits for both inputs, whatever order they arrive in, and then ticks the simulation clock
@@ -9,11 +9,11 @@
 //!
 //! Over a lossy or late link (`docs/NETWORK.md`): the observer always uses the newest control
 //! message it has (a late one too; in lock-step a [`proto::Gap`] stands for a control message
-//! not delivered at its step). Without `y(k)` (a gap in lock-step; in real time a later output
-//! arriving first) it takes its own prediction `xhat1(k)` for `y(k)`, so that the correction of
-//! (10), (13) is zero for that step. Every control message's acknowledgement is handed to the
-//! trigger (`trigger.ack`). The run ends when the control channel's step `K-1` has arrived
-//! (lock-step) or after the last step (real time).
+//! not delivered at its step). In lock-step, without `y(k)` (its gap) it takes its own
+//! prediction `xhat1(k)` for `y(k)`, so that the correction of (10), (13) is zero for that step;
+//! in real time the steps whose outputs never came are skipped, as after a pause. Every control
+//! message's acknowledgement is handed to the trigger (`trigger.ack`). The run ends when the
+//! control channel's step `K-1` has arrived (lock-step) or after the last step (real time).
 
 use std::collections::VecDeque;
 
@@ -32,12 +32,16 @@ pub struct ObserverNode {
     pace: Pace,
     /// The next step to decide.
     k: u64,
-    /// Step `k`'s output once it is known: `Some(y)`, or `None` when it was not delivered.
-    output: Option<Option<f64>>,
+    /// The output to step on, once it has arrived: its step and `y` (lock-step: of step `k`,
+    /// `None` when its gap came instead; real time: the newest, held until the shell has handed
+    /// over everything queued).
+    output: Option<(u64, Option<f64>)>,
     /// The newest control message taken, and (lock-step) whether the control channel's step
     /// `k-1` has come (its message or its gap) and has not been used yet.
     control: Option<Control>,
     control_pending: bool,
+    /// Real time: when the held output arrived.
+    output_at: Time,
     w: f64,
     y_prev: f64,
     heard_plant: Time,
@@ -58,6 +62,7 @@ impl ObserverNode {
             output: None,
             control: None,
             control_pending: false,
+            output_at: 0,
             w: s.initial_w(),
             y_prev: 0.0,
             heard_plant: 0,
@@ -80,39 +85,46 @@ impl ObserverNode {
         Fault::PeerLost { peer, channel, step, waited: self.pace.peer_timeout }
     }
 
-    /// Step `k`'s output (`None`: not delivered), or its gap; in real time `o.k` may be ahead of
-    /// `k`, the outputs in between lost.
+    /// The output of step `k` (`y`), or in lock-step its gap (`None`).
     fn on_output(&mut self, now: Time, k: u64, y: Option<f64>) {
         self.heard_plant = now;
-        if k < self.k || (k == self.k && self.output.is_some()) {
-            return self.stale(Channel::Output);
-        }
-        let ahead = self.pace.clock == Clock::Lockstep && k > self.k;
-        if ahead || k >= self.scenario.steps {
-            let want = self.k;
-            return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got: k });
-        }
         match self.pace.clock {
             Clock::Lockstep => {
-                self.output = Some(y);
+                if k < self.k || (k == self.k && self.output.is_some()) {
+                    return self.stale(Channel::Output);
+                }
+                if k > self.k || self.k == self.scenario.steps {
+                    let want = self.k;
+                    return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got: k });
+                }
+                self.output = Some((k, y));
                 self.try_step();
             }
+            // Held until the shell has handed over everything queued (the timeout at `now`): a
+            // node that wakes late to a backlog steps once, on the newest output, and counts the
+            // older ones stale instead of replaying them as if they were current.
             Clock::Realtime => {
-                while self.k < k && self.status == Status::Running {
-                    self.output = Some(None);
-                    self.step_on_time(now);
+                if k < self.k || self.output.as_ref().is_some_and(|held| k <= held.0) {
+                    return self.stale(Channel::Output);
                 }
-                if self.status == Status::Running {
-                    self.output = Some(y);
-                    self.step_on_time(now);
+                if self.output.replace((k, y)).is_some() {
+                    self.stale(Channel::Output);
                 }
+                self.output_at = now;
             }
         }
     }
 
-    /// Real time: step `k` now, with the newest control message (a deadline miss if it is not
-    /// that of `k-1`; a controller silent past the peer timeout is lost).
-    fn step_on_time(&mut self, now: Time) {
+    /// Real time: step on the newest output, skipping the steps whose outputs never came (the
+    /// plant was paused) or came stale (this node was).
+    fn step_on_newest(&mut self, now: Time) {
+        let Some(&(k, _)) = self.output.as_ref() else { return };
+        if k >= self.scenario.steps {
+            let want = self.k;
+            return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got: k });
+        }
+        self.report.skipped_steps += k - self.k;
+        self.k = k;
         if self.k > 0 && self.control.as_ref().is_none_or(|c| c.k + 1 != self.k) {
             self.report.deadline_misses += 1;
             if now.saturating_sub(self.heard_controller) > self.pace.peer_timeout {
@@ -171,7 +183,7 @@ impl ObserverNode {
     /// Step `k` with its output (or, without it, the prediction `xhat1(k)`) and the control
     /// message held.
     fn step(&mut self) {
-        let Some(measured) = self.output.take() else { return };
+        let Some((_, measured)) = self.output.take() else { return };
         let k = self.k;
         if k > 0 {
             let (u, w) = self.control.as_ref().map_or((0.0, self.w), |c| (c.u, c.w_next));
@@ -247,6 +259,9 @@ impl Machine for ObserverNode {
         if self.status != Status::Running {
             return;
         }
+        if self.pace.clock == Clock::Realtime && self.output.is_some() {
+            return self.step_on_newest(now);
+        }
         let (deadline, fault) = self.awaited();
         if now >= deadline {
             self.fail(fault);
@@ -258,7 +273,8 @@ impl Machine for ObserverNode {
     }
 
     fn poll_timeout(&self) -> Option<Time> {
-        (self.status == Status::Running).then(|| self.awaited().0)
+        let held = self.pace.clock == Clock::Realtime && self.output.is_some();
+        (self.status == Status::Running).then(|| if held { self.output_at } else { self.awaited().0 })
     }
 
     fn status(&self) -> &Status {
@@ -351,15 +367,19 @@ mod tests {
         let mut m = ObserverNode::new(&s, pace);
         m.start(0);
         m.handle_message(1, output(0, 0.3));
+        assert_eq!(m.poll_timeout(), Some(1), "an output is stepped on once everything queued is in");
+        m.handle_timeout(1);
         assert!(drain(&mut m).iter().all(|f| !matches!(f, Msg::Tick(_))), "no clock tick in real time");
         // y(1) before u(0): a miss, stepped with what it has.
         m.handle_message(2, output(1, 0.1));
+        m.handle_timeout(2);
         assert_eq!(m.report().deadline_misses, 1);
         m.handle_message(3, control(0, 0.1, 0.2));
         m.handle_message(4, control(1, 0.2, 0.2));
         m.handle_message(5, control(0, 0.1, 0.2));
         assert_eq!(m.report().stale[&Channel::Control], 1, "an older control message is stale");
         m.handle_message(6, output(2, 0.0));
+        m.handle_timeout(6);
         assert_eq!(m.report().deadline_misses, 1);
         m.handle_message(7, control(2, 0.0, 0.0));
         assert_eq!(m.status(), &Status::Done);
@@ -370,8 +390,31 @@ mod tests {
         for k in 0..3 {
             m.handle_message(k, control(k, 0.0, 0.0));
             m.handle_message(k, output(k, 0.1));
+            m.handle_timeout(k);
         }
         assert_eq!(m.status(), &Status::Done);
+    }
+
+    #[test]
+    fn real_time_a_backlog_is_stepped_once_on_the_newest_output() {
+        let s = scenario(10);
+        let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
+        let mut m = ObserverNode::new(&s, pace);
+        m.start(0);
+        m.handle_message(1, output(0, 0.3));
+        m.handle_timeout(1);
+        drain(&mut m);
+        // Woken late: outputs 1 to 4 queued. Only y(4) counts; 1 to 3 are stale, and skipped.
+        for k in 1..5 {
+            m.handle_message(50, output(k, 0.1 * k as f64));
+        }
+        m.handle_timeout(50);
+        assert_eq!(m.report().stale[&Channel::Output], 3);
+        assert_eq!(m.report().skipped_steps, 3);
+        assert_eq!(m.report().steps, 5, "the next step is 5");
+        let Rows::Observer(rows) = &m.report().rows else { panic!() };
+        assert_eq!(rows.iter().map(|r| r.k).collect::<Vec<_>>(), [0, 4]);
+        assert_eq!(rows[1].z1, 0.4 - s.yd(4));
     }
 
     #[test]
@@ -444,21 +487,25 @@ mod tests {
     }
 
     #[test]
-    fn real_time_outputs_that_never_came_are_passed_with_the_prediction() {
+    fn real_time_steps_whose_outputs_never_came_are_skipped_and_the_run_ends_after_the_last() {
         let s = scenario(5);
         let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
         let mut m = ObserverNode::new(&s, pace);
         m.start(0);
         m.handle_message(1, output(0, 0.3));
+        m.handle_timeout(1);
         m.handle_message(2, control(0, 0.0, 0.0));
-        // y(1) and y(2) lost: y(3) arrives; steps 1 and 2 are taken with the prediction.
+        // y(1) and y(2) lost: y(3) arrives, and steps 1 and 2 are skipped, as after a pause.
         m.handle_message(3, output(3, 0.2));
-        assert_eq!(rows(&mut m).iter().map(|r| r.0).collect::<Vec<_>>(), [0, 1, 2, 3]);
-        assert_eq!(m.report().deadline_misses, 2, "steps 2 and 3 had no control of their k - 1");
+        m.handle_timeout(3);
+        assert_eq!(rows(&mut m).iter().map(|r| r.0).collect::<Vec<_>>(), [0, 3]);
+        assert_eq!(m.report().skipped_steps, 2);
         m.handle_message(4, gap(Channel::Output, 4));
+        m.handle_timeout(4);
         assert_eq!(m.report().steps, 4, "no gaps in real time");
         m.handle_message(5, output(4, 0.1));
-        assert_eq!(m.status(), &Status::Done, "real time ends after the last step");
+        m.handle_timeout(5);
+        assert_eq!(m.status(), &Status::Done, "real time ends after the last step, without u(K-1)");
     }
 
     #[test]

@@ -96,6 +96,9 @@ pub struct NodeReport {
     /// Controller: events taken at a step after their own (real time: arrived after the instant
     /// of their step; lock-step: held back by the link's delay).
     pub late_events: u64,
+    /// Real time: steps this node missed, woken too late for them (a pause, a stop), and skipped
+    /// rather than replayed as if they were current.
+    pub skipped_steps: u64,
     /// Real-time mode: steps whose input had not arrived when it was needed (plant and
     /// observer: `u(k-1)`).
     pub deadline_misses: u64,
@@ -134,6 +137,7 @@ impl NodeReport {
             delayed: BTreeMap::new(),
             gaps: BTreeMap::new(),
             late_events: 0,
+            skipped_steps: 0,
             deadline_misses: 0,
             lateness_ns: Vec::new(),
             loop_ns: 0,

@@ -65,21 +65,63 @@ pub const BUSY_SPIN: Duration = Duration::from_micros(100);
 pub const MAX_SUBSCRIBERS: usize = 4;
 /// Maximum number of publishers per service.
 pub const MAX_PUBLISHERS: usize = 2;
-/// Directory under which every run gets its own iceoryx2 root path.
-pub const ROOT_DIR: &str = "/tmp/etcnet-iox2";
-/// Longest accepted run id. iceoryx2 puts each wake-up listener's Unix datagram socket at
-/// `<root_path><prefix><port id, up to 39 digits>.event`, and a socket path must fit in
-/// `sun_path` (108 bytes including the NUL). With the root path and prefix both holding the
-/// run id, that leaves 18 characters for it.
-pub const MAX_RUN_ID_LEN: usize = (107
-    - ROOT_DIR.len()
-    - "/".len()
-    - "/".len()
-    - PREFIX_HEAD.len()
-    - "_".len()
-    - 39
-    - ".event".len())
-    / 2;
+/// The environment variable that sets the private runtime directory (see [`runtime_dir`]).
+pub const RUNTIME_DIR_VAR: &str = "ETCNET_RUNTIME_DIR";
+
+/// The user's private runtime directory, under which every run has its iceoryx2 root path
+/// (`<dir>/<run id>/`) and its launcher files: `$ETCNET_RUNTIME_DIR` if set, else
+/// `/tmp/etcnet-<uid>`. Created `0700` if missing; refused (naming the path and why) unless it
+/// is a real directory (not a symlink), owned by this user and closed to everyone else, so that
+/// another local user can neither plant it nor read, rename or remove what a run keeps there.
+pub fn runtime_dir() -> Result<PathBuf, Error> {
+    let dir = match std::env::var_os(RUNTIME_DIR_VAR) {
+        Some(d) => PathBuf::from(d),
+        None => PathBuf::from(format!("/tmp/etcnet-{}", effective_uid())),
+    };
+    private_dir(&dir)?;
+    Ok(dir)
+}
+
+fn effective_uid() -> u32 {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// Creates `dir` (mode `0700`) if missing, then checks that it is safe to keep a run's files in.
+pub fn private_dir(dir: &Path) -> Result<(), Error> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    let unsafe_dir = |why: String| Error::UnsafeDir { path: dir.to_owned(), why };
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(unsafe_dir(format!("cannot create it: {e}"))),
+    }
+    let m = std::fs::symlink_metadata(dir).map_err(|e| unsafe_dir(format!("cannot look at it: {e}")))?;
+    if m.file_type().is_symlink() {
+        return Err(unsafe_dir("it is a symbolic link".into()));
+    }
+    if !m.is_dir() {
+        return Err(unsafe_dir("it is not a directory".into()));
+    }
+    if m.uid() != effective_uid() {
+        return Err(unsafe_dir(format!("it belongs to uid {}, not to this user (uid {})", m.uid(), effective_uid())));
+    }
+    let mode = m.permissions().mode() & 0o777;
+    if mode & 0o077 != 0 {
+        return Err(unsafe_dir(format!("its mode is {mode:o}: others may use it (expected 700)")));
+    }
+    Ok(())
+}
+
+/// The longest run id whose iceoryx2 files fit under `dir`. iceoryx2 puts each wake-up
+/// listener's Unix datagram socket at `<root_path><prefix><port id, up to 39 digits>.event`, and
+/// a socket path must fit in `sun_path` (108 bytes including the NUL); the root path
+/// (`<dir>/<run id>/`) and the prefix both hold the run id.
+pub fn max_run_id_len(dir: &Path) -> usize {
+    let fixed = dir.as_os_str().len() + "/".len() + "/".len() + PREFIX_HEAD.len() + "_".len() + 39 + ".event".len();
+    107usize.saturating_sub(fixed) / 2
+}
+
 const PREFIX_HEAD: &str = "etcnet_";
 const SHM_DIR: &str = "/dev/shm";
 const SERVICE_NAMESPACE: &str = "etcnet";
@@ -91,9 +133,12 @@ const CONNECT_INTERVAL: Duration = Duration::from_millis(1);
 /// involved and the reason.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// A run id outside `[A-Za-z0-9_-]{1,MAX_RUN_ID_LEN}`.
-    #[error("bad run id {0:?}: expected 1 to {MAX_RUN_ID_LEN} characters from [A-Za-z0-9_-]")]
-    BadRunId(String),
+    /// A run id outside `[A-Za-z0-9_-]{1,max}`.
+    #[error("bad run id {id:?}: expected 1 to {max} characters from [A-Za-z0-9_-]")]
+    BadRunId { id: String, max: usize },
+    /// The runtime directory is not safe to keep a run's files in ([`runtime_dir`]).
+    #[error("runtime directory {path:?}: {why}")]
+    UnsafeDir { path: PathBuf, why: String },
     /// A node or service name that iceoryx2 rejects.
     #[error("bad {kind} name {name:?}: {reason}")]
     BadName {
@@ -141,14 +186,10 @@ pub enum Error {
     /// A node sent on a channel it does not publish (see `proto::topology`).
     #[error("this node does not publish on channel {0}")]
     NotPublished(Channel),
-    /// A peer node's queue on a channel stayed full for the send timeout: it is hung or dead.
-    #[error("{peers} is not answering: its {channel} queue stayed full, no frame taken within {waited:.1?}")]
-    PeerStalled {
-        /// The channel's subscribers, e.g. `observer-node` or `plant-node or observer-node`.
-        peers: String,
-        channel: Channel,
-        waited: Duration,
-    },
+    /// The service already has all the publishers it admits (a run's channel has one: a node
+    /// started twice, or another process publishing into the run).
+    #[error("service {service:?} already has its {max} publisher(s): is this node already running in this run, or another process publishing into it?")]
+    PublisherTaken { service: String, max: usize },
     /// A stop signal arrived while waiting.
     #[error("stopped by a signal")]
     Stopped,
@@ -184,22 +225,36 @@ pub fn quiet_iceoryx_logs() {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunScope {
     run_id: String,
+    /// The user's private runtime directory ([`runtime_dir`]).
+    dir: PathBuf,
 }
 
 impl RunScope {
-    /// Scope for `run_id`, which must match `[A-Za-z0-9_-]{1,18}` ([`MAX_RUN_ID_LEN`]), else
+    /// Scope for `run_id` in the user's [`runtime_dir`]. The id must match
+    /// `[A-Za-z0-9_-]{1,max}` ([`max_run_id_len`]; 19 in `/tmp/etcnet-0`), else
     /// [`Error::BadRunId`].
     pub fn new(run_id: &str) -> Result<Self, Error> {
-        let valid = (1..=MAX_RUN_ID_LEN).contains(&run_id.len())
-            && run_id
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        let dir = runtime_dir()?;
+        let max = max_run_id_len(&dir);
+        let valid = (1..=max).contains(&run_id.len())
+            && run_id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
         if !valid {
-            return Err(Error::BadRunId(run_id.to_owned()));
+            return Err(Error::BadRunId { id: run_id.to_owned(), max });
         }
-        Ok(Self {
-            run_id: run_id.to_owned(),
-        })
+        Ok(Self { run_id: run_id.to_owned(), dir })
+    }
+
+    /// The longest run id in this scope's runtime directory.
+    pub fn max_run_id_len(&self) -> usize {
+        max_run_id_len(&self.dir)
+    }
+
+    /// A private directory of the run's own for files beside iceoryx2's (the launcher's
+    /// reports): `<runtime dir>/<run id>.run/`, created `0700`.
+    pub fn files_dir(&self) -> Result<PathBuf, Error> {
+        let dir = self.dir.join(format!("{}.run", self.run_id));
+        private_dir(&dir)?;
+        Ok(dir)
     }
 
     /// The run id.
@@ -212,9 +267,9 @@ impl RunScope {
         format!("{PREFIX_HEAD}{}_", self.run_id)
     }
 
-    /// The run's iceoryx2 root directory: `/tmp/etcnet-iox2/<run_id>/`.
+    /// The run's iceoryx2 root directory: `<runtime dir>/<run_id>/`.
     pub fn root_path(&self) -> PathBuf {
-        Path::new(ROOT_DIR).join(&self.run_id)
+        self.dir.join(&self.run_id)
     }
 
     /// The iceoryx2 config of this run: iceoryx2 defaults (no config file is read), with
@@ -303,14 +358,89 @@ fn ignore_not_found(result: io::Result<()>) -> io::Result<()> {
     }
 }
 
-/// How a [`Subscriber`] waits in [`Subscriber::recv_timeout`].
+/// How a node (or a [`Subscriber`]) waits for its next frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wait {
-    /// Sleep on the paired wake-up listener (costs a kernel wake-up, frees the core).
+    /// Sleep on the wake-up listeners (costs a kernel wake-up, frees the core).
     Blocking,
-    /// Poll the queue: spin for [`BUSY_SPIN`], then poll with `yield_now` in between
-    /// (lowest latency, burns a core).
+    /// Poll the queues: spin for [`BUSY_SPIN`], then poll with `yield_now` in between
+    /// (lowest latency while it has a core of its own, burns it).
     BusyPoll,
+    /// Spin a short budget (a CPU relax, then yields), then sleep as [`Wait::Blocking`] does. The
+    /// budget adapts: it grows toward twice what waits that ended in the spin took, and halves
+    /// after a wait that had to sleep, between [`SPIN_MIN`] and [`SPIN_MAX`].
+    Adaptive,
+}
+
+impl Wait {
+    pub const ALL: [Wait; 3] = [Wait::Blocking, Wait::BusyPoll, Wait::Adaptive];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Wait::Blocking => "blocking",
+            Wait::BusyPoll => "busy-poll",
+            Wait::Adaptive => "adaptive",
+        }
+    }
+}
+
+impl std::fmt::Display for Wait {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Wait {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Wait::ALL
+            .into_iter()
+            .find(|w| w.as_str() == s)
+            .ok_or_else(|| format!("unknown wait `{s}` (expected blocking, busy-poll or adaptive)"))
+    }
+}
+
+/// The shortest spin of [`Wait::Adaptive`].
+pub const SPIN_MIN: Duration = Duration::from_micros(1);
+/// The longest spin of [`Wait::Adaptive`].
+pub const SPIN_MAX: Duration = Duration::from_micros(10);
+
+/// The spin budget of [`Wait::Adaptive`].
+#[derive(Debug, Clone, Copy)]
+struct Spin {
+    budget: Duration,
+}
+
+impl Default for Spin {
+    fn default() -> Self {
+        Self { budget: SPIN_MAX / 2 }
+    }
+}
+
+impl Spin {
+    /// Spins until `ready` says so (true) or the budget, at most `limit`, is spent (false): a
+    /// CPU relax between looks through the first half, a yield through the second, so that a
+    /// peer on the same core can run.
+    fn spin(&mut self, limit: Duration, mut ready: impl FnMut() -> Result<bool, Error>) -> Result<bool, Error> {
+        let start = Instant::now();
+        let budget = self.budget.min(limit);
+        loop {
+            if ready()? {
+                self.budget = self.budget.max(start.elapsed() * 2).min(SPIN_MAX);
+                return Ok(true);
+            }
+            let spent = start.elapsed();
+            if spent >= budget {
+                self.budget = (self.budget / 2).max(SPIN_MIN);
+                return Ok(false);
+            }
+            if spent < budget / 2 {
+                spin_loop();
+            } else {
+                thread::yield_now();
+            }
+        }
+    }
 }
 
 /// Messages and bytes moved through one port.
@@ -334,6 +464,25 @@ impl Counters {
 pub struct Ports {
     node: Node<ipc::Service>,
     send_timeout: Duration,
+    services: ServiceSettings,
+}
+
+/// How the services a [`Ports`] opens behave; every side of a service must open it alike.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSettings {
+    /// A full subscriber queue drops its oldest frame (newest data wins: a slow or stopped
+    /// reader never holds up its sender), instead of back-pressure on the sender.
+    pub safe_overflow: bool,
+    /// Publishers a service admits; one more is refused.
+    pub max_publishers: usize,
+}
+
+impl ServiceSettings {
+    /// Back-pressure and up to [`MAX_PUBLISHERS`] publishers: [`Ports::open`]'s default.
+    pub const STRICT: Self = Self { safe_overflow: false, max_publishers: MAX_PUBLISHERS };
+    /// The run's channels ([`Iox2`]): newest data wins, and exactly the one publisher the
+    /// topology has, so that a second one (an intruder, a node started twice) is refused.
+    pub const RUN: Self = Self { safe_overflow: true, max_publishers: 1 };
 }
 
 #[derive(Debug)]
@@ -357,7 +506,7 @@ impl Ports {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| iox_err("create node", node_name, e))?;
-        Ok(Self { node, send_timeout: SEND_TIMEOUT })
+        Ok(Self { node, send_timeout: SEND_TIMEOUT, services: ServiceSettings::STRICT })
     }
 
     /// Opens (or creates) service `etcnet/<name>` and its wake-up event service
@@ -375,11 +524,11 @@ impl Ports {
             .node
             .service_builder(&service_name(&full)?)
             .publish_subscribe::<[u8]>()
-            .enable_safe_overflow(false)
+            .enable_safe_overflow(self.services.safe_overflow)
             .subscriber_max_buffer_size(QUEUE_DEPTH)
             .history_size(0)
             .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(MAX_PUBLISHERS)
+            .max_publishers(self.services.max_publishers)
             .open_or_create()
             .map_err(|e| iox_err("open service", &full, e))?;
         let wake_name = format!("{full}/wake");
@@ -398,6 +547,11 @@ impl Ports {
 
     /// Publisher on service `name` for frames of up to `max_len` bytes. Each
     /// [`Publisher::send`] also notifies the paired wake-up service.
+    /// How the services opened from now on behave.
+    pub fn set_service_settings(&mut self, settings: ServiceSettings) {
+        self.services = settings;
+    }
+
     /// How long the publishers created from now on wait for space in a full subscriber queue.
     pub fn set_send_timeout(&mut self, timeout: Duration) {
         self.send_timeout = timeout;
@@ -419,7 +573,12 @@ impl Ports {
                 }
             })
             .create()
-            .map_err(|e| iox_err("create publisher", &services.name, e))?;
+            .map_err(|e| match e {
+                iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                    Error::PublisherTaken { service: services.name.clone(), max: self.services.max_publishers }
+                }
+                e => iox_err("create publisher", &services.name, e),
+            })?;
         let notifier = services
             .wake
             .notifier_builder()
@@ -458,6 +617,7 @@ impl Ports {
             services,
             max_len,
             wait,
+            spin: Spin::default(),
             counters: Counters::default(),
         })
     }
@@ -617,6 +777,7 @@ pub struct Subscriber {
     services: Services,
     max_len: usize,
     wait: Wait,
+    spin: Spin,
     counters: Counters,
 }
 
@@ -662,13 +823,25 @@ impl Subscriber {
             match self.wait {
                 // A wake-up that raced with the `try_recv` above is kept by the listener, so
                 // this returns at once and the loop receives the frame.
-                Wait::Blocking => match self.listener.timed_wait(|_| {}, remaining) {
-                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                    Err(e) => return Err(iox_err("wait for wake-up", &self.services.name, e)),
-                },
+                Wait::Blocking => self.sleep(remaining)?,
+                Wait::Adaptive => {
+                    let (port, name) = (&self.port, &self.services.name);
+                    let came = self.spin.spin(remaining, || port.has_samples().map_err(|e| iox_err("look at the queue", name, e)))?;
+                    if !came {
+                        self.sleep(deadline.saturating_duration_since(Instant::now()))?;
+                    }
+                }
                 Wait::BusyPoll if now - start < BUSY_SPIN => spin_loop(),
                 Wait::BusyPoll => thread::yield_now(),
             }
+        }
+    }
+
+    /// Sleeps on the wake-up listener, at most `timeout`.
+    fn sleep(&self, timeout: Duration) -> Result<(), Error> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(iox_err("wait for wake-up", &self.services.name, e)),
         }
     }
 
@@ -739,6 +912,7 @@ pub struct Iox2 {
     publishers: Vec<(Channel, Publisher)>,
     subscribers: Vec<(Channel, Subscriber)>,
     wait: Wait,
+    spin: Spin,
     /// Where the next [`crate::Transport::try_recv`] starts looking (round robin).
     next: usize,
     /// Last, so that it is dropped last: once the node is gone, peers may take the run as
@@ -747,11 +921,12 @@ pub struct Iox2 {
 }
 
 impl Iox2 {
-    /// `node`'s ports in `scope` under `clock`; a subscriber whose queue stays full for
-    /// `peer_timeout` is taken as lost ([`Error::PeerStalled`]).
-    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, wait: Wait, peer_timeout: Duration) -> Result<Self, Error> {
+    /// `node`'s ports in `scope` under `clock`, on services with [`ServiceSettings::RUN`]: a
+    /// sender is never held up by a reader (a lost peer is noticed by what it owes, within the
+    /// peer timeout), and a second publisher on a channel is refused.
+    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, wait: Wait) -> Result<Self, Error> {
         let mut ports = Ports::open(scope, node.process())?;
-        ports.set_send_timeout(peer_timeout);
+        ports.set_service_settings(ServiceSettings::RUN);
         let publishers = node
             .publishes(clock)
             .map(|c| Ok((c, ports.publisher(c.service(), proto::codec::MAX_FRAME)?)))
@@ -760,7 +935,7 @@ impl Iox2 {
             .subscribes(clock)
             .map(|c| Ok((c, ports.subscriber(c.service(), proto::codec::MAX_FRAME, wait)?)))
             .collect::<Result<_, Error>>()?;
-        Ok(Self { publishers, subscribers, wait, next: 0, ports })
+        Ok(Self { publishers, subscribers, wait, spin: Spin::default(), next: 0, ports })
     }
 
     /// Blocks on the WaitSet until a listener is notified, `timeout` passes, or a signal.
@@ -797,14 +972,7 @@ impl crate::Transport for Iox2 {
         let Some((_, p)) = self.publishers.iter_mut().find(|(c, _)| *c == channel) else {
             return Err(Error::NotPublished(channel));
         };
-        let reached = p.send(frame).map_err(|e| match e {
-            Error::SubscriberStalled { .. } => Error::PeerStalled {
-                peers: channel.subscribers().iter().map(|n| n.process()).collect::<Vec<_>>().join(" or "),
-                channel,
-                waited: self.ports.send_timeout,
-            },
-            e => e,
-        })?;
+        let reached = p.send(frame)?;
         let want = channel.subscribers().len();
         if reached < want {
             tracing::warn!(%channel, "a frame reached {reached} of {want} subscribers");
@@ -836,8 +1004,24 @@ impl crate::Transport for Iox2 {
                 return Ok(());
             }
         }
+        let queued = |subscribers: &[(Channel, Subscriber)]| -> Result<bool, Error> {
+            for (_, s) in subscribers {
+                if s.has_frames()? {
+                    return Ok(true);
+                }
+            }
+            Ok(false)
+        };
         match self.wait {
             Wait::Blocking => self.block(timeout),
+            Wait::Adaptive => {
+                let start = Instant::now();
+                let subscribers = &self.subscribers;
+                if self.spin.spin(timeout, || queued(subscribers))? {
+                    return Ok(());
+                }
+                self.block(timeout.saturating_sub(start.elapsed()))
+            }
             Wait::BusyPoll => {
                 let start = Instant::now();
                 while start.elapsed() < timeout {
@@ -866,5 +1050,64 @@ impl crate::Transport for Iox2 {
         let _ = wait_until(timeout, &never, || {
             Instant::now() >= until || self.publishers.iter().all(|(_, p)| p.subscribers() == 0)
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("etcnet-priv-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        let _ = std::fs::remove_file(&d);
+        d
+    }
+
+    #[test]
+    fn a_missing_runtime_dir_is_made_private() {
+        let d = scratch("new");
+        private_dir(&d).unwrap();
+        assert_eq!(std::fs::metadata(&d).unwrap().permissions().mode() & 0o777, 0o700);
+        std::fs::remove_dir(&d).unwrap();
+    }
+
+    #[test]
+    fn a_planted_open_foreign_or_linked_runtime_dir_is_refused() {
+        let open = scratch("open");
+        std::fs::create_dir(&open).unwrap();
+        std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o777)).unwrap();
+        assert!(private_dir(&open).unwrap_err().to_string().contains("its mode is 777"));
+
+        let link = scratch("link");
+        std::os::unix::fs::symlink(&open, &link).unwrap();
+        assert!(private_dir(&link).unwrap_err().to_string().contains("symbolic link"));
+
+        let file = scratch("file");
+        std::fs::write(&file, b"").unwrap();
+        assert!(private_dir(&file).unwrap_err().to_string().contains("not a directory"));
+
+        if effective_uid() == 0 {
+            let foreign = scratch("foreign");
+            std::fs::DirBuilder::new().create(&foreign).unwrap();
+            std::fs::set_permissions(&foreign, std::fs::Permissions::from_mode(0o700)).unwrap();
+            std::os::unix::fs::chown(&foreign, Some(4242), None).unwrap();
+            assert!(private_dir(&foreign).unwrap_err().to_string().contains("belongs to uid 4242"));
+            std::fs::remove_dir(&foreign).unwrap();
+        }
+        for p in [&link, &file] {
+            std::fs::remove_file(p).unwrap();
+        }
+        std::fs::remove_dir(&open).unwrap();
+    }
+
+    #[test]
+    fn the_longest_run_id_fits_the_socket_path() {
+        let dir = Path::new("/tmp/etcnet-0");
+        let max = max_run_id_len(dir);
+        assert_eq!(max, 19);
+        let path = format!("{}/{}/{PREFIX_HEAD}{}_{}.event", dir.display(), "x".repeat(max), "x".repeat(max), "9".repeat(39));
+        assert!(path.len() <= 107, "{} bytes", path.len());
     }
 }
