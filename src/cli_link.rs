@@ -79,6 +79,7 @@ fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path,
         offset: 0.5,
         peer_timeout_ms: 1000,
         wait: transport::Wait::Blocking,
+        rt: etcnet::rt::RtArgs::default(),
         timeout: Duration::from_secs_f64(60.0 + s.steps as f64 * 1e-3),
     };
     let launched = runtime.block_on(launch(&opts))?;

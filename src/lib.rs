@@ -6,6 +6,7 @@ pub mod plot;
 pub mod launch;
 pub mod link_sweep;
 pub mod node;
+pub mod rt;
 pub mod run;
 pub mod sim;
 pub mod stop;

@@ -56,6 +56,9 @@ pub struct Controller {
     held: Event,
     /// `k_s`, the step of the held event, once one has come.
     held_k: Option<u64>,
+    /// Reused by each step: `PhiC(chi(k_s))` and the action's input `[xhat(k_s), yd(k+n)]`.
+    phi_c: DVector<f64>,
+    xi: Vec<f64>,
 }
 
 /// What became of an event the controller got (networked pattern).
@@ -63,8 +66,8 @@ pub struct Controller {
 pub enum Receipt {
     /// Of the step it is taken at: held, and its update (65) due now.
     Fresh,
-    /// Of an earlier step, newer than the one held: held; its update (65) applied if it is at
-    /// most `late` steps late.
+    /// Of an earlier step, newer than the one held: held; its update (65) applied if its
+    /// `PhiA(j-n)` is still kept.
     Late,
     /// No newer than the one held: discarded.
     Stale,
@@ -95,6 +98,8 @@ impl Controller {
             j_prev: 0.0,
             held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n] },
             held_k: None,
+            phi_c: DVector::zeros(s.critic.neurons),
+            xi: Vec::with_capacity(n + 1),
             scenario: s.clone(),
         }
     }
@@ -133,9 +138,11 @@ impl Controller {
     fn action_update(&mut self, j: u64, z1: f64) {
         let n = self.n() as u64;
         let Some(h) = j.checked_sub(n).map(|i| self.history(i)).filter(|&h| self.at[h] == Some(j - n)) else { return };
-        let step = &self.phi_a[h] * (self.scenario.action.gamma_a * (z1 + self.j_at[h]));
+        let scale = self.scenario.action.gamma_a * (z1 + self.j_at[h]);
         let r = self.slot(j);
-        self.wa[r] -= step;
+        for (w, p) in self.wa[r].as_mut_slice().iter_mut().zip(self.phi_a[h].as_slice()) {
+            *w -= p * scale;
+        }
     }
 
     /// Centralized pattern, step 1 before the trigger: the update is due when an event fired at
@@ -156,7 +163,6 @@ impl Controller {
         if self.held_k.is_some_and(|h| e.k <= h) {
             return Receipt::Stale;
         }
-        // Nothing if the event is later than the history reaches (`late` steps).
         self.action_update(e.k, e.chi[0]);
         self.held.clone_from(e);
         self.held_k = Some(e.k);
@@ -184,22 +190,24 @@ impl Controller {
     /// (then the critic update (56) is due, with `p` of the held `z1(k_s)`).
     pub fn decide(&mut self, k: u64, event: bool) -> Step {
         let c = &self.scenario.critic;
-        let phi_c = self.critic.eval(&self.held.chi);
-        let j = if c.enabled { self.wc.dot(&phi_c) } else { 0.0 };
+        self.critic.eval_into(&self.held.chi, self.phi_c.as_mut_slice());
+        let j = if c.enabled { self.wc.dot(&self.phi_c) } else { 0.0 };
         if event && c.enabled {
             let e = &self.held;
             let p = if e.chi[0].abs() <= c.tau { 0.0 } else { 1.0 };
             let td = j - c.gamma * self.j_prev + discount(c.gamma, c.horizon) * p;
-            self.wc -= phi_c * (c.gamma_c * td);
+            let scale = c.gamma_c * td;
+            for (w, p) in self.wc.as_mut_slice().iter_mut().zip(self.phi_c.as_slice()) {
+                *w -= p * scale;
+            }
         }
         let n = self.n();
-        let mut xi = self.held.xhat.clone();
-        xi.push(self.scenario.yd(k + n as u64));
-        let phi_a = self.action.eval(&xi);
-        let r = self.slot(k);
-        let u = self.wa[r].dot(&phi_a);
-        let h = self.history(k);
-        self.phi_a[h] = phi_a;
+        self.xi.clear();
+        self.xi.extend_from_slice(&self.held.xhat);
+        self.xi.push(self.scenario.yd(k + n as u64));
+        let (r, h) = (self.slot(k), self.history(k));
+        self.action.eval_into(&self.xi, self.phi_a[h].as_mut_slice());
+        let u = self.wa[r].dot(&self.phi_a[h]);
         self.j_at[h] = j;
         self.at[h] = Some(k);
         self.fired[r] = event;
