@@ -114,7 +114,10 @@ fn real_time_runs_through_a_lossy_and_late_link() {
         }
     }
     assert!(j.get("pacing").and_then(|p| p.get("gaps")).is_none(), "no gaps in real time: {}", j["pacing"]);
-    assert_eq!(j["steps"].as_u64(), Some(400));
+    // A lost output is a step the observer skips: no record of it.
+    let skipped = j["realtime"]["skipped_steps"].as_u64().unwrap();
+    assert!(skipped >= links[0].1, "{skipped} steps skipped, {} outputs lost", links[0].1);
+    assert_eq!(j["steps"].as_u64(), Some(400 - skipped));
 }
 
 #[test]

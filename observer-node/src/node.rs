@@ -13,7 +13,8 @@
 //! prediction `xhat1(k)` for `y(k)`, so that the correction of (10), (13) is zero for that step;
 //! in real time the steps whose outputs never came are skipped, as after a pause. Every control
 //! message's acknowledgement is handed to the trigger (`trigger.ack`). The run ends when the
-//! control channel's step `K-1` has arrived (lock-step) or after the last step (real time).
+//! control channel's step `K-1` has arrived (lock-step); in real time after the last step, or a
+//! period after `u(K-1)` if the last outputs never come.
 
 use std::collections::VecDeque;
 
@@ -42,6 +43,9 @@ pub struct ObserverNode {
     control_pending: bool,
     /// Real time: when the held output arrived.
     output_at: Time,
+    /// Real time: once the controller has acted on the last step, by when this node ends (its
+    /// last outputs may never come: lost, or skipped by a plant woken late).
+    ends_at: Option<Time>,
     w: f64,
     y_prev: f64,
     heard_plant: Time,
@@ -63,6 +67,7 @@ impl ObserverNode {
             control: None,
             control_pending: false,
             output_at: 0,
+            ends_at: None,
             w: s.initial_w(),
             y_prev: 0.0,
             heard_plant: 0,
@@ -169,6 +174,10 @@ impl ObserverNode {
                     return self.stale(Channel::Control);
                 }
                 self.control = c;
+                if k + 1 >= self.scenario.steps && self.ends_at.is_none() {
+                    // y(K-1) normally came before u(K-1); a period more for it at most.
+                    self.ends_at = Some(after(now, self.pace.period));
+                }
             }
         }
     }
@@ -262,6 +271,10 @@ impl Machine for ObserverNode {
         if self.pace.clock == Clock::Realtime && self.output.is_some() {
             return self.step_on_newest(now);
         }
+        if self.ends_at.is_some_and(|t| now >= t) {
+            self.status = Status::Done;
+            return;
+        }
         let (deadline, fault) = self.awaited();
         if now >= deadline {
             self.fail(fault);
@@ -274,7 +287,8 @@ impl Machine for ObserverNode {
 
     fn poll_timeout(&self) -> Option<Time> {
         let held = self.pace.clock == Clock::Realtime && self.output.is_some();
-        (self.status == Status::Running).then(|| if held { self.output_at } else { self.awaited().0 })
+        let next = if held { self.output_at } else { self.ends_at.unwrap_or(Time::MAX).min(self.awaited().0) };
+        (self.status == Status::Running).then_some(next)
     }
 
     fn status(&self) -> &Status {
@@ -506,6 +520,19 @@ mod tests {
         m.handle_message(5, output(4, 0.1));
         m.handle_timeout(5);
         assert_eq!(m.status(), &Status::Done, "real time ends after the last step, without u(K-1)");
+
+        // The last output lost: the node ends a period after u(K-1), not on a peer timeout.
+        let mut m = ObserverNode::new(&s, pace);
+        m.start(0);
+        m.handle_message(1, output(3, 0.2));
+        m.handle_timeout(1);
+        m.handle_message(10, control(4, 0.0, 0.0));
+        assert_eq!(m.poll_timeout(), Some(10 + 2 * MS));
+        m.handle_timeout(10 + 2 * MS - 1);
+        assert_eq!(m.status(), &Status::Running);
+        m.handle_timeout(10 + 2 * MS);
+        assert_eq!(m.status(), &Status::Done);
+        assert_eq!(m.report().steps, 4);
     }
 
     #[test]

@@ -6,7 +6,8 @@
 //!
 //! Real time: a lost frame is not sent; a delayed one is sent once `delay` periods plus
 //! `delay_ms` have passed (released whenever the node's shell calls the transport, and waits
-//! are cut short for it: about a millisecond late at most, the backends' wait resolution).
+//! are cut short for it: up to about 2 ms late, the resolution of the shell's and the backends'
+//! waits).
 //!
 //! Lock-step (no wall clock, so the link also keeps the simulation clock honest):
 //! - a channel with a frame every step ([`Channel::Output`], [`Channel::Control`]): a frame of
