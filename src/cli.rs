@@ -30,6 +30,9 @@ enum Command {
     Plot(PlotArgs),
     /// Run the in-process sim over a grid of scenario values; mark the trigger-rate/MSTE Pareto front.
     Sweep(SweepArgs),
+    /// The networked loop's MSTE and event-link frames against one link setting (loss, delay),
+    /// for several schemes, over several seeds (docs/NETWORK.md).
+    LinkSweep(crate::cli_link::LinkSweepArgs),
     /// List the shipped scenarios, or show one resolved (every default written out).
     Scenario(crate::cli_scenario::ScenarioCmd),
     /// Measure the transport against its limit: raw ping-pong, the lock-step loop, real-time jitter.
@@ -138,6 +141,7 @@ pub fn main() -> ExitCode {
         Some(Command::Topic(cmd)) => crate::cli_topic::main(cmd),
         Some(Command::Report(args)) => crate::cli_record::report(args),
         Some(Command::Merge(args)) => crate::cli_record::merge(args),
+        Some(Command::LinkSweep(args)) => crate::cli_link::main(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -154,9 +158,22 @@ pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) 
     etcnet::files::write_atomic(path, |w| Ok(w.write_all((text + "\n").as_bytes())?))
 }
 
+/// The link model's settings that only real time takes are refused in lock-step (`sim`, `sweep`,
+/// and `run --clock lockstep`), naming the key.
+pub(crate) fn link_for(s: &Scenario, clock: proto::Clock) -> Result<(), Failure> {
+    s.link
+        .check_clock(clock)
+        .map_err(|(key, reason)| Failure::input(anyhow::anyhow!("scenario `{}`: key `{key}`: {reason}", s.name)))
+}
+
+fn lockstep_link(s: &Scenario) -> Result<(), Failure> {
+    link_for(s, proto::Clock::Lockstep)
+}
+
 fn sim(args: SimArgs) -> Result<(), Failure> {
     use std::ops::ControlFlow::{Break, Continue};
     let s = args.scenario.load("paper")?;
+    lockstep_link(&s)?;
     etcnet::stop::flag();
     // The trace streams to its file and the figures are running sums: memory does not grow with
     // the steps, unless --plots asks for the whole trace.
@@ -180,7 +197,7 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
         // A recorded run keeps its frames (and so its trace) until it is written out.
         Some(path) => {
             let run = crate::cli_record::record_sim(&s, args.pattern, path)?;
-            let mut end = etcnet::sim::Ended { steps: 0, divergence: run.divergence.clone(), stopped: false };
+            let mut end = etcnet::sim::Ended { steps: 0, divergence: run.divergence.clone(), stopped: false, links: Vec::new() };
             for r in &run.records {
                 end.steps += 1;
                 if sink(r).is_break() {
@@ -220,6 +237,7 @@ fn sim(args: SimArgs) -> Result<(), Failure> {
         warning: etcnet::summary::tracking_warning(&figures, &time_triggered),
         figures,
         time_triggered,
+        links: end.links,
     };
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;
@@ -297,6 +315,9 @@ struct SweepArgs {
 fn sweep(args: SweepArgs) -> Result<(), Failure> {
     use etcnet::sweep;
     let points = sweep::points(args.scenario.name("paper"), &args.scenario.set, &args.grid).map_err(Failure::input)?;
+    for p in &points {
+        lockstep_link(&p.scenario)?;
+    }
     let marked: Vec<Scenario> = args
         .mark
         .iter()

@@ -7,6 +7,7 @@ pub mod record;
 pub mod reports;
 pub mod launch;
 pub mod live;
+pub mod link_sweep;
 pub mod node;
 pub mod rt;
 pub mod run;

@@ -3,6 +3,7 @@
 mod bench;
 mod cli;
 mod cli_record;
+mod cli_link;
 mod cli_run;
 mod cli_scenario;
 mod cli_topic;

@@ -13,6 +13,7 @@ use proto::report::{NodeReport, RunInfo};
 use proto::{Clock, Machine, NodeId, Override, Pace, Scenario, ScenarioError};
 use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::Iox2;
+use transport::link::Lossy;
 use transport::tap::{Tap, Traced};
 use transport::{RunScope, Transport, Wait};
 
@@ -70,6 +71,8 @@ pub enum NodeError {
     Scenario(#[from] ScenarioError),
     #[error("bad argument: {0}")]
     Argument(String),
+    #[error("scenario key `{0}`: {1}")]
+    Link(String, String),
     #[error(transparent)]
     Transport(#[from] transport::Error),
     #[error(transparent)]
@@ -90,7 +93,7 @@ impl NodeError {
     /// 2 for bad input, 1 for everything else.
     fn exit_code(&self) -> u8 {
         match self {
-            NodeError::Scenario(_) | NodeError::Argument(_) => 2,
+            NodeError::Scenario(_) | NodeError::Argument(_) | NodeError::Link(..) => 2,
             _ => 1,
         }
     }
@@ -172,6 +175,7 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
 fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
+    scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
     let scope = RunScope::new(&args.run_id)?;
     let recorder = match &args.record_dir {
         Some(dir) => {
@@ -189,6 +193,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         None => None,
     };
     let transport = Iox2::open(&scope, node, args.clock, args.wait)?;
+    let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
     let result = match node {
         NodeId::Plant => drive(PlantNode::new(s, pace), transport, s.n, r, args, report),
@@ -209,7 +214,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
 /// Runs `machine` over `transport`, through a tap and traced when recording.
 fn drive(
     machine: impl Machine,
-    transport: Iox2,
+    transport: impl Transport,
     n: usize,
     recorder: Option<&NodeRecorder>,
     args: &NodeArgs,
@@ -235,6 +240,7 @@ fn shell(mut machine: impl Machine, mut endpoint: Endpoint<impl Transport>, args
     *report = std::mem::replace(machine.report(), NodeReport::new(node));
     report.knobs = knobs;
     endpoint.count_into(report);
+    endpoint.transport().count_into(report);
     tracing::info!(steps = report.steps, "{} node ended", node.name());
     // Leave the peers' channels first, so that each side's linger ends.
     endpoint.transport().close_inputs();

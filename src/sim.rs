@@ -1,6 +1,7 @@
 //! The in-process simulator. Under the networked pattern it is the three node machines
-//! ([`PlantNode`], [`ObserverNode`], [`ControllerNode`]) over the in-memory transport, in
-//! lock-step: the same step protocol, codec and shell as the three processes. The centralized
+//! ([`PlantNode`], [`ObserverNode`], [`ControllerNode`]) over the in-memory transport behind the
+//! scenario's link model ([`Lossy`]), in lock-step: the same step protocol, codec, link and shell
+//! as the three processes. The centralized
 //! pattern is the paper's idealisation, where the sensor knows the controller's `Wa(k)` within
 //! the step: no network can carry that, so it wires the state machines directly ([`Loop`]).
 
@@ -13,10 +14,12 @@ use proto::report::{Clock, NodeReport};
 use proto::{Machine, NodeId, Pace, Pattern, Scenario, Time};
 use transport::Transport;
 use transport::endpoint::Endpoint;
+use transport::link::Lossy;
 use transport::memory::Hub;
 
 use std::ops::ControlFlow;
 
+use crate::run::LinkCount;
 use crate::trace::Record;
 
 /// A signal that left the finite, bounded range.
@@ -119,23 +122,30 @@ pub struct Ended {
     pub divergence: Option<Divergence>,
     /// `each` asked to stop.
     pub stopped: bool,
+    /// Networked: each link's counts, as the nodes counted them at the transport and the link
+    /// model (empty under the centralized pattern, which has no links).
+    pub links: Vec<LinkCount>,
 }
 
 /// Runs `s` as [`simulate`] does, handing each step's record to `each` as soon as it is made
 /// and keeping none: memory does not grow with the number of steps. `each` returns
 /// `ControlFlow::Break` to stop the run early.
 pub fn simulate_with(s: &Scenario, pattern: Pattern, mut each: impl FnMut(&Record) -> ControlFlow<()>) -> Ended {
-    let mut ended = Ended { steps: 0, divergence: None, stopped: false };
+    let mut ended = Ended { steps: 0, divergence: None, stopped: false, links: Vec::new() };
     let mut take = |r: &Record| {
         ended.steps += 1;
         ended.divergence = find_divergence(r);
         ended.stopped = each(r).is_break();
         if ended.divergence.is_some() || ended.stopped { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
     };
-    match pattern {
+    let links = match pattern {
         Pattern::Networked => networked(s, &mut take),
-        Pattern::Centralized => centralized(s, &mut take),
-    }
+        Pattern::Centralized => {
+            centralized(s, &mut take);
+            Vec::new()
+        }
+    };
+    ended.links = links;
     ended
 }
 
@@ -149,10 +159,10 @@ pub const PACE: Pace = Pace { clock: Clock::Lockstep, period: 0, offset: 0, peer
 /// The three node machines over the in-memory transport, lock-step, until every node is done or
 /// one has failed and nothing moves any more, or `each` breaks. Each step's rows are joined into
 /// its record as soon as all three nodes have logged it.
-fn networked(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) {
+fn networked(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) -> Vec<LinkCount> {
     let hub = Hub::new();
-    let endpoint = |node| Endpoint::new(hub.attach(node, Clock::Lockstep), s.n);
-    networked_over(
+    let endpoint = |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &PACE), s.n);
+    let reports = networked_over(
         (PlantNode::new(s, PACE), endpoint(NodeId::Plant)),
         (ObserverNode::new(s, PACE), endpoint(NodeId::Observer)),
         (ControllerNode::new(s, PACE), endpoint(NodeId::Controller)),
@@ -160,6 +170,7 @@ fn networked(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) {
         false,
         each,
     );
+    crate::run::links(&reports.iter().collect::<Vec<_>>())
 }
 
 /// A networked run with its nodes' reports (their counts, and with `keep_rows` their rows).
@@ -173,7 +184,7 @@ pub struct Networked {
 /// grows with the steps; [`simulate_with`] streams instead).
 pub fn networked_reports(s: &Scenario) -> Networked {
     let hub = Hub::new();
-    let endpoint = |node| Endpoint::new(hub.attach(node, Clock::Lockstep), s.n);
+    let endpoint = |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &PACE), s.n);
     let mut records = Vec::new();
     let reports = networked_over(
         (PlantNode::new(s, PACE), endpoint(NodeId::Plant)),
@@ -229,10 +240,11 @@ pub fn networked_over<T: Transport>(
     reports
 }
 
-fn report<T: Transport>((mut machine, endpoint): (impl Machine, Endpoint<T>)) -> NodeReport {
+fn report<T: Transport>((mut machine, mut endpoint): (impl Machine, Endpoint<T>)) -> NodeReport {
     let node = machine.node();
     let mut report = std::mem::replace(machine.report(), NodeReport::new(node));
     endpoint.count_into(&mut report);
+    endpoint.transport().count_into(&mut report);
     report
 }
 
@@ -244,6 +256,7 @@ fn pump<T: Transport>(node: &mut (impl Machine, Endpoint<T>), now: impl Fn() -> 
     endpoint.flush(machine).expect("a node sends on its own channels");
     endpoint.pump(machine, now).expect("a node sends on its own channels")
 }
+
 
 fn centralized(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) {
     let mut closed = Loop::new(s, Pattern::Centralized);

@@ -29,8 +29,8 @@ fn the_pong_peer_echoes_every_frame_byte_identical_and_stops_on_stop() {
             rx.wait_for_publisher(T).unwrap();
             let frames = [
                 encode(&Output { k: 3, y: -0.125 }),
-                encode(&Tick { k: u64::MAX, event: true }),
-                encode(&Control { k: 9, u: f64::MIN_POSITIVE, w_next: 1e300 }),
+                encode(&Tick { k: u64::MAX, events: 1 }),
+                encode(&Control { k: 9, u: f64::MIN_POSITIVE, w_next: 1e300, ack: Some(u64::MAX) }),
                 encode(&Event { k: 1, xhat: vec![0.5, -1.5], chi: vec![1e-9, 2.0] }),
                 vec![0xff; 4000],
             ];
@@ -59,7 +59,7 @@ fn a_short_bench_writes_every_row() {
     let _ = std::fs::remove_file(&json);
     let pp = v["ping_pong"].as_array().unwrap();
     let bytes: Vec<u64> = pp.iter().map(|r| r["bytes"].as_u64().unwrap()).collect();
-    assert_eq!(bytes, [24, 17, 32, 64].repeat(3));
+    assert_eq!(bytes, [24, 20, 41, 64].repeat(3));
     let lock = v["lockstep"].as_array().unwrap();
     assert_eq!(lock.len(), 3);
     for (row, wait) in lock.iter().zip(["blocking", "busy-poll", "adaptive"]) {

@@ -334,7 +334,7 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
     assert!(table.starts_with(&format!("run {id}: scenario paper_kmax, networked pattern, lock-step clock\n")), "{table}");
     assert!(table.contains(&format!("steps 300   events {events}   ")), "{table}");
     assert!(table.contains(&format!("MSTE {:.6}", etcnet::summary::Figures::of(&sim).mste)), "{table}");
-    assert!(table.contains("output   plant -> observer                300"), "{table}");
+    assert!(table.lines().any(|l| l.starts_with("output   plant -> observer") && l.split_whitespace().nth(4) == Some("300")), "{table}");
     // What the nodes recorded meanwhile, merged, replays identical.
     let file = tmp("by-hand.mcap");
     let out = etcnet().arg("merge").arg(&dir).arg("--out").arg(&file).output().unwrap();

@@ -5,7 +5,16 @@
 //! the trigger (67) decides; at an event `(k, xhat(k), chi(k))` goes out. In lock-step the node
 //! waits for both inputs, whatever order they arrive in, and then ticks the simulation clock
 //! ([`proto::Tick`]). In real time it steps when `y(k)` arrives, with the newest control message
-//! it has (a deadline miss if that is not of `k-1`). The run ends when `u(K-1)` has arrived.
+//! it has (a deadline miss if that is not of `k-1`).
+//!
+//! Over a lossy or late link (`docs/NETWORK.md`): the observer always uses the newest control
+//! message it has (a late one too; in lock-step a [`proto::Gap`] stands for a control message
+//! not delivered at its step). In lock-step, without `y(k)` (its gap) it takes its own
+//! prediction `xhat1(k)` for `y(k)`, so that the correction of (10), (13) is zero for that step;
+//! in real time the steps whose outputs never came are skipped, as after a pause. Every control
+//! message's acknowledgement is handed to the trigger (`trigger.ack`). The run ends when the
+//! control channel's step `K-1` has arrived (lock-step); in real time after the last step, or a
+//! period after `u(K-1)` if the last outputs never come.
 
 use std::collections::VecDeque;
 
@@ -24,14 +33,19 @@ pub struct ObserverNode {
     pace: Pace,
     /// The next step to decide.
     k: u64,
-    /// `y(k)`, once it has arrived.
-    output: Option<Output>,
-    /// The newest control message taken, and (lock-step) whether it is the one step `k` needs
-    /// and has not been used yet.
+    /// The output to step on, once it has arrived: its step and `y` (lock-step: of step `k`,
+    /// `None` when its gap came instead; real time: the newest, held until the shell has handed
+    /// over everything queued).
+    output: Option<(u64, Option<f64>)>,
+    /// The newest control message taken, and (lock-step) whether the control channel's step
+    /// `k-1` has come (its message or its gap) and has not been used yet.
     control: Option<Control>,
     control_pending: bool,
     /// Real time: when the held output arrived.
     output_at: Time,
+    /// Real time: once the controller has acted on the last step, by when this node ends (its
+    /// last outputs may never come: lost, or skipped by a plant woken late).
+    ends_at: Option<Time>,
     w: f64,
     y_prev: f64,
     heard_plant: Time,
@@ -53,6 +67,7 @@ impl ObserverNode {
             control: None,
             control_pending: false,
             output_at: 0,
+            ends_at: None,
             w: s.initial_w(),
             y_prev: 0.0,
             heard_plant: 0,
@@ -75,28 +90,29 @@ impl ObserverNode {
         Fault::PeerLost { peer, channel, step, waited: self.pace.peer_timeout }
     }
 
-    fn on_output(&mut self, now: Time, o: Output) {
+    /// The output of step `k` (`y`), or in lock-step its gap (`None`).
+    fn on_output(&mut self, now: Time, k: u64, y: Option<f64>) {
         self.heard_plant = now;
         match self.pace.clock {
             Clock::Lockstep => {
-                if o.k < self.k || (o.k == self.k && self.output.is_some()) {
+                if k < self.k || (k == self.k && self.output.is_some()) {
                     return self.stale(Channel::Output);
                 }
-                if o.k > self.k || self.k == self.scenario.steps {
-                    let (want, got) = (self.k, o.k);
-                    return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got });
+                if k > self.k || self.k == self.scenario.steps {
+                    let want = self.k;
+                    return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got: k });
                 }
-                self.output = Some(o);
+                self.output = Some((k, y));
                 self.try_step();
             }
             // Held until the shell has handed over everything queued (the timeout at `now`): a
             // node that wakes late to a backlog steps once, on the newest output, and counts the
             // older ones stale instead of replaying them as if they were current.
             Clock::Realtime => {
-                if o.k < self.k || self.output.as_ref().is_some_and(|held| o.k <= held.k) {
+                if k < self.k || self.output.as_ref().is_some_and(|held| k <= held.0) {
                     return self.stale(Channel::Output);
                 }
-                if self.output.replace(o).is_some() {
+                if self.output.replace((k, y)).is_some() {
                     self.stale(Channel::Output);
                 }
                 self.output_at = now;
@@ -107,13 +123,13 @@ impl ObserverNode {
     /// Real time: step on the newest output, skipping the steps whose outputs never came (the
     /// plant was paused) or came stale (this node was).
     fn step_on_newest(&mut self, now: Time) {
-        let Some(o) = &self.output else { return };
-        if o.k >= self.scenario.steps {
-            let (want, got) = (self.k, o.k);
-            return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got });
+        let Some(&(k, _)) = self.output.as_ref() else { return };
+        if k >= self.scenario.steps {
+            let want = self.k;
+            return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got: k });
         }
-        self.report.skipped_steps += o.k - self.k;
-        self.k = o.k;
+        self.report.skipped_steps += k - self.k;
+        self.k = k;
         if self.k > 0 && self.control.as_ref().is_none_or(|c| c.k + 1 != self.k) {
             self.report.deadline_misses += 1;
             if now.saturating_sub(self.heard_controller) > self.pace.peer_timeout {
@@ -124,39 +140,43 @@ impl ObserverNode {
         self.step();
     }
 
-    fn on_control(&mut self, now: Time, c: Control) {
+    /// A control message (`Some`), or in lock-step the gap of the control channel's step `k`.
+    fn on_control(&mut self, now: Time, k: u64, c: Option<Control>) {
         self.heard_controller = now;
-        let last = self.scenario.steps - 1;
+        if let Some(c) = &c {
+            self.sensor.acknowledge(c.ack);
+        }
+        let newer = |held: &Option<Control>| held.as_ref().is_none_or(|h| h.k < k);
         match self.pace.clock {
             Clock::Lockstep => {
-                // Step k (k > 0) needs the control message of k - 1; after the last step, K - 1.
+                // Step k (k > 0) needs the control channel's step k - 1; after the last, K - 1.
                 let want = self.k.min(self.scenario.steps).checked_sub(1);
-                let fresh = want == Some(c.k) && !self.control_pending && self.k < self.scenario.steps;
-                let ends = self.k == self.scenario.steps && c.k == last;
-                if fresh {
-                    self.control = Some(c);
+                let fresh = want == Some(k) && !self.control_pending;
+                if !fresh && want.is_none_or(|w| k > w) {
+                    let want = want.unwrap_or(0);
+                    return self.fail(Fault::OutOfStep { peer: NodeId::Controller, channel: Channel::Control, want, got: k });
+                }
+                // Late or on time, the newest message is the one used.
+                if c.is_some() && newer(&self.control) {
+                    self.control = c;
+                } else if !fresh {
+                    return self.stale(Channel::Control);
+                }
+                if fresh && self.k < self.scenario.steps {
                     self.control_pending = true;
                     self.try_step();
-                } else if ends {
+                } else if fresh {
                     self.status = Status::Done;
-                } else if want.is_none_or(|w| c.k > w) {
-                    let want = want.unwrap_or(0);
-                    self.fail(Fault::OutOfStep { peer: NodeId::Controller, channel: Channel::Control, want, got: c.k });
-                } else {
-                    self.stale(Channel::Control);
                 }
             }
             Clock::Realtime => {
-                if self.control.as_ref().is_some_and(|held| c.k <= held.k) {
+                if c.is_none() || !newer(&self.control) {
                     return self.stale(Channel::Control);
                 }
-                // The controller has acted on the last step: the run is over, also when the
-                // plant's last outputs were skipped (a step this node has no record of is counted
-                // as skipped by the run).
-                let ends = c.k >= last;
-                self.control = Some(c);
-                if ends {
-                    self.status = Status::Done;
+                self.control = c;
+                if k + 1 >= self.scenario.steps && self.ends_at.is_none() {
+                    // y(K-1) normally came before u(K-1); a period more for it at most.
+                    self.ends_at = Some(after(now, self.pace.period));
                 }
             }
         }
@@ -169,9 +189,10 @@ impl ObserverNode {
         }
     }
 
-    /// Step `k` with `y(k)` and the control message held.
+    /// Step `k` with its output (or, without it, the prediction `xhat1(k)`) and the control
+    /// message held.
     fn step(&mut self) {
-        let Some(o) = self.output.take() else { return };
+        let Some((_, measured)) = self.output.take() else { return };
         let k = self.k;
         if k > 0 {
             let (u, w) = self.control.as_ref().map_or((0.0, self.w), |c| (c.u, c.w_next));
@@ -179,7 +200,8 @@ impl ObserverNode {
             self.sensor.learn(self.y_prev, u);
             self.control_pending = false;
         }
-        let z1 = self.sensor.measure(k, o.y);
+        let y = measured.unwrap_or_else(|| self.sensor.estimate()[0]);
+        let z1 = self.sensor.measure(k, y);
         let event = self.sensor.decide(k, self.w);
         let xhat = self.sensor.estimate().as_slice().to_vec();
         let diverged = proto::divergence::first(components("xhat", &xhat));
@@ -188,19 +210,19 @@ impl ObserverNode {
             self.outbox.push_back(Msg::Event(e));
         }
         if self.pace.clock == Clock::Lockstep {
-            self.outbox.push_back(Msg::Tick(Tick { k, event: fired }));
+            self.outbox.push_back(Msg::Tick(Tick { k, events: u32::from(fired) }));
         }
         let theta = self.sensor.observer_norms();
         if let Rows::Observer(rows) = &mut self.report.rows {
             rows.push(ObserverRow { k, yd: self.scenario.yd(k), z1, xhat, event: fired, theta });
         }
-        self.y_prev = o.y;
+        self.y_prev = y;
         self.k += 1;
         self.report.steps = self.k;
         if let Some((signal, value)) = diverged {
             self.fail(Fault::Diverged { k, signal, value });
-        } else if self.k == self.scenario.steps && self.control.as_ref().is_some_and(|c| c.k + 1 >= self.k && !self.control_pending) && self.pace.clock == Clock::Realtime {
-            // In real time the controller keeps its own clock: u(K-1) may be here already.
+        } else if self.k == self.scenario.steps && self.pace.clock == Clock::Realtime {
+            // The controller keeps its own clock, and u(K-1) is of no use here.
             self.status = Status::Done;
         }
     }
@@ -208,10 +230,8 @@ impl ObserverNode {
     /// The peer this node is waiting for now, by when it must be heard from, and what it owes.
     fn awaited(&self) -> (Time, Fault) {
         let steps = self.scenario.steps;
-        let waiting_for_control = match self.pace.clock {
-            Clock::Lockstep => self.k == steps || (self.k > 0 && !self.control_pending && self.output.is_some()),
-            Clock::Realtime => self.k == steps,
-        };
+        let waiting_for_control = self.pace.clock == Clock::Lockstep
+            && (self.k == steps || (self.k > 0 && !self.control_pending && self.output.is_some()));
         if waiting_for_control {
             let step = self.k.min(steps) - 1;
             (after(self.heard_controller, self.pace.peer_timeout), self.lost(NodeId::Controller, Channel::Control, step))
@@ -236,8 +256,10 @@ impl Machine for ObserverNode {
             return;
         }
         match msg {
-            Msg::Output(o) => self.on_output(now, o),
-            Msg::Control(c) => self.on_control(now, c),
+            Msg::Output(Output { k, y }) => self.on_output(now, k, Some(y)),
+            Msg::Gap(Channel::Output, g) if self.pace.clock == Clock::Lockstep => self.on_output(now, g.k, None),
+            Msg::Control(c) => self.on_control(now, c.k, Some(c)),
+            Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => self.on_control(now, g.k, None),
             _ => {}
         }
     }
@@ -248,6 +270,10 @@ impl Machine for ObserverNode {
         }
         if self.pace.clock == Clock::Realtime && self.output.is_some() {
             return self.step_on_newest(now);
+        }
+        if self.ends_at.is_some_and(|t| now >= t) {
+            self.status = Status::Done;
+            return;
         }
         let (deadline, fault) = self.awaited();
         if now >= deadline {
@@ -261,7 +287,8 @@ impl Machine for ObserverNode {
 
     fn poll_timeout(&self) -> Option<Time> {
         let held = self.pace.clock == Clock::Realtime && self.output.is_some();
-        (self.status == Status::Running).then(|| if held { self.output_at } else { self.awaited().0 })
+        let next = if held { self.output_at } else { self.ends_at.unwrap_or(Time::MAX).min(self.awaited().0) };
+        (self.status == Status::Running).then_some(next)
     }
 
     fn status(&self) -> &Status {
@@ -290,7 +317,7 @@ mod tests {
     }
 
     fn control(k: u64, u: f64, w_next: f64) -> Msg {
-        Msg::Control(Control { k, u, w_next })
+        Msg::Control(Control { k, u, w_next, ack: None })
     }
 
     fn drain(m: &mut ObserverNode) -> Vec<Msg> {
@@ -322,7 +349,7 @@ mod tests {
         let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
         m.start(0);
         m.handle_message(1, output(0, ys[0]));
-        let tick = |k: u64, e: &Option<Event>| Msg::Tick(Tick { k, event: e.is_some() });
+        let tick = |k: u64, e: &Option<Event>| Msg::Tick(Tick { k, events: u32::from(e.is_some()) });
         let mut step0: Vec<Msg> = want[0].iter().cloned().map(Msg::Event).collect();
         step0.push(tick(0, &want[0]));
         assert_eq!(drain(&mut m), step0);
@@ -421,6 +448,113 @@ mod tests {
         assert_eq!(m.poll_timeout(), Some(10 * MS), "waiting for u(0) since the start");
         m.handle_timeout(10 * MS);
         assert!(matches!(m.status(), Status::Failed(Fault::PeerLost { peer: NodeId::Controller, step: 0, .. })));
+    }
+
+    fn gap(channel: Channel, k: u64) -> Msg {
+        Msg::Gap(channel, proto::Gap { k })
+    }
+
+    /// The observer's rows: `(k, z1, event)`.
+    fn rows(m: &mut ObserverNode) -> Vec<(u64, f64, bool)> {
+        match &m.report().rows {
+            Rows::Observer(r) => r.iter().map(|r| (r.k, r.z1, r.event)).collect(),
+            _ => unreachable!(),
+        }
+    }
+
+    #[test]
+    fn lockstep_without_y_the_observer_takes_its_prediction_and_steps_with_the_newest_u() {
+        let s = scenario(4);
+        let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
+        let mut sensor = Sensor::new(&s);
+        m.start(0);
+        m.handle_message(1, output(0, 0.3));
+        sensor.measure(0, 0.3);
+        sensor.decide(0, s.initial_w());
+        m.handle_message(2, control(0, 0.05, 0.2));
+        // y(1) lost: xhat1(1) stands in for it.
+        m.handle_message(3, gap(Channel::Output, 1));
+        sensor.learn(0.3, 0.05);
+        let y1 = sensor.estimate()[0];
+        let z1 = sensor.measure(1, y1);
+        sensor.decide(1, 0.2);
+        assert_eq!(rows(&mut m)[1].1, z1);
+        assert_eq!(z1, y1 - s.yd(1));
+        // u(1) lost, then u(0) again late (stale) : step 2 uses u(0), the newest held.
+        m.handle_message(4, gap(Channel::Control, 1));
+        m.handle_message(5, control(0, 9.0, 9.0));
+        assert_eq!(m.report().stale[&Channel::Control], 1);
+        m.handle_message(6, output(2, 0.1));
+        // The correction of step 1 was zero: the observer learned from y(1) = xhat1(1).
+        sensor.learn(y1, 0.05);
+        let z2 = sensor.measure(2, 0.1);
+        assert_eq!(rows(&mut m)[2].1, z2);
+        assert_eq!(m.report().steps, 3);
+        // A late control message newer than the held is held for the next step.
+        m.handle_message(7, control(1, 0.07, 0.3));
+        m.handle_message(8, gap(Channel::Control, 2));
+        m.handle_message(9, output(3, 0.0));
+        sensor.learn(0.1, 0.07);
+        assert_eq!(rows(&mut m)[3].1, sensor.measure(3, 0.0));
+        m.handle_message(10, gap(Channel::Control, 3));
+        assert_eq!(m.status(), &Status::Done);
+    }
+
+    #[test]
+    fn real_time_steps_whose_outputs_never_came_are_skipped_and_the_run_ends_after_the_last() {
+        let s = scenario(5);
+        let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
+        let mut m = ObserverNode::new(&s, pace);
+        m.start(0);
+        m.handle_message(1, output(0, 0.3));
+        m.handle_timeout(1);
+        m.handle_message(2, control(0, 0.0, 0.0));
+        // y(1) and y(2) lost: y(3) arrives, and steps 1 and 2 are skipped, as after a pause.
+        m.handle_message(3, output(3, 0.2));
+        m.handle_timeout(3);
+        assert_eq!(rows(&mut m).iter().map(|r| r.0).collect::<Vec<_>>(), [0, 3]);
+        assert_eq!(m.report().skipped_steps, 2);
+        m.handle_message(4, gap(Channel::Output, 4));
+        m.handle_timeout(4);
+        assert_eq!(m.report().steps, 4, "no gaps in real time");
+        m.handle_message(5, output(4, 0.1));
+        m.handle_timeout(5);
+        assert_eq!(m.status(), &Status::Done, "real time ends after the last step, without u(K-1)");
+
+        // The last output lost: the node ends a period after u(K-1), not on a peer timeout.
+        let mut m = ObserverNode::new(&s, pace);
+        m.start(0);
+        m.handle_message(1, output(3, 0.2));
+        m.handle_timeout(1);
+        m.handle_message(10, control(4, 0.0, 0.0));
+        assert_eq!(m.poll_timeout(), Some(10 + 2 * MS));
+        m.handle_timeout(10 + 2 * MS - 1);
+        assert_eq!(m.status(), &Status::Running);
+        m.handle_timeout(10 + 2 * MS);
+        assert_eq!(m.status(), &Status::Done);
+        assert_eq!(m.report().steps, 4);
+    }
+
+    #[test]
+    fn every_control_message_s_acknowledgement_reaches_the_trigger() {
+        // trigger.ack with only the watch's change: z1(0) = 0.2, z1(1) about 0.19. Measured from
+        // the held z1 = 0 (event 0 not acknowledged) that is a change of 0.19 > 0.1: an event;
+        // from the acknowledged z1(0) a change of 0.01: none.
+        let set: Vec<proto::Override> = ["steps=3", "trigger.ack=true", "trigger.delta_test=false", "trigger.track.change=0.1"]
+            .iter()
+            .map(|s| s.parse().unwrap())
+            .collect();
+        let s = Scenario::load("paper", &set).unwrap();
+        let fired_at_1 = |ack: Option<u64>| {
+            let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
+            m.start(0);
+            m.handle_message(1, output(0, 0.5));
+            m.handle_message(2, Msg::Control(Control { k: 0, u: 0.0, w_next: 0.0, ack }));
+            m.handle_message(3, output(1, 0.5));
+            rows(&mut m)[1].2
+        };
+        assert!(fired_at_1(None));
+        assert!(!fired_at_1(Some(0)));
     }
 
     #[test]

@@ -4,7 +4,9 @@
 //! ends when `u(K-1)` has arrived. Real time: the plant is the sampling clock. At the start it
 //! fixes `t0` (one period ahead) and sends it on [`Channel::Start`]; at `t0 + k T` it applies
 //! the newest `u` that has arrived (zero-order hold, a deadline miss if `u(k-1)` has not), steps
-//! and sends `y(k)`; the run ends at `t0 + K T`.
+//! and sends `y(k)`; the run ends at `t0 + K T`. Over a lossy or late link (`docs/NETWORK.md`) the
+//! lock-step plant steps on the gap of a control message not delivered at its step, holding the
+//! newest `u` it has (a late one too).
 
 use std::collections::VecDeque;
 
@@ -98,18 +100,24 @@ impl PlantNode {
         after(t0, k.saturating_mul(self.pace.period))
     }
 
-    fn on_control(&mut self, now: Time, k: u64, u: f64) {
+    /// The control message of step `k` (`Some(u)`), or in lock-step its gap (`None`): not
+    /// delivered at its step, the plant holds the newest `u` it has (zero-order hold; 0 before any).
+    fn on_control(&mut self, now: Time, k: u64, u: Option<f64>) {
         self.heard = now;
         // Lock-step: `u(k)` of the last output sent. (In real time the controller keeps its own
         // clock, and `u(0)` may come before the plant has woken for `y(0)`.)
         let want = self.sampled.checked_sub(1);
+        let newer = u.is_some() && self.u_of.is_none_or(|of| k > of);
         match self.pace.clock {
             Clock::Lockstep if Some(k) == want => {
+                if let (Some(u), true) = (u, newer) {
+                    (self.u, self.u_of) = (u, Some(k));
+                }
                 self.report.round_ns.push(now - self.sent_at);
                 if self.sampled == self.steps {
                     return self.finish(now);
                 }
-                self.plant.step(u);
+                self.plant.step(self.u);
                 self.sample(now);
             }
             Clock::Lockstep if want.is_none_or(|w| k > w) => {
@@ -120,9 +128,8 @@ impl PlantNode {
                     got: k,
                 });
             }
-            Clock::Realtime if self.u_of.is_none_or(|of| k > of) => {
-                (self.u, self.u_of) = (u, Some(k));
-            }
+            // Late (lock-step) or early (real time): the newest is held for the next step.
+            _ if newer => (self.u, self.u_of) = (u.unwrap_or(self.u), Some(k)),
             _ => *self.report.stale.entry(Channel::Control).or_default() += 1,
         }
     }
@@ -184,8 +191,10 @@ impl Machine for PlantNode {
         if self.status != Status::Running {
             return;
         }
-        if let Msg::Control(c) = msg {
-            self.on_control(now, c.k, c.u);
+        match msg {
+            Msg::Control(c) => self.on_control(now, c.k, Some(c.u)),
+            Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => self.on_control(now, g.k, None),
+            _ => {}
         }
     }
 
@@ -243,7 +252,7 @@ mod tests {
     }
 
     fn control(k: u64, u: f64) -> Msg {
-        Msg::Control(Control { k, u, w_next: 0.0 })
+        Msg::Control(Control { k, u, w_next: 0.0, ack: None })
     }
 
     fn drain(m: &mut PlantNode) -> Vec<Msg> {
@@ -272,6 +281,56 @@ mod tests {
         assert!(drain(&mut m).is_empty(), "u(K-1) ends the run without a K-th output");
         assert_eq!(m.report().round_ns, [5, 2, 2]);
         assert_eq!(m.report().steps, 3);
+    }
+
+    fn gap(k: u64) -> Msg {
+        Msg::Gap(Channel::Control, proto::Gap { k })
+    }
+
+    #[test]
+    fn lockstep_a_gap_steps_with_the_newest_u_held_and_a_late_u_is_held_for_the_next() {
+        let s = scenario(5);
+        let mut m = PlantNode::new(&s, Pace::lockstep(1000 * MS));
+        m.start(0);
+        let mut reference = Plant::new(&s);
+        drain(&mut m);
+        // u(0) lost: the plant steps on its gap with u = 0, nothing held yet.
+        m.handle_message(1, gap(0));
+        reference.step(0.0);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 1, y: reference.output() })]);
+        m.handle_message(2, control(1, 0.3));
+        reference.step(0.3);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 2, y: reference.output() })]);
+        // u(2) lost: the zero-order hold of u(1).
+        m.handle_message(3, gap(2));
+        reference.step(0.3);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 3, y: reference.output() })]);
+        // u(2) comes late, before the gap of step 3: held, and used for step 3.
+        m.handle_message(4, control(2, -0.2));
+        assert!(drain(&mut m).is_empty(), "a late u is no step");
+        m.handle_message(5, gap(3));
+        reference.step(-0.2);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 4, y: reference.output() })]);
+        // Older than the one held: stale. A gap of a step passed: stale too.
+        m.handle_message(6, control(1, 9.0));
+        m.handle_message(6, gap(1));
+        assert_eq!(m.report().stale[&Channel::Control], 2);
+        m.handle_message(7, gap(4));
+        assert_eq!(m.status(), &Status::Done, "the gap of step K-1 ends the run");
+    }
+
+    #[test]
+    fn lockstep_a_gap_from_the_future_is_out_of_step_and_gaps_mean_nothing_in_real_time() {
+        let mut m = PlantNode::new(&scenario(5), Pace::lockstep(MS));
+        m.start(0);
+        m.handle_message(1, gap(1));
+        assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 1, .. })));
+        let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
+        let mut m = PlantNode::new(&scenario(5), pace);
+        m.start(0);
+        m.handle_message(1, gap(0));
+        assert_eq!(m.status(), &Status::Running);
+        assert!(m.report().stale.is_empty());
     }
 
     #[test]

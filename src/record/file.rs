@@ -182,6 +182,7 @@ pub fn msg_fields(msg: &Msg) -> Map<String, Value> {
         Msg::Event(m) => serde_json::to_value(m),
         Msg::Control(m) => serde_json::to_value(m),
         Msg::Tick(m) => serde_json::to_value(m),
+        Msg::Gap(_, m) => serde_json::to_value(m),
         Msg::Start(m) => serde_json::to_value(m),
     };
     match value {

@@ -112,7 +112,6 @@ fn feed(mut machine: impl Machine, log: &NodeLog, n: usize) -> Result<Vec<Frame>
 enum Value {
     Int(u64),
     Real(f64),
-    Bool(bool),
 }
 
 impl Value {
@@ -127,7 +126,6 @@ impl Value {
         match self {
             Value::Real(v) => Some(v),
             Value::Int(v) => Some(v as f64),
-            Value::Bool(_) => None,
         }
     }
 }
@@ -137,7 +135,6 @@ impl std::fmt::Display for Value {
         match self {
             Value::Int(v) => write!(f, "{v}"),
             Value::Real(v) => write!(f, "{v:?} (bits {:#018x})", v.to_bits()),
-            Value::Bool(v) => write!(f, "{v}"),
         }
     }
 }
@@ -166,8 +163,9 @@ fn fields(msg: &Msg) -> Vec<(String, Value)> {
         }
         Msg::Tick(m) => {
             put("k", Value::Int(m.k));
-            put("event", Value::Bool(m.event));
+            put("events", Value::Int(u64::from(m.events)));
         }
+        Msg::Gap(_, m) => put("k", Value::Int(m.k)),
         Msg::Start(m) => {
             put("t0", Value::Int(m.t0));
             put("period", Value::Int(m.period));
@@ -183,6 +181,7 @@ fn step(frame: &Frame, n: usize) -> Option<u64> {
         Msg::Event(m) => Some(m.k),
         Msg::Control(m) => Some(m.k),
         Msg::Tick(m) => Some(m.k),
+        Msg::Gap(_, m) => Some(m.k),
         Msg::Start(_) => None,
     }
 }

@@ -1,11 +1,13 @@
 //! How etcnet nodes move frames: one [`Transport`] trait (publish and subscribe by channel, send
 //! bytes, receive, wait with a deadline), its backends side by side ([`memory`] for the
-//! in-process simulator, [`iox2`] for processes on one host), and [`endpoint`], the one shell
-//! loop that joins any node's [`proto::Machine`] to any transport: encoding, decoding,
-//! counting, waiting; [`tap`] records what a node's shell does.
+//! in-process simulator, [`iox2`] for processes on one host), [`link`], the link model that
+//! decorates any of them (loss and delay), and [`endpoint`], the one shell loop that joins any
+//! node's [`proto::Machine`] to any transport: encoding, decoding, counting, waiting; [`tap`]
+//! records what a node's shell does.
 
 pub mod endpoint;
 pub mod iox2;
+pub mod link;
 pub mod memory;
 pub mod tap;
 
@@ -34,4 +36,7 @@ pub trait Transport {
     /// Waits, at most `timeout`, until the subscribers of what this node sent have left, so
     /// that frames not yet taken are not lost with the sender.
     fn linger(&mut self, timeout: Duration);
+    /// Adds what a decorator counted itself (the link model's dropped and delayed frames) to the
+    /// node's report. Nothing for a backend: the shell counts what it sends and receives.
+    fn count_into(&self, _report: &mut proto::report::NodeReport) {}
 }

@@ -94,6 +94,10 @@ impl<T: Transport> Transport for Tap<T> {
     fn linger(&mut self, timeout: Duration) {
         self.inner.linger(timeout);
     }
+
+    fn count_into(&self, report: &mut proto::report::NodeReport) {
+        self.inner.count_into(report);
+    }
 }
 
 /// A machine whose inputs from the shell are logged.
@@ -201,7 +205,7 @@ mod tests {
         plant.send(Channel::Output, &out).unwrap();
         assert!(plant.send(Channel::Control, &out).is_err(), "the plant does not publish control");
         now.set(20);
-        let ctl = encode(&Control { k: 0, u: 0.1, w_next: 0.0 });
+        let ctl = encode(&Control { k: 0, u: 0.1, w_next: 0.0, ack: None });
         controller.send(Channel::Control, &ctl).unwrap();
         let mut buf = Vec::new();
         assert_eq!(plant.try_recv(&mut buf).unwrap(), Some(Channel::Control));
@@ -222,7 +226,7 @@ mod tests {
         fn start(&mut self, _now: Time) {}
         fn handle_message(&mut self, _now: Time, msg: Msg) {
             if let Msg::Output(o) = msg {
-                self.out = Some(Msg::Tick(Tick { k: o.k, event: false }));
+                self.out = Some(Msg::Tick(Tick { k: o.k, events: 0 }));
             }
         }
         fn handle_timeout(&mut self, _now: Time) {}
@@ -261,7 +265,7 @@ mod tests {
                 Owned::Received(7, Channel::Output, b"garbage".to_vec()),
                 Owned::Received(7, Channel::Output, out),
                 Owned::Handled(8),
-                Owned::Sent(7, Channel::SimClock, encode(&Tick { k: 3, event: false })),
+                Owned::Sent(7, Channel::SimClock, encode(&Tick { k: 3, events: 0 })),
             ]
         );
     }
