@@ -321,8 +321,10 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
         })
         .collect();
     let want: Vec<(u64, f64)> = rows.iter().map(|r| (r.k, r.y)).collect();
-    assert_eq!(echoed, want, "the echo shows every output frame as sent");
-    assert!(String::from_utf8_lossy(&out.stderr).contains("300 frames of etcnet/output (the run's publisher has left)"), "{}", text(&out));
+    // A monitor is no peer: the plant does not wait for it, so it may attach after the first
+    // frames. What it shows is the frames as sent, from where it attached to the end.
+    assert!(echoed.len() >= 290 && want.ends_with(&echoed), "the echo shows the output frames as sent: {echoed:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("{} frames of etcnet/output (the run's publisher has left)", echoed.len())), "{}", text(&out));
     assert_same_as_sim(&dir, &s);
     assert_nothing_left(&id);
 
