@@ -269,9 +269,9 @@ fn centralized(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) 
 
 /// The first signal of `r` that has diverged (`proto::divergence`).
 pub fn find_divergence(r: &Record) -> Option<Divergence> {
-    use proto::divergence::{components, first};
+    use proto::divergence::{components, first, scalar};
     let named = components("x", &r.x)
         .chain(components("xhat", &r.xhat))
-        .chain([("u".to_string(), r.u), ("J".to_string(), r.j)]);
+        .chain([scalar("u", r.u), scalar("J", r.j)]);
     first(named).map(|(signal, value)| Divergence { k: r.k, signal, value })
 }

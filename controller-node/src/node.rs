@@ -13,7 +13,7 @@
 
 use std::collections::VecDeque;
 
-use proto::divergence::components;
+use proto::divergence::scalar;
 use proto::machine::after;
 use proto::report::{Clock, ControllerRow, NodeReport, Rows};
 use proto::{Channel, Event, Fault, Machine, Msg, NodeId, Pace, Pattern, Scenario, Start, Status, Tick, Time};
@@ -97,9 +97,7 @@ impl ControllerNode {
             self.last_event = self.last_event.max(e.k);
         }
         let step = self.controller.decide(k, taken);
-        let diverged = proto::divergence::first(
-            components("u", &[step.control.u]).map(|(_, v)| ("u".to_string(), v)).chain([("J".to_string(), step.j)]),
-        );
+        let diverged = proto::divergence::first([scalar("u", step.control.u), scalar("J", step.j)]);
         if let Rows::Controller(rows) = &mut self.report.rows {
             rows.push(ControllerRow {
                 k,
