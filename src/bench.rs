@@ -436,6 +436,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) 
         offset: 0.5,
         peer_timeout_ms: 1000,
         busy_poll,
+        network: etcnet::network::Network::default(),
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
     };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;

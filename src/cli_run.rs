@@ -1,13 +1,15 @@
 //! `etcnet run` and the hidden `etcnet node`: the three-process system from the command line.
 
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::anyhow;
 use clap::{Args, Parser};
-use etcnet::launch::{LaunchOptions, Launched, launch};
-use etcnet::node::NodeArgs;
-use etcnet::run::{Baseline, RunSummary, Savings, as_run, event_link, join, links, pacing, table, timing};
+use etcnet::launch::{LaunchOptions, Launched, fresh_run_id, launch};
+use etcnet::network::Network;
+use etcnet::node::{Backend, NodeArgs};
+use etcnet::run::{Baseline, RunSummary, Savings, WireSavings, as_run, event_link, join, links, pacing, table, timing};
 use etcnet::sim::Run;
 use etcnet::summary::{Figures, tracking_warning};
 use etcnet::trace;
@@ -48,8 +50,35 @@ pub struct RunArgs {
     /// Skip the time-triggered baseline run (then no savings are measured).
     #[arg(long)]
     no_baseline: bool,
+    /// The transport between the nodes: iceoryx2 (shared memory) or zenoh (TCP).
+    #[arg(long, value_enum, default_value_t = Backend::Iceoryx2)]
+    transport: Backend,
+    /// Where the nodes run: all on this host (zenoh: over loopback), or, with zenoh, each in its
+    /// own network namespace made for the run (root only; both runs on the same hosts).
+    #[arg(long, value_enum, default_value_t = Hosts::Local)]
+    hosts: Hosts,
     #[command(flatten)]
     out: OutputArgs,
+}
+
+/// `etcnet run --hosts`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Hosts {
+    Local,
+    Netns,
+}
+
+/// The launcher's [`Network`] for the flags; namespaces are made here (exit 2 if they cannot be).
+fn network(args: &RunArgs) -> Result<Network, Failure> {
+    match (args.transport, args.hosts) {
+        (Backend::Zenoh, _) if args.busy_poll => Err(Failure::input(anyhow!("--busy-poll is for --transport iceoryx2"))),
+        (Backend::Iceoryx2, Hosts::Netns) => Err(Failure::input(anyhow!("--hosts netns needs --transport zenoh"))),
+        (Backend::Iceoryx2, Hosts::Local) => Ok(Network::Iceoryx2),
+        (Backend::Zenoh, Hosts::Local) => Ok(Network::ZenohLoopback),
+        (Backend::Zenoh, Hosts::Netns) => etcnet::netns::Hosts::create(&fresh_run_id())
+            .map(|h| Network::ZenohNetns(Arc::new(h)))
+            .map_err(|e| Failure::input(e.into())),
+    }
 }
 
 #[derive(Args)]
@@ -118,6 +147,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             Duration::from_secs_f64((60.0 + 2.0 * paced + scenario.steps as f64 * 1e-3).min(1e9))
         }
     };
+    let network = network(&args)?;
     let opts = |s: &Scenario| -> Result<LaunchOptions, Failure> {
         Ok(LaunchOptions {
             program: std::env::current_exe().map_err(|e| Failure::run(e.into()))?,
@@ -127,6 +157,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             offset: args.offset,
             peer_timeout_ms: args.peer_timeout_ms,
             busy_poll: args.busy_poll,
+            network: network.clone(),
             timeout,
         })
     };
@@ -166,9 +197,18 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         decided_steps: decided,
         pacing: pacing(&reports, args.clock),
         event_link_savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
+        observer_host_savings: tt
+            .as_ref()
+            .and_then(|b| WireSavings::of(NodeId::Observer, et.launched.wire.as_deref(), b.launched.wire.as_deref())),
+        hosts: et.launched.wire.clone(),
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
         realtime: (args.clock == Clock::Realtime).then(|| timing(&et.launched, args.period_ms)),
-        time_triggered: tt.map(|b| Baseline { run_id: b.launched.run_id.clone(), figures: b.figures, links: b.links }),
+        time_triggered: tt.map(|b| Baseline {
+            run_id: b.launched.run_id.clone(),
+            figures: b.figures,
+            links: b.links,
+            hosts: b.launched.wire.clone(),
+        }),
         figures: et.figures.clone(),
         links: et.links.clone(),
     };

@@ -1,6 +1,7 @@
-//! The launcher: starts the three node processes of one run, supervises them (tokio), forwards
-//! Ctrl-C and SIGTERM, enforces a per-run timeout, reaps every child, removes the run's shared
-//! memory, and gathers the nodes' reports.
+//! The launcher: starts the three node processes of one run where its [`Network`] puts them,
+//! supervises them (tokio), forwards Ctrl-C and SIGTERM, enforces a per-run timeout, reaps every
+//! child, removes the run's shared memory, and gathers the nodes' reports (and, on namespaced
+//! hosts, what each host's interface carried).
 
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
@@ -16,6 +17,9 @@ use tokio::process::{Child, Command};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
 
+use crate::netns::Wire;
+use crate::network::{Network, Placement};
+
 /// How to run the three processes.
 #[derive(Debug, Clone)]
 pub struct LaunchOptions {
@@ -29,6 +33,8 @@ pub struct LaunchOptions {
     pub offset: f64,
     pub peer_timeout_ms: u64,
     pub busy_poll: bool,
+    /// The transport and where the nodes run.
+    pub network: Network,
     /// The whole run is stopped after this long.
     pub timeout: Duration,
 }
@@ -76,6 +82,8 @@ pub struct Launched {
     pub stopped: Option<String>,
     /// What the run left in shared memory after cleanup (should be nothing).
     pub leftovers: Vec<PathBuf>,
+    /// On namespaced hosts: what each host's interface carried during the run.
+    pub wire: Option<Vec<Wire>>,
 }
 
 impl Launched {
@@ -98,9 +106,11 @@ pub fn fresh_run_id() -> String {
     format!("r{}-{:x}", std::process::id(), nanos & 0xff_ffff)
 }
 
-fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result<Child> {
-    let mut cmd = Command::new(&opts.program);
-    cmd.arg("node")
+fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, dir: &Path) -> Result<Child> {
+    let (program, prefix) = place.program(node).split_first().expect("a program");
+    let mut cmd = Command::new(program);
+    cmd.args(prefix)
+        .arg("node")
         .arg(node.name())
         .arg("--scenario")
         .arg(dir.join("scenario.toml"))
@@ -112,13 +122,15 @@ fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result
         .args(["--period-ms", &opts.period_ms.to_string()])
         .args(["--offset", &opts.offset.to_string()])
         .args(["--peer-timeout-ms", &opts.peer_timeout_ms.to_string()])
+        .args(place.flags(node))
         .arg("--out")
         .arg(dir)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .kill_on_drop(true);
-    // If the launcher itself dies (even by kill -9), its nodes get SIGTERM and stop cleanly.
+    // If the launcher itself dies (even by kill -9), its nodes get SIGTERM and stop cleanly
+    // (`ip netns exec` execs the node in its place, keeping this).
     // SAFETY: prctl is async-signal-safe and touches nothing of the parent's.
     unsafe {
         cmd.pre_exec(|| {
@@ -144,6 +156,8 @@ fn signal_all(pids: &[Option<u32>], sig: Signal) {
 pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let run_id = fresh_run_id();
     let scope = transport::RunScope::new(&run_id)?;
+    let place = opts.network.place(&opts.program, &run_id)?;
+    let before = opts.network.hosts().map(|h| h.snapshot()).transpose()?;
     let dir = std::env::temp_dir().join(format!("etcnet-{run_id}"));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
@@ -152,7 +166,7 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();
     let mut pids = Vec::new();
     for (i, &node) in NodeId::ALL.iter().enumerate() {
-        let mut child = match spawn(opts, node, &run_id, &dir) {
+        let mut child = match spawn(opts, &place, node, &run_id, &dir) {
             Ok(c) => c,
             Err(e) => {
                 signal_all(&pids, Signal::SIGKILL);
@@ -222,6 +236,13 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
         }
     }
 
+    let wire = opts.network.hosts().zip(before).and_then(|(hosts, before)| match hosts.snapshot() {
+        Ok(after) => Some(hosts.wire(&before, &after)),
+        Err(e) => {
+            tracing::warn!("run {run_id}: {e}");
+            None
+        }
+    });
     let cleanup = scope.cleanup();
     let leftovers = scope.leftovers();
     if let Err(e) = cleanup {
@@ -239,5 +260,5 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
         })
         .collect();
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(Launched { run_id, nodes, stopped, leftovers })
+    Ok(Launched { run_id, nodes, stopped, leftovers, wire })
 }

@@ -1,5 +1,5 @@
 //! `etcnet node plant|observer|controller`: one node as its own process. It loads the scenario,
-//! opens the node's transport, runs the node's state machine in the generic shell loop
+//! opens the node's transport (iceoryx2 on one host, or Zenoh across hosts), runs the node's state machine in the generic shell loop
 //! ([`transport::endpoint::run`]), and leaves its report for the launcher.
 
 use std::path::PathBuf;
@@ -15,7 +15,44 @@ use proto::report::NodeReport;
 use proto::{Clock, Machine, NodeId, Override, Pace, Scenario, ScenarioError};
 use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::Iox2;
+use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
+
+/// The transport between the nodes.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// iceoryx2 shared memory: the three nodes on one host.
+    #[default]
+    Iceoryx2,
+    /// Zenoh over TCP: each node on any host (see --listen, --connect).
+    Zenoh,
+}
+
+/// Where a Zenoh node listens and whom it connects to.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ZenohArgs {
+    /// Zenoh: listen on this endpoint, e.g. tcp/10.0.0.2:7447 (repeatable).
+    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint)]
+    pub listen: Vec<EndPoint>,
+    /// Zenoh: connect to a peer's endpoint, e.g. tcp/10.0.0.1:7447 (repeatable); retried until
+    /// the peer is there or the connect timeout passes.
+    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint)]
+    pub connect: Vec<EndPoint>,
+    /// Zenoh: its own json5 configuration for anything else (etcnet's defaults fill in what it
+    /// leaves unset; --listen and --connect replace its endpoints).
+    #[arg(long, value_name = "FILE.json5")]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl ZenohArgs {
+    fn given(&self) -> bool {
+        !self.listen.is_empty() || !self.connect.is_empty() || self.zenoh_config.is_some()
+    }
+
+    fn options(&self) -> transport::zenoh::Options {
+        transport::zenoh::Options { listen: self.listen.clone(), connect: self.connect.clone(), config: self.zenoh_config.clone() }
+    }
+}
 
 /// The arguments every node takes. The launcher passes them all; by hand, only `--run-id` is
 /// needed (and the same `--scenario`, `--set` and `--clock` for all three).
@@ -46,9 +83,14 @@ pub struct NodeArgs {
     /// How long to wait for the other nodes to come up, in milliseconds.
     #[arg(long, default_value_t = 30000)]
     pub connect_timeout_ms: u64,
-    /// Busy-poll for messages instead of sleeping on a wake-up event.
+    /// Busy-poll for messages instead of sleeping on a wake-up event (iceoryx2 only).
     #[arg(long)]
     pub busy_poll: bool,
+    /// The transport between the nodes: the same for all three.
+    #[arg(long, value_enum, default_value_t = Backend::Iceoryx2)]
+    pub transport: Backend,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
     /// Write this node's report (counts, timings, its part of the trace) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -103,6 +145,34 @@ impl NodeArgs {
 
     fn wait(&self) -> Wait {
         if self.busy_poll { Wait::BusyPoll } else { Wait::Blocking }
+    }
+
+    /// The node's transport, as the flags say.
+    fn open(&self, node: NodeId) -> Result<Box<dyn Transport>, NodeError> {
+        let scope = RunScope::new(&self.run_id)?;
+        let peer_timeout = Duration::from_millis(self.peer_timeout_ms);
+        match self.transport {
+            Backend::Iceoryx2 if self.zenoh.given() => {
+                Err(NodeError::Argument("--listen, --connect and --zenoh-config need --transport zenoh".into()))
+            }
+            Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, self.clock, self.wait(), peer_timeout)?)),
+            Backend::Zenoh if self.busy_poll => Err(NodeError::Argument("--busy-poll is for --transport iceoryx2".into())),
+            Backend::Zenoh => {
+                let zenoh = Zenoh::open(&scope, node, self.clock, &self.zenoh.options())?;
+                wake_on_signal(zenoh.waker());
+                Ok(Box::new(zenoh))
+            }
+        }
+    }
+}
+
+/// A signal wakes a Zenoh node from its wait (iceoryx2's waits are interrupted by signals
+/// themselves), so that it sees [`STOP`] at once.
+fn wake_on_signal(waker: transport::zenoh::Waker) {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    match signal_hook::iterator::Signals::new([SIGTERM, SIGINT]) {
+        Ok(mut signals) => drop(std::thread::spawn(move || signals.forever().for_each(|_| waker.wake()))),
+        Err(e) => tracing::warn!("a signal will be seen at the next frame or timeout only: {e}"),
     }
 }
 
@@ -162,9 +232,7 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
 fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
-    let scope = RunScope::new(&args.run_id)?;
-    let transport = Iox2::open(&scope, node, args.clock, args.wait(), Duration::from_millis(args.peer_timeout_ms))?;
-    let endpoint = Endpoint::new(transport, scenario.n);
+    let endpoint = Endpoint::new(args.open(node)?, scenario.n);
     match node {
         NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),
         NodeId::Observer => drive(ObserverNode::new(&scenario, pace), endpoint, args, report),
@@ -172,7 +240,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     }
 }
 
-fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Iox2>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+fn drive(mut machine: impl Machine, mut endpoint: Endpoint<Box<dyn Transport>>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let node = machine.node();
     let connect = Duration::from_millis(args.connect_timeout_ms);
     let result = endpoint::run(&mut machine, &mut endpoint, connect, &STOP, || {

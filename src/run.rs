@@ -8,6 +8,7 @@ use proto::{Channel, Clock, Link, NodeId};
 use serde::Serialize;
 
 use crate::launch::Launched;
+use crate::netns::Wire;
 use crate::sim::{Divergence, Run, find_divergence};
 use crate::summary::Figures;
 use crate::trace::Record;
@@ -121,6 +122,39 @@ pub fn event_link(links: &[LinkCount]) -> Count {
     links.iter().find(|l| (l.from, l.to, l.channel) == (Link::EVENT.from, Link::EVENT.to, Link::EVENT.channel)).map_or_else(Count::default, |l| l.sent)
 }
 
+/// One host's sent traffic on the wire, event-triggered against the time-triggered baseline on
+/// the same hosts: everything its interface sent (frames, Zenoh, TCP/IP headers and ACKs).
+#[derive(Debug, Clone, Serialize)]
+pub struct WireSavings {
+    pub node: NodeId,
+    pub event_triggered_bytes: u64,
+    pub time_triggered_bytes: u64,
+    pub event_triggered_packets: u64,
+    pub time_triggered_packets: u64,
+    /// `1 - event-triggered / time-triggered`, in bytes.
+    pub bytes: f64,
+    /// The same in packets.
+    pub packets: f64,
+}
+
+impl WireSavings {
+    /// `node`'s host in `et` against `tt`, if both runs were on namespaced hosts.
+    pub fn of(node: NodeId, et: Option<&[Wire]>, tt: Option<&[Wire]>) -> Option<Self> {
+        let sent = |w: Option<&[Wire]>| w?.iter().find(|w| w.node == node).map(|w| w.counters);
+        let (e, t) = (sent(et)?, sent(tt)?);
+        let saved = |a: u64, b: u64| 1.0 - a as f64 / b.max(1) as f64;
+        Some(Self {
+            node,
+            event_triggered_bytes: e.tx_bytes,
+            time_triggered_bytes: t.tx_bytes,
+            event_triggered_packets: e.tx_packets,
+            time_triggered_packets: t.tx_packets,
+            bytes: saved(e.tx_bytes, t.tx_bytes),
+            packets: saved(e.tx_packets, t.tx_packets),
+        })
+    }
+}
+
 /// Real-time mode figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct Timing {
@@ -188,6 +222,12 @@ pub struct RunSummary {
     /// The event link against the baseline's.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub event_link_savings: Option<Savings>,
+    /// On namespaced hosts: what each host's interface carried.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<Vec<Wire>>,
+    /// On namespaced hosts: the observer host's sent traffic against the baseline's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub observer_host_savings: Option<WireSavings>,
     /// Set when the event-triggered loop does not track ([`crate::summary::tracking_warning`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
@@ -202,6 +242,8 @@ pub struct Baseline {
     #[serde(flatten)]
     pub figures: Figures,
     pub links: Vec<LinkCount>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<Vec<Wire>>,
 }
 
 /// The run's trace as a [`Run`], with the first divergence found in it, if any.
@@ -243,6 +285,20 @@ pub fn table(s: &RunSummary) -> String {
         }
         (None, None) => out += "savings: not measured (no time-triggered baseline run)\n",
     }
+    if let (None, Some(w)) = (&s.error, &s.observer_host_savings) {
+        out += &format!(
+            "on the wire, the {} host sent {:.1} % fewer bytes ({} instead of {}), {:.1} % fewer packets ({} instead of {}): \
+             everything its interface sent, TCP/IP and Zenoh included{}\n",
+            w.node.name(),
+            100.0 * w.bytes,
+            w.event_triggered_bytes,
+            w.time_triggered_bytes,
+            100.0 * w.packets,
+            w.event_triggered_packets,
+            w.time_triggered_packets,
+            if s.clock == Clock::Lockstep { ", and the simulation clock's ticks" } else { "" }
+        );
+    }
     if let Some(w) = &s.warning {
         out += &format!("WARNING: {w}\n");
     }
@@ -268,6 +324,9 @@ pub fn table(s: &RunSummary) -> String {
         ),
         _ => format!("start handshake (plant -> controller): {}\n", crate::summary::count(p.sent.messages, "frame")),
     };
+    if let Some(hosts) = &s.hosts {
+        out += &host_table(hosts);
+    }
     if let Some(t) = &s.realtime {
         let misses: Vec<String> = t.deadline_misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
         out += &format!(
@@ -281,6 +340,29 @@ pub fn table(s: &RunSummary) -> String {
         );
     }
     out
+}
+
+/// What each host's interface carried.
+fn host_table(hosts: &[Wire]) -> String {
+    let ns = hosts.iter().map(|w| w.namespace.len() + 2).max().unwrap_or(0);
+    let mut out = format!(
+        "\n{:<12}{:<ns$}{:<12}{:>12}{:>10}{:>12}{:>10}\n",
+        "host", "namespace", "address", "sent bytes", "packets", "recv bytes", "packets"
+    );
+    for w in hosts {
+        let c = &w.counters;
+        out += &format!(
+            "{:<12}{:<ns$}{:<12}{:>12}{:>10}{:>12}{:>10}\n",
+            w.node.name(),
+            w.namespace,
+            w.address.to_string(),
+            c.tx_bytes,
+            c.tx_packets,
+            c.rx_bytes,
+            c.rx_packets
+        );
+    }
+    out + &format!("(on each host's {}: every frame of TCP/IP and Zenoh, both ways)\n", hosts.first().map_or("", |w| w.interface))
 }
 
 #[cfg(test)]

@@ -152,6 +152,9 @@ pub enum Error {
     /// A stop signal arrived while waiting.
     #[error("stopped by a signal")]
     Stopped,
+    /// The Zenoh backend failed.
+    #[error(transparent)]
+    Zenoh(#[from] crate::zenoh::ZenohError),
     /// A subscriber's queue stayed full for [`SEND_TIMEOUT`]: the frame was not delivered to
     /// it (other subscribers got it). The subscriber is probably hung or dead.
     #[error(

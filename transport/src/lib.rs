@@ -1,12 +1,13 @@
 //! How etcnet nodes move frames: one [`Transport`] trait (publish and subscribe by channel, send
 //! bytes, receive, wait with a deadline), its backends side by side ([`memory`] for the
-//! in-process simulator, [`iox2`] for processes on one host), and [`endpoint`], the one shell
+//! in-process simulator, [`iox2`] for processes on one host, [`zenoh`] for processes on any hosts), and [`endpoint`], the one shell
 //! loop that joins any node's [`proto::Machine`] to any transport: encoding, decoding,
 //! counting, waiting.
 
 pub mod endpoint;
 pub mod iox2;
 pub mod memory;
+pub mod zenoh;
 
 use std::time::Duration;
 
@@ -33,4 +34,26 @@ pub trait Transport {
     /// Waits, at most `timeout`, until the subscribers of what this node sent have left, so
     /// that frames not yet taken are not lost with the sender.
     fn linger(&mut self, timeout: Duration);
+}
+
+/// A boxed transport is a transport: a node process picks its backend at run time.
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+        (**self).connect(timeout, stop)
+    }
+    fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
+        (**self).send(channel, frame)
+    }
+    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
+        (**self).try_recv(buf)
+    }
+    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
+        (**self).wait(timeout)
+    }
+    fn close_inputs(&mut self) {
+        (**self).close_inputs()
+    }
+    fn linger(&mut self, timeout: Duration) {
+        (**self).linger(timeout)
+    }
 }

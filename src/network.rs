@@ -1,0 +1,132 @@
+//! Where the launcher puts a run's nodes and how they reach each other (`etcnet run --transport
+//! --hosts`): iceoryx2 on this host; Zenoh on this host's loopback; or Zenoh with each node in
+//! its own network namespace ([`crate::netns`]).
+//!
+//! Over Zenoh every node listens at its own address on port [`netns::PORT`], and each connects
+//! to the ones before it in [`NodeId::ALL`] (observer to plant, controller to plant and
+//! observer): one TCP connection per pair, whatever order the processes come up in. On loopback
+//! the addresses are `127.a.b.1`, `.2`, `.3` (all of 127/8 is this host's), with `a.b` from the
+//! run id; an `a.b` whose port is taken on any of the three is skipped for the next one.
+
+use std::net::{Ipv4Addr, TcpListener};
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::{Result, bail};
+use proto::NodeId;
+
+use crate::netns::{self, Hosts};
+
+/// `--transport` and `--hosts` of a run.
+#[derive(Debug, Clone, Default)]
+pub enum Network {
+    /// iceoryx2 shared memory, the three nodes on this host.
+    #[default]
+    Iceoryx2,
+    /// Zenoh over TCP on this host's loopback.
+    ZenohLoopback,
+    /// Zenoh over TCP, each node in its own namespace of these hosts.
+    ZenohNetns(Arc<Hosts>),
+}
+
+/// One run's nodes placed: each node's command line up to `node`, and the flags of its transport.
+#[derive(Debug, Clone)]
+pub struct Placement {
+    /// Per node of [`NodeId::ALL`]: the program and arguments before `node <name>`.
+    pub program: [Vec<String>; 3],
+    /// Per node: its transport's flags.
+    pub flags: [Vec<String>; 3],
+}
+
+fn index(node: NodeId) -> usize {
+    NodeId::ALL.iter().position(|&n| n == node).expect("one of ALL")
+}
+
+impl Placement {
+    pub fn program(&self, node: NodeId) -> &[String] {
+        &self.program[index(node)]
+    }
+
+    pub fn flags(&self, node: NodeId) -> &[String] {
+        &self.flags[index(node)]
+    }
+}
+
+/// Zenoh flags for nodes at `addresses`: each listens at its own, and connects to the earlier ones.
+fn zenoh_flags(addresses: [Ipv4Addr; 3]) -> [Vec<String>; 3] {
+    let endpoint = |a: Ipv4Addr| format!("tcp/{a}:{}", netns::PORT);
+    std::array::from_fn(|i| {
+        let mut flags = vec!["--transport".to_string(), "zenoh".into(), "--listen".into(), endpoint(addresses[i])];
+        for &earlier in &addresses[..i] {
+            flags.extend(["--connect".to_string(), endpoint(earlier)]);
+        }
+        flags
+    })
+}
+
+/// Three loopback addresses for run `run_id` whose port [`netns::PORT`] is free now.
+fn loopback(run_id: &str) -> Result<[Ipv4Addr; 3]> {
+    // FNV-1a: a stable spread of run ids over the 254 x 256 choices of `a.b`.
+    let mut h = run_id.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
+    for _ in 0..64 {
+        let (a, b) = (1 + (h >> 8) % 254, h % 256);
+        let addresses: [Ipv4Addr; 3] = std::array::from_fn(|i| Ipv4Addr::new(127, a as u8, b as u8, 1 + i as u8));
+        if addresses.iter().all(|&ip| TcpListener::bind((ip, netns::PORT)).is_ok()) {
+            return Ok(addresses);
+        }
+        h = h.wrapping_mul(0x100_0000_01b3).wrapping_add(1);
+    }
+    bail!("no three loopback addresses 127.a.b.1-3 with port {} free in 64 tries", netns::PORT)
+}
+
+impl Network {
+    /// Where run `run_id`'s nodes go, started by `program`.
+    pub fn place(&self, program: &Path, run_id: &str) -> Result<Placement> {
+        let program = program.to_string_lossy().into_owned();
+        let (program, flags) = match self {
+            Network::Iceoryx2 => (std::array::from_fn(|_| vec![program.clone()]), Default::default()),
+            Network::ZenohLoopback => (std::array::from_fn(|_| vec![program.clone()]), zenoh_flags(loopback(run_id)?)),
+            Network::ZenohNetns(hosts) => (
+                NodeId::ALL.map(|n| vec!["ip".into(), "netns".into(), "exec".into(), hosts.namespace(n), program.clone()]),
+                zenoh_flags(NodeId::ALL.map(netns::address)),
+            ),
+        };
+        Ok(Placement { program, flags })
+    }
+
+    /// The hosts, when the nodes run in namespaces.
+    pub fn hosts(&self) -> Option<&Hosts> {
+        match self {
+            Network::ZenohNetns(h) => Some(h),
+            _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_node_listens_at_its_own_address_and_connects_to_the_earlier_ones() {
+        let flags = zenoh_flags(NodeId::ALL.map(netns::address));
+        assert_eq!(flags[0].join(" "), "--transport zenoh --listen tcp/10.77.0.1:7447");
+        assert_eq!(flags[1].join(" "), "--transport zenoh --listen tcp/10.77.0.2:7447 --connect tcp/10.77.0.1:7447");
+        assert_eq!(
+            flags[2].join(" "),
+            "--transport zenoh --listen tcp/10.77.0.3:7447 --connect tcp/10.77.0.1:7447 --connect tcp/10.77.0.2:7447"
+        );
+    }
+
+    #[test]
+    fn loopback_addresses_differ_by_run_and_skip_a_taken_port() {
+        let a = loopback("r1-aa").unwrap();
+        assert_eq!(a[0].octets()[0], 127);
+        assert_eq!(a.map(|ip| ip.octets()[3]), [1, 2, 3]);
+        assert_ne!(loopback("r1-ab").unwrap(), a);
+        let taken = TcpListener::bind((a[1], netns::PORT)).unwrap();
+        let b = loopback("r1-aa").unwrap();
+        assert_ne!(b, a, "the taken address is skipped");
+        drop(taken);
+    }
+}

@@ -1,0 +1,442 @@
+//! The Zenoh backend: [Zenoh] 1.10 (peer mode, TCP, explicit endpoints) between node processes
+//! on any hosts, and [`Zenoh`], the [`crate::Transport`] over it.
+//!
+//! * Frames stay the project's codec bytes; Zenoh carries them as opaque payloads.
+//! * Every link has its own key expression, `etcnet/<run id>/<channel>/<subscriber>` (e.g.
+//!   `etcnet/r42-1f/control/observer`), so runs never cross-talk and a publisher's matching
+//!   status says whether *that* subscriber is routed: a frame sent to two subscribers is two
+//!   puts, which on the wire it is anyway (one TCP connection per peer).
+//! * Each node declares a liveliness token `etcnet/<run id>/node/<name>` once its subscribers
+//!   are declared, and watches its peers' tokens.
+//! * Everything that arrives — frames, a peer's token coming or going, a publisher's matching
+//!   status changing, a [`Waker`]'s wake-up — goes through the callbacks into ONE channel, so
+//!   [`crate::Transport::wait`] is a single blocking receive and
+//!   [`crate::Transport::try_recv`] a non-blocking one.
+//!
+//! # Start-up
+//!
+//! Zenoh drops a sample that no subscriber is routed for. So [`crate::Transport::connect`]
+//! returns only once every publisher of the node matches its subscriber and every peer's token is
+//! there, whatever the start order: a node started first keeps retrying its `connect` endpoints
+//! (every 50 ms at first, at most every 500 ms) and waits.
+//!
+//! # Configuration
+//!
+//! etcnet's defaults — peer mode, multicast scouting off, the retry periods above, and a session
+//! open that does not wait for scouting (the connect wait does) — apply to every key a
+//! `--zenoh-config` file leaves unset; `--listen` and `--connect` replace the file's endpoints.
+//!
+//! [Zenoh]: https://docs.rs/zenoh/1.10
+
+use std::collections::{BTreeSet, VecDeque};
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
+use std::time::{Duration, Instant};
+
+use proto::report::Clock;
+use proto::{Channel, NodeId};
+use zenoh::config::Locator;
+pub use zenoh::config::EndPoint;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+use zenoh::{Config, Session, Wait};
+
+use crate::{Error, RunScope};
+
+/// The first key chunk of everything etcnet declares.
+const ROOT: &str = "etcnet";
+
+/// Where a node listens and whom it connects to, and Zenoh's own configuration for the rest.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// Endpoints to listen on, in Zenoh's syntax (`tcp/10.0.0.2:7447`).
+    pub listen: Vec<EndPoint>,
+    /// Endpoints of peers to connect to.
+    pub connect: Vec<EndPoint>,
+    /// A Zenoh json5 configuration file, the base of the session's configuration.
+    pub config: Option<PathBuf>,
+}
+
+/// A Zenoh endpoint from the command line, checked: `tcp/<host>:<port>`.
+pub fn endpoint(s: &str) -> Result<EndPoint, String> {
+    let e = EndPoint::from_str(s).map_err(|e| format!("bad Zenoh endpoint {s:?}: {e}"))?;
+    if e.protocol().as_str() != "tcp" {
+        return Err(format!("bad Zenoh endpoint {s:?}: only tcp/<host>:<port> is built in"));
+    }
+    Ok(e)
+}
+
+/// What went wrong in the Zenoh backend. Messages name the node, key or endpoint concerned.
+#[derive(Debug, thiserror::Error)]
+pub enum ZenohError {
+    /// The configuration file or a value etcnet puts into the configuration was refused.
+    #[error("Zenoh configuration{}: {reason}", path.as_ref().map(|p| format!(" {}", p.display())).unwrap_or_default())]
+    Config { path: Option<PathBuf>, reason: String },
+    /// A Zenoh call failed (opening the session, e.g. an endpoint that cannot be listened on).
+    #[error("Zenoh: {what} failed: {reason}")]
+    Call { what: String, reason: String },
+    /// Not every peer was there at the connect timeout.
+    #[error("{node} could not reach {missing} within {timeout:.1?}{}", endpoints_note(silent, answered))]
+    NotConnected {
+        node: NodeId,
+        /// The peers and subscriptions still missing, e.g. `plant-node (no token), observer-node
+        /// (not subscribed to event)`.
+        missing: String,
+        /// The `connect` endpoints nothing answered at.
+        silent: Vec<String>,
+        /// The `connect` endpoints a session is open with.
+        answered: Vec<String>,
+        timeout: Duration,
+    },
+}
+
+fn endpoints_note(silent: &[String], answered: &[String]) -> String {
+    match (silent.is_empty(), answered.is_empty()) {
+        (false, _) => format!(": nothing answered at {}", silent.join(", ")),
+        (true, false) => format!(" (connected to {}: is every node started with the same --run-id?)", answered.join(", ")),
+        (true, true) => " (no --connect endpoint: the peers must connect to this node)".to_string(),
+    }
+}
+
+fn call(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> Error {
+    let what = what.into();
+    move |e| ZenohError::Call { what, reason: e.to_string() }.into()
+}
+
+/// What the callbacks hand to the node's thread.
+#[derive(Debug)]
+enum Incoming {
+    Frame(Channel, Vec<u8>),
+    /// A peer's liveliness token appeared (true) or went (false).
+    Node(NodeId, bool),
+    /// The publisher at this index got (true) or lost (false) its subscriber.
+    Matching(usize, bool),
+    Wake,
+}
+
+/// Wakes a [`Zenoh`] transport blocked in a wait (e.g. from a signal-handling thread).
+#[derive(Debug, Clone)]
+pub struct Waker(Sender<Incoming>);
+
+impl Waker {
+    pub fn wake(&self) {
+        let _ = self.0.send(Incoming::Wake);
+    }
+}
+
+/// One link's sending end: the channel, its subscriber, the publisher on its key.
+struct Out {
+    channel: Channel,
+    to: NodeId,
+    publisher: Publisher<'static>,
+    matched: bool,
+}
+
+/// A node's [`crate::Transport`] over a Zenoh session.
+pub struct Zenoh {
+    node: NodeId,
+    run_id: String,
+    outs: Vec<Out>,
+    subscribers: Vec<Subscriber<()>>,
+    /// Peers whose liveliness token is there.
+    present: BTreeSet<NodeId>,
+    /// The nodes this one exchanges frames with.
+    peers: BTreeSet<NodeId>,
+    rx: Receiver<Incoming>,
+    tx: Sender<Incoming>,
+    /// Frames taken off the channel while waiting for something else.
+    queued: VecDeque<(Channel, Vec<u8>)>,
+    connect: Vec<EndPoint>,
+    _token: LivelinessToken,
+    _nodes: Subscriber<()>,
+    /// Last: the declarations above are undeclared before the session closes.
+    session: Session,
+}
+
+impl std::fmt::Debug for Zenoh {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Zenoh").field("node", &self.node).field("run_id", &self.run_id).field("present", &self.present).finish()
+    }
+}
+
+/// `etcnet/<run>/<rest>`.
+fn key(run_id: &str, rest: &str) -> String {
+    format!("{ROOT}/{run_id}/{rest}")
+}
+
+/// The Zenoh configuration of `options`: the file (or Zenoh's defaults), etcnet's defaults where
+/// the file says nothing, the endpoints of the flags.
+pub fn config(options: &Options) -> Result<Config, Error> {
+    let bad = |path: Option<&Path>| {
+        let path = path.map(Path::to_path_buf);
+        move |e: zenoh::Error| Error::from(ZenohError::Config { path, reason: e.to_string() })
+    };
+    let mut config = match &options.config {
+        Some(path) => Config::from_file(path).map_err(bad(Some(path)))?,
+        None => Config::default(),
+    };
+    for (key, value) in [
+        ("mode", r#""peer""#),
+        ("scouting/multicast/enabled", "false"),
+        ("open/return_conditions/connect_scouted", "false"),
+        ("connect/retry", r#"{ period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2 }"#),
+    ] {
+        if config.get_json(key).map_err(bad(None))? == "null" {
+            config.insert_json5(key, value).map_err(bad(None))?;
+        }
+    }
+    let list = |eps: &[EndPoint]| serde_json::to_string(&eps.iter().map(ToString::to_string).collect::<Vec<_>>()).expect("strings");
+    if !options.listen.is_empty() {
+        config.insert_json5("listen/endpoints", &list(&options.listen)).map_err(bad(None))?;
+    }
+    if !options.connect.is_empty() {
+        config.insert_json5("connect/endpoints", &list(&options.connect)).map_err(bad(None))?;
+    }
+    Ok(config)
+}
+
+impl Zenoh {
+    /// Opens `node`'s session of run `scope` under `clock`: its publishers (one per link it
+    /// sends on), its subscribers, then its liveliness token.
+    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, options: &Options) -> Result<Self, Error> {
+        let config = config(options)?;
+        let connect = configured_endpoints(&config);
+        let run_id = scope.run_id().to_owned();
+        let session = zenoh::open(config).wait().map_err(call(format!("opening the {node} session")))?;
+        let (tx, rx) = mpsc::channel();
+        let mut outs = Vec::new();
+        for channel in node.publishes(clock) {
+            for &to in channel.subscribers() {
+                let k = key(&run_id, &format!("{}/{}", channel.service(), to.name()));
+                let publisher = session
+                    .declare_publisher(k.clone())
+                    .congestion_control(CongestionControl::Block)
+                    .express(true)
+                    .wait()
+                    .map_err(call(format!("declaring the publisher {k}")))?;
+                let (i, tx) = (outs.len(), tx.clone());
+                publisher
+                    .matching_listener()
+                    .callback(move |s| drop(tx.send(Incoming::Matching(i, s.matching()))))
+                    .background()
+                    .wait()
+                    .map_err(call(format!("declaring the matching listener of {k}")))?;
+                let matched = publisher.matching_status().wait().map_err(call(format!("the matching status of {k}")))?.matching();
+                outs.push(Out { channel, to, publisher, matched });
+            }
+        }
+        let subscribers = node
+            .subscribes(clock)
+            .map(|channel| {
+                let k = key(&run_id, &format!("{}/{}", channel.service(), node.name()));
+                let tx = tx.clone();
+                session
+                    .declare_subscriber(k.clone())
+                    .callback(move |s| drop(tx.send(Incoming::Frame(channel, s.payload().to_bytes().into_owned()))))
+                    .wait()
+                    .map_err(call(format!("declaring the subscriber {k}")))
+            })
+            .collect::<Result<Vec<_>, Error>>()?;
+        let nodes_key = key(&run_id, "node/*");
+        let node_tx = tx.clone();
+        let nodes = session
+            .liveliness()
+            .declare_subscriber(nodes_key.clone())
+            .history(true)
+            .callback(move |s| {
+                let name = s.key_expr().as_str().rsplit('/').next().unwrap_or_default();
+                if let Ok(peer) = name.parse::<NodeId>() {
+                    let _ = node_tx.send(Incoming::Node(peer, s.kind() == SampleKind::Put));
+                }
+            })
+            .wait()
+            .map_err(call(format!("watching the tokens {nodes_key}")))?;
+        let token_key = key(&run_id, &format!("node/{}", node.name()));
+        let token = session
+            .liveliness()
+            .declare_token(token_key.clone())
+            .wait()
+            .map_err(call(format!("declaring the token {token_key}")))?;
+        let peers = node
+            .publishes(clock)
+            .flat_map(|c| c.subscribers().iter().copied())
+            .chain(node.subscribes(clock).map(Channel::publisher))
+            .collect();
+        Ok(Self {
+            node,
+            run_id,
+            outs,
+            subscribers,
+            present: BTreeSet::new(),
+            peers,
+            rx,
+            tx,
+            queued: VecDeque::new(),
+            connect,
+            _token: token,
+            _nodes: nodes,
+            session,
+        })
+    }
+
+    /// A handle that wakes this transport from a wait.
+    pub fn waker(&self) -> Waker {
+        Waker(self.tx.clone())
+    }
+
+    /// The session, e.g. for a benchmark's raw ping-pong.
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
+
+    /// Takes in what arrived: a frame is queued, anything else noted.
+    fn take(&mut self, incoming: Incoming) {
+        match incoming {
+            Incoming::Frame(channel, frame) => self.queued.push_back((channel, frame)),
+            Incoming::Node(peer, there) => {
+                if there {
+                    self.present.insert(peer);
+                } else {
+                    self.present.remove(&peer);
+                }
+            }
+            Incoming::Matching(i, matched) => self.outs[i].matched = matched,
+            Incoming::Wake => {}
+        }
+    }
+
+    /// Waits at most `timeout` for the next thing to arrive, and takes it in; false on timeout.
+    fn next(&mut self, timeout: Duration) -> bool {
+        match self.rx.recv_timeout(timeout) {
+            Ok(incoming) => {
+                self.take(incoming);
+                true
+            }
+            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => false,
+        }
+    }
+
+    /// What is still missing before the node may send: peers without a token, links without a
+    /// routed subscriber.
+    fn missing(&self) -> Vec<String> {
+        self.peers
+            .iter()
+            .filter_map(|&peer| {
+                let unmatched: Vec<&str> =
+                    self.outs.iter().filter(|o| o.to == peer && !o.matched).map(|o| o.channel.service()).collect();
+                match (self.present.contains(&peer), unmatched.is_empty()) {
+                    (false, _) => Some(format!("{peer}")),
+                    (true, false) => Some(format!("{peer} (not yet subscribed to {})", unmatched.join(", "))),
+                    (true, true) => None,
+                }
+            })
+            .collect()
+    }
+
+    /// The `connect` endpoints with and without an open link, as (answered, silent).
+    fn endpoints(&self) -> (Vec<String>, Vec<String>) {
+        let dsts: Vec<Locator> = self.session.info().links().wait().map(|l| l.dst().clone()).collect();
+        self.connect.iter().map(ToString::to_string).partition(|e| {
+            let e = EndPoint::from_str(e).expect("configured endpoints parse");
+            dsts.iter().any(|d| same_place(&e.to_locator(), d))
+        })
+    }
+}
+
+/// The `connect` endpoints of `config`, whatever said them.
+fn configured_endpoints(config: &Config) -> Vec<EndPoint> {
+    let json = config.get_json("connect/endpoints").unwrap_or_default();
+    let value: serde_json::Value = serde_json::from_str(&json).unwrap_or_default();
+    let list = match &value {
+        serde_json::Value::Object(by_mode) => by_mode.get("peer").cloned().unwrap_or_default(),
+        other => other.clone(),
+    };
+    list.as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|v| v.as_str().and_then(|s| EndPoint::from_str(s).ok()))
+        .collect()
+}
+
+/// Whether two locators are the same protocol at the same socket address (names resolved).
+fn same_place(a: &Locator, b: &Locator) -> bool {
+    let addrs = |l: &Locator| -> Vec<SocketAddr> {
+        l.address().as_str().to_socket_addrs().map(Iterator::collect).unwrap_or_default()
+    };
+    a.protocol() == b.protocol() && addrs(a).iter().any(|x| addrs(b).contains(x))
+}
+
+impl crate::Transport for Zenoh {
+    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self.missing().is_empty() {
+                return Ok(());
+            }
+            if stop() {
+                return Err(Error::Stopped);
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                let (answered, silent) = self.endpoints();
+                return Err(ZenohError::NotConnected {
+                    node: self.node,
+                    missing: self.missing().join(", "),
+                    silent,
+                    answered,
+                    timeout,
+                }
+                .into());
+            }
+            self.next(left);
+        }
+    }
+
+    fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
+        let mut sent = false;
+        for out in self.outs.iter().filter(|o| o.channel == channel) {
+            out.publisher.put(frame).wait().map_err(call(format!("sending on {channel} to {}", out.to)))?;
+            sent = true;
+        }
+        if sent { Ok(()) } else { Err(Error::NotPublished(channel)) }
+    }
+
+    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
+        loop {
+            if let Some((channel, frame)) = self.queued.pop_front() {
+                *buf = frame;
+                return Ok(Some(channel));
+            }
+            match self.rx.try_recv() {
+                Ok(incoming) => self.take(incoming),
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return Ok(None),
+            }
+        }
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
+        if self.queued.is_empty() {
+            self.next(timeout);
+        }
+        Ok(())
+    }
+
+    fn close_inputs(&mut self) {
+        self.subscribers.clear();
+        self.queued.clear();
+    }
+
+    fn linger(&mut self, timeout: Duration) {
+        let deadline = Instant::now() + timeout;
+        while self.outs.iter().any(|o| o.matched) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() || !self.next(left) {
+                return;
+            }
+        }
+    }
+}
