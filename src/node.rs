@@ -158,7 +158,7 @@ impl NodeArgs {
             Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, self.clock, self.wait(), peer_timeout)?)),
             Backend::Zenoh if self.busy_poll => Err(NodeError::Argument("--busy-poll is for --transport iceoryx2".into())),
             Backend::Zenoh => {
-                let zenoh = Zenoh::open(&scope, node, self.clock, &self.zenoh.options())?;
+                let zenoh = Zenoh::open(&scope, node, self.clock, &self.zenoh.options(), peer_timeout)?;
                 wake_on_signal(zenoh.waker());
                 Ok(Box::new(zenoh))
             }
@@ -233,6 +233,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     let endpoint = Endpoint::new(args.open(node)?, scenario.n);
+    tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     match node {
         NodeId::Plant => drive(PlantNode::new(&scenario, pace), endpoint, args, report),
         NodeId::Observer => drive(ObserverNode::new(&scenario, pace), endpoint, args, report),

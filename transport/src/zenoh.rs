@@ -22,9 +22,10 @@
 //!
 //! # Configuration
 //!
-//! etcnet's defaults — peer mode, multicast scouting off, the retry periods above, and a session
-//! open that does not wait for scouting (the connect wait does) — apply to every key a
-//! `--zenoh-config` file leaves unset; `--listen` and `--connect` replace the file's endpoints.
+//! etcnet's defaults — peer mode, multicast scouting off, the retry periods above, a session
+//! open that does not wait for scouting (the connect wait does), and listening nowhere but at the
+//! `--listen` endpoints — apply to every key a `--zenoh-config` file leaves unset; `--listen` and
+//! `--connect` replace the file's endpoints.
 //!
 //! [Zenoh]: https://docs.rs/zenoh/1.10
 
@@ -67,7 +68,10 @@ pub fn endpoint(s: &str) -> Result<EndPoint, String> {
     if e.protocol().as_str() != "tcp" {
         return Err(format!("bad Zenoh endpoint {s:?}: only tcp/<host>:<port> is built in"));
     }
-    Ok(e)
+    match e.address().as_str().rsplit_once(':') {
+        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => Ok(e),
+        _ => Err(format!("bad Zenoh endpoint {s:?}: expected tcp/<host>:<port>")),
+    }
 }
 
 /// What went wrong in the Zenoh backend. Messages name the node, key or endpoint concerned.
@@ -80,9 +84,8 @@ pub enum ZenohError {
     #[error("Zenoh: {what} failed: {reason}")]
     Call { what: String, reason: String },
     /// Not every peer was there at the connect timeout.
-    #[error("{node} could not reach {missing} within {timeout:.1?}{}", endpoints_note(silent, answered))]
+    #[error("could not reach {missing} within {timeout:.1?}{}", endpoints_note(silent, answered))]
     NotConnected {
-        node: NodeId,
         /// The peers and subscriptions still missing, e.g. `plant-node (no token), observer-node
         /// (not subscribed to event)`.
         missing: String,
@@ -151,6 +154,7 @@ pub struct Zenoh {
     /// Frames taken off the channel while waiting for something else.
     queued: VecDeque<(Channel, Vec<u8>)>,
     connect: Vec<EndPoint>,
+    peer_timeout: Duration,
     _token: LivelinessToken,
     _nodes: Subscriber<()>,
     /// Last: the declarations above are undeclared before the session closes.
@@ -169,8 +173,9 @@ fn key(run_id: &str, rest: &str) -> String {
 }
 
 /// The Zenoh configuration of `options`: the file (or Zenoh's defaults), etcnet's defaults where
-/// the file says nothing, the endpoints of the flags.
-pub fn config(options: &Options) -> Result<Config, Error> {
+/// the file says nothing, the endpoints of the flags, and `peer_timeout` as the longest a send
+/// may wait for a peer's full queue before Zenoh closes the session with that peer.
+pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error> {
     let bad = |path: Option<&Path>| {
         let path = path.map(Path::to_path_buf);
         move |e: zenoh::Error| Error::from(ZenohError::Config { path, reason: e.to_string() })
@@ -190,20 +195,27 @@ pub fn config(options: &Options) -> Result<Config, Error> {
         }
     }
     let list = |eps: &[EndPoint]| serde_json::to_string(&eps.iter().map(ToString::to_string).collect::<Vec<_>>()).expect("strings");
+    // A node listens where it is told, nowhere else (Zenoh's default: a random port everywhere).
+    let default_listen = Config::default().get_json("listen/endpoints").map_err(bad(None))?;
     if !options.listen.is_empty() {
         config.insert_json5("listen/endpoints", &list(&options.listen)).map_err(bad(None))?;
+    } else if config.get_json("listen/endpoints").map_err(bad(None))? == default_listen {
+        config.insert_json5("listen/endpoints", "[]").map_err(bad(None))?;
     }
     if !options.connect.is_empty() {
         config.insert_json5("connect/endpoints", &list(&options.connect)).map_err(bad(None))?;
     }
+    let micros = peer_timeout.as_micros().to_string();
+    config.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close", &micros).map_err(bad(None))?;
     Ok(config)
 }
 
 impl Zenoh {
     /// Opens `node`'s session of run `scope` under `clock`: its publishers (one per link it
-    /// sends on), its subscribers, then its liveliness token.
-    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, options: &Options) -> Result<Self, Error> {
-        let config = config(options)?;
+    /// sends on), its subscribers, then its liveliness token. A send that cannot get its frame
+    /// queued for `peer_timeout` (the peer takes nothing) ends the session with that peer.
+    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, options: &Options, peer_timeout: Duration) -> Result<Self, Error> {
+        let config = config(options, peer_timeout)?;
         let connect = configured_endpoints(&config);
         let run_id = scope.run_id().to_owned();
         let session = zenoh::open(config).wait().map_err(call(format!("opening the {node} session")))?;
@@ -277,6 +289,7 @@ impl Zenoh {
             tx,
             queued: VecDeque::new(),
             connect,
+            peer_timeout,
             _token: token,
             _nodes: nodes,
             session,
@@ -370,6 +383,25 @@ fn same_place(a: &Locator, b: &Locator) -> bool {
     a.protocol() == b.protocol() && addrs(a).iter().any(|x| addrs(b).contains(x))
 }
 
+impl Drop for Zenoh {
+    /// Closes the session, waiting at most the peer timeout: a graceful close waits up to 10 s
+    /// for a peer it cannot reach (its link cut), and the process is about to end anyway.
+    fn drop(&mut self) {
+        let session = self.session.clone();
+        let (done, closed) = mpsc::channel();
+        let closing = std::thread::spawn(move || {
+            if let Err(e) = session.close().wait() {
+                tracing::debug!("closing the Zenoh session: {e}");
+            }
+            let _ = done.send(());
+        });
+        match closed.recv_timeout(self.peer_timeout) {
+            Ok(()) => drop(closing.join()),
+            Err(_) => tracing::warn!("{}: the Zenoh session did not close within {:.1?}; left to the process's end", self.node, self.peer_timeout),
+        }
+    }
+}
+
 impl crate::Transport for Zenoh {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let deadline = Instant::now() + timeout;
@@ -384,7 +416,6 @@ impl crate::Transport for Zenoh {
             if left.is_zero() {
                 let (answered, silent) = self.endpoints();
                 return Err(ZenohError::NotConnected {
-                    node: self.node,
                     missing: self.missing().join(", "),
                     silent,
                     answered,

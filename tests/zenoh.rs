@@ -1,0 +1,408 @@
+//! The three nodes over Zenoh, tested by spawning the real processes: on loopback, and each in
+//! its own network namespace (`--hosts netns`, or made here with `etcnet::netns` for nodes
+//! started by hand). Namespaces need root (CI runs as root); elsewhere those tests print why
+//! they cannot run and pass without running.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use etcnet::netns::{self, Hosts};
+use etcnet::sim::simulate;
+use proto::report::NodeReport;
+use proto::{NodeId, Override, Pattern, Scenario};
+
+fn etcnet() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_etcnet"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("etcnet-zt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn scenario(name: &str, set: &[&str]) -> Scenario {
+    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+    Scenario::load(name, &o).unwrap()
+}
+
+fn sim_trace_bytes(s: &Scenario) -> Vec<u8> {
+    let mut buf = Vec::new();
+    etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
+    buf
+}
+
+fn both(out: &Output) -> String {
+    format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
+/// Whether this machine lets us make network namespaces; if not, says why (the test then passes
+/// without running).
+fn namespaces_or_skip(test: &str) -> bool {
+    match Hosts::create(&format!("r{}-probe", std::process::id())) {
+        Ok(_) => true,
+        Err(e) => {
+            eprintln!("SKIPPED {test}: {e}");
+            false
+        }
+    }
+}
+
+/// The namespaces of runs started by the launcher `pid` (their ids begin `r<pid>-`).
+fn namespaces_of(pid: u32) -> Vec<String> {
+    let out = Command::new("ip").args(["netns", "list"]).output().unwrap();
+    let head = format!("etcnet-r{pid}-");
+    String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.starts_with(&head)).map(str::to_owned).collect()
+}
+
+/// `etcnet run --transport zenoh` with `args`, its trace and summary in files tagged `tag`.
+fn run(tag: &str, args: &[&str]) -> (Output, PathBuf, serde_json::Value) {
+    let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
+    let child = etcnet()
+        .args(["run", "--transport", "zenoh"])
+        .args(args)
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--summary")
+        .arg(&summary)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(namespaces_of(pid), Vec::<String>::new(), "{tag}: namespaces left behind");
+    let j = std::fs::read(&summary).map(|b| serde_json::from_slice(&b).unwrap()).unwrap_or_default();
+    (out, trace, j)
+}
+
+fn assert_no_shared_memory(run_id: &str) {
+    let scope = transport::RunScope::new(run_id).unwrap();
+    assert_eq!(scope.leftovers(), Vec::<PathBuf>::new(), "run {run_id} left files behind");
+}
+
+/// (sent frames, received frames) of the link `from -> to` in a summary's `links`.
+fn link(links: &serde_json::Value, from: &str, to: &str) -> (u64, u64) {
+    let l = links.as_array().unwrap().iter().find(|l| l["from"] == from && l["to"] == to).unwrap();
+    (l["sent"]["messages"].as_u64().unwrap(), l["received"]["messages"].as_u64().unwrap())
+}
+
+fn assert_equals_the_sim(tag: &str, out: &Output, trace: &Path, j: &serde_json::Value, s: &Scenario) {
+    assert!(out.status.success(), "{tag}: {}", both(out));
+    assert_eq!(std::fs::read(trace).unwrap(), sim_trace_bytes(s), "{tag}: traces differ");
+    let events = j["events"].as_u64().unwrap();
+    assert!(events > 1 && events < s.steps, "{tag}: {events} events");
+    assert_eq!(link(&j["links"], "observer", "controller"), (events, events), "{tag}: event-link frames = events");
+    assert_no_shared_memory(j["run_id"].as_str().unwrap());
+}
+
+#[test]
+fn lockstep_over_zenoh_on_loopback_equals_the_in_process_networked_sim_bit_for_bit() {
+    let set = ["steps=600"];
+    let (out, trace, j) = run("loopback", &["--set", set[0], "--no-baseline"]);
+    assert_equals_the_sim("loopback", &out, &trace, &j, &scenario("paper_kmax", &set));
+    assert!(j.get("hosts").is_none(), "no namespaces, no wire counters");
+}
+
+#[test]
+fn lockstep_across_namespaces_equals_the_sim_and_counts_every_host_on_the_wire() {
+    if !namespaces_or_skip("lockstep_across_namespaces") {
+        return;
+    }
+    let set = ["steps=500", "trigger.kmax=4"];
+    let (out, trace, j) = run("netns", &["--hosts", "netns", "--scenario", "third_order", "--set", set[0], "--set", set[1]]);
+    assert_equals_the_sim("netns", &out, &trace, &j, &scenario("third_order", &set));
+    // What a node's frames took, as many copies as subscribers (one TCP connection each); both
+    // runs have the same ticks.
+    let frames_bytes = |run: &serde_json::Value, node: &str| -> u64 {
+        let links = run["links"].as_array().unwrap();
+        let ticks = if node == "observer" { j["pacing"]["sent"]["bytes"].as_u64().unwrap() } else { 0 };
+        links.iter().filter(|l| l["from"] == node).map(|l| l["sent"]["bytes"].as_u64().unwrap()).sum::<u64>() + ticks
+    };
+    for (label, run) in [("event-triggered", &j), ("time-triggered", &j["time_triggered"])] {
+        let hosts = run["hosts"].as_array().unwrap_or_else(|| panic!("{label}: no hosts in {run}"));
+        assert_eq!(hosts.len(), 3, "{label}");
+        for (h, node) in hosts.iter().zip(["plant", "observer", "controller"]) {
+            assert_eq!(h["node"], node);
+            assert_eq!(h["interface"], "eth0");
+            let tx = h["tx_bytes"].as_u64().unwrap();
+            // The wire carries every frame the node sent, and TCP/IP and Zenoh around them.
+            assert!(tx > frames_bytes(run, node), "{label} {node}: {tx} bytes on the wire");
+            assert!(h["rx_packets"].as_u64().unwrap() > 0);
+        }
+    }
+    let w = &j["observer_host_savings"];
+    let tx = |run: &serde_json::Value| run["hosts"][1]["tx_bytes"].as_u64().unwrap();
+    assert_eq!(w["event_triggered_bytes"].as_u64(), Some(tx(&j)));
+    assert_eq!(w["time_triggered_bytes"].as_u64(), Some(tx(&j["time_triggered"])));
+    assert_eq!(w["bytes"].as_f64(), Some(1.0 - tx(&j) as f64 / tx(&j["time_triggered"]) as f64));
+    // Fewer events, fewer bytes from the observer's host.
+    assert!(j["events"].as_u64() < j["time_triggered"]["events"].as_u64());
+    assert!(tx(&j) < tx(&j["time_triggered"]), "{}", both(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("on the wire, the observer host sent"), "{stdout}");
+    assert!(stdout.contains("10.77.0.2"), "{stdout}");
+}
+
+/// A long real-time run across namespaces, its stderr read line by line.
+struct Live {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Live {
+    fn start() -> Live {
+        let mut child = etcnet()
+            .args(["run", "--transport", "zenoh", "--hosts", "netns", "--clock", "realtime", "--period-ms", "2"])
+            .args(["--set", "steps=100000", "--no-baseline"])
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (tx, lines) = mpsc::channel();
+        let stderr = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let mut live = Live { child, lines, seen: Vec::new() };
+        for node in ["plant", "observer", "controller"] {
+            live.wait_for(&format!("{node} node connected"));
+        }
+        live
+    }
+
+    fn wait_for(&mut self, text: &str) {
+        let until = Instant::now() + Duration::from_secs(60);
+        while !self.seen.iter().any(|l| l.contains(text)) {
+            match self.lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+                Ok(l) => self.seen.push(l),
+                Err(_) => panic!("no `{text}` in the run's log: {:#?}", self.seen),
+            }
+        }
+    }
+
+    /// The pid of node `name` (`ip netns exec` execs it in place: a child of the launcher).
+    fn node_pid(&self, name: &str) -> i32 {
+        let children = std::fs::read_to_string(format!("/proc/{0}/task/{0}/children", self.child.id())).unwrap();
+        children
+            .split_whitespace()
+            .map(|p| p.parse::<i32>().unwrap())
+            .find(|p| {
+                let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
+                String::from_utf8_lossy(&cmd).contains(&format!("node\0{name}\0"))
+            })
+            .unwrap_or_else(|| panic!("no {name} node among {children}"))
+    }
+
+    /// Waits for the launcher to exit (bounded), then gathers the rest of its output.
+    fn finish(mut self) -> (std::process::ExitStatus, String, String) {
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s;
+            }
+            if start.elapsed() > Duration::from_secs(30) {
+                let _ = self.child.kill();
+                panic!("the launcher did not end within 30 s of the fault");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut stdout = String::new();
+        std::io::Read::read_to_string(self.child.stdout.as_mut().unwrap(), &mut stdout).unwrap();
+        self.seen.extend(self.lines.iter());
+        (status, stdout, self.seen.join("\n"))
+    }
+}
+
+fn pid_alive(pid: i32) -> bool {
+    std::fs::metadata(format!("/proc/{pid}")).is_ok()
+}
+
+/// Starts a real-time run across namespaces, does `fault` to it, and checks that it ends with
+/// `expect` in its log and leaves nothing.
+fn fault_test(test: &str, fault: impl FnOnce(&Live), expect: &[&str]) {
+    if !namespaces_or_skip(test) {
+        return;
+    }
+    let live = Live::start();
+    let launcher = live.child.id();
+    let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
+    assert_eq!(namespaces_of(launcher).len(), 4, "three hosts and the switch");
+    fault(&live);
+    let (status, stdout, stderr) = live.finish();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    for e in expect {
+        assert!(stderr.contains(e), "expected `{e}` in:\n{stderr}");
+    }
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for pid in pids {
+        assert!(!pid_alive(pid), "node process {pid} outlived the run");
+    }
+    assert_eq!(namespaces_of(launcher), Vec::<String>::new(), "namespaces left behind");
+    let id = stdout.lines().find_map(|l| l.strip_prefix("run ")).and_then(|l| l.split(':').next()).unwrap();
+    assert_no_shared_memory(id);
+}
+
+#[test]
+fn a_node_killed_across_namespaces_is_named_by_its_peers_and_the_launcher() {
+    fault_test(
+        "a_node_killed_across_namespaces",
+        |live| {
+            let pid = live.node_pid("controller");
+            nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL).unwrap();
+        },
+        &[
+            "controller-node failed: it was killed by signal 9",
+            "plant-node: controller-node is not answering",
+            "observer-node: controller-node is not answering",
+            "within 1.0s",
+        ],
+    );
+}
+
+#[test]
+fn a_cut_link_is_named_by_the_peers_of_the_host_cut_off() {
+    fault_test(
+        "a_cut_link",
+        |live| {
+            let ns = namespaces_of(live.child.id()).into_iter().find(|n| n.ends_with("-observer")).unwrap();
+            let down = Command::new("ip").args(["-n", &ns, "link", "set", netns::IFACE, "down"]).status().unwrap();
+            assert!(down.success());
+        },
+        &["controller-node: observer-node is not answering", "observer-node failed", "within 1.0s"],
+    );
+}
+
+#[test]
+fn ctrl_c_to_the_launcher_removes_its_namespaces() {
+    if !namespaces_or_skip("ctrl_c_to_the_launcher") {
+        return;
+    }
+    let live = Live::start();
+    let launcher = live.child.id();
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(launcher as i32), nix::sys::signal::Signal::SIGINT).unwrap();
+    let (status, _, stderr) = live.finish();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("interrupted (SIGINT)"), "{stderr}");
+    assert!(stderr.contains("stopped by a signal"), "{stderr}");
+    assert!(!stderr.contains("killed by signal"), "every node ended on its own: {stderr}");
+    assert_eq!(namespaces_of(launcher), Vec::<String>::new());
+}
+
+/// A node started by hand in `hosts`: `ip netns exec <its namespace> etcnet node ...`.
+fn node_by_hand(hosts: &Hosts, node: NodeId, run_id: &str, set: &[&str], dir: &Path) -> (Child, mpsc::Receiver<String>) {
+    let i = NodeId::ALL.iter().position(|&n| n == node).unwrap();
+    let mut cmd = Command::new("ip");
+    cmd.args(["netns", "exec", &hosts.namespace(node), env!("CARGO_BIN_EXE_etcnet"), "node", node.name()])
+        .args(["--run-id", run_id, "--transport", "zenoh", "--listen", &netns::endpoint(node)]);
+    for &earlier in &NodeId::ALL[..i] {
+        cmd.args(["--connect", &netns::endpoint(earlier)]);
+    }
+    for s in set {
+        cmd.args(["--set", s]);
+    }
+    let mut child = cmd.arg("--out").arg(dir).env("RUST_LOG", "info").stderr(Stdio::piped()).spawn().unwrap();
+    let (tx, rx) = mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    (child, rx)
+}
+
+/// Waits (bounded) for a line containing `text` in `lines`.
+fn wait_line(lines: &mpsc::Receiver<String>, text: &str) {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        match lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+            Ok(l) if l.contains(text) => return,
+            Ok(_) => {}
+            Err(_) => panic!("no `{text}` in time"),
+        }
+    }
+}
+
+#[test]
+fn nodes_started_by_hand_on_three_hosts_in_reverse_order_equal_the_sim() {
+    if !namespaces_or_skip("nodes_started_by_hand") {
+        return;
+    }
+    let id = format!("r{}-hand", std::process::id());
+    let hosts = Hosts::create(&id).unwrap();
+    let dir = tmp("hand");
+    std::fs::create_dir_all(&dir).unwrap();
+    let set = ["steps=400"];
+    // The controller first, the plant last: each waits for the peers started after it.
+    let mut nodes = Vec::new();
+    for node in [NodeId::Controller, NodeId::Observer, NodeId::Plant] {
+        let (child, lines) = node_by_hand(&hosts, node, &id, &set, &dir);
+        wait_line(&lines, &format!("{} node open, waiting for its peers", node.name()));
+        nodes.push((node, child, lines));
+    }
+    for (node, child, lines) in &mut nodes {
+        let status = child.wait().unwrap();
+        let log: Vec<String> = lines.try_iter().collect();
+        assert!(status.success(), "{node}: {status}\n{}", log.join("\n"));
+    }
+    let report = |n: NodeId| NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap();
+    let (p, o, c) = (report(NodeId::Plant), report(NodeId::Observer), report(NodeId::Controller));
+    let mut trace = Vec::new();
+    let s = scenario("paper", &set);
+    etcnet::trace::write(&mut trace, s.n, &etcnet::run::join(&p, &o, &c)).unwrap();
+    assert_eq!(trace, sim_trace_bytes(&s));
+    drop(hosts);
+    assert_eq!(netns::leftovers(&id), Vec::<String>::new());
+}
+
+#[test]
+fn a_connect_endpoint_that_never_answers_is_named_within_the_connect_timeout() {
+    let out = etcnet()
+        .args(["node", "controller", "--run-id", &format!("z{}", std::process::id()), "--transport", "zenoh"])
+        .args(["--connect", "tcp/127.0.0.1:9", "--connect-timeout-ms", "1500"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", both(&out));
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("could not reach plant-node, observer-node within 1.5s"), "{log}");
+    assert!(log.contains("nothing answered at tcp/127.0.0.1:9"), "{log}");
+}
+
+#[test]
+fn bad_zenoh_flags_are_input_errors() {
+    for (args, expect) in [
+        (vec!["run", "--hosts", "netns"], "--hosts netns needs --transport zenoh"),
+        (vec!["run", "--transport", "zenoh", "--busy-poll"], "--busy-poll is for --transport iceoryx2"),
+        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--listen", "udp/1.2.3.4:5"], "only tcp/<host>:<port>"),
+        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--connect", "tcp/1.2.3.4"], "expected tcp/<host>:<port>"),
+        (vec!["node", "plant", "--run-id", "x", "--listen", "tcp/1.2.3.4:5"], "need --transport zenoh"),
+    ] {
+        let out = etcnet().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", both(&out));
+        assert!(String::from_utf8_lossy(&out.stderr).contains(expect), "{args:?}: {}", both(&out));
+    }
+}
+
+#[test]
+fn without_the_rights_to_make_namespaces_the_run_is_refused_with_exit_2() {
+    if !namespaces_or_skip("without_the_rights") {
+        return;
+    }
+    // As root, drop to nobody: `ip netns add` is refused as it would be for any user.
+    let out = Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups", env!("CARGO_BIN_EXE_etcnet")])
+        .args(["run", "--transport", "zenoh", "--hosts", "netns"])
+        .current_dir(std::env::temp_dir())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", both(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot make network namespaces"), "{}", both(&out));
+}
