@@ -8,7 +8,9 @@
 //!    per step as the plant node measured it (first send to last receive, so start-up is out),
 //!    against `hops x one-way latency` (hops = 3: output, tick, control), the raw ring, and the
 //!    same steps in one process without transport (`etcnet::sim::simulate`).
-//! 4. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses, beside the jitter
+//! 4. Over Zenoh ([`crate::bench_zenoh`]): raw Zenoh and TCP ping-pong across two network
+//!    namespaces and on loopback, the lock-step loop over both, beside iceoryx2's.
+//! 5. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses, beside the jitter
 //!    of the same schedule kept by one idle process (the platform's own).
 //!
 //! Each peer process is reaped and each measurement's [`RunScope`] removed before the next.
@@ -23,7 +25,8 @@ use etcnet::launch::{LaunchOptions, Launched, fresh_run_id, launch};
 use etcnet::run::{Timing, quantile, timing};
 use proto::codec::{self, encode};
 use proto::{Channel, Clock, Control, Event, Output, Pattern, Scenario, Tick};
-use serde::Serialize;
+use etcnet::network::Network;
+use serde::{Deserialize, Serialize};
 use transport::iox2::Ports;
 use transport::{RunScope, Wait};
 
@@ -55,6 +58,9 @@ pub struct BenchArgs {
     /// sleep-only baseline).
     #[arg(long)]
     no_realtime: bool,
+    /// Skip the Zenoh rows (ping-pong and lock-step across namespaces and on loopback).
+    #[arg(long)]
+    no_zenoh: bool,
     /// Also write the table as JSON here.
     #[arg(long, value_name = "F.json")]
     json: Option<PathBuf>,
@@ -66,9 +72,18 @@ pub struct BenchArgs {
     /// `observer`, `controller`: the raw three-process ring).
     #[arg(long, hide = true, value_enum, requires = "run_id")]
     peer: Option<Peer>,
+    /// Internal: be this peer of a Zenoh or TCP measurement.
+    #[arg(long, hide = true, value_enum, requires = "run_id")]
+    zenoh_peer: Option<crate::bench_zenoh::Peer>,
     /// Internal: the peer's run id.
     #[arg(long, hide = true)]
     run_id: Option<String>,
+    /// Internal: the Zenoh or TCP peer's endpoint to listen on.
+    #[arg(long, hide = true)]
+    listen: Option<String>,
+    /// Internal: the Zenoh or TCP peer's endpoint to connect to.
+    #[arg(long, hide = true)]
+    connect: Option<String>,
     /// Internal: the peer's wait mode.
     #[arg(long, hide = true, value_enum, default_value = "blocking")]
     wait: WaitMode,
@@ -82,7 +97,7 @@ pub enum Peer {
     Controller,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitMode {
     Blocking,
@@ -139,7 +154,7 @@ fn machine(load_start: String) -> Machine {
 }
 
 /// One frame size over the raw transport, one wait mode.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PingPong {
     /// The channel whose frame size this is.
     pub frame: String,
@@ -224,6 +239,8 @@ pub struct BenchReport {
     pub ping_pong: Vec<PingPong>,
     pub hops: usize,
     pub lockstep: Vec<Lockstep>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh: Option<crate::bench_zenoh::ZenohBench>,
     pub realtime: Vec<Realtime>,
 }
 
@@ -317,7 +334,7 @@ fn ping_pong(mode: WaitMode, rounds: usize) -> Result<Vec<PingPong>> {
     result
 }
 
-fn summarise(frame: String, bytes: usize, wait: WaitMode, mut ns: Vec<u64>) -> PingPong {
+pub(crate) fn summarise(frame: String, bytes: usize, wait: WaitMode, mut ns: Vec<u64>) -> PingPong {
     ns.sort_unstable();
     let us = |v: u64| v as f64 / 1000.0;
     PingPong {
@@ -426,7 +443,7 @@ fn ring(mode: WaitMode, steps: u64, fanout: usize) -> Result<f64> {
 }
 
 /// One `etcnet run` of `s` through the launcher; fails unless all three nodes finished.
-fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) -> Result<Launched> {
+fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool, network: Network) -> Result<Launched> {
     let paced = if clock == Clock::Realtime { s.steps as f64 * period_ms / 1000.0 } else { 0.0 };
     let opts = LaunchOptions {
         program: std::env::current_exe()?,
@@ -436,7 +453,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, busy_poll: bool) 
         offset: 0.5,
         peer_timeout_ms: 1000,
         busy_poll,
-        network: etcnet::network::Network::default(),
+        network,
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
     };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
@@ -464,9 +481,9 @@ pub struct LockstepRun {
     pub events: u64,
 }
 
-/// One lock-step `etcnet run` of `s`, timed by its plant node.
-fn lockstep_run(s: &Scenario, mode: WaitMode) -> Result<LockstepRun> {
-    let l = three_processes(s, Clock::Lockstep, 10.0, mode == WaitMode::BusyPoll)?;
+/// One lock-step `etcnet run` of `s` over `network`, timed by its plant node.
+pub(crate) fn lockstep_run(s: &Scenario, mode: WaitMode, network: Network) -> Result<LockstepRun> {
+    let l = three_processes(s, Clock::Lockstep, 10.0, mode == WaitMode::BusyPoll, network)?;
     let plant = l.report(proto::NodeId::Plant).ok_or_else(|| anyhow!("the plant node left no report"))?;
     if plant.loop_ns == 0 || plant.steps != s.steps {
         bail!("the plant node timed {} of {} steps", plant.steps, s.steps);
@@ -580,6 +597,9 @@ pub fn table(r: &BenchReport) -> String {
             r.hops, r.hops
         );
     }
+    if let Some(z) = &r.zenoh {
+        out += &crate::bench_zenoh::table(z);
+    }
     if let Some(t) = r.realtime.first() {
         out += &format!(
             "\nreal time, scenario {}, {} steps, {}: the plant's sampling lateness (us) and deadline misses;\n\
@@ -632,7 +652,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
                 best_pp = Some(rows);
             }
             ring_us = ring_us.min(ring(mode, s.steps, args.ring_fanout)?);
-            let run = lockstep_run(&s, mode)?;
+            let run = lockstep_run(&s, mode, Network::Iceoryx2)?;
             if step.is_none_or(|b| run.step_us < b.step_us) {
                 step = Some(run);
             }
@@ -641,12 +661,20 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         lock.push(lockstep_row(&s, mode, &rows, step.expect("repeat >= 1"), ring_us, compute_us));
         pp.extend(rows);
     }
+    let zenoh = if args.no_zenoh {
+        None
+    } else {
+        let iox2 = lock.iter().find(|l| l.wait == WaitMode::Blocking).expect("both modes measured");
+        let run = LockstepRun { step_us: iox2.step_us, round_us_p50: iox2.round_us_p50, round_us_p99: iox2.round_us_p99, events: iox2.events };
+        let rows: Vec<PingPong> = pp.iter().filter(|p| p.wait == WaitMode::Blocking).cloned().collect();
+        Some(crate::bench_zenoh::measure(&s, args.rounds, args.repeat, (run, &rows))?)
+    };
     let mut realtime = Vec::new();
     if !args.no_realtime {
         for period_ms in [10.0, 1.0] {
             eprintln!("bench: real time at {period_ms} ms ({:.0} s, twice)", s.steps as f64 * period_ms / 1000.0);
             let [p50, p99, max] = sleep_only(Duration::from_secs_f64(period_ms / 1000.0), s.steps);
-            let l = three_processes(&s, Clock::Realtime, period_ms, false)?;
+            let l = three_processes(&s, Clock::Realtime, period_ms, false, Network::Iceoryx2)?;
             realtime.push(Realtime {
                 scenario: s.name.clone(),
                 steps: s.steps,
@@ -658,10 +686,14 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
             });
         }
     }
-    Ok(BenchReport { machine: machine(load_start), ping_pong: pp, hops: HOPS, lockstep: lock, realtime })
+    Ok(BenchReport { machine: machine(load_start), ping_pong: pp, hops: HOPS, lockstep: lock, zenoh, realtime })
 }
 
 pub fn main(args: BenchArgs) -> Result<(), Failure> {
+    if let Some(peer) = args.zenoh_peer {
+        let id = args.run_id.as_deref().expect("clap requires --run-id with --zenoh-peer");
+        return crate::bench_zenoh::peer(peer, id, args.listen.as_deref(), args.connect.as_deref(), args.rounds).map_err(Failure::run);
+    }
     if let Some(peer) = args.peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");
         let wait = args.wait.wait();
@@ -740,6 +772,7 @@ mod tests {
                 ratio: 4.0,
                 rest_us: 10.0,
             }],
+            zenoh: None,
             realtime: Vec::new(),
         };
         let t = table(&r);

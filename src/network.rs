@@ -29,13 +29,20 @@ pub enum Network {
     ZenohNetns(Arc<Hosts>),
 }
 
-/// One run's nodes placed: each node's command line up to `node`, and the flags of its transport.
+/// Where a Zenoh node listens and whom it connects to.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Endpoints {
+    pub listen: String,
+    pub connect: Vec<String>,
+}
+
+/// One run's nodes placed: each node's command line up to `node`, and its Zenoh endpoints.
 #[derive(Debug, Clone)]
 pub struct Placement {
     /// Per node of [`NodeId::ALL`]: the program and arguments before `node <name>`.
     pub program: [Vec<String>; 3],
-    /// Per node: its transport's flags.
-    pub flags: [Vec<String>; 3],
+    /// Per node, over Zenoh.
+    pub zenoh: Option<[Endpoints; 3]>,
 }
 
 fn index(node: NodeId) -> usize {
@@ -47,21 +54,25 @@ impl Placement {
         &self.program[index(node)]
     }
 
-    pub fn flags(&self, node: NodeId) -> &[String] {
-        &self.flags[index(node)]
+    pub fn endpoints(&self, node: NodeId) -> Option<&Endpoints> {
+        self.zenoh.as_ref().map(|z| &z[index(node)])
+    }
+
+    /// `node`'s transport flags for `etcnet node`.
+    pub fn flags(&self, node: NodeId) -> Vec<String> {
+        let Some(e) = self.endpoints(node) else { return Vec::new() };
+        let mut flags = vec!["--transport".to_string(), "zenoh".into(), "--listen".into(), e.listen.clone()];
+        for c in &e.connect {
+            flags.extend(["--connect".to_string(), c.clone()]);
+        }
+        flags
     }
 }
 
-/// Zenoh flags for nodes at `addresses`: each listens at its own, and connects to the earlier ones.
-fn zenoh_flags(addresses: [Ipv4Addr; 3]) -> [Vec<String>; 3] {
+/// Zenoh endpoints for nodes at `addresses`: each listens at its own, and connects to the earlier ones.
+fn zenoh_endpoints(addresses: [Ipv4Addr; 3]) -> [Endpoints; 3] {
     let endpoint = |a: Ipv4Addr| format!("tcp/{a}:{}", netns::PORT);
-    std::array::from_fn(|i| {
-        let mut flags = vec!["--transport".to_string(), "zenoh".into(), "--listen".into(), endpoint(addresses[i])];
-        for &earlier in &addresses[..i] {
-            flags.extend(["--connect".to_string(), endpoint(earlier)]);
-        }
-        flags
-    })
+    std::array::from_fn(|i| Endpoints { listen: endpoint(addresses[i]), connect: addresses[..i].iter().map(|&a| endpoint(a)).collect() })
 }
 
 /// Three loopback addresses for run `run_id` whose port [`netns::PORT`] is free now.
@@ -83,15 +94,15 @@ impl Network {
     /// Where run `run_id`'s nodes go, started by `program`.
     pub fn place(&self, program: &Path, run_id: &str) -> Result<Placement> {
         let program = program.to_string_lossy().into_owned();
-        let (program, flags) = match self {
-            Network::Iceoryx2 => (std::array::from_fn(|_| vec![program.clone()]), Default::default()),
-            Network::ZenohLoopback => (std::array::from_fn(|_| vec![program.clone()]), zenoh_flags(loopback(run_id)?)),
+        let (program, zenoh) = match self {
+            Network::Iceoryx2 => (std::array::from_fn(|_| vec![program.clone()]), None),
+            Network::ZenohLoopback => (std::array::from_fn(|_| vec![program.clone()]), Some(zenoh_endpoints(loopback(run_id)?))),
             Network::ZenohNetns(hosts) => (
                 NodeId::ALL.map(|n| vec!["ip".into(), "netns".into(), "exec".into(), hosts.namespace(n), program.clone()]),
-                zenoh_flags(NodeId::ALL.map(netns::address)),
+                Some(zenoh_endpoints(NodeId::ALL.map(netns::address))),
             ),
         };
-        Ok(Placement { program, flags })
+        Ok(Placement { program, zenoh })
     }
 
     /// The hosts, when the nodes run in namespaces.
@@ -109,7 +120,8 @@ mod tests {
 
     #[test]
     fn each_node_listens_at_its_own_address_and_connects_to_the_earlier_ones() {
-        let flags = zenoh_flags(NodeId::ALL.map(netns::address));
+        let place = Placement { program: Default::default(), zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address))) };
+        let flags = NodeId::ALL.map(|n| place.flags(n));
         assert_eq!(flags[0].join(" "), "--transport zenoh --listen tcp/10.77.0.1:7447");
         assert_eq!(flags[1].join(" "), "--transport zenoh --listen tcp/10.77.0.2:7447 --connect tcp/10.77.0.1:7447");
         assert_eq!(
