@@ -24,7 +24,7 @@ use etcnet::launch::fresh_run_id;
 use etcnet::netns::Hosts;
 use etcnet::network::{Network, Placement};
 use proto::{Channel, NodeId, Scenario};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use transport::zenoh::{EndPoint, Options};
 use zenoh::Wait;
 
@@ -35,6 +35,18 @@ const PATIENCE: Duration = Duration::from_secs(10);
 /// What a ping sends to end its pong (shorter than any codec frame).
 const STOP: &[u8] = b"stop";
 
+/// One frame size's round trips as the ping process saw them.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PingRow {
+    #[serde(flatten)]
+    pub ping_pong: PingPong,
+    /// Context switches of all the ping process's threads per round trip (voluntary and not,
+    /// from `/proc/self/task/*/status`): how many times a thread went to sleep or was preempted.
+    pub switches_per_round: f64,
+    /// The ping process's threads.
+    pub threads: usize,
+}
+
 /// One-way latency of one frame size over one stack between two hosts.
 #[derive(Debug, Clone, Serialize)]
 pub struct Hop {
@@ -43,7 +55,52 @@ pub struct Hop {
     /// `netns` (two namespaces, veth and bridge) or `loopback`.
     pub hosts: String,
     #[serde(flatten)]
-    pub ping_pong: PingPong,
+    pub row: PingRow,
+}
+
+/// This process's threads and the context switches they have made so far.
+fn switches() -> (usize, u64) {
+    let tasks: Vec<u64> = std::fs::read_dir("/proc/self/task")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|t| {
+            let status = std::fs::read_to_string(t.path().join("status")).unwrap_or_default();
+            status
+                .lines()
+                .filter(|l| l.starts_with("voluntary_ctxt_switches") || l.starts_with("nonvoluntary_ctxt_switches"))
+                .filter_map(|l| l.split_whitespace().nth(1).and_then(|n| n.parse::<u64>().ok()))
+                .sum()
+        })
+        .collect();
+    (tasks.len(), tasks.iter().sum())
+}
+
+/// Times `rounds` round trips (after a tenth more for warm-up) of each real frame by `round`.
+fn ping_rows(rounds: usize, mut round: impl FnMut(&str, &[u8]) -> Result<()>) -> Result<Vec<PingRow>> {
+    let mut out = Vec::new();
+    for (name, frame) in frames(2) {
+        let mut one_way = Vec::with_capacity(rounds);
+        let mut before = switches();
+        for i in 0..rounds + rounds / 10 {
+            if i == rounds / 10 {
+                before = switches();
+            }
+            let start = Instant::now();
+            round(&name, &frame)?;
+            let rtt = start.elapsed();
+            if i >= rounds / 10 {
+                one_way.push(rtt.as_nanos() as u64 / 2);
+            }
+        }
+        let (threads, after) = switches();
+        out.push(PingRow {
+            ping_pong: summarise(name, frame.len(), WaitMode::Blocking, one_way),
+            switches_per_round: (after - before.1) as f64 / rounds as f64,
+            threads,
+        });
+    }
+    Ok(out)
 }
 
 /// The three-process lock-step loop over one transport.
@@ -127,27 +184,18 @@ fn ends<'a>(
     Ok((publisher, sub))
 }
 
-fn zenoh_ping(id: &str, listen: &str, connect: Option<&str>, rounds: usize) -> Result<Vec<PingPong>> {
+fn zenoh_ping(id: &str, listen: &str, connect: Option<&str>, rounds: usize) -> Result<Vec<PingRow>> {
     let session = session(listen, connect)?;
     let (tx, rx) = ends(&session, id, "ping", "pong")?;
     matched(&tx)?;
-    let mut out = Vec::new();
-    for (name, frame) in frames(2) {
-        let mut one_way = Vec::with_capacity(rounds);
-        for i in 0..rounds + rounds / 10 {
-            let start = Instant::now();
-            tx.put(frame.as_slice()).wait().map_err(|e| anyhow!("{e}"))?;
-            let back = rx.recv_timeout(PATIENCE).map_err(|e| anyhow!("{e}"))?.ok_or_else(|| anyhow!("the pong went silent"))?;
-            let rtt = start.elapsed();
-            if back.payload().to_bytes() != frame.as_slice() {
-                bail!("the pong echoed something else for {name}");
-            }
-            if i >= rounds / 10 {
-                one_way.push(rtt.as_nanos() as u64 / 2);
-            }
+    let out = ping_rows(rounds, |name, frame| {
+        tx.put(frame).wait().map_err(|e| anyhow!("{e}"))?;
+        let back = rx.recv_timeout(PATIENCE).map_err(|e| anyhow!("{e}"))?.ok_or_else(|| anyhow!("the pong went silent"))?;
+        if back.payload().to_bytes() != frame {
+            bail!("the pong echoed something else for {name}");
         }
-        out.push(summarise(name, frame.len(), WaitMode::Blocking, one_way));
-    }
+        Ok(())
+    })?;
     tx.put(STOP).wait().map_err(|e| anyhow!("{e}"))?;
     Ok(out)
 }
@@ -188,7 +236,7 @@ fn read_frame(s: &mut TcpStream, buf: &mut Vec<u8>) -> Result<bool> {
     Ok(true)
 }
 
-fn tcp_ping(pong_at: &str, rounds: usize) -> Result<Vec<PingPong>> {
+fn tcp_ping(pong_at: &str, rounds: usize) -> Result<Vec<PingRow>> {
     let addr = socket(pong_at)?;
     let until = Instant::now() + PATIENCE;
     // The pong may not listen yet: retried until it does, within the patience.
@@ -201,26 +249,16 @@ fn tcp_ping(pong_at: &str, rounds: usize) -> Result<Vec<PingPong>> {
     };
     s.set_nodelay(true)?;
     let mut back = Vec::new();
-    let mut out = Vec::new();
-    for (name, frame) in frames(2) {
-        let mut one_way = Vec::with_capacity(rounds);
-        for i in 0..rounds + rounds / 10 {
-            let start = Instant::now();
-            s.write_all(&frame)?;
-            if !read_frame(&mut s, &mut back)? {
-                bail!("the TCP pong hung up");
-            }
-            let rtt = start.elapsed();
-            if back != frame {
-                bail!("the TCP pong echoed something else for {name}");
-            }
-            if i >= rounds / 10 {
-                one_way.push(rtt.as_nanos() as u64 / 2);
-            }
+    ping_rows(rounds, |name, frame| {
+        s.write_all(frame)?;
+        if !read_frame(&mut s, &mut back)? {
+            bail!("the TCP pong hung up");
         }
-        out.push(summarise(name, frame.len(), WaitMode::Blocking, one_way));
-    }
-    Ok(out)
+        if back != frame {
+            bail!("the TCP pong echoed something else for {name}");
+        }
+        Ok(())
+    })
 }
 
 fn tcp_pong(listen: &str) -> Result<()> {
@@ -249,7 +287,7 @@ pub fn peer(peer: Peer, id: &str, listen: Option<&str>, connect: Option<&str>, r
 }
 
 /// A ping on the plant's host and a pong on the observer's, over `stack`; the ping's rows.
-fn ping_pong(place: &Placement, stack: Peer, rounds: usize) -> Result<Vec<PingPong>> {
+fn ping_pong(place: &Placement, stack: Peer, rounds: usize) -> Result<Vec<PingRow>> {
     let name = |p: Peer| clap::ValueEnum::to_possible_value(&p).expect("no skipped variants").get_name().to_string();
     let pong = if stack == Peer::ZenohPing { Peer::ZenohPong } else { Peer::TcpPong };
     let id = fresh_run_id();
@@ -292,6 +330,10 @@ fn hop(rows: &[PingPong], channel: Channel) -> f64 {
     rows.iter().find(|p| p.frame == channel.service()).map(|p| p.one_way_us_p50).expect("every channel's frame was measured")
 }
 
+fn pp(rows: &[PingRow]) -> Vec<PingPong> {
+    rows.iter().map(|r| r.ping_pong.clone()).collect()
+}
+
 /// The lock-step hops' sum of `rows`.
 fn limit(rows: &[PingPong]) -> f64 {
     [Channel::Output, Channel::SimClock, Channel::Control].map(|c| hop(rows, c)).iter().sum()
@@ -329,14 +371,14 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, iox2: (LockstepRun, &
     let program = std::env::current_exe()?;
     let (mut hops, mut lockstep) = (Vec::new(), Vec::new());
     for (where_, network) in &networks {
-        let mut best: [Option<Vec<PingPong>>; 2] = [None, None];
+        let mut best: [Option<Vec<PingRow>>; 2] = [None, None];
         let mut step: Option<LockstepRun> = None;
         for i in 1..=repeat {
             eprintln!("bench: zenoh {where_} {i}/{repeat}: Zenoh and TCP ping-pong, lock-step");
             let place = network.place(&program, &fresh_run_id())?;
             for (b, stack) in best.iter_mut().zip([Peer::ZenohPing, Peer::TcpPing]) {
                 let rows = ping_pong(&place, stack, rounds)?;
-                if b.as_deref().is_none_or(|b| limit(&rows) < limit(b)) {
+                if b.as_deref().is_none_or(|b| limit(&pp(&rows)) < limit(&pp(b))) {
                     *b = Some(rows);
                 }
             }
@@ -346,9 +388,9 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, iox2: (LockstepRun, &
             }
         }
         let [zenoh, tcp] = best.map(|b| b.expect("repeat >= 1"));
-        lockstep.push(step_row("zenoh", where_, s, step.expect("repeat >= 1"), &zenoh));
+        lockstep.push(step_row("zenoh", where_, s, step.expect("repeat >= 1"), &pp(&zenoh)));
         for (stack, rows) in [("zenoh", zenoh), ("tcp", tcp)] {
-            hops.extend(rows.into_iter().map(|p| Hop { stack: stack.into(), hosts: where_.to_string(), ping_pong: p }));
+            hops.extend(rows.into_iter().map(|row| Hop { stack: stack.into(), hosts: where_.to_string(), row }));
         }
     }
     lockstep.push(step_row("iceoryx2", "one host", s, iox2.0, iox2.1));
@@ -364,16 +406,22 @@ pub fn table(z: &ZenohBench) -> String {
     if let Some(h) = z.hops.first() {
         out += &format!(
             "\nraw Zenoh and plain TCP ping-pong, plant's host to observer's, one-way = RTT/2, {} rounds per row (us)\n",
-            h.ping_pong.rounds
+            h.row.ping_pong.rounds
         );
     }
-    out += &format!("{:<7}{:<10}{:<16}{:>6}{:>9}{:>9}{:>9}\n", "stack", "hosts", "frame", "bytes", "p50", "p99", "mean");
+    out += &format!(
+        "{:<7}{:<10}{:<16}{:>6}{:>9}{:>9}{:>9}{:>16}{:>9}\n",
+        "stack", "hosts", "frame", "bytes", "p50", "p99", "mean", "switches/round", "threads"
+    );
     for h in &z.hops {
-        let p = &h.ping_pong;
+        let p = &h.row.ping_pong;
         out += &format!(
-            "{:<7}{:<10}{:<16}{:>6}{:>9.2}{:>9.2}{:>9.2}\n",
-            h.stack, h.hosts, p.frame, p.bytes, p.one_way_us_p50, p.one_way_us_p99, p.one_way_us_mean
+            "{:<7}{:<10}{:<16}{:>6}{:>9.2}{:>9.2}{:>9.2}{:>16.2}{:>9}\n",
+            h.stack, h.hosts, p.frame, p.bytes, p.one_way_us_p50, p.one_way_us_p99, p.one_way_us_mean, h.row.switches_per_round, h.row.threads
         );
+    }
+    if !z.hops.is_empty() {
+        out += "switches/round: context switches of all the ping process's threads per round trip\n";
     }
     if let Some(l) = z.lockstep.first() {
         out += &format!("\nthree-process lock-step loop, {} steps, per step (us), blocking waits\n", l.steps);

@@ -22,7 +22,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the scheme as three processes (plant, observer, controller) over iceoryx2.
+    /// Run the scheme as three processes (plant, observer, controller) over iceoryx2 or Zenoh.
     Run(crate::cli_run::RunArgs),
     /// Run the scheme in one process and compare it with its time-triggered baseline.
     Sim(SimArgs),

@@ -11,7 +11,9 @@
 //! * Everything that arrives — frames, a peer's token coming or going, a publisher's matching
 //!   status changing, a [`Waker`]'s wake-up — goes through the callbacks into ONE channel, so
 //!   [`crate::Transport::wait`] is a single blocking receive and
-//!   [`crate::Transport::try_recv`] a non-blocking one.
+//!   [`crate::Transport::try_recv`] a non-blocking one. The channel is unbounded (a callback
+//!   must not block Zenoh's runtime); back-pressure is TCP's and the sender's: a send that cannot
+//!   be queued for the peer timeout ends the session with that peer.
 //!
 //! # Start-up
 //!
@@ -299,11 +301,6 @@ impl Zenoh {
     /// A handle that wakes this transport from a wait.
     pub fn waker(&self) -> Waker {
         Waker(self.tx.clone())
-    }
-
-    /// The session, e.g. for a benchmark's raw ping-pong.
-    pub fn session(&self) -> &Session {
-        &self.session
     }
 
     /// Takes in what arrived: a frame is queued, anything else noted.

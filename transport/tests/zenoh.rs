@@ -1,0 +1,97 @@
+//! The Zenoh backend in one process: three nodes' transports on loopback addresses, each in its
+//! own thread, started in reverse order.
+
+use std::str::FromStr;
+use std::thread;
+use std::time::{Duration, Instant};
+
+use proto::report::Clock;
+use proto::{Channel, NodeId};
+use transport::zenoh::{EndPoint, Options, Zenoh};
+use transport::{RunScope, Transport};
+
+const WAIT: Duration = Duration::from_secs(30);
+
+/// `node`'s options at `127.<net>.<pid>.<1..3>`: each listens, and connects to the earlier ones.
+fn options(net: u8, node: NodeId) -> Options {
+    let pid = (std::process::id() % 250) as u8;
+    let at = |n: NodeId| EndPoint::from_str(&format!("tcp/127.{net}.{pid}.{}:7447", 1 + NodeId::ALL.iter().position(|&m| m == n).unwrap())).unwrap();
+    let i = NodeId::ALL.iter().position(|&m| m == node).unwrap();
+    Options { listen: vec![at(node)], connect: NodeId::ALL[..i].iter().map(|&n| at(n)).collect(), config: None }
+}
+
+/// The three transports of run `id`, connected, opened controller first.
+fn three(net: u8, id: &str) -> Vec<Zenoh> {
+    let scope = RunScope::new(id).unwrap();
+    let threads: Vec<_> = [NodeId::Controller, NodeId::Observer, NodeId::Plant]
+        .into_iter()
+        .map(|node| {
+            let scope = scope.clone();
+            thread::spawn(move || {
+                let mut t = Zenoh::open(&scope, node, Clock::Lockstep, &options(net, node), Duration::from_secs(1)).unwrap();
+                t.connect(WAIT, &|| false).unwrap();
+                t
+            })
+        })
+        .collect();
+    let mut ts: Vec<Zenoh> = threads.into_iter().map(|t| t.join().unwrap()).collect();
+    ts.reverse();
+    ts
+}
+
+fn recv(t: &mut Zenoh) -> (Channel, Vec<u8>) {
+    let until = Instant::now() + WAIT;
+    let mut buf = Vec::new();
+    loop {
+        if let Some(c) = t.try_recv(&mut buf).unwrap() {
+            return (c, buf);
+        }
+        assert!(Instant::now() < until, "nothing arrived");
+        t.wait(until - Instant::now()).unwrap();
+    }
+}
+
+#[test]
+fn frames_reach_every_subscriber_of_their_channel_in_order() {
+    let mut ts = three(61, "zt-order");
+    let [plant, observer, controller] = &mut ts[..] else { unreachable!() };
+    plant.send(Channel::Output, b"y0").unwrap();
+    assert_eq!(recv(observer), (Channel::Output, b"y0".to_vec()));
+    controller.send(Channel::Control, b"u0").unwrap();
+    controller.send(Channel::Control, b"u1").unwrap();
+    for t in [&mut *plant, &mut *observer] {
+        assert_eq!(recv(t), (Channel::Control, b"u0".to_vec()));
+        assert_eq!(recv(t), (Channel::Control, b"u1".to_vec()));
+    }
+    observer.send(Channel::Event, b"e0").unwrap();
+    observer.send(Channel::SimClock, b"t0").unwrap();
+    assert_eq!(recv(controller), (Channel::Event, b"e0".to_vec()));
+    assert_eq!(recv(controller), (Channel::SimClock, b"t0".to_vec()));
+    assert!(matches!(plant.send(Channel::Event, b"x"), Err(transport::Error::NotPublished(Channel::Event))));
+}
+
+#[test]
+fn a_waker_ends_a_wait_without_a_frame() {
+    let mut ts = three(62, "zt-wake");
+    let waker = ts[1].waker();
+    let start = Instant::now();
+    let woken = thread::spawn(move || waker.wake());
+    ts[1].wait(WAIT).unwrap();
+    woken.join().unwrap();
+    assert!(start.elapsed() < WAIT, "the wait ran to its timeout");
+    assert_eq!(ts[1].try_recv(&mut Vec::new()).unwrap(), None);
+}
+
+#[test]
+fn linger_ends_once_the_subscribers_have_left() {
+    let mut ts = three(63, "zt-linger");
+    let mut controller = ts.pop().unwrap();
+    controller.send(Channel::Control, b"u0").unwrap();
+    for t in &mut ts {
+        assert_eq!(recv(t), (Channel::Control, b"u0".to_vec()));
+        t.close_inputs();
+    }
+    let start = Instant::now();
+    controller.linger(WAIT);
+    assert!(start.elapsed() < WAIT, "linger ran to its timeout with no subscriber left");
+}
