@@ -241,6 +241,10 @@ fn fault_test(test: &str, fault: impl FnOnce(&Live), expect: &[&str]) {
     for e in expect {
         assert!(stderr.contains(e), "expected `{e}` in:\n{stderr}");
     }
+    let error = stderr.lines().skip_while(|l| !l.starts_with("error: ")).collect::<Vec<_>>().join("\n");
+    for node in ["plant-node", "observer-node", "controller-node"] {
+        assert!(error.contains(node), "the launcher's error names every node: {error}");
+    }
     assert!(!stderr.contains("panicked"), "{stderr}");
     for pid in pids {
         assert!(!pid_alive(pid), "node process {pid} outlived the run");
@@ -276,7 +280,9 @@ fn a_cut_link_is_named_by_the_peers_of_the_host_cut_off() {
             let down = Command::new("ip").args(["-n", &ns, "link", "set", netns::IFACE, "down"]).status().unwrap();
             assert!(down.success());
         },
-        &["controller-node: observer-node is not answering", "observer-node failed", "within 1.0s"],
+        // The controller names the host cut off; whichever node ends first, the launcher's error
+        // gives every node's reason.
+        &["controller-node: observer-node is not answering", "within 1.0s"],
     );
 }
 
