@@ -61,6 +61,10 @@ pub struct BenchArgs {
     /// Skip the Zenoh rows (ping-pong and lock-step across namespaces and on loopback).
     #[arg(long)]
     no_zenoh: bool,
+    /// Zenoh's own json5 configuration for the raw Zenoh ping-pong (to compare its settings; the
+    /// lock-step runs keep etcnet's).
+    #[arg(long, value_name = "FILE.json5")]
+    zenoh_config: Option<PathBuf>,
     /// Also write the table as JSON here.
     #[arg(long, value_name = "F.json")]
     json: Option<PathBuf>,
@@ -667,7 +671,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         let iox2 = lock.iter().find(|l| l.wait == WaitMode::Blocking).expect("both modes measured");
         let run = LockstepRun { step_us: iox2.step_us, round_us_p50: iox2.round_us_p50, round_us_p99: iox2.round_us_p99, events: iox2.events };
         let rows: Vec<PingPong> = pp.iter().filter(|p| p.wait == WaitMode::Blocking).cloned().collect();
-        Some(crate::bench_zenoh::measure(&s, args.rounds, args.repeat, (run, &rows))?)
+        Some(crate::bench_zenoh::measure(&s, args.rounds, args.repeat, args.zenoh_config.as_deref(), (run, &rows))?)
     };
     let mut realtime = Vec::new();
     if !args.no_realtime {
@@ -692,7 +696,14 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
 pub fn main(args: BenchArgs) -> Result<(), Failure> {
     if let Some(peer) = args.zenoh_peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --zenoh-peer");
-        return crate::bench_zenoh::peer(peer, id, args.listen.as_deref(), args.connect.as_deref(), args.rounds).map_err(Failure::run);
+        let a = crate::bench_zenoh::PeerArgs {
+            id,
+            listen: args.listen.as_deref(),
+            connect: args.connect.as_deref(),
+            rounds: args.rounds,
+            config: args.zenoh_config.as_deref(),
+        };
+        return crate::bench_zenoh::peer(peer, &a).map_err(Failure::run);
     }
     if let Some(peer) = args.peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");

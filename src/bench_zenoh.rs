@@ -15,6 +15,7 @@
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -103,6 +104,19 @@ fn ping_rows(rounds: usize, mut round: impl FnMut(&str, &[u8]) -> Result<()>) ->
     Ok(out)
 }
 
+/// What the ping's host sent on its interface per round trip of a ping-pong (its frame going
+/// out, with every header and acknowledgement), over all its rounds, warm-up, start and end
+/// included.
+#[derive(Debug, Clone, Serialize)]
+pub struct WireRound {
+    /// `zenoh` or `tcp`.
+    pub stack: String,
+    /// The mean codec frame over the rounds, in bytes.
+    pub frame_bytes: f64,
+    pub bytes_per_round: f64,
+    pub packets_per_round: f64,
+}
+
 /// The three-process lock-step loop over one transport.
 #[derive(Debug, Clone, Serialize)]
 pub struct Step {
@@ -127,6 +141,8 @@ pub struct Step {
 #[derive(Debug, Clone, Serialize)]
 pub struct ZenohBench {
     pub hops: Vec<Hop>,
+    /// What a round trip put on the wire, across namespaces.
+    pub wire: Vec<WireRound>,
     pub lockstep: Vec<Step>,
     /// Why there are no namespace rows, if there are none.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -146,9 +162,23 @@ fn key(id: &str, what: &str) -> String {
     format!("etcnet/{id}/bench/{what}")
 }
 
-fn session(listen: &str, connect: Option<&str>) -> Result<zenoh::Session> {
+/// What a Zenoh or TCP peer process is told.
+pub struct PeerArgs<'a> {
+    pub id: &'a str,
+    pub listen: Option<&'a str>,
+    pub connect: Option<&'a str>,
+    pub rounds: usize,
+    /// Zenoh's own configuration, the base of the session's.
+    pub config: Option<&'a Path>,
+}
+
+fn session(listen: &str, connect: Option<&str>, config: Option<&Path>) -> Result<zenoh::Session> {
     let endpoint = |s: &str| transport::zenoh::endpoint(s).map_err(|e| anyhow!(e));
-    let options = Options { listen: vec![endpoint(listen)?], connect: connect.map(endpoint).transpose()?.into_iter().collect::<Vec<EndPoint>>(), config: None };
+    let options = Options {
+        listen: vec![endpoint(listen)?],
+        connect: connect.map(endpoint).transpose()?.into_iter().collect::<Vec<EndPoint>>(),
+        config: config.map(Path::to_path_buf),
+    };
     let config = transport::zenoh::config(&options, PATIENCE)?;
     zenoh::open(config).wait().map_err(|e| anyhow!("opening a Zenoh session: {e}"))
 }
@@ -184,11 +214,11 @@ fn ends<'a>(
     Ok((publisher, sub))
 }
 
-fn zenoh_ping(id: &str, listen: &str, connect: Option<&str>, rounds: usize) -> Result<Vec<PingRow>> {
-    let session = session(listen, connect)?;
-    let (tx, rx) = ends(&session, id, "ping", "pong")?;
+fn zenoh_ping(a: &PeerArgs, listen: &str) -> Result<Vec<PingRow>> {
+    let session = session(listen, a.connect, a.config)?;
+    let (tx, rx) = ends(&session, a.id, "ping", "pong")?;
     matched(&tx)?;
-    let out = ping_rows(rounds, |name, frame| {
+    let out = ping_rows(a.rounds, |name, frame| {
         tx.put(frame).wait().map_err(|e| anyhow!("{e}"))?;
         let back = rx.recv_timeout(PATIENCE).map_err(|e| anyhow!("{e}"))?.ok_or_else(|| anyhow!("the pong went silent"))?;
         if back.payload().to_bytes() != frame {
@@ -200,9 +230,9 @@ fn zenoh_ping(id: &str, listen: &str, connect: Option<&str>, rounds: usize) -> R
     Ok(out)
 }
 
-fn zenoh_pong(id: &str, listen: &str, connect: Option<&str>) -> Result<()> {
-    let session = session(listen, connect)?;
-    let (tx, rx) = ends(&session, id, "pong", "ping")?;
+fn zenoh_pong(a: &PeerArgs, listen: &str) -> Result<()> {
+    let session = session(listen, a.connect, a.config)?;
+    let (tx, rx) = ends(&session, a.id, "pong", "ping")?;
     let mut first = true;
     loop {
         let frame = rx.recv_timeout(PATIENCE).map_err(|e| anyhow!("{e}"))?.ok_or_else(|| anyhow!("no ping for {PATIENCE:?}"))?;
@@ -274,12 +304,12 @@ fn tcp_pong(listen: &str) -> Result<()> {
 }
 
 /// Runs the hidden peer `peer`; a ping prints its rows on stdout.
-pub fn peer(peer: Peer, id: &str, listen: Option<&str>, connect: Option<&str>, rounds: usize) -> Result<()> {
-    let listen = listen.ok_or_else(|| anyhow!("--listen is needed"))?;
+pub fn peer(peer: Peer, a: &PeerArgs) -> Result<()> {
+    let listen = a.listen.ok_or_else(|| anyhow!("--listen is needed"))?;
     let rows = match peer {
-        Peer::ZenohPing => zenoh_ping(id, listen, connect, rounds)?,
-        Peer::TcpPing => tcp_ping(connect.ok_or_else(|| anyhow!("--connect is needed"))?, rounds)?,
-        Peer::ZenohPong => return zenoh_pong(id, listen, connect),
+        Peer::ZenohPing => zenoh_ping(a, listen)?,
+        Peer::TcpPing => tcp_ping(a.connect.ok_or_else(|| anyhow!("--connect is needed"))?, a.rounds)?,
+        Peer::ZenohPong => return zenoh_pong(a, listen),
         Peer::TcpPong => return tcp_pong(listen),
     };
     println!("{}", serde_json::to_string(&rows)?);
@@ -287,7 +317,7 @@ pub fn peer(peer: Peer, id: &str, listen: Option<&str>, connect: Option<&str>, r
 }
 
 /// A ping on the plant's host and a pong on the observer's, over `stack`; the ping's rows.
-fn ping_pong(place: &Placement, stack: Peer, rounds: usize) -> Result<Vec<PingRow>> {
+fn ping_pong(place: &Placement, stack: Peer, rounds: usize, config: Option<&Path>) -> Result<Vec<PingRow>> {
     let name = |p: Peer| clap::ValueEnum::to_possible_value(&p).expect("no skipped variants").get_name().to_string();
     let pong = if stack == Peer::ZenohPing { Peer::ZenohPong } else { Peer::TcpPong };
     let id = fresh_run_id();
@@ -297,6 +327,9 @@ fn ping_pong(place: &Placement, stack: Peer, rounds: usize) -> Result<Vec<PingRo
         let mut cmd = Command::new(program);
         cmd.args(prefix).args(["bench", "--zenoh-peer", &name(peer), "--run-id", &id, "--listen", &e.listen]);
         cmd.args(["--rounds", &rounds.to_string()]);
+        if let Some(c) = config {
+            cmd.arg("--zenoh-config").arg(c);
+        }
         match (peer, e.connect.first()) {
             // The TCP ping connects to the pong's listening address.
             (Peer::TcpPing, _) => cmd.args(["--connect", &place.endpoints(NodeId::Observer).expect("endpoints").listen]),
@@ -356,7 +389,8 @@ fn step_row(transport: &str, hosts: &str, s: &Scenario, run: LockstepRun, rows: 
 
 /// Measures each row `repeat` times, interleaved, keeping the best; `iox2` is the iceoryx2
 /// lock-step run and ping-pong rows (blocking) of the same bench, for the side-by-side row.
-pub fn measure(s: &Scenario, rounds: usize, repeat: usize, iox2: (LockstepRun, &[PingPong])) -> Result<ZenohBench> {
+/// `config` (Zenoh's json5) is given to the raw Zenoh ping and pong.
+pub fn measure(s: &Scenario, rounds: usize, repeat: usize, config: Option<&Path>, iox2: (LockstepRun, &[PingPong])) -> Result<ZenohBench> {
     let (hosts, no_netns) = match Hosts::create(&fresh_run_id()) {
         Ok(h) => (Some(Arc::new(h)), None),
         Err(e) => {
@@ -369,7 +403,7 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, iox2: (LockstepRun, &
         networks.insert(0, ("netns", Network::ZenohNetns(Arc::clone(h))));
     }
     let program = std::env::current_exe()?;
-    let (mut hops, mut lockstep) = (Vec::new(), Vec::new());
+    let (mut hops, mut lockstep, mut wire) = (Vec::new(), Vec::new(), Vec::new());
     for (where_, network) in &networks {
         let mut best: [Option<Vec<PingRow>>; 2] = [None, None];
         let mut step: Option<LockstepRun> = None;
@@ -377,7 +411,19 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, iox2: (LockstepRun, &
             eprintln!("bench: zenoh {where_} {i}/{repeat}: Zenoh and TCP ping-pong, lock-step");
             let place = network.place(&program, &fresh_run_id())?;
             for (b, stack) in best.iter_mut().zip([Peer::ZenohPing, Peer::TcpPing]) {
-                let rows = ping_pong(&place, stack, rounds)?;
+                let before = network.hosts().map(|h| h.counters(NodeId::Plant)).transpose()?;
+                let rows = ping_pong(&place, stack, rounds, config)?;
+                if let (Some(h), Some(before), true) = (network.hosts(), before, i == repeat) {
+                    let sent = h.counters(NodeId::Plant)?.since(before);
+                    let all = (rounds + rounds / 10) * rows.len();
+                    let frame = rows.iter().map(|r| r.ping_pong.bytes).sum::<usize>() as f64 / rows.len() as f64;
+                    wire.push(WireRound {
+                        stack: if stack == Peer::ZenohPing { "zenoh" } else { "tcp" }.into(),
+                        frame_bytes: frame,
+                        bytes_per_round: sent.tx_bytes as f64 / all as f64,
+                        packets_per_round: sent.tx_packets as f64 / all as f64,
+                    });
+                }
                 if b.as_deref().is_none_or(|b| limit(&pp(&rows)) < limit(&pp(b))) {
                     *b = Some(rows);
                 }
@@ -394,7 +440,7 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, iox2: (LockstepRun, &
         }
     }
     lockstep.push(step_row("iceoryx2", "one host", s, iox2.0, iox2.1));
-    Ok(ZenohBench { hops, lockstep, no_netns })
+    Ok(ZenohBench { hops, wire, lockstep, no_netns })
 }
 
 /// The printed table.
@@ -422,6 +468,12 @@ pub fn table(z: &ZenohBench) -> String {
     }
     if !z.hops.is_empty() {
         out += "switches/round: context switches of all the ping process's threads per round trip\n";
+    }
+    for w in &z.wire {
+        out += &format!(
+            "{} across namespaces, per round trip the ping's host sent {:.1} bytes in {:.2} packets for a {:.2}-byte frame (all headers and ACKs)\n",
+            w.stack, w.bytes_per_round, w.packets_per_round, w.frame_bytes
+        );
     }
     if let Some(l) = z.lockstep.first() {
         out += &format!("\nthree-process lock-step loop, {} steps, per step (us), blocking waits\n", l.steps);
