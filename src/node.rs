@@ -112,8 +112,10 @@ pub enum NodeError {
 impl NodeError {
     /// 2 for bad input, 1 for everything else.
     fn exit_code(&self) -> u8 {
+        use transport::zenoh::ZenohError;
         match self {
             NodeError::Scenario(_) | NodeError::Argument(_) => 2,
+            NodeError::Transport(transport::Error::Zenoh(ZenohError::Config { .. })) => 2,
             _ => 1,
         }
     }

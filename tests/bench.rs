@@ -1,4 +1,5 @@
-//! `etcnet bench`: its pong peer echoes frames byte for byte, and a short bench writes every row.
+//! `etcnet bench`: its pong peer echoes frames byte for byte, and a short bench writes every row
+//! (the Zenoh ones too).
 //! No timing is asserted: the figures depend on the machine and its load.
 
 use std::process::{Command, Stdio};
@@ -73,4 +74,31 @@ fn a_short_bench_writes_every_row() {
     assert!(v["realtime"].as_array().unwrap().is_empty());
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("raw ring") && table.contains("busy-poll"), "{table}");
+    // Zenoh: ping-pong over Zenoh and plain TCP per place (namespaces only where they can be
+    // made, else said why), the lock-step loop over Zenoh per place and over iceoryx2.
+    let z = &v["zenoh"];
+    let places: &[&str] = if z["no_netns"].is_string() { &["loopback"] } else { &["netns", "loopback"] };
+    let hops = z["hops"].as_array().unwrap();
+    assert_eq!(hops.len(), places.len() * 2 * 4);
+    for h in hops {
+        assert!(places.contains(&h["hosts"].as_str().unwrap()) && ["zenoh", "tcp"].contains(&h["stack"].as_str().unwrap()));
+        assert!(h["one_way_us_p50"].as_f64().unwrap() > 0.0);
+        assert!(h["switches_per_round"].as_f64().unwrap() > 0.0 && h["threads"].as_u64().unwrap() >= 1);
+    }
+    let steps: Vec<(&str, &str)> =
+        z["lockstep"].as_array().unwrap().iter().map(|l| (l["transport"].as_str().unwrap(), l["hosts"].as_str().unwrap())).collect();
+    let mut want: Vec<(&str, &str)> = places.iter().map(|&p| ("zenoh", p)).collect();
+    want.push(("iceoryx2", "one host"));
+    assert_eq!(steps, want);
+    for l in z["lockstep"].as_array().unwrap() {
+        let (step, hops) = (l["step_us"].as_f64().unwrap(), l["hops_us"].as_f64().unwrap());
+        assert!((l["ratio"].as_f64().unwrap() - step / hops).abs() < 1e-9 * step / hops);
+    }
+    if !z["no_netns"].is_string() {
+        // Every round trip puts the frame on the wire with its headers: more than the frame.
+        for w in z["wire"].as_array().unwrap() {
+            assert!(w["bytes_per_round"].as_f64().unwrap() > w["frame_bytes"].as_f64().unwrap(), "{w}");
+        }
+    }
+    assert!(table.contains("raw Zenoh and plain TCP ping-pong"), "{table}");
 }

@@ -390,6 +390,7 @@ fn bad_zenoh_flags_are_input_errors() {
         (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--listen", "udp/1.2.3.4:5"], "only tcp/<host>:<port>"),
         (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--connect", "tcp/1.2.3.4"], "expected tcp/<host>:<port>"),
         (vec!["node", "plant", "--run-id", "x", "--listen", "tcp/1.2.3.4:5"], "need --transport zenoh"),
+        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--zenoh-config", "/nonexistent.json5"], "/nonexistent.json5"),
     ] {
         let out = etcnet().args(&args).output().unwrap();
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", both(&out));

@@ -159,7 +159,7 @@ pub struct Zenoh {
     peer_timeout: Duration,
     _token: LivelinessToken,
     _nodes: Subscriber<()>,
-    /// Last: the declarations above are undeclared before the session closes.
+    /// Closed by `Drop` (which undeclares everything above), within the peer timeout.
     session: Session,
 }
 
