@@ -262,12 +262,9 @@ fn a_node_killed_across_namespaces_is_named_by_its_peers_and_the_launcher() {
             let pid = live.node_pid("controller");
             nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL).unwrap();
         },
-        &[
-            "controller-node failed: it was killed by signal 9",
-            "plant-node: controller-node is not answering",
-            "observer-node: controller-node is not answering",
-            "within 1.0s",
-        ],
+        // The plant hears only the controller; the observer names whichever of its two peers'
+        // deadlines passes first (the plant, failing too, falls silent at the same time).
+        &["controller-node failed: it was killed by signal 9", "plant-node: controller-node is not answering", "within 1.0s"],
     );
 }
 
