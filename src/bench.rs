@@ -8,7 +8,9 @@
 //!    per step as the plant node measured it (first send to last receive, so start-up is out),
 //!    against `hops x one-way latency` (hops = 3: output, tick, control), the raw ring, and the
 //!    same steps in one process without transport (`etcnet::sim::simulate`).
-//! 4. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses, beside the jitter
+//! 4. Over Zenoh ([`crate::bench_zenoh`]): raw Zenoh and TCP ping-pong across two network
+//!    namespaces and on loopback, the lock-step loop over both, beside iceoryx2's.
+//! 5. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses, beside the jitter
 //!    of the same schedule kept by one idle process (the platform's own).
 //!
 //! Each peer process is reaped and each measurement's [`RunScope`] removed before the next.
@@ -23,7 +25,8 @@ use etcnet::launch::{LaunchOptions, Launched, fresh_run_id, launch};
 use etcnet::run::{Timing, quantile, timing};
 use proto::codec::{self, encode};
 use proto::{Channel, Clock, Control, Event, Output, Pattern, Scenario, Tick};
-use serde::Serialize;
+use etcnet::network::Network;
+use serde::{Deserialize, Serialize};
 use transport::iox2::Ports;
 use transport::{RunScope, Wait};
 
@@ -55,6 +58,13 @@ pub struct BenchArgs {
     /// sleep-only baseline).
     #[arg(long)]
     no_realtime: bool,
+    /// Skip the Zenoh rows (ping-pong and lock-step across namespaces and on loopback).
+    #[arg(long)]
+    no_zenoh: bool,
+    /// Zenoh's own json5 configuration for the raw Zenoh ping-pong (to compare its settings; the
+    /// lock-step runs keep etcnet's).
+    #[arg(long, value_name = "FILE.json5")]
+    zenoh_config: Option<PathBuf>,
     /// Also write the table as JSON here.
     #[arg(long, value_name = "F.json")]
     json: Option<PathBuf>,
@@ -66,9 +76,18 @@ pub struct BenchArgs {
     /// `observer`, `controller`: the raw three-process ring).
     #[arg(long, hide = true, value_enum, requires = "run_id")]
     peer: Option<Peer>,
+    /// Internal: be this peer of a Zenoh or TCP measurement.
+    #[arg(long, hide = true, value_enum, requires = "run_id")]
+    zenoh_peer: Option<crate::bench_zenoh::Peer>,
     /// Internal: the peer's run id.
     #[arg(long, hide = true)]
     run_id: Option<String>,
+    /// Internal: the Zenoh or TCP peer's endpoint to listen on.
+    #[arg(long, hide = true)]
+    listen: Option<String>,
+    /// Internal: the Zenoh or TCP peer's endpoint to connect to.
+    #[arg(long, hide = true)]
+    connect: Option<String>,
     /// Internal: the peer's wait mode.
     #[arg(long, hide = true, default_value_t = Wait::Blocking)]
     wait: Wait,
@@ -85,6 +104,11 @@ pub enum Peer {
 /// A wait mode in the JSON, as on the command line.
 fn wait_name<S: serde::Serializer>(w: &Wait, s: S) -> Result<S::Ok, S::Error> {
     s.serialize_str(w.as_str())
+}
+
+/// A wait mode from the JSON (a hidden peer's measurement).
+fn wait_parse<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Wait, D::Error> {
+    String::deserialize(d)?.parse().map_err(serde::de::Error::custom)
 }
 
 /// Where the figures came from.
@@ -121,12 +145,12 @@ fn machine(load_start: String) -> Machine {
 }
 
 /// One frame size over the raw transport, one wait mode.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PingPong {
     /// The channel whose frame size this is.
     pub frame: String,
     pub bytes: usize,
-    #[serde(serialize_with = "wait_name")]
+    #[serde(serialize_with = "wait_name", deserialize_with = "wait_parse")]
     pub wait: Wait,
     pub rounds: usize,
     /// One-way latency (half the round trip), in microseconds.
@@ -212,6 +236,8 @@ pub struct BenchReport {
     pub ping_pong: Vec<PingPong>,
     pub hops: usize,
     pub lockstep: Vec<Lockstep>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh: Option<crate::bench_zenoh::ZenohBench>,
     pub realtime: Vec<Realtime>,
 }
 
@@ -305,7 +331,7 @@ fn ping_pong(mode: Wait, rounds: usize) -> Result<Vec<PingPong>> {
     result
 }
 
-fn summarise(frame: String, bytes: usize, wait: Wait, mut ns: Vec<u64>) -> PingPong {
+pub(crate) fn summarise(frame: String, bytes: usize, wait: Wait, mut ns: Vec<u64>) -> PingPong {
     ns.sort_unstable();
     let us = |v: u64| v as f64 / 1000.0;
     PingPong {
@@ -414,7 +440,7 @@ fn ring(mode: Wait, steps: u64, fanout: usize) -> Result<f64> {
 }
 
 /// One `etcnet run` of `s` through the launcher; fails unless all three nodes finished.
-fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait) -> Result<Launched> {
+fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait, network: Network) -> Result<Launched> {
     let paced = if clock == Clock::Realtime { s.steps as f64 * period_ms / 1000.0 } else { 0.0 };
     let opts = LaunchOptions {
         program: std::env::current_exe()?,
@@ -425,6 +451,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait) -> Re
         rt: etcnet::rt::RtArgs::default(),
         peer_timeout_ms: 1000,
         wait,
+        network,
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
         record_dir: None,
         live: false,
@@ -454,9 +481,9 @@ pub struct LockstepRun {
     pub events: u64,
 }
 
-/// One lock-step `etcnet run` of `s`, timed by its plant node.
-fn lockstep_run(s: &Scenario, mode: Wait) -> Result<LockstepRun> {
-    let l = three_processes(s, Clock::Lockstep, 10.0, mode)?;
+/// One lock-step `etcnet run` of `s` over `network`, timed by its plant node.
+pub(crate) fn lockstep_run(s: &Scenario, mode: Wait, network: Network) -> Result<LockstepRun> {
+    let l = three_processes(s, Clock::Lockstep, 10.0, mode, network)?;
     let plant = l.report(proto::NodeId::Plant).ok_or_else(|| anyhow!("the plant node left no report"))?;
     if plant.loop_ns == 0 || plant.steps != s.steps {
         bail!("the plant node timed {} of {} steps", plant.steps, s.steps);
@@ -575,6 +602,9 @@ pub fn table(r: &BenchReport) -> String {
             r.hops, r.hops, r.hops
         );
     }
+    if let Some(z) = &r.zenoh {
+        out += &crate::bench_zenoh::table(z);
+    }
     if let Some(t) = r.realtime.first() {
         out += &format!(
             "\nreal time, scenario {}, {} steps, {}: the plant's sampling lateness (us) and deadline misses;\n\
@@ -627,7 +657,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
                 best_pp = Some(rows);
             }
             ring_us = ring_us.min(ring(mode, s.steps, args.ring_fanout)?);
-            let run = lockstep_run(&s, mode)?;
+            let run = lockstep_run(&s, mode, Network::Iceoryx2)?;
             if step.is_none_or(|b| run.step_us < b.step_us) {
                 step = Some(run);
             }
@@ -636,13 +666,21 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         measured.push((mode, step.expect("repeat >= 1"), ring_us));
     }
     // Each row is also set against the best hops of all (busy-poll's): all are measured first.
-    let lock = measured.into_iter().map(|(mode, step, ring_us)| lockstep_row(&s, mode, &pp, step, ring_us, compute_us)).collect();
+    let lock: Vec<Lockstep> = measured.into_iter().map(|(mode, step, ring_us)| lockstep_row(&s, mode, &pp, step, ring_us, compute_us)).collect();
+    let zenoh = if args.no_zenoh {
+        None
+    } else {
+        let iox2 = lock.iter().find(|l| l.wait == Wait::Blocking).expect("every mode measured");
+        let run = LockstepRun { step_us: iox2.step_us, round_us_p50: iox2.round_us_p50, round_us_p99: iox2.round_us_p99, events: iox2.events };
+        let rows: Vec<PingPong> = pp.iter().filter(|p| p.wait == Wait::Blocking).cloned().collect();
+        Some(crate::bench_zenoh::measure(&s, args.rounds, args.repeat, args.zenoh_config.as_deref(), (run, &rows))?)
+    };
     let mut realtime = Vec::new();
     if !args.no_realtime {
         for period_ms in [10.0, 1.0] {
             eprintln!("bench: real time at {period_ms} ms ({:.0} s, twice)", s.steps as f64 * period_ms / 1000.0);
             let [p50, p99, max] = sleep_only(Duration::from_secs_f64(period_ms / 1000.0), s.steps);
-            let l = three_processes(&s, Clock::Realtime, period_ms, Wait::Blocking)?;
+            let l = three_processes(&s, Clock::Realtime, period_ms, Wait::Blocking, Network::Iceoryx2)?;
             realtime.push(Realtime {
                 scenario: s.name.clone(),
                 steps: s.steps,
@@ -654,10 +692,21 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
             });
         }
     }
-    Ok(BenchReport { machine: machine(load_start), ping_pong: pp, hops: HOPS, lockstep: lock, realtime })
+    Ok(BenchReport { machine: machine(load_start), ping_pong: pp, hops: HOPS, lockstep: lock, zenoh, realtime })
 }
 
 pub fn main(args: BenchArgs) -> Result<(), Failure> {
+    if let Some(peer) = args.zenoh_peer {
+        let id = args.run_id.as_deref().expect("clap requires --run-id with --zenoh-peer");
+        let a = crate::bench_zenoh::PeerArgs {
+            id,
+            listen: args.listen.as_deref(),
+            connect: args.connect.as_deref(),
+            rounds: args.rounds,
+            config: args.zenoh_config.as_deref(),
+        };
+        return crate::bench_zenoh::peer(peer, &a).map_err(Failure::run);
+    }
     if let Some(peer) = args.peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");
         let wait = args.wait;
@@ -740,6 +789,7 @@ mod tests {
                 rest_us: 10.0,
                 hardware_ratio: 2.5,
             }],
+            zenoh: None,
             realtime: Vec::new(),
         };
         let t = table(&r);

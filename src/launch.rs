@@ -1,6 +1,7 @@
-//! The launcher: starts the three node processes of one run, supervises them (tokio), forwards
-//! Ctrl-C and SIGTERM, enforces a per-run timeout, reaps every child, removes the run's shared
-//! memory, and gathers the nodes' reports.
+//! The launcher: starts the three node processes of one run where its [`Network`] puts them,
+//! supervises them (tokio), forwards Ctrl-C and SIGTERM, enforces a per-run timeout, reaps every
+//! child, removes the run's shared memory, and gathers the nodes' reports (and, on namespaced
+//! hosts, what each host's interface carried).
 
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
@@ -15,6 +16,9 @@ use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
+
+use crate::netns::Wire;
+use crate::network::{Network, Placement};
 
 /// How to run the three processes.
 #[derive(Debug, Clone)]
@@ -32,6 +36,8 @@ pub struct LaunchOptions {
     pub wait: transport::Wait,
     /// Real-time knobs for every node; a CPU list is dealt out, one CPU per node, round robin.
     pub rt: crate::rt::RtArgs,
+    /// The transport and where the nodes run.
+    pub network: Network,
     /// The whole run is stopped after this long.
     pub timeout: Duration,
     /// The nodes record into this directory (`etcnet node --record-dir`).
@@ -88,6 +94,8 @@ pub struct Launched {
     pub stopped: Option<String>,
     /// What the run left in shared memory after cleanup (should be nothing).
     pub leftovers: Vec<PathBuf>,
+    /// On namespaced hosts: what each host's interface carried during the run.
+    pub wire: Option<Vec<Wire>>,
 }
 
 impl Launched {
@@ -129,9 +137,11 @@ pub fn fresh_run_id() -> String {
     format!("r{}-{:x}", std::process::id(), nanos & 0xff_ffff)
 }
 
-fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result<Child> {
-    let mut cmd = Command::new(&opts.program);
-    cmd.arg("node")
+fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, dir: &Path) -> Result<Child> {
+    let (program, prefix) = place.program(node).split_first().expect("a program");
+    let mut cmd = Command::new(program);
+    cmd.args(prefix)
+        .arg("node")
         .arg(node.name())
         .arg("--scenario")
         .arg(dir.join("scenario.toml"))
@@ -143,13 +153,15 @@ fn spawn(opts: &LaunchOptions, node: NodeId, run_id: &str, dir: &Path) -> Result
         .args(["--period-ms", &opts.period_ms.to_string()])
         .args(["--offset", &opts.offset.to_string()])
         .args(["--peer-timeout-ms", &opts.peer_timeout_ms.to_string()])
+        .args(place.flags(node))
         .arg("--out")
         .arg(dir)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .kill_on_drop(true);
-    // If the launcher itself dies (even by kill -9), its nodes get SIGTERM and stop cleanly.
+    // If the launcher itself dies (even by kill -9), its nodes get SIGTERM and stop cleanly
+    // (`ip netns exec` execs the node in its place, keeping this).
     // SAFETY: prctl is async-signal-safe and touches nothing of the parent's.
     unsafe {
         cmd.pre_exec(|| {
@@ -186,6 +198,8 @@ fn signal_all(pids: &[Option<u32>], sig: Signal) {
 pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let run_id = fresh_run_id();
     let scope = transport::RunScope::new(&run_id)?;
+    let place = opts.network.place(&opts.program, &run_id)?;
+    let before = opts.network.hosts().map(|h| h.snapshot()).transpose()?;
     // The run's files sit in its own directory inside the user's private runtime directory.
     let dir = scope.files_dir()?;
     std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
@@ -198,7 +212,7 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();
     let mut pids = Vec::new();
     for (i, &node) in NodeId::ALL.iter().enumerate() {
-        let mut child = match spawn(opts, node, &run_id, &dir) {
+        let mut child = match spawn(opts, &place, node, &run_id, &dir) {
             Ok(c) => c,
             Err(e) => {
                 signal_all(&pids, Signal::SIGKILL);
@@ -272,6 +286,13 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
         }
     }
 
+    let wire = opts.network.hosts().zip(before).and_then(|(hosts, before)| match hosts.snapshot() {
+        Ok(after) => Some(hosts.wire(&before, &after)),
+        Err(e) => {
+            tracing::warn!("run {run_id}: {e}");
+            None
+        }
+    });
     let cleanup = scope.cleanup();
     let leftovers = scope.leftovers();
     if let Err(e) = cleanup {
@@ -290,5 +311,5 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
         })
         .collect();
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(Launched { run_id, nodes, stopped, leftovers })
+    Ok(Launched { run_id, nodes, stopped, leftovers, wire })
 }

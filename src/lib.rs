@@ -1,5 +1,6 @@
 //! etcnet: the event-triggered output-feedback optimal tracking scheme of Wang & Wang (IJNDI
-//! 2024), in process ([`sim`]) and as three processes over iceoryx2 ([`node`], [`launch`]).
+//! 2024), in process ([`sim`]) and as three processes over iceoryx2 or Zenoh ([`node`],
+//! [`launch`]), on one host or each on its own ([`network`], [`netns`]).
 
 pub mod files;
 pub mod plot;
@@ -8,6 +9,8 @@ pub mod reports;
 pub mod launch;
 pub mod live;
 pub mod link_sweep;
+pub mod netns;
+pub mod network;
 pub mod node;
 pub mod rt;
 pub mod run;

@@ -1,5 +1,5 @@
 //! `etcnet node plant|observer|controller`: one node as its own process. It loads the scenario,
-//! opens the node's transport, runs the node's state machine in the generic shell loop
+//! opens the node's transport (iceoryx2 on one host, or Zenoh across hosts), runs the node's state machine in the generic shell loop
 //! ([`transport::endpoint::run`]), and leaves its report for the launcher.
 
 use std::path::PathBuf;
@@ -15,10 +15,47 @@ use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::Iox2;
 use transport::link::Lossy;
 use transport::tap::{Tap, Traced};
+use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
 
 use crate::record::NodeRecorder;
 use crate::record::log::{Header, Run, TimeBase};
+
+/// The transport between the nodes.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// iceoryx2 shared memory: the three nodes on one host.
+    #[default]
+    Iceoryx2,
+    /// Zenoh over TCP: each node on any host (see --listen, --connect).
+    Zenoh,
+}
+
+/// Where a Zenoh node listens and whom it connects to.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ZenohArgs {
+    /// Zenoh: listen on this endpoint, e.g. tcp/10.0.0.2:7447 (repeatable).
+    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint)]
+    pub listen: Vec<EndPoint>,
+    /// Zenoh: connect to a peer's endpoint, e.g. tcp/10.0.0.1:7447 (repeatable); retried until
+    /// the peer is there or the connect timeout passes.
+    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint)]
+    pub connect: Vec<EndPoint>,
+    /// Zenoh: its own json5 configuration for anything else (etcnet's defaults fill in what it
+    /// leaves unset; --listen and --connect replace its endpoints).
+    #[arg(long, value_name = "FILE.json5")]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl ZenohArgs {
+    fn given(&self) -> bool {
+        !self.listen.is_empty() || !self.connect.is_empty() || self.zenoh_config.is_some()
+    }
+
+    fn options(&self) -> transport::zenoh::Options {
+        transport::zenoh::Options { listen: self.listen.clone(), connect: self.connect.clone(), config: self.zenoh_config.clone() }
+    }
+}
 
 /// The arguments every node takes. The launcher passes them all; by hand, only `--run-id` is
 /// needed (and the same `--scenario`, `--set` and `--clock` for all three).
@@ -55,6 +92,11 @@ pub struct NodeArgs {
     pub wait: Wait,
     #[command(flatten)]
     pub rt: crate::rt::RtArgs,
+    /// The transport between the nodes: the same for all three.
+    #[arg(long, value_enum, default_value_t = Backend::Iceoryx2)]
+    pub transport: Backend,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
     /// Write this node's report (counts, timings, its part of the trace) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -92,8 +134,10 @@ impl NodeError {
 
     /// 2 for bad input, 1 for everything else.
     fn exit_code(&self) -> u8 {
+        use transport::zenoh::ZenohError;
         match self {
             NodeError::Scenario(_) | NodeError::Argument(_) | NodeError::Link(..) => 2,
+            NodeError::Transport(transport::Error::Zenoh(ZenohError::Config { .. })) => 2,
             _ => 1,
         }
     }
@@ -121,6 +165,34 @@ impl NodeArgs {
     /// The run's pace, checked.
     pub fn pace(&self) -> Result<Pace, NodeError> {
         pace(self.clock, self.period_ms, self.offset, self.peer_timeout_ms).map_err(NodeError::Argument)
+    }
+
+    /// The node's transport, as the flags say.
+    fn open(&self, node: NodeId) -> Result<Box<dyn Transport>, NodeError> {
+        let scope = RunScope::new(&self.run_id)?;
+        let peer_timeout = Duration::from_millis(self.peer_timeout_ms);
+        match self.transport {
+            Backend::Iceoryx2 if self.zenoh.given() => {
+                Err(NodeError::Argument("--listen, --connect and --zenoh-config need --transport zenoh".into()))
+            }
+            Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, self.clock, self.wait)?)),
+            Backend::Zenoh if self.wait != Wait::Blocking => Err(NodeError::Argument("--wait is for --transport iceoryx2".into())),
+            Backend::Zenoh => {
+                let zenoh = Zenoh::open(&scope, node, self.clock, &self.zenoh.options(), peer_timeout)?;
+                wake_on_signal(zenoh.waker());
+                Ok(Box::new(zenoh))
+            }
+        }
+    }
+}
+
+/// A signal wakes a Zenoh node from its wait (iceoryx2's waits are interrupted by signals
+/// themselves), so that it sees the stop flag ([`crate::stop::flag`]) at once.
+fn wake_on_signal(waker: transport::zenoh::Waker) {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    match signal_hook::iterator::Signals::new([SIGTERM, SIGINT]) {
+        Ok(mut signals) => drop(std::thread::spawn(move || signals.forever().for_each(|_| waker.wake()))),
+        Err(e) => tracing::warn!("a signal will be seen at the next frame or timeout only: {e}"),
     }
 }
 
@@ -176,7 +248,6 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
-    let scope = RunScope::new(&args.run_id)?;
     let recorder = match &args.record_dir {
         Some(dir) => {
             let run = Run {
@@ -192,7 +263,8 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         None => None,
     };
-    let transport = Iox2::open(&scope, node, args.clock, args.wait)?;
+    let transport = args.open(node)?;
+    tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
     let result = match node {

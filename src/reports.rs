@@ -60,6 +60,8 @@ pub fn summary(reports: &[NodeReport]) -> Result<RunSummary, String> {
         links: links(&refs),
         pacing: pacing(&refs, run.clock),
         event_link_savings: None,
+        observer_host_savings: None,
+        hosts: None,
         warning: None,
         realtime: (run.clock == Clock::Realtime).then(|| Timing {
             skipped_steps: run.steps.saturating_sub(trace.records.len() as u64),

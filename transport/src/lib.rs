@@ -1,15 +1,16 @@
 //! How etcnet nodes move frames: one [`Transport`] trait (publish and subscribe by channel, send
 //! bytes, receive, wait with a deadline), its backends side by side ([`memory`] for the
-//! in-process simulator, [`iox2`] for processes on one host), [`link`], the link model that
-//! decorates any of them (loss and delay), and [`endpoint`], the one shell loop that joins any
-//! node's [`proto::Machine`] to any transport: encoding, decoding, counting, waiting; [`tap`]
-//! records what a node's shell does.
+//! in-process simulator, [`iox2`] for processes on one host, [`zenoh`] for processes on any
+//! hosts), [`link`], the link model that decorates any of them (loss and delay), and
+//! [`endpoint`], the one shell loop that joins any node's [`proto::Machine`] to any transport:
+//! encoding, decoding, counting, waiting; [`tap`] records what a node's shell does.
 
 pub mod endpoint;
 pub mod iox2;
 pub mod link;
 pub mod memory;
 pub mod tap;
+pub mod zenoh;
 
 use std::time::Duration;
 
@@ -39,4 +40,29 @@ pub trait Transport {
     /// Adds what a decorator counted itself (the link model's dropped and delayed frames) to the
     /// node's report. Nothing for a backend: the shell counts what it sends and receives.
     fn count_into(&self, _report: &mut proto::report::NodeReport) {}
+}
+
+/// A boxed transport is a transport: a node process picks its backend at run time.
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+        (**self).connect(timeout, stop)
+    }
+    fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
+        (**self).send(channel, frame)
+    }
+    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
+        (**self).try_recv(buf)
+    }
+    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
+        (**self).wait(timeout)
+    }
+    fn close_inputs(&mut self) {
+        (**self).close_inputs()
+    }
+    fn linger(&mut self, timeout: Duration) {
+        (**self).linger(timeout)
+    }
+    fn count_into(&self, report: &mut proto::report::NodeReport) {
+        (**self).count_into(report)
+    }
 }
