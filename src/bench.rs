@@ -452,6 +452,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait, netwo
         peer_timeout_ms: 1000,
         wait,
         network,
+        tls: false,
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
         record_dir: None,
         live: false,

@@ -178,6 +178,7 @@ fn session(listen: &str, connect: Option<&str>, config: Option<&Path>) -> Result
         listen: vec![endpoint(listen)?],
         connect: connect.map(endpoint).transpose()?.into_iter().collect::<Vec<EndPoint>>(),
         config: config.map(Path::to_path_buf),
+        tls: None,
     };
     let config = transport::zenoh::config(&options, PATIENCE)?;
     zenoh::open(config).wait().map_err(|e| anyhow!("opening a Zenoh session: {e}"))

@@ -50,6 +50,8 @@ enum Command {
     Report(crate::cli_record::ReportArgs),
     /// Merge the logs of nodes started by hand with --record-dir DIR into one MCAP file.
     Merge(crate::cli_record::MergeArgs),
+    /// Make a certificate authority and each node's certificate, for mutual TLS over Zenoh.
+    Certs(crate::cli_certs::CertsArgs),
 }
 
 /// Which scenario, with which overrides.
@@ -142,6 +144,7 @@ pub fn main() -> ExitCode {
         Some(Command::Report(args)) => crate::cli_record::report(args),
         Some(Command::Merge(args)) => crate::cli_record::merge(args),
         Some(Command::LinkSweep(args)) => crate::cli_link::main(args),
+        Some(Command::Certs(args)) => crate::cli_certs::main(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

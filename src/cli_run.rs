@@ -64,6 +64,10 @@ pub struct RunArgs {
     /// own network namespace made for the run (root only; both runs on the same hosts).
     #[arg(long, value_enum, default_value_t = Hosts::Local)]
     hosts: Hosts,
+    /// Zenoh: mutual TLS between the nodes, with an authority and certificates made for the run
+    /// (see `etcnet certs` for nodes started by hand).
+    #[arg(long)]
+    tls: bool,
     #[command(flatten)]
     out: OutputArgs,
 }
@@ -82,6 +86,7 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
             Err(Failure::input(anyhow!("--wait is for --transport iceoryx2")))
         }
         (Backend::Iceoryx2, Hosts::Netns) => Err(Failure::input(anyhow!("--hosts netns needs --transport zenoh"))),
+        (Backend::Iceoryx2, _) if args.tls => Err(Failure::input(anyhow!("--tls needs --transport zenoh"))),
         (Backend::Iceoryx2, Hosts::Local) => Ok(Network::Iceoryx2),
         (Backend::Zenoh, Hosts::Local) => Ok(Network::ZenohLoopback),
         (Backend::Zenoh, Hosts::Netns) => etcnet::netns::Hosts::create(&fresh_run_id())
@@ -172,6 +177,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             wait: args.wait,
             rt: args.rt.clone(),
             network: network.clone(),
+            tls: args.tls,
             timeout,
             record_dir: record_dir.map(Into::into),
             live: true,

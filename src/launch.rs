@@ -38,6 +38,8 @@ pub struct LaunchOptions {
     pub rt: crate::rt::RtArgs,
     /// The transport and where the nodes run.
     pub network: Network,
+    /// Zenoh: mutual TLS with credentials made for the run (in its private directory).
+    pub tls: bool,
     /// The whole run is stopped after this long.
     pub timeout: Duration,
     /// The nodes record into this directory (`etcnet node --record-dir`).
@@ -198,10 +200,13 @@ fn signal_all(pids: &[Option<u32>], sig: Signal) {
 pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let run_id = fresh_run_id();
     let scope = transport::RunScope::new(&run_id)?;
-    let place = opts.network.place(&opts.program, &run_id)?;
+    let mut place = opts.network.place(&opts.program, &run_id)?;
     let before = opts.network.hosts().map(|h| h.snapshot()).transpose()?;
     // The run's files sit in its own directory inside the user's private runtime directory.
     let dir = scope.files_dir()?;
+    if opts.tls {
+        place.use_tls(&dir.join("tls"))?;
+    }
     std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
     if opts.live {
         crate::live::write_iceoryx2_config(&scope, &dir)?;

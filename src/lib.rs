@@ -2,6 +2,7 @@
 //! 2024), in process ([`sim`]) and as three processes over iceoryx2 or Zenoh ([`node`],
 //! [`launch`]), on one host or each on its own ([`network`], [`netns`]).
 
+pub mod certs;
 pub mod files;
 pub mod plot;
 pub mod record;

@@ -3,6 +3,7 @@
 mod bench;
 mod bench_zenoh;
 mod cli;
+mod cli_certs;
 mod cli_record;
 mod cli_link;
 mod cli_run;

@@ -9,12 +9,13 @@
 //! run id; an `a.b` whose port is taken on any of the three is skipped for the next one.
 
 use std::net::{Ipv4Addr, TcpListener};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Result, bail};
 use proto::NodeId;
 
+use crate::certs;
 use crate::netns::{self, Hosts};
 
 /// `--transport` and `--hosts` of a run.
@@ -30,8 +31,10 @@ pub enum Network {
 }
 
 /// Where a Zenoh node listens and whom it connects to.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Endpoints {
+    /// The node's own address, which its certificate names under TLS.
+    pub address: Ipv4Addr,
     pub listen: String,
     pub connect: Vec<String>,
 }
@@ -43,6 +46,8 @@ pub struct Placement {
     pub program: [Vec<String>; 3],
     /// Per node, over Zenoh.
     pub zenoh: Option<[Endpoints; 3]>,
+    /// The run's credentials directory (see [`crate::certs`]) when its Zenoh links are TLS.
+    pub tls: Option<PathBuf>,
 }
 
 fn index(node: NodeId) -> usize {
@@ -65,14 +70,40 @@ impl Placement {
         for c in &e.connect {
             flags.extend(["--connect".to_string(), c.clone()]);
         }
+        if let Some(dir) = &self.tls {
+            let (cert, key) = certs::files(dir, node.name());
+            for (flag, file) in [("--tls-ca", dir.join(certs::CA)), ("--tls-cert", cert), ("--tls-key", key)] {
+                flags.extend([flag.to_string(), file.to_string_lossy().into_owned()]);
+            }
+        }
         flags
+    }
+
+    /// Makes the run's TLS credentials in `dir` (an authority, and each node's certificate for
+    /// its address) and switches every endpoint to `tls/`. Nothing for iceoryx2.
+    pub fn use_tls(&mut self, dir: &Path) -> Result<()> {
+        let Some(zenoh) = &mut self.zenoh else { return Ok(()) };
+        let hosts: Vec<certs::Host> =
+            NodeId::ALL.iter().zip(zenoh.iter()).map(|(n, e)| certs::Host { name: n.name().into(), address: e.address.to_string() }).collect();
+        certs::make(dir, &hosts)?;
+        let tls = |e: &str| e.replacen("tcp/", "tls/", 1);
+        for e in zenoh.iter_mut() {
+            e.listen = tls(&e.listen);
+            e.connect = e.connect.iter().map(|c| tls(c)).collect();
+        }
+        self.tls = Some(dir.to_path_buf());
+        Ok(())
     }
 }
 
 /// Zenoh endpoints for nodes at `addresses`: each listens at its own, and connects to the earlier ones.
 fn zenoh_endpoints(addresses: [Ipv4Addr; 3]) -> [Endpoints; 3] {
     let endpoint = |a: Ipv4Addr| format!("tcp/{a}:{}", netns::PORT);
-    std::array::from_fn(|i| Endpoints { listen: endpoint(addresses[i]), connect: addresses[..i].iter().map(|&a| endpoint(a)).collect() })
+    std::array::from_fn(|i| Endpoints {
+        address: addresses[i],
+        listen: endpoint(addresses[i]),
+        connect: addresses[..i].iter().map(|&a| endpoint(a)).collect(),
+    })
 }
 
 /// Three loopback addresses for run `run_id` whose port [`netns::PORT`] is free now.
@@ -102,7 +133,7 @@ impl Network {
                 Some(zenoh_endpoints(NodeId::ALL.map(netns::address))),
             ),
         };
-        Ok(Placement { program, zenoh })
+        Ok(Placement { program, zenoh, tls: None })
     }
 
     /// The hosts, when the nodes run in namespaces.
@@ -120,7 +151,7 @@ mod tests {
 
     #[test]
     fn each_node_listens_at_its_own_address_and_connects_to_the_earlier_ones() {
-        let place = Placement { program: Default::default(), zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address))) };
+        let place = Placement { program: Default::default(), zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address))), tls: None };
         let flags = NodeId::ALL.map(|n| place.flags(n));
         assert_eq!(flags[0].join(" "), "--transport zenoh --listen tcp/10.77.0.1:7447");
         assert_eq!(flags[1].join(" "), "--transport zenoh --listen tcp/10.77.0.2:7447 --connect tcp/10.77.0.1:7447");

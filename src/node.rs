@@ -45,15 +45,29 @@ pub struct ZenohArgs {
     /// leaves unset; --listen and --connect replace its endpoints).
     #[arg(long, value_name = "FILE.json5")]
     pub zenoh_config: Option<PathBuf>,
+    /// Zenoh: mutual TLS, with this certificate authority's PEM file (see `etcnet certs`): only
+    /// peers holding a certificate it signed are let in; every endpoint is then tls/.
+    #[arg(long, value_name = "CA.pem", requires_all = ["tls_cert", "tls_key"])]
+    pub tls_ca: Option<PathBuf>,
+    /// Zenoh: this node's certificate (PEM; its address among the names), for --tls-ca.
+    #[arg(long, value_name = "CERT.pem", requires_all = ["tls_ca", "tls_key"])]
+    pub tls_cert: Option<PathBuf>,
+    /// Zenoh: this node's private key (PEM), for --tls-ca.
+    #[arg(long, value_name = "KEY.pem", requires_all = ["tls_ca", "tls_cert"])]
+    pub tls_key: Option<PathBuf>,
 }
 
 impl ZenohArgs {
     fn given(&self) -> bool {
-        !self.listen.is_empty() || !self.connect.is_empty() || self.zenoh_config.is_some()
+        !self.listen.is_empty() || !self.connect.is_empty() || self.zenoh_config.is_some() || self.tls_ca.is_some()
     }
 
     fn options(&self) -> transport::zenoh::Options {
-        transport::zenoh::Options { listen: self.listen.clone(), connect: self.connect.clone(), config: self.zenoh_config.clone() }
+        let tls = match (&self.tls_ca, &self.tls_cert, &self.tls_key) {
+            (Some(ca), Some(cert), Some(key)) => Some(transport::zenoh::Tls { ca: ca.clone(), cert: cert.clone(), key: key.clone() }),
+            _ => None,
+        };
+        transport::zenoh::Options { listen: self.listen.clone(), connect: self.connect.clone(), config: self.zenoh_config.clone(), tls }
     }
 }
 
@@ -173,7 +187,7 @@ impl NodeArgs {
         let peer_timeout = Duration::from_millis(self.peer_timeout_ms);
         match self.transport {
             Backend::Iceoryx2 if self.zenoh.given() => {
-                Err(NodeError::Argument("--listen, --connect and --zenoh-config need --transport zenoh".into()))
+                Err(NodeError::Argument("--listen, --connect, --zenoh-config and --tls-* need --transport zenoh".into()))
             }
             Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, self.clock, self.wait)?)),
             Backend::Zenoh if self.wait != Wait::Blocking => Err(NodeError::Argument("--wait is for --transport iceoryx2".into())),

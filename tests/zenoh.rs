@@ -389,6 +389,13 @@ fn bad_zenoh_flags_are_input_errors() {
         (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--connect", "tcp/1.2.3.4"], "expected tcp/<host>:<port>"),
         (vec!["node", "plant", "--run-id", "x", "--listen", "tcp/1.2.3.4:5"], "need --transport zenoh"),
         (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--zenoh-config", "/nonexistent.json5"], "/nonexistent.json5"),
+        (vec!["run", "--tls"], "--tls needs --transport zenoh"),
+        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--tls-ca", "ca.pem"], "--tls-cert"),
+        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--listen", "tls/127.0.0.1:5"], "needs --tls-ca"),
+        (
+            vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--tls-ca", "/no/ca.pem", "--tls-cert", "c", "--tls-key", "k"],
+            "/no/ca.pem",
+        ),
     ] {
         let out = etcnet().args(&args).output().unwrap();
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", both(&out));
@@ -410,4 +417,82 @@ fn without_the_rights_to_make_namespaces_the_run_is_refused_with_exit_2() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", both(&out));
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot make network namespaces"), "{}", both(&out));
+}
+
+/// `n` loopback ports free now (bound, then let go).
+fn free_ports<const N: usize>() -> [u16; N] {
+    let listeners: Vec<std::net::TcpListener> = (0..N).map(|_| std::net::TcpListener::bind("127.0.0.1:0").unwrap()).collect();
+    std::array::from_fn(|i| listeners[i].local_addr().unwrap().port())
+}
+
+/// `etcnet node NODE` over Zenoh with mutual TLS on loopback, the credentials of `name` in `certs`.
+fn tls_node(node: NodeId, name: &str, certs: &Path, run_id: &str, listen: u16, connect: &[u16], dir: &Path) -> (Child, mpsc::Receiver<String>) {
+    let file = |f: String| certs.join(f).to_string_lossy().into_owned();
+    let mut cmd = etcnet();
+    cmd.args(["node", node.name(), "--run-id", run_id, "--transport", "zenoh", "--set", "steps=400"])
+        .args(["--listen", &format!("tls/127.0.0.1:{listen}"), "--connect-timeout-ms", "5000"])
+        .args(["--tls-ca", &file("ca.pem".into()), "--tls-cert", &file(format!("{name}.pem")), "--tls-key", &file(format!("{name}.key"))]);
+    for p in connect {
+        cmd.args(["--connect", &format!("tls/127.0.0.1:{p}")]);
+    }
+    let mut child = cmd.arg("--out").arg(dir).env("RUST_LOG", "info").stderr(Stdio::piped()).spawn().unwrap();
+    let (tx, rx) = mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    (child, rx)
+}
+
+#[test]
+fn lockstep_over_zenoh_with_tls_equals_the_sim_and_leaves_no_credentials() {
+    let set = ["steps=600"];
+    let (out, trace, j) = run("tls", &["--tls", "--set", set[0], "--no-baseline"]);
+    assert_equals_the_sim("tls", &out, &trace, &j, &scenario("paper_kmax", &set));
+    let files = transport::iox2::runtime_dir().unwrap().join(format!("{}.run", j["run_id"].as_str().unwrap()));
+    assert!(!files.exists(), "the run's directory (and its keys) is removed: {}", files.display());
+}
+
+#[test]
+fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_on() {
+    let dir = tmp("tls-hand");
+    let (ours, theirs) = (dir.join("ours"), dir.join("theirs"));
+    let certs = |out: &Path, hosts: &[&str]| {
+        let o = etcnet().arg("certs").arg("--out").arg(out).args(hosts).output().unwrap();
+        assert!(o.status.success(), "{}", both(&o));
+    };
+    certs(&ours, &["plant=127.0.0.1", "observer=127.0.0.1", "controller=127.0.0.1"]);
+    // Another authority's certificate for the same address: valid, but not the run's.
+    certs(&theirs, &["controller=127.0.0.1"]);
+    let id = format!("z{}-tls", std::process::id());
+    let [plant, observer, controller, intruder] = free_ports::<4>();
+    std::fs::create_dir_all(dir.join("intruder")).unwrap();
+    // The intruder first: a second controller, retrying the plant and the observer all along.
+    let (mut bad, bad_lines) = tls_node(NodeId::Controller, "controller", &theirs, &id, intruder, &[plant, observer], &dir.join("intruder"));
+    wait_line(&bad_lines, "controller node open, waiting for its peers");
+    let mut nodes = Vec::new();
+    for (node, listen, connect) in
+        [(NodeId::Plant, plant, vec![]), (NodeId::Observer, observer, vec![plant]), (NodeId::Controller, controller, vec![plant, observer])]
+    {
+        nodes.push((node, tls_node(node, node.name(), &ours, &id, listen, &connect, &dir)));
+    }
+    for (node, (child, lines)) in &mut nodes {
+        let status = child.wait().unwrap();
+        assert!(status.success(), "{node}: {status}\n{}", lines.try_iter().collect::<Vec<_>>().join("\n"));
+    }
+    let report = |n: NodeId| NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap();
+    let (p, o, c) = (report(NodeId::Plant), report(NodeId::Observer), report(NodeId::Controller));
+    let s = scenario("paper", &["steps=400"]);
+    let mut trace = Vec::new();
+    etcnet::trace::write(&mut trace, s.n, &etcnet::run::join(&p, &o, &c)).unwrap();
+    assert_eq!(trace, sim_trace_bytes(&s), "the intruder changed the run");
+    let controls = p.received.get(&proto::Channel::Control).map_or(0, |c| c.messages);
+    assert_eq!(controls, s.steps, "the plant took one control per step, none from the intruder");
+    let status = bad.wait().unwrap();
+    let log: Vec<String> = bad_lines.try_iter().collect();
+    assert_eq!(status.code(), Some(1), "{}", log.join("\n"));
+    assert!(log.iter().any(|l| l.contains("could not reach plant-node, observer-node")), "{}", log.join("\n"));
+    let _ = std::fs::remove_dir_all(&dir);
 }

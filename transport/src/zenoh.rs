@@ -62,13 +62,43 @@ pub struct Options {
     pub connect: Vec<EndPoint>,
     /// A Zenoh json5 configuration file, the base of the session's configuration.
     pub config: Option<PathBuf>,
+    /// Mutual TLS: every endpoint is then `tls/`, and only peers with a certificate of the same
+    /// authority are let in.
+    pub tls: Option<Tls>,
 }
 
-/// A Zenoh endpoint from the command line, checked: `tcp/<host>:<port>`.
+/// A node's credentials for mutual TLS, PEM files: the run's certificate authority (the only
+/// one whose certificates this node accepts, from a server or a client), and this node's own
+/// certificate (naming its address) and private key.
+#[derive(Debug, Clone)]
+pub struct Tls {
+    pub ca: PathBuf,
+    pub cert: PathBuf,
+    pub key: PathBuf,
+}
+
+impl Tls {
+    /// Zenoh's TLS keys for these files: both directions authenticated, the server's name
+    /// (its address in the endpoint) checked against its certificate.
+    fn keys(&self) -> Vec<(&'static str, String)> {
+        let path = |p: &Path| serde_json::to_string(&p.to_string_lossy()).expect("a string");
+        vec![
+            ("transport/link/tls/root_ca_certificate", path(&self.ca)),
+            ("transport/link/tls/listen_certificate", path(&self.cert)),
+            ("transport/link/tls/listen_private_key", path(&self.key)),
+            ("transport/link/tls/connect_certificate", path(&self.cert)),
+            ("transport/link/tls/connect_private_key", path(&self.key)),
+            ("transport/link/tls/enable_mtls", "true".into()),
+            ("transport/link/tls/verify_name_on_connect", "true".into()),
+        ]
+    }
+}
+
+/// A Zenoh endpoint from the command line, checked: `tcp/<host>:<port>` or `tls/<host>:<port>`.
 pub fn endpoint(s: &str) -> Result<EndPoint, String> {
     let e = EndPoint::from_str(s).map_err(|e| format!("bad Zenoh endpoint {s:?}: {e}"))?;
-    if e.protocol().as_str() != "tcp" {
-        return Err(format!("bad Zenoh endpoint {s:?}: only tcp/<host>:<port> is built in"));
+    if !matches!(e.protocol().as_str(), "tcp" | "tls") {
+        return Err(format!("bad Zenoh endpoint {s:?}: only tcp/<host>:<port> and tls/<host>:<port> are built in"));
     }
     match e.address().as_str().rsplit_once(':') {
         Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => Ok(e),
@@ -209,7 +239,30 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
     }
     let micros = peer_timeout.as_micros().to_string();
     config.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close", &micros).map_err(bad(None))?;
+    if let Some(tls) = &options.tls {
+        for file in [&tls.ca, &tls.cert, &tls.key] {
+            std::fs::metadata(file).map_err(|e| ZenohError::Config { path: Some(file.clone()), reason: format!("cannot read it: {e}") })?;
+        }
+        for (key, value) in tls.keys() {
+            config.insert_json5(key, &value).map_err(bad(None))?;
+        }
+    }
+    check_protocols(&config, options.tls.is_some())?;
     Ok(config)
+}
+
+/// With TLS every endpoint must be `tls/` (a `tcp/` one would let anyone in); without, a `tls/`
+/// endpoint has no credentials to use.
+fn check_protocols(config: &Config, tls: bool) -> Result<(), Error> {
+    for e in ["listen/endpoints", "connect/endpoints"].into_iter().flat_map(|key| configured(config, key)) {
+        let reason = match (tls, e.protocol().as_str() == "tls") {
+            (true, false) => format!("endpoint {e}: with TLS every endpoint must be tls/<host>:<port>"),
+            (false, true) => format!("endpoint {e}: a tls/ endpoint needs --tls-ca, --tls-cert and --tls-key"),
+            _ => continue,
+        };
+        return Err(ZenohError::Config { path: None, reason }.into());
+    }
+    Ok(())
 }
 
 impl Zenoh {
@@ -218,7 +271,7 @@ impl Zenoh {
     /// queued for `peer_timeout` (the peer takes nothing) ends the session with that peer.
     pub fn open(scope: &RunScope, node: NodeId, clock: Clock, options: &Options, peer_timeout: Duration) -> Result<Self, Error> {
         let config = config(options, peer_timeout)?;
-        let connect = configured_endpoints(&config);
+        let connect = configured(&config, "connect/endpoints");
         let run_id = scope.run_id().to_owned();
         let session = zenoh::open(config).wait().map_err(call(format!("opening the {node} session")))?;
         let (tx, rx) = mpsc::channel();
@@ -358,8 +411,9 @@ impl Zenoh {
 }
 
 /// The `connect` endpoints of `config`, whatever said them.
-fn configured_endpoints(config: &Config) -> Vec<EndPoint> {
-    let json = config.get_json("connect/endpoints").unwrap_or_default();
+/// The endpoints under `key` of a peer's configuration (a list, or a list per mode).
+fn configured(config: &Config, key: &str) -> Vec<EndPoint> {
+    let json = config.get_json(key).unwrap_or_default();
     let value: serde_json::Value = serde_json::from_str(&json).unwrap_or_default();
     let list = match &value {
         serde_json::Value::Object(by_mode) => by_mode.get("peer").cloned().unwrap_or_default(),

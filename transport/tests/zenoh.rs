@@ -17,7 +17,7 @@ fn options(net: u8, node: NodeId) -> Options {
     let pid = (std::process::id() % 250) as u8;
     let at = |n: NodeId| EndPoint::from_str(&format!("tcp/127.{net}.{pid}.{}:7447", 1 + NodeId::ALL.iter().position(|&m| m == n).unwrap())).unwrap();
     let i = NodeId::ALL.iter().position(|&m| m == node).unwrap();
-    Options { listen: vec![at(node)], connect: NodeId::ALL[..i].iter().map(|&n| at(n)).collect(), config: None }
+    Options { listen: vec![at(node)], connect: NodeId::ALL[..i].iter().map(|&n| at(n)).collect(), config: None, tls: None }
 }
 
 /// The three transports of run `id`, connected, opened controller first.
