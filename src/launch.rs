@@ -196,6 +196,34 @@ fn signal_all(pids: &[Option<u32>], sig: Signal) {
     }
 }
 
+/// The file in a run's files directory that names the launcher's process id.
+const LAUNCHER: &str = "launcher.pid";
+
+/// Removes what runs whose launcher was killed (`kill -9`: no clean-up) left in the user's
+/// runtime directory: a run's files directory whose [`LAUNCHER`] names a process that no longer
+/// exists, and the run's iceoryx2 files if none of its nodes is alive. Runs of nodes started by
+/// hand have no launcher file and are never touched.
+fn remove_stale_runs() {
+    let Ok(runtime) = transport::iox2::runtime_dir() else { return };
+    let Ok(entries) = std::fs::read_dir(&runtime) else { return };
+    for dir in entries.flatten().map(|e| e.path()) {
+        let Some(run_id) = dir.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_suffix(".run")) else { continue };
+        let Some(pid) = std::fs::read_to_string(dir.join(LAUNCHER)).ok().and_then(|p| p.trim().parse::<u32>().ok()) else {
+            continue;
+        };
+        if Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        let Ok(scope) = transport::RunScope::new(run_id) else { continue };
+        if scope.live_nodes() > 0 {
+            continue;
+        }
+        tracing::info!("removing the files of run {run_id}, whose launcher is gone");
+        let _ = scope.cleanup();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
 /// Runs the three nodes to their end.
 pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let run_id = fresh_run_id();
@@ -203,7 +231,9 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let mut place = opts.network.place(&opts.program, &run_id)?;
     let before = opts.network.hosts().map(|h| h.snapshot()).transpose()?;
     // The run's files sit in its own directory inside the user's private runtime directory.
+    remove_stale_runs();
     let dir = scope.files_dir()?;
+    std::fs::write(dir.join(LAUNCHER), std::process::id().to_string())?;
     if opts.tls {
         place.use_tls(&dir.join("tls"))?;
     }

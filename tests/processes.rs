@@ -545,5 +545,8 @@ fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
     assert_eq!(mode(&runtime), 0o700);
     let files = runtime.join(format!("{id}.run"));
     assert_eq!(mode(&files), 0o700, "{}", files.display());
-    std::fs::remove_dir_all(files).unwrap();
+    // The next run removes them: their launcher is gone.
+    let out = etcnet().args(["run", "--set", "steps=5", "--no-baseline"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!files.exists(), "{} outlived the next run", files.display());
 }
