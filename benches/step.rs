@@ -31,7 +31,7 @@ fn sensor(c: &mut Criterion) {
                 || closed.sensor.clone(),
                 |sensor| {
                     sensor.measure(k, black_box(y));
-                    let event = sensor.decide(k, black_box(w));
+                    let event = sensor.decide(k, black_box(w)).is_some();
                     sensor.learn(y, black_box(u));
                     event
                 },
@@ -49,7 +49,7 @@ fn controller(c: &mut Criterion) {
         let k = WARM;
         let mut sensor = closed.sensor.clone();
         sensor.measure(k, closed.plant.output());
-        let event = sensor.decide(k, closed.w()).expect("time-triggered: an event at every step");
+        let event = sensor.decide(k, closed.w()).cloned().expect("time-triggered: an event at every step");
         g.bench_function(format!("{name}/event"), |b| {
             b.iter_batched_ref(
                 || closed.controller.clone(),

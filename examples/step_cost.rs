@@ -35,9 +35,9 @@ fn measured_plant(plant: &mut Plant, u: f64) {
 }
 
 #[inline(never)]
-fn measured_sensor(sensor: &mut Sensor, k: u64, y: f64, w: f64, u: f64) -> Option<Event> {
+fn measured_sensor(sensor: &mut Sensor, k: u64, y: f64, w: f64, u: f64) -> bool {
     sensor.measure(k, y);
-    let event = sensor.decide(k, w);
+    let event = sensor.decide(k, w).is_some();
     sensor.learn(y, u);
     event
 }
@@ -65,7 +65,7 @@ fn main() {
     let (k, y, w) = (WARM, closed.plant.output(), closed.w());
     let mut sensor = closed.sensor.clone();
     sensor.measure(k, y);
-    let event = sensor.decide(k, w).expect("time-triggered: an event at every step");
+    let event = sensor.decide(k, w).cloned().expect("time-triggered: an event at every step");
     for _ in 0..reps {
         match node.as_str() {
             "plant" => measured_plant(&mut closed.plant.clone(), black_box(u)),

@@ -196,9 +196,9 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
     let result = match node {
-        NodeId::Plant => drive(PlantNode::new(s, pace), transport, s.n, r, args, report),
-        NodeId::Observer => drive(ObserverNode::new(s, pace), transport, s.n, r, args, report),
-        NodeId::Controller => drive(ControllerNode::new(s, pace), transport, s.n, r, args, report),
+        NodeId::Plant => drive(PlantNode::new(s, pace), transport, s, r, args, report),
+        NodeId::Observer => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
+        NodeId::Controller => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
     };
     report.run = Some(RunInfo {
         run_id: args.run_id.clone(),
@@ -211,15 +211,19 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     result.and(recorded)
 }
 
-/// Runs `machine` over `transport`, through a tap and traced when recording.
+/// Runs `machine` over `transport`, through a tap and traced when recording. The machine's
+/// report is given room for the run's rows and timings first, so that its steps allocate
+/// nothing (up to `Scenario::step_capacity` steps).
 fn drive(
-    machine: impl Machine,
+    mut machine: impl Machine,
     transport: impl Transport,
-    n: usize,
+    s: &Scenario,
     recorder: Option<&NodeRecorder>,
     args: &NodeArgs,
     report: &mut NodeReport,
 ) -> Result<(), NodeError> {
+    machine.report().reserve(s.step_capacity(), args.clock);
+    let n = s.n;
     match recorder {
         None => shell(machine, Endpoint::new(transport, n), args, report),
         Some(r) => {

@@ -1,9 +1,9 @@
 //! `etcnet run`: what the three processes' reports add up to — the joined trace, the summary,
 //! and the per-channel counts as the nodes counted them at the transport.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
-use proto::report::{ControllerRow, Count, NodeReport, Rows};
+use proto::report::{ControllerRow, Count, NodeReport, ObserverRow, PlantRow, Rows};
 use proto::{Channel, Clock, Link, NodeId};
 use serde::Serialize;
 
@@ -16,18 +16,28 @@ use crate::trace::Record;
 /// own `z1` is the same unless the link lost `y(k)`, when the observer had only its prediction).
 #[derive(Debug, Default)]
 pub struct Joiner {
-    plant: std::collections::VecDeque<proto::report::PlantRow>,
-    observer: std::collections::VecDeque<proto::report::ObserverRow>,
-    controller: std::collections::VecDeque<ControllerRow>,
+    /// Each row with its values (plant: `x`; observer: `xhat`, then `|Theta_i|`).
+    plant: VecDeque<(PlantRow, Vec<f64>)>,
+    observer: VecDeque<(ObserverRow, Vec<f64>)>,
+    controller: VecDeque<ControllerRow>,
 }
 
 impl Joiner {
-    /// Takes the rows `report` holds (leaving it none).
+    /// Takes the rows `report` holds (leaving it none, with the room they took).
     pub fn take(&mut self, report: &mut NodeReport) {
         match &mut report.rows {
-            Rows::Plant(r) => self.plant.extend(r.drain(..)),
-            Rows::Observer(r) => self.observer.extend(r.drain(..)),
-            Rows::Controller(r) => self.controller.extend(r.drain(..)),
+            Rows::Plant(t) => {
+                self.plant.extend(t.rows().map(|(r, x)| (r.clone(), x.to_vec())));
+                t.clear();
+            }
+            Rows::Observer(t) => {
+                self.observer.extend(t.rows().map(|(r, v)| (r.clone(), v.to_vec())));
+                t.clear();
+            }
+            Rows::Controller(t) => {
+                self.controller.extend(t.rows().map(|(r, _)| r.clone()));
+                t.clear();
+            }
         }
     }
 
@@ -35,27 +45,28 @@ impl Joiner {
     /// (real time, after a pause) has no record: the others' rows of it are dropped.
     pub fn next(&mut self) -> Option<Record> {
         loop {
-            let ks = [self.plant.front()?.k, self.observer.front()?.k, self.controller.front()?.k];
+            let ks = [self.plant.front()?.0.k, self.observer.front()?.0.k, self.controller.front()?.k];
             let k = ks.into_iter().max()?;
             if ks == [k; 3] {
                 break;
             }
-            self.plant.pop_front_if(|r| r.k < k);
-            self.observer.pop_front_if(|r| r.k < k);
+            self.plant.pop_front_if(|(r, _)| r.k < k);
+            self.observer.pop_front_if(|(r, _)| r.k < k);
             self.controller.pop_front_if(|r| r.k < k);
         }
-        let (p, o, c) = (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
+        let ((p, x), (o, mut xhat), c) = (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
+        let theta = xhat.split_off(xhat.len() / 2);
         Some(Record {
             k: p.k,
             y: p.y,
             yd: o.yd,
             z1: p.y - o.yd,
-            x: p.x,
-            xhat: o.xhat,
+            x,
+            xhat,
             u: c.u,
             j: c.j,
             event: o.event,
-            theta: o.theta,
+            theta,
             wc: c.wc,
             wa: c.wa,
         })

@@ -81,7 +81,8 @@ impl Loop {
             self.w = self.controller.prepare(k, z1);
         }
         let event = self.sensor.decide(k, self.w);
-        let step = self.controller.act(k, event.as_ref());
+        let fired = event.is_some();
+        let step = self.controller.act(k, event);
         let record = Record {
             k,
             y,
@@ -91,8 +92,8 @@ impl Loop {
             xhat: self.sensor.estimate().as_slice().to_vec(),
             u: step.control.u,
             j: step.j,
-            event: event.is_some(),
-            theta: self.sensor.observer_norms(),
+            event: fired,
+            theta: self.sensor.observer_norms().collect(),
             wc: self.controller.critic_norm(),
             wa: self.controller.action_norm(k),
         };

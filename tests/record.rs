@@ -320,7 +320,7 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
             (v["k"].as_u64().unwrap(), v["y"].as_f64().unwrap())
         })
         .collect();
-    let want: Vec<(u64, f64)> = rows.iter().map(|r| (r.k, r.y)).collect();
+    let want: Vec<(u64, f64)> = rows.rows().map(|(r, _)| (r.k, r.y)).collect();
     // A monitor is no peer: the plant does not wait for it, so it may attach after the first
     // frames. What it shows is the frames as sent, from where it attached to the end.
     assert!(echoed.len() >= 290 && want.ends_with(&echoed), "the echo shows the output frames as sent: {echoed:?}");

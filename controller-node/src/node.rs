@@ -14,7 +14,7 @@
 use std::collections::VecDeque;
 
 use proto::divergence::scalar;
-use proto::machine::after;
+use proto::machine::{Outbox, after};
 use proto::report::{Clock, ControllerRow, NodeReport, Rows};
 use proto::{Channel, Event, Fault, Machine, Msg, NodeId, Pace, Pattern, Scenario, Start, Status, Tick, Time};
 
@@ -35,20 +35,22 @@ pub struct ControllerNode {
     tick: Option<Tick>,
     /// Events that arrived and are not used yet, oldest first.
     events: VecDeque<Event>,
+    /// Events used, their buffers kept for the next ones that arrive.
+    spare: Vec<Event>,
     /// The step of the last event used (real time, for `max_silence`).
     last_event: u64,
     heard_observer: Time,
     started: Time,
     /// Real time: the plant's start message.
     clock: Option<Start>,
-    outbox: VecDeque<Msg>,
+    outbox: Outbox,
     status: Status,
     report: NodeReport,
 }
 
 impl ControllerNode {
     pub fn new(s: &Scenario, pace: Pace) -> Self {
-        let report = NodeReport::new(NodeId::Controller);
+        let report = NodeReport::with_order(NodeId::Controller, s.n);
         let t = &s.trigger;
         let max_silence = match t.mode {
             proto::TriggerMode::Time => Some(1),
@@ -62,11 +64,12 @@ impl ControllerNode {
             k: 0,
             tick: None,
             events: VecDeque::new(),
+            spare: Vec::new(),
             last_event: 0,
             heard_observer: 0,
             started: 0,
             clock: None,
-            outbox: VecDeque::new(),
+            outbox: Outbox::default(),
             status: Status::Running,
             report,
         }
@@ -80,34 +83,36 @@ impl ControllerNode {
         self.status = Status::Failed(fault);
     }
 
-    /// Acts on step `k` with the events that reached it for `k`, oldest first, sends the control
-    /// message and logs the row.
-    fn act(&mut self, events: Vec<Event>) {
+    /// Acts on step `k` with the first `arrived` events queued (those that reached it for `k`),
+    /// oldest first, sends the control message and logs the row.
+    fn act(&mut self, arrived: usize) {
         let k = self.k;
         let mut taken = false;
-        for e in &events {
-            let receipt = self.controller.receive(k, e);
+        for e in self.events.drain(..arrived) {
+            let receipt = self.controller.receive(k, &e);
             match receipt {
-                Receipt::Stale => self.stale(Channel::Event),
+                Receipt::Stale => *self.report.stale.entry(Channel::Event).or_default() += 1,
                 // Real time counts an event late where it arrives, after its instant.
                 Receipt::Late if self.pace.clock == Clock::Lockstep => self.report.late_events += 1,
                 Receipt::Fresh | Receipt::Late => {}
             }
             taken |= receipt != Receipt::Stale;
             self.last_event = self.last_event.max(e.k);
+            self.spare.push(e);
         }
         let step = self.controller.decide(k, taken);
         let diverged = proto::divergence::first([scalar("u", step.control.u), scalar("J", step.j)]);
         if let Rows::Controller(rows) = &mut self.report.rows {
-            rows.push(ControllerRow {
+            let row = ControllerRow {
                 k,
                 u: step.control.u,
                 j: step.j,
                 wc: self.controller.critic_norm(),
                 wa: self.controller.action_norm(k),
-            });
+            };
+            rows.push(row, []);
         }
-        self.outbox.push_back(Msg::Control(step.control));
+        self.outbox.push(Msg::Control(step.control));
         self.k += 1;
         self.report.steps = self.k;
         if let Some((signal, value)) = diverged {
@@ -124,9 +129,8 @@ impl ControllerNode {
         if self.events.len() < announced {
             return;
         }
-        let events = self.events.drain(..announced).collect();
         self.tick = None;
-        self.act(events);
+        self.act(announced);
     }
 
     fn on_tick(&mut self, tick: Tick) {
@@ -141,7 +145,7 @@ impl ControllerNode {
         self.try_act();
     }
 
-    fn on_event(&mut self, e: Event) {
+    fn on_event(&mut self, e: &Event) {
         match self.pace.clock {
             Clock::Lockstep if e.k > self.k => {
                 let (want, got) = (self.k, e.k);
@@ -150,7 +154,9 @@ impl ControllerNode {
             Clock::Realtime if e.k < self.k => self.report.late_events += 1,
             _ => {}
         }
-        self.events.push_back(e);
+        let mut kept = self.spare.pop().unwrap_or_default();
+        kept.clone_from(e);
+        self.events.push_back(kept);
         if self.pace.clock == Clock::Lockstep {
             self.try_act();
         }
@@ -213,10 +219,7 @@ impl ControllerNode {
             self.status = Status::Done;
             return;
         }
-        let mut arrived = Vec::new();
-        while let Some(e) = self.events.pop_front_if(|e| e.k <= self.k) {
-            arrived.push(e);
-        }
+        let arrived = self.events.iter().take_while(|e| e.k <= self.k).count();
         self.act(arrived);
     }
 }
@@ -242,20 +245,20 @@ impl Machine for ControllerNode {
         self.heard_observer = now;
     }
 
-    fn handle_message(&mut self, now: Time, msg: Msg) {
+    fn handle_message(&mut self, now: Time, msg: &Msg) {
         if self.status != Status::Running {
             return;
         }
         match msg {
             Msg::Tick(t) => {
                 self.heard_observer = now;
-                self.on_tick(t);
+                self.on_tick(t.clone());
             }
             Msg::Event(e) => {
                 self.heard_observer = now;
                 self.on_event(e);
             }
-            Msg::Start(s) if self.clock.is_none() => self.clock = Some(s),
+            Msg::Start(s) if self.clock.is_none() => self.clock = Some(s.clone()),
             Msg::Start(_) => self.stale(Channel::Start),
             _ => {}
         }
@@ -278,8 +281,8 @@ impl Machine for ControllerNode {
         }
     }
 
-    fn poll_transmit(&mut self) -> Option<Msg> {
-        self.outbox.pop_front()
+    fn poll_transmit(&mut self) -> Option<&Msg> {
+        self.outbox.pop()
     }
 
     fn poll_timeout(&self) -> Option<Time> {
@@ -316,7 +319,7 @@ mod tests {
     }
 
     fn drain(m: &mut ControllerNode) -> Vec<Msg> {
-        std::iter::from_fn(|| m.poll_transmit()).collect()
+        std::iter::from_fn(|| m.poll_transmit().cloned()).collect()
     }
 
     fn controls(msgs: &[Msg]) -> Vec<u64> {
@@ -333,17 +336,17 @@ mod tests {
         let mut m = ControllerNode::new(&s, Pace::lockstep(MS));
         m.start(0);
         // Tick before its event: wait for the event.
-        m.handle_message(1, tick(0, true));
+        m.handle_message(1, &tick(0, true));
         assert!(drain(&mut m).is_empty());
-        m.handle_message(2, Msg::Event(event(0)));
+        m.handle_message(2, &Msg::Event(event(0)));
         assert_eq!(drain(&mut m), [Msg::Control(reference.act(0, Some(&event(0))).control)]);
         // No event: act on the tick alone.
-        m.handle_message(3, tick(1, false));
+        m.handle_message(3, &tick(1, false));
         assert_eq!(drain(&mut m), [Msg::Control(reference.act(1, None).control)]);
         // Event before its tick.
-        m.handle_message(4, Msg::Event(event(2)));
+        m.handle_message(4, &Msg::Event(event(2)));
         assert!(drain(&mut m).is_empty());
-        m.handle_message(5, tick(2, true));
+        m.handle_message(5, &tick(2, true));
         assert_eq!(drain(&mut m), [Msg::Control(reference.act(2, Some(&event(2))).control)]);
         assert_eq!(m.status(), &Status::Done);
     }
@@ -359,28 +362,28 @@ mod tests {
         let mut m = ControllerNode::new(&s, Pace::lockstep(MS));
         m.start(0);
         // Step 0: the event of step 0 is held back a step; the tick says none came.
-        m.handle_message(1, ticks(0, 0));
+        m.handle_message(1, &ticks(0, 0));
         assert_eq!(drain(&mut m), [Msg::Control(reference.act(0, None).control)]);
         // Step 1: the event of step 0 comes with the tick of 1: late, taken.
-        m.handle_message(2, Msg::Event(event(0)));
+        m.handle_message(2, &Msg::Event(event(0)));
         assert!(drain(&mut m).is_empty(), "the tick of step 1 is not here yet");
-        m.handle_message(3, ticks(1, 1));
+        m.handle_message(3, &ticks(1, 1));
         assert_eq!(reference.receive(1, &event(0)), Receipt::Late);
         let want = reference.decide(1, true).control;
         assert_eq!(want.ack, Some(0));
         assert_eq!(drain(&mut m), [Msg::Control(want)]);
         assert_eq!(m.report().late_events, 1);
         // Step 2: the tick first, then the event it announces; then one older than the held: stale.
-        m.handle_message(4, ticks(2, 2));
-        m.handle_message(5, Msg::Event(event(1)));
+        m.handle_message(4, &ticks(2, 2));
+        m.handle_message(5, &Msg::Event(event(1)));
         assert!(drain(&mut m).is_empty(), "two announced, one here");
-        m.handle_message(6, Msg::Event(event(0)));
+        m.handle_message(6, &Msg::Event(event(0)));
         reference.receive(2, &event(1));
         assert_eq!(drain(&mut m), [Msg::Control(reference.decide(2, true).control)]);
         assert_eq!((m.report().late_events, m.report().stale[&Channel::Event]), (2, 1));
         // Step 3: a duplicate of the held event is stale, and no event is taken (no critic update).
-        m.handle_message(7, Msg::Event(event(1)));
-        m.handle_message(8, ticks(3, 1));
+        m.handle_message(7, &Msg::Event(event(1)));
+        m.handle_message(8, &ticks(3, 1));
         assert_eq!(reference.receive(3, &event(1)), Receipt::Stale);
         assert_eq!(drain(&mut m), [Msg::Control(reference.decide(3, false).control)]);
         assert_eq!(m.report().stale[&Channel::Event], 2);
@@ -390,7 +393,7 @@ mod tests {
     fn lockstep_an_event_from_the_future_is_out_of_step() {
         let mut m = ControllerNode::new(&scenario(5, &[]), Pace::lockstep(MS));
         m.start(0);
-        m.handle_message(1, Msg::Event(event(1)));
+        m.handle_message(1, &Msg::Event(event(1)));
         assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { channel: Channel::Event, want: 0, got: 1, .. })));
     }
 
@@ -399,7 +402,7 @@ mod tests {
         let s = scenario(5, &[]);
         let mut m = ControllerNode::new(&s, Pace::lockstep(MS));
         m.start(0);
-        m.handle_message(1, tick(1, false));
+        m.handle_message(1, &tick(1, false));
         assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 1, .. })));
         let mut m = ControllerNode::new(&s, Pace::lockstep(MS));
         m.start(0);
@@ -416,14 +419,14 @@ mod tests {
         m.start(0);
         assert_eq!(m.poll_timeout(), Some(100 * MS), "waiting for the plant's start message");
         let t0 = 10 * MS;
-        m.handle_message(1, Msg::Start(Start { t0, period }));
+        m.handle_message(1, &Msg::Start(Start { t0, period }));
         assert_eq!(m.poll_timeout(), Some(t0 + offset));
-        m.handle_message(t0 + 10, Msg::Event(event(0)));
+        m.handle_message(t0 + 10, &Msg::Event(event(0)));
         m.handle_timeout(t0 + offset);
         assert_eq!(controls(&drain(&mut m)), [0]);
         // Step 1 without an event: the hold; then the event of step 1 comes late.
         m.handle_timeout(t0 + period + offset);
-        m.handle_message(t0 + period + offset + 5, Msg::Event(event(1)));
+        m.handle_message(t0 + period + offset + 5, &Msg::Event(event(1)));
         assert_eq!(m.report().late_events, 1);
         // Step 2 acts with the late event as the newest estimate.
         let mut reference = Controller::with_lateness(&s, Pattern::Networked, 2);
@@ -433,9 +436,9 @@ mod tests {
         assert_eq!(drain(&mut m).last(), Some(&Msg::Control(reference.act(2, Some(&event(1))).control)));
         // Three events queued for one step: the two newer than the one held are both taken (the
         // older late, feeding the update (65) of its own step), the one older than it is stale.
-        m.handle_message(t0 + 3 * period, Msg::Event(event(2)));
-        m.handle_message(t0 + 3 * period + 1, Msg::Event(event(3)));
-        m.handle_message(t0 + 3 * period + 2, Msg::Event(event(1)));
+        m.handle_message(t0 + 3 * period, &Msg::Event(event(2)));
+        m.handle_message(t0 + 3 * period + 1, &Msg::Event(event(3)));
+        m.handle_message(t0 + 3 * period + 2, &Msg::Event(event(1)));
         m.handle_timeout(t0 + 3 * period + offset);
         assert_eq!(m.report().stale[&Channel::Event], 1);
         assert_eq!(reference.receive(3, &event(2)), Receipt::Late);
@@ -445,7 +448,7 @@ mod tests {
         assert_eq!(m.report().late_events, 3, "events 1, 2 and 1 again arrived after their instants");
         // The run ends at t0 + K T: a late event of the last step is still counted.
         assert_eq!(m.poll_timeout(), Some(t0 + 4 * period));
-        m.handle_message(t0 + 4 * period - 1, Msg::Event(event(3)));
+        m.handle_message(t0 + 4 * period - 1, &Msg::Event(event(3)));
         assert_eq!(m.report().late_events, 4);
         assert_eq!(m.status(), &Status::Running);
         m.handle_timeout(t0 + 4 * period);
@@ -459,8 +462,8 @@ mod tests {
         let pace = Pace { clock: Clock::Realtime, period, offset, peer_timeout: 100 * MS };
         let mut m = ControllerNode::new(&s, pace);
         m.start(0);
-        m.handle_message(0, Msg::Start(Start { t0: 0, period }));
-        m.handle_message(1, Msg::Event(event(0)));
+        m.handle_message(0, &Msg::Start(Start { t0: 0, period }));
+        m.handle_message(1, &Msg::Event(event(0)));
         m.handle_timeout(offset);
         assert_eq!(controls(&drain(&mut m)), [0]);
         // Paused until just after the instant of step 7: steps 1 to 6 are skipped.
@@ -477,8 +480,8 @@ mod tests {
         let pace = Pace { clock: Clock::Realtime, period, offset, peer_timeout: timeout };
         let mut m = ControllerNode::new(&s, pace);
         m.start(0);
-        m.handle_message(0, Msg::Start(Start { t0: 0, period }));
-        m.handle_message(1, Msg::Event(event(0)));
+        m.handle_message(0, &Msg::Start(Start { t0: 0, period }));
+        m.handle_message(1, &Msg::Event(event(0)));
         let mut now = 0;
         while let Some(t) = m.poll_timeout() {
             now = t;
@@ -492,7 +495,7 @@ mod tests {
         let silent = scenario(100, &[]);
         let mut m = ControllerNode::new(&silent, pace);
         m.start(0);
-        m.handle_message(0, Msg::Start(Start { t0: 0, period }));
+        m.handle_message(0, &Msg::Start(Start { t0: 0, period }));
         while let Some(t) = m.poll_timeout() {
             m.handle_timeout(t);
         }

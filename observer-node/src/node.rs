@@ -16,12 +16,10 @@
 //! control channel's step `K-1` has arrived (lock-step); in real time after the last step, or a
 //! period after `u(K-1)` if the last outputs never come.
 
-use std::collections::VecDeque;
-
 use proto::divergence::components;
-use proto::machine::after;
+use proto::machine::{Outbox, after};
 use proto::report::{Clock, NodeReport, ObserverRow, Rows};
-use proto::{Channel, Control, Fault, Machine, Msg, NodeId, Output, Pace, Scenario, Status, Tick, Time};
+use proto::{Channel, Control, Fault, Machine, Msg, NodeId, Pace, Scenario, Status, Tick, Time};
 
 use crate::Sensor;
 
@@ -50,14 +48,14 @@ pub struct ObserverNode {
     y_prev: f64,
     heard_plant: Time,
     heard_controller: Time,
-    outbox: VecDeque<Msg>,
+    outbox: Outbox,
     status: Status,
     report: NodeReport,
 }
 
 impl ObserverNode {
     pub fn new(s: &Scenario, pace: Pace) -> Self {
-        let report = NodeReport::new(NodeId::Observer);
+        let report = NodeReport::with_order(NodeId::Observer, s.n);
         Self {
             sensor: Sensor::new(s),
             scenario: s.clone(),
@@ -72,7 +70,7 @@ impl ObserverNode {
             y_prev: 0.0,
             heard_plant: 0,
             heard_controller: 0,
-            outbox: VecDeque::new(),
+            outbox: Outbox::default(),
             status: Status::Running,
             report,
         }
@@ -202,19 +200,23 @@ impl ObserverNode {
         }
         let y = measured.unwrap_or_else(|| self.sensor.estimate()[0]);
         let z1 = self.sensor.measure(k, y);
-        let event = self.sensor.decide(k, self.w);
-        let xhat = self.sensor.estimate().as_slice().to_vec();
-        let diverged = proto::divergence::first(components("xhat", &xhat));
-        let fired = event.is_some();
-        if let Some(e) = event {
-            self.outbox.push_back(Msg::Event(e));
-        }
+        let fired = match self.sensor.decide(k, self.w) {
+            Some(e) => {
+                let mut sent = self.outbox.event();
+                sent.clone_from(e);
+                self.outbox.push(Msg::Event(sent));
+                true
+            }
+            None => false,
+        };
         if self.pace.clock == Clock::Lockstep {
-            self.outbox.push_back(Msg::Tick(Tick { k, events: u32::from(fired) }));
+            self.outbox.push(Msg::Tick(Tick { k, events: u32::from(fired) }));
         }
-        let theta = self.sensor.observer_norms();
+        let xhat = self.sensor.estimate().as_slice();
+        let diverged = proto::divergence::first(components("xhat", xhat));
         if let Rows::Observer(rows) = &mut self.report.rows {
-            rows.push(ObserverRow { k, yd: self.scenario.yd(k), z1, xhat, event: fired, theta });
+            let values = xhat.iter().copied().chain(self.sensor.observer_norms());
+            rows.push(ObserverRow { k, yd: self.scenario.yd(k), z1, event: fired }, values);
         }
         self.y_prev = y;
         self.k += 1;
@@ -251,14 +253,14 @@ impl Machine for ObserverNode {
         self.heard_controller = now;
     }
 
-    fn handle_message(&mut self, now: Time, msg: Msg) {
+    fn handle_message(&mut self, now: Time, msg: &Msg) {
         if self.status != Status::Running {
             return;
         }
         match msg {
-            Msg::Output(Output { k, y }) => self.on_output(now, k, Some(y)),
+            Msg::Output(o) => self.on_output(now, o.k, Some(o.y)),
             Msg::Gap(Channel::Output, g) if self.pace.clock == Clock::Lockstep => self.on_output(now, g.k, None),
-            Msg::Control(c) => self.on_control(now, c.k, Some(c)),
+            Msg::Control(c) => self.on_control(now, c.k, Some(c.clone())),
             Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => self.on_control(now, g.k, None),
             _ => {}
         }
@@ -281,8 +283,8 @@ impl Machine for ObserverNode {
         }
     }
 
-    fn poll_transmit(&mut self) -> Option<Msg> {
-        self.outbox.pop_front()
+    fn poll_transmit(&mut self) -> Option<&Msg> {
+        self.outbox.pop()
     }
 
     fn poll_timeout(&self) -> Option<Time> {
@@ -303,7 +305,8 @@ impl Machine for ObserverNode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proto::Event;
+    use proto::report::ObserverRow;
+    use proto::{Event, Output};
 
     const MS: u64 = 1_000_000;
 
@@ -321,7 +324,7 @@ mod tests {
     }
 
     fn drain(m: &mut ObserverNode) -> Vec<Msg> {
-        std::iter::from_fn(|| m.poll_transmit()).collect()
+        std::iter::from_fn(|| m.poll_transmit().cloned()).collect()
     }
 
     /// What the sensor alone gives for the same inputs, in the spec's order.
@@ -335,7 +338,7 @@ mod tests {
                 w = us[k - 1].1;
             }
             sensor.measure(k as u64, y);
-            out.push(sensor.decide(k as u64, w));
+            out.push(sensor.decide(k as u64, w).cloned());
         }
         out
     }
@@ -348,20 +351,20 @@ mod tests {
         let want = by_hand(&s, &ys, &us);
         let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
         m.start(0);
-        m.handle_message(1, output(0, ys[0]));
+        m.handle_message(1, &output(0, ys[0]));
         let tick = |k: u64, e: &Option<Event>| Msg::Tick(Tick { k, events: u32::from(e.is_some()) });
         let mut step0: Vec<Msg> = want[0].iter().cloned().map(Msg::Event).collect();
         step0.push(tick(0, &want[0]));
         assert_eq!(drain(&mut m), step0);
         // Control first, then output.
-        m.handle_message(2, control(0, us[0].0, us[0].1));
+        m.handle_message(2, &control(0, us[0].0, us[0].1));
         assert!(drain(&mut m).is_empty(), "step 1 also needs y(1)");
-        m.handle_message(3, output(1, ys[1]));
+        m.handle_message(3, &output(1, ys[1]));
         assert_eq!(drain(&mut m).last(), Some(&tick(1, &want[1])));
         // Output first, then control.
-        m.handle_message(4, output(2, ys[2]));
+        m.handle_message(4, &output(2, ys[2]));
         assert!(drain(&mut m).is_empty(), "step 2 also needs u(1)");
-        m.handle_message(5, control(1, us[1].0, us[1].1));
+        m.handle_message(5, &control(1, us[1].0, us[1].1));
         let sent = drain(&mut m);
         assert_eq!(sent.last(), Some(&tick(2, &want[2])));
         assert_eq!(sent.len(), 1 + usize::from(want[2].is_some()));
@@ -369,7 +372,7 @@ mod tests {
             assert_eq!(sent[0], Msg::Event(e.clone()));
         }
         assert_eq!(m.status(), &Status::Running, "the run ends on u(K-1)");
-        m.handle_message(6, control(2, 0.0, 0.0));
+        m.handle_message(6, &control(2, 0.0, 0.0));
         assert_eq!(m.status(), &Status::Done);
         assert_eq!(m.report().steps, 3);
     }
@@ -380,30 +383,30 @@ mod tests {
         let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
         let mut m = ObserverNode::new(&s, pace);
         m.start(0);
-        m.handle_message(1, output(0, 0.3));
+        m.handle_message(1, &output(0, 0.3));
         assert_eq!(m.poll_timeout(), Some(1), "an output is stepped on once everything queued is in");
         m.handle_timeout(1);
         assert!(drain(&mut m).iter().all(|f| !matches!(f, Msg::Tick(_))), "no clock tick in real time");
         // y(1) before u(0): a miss, stepped with what it has.
-        m.handle_message(2, output(1, 0.1));
+        m.handle_message(2, &output(1, 0.1));
         m.handle_timeout(2);
         assert_eq!(m.report().deadline_misses, 1);
-        m.handle_message(3, control(0, 0.1, 0.2));
-        m.handle_message(4, control(1, 0.2, 0.2));
-        m.handle_message(5, control(0, 0.1, 0.2));
+        m.handle_message(3, &control(0, 0.1, 0.2));
+        m.handle_message(4, &control(1, 0.2, 0.2));
+        m.handle_message(5, &control(0, 0.1, 0.2));
         assert_eq!(m.report().stale[&Channel::Control], 1, "an older control message is stale");
-        m.handle_message(6, output(2, 0.0));
+        m.handle_message(6, &output(2, 0.0));
         m.handle_timeout(6);
         assert_eq!(m.report().deadline_misses, 1);
-        m.handle_message(7, control(2, 0.0, 0.0));
+        m.handle_message(7, &control(2, 0.0, 0.0));
         assert_eq!(m.status(), &Status::Done);
 
         // u(K-1) before y(K-1): the controller keeps its own clock, so the run ends on the output.
         let mut m = ObserverNode::new(&s, pace);
         m.start(0);
         for k in 0..3 {
-            m.handle_message(k, control(k, 0.0, 0.0));
-            m.handle_message(k, output(k, 0.1));
+            m.handle_message(k, &control(k, 0.0, 0.0));
+            m.handle_message(k, &output(k, 0.1));
             m.handle_timeout(k);
         }
         assert_eq!(m.status(), &Status::Done);
@@ -415,18 +418,19 @@ mod tests {
         let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
         let mut m = ObserverNode::new(&s, pace);
         m.start(0);
-        m.handle_message(1, output(0, 0.3));
+        m.handle_message(1, &output(0, 0.3));
         m.handle_timeout(1);
         drain(&mut m);
         // Woken late: outputs 1 to 4 queued. Only y(4) counts; 1 to 3 are stale, and skipped.
         for k in 1..5 {
-            m.handle_message(50, output(k, 0.1 * k as f64));
+            m.handle_message(50, &output(k, 0.1 * k as f64));
         }
         m.handle_timeout(50);
         assert_eq!(m.report().stale[&Channel::Output], 3);
         assert_eq!(m.report().skipped_steps, 3);
         assert_eq!(m.report().steps, 5, "the next step is 5");
         let Rows::Observer(rows) = &m.report().rows else { panic!() };
+        let rows: Vec<&ObserverRow> = rows.rows().map(|(r, _)| r).collect();
         assert_eq!(rows.iter().map(|r| r.k).collect::<Vec<_>>(), [0, 4]);
         assert_eq!(rows[1].z1, 0.4 - s.yd(4));
     }
@@ -443,8 +447,8 @@ mod tests {
 
         let mut m = ObserverNode::new(&s, Pace::lockstep(10 * MS));
         m.start(0);
-        m.handle_message(5, output(0, 0.3));
-        m.handle_message(6, output(1, 0.3));
+        m.handle_message(5, &output(0, 0.3));
+        m.handle_message(6, &output(1, 0.3));
         assert_eq!(m.poll_timeout(), Some(10 * MS), "waiting for u(0) since the start");
         m.handle_timeout(10 * MS);
         assert!(matches!(m.status(), Status::Failed(Fault::PeerLost { peer: NodeId::Controller, step: 0, .. })));
@@ -457,7 +461,7 @@ mod tests {
     /// The observer's rows: `(k, z1, event)`.
     fn rows(m: &mut ObserverNode) -> Vec<(u64, f64, bool)> {
         match &m.report().rows {
-            Rows::Observer(r) => r.iter().map(|r| (r.k, r.z1, r.event)).collect(),
+            Rows::Observer(r) => r.rows().map(|(r, _)| (r.k, r.z1, r.event)).collect(),
             _ => unreachable!(),
         }
     }
@@ -468,12 +472,12 @@ mod tests {
         let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
         let mut sensor = Sensor::new(&s);
         m.start(0);
-        m.handle_message(1, output(0, 0.3));
+        m.handle_message(1, &output(0, 0.3));
         sensor.measure(0, 0.3);
         sensor.decide(0, s.initial_w());
-        m.handle_message(2, control(0, 0.05, 0.2));
+        m.handle_message(2, &control(0, 0.05, 0.2));
         // y(1) lost: xhat1(1) stands in for it.
-        m.handle_message(3, gap(Channel::Output, 1));
+        m.handle_message(3, &gap(Channel::Output, 1));
         sensor.learn(0.3, 0.05);
         let y1 = sensor.estimate()[0];
         let z1 = sensor.measure(1, y1);
@@ -481,22 +485,22 @@ mod tests {
         assert_eq!(rows(&mut m)[1].1, z1);
         assert_eq!(z1, y1 - s.yd(1));
         // u(1) lost, then u(0) again late (stale) : step 2 uses u(0), the newest held.
-        m.handle_message(4, gap(Channel::Control, 1));
-        m.handle_message(5, control(0, 9.0, 9.0));
+        m.handle_message(4, &gap(Channel::Control, 1));
+        m.handle_message(5, &control(0, 9.0, 9.0));
         assert_eq!(m.report().stale[&Channel::Control], 1);
-        m.handle_message(6, output(2, 0.1));
+        m.handle_message(6, &output(2, 0.1));
         // The correction of step 1 was zero: the observer learned from y(1) = xhat1(1).
         sensor.learn(y1, 0.05);
         let z2 = sensor.measure(2, 0.1);
         assert_eq!(rows(&mut m)[2].1, z2);
         assert_eq!(m.report().steps, 3);
         // A late control message newer than the held is held for the next step.
-        m.handle_message(7, control(1, 0.07, 0.3));
-        m.handle_message(8, gap(Channel::Control, 2));
-        m.handle_message(9, output(3, 0.0));
+        m.handle_message(7, &control(1, 0.07, 0.3));
+        m.handle_message(8, &gap(Channel::Control, 2));
+        m.handle_message(9, &output(3, 0.0));
         sensor.learn(0.1, 0.07);
         assert_eq!(rows(&mut m)[3].1, sensor.measure(3, 0.0));
-        m.handle_message(10, gap(Channel::Control, 3));
+        m.handle_message(10, &gap(Channel::Control, 3));
         assert_eq!(m.status(), &Status::Done);
     }
 
@@ -506,27 +510,27 @@ mod tests {
         let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
         let mut m = ObserverNode::new(&s, pace);
         m.start(0);
-        m.handle_message(1, output(0, 0.3));
+        m.handle_message(1, &output(0, 0.3));
         m.handle_timeout(1);
-        m.handle_message(2, control(0, 0.0, 0.0));
+        m.handle_message(2, &control(0, 0.0, 0.0));
         // y(1) and y(2) lost: y(3) arrives, and steps 1 and 2 are skipped, as after a pause.
-        m.handle_message(3, output(3, 0.2));
+        m.handle_message(3, &output(3, 0.2));
         m.handle_timeout(3);
         assert_eq!(rows(&mut m).iter().map(|r| r.0).collect::<Vec<_>>(), [0, 3]);
         assert_eq!(m.report().skipped_steps, 2);
-        m.handle_message(4, gap(Channel::Output, 4));
+        m.handle_message(4, &gap(Channel::Output, 4));
         m.handle_timeout(4);
         assert_eq!(m.report().steps, 4, "no gaps in real time");
-        m.handle_message(5, output(4, 0.1));
+        m.handle_message(5, &output(4, 0.1));
         m.handle_timeout(5);
         assert_eq!(m.status(), &Status::Done, "real time ends after the last step, without u(K-1)");
 
         // The last output lost: the node ends a period after u(K-1), not on a peer timeout.
         let mut m = ObserverNode::new(&s, pace);
         m.start(0);
-        m.handle_message(1, output(3, 0.2));
+        m.handle_message(1, &output(3, 0.2));
         m.handle_timeout(1);
-        m.handle_message(10, control(4, 0.0, 0.0));
+        m.handle_message(10, &control(4, 0.0, 0.0));
         assert_eq!(m.poll_timeout(), Some(10 + 2 * MS));
         m.handle_timeout(10 + 2 * MS - 1);
         assert_eq!(m.status(), &Status::Running);
@@ -548,9 +552,9 @@ mod tests {
         let fired_at_1 = |ack: Option<u64>| {
             let mut m = ObserverNode::new(&s, Pace::lockstep(MS));
             m.start(0);
-            m.handle_message(1, output(0, 0.5));
-            m.handle_message(2, Msg::Control(Control { k: 0, u: 0.0, w_next: 0.0, ack }));
-            m.handle_message(3, output(1, 0.5));
+            m.handle_message(1, &output(0, 0.5));
+            m.handle_message(2, &Msg::Control(Control { k: 0, u: 0.0, w_next: 0.0, ack }));
+            m.handle_message(3, &output(1, 0.5));
             rows(&mut m)[1].2
         };
         assert!(fired_at_1(None));
@@ -561,7 +565,7 @@ mod tests {
     fn an_output_from_the_future_is_out_of_step() {
         let mut m = ObserverNode::new(&scenario(5), Pace::lockstep(MS));
         m.start(0);
-        m.handle_message(1, output(3, 0.0));
+        m.handle_message(1, &output(3, 0.0));
         assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 3, .. })));
     }
 }

@@ -49,8 +49,8 @@ impl Observer {
     }
 
     /// `|Theta_i|` for each `i`.
-    pub fn weight_norms(&self) -> Vec<f64> {
-        self.theta.iter().map(|t| t.norm()).collect()
+    pub fn weight_norms(&self) -> impl Iterator<Item = f64> + '_ {
+        self.theta.iter().map(|t| t.norm())
     }
 
     /// One step with `y(k)` and `u(k)`: `xhat(k+1)` by (10) with `Theta(k)`, then `Theta(k+1)`
@@ -114,7 +114,7 @@ mod tests {
         let w1: Vec<f64> =
             psi1.iter().map(|p| 0.999 * th - 0.058 * p * e / (1.0 + n1 * e * e)).collect();
         let want = w1.iter().map(|w| w * w).sum::<f64>().sqrt();
-        assert!((o.weight_norms()[0] - want).abs() < 1e-15);
+        assert!((o.weight_norms().next().unwrap() - want).abs() < 1e-15);
     }
 
     #[test]
@@ -127,6 +127,6 @@ mod tests {
         o.step(1.0, 0.7);
         // e = 0: xhat_i(k+1) = g_i xhat_{i+1}, xhat_n(k+1) = 0; weights stay at zero.
         assert_eq!(o.estimate().as_slice(), &[0.4 * 2.0, 0.4 * 3.0, 0.0]);
-        assert!(o.weight_norms().iter().all(|&w| w == 0.0));
+        assert!(o.weight_norms().all(|w| w == 0.0));
     }
 }

@@ -12,6 +12,8 @@ pub struct Sensor {
     observer: Observer,
     trigger: Trigger,
     chi: DVector<f64>,
+    /// The event message of the last event, rewritten at each.
+    event: Event,
 }
 
 impl Sensor {
@@ -21,6 +23,7 @@ impl Sensor {
             observer: Observer::new(&s.observer),
             trigger: Trigger::new(&s.trigger).holding(&s.observer.xhat0),
             chi: DVector::zeros(s.n),
+            event: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; s.n] },
         }
     }
 
@@ -30,7 +33,7 @@ impl Sensor {
     }
 
     /// The observer's `|Theta_i|`.
-    pub fn observer_norms(&self) -> Vec<f64> {
+    pub fn observer_norms(&self) -> impl Iterator<Item = f64> + '_ {
         self.observer.weight_norms()
     }
 
@@ -45,14 +48,17 @@ impl Sensor {
         z1
     }
 
-    /// The trigger (67) at step `k` with `w(k)`; at an event, the message `(k, xhat(k), chi(k))`.
-    pub fn decide(&mut self, k: u64, w: f64) -> Option<Event> {
+    /// The trigger (67) at step `k` with `w(k)`; at an event, the message `(k, xhat(k), chi(k))`
+    /// (the sensor's, rewritten at the next event: no allocation).
+    pub fn decide(&mut self, k: u64, w: f64) -> Option<&Event> {
         let xhat = self.observer.estimate();
-        self.trigger.decide(k, xhat, self.chi[0], w).then(|| Event {
-            k,
-            xhat: xhat.as_slice().to_vec(),
-            chi: self.chi.as_slice().to_vec(),
-        })
+        if !self.trigger.decide(k, xhat, self.chi[0], w) {
+            return None;
+        }
+        self.event.k = k;
+        self.event.xhat.copy_from_slice(xhat.as_slice());
+        self.event.chi.copy_from_slice(self.chi.as_slice());
+        Some(&self.event)
     }
 
     /// The controller holds the event of step `ack` (`trigger.ack`, [`Trigger::acknowledge`]).

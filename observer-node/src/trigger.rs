@@ -34,12 +34,24 @@ pub struct Trigger {
     acked: Option<Sent>,
     /// With `ack`: the events sent since, not yet acknowledged, oldest first.
     unacked: VecDeque<Sent>,
+    /// Events forgotten, their buffers kept for the next ones.
+    spare: Vec<Sent>,
+    /// Reused by each decision: `xhat(k) - xhat(k_s)` (sized at the first).
+    delta: DVector<f64>,
 }
 
 impl Trigger {
     pub fn new(cfg: &TriggerConfig) -> Self {
         let eta = cfg.dynamic.as_ref().map_or(0.0, |d| d.eta0);
-        Self { cfg: cfg.clone(), last: None, eta, acked: None, unacked: VecDeque::new() }
+        Self {
+            cfg: cfg.clone(),
+            last: None,
+            eta,
+            acked: None,
+            unacked: VecDeque::new(),
+            spare: Vec::new(),
+            delta: DVector::zeros(0),
+        }
     }
 
     /// With `ack`: the estimate the controller holds before any event reaches it (`xhat(0)`,
@@ -56,17 +68,21 @@ impl Trigger {
     pub fn acknowledge(&mut self, ack: Option<u64>) {
         let Some(j) = ack.filter(|_| self.cfg.ack) else { return };
         while let Some(sent) = self.unacked.pop_front_if(|s| s.k <= j) {
-            if sent.k == j {
-                self.acked = Some(sent);
-            }
+            let forgotten = if sent.k == j { self.acked.replace(sent) } else { Some(sent) };
+            self.spare.extend(forgotten);
         }
     }
 
-    /// The event `Delta` and the watch's change are measured from: with `ack` the acknowledged
-    /// one (or the last sent, before anything is acknowledged and without [`Trigger::holding`]),
-    /// else the last sent.
-    fn reference(&self) -> Option<&Sent> {
-        if self.cfg.ack { self.acked.as_ref().or(self.last.as_ref()) } else { self.last.as_ref() }
+    /// `(k, xhat, z1)` to remember, in the buffer of a forgotten event if there is one.
+    fn remember(&mut self, k: u64, xhat: &DVector<f64>, z1: f64) -> Sent {
+        match self.spare.pop() {
+            Some(mut s) if s.xhat.len() == xhat.len() => {
+                (s.k, s.z1) = (k, z1);
+                s.xhat.copy_from(xhat);
+                s
+            }
+            _ => Sent { k, xhat: xhat.clone(), z1 },
+        }
     }
 
     /// The threshold `T` of the test on `Delta`: the right-hand side of (67),
@@ -105,15 +121,24 @@ impl Trigger {
     /// the acknowledged event ([`Trigger::acknowledge`]) instead of the last sent; the heartbeat
     /// and the minimum interval still count from the last sent.
     pub fn decide(&mut self, k: u64, xhat: &DVector<f64>, z1: f64, w: f64) -> bool {
-        let cfg = &self.cfg;
         let threshold = self.threshold(z1, w);
+        let cfg = &self.cfg;
+        // The event `Delta` and the watch's change are measured from: with `ack` the acknowledged
+        // one (or the last sent, before anything is acknowledged and without
+        // [`Trigger::holding`]), else the last sent.
+        let reference = if cfg.ack { self.acked.as_ref().or(self.last.as_ref()) } else { self.last.as_ref() };
+        if self.delta.len() != xhat.len() {
+            self.delta = DVector::zeros(xhat.len());
+        }
         let mut d = 0.0;
-        let fire = match (&self.last, self.reference()) {
+        let fire = match (&self.last, reference) {
             (None, _) | (_, None) => true,
             (Some(_), _) if cfg.mode == TriggerMode::Time => true,
             (Some(last), Some(sent)) => {
                 let since = k - last.k;
-                d = (xhat - &sent.xhat).norm_squared();
+                self.delta.copy_from(xhat);
+                self.delta -= &sent.xhat;
+                d = self.delta.norm_squared();
                 let delta = cfg.delta_test
                     && match &cfg.dynamic {
                         None => d > threshold,
@@ -133,14 +158,16 @@ impl Trigger {
             self.eta = dy.lambda * self.eta + dy.sigma * threshold - d;
         }
         if fire {
-            let sent = Sent { k, xhat: xhat.clone(), z1 };
-            if cfg.ack {
+            if self.cfg.ack {
                 if self.unacked.len() == MAX_UNACKED {
-                    self.unacked.pop_front();
+                    self.spare.extend(self.unacked.pop_front());
                 }
-                self.unacked.push_back(sent.clone());
+                let sent = self.remember(k, xhat, z1);
+                self.unacked.push_back(sent);
             }
-            self.last = Some(sent);
+            let sent = self.remember(k, xhat, z1);
+            let forgotten = self.last.replace(sent);
+            self.spare.extend(forgotten);
         }
         fire
     }

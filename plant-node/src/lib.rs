@@ -16,6 +16,8 @@ pub struct Plant {
     model: PlantModel,
     disturbance: f64,
     x: DVector<f64>,
+    /// Reused by each step: `x(k+1)`.
+    next: DVector<f64>,
     k: u64,
 }
 
@@ -26,6 +28,7 @@ impl Plant {
             model: s.plant.model,
             disturbance: s.plant.disturbance,
             x: DVector::from_column_slice(&s.plant.x0),
+            next: DVector::zeros(s.plant.x0.len()),
             k: 0,
         }
     }
@@ -53,10 +56,10 @@ impl Plant {
     /// Applies `u(k)`: `x(k+1) = f(x(k), u(k)) + [0, .., 0, d(k)]`, then `k += 1`.
     pub fn step(&mut self, u: f64) {
         let d = self.disturbance();
-        let mut next = model::f(self.model, &self.x, u);
-        let last = next.len() - 1;
-        next[last] += d;
-        self.x = next;
+        model::f_into(self.model, &self.x, u, &mut self.next);
+        let last = self.next.len() - 1;
+        self.next[last] += d;
+        std::mem::swap(&mut self.x, &mut self.next);
         self.k += 1;
     }
 }

@@ -3,21 +3,21 @@
 use nalgebra::DVector;
 use proto::scenario::PlantModel;
 
-/// `f(x, u)` of `model`.
-pub fn f(model: PlantModel, x: &DVector<f64>, u: f64) -> DVector<f64> {
+/// `f(x, u)` of `model`, written into `next` (of `x`'s length): no allocation.
+pub fn f_into(model: PlantModel, x: &DVector<f64>, u: f64, next: &mut DVector<f64>) {
     match model {
-        PlantModel::Paper => paper(x[0], x[1], u),
-        PlantModel::ThirdOrder => third_order(x[0], x[1], x[2], u),
-        PlantModel::Chain => chain(x, u),
+        PlantModel::Paper => next.copy_from_slice(&paper(x[0], x[1], u)),
+        PlantModel::ThirdOrder => next.copy_from_slice(&third_order(x[0], x[1], x[2], u)),
+        PlantModel::Chain => chain(x, u, next),
     }
 }
 
 /// (81): `f1 = 0.2 x1^2 x2 / (1 + x1^2) + 0.5 x2`,
 /// `f2 = x1 / (1 + x1^2 + x2^2) + u + 0.2 sin(u)`.
-fn paper(x1: f64, x2: f64, u: f64) -> DVector<f64> {
+fn paper(x1: f64, x2: f64, u: f64) -> [f64; 2] {
     let f1 = 0.2 * x1 * x1 * x2 / (1.0 + x1 * x1) + 0.5 * x2;
     let f2 = x1 / (1.0 + x1 * x1 + x2 * x2) + u + 0.2 * u.sin();
-    DVector::from_vec(vec![f1, f2])
+    [f1, f2]
 }
 
 /// A third-order pure-feedback plant in the paper's class (Assumptions 1-2: each `f_i` smooth,
@@ -26,11 +26,11 @@ fn paper(x1: f64, x2: f64, u: f64) -> DVector<f64> {
 /// - `f1 = 0.2 x1^2 x2 / (1 + x1^2) + 0.5 x2`, so `df1/dx2` is in `[0.5, 0.7]`;
 /// - `f2 = 0.2 x1 / (1 + x2^2) + 0.5 x3 + 0.1 sin(x3)`, so `df2/dx3` is in `[0.4, 0.6]`;
 /// - `f3 = 0.5 x1 x2 / (1 + x1^2 + x2^2 + x3^2) + u + 0.2 sin(u)`, so `df3/du` is in `[0.8, 1.2]`.
-fn third_order(x1: f64, x2: f64, x3: f64, u: f64) -> DVector<f64> {
+fn third_order(x1: f64, x2: f64, x3: f64, u: f64) -> [f64; 3] {
     let f1 = 0.2 * x1 * x1 * x2 / (1.0 + x1 * x1) + 0.5 * x2;
     let f2 = 0.2 * x1 / (1.0 + x2 * x2) + 0.5 * x3 + 0.1 * x3.sin();
     let f3 = 0.5 * x1 * x2 / (1.0 + x1 * x1 + x2 * x2 + x3 * x3) + u + 0.2 * u.sin();
-    DVector::from_vec(vec![f1, f2, f3])
+    [f1, f2, f3]
 }
 
 /// A pure-feedback chain of any order `n >= 2` (for cost benchmarks at larger `n`):
@@ -38,21 +38,24 @@ fn third_order(x1: f64, x2: f64, x3: f64, u: f64) -> DVector<f64> {
 /// - `f_i = 0.5 x_{i+1} + 0.2 x_i^2 x_{i+1} / (1 + x_i^2)` for `i < n`, so `df_i/dx_{i+1}` is in
 ///   `[0.5, 0.7]`;
 /// - `f_n = 0.3 x1 / (1 + |x|^2) + u + 0.2 sin(u)`, so `df_n/du` is in `[0.8, 1.2]`.
-fn chain(x: &DVector<f64>, u: f64) -> DVector<f64> {
+fn chain(x: &DVector<f64>, u: f64, next: &mut DVector<f64>) {
     let n = x.len();
-    DVector::from_fn(n, |i, _| {
-        if i + 1 < n {
-            let (xi, next) = (x[i], x[i + 1]);
-            0.5 * next + 0.2 * xi * xi * next / (1.0 + xi * xi)
-        } else {
-            0.3 * x[0] / (1.0 + x.norm_squared()) + u + 0.2 * u.sin()
-        }
-    })
+    for i in 0..n - 1 {
+        let (xi, x_next) = (x[i], x[i + 1]);
+        next[i] = 0.5 * x_next + 0.2 * xi * xi * x_next / (1.0 + xi * xi);
+    }
+    next[n - 1] = 0.3 * x[0] / (1.0 + x.norm_squared()) + u + 0.2 * u.sin();
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn f(model: PlantModel, x: &DVector<f64>, u: f64) -> DVector<f64> {
+        let mut next = DVector::zeros(x.len());
+        f_into(model, x, u, &mut next);
+        next
+    }
 
     #[test]
     fn one_chain_step_by_hand() {

@@ -8,10 +8,8 @@
 //! lock-step plant steps on the gap of a control message not delivered at its step, holding the
 //! newest `u` it has (a late one too).
 
-use std::collections::VecDeque;
-
 use proto::divergence::components;
-use proto::machine::after;
+use proto::machine::{Outbox, after};
 use proto::report::{Clock, NodeReport, PlantRow, Rows};
 use proto::{Channel, Fault, Machine, Msg, NodeId, Output, Pace, Scenario, Start, Status, Time};
 
@@ -34,14 +32,14 @@ pub struct PlantNode {
     first_send: Option<Time>,
     /// Real time: `t0`, fixed at the start.
     t0: Option<Time>,
-    outbox: VecDeque<Msg>,
+    outbox: Outbox,
     status: Status,
     report: NodeReport,
 }
 
 impl PlantNode {
     pub fn new(s: &Scenario, pace: Pace) -> Self {
-        let report = NodeReport::new(NodeId::Plant);
+        let report = NodeReport::with_order(NodeId::Plant, s.n);
         Self {
             plant: Plant::new(s),
             steps: s.steps,
@@ -53,7 +51,7 @@ impl PlantNode {
             sent_at: 0,
             first_send: None,
             t0: None,
-            outbox: VecDeque::new(),
+            outbox: Outbox::default(),
             status: Status::Running,
             report,
         }
@@ -64,12 +62,12 @@ impl PlantNode {
     fn sample(&mut self, now: Time) {
         let k = self.sampled;
         let y = self.plant.output();
-        let x = self.plant.state().as_slice().to_vec();
-        let diverged = proto::divergence::first(components("x", &x));
+        let x = self.plant.state().as_slice();
+        let diverged = proto::divergence::first(components("x", x));
         if let Rows::Plant(rows) = &mut self.report.rows {
-            rows.push(PlantRow { k, y, x });
+            rows.push(PlantRow { k, y }, x.iter().copied());
         }
-        self.outbox.push_back(Msg::Output(Output { k, y }));
+        self.outbox.push(Msg::Output(Output { k, y }));
         self.sent_at = now;
         self.first_send.get_or_insert(now);
         self.sampled += 1;
@@ -182,12 +180,12 @@ impl Machine for PlantNode {
             Clock::Realtime => {
                 let t0 = after(now, self.pace.period);
                 self.t0 = Some(t0);
-                self.outbox.push_back(Msg::Start(Start { t0, period: self.pace.period }));
+                self.outbox.push(Msg::Start(Start { t0, period: self.pace.period }));
             }
         }
     }
 
-    fn handle_message(&mut self, now: Time, msg: Msg) {
+    fn handle_message(&mut self, now: Time, msg: &Msg) {
         if self.status != Status::Running {
             return;
         }
@@ -217,8 +215,8 @@ impl Machine for PlantNode {
         }
     }
 
-    fn poll_transmit(&mut self) -> Option<Msg> {
-        self.outbox.pop_front()
+    fn poll_transmit(&mut self) -> Option<&Msg> {
+        self.outbox.pop()
     }
 
     fn poll_timeout(&self) -> Option<Time> {
@@ -256,7 +254,7 @@ mod tests {
     }
 
     fn drain(m: &mut PlantNode) -> Vec<Msg> {
-        std::iter::from_fn(|| m.poll_transmit()).collect()
+        std::iter::from_fn(|| m.poll_transmit().cloned()).collect()
     }
 
     #[test]
@@ -266,17 +264,17 @@ mod tests {
         m.start(0);
         let mut reference = Plant::new(&s);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 0, y: reference.output() })]);
-        m.handle_message(5, control(0, 0.3));
+        m.handle_message(5, &control(0, 0.3));
         reference.step(0.3);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 1, y: reference.output() })]);
         // A repeated control is stale, not a step.
-        m.handle_message(6, control(0, 9.0));
+        m.handle_message(6, &control(0, 9.0));
         assert!(drain(&mut m).is_empty());
         assert_eq!(m.report().stale[&Channel::Control], 1);
-        m.handle_message(7, control(1, 0.1));
+        m.handle_message(7, &control(1, 0.1));
         assert_eq!(drain(&mut m).len(), 1);
         assert_eq!(m.status(), &Status::Running);
-        m.handle_message(9, control(2, 0.0));
+        m.handle_message(9, &control(2, 0.0));
         assert_eq!(m.status(), &Status::Done);
         assert!(drain(&mut m).is_empty(), "u(K-1) ends the run without a K-th output");
         assert_eq!(m.report().round_ns, [5, 2, 2]);
@@ -295,27 +293,27 @@ mod tests {
         let mut reference = Plant::new(&s);
         drain(&mut m);
         // u(0) lost: the plant steps on its gap with u = 0, nothing held yet.
-        m.handle_message(1, gap(0));
+        m.handle_message(1, &gap(0));
         reference.step(0.0);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 1, y: reference.output() })]);
-        m.handle_message(2, control(1, 0.3));
+        m.handle_message(2, &control(1, 0.3));
         reference.step(0.3);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 2, y: reference.output() })]);
         // u(2) lost: the zero-order hold of u(1).
-        m.handle_message(3, gap(2));
+        m.handle_message(3, &gap(2));
         reference.step(0.3);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 3, y: reference.output() })]);
         // u(2) comes late, before the gap of step 3: held, and used for step 3.
-        m.handle_message(4, control(2, -0.2));
+        m.handle_message(4, &control(2, -0.2));
         assert!(drain(&mut m).is_empty(), "a late u is no step");
-        m.handle_message(5, gap(3));
+        m.handle_message(5, &gap(3));
         reference.step(-0.2);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 4, y: reference.output() })]);
         // Older than the one held: stale. A gap of a step passed: stale too.
-        m.handle_message(6, control(1, 9.0));
-        m.handle_message(6, gap(1));
+        m.handle_message(6, &control(1, 9.0));
+        m.handle_message(6, &gap(1));
         assert_eq!(m.report().stale[&Channel::Control], 2);
-        m.handle_message(7, gap(4));
+        m.handle_message(7, &gap(4));
         assert_eq!(m.status(), &Status::Done, "the gap of step K-1 ends the run");
     }
 
@@ -323,12 +321,12 @@ mod tests {
     fn lockstep_a_gap_from_the_future_is_out_of_step_and_gaps_mean_nothing_in_real_time() {
         let mut m = PlantNode::new(&scenario(5), Pace::lockstep(MS));
         m.start(0);
-        m.handle_message(1, gap(1));
+        m.handle_message(1, &gap(1));
         assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 1, .. })));
         let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
         let mut m = PlantNode::new(&scenario(5), pace);
         m.start(0);
-        m.handle_message(1, gap(0));
+        m.handle_message(1, &gap(0));
         assert_eq!(m.status(), &Status::Running);
         assert!(m.report().stale.is_empty());
     }
@@ -337,7 +335,7 @@ mod tests {
     fn lockstep_a_control_from_the_future_is_out_of_step() {
         let mut m = PlantNode::new(&scenario(5), Pace::lockstep(MS));
         m.start(0);
-        m.handle_message(1, control(2, 0.0));
+        m.handle_message(1, &control(2, 0.0));
         assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 2, .. })));
     }
 
@@ -364,7 +362,7 @@ mod tests {
         assert_eq!(drain(&mut m), [Msg::Start(Start { t0, period })]);
         assert_eq!(m.poll_timeout(), Some(t0));
         // u(0) may come before the plant has woken for y(0): it is held for step 1.
-        m.handle_message(t0, control(0, 0.25));
+        m.handle_message(t0, &control(0, 0.25));
         m.handle_timeout(t0);
         let mut reference = Plant::new(&s);
         assert_eq!(drain(&mut m), [Msg::Output(Output { k: 0, y: reference.output() })]);
@@ -378,8 +376,8 @@ mod tests {
         assert_eq!(m.report().deadline_misses, 1);
         assert_eq!(m.report().lateness_ns, [7, 0]);
         // A late u(1) after u(2) is stale.
-        m.handle_message(t0 + 2 * period + 1, control(2, 0.5));
-        m.handle_message(t0 + 2 * period + 2, control(1, 0.4));
+        m.handle_message(t0 + 2 * period + 1, &control(2, 0.5));
+        m.handle_message(t0 + 2 * period + 2, &control(1, 0.4));
         assert_eq!(m.report().stale[&Channel::Control], 1);
         m.handle_timeout(t0 + 3 * period);
         assert_eq!(m.status(), &Status::Done);
@@ -395,7 +393,7 @@ mod tests {
         let t0 = period;
         drain(&mut m);
         m.handle_timeout(t0);
-        m.handle_message(t0 + 1, control(0, 0.3));
+        m.handle_message(t0 + 1, &control(0, 0.3));
         drain(&mut m);
         // Paused through instants 1 to 4: woken in the middle of the period of step 5.
         m.handle_timeout(t0 + 5 * period + period / 2);
@@ -419,7 +417,7 @@ mod tests {
         m.start(0);
         assert_eq!(drain(&mut m).len(), 1);
         assert!(matches!(m.status(), Status::Failed(Fault::Diverged { k: 0, .. })));
-        m.handle_message(1, control(0, 0.0));
+        m.handle_message(1, &control(0, 0.0));
         assert!(drain(&mut m).is_empty(), "inputs after the end are ignored");
     }
 }

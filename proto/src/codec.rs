@@ -178,8 +178,34 @@ pub fn decode<M: Message>(frame: &[u8], n: usize) -> Result<M, DecodeError> {
     Ok(m)
 }
 
-/// Decodes one frame of type `M`, without the checks against `n`.
-fn parse<M: Message>(frame: &[u8]) -> Result<M, DecodeError> {
+/// Decodes an event frame into `e` as [`decode`] does (the same checks, the same message), but
+/// into `e`'s vectors: no allocation once they have the capacity. The payload is bincode's
+/// fixed-int little-endian layout of [`Event`]: `k` (u64), then each vector as its length (u64)
+/// and its values (f64).
+pub fn decode_event_into(frame: &[u8], n: usize, e: &mut Event) -> Result<(), DecodeError> {
+    let mut payload = payload::<Event>(frame)?;
+    let fail = |reason: &str| DecodeError::Payload { what: Event::NAME, reason: reason.into() };
+    let mut word = || -> Result<[u8; 8], DecodeError> {
+        let (w, rest) = payload.split_first_chunk::<8>().ok_or_else(|| fail("unexpected end"))?;
+        payload = rest;
+        Ok(*w)
+    };
+    e.k = u64::from_le_bytes(word()?);
+    for v in [&mut e.xhat, &mut e.chi] {
+        let len = u64::from_le_bytes(word()?);
+        v.clear();
+        for _ in 0..len {
+            v.push(f64::from_le_bytes(word()?));
+        }
+    }
+    if !payload.is_empty() {
+        return Err(fail(&format!("{} trailing bytes", payload.len())));
+    }
+    e.check(n).map_err(|reason| DecodeError::Check { what: Event::NAME, reason })
+}
+
+/// A frame's payload, once its header is checked for a message of type `M`.
+fn payload<M: Message>(frame: &[u8]) -> Result<&[u8], DecodeError> {
     if frame.len() < HEADER {
         return Err(DecodeError::Short(frame.len()));
     }
@@ -198,6 +224,12 @@ fn parse<M: Message>(frame: &[u8]) -> Result<M, DecodeError> {
     if header != payload.len() {
         return Err(DecodeError::Length { header, actual: payload.len() });
     }
+    Ok(payload)
+}
+
+/// Decodes one frame of type `M`, without the checks against `n`.
+fn parse<M: Message>(frame: &[u8]) -> Result<M, DecodeError> {
+    let payload = payload::<M>(frame)?;
     let (m, used): (M, usize) = bincode::serde::decode_from_slice(payload, config())
         .map_err(|e| DecodeError::Payload { what: M::NAME, reason: e.to_string() })?;
     if used != payload.len() {
@@ -322,7 +354,45 @@ mod tests {
         assert!(matches!(decode::<Tick>(&f, 2), Err(DecodeError::Payload { .. })));
     }
 
+    /// [`decode_event_into`] against [`decode`]: the same event, or both refuse.
+    fn same_as_decode(frame: &[u8], n: usize) -> Result<(), TestCaseError> {
+        let mut into = Event { k: 99, xhat: vec![5.0; 7], chi: vec![] };
+        match (decode::<Event>(frame, n), decode_event_into(frame, n, &mut into)) {
+            (Ok(e), Ok(())) => prop_assert_eq!(encode(&e), encode(&into), "bit for bit"),
+            (Err(_), Err(_)) => {}
+            (a, b) => prop_assert!(false, "decode {a:?}, decode_event_into {b:?}"),
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn an_event_decodes_into_a_used_one_as_decode_gives_it() {
+        let mut e = Event { k: 1, xhat: vec![9.0; 5], chi: vec![8.0] };
+        decode_event_into(&encode(&event()), 2, &mut e).unwrap();
+        assert_eq!(e, event());
+        let mut f = encode(&event());
+        f.extend_from_slice(&[0; 3]);
+        let len = (f.len() - HEADER) as u32;
+        f[4..8].copy_from_slice(&len.to_le_bytes());
+        assert_eq!(decode_event_into(&f, 2, &mut e), Err(DecodeError::Payload { what: "event", reason: "3 trailing bytes".into() }));
+        assert!(matches!(decode_event_into(&encode(&event()), 3, &mut e), Err(DecodeError::Check { .. })));
+    }
+
     proptest! {
+        #[test]
+        fn decoding_into_an_event_agrees_with_decode(
+            cut in 0usize..64, flip in 0usize..64, bit in 0u8..8, n in 1usize..4,
+            xhat in proptest::collection::vec(-1e9f64..1e9, 0..4),
+            chi in proptest::collection::vec(-1e9f64..1e9, 0..4),
+        ) {
+            let mut f = encode(&Event { k: 3, xhat, chi });
+            same_as_decode(&f, n)?;
+            let i = flip % f.len();
+            f[i] ^= 1 << bit;
+            f.truncate(f.len() - cut.min(f.len()));
+            same_as_decode(&f, n)?;
+        }
+
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
             let _ = decode::<Event>(&bytes, 2);
@@ -330,6 +400,7 @@ mod tests {
             let _ = decode::<Output>(&bytes, 2);
             let _ = decode::<Tick>(&bytes, 2);
             let _ = decode_msg(Channel::Control, &bytes, 2);
+            same_as_decode(&bytes, 2)?;
         }
 
         #[test]

@@ -6,8 +6,14 @@
 //! [`Machine::handle_timeout`] in any order; after each, drain [`Machine::poll_transmit`] and
 //! look at [`Machine::status`] and [`Machine::poll_timeout`]. Inputs after the machine has
 //! ended are ignored.
+//!
+//! Messages cross the interface by reference, both ways, so that once a run is under way no
+//! message costs an allocation: a machine copies what it keeps of a message it is handed, and
+//! keeps what it sends in its [`Outbox`], whose event buffers are reused.
 
-use crate::message::Msg;
+use std::collections::VecDeque;
+
+use crate::message::{Event, Msg};
 use crate::report::{Clock, NodeReport};
 use crate::topology::{Channel, NodeId};
 
@@ -63,11 +69,11 @@ pub trait Machine {
     /// Every peer is connected; the run starts at `now`.
     fn start(&mut self, now: Time);
     /// A well-formed message arrived at `now` on one of the node's channels.
-    fn handle_message(&mut self, now: Time, msg: Msg);
+    fn handle_message(&mut self, now: Time, msg: &Msg);
     /// `now` has reached (or passed) the instant [`Machine::poll_timeout`] gave.
     fn handle_timeout(&mut self, now: Time);
-    /// The next message to send, if any.
-    fn poll_transmit(&mut self) -> Option<Msg>;
+    /// The next message to send, if any; it stays the machine's (valid until the next call).
+    fn poll_transmit(&mut self) -> Option<&Msg>;
     /// When the machine wants [`Machine::handle_timeout`] at the latest, if at all.
     fn poll_timeout(&self) -> Option<Time>;
     fn status(&self) -> &Status;
@@ -78,4 +84,37 @@ pub trait Machine {
 /// `t + d`, saturating.
 pub fn after(t: Time, d: u64) -> Time {
     t.saturating_add(d)
+}
+
+/// A machine's messages waiting to be sent, oldest first, and the one handed out last. Without
+/// an allocation once warm: the queue keeps its capacity, and the vectors of an event handed
+/// out come back for the next one ([`Outbox::event`]).
+#[derive(Debug, Default)]
+pub struct Outbox {
+    queue: VecDeque<Msg>,
+    /// What [`Outbox::pop`] gave last.
+    out: Option<Msg>,
+    /// Events sent, their buffers kept for the next.
+    spare: Vec<Event>,
+}
+
+impl Outbox {
+    pub fn push(&mut self, msg: Msg) {
+        self.queue.push_back(msg);
+    }
+
+    /// An event to fill and [`Outbox::push`]: one sent before if there is one (its vectors keep
+    /// their capacity), else a new one.
+    pub fn event(&mut self) -> Event {
+        self.spare.pop().unwrap_or_default()
+    }
+
+    /// The next message to send, if any ([`Machine::poll_transmit`]).
+    pub fn pop(&mut self) -> Option<&Msg> {
+        if let Some(Msg::Event(e)) = self.out.take() {
+            self.spare.push(e);
+        }
+        self.out = self.queue.pop_front();
+        self.out.as_ref()
+    }
 }

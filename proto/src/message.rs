@@ -12,13 +12,26 @@ pub struct Output {
 }
 
 /// The event message `(k, xhat(k), chi(k))`, observer to controller, sent only at events.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Event {
     pub k: u64,
     /// `xhat(k)`, `n` values.
     pub xhat: Vec<f64>,
     /// `chi(k) = [z1(k), .., z1(k-n+1)]`, `n` values.
     pub chi: Vec<f64>,
+}
+
+/// `clone_from` reuses the vectors' buffers (the derived one would allocate new ones).
+impl Clone for Event {
+    fn clone(&self) -> Self {
+        Self { k: self.k, xhat: self.xhat.clone(), chi: self.chi.clone() }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.k = source.k;
+        self.xhat.clone_from(&source.xhat);
+        self.chi.clone_from(&source.chi);
+    }
 }
 
 /// `(k, u(k), w(k+1), ack)`, controller to plant and observer. `w_next` is `|Wa(k+1-n)|^2`, the

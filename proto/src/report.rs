@@ -35,26 +35,75 @@ pub struct Count {
     pub bytes: u64,
 }
 
-/// The plant's columns of the trace at step `k`.
+/// A node's rows, flat: each row's scalars (`R`) in one buffer, and its vectors' values,
+/// `width` a row, side by side in another. Logging a row allocates nothing while both have room:
+/// the shell of a node process reserves it for the run ([`NodeReport::reserve`]), and the
+/// in-process simulator takes the rows every round, which keeps it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Table<R> {
+    width: usize,
+    heads: Vec<R>,
+    values: Vec<f64>,
+}
+
+impl<R> Table<R> {
+    /// No rows yet; each will have `width` values.
+    pub fn new(width: usize) -> Self {
+        Self { width, heads: Vec::new(), values: Vec::new() }
+    }
+
+    /// Logs a row: its scalars and its `width` values.
+    pub fn push(&mut self, head: R, values: impl IntoIterator<Item = f64>) {
+        self.heads.push(head);
+        self.values.extend(values);
+        debug_assert_eq!(self.values.len(), self.heads.len() * self.width, "a row has `width` values");
+    }
+
+    pub fn len(&self) -> usize {
+        self.heads.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.heads.is_empty()
+    }
+
+    /// Each row's scalars and values, in the order logged.
+    pub fn rows(&self) -> impl Iterator<Item = (&R, &[f64])> {
+        let w = self.width;
+        self.heads.iter().enumerate().map(move |(i, h)| (h, &self.values[i * w..(i + 1) * w]))
+    }
+
+    /// Forgets the rows, keeping the room.
+    pub fn clear(&mut self) {
+        self.heads.clear();
+        self.values.clear();
+    }
+
+    /// Room for `rows` more rows.
+    pub fn reserve(&mut self, rows: usize) {
+        self.heads.reserve(rows);
+        self.values.reserve(rows.saturating_mul(self.width));
+    }
+}
+
+/// The plant's columns of the trace at step `k`; its row's values are `x(k)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlantRow {
     pub k: u64,
     pub y: f64,
-    pub x: Vec<f64>,
 }
 
-/// The sensor side's columns of the trace at step `k`.
+/// The sensor side's columns of the trace at step `k`; its row's values are `xhat(k)`, then
+/// `|Theta_1| .. |Theta_n|`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ObserverRow {
     pub k: u64,
     pub yd: f64,
     pub z1: f64,
-    pub xhat: Vec<f64>,
     pub event: bool,
-    pub theta: Vec<f64>,
 }
 
-/// The controller's columns of the trace at step `k`.
+/// The controller's columns of the trace at step `k` (its rows have no values).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerRow {
     pub k: u64,
@@ -67,9 +116,20 @@ pub struct ControllerRow {
 /// A node's part of the trace.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Rows {
-    Plant(Vec<PlantRow>),
-    Observer(Vec<ObserverRow>),
-    Controller(Vec<ControllerRow>),
+    Plant(Table<PlantRow>),
+    Observer(Table<ObserverRow>),
+    Controller(Table<ControllerRow>),
+}
+
+impl Rows {
+    /// Room for `rows` more rows.
+    pub fn reserve(&mut self, rows: usize) {
+        match self {
+            Rows::Plant(t) => t.reserve(rows),
+            Rows::Observer(t) => t.reserve(rows),
+            Rows::Controller(t) => t.reserve(rows),
+        }
+    }
 }
 
 /// Which run a node's report is of, as its process was started.
@@ -137,11 +197,18 @@ pub struct NodeReport {
 }
 
 impl NodeReport {
+    /// An empty report of `node` (its rows with no values: a placeholder; a machine's report
+    /// is [`NodeReport::with_order`]).
     pub fn new(node: NodeId) -> Self {
+        Self::with_order(node, 0)
+    }
+
+    /// An empty report of `node` in a system of order `n`.
+    pub fn with_order(node: NodeId, n: usize) -> Self {
         let rows = match node {
-            NodeId::Plant => Rows::Plant(Vec::new()),
-            NodeId::Observer => Rows::Observer(Vec::new()),
-            NodeId::Controller => Rows::Controller(Vec::new()),
+            NodeId::Plant => Rows::Plant(Table::new(n)),
+            NodeId::Observer => Rows::Observer(Table::new(2 * n)),
+            NodeId::Controller => Rows::Controller(Table::new(0)),
         };
         Self {
             node,
@@ -165,6 +232,18 @@ impl NodeReport {
             knobs: Vec::new(),
             rows,
             run: None,
+        }
+    }
+
+    /// Room for the rows and timings of `steps` steps under `clock`: what a node process keeps
+    /// for its report, allocated at the start rather than as the run goes.
+    pub fn reserve(&mut self, steps: usize, clock: Clock) {
+        self.rows.reserve(steps);
+        if self.node == NodeId::Plant {
+            match clock {
+                Clock::Lockstep => self.round_ns.reserve(steps),
+                Clock::Realtime => self.lateness_ns.reserve(steps),
+            }
         }
     }
 

@@ -87,7 +87,7 @@ fn feed(mut machine: impl Machine, log: &NodeLog, n: usize) -> Result<Vec<Frame>
                     _ => None,
                 };
                 match (decode_msg(*channel, frame, n), handled) {
-                    (Ok(msg), Some(at)) => machine.handle_message(at, msg),
+                    (Ok(msg), Some(at)) => machine.handle_message(at, &msg),
                     (Err(_), None) => {}
                     (Ok(_), None) => return Err(format!("entry {i}: a {channel} frame recorded as rejected decodes")),
                     (Err(e), Some(_)) => {
@@ -100,7 +100,7 @@ fn feed(mut machine: impl Machine, log: &NodeLog, n: usize) -> Result<Vec<Frame>
         inputs += 1;
         while let Some(msg) = machine.poll_transmit() {
             let mut bytes = Vec::new();
-            encode_msg(&msg, &mut bytes);
+            encode_msg(msg, &mut bytes);
             out.push(Frame { after: inputs, channel: msg.channel(), bytes });
         }
     }

@@ -1,15 +1,17 @@
 //! The one shell loop of every node: it joins a [`Machine`] to a [`Transport`], encoding what
 //! the machine sends, decoding what arrives (a frame that does not decode is rejected, logged and
 //! counted, never a crash), counting both at the transport, and waiting for the next frame or the
-//! machine's next timeout.
+//! machine's next timeout. Once every buffer has grown to its size, it allocates nothing: frames
+//! are encoded into and received into one buffer, and an event is decoded into the vectors of
+//! the one before.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use proto::codec::{decode_msg, encode_msg};
+use proto::codec::{decode_event_into, decode_msg, encode_msg};
 use proto::report::{Count, NodeReport};
-use proto::{Channel, Fault, Machine, Msg, Status, Time};
+use proto::{Channel, Event, Fault, Machine, Msg, Status, Time};
 
 use crate::{Error, Transport};
 
@@ -45,6 +47,8 @@ pub struct Endpoint<T> {
     /// The system order, which the decoder checks vector lengths against.
     n: usize,
     frame: Vec<u8>,
+    /// The event last received, whose vectors the next is decoded into.
+    event: Event,
     sent: BTreeMap<Channel, Count>,
     received: BTreeMap<Channel, Count>,
     rejected: BTreeMap<Channel, u64>,
@@ -57,6 +61,7 @@ impl<T: Transport> Endpoint<T> {
             transport,
             n,
             frame: Vec::with_capacity(proto::codec::MAX_FRAME),
+            event: Event::default(),
             sent: BTreeMap::new(),
             received: BTreeMap::new(),
             rejected: BTreeMap::new(),
@@ -72,7 +77,7 @@ impl<T: Transport> Endpoint<T> {
     pub fn flush(&mut self, machine: &mut impl Machine) -> Result<(), Error> {
         while let Some(msg) = machine.poll_transmit() {
             let channel = msg.channel();
-            encode_msg(&msg, &mut self.frame);
+            encode_msg(msg, &mut self.frame);
             self.transport.send(channel, &self.frame)?;
             count(&mut self.sent, channel, self.frame.len());
         }
@@ -85,13 +90,22 @@ impl<T: Transport> Endpoint<T> {
         let mut any = false;
         while let Some(channel) = self.transport.try_recv(&mut self.frame)? {
             any = true;
-            let decoded = decode_msg(channel, &self.frame, self.n);
+            let decoded = match channel {
+                Channel::Event => decode_event_into(&self.frame, self.n, &mut self.event)
+                    .map(|()| Msg::Event(std::mem::take(&mut self.event))),
+                _ => decode_msg(channel, &self.frame, self.n),
+            };
             match &decoded {
                 Ok(Msg::Gap(..)) => *self.gaps.entry(channel).or_default() += 1,
                 _ => count(&mut self.received, channel, self.frame.len()),
             }
             match decoded {
-                Ok(msg) => machine.handle_message(now(), msg),
+                Ok(msg) => {
+                    machine.handle_message(now(), &msg);
+                    if let Msg::Event(e) = msg {
+                        self.event = e;
+                    }
+                }
                 Err(e) => {
                     *self.rejected.entry(channel).or_default() += 1;
                     tracing::warn!(%channel, "rejected a frame: {e}");

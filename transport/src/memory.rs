@@ -1,5 +1,7 @@
 //! The in-memory backend: the three nodes in one thread, each channel a queue per subscriber.
 //! Nothing blocks: frames sent are queued at once, in order, for every subscriber of the channel.
+//! A frame taken leaves its buffer to the next one sent, so that a run in steady state allocates
+//! nothing.
 
 use std::cell::RefCell;
 use std::collections::{BTreeMap, VecDeque};
@@ -14,7 +16,15 @@ use crate::{Error, Transport};
 /// The queues of one run, shared by its nodes' [`Memory`] transports.
 #[derive(Debug, Clone, Default)]
 pub struct Hub {
-    queues: Rc<RefCell<BTreeMap<(Channel, NodeId), VecDeque<Vec<u8>>>>>,
+    queues: Rc<RefCell<Queues>>,
+}
+
+#[derive(Debug, Default)]
+struct Queues {
+    /// Frames not yet taken, per channel and subscriber.
+    frames: BTreeMap<(Channel, NodeId), VecDeque<Vec<u8>>>,
+    /// Buffers of frames taken, for the next ones sent.
+    free: Vec<Vec<u8>>,
 }
 
 impl Hub {
@@ -29,7 +39,7 @@ impl Hub {
 
     /// Frames queued and not yet taken, over all channels.
     pub fn queued(&self) -> usize {
-        self.queues.borrow().values().map(VecDeque::len).sum()
+        self.queues.borrow().frames.values().map(VecDeque::len).sum()
     }
 }
 
@@ -51,21 +61,26 @@ impl Transport for Memory {
         if channel.publisher() != self.node {
             return Err(Error::NotPublished(channel));
         }
-        let mut queues = self.hub.queues.borrow_mut();
+        let queues = &mut *self.hub.queues.borrow_mut();
         for &to in channel.subscribers() {
-            queues.entry((channel, to)).or_default().push_back(frame.to_vec());
+            let mut buf = queues.free.pop().unwrap_or_default();
+            buf.clear();
+            buf.extend_from_slice(frame);
+            queues.frames.entry((channel, to)).or_default().push_back(buf);
         }
         Ok(())
     }
 
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
-        let mut queues = self.hub.queues.borrow_mut();
+        let queues = &mut *self.hub.queues.borrow_mut();
         let n = self.subscribes.len();
         for i in 0..n {
             let at = (self.next + i) % n;
             let channel = self.subscribes[at];
-            if let Some(frame) = queues.get_mut(&(channel, self.node)).and_then(VecDeque::pop_front) {
-                *buf = frame;
+            if let Some(frame) = queues.frames.get_mut(&(channel, self.node)).and_then(VecDeque::pop_front) {
+                buf.clear();
+                buf.extend_from_slice(&frame);
+                queues.free.push(frame);
                 self.next = (at + 1) % n;
                 return Ok(Some(channel));
             }

@@ -126,7 +126,7 @@ impl<M: Machine> Machine for Traced<M> {
         self.inner.start(now);
     }
 
-    fn handle_message(&mut self, now: Time, msg: Msg) {
+    fn handle_message(&mut self, now: Time, msg: &Msg) {
         self.log.borrow_mut().log(Entry::Handled { at: now });
         self.inner.handle_message(now, msg);
     }
@@ -136,7 +136,7 @@ impl<M: Machine> Machine for Traced<M> {
         self.inner.handle_timeout(now);
     }
 
-    fn poll_transmit(&mut self) -> Option<Msg> {
+    fn poll_transmit(&mut self) -> Option<&Msg> {
         self.inner.poll_transmit()
     }
 
@@ -215,7 +215,7 @@ mod tests {
 
     /// An observer-like machine: every output is answered with the tick of its step.
     struct Ticker {
-        out: Option<Msg>,
+        out: proto::machine::Outbox,
         report: NodeReport,
     }
 
@@ -224,14 +224,14 @@ mod tests {
             NodeId::Observer
         }
         fn start(&mut self, _now: Time) {}
-        fn handle_message(&mut self, _now: Time, msg: Msg) {
+        fn handle_message(&mut self, _now: Time, msg: &Msg) {
             if let Msg::Output(o) = msg {
-                self.out = Some(Msg::Tick(Tick { k: o.k, events: 0 }));
+                self.out.push(Msg::Tick(Tick { k: o.k, events: 0 }));
             }
         }
         fn handle_timeout(&mut self, _now: Time) {}
-        fn poll_transmit(&mut self) -> Option<Msg> {
-            self.out.take()
+        fn poll_transmit(&mut self) -> Option<&Msg> {
+            self.out.pop()
         }
         fn poll_timeout(&self) -> Option<Time> {
             None
@@ -249,7 +249,7 @@ mod tests {
         let hub = Hub::new();
         let mut plant = hub.attach(NodeId::Plant, Clock::Lockstep);
         let (memo, log) = memo();
-        let mut machine = Traced::new(Ticker { out: None, report: NodeReport::new(NodeId::Observer) }, log.clone());
+        let mut machine = Traced::new(Ticker { out: Default::default(), report: NodeReport::new(NodeId::Observer) }, log.clone());
         let mut endpoint = Endpoint::new(Tap::new(hub.attach(NodeId::Observer, Clock::Lockstep), log, || 7), 2);
         machine.start(5);
         machine.handle_timeout(6);
