@@ -529,6 +529,16 @@ fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
     let cmdline = std::fs::read(format!("/proc/{}/cmdline", pids[0])).unwrap();
     let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
     let id = args[args.iter().position(|a| a == "--run-id").unwrap() + 1].clone();
+    // iceoryx2 makes the run's global management segment 0666; the nodes make it owner-only.
+    use std::os::unix::fs::PermissionsExt;
+    let prefix = transport::RunScope::new(&id).unwrap().prefix();
+    let mgmt: Vec<u32> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix) && e.file_name().to_string_lossy().ends_with(".global_mgmt"))
+        .map(|e| e.metadata().unwrap().permissions().mode() & 0o777)
+        .collect();
+    assert_eq!(mgmt, [0o600], "the run's global management segment");
     live.child.kill().unwrap();
     live.child.wait().unwrap();
     for pid in pids {
@@ -539,7 +549,6 @@ fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
     assert_nothing_left(&id);
     // What the dead launcher could not remove is private: in a 0700 directory of its own, in the
     // user's 0700 runtime directory.
-    use std::os::unix::fs::PermissionsExt;
     let runtime = transport::iox2::runtime_dir().unwrap();
     let mode = |p: &std::path::Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
     assert_eq!(mode(&runtime), 0o700);

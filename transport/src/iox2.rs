@@ -320,6 +320,34 @@ impl RunScope {
         alive
     }
 
+    /// Makes the run's global management segment (`/dev/shm/<prefix>..._node.<version>.global_mgmt`,
+    /// iceoryx2's node counter) owner-only. iceoryx2 0.10 creates it `0666` whatever the
+    /// configuration (`GlobalManagementSegment::open_or_create` sets `enable_global_access(true)`),
+    /// so that any local user could overwrite it for as long as the run lasts; this narrows that
+    /// to the moment between its creation and this call (see docs/SECURITY.md). Only files this
+    /// user owns are touched.
+    pub fn restrict_global_mgmt(&self) {
+        use std::os::unix::fs::{MetadataExt, PermissionsExt};
+        let prefix = self.prefix();
+        let uid = effective_uid();
+        for entry in std::fs::read_dir(SHM_DIR).into_iter().flatten().flatten() {
+            let name = entry.file_name();
+            let name = name.to_string_lossy();
+            if !name.starts_with(&prefix) || !name.ends_with(".global_mgmt") {
+                continue;
+            }
+            let path = entry.path();
+            match std::fs::symlink_metadata(&path) {
+                Ok(m) if m.is_file() && m.uid() == uid && m.mode() & 0o077 != 0 => {
+                    if let Err(e) = std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)) {
+                        tracing::warn!("cannot make {} owner-only: {e}", path.display());
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+
     /// Everything the run has left on disk: `/dev/shm/<prefix>*` and the root path with
     /// all its contents (parents before children).
     pub fn leftovers(&self) -> Vec<PathBuf> {
@@ -526,6 +554,7 @@ impl Ports {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| iox_err("create node", node_name, e))?;
+        scope.restrict_global_mgmt();
         Ok(Self { node, send_timeout: SEND_TIMEOUT, services: ServiceSettings::STRICT })
     }
 
