@@ -23,7 +23,9 @@ pub fn cumulative_events(records: &[Record]) -> Vec<(f64, f64)> {
 }
 
 fn mste(records: &[Record]) -> f64 {
-    records.iter().map(|r| r.z1 * r.z1).sum::<f64>() / records.len().max(1) as f64
+    let mut tally = crate::summary::Tally::default();
+    records.iter().for_each(|r| tally.add(r));
+    tally.figures(None).mste
 }
 
 /// The two figures comparing runs `a` and `b`, called `labels[0]` and `labels[1]`.
