@@ -33,6 +33,11 @@ enum Command {
     /// The networked loop's MSTE and event-link frames against one link setting (loss, delay),
     /// for several schemes, over several seeds (docs/NETWORK.md).
     LinkSweep(crate::cli_link::LinkSweepArgs),
+    /// Many loops (each its own plant, observer, controller) whose event links share one medium
+    /// of limited capacity (medium.*, docs/FLEET.md), in one process, lock-step.
+    Fleet(crate::cli_fleet::FleetArgs),
+    /// Loops carried against the medium's capacity, per scheme and protocol (docs/FLEET.md).
+    FleetSweep(crate::cli_fleet::FleetSweepArgs),
     /// List the shipped scenarios, or show one resolved (every default written out).
     Scenario(crate::cli_scenario::ScenarioCmd),
     /// Measure the transport against its limit: raw ping-pong, the lock-step loop, real-time jitter.
@@ -142,6 +147,8 @@ pub fn main() -> ExitCode {
         Some(Command::Report(args)) => crate::cli_record::report(args),
         Some(Command::Merge(args)) => crate::cli_record::merge(args),
         Some(Command::LinkSweep(args)) => crate::cli_link::main(args),
+        Some(Command::Fleet(args)) => crate::cli_fleet::fleet(args),
+        Some(Command::FleetSweep(args)) => crate::cli_fleet::fleet_sweep(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

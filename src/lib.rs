@@ -2,6 +2,7 @@
 //! 2024), in process ([`sim`]) and as three processes over iceoryx2 ([`node`], [`launch`]).
 
 pub mod files;
+pub mod fleet;
 pub mod plot;
 pub mod record;
 pub mod reports;

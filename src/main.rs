@@ -2,6 +2,7 @@
 
 mod bench;
 mod cli;
+mod cli_fleet;
 mod cli_record;
 mod cli_link;
 mod cli_run;

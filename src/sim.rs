@@ -204,10 +204,10 @@ pub fn networked_reports(s: &Scenario) -> Networked {
 /// `clock` ([`ROUND_NS`] per round), until every node is done or one has failed and nothing
 /// moves any more, or `each` breaks. Each step's record goes to `each` as soon as all three
 /// nodes have logged it; the reports keep their rows only if `keep_rows`.
-pub fn networked_over<T: Transport>(
-    mut plant: (impl Machine, Endpoint<T>),
-    mut observer: (impl Machine, Endpoint<T>),
-    mut controller: (impl Machine, Endpoint<T>),
+pub fn networked_over<A: Transport, B: Transport, C: Transport>(
+    mut plant: (impl Machine, Endpoint<A>),
+    mut observer: (impl Machine, Endpoint<B>),
+    mut controller: (impl Machine, Endpoint<C>),
     clock: &Cell<Time>,
     keep_rows: bool,
     each: &mut impl FnMut(&Record) -> ControlFlow<()>,
@@ -216,28 +216,44 @@ pub fn networked_over<T: Transport>(
     observer.0.start(clock.get());
     controller.0.start(clock.get());
     let mut rows = crate::run::Joiner::default();
-    loop {
-        let now = || clock.get();
-        let moved = [pump(&mut plant, now), pump(&mut observer, now), pump(&mut controller, now)];
-        let mut stop = false;
-        if !keep_rows {
-            for report in [plant.0.report(), observer.0.report(), controller.0.report()] {
-                rows.take(report);
-                // The streamed run keeps no timings either.
-                report.round_ns.clear();
-            }
-            stop = std::iter::from_fn(|| rows.next()).any(|record| each(&record).is_break());
-        }
-        if stop || !moved.contains(&true) {
-            break;
-        }
-        clock.set(clock.get() + ROUND_NS);
-    }
+    let rows = (!keep_rows).then_some(&mut rows);
+    settle(&mut plant, &mut observer, &mut controller, clock, rows, each);
     let reports = [report(plant), report(observer), report(controller)];
     if keep_rows {
         let _ = crate::run::join(&reports[0], &reports[1], &reports[2]).iter().try_for_each(|r| each(r));
     }
     reports
+}
+
+/// Rounds of the three started machines on the simulated `clock` ([`ROUND_NS`] per round) until
+/// nothing moves any more (true) or `each` breaks (false). With `rows`, the nodes' rows are
+/// joined into records and handed to `each` as they come (and the reports keep none, nor any
+/// timings); without, the reports keep them. `etcnet fleet` settles each of its loops once a step,
+/// at the medium's sync point (`crate::fleet`).
+pub fn settle<A: Transport, B: Transport, C: Transport>(
+    plant: &mut (impl Machine, Endpoint<A>),
+    observer: &mut (impl Machine, Endpoint<B>),
+    controller: &mut (impl Machine, Endpoint<C>),
+    clock: &Cell<Time>,
+    mut rows: Option<&mut crate::run::Joiner>,
+    each: &mut impl FnMut(&Record) -> ControlFlow<()>,
+) -> bool {
+    loop {
+        let now = || clock.get();
+        let moved = [pump(plant, now), pump(observer, now), pump(controller, now)];
+        let mut stop = false;
+        if let Some(rows) = rows.as_deref_mut() {
+            for report in [plant.0.report(), observer.0.report(), controller.0.report()] {
+                rows.take(report);
+                report.round_ns.clear();
+            }
+            stop = std::iter::from_fn(|| rows.next()).any(|record| each(&record).is_break());
+        }
+        if stop || !moved.contains(&true) {
+            return !stop;
+        }
+        clock.set(clock.get() + ROUND_NS);
+    }
 }
 
 fn report<T: Transport>((mut machine, mut endpoint): (impl Machine, Endpoint<T>)) -> NodeReport {

@@ -78,6 +78,12 @@ impl ObserverNode {
         }
     }
 
+    /// The trigger margin of the newest step decided ([`crate::Trigger::margin`]): how urgently
+    /// this loop needs the network, for a medium's priority arbitration (`etcnet fleet`).
+    pub fn margin(&self) -> f64 {
+        self.sensor.margin()
+    }
+
     fn stale(&mut self, channel: Channel) {
         *self.report.stale.entry(channel).or_default() += 1;
     }

@@ -55,6 +55,11 @@ impl Sensor {
         })
     }
 
+    /// The newest decision's trigger margin ([`Trigger::margin`]).
+    pub fn margin(&self) -> f64 {
+        self.trigger.margin()
+    }
+
     /// The controller holds the event of step `ack` (`trigger.ack`, [`Trigger::acknowledge`]).
     pub fn acknowledge(&mut self, ack: Option<u64>) {
         self.trigger.acknowledge(ack);

@@ -34,12 +34,14 @@ pub struct Trigger {
     acked: Option<Sent>,
     /// With `ack`: the events sent since, not yet acknowledged, oldest first.
     unacked: VecDeque<Sent>,
+    /// [`Trigger::margin`] of the newest decision.
+    margin: f64,
 }
 
 impl Trigger {
     pub fn new(cfg: &TriggerConfig) -> Self {
         let eta = cfg.dynamic.as_ref().map_or(0.0, |d| d.eta0);
-        Self { cfg: cfg.clone(), last: None, eta, acked: None, unacked: VecDeque::new() }
+        Self { cfg: cfg.clone(), last: None, eta, acked: None, unacked: VecDeque::new(), margin: f64::INFINITY }
     }
 
     /// With `ack`: the estimate the controller holds before any event reaches it (`xhat(0)`,
@@ -85,6 +87,15 @@ impl Trigger {
         self.last.as_ref().map(|s| s.k)
     }
 
+    /// By how much the newest decision's test on `Delta` passed its threshold: (67) `D - T`, the
+    /// dynamic form `-(eta + theta (sigma T - D))`; positive when the test fires, whatever else
+    /// fired (the heartbeat, the watch, time-triggered mode) or held the event back (the minimum
+    /// interval). Infinite before any event has a reference to measure `D` from (`k = 0`). The
+    /// priority of a loop on a shared medium (`medium.protocol = "priority"`, `docs/FLEET.md`).
+    pub fn margin(&self) -> f64 {
+        self.margin
+    }
+
     /// `eta(k)` of the dynamic form before the next decision (`eta(0)` before the first; 0 when
     /// the dynamic form is off).
     pub fn eta(&self) -> f64 {
@@ -108,12 +119,19 @@ impl Trigger {
         let cfg = &self.cfg;
         let threshold = self.threshold(z1, w);
         let mut d = 0.0;
+        self.margin = f64::INFINITY;
+        if let (Some(_), Some(sent)) = (&self.last, self.reference()) {
+            d = (xhat - &sent.xhat).norm_squared();
+            self.margin = match &cfg.dynamic {
+                None => d - threshold,
+                Some(dy) => -(self.eta + dy.theta * (dy.sigma * threshold - d)),
+            };
+        }
         let fire = match (&self.last, self.reference()) {
             (None, _) | (_, None) => true,
             (Some(_), _) if cfg.mode == TriggerMode::Time => true,
             (Some(last), Some(sent)) => {
                 let since = k - last.k;
-                d = (xhat - &sent.xhat).norm_squared();
                 let delta = cfg.delta_test
                     && match &cfg.dynamic {
                         None => d > threshold,
@@ -176,6 +194,22 @@ mod tests {
         let mut t = trigger(None);
         assert!(t.decide(0, &v(0.0, 0.0), 0.0, 0.0));
         assert_eq!(t.last_event(), Some(0));
+    }
+
+    #[test]
+    fn the_margin_is_delta_less_the_threshold_whatever_fired() {
+        let mut t = trigger(Some(2));
+        t.decide(0, &v(0.0, 0.0), 0.0, 0.0);
+        assert_eq!(t.margin(), f64::INFINITY);
+        let threshold = t.threshold(0.1, 0.5);
+        assert!(!t.decide(1, &v(0.01, 0.0), 0.1, 0.5));
+        assert_eq!(t.margin(), 0.01f64.powi(2) - threshold);
+        // The heartbeat fires with the test short of its threshold: the margin stays negative.
+        assert!(t.decide(2, &v(0.01, 0.0), 0.1, 0.5));
+        assert!(t.margin() < 0.0);
+        assert!(t.decide(3, &v(1.0, 1.0), 0.1, 0.5));
+        assert_eq!(t.margin(), (1.0f64 - 0.01).powi(2) + 1.0 - threshold);
+        assert!(t.margin() > 0.0);
     }
 
     #[test]

@@ -6,6 +6,7 @@ pub mod codec;
 pub mod divergence;
 pub mod link;
 pub mod machine;
+pub mod medium;
 pub mod message;
 pub mod report;
 pub mod scenario;

@@ -12,6 +12,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::link::LinkConfig;
+use crate::medium::MediumConfig;
 use crate::validate;
 
 /// Everything a run needs, shared by every node.
@@ -38,6 +39,9 @@ pub struct Scenario {
     /// The link model (`crate::link`): absent, every link is perfect.
     #[serde(default, skip_serializing_if = "LinkConfig::is_default")]
     pub link: LinkConfig,
+    /// The medium a fleet's loops share (`crate::medium`): absent, unlimited.
+    #[serde(default, skip_serializing_if = "MediumConfig::is_default")]
+    pub medium: MediumConfig,
 }
 
 /// The plant (1), one of the built-in pure-feedback models.
@@ -450,6 +454,7 @@ impl Scenario {
             off("trigger.track.change", w.change.is_none());
         }
         off("link", self.link.is_default());
+        off("medium", self.medium.is_default());
         absent
     }
 }
@@ -813,7 +818,7 @@ mod tests {
         for line in ["gamma_term = \"numerator\"", "delta_test = true", "ack = false", "mode = \"event\"", "enabled = true"] {
             assert!(paper.lines().any(|l| l == line), "no `{line}` in\n{paper}");
         }
-        assert_eq!(set(&[]).unwrap().absent_options(), ["trigger.kmax", "trigger.min_interval", "trigger.dynamic", "trigger.track", "link"]);
+        assert_eq!(set(&[]).unwrap().absent_options(), ["trigger.kmax", "trigger.min_interval", "trigger.dynamic", "trigger.track", "link", "medium"]);
         // Every shipped scenario, too.
         for (name, _) in BUILTIN {
             let s = Scenario::load(name, &[]).unwrap();

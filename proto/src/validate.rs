@@ -258,7 +258,8 @@ pub fn scenario(s: &Scenario) -> Check {
     if !t.delta_test && t.track.is_none() && t.kmax.is_none() {
         return fail("trigger.delta_test", "is false, and neither trigger.track nor trigger.kmax is given: only k = 0 would fire");
     }
-    crate::link::validate(&s.link)
+    crate::link::validate(&s.link)?;
+    crate::medium::validate(&s.medium)
 }
 
 #[cfg(test)]

@@ -1,13 +1,15 @@
 //! How etcnet nodes move frames: one [`Transport`] trait (publish and subscribe by channel, send
 //! bytes, receive, wait with a deadline), its backends side by side ([`memory`] for the
 //! in-process simulator, [`iox2`] for processes on one host), [`link`], the link model that
-//! decorates any of them (loss and delay), and [`endpoint`], the one shell loop that joins any
+//! decorates any of them (loss and delay), [`medium`], the medium a fleet's loops share, and
+//! [`endpoint`], the one shell loop that joins any
 //! node's [`proto::Machine`] to any transport: encoding, decoding, counting, waiting; [`tap`]
 //! records what a node's shell does.
 
 pub mod endpoint;
 pub mod iox2;
 pub mod link;
+pub mod medium;
 pub mod memory;
 pub mod tap;
 

@@ -1,9 +1,10 @@
 //! The in-memory backend: the three nodes in one thread, each channel a queue per subscriber.
 //! Nothing blocks: frames sent are queued at once, in order, for every subscriber of the channel.
+//! A hub and its transports may move to another thread together (`etcnet fleet` steps its loops
+//! on a thread pool); the lock is never contended, since one thread moves a loop at a time.
 
-use std::cell::RefCell;
 use std::collections::{BTreeMap, VecDeque};
-use std::rc::Rc;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use proto::report::Clock;
@@ -14,8 +15,10 @@ use crate::{Error, Transport};
 /// The queues of one run, shared by its nodes' [`Memory`] transports.
 #[derive(Debug, Clone, Default)]
 pub struct Hub {
-    queues: Rc<RefCell<BTreeMap<(Channel, NodeId), VecDeque<Vec<u8>>>>>,
+    queues: Arc<Mutex<Queues>>,
 }
+
+type Queues = BTreeMap<(Channel, NodeId), VecDeque<Vec<u8>>>;
 
 impl Hub {
     pub fn new() -> Self {
@@ -29,7 +32,12 @@ impl Hub {
 
     /// Frames queued and not yet taken, over all channels.
     pub fn queued(&self) -> usize {
-        self.queues.borrow().values().map(VecDeque::len).sum()
+        self.lock().values().map(VecDeque::len).sum()
+    }
+
+    /// The queues; a panic elsewhere while they were held leaves them as they were.
+    fn lock(&self) -> MutexGuard<'_, Queues> {
+        self.queues.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
 
@@ -51,7 +59,7 @@ impl Transport for Memory {
         if channel.publisher() != self.node {
             return Err(Error::NotPublished(channel));
         }
-        let mut queues = self.hub.queues.borrow_mut();
+        let mut queues = self.hub.lock();
         for &to in channel.subscribers() {
             queues.entry((channel, to)).or_default().push_back(frame.to_vec());
         }
@@ -59,7 +67,7 @@ impl Transport for Memory {
     }
 
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
-        let mut queues = self.hub.queues.borrow_mut();
+        let mut queues = self.hub.lock();
         let n = self.subscribes.len();
         for i in 0..n {
             let at = (self.next + i) % n;

@@ -1,0 +1,134 @@
+//! The scenario's shared medium (`[medium]`): how many event frames per step the medium that
+//! every loop of a fleet shares carries, in what order it grants them, and what becomes of a
+//! frame that does not fit. Absent, the medium is unlimited: every loop's events go through as
+//! if on a link of its own. Read by `etcnet fleet` (lock-step, in one process); the model is
+//! `transport::medium`, what the keys mean `docs/FLEET.md`.
+//!
+//! ```toml
+//! [medium]
+//! capacity = 20            # event frames per step
+//! protocol = "priority"    # or "round_robin"
+//! overflow = "drop"        # or "delay"
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+/// The largest `capacity`, in frames per step.
+pub const MAX_CAPACITY: u64 = 1_000_000_000;
+
+/// `[medium]`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MediumConfig {
+    /// Event frames the medium carries per step, over all loops; absent, unlimited.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capacity: Option<u64>,
+    #[serde(default)]
+    pub protocol: Protocol,
+    #[serde(default)]
+    pub overflow: Overflow,
+}
+
+/// Who sends first when more frames wait than the medium carries.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Protocol {
+    /// TDMA-like slots: the loops take turns in a fixed cyclic order, each step starting after
+    /// the last loop served the step before, one frame a turn.
+    #[default]
+    RoundRobin,
+    /// The loop whose trigger test exceeds its threshold by the largest margin first (the
+    /// observer's `margin`), ties to the lower loop index; one frame a turn.
+    Priority,
+}
+
+/// What becomes of a frame the medium has no room for at its step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Overflow {
+    /// Discarded: try once (the try-once-discard of networked control).
+    #[default]
+    Drop,
+    /// Held by the sender and offered again at the next step (oldest first).
+    Delay,
+}
+
+impl std::fmt::Display for Protocol {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Protocol::RoundRobin => "round_robin",
+            Protocol::Priority => "priority",
+        })
+    }
+}
+
+impl std::fmt::Display for Overflow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Overflow::Drop => "drop",
+            Overflow::Delay => "delay",
+        })
+    }
+}
+
+impl MediumConfig {
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+/// The checks of `[medium]`, as [`crate::validate`] runs them: `(key, reason)` of the first failure.
+pub fn validate(m: &MediumConfig) -> Result<(), (String, String)> {
+    match m.capacity {
+        Some(c) if !(1..=MAX_CAPACITY).contains(&c) => Err((
+            "medium.capacity".into(),
+            format!("must be in [1, {MAX_CAPACITY}] frames per step (leave it out for an unlimited medium), got {c}"),
+        )),
+        _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Override, Scenario, ScenarioError};
+
+    fn load(set: &[&str]) -> Result<Scenario, ScenarioError> {
+        let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+        Scenario::load("paper_watch", &o)
+    }
+
+    fn refused_key(set: &[&str]) -> (String, String) {
+        match load(set) {
+            Err(ScenarioError::Invalid { key, reason, .. }) => (key, reason),
+            other => panic!("{set:?}: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_medium_is_unlimited_by_default_and_left_out_of_the_toml() {
+        let s = load(&[]).unwrap();
+        assert!(s.medium.is_default() && s.medium.capacity.is_none());
+        assert!(!s.to_toml().contains("medium"));
+    }
+
+    #[test]
+    fn every_key_is_usable_with_set_and_round_trips() {
+        let s = load(&["medium.capacity=7", "medium.protocol=priority", "medium.overflow=delay"]).unwrap();
+        assert_eq!(s.medium, MediumConfig { capacity: Some(7), protocol: Protocol::Priority, overflow: Overflow::Delay });
+        assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
+    }
+
+    #[test]
+    fn bad_settings_are_refused_naming_the_key() {
+        let (key, reason) = refused_key(&["medium.capacity=0"]);
+        assert_eq!(key, "medium.capacity");
+        assert!(reason.contains("[1, "), "{reason}");
+        assert_eq!(refused_key(&["medium.capacity=-3"]).0, "medium.capacity");
+        let (key, reason) = refused_key(&["medium.protocol=csma"]);
+        assert_eq!(key, "medium.protocol");
+        assert!(reason.contains("csma") && reason.contains("round_robin"), "{reason}");
+        assert_eq!(refused_key(&["medium.overflow=retry"]).0, "medium.overflow");
+        assert!(refused_key(&["medium.slots=3"]).0.starts_with("medium"));
+    }
+}

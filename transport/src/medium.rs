@@ -1,0 +1,200 @@
+//! The shared medium as a decorator of any [`Transport`]: [`Gate`] wraps an observer's transport
+//! and holds its event frames and its simulation-clock tick until the medium has arbitrated the
+//! step ([`arbitrate`], over every loop that shares it); [`Gate::grant`] then sends the frames
+//! granted, drops or keeps the rest (`medium.overflow`), and sends the tick announcing how many
+//! event frames it let through, as the link model does ([`crate::link`]). Lock-step only: a step
+//! is the medium's unit of time. What the keys mean is `docs/FLEET.md`.
+//!
+//! Counts per gate: every frame the observer offered is, at the end, delivered, dropped, or still
+//! held (`offered = delivered + dropped + held`); `delayed` counts the frames held past their
+//! step (each once), whatever became of them after.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use proto::codec::{decode, encode_into};
+use proto::medium::{Overflow, Protocol};
+use proto::{Channel, Tick};
+
+use crate::{Error, Transport};
+
+/// A sender holds at most this many frames for the medium (`overflow = "delay"`): beyond, the
+/// oldest is dropped.
+pub const MAX_HELD: usize = 1000;
+
+/// What a gate's frames became.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counts {
+    pub offered: u64,
+    pub delivered: u64,
+    pub dropped: u64,
+    pub delayed: u64,
+}
+
+/// An observer's transport whose event frames and ticks wait for the medium.
+#[derive(Debug)]
+pub struct Gate<T> {
+    inner: T,
+    /// Event frames waiting, oldest first, each with whether it has been held past its step.
+    held: VecDeque<(Vec<u8>, bool)>,
+    tick: Option<Vec<u8>>,
+    counts: Counts,
+}
+
+impl<T: Transport> Gate<T> {
+    pub fn new(inner: T) -> Self {
+        Self { inner, held: VecDeque::new(), tick: None, counts: Counts::default() }
+    }
+
+    /// Event frames waiting for the medium.
+    pub fn waiting(&self) -> usize {
+        self.held.len()
+    }
+
+    /// Whether the observer has ticked the step the medium is to arbitrate.
+    pub fn ticked(&self) -> bool {
+        self.tick.is_some()
+    }
+
+    pub fn counts(&self) -> Counts {
+        self.counts
+    }
+
+    /// The medium's word for this step: the `granted` oldest waiting frames go out, the rest are
+    /// dropped or held (`overflow`), then the tick, announcing the frames sent.
+    pub fn grant(&mut self, granted: usize, overflow: Overflow) -> Result<(), Error> {
+        let granted = granted.min(self.held.len());
+        for (frame, _) in self.held.drain(..granted) {
+            self.inner.send(Channel::Event, &frame)?;
+        }
+        self.counts.delivered += granted as u64;
+        match overflow {
+            Overflow::Drop => {
+                self.counts.dropped += self.held.len() as u64;
+                self.held.clear();
+            }
+            Overflow::Delay => {
+                for (_, late) in self.held.iter_mut().filter(|(_, late)| !*late) {
+                    *late = true;
+                    self.counts.delayed += 1;
+                }
+            }
+        }
+        let Some(mut frame) = self.tick.take() else { return Ok(()) };
+        if let Ok(mut tick) = decode::<Tick>(&frame, 0) {
+            tick.events = granted as u32;
+            encode_into(&tick, &mut frame);
+        }
+        self.inner.send(Channel::SimClock, &frame)
+    }
+}
+
+impl<T: Transport> Transport for Gate<T> {
+    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+        self.inner.connect(timeout, stop)
+    }
+
+    fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
+        match channel {
+            Channel::Event => {
+                if self.held.len() == MAX_HELD {
+                    self.held.pop_front();
+                    self.counts.dropped += 1;
+                }
+                self.held.push_back((frame.to_vec(), false));
+                self.counts.offered += 1;
+                Ok(())
+            }
+            Channel::SimClock => {
+                self.tick = Some(frame.to_vec());
+                Ok(())
+            }
+            _ => self.inner.send(channel, frame),
+        }
+    }
+
+    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
+        self.inner.try_recv(buf)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
+        self.inner.wait(timeout)
+    }
+
+    fn close_inputs(&mut self) {
+        self.inner.close_inputs();
+    }
+
+    fn linger(&mut self, timeout: Duration) {
+        self.inner.linger(timeout);
+    }
+
+    fn count_into(&self, report: &mut proto::report::NodeReport) {
+        self.inner.count_into(report);
+    }
+}
+
+/// One loop's claim on the medium at a step: its frames waiting and its trigger margin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Claim {
+    pub waiting: usize,
+    pub margin: f64,
+}
+
+/// The medium's arbiter: the protocol, the capacity, and round robin's turn.
+#[derive(Debug, Clone)]
+pub struct Arbiter {
+    protocol: Protocol,
+    capacity: Option<u64>,
+    /// Round robin: the loop whose turn comes first at the next step.
+    next: usize,
+    order: Vec<usize>,
+}
+
+impl Arbiter {
+    /// `capacity` frames per step (`None`: unlimited) under `protocol`.
+    pub fn new(protocol: Protocol, capacity: Option<u64>) -> Self {
+        Self { protocol, capacity, next: 0, order: Vec::new() }
+    }
+
+    /// Frames granted to each loop (`grants[i]`, loop `i` of `claims`): every waiting frame when
+    /// they fit; otherwise `capacity` frames, one per loop a turn, the loops in the protocol's
+    /// order (round robin: cyclic from the loop after the last one served; priority: by margin,
+    /// largest first, ties to the lower index).
+    pub fn arbitrate(&mut self, claims: &[Claim], grants: &mut Vec<usize>) {
+        grants.clear();
+        grants.extend(claims.iter().map(|c| c.waiting));
+        let total: u64 = claims.iter().map(|c| c.waiting as u64).sum();
+        let Some(capacity) = self.capacity.filter(|&c| c < total) else { return };
+        grants.iter_mut().for_each(|g| *g = 0);
+        self.order.clear();
+        let m = claims.len();
+        match self.protocol {
+            Protocol::RoundRobin => self.order.extend((0..m).map(|i| (self.next + i) % m).filter(|&i| claims[i].waiting > 0)),
+            Protocol::Priority => {
+                self.order.extend((0..m).filter(|&i| claims[i].waiting > 0));
+                self.order.sort_by(|&a, &b| claims[b].margin.total_cmp(&claims[a].margin).then(a.cmp(&b)));
+            }
+        }
+        let mut left = capacity;
+        let mut last = None;
+        while left > 0 {
+            for &i in &self.order {
+                if left == 0 {
+                    break;
+                }
+                if grants[i] < claims[i].waiting {
+                    grants[i] += 1;
+                    left -= 1;
+                    last = Some(i);
+                }
+            }
+        }
+        if let Some(i) = last {
+            self.next = (i + 1) % m;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
