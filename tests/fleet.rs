@@ -34,6 +34,8 @@ fn a_fleet_of_one_on_an_unlimited_medium_is_the_networked_sim_bit_for_bit() {
     for (name, set) in [
         ("paper_watch", &["steps=800"][..]),
         ("paper_kmax", &["steps=800"][..]),
+        ("paper_watch", &["steps=800", "trigger.ack=true", "link.event.loss=0.05", "link.event.delay=1"][..]),
+        // Diverges at step 654 over this link: in the fleet too, at the same step.
         ("paper_watch", &["steps=800", "trigger.ack=true", "link.event.loss=0.2", "link.event.delay=2", "link.control.loss=0.1"][..]),
         ("paper", &["steps=400", "trigger.mode=time"][..]),
     ] {
@@ -41,11 +43,13 @@ fn a_fleet_of_one_on_an_unlimited_medium_is_the_networked_sim_bit_for_bit() {
         let sim = simulate(&s, Pattern::Networked);
         let results = run(std::slice::from_ref(&s), &MediumConfig::default());
         let [one] = &results[..] else { panic!("one loop, {} results", results.len()) };
-        assert_eq!(one.records.len() as u64, s.steps, "{name} {set:?}");
         assert_eq!(bits(&one.records), bits(&sim.records), "{name} {set:?}");
+        let diverged = sim.divergence.is_some();
+        assert_eq!(diverged, set.contains(&"link.event.loss=0.2"), "{name} {set:?}");
+        assert_eq!(one.records.len() as u64 == s.steps, !diverged, "{name} {set:?}");
         assert_eq!(one.figures, Figures::of(&sim), "{name} {set:?}");
-        assert_eq!((one.medium.dropped, one.medium.delayed, one.medium.held), (0, 0, 0));
-        assert_eq!(one.medium.offered, one.medium.delivered);
+        assert_eq!((one.medium.dropped, one.medium.delayed), (0, 0));
+        assert_eq!(one.medium.offered, one.medium.delivered + one.medium.held);
     }
 }
 
@@ -135,8 +139,11 @@ fn bad_fleet_settings_exit_2_naming_the_key() {
         (&["--vary", "medium.capacity=list(1,2)"][..], "medium.capacity"),
         (&["--loops", "0"][..], "--loops 0"),
     ] {
-        let mut full = vec!["fleet", "--loops", "2", "--set", "steps=10"];
+        let mut full = vec!["fleet", "--set", "steps=10"];
         full.extend_from_slice(args);
+        if !args.contains(&"--loops") {
+            full.extend(["--loops", "2"]);
+        }
         let o = etcnet(&full);
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");

@@ -115,7 +115,7 @@ impl FleetSummary {
             "worst"
         );
         let int = |x: f64| format!("{x:.0}");
-        let real = |x: f64| format!("{x:.6}");
+        let real = |x: f64| if x.abs() < 1e5 { format!("{x:.6}") } else { format!("{x:.4e}") };
         for (name, s, f) in [
             ("events", &self.events, &int as &dyn Fn(f64) -> String),
             ("MSTE", &self.mste, &real),

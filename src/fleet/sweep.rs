@@ -186,7 +186,7 @@ pub fn plot(rows: &[Row], plan: &Plan, dir: &Path) -> Result<Vec<PathBuf>> {
             "medium capacity, event frames per step",
             "loops carried",
         )
-        .legend_at(plotters::prelude::SeriesLabelPosition::LowerRight);
+        .legend_at(plotters::prelude::SeriesLabelPosition::UpperLeft);
         for (i, (scheme, _)) in plan.schemes.iter().enumerate() {
             let points: Vec<(f64, f64)> =
                 rows.iter().filter(|r| r.scheme == scheme.label && r.protocol == protocol).map(|r| (r.capacity as f64, r.carried as f64)).collect();
