@@ -53,14 +53,16 @@ fn a_gate_holds_frames_and_tick_until_granted_then_announces_what_it_sent() {
 #[test]
 fn a_delayed_frame_goes_out_oldest_first_at_a_later_step_and_is_counted_once() {
     let (mut g, mut controller) = gate();
+    let mut got = Vec::new();
     for k in 0..3 {
         g.send(Channel::Event, &event(k)).unwrap();
         g.send(Channel::SimClock, &tick(k, 1)).unwrap();
         g.grant(usize::from(k == 2), Overflow::Delay).unwrap();
+        got.push(drain(&mut controller).join(" "));
     }
-    assert_eq!(drain(&mut controller), ["t0:0", "t1:0", "e0", "t2:1"]);
+    assert_eq!(got, ["t0:0", "t1:0", "e0 t2:1"]);
     let c = g.counts();
-    assert_eq!(c, Counts { offered: 3, delivered: 1, dropped: 0, delayed: 2 });
+    assert_eq!(c, Counts { offered: 3, delivered: 1, dropped: 0, delayed: 3 });
     assert_eq!(c.offered, c.delivered + c.dropped + g.waiting() as u64);
 }
 
