@@ -146,9 +146,12 @@ pub fn write_csv(rows: &[Row], path: &Path) -> Result<()> {
     })
 }
 
-/// The smallest capacity of the sweep at which every loop of `scheme` is carried under `protocol`.
+/// The smallest capacity of the sweep from which on every loop of `scheme` is carried under
+/// `protocol`: at it and at every larger capacity swept.
 pub fn capacity_for_all(rows: &[Row], scheme: &str, protocol: Protocol) -> Option<u64> {
-    rows.iter().filter(|r| r.scheme == scheme && r.protocol == protocol && r.carried == r.loops).map(|r| r.capacity).min()
+    let mut mine: Vec<&Row> = rows.iter().filter(|r| r.scheme == scheme && r.protocol == protocol).collect();
+    mine.sort_by_key(|r| std::cmp::Reverse(r.capacity));
+    mine.iter().take_while(|r| r.carried == r.loops).last().map(|r| r.capacity)
 }
 
 /// The Markdown table: loops carried per scheme (rows) and capacity (columns), per protocol.
@@ -159,7 +162,7 @@ pub fn markdown(rows: &[Row], plan: &Plan) -> String {
         for c in &plan.capacities {
             out += &format!(" {c} |");
         }
-        out += " all carried from |\n|---|---|";
+        out += " all carried from on |\n|---|---|";
         out += &"---|".repeat(plan.capacities.len() + 1);
         out += "\n";
         for (scheme, _) in &plan.schemes {
@@ -196,4 +199,21 @@ pub fn plot(rows: &[Row], plan: &Plan, dir: &Path) -> Result<Vec<PathBuf>> {
         panels.push(panel);
     }
     Figure { name: "fleet".into(), title: "Many loops, one medium: loops carried against capacity".into(), panels }.save(dir)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(capacity: u64, carried: usize) -> Row {
+        Row { scheme: "s".into(), protocol: Protocol::RoundRobin, capacity, loops: 10, carried, diverged: 0, offered: 0, delivered: 0, mste: 0.0, mste_alone: 0.0, demand: 0.0 }
+    }
+
+    #[test]
+    fn every_loop_is_carried_from_the_capacity_on_which_no_larger_one_loses_a_loop() {
+        let rows = [row(10, 10), row(20, 9), row(30, 10), row(40, 10)];
+        assert_eq!(capacity_for_all(&rows, "s", Protocol::RoundRobin), Some(30));
+        assert_eq!(capacity_for_all(&rows, "s", Protocol::Priority), None);
+        assert_eq!(capacity_for_all(&[row(10, 10), row(40, 3)], "s", Protocol::RoundRobin), None);
+    }
 }
