@@ -245,7 +245,7 @@ fn scenario_show_writes_a_file_that_loads_back_to_the_same_scenario_and_run() {
     for line in ["mode = \"event\"", "delta_test = true", "gamma_term = \"denominator\"", "enabled = true"] {
         assert!(text.lines().any(|l| l == line), "no `{line}` in\n{text}");
     }
-    assert!(text.contains("# off (absent, no value to write): trigger.min_interval, trigger.dynamic, trigger.track.change, link\n"), "{text}");
+    assert!(text.contains("# off (absent, no value to write): trigger.min_interval, trigger.dynamic, trigger.track.change, link, medium\n"), "{text}");
     // The sim of the file gives the identical summary.
     let (a, b) = (tmp("shown-a.json"), tmp("shown-b.json"));
     for pattern in ["centralized", "networked"] {
