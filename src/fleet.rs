@@ -20,7 +20,7 @@ use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
 use proto::medium::MediumConfig;
-use proto::{NodeId, Override, Scenario, Time};
+use proto::{Machine, NodeId, Override, Scenario, Time};
 use rayon::prelude::*;
 use serde::Serialize;
 use transport::endpoint::Endpoint;
@@ -94,7 +94,6 @@ impl Member {
             records: trace.then(Vec::new),
             ended: false,
         };
-        use proto::Machine;
         m.plant.0.start(0);
         m.observer.0.start(0);
         m.controller.0.start(0);

@@ -2,9 +2,8 @@
 //! bytes, receive, wait with a deadline), its backends side by side ([`memory`] for the
 //! in-process simulator, [`iox2`] for processes on one host), [`link`], the link model that
 //! decorates any of them (loss and delay), [`medium`], the medium a fleet's loops share, and
-//! [`endpoint`], the one shell loop that joins any
-//! node's [`proto::Machine`] to any transport: encoding, decoding, counting, waiting; [`tap`]
-//! records what a node's shell does.
+//! [`endpoint`], the one shell loop that joins any node's [`proto::Machine`] to any transport:
+//! encoding, decoding, counting, waiting; [`tap`] records what a node's shell does.
 
 pub mod endpoint;
 pub mod iox2;
