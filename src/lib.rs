@@ -4,6 +4,7 @@
 
 pub mod certs;
 pub mod files;
+pub mod fleet;
 pub mod plot;
 pub mod record;
 pub mod reports;

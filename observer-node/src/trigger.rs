@@ -38,6 +38,8 @@ pub struct Trigger {
     spare: Vec<Sent>,
     /// Reused by each decision: `xhat(k) - xhat(k_s)` (sized at the first).
     delta: DVector<f64>,
+    /// [`Trigger::margin`] of the newest decision.
+    margin: f64,
 }
 
 impl Trigger {
@@ -51,6 +53,7 @@ impl Trigger {
             unacked: VecDeque::new(),
             spare: Vec::new(),
             delta: DVector::zeros(0),
+            margin: f64::INFINITY,
         }
     }
 
@@ -101,6 +104,15 @@ impl Trigger {
         self.last.as_ref().map(|s| s.k)
     }
 
+    /// By how much the newest decision's test on `Delta` passed its threshold: (67) `D - T`, the
+    /// dynamic form `-(eta + theta (sigma T - D))`; positive when the test fires, whatever else
+    /// fired (the heartbeat, the watch, time-triggered mode) or held the event back (the minimum
+    /// interval). Infinite before any event has a reference to measure `D` from (`k = 0`). The
+    /// priority of a loop on a shared medium (`medium.protocol = "priority"`, `docs/FLEET.md`).
+    pub fn margin(&self) -> f64 {
+        self.margin
+    }
+
     /// `eta(k)` of the dynamic form before the next decision (`eta(0)` before the first; 0 when
     /// the dynamic form is off).
     pub fn eta(&self) -> f64 {
@@ -131,14 +143,21 @@ impl Trigger {
             self.delta = DVector::zeros(xhat.len());
         }
         let mut d = 0.0;
+        self.margin = f64::INFINITY;
+        if let (Some(_), Some(sent)) = (&self.last, reference) {
+            self.delta.copy_from(xhat);
+            self.delta -= &sent.xhat;
+            d = self.delta.norm_squared();
+            self.margin = match &cfg.dynamic {
+                None => d - threshold,
+                Some(dy) => -(self.eta + dy.theta * (dy.sigma * threshold - d)),
+            };
+        }
         let fire = match (&self.last, reference) {
             (None, _) | (_, None) => true,
             (Some(_), _) if cfg.mode == TriggerMode::Time => true,
             (Some(last), Some(sent)) => {
                 let since = k - last.k;
-                self.delta.copy_from(xhat);
-                self.delta -= &sent.xhat;
-                d = self.delta.norm_squared();
                 let delta = cfg.delta_test
                     && match &cfg.dynamic {
                         None => d > threshold,
@@ -203,6 +222,22 @@ mod tests {
         let mut t = trigger(None);
         assert!(t.decide(0, &v(0.0, 0.0), 0.0, 0.0));
         assert_eq!(t.last_event(), Some(0));
+    }
+
+    #[test]
+    fn the_margin_is_delta_less_the_threshold_whatever_fired() {
+        let mut t = trigger(Some(2));
+        t.decide(0, &v(0.0, 0.0), 0.0, 0.0);
+        assert_eq!(t.margin(), f64::INFINITY);
+        let threshold = t.threshold(0.1, 0.5);
+        assert!(!t.decide(1, &v(0.01, 0.0), 0.1, 0.5));
+        assert_eq!(t.margin(), 0.01f64.powi(2) - threshold);
+        // The heartbeat fires with the test short of its threshold: the margin stays negative.
+        assert!(t.decide(2, &v(0.01, 0.0), 0.1, 0.5));
+        assert!(t.margin() < 0.0);
+        assert!(t.decide(3, &v(1.0, 1.0), 0.1, 0.5));
+        assert_eq!(t.margin(), (1.0f64 - 0.01).powi(2) + 1.0 - threshold);
+        assert!(t.margin() > 0.0);
     }
 
     #[test]

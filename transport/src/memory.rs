@@ -2,10 +2,11 @@
 //! Nothing blocks: frames sent are queued at once, in order, for every subscriber of the channel.
 //! A frame taken leaves its buffer to the next one sent, so that a run in steady state allocates
 //! nothing.
+//! A hub and its transports may move to another thread together (`etcnet fleet` steps its loops
+//! on a thread pool); the lock is never contended, since one thread moves a loop at a time.
 
-use std::cell::RefCell;
 use std::collections::{BTreeMap, VecDeque};
-use std::rc::Rc;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use proto::report::Clock;
@@ -16,7 +17,7 @@ use crate::{Error, Transport};
 /// The queues of one run, shared by its nodes' [`Memory`] transports.
 #[derive(Debug, Clone, Default)]
 pub struct Hub {
-    queues: Rc<RefCell<Queues>>,
+    queues: Arc<Mutex<Queues>>,
 }
 
 #[derive(Debug, Default)]
@@ -39,7 +40,12 @@ impl Hub {
 
     /// Frames queued and not yet taken, over all channels.
     pub fn queued(&self) -> usize {
-        self.queues.borrow().frames.values().map(VecDeque::len).sum()
+        self.lock().frames.values().map(VecDeque::len).sum()
+    }
+
+    /// The queues; a panic elsewhere while they were held leaves them as they were.
+    fn lock(&self) -> MutexGuard<'_, Queues> {
+        self.queues.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
 
@@ -61,7 +67,8 @@ impl Transport for Memory {
         if channel.publisher() != self.node {
             return Err(Error::NotPublished(channel));
         }
-        let queues = &mut *self.hub.queues.borrow_mut();
+        let mut guard = self.hub.lock();
+        let queues = &mut *guard;
         for &to in channel.subscribers() {
             let mut buf = queues.free.pop().unwrap_or_default();
             buf.clear();
@@ -72,7 +79,8 @@ impl Transport for Memory {
     }
 
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
-        let queues = &mut *self.hub.queues.borrow_mut();
+        let mut guard = self.hub.lock();
+        let queues = &mut *guard;
         let n = self.subscribes.len();
         for i in 0..n {
             let at = (self.next + i) % n;
