@@ -13,7 +13,7 @@ use etcnet::sweep::Axis;
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Override, Scenario};
 
-use crate::cli::Failure;
+use crate::cli::common::Failure;
 
 #[derive(Args)]
 pub struct LinkSweepArgs {

@@ -5,7 +5,7 @@ use clap::{Args, Subcommand};
 use proto::scenario::BUILTIN;
 use proto::{Override, Scenario};
 
-use crate::cli::Failure;
+use crate::cli::common::Failure;
 
 #[derive(Args)]
 pub struct ScenarioCmd {

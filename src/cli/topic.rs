@@ -10,7 +10,7 @@ use clap::{Args, Subcommand};
 use etcnet::live::{Rate, attach, detach, follow, show};
 use proto::Channel;
 
-use crate::cli::Failure;
+use crate::cli::common::Failure;
 
 #[derive(Args)]
 pub struct TopicCmd {

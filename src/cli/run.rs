@@ -16,7 +16,7 @@ use etcnet::trace;
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern, Scenario};
 
-use crate::cli::{Failure, OutputArgs, ScenarioArgs, write_json};
+use crate::cli::common::{Failure, OutputArgs, ScenarioArgs, write_json};
 
 /// The scenario `etcnet run` uses by default: one that tracks under the networked pattern.
 pub const DEFAULT_SCENARIO: &str = "paper_kmax";
@@ -150,7 +150,7 @@ fn failure(l: &Launched, run: &Run, scenario: &Scenario, clock: Clock) -> Option
 pub fn run(args: RunArgs) -> Result<(), Failure> {
     init_logging();
     let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
-    crate::cli::link_for(&scenario, args.clock)?;
+    crate::cli::common::link_for(&scenario, args.clock)?;
     etcnet::node::pace(args.clock, args.period_ms, args.offset, args.peer_timeout_ms)
         .map_err(|e| Failure::input(anyhow!(e)))?;
     let timeout = match args.timeout_s {
@@ -196,7 +196,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     };
     let et = launch_one(&scenario, parts.as_ref().map(|p| p.path()))?;
     if let (Some(path), Some(parts)) = (&args.record, &parts) {
-        crate::cli_record::save(path, parts)?;
+        crate::cli::record::save(path, parts)?;
     }
     if let Some(path) = &args.out.trace {
         trace::write_file(path, scenario.n, &et.run.records)?;

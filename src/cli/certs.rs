@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use clap::Args;
 use etcnet::certs::{self, Host};
 
-use crate::cli::Failure;
+use crate::cli::common::Failure;
 
 #[derive(Args)]
 pub struct CertsArgs {

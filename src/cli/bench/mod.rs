@@ -8,7 +8,7 @@
 //!    per step as the plant node measured it (first send to last receive, so start-up is out),
 //!    against `hops x one-way latency` (hops = 3: output, tick, control), the raw ring, and the
 //!    same steps in one process without transport (`etcnet::sim::simulate`).
-//! 4. Over Zenoh ([`crate::bench_zenoh`]): raw Zenoh and TCP ping-pong across two network
+//! 4. Over Zenoh ([`zenoh`]): raw Zenoh and TCP ping-pong across two network
 //!    namespaces and on loopback, the lock-step loop over both, beside iceoryx2's.
 //! 5. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses, beside the jitter
 //!    of the same schedule kept by one idle process (the platform's own).
@@ -30,7 +30,9 @@ use serde::{Deserialize, Serialize};
 use transport::iox2::Ports;
 use transport::{RunScope, Wait};
 
-use crate::cli::{Failure, write_json};
+use crate::cli::common::{Failure, write_json};
+
+pub mod zenoh;
 
 /// Sequential transport hops per lock-step step: output, tick, control.
 pub const HOPS: usize = 3;
@@ -78,7 +80,7 @@ pub struct BenchArgs {
     peer: Option<Peer>,
     /// Internal: be this peer of a Zenoh or TCP measurement.
     #[arg(long, hide = true, value_enum, requires = "run_id")]
-    zenoh_peer: Option<crate::bench_zenoh::Peer>,
+    zenoh_peer: Option<crate::cli::bench::zenoh::Peer>,
     /// Internal: the peer's run id.
     #[arg(long, hide = true)]
     run_id: Option<String>,
@@ -237,7 +239,7 @@ pub struct BenchReport {
     pub hops: usize,
     pub lockstep: Vec<Lockstep>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh: Option<crate::bench_zenoh::ZenohBench>,
+    pub zenoh: Option<crate::cli::bench::zenoh::ZenohBench>,
     pub realtime: Vec<Realtime>,
 }
 
@@ -604,7 +606,7 @@ pub fn table(r: &BenchReport) -> String {
         );
     }
     if let Some(z) = &r.zenoh {
-        out += &crate::bench_zenoh::table(z);
+        out += &crate::cli::bench::zenoh::table(z);
     }
     if let Some(t) = r.realtime.first() {
         out += &format!(
@@ -674,7 +676,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         let iox2 = lock.iter().find(|l| l.wait == Wait::Blocking).expect("every mode measured");
         let run = LockstepRun { step_us: iox2.step_us, round_us_p50: iox2.round_us_p50, round_us_p99: iox2.round_us_p99, events: iox2.events };
         let rows: Vec<PingPong> = pp.iter().filter(|p| p.wait == Wait::Blocking).cloned().collect();
-        Some(crate::bench_zenoh::measure(&s, args.rounds, args.repeat, args.zenoh_config.as_deref(), (run, &rows))?)
+        Some(crate::cli::bench::zenoh::measure(&s, args.rounds, args.repeat, args.zenoh_config.as_deref(), (run, &rows))?)
     };
     let mut realtime = Vec::new();
     if !args.no_realtime {
@@ -699,14 +701,14 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
 pub fn main(args: BenchArgs) -> Result<(), Failure> {
     if let Some(peer) = args.zenoh_peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --zenoh-peer");
-        let a = crate::bench_zenoh::PeerArgs {
+        let a = crate::cli::bench::zenoh::PeerArgs {
             id,
             listen: args.listen.as_deref(),
             connect: args.connect.as_deref(),
             rounds: args.rounds,
             config: args.zenoh_config.as_deref(),
         };
-        return crate::bench_zenoh::peer(peer, &a).map_err(Failure::run);
+        return crate::cli::bench::zenoh::peer(peer, &a).map_err(Failure::run);
     }
     if let Some(peer) = args.peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");

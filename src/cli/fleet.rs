@@ -11,7 +11,7 @@ use etcnet::link_sweep::Scheme;
 use proto::medium::{Overflow, Protocol};
 use proto::{Clock, Override, Scenario};
 
-use crate::cli::{Failure, link_for, write_json};
+use crate::cli::common::{Failure, link_for, write_json};
 
 /// The loops: how many, of which scenario, how they differ.
 #[derive(Args)]

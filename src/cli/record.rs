@@ -9,7 +9,7 @@ use etcnet::record::log::Item;
 use etcnet::record::{Parts, command_line, inspect, merge_dir, read_file, replay, write_file};
 use proto::{NodeId, Override};
 
-use crate::cli::{Failure, write_json};
+use crate::cli::common::{Failure, write_json};
 
 /// Merges the nodes' logs in `parts` into the MCAP file `path`.
 pub fn save(path: &Path, parts: &Parts) -> Result<(), Failure> {

@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use transport::zenoh::{EndPoint, Options};
 use zenoh::Wait;
 
-use crate::bench::{HOPS, LockstepRun, PingPong, frames, lockstep_run, ratio, summarise};
+use crate::cli::bench::{HOPS, LockstepRun, PingPong, frames, lockstep_run, ratio, summarise};
 
 /// How long a peer waits for its other side to come up, or for the next frame.
 const PATIENCE: Duration = Duration::from_secs(10);

@@ -1,0 +1,65 @@
+//! `etcnet sweep`: the in-process sim over a grid of scenario values, and its Pareto front.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use etcnet::sim::simulate;
+use etcnet::summary::Figures;
+use proto::{Pattern, Scenario};
+
+use crate::cli::common::{Failure, ScenarioArgs, lockstep_link};
+
+#[derive(Args)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// A scenario key and its values, e.g. trigger.gamma=0,0.5,2.85 or trigger.kmax=2,3,none;
+    /// repeat for a cartesian grid.
+    #[arg(long = "grid", value_name = "KEY=V1,V2,...", required = true)]
+    grid: Vec<etcnet::sweep::Axis>,
+    /// Information pattern of every run.
+    #[arg(long, default_value = "centralized")]
+    pattern: Pattern,
+    /// Directory for sweep.csv and pareto.png/.svg (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "sweep")]
+    out: PathBuf,
+    /// Also run this scenario (name or path, as shipped) and mark it on the plot; repeatable.
+    #[arg(long, value_name = "SCENARIO")]
+    mark: Vec<String>,
+}
+
+pub fn main(args: SweepArgs) -> Result<(), Failure> {
+    use etcnet::sweep;
+    let points = sweep::points(args.scenario.name("paper"), &args.scenario.set, &args.grid).map_err(Failure::input)?;
+    for p in &points {
+        lockstep_link(&p.scenario)?;
+    }
+    let marked: Vec<Scenario> = args
+        .mark
+        .iter()
+        .map(|m| Scenario::load(m, &[]))
+        .collect::<Result<_, _>>()
+        .map_err(|e| Failure::input(e.into()))?;
+    let name = points[0].scenario.name.clone();
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let result = sweep::run(&name, args.pattern, &args.grid, points, true);
+    let csv = args.out.join("sweep.csv");
+    result.write_csv(&csv)?;
+    let marks: Vec<etcnet::plot::ParetoPoint> = marked
+        .iter()
+        .map(|s| {
+            let f = Figures::of(&simulate(s, args.pattern));
+            let label = format!("{}: {:.1} %, {:.4}", s.name, 100.0 * f.trigger_rate, f.mste);
+            etcnet::plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, deadlocked: f.deadlocked(), label }
+        })
+        .collect();
+    let plots = result.plot(&args.out, &marks)?;
+    print!("{}", result.front_table());
+    println!("wrote {}", csv.display());
+    for p in plots {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
