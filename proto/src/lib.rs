@@ -11,7 +11,6 @@ pub mod message;
 pub mod report;
 pub mod scenario;
 pub mod topology;
-pub mod validate;
 
 pub use machine::{Fault, Machine, Pace, Status, Time};
 pub use message::{Control, Event, Gap, Msg, Output, Start, Tick};

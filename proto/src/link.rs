@@ -128,7 +128,7 @@ impl LinkConfig {
     }
 }
 
-/// The checks of `[link]`, as [`crate::validate`] runs them: `(key, reason)` of the first failure.
+/// The checks of `[link]`, as [`crate::scenario::validate`] runs them: `(key, reason)` of the first failure.
 pub fn validate(link: &LinkConfig) -> Result<(), (String, String)> {
     let probability = |key: String, p: f64| {
         if (0.0..=1.0).contains(&p) { Ok(()) } else { Err((key, format!("must be a probability in [0, 1], got {p}"))) }

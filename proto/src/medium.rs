@@ -77,7 +77,7 @@ impl MediumConfig {
     }
 }
 
-/// The checks of `[medium]`, as [`crate::validate`] runs them: `(key, reason)` of the first failure.
+/// The checks of `[medium]`, as [`crate::scenario::validate`] runs them: `(key, reason)` of the first failure.
 pub fn validate(m: &MediumConfig) -> Result<(), (String, String)> {
     match m.capacity {
         Some(c) if !(1..=MAX_CAPACITY).contains(&c) => Err((

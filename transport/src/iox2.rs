@@ -787,6 +787,13 @@ impl Publisher {
         self.peer_ids().len()
     }
 
+    /// Waits, at most `timeout`, until every subscriber has left (what a [`crate::Transport`]'s
+    /// linger does for each of its publishers).
+    pub fn linger(&self, timeout: Duration) {
+        let until = Instant::now() + timeout;
+        let _ = wait_until(timeout, &never, || Instant::now() >= until || self.subscribers() == 0);
+    }
+
     /// The port ids of the subscribers that are not monitors.
     fn peer_ids(&self) -> Vec<u128> {
         let mut ids = Vec::with_capacity(MAX_SUBSCRIBERS);
@@ -1118,9 +1125,9 @@ impl crate::Transport for Iox2 {
 
     fn linger(&mut self, timeout: Duration) {
         let until = Instant::now() + timeout;
-        let _ = wait_until(timeout, &never, || {
-            Instant::now() >= until || self.publishers.iter().all(|(_, p)| p.subscribers() == 0)
-        });
+        for (_, p) in &self.publishers {
+            p.linger(until.saturating_duration_since(Instant::now()));
+        }
     }
 }
 

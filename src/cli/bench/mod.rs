@@ -377,10 +377,7 @@ fn ring_observer(run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
         clock.send(&tick)?;
     }
     drop((output, control));
-    let until = Instant::now() + PONG_IDLE;
-    while clock.subscribers() > 0 && Instant::now() < until {
-        std::thread::sleep(Duration::from_micros(200));
-    }
+    clock.linger(PONG_IDLE);
     Ok(())
 }
 
