@@ -292,6 +292,13 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
                     if failed && escalate.is_none() {
                         escalate = Some(Box::pin(tokio::time::sleep(grace)));
                     }
+                    // A second failure is a peer that noticed the first: a node still running
+                    // may be waiting on that peer and would notice only one peer timeout later
+                    // (in real time the plant waits on the controller, which waits on the
+                    // observer), so it is told to stop now.
+                    if failed && ends.iter().filter(|e| !e.1.is_some_and(|s| s.success())).count() == 2 {
+                        signal_all(&pids, Signal::SIGTERM);
+                    }
                 }
                 None => break,
             },

@@ -247,7 +247,10 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
             e.exit_code()
         }
     };
-    clean_if_last(&args);
+    // A node that lost a peer does not wait for it to end: a killed peer is gone, a hung one
+    // may never end (and the nodes still waiting on this one would notice a peer timeout later).
+    let lost_peer = result.as_ref().err().is_some_and(|e| !e.blames().is_empty());
+    clean_if_last(&args, if lost_peer { Duration::ZERO } else { Duration::from_millis(args.peer_timeout_ms) });
     if let Some(dir) = &args.out {
         let path = dir.join(format!("{}.report", node.name()));
         if let Err(e) = std::fs::write(&path, report.to_bytes()) {
@@ -332,17 +335,21 @@ fn shell(mut machine: impl Machine, mut endpoint: Endpoint<impl Transport>, args
     endpoint.count_into(report);
     endpoint.transport().count_into(report);
     tracing::info!(steps = report.steps, "{} node ended", node.name());
-    // Leave the peers' channels first, so that each side's linger ends.
+    // Leave the peers' channels first, so that each side's linger ends. Only a clean end
+    // lingers: after a fault no peer is waiting for this node's last frames, and a dead peer
+    // would hold the linger for the whole peer timeout.
     endpoint.transport().close_inputs();
-    endpoint.transport().linger(Duration::from_millis(args.peer_timeout_ms));
+    if result.is_ok() {
+        endpoint.transport().linger(Duration::from_millis(args.peer_timeout_ms));
+    }
     Ok(result?)
 }
 
 /// Without a launcher (nodes started by hand) nobody else removes the run's files: the node that
-/// ends last does, once no other node of the run is alive (waiting at most the peer timeout).
-fn clean_if_last(args: &NodeArgs) {
+/// ends last does, once no other node of the run is alive (waiting at most `patience`).
+fn clean_if_last(args: &NodeArgs, patience: Duration) {
     let Ok(scope) = RunScope::new(&args.run_id) else { return };
-    let until = Instant::now() + Duration::from_millis(args.peer_timeout_ms);
+    let until = Instant::now() + patience;
     while scope.live_nodes() > 0 && Instant::now() < until {
         std::thread::sleep(Duration::from_millis(2));
     }

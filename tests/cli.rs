@@ -1,19 +1,12 @@
 //! The `etcnet` binary as a user meets it: exit codes, error messages, the files it writes.
 
-use std::process::{Command, Output};
+mod common;
 
-fn etcnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_etcnet")).args(args).output().unwrap()
-}
+use common::{etcnet_output, tmp};
+use std::process::{Command, Output};
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
 }
 
 #[test]
@@ -27,7 +20,7 @@ fn bad_scenario_values_exit_2_naming_the_key() {
         ("trigger.bogus=1", "trigger.bogus", "unknown field"),
         ("trigger.kmax=0", "trigger.kmax", ">= 1"),
     ] {
-        let o = etcnet(&["sim", "--set", set]);
+        let o = etcnet_output(&["sim", "--set", set]);
         assert_eq!(o.status.code(), Some(2), "{set}");
         let e = stderr(&o);
         assert!(e.contains(&format!("`{key}`")) && e.contains(reason), "{set}: {e}");
@@ -39,10 +32,10 @@ fn bad_scenario_values_exit_2_naming_the_key() {
 fn a_broken_file_exits_2() {
     let path = tmp("broken.toml");
     std::fs::write(&path, "n = 2\nsteps = [").unwrap();
-    let o = etcnet(&["sim", "--scenario", path.to_str().unwrap()]);
+    let o = etcnet_output(&["sim", "--scenario", path.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("not valid TOML"), "{}", stderr(&o));
-    let o = etcnet(&["sim", "--scenario", "no_such_scenario"]);
+    let o = etcnet_output(&["sim", "--scenario", "no_such_scenario"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("unknown scenario `no_such_scenario`"));
 }
@@ -50,7 +43,7 @@ fn a_broken_file_exits_2() {
 #[test]
 fn sim_writes_the_trace_and_a_summary_that_agree() {
     let (trace, summary) = (tmp("t.csv"), tmp("s.json"));
-    let o = etcnet(&[
+    let o = etcnet_output(&[
         "sim", "--set", "steps=300", "--set", "trigger.kmax=5", "--pattern", "networked",
         "--trace", trace.to_str().unwrap(), "--summary", summary.to_str().unwrap(),
     ]);
@@ -77,7 +70,7 @@ fn sim_writes_the_trace_and_a_summary_that_agree() {
 #[test]
 fn a_diverging_run_exits_1_naming_step_and_signal_and_keeps_its_trace() {
     let trace = tmp("diverged.csv");
-    let o = etcnet(&[
+    let o = etcnet_output(&[
         "sim", "--set", "trigger.mode=time", "--set", "action.gamma_a=50",
         "--trace", trace.to_str().unwrap(),
     ]);
@@ -114,7 +107,7 @@ fn values_past_their_caps_exit_2_naming_the_key_before_anything_is_built() {
         ("observer.kappa=[1e308, -1e308]", "observer.kappa", "Schur"),
         ("ts=1e306", "ts", "finite"),
     ] {
-        let o = etcnet(&["sim", "--set", set]);
+        let o = etcnet_output(&["sim", "--set", set]);
         let e = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{set}: {e}");
         assert!(e.contains(&format!("`{key}`")) && e.contains(reason), "{set}: {e}");
@@ -123,12 +116,12 @@ fn values_past_their_caps_exit_2_naming_the_key_before_anything_is_built() {
     let path = tmp("huge_neurons.toml");
     let text = proto::scenario::builtin("paper").unwrap().replace("neurons = 10\n", &format!("neurons = {}\n", i64::MAX));
     std::fs::write(&path, text).unwrap();
-    let o = etcnet(&["sim", "--scenario", path.to_str().unwrap()]);
+    let o = etcnet_output(&["sim", "--scenario", path.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("key `critic.neurons`"), "{}", stderr(&o));
     // A --set key deep enough to overflow the stack once.
     let deep = format!("{}=1", vec!["a"; 20_000].join("."));
-    let o = etcnet(&["sim", "--set", &deep]);
+    let o = etcnet_output(&["sim", "--set", &deep]);
     assert_eq!(o.status.code(), Some(2), "{}", &stderr(&o)[..300.min(stderr(&o).len())]);
     assert!(stderr(&o).contains("a scenario key at most 8"), "{}", &stderr(&o)[..300.min(stderr(&o).len())]);
 }
@@ -136,13 +129,13 @@ fn values_past_their_caps_exit_2_naming_the_key_before_anything_is_built() {
 #[test]
 fn a_device_or_a_huge_line_as_scenario_fails_fast_and_briefly() {
     let start = std::time::Instant::now();
-    let o = etcnet(&["sim", "--scenario", "/dev/zero"]);
+    let o = etcnet_output(&["sim", "--scenario", "/dev/zero"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("`/dev/zero`") && stderr(&o).contains("1 MiB"), "{}", stderr(&o));
     assert!(start.elapsed() < std::time::Duration::from_secs(10), "{:?}", start.elapsed());
     let path = tmp("nested.toml");
     std::fs::write(&path, format!("a = {}", "[".repeat(200_000))).unwrap();
-    let o = etcnet(&["sim", "--scenario", path.to_str().unwrap()]);
+    let o = etcnet_output(&["sim", "--scenario", path.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
     assert!(e.contains("not valid TOML") && e.contains("more characters"), "{}", &e[..300.min(e.len())]);
@@ -186,7 +179,7 @@ fn on_a_full_disk_no_partial_file_is_left_and_an_old_one_is_kept() {
 fn a_run_leaves_exactly_its_files_and_writes_a_device_in_place() {
     let dir = fresh_dir("exact");
     let at = |name: &str| dir.join(name).to_str().unwrap().to_string();
-    let o = etcnet(&["sim", "--set", "steps=50", "--trace", &at("t.csv"), "--summary", &at("s.json"), "--plots", &at("figs")]);
+    let o = etcnet_output(&["sim", "--set", "steps=50", "--trace", &at("t.csv"), "--summary", &at("s.json"), "--plots", &at("figs")]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(listing(&dir), ["figs", "s.json", "t.csv"]);
     let figs: Vec<String> = (2..=7).flat_map(|i| [format!("fig{i}.png"), format!("fig{i}.svg")]).collect();
@@ -194,7 +187,7 @@ fn a_run_leaves_exactly_its_files_and_writes_a_device_in_place() {
     figs.sort();
     assert_eq!(listing(&dir.join("figs")), figs);
     // A device is no file to rename over: the summary goes to stdout as before.
-    let o = etcnet(&["sim", "--set", "steps=50", "--summary", "/dev/stdout"]);
+    let o = etcnet_output(&["sim", "--set", "steps=50", "--summary", "/dev/stdout"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
     let json = &out[..out.rfind('}').unwrap() + 1];
@@ -205,7 +198,7 @@ fn a_run_leaves_exactly_its_files_and_writes_a_device_in_place() {
 
 #[test]
 fn scenario_list_names_every_shipped_file_with_its_order_and_description() {
-    let o = etcnet(&["scenario", "list"]);
+    let o = etcnet_output(&["scenario", "list"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
     let lines: Vec<&str> = out.lines().skip(1).collect();
@@ -228,7 +221,7 @@ fn scenario_show_writes_a_file_that_loads_back_to_the_same_scenario_and_run() {
         }
         all
     }
-    let o = etcnet(&with_sets(&["scenario", "show", "paper"], &sets));
+    let o = etcnet_output(&with_sets(&["scenario", "show", "paper"], &sets));
     assert!(o.status.success(), "{}", stderr(&o));
     let path = tmp("shown.toml");
     std::fs::write(&path, &o.stdout).unwrap();
@@ -237,7 +230,7 @@ fn scenario_show_writes_a_file_that_loads_back_to_the_same_scenario_and_run() {
     let file = path.to_str().unwrap();
     assert_eq!(proto::Scenario::load(file, &[]).unwrap(), want);
     // Shown again from the file, the TOML is the same (only the comment naming the origin differs).
-    let again = etcnet(&["scenario", "show", file]);
+    let again = etcnet_output(&["scenario", "show", file]);
     let body = |b: &[u8]| String::from_utf8_lossy(b).lines().filter(|l| !l.starts_with('#')).collect::<Vec<_>>().join("\n");
     assert_eq!(body(&again.stdout), body(&o.stdout));
     // Every default is written out, and the options that are off are named.
@@ -249,8 +242,8 @@ fn scenario_show_writes_a_file_that_loads_back_to_the_same_scenario_and_run() {
     // The sim of the file gives the identical summary.
     let (a, b) = (tmp("shown-a.json"), tmp("shown-b.json"));
     for pattern in ["centralized", "networked"] {
-        let from_file = etcnet(&["sim", "--scenario", file, "--pattern", pattern, "--summary", a.to_str().unwrap()]);
-        let direct = etcnet(&with_sets(&["sim", "--scenario", "paper", "--pattern", pattern, "--summary", b.to_str().unwrap()], &sets));
+        let from_file = etcnet_output(&["sim", "--scenario", file, "--pattern", pattern, "--summary", a.to_str().unwrap()]);
+        let direct = etcnet_output(&with_sets(&["sim", "--scenario", "paper", "--pattern", pattern, "--summary", b.to_str().unwrap()], &sets));
         assert!(from_file.status.success() && direct.status.success(), "{}{}", stderr(&from_file), stderr(&direct));
         assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "{pattern}");
         assert_eq!(from_file.stdout, direct.stdout, "{pattern}");
@@ -265,7 +258,7 @@ fn scenario_show_of_a_bad_name_or_key_exits_2_naming_it() {
         (&["scenario", "show", "paper", "--set", "trigger.gamma_term=middle"], "`trigger.gamma_term`"),
         (&["scenario", "show", "paper", "--set", "trigger.gama=1"], "`trigger.gama`"),
     ] {
-        let o = etcnet(args);
+        let o = etcnet_output(args);
         let e = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
         assert!(e.contains(named), "{args:?}: {e}");

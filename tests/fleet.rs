@@ -3,18 +3,15 @@
 //! up; round robin shares the medium evenly; `--vary` is a function of the seed; bad settings
 //! exit 2 naming the key.
 
-use std::process::{Command, Output};
+mod common;
+
+use common::{etcnet_output, scenario};
 
 use etcnet::fleet::{self, LoopResult, Vary};
 use etcnet::sim::simulate;
 use etcnet::summary::Figures;
 use proto::medium::{MediumConfig, Overflow, Protocol};
-use proto::{Override, Pattern, Scenario};
-
-fn scenario(name: &str, set: &[&str]) -> Scenario {
-    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-    Scenario::load(name, &o).unwrap()
-}
+use proto::{Pattern, Scenario};
 
 fn medium(capacity: Option<u64>, protocol: Protocol, overflow: Overflow) -> MediumConfig {
     MediumConfig { capacity, protocol, overflow }
@@ -122,10 +119,6 @@ fn vary_is_a_function_of_the_seed() {
     assert!(format!("{e:#}").contains("plant.bogus"), "{e:#}");
 }
 
-fn etcnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_etcnet")).args(args).output().unwrap()
-}
-
 #[test]
 fn bad_fleet_settings_exit_2_naming_the_key() {
     for (args, says) in [
@@ -144,7 +137,7 @@ fn bad_fleet_settings_exit_2_naming_the_key() {
         if !args.contains(&"--loops") {
             full.extend(["--loops", "2"]);
         }
-        let o = etcnet(&full);
+        let o = etcnet_output(&full);
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
         assert!(e.contains(says) && !e.contains("panicked"), "{args:?}: {e}");
@@ -156,7 +149,7 @@ fn the_fleet_command_reports_every_loop_and_the_spread() {
     let dir = std::env::temp_dir().join(format!("etcnet-fleet-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("fleet.json");
-    let o = etcnet(&[
+    let o = etcnet_output(&[
         "fleet", "--loops", "3", "--set", "steps=300", "--set", "medium.capacity=1", "--vary", "plant.x0.0=uniform(-0.3,0.3)", "--seed", "4",
         "--summary", path.to_str().unwrap(),
     ]);

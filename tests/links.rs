@@ -2,30 +2,14 @@
 //! loss and delay equals the in-process sim bit for bit, a real-time run gets through a lossy
 //! and late link, a perfect link changes nothing, and bad settings exit 2 naming the key.
 
+mod common;
+
+use common::{both, etcnet_output, run_id, scenario, tmp};
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Command;
 
 use etcnet::sim::{simulate, simulate_with};
-use proto::{Override, Pattern, Scenario};
-
-fn etcnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_etcnet")).args(args).output().unwrap()
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-links-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-fn scenario(name: &str, set: &[&str]) -> Scenario {
-    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-    Scenario::load(name, &o).unwrap()
-}
-
-fn both(out: &Output) -> String {
-    format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
-}
+use proto::{Pattern, Scenario};
 
 fn with_sets<'a>(mut args: Vec<&'a str>, set: &[&'a str]) -> Vec<&'a str> {
     for s in set {
@@ -38,12 +22,6 @@ fn trace_bytes(s: &Scenario) -> Vec<u8> {
     let mut buf = Vec::new();
     etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
     buf
-}
-
-fn run_id(stdout: &[u8]) -> String {
-    let text = String::from_utf8_lossy(stdout);
-    let line = text.lines().find(|l| l.starts_with("run ")).expect("the table names the run");
-    line[4..].split(':').next().unwrap().to_string()
 }
 
 /// Every link's `(sent, dropped, delayed, received)` frames, in the summary's order.
@@ -78,7 +56,7 @@ fn lockstep_run_equals_the_sim_bit_for_bit_under_loss_and_delay() {
         let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
         let mut args = with_sets(vec!["run", "--scenario", name, "--no-baseline"], &set);
         args.extend(["--trace", trace.to_str().unwrap(), "--summary", summary.to_str().unwrap()]);
-        let out = etcnet(&args);
+        let out = etcnet_output(&args);
         assert!(out.status.success(), "{tag}: {}", both(&out));
         let s = scenario(name, &set);
         assert_eq!(std::fs::read(&trace).unwrap(), trace_bytes(&s), "{tag}: traces differ");
@@ -102,7 +80,7 @@ fn real_time_runs_through_a_lossy_and_late_link() {
     let summary = tmp("rt.json");
     let mut args = with_sets(vec!["run", "--clock", "realtime", "--period-ms", "2", "--no-baseline"], &set);
     args.extend(["--summary", summary.to_str().unwrap()]);
-    let out = etcnet(&args);
+    let out = etcnet_output(&args);
     assert!(out.status.success(), "{}", both(&out));
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let links = counts(&j["links"]);
@@ -159,14 +137,14 @@ fn bad_link_settings_exit_2_naming_the_key() {
         ("run", "link.event.delay_ms=2", "link.event.delay_ms", "real time only"),
         ("run", "link.control.loss=7", "link.control.loss", "[0, 1]"),
     ] {
-        let o = etcnet(&[cmd, "--set", set]);
+        let o = etcnet_output(&[cmd, "--set", set]);
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{cmd} {set}: {e}");
         assert!(e.contains(&format!("`{key}`")) && e.contains(reason), "{cmd} {set}: {e}");
         assert!(!e.contains("panicked"), "{cmd} {set}: {e}");
     }
     // One node by hand: the same refusal before it opens anything.
-    let o = etcnet(&["node", "plant", "--run-id", "badlink", "--set", "link.output.delay_ms=1"]);
+    let o = etcnet_output(&["node", "plant", "--run-id", "badlink", "--set", "link.output.delay_ms=1"]);
     assert_eq!(o.status.code(), Some(2), "{}", both(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("link.output.delay_ms"), "{}", both(&o));
 }
@@ -221,7 +199,7 @@ fn link_sweep_shows_diverged_points_and_gives_the_same_figures_as_three_processe
         (vec!["link-sweep", "--axis", "link.event.loss=0,2"], "link.event.loss"),
         (vec!["link-sweep", "--axis", "link.event.loss=0", "--scheme", "=paper"], "--scheme"),
     ] {
-        let o = etcnet(&args);
+        let o = etcnet_output(&args);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", both(&o));
         assert!(String::from_utf8_lossy(&o.stderr).contains(named), "{args:?}: {}", both(&o));
     }

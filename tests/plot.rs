@@ -1,23 +1,14 @@
 //! The figures: written as real PNG and SVG files of the stated size, with their series drawn
 //! and their legends present; `etcnet plot` as a user meets it.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{scenario, tmp_dir};
+use std::path::Path;
 use std::process::Command;
 
 use etcnet::sim::simulate;
-use proto::{Override, Pattern, Scenario};
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-plot-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn scenario(sets: &[&str]) -> Scenario {
-    let o: Vec<Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
-    Scenario::load("paper", &o).unwrap()
-}
+use proto::Pattern;
 
 /// The width and height a PNG's IHDR states, after checking the signature.
 fn png_size(bytes: &[u8]) -> (u32, u32) {
@@ -71,9 +62,9 @@ const VERMILLION: [u8; 3] = [213, 94, 0];
 
 #[test]
 fn figures_2_to_7_are_valid_png_and_svg_with_their_legends() {
-    let dir = tmp("figs");
+    let dir = tmp_dir("figs");
     let run = simulate(
-        &scenario(&["steps=400", "trigger.kmax=5"]),
+        &scenario("paper", &["steps=400", "trigger.kmax=5"]),
         Pattern::Centralized,
     );
     let files = etcnet::plot::figures(&run.records, &dir).unwrap();
@@ -122,9 +113,9 @@ fn figures_2_to_7_are_valid_png_and_svg_with_their_legends() {
 fn figure_4_shows_the_intervals_of_the_trace() {
     // With kmax = 5 no interval exceeds 5; the figure's note states the mean and maximum of
     // the intervals between the trace's events.
-    let dir = tmp("fig4");
+    let dir = tmp_dir("fig4");
     let run = simulate(
-        &scenario(&["steps=300", "trigger.kmax=5"]),
+        &scenario("paper", &["steps=300", "trigger.kmax=5"]),
         Pattern::Networked,
     );
     let ks: Vec<u64> = run
@@ -148,14 +139,14 @@ fn figure_4_shows_the_intervals_of_the_trace() {
 
 #[test]
 fn plot_compares_two_traces_into_figures_8_and_9() {
-    let dir = tmp("compare");
+    let dir = tmp_dir("compare");
     let (a, b) = (dir.join("a.csv"), dir.join("b.csv"));
     let ra = simulate(
-        &scenario(&["steps=300", "trigger.kmax=4"]),
+        &scenario("paper", &["steps=300", "trigger.kmax=4"]),
         Pattern::Networked,
     );
     let rb = simulate(
-        &scenario(&["steps=300", "trigger.kmax=4", "critic.enabled=false"]),
+        &scenario("paper", &["steps=300", "trigger.kmax=4", "critic.enabled=false"]),
         Pattern::Networked,
     );
     etcnet::trace::write_file(&a, 2, &ra.records).unwrap();
@@ -214,7 +205,7 @@ fn plot_compares_two_traces_into_figures_8_and_9() {
 
 #[test]
 fn plot_refuses_bad_input_with_exit_2() {
-    let dir = tmp("bad");
+    let dir = tmp_dir("bad");
     let etcnet = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_etcnet"))
             .args(args)
@@ -241,7 +232,7 @@ fn plot_refuses_bad_input_with_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an etcnet trace"));
     let t = dir.join("t.csv");
-    let run = simulate(&scenario(&["steps=20"]), Pattern::Centralized);
+    let run = simulate(&scenario("paper", &["steps=20"]), Pattern::Centralized);
     etcnet::trace::write_file(&t, 2, &run.records).unwrap();
     let o = etcnet(&[
         "plot",
@@ -260,7 +251,7 @@ fn plot_refuses_bad_input_with_exit_2() {
 
 #[test]
 fn sim_plots_draw_the_event_triggered_run() {
-    let dir = tmp("simplots");
+    let dir = tmp_dir("simplots");
     let o = Command::new(env!("CARGO_BIN_EXE_etcnet"))
         .args([
             "sim",
@@ -289,7 +280,7 @@ fn a_zigzag_stays_inside_its_plot() {
     // wide path, plotters' bitmap rasteriser would join its segments with miters reaching far
     // outside the plot, into the title and the axis labels.
     use etcnet::plot::{Figure, Panel, Series, Style};
-    let dir = tmp("zigzag");
+    let dir = tmp_dir("zigzag");
     let zz: Vec<(f64, f64)> = (0..3000)
         .map(|k| (k as f64, if k % 2 == 0 { 0.0 } else { 1.0 }))
         .collect();

@@ -1,29 +1,15 @@
 //! The three-process system, tested by spawning the real processes (`etcnet run`, or one node
 //! with the test playing its peers over iceoryx2).
 
+mod common;
+
+use common::{assert_nothing_left, both, etcnet, run_id, scenario, sim_trace_bytes, tmp};
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use etcnet::sim::simulate;
-use proto::{Override, Pattern, Scenario};
-
-fn etcnet() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_etcnet"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-it-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-fn scenario(name: &str, set: &[&str]) -> Scenario {
-    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-    Scenario::load(name, &o).unwrap()
-}
 
 /// `etcnet run` with `args`, writing its trace and summary to files tagged `tag`.
 fn run(tag: &str, args: &[&str]) -> (Output, PathBuf, PathBuf) {
@@ -38,28 +24,6 @@ fn run(tag: &str, args: &[&str]) -> (Output, PathBuf, PathBuf) {
         .output()
         .unwrap();
     (out, trace, summary)
-}
-
-/// A failed run's table (its per-channel counts) and log, for the failure message.
-fn both(out: &Output) -> String {
-    format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
-}
-
-fn sim_trace_bytes(s: &Scenario) -> Vec<u8> {
-    let mut buf = Vec::new();
-    etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
-    buf
-}
-
-fn run_id(stdout: &[u8]) -> String {
-    let text = String::from_utf8_lossy(stdout);
-    let line = text.lines().find(|l| l.starts_with("run ")).expect("the table names the run");
-    line[4..].split(':').next().unwrap().to_string()
-}
-
-fn assert_nothing_left(id: &str) {
-    let scope = transport::RunScope::new(id).unwrap();
-    assert_eq!(scope.leftovers(), Vec::<PathBuf>::new(), "run {id} left shared memory behind");
 }
 
 #[test]

@@ -1,16 +1,14 @@
 //! Recordings: written through the in-memory backend and by the three processes, read back,
 //! replayed node by node, inspected, and checked by the Python `mcap` reader.
 
+mod common;
+
+use common::{etcnet, scenario, tmp};
 use etcnet::record::file::{self, Recording};
 use etcnet::record::log::Item;
 use etcnet::record::replay::replay;
 use etcnet::sim::simulate;
-use proto::{Channel, NodeId, Override, Pattern, Scenario};
-
-fn scenario(name: &str, set: &[&str]) -> Scenario {
-    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-    Scenario::load(name, &o).unwrap()
-}
+use proto::{Channel, NodeId, Pattern, Scenario};
 
 fn sim_recording(s: &Scenario) -> Recording {
     let (net, rec) = etcnet::record::sim::record(s, "test".into());
@@ -60,16 +58,6 @@ fn a_flipped_byte_in_a_sent_frame_is_named() {
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn etcnet() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_etcnet"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-rec-it-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
 
 fn text(out: &Output) -> String {
     format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))

@@ -2,27 +2,14 @@
 //! point; the Pareto column agreeing with `pareto_front`, with neither diverged nor deadlocked
 //! points on it; every point of the front named in the plot; bad grids refused before any run.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
+
+use common::{etcnet_output, tmp_dir};
 
 use etcnet::sim::simulate;
 use etcnet::summary::Figures;
 use etcnet::sweep::{Outcome, pareto_front};
 use proto::{Override, Pattern, Scenario};
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-sweep-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn etcnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_etcnet"))
-        .args(args)
-        .output()
-        .unwrap()
-}
 
 fn direct(sets: &[String], pattern: Pattern) -> Figures {
     let o: Vec<Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
@@ -31,8 +18,8 @@ fn direct(sets: &[String], pattern: Pattern) -> Figures {
 
 #[test]
 fn each_row_is_a_direct_simulate_of_its_point() {
-    let out = tmp("rows").join("out");
-    let o = etcnet(&[
+    let out = tmp_dir("rows").join("out");
+    let o = etcnet_output(&[
         "sweep",
         "--set",
         "steps=250",
@@ -187,8 +174,8 @@ fn a_bad_grid_fails_before_running_with_exit_2() {
         ("trigger.gamma", "KEY=V1,V2"),
         ("trigger.gamma=0,,1", "empty"),
     ] {
-        let out = tmp("bad").join("out");
-        let o = etcnet(&[
+        let out = tmp_dir("bad").join("out");
+        let o = etcnet_output(&[
             "sweep",
             "--set",
             "steps=50",
@@ -203,14 +190,14 @@ fn a_bad_grid_fails_before_running_with_exit_2() {
         assert!(!e.contains("panicked"), "{grid}: {e}");
         assert!(!out.exists(), "{grid}: nothing written");
     }
-    let o = etcnet(&[
+    let o = etcnet_output(&[
         "sweep",
         "--grid",
         "trigger.a=1",
         "--grid",
         "trigger.a=2",
         "--out",
-        tmp("dup").join("o").to_str().unwrap(),
+        tmp_dir("dup").join("o").to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("given twice"));
@@ -218,8 +205,8 @@ fn a_bad_grid_fails_before_running_with_exit_2() {
 
 #[test]
 fn a_marked_scenario_is_measured_and_drawn_and_a_bad_one_refused() {
-    let out = tmp("mark").join("out");
-    let o = etcnet(&[
+    let out = tmp_dir("mark").join("out");
+    let o = etcnet_output(&[
         "sweep", "--set", "steps=200", "--pattern", "networked", "--grid", "trigger.kmax=3,5",
         "--mark", "paper_watch", "--out", out.to_str().unwrap(),
     ]);
@@ -229,8 +216,8 @@ fn a_marked_scenario_is_measured_and_drawn_and_a_bad_one_refused() {
     let svg = std::fs::read_to_string(out.join("pareto.svg")).unwrap();
     assert!(svg.contains(&label), "no `{label}` in the plot");
     assert!(svg.contains("named runs (measured)"));
-    let bad = tmp("mark-bad").join("out");
-    let o = etcnet(&["sweep", "--grid", "trigger.kmax=3", "--mark", "no_such", "--out", bad.to_str().unwrap()]);
+    let bad = tmp_dir("mark-bad").join("out");
+    let o = etcnet_output(&["sweep", "--grid", "trigger.kmax=3", "--mark", "no_such", "--out", bad.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown scenario `no_such`"));
     assert!(!bad.join("sweep.csv").exists(), "a refused sweep writes nothing");

@@ -3,6 +3,9 @@
 //! started by hand). Namespaces need root (CI runs as root); elsewhere those tests print why
 //! they cannot run and pass without running.
 
+mod common;
+
+use common::{both, etcnet, scenario, sim_trace_bytes, tmp};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -10,34 +13,8 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use etcnet::netns::{self, Hosts};
-use etcnet::sim::simulate;
 use proto::report::NodeReport;
-use proto::{NodeId, Override, Pattern, Scenario};
-
-fn etcnet() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_etcnet"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-zt-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-fn scenario(name: &str, set: &[&str]) -> Scenario {
-    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-    Scenario::load(name, &o).unwrap()
-}
-
-fn sim_trace_bytes(s: &Scenario) -> Vec<u8> {
-    let mut buf = Vec::new();
-    etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
-    buf
-}
-
-fn both(out: &Output) -> String {
-    format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
-}
+use proto::{NodeId, Scenario};
 
 /// Whether this machine lets us make network namespaces; if not, says why (the test then passes
 /// without running).
