@@ -458,7 +458,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait, netwo
         live: false,
     };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    let l = runtime.block_on(launch(&opts))?;
+    let l = runtime.block_on(launch(&opts, &mut |_| {}))?;
     if let Some(why) = &l.stopped {
         bail!("run {} {why}", l.run_id);
     }

@@ -7,10 +7,9 @@ use anyhow::Context;
 use clap::Args;
 use etcnet::launch::{LaunchOptions, launch};
 use etcnet::link_sweep::{self, Scheme};
-use etcnet::run::{as_run, join, links};
+use etcnet::run::links;
 use etcnet::summary::Figures;
 use etcnet::sweep::Axis;
-use proto::report::NodeReport;
 use proto::{Clock, NodeId, Override, Scenario};
 
 use crate::cli::Failure;
@@ -86,13 +85,12 @@ fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path,
         record_dir: None,
         live: false,
     };
-    let launched = runtime.block_on(launch(&opts))?;
-    let reports: Vec<&NodeReport> = NodeId::ALL.iter().filter_map(|&n| launched.report(n)).collect();
-    let run = match reports[..] {
-        [p, o, c] => as_run(join(p, o, c)),
-        _ => anyhow::bail!("run {}: a node left no report", launched.run_id),
-    };
-    let figures = Figures::of(&run);
+    let launched = runtime.block_on(launch(&opts, &mut |_| {}))?;
+    let reports = launched.reports();
+    if reports.len() < NodeId::ALL.len() {
+        anyhow::bail!("run {}: a node left no report", launched.run_id);
+    }
+    let figures = launched.trace.figures();
     if figures.diverged.is_none() && (launched.stopped.is_some() || launched.failure().is_some() || figures.steps != s.steps) {
         let why = launched.failure().map_or_else(|| launched.stopped.clone().unwrap_or_default(), |n| format!("{} {}", n.node, n.how()));
         anyhow::bail!("run {} failed: {why}", launched.run_id);

@@ -121,8 +121,7 @@ pub struct ReportArgs {
 
 pub fn report(args: ReportArgs) -> Result<(), Failure> {
     let input = |e: String| Failure::input(anyhow!(e));
-    let reports = etcnet::reports::read_dir(&args.dir).map_err(input)?;
-    let summary = etcnet::reports::summary(&reports).map_err(input)?;
+    let summary = etcnet::reports::summary(&args.dir).map_err(input)?;
     if let Some(path) = &args.summary {
         write_json(path, &summary)?;
     }

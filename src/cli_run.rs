@@ -9,10 +9,9 @@ use clap::{Args, Parser};
 use etcnet::launch::{LaunchOptions, Launched, fresh_run_id, launch};
 use etcnet::network::Network;
 use etcnet::node::{Backend, NodeArgs};
-use etcnet::run::{Baseline, RunSummary, Savings, Timing, WireSavings, as_run, event_link, join, links, pacing, table, timing};
-use etcnet::sim::Run;
+use etcnet::run::{Baseline, RunSummary, Savings, Timing, WireSavings, event_link, links, pacing, table, timing};
 use etcnet::summary::{Figures, tracking_warning};
-use etcnet::trace;
+use etcnet::trace::{self, Record};
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern, Scenario};
 
@@ -110,7 +109,6 @@ pub fn node(cmd: NodeCmd) -> ExitCode {
 /// What one launched run adds up to.
 struct Outcome {
     launched: Launched,
-    run: Run,
     figures: Figures,
     links: Vec<etcnet::run::LinkCount>,
     /// Why it failed, if it did.
@@ -119,20 +117,14 @@ struct Outcome {
 
 impl Outcome {
     fn of(launched: Launched, scenario: &Scenario, clock: Clock) -> Self {
-        let reports: Vec<&NodeReport> = NodeId::ALL.iter().filter_map(|&n| launched.report(n)).collect();
-        let records = match reports[..] {
-            [p, o, c] => join(p, o, c),
-            _ => Vec::new(),
-        };
-        let run = as_run(records);
-        let figures = Figures::of(&run);
-        let links = links(&reports);
-        let error = failure(&launched, &run, scenario, clock);
-        Self { launched, run, figures, links, error }
+        let figures = launched.trace.figures();
+        let links = links(&launched.reports());
+        let error = failure(&launched, scenario, clock);
+        Self { launched, figures, links, error }
     }
 }
 
-fn failure(l: &Launched, run: &Run, scenario: &Scenario, clock: Clock) -> Option<String> {
+fn failure(l: &Launched, scenario: &Scenario, clock: Clock) -> Option<String> {
     if let Some(why) = &l.stopped {
         return Some(format!("run {} {why}", l.run_id));
     }
@@ -143,8 +135,8 @@ fn failure(l: &Launched, run: &Run, scenario: &Scenario, clock: Clock) -> Option
     }
     // In real time a node woken too late for a step skips it (counted): the trace then has no
     // record of that step. In lock-step every step is logged by all three.
-    (clock == Clock::Lockstep && run.records.len() as u64 != scenario.steps)
-        .then(|| format!("the nodes logged {} of {} steps", run.records.len(), scenario.steps))
+    let records = l.trace.records();
+    (clock == Clock::Lockstep && records != scenario.steps).then(|| format!("the nodes logged {records} of {} steps", scenario.steps))
 }
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
@@ -187,27 +179,44 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         .enable_all()
         .build()
         .map_err(|e| Failure::run(e.into()))?;
-    let launch_one = |s: &Scenario, record_dir: Option<&std::path::Path>| -> Result<Outcome, Failure> {
-        let launched = runtime.block_on(launch(&opts(s, record_dir)?))?;
+    let launch_one = |s: &Scenario, record_dir: Option<&std::path::Path>, each: &mut dyn FnMut(&Record)| -> Result<Outcome, Failure> {
+        let launched = runtime.block_on(launch(&opts(s, record_dir)?, each))?;
         if !launched.leftovers.is_empty() {
             tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
         }
         Ok(Outcome::of(launched, s, args.clock))
     };
-    let et = launch_one(&scenario, parts.as_ref().map(|p| p.path()))?;
+    // The trace streams to its file as the nodes' rows are joined: memory does not grow with the
+    // steps, unless --plots asks for the whole trace.
+    let file = args.out.trace.as_deref().map(etcnet::files::AtomicFile::create).transpose()?;
+    let mut writer = file.map(|f| trace::Writer::new(f, scenario.n)).transpose()?;
+    let mut kept = args.out.plots.as_ref().map(|_| Vec::new());
+    let mut failed = None;
+    let et = launch_one(&scenario, parts.as_ref().map(|p| p.path()), &mut |r| {
+        if let Some(w) = writer.as_mut().filter(|_| failed.is_none()) {
+            failed = w.record(r).err();
+        }
+        if let Some(k) = &mut kept {
+            k.push(r.clone());
+        }
+    })?;
     if let (Some(path), Some(parts)) = (&args.record, &parts) {
         crate::cli_record::save(path, parts)?;
     }
-    if let Some(path) = &args.out.trace {
-        trace::write_file(path, scenario.n, &et.run.records)?;
+    if let Some(e) = failed {
+        let path = args.out.trace.as_ref().map_or(String::new(), |p| p.display().to_string());
+        return Err(Failure::run(e.context(format!("writing trace {path}"))));
     }
-    if let Some(dir) = &args.out.plots {
+    if let Some(w) = writer {
+        w.finish()?.commit()?;
+    }
+    if let (Some(dir), Some(records)) = (&args.out.plots, &kept) {
         let title = format!("scenario {}, three processes ({})", scenario.name, Pattern::Networked);
-        etcnet::plot::figures(etcnet::plot::Trace::records(&et.run.records).titled(title), dir)?;
+        etcnet::plot::figures(etcnet::plot::Trace::records(records).titled(title), dir)?;
     }
     // The baseline is the same experiment with the trigger off: only worth running (and only
     // comparable) when this run completed.
-    let tt = if args.no_baseline || et.error.is_some() { None } else { Some(launch_one(&scenario.time_triggered(), None)?) };
+    let tt = if args.no_baseline || et.error.is_some() { None } else { Some(launch_one(&scenario.time_triggered(), None, &mut |_| {})?) };
     if let Some(e) = tt.as_ref().and_then(|b| b.error.as_ref()) {
         return Err(Failure::run(anyhow!("the time-triggered baseline failed: {e}")));
     }
@@ -228,7 +237,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         hosts: et.launched.wire.clone(),
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
         realtime: (args.clock == Clock::Realtime).then(|| Timing {
-            skipped_steps: scenario.steps.saturating_sub(et.run.records.len() as u64),
+            skipped_steps: scenario.steps.saturating_sub(et.launched.trace.records()),
             ..timing(&et.launched.reports(), args.period_ms)
         }),
         time_triggered: tt.map(|b| Baseline {

@@ -1,7 +1,7 @@
 //! The launcher: starts the three node processes of one run where its [`Network`] puts them,
 //! supervises them (tokio), forwards Ctrl-C and SIGTERM, enforces a per-run timeout, reaps every
 //! child, removes the run's shared memory, and gathers the nodes' reports (and, on namespaced
-//! hosts, what each host's interface carried).
+//! hosts, what each host's interface carried), joining their row streams step by step.
 
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
@@ -19,6 +19,8 @@ use tokio::sync::mpsc;
 
 use crate::netns::Wire;
 use crate::network::{Network, Placement};
+use crate::summary::Summed;
+use crate::trace::Record;
 
 /// How to run the three processes.
 #[derive(Debug, Clone)]
@@ -98,6 +100,8 @@ pub struct Launched {
     pub leftovers: Vec<PathBuf>,
     /// On namespaced hosts: what each host's interface carried during the run.
     pub wire: Option<Vec<Wire>>,
+    /// The joined trace, summed (empty unless all three nodes wrote their reports).
+    pub trace: Summed,
 }
 
 impl Launched {
@@ -224,8 +228,9 @@ fn remove_stale_runs() {
     }
 }
 
-/// Runs the three nodes to their end.
-pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
+/// Runs the three nodes to their end. Each record of the joined trace goes to `each` as it is
+/// read from the nodes' row streams (none is kept).
+pub async fn launch(opts: &LaunchOptions, each: &mut dyn FnMut(&Record)) -> Result<Launched> {
     let run_id = fresh_run_id();
     let scope = transport::RunScope::new(&run_id)?;
     let mut place = opts.network.place(&opts.program, &run_id)?;
@@ -333,7 +338,7 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     if let Err(e) = cleanup {
         tracing::warn!("cleaning up run {run_id}: {e}");
     }
-    let nodes = ends
+    let mut nodes: Vec<NodeEnd> = ends
         .into_iter()
         .map(|(i, status, last_error)| NodeEnd {
             node: NodeId::ALL[i],
@@ -345,6 +350,39 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
             killed: killed[i],
         })
         .collect();
+    let trace = join_streams(&dir, opts.clock, &mut nodes, each);
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(Launched { run_id, nodes, stopped, leftovers, wire })
+    Ok(Launched { run_id, nodes, stopped, leftovers, wire, trace })
+}
+
+/// The nodes' row streams in `dir`, joined into `each` and summed, once all three nodes wrote
+/// their reports (a node that did not has no complete stream); the plant's timings go back into
+/// its report.
+fn join_streams(dir: &Path, clock: Clock, nodes: &mut [NodeEnd], each: &mut dyn FnMut(&Record)) -> Summed {
+    let mut summed = Summed::default();
+    if nodes.iter().filter(|n| n.report.is_some()).count() < NodeId::ALL.len() {
+        return summed;
+    }
+    let mut streams = match crate::stream::Streams::open(dir) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("{e}");
+            return summed;
+        }
+    };
+    for r in streams.by_ref() {
+        summed.add(&r);
+        each(&r);
+    }
+    let (timings, broken) = streams.timings();
+    if let Some(e) = broken {
+        tracing::warn!("{e}");
+    }
+    if let Some(plant) = nodes.iter_mut().find(|n| n.node == NodeId::Plant).and_then(|n| n.report.as_mut()) {
+        match clock {
+            Clock::Realtime => plant.lateness_ns = timings,
+            Clock::Lockstep => plant.round_ns = timings,
+        }
+    }
+    summed
 }

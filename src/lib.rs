@@ -17,6 +17,7 @@ pub mod rt;
 pub mod run;
 pub mod sim;
 pub mod stop;
+pub mod stream;
 pub mod summary;
 pub mod sweep;
 pub mod trace;

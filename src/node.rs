@@ -1,6 +1,9 @@
 //! `etcnet node plant|observer|controller`: one node as its own process. It loads the scenario,
 //! opens the node's transport (iceoryx2 on one host, or Zenoh across hosts), runs the node's state machine in the generic shell loop
-//! ([`transport::endpoint::run`]), and leaves its report for the launcher.
+//! ([`transport::endpoint::run`]), and leaves its report for the launcher: its rows stream to
+//! `--out DIR/<node>.rows` as the run goes ([`crate::stream`]), so that its memory does not grow
+//! with the steps, and `DIR/<node>.report` holds its counts. It logs at `info` the peers it
+//! connected to, its progress every `--progress-every` steps and its final counts.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,8 +12,8 @@ use std::time::{Duration, Instant};
 use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
-use proto::report::{NodeReport, RunInfo};
-use proto::{Clock, Machine, NodeId, Override, Pace, Scenario, ScenarioError};
+use proto::report::{NodeReport, Rows, RunInfo};
+use proto::{Channel, Clock, Machine, Msg, NodeId, Override, Pace, Scenario, ScenarioError, Status, Time};
 use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::Iox2;
 use transport::link::Lossy;
@@ -20,6 +23,8 @@ use transport::{RunScope, Transport, Wait};
 
 use crate::record::NodeRecorder;
 use crate::record::log::{Header, Run, TimeBase};
+use crate::stream::{CHUNK, RowSink};
+use crate::summary::count;
 
 /// The transport between the nodes.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -111,9 +116,14 @@ pub struct NodeArgs {
     pub transport: Backend,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
-    /// Write this node's report (counts, timings, its part of the trace) into this directory.
+    /// Write this node's report (counts) into this directory as <node>.report, and its part of
+    /// the trace and its timings as <node>.rows, streamed as the run goes (without it the node
+    /// keeps no rows).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Log the steps done and the frames sent every this many steps, at info (0: never).
+    #[arg(long, value_name = "N", default_value_t = 1000)]
+    pub progress_every: u64,
     /// Record every frame this node sends and receives, and the shell's calls into its state
     /// machine, into DIR/<node>.rec (what `etcnet run --record` merges into MCAP).
     #[arg(long, value_name = "DIR")]
@@ -135,6 +145,8 @@ pub enum NodeError {
     Run(#[from] Stop),
     #[error("{0}")]
     Recording(String),
+    #[error("{0}")]
+    Rows(String),
 }
 
 impl NodeError {
@@ -248,6 +260,7 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
         }
     };
     clean_if_last(&args);
+    report.peak_rss_kb = peak_rss_kb();
     if let Some(dir) = &args.out {
         let path = dir.join(format!("{}.report", node.name()));
         if let Err(e) = std::fs::write(&path, report.to_bytes()) {
@@ -297,9 +310,9 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     result.and(recorded)
 }
 
-/// Runs `machine` over `transport`, through a tap and traced when recording. The machine's
-/// report is given room for the run's rows and timings first, so that its steps allocate
-/// nothing (up to `Scenario::step_capacity` steps).
+/// Runs `machine` over `transport`, through a tap and traced when recording, its rows streamed
+/// ([`Watched`]). The machine's report is given room for a chunk of rows and timings first,
+/// drained whenever it is full, so that its steps allocate nothing whatever the run's length.
 fn drive(
     mut machine: impl Machine,
     transport: impl Transport,
@@ -308,34 +321,202 @@ fn drive(
     args: &NodeArgs,
     report: &mut NodeReport,
 ) -> Result<(), NodeError> {
-    machine.report().reserve(s.step_capacity(), args.clock);
+    machine.report().reserve(2 * CHUNK, args.clock);
+    let rows = match &args.out {
+        Some(dir) => RowSink::create(dir, machine.report()).map_err(NodeError::Rows)?,
+        None => RowSink::none(),
+    };
+    let progress = Progress::new(s, machine.node(), args.clock, args.progress_every);
     let n = s.n;
     match recorder {
-        None => shell(machine, Endpoint::new(transport, n), args, report),
+        None => shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report),
         Some(r) => {
             let transport = Tap::new(transport, r.log(), endpoint::now);
-            shell(Traced::new(machine, r.log()), Endpoint::new(transport, n), args, report)
+            let machine = Traced::new(machine, r.log());
+            shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report)
         }
     }
 }
 
-fn shell(mut machine: impl Machine, mut endpoint: Endpoint<impl Transport>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+fn shell(mut machine: Watched<impl Machine>, mut endpoint: Endpoint<impl Transport>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
     let node = machine.node();
     let connect = Duration::from_millis(args.connect_timeout_ms);
     let mut knobs = Vec::new();
     let result = endpoint::run(&mut machine, &mut endpoint, connect, crate::stop::flag(), || {
-        tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected", node.name());
+        let peers: Vec<&str> = NodeId::ALL.iter().filter(|&&p| p != node).map(|p| p.name()).collect();
+        tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected to {}", node.name(), peers.join(" and "));
         knobs = crate::rt::apply(&args.rt).iter().map(ToString::to_string).collect();
     });
+    let rows = machine.rows.finish(machine.machine.report());
     *report = std::mem::replace(machine.report(), NodeReport::new(node));
     report.knobs = knobs;
     endpoint.count_into(report);
     endpoint.transport().count_into(report);
-    tracing::info!(steps = report.steps, "{} node ended", node.name());
+    tracing::info!("{}", machine.progress.ended(report));
     // Leave the peers' channels first, so that each side's linger ends.
     endpoint.transport().close_inputs();
     endpoint.transport().linger(Duration::from_millis(args.peer_timeout_ms));
-    Ok(result?)
+    result?;
+    rows.map_err(NodeError::Rows)
+}
+
+/// A node's machine as its process's shell drives it: after each input, the rows the machine
+/// logged go to the row stream once a chunk of them is there, and progress is logged every
+/// `--progress-every` steps. What it sends is counted on the way out.
+struct Watched<M> {
+    machine: M,
+    rows: RowSink,
+    progress: Progress,
+}
+
+impl<M: Machine> Watched<M> {
+    fn after_input(&mut self) {
+        let report = self.machine.report();
+        self.progress.observe(report);
+        if report.pending() >= CHUNK {
+            self.rows.drain(report);
+            self.progress.drained();
+        }
+    }
+}
+
+impl<M: Machine> Machine for Watched<M> {
+    fn node(&self) -> NodeId {
+        self.machine.node()
+    }
+
+    fn start(&mut self, now: Time) {
+        self.machine.start(now);
+        self.after_input();
+    }
+
+    fn handle_message(&mut self, now: Time, msg: &Msg) {
+        self.machine.handle_message(now, msg);
+        self.after_input();
+    }
+
+    fn handle_timeout(&mut self, now: Time) {
+        self.machine.handle_timeout(now);
+        self.after_input();
+    }
+
+    fn poll_transmit(&mut self) -> Option<&Msg> {
+        let msg = self.machine.poll_transmit();
+        if let Some(m) = &msg {
+            self.progress.sent(m.channel());
+        }
+        msg
+    }
+
+    fn poll_timeout(&self) -> Option<Time> {
+        self.machine.poll_timeout()
+    }
+
+    fn status(&self) -> &Status {
+        self.machine.status()
+    }
+
+    fn report(&mut self) -> &mut NodeReport {
+        self.machine.report()
+    }
+}
+
+/// What a node has done so far, for its `info` lines.
+struct Progress {
+    node: NodeId,
+    clock: Clock,
+    /// Log every this many steps (0: never), next at `next`.
+    every: u64,
+    next: u64,
+    /// `K`.
+    steps: u64,
+    /// Frames handed to the transport, per channel (in [`Channel::ALL`] order).
+    sent: [u64; Channel::ALL.len()],
+    /// Plant: `sum z1(k)^2` over its rows so far, `z1 = y - yd`, and the rows summed.
+    sum: f64,
+    summed: u64,
+    /// Plant: the rows of its report already summed (they stay there until drained).
+    seen: usize,
+    /// The scenario, for `yd(k)`.
+    scenario: Scenario,
+}
+
+impl Progress {
+    fn new(s: &Scenario, node: NodeId, clock: Clock, every: u64) -> Self {
+        Self { node, clock, every, next: every, steps: s.steps, sent: [0; Channel::ALL.len()], sum: 0.0, summed: 0, seen: 0, scenario: s.clone() }
+    }
+
+    fn sent(&mut self, channel: Channel) {
+        if let Some(i) = Channel::ALL.iter().position(|&c| c == channel) {
+            self.sent[i] += 1;
+        }
+    }
+
+    /// Sums the plant's new rows and logs a line if a multiple of `every` steps is done.
+    fn observe(&mut self, report: &NodeReport) {
+        if let Rows::Plant(t) = &report.rows {
+            for r in &t.heads()[self.seen..] {
+                let z1 = r.y - self.scenario.yd(r.k);
+                self.sum += z1 * z1;
+                self.summed += 1;
+            }
+            self.seen = t.len();
+        }
+        if self.every > 0 && report.steps >= self.next {
+            self.next = (report.steps / self.every + 1) * self.every;
+            tracing::info!("{} node: step {} of {}; sent {}{}", self.node.name(), report.steps, self.steps, self.frames(), self.mste("MSTE so far"));
+        }
+    }
+
+    /// The report's rows were drained.
+    fn drained(&mut self) {
+        self.seen = 0;
+    }
+
+    /// `12 frames on output, 1 frame on start`: the frames sent on each channel the node publishes.
+    fn frames(&self) -> String {
+        let on = self.node.publishes(self.clock).map(|c| {
+            let i = Channel::ALL.iter().position(|&a| a == c).unwrap_or(0);
+            format!("{} on {c}", count(self.sent[i], "frame"))
+        });
+        on.collect::<Vec<_>>().join(", ")
+    }
+
+    /// Plant: `; MSTE so far 0.0123`, `(1/k) sum z1(k)^2` over its steps so far.
+    fn mste(&self, label: &str) -> String {
+        match self.node {
+            NodeId::Plant if self.summed > 0 => format!("; {label} {:.6}", self.sum / self.summed as f64),
+            _ => String::new(),
+        }
+    }
+
+    /// The final line: steps, events (observer), and frames sent and received per channel.
+    fn ended(&self, report: &NodeReport) -> String {
+        let list = |counts: &std::collections::BTreeMap<Channel, proto::report::Count>| {
+            let each: Vec<String> = counts.iter().map(|(c, n)| format!("{} ({} bytes) on {c}", count(n.messages, "frame"), n.bytes)).collect();
+            if each.is_empty() { "nothing".to_string() } else { each.join(", ") }
+        };
+        let events = match report.node {
+            NodeId::Observer => format!(", {}", count(report.sent.get(&Channel::Event).map_or(0, |c| c.messages), "event")),
+            _ => String::new(),
+        };
+        format!(
+            "{} node ended after {} of {}{events}{}; sent {}; received {}",
+            report.node.name(),
+            count(report.steps, "step"),
+            self.steps,
+            self.mste("MSTE"),
+            list(&report.sent),
+            list(&report.received)
+        )
+    }
+}
+
+/// The process's peak resident memory (`VmHWM`), in kB; 0 if `/proc` does not say.
+fn peak_rss_kb() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let line = status.lines().find_map(|l| l.strip_prefix("VmHWM:"));
+    line.and_then(|l| l.trim().trim_end_matches("kB").trim().parse().ok()).unwrap_or(0)
 }
 
 /// Without a launcher (nodes started by hand) nobody else removes the run's files: the node that

@@ -1,13 +1,15 @@
-//! The `.report` files that node processes leave in `--out DIR`, read back: what `etcnet report`
-//! prints for nodes started by hand, the same summary as `etcnet run`'s.
+//! The `.report` files and row streams that node processes leave in `--out DIR`, read back:
+//! what `etcnet report` prints for nodes started by hand, the same summary as `etcnet run`'s.
+//! The rows are joined and summed as they are read, never held.
 
 use std::path::Path;
 
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern};
 
-use crate::run::{Timing, RunSummary, as_run, join, links, pacing, timing};
-use crate::summary::Figures;
+use crate::run::{Timing, RunSummary, links, pacing, timing};
+use crate::stream::Streams;
+use crate::summary::Summed;
 
 /// The three nodes' reports in `dir` (`plant.report`, ...), in [`NodeId::ALL`] order.
 pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
@@ -25,11 +27,22 @@ pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
         .collect()
 }
 
-/// What the reports of one run add up to (no baseline: that is a second run).
-pub fn summary(reports: &[NodeReport]) -> Result<RunSummary, String> {
-    let [plant, observer, controller] = reports else {
+/// What the reports and row streams of one run in `dir` add up to (no baseline: that is a
+/// second run).
+pub fn summary(dir: &Path) -> Result<RunSummary, String> {
+    let mut reports = read_dir(dir)?;
+    let mut streams = Streams::open(dir)?;
+    let mut summed = Summed::default();
+    streams.by_ref().for_each(|r| summed.add(&r));
+    let (timings, broken) = streams.timings();
+    let [plant, observer, controller] = &mut reports[..] else {
         return Err(format!("expected the reports of the three nodes, got {}", reports.len()));
     };
+    match plant.run.as_ref().map(|r| r.clock) {
+        Some(Clock::Realtime) => plant.lateness_ns = timings,
+        _ => plant.round_ns = timings,
+    }
+    let (plant, observer, controller) = (&*plant, &*observer, &*controller);
     let info = |r: &NodeReport| r.run.clone().ok_or_else(|| format!("the {}'s report does not say which run it is of", r.node.name()));
     let run = info(plant)?;
     for r in [observer, controller] {
@@ -38,22 +51,22 @@ pub fn summary(reports: &[NodeReport]) -> Result<RunSummary, String> {
             return Err(format!("the {}'s report is of run {}, the plant's of run {}", r.node.name(), other.run_id, run.run_id));
         }
     }
-    let refs: Vec<&NodeReport> = reports.iter().collect();
-    let trace = as_run(join(plant, observer, controller));
-    let error = reports
+    let refs = [plant, observer, controller];
+    let records = summed.records();
+    let error = refs
         .iter()
         .find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())))
+        .or(broken)
         .or_else(|| {
             // In real time a node woken too late for a step skips it: no record, no failure.
-            (run.clock == Clock::Lockstep && trace.records.len() as u64 != run.steps)
-                .then(|| format!("the nodes logged {} of {} steps", trace.records.len(), run.steps))
+            (run.clock == Clock::Lockstep && records != run.steps).then(|| format!("the nodes logged {records} of {} steps", run.steps))
         });
     Ok(RunSummary {
         scenario: run.scenario,
         pattern: Pattern::Networked.to_string(),
         clock: run.clock,
         run_id: run.run_id,
-        figures: Figures::of(&trace),
+        figures: summed.figures(),
         error,
         time_triggered: None,
         decided_steps: observer.steps,
@@ -64,9 +77,9 @@ pub fn summary(reports: &[NodeReport]) -> Result<RunSummary, String> {
         hosts: None,
         warning: None,
         realtime: (run.clock == Clock::Realtime).then(|| Timing {
-            skipped_steps: run.steps.saturating_sub(trace.records.len() as u64),
+            skipped_steps: run.steps.saturating_sub(records),
             ..timing(&refs, run.period as f64 / 1e6)
         }),
-        knobs: reports.iter().filter(|r| !r.knobs.is_empty()).map(|r| (r.node.name().to_string(), r.knobs.clone())).collect(),
+        knobs: refs.iter().filter(|r| !r.knobs.is_empty()).map(|r| (r.node.name().to_string(), r.knobs.clone())).collect(),
     })
 }

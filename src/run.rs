@@ -4,6 +4,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use proto::report::{ControllerRow, Count, NodeReport, ObserverRow, PlantRow, Rows};
+use proto::rows::Entry;
 use proto::{Channel, Clock, Link, NodeId};
 use serde::Serialize;
 
@@ -40,6 +41,21 @@ impl Joiner {
                 t.clear();
             }
         }
+    }
+
+    /// Takes one entry of a node's row stream (timings are not rows: they are left out).
+    pub fn push(&mut self, entry: Entry) {
+        match entry {
+            Entry::Plant(r, x) => self.plant.push_back((r, x)),
+            Entry::Observer(r, v) => self.observer.push_back((r, v)),
+            Entry::Controller(r) => self.controller.push_back(r),
+            Entry::Round(_) | Entry::Lateness(_) => {}
+        }
+    }
+
+    /// Which nodes (plant, observer, controller) it has no row of at hand.
+    pub fn empty(&self) -> [bool; 3] {
+        [self.plant.is_empty(), self.observer.is_empty(), self.controller.is_empty()]
     }
 
     /// The next step's record, once all three have logged it. A step that one of them skipped

@@ -76,6 +76,32 @@ impl Tally {
     }
 }
 
+/// A run's trace summed as it streams by, record by record: its [`Figures`] (as
+/// [`Figures::of`] has them, the first divergence included) without holding it.
+#[derive(Debug, Clone, Default)]
+pub struct Summed {
+    tally: Tally,
+    divergence: Option<crate::sim::Divergence>,
+}
+
+impl Summed {
+    pub fn add(&mut self, r: &Record) {
+        self.tally.add(r);
+        if self.divergence.is_none() {
+            self.divergence = crate::sim::find_divergence(r);
+        }
+    }
+
+    /// Records summed.
+    pub fn records(&self) -> u64 {
+        self.tally.steps
+    }
+
+    pub fn figures(&self) -> Figures {
+        self.tally.figures(self.divergence.as_ref().map(ToString::to_string))
+    }
+}
+
 /// A warning when the event-triggered loop does not track: it deadlocked (one event: the loop
 /// never learned), or its MSTE is more than 3 times the time-triggered one. Savings beside such
 /// a loop mean nothing.

@@ -276,13 +276,16 @@ fn nodes_by_hand(id: &str, set: &[&str], dir: &Path) -> Vec<Child> {
         .collect()
 }
 
-/// The node reports in `dir` against the in-process run's: trace rows and counts bit for bit.
+/// The node reports and row streams in `dir` against the in-process run's: trace rows and
+/// counts bit for bit.
 fn assert_same_as_sim(dir: &Path, s: &Scenario) {
     let sim = etcnet::sim::networked_reports(s).reports;
     let got = etcnet::reports::read_dir(dir).unwrap();
     for (g, w) in got.iter().zip(&sim) {
         assert_eq!(g.error, None, "{}", g.node);
-        assert_eq!((g.steps, &g.rows), (w.steps, &w.rows), "{}: trace differs", g.node);
+        let (rows, _) = etcnet::stream::read_rows(dir, g.node).unwrap();
+        assert!(g.rows.is_empty(), "{}: the report holds no rows, its stream does", g.node);
+        assert_eq!((g.steps, &rows), (w.steps, &w.rows), "{}: trace differs", g.node);
         assert_eq!((&g.sent, &g.received, &g.rejected, &g.stale), (&w.sent, &w.received, &w.rejected, &w.stale), "{}: counts differ", g.node);
     }
 }

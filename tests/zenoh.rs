@@ -356,11 +356,10 @@ fn nodes_started_by_hand_on_three_hosts_in_reverse_order_equal_the_sim() {
         let log: Vec<String> = lines.try_iter().collect();
         assert!(status.success(), "{node}: {status}\n{}", log.join("\n"));
     }
-    let report = |n: NodeId| NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap();
-    let (p, o, c) = (report(NodeId::Plant), report(NodeId::Observer), report(NodeId::Controller));
     let mut trace = Vec::new();
     let s = scenario("paper", &set);
-    etcnet::trace::write(&mut trace, s.n, &etcnet::run::join(&p, &o, &c)).unwrap();
+    let records: Vec<_> = etcnet::stream::Streams::open(&dir).unwrap().collect();
+    etcnet::trace::write(&mut trace, s.n, &records).unwrap();
     assert_eq!(trace, sim_trace_bytes(&s));
     drop(hosts);
     assert_eq!(netns::leftovers(&id), Vec::<String>::new());
@@ -483,10 +482,11 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
         assert!(status.success(), "{node}: {status}\n{}", lines.try_iter().collect::<Vec<_>>().join("\n"));
     }
     let report = |n: NodeId| NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap();
-    let (p, o, c) = (report(NodeId::Plant), report(NodeId::Observer), report(NodeId::Controller));
+    let p = report(NodeId::Plant);
     let s = scenario("paper", &["steps=400"]);
     let mut trace = Vec::new();
-    etcnet::trace::write(&mut trace, s.n, &etcnet::run::join(&p, &o, &c)).unwrap();
+    let records: Vec<_> = etcnet::stream::Streams::open(&dir).unwrap().collect();
+    etcnet::trace::write(&mut trace, s.n, &records).unwrap();
     assert_eq!(trace, sim_trace_bytes(&s), "the intruder changed the run");
     let controls = p.received.get(&proto::Channel::Control).map_or(0, |c| c.messages);
     assert_eq!(controls, s.steps, "the plant took one control per step, none from the intruder");

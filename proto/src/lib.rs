@@ -8,6 +8,7 @@ pub mod link;
 pub mod machine;
 pub mod message;
 pub mod report;
+pub mod rows;
 pub mod scenario;
 pub mod topology;
 pub mod validate;

@@ -1,5 +1,6 @@
-//! What a node process leaves for the launcher when it ends: its transport counts, timings, the
-//! error that ended it if one did, and its part of the trace. Stored as one bincode file.
+//! What a node process leaves for the launcher when it ends: its transport counts, the error
+//! that ended it if one did, and its summary fields. Stored as one bincode file; its part of the
+//! trace and its per-step timings go to its row stream as the run goes ([`crate::rows`]).
 
 use std::collections::BTreeMap;
 
@@ -37,8 +38,9 @@ pub struct Count {
 
 /// A node's rows, flat: each row's scalars (`R`) in one buffer, and its vectors' values,
 /// `width` a row, side by side in another. Logging a row allocates nothing while both have room:
-/// the shell of a node process reserves it for the run ([`NodeReport::reserve`]), and the
-/// in-process simulator takes the rows every round, which keeps it.
+/// the shell of a node process reserves room for a chunk of rows ([`NodeReport::reserve`]) and
+/// drains them into its row stream whenever a chunk is full ([`NodeReport::drain`]), and the
+/// in-process simulator takes the rows every round; both keep the room.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Table<R> {
     width: usize,
@@ -61,6 +63,16 @@ impl<R> Table<R> {
 
     pub fn len(&self) -> usize {
         self.heads.len()
+    }
+
+    /// The values a row has.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Each row's scalars, in the order logged.
+    pub fn heads(&self) -> &[R] {
+        &self.heads
     }
 
     pub fn is_empty(&self) -> bool {
@@ -122,6 +134,37 @@ pub enum Rows {
 }
 
 impl Rows {
+    /// Rows logged.
+    pub fn len(&self) -> usize {
+        match self {
+            Rows::Plant(t) => t.len(),
+            Rows::Observer(t) => t.len(),
+            Rows::Controller(t) => t.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The values each row has.
+    pub fn width(&self) -> usize {
+        match self {
+            Rows::Plant(t) => t.width(),
+            Rows::Observer(t) => t.width(),
+            Rows::Controller(t) => t.width(),
+        }
+    }
+
+    /// Forgets the rows, keeping the room.
+    pub fn clear(&mut self) {
+        match self {
+            Rows::Plant(t) => t.clear(),
+            Rows::Observer(t) => t.clear(),
+            Rows::Controller(t) => t.clear(),
+        }
+    }
+
     /// Room for `rows` more rows.
     pub fn reserve(&mut self, rows: usize) {
         match self {
@@ -175,13 +218,14 @@ pub struct NodeReport {
     /// Real-time mode: steps whose input had not arrived when it was needed (plant and
     /// observer: `u(k-1)`).
     pub deadline_misses: u64,
-    /// Real-time mode (plant): lateness of each step's start against the schedule, in ns.
+    /// Real-time mode (plant): lateness of each step's start against the schedule, in ns (in a
+    /// node process, those not yet drained into its row stream).
     pub lateness_ns: Vec<u64>,
     /// Plant: ns from its first send to its last receive (the loop, without start-up); 0 if it
     /// did not get that far.
     pub loop_ns: u64,
     /// Lock-step (plant): per step, from sending `y(k)` to receiving `u(k)` (one round through
-    /// observer and controller), in ns.
+    /// observer and controller), in ns (in a node process, those not yet drained).
     pub round_ns: Vec<u64>,
     /// The error that ended the node, if one did.
     pub error: Option<String>,
@@ -191,9 +235,14 @@ pub struct NodeReport {
     pub diverged_at: Option<u64>,
     /// The real-time knobs asked for and how each went, e.g. `SCHED_FIFO 50 applied (...)`.
     pub knobs: Vec<String>,
+    /// The rows logged (in a node process, those not yet drained into its row stream: none in
+    /// its report file).
     pub rows: Rows,
     /// The run, written by the node's process (none in the simulator).
     pub run: Option<RunInfo>,
+    /// The node process's peak resident memory (`VmHWM` of `/proc/self/status`) as it ended, in
+    /// kB; 0 where unknown (and in the simulator).
+    pub peak_rss_kb: u64,
 }
 
 impl NodeReport {
@@ -232,11 +281,12 @@ impl NodeReport {
             knobs: Vec::new(),
             rows,
             run: None,
+            peak_rss_kb: 0,
         }
     }
 
-    /// Room for the rows and timings of `steps` steps under `clock`: what a node process keeps
-    /// for its report, allocated at the start rather than as the run goes.
+    /// Room for the rows and timings of `steps` steps under `clock`, allocated at the start
+    /// rather than as the run goes (a node process: a chunk's, between drains).
     pub fn reserve(&mut self, steps: usize, clock: Clock) {
         self.rows.reserve(steps);
         if self.node == NodeId::Plant {
