@@ -260,7 +260,8 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
         }
     };
     clean_if_last(&args);
-    report.peak_rss_kb = peak_rss_kb();
+    report.peak_rss_kb = status_kb("VmHWM:");
+    report.anon_rss_kb = status_kb("RssAnon:");
     if let Some(dir) = &args.out {
         let path = dir.join(format!("{}.report", node.name()));
         if let Err(e) = std::fs::write(&path, report.to_bytes()) {
@@ -512,10 +513,11 @@ impl Progress {
     }
 }
 
-/// The process's peak resident memory (`VmHWM`), in kB; 0 if `/proc` does not say.
-fn peak_rss_kb() -> u64 {
+/// A figure of the process's memory from `/proc/self/status` (`VmHWM:`, ...), in kB; 0 if it
+/// does not say.
+fn status_kb(field: &str) -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    let line = status.lines().find_map(|l| l.strip_prefix("VmHWM:"));
+    let line = status.lines().find_map(|l| l.strip_prefix(field));
     line.and_then(|l| l.trim().trim_end_matches("kB").trim().parse().ok()).unwrap_or(0)
 }
 

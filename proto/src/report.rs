@@ -241,8 +241,11 @@ pub struct NodeReport {
     /// The run, written by the node's process (none in the simulator).
     pub run: Option<RunInfo>,
     /// The node process's peak resident memory (`VmHWM` of `/proc/self/status`) as it ended, in
-    /// kB; 0 where unknown (and in the simulator).
+    /// kB: the shared memory of its transport included; 0 where unknown (and in the simulator).
     pub peak_rss_kb: u64,
+    /// Its private anonymous memory (`RssAnon`: the heap, mostly) as it ended, in kB; 0 where
+    /// unknown.
+    pub anon_rss_kb: u64,
 }
 
 impl NodeReport {
@@ -282,6 +285,7 @@ impl NodeReport {
             rows,
             run: None,
             peak_rss_kb: 0,
+            anon_rss_kb: 0,
         }
     }
 
