@@ -1,8 +1,9 @@
 //! The hot loop allocates nothing after start-up (issue 13). The three node machines, each in
 //! the shell loop's endpoint (`transport::endpoint::Endpoint`: codec, counters) over the link
 //! model and the in-memory transport, as `etcnet sim` runs them, with their reports given room
-//! for the run as a node process gives it (`NodeReport::reserve`): once warm, a step of the
-//! three allocates nothing at all. Counted by a counting global allocator, per thread (the
+//! for the run (`NodeReport::reserve`; a node process gives room for a chunk of rows and drains
+//! it into its row stream, `etcnet::stream`): once warm, a step of the three allocates nothing
+//! at all. Counted by a counting global allocator, per thread (the
 //! harness runs tests side by side).
 
 use std::alloc::{GlobalAlloc, Layout, System};
