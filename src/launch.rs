@@ -379,10 +379,7 @@ fn join_streams(dir: &Path, clock: Clock, nodes: &mut [NodeEnd], each: &mut dyn 
         tracing::warn!("{e}");
     }
     if let Some(plant) = nodes.iter_mut().find(|n| n.node == NodeId::Plant).and_then(|n| n.report.as_mut()) {
-        match clock {
-            Clock::Realtime => plant.lateness_ns = timings,
-            Clock::Lockstep => plant.round_ns = timings,
-        }
+        *plant.timings_mut(clock) = timings;
     }
     summed
 }

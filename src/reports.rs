@@ -38,9 +38,8 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
     let [plant, observer, controller] = &mut reports[..] else {
         return Err(format!("expected the reports of the three nodes, got {}", reports.len()));
     };
-    match plant.run.as_ref().map(|r| r.clock) {
-        Some(Clock::Realtime) => plant.lateness_ns = timings,
-        _ => plant.round_ns = timings,
+    if let Some(run) = &plant.run {
+        *plant.timings_mut(run.clock) = timings;
     }
     let (plant, observer, controller) = (&*plant, &*observer, &*controller);
     let info = |r: &NodeReport| r.run.clone().ok_or_else(|| format!("the {}'s report does not say which run it is of", r.node.name()));
