@@ -9,6 +9,7 @@ pub mod machine;
 pub mod medium;
 pub mod message;
 pub mod report;
+pub mod rows;
 pub mod scenario;
 pub mod topology;
 
