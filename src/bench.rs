@@ -456,6 +456,7 @@ fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait, netwo
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),
         record_dir: None,
         live: false,
+        medium: false,
     };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let l = runtime.block_on(launch(&opts))?;

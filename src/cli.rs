@@ -77,6 +77,11 @@ impl ScenarioArgs {
         self.scenario.as_deref().unwrap_or(default)
     }
 
+    /// The `--set` overrides.
+    pub(crate) fn set(&self) -> &[Override] {
+        &self.set
+    }
+
     pub(crate) fn load(&self, default: &str) -> Result<Scenario, Failure> {
         Scenario::load(self.name(default), &self.set).map_err(|e| Failure::input(e.into()))
     }

@@ -69,15 +69,7 @@ pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
     let results = fleet::run(&scenarios, &medium, false, || progress.inc(1));
     let seconds = start.elapsed().as_secs_f64();
     progress.finish_and_clear();
-    let mut summary = FleetSummary::of(&results);
-    summary.scenario = scenarios[0].name.clone();
-    summary.capacity = medium.capacity;
-    summary.protocol = medium.protocol.to_string();
-    summary.overflow = medium.overflow.to_string();
-    summary.seed = args.loops.seed;
-    summary.vary = args.loops.vary.iter().map(Vary::to_string).collect();
-    summary.seconds = seconds;
-    summary.loop_steps_per_second = summary.steps as f64 / seconds.max(1e-9);
+    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, &medium, args.loops.seed, &args.loops.vary, seconds);
     summary.peak_rss_mib = peak_rss_mib();
     if let Some(path) = &args.summary {
         write_json(path, &summary)?;

@@ -85,6 +85,7 @@ fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path,
         timeout: Duration::from_secs_f64(60.0 + s.steps as f64 * 1e-3),
         record_dir: None,
         live: false,
+        medium: false,
     };
     let launched = runtime.block_on(launch(&opts))?;
     let reports: Vec<&NodeReport> = NodeId::ALL.iter().filter_map(|&n| launched.report(n)).collect();

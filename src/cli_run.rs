@@ -18,6 +18,8 @@ use proto::{Clock, NodeId, Pattern, Scenario};
 
 use crate::cli::{Failure, OutputArgs, ScenarioArgs, write_json};
 
+mod fleet;
+
 /// The scenario `etcnet run` uses by default: one that tracks under the networked pattern.
 pub const DEFAULT_SCENARIO: &str = "paper_kmax";
 
@@ -70,6 +72,17 @@ pub struct RunArgs {
     tls: bool,
     #[command(flatten)]
     out: OutputArgs,
+    /// Run this many loops, three processes each, whose event links share the scenario's
+    /// [medium] (lock-step, iceoryx2; the arbiter runs in this process; docs/FLEET.md): prints
+    /// each loop and what `etcnet fleet` prints; --trace FILE writes FILE-l<i> per loop.
+    #[arg(long, value_name = "M")]
+    loops: Option<usize>,
+    /// With --loops: spread a scenario key over the loops, as `etcnet fleet --vary` does.
+    #[arg(long = "vary", value_name = "KEY=SPEC", requires = "loops")]
+    vary: Vec<etcnet::fleet::Vary>,
+    /// With --loops: the seed of the --vary uniform(A,B) draws [default: 0].
+    #[arg(long, requires = "loops")]
+    seed: Option<u64>,
 }
 
 /// `etcnet run --hosts`.
@@ -149,40 +162,15 @@ fn failure(l: &Launched, run: &Run, scenario: &Scenario, clock: Clock) -> Option
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
     init_logging();
+    if let Some(loops) = args.loops {
+        return fleet::run(&args, loops);
+    }
     let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
     crate::cli::link_for(&scenario, args.clock)?;
-    etcnet::node::pace(args.clock, args.period_ms, args.offset, args.peer_timeout_ms)
-        .map_err(|e| Failure::input(anyhow!(e)))?;
-    let timeout = match args.timeout_s {
-        Some(t) if t > 0.0 && t <= 1e9 => Duration::from_secs_f64(t),
-        Some(t) => return Err(Failure::input(anyhow!("--timeout-s must be in (0, 1e9], got {t}"))),
-        None => {
-            let paced = match args.clock {
-                Clock::Lockstep => 0.0,
-                Clock::Realtime => scenario.steps as f64 * args.period_ms / 1000.0,
-            };
-            Duration::from_secs_f64((60.0 + 2.0 * paced + scenario.steps as f64 * 1e-3).min(1e9))
-        }
-    };
+    let timeout = timeout(&args, scenario.steps)?;
     let network = network(&args)?;
     let parts = args.record.as_ref().map(|_| etcnet::record::Parts::create()).transpose()?;
-    let opts = |s: &Scenario, record_dir: Option<&std::path::Path>| -> Result<LaunchOptions, Failure> {
-        Ok(LaunchOptions {
-            program: std::env::current_exe().map_err(|e| Failure::run(e.into()))?,
-            scenario_toml: s.to_toml(),
-            clock: args.clock,
-            period_ms: args.period_ms,
-            offset: args.offset,
-            peer_timeout_ms: args.peer_timeout_ms,
-            wait: args.wait,
-            rt: args.rt.clone(),
-            network: network.clone(),
-            tls: args.tls,
-            timeout,
-            record_dir: record_dir.map(Into::into),
-            live: true,
-        })
-    };
+    let opts = |s: &Scenario, record_dir: Option<&std::path::Path>| launch_options(&args, s, &network, timeout, record_dir);
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -250,6 +238,49 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         None => Ok(()),
     }
 }
+/// The pace flags checked, and the timeout of a run of `steps` steps: `--timeout-s`, or generous
+/// for the scenario and clock.
+fn timeout(args: &RunArgs, steps: u64) -> Result<Duration, Failure> {
+    etcnet::node::pace(args.clock, args.period_ms, args.offset, args.peer_timeout_ms).map_err(|e| Failure::input(anyhow!(e)))?;
+    match args.timeout_s {
+        Some(t) if t > 0.0 && t <= 1e9 => Ok(Duration::from_secs_f64(t)),
+        Some(t) => Err(Failure::input(anyhow!("--timeout-s must be in (0, 1e9], got {t}"))),
+        None => {
+            let paced = match args.clock {
+                Clock::Lockstep => 0.0,
+                Clock::Realtime => steps as f64 * args.period_ms / 1000.0,
+            };
+            Ok(Duration::from_secs_f64((60.0 + 2.0 * paced + steps as f64 * 1e-3).min(1e9)))
+        }
+    }
+}
+
+/// How the launcher runs scenario `s`'s three nodes, as the flags say.
+fn launch_options(
+    args: &RunArgs,
+    s: &Scenario,
+    network: &Network,
+    timeout: Duration,
+    record_dir: Option<&std::path::Path>,
+) -> Result<LaunchOptions, Failure> {
+    Ok(LaunchOptions {
+        program: std::env::current_exe().map_err(|e| Failure::run(e.into()))?,
+        scenario_toml: s.to_toml(),
+        clock: args.clock,
+        period_ms: args.period_ms,
+        offset: args.offset,
+        peer_timeout_ms: args.peer_timeout_ms,
+        wait: args.wait,
+        rt: args.rt.clone(),
+        network: network.clone(),
+        tls: args.tls,
+        timeout,
+        record_dir: record_dir.map(Into::into),
+        live: true,
+        medium: false,
+    })
+}
+
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));

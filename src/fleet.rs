@@ -8,6 +8,7 @@
 //! granted its frames, the controller acts, and the loop runs up to the next step's tick. Each
 //! loop keeps running sums, never its trace: memory grows with the loops, not with the steps.
 
+pub mod processes;
 pub mod summary;
 pub mod sweep;
 pub mod vary;
@@ -19,10 +20,10 @@ use anyhow::{Context, Result};
 use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
+pub use proto::medium::MediumCount;
 use proto::medium::MediumConfig;
 use proto::{Machine, NodeId, Override, Scenario, Time};
 use rayon::prelude::*;
-use serde::Serialize;
 use transport::endpoint::Endpoint;
 use transport::link::Lossy;
 use transport::medium::{Arbiter, Claim, Gate};
@@ -140,17 +141,6 @@ impl Member {
             records: self.records.unwrap_or_default(),
         }
     }
-}
-
-/// What the medium did with one loop's event frames: `offered = delivered + dropped + held`
-/// (`held`: still waiting when the run ended); `delayed` counts frames held past their step.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct MediumCount {
-    pub offered: u64,
-    pub delivered: u64,
-    pub dropped: u64,
-    pub delayed: u64,
-    pub held: u64,
 }
 
 /// One loop's run.

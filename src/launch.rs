@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -15,7 +16,7 @@ use proto::report::NodeReport;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 use tokio::signal::unix::{SignalKind, signal};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 
 use crate::netns::Wire;
 use crate::network::{Network, Placement};
@@ -46,6 +47,29 @@ pub struct LaunchOptions {
     pub record_dir: Option<PathBuf>,
     /// Write the run's iceoryx2 config and say how to attach to the run live.
     pub live: bool,
+    /// The run is a loop of a fleet whose medium arbitrates its events: the observer consults
+    /// the fleet's arbiter (`etcnet node observer --medium`).
+    pub medium: bool,
+}
+
+/// What ties a loop to the rest of its fleet (`etcnet run --loops`, [`crate::fleet::processes`]).
+#[derive(Debug, Clone)]
+pub struct FleetLink {
+    /// The loop's index in the fleet.
+    pub index: usize,
+    /// The fleet's stop: the index of the first loop that failed or was stopped. Every other
+    /// loop stops when it is set (SIGTERM to its nodes), and so does the arbiter.
+    pub stop: Arc<watch::Sender<Option<usize>>>,
+    /// Set once the fleet's arbiter has closed its ports, which live in the loop's run: the
+    /// loop's files are removed only then.
+    pub released: watch::Receiver<bool>,
+}
+
+impl FleetLink {
+    /// This loop failed or was stopped: the fleet stops with it, unless another loop was first.
+    pub fn raise(&self) {
+        self.stop.send_if_modified(|first| first.is_none() && first.replace(self.index).is_none());
+    }
 }
 
 /// How one node ended.
@@ -184,10 +208,24 @@ fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, di
     if opts.rt.lock_memory {
         cmd.arg("--lock-memory");
     }
+    if opts.medium && node == NodeId::Observer {
+        cmd.arg("--medium");
+    }
     if let Some(d) = &opts.record_dir {
         cmd.arg("--record-dir").arg(d);
     }
     cmd.spawn().with_context(|| format!("cannot start the {node} ({})", opts.program.display()))
+}
+
+/// The loop that stopped the fleet, once one has; never without a fleet.
+async fn first_stop(stop: Option<&mut watch::Receiver<Option<usize>>>) -> usize {
+    match stop {
+        Some(rx) => match rx.wait_for(Option::is_some).await {
+            Ok(first) => first.unwrap_or_default(),
+            Err(_) => std::future::pending().await,
+        },
+        None => std::future::pending().await,
+    }
 }
 
 fn signal_all(pids: &[Option<u32>], sig: Signal) {
@@ -226,7 +264,12 @@ fn remove_stale_runs() {
 
 /// Runs the three nodes to their end.
 pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
-    let run_id = fresh_run_id();
+    launch_run(opts, &fresh_run_id(), None).await
+}
+
+/// Runs the three nodes of run `run_id` to their end; as a loop of a fleet, stopped with it.
+pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&FleetLink>) -> Result<Launched> {
+    let run_id = run_id.to_string();
     let scope = transport::RunScope::new(&run_id)?;
     let mut place = opts.network.place(&opts.program, &run_id)?;
     let before = opts.network.hosts().map(|h| h.snapshot()).transpose()?;
@@ -282,6 +325,8 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
     let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
     let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];
     let mut stopped = None;
+    let mut fleet_stop = fleet.map(|f| f.stop.subscribe());
+    let raise = || fleet.inspect(|f| f.raise());
     while ends.len() < NodeId::ALL.len() {
         tokio::select! {
             end = rx.recv() => match end {
@@ -290,23 +335,32 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
                     pids[end.0] = None;
                     ends.push(end);
                     if failed && escalate.is_none() {
+                        raise();
                         escalate = Some(Box::pin(tokio::time::sleep(grace)));
                     }
                 }
                 None => break,
             },
+            first = first_stop(fleet_stop.as_mut()), if stopped.is_none() && escalate.is_none() => {
+                stopped = Some(format!("was stopped with its fleet (loop {first} failed or was stopped)"));
+                signal_all(&pids, Signal::SIGTERM);
+                escalate = Some(Box::pin(tokio::time::sleep(grace)));
+            }
             _ = sigint.recv() => {
                 stopped.get_or_insert_with(|| "interrupted (SIGINT)".to_string());
+                raise();
                 signal_all(&pids, Signal::SIGTERM);
                 escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
             }
             _ = sigterm.recv() => {
                 stopped.get_or_insert_with(|| "terminated (SIGTERM)".to_string());
+                raise();
                 signal_all(&pids, Signal::SIGTERM);
                 escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
             }
             _ = &mut deadline, if stopped.is_none() => {
                 stopped = Some(format!("timed out after {:.0?}", opts.timeout));
+                raise();
                 signal_all(&pids, Signal::SIGTERM);
                 escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
             }
@@ -328,6 +382,10 @@ pub async fn launch(opts: &LaunchOptions) -> Result<Launched> {
             None
         }
     });
+    if let Some(f) = fleet {
+        // A closed channel means the arbiter is gone too.
+        let _ = f.released.clone().wait_for(|&released| released).await;
+    }
     let cleanup = scope.cleanup();
     let leftovers = scope.leftovers();
     if let Err(e) = cleanup {

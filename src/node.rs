@@ -2,18 +2,21 @@
 //! opens the node's transport (iceoryx2 on one host, or Zenoh across hosts), runs the node's state machine in the generic shell loop
 //! ([`transport::endpoint::run`]), and leaves its report for the launcher.
 
+use std::cell::Cell;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
 use proto::report::{NodeReport, RunInfo};
-use proto::{Clock, Machine, NodeId, Override, Pace, Scenario, ScenarioError};
+use proto::{Clock, Machine, MediumChannel, NodeId, Override, Pace, Scenario, ScenarioError};
 use transport::endpoint::{self, Endpoint, Stop};
-use transport::iox2::Iox2;
+use transport::iox2::{Iox2, Line};
 use transport::link::Lossy;
+use transport::medium::Consulted;
 use transport::tap::{Tap, Traced};
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
@@ -114,6 +117,11 @@ pub struct NodeArgs {
     /// Write this node's report (counts, timings, its part of the trace) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Observer of a fleet's loop (`etcnet run --loops`, lock-step, iceoryx2): each step's
+    /// event frames wait for the grant of the fleet's arbiter (the scenario's `[medium]`),
+    /// asked over the run's medium channels.
+    #[arg(long)]
+    pub medium: bool,
     /// Record every frame this node sends and receives, and the shell's calls into its state
     /// machine, into DIR/<node>.rec (what `etcnet run --record` merges into MCAP).
     #[arg(long, value_name = "DIR")]
@@ -277,12 +285,22 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         None => None,
     };
+    if args.medium && (node != NodeId::Observer || args.clock != Clock::Lockstep || args.transport != Backend::Iceoryx2) {
+        return Err(NodeError::Argument("--medium is for the observer, lock-step, over iceoryx2".into()));
+    }
     let transport = args.open(node)?;
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
     let result = match node {
         NodeId::Plant => drive(PlantNode::new(s, pace), transport, s, r, args, report),
+        NodeId::Observer if args.medium => {
+            let line = Line::open(&RunScope::new(&args.run_id)?, "observer-medium", MediumChannel::Request, MediumChannel::Grant)?;
+            let margin = Rc::new(Cell::new(f64::INFINITY));
+            let timeout = Duration::from_millis(args.peer_timeout_ms);
+            let transport = Consulted::new(transport, line, Rc::clone(&margin), s.medium.overflow, timeout, crate::stop::requested);
+            drive(Margined { inner: ObserverNode::new(s, pace), margin }, transport, s, r, args, report)
+        }
         NodeId::Observer => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
         NodeId::Controller => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
     };
@@ -295,6 +313,41 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     });
     let recorded = recorder.map_or(Ok(()), |r| r.finish().map_err(NodeError::Recording));
     result.and(recorded)
+}
+
+/// The observer, its trigger margin handed to the medium ([`Consulted`]) whenever it has a
+/// message to send: the margin of the step it has just decided.
+struct Margined {
+    inner: ObserverNode,
+    margin: Rc<Cell<f64>>,
+}
+
+impl Machine for Margined {
+    fn node(&self) -> NodeId {
+        self.inner.node()
+    }
+    fn start(&mut self, now: proto::Time) {
+        self.inner.start(now);
+    }
+    fn handle_message(&mut self, now: proto::Time, msg: &proto::Msg) {
+        self.inner.handle_message(now, msg);
+    }
+    fn handle_timeout(&mut self, now: proto::Time) {
+        self.inner.handle_timeout(now);
+    }
+    fn poll_transmit(&mut self) -> Option<&proto::Msg> {
+        self.margin.set(self.inner.margin());
+        self.inner.poll_transmit()
+    }
+    fn poll_timeout(&self) -> Option<proto::Time> {
+        self.inner.poll_timeout()
+    }
+    fn status(&self) -> &proto::Status {
+        self.inner.status()
+    }
+    fn report(&mut self) -> &mut NodeReport {
+        self.inner.report()
+    }
 }
 
 /// Runs `machine` over `transport`, through a tap and traced when recording. The machine's

@@ -7,6 +7,7 @@
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
+use crate::medium::{Grant, Request};
 use crate::message::{Channel, Control, Event, Gap, Msg, Output, Start, Tick};
 
 /// The frame header's magic bytes.
@@ -82,6 +83,17 @@ impl Message for Start {
         }
         Ok(())
     }
+}
+
+/// The medium's messages (`etcnet run --loops`), on its own channels, never on a loop's link.
+impl Message for Request {
+    const KIND: u8 = 7;
+    const NAME: &'static str = "medium_request";
+}
+
+impl Message for Grant {
+    const KIND: u8 = 8;
+    const NAME: &'static str = "medium_grant";
 }
 
 /// Why a frame was rejected.

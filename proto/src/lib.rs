@@ -17,4 +17,4 @@ pub use machine::{Fault, Machine, Pace, Status, Time};
 pub use message::{Control, Event, Gap, Msg, Output, Start, Tick};
 pub use report::Clock;
 pub use scenario::{Override, Pattern, Scenario, ScenarioError, TriggerMode};
-pub use topology::{Channel, ChannelKind, Link, NodeId};
+pub use topology::{Channel, ChannelKind, Link, MediumChannel, NodeId};

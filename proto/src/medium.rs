@@ -1,8 +1,10 @@
 //! The scenario's shared medium (`[medium]`): how many event frames per step the medium that
 //! every loop of a fleet shares carries, in what order it grants them, and what becomes of a
 //! frame that does not fit. Absent, the medium is unlimited: every loop's events go through as
-//! if on a link of its own. Read by `etcnet fleet` (lock-step, in one process); the model is
-//! `transport::medium`, what the keys mean `docs/FLEET.md`.
+//! if on a link of its own. Read by `etcnet fleet` (lock-step, in one process) and `etcnet run
+//! --loops` (lock-step, as processes: [`Request`] and [`Grant`] are the messages between each
+//! loop's observer and the fleet's arbiter, on the channels of [`crate::topology::MediumChannel`]);
+//! the model is `transport::medium`, what the keys mean `docs/FLEET.md`.
 //!
 //! ```toml
 //! [medium]
@@ -69,6 +71,34 @@ impl std::fmt::Display for Overflow {
             Overflow::Delay => "delay",
         })
     }
+}
+
+/// What the medium did with one loop's event frames: `offered = delivered + dropped + held`
+/// (`held`: still waiting when the run ended); `delayed` counts frames held past their step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MediumCount {
+    pub offered: u64,
+    pub delivered: u64,
+    pub dropped: u64,
+    pub delayed: u64,
+    pub held: u64,
+}
+
+/// Observer to arbiter, once a step (lock-step): step `k` is decided, `waiting` event frames
+/// wait at the loop's gate, and the observer's trigger margin is `margin` (`|xhat(k) -
+/// xhat(k_s)|^2 - T` of (67), infinite before the first event), the priority protocol's key.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Request {
+    pub k: u64,
+    pub waiting: u32,
+    pub margin: f64,
+}
+
+/// Arbiter to observer: at step `k` the loop may send `frames` of its waiting event frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Grant {
+    pub k: u64,
+    pub frames: u32,
 }
 
 impl MediumConfig {

@@ -189,6 +189,10 @@ pub struct NodeReport {
     pub blames: Vec<NodeId>,
     /// The step at which this node's own signals diverged, if they did.
     pub diverged_at: Option<u64>,
+    /// Observer of a fleet's loop (`etcnet run --loops`): what the shared medium did with its
+    /// event frames.
+    #[serde(default)]
+    pub medium: Option<crate::medium::MediumCount>,
     /// The real-time knobs asked for and how each went, e.g. `SCHED_FIFO 50 applied (...)`.
     pub knobs: Vec<String>,
     pub rows: Rows,
@@ -229,6 +233,7 @@ impl NodeReport {
             error: None,
             blames: Vec::new(),
             diverged_at: None,
+            medium: None,
             knobs: Vec::new(),
             rows,
             run: None,

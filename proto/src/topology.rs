@@ -151,6 +151,28 @@ impl std::fmt::Display for Channel {
     }
 }
 
+/// The channels of a fleet's medium (`etcnet run --loops`, lock-step): between a loop's observer
+/// and the fleet's arbiter, below the loop's own run prefix. Not channels of the loop: no link
+/// carries them, no node's traffic counts them, and the event link carries nothing but events.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MediumChannel {
+    /// Observer to arbiter: `(k, frames waiting, trigger margin)`, once a step.
+    Request,
+    /// Arbiter to observer: `(k, frames granted)`, once a step.
+    Grant,
+}
+
+impl MediumChannel {
+    /// The topic name, below the loop's run prefix.
+    pub fn service(self) -> &'static str {
+        match self {
+            MediumChannel::Request => "medium_request",
+            MediumChannel::Grant => "medium_grant",
+        }
+    }
+}
+
 /// A route from one node to another, carrying one data channel (they may be on different hosts).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Link {

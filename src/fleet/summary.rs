@@ -4,7 +4,9 @@
 
 use serde::Serialize;
 
-use super::{LoopResult, MediumCount};
+use proto::medium::MediumConfig;
+
+use super::{LoopResult, MediumCount, Vary};
 use crate::summary::count;
 
 /// Median, 90th percentile (nearest rank) and worst (largest) over the loops.
@@ -98,6 +100,29 @@ impl FleetSummary {
                 .map(|r| LoopLine { events: r.figures.events, mste: r.figures.mste, medium: r.medium, diverged: r.figures.diverged.clone() })
                 .collect(),
         }
+    }
+
+    /// With the run's description: the scenario, the medium, the `--vary` rules and their seed,
+    /// and how long the loops took.
+    pub fn described(mut self, scenario: &str, medium: &MediumConfig, seed: u64, vary: &[Vary], seconds: f64) -> Self {
+        self.scenario = scenario.to_string();
+        self.capacity = medium.capacity;
+        self.protocol = medium.protocol.to_string();
+        self.overflow = medium.overflow.to_string();
+        self.seed = seed;
+        self.vary = vary.iter().map(Vary::to_string).collect();
+        self.seconds = seconds;
+        self.loop_steps_per_second = self.steps as f64 / seconds.max(1e-9);
+        self
+    }
+
+    /// A row per loop: its events, MSTE, and the frames the medium dropped and delayed.
+    pub fn loop_table(&self) -> String {
+        let mut out = format!("{:<6}{:>10}{:>16}{:>10}{:>10}\n", "loop", "events", "MSTE", "dropped", "delayed");
+        for (i, l) in self.per_loop.iter().enumerate() {
+            out += &format!("{i:<6}{:>10}{:>16.9}{:>10}{:>10}\n", l.events, l.mste, l.medium.dropped, l.medium.delayed);
+        }
+        out
     }
 
     /// The table `etcnet fleet` prints.

@@ -61,7 +61,9 @@ use iceoryx2::port::{BackpressureAction, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+mod line;
 mod monitor;
+pub use line::Line;
 pub use monitor::Monitor;
 
 /// Frames a subscriber can hold per publisher before the publisher blocks.
@@ -203,6 +205,9 @@ pub enum Error {
     /// started twice, or another process publishing into the run).
     #[error("service {service:?} already has its {max} publisher(s): is this node already running in this run, or another process publishing into it?")]
     PublisherTaken { service: String, max: usize },
+    /// A fleet's medium failed the observer: its arbiter did not answer, or out of step.
+    #[error("the medium: {0}")]
+    Medium(String),
     /// A stop signal arrived while waiting.
     #[error("stopped by a signal")]
     Stopped,

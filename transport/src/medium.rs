@@ -3,7 +3,8 @@
 //! step ([`arbitrate`], over every loop that shares it); [`Gate::grant`] then sends the frames
 //! granted, drops or keeps the rest (`medium.overflow`), and sends the tick announcing how many
 //! event frames it let through, as the link model does ([`crate::link`]). Lock-step only: a step
-//! is the medium's unit of time. What the keys mean is `docs/FLEET.md`.
+//! is the medium's unit of time. As processes ([`Consulted`]), the gate asks the fleet's arbiter
+//! over a line of its own for each step's grant. What the keys mean is `docs/FLEET.md`.
 //!
 //! Counts per gate: every frame the observer offered is, at the end, delivered, dropped, or still
 //! held (`offered = delivered + dropped + held`); `delayed` counts the frames held past their
@@ -195,6 +196,9 @@ impl Arbiter {
         }
     }
 }
+
+mod consult;
+pub use consult::Consulted;
 
 #[cfg(test)]
 mod tests;

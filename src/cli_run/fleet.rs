@@ -1,0 +1,108 @@
+//! `etcnet run --loops M`: the fleet as `3 M` processes (`etcnet::fleet::processes`), summed up
+//! as `etcnet fleet` sums up its loops, with a row per loop.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::anyhow;
+use etcnet::fleet::processes::{self, MAX_LOOPS, Medium};
+use etcnet::fleet::summary::FleetSummary;
+use etcnet::fleet::{self as fleets, LoopResult};
+use etcnet::launch::LaunchOptions;
+use etcnet::network::Network;
+use etcnet::node::Backend;
+use etcnet::trace;
+use proto::{Clock, NodeId};
+
+use super::{DEFAULT_SCENARIO, Hosts, Outcome, RunArgs, launch_options, timeout};
+use crate::cli::{Failure, link_for, write_json};
+
+/// How long the arbiter waits for the loops' observers to come up: the nodes' default
+/// `--connect-timeout-ms`.
+const CONNECT: Duration = Duration::from_secs(30);
+
+/// `FILE-l<i>.EXT`: loop `i`'s trace beside `path`.
+fn loop_path(path: &Path, i: usize) -> PathBuf {
+    let stem = path.file_stem().map_or_else(|| "trace".into(), |s| s.to_string_lossy().into_owned());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}-l{i}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-l{i}"),
+    };
+    path.with_file_name(name)
+}
+
+/// The flags a fleet of processes does not take, if one is given.
+fn refused(args: &RunArgs) -> Option<&'static str> {
+    [
+        (args.record.is_some(), "--record"),
+        (args.out.plots.is_some(), "--plots"),
+        (args.transport != Backend::Iceoryx2, "--transport zenoh"),
+        (args.hosts != Hosts::Local, "--hosts netns"),
+        (args.tls, "--tls"),
+    ]
+    .into_iter()
+    .find_map(|(given, flag)| given.then_some(flag))
+}
+
+pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
+    if !(1..=MAX_LOOPS).contains(&loops) {
+        return Err(Failure::input(anyhow!("--loops must be in [1, {MAX_LOOPS}] (three processes a loop), got {loops}")));
+    }
+    if let Some(flag) = refused(args) {
+        return Err(Failure::input(anyhow!("{flag} is not built for --loops: a fleet of processes runs over iceoryx2 on this host (one trace per loop with --trace)")));
+    }
+    let seed = args.seed.unwrap_or(0);
+    let name = args.scenario.name(DEFAULT_SCENARIO);
+    let scenarios = fleets::scenarios(name, args.scenario.set(), &args.vary, loops, seed).map_err(Failure::input)?;
+    let medium = scenarios[0].medium.clone();
+    if args.clock == Clock::Realtime && !medium.is_default() {
+        return Err(Failure::input(anyhow!(
+            "--clock realtime with --loops and a [medium] (medium.capacity, medium.protocol, medium.overflow) is not built: the medium is lock-step only (a step is its unit of time); use --clock lockstep, or leave [medium] out for independent loops"
+        )));
+    }
+    link_for(&scenarios[0], args.clock)?;
+    let timeout = timeout(args, scenarios.iter().map(|s| s.steps).max().unwrap_or(0))?;
+    let arbitrated = args.clock == Clock::Lockstep;
+    let opts = scenarios
+        .iter()
+        .map(|s| Ok(LaunchOptions { live: false, medium: arbitrated, ..launch_options(args, s, &Network::Iceoryx2, timeout, None)? }))
+        .collect::<Result<Vec<_>, Failure>>()?;
+    let arbiter = arbitrated.then(|| Medium { config: medium.clone(), steps: scenarios.iter().map(|s| s.steps).collect() });
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::run(e.into()))?;
+    let start = Instant::now();
+    let fleet = runtime.block_on(processes::launch(opts, arbiter, CONNECT))?;
+    let seconds = start.elapsed().as_secs_f64();
+    let outcomes: Vec<Outcome> = fleet.loops.into_iter().zip(&scenarios).map(|(l, s)| Outcome::of(l, s, args.clock)).collect();
+    for o in outcomes.iter().filter(|o| !o.launched.leftovers.is_empty()) {
+        tracing::warn!("run {} left {:?}", o.launched.run_id, o.launched.leftovers);
+    }
+    if let Some(path) = &args.out.trace {
+        for (i, (o, s)) in outcomes.iter().zip(&scenarios).enumerate() {
+            trace::write_file(&loop_path(path, i), s.n, &o.run.records)?;
+        }
+    }
+    let results: Vec<LoopResult> = outcomes
+        .iter()
+        .map(|o| LoopResult {
+            figures: o.figures.clone(),
+            medium: o.launched.report(NodeId::Observer).and_then(|r| r.medium).unwrap_or_default(),
+            records: Vec::new(),
+        })
+        .collect();
+    let summary = FleetSummary::of(&results).described(&scenarios[0].name, &medium, seed, &args.vary, seconds);
+    if let Some(path) = &args.out.summary {
+        write_json(path, &summary)?;
+    }
+    println!("fleet {} of {} processes, loop i's run {}", fleet.fleet_id, 3 * loops, processes::loop_run_id(&fleet.fleet_id, 0).replace("-l0", "-l<i>"));
+    print!("{}{}", summary.loop_table(), summary.table());
+    let failed = |i: usize| outcomes[i].error.as_ref().map(|e| format!("loop {i} (run {}): {e}", outcomes[i].launched.run_id));
+    let error = fleet
+        .arbiter
+        .map(|e| format!("the fleet's arbiter: {e}"))
+        .or_else(|| fleet.first.and_then(failed))
+        .or_else(|| (0..outcomes.len()).find_map(failed));
+    match error {
+        Some(e) => Err(Failure::run(anyhow!(e))),
+        None => Ok(()),
+    }
+}

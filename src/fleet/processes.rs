@@ -1,0 +1,159 @@
+//! `etcnet run --loops M`: the fleet as processes. Each loop is an ordinary run of three nodes
+//! with a run id of its own (`<fleet id>-l<i>`, so its own iceoryx2 prefix), launched and
+//! supervised by [`crate::launch::launch_run`], all `M` at once in the launcher's runtime. With
+//! a medium (lock-step), each observer's gate asks the fleet's arbiter for every step's grant
+//! (`transport::medium::Consulted`), and the arbiter, [`serve`], a thread of the launcher, decides
+//! with the same [`Arbiter`] as `etcnet fleet`, over the loops' medium lines (their own channels,
+//! `proto::MediumChannel`, in each loop's run): the loops' traces are the in-process fleet's.
+//!
+//! A loop whose node fails (killed, diverged, lost) or that is stopped stops the fleet: every
+//! other loop's nodes get SIGTERM, the arbiter ends, and every loop's files are removed once the
+//! arbiter has closed its ports.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Result;
+use proto::codec::{decode, encode_into};
+use proto::medium::{Grant, MediumConfig, Request};
+use proto::MediumChannel;
+use tokio::sync::watch;
+use transport::RunScope;
+use transport::iox2::Line;
+use transport::medium::{Arbiter, Claim};
+
+use crate::launch::{FleetLink, LaunchOptions, Launched, fresh_run_id, launch_run};
+
+/// How often the arbiter, waiting for a request, looks at the fleet's stop.
+const SLICE: Duration = Duration::from_millis(20);
+
+/// The most loops `etcnet run --loops` starts (three processes each; every loop's run id must
+/// fit the transport's limit).
+pub const MAX_LOOPS: usize = 64;
+
+/// The medium a fleet's arbiter runs: its configuration and every loop's steps.
+#[derive(Debug, Clone)]
+pub struct Medium {
+    pub config: MediumConfig,
+    pub steps: Vec<u64>,
+}
+
+/// A finished fleet.
+#[derive(Debug)]
+pub struct FleetLaunched {
+    pub fleet_id: String,
+    /// Per loop, in order.
+    pub loops: Vec<Launched>,
+    /// The loop that stopped the fleet (failed or was stopped first), if one did.
+    pub first: Option<usize>,
+    /// Why the arbiter failed, if it did.
+    pub arbiter: Option<String>,
+}
+
+/// Loop `i`'s run id in fleet `fleet_id`.
+pub fn loop_run_id(fleet_id: &str, i: usize) -> String {
+    format!("{fleet_id}-l{i}")
+}
+
+/// Runs one loop per entry of `opts` (each with its own scenario), on `medium` if given, to
+/// the end of every loop.
+pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: Duration) -> Result<FleetLaunched> {
+    let fleet_id = fresh_run_id();
+    let ids: Vec<String> = (0..opts.len()).map(|i| loop_run_id(&fleet_id, i)).collect();
+    for id in &ids {
+        RunScope::new(id)?;
+    }
+    let stop = Arc::new(watch::channel(None).0);
+    let (released_tx, released) = watch::channel(medium.is_none());
+    let arbiter = medium.map(|m| {
+        let (ids, stop) = (ids.clone(), stop.subscribe());
+        let timeout = opts.iter().map(|o| o.timeout).max().unwrap_or_default();
+        std::thread::spawn(move || {
+            let served = serve(&ids, &m, connect, timeout, &|| stop.borrow().is_some());
+            released_tx.send_replace(true);
+            served
+        })
+    });
+    let local = tokio::task::LocalSet::new();
+    let runs: Vec<_> = opts
+        .into_iter()
+        .zip(&ids)
+        .enumerate()
+        .map(|(index, (o, id))| {
+            let link = FleetLink { index, stop: Arc::clone(&stop), released: released.clone() };
+            let id = id.clone();
+            local.spawn_local(async move {
+                let launched = launch_run(&o, &id, Some(&link)).await;
+                if launched.is_err() {
+                    link.raise();
+                }
+                launched
+            })
+        })
+        .collect();
+    let loops = local
+        .run_until(async {
+            let mut loops = Vec::with_capacity(runs.len());
+            for run in runs {
+                loops.push(run.await?);
+            }
+            anyhow::Ok(loops)
+        })
+        .await;
+    let arbiter = match arbiter.map(std::thread::JoinHandle::join) {
+        None | Some(Ok(Ok(()))) => None,
+        Some(Ok(Err(e))) => Some(e),
+        Some(Err(_)) => Some("the arbiter's thread panicked".to_string()),
+    };
+    let loops = loops?.into_iter().collect::<Result<Vec<_>>>()?;
+    let first = *stop.borrow();
+    Ok(FleetLaunched { fleet_id, loops, first, arbiter })
+}
+
+/// The fleet's arbiter over the loops of `run_ids` (loop `i` takes `medium.steps[i]` steps):
+/// every step, one [`Request`] from each loop still running (in loop order), one decision of
+/// [`Arbiter::arbitrate`] over all of them (a loop that has ended claims nothing, as in
+/// `etcnet fleet`), and one [`Grant`] back to each. Ends after the last step, or once `stop`
+/// says so; waits for a request at most `timeout`.
+pub fn serve(run_ids: &[String], medium: &Medium, connect: Duration, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), String> {
+    let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
+    let mut lines = Vec::with_capacity(run_ids.len());
+    for (i, id) in run_ids.iter().enumerate() {
+        let scope = RunScope::new(id).map_err(at(i))?;
+        lines.push(Line::open(&scope, "medium", MediumChannel::Grant, MediumChannel::Request).map_err(at(i))?);
+    }
+    for (i, line) in lines.iter_mut().enumerate() {
+        match line.connect(connect, stop) {
+            Err(transport::Error::Stopped) => return Ok(()),
+            connected => connected.map_err(at(i))?,
+        }
+    }
+    let mut arbiter = Arbiter::new(medium.config.protocol, medium.config.capacity);
+    let (mut claims, mut grants, mut frame) = (Vec::with_capacity(lines.len()), Vec::new(), Vec::new());
+    let last = medium.steps.iter().copied().max().unwrap_or(0);
+    for k in 0..last {
+        claims.clear();
+        for (i, line) in lines.iter_mut().enumerate() {
+            if k >= medium.steps[i] {
+                claims.push(Claim { waiting: 0, margin: f64::NEG_INFINITY });
+                continue;
+            }
+            let request = match line.recv(timeout, SLICE, stop) {
+                Err(transport::Error::Stopped) => return Ok(()),
+                received => received.map_err(at(i))?,
+            };
+            let request = request.ok_or_else(|| format!("loop {i} (run {}): no request for step {k} within {timeout:?}", run_ids[i]))?;
+            let request: Request = decode(&request, 0).map_err(|e| format!("loop {i}: a request that does not decode: {e}"))?;
+            if request.k != k {
+                return Err(format!("loop {i}: a request for step {} at step {k}", request.k));
+            }
+            claims.push(Claim { waiting: request.waiting as usize, margin: request.margin });
+        }
+        arbiter.arbitrate(&claims, &mut grants);
+        for (i, line) in lines.iter_mut().enumerate().filter(|(i, _)| k < medium.steps[*i]) {
+            encode_into(&Grant { k, frames: grants[i] as u32 }, &mut frame);
+            line.send(&frame).map_err(at(i))?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,108 @@
+//! [`Consulted`]: the medium at the sender of a process fleet (`etcnet run --loops`, lock-step).
+//! The observer's [`Gate`] holds its event frames and its tick of step `k` as in the in-process
+//! fleet; when the tick comes, the observer asks the fleet's arbiter over its own [`Line`]
+//! ([`Request`]: `k`, the frames waiting, the trigger margin), waits for the [`Grant`], and lets
+//! the gate send what was granted, then the tick. The arbiter decides with the same
+//! [`super::Arbiter`] as `etcnet fleet`, so the loop's trace is the in-process fleet's.
+
+use std::cell::Cell;
+use std::rc::Rc;
+use std::time::Duration;
+
+use proto::codec::{decode, encode_into, frame_step};
+use proto::medium::{Grant, MediumCount, Overflow, Request};
+use proto::Channel;
+
+use super::Gate;
+use crate::iox2::Line;
+use crate::{Error, Transport};
+
+/// How often a wait for the grant looks at the stop flag.
+const SLICE: Duration = Duration::from_millis(20);
+
+/// An observer's transport whose event frames wait for the fleet's arbiter.
+#[derive(Debug)]
+pub struct Consulted<T> {
+    gate: Gate<T>,
+    line: Line,
+    /// The observer's trigger margin at its newest step, written by its shell.
+    margin: Rc<Cell<f64>>,
+    overflow: Overflow,
+    /// The arbiter is lost when a grant takes longer than this.
+    timeout: Duration,
+    stop: fn() -> bool,
+    frame: Vec<u8>,
+}
+
+impl<T: Transport> Consulted<T> {
+    /// `inner` behind a gate, arbitrated over `line`; `margin` is kept up to date by whoever
+    /// drives the observer; a grant later than `timeout` is an error, and so is `stop`.
+    pub fn new(
+        inner: T,
+        line: Line,
+        margin: Rc<Cell<f64>>,
+        overflow: Overflow,
+        timeout: Duration,
+        stop: fn() -> bool,
+    ) -> Self {
+        Self { gate: Gate::new(inner), line, margin, overflow, timeout, stop, frame: Vec::new() }
+    }
+
+    /// Asks the arbiter about step `k` and waits for its word.
+    fn arbitrate(&mut self, k: u64) -> Result<usize, Error> {
+        let waiting = u32::try_from(self.gate.waiting()).unwrap_or(u32::MAX);
+        encode_into(&Request { k, waiting, margin: self.margin.get() }, &mut self.frame);
+        self.line.send(&self.frame)?;
+        let lost = |why: String| Error::Medium(format!("step {k}: {why}"));
+        let frame = self
+            .line
+            .recv(self.timeout, SLICE, &self.stop)?
+            .ok_or_else(|| lost(format!("no grant from the fleet's arbiter within {:?}", self.timeout)))?;
+        let grant: Grant = decode(&frame, 0).map_err(|e| lost(format!("the arbiter's frame: {e}")))?;
+        if grant.k != k {
+            return Err(lost(format!("the arbiter granted step {}", grant.k)));
+        }
+        Ok(grant.frames as usize)
+    }
+}
+
+impl<T: Transport> Transport for Consulted<T> {
+    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+        self.gate.connect(timeout, stop)?;
+        self.line.connect(timeout, stop)
+    }
+
+    fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
+        self.gate.send(channel, frame)?;
+        if channel != Channel::SimClock {
+            return Ok(());
+        }
+        let k = frame_step(frame).ok_or_else(|| Error::Medium("a tick without its step".into()))?;
+        let granted = self.arbitrate(k)?;
+        self.gate.grant(granted, self.overflow)
+    }
+
+    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
+        self.gate.try_recv(buf)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
+        self.gate.wait(timeout)
+    }
+
+    fn close_inputs(&mut self) {
+        self.gate.close_inputs();
+    }
+
+    fn linger(&mut self, timeout: Duration) {
+        self.gate.linger(timeout);
+    }
+
+    /// The inner transport's counts, and what the medium did with the event frames.
+    fn count_into(&self, report: &mut proto::report::NodeReport) {
+        self.gate.count_into(report);
+        let c = self.gate.counts();
+        let held = self.gate.waiting() as u64;
+        report.medium = Some(MediumCount { offered: c.offered, delivered: c.delivered, dropped: c.dropped, delayed: c.delayed, held });
+    }
+}
