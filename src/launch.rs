@@ -300,6 +300,7 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
         pids.push(child.id());
         let stderr = child.stderr.take().expect("stderr is piped");
         let tx = tx.clone();
+        let tag = fleet.map_or_else(|| node.name().to_string(), |f| format!("l{} {}", f.index, node.name()));
         tokio::spawn(async move {
             let mut lines = BufReader::new(stderr).lines();
             let mut last_error = None;
@@ -307,7 +308,7 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
                 if line.contains("ERROR") {
                     last_error = Some(line.clone());
                 }
-                eprintln!("[{}] {line}", NodeId::ALL[i].name());
+                eprintln!("[{tag}] {line}");
             }
             let status = child.wait().await.ok();
             let _ = tx.send((i, status, last_error));

@@ -1,0 +1,164 @@
+//! `etcnet run --loops M`: the fleet as processes (three a loop, over iceoryx2, the arbiter in
+//! the launcher). In lock-step every loop's trace is `etcnet fleet`'s bit for bit, under both
+//! protocols and both overflows, on a medium that drops or delays; a node killed in one loop ends
+//! the whole fleet naming loop and node, and leaves nothing behind; bad combinations exit 2
+//! naming the flag or key.
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use etcnet::fleet::{self, Vary};
+use proto::Override;
+
+fn etcnet() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_etcnet"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("etcnet-fp-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+const VARY: &str = "plant.x0.0=uniform(-0.3,0.3)";
+
+/// The fleet id `etcnet run --loops` prints first.
+fn fleet_id(stdout: &str) -> String {
+    let line = stdout.lines().find(|l| l.starts_with("fleet r")).unwrap_or_else(|| panic!("no fleet id in {stdout}"));
+    line.split_whitespace().nth(1).unwrap().to_string()
+}
+
+fn assert_nothing_left(fleet: &str, loops: usize) {
+    for i in 0..loops {
+        let id = etcnet::fleet::processes::loop_run_id(fleet, i);
+        let scope = transport::RunScope::new(&id).unwrap();
+        assert_eq!(scope.leftovers(), Vec::<PathBuf>::new(), "loop {i} (run {id}) left shared memory behind");
+    }
+}
+
+#[test]
+fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
+    for (scenario, medium) in [
+        ("paper_kmax", ["medium.capacity=2", "medium.protocol=round_robin", "medium.overflow=drop"]),
+        ("paper_kmax", ["medium.capacity=2", "medium.protocol=priority", "medium.overflow=drop"]),
+        ("paper_watch", ["medium.capacity=2", "medium.protocol=priority", "medium.overflow=delay"]),
+        ("paper_kmax", ["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=delay"]),
+    ] {
+        let tag = format!("{scenario}-{}", medium.join("-"));
+        let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
+        let mut set = vec!["steps=300"];
+        set.extend(medium);
+        let mut cmd = etcnet();
+        cmd.args(["run", "--loops", "4", "--scenario", scenario, "--vary", VARY, "--seed", "7"]);
+        for s in &set {
+            cmd.args(["--set", s]);
+        }
+        let out = cmd.arg("--trace").arg(&trace).arg("--summary").arg(&summary).output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{tag}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+        assert_nothing_left(&fleet_id(&stdout), 4);
+
+        let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+        let vary: Vec<Vary> = vec![VARY.parse().unwrap()];
+        let scenarios = fleet::scenarios(scenario, &o, &vary, 4, 7).unwrap();
+        let results = fleet::run(&scenarios, &scenarios[0].medium, true, || {});
+        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+        let mut squeezed = 0;
+        for (i, r) in results.iter().enumerate() {
+            let mut want = Vec::new();
+            etcnet::trace::write(&mut want, scenarios[i].n, &r.records).unwrap();
+            let file = trace.with_file_name(format!("{tag}-l{i}.csv"));
+            assert!(std::fs::read(&file).unwrap() == want, "{tag}: loop {i}'s trace differs from etcnet fleet's");
+            let line = &json["per_loop"][i];
+            assert_eq!(line["events"], r.figures.events, "{tag} loop {i}");
+            assert_eq!(line["mste"].as_f64().unwrap().to_bits(), r.figures.mste.to_bits(), "{tag} loop {i}");
+            assert_eq!(line["medium"], serde_json::to_value(r.medium).unwrap(), "{tag} loop {i}");
+            squeezed += r.medium.dropped + r.medium.delayed;
+        }
+        assert!(squeezed > 0, "{tag}: the medium must drop or delay frames for the test to mean anything");
+    }
+}
+
+/// The pids of the launcher's node processes, with their command lines.
+fn nodes(launcher: u32) -> Vec<(i32, String)> {
+    let children = std::fs::read_to_string(format!("/proc/{launcher}/task/{launcher}/children")).unwrap();
+    children
+        .split_whitespace()
+        .map(|p| {
+            let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
+            (p.parse().unwrap(), String::from_utf8_lossy(&cmd).replace('\0', " "))
+        })
+        .collect()
+}
+
+#[test]
+fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_nothing() {
+    let mut child = etcnet()
+        .args(["run", "--loops", "4", "--scenario", "paper_kmax", "--set", "steps=1000000", "--set", "medium.capacity=2"])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, lines) = mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut seen: Vec<String> = Vec::new();
+    let until = Instant::now() + Duration::from_secs(60);
+    while seen.iter().filter(|l| l.contains("node connected")).count() < 12 {
+        match lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+            Ok(l) => seen.push(l),
+            Err(_) => panic!("not all 12 nodes connected: {seen:#?}"),
+        }
+    }
+    let nodes = nodes(child.id());
+    assert_eq!(nodes.len(), 12, "{nodes:?}");
+    let (victim, _) = nodes.iter().find(|(_, cmd)| cmd.contains("node observer") && cmd.contains("-l2 ")).expect("loop 2's observer");
+    assert!(Command::new("kill").args(["-9", &victim.to_string()]).status().unwrap().success());
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(start.elapsed() < Duration::from_secs(30), "the fleet did not end within 30 s of the kill");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut stdout = String::new();
+    std::io::Read::read_to_string(child.stdout.as_mut().unwrap(), &mut stdout).unwrap();
+    seen.extend(lines.iter());
+    let stderr = seen.join("\n");
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("error: loop 2 (run ") && stderr.contains("observer-node failed: it was killed by signal 9"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for (pid, cmd) in &nodes {
+        assert!(std::fs::metadata(format!("/proc/{pid}")).is_err(), "{cmd} outlived the fleet");
+    }
+    assert_nothing_left(&fleet_id(&stdout), 4);
+}
+
+#[test]
+fn bad_combinations_exit_2_naming_the_flag_or_key() {
+    for (args, named) in [
+        (&["--loops", "0"][..], "--loops"),
+        (&["--loops", "65"][..], "--loops"),
+        (&["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3"][..], "--clock realtime"),
+        (&["--loops", "2", "--transport", "zenoh"][..], "--transport zenoh"),
+        (&["--loops", "2", "--record", "x.mcap"][..], "--record"),
+        (&["--loops", "2", "--set", "medium.capacity=0"][..], "medium.capacity"),
+        (&["--loops", "2", "--vary", "medium.capacity=list(1,2)"][..], "medium.capacity"),
+        (&["--loops", "2", "--vary", "plant.x0.0=gauss(0,1)"][..], "gauss"),
+        (&["--vary", VARY][..], "--loops"),
+    ] {
+        let out = etcnet().arg("run").args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(named), "{args:?}: expected `{named}` in {stderr}");
+    }
+}
