@@ -47,8 +47,8 @@ pub struct LaunchOptions {
     pub record_dir: Option<PathBuf>,
     /// Write the run's iceoryx2 config and say how to attach to the run live.
     pub live: bool,
-    /// The run is a loop of a fleet whose medium arbitrates its events: the observer consults
-    /// the fleet's arbiter (`etcnet node observer --medium`).
+    /// The run is a loop of a fleet whose medium arbitrates its events: its nodes begin at the
+    /// fleet's go and the observer consults the fleet's arbiter (`etcnet node --medium`).
     pub medium: bool,
 }
 
@@ -208,7 +208,7 @@ fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, di
     if opts.rt.lock_memory {
         cmd.arg("--lock-memory");
     }
-    if opts.medium && node == NodeId::Observer {
+    if opts.medium {
         cmd.arg("--medium");
     }
     if let Some(d) = &opts.record_dir {

@@ -14,9 +14,9 @@ use plant_node::PlantNode;
 use proto::report::{NodeReport, RunInfo};
 use proto::{Clock, Machine, MediumChannel, NodeId, Override, Pace, Scenario, ScenarioError};
 use transport::endpoint::{self, Endpoint, Stop};
-use transport::iox2::{Iox2, Line};
+use transport::iox2::{GoWait, Iox2, Line};
 use transport::link::Lossy;
-use transport::medium::Consulted;
+use transport::medium::{AfterGo, Consulted};
 use transport::tap::{Tap, Traced};
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
@@ -117,9 +117,9 @@ pub struct NodeArgs {
     /// Write this node's report (counts, timings, its part of the trace) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Observer of a fleet's loop (`etcnet run --loops`, lock-step, iceoryx2): each step's
-    /// event frames wait for the grant of the fleet's arbiter (the scenario's `[medium]`),
-    /// asked over the run's medium channels.
+    /// A node of a fleet's loop (`etcnet run --loops`, lock-step, iceoryx2): it begins at the
+    /// fleet's go, and the observer's event frames wait each step for the grant of the fleet's
+    /// arbiter (the scenario's `[medium]`), asked over the run's medium channels.
     #[arg(long)]
     pub medium: bool,
     /// Record every frame this node sends and receives, and the shell's calls into its state
@@ -285,23 +285,26 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         None => None,
     };
-    if args.medium && (node != NodeId::Observer || args.clock != Clock::Lockstep || args.transport != Backend::Iceoryx2) {
-        return Err(NodeError::Argument("--medium is for the observer, lock-step, over iceoryx2".into()));
+    if args.medium && (args.clock != Clock::Lockstep || args.transport != Backend::Iceoryx2) {
+        return Err(NodeError::Argument("--medium is for lock-step over iceoryx2".into()));
     }
     let transport = args.open(node)?;
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
+    let go = || GoWait::open(&RunScope::new(&args.run_id)?, &format!("{}-go", node.process()));
     let result = match node {
+        NodeId::Plant if args.medium => drive(PlantNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report),
         NodeId::Plant => drive(PlantNode::new(s, pace), transport, s, r, args, report),
         NodeId::Observer if args.medium => {
             let line = Line::open(&RunScope::new(&args.run_id)?, "observer-medium", MediumChannel::Request, MediumChannel::Grant)?;
             let margin = Rc::new(Cell::new(f64::INFINITY));
             let timeout = Duration::from_millis(args.peer_timeout_ms);
             let transport = Consulted::new(transport, line, Rc::clone(&margin), s.medium.overflow, timeout, crate::stop::requested);
-            drive(Margined { inner: ObserverNode::new(s, pace), margin }, transport, s, r, args, report)
+            drive(Margined { inner: ObserverNode::new(s, pace), margin }, AfterGo::new(transport, go()?), s, r, args, report)
         }
         NodeId::Observer => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
+        NodeId::Controller if args.medium => drive(ControllerNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report),
         NodeId::Controller => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
     };
     report.run = Some(RunInfo {

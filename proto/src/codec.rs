@@ -7,7 +7,7 @@
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::medium::{Grant, Request};
+use crate::medium::{Go, Grant, Request};
 use crate::message::{Channel, Control, Event, Gap, Msg, Output, Start, Tick};
 
 /// The frame header's magic bytes.
@@ -94,6 +94,11 @@ impl Message for Request {
 impl Message for Grant {
     const KIND: u8 = 8;
     const NAME: &'static str = "medium_grant";
+}
+
+impl Message for Go {
+    const KIND: u8 = 9;
+    const NAME: &'static str = "medium_go";
 }
 
 /// Why a frame was rejected.
@@ -280,6 +285,14 @@ mod tests {
         assert_eq!(decode::<Start>(&encode(&st), 2).unwrap(), st);
         let gap = Gap { k: 11 };
         assert_eq!(decode::<Gap>(&encode(&gap), 2).unwrap(), gap);
+        for margin in [f64::INFINITY, -0.0, -1e-300, 0.1 + 0.2] {
+            let r = Request { k: 5, waiting: 3, margin };
+            assert_eq!(decode::<Request>(&encode(&r), 0).unwrap().margin.to_bits(), margin.to_bits());
+        }
+        let g = Grant { k: 5, frames: 2 };
+        assert_eq!(decode::<Grant>(&encode(&g), 0).unwrap(), g);
+        assert_eq!(decode::<Go>(&encode(&Go { loops: 4 }), 0).unwrap(), Go { loops: 4 });
+        assert!(decode::<Grant>(&encode(&Request { k: 5, waiting: 3, margin: 0.0 }), 0).is_err(), "a request is no grant");
         for m in [
             Msg::Output(o.clone()),
             Msg::Event(e.clone()),

@@ -3,8 +3,8 @@
 //! frame that does not fit. Absent, the medium is unlimited: every loop's events go through as
 //! if on a link of its own. Read by `etcnet fleet` (lock-step, in one process) and `etcnet run
 //! --loops` (lock-step, as processes: [`Request`] and [`Grant`] are the messages between each
-//! loop's observer and the fleet's arbiter, on the channels of [`crate::topology::MediumChannel`]);
-//! the model is `transport::medium`, what the keys mean `docs/FLEET.md`.
+//! loop's observer and the fleet's arbiter, [`Go`] the arbiter's word to every node that the
+//! fleet is up, on the channels of [`crate::topology::MediumChannel`]); the model is `transport::medium`, what the keys mean `docs/FLEET.md`.
 //!
 //! ```toml
 //! [medium]
@@ -99,6 +99,12 @@ pub struct Request {
 pub struct Grant {
     pub k: u64,
     pub frames: u32,
+}
+
+/// Arbiter to each loop's nodes, once: all `loops` loops of the fleet are connected; begin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Go {
+    pub loops: u32,
 }
 
 impl MediumConfig {

@@ -161,6 +161,9 @@ pub enum MediumChannel {
     Request,
     /// Arbiter to observer: `(k, frames granted)`, once a step.
     Grant,
+    /// Arbiter to the loop's three nodes, once: every loop of the fleet is up, begin. Without it
+    /// a loop up early would wait for its first grant (all loops' step 0) past its peer timeout.
+    Go,
 }
 
 impl MediumChannel {
@@ -169,6 +172,7 @@ impl MediumChannel {
         match self {
             MediumChannel::Request => "medium_request",
             MediumChannel::Grant => "medium_grant",
+            MediumChannel::Go => "medium_go",
         }
     }
 }
@@ -232,6 +236,14 @@ mod tests {
         assert_eq!(lockstep, [Channel::Event, Channel::SimClock]);
         let realtime: Vec<Channel> = NodeId::Controller.subscribes(Clock::Realtime).collect();
         assert_eq!(realtime, [Channel::Event, Channel::Start]);
+    }
+
+    #[test]
+    fn the_medium_channels_are_none_of_the_loops() {
+        for m in [MediumChannel::Request, MediumChannel::Grant, MediumChannel::Go] {
+            assert!(Channel::ALL.iter().all(|c| c.service() != m.service()), "{m:?}");
+        }
+        assert_ne!(MediumChannel::Request.service(), MediumChannel::Grant.service());
     }
 
     #[test]

@@ -12,7 +12,9 @@ use etcnet::launch::LaunchOptions;
 use etcnet::network::Network;
 use etcnet::node::Backend;
 use etcnet::trace;
-use proto::{Clock, NodeId};
+use proto::medium::MediumCount;
+use proto::report::NodeReport;
+use proto::{Channel, Clock, NodeId};
 
 use super::{DEFAULT_SCENARIO, Hosts, Outcome, RunArgs, launch_options, timeout};
 use crate::cli::{Failure, link_for, write_json};
@@ -29,6 +31,15 @@ fn loop_path(path: &Path, i: usize) -> PathBuf {
         None => format!("{stem}-l{i}"),
     };
     path.with_file_name(name)
+}
+
+/// What the medium did with a loop's event frames, from its observer's report; without an
+/// arbiter (real time, no `[medium]`) the medium is unlimited: every frame offered went through.
+fn medium_count(observer: &NodeReport) -> MediumCount {
+    observer.medium.unwrap_or_else(|| {
+        let sent = observer.sent.get(&Channel::Event).map_or(0, |c| c.messages);
+        MediumCount { offered: sent, delivered: sent, ..MediumCount::default() }
+    })
 }
 
 /// The flags a fleet of processes does not take, if one is given.
@@ -85,7 +96,7 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
         .iter()
         .map(|o| LoopResult {
             figures: o.figures.clone(),
-            medium: o.launched.report(NodeId::Observer).and_then(|r| r.medium).unwrap_or_default(),
+            medium: o.launched.report(NodeId::Observer).map(medium_count).unwrap_or_default(),
             records: Vec::new(),
         })
         .collect();

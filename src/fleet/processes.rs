@@ -15,11 +15,11 @@ use std::time::Duration;
 
 use anyhow::Result;
 use proto::codec::{decode, encode_into};
-use proto::medium::{Grant, MediumConfig, Request};
-use proto::MediumChannel;
+use proto::medium::{Go, Grant, MediumConfig, Request};
+use proto::{MediumChannel, NodeId};
 use tokio::sync::watch;
 use transport::RunScope;
-use transport::iox2::Line;
+use transport::iox2::{GoSend, Line};
 use transport::medium::{Arbiter, Claim};
 
 use crate::launch::{FleetLink, LaunchOptions, Launched, fresh_run_id, launch_run};
@@ -111,25 +111,33 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
 }
 
 /// The fleet's arbiter over the loops of `run_ids` (loop `i` takes `medium.steps[i]` steps):
-/// every step, one [`Request`] from each loop still running (in loop order), one decision of
+/// once every loop's observer is on its line and its three nodes wait for the go, the go to all;
+/// then every step, one [`Request`] from each loop still running (in loop order), one decision of
 /// [`Arbiter::arbitrate`] over all of them (a loop that has ended claims nothing, as in
 /// `etcnet fleet`), and one [`Grant`] back to each. Ends after the last step, or once `stop`
 /// says so; waits for a request at most `timeout`.
 pub fn serve(run_ids: &[String], medium: &Medium, connect: Duration, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
-    let mut lines = Vec::with_capacity(run_ids.len());
+    let (mut lines, mut gos) = (Vec::with_capacity(run_ids.len()), Vec::with_capacity(run_ids.len()));
     for (i, id) in run_ids.iter().enumerate() {
         let scope = RunScope::new(id).map_err(at(i))?;
         lines.push(Line::open(&scope, "medium", MediumChannel::Grant, MediumChannel::Request).map_err(at(i))?);
+        gos.push(GoSend::open(&scope, "medium-go").map_err(at(i))?);
     }
-    for (i, line) in lines.iter_mut().enumerate() {
-        match line.connect(connect, stop) {
+    let mut frame = Vec::new();
+    encode_into(&Go { loops: run_ids.len() as u32 }, &mut frame);
+    for (i, (line, go)) in lines.iter_mut().zip(&mut gos).enumerate() {
+        let connected = line.connect(connect, stop).and_then(|()| go.connect(NodeId::ALL.len(), connect, stop));
+        match connected {
             Err(transport::Error::Stopped) => return Ok(()),
             connected => connected.map_err(at(i))?,
         }
     }
+    for (i, go) in gos.iter_mut().enumerate() {
+        go.send(&frame).map_err(at(i))?;
+    }
     let mut arbiter = Arbiter::new(medium.config.protocol, medium.config.capacity);
-    let (mut claims, mut grants, mut frame) = (Vec::with_capacity(lines.len()), Vec::new(), Vec::new());
+    let (mut claims, mut grants) = (Vec::with_capacity(lines.len()), Vec::new());
     let last = medium.steps.iter().copied().max().unwrap_or(0);
     for k in 0..last {
         claims.clear();

@@ -63,7 +63,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 mod line;
 mod monitor;
-pub use line::Line;
+pub use line::{GoSend, GoWait, Line};
 pub use monitor::Monitor;
 
 /// Frames a subscriber can hold per publisher before the publisher blocks.

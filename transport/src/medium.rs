@@ -198,7 +198,7 @@ impl Arbiter {
 }
 
 mod consult;
-pub use consult::Consulted;
+pub use consult::{AfterGo, Consulted};
 
 #[cfg(test)]
 mod tests;

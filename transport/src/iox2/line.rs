@@ -1,7 +1,7 @@
-//! [`Line`]: one publisher and one subscriber of a run's medium channels
-//! ([`proto::MediumChannel`]), an iceoryx2 node of their own: the line between a fleet loop's
-//! observer and the fleet's arbiter (`etcnet run --loops`), beside the loop's channels and never
-//! on them.
+//! The medium's channels ([`proto::MediumChannel`]) in a fleet loop's run (`etcnet run
+//! --loops`), each end an iceoryx2 node of its own, beside the loop's channels and never on them:
+//! [`Line`], one publisher and one subscriber, between the loop's observer and the fleet's
+//! arbiter; [`GoWait`] and [`GoSend`], the fleet's go, at which every node of every loop begins.
 
 use std::time::{Duration, Instant};
 
@@ -11,6 +11,8 @@ use super::{Error, Ports, Publisher, RunScope, ServiceSettings, Subscriber, Wait
 
 /// The medium's frames are small and fixed: a header and a few numbers.
 const MAX_LEN: usize = 64;
+/// How often a wait for the go looks at `stop`.
+const SLICE: Duration = Duration::from_millis(20);
 
 /// A line of the medium in one run: frames out on `out`, in on `input`.
 #[derive(Debug)]
@@ -60,5 +62,67 @@ impl Line {
                 return Ok(None);
             }
         }
+    }
+}
+
+/// Where a fleet loop's node waits for the fleet's go ([`MediumChannel::Go`]): its own iceoryx2
+/// node with one subscriber.
+#[derive(Debug)]
+pub struct GoWait {
+    input: Subscriber,
+    _ports: Ports,
+}
+
+impl GoWait {
+    /// The iceoryx2 node `name` in `scope`, subscribed to the go.
+    pub fn open(scope: &RunScope, name: &str) -> Result<Self, Error> {
+        let mut ports = Ports::open(scope, name)?;
+        ports.set_service_settings(ServiceSettings::RUN);
+        let input = ports.subscriber(MediumChannel::Go.service(), MAX_LEN, Wait::Blocking)?;
+        Ok(Self { input, _ports: ports })
+    }
+
+    /// The go's frame, at most `timeout` after the call; [`Error::Stopped`] once `stop` says so.
+    pub fn wait(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Vec<u8>, Error> {
+        let until = Instant::now() + timeout;
+        self.input.connect(timeout, stop)?;
+        loop {
+            if stop() {
+                return Err(Error::Stopped);
+            }
+            let left = until.saturating_duration_since(Instant::now());
+            if let Some(frame) = self.input.recv_timeout(left.min(SLICE))? {
+                return Ok(frame);
+            }
+            if left <= SLICE {
+                return Err(Error::Medium(format!("no go from the fleet within {timeout:?} (its other loops did not all come up)")));
+            }
+        }
+    }
+}
+
+/// The arbiter's end of a loop's go: its own iceoryx2 node with one publisher.
+#[derive(Debug)]
+pub struct GoSend {
+    out: Publisher,
+    _ports: Ports,
+}
+
+impl GoSend {
+    /// The iceoryx2 node `name` in `scope`, publishing the go.
+    pub fn open(scope: &RunScope, name: &str) -> Result<Self, Error> {
+        let mut ports = Ports::open(scope, name)?;
+        ports.set_service_settings(ServiceSettings::RUN);
+        let out = ports.publisher(MediumChannel::Go.service(), MAX_LEN)?;
+        Ok(Self { out, _ports: ports })
+    }
+
+    /// Waits until `nodes` nodes wait for the go, at most `timeout`.
+    pub fn connect(&mut self, nodes: usize, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+        self.out.connect(nodes, timeout, stop)
+    }
+
+    pub fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
+        self.out.send(frame).map(drop)
     }
 }

@@ -1,4 +1,5 @@
-//! [`Consulted`]: the medium at the sender of a process fleet (`etcnet run --loops`, lock-step).
+//! [`Consulted`]: the medium at the sender of a process fleet (`etcnet run --loops`, lock-step);
+//! [`AfterGo`]: every node of the fleet begins at the fleet's go.
 //! The observer's [`Gate`] holds its event frames and its tick of step `k` as in the in-process
 //! fleet; when the tick comes, the observer asks the fleet's arbiter over its own [`Line`]
 //! ([`Request`]: `k`, the frames waiting, the trigger margin), waits for the [`Grant`], and lets
@@ -10,11 +11,11 @@ use std::rc::Rc;
 use std::time::Duration;
 
 use proto::codec::{decode, encode_into, frame_step};
-use proto::medium::{Grant, MediumCount, Overflow, Request};
+use proto::medium::{Go, Grant, MediumCount, Overflow, Request};
 use proto::Channel;
 
 use super::Gate;
-use crate::iox2::Line;
+use crate::iox2::{GoWait, Line};
 use crate::{Error, Transport};
 
 /// How often a wait for the grant looks at the stop flag.
@@ -104,5 +105,53 @@ impl<T: Transport> Transport for Consulted<T> {
         let c = self.gate.counts();
         let held = self.gate.waiting() as u64;
         report.medium = Some(MediumCount { offered: c.offered, delivered: c.delivered, dropped: c.dropped, delayed: c.delayed, held });
+    }
+}
+
+/// A fleet loop's node's transport: connected, it waits for the fleet's go (every loop's nodes
+/// connected) before the node begins, so that no loop's peer timeout runs while the others
+/// come up.
+#[derive(Debug)]
+pub struct AfterGo<T> {
+    inner: T,
+    go: GoWait,
+}
+
+impl<T: Transport> AfterGo<T> {
+    pub fn new(inner: T, go: GoWait) -> Self {
+        Self { inner, go }
+    }
+}
+
+impl<T: Transport> Transport for AfterGo<T> {
+    /// The inner transport's connect, then the go, each within `timeout`.
+    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+        self.inner.connect(timeout, stop)?;
+        let frame = self.go.wait(timeout, stop)?;
+        decode::<Go>(&frame, 0).map(drop).map_err(|e| Error::Medium(format!("the fleet's go: {e}")))
+    }
+
+    fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
+        self.inner.send(channel, frame)
+    }
+
+    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
+        self.inner.try_recv(buf)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
+        self.inner.wait(timeout)
+    }
+
+    fn close_inputs(&mut self) {
+        self.inner.close_inputs();
+    }
+
+    fn linger(&mut self, timeout: Duration) {
+        self.inner.linger(timeout);
+    }
+
+    fn count_into(&self, report: &mut proto::report::NodeReport) {
+        self.inner.count_into(report);
     }
 }
