@@ -82,6 +82,30 @@ fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
     }
 }
 
+#[test]
+fn thirty_six_processes_begin_together_and_equal_the_in_process_fleet() {
+    // Start-up of 36 processes on a loaded machine takes longer than the 1 s peer timeout: the
+    // fleet's go holds every node until all are connected, so that none times out on step 0.
+    let summary = tmp("twelve.json");
+    let set = ["steps=100", "medium.capacity=4"];
+    let mut cmd = etcnet();
+    cmd.args(["run", "--loops", "12", "--scenario", "paper_kmax", "--vary", VARY, "--seed", "2"]);
+    for s in set {
+        cmd.args(["--set", s]);
+    }
+    let out = cmd.arg("--summary").arg(&summary).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&fleet_id(&stdout), 12);
+    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+    let scenarios = fleet::scenarios("paper_kmax", &o, &[VARY.parse().unwrap()], 12, 2).unwrap();
+    let results = fleet::run(&scenarios, &scenarios[0].medium, false, || {});
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let want = etcnet::fleet::summary::FleetSummary::of(&results);
+    assert_eq!(json["per_loop"], serde_json::to_value(&want.per_loop).unwrap());
+    assert!(want.medium.dropped > 0, "the medium must drop frames for the test to mean anything");
+}
+
 /// The pids of the launcher's node processes, with their command lines.
 fn nodes(launcher: u32) -> Vec<(i32, String)> {
     let children = std::fs::read_to_string(format!("/proc/{launcher}/task/{launcher}/children")).unwrap();

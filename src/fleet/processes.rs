@@ -24,9 +24,6 @@ use transport::medium::{Arbiter, Claim};
 
 use crate::launch::{FleetLink, LaunchOptions, Launched, fresh_run_id, launch_run};
 
-/// How often the arbiter, waiting for a request, looks at the fleet's stop.
-const SLICE: Duration = Duration::from_millis(20);
-
 /// The most loops `etcnet run --loops` starts (three processes each; every loop's run id must
 /// fit the transport's limit).
 pub const MAX_LOOPS: usize = 64;
@@ -146,7 +143,7 @@ pub fn serve(run_ids: &[String], medium: &Medium, connect: Duration, timeout: Du
                 claims.push(Claim { waiting: 0, margin: f64::NEG_INFINITY });
                 continue;
             }
-            let request = match line.recv(timeout, SLICE, stop) {
+            let request = match line.recv(timeout, stop) {
                 Err(transport::Error::Stopped) => return Ok(()),
                 received => received.map_err(at(i))?,
             };

@@ -11,7 +11,7 @@ use super::{Error, Ports, Publisher, RunScope, ServiceSettings, Subscriber, Wait
 
 /// The medium's frames are small and fixed: a header and a few numbers.
 const MAX_LEN: usize = 64;
-/// How often a wait for the go looks at `stop`.
+/// How often a wait on the medium's channels looks at `stop`.
 const SLICE: Duration = Duration::from_millis(20);
 
 /// A line of the medium in one run: frames out on `out`, in on `input`.
@@ -46,21 +46,27 @@ impl Line {
         self.out.send(frame).map(drop)
     }
 
-    /// The next frame from the other end, waiting at most `timeout` in slices of `slice`
-    /// between which `stop` is asked ([`Error::Stopped`]); `None` once `timeout` has passed.
-    pub fn recv(&mut self, timeout: Duration, slice: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, Error> {
-        let until = Instant::now() + timeout;
-        loop {
-            if stop() {
-                return Err(Error::Stopped);
-            }
-            let left = until.saturating_duration_since(Instant::now());
-            if let Some(frame) = self.input.recv_timeout(left.min(slice))? {
-                return Ok(Some(frame));
-            }
-            if left <= slice {
-                return Ok(None);
-            }
+    /// The next frame from the other end, waiting at most `timeout`; `None` once it has passed,
+    /// [`Error::Stopped`] once `stop` says so.
+    pub fn recv(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, Error> {
+        recv_within(&mut self.input, timeout, stop)
+    }
+}
+
+/// The next frame of `input`, waiting at most `timeout` in slices of [`SLICE`], between which
+/// `stop` is asked ([`Error::Stopped`]); `None` once `timeout` has passed.
+fn recv_within(input: &mut Subscriber, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, Error> {
+    let until = Instant::now() + timeout;
+    loop {
+        if stop() {
+            return Err(Error::Stopped);
+        }
+        let left = until.saturating_duration_since(Instant::now());
+        if let Some(frame) = input.recv_timeout(left.min(SLICE))? {
+            return Ok(Some(frame));
+        }
+        if left <= SLICE {
+            return Ok(None);
         }
     }
 }
@@ -86,18 +92,8 @@ impl GoWait {
     pub fn wait(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Vec<u8>, Error> {
         let until = Instant::now() + timeout;
         self.input.connect(timeout, stop)?;
-        loop {
-            if stop() {
-                return Err(Error::Stopped);
-            }
-            let left = until.saturating_duration_since(Instant::now());
-            if let Some(frame) = self.input.recv_timeout(left.min(SLICE))? {
-                return Ok(frame);
-            }
-            if left <= SLICE {
-                return Err(Error::Medium(format!("no go from the fleet within {timeout:?} (its other loops did not all come up)")));
-            }
-        }
+        recv_within(&mut self.input, until.saturating_duration_since(Instant::now()), stop)?
+            .ok_or_else(|| Error::Medium(format!("no go from the fleet within {timeout:?} (its other loops did not all come up)")))
     }
 }
 

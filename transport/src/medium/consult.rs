@@ -18,9 +18,6 @@ use super::Gate;
 use crate::iox2::{GoWait, Line};
 use crate::{Error, Transport};
 
-/// How often a wait for the grant looks at the stop flag.
-const SLICE: Duration = Duration::from_millis(20);
-
 /// An observer's transport whose event frames wait for the fleet's arbiter.
 #[derive(Debug)]
 pub struct Consulted<T> {
@@ -57,7 +54,7 @@ impl<T: Transport> Consulted<T> {
         let lost = |why: String| Error::Medium(format!("step {k}: {why}"));
         let frame = self
             .line
-            .recv(self.timeout, SLICE, &self.stop)?
+            .recv(self.timeout, &self.stop)?
             .ok_or_else(|| lost(format!("no grant from the fleet's arbiter within {:?}", self.timeout)))?;
         let grant: Grant = decode(&frame, 0).map_err(|e| lost(format!("the arbiter's frame: {e}")))?;
         if grant.k != k {
