@@ -41,20 +41,27 @@ fn assert_nothing_left(fleet: &str, loops: usize) {
 
 #[test]
 fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
-    for (scenario, medium) in [
-        ("paper_kmax", ["medium.capacity=2", "medium.protocol=round_robin", "medium.overflow=drop"]),
-        ("paper_kmax", ["medium.capacity=2", "medium.protocol=priority", "medium.overflow=drop"]),
-        ("paper_watch", ["medium.capacity=2", "medium.protocol=priority", "medium.overflow=delay"]),
-        ("paper_kmax", ["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=delay"]),
+    // The last: loops of different lengths (a loop that has ended claims nothing).
+    for (scenario, medium, steps) in [
+        ("paper_kmax", ["medium.capacity=2", "medium.protocol=round_robin", "medium.overflow=drop"], None),
+        ("paper_kmax", ["medium.capacity=2", "medium.protocol=priority", "medium.overflow=drop"], None),
+        ("paper_watch", ["medium.capacity=2", "medium.protocol=priority", "medium.overflow=delay"], None),
+        ("paper_kmax", ["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=delay"], None),
+        ("paper_kmax", ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=delay"], Some("steps=list(100,300,180,240)")),
     ] {
-        let tag = format!("{scenario}-{}", medium.join("-"));
+        let tag = format!("{scenario}-{}{}", medium.join("-"), if steps.is_some() { "-steps" } else { "" });
         let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
         let mut set = vec!["steps=300"];
         set.extend(medium);
+        let mut vary: Vec<&str> = vec![VARY];
+        vary.extend(steps);
         let mut cmd = etcnet();
-        cmd.args(["run", "--loops", "4", "--scenario", scenario, "--vary", VARY, "--seed", "7"]);
+        cmd.args(["run", "--loops", "4", "--scenario", scenario, "--seed", "7"]);
         for s in &set {
             cmd.args(["--set", s]);
+        }
+        for v in &vary {
+            cmd.args(["--vary", v]);
         }
         let out = cmd.arg("--trace").arg(&trace).arg("--summary").arg(&summary).output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
@@ -62,7 +69,7 @@ fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
         assert_nothing_left(&fleet_id(&stdout), 4);
 
         let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-        let vary: Vec<Vary> = vec![VARY.parse().unwrap()];
+        let vary: Vec<Vary> = vary.iter().map(|v| v.parse().unwrap()).collect();
         let scenarios = fleet::scenarios(scenario, &o, &vary, 4, 7).unwrap();
         let results = fleet::run(&scenarios, &scenarios[0].medium, true, || {});
         let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
