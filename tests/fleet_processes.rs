@@ -168,6 +168,7 @@ fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_noth
     assert_eq!(status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("error: loop 2 (run ") && stderr.contains("observer-node failed: it was killed by signal 9"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stdout.lines().any(|l| l.starts_with("2 ") && l.ends_with("ended early")), "loop 2's row says it ended early: {stdout}");
     for (pid, cmd) in &nodes {
         assert!(std::fs::metadata(format!("/proc/{pid}")).is_err(), "{cmd} outlived the fleet");
     }

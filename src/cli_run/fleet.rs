@@ -100,7 +100,10 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
             records: Vec::new(),
         })
         .collect();
-    let summary = FleetSummary::of(&results).described(&scenarios[0].name, &medium, seed, &args.vary, seconds);
+    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, &medium, seed, &args.vary, seconds);
+    for (line, o) in summary.per_loop.iter_mut().zip(&outcomes) {
+        line.failed.clone_from(&o.error);
+    }
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;
     }

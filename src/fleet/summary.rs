@@ -34,6 +34,10 @@ pub struct LoopLine {
     pub medium: MediumCount,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub diverged: Option<String>,
+    /// As processes (`etcnet run --loops`): why the loop's run ended early (its figures are of
+    /// the steps it logged).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failed: Option<String>,
 }
 
 /// The summary of a fleet run (`--json`, `--summary FILE`).
@@ -97,7 +101,13 @@ impl FleetSummary {
             peak_rss_mib: None,
             per_loop: results
                 .iter()
-                .map(|r| LoopLine { events: r.figures.events, mste: r.figures.mste, medium: r.medium, diverged: r.figures.diverged.clone() })
+                .map(|r| LoopLine {
+                    events: r.figures.events,
+                    mste: r.figures.mste,
+                    medium: r.medium,
+                    diverged: r.figures.diverged.clone(),
+                    failed: None,
+                })
                 .collect(),
         }
     }
@@ -120,7 +130,8 @@ impl FleetSummary {
     pub fn loop_table(&self) -> String {
         let mut out = format!("{:<6}{:>10}{:>16}{:>10}{:>10}\n", "loop", "events", "MSTE", "dropped", "delayed");
         for (i, l) in self.per_loop.iter().enumerate() {
-            out += &format!("{i:<6}{:>10}{:>16.9}{:>10}{:>10}\n", l.events, l.mste, l.medium.dropped, l.medium.delayed);
+            let cut = if l.failed.is_some() { "  ended early" } else { "" };
+            out += &format!("{i:<6}{:>10}{:>16.9}{:>10}{:>10}{cut}\n", l.events, l.mste, l.medium.dropped, l.medium.delayed);
         }
         out
     }
