@@ -238,6 +238,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         None => Ok(()),
     }
 }
+
 /// The pace flags checked, and the timeout of a run of `steps` steps: `--timeout-s`, or generous
 /// for the scenario and clock.
 fn timeout(args: &RunArgs, steps: u64) -> Result<Duration, Failure> {

@@ -68,7 +68,13 @@ pub struct FleetLink {
 impl FleetLink {
     /// This loop failed or was stopped: the fleet stops with it, unless another loop was first.
     pub fn raise(&self) {
-        self.stop.send_if_modified(|first| first.is_none() && first.replace(self.index).is_none());
+        self.stop.send_if_modified(|first| match first {
+            Some(_) => false,
+            None => {
+                *first = Some(self.index);
+                true
+            }
+        });
     }
 }
 
@@ -327,7 +333,11 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
     let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];
     let mut stopped = None;
     let mut fleet_stop = fleet.map(|f| f.stop.subscribe());
-    let raise = || fleet.inspect(|f| f.raise());
+    let raise = || {
+        if let Some(f) = fleet {
+            f.raise();
+        }
+    };
     while ends.len() < NodeId::ALL.len() {
         tokio::select! {
             end = rx.recv() => match end {

@@ -270,6 +270,9 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
+    if args.medium && (args.clock != Clock::Lockstep || args.transport != Backend::Iceoryx2) {
+        return Err(NodeError::Argument("--medium is for lock-step over iceoryx2".into()));
+    }
     let recorder = match &args.record_dir {
         Some(dir) => {
             let run = Run {
@@ -285,9 +288,6 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         None => None,
     };
-    if args.medium && (args.clock != Clock::Lockstep || args.transport != Backend::Iceoryx2) {
-        return Err(NodeError::Argument("--medium is for lock-step over iceoryx2".into()));
-    }
     let transport = args.open(node)?;
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
