@@ -5,18 +5,21 @@
 //! with the steps, and `DIR/<node>.report` holds its counts. It logs at `info` the peers it
 //! connected to, its progress every `--progress-every` steps and its final counts.
 
+use std::cell::Cell;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
 use proto::report::{NodeReport, Rows, RunInfo};
-use proto::{Channel, Clock, Machine, Msg, NodeId, Override, Pace, Scenario, ScenarioError, Status, Time};
+use proto::{Channel, Clock, Machine, MediumChannel, Msg, NodeId, Override, Pace, Scenario, ScenarioError, Status, Time};
 use transport::endpoint::{self, Endpoint, Stop};
-use transport::iox2::Iox2;
+use transport::iox2::{GoWait, Iox2, Line};
 use transport::link::Lossy;
+use transport::medium::{AfterGo, Consulted};
 use transport::tap::{Tap, Traced};
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
@@ -124,6 +127,11 @@ pub struct NodeArgs {
     /// Log the steps done and the frames sent every this many steps, at info (0: never).
     #[arg(long, value_name = "N", default_value_t = 1000)]
     pub progress_every: u64,
+    /// A node of a fleet's loop (`etcnet run --loops`, lock-step, iceoryx2): it begins at the
+    /// fleet's go, and the observer's event frames wait each step for the grant of the fleet's
+    /// arbiter (the scenario's `[medium]`), asked over the run's medium channels.
+    #[arg(long)]
+    pub medium: bool,
     /// Record every frame this node sends and receives, and the shell's calls into its state
     /// machine, into DIR/<node>.rec (what `etcnet run --record` merges into MCAP).
     #[arg(long, value_name = "DIR")]
@@ -279,6 +287,9 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
+    if args.medium && (args.clock != Clock::Lockstep || args.transport != Backend::Iceoryx2) {
+        return Err(NodeError::Argument("--medium is for lock-step over iceoryx2".into()));
+    }
     let recorder = match &args.record_dir {
         Some(dir) => {
             let run = Run {
@@ -298,9 +309,19 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
+    let go = || GoWait::open(&RunScope::new(&args.run_id)?, &format!("{}-go", node.process()));
     let result = match node {
+        NodeId::Plant if args.medium => drive(PlantNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report),
         NodeId::Plant => drive(PlantNode::new(s, pace), transport, s, r, args, report),
+        NodeId::Observer if args.medium => {
+            let line = Line::open(&RunScope::new(&args.run_id)?, "observer-medium", MediumChannel::Request, MediumChannel::Grant)?;
+            let margin = Rc::new(Cell::new(f64::INFINITY));
+            let timeout = Duration::from_millis(args.peer_timeout_ms);
+            let transport = Consulted::new(transport, line, Rc::clone(&margin), s.medium.overflow, timeout, crate::stop::requested);
+            drive(Margined { inner: ObserverNode::new(s, pace), margin }, AfterGo::new(transport, go()?), s, r, args, report)
+        }
         NodeId::Observer => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
+        NodeId::Controller if args.medium => drive(ControllerNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report),
         NodeId::Controller => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
     };
     report.run = Some(RunInfo {
@@ -312,6 +333,41 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     });
     let recorded = recorder.map_or(Ok(()), |r| r.finish().map_err(NodeError::Recording));
     result.and(recorded)
+}
+
+/// The observer, its trigger margin handed to the medium ([`Consulted`]) whenever it has a
+/// message to send: the margin of the step it has just decided.
+struct Margined {
+    inner: ObserverNode,
+    margin: Rc<Cell<f64>>,
+}
+
+impl Machine for Margined {
+    fn node(&self) -> NodeId {
+        self.inner.node()
+    }
+    fn start(&mut self, now: proto::Time) {
+        self.inner.start(now);
+    }
+    fn handle_message(&mut self, now: proto::Time, msg: &proto::Msg) {
+        self.inner.handle_message(now, msg);
+    }
+    fn handle_timeout(&mut self, now: proto::Time) {
+        self.inner.handle_timeout(now);
+    }
+    fn poll_transmit(&mut self) -> Option<&proto::Msg> {
+        self.margin.set(self.inner.margin());
+        self.inner.poll_transmit()
+    }
+    fn poll_timeout(&self) -> Option<proto::Time> {
+        self.inner.poll_timeout()
+    }
+    fn status(&self) -> &proto::Status {
+        self.inner.status()
+    }
+    fn report(&mut self) -> &mut NodeReport {
+        self.inner.report()
+    }
 }
 
 /// Runs `machine` over `transport`, through a tap and traced when recording, its rows streamed

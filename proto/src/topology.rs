@@ -151,6 +151,32 @@ impl std::fmt::Display for Channel {
     }
 }
 
+/// The channels of a fleet's medium (`etcnet run --loops`, lock-step): between a loop's observer
+/// and the fleet's arbiter, below the loop's own run prefix. Not channels of the loop: no link
+/// carries them, no node's traffic counts them, and the event link carries nothing but events.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MediumChannel {
+    /// Observer to arbiter: `(k, frames waiting, trigger margin)`, once a step.
+    Request,
+    /// Arbiter to observer: `(k, frames granted)`, once a step.
+    Grant,
+    /// Arbiter to the loop's three nodes, once: every loop of the fleet is up, begin. Without it
+    /// a loop up early would wait for its first grant (all loops' step 0) past its peer timeout.
+    Go,
+}
+
+impl MediumChannel {
+    /// The topic name, below the loop's run prefix.
+    pub fn service(self) -> &'static str {
+        match self {
+            MediumChannel::Request => "medium_request",
+            MediumChannel::Grant => "medium_grant",
+            MediumChannel::Go => "medium_go",
+        }
+    }
+}
+
 /// A route from one node to another, carrying one data channel (they may be on different hosts).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Link {
@@ -210,6 +236,14 @@ mod tests {
         assert_eq!(lockstep, [Channel::Event, Channel::SimClock]);
         let realtime: Vec<Channel> = NodeId::Controller.subscribes(Clock::Realtime).collect();
         assert_eq!(realtime, [Channel::Event, Channel::Start]);
+    }
+
+    #[test]
+    fn the_medium_channels_are_none_of_the_loops() {
+        for m in [MediumChannel::Request, MediumChannel::Grant, MediumChannel::Go] {
+            assert!(Channel::ALL.iter().all(|c| c.service() != m.service()), "{m:?}");
+        }
+        assert_ne!(MediumChannel::Request.service(), MediumChannel::Grant.service());
     }
 
     #[test]
