@@ -4,24 +4,17 @@
 //! the whole fleet naming loop and node, and leaves nothing behind; bad combinations exit 2
 //! naming the flag or key.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use common::{etcnet, tmp};
 use etcnet::fleet::{self, Vary};
 use proto::Override;
-
-fn etcnet() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_etcnet"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-fp-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
 
 const VARY: &str = "plant.x0.0=uniform(-0.3,0.3)";
 
