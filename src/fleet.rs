@@ -29,7 +29,7 @@ use transport::link::Lossy;
 use transport::medium::{Arbiter, Claim, Gate};
 use transport::memory::{Hub, Memory};
 
-use crate::run::Joiner;
+use crate::joined::Joiner;
 use crate::sim::{Divergence, PACE, find_divergence, settle};
 use crate::summary::{Figures, Tally};
 use crate::trace::Record;

@@ -15,7 +15,7 @@ pub mod netns;
 pub mod network;
 pub mod node;
 pub mod rt;
-pub mod run;
+pub mod joined;
 pub mod sim;
 pub mod stop;
 pub mod stream;

@@ -11,7 +11,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use proto::{Link, Override, Pattern, Scenario};
 use rayon::prelude::*;
 
-use crate::run::LinkCount;
+use crate::joined::LinkCount;
 use crate::sim::simulate_with;
 use crate::summary::{Figures, Tally};
 use crate::sweep::{Axis, split_top_level};

@@ -7,7 +7,7 @@ use std::path::Path;
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern};
 
-use crate::run::{Timing, RunSummary, links, pacing, timing};
+use crate::joined::{Timing, RunSummary, links, pacing, timing};
 use crate::stream::Streams;
 use crate::summary::Summed;
 

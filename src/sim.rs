@@ -19,7 +19,7 @@ use transport::memory::Hub;
 
 use std::ops::ControlFlow;
 
-use crate::run::LinkCount;
+use crate::joined::LinkCount;
 use crate::trace::Record;
 
 /// A signal that left the finite, bounded range.
@@ -37,9 +37,9 @@ impl std::fmt::Display for Divergence {
     }
 }
 
-/// One run: its trace and, if it diverged, where.
+/// A simulated or joined trajectory: its trace and, if it diverged, where.
 #[derive(Debug, Clone)]
-pub struct Run {
+pub struct Trajectory {
     pub pattern: Pattern,
     pub records: Vec<Record>,
     pub divergence: Option<Divergence>,
@@ -105,13 +105,13 @@ impl Loop {
 }
 
 /// Runs `s` for `s.steps` steps, or until a signal diverges (that step's record is kept).
-pub fn simulate(s: &Scenario, pattern: Pattern) -> Run {
+pub fn simulate(s: &Scenario, pattern: Pattern) -> Trajectory {
     let mut records = Vec::with_capacity(s.step_capacity());
     let end = simulate_with(s, pattern, |r| {
         records.push(r.clone());
         ControlFlow::Continue(())
     });
-    Run { pattern, records, divergence: end.divergence }
+    Trajectory { pattern, records, divergence: end.divergence }
 }
 
 /// How a streamed run ended.
@@ -171,13 +171,13 @@ fn networked(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) ->
         false,
         each,
     );
-    crate::run::links(&reports.iter().collect::<Vec<_>>())
+    crate::joined::links(&reports.iter().collect::<Vec<_>>())
 }
 
 /// A networked run with its nodes' reports (their counts, and with `keep_rows` their rows).
 #[derive(Debug)]
 pub struct Networked {
-    pub run: Run,
+    pub run: Trajectory,
     pub reports: [NodeReport; 3],
 }
 
@@ -198,7 +198,7 @@ pub fn networked_reports(s: &Scenario) -> Networked {
             ControlFlow::Continue(())
         },
     );
-    Networked { run: crate::run::as_run(records), reports }
+    Networked { run: crate::joined::as_trajectory(records), reports }
 }
 
 /// The three machines over their transports (e.g. recorded ones), lock-step on the simulated
@@ -216,12 +216,12 @@ pub fn networked_over<A: Transport, B: Transport, C: Transport>(
     plant.0.start(clock.get());
     observer.0.start(clock.get());
     controller.0.start(clock.get());
-    let mut rows = crate::run::Joiner::default();
+    let mut rows = crate::joined::Joiner::default();
     let rows = (!keep_rows).then_some(&mut rows);
     settle(&mut plant, &mut observer, &mut controller, clock, rows, each);
     let reports = [report(plant), report(observer), report(controller)];
     if keep_rows {
-        let _ = crate::run::join(&reports[0], &reports[1], &reports[2]).iter().try_for_each(|r| each(r));
+        let _ = crate::joined::join(&reports[0], &reports[1], &reports[2]).iter().try_for_each(|r| each(r));
     }
     reports
 }
@@ -236,7 +236,7 @@ pub fn settle<A: Transport, B: Transport, C: Transport>(
     observer: &mut (impl Machine, Endpoint<B>),
     controller: &mut (impl Machine, Endpoint<C>),
     clock: &Cell<Time>,
-    mut rows: Option<&mut crate::run::Joiner>,
+    mut rows: Option<&mut crate::joined::Joiner>,
     each: &mut impl FnMut(&Record) -> ControlFlow<()>,
 ) -> bool {
     loop {

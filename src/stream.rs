@@ -11,7 +11,7 @@ use proto::NodeId;
 use proto::report::{NodeReport, Rows, Table};
 use proto::rows::{Entry, Reader, write_head};
 
-use crate::run::Joiner;
+use crate::joined::Joiner;
 use crate::trace::Record;
 
 /// Rows a node process keeps before it drains them into its stream: the room its report is

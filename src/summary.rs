@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::sim::Run;
+use crate::sim::Trajectory;
 use crate::trace::Record;
 
 /// The headline figures of one run.
@@ -35,7 +35,7 @@ impl Figures {
         self.diverged.is_none() && self.events == 1 && self.steps > 1
     }
 
-    pub fn of(run: &Run) -> Self {
+    pub fn of(run: &Trajectory) -> Self {
         let mut tally = Tally::default();
         run.records.iter().for_each(|r| tally.add(r));
         tally.figures(run.divergence.as_ref().map(|d| d.to_string()))
@@ -133,7 +133,7 @@ pub struct Summary {
     /// Networked: the event-triggered run's links, as the in-process nodes counted them (sent,
     /// dropped and delayed by the link model, received); none under the centralized pattern.
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub links: Vec<crate::run::LinkCount>,
+    pub links: Vec<crate::joined::LinkCount>,
 }
 
 /// The table printed by `etcnet sim`.
@@ -161,7 +161,7 @@ pub fn table(s: &Summary) -> String {
         }
     }
     if !s.links.is_empty() {
-        out += &format!("\nlinks of the event-triggered run:\n{}", crate::run::links_table(&s.links));
+        out += &format!("\nlinks of the event-triggered run:\n{}", crate::joined::links_table(&s.links));
     }
     out
 }

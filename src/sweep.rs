@@ -184,7 +184,7 @@ pub fn pareto_front(outcomes: &[Outcome]) -> Vec<bool> {
 
 /// Runs every point under `pattern` in parallel, with a progress bar on stderr when `progress`
 /// (drawn only if stderr is a terminal), and marks the Pareto front.
-pub fn run(
+pub fn evaluate(
     scenario: &str,
     pattern: Pattern,
     grid: &[Axis],

@@ -21,7 +21,7 @@ pub struct CertsArgs {
 }
 
 pub fn main(args: CertsArgs) -> Result<(), Failure> {
-    let written = certs::make(&args.out, &args.hosts).map_err(Failure::run)?;
+    let written = certs::make(&args.out, &args.hosts).map_err(Failure::failed)?;
     for f in written {
         println!("wrote {}", f.display());
     }

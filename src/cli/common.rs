@@ -55,14 +55,14 @@ impl Failure {
     pub(crate) fn input(error: anyhow::Error) -> Self {
         Self { code: 2, error }
     }
-    pub(crate) fn run(error: anyhow::Error) -> Self {
+    pub(crate) fn failed(error: anyhow::Error) -> Self {
         Self { code: 1, error }
     }
 }
 
 impl From<anyhow::Error> for Failure {
     fn from(error: anyhow::Error) -> Self {
-        Self::run(error)
+        Self::failed(error)
     }
 }
 

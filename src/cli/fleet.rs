@@ -75,13 +75,13 @@ pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
         write_json(path, &summary)?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary).map_err(|e| Failure::run(e.into()))?);
+        println!("{}", serde_json::to_string_pretty(&summary).map_err(|e| Failure::failed(e.into()))?);
     } else {
         print!("{}", summary.table());
     }
     match summary.diverged {
         0 => Ok(()),
-        n => Err(Failure::run(anyhow::anyhow!("{} of {} loops diverged", n, summary.loops))),
+        n => Err(Failure::failed(anyhow::anyhow!("{} of {} loops diverged", n, summary.loops))),
     }
 }
 
@@ -138,7 +138,7 @@ pub fn fleet_sweep(args: FleetSweepArgs) -> Result<(), Failure> {
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let progress = bar(sweep::fleets(&plan), "fleets");
-    let rows = sweep::run(&plan, || progress.inc(1));
+    let rows = sweep::evaluate(&plan, || progress.inc(1));
     progress.finish_and_clear();
     let csv = args.out.join("fleet.csv");
     sweep::write_csv(&rows, &csv)?;

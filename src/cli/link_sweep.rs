@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::Args;
 use etcnet::launch::{LaunchOptions, launch};
 use etcnet::link_sweep::{self, Scheme};
-use etcnet::run::links;
+use etcnet::joined::links;
 use etcnet::summary::Figures;
 use etcnet::sweep::Axis;
 use proto::{Clock, NodeId, Override, Scenario};
@@ -50,8 +50,8 @@ pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
     let plan = link_sweep::plan(schemes, &args.set, &args.axis, args.seeds, args.seed_from).map_err(Failure::input)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let sweep = if args.processes {
-        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::run(e.into()))?;
-        let program = std::env::current_exe().map_err(|e| Failure::run(e.into()))?;
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::failed(e.into()))?;
+        let program = std::env::current_exe().map_err(|e| Failure::failed(e.into()))?;
         link_sweep::run_processes(plan, |s| three_processes(&runtime, &program, s))?
     } else {
         link_sweep::run_sim(plan)
@@ -69,7 +69,7 @@ pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
 
 /// One lock-step three-process run of `s` (what `etcnet run --no-baseline` does): its figures
 /// and links. A run that diverged is a result; a run that failed otherwise is an error.
-fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path, s: &Scenario) -> anyhow::Result<(Figures, Vec<etcnet::run::LinkCount>)> {
+fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path, s: &Scenario) -> anyhow::Result<(Figures, Vec<etcnet::joined::LinkCount>)> {
     let opts = LaunchOptions {
         program: program.to_path_buf(),
         scenario_toml: s.to_toml(),

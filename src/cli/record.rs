@@ -13,7 +13,7 @@ use crate::cli::common::{Failure, write_json};
 
 /// Merges the nodes' logs in `parts` into the MCAP file `path`.
 pub fn save(path: &Path, parts: &Parts) -> Result<(), Failure> {
-    merge_into(parts.path(), path).map_err(Failure::run)
+    merge_into(parts.path(), path).map_err(Failure::failed)
 }
 
 fn merge_into(dir: &Path, path: &Path) -> anyhow::Result<()> {
@@ -84,7 +84,7 @@ pub fn replay(args: ReplayArgs) -> Result<(), Failure> {
             println!("identical: {} frames", r.recorded.len());
             Ok(())
         }
-        Some(d) => Err(Failure::run(anyhow!("the {}'s replay differs from the recording: {d}", args.node.name()))),
+        Some(d) => Err(Failure::failed(anyhow!("the {}'s replay differs from the recording: {d}", args.node.name()))),
     }
 }
 
@@ -102,7 +102,7 @@ pub fn inspect(args: InspectArgs) -> Result<(), Failure> {
     let contents = read_file(&args.file).map_err(input)?;
     let i = inspect::inspect(&contents).map_err(|e| input(format!("{}: {e}", args.file.display())))?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&i).map_err(|e| Failure::run(e.into()))?);
+        println!("{}", serde_json::to_string_pretty(&i).map_err(|e| Failure::failed(e.into()))?);
     } else {
         print!("{}", inspect::table(&i));
     }
@@ -125,15 +125,15 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
     if let Some(path) = &args.summary {
         write_json(path, &summary)?;
     }
-    print!("{}", etcnet::run::table(&summary));
+    print!("{}", etcnet::joined::table(&summary));
     match &summary.error {
-        Some(e) => Err(Failure::run(anyhow!("run {} failed: {e}", summary.run_id))),
+        Some(e) => Err(Failure::failed(anyhow!("run {} failed: {e}", summary.run_id))),
         None => Ok(()),
     }
 }
 
 /// `etcnet sim --record`: the networked run, recorded into `path`.
-pub fn record_sim(s: &proto::Scenario, pattern: proto::Pattern, path: &Path) -> Result<etcnet::sim::Run, Failure> {
+pub fn record_sim(s: &proto::Scenario, pattern: proto::Pattern, path: &Path) -> Result<etcnet::sim::Trajectory, Failure> {
     if pattern != proto::Pattern::Networked {
         return Err(Failure::input(anyhow!("--record needs --pattern networked: the {pattern} pattern sends no frames")));
     }

@@ -9,7 +9,7 @@ use clap::{Args, Parser};
 use etcnet::launch::{LaunchOptions, Launched, fresh_run_id, launch};
 use etcnet::network::Network;
 use etcnet::node::{Backend, NodeArgs};
-use etcnet::run::{Baseline, RunSummary, Savings, Timing, WireSavings, event_link, links, pacing, table, timing};
+use etcnet::joined::{Baseline, RunSummary, Savings, Timing, WireSavings, event_link, links, pacing, table, timing};
 use etcnet::summary::{Figures, tracking_warning};
 use etcnet::trace::{self, Record};
 use proto::report::NodeReport;
@@ -123,7 +123,7 @@ pub fn node(cmd: NodeCmd) -> ExitCode {
 struct Outcome {
     launched: Launched,
     figures: Figures,
-    links: Vec<etcnet::run::LinkCount>,
+    links: Vec<etcnet::joined::LinkCount>,
     /// Why it failed, if it did.
     error: Option<String>,
 }
@@ -166,7 +166,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
-        .map_err(|e| Failure::run(e.into()))?;
+        .map_err(|e| Failure::failed(e.into()))?;
     let launch_one = |s: &Scenario, record_dir: Option<&std::path::Path>, each: &mut dyn FnMut(&Record)| -> Result<Outcome, Failure> {
         let launched = runtime.block_on(launch(&opts(s, record_dir)?, each))?;
         if !launched.leftovers.is_empty() {
@@ -193,7 +193,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     }
     if let Some(e) = failed {
         let path = args.out.trace.as_ref().map_or(String::new(), |p| p.display().to_string());
-        return Err(Failure::run(e.context(format!("writing trace {path}"))));
+        return Err(Failure::failed(e.context(format!("writing trace {path}"))));
     }
     if let Some(w) = writer {
         w.finish()?.commit()?;
@@ -206,7 +206,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     // comparable) when this run completed.
     let tt = if args.no_baseline || et.error.is_some() { None } else { Some(launch_one(&scenario.time_triggered(), None, &mut |_| {})?) };
     if let Some(e) = tt.as_ref().and_then(|b| b.error.as_ref()) {
-        return Err(Failure::run(anyhow!("the time-triggered baseline failed: {e}")));
+        return Err(Failure::failed(anyhow!("the time-triggered baseline failed: {e}")));
     }
     let reports: Vec<&NodeReport> = NodeId::ALL.iter().filter_map(|&n| et.launched.report(n)).collect();
     let decided = et.launched.report(NodeId::Observer).map_or(0, |r| r.steps);
@@ -243,7 +243,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     }
     print!("{}", table(&summary));
     match et.error {
-        Some(e) => Err(Failure::run(anyhow!(e))),
+        Some(e) => Err(Failure::failed(anyhow!(e))),
         None => Ok(()),
     }
 }
@@ -274,7 +274,7 @@ fn launch_options(
     record_dir: Option<&std::path::Path>,
 ) -> Result<LaunchOptions, Failure> {
     Ok(LaunchOptions {
-        program: std::env::current_exe().map_err(|e| Failure::run(e.into()))?,
+        program: std::env::current_exe().map_err(|e| Failure::failed(e.into()))?,
         scenario_toml: s.to_toml(),
         clock: args.clock,
         period_ms: args.period_ms,

@@ -53,7 +53,7 @@ fn list() -> Result<String, Failure> {
         .iter()
         .map(|(name, _)| Scenario::load(name, &[]))
         .collect::<Result<_, _>>()
-        .map_err(|e| Failure::run(e.into()))?;
+        .map_err(|e| Failure::failed(e.into()))?;
     let width = shipped
         .iter()
         .map(|s| s.name.len())

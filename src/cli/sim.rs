@@ -64,13 +64,13 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
         }
     };
     if let Some(e) = failed {
-        return Err(Failure::run(e.context(format!("writing trace {}", args.out.trace.as_ref().map_or(String::new(), |p| p.display().to_string())))));
+        return Err(Failure::failed(e.context(format!("writing trace {}", args.out.trace.as_ref().map_or(String::new(), |p| p.display().to_string())))));
     }
     if let Some(w) = writer {
         w.finish()?.commit()?;
     }
     if end.stopped {
-        return Err(Failure::run(anyhow::anyhow!("interrupted by a signal at step {}; the trace up to there is written", end.steps)));
+        return Err(Failure::failed(anyhow::anyhow!("interrupted by a signal at step {}; the trace up to there is written", end.steps)));
     }
     if let (Some(dir), Some(records)) = (&args.out.plots, &kept) {
         let title = format!("scenario {}, {}", s.name, args.pattern);
@@ -82,7 +82,7 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
         if etcnet::stop::requested() { Break(()) } else { Continue(()) }
     });
     if tt.stopped {
-        return Err(Failure::run(anyhow::anyhow!("interrupted by a signal in the time-triggered baseline at step {}", tt.steps)));
+        return Err(Failure::failed(anyhow::anyhow!("interrupted by a signal in the time-triggered baseline at step {}", tt.steps)));
     }
     let figures = tally.figures(end.divergence.as_ref().map(|d| d.to_string()));
     let time_triggered = baseline.figures(tt.divergence.as_ref().map(|d| d.to_string()));
@@ -99,7 +99,7 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
     }
     print!("{}", table(&summary));
     match end.divergence {
-        Some(d) => Err(Failure::run(anyhow::anyhow!("the event-triggered run {d}"))),
+        Some(d) => Err(Failure::failed(anyhow::anyhow!("the event-triggered run {d}"))),
         None => Ok(()),
     }
 }

@@ -43,7 +43,7 @@ pub fn main(args: SweepArgs) -> Result<(), Failure> {
         .map_err(|e| Failure::input(e.into()))?;
     let name = points[0].scenario.name.clone();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let result = sweep::run(&name, args.pattern, &args.grid, points, true);
+    let result = sweep::evaluate(&name, args.pattern, &args.grid, points, true);
     let csv = args.out.join("sweep.csv");
     result.write_csv(&csv)?;
     let marks: Vec<etcnet::plot::ParetoPoint> = marked

@@ -79,7 +79,7 @@ fn seconds(flag: &str, s: f64) -> Result<Duration, Failure> {
 pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
     transport::quiet_iceoryx_logs();
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&STOP)).map_err(|e| Failure::run(e.into()))?;
+        signal_hook::flag::register(sig, Arc::clone(&STOP)).map_err(|e| Failure::failed(e.into()))?;
     }
     let stop = || STOP.load(Ordering::Relaxed);
     let target = match &cmd.what {
@@ -121,7 +121,7 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
             })
         }
     };
-    let taken = taken.map_err(Failure::run)?;
+    let taken = taken.map_err(Failure::failed)?;
     let why = if stop() { "stopped" } else if monitor.publishers() == 0 { "the run's publisher has left" } else { "done" };
     eprintln!("{taken} frames of {} ({why})", monitor.service());
     detach(&scope, monitor);

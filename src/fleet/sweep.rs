@@ -84,7 +84,7 @@ pub fn carried(results: &[LoopResult], alone: &[LoopResult]) -> usize {
 }
 
 /// Runs the plan, fleet by fleet (each fleet in parallel); `tick` after each fleet.
-pub fn run(plan: &Plan, tick: impl Fn()) -> Vec<Row> {
+pub fn evaluate(plan: &Plan, tick: impl Fn()) -> Vec<Row> {
     let median = |rs: &[LoopResult]| super::summary::Spread::of(rs.iter().map(|r| r.figures.mste)).median;
     let mut rows = Vec::new();
     for (scheme, scenarios) in &plan.schemes {

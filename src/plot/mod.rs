@@ -7,7 +7,7 @@
 mod chart;
 mod compare;
 mod pareto;
-mod run;
+mod paper;
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -19,7 +19,7 @@ use crate::trace::{self, Record};
 pub use chart::{Figure, Panel, Series, Style, colour, tick};
 pub use compare::compare;
 pub use pareto::{ParetoPoint, pareto};
-pub use run::run_figures;
+pub use paper::paper_figures;
 
 static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
@@ -143,7 +143,7 @@ pub fn figures<'a>(trace: impl Into<Trace<'a>>, dir: &Path) -> Result<Vec<PathBu
         bail!("no records to plot");
     }
     let mut files = Vec::new();
-    for fig in run_figures(&records, &title) {
+    for fig in paper_figures(&records, &title) {
         files.extend(fig.save(dir)?);
     }
     Ok(files)

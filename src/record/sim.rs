@@ -42,7 +42,7 @@ pub fn record(s: &Scenario, command_line: String) -> (Networked, Recording) {
             std::ops::ControlFlow::Continue(())
         },
     );
-    let networked = Networked { run: crate::run::as_run(records), reports };
+    let networked = Networked { run: crate::joined::as_trajectory(records), reports };
     let nodes = NodeId::ALL
         .iter()
         .zip(&logs)

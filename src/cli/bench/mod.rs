@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, ValueEnum};
 use etcnet::launch::{LaunchOptions, Launched, fresh_run_id, launch};
-use etcnet::run::{Timing, quantile, timing};
+use etcnet::joined::{Timing, quantile, timing};
 use proto::codec::{self, encode};
 use proto::{Channel, Clock, Control, Event, Output, Pattern, Scenario, Tick};
 use etcnet::network::Network;
@@ -706,7 +706,7 @@ pub fn main(args: BenchArgs) -> Result<(), Failure> {
             rounds: args.rounds,
             config: args.zenoh_config.as_deref(),
         };
-        return crate::cli::bench::zenoh::peer(peer, &a).map_err(Failure::run);
+        return crate::cli::bench::zenoh::peer(peer, &a).map_err(Failure::failed);
     }
     if let Some(peer) = args.peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");
@@ -716,12 +716,12 @@ pub fn main(args: BenchArgs) -> Result<(), Failure> {
             Peer::Observer => ring_observer(id, wait, args.ring_fanout),
             Peer::Controller => ring_controller(id, wait, args.ring_fanout),
         }
-        .map_err(Failure::run);
+        .map_err(Failure::failed);
     }
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
     let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
-    let report = measure(&args).map_err(Failure::run)?;
+    let report = measure(&args).map_err(Failure::failed)?;
     if let Some(path) = &args.json {
         write_json(path, &report)?;
     }

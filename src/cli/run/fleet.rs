@@ -79,7 +79,7 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
         .map(|s| Ok(LaunchOptions { live: false, medium: arbitrated, ..launch_options(args, s, &Network::Iceoryx2, timeout, None)? }))
         .collect::<Result<Vec<_>, Failure>>()?;
     let arbiter = arbitrated.then(|| Medium { config: medium.clone(), steps: scenarios.iter().map(|s| s.steps).collect() });
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::run(e.into()))?;
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::failed(e.into()))?;
     let start = Instant::now();
     let fleet = runtime.block_on(processes::launch(opts, arbiter, CONNECT, args.out.trace.is_some()))?;
     let seconds = start.elapsed().as_secs_f64();
@@ -117,7 +117,7 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
         .or_else(|| fleet.first.and_then(failed))
         .or_else(|| (0..outcomes.len()).find_map(failed));
     match error {
-        Some(e) => Err(Failure::run(anyhow!(e))),
+        Some(e) => Err(Failure::failed(anyhow!(e))),
         None => Ok(()),
     }
 }

@@ -9,7 +9,7 @@ use proto::{Channel, Clock, Link, NodeId};
 use serde::Serialize;
 
 use crate::netns::Wire;
-use crate::sim::{Divergence, Run, find_divergence};
+use crate::sim::{Divergence, Trajectory, find_divergence};
 use crate::summary::Figures;
 use crate::trace::Record;
 
@@ -333,10 +333,10 @@ pub struct Baseline {
     pub hosts: Option<Vec<Wire>>,
 }
 
-/// The run's trace as a [`Run`], with the first divergence found in it, if any.
-pub fn as_run(records: Vec<Record>) -> Run {
+/// The run's trace as a [`Trajectory`], with the first divergence found in it, if any.
+pub fn as_trajectory(records: Vec<Record>) -> Trajectory {
     let divergence: Option<Divergence> = records.iter().find_map(find_divergence);
-    Run { pattern: proto::Pattern::Networked, records, divergence }
+    Trajectory { pattern: proto::Pattern::Networked, records, divergence }
 }
 
 /// One line per link: what its sender sent, what the link model dropped and held back, what its

@@ -28,7 +28,7 @@ pub fn intervals(records: &[Record]) -> Vec<(u64, u64)> {
 }
 
 /// Figures 2 to 7 of `records`; `run` names the run in the titles.
-pub fn run_figures(records: &[Record], run: &str) -> Vec<Figure> {
+pub fn paper_figures(records: &[Record], run: &str) -> Vec<Figure> {
     let n = records.first().map_or(0, |r| r.x.len());
     let events = records.iter().filter(|r| r.event).count();
     let steps = records.len();
