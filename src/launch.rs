@@ -335,6 +335,11 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
     // After the first failure or a stop, the others get this long to notice and end on their own.
     let grace = Duration::from_millis(opts.peer_timeout_ms) + Duration::from_secs(2);
     let mut escalate: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
+    // A peer of a failed node notices within its peer timeout; a node still running after that
+    // (and a moment to exit) waits on something that will not come, e.g. a peer that died while
+    // the run was starting: it is told to stop.
+    let patience = Duration::from_millis(opts.peer_timeout_ms) + Duration::from_millis(300);
+    let mut hurry: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
     let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
     let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];
     let mut stopped = None;
@@ -354,6 +359,7 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
                     if failed && escalate.is_none() {
                         raise();
                         escalate = Some(Box::pin(tokio::time::sleep(grace)));
+                        hurry = Some(Box::pin(tokio::time::sleep(patience)));
                     }
                     // A second failure is a peer that noticed the first: a node still running
                     // may be waiting on that peer and would notice only one peer timeout later
@@ -387,6 +393,10 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
                 raise();
                 signal_all(&pids, Signal::SIGTERM);
                 escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+            }
+            _ = async { hurry.as_mut().expect("guarded").await }, if hurry.is_some() => {
+                signal_all(&pids, Signal::SIGTERM);
+                hurry = None;
             }
             _ = async { escalate.as_mut().expect("guarded").await }, if escalate.is_some() => {
                 tracing::warn!("nodes still running after the grace period: killing them");
