@@ -262,10 +262,51 @@ pub fn quantile(sorted: &[u64], q: f64) -> u64 {
     sorted[rank - 1]
 }
 
-pub fn timing(reports: &[&NodeReport], period_ms: f64) -> Timing {
+/// The plant's per-step timings of one run, in nanoseconds (lock-step: each step's round;
+/// real time: each sample's lateness), summed in a histogram of 3 significant digits
+/// (HdrHistogram): its quantiles are within 0.1 % of the exact ones and its size does not grow
+/// with the steps. The largest is kept exactly.
+#[derive(Debug, Clone)]
+pub struct Timings {
+    histogram: hdrhistogram::Histogram<u64>,
+    max: u64,
+}
+
+impl Default for Timings {
+    fn default() -> Self {
+        Self { histogram: hdrhistogram::Histogram::new(3).expect("3 significant digits are in range"), max: 0 }
+    }
+}
+
+impl Timings {
+    pub fn add(&mut self, ns: u64) {
+        // An auto-resizing histogram takes any u64.
+        let _ = self.histogram.record(ns);
+        self.max = self.max.max(ns);
+    }
+
+    /// How many were added.
+    pub fn len(&self) -> u64 {
+        self.histogram.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.histogram.is_empty()
+    }
+
+    /// The `q`-quantile (0 if there is none).
+    pub fn quantile(&self, q: f64) -> u64 {
+        if self.is_empty() { 0 } else { self.histogram.value_at_quantile(q).min(self.max) }
+    }
+
+    pub fn max(&self) -> u64 {
+        self.max
+    }
+}
+
+/// The real-time figures of a run: the nodes' counts and the plant's `lateness` quantiles.
+pub fn timing(reports: &[&NodeReport], lateness: &Timings, period_ms: f64) -> Timing {
     let of = |node: NodeId| reports.iter().find(|r| r.node == node);
-    let mut lateness = of(NodeId::Plant).map(|r| r.lateness_ns.clone()).unwrap_or_default();
-    lateness.sort_unstable();
     let us = |ns: u64| ns as f64 / 1000.0;
     Timing {
         period_ms,
@@ -276,9 +317,9 @@ pub fn timing(reports: &[&NodeReport], period_ms: f64) -> Timing {
             .collect(),
         late_events: of(NodeId::Controller).map_or(0, |r| r.late_events),
         skipped_steps: reports.iter().map(|r| r.skipped_steps).max().unwrap_or(0),
-        jitter_us_p50: us(quantile(&lateness, 0.5)),
-        jitter_us_p99: us(quantile(&lateness, 0.99)),
-        jitter_us_max: us(lateness.last().copied().unwrap_or(0)),
+        jitter_us_p50: us(lateness.quantile(0.5)),
+        jitter_us_p99: us(lateness.quantile(0.99)),
+        jitter_us_max: us(lateness.max()),
     }
 }
 
@@ -473,7 +514,7 @@ fn host_table(hosts: &[Wire]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::quantile;
+    use super::{Timings, quantile};
 
     #[test]
     fn nearest_rank_quantiles() {
@@ -483,5 +524,22 @@ mod tests {
         assert_eq!(quantile(&v, 1.0), 100);
         assert_eq!(quantile(&[7], 0.5), 7);
         assert_eq!(quantile(&[], 0.5), 0);
+    }
+
+    #[test]
+    fn timings_quantiles_are_within_a_thousandth_of_the_exact_ones_and_the_max_is_exact() {
+        // Lateness-like values from 1 us to 2 ms, uneven, in no order.
+        let values: Vec<u64> = (0..200_000u64).map(|i| 1_000 + (i * 7919 % 200_003) * 10 + i % 13).collect();
+        let mut t = Timings::default();
+        values.iter().for_each(|&v| t.add(v));
+        let mut sorted = values.clone();
+        sorted.sort_unstable();
+        assert_eq!(t.len(), values.len() as u64);
+        assert_eq!(t.max(), *sorted.last().unwrap());
+        for q in [0.5, 0.9, 0.99, 0.999] {
+            let (got, exact) = (t.quantile(q) as f64, quantile(&sorted, q) as f64);
+            assert!((got - exact).abs() <= exact * 1e-3, "q {q}: {got} against {exact}");
+        }
+        assert_eq!(Timings::default().quantile(0.5), 0);
     }
 }

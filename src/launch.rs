@@ -19,6 +19,7 @@ use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::{mpsc, watch};
 
 use crate::netns::Wire;
+use crate::joined::Timings;
 use crate::network::{Network, Placement};
 use crate::summary::Summed;
 use crate::trace::Record;
@@ -132,6 +133,8 @@ pub struct Launched {
     pub wire: Option<Vec<Wire>>,
     /// The joined trace, summed (empty unless all three nodes wrote their reports).
     pub trace: Summed,
+    /// The plant's per-step timings (lock-step rounds, or real-time lateness).
+    pub timings: Timings,
 }
 
 impl Launched {
@@ -425,7 +428,7 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
     if let Err(e) = cleanup {
         tracing::warn!("cleaning up run {run_id}: {e}");
     }
-    let mut nodes: Vec<NodeEnd> = ends
+    let nodes: Vec<NodeEnd> = ends
         .into_iter()
         .map(|(i, status, last_error)| NodeEnd {
             node: NodeId::ALL[i],
@@ -437,24 +440,23 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
             killed: killed[i],
         })
         .collect();
-    let trace = join_streams(&dir, opts.clock, &mut nodes, each);
+    let (trace, timings) = join_streams(&dir, &nodes, each);
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(Launched { run_id, nodes, stopped, leftovers, wire, trace })
+    Ok(Launched { run_id, nodes, stopped, leftovers, wire, trace, timings })
 }
 
 /// The nodes' row streams in `dir`, joined into `each` and summed, once all three nodes wrote
-/// their reports (a node that did not has no complete stream); the plant's timings go back into
-/// its report.
-fn join_streams(dir: &Path, clock: Clock, nodes: &mut [NodeEnd], each: &mut dyn FnMut(&Record)) -> Summed {
+/// their reports (a node that did not has no complete stream), with the plant's timings.
+fn join_streams(dir: &Path, nodes: &[NodeEnd], each: &mut dyn FnMut(&Record)) -> (Summed, Timings) {
     let mut summed = Summed::default();
     if nodes.iter().filter(|n| n.report.is_some()).count() < NodeId::ALL.len() {
-        return summed;
+        return (summed, Timings::default());
     }
     let mut streams = match crate::stream::Streams::open(dir) {
         Ok(s) => s,
         Err(e) => {
             tracing::warn!("{e}");
-            return summed;
+            return (summed, Timings::default());
         }
     };
     for r in streams.by_ref() {
@@ -465,8 +467,5 @@ fn join_streams(dir: &Path, clock: Clock, nodes: &mut [NodeEnd], each: &mut dyn 
     if let Some(e) = broken {
         tracing::warn!("{e}");
     }
-    if let Some(plant) = nodes.iter_mut().find(|n| n.node == NodeId::Plant).and_then(|n| n.report.as_mut()) {
-        *plant.timings_mut(clock) = timings;
-    }
-    summed
+    (summed, timings)
 }

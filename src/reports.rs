@@ -38,9 +38,6 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
     let [plant, observer, controller] = &mut reports[..] else {
         return Err(format!("expected the reports of the three nodes, got {}", reports.len()));
     };
-    if let Some(run) = &plant.run {
-        *plant.timings_mut(run.clock) = timings;
-    }
     let (plant, observer, controller) = (&*plant, &*observer, &*controller);
     let info = |r: &NodeReport| r.run.clone().ok_or_else(|| format!("the {}'s report does not say which run it is of", r.node.name()));
     let run = info(plant)?;
@@ -77,7 +74,7 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
         warning: None,
         realtime: (run.clock == Clock::Realtime).then(|| Timing {
             skipped_steps: run.steps.saturating_sub(records),
-            ..timing(&refs, run.period as f64 / 1e6)
+            ..timing(&refs, &timings, run.period as f64 / 1e6)
         }),
         knobs: refs.iter().filter(|r| !r.knobs.is_empty()).map(|r| (r.node.name().to_string(), r.knobs.clone())).collect(),
     })

@@ -12,6 +12,7 @@ use proto::report::{NodeReport, Rows, Table};
 use proto::rows::{Entry, Reader, write_head};
 
 use crate::joined::Joiner;
+use crate::joined::Timings;
 use crate::trace::Record;
 
 /// Rows a node process keeps before it drains them into its stream: the room its report is
@@ -79,7 +80,7 @@ struct Source {
 pub struct Streams {
     sources: [Source; 3],
     joiner: Joiner,
-    timings: Vec<u64>,
+    timings: Timings,
     /// The first broken stream, if any: the join ends at it.
     broken: Option<String>,
 }
@@ -97,7 +98,7 @@ impl Streams {
             Ok(Source { node, reader, ended: false })
         };
         let sources = [open(NodeId::Plant)?, open(NodeId::Observer)?, open(NodeId::Controller)?];
-        Ok(Self { sources, joiner: Joiner::default(), timings: Vec::new(), broken: None })
+        Ok(Self { sources, joiner: Joiner::default(), timings: Timings::default(), broken: None })
     }
 
     /// Reads `source`'s next row, into the joiner if `keep` (its timings on the way); false at
@@ -106,7 +107,7 @@ impl Streams {
         let source = &mut self.sources[i];
         while !source.ended {
             match source.reader.next_entry() {
-                Ok(Some(Entry::Round(ns) | Entry::Lateness(ns))) => self.timings.push(ns),
+                Ok(Some(Entry::Round(ns) | Entry::Lateness(ns))) => self.timings.add(ns),
                 Ok(Some(entry)) => {
                     if keep {
                         self.joiner.push(entry);
@@ -126,7 +127,7 @@ impl Streams {
     /// Reads what is left of the plant's stream and hands back its timings (`round_ns` in
     /// lock-step, `lateness_ns` in real time), in the order logged; and the first broken
     /// stream, if one was.
-    pub fn timings(mut self) -> (Vec<u64>, Option<String>) {
+    pub fn timings(mut self) -> (Timings, Option<String>) {
         while self.refill(0, false) {}
         (self.timings, self.broken)
     }

@@ -226,7 +226,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
         realtime: (args.clock == Clock::Realtime).then(|| Timing {
             skipped_steps: scenario.steps.saturating_sub(et.launched.trace.records()),
-            ..timing(&et.launched.reports(), args.period_ms)
+            ..timing(&et.launched.reports(), &et.launched.timings, args.period_ms)
         }),
         time_triggered: tt.map(|b| Baseline {
             run_id: b.launched.run_id.clone(),

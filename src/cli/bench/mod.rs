@@ -150,7 +150,7 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
                 scenario: s.name.clone(),
                 steps: s.steps,
                 wait: Wait::Blocking,
-                timing: timing(&l.reports(), period_ms),
+                timing: timing(&l.reports(), &l.timings, period_ms),
                 sleep_only_us_p50: p50,
                 sleep_only_us_p99: p99,
                 sleep_only_us_max: max,

@@ -88,9 +88,7 @@ pub(crate) fn lockstep_run(s: &Scenario, mode: Wait, network: Network) -> Result
         bail!("the plant node timed {} of {} steps", plant.steps, s.steps);
     }
     let events = l.report(proto::NodeId::Observer).and_then(|r| r.sent.get(&Channel::Event)).map_or(0, |c| c.messages);
-    let mut rounds = plant.round_ns.clone();
-    rounds.sort_unstable();
-    let us = |q| quantile(&rounds, q) as f64 / 1000.0;
+    let us = |q| l.timings.quantile(q) as f64 / 1000.0;
     Ok(LockstepRun {
         step_us: plant.loop_ns as f64 / s.steps as f64 / 1000.0,
         round_us_p50: us(0.5),
