@@ -6,13 +6,11 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use common::{etcnet, tmp};
+use common::{etcnet, stderr_lines, tmp};
 use etcnet::fleet::{self, Vary};
 use proto::Override;
 
@@ -127,13 +125,7 @@ fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_noth
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let (tx, lines) = mpsc::channel();
-    let stderr = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
+    let lines = stderr_lines(&mut child);
     let mut seen: Vec<String> = Vec::new();
     let until = Instant::now() + Duration::from_secs(60);
     while seen.iter().filter(|l| l.contains("node connected")).count() < 12 {

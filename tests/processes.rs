@@ -3,11 +3,9 @@
 
 mod common;
 
-use common::{assert_nothing_left, both, etcnet, run_id, scenario, sim_trace_bytes, tmp};
-use std::io::{BufRead, BufReader};
+use common::{Live, assert_nothing_left, both, etcnet, pid_alive, run_id, scenario, sim_trace_bytes, tmp};
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 
@@ -172,98 +170,11 @@ fn parallel_runs_stay_apart() {
     assert_eq!(ids.len(), 3, "every run has its own id");
 }
 
-/// A long real-time run with its stderr read line by line.
-struct Live {
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    seen: Vec<String>,
-}
-
-impl Live {
-    /// A long real-time run, its nodes connected.
-    fn start() -> Live {
-        Live::start_with(&["--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"])
-    }
-
-    /// `etcnet run ARGS --no-baseline`, its nodes connected.
-    fn start_with(args: &[&str]) -> Live {
-        let mut child = etcnet()
-            .arg("run")
-            .args(args)
-            .arg("--no-baseline")
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let (tx, lines) = mpsc::channel();
-        let stderr = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
-        let mut live = Live { child, lines, seen: Vec::new() };
-        for node in ["plant", "observer", "controller"] {
-            live.wait_for(&format!("{node} node connected"));
-        }
-        live
-    }
-
-    fn wait_for(&mut self, text: &str) {
-        let until = Instant::now() + Duration::from_secs(60);
-        while !self.seen.iter().any(|l| l.contains(text)) {
-            let left = until.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(l) => self.seen.push(l),
-                Err(_) => panic!("no `{text}` in the run's log: {:#?}", self.seen),
-            }
-        }
-    }
-
-    /// The pid of the node process `name`, a child of the launcher.
-    fn node_pid(&self, name: &str) -> i32 {
-        let children = std::fs::read_to_string(format!(
-            "/proc/{0}/task/{0}/children",
-            self.child.id()
-        ))
-        .unwrap();
-        children
-            .split_whitespace()
-            .map(|p| p.parse::<i32>().unwrap())
-            .find(|p| {
-                let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
-                String::from_utf8_lossy(&cmd).contains(&format!("node\0{name}\0"))
-            })
-            .unwrap_or_else(|| panic!("no {name} node among {children}"))
-    }
-
-    /// Waits for the launcher to exit (bounded), then gathers the rest of its output.
-    fn finish(mut self) -> (std::process::ExitStatus, String, String) {
-        let start = Instant::now();
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            if start.elapsed() > Duration::from_secs(30) {
-                let _ = self.child.kill();
-                panic!("the launcher did not end within 30 s of the fault");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        let mut stdout = String::new();
-        std::io::Read::read_to_string(self.child.stdout.as_mut().unwrap(), &mut stdout).unwrap();
-        self.seen.extend(self.lines.iter());
-        (status, stdout, self.seen.join("\n"))
-    }
-}
-
-fn pid_alive(pid: i32) -> bool {
-    std::fs::metadata(format!("/proc/{pid}")).is_ok()
-}
+/// A long real-time run.
+const LONG_REALTIME: &[&str] = &["--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"];
 
 fn fault_test(victim: &str, sig: &str, expect: &[&str]) {
-    fault_test_in(Live::start(), victim, sig, expect);
+    fault_test_in(Live::run(LONG_REALTIME), victim, sig, expect);
 }
 
 fn fault_test_in(live: Live, victim: &str, sig: &str, expect: &[&str]) {
@@ -306,7 +217,7 @@ fn a_hung_node_is_noticed_by_its_peers() {
 #[test]
 fn the_headline_names_the_node_that_failed_first_not_the_peer_that_noticed() {
     // A hung observer in lock-step: plant and controller notice; the observer is to blame.
-    let lockstep = Live::start_with(&["--set", "steps=100000000"]);
+    let lockstep = Live::run(&["--set", "steps=100000000"]);
     fault_test_in(lockstep, "observer", "-STOP", &["error: observer-node failed: it stopped answering and was killed by the launcher"]);
     // A divergence: the controller's u diverges first, then the plant's state; the observer only
     // loses the plant. The headline names the controller, however the three happen to end.
@@ -324,7 +235,7 @@ fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
         let (trace, summary) = (tmp(&format!("pause-{victim}.csv")), tmp(&format!("pause-{victim}.json")));
         let trace_s = trace.to_str().unwrap().to_string();
         let summary_s = summary.to_str().unwrap().to_string();
-        let live = Live::start_with(&[
+        let live = Live::run(&[
             "--clock", "realtime", "--period-ms", "2", "--set", "steps=2000", "--trace", &trace_s, "--summary", &summary_s,
         ]);
         let pid = nix::unistd::Pid::from_raw(live.node_pid(victim));
@@ -360,7 +271,7 @@ fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
 #[test]
 fn a_second_publisher_is_refused_and_a_reader_that_never_reads_cannot_stall_the_loop() {
     use transport::iox2::{Ports, ServiceSettings};
-    let mut live = Live::start_with(&["--set", "steps=20000", "--summary", tmp("intruded.json").to_str().unwrap()]);
+    let mut live = Live::run(&["--set", "steps=20000", "--summary", tmp("intruded.json").to_str().unwrap()]);
     let cmdline = std::fs::read(format!("/proc/{}/cmdline", live.node_pid("plant"))).unwrap();
     let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
     let id = args[args.iter().position(|a| a == "--run-id").unwrap() + 1].clone();
@@ -454,7 +365,7 @@ fn garbage_frames_are_rejected_and_counted_not_a_crash() {
 
 #[test]
 fn sigterm_to_the_launcher_stops_every_node_cleanly() {
-    let live = Live::start();
+    let live = Live::run(LONG_REALTIME);
     let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
     let launcher = live.child.id() as i32;
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(launcher), nix::sys::signal::Signal::SIGTERM).unwrap();
@@ -488,7 +399,7 @@ fn reap_within(pid: i32, limit: Duration) -> bool {
 fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
     // Orphaned nodes are re-parented to this test process, which reaps them as init would.
     nix::sys::prctl::set_child_subreaper(true).unwrap();
-    let mut live = Live::start();
+    let mut live = Live::run(LONG_REALTIME);
     let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
     let cmdline = std::fs::read(format!("/proc/{}/cmdline", pids[0])).unwrap();
     let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();

@@ -5,8 +5,7 @@
 
 mod common;
 
-use common::{both, etcnet, scenario, sim_trace_bytes, tmp};
-use std::io::{BufRead, BufReader};
+use common::{Live, both, etcnet, pid_alive, scenario, sim_trace_bytes, stderr_lines, tmp};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
@@ -124,83 +123,9 @@ fn lockstep_across_namespaces_equals_the_sim_and_counts_every_host_on_the_wire()
     assert!(stdout.contains("10.77.0.2"), "{stdout}");
 }
 
-/// A long real-time run across namespaces, its stderr read line by line.
-struct Live {
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    seen: Vec<String>,
-}
-
-impl Live {
-    fn start() -> Live {
-        let mut child = etcnet()
-            .args(["run", "--transport", "zenoh", "--hosts", "netns", "--clock", "realtime", "--period-ms", "2"])
-            .args(["--set", "steps=100000", "--no-baseline"])
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let (tx, lines) = mpsc::channel();
-        let stderr = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
-        let mut live = Live { child, lines, seen: Vec::new() };
-        for node in ["plant", "observer", "controller"] {
-            live.wait_for(&format!("{node} node connected"));
-        }
-        live
-    }
-
-    fn wait_for(&mut self, text: &str) {
-        let until = Instant::now() + Duration::from_secs(60);
-        while !self.seen.iter().any(|l| l.contains(text)) {
-            match self.lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
-                Ok(l) => self.seen.push(l),
-                Err(_) => panic!("no `{text}` in the run's log: {:#?}", self.seen),
-            }
-        }
-    }
-
-    /// The pid of node `name` (`ip netns exec` execs it in place: a child of the launcher).
-    fn node_pid(&self, name: &str) -> i32 {
-        let children = std::fs::read_to_string(format!("/proc/{0}/task/{0}/children", self.child.id())).unwrap();
-        children
-            .split_whitespace()
-            .map(|p| p.parse::<i32>().unwrap())
-            .find(|p| {
-                let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
-                String::from_utf8_lossy(&cmd).contains(&format!("node\0{name}\0"))
-            })
-            .unwrap_or_else(|| panic!("no {name} node among {children}"))
-    }
-
-    /// Waits for the launcher to exit (bounded), then gathers the rest of its output.
-    fn finish(mut self) -> (std::process::ExitStatus, String, String) {
-        let start = Instant::now();
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            if start.elapsed() > Duration::from_secs(30) {
-                let _ = self.child.kill();
-                panic!("the launcher did not end within 30 s of the fault");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        let mut stdout = String::new();
-        std::io::Read::read_to_string(self.child.stdout.as_mut().unwrap(), &mut stdout).unwrap();
-        self.seen.extend(self.lines.iter());
-        (status, stdout, self.seen.join("\n"))
-    }
-}
-
-fn pid_alive(pid: i32) -> bool {
-    std::fs::metadata(format!("/proc/{pid}")).is_ok()
-}
+/// A long real-time run across namespaces.
+const ACROSS: &[&str] =
+    &["--transport", "zenoh", "--hosts", "netns", "--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"];
 
 /// Starts a real-time run across namespaces, does `fault` to it, and checks that it ends with
 /// `expect` in its log and leaves nothing.
@@ -208,7 +133,7 @@ fn fault_test(test: &str, fault: impl FnOnce(&Live), expect: &[&str]) {
     if !namespaces_or_skip(test) {
         return;
     }
-    let live = Live::start();
+    let live = Live::run(ACROSS);
     let launcher = live.child.id();
     let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
     assert_eq!(namespaces_of(launcher).len(), 4, "three hosts and the switch");
@@ -265,7 +190,7 @@ fn ctrl_c_to_the_launcher_removes_its_namespaces() {
     if !namespaces_or_skip("ctrl_c_to_the_launcher") {
         return;
     }
-    let live = Live::start();
+    let live = Live::run(ACROSS);
     let launcher = live.child.id();
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(launcher as i32), nix::sys::signal::Signal::SIGINT).unwrap();
     let (status, _, stderr) = live.finish();
@@ -289,13 +214,7 @@ fn node_by_hand(hosts: &Hosts, node: NodeId, run_id: &str, set: &[&str], dir: &P
         cmd.args(["--set", s]);
     }
     let mut child = cmd.arg("--out").arg(dir).env("RUST_LOG", "info").stderr(Stdio::piped()).spawn().unwrap();
-    let (tx, rx) = mpsc::channel();
-    let stderr = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
+    let rx = stderr_lines(&mut child);
     (child, rx)
 }
 
@@ -412,13 +331,7 @@ fn tls_node(node: NodeId, name: &str, certs: &Path, run_id: &str, listen: u16, c
         cmd.args(["--connect", &format!("tls/127.0.0.1:{p}")]);
     }
     let mut child = cmd.arg("--out").arg(dir).env("RUST_LOG", "info").stderr(Stdio::piped()).spawn().unwrap();
-    let (tx, rx) = mpsc::channel();
-    let stderr = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
+    let rx = stderr_lines(&mut child);
     (child, rx)
 }
 

@@ -2,8 +2,11 @@
 //! reading what a run printed. Each test binary uses its own part of it.
 #![allow(dead_code)]
 
+use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 use etcnet::sim::simulate;
 use proto::{Override, Pattern, Scenario};
@@ -62,4 +65,92 @@ pub fn run_id(stdout: &[u8]) -> String {
 pub fn assert_nothing_left(id: &str) {
     let scope = transport::RunScope::new(id).unwrap();
     assert_eq!(scope.leftovers(), Vec::<PathBuf>::new(), "run {id} left shared memory behind");
+}
+
+/// The lines a process writes to its (piped) stderr, read on a thread of their own.
+pub fn stderr_lines(child: &mut Child) -> mpsc::Receiver<String> {
+    let (tx, lines) = mpsc::channel();
+    let stderr = child.stderr.take().expect("stderr is piped");
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    lines
+}
+
+/// Whether process `pid` exists (a zombie does).
+pub fn pid_alive(pid: i32) -> bool {
+    std::fs::metadata(format!("/proc/{pid}")).is_ok()
+}
+
+/// A live `etcnet run`, its stderr read line by line.
+pub struct Live {
+    pub child: Child,
+    pub lines: mpsc::Receiver<String>,
+    pub seen: Vec<String>,
+}
+
+impl Live {
+    /// `etcnet run ARGS --no-baseline` at `info`, once its three nodes are connected.
+    pub fn run(args: &[&str]) -> Live {
+        let mut child = etcnet()
+            .arg("run")
+            .args(args)
+            .arg("--no-baseline")
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let lines = stderr_lines(&mut child);
+        let mut live = Live { child, lines, seen: Vec::new() };
+        for node in ["plant", "observer", "controller"] {
+            live.wait_for(&format!("{node} node connected"));
+        }
+        live
+    }
+
+    /// Waits (bounded) until the run has logged a line containing `text`.
+    pub fn wait_for(&mut self, text: &str) {
+        let until = Instant::now() + Duration::from_secs(60);
+        while !self.seen.iter().any(|l| l.contains(text)) {
+            match self.lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+                Ok(l) => self.seen.push(l),
+                Err(_) => panic!("no `{text}` in the run's log: {:#?}", self.seen),
+            }
+        }
+    }
+
+    /// The pid of node `name`, a child of the launcher (`ip netns exec` execs it in place).
+    pub fn node_pid(&self, name: &str) -> i32 {
+        let children = std::fs::read_to_string(format!("/proc/{0}/task/{0}/children", self.child.id())).unwrap();
+        children
+            .split_whitespace()
+            .map(|p| p.parse::<i32>().unwrap())
+            .find(|p| {
+                let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
+                String::from_utf8_lossy(&cmd).contains(&format!("node\0{name}\0"))
+            })
+            .unwrap_or_else(|| panic!("no {name} node among {children}"))
+    }
+
+    /// Waits for the launcher to exit (bounded), then gathers the rest of its output.
+    pub fn finish(mut self) -> (std::process::ExitStatus, String, String) {
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s;
+            }
+            if start.elapsed() > Duration::from_secs(30) {
+                let _ = self.child.kill();
+                panic!("the launcher did not end within 30 s of the fault");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut stdout = String::new();
+        std::io::Read::read_to_string(self.child.stdout.as_mut().unwrap(), &mut stdout).unwrap();
+        self.seen.extend(self.lines.iter());
+        (status, stdout, self.seen.join("\n"))
+    }
 }
