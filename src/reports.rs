@@ -30,15 +30,14 @@ pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
 /// What the reports and row streams of one run in `dir` add up to (no baseline: that is a
 /// second run).
 pub fn summary(dir: &Path) -> Result<RunSummary, String> {
-    let mut reports = read_dir(dir)?;
+    let reports = read_dir(dir)?;
     let mut streams = Streams::open(dir)?;
     let mut summed = Summed::default();
     streams.by_ref().for_each(|r| summed.add(&r));
     let (timings, broken) = streams.timings();
-    let [plant, observer, controller] = &mut reports[..] else {
+    let [plant, observer, controller] = &reports[..] else {
         return Err(format!("expected the reports of the three nodes, got {}", reports.len()));
     };
-    let (plant, observer, controller) = (&*plant, &*observer, &*controller);
     let info = |r: &NodeReport| r.run.clone().ok_or_else(|| format!("the {}'s report does not say which run it is of", r.node.name()));
     let run = info(plant)?;
     for r in [observer, controller] {

@@ -306,15 +306,6 @@ impl NodeReport {
         }
     }
 
-    /// The plant's per-step timings under `clock`: `round_ns` in lock-step, `lateness_ns` in
-    /// real time.
-    pub fn timings_mut(&mut self, clock: Clock) -> &mut Vec<u64> {
-        match clock {
-            Clock::Lockstep => &mut self.round_ns,
-            Clock::Realtime => &mut self.lateness_ns,
-        }
-    }
-
     /// The report as bytes for its file.
     pub fn to_bytes(&self) -> Vec<u8> {
         bincode::serde::encode_to_vec(self, bincode::config::standard())
