@@ -6,6 +6,48 @@
 //! [`endpoint`], the one shell loop that joins any node's [`proto::Machine`] to any transport:
 //! encoding, decoding, counting, waiting; [`tap`] records what a node's shell does.
 
+/// Writes, inside a decorator's `impl Transport`, the methods it passes unchanged to its field
+/// `$inner` (the transport it decorates): `forward!(inner: wait, close_inputs, linger);`.
+macro_rules! forward {
+    ($inner:ident: $($method:ident),+ $(,)?) => { $( $crate::forward!(@ $inner $method); )+ };
+    (@ $inner:ident connect) => {
+        fn connect(&mut self, timeout: std::time::Duration, stop: &dyn Fn() -> bool) -> Result<(), $crate::Error> {
+            self.$inner.connect(timeout, stop)
+        }
+    };
+    (@ $inner:ident send) => {
+        fn send(&mut self, channel: proto::Channel, frame: &[u8]) -> Result<(), $crate::Error> {
+            self.$inner.send(channel, frame)
+        }
+    };
+    (@ $inner:ident try_recv) => {
+        fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<proto::Channel>, $crate::Error> {
+            self.$inner.try_recv(buf)
+        }
+    };
+    (@ $inner:ident wait) => {
+        fn wait(&mut self, timeout: std::time::Duration) -> Result<(), $crate::Error> {
+            self.$inner.wait(timeout)
+        }
+    };
+    (@ $inner:ident close_inputs) => {
+        fn close_inputs(&mut self) {
+            self.$inner.close_inputs()
+        }
+    };
+    (@ $inner:ident linger) => {
+        fn linger(&mut self, timeout: std::time::Duration) {
+            self.$inner.linger(timeout)
+        }
+    };
+    (@ $inner:ident count_into) => {
+        fn count_into(&self, report: &mut proto::report::NodeReport) {
+            self.$inner.count_into(report)
+        }
+    };
+}
+pub(crate) use forward;
+
 pub mod endpoint;
 pub mod iox2;
 pub mod link;

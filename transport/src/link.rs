@@ -170,10 +170,6 @@ impl<T: Transport> Transport for Lossy<T> {
         }
     }
 
-    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
-        self.inner.connect(timeout, stop)
-    }
-
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         self.release_due()?;
         if channel == Channel::SimClock && self.wire(Channel::Event).is_some() {
@@ -215,13 +211,7 @@ impl<T: Transport> Transport for Lossy<T> {
         self.release_due()
     }
 
-    fn close_inputs(&mut self) {
-        self.inner.close_inputs();
-    }
-
-    fn linger(&mut self, timeout: Duration) {
-        self.inner.linger(timeout);
-    }
+    crate::forward!(inner: connect, close_inputs, linger);
 }
 
 #[cfg(test)]

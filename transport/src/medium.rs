@@ -11,7 +11,6 @@
 //! step (each once), whatever became of them after.
 
 use std::collections::VecDeque;
-use std::time::Duration;
 
 use proto::codec::{decode, encode_into};
 use proto::medium::{Overflow, Protocol};
@@ -91,10 +90,6 @@ impl<T: Transport> Gate<T> {
 }
 
 impl<T: Transport> Transport for Gate<T> {
-    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
-        self.inner.connect(timeout, stop)
-    }
-
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         match channel {
             Channel::Event => {
@@ -114,25 +109,7 @@ impl<T: Transport> Transport for Gate<T> {
         }
     }
 
-    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
-        self.inner.try_recv(buf)
-    }
-
-    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
-        self.inner.wait(timeout)
-    }
-
-    fn close_inputs(&mut self) {
-        self.inner.close_inputs();
-    }
-
-    fn linger(&mut self, timeout: Duration) {
-        self.inner.linger(timeout);
-    }
-
-    fn count_into(&self, report: &mut proto::report::NodeReport) {
-        self.inner.count_into(report);
-    }
+    crate::forward!(inner: connect, try_recv, wait, close_inputs, linger, count_into);
 }
 
 /// One loop's claim on the medium at a step: its frames waiting and its trigger margin.

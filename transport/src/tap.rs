@@ -7,7 +7,6 @@
 
 use std::cell::RefCell;
 use std::rc::Rc;
-use std::time::Duration;
 
 use proto::report::NodeReport;
 use proto::{Channel, Machine, Msg, NodeId, Status, Time};
@@ -62,10 +61,6 @@ impl<T: std::fmt::Debug> std::fmt::Debug for Tap<T> {
 }
 
 impl<T: Transport> Transport for Tap<T> {
-    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
-        self.inner.connect(timeout, stop)
-    }
-
     /// Logs the frame at the instant it is handed to the inner transport, once that succeeded.
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         let at = (self.clock)();
@@ -83,21 +78,7 @@ impl<T: Transport> Transport for Tap<T> {
         Ok(got)
     }
 
-    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
-        self.inner.wait(timeout)
-    }
-
-    fn close_inputs(&mut self) {
-        self.inner.close_inputs();
-    }
-
-    fn linger(&mut self, timeout: Duration) {
-        self.inner.linger(timeout);
-    }
-
-    fn count_into(&self, report: &mut proto::report::NodeReport) {
-        self.inner.count_into(report);
-    }
+    crate::forward!(inner: connect, wait, close_inputs, linger, count_into);
 }
 
 /// A machine whose inputs from the shell are logged.

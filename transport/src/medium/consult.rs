@@ -80,22 +80,6 @@ impl<T: Transport> Transport for Consulted<T> {
         self.gate.grant(granted, self.overflow)
     }
 
-    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
-        self.gate.try_recv(buf)
-    }
-
-    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
-        self.gate.wait(timeout)
-    }
-
-    fn close_inputs(&mut self) {
-        self.gate.close_inputs();
-    }
-
-    fn linger(&mut self, timeout: Duration) {
-        self.gate.linger(timeout);
-    }
-
     /// The inner transport's counts, and what the medium did with the event frames.
     fn count_into(&self, report: &mut proto::report::NodeReport) {
         self.gate.count_into(report);
@@ -103,6 +87,8 @@ impl<T: Transport> Transport for Consulted<T> {
         let held = self.gate.waiting() as u64;
         report.medium = Some(MediumCount { offered: c.offered, delivered: c.delivered, dropped: c.dropped, delayed: c.delayed, held });
     }
+
+    crate::forward!(gate: try_recv, wait, close_inputs, linger);
 }
 
 /// A fleet loop's node's transport: connected, it waits for the fleet's go (every loop's nodes
@@ -128,27 +114,5 @@ impl<T: Transport> Transport for AfterGo<T> {
         decode::<Go>(&frame, 0).map(drop).map_err(|e| Error::Medium(format!("the fleet's go: {e}")))
     }
 
-    fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
-        self.inner.send(channel, frame)
-    }
-
-    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
-        self.inner.try_recv(buf)
-    }
-
-    fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
-        self.inner.wait(timeout)
-    }
-
-    fn close_inputs(&mut self) {
-        self.inner.close_inputs();
-    }
-
-    fn linger(&mut self, timeout: Duration) {
-        self.inner.linger(timeout);
-    }
-
-    fn count_into(&self, report: &mut proto::report::NodeReport) {
-        self.inner.count_into(report);
-    }
+    crate::forward!(inner: send, try_recv, wait, close_inputs, linger, count_into);
 }
