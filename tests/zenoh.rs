@@ -367,9 +367,14 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     {
         nodes.push((node, tls_node(node, node.name(), &ours, &id, listen, &connect, &dir)));
     }
-    for (node, (child, lines)) in &mut nodes {
-        let status = child.wait().unwrap();
-        assert!(status.success(), "{node}: {status}\n{}", lines.try_iter().collect::<Vec<_>>().join("\n"));
+    // Every node's status and log, so that a failure shows all three sides.
+    let ends: Vec<(NodeId, std::process::ExitStatus, String)> = nodes
+        .iter_mut()
+        .map(|(node, (child, lines))| (*node, child.wait().unwrap(), lines.iter().collect::<Vec<_>>().join("\n")))
+        .collect();
+    let logs = || ends.iter().map(|(n, s, l)| format!("== {n}: {s}\n{l}")).collect::<Vec<_>>().join("\n");
+    for (node, status, _) in &ends {
+        assert!(status.success(), "{node}: {status}\n{}", logs());
     }
     let report = |n: NodeId| NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap();
     let p = report(NodeId::Plant);
