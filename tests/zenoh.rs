@@ -314,10 +314,13 @@ fn without_the_rights_to_make_namespaces_the_run_is_refused_with_exit_2() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot make network namespaces"), "{}", both(&out));
 }
 
-/// `n` loopback ports free now (bound, then let go).
+/// `N` loopback ports free now, below the kernel's ephemeral range (32768 and up here): a port
+/// the kernel hands out (`bind` to port 0) can be taken as the source port of any outgoing
+/// connection, another test's included, between this call and the node's own bind.
 fn free_ports<const N: usize>() -> [u16; N] {
-    let listeners: Vec<std::net::TcpListener> = (0..N).map(|_| std::net::TcpListener::bind("127.0.0.1:0").unwrap()).collect();
-    std::array::from_fn(|i| listeners[i].local_addr().unwrap().port())
+    let base = 20000 + (std::process::id() % 1000) as u16 * 12;
+    let free: Vec<u16> = (base..32768).filter(|&p| std::net::TcpListener::bind(("127.0.0.1", p)).is_ok()).take(N).collect();
+    free.try_into().expect("free loopback ports below 32768")
 }
 
 /// `etcnet node NODE` over Zenoh with mutual TLS on loopback, the credentials of `name` in `certs`.
