@@ -419,9 +419,10 @@ pub enum Wait {
     /// Poll the queues: spin for [`BUSY_SPIN`], then poll with `yield_now` in between
     /// (lowest latency while it has a core of its own, burns it).
     BusyPoll,
-    /// Spin a short budget (a CPU relax, then yields), then sleep as [`Wait::Blocking`] does. The
-    /// budget adapts: it grows toward twice what waits that ended in the spin took, and halves
-    /// after a wait that had to sleep, between [`SPIN_MIN`] and [`SPIN_MAX`].
+    /// Spin a budget (a CPU relax, then yields, so that a peer sharing the core runs), then sleep
+    /// as [`Wait::Blocking`] does. The budget adapts between [`SPIN_MIN`] and [`SPIN_MAX`]: it
+    /// grows toward twice any wait up to [`SPIN_MAX`], caught spinning or not (a peer that slept
+    /// once is slow once), and halves after a longer one.
     Adaptive,
 }
 
@@ -455,8 +456,11 @@ impl std::str::FromStr for Wait {
 
 /// The shortest spin of [`Wait::Adaptive`].
 pub const SPIN_MIN: Duration = Duration::from_micros(1);
-/// The longest spin of [`Wait::Adaptive`].
-pub const SPIN_MAX: Duration = Duration::from_micros(10);
+/// The longest spin of [`Wait::Adaptive`]: a few times a kernel wake-up on this kind of machine
+/// (4-40 us), so that a frame a sleeping peer is slow to send is still caught spinning.
+pub const SPIN_MAX: Duration = Duration::from_micros(200);
+/// How long [`Wait::Adaptive`] spins on the CPU before it polls with yields in between.
+const SPIN_RELAX: Duration = Duration::from_micros(2);
 
 /// The spin budget of [`Wait::Adaptive`].
 #[derive(Debug, Clone, Copy)]
@@ -472,28 +476,53 @@ impl Default for Spin {
 
 impl Spin {
     /// Spins until `ready` says so (true) or the budget, at most `limit`, is spent (false): a
-    /// CPU relax between looks through the first half, a yield through the second, so that a
-    /// peer on the same core can run.
+    /// CPU relax between looks for [`SPIN_RELAX`], a yield after, so that a peer on the same
+    /// core can run.
     fn spin(&mut self, limit: Duration, mut ready: impl FnMut() -> Result<bool, Error>) -> Result<bool, Error> {
         let start = Instant::now();
         let budget = self.budget.min(limit);
         loop {
             if ready()? {
-                self.budget = self.budget.max(start.elapsed() * 2).min(SPIN_MAX);
+                self.learn(start.elapsed());
                 return Ok(true);
             }
             let spent = start.elapsed();
             if spent >= budget {
-                self.budget = (self.budget / 2).max(SPIN_MIN);
                 return Ok(false);
             }
-            if spent < budget / 2 {
+            if spent < SPIN_RELAX {
                 spin_loop();
             } else {
                 thread::yield_now();
             }
         }
     }
+
+    /// After a wait that had to sleep and took `waited` in all: a wait a longer spin would have
+    /// caught grows the budget (a peer that slept is slow once, and spinning wakes it no
+    /// faster), a longer one halves it.
+    fn slept(&mut self, waited: Duration) {
+        if waited <= SPIN_MAX {
+            self.learn(waited);
+        } else {
+            self.budget = (self.budget / 2).max(SPIN_MIN);
+        }
+    }
+
+    /// Grows the budget toward twice a wait of `waited`.
+    fn learn(&mut self, waited: Duration) {
+        self.budget = self.budget.max(waited * 2).min(SPIN_MAX);
+    }
+}
+
+/// Whether a frame waits in any of `subscribers`' queues.
+fn queued(subscribers: &[(Channel, Subscriber)]) -> Result<bool, Error> {
+    for (_, s) in subscribers {
+        if s.has_frames()? {
+            return Ok(true);
+        }
+    }
+    Ok(false)
 }
 
 /// Messages and bytes moved through one port.
@@ -912,6 +941,7 @@ impl Subscriber {
                     let came = self.spin.spin(remaining, || port.has_samples().map_err(|e| iox_err("look at the queue", name, e)))?;
                     if !came {
                         self.sleep(deadline.saturating_duration_since(Instant::now()))?;
+                        self.spin.slept(start.elapsed());
                     }
                 }
                 Wait::BusyPoll if now - start < BUSY_SPIN => spin_loop(),
@@ -989,11 +1019,13 @@ impl Subscriber {
 
 /// A node's [`crate::Transport`] over iceoryx2: one publisher per channel the node publishes,
 /// one subscriber per channel it subscribes to (the topology of [`proto::topology`]), waiting
-/// on a WaitSet with every subscriber's wake-up listener attached.
+/// in `ppoll` on every subscriber's wake-up listener.
 #[derive(Debug)]
 pub struct Iox2 {
     publishers: Vec<(Channel, Publisher)>,
     subscribers: Vec<(Channel, Subscriber)>,
+    /// The wake-up listeners' descriptors, in the order of `subscribers`, for `ppoll`.
+    wake_fds: Vec<libc::pollfd>,
     wait: Wait,
     spin: Spin,
     /// Where the next [`crate::Transport::try_recv`] starts looking (round robin).
@@ -1014,28 +1046,50 @@ impl Iox2 {
             .publishes(clock)
             .map(|c| Ok((c, ports.publisher(c.service(), proto::codec::MAX_FRAME)?)))
             .collect::<Result<_, Error>>()?;
-        let subscribers = node
+        let subscribers: Vec<(Channel, Subscriber)> = node
             .subscribes(clock)
             .map(|c| Ok((c, ports.subscriber(c.service(), proto::codec::MAX_FRAME, wait)?)))
             .collect::<Result<_, Error>>()?;
-        Ok(Self { publishers, subscribers, wait, spin: Spin::default(), next: 0, ports })
+        let wake_fds = subscribers
+            .iter()
+            .map(|(_, s)| libc::pollfd {
+                // SAFETY: only read, by `ppoll`, while the listener lives.
+                fd: unsafe { s.listener.file_descriptor().native_handle() },
+                events: libc::POLLIN,
+                revents: 0,
+            })
+            .collect();
+        Ok(Self { publishers, subscribers, wake_fds, wait, spin: Spin::default(), next: 0, ports })
     }
 
-    /// Blocks on the WaitSet until a listener is notified, `timeout` passes, or a signal.
-    fn block(&self, timeout: Duration) -> Result<(), Error> {
-        let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| iox_err("create waitset", self.ports.node.name().as_str(), e))?;
-        let _guards = self
-            .subscribers
-            .iter()
-            .map(|(c, s)| waitset.attach_notification(&s.listener).map_err(|e| iox_err("attach", c.service(), e)))
-            .collect::<Result<Vec<_>, Error>>()?;
-        waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, timeout)
-            .map(drop)
-            .map_err(|e| iox_err("wait", self.ports.node.name().as_str(), e))
+    /// Sleeps until a frame comes, at most `timeout`, or a signal. The wake-ups are consumed
+    /// first, then the queues looked at: a frame that lands after the look brings a fresh
+    /// wake-up, so the sleep cannot miss it. Only a sleep consumes them: while one is pending, a
+    /// sender's wake-up costs no system call, so a spinning wait makes none.
+    fn sleep(&mut self, timeout: Duration) -> Result<(), Error> {
+        for (_, s) in &self.subscribers {
+            s.listener.try_wait(|_| {}).map_err(|e| iox_err("wait for wake-up", &s.services.name, e))?;
+        }
+        if queued(&self.subscribers)? {
+            return Ok(());
+        }
+        for fd in &mut self.wake_fds {
+            fd.revents = 0;
+        }
+        let timeout = libc::timespec {
+            tv_sec: libc::time_t::try_from(timeout.as_secs()).unwrap_or(libc::time_t::MAX),
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos().cast_signed()),
+        };
+        // SAFETY: `wake_fds` holds the descriptors of the listeners in `subscribers`, which
+        // live as long as it (both are emptied together); the pointer and length are its own.
+        let woke = unsafe {
+            libc::ppoll(self.wake_fds.as_mut_ptr(), self.wake_fds.len() as libc::nfds_t, &raw const timeout, std::ptr::null())
+        };
+        let error = io::Error::last_os_error();
+        match woke {
+            -1 if error.kind() != io::ErrorKind::Interrupted => Err(iox_err("wait", self.ports.node.name().as_str(), error)),
+            _ => Ok(()),
+        }
     }
 }
 
@@ -1077,41 +1131,23 @@ impl crate::Transport for Iox2 {
     }
 
     fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
-        // Consume the wake-ups first, then look at the queues: a frame that lands after the
-        // look brings a fresh wake-up, so the wait below cannot sleep through it.
-        for (_, s) in &self.subscribers {
-            s.listener.try_wait(|_| {}).map_err(|e| iox_err("wait for wake-up", &s.services.name, e))?;
-        }
-        for (_, s) in &self.subscribers {
-            if s.has_frames()? {
-                return Ok(());
-            }
-        }
-        let queued = |subscribers: &[(Channel, Subscriber)]| -> Result<bool, Error> {
-            for (_, s) in subscribers {
-                if s.has_frames()? {
-                    return Ok(true);
-                }
-            }
-            Ok(false)
-        };
         match self.wait {
-            Wait::Blocking => self.block(timeout),
+            Wait::Blocking => self.sleep(timeout),
             Wait::Adaptive => {
                 let start = Instant::now();
                 let subscribers = &self.subscribers;
                 if self.spin.spin(timeout, || queued(subscribers))? {
                     return Ok(());
                 }
-                self.block(timeout.saturating_sub(start.elapsed()))
+                let slept = self.sleep(timeout.saturating_sub(start.elapsed()));
+                self.spin.slept(start.elapsed());
+                slept
             }
             Wait::BusyPoll => {
                 let start = Instant::now();
                 while start.elapsed() < timeout {
-                    for (_, s) in &self.subscribers {
-                        if s.has_frames()? {
-                            return Ok(());
-                        }
+                    if queued(&self.subscribers)? {
+                        return Ok(());
                     }
                     if start.elapsed() < BUSY_SPIN {
                         spin_loop();
@@ -1125,6 +1161,7 @@ impl crate::Transport for Iox2 {
     }
 
     fn close_inputs(&mut self) {
+        self.wake_fds.clear();
         self.subscribers.clear();
     }
 
@@ -1140,6 +1177,43 @@ impl crate::Transport for Iox2 {
 mod tests {
     use super::*;
     use std::os::unix::fs::PermissionsExt;
+
+    #[test]
+    fn the_spin_budget_grows_to_cover_short_waits_and_halves_after_long_ones() {
+        let mut spin = Spin { budget: Duration::from_micros(10) };
+        spin.slept(Duration::from_micros(40));
+        assert_eq!(spin.budget, Duration::from_micros(80), "a short wait that slept: twice it");
+        spin.slept(Duration::from_micros(30));
+        assert_eq!(spin.budget, Duration::from_micros(80), "a shorter one does not shrink it");
+        spin.slept(SPIN_MAX * 10);
+        assert_eq!(spin.budget, Duration::from_micros(40), "a long one halves it");
+        for _ in 0..20 {
+            spin.slept(SPIN_MAX * 10);
+        }
+        assert_eq!(spin.budget, SPIN_MIN);
+        spin.slept(SPIN_MAX);
+        assert_eq!(spin.budget, SPIN_MAX, "never above SPIN_MAX");
+    }
+
+    #[test]
+    fn a_spin_ends_when_ready_or_when_its_budget_is_spent() {
+        let mut spin = Spin { budget: SPIN_MAX };
+        let mut looks = 0;
+        let ready = spin.spin(Duration::from_secs(1), || {
+            looks += 1;
+            Ok(looks == 3)
+        });
+        assert!(ready.unwrap());
+        assert_eq!(looks, 3);
+        spin.budget = SPIN_MIN;
+        let start = Instant::now();
+        assert!(!spin.spin(Duration::from_secs(1), || Ok(false)).unwrap());
+        assert!(start.elapsed() < Duration::from_secs(1), "the budget, not the limit, ended it");
+        let mut spin = Spin { budget: SPIN_MAX };
+        let start = Instant::now();
+        assert!(!spin.spin(Duration::ZERO, || Ok(false)).unwrap());
+        assert!(start.elapsed() < SPIN_MAX, "a limit below the budget ends it sooner");
+    }
 
     fn scratch(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("etcnet-priv-{}-{name}", std::process::id()));
