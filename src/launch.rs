@@ -3,6 +3,7 @@
 //! child, removes the run's shared memory, and gathers the nodes' reports (and, on namespaced
 //! hosts, what each host's interface carried), joining their row streams step by step.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
 use std::sync::Arc;
@@ -66,6 +67,8 @@ pub struct FleetLink {
     /// Set once the fleet's arbiter has closed its ports, which live in the loop's run: the
     /// loop's files are removed only then.
     pub released: watch::Receiver<bool>,
+    /// Per loop, set once all its nodes have ended: the arbiter stops waiting for that loop.
+    pub ended: Arc<[AtomicBool]>,
 }
 
 impl FleetLink {
@@ -165,6 +168,12 @@ impl Launched {
     pub fn reports(&self) -> Vec<&NodeReport> {
         NodeId::ALL.iter().filter_map(|&n| self.report(n)).collect()
     }
+}
+
+/// The step at which `node` diverged, from the report it wrote in `dir` before it exited.
+fn diverged_at(dir: &Path, node: NodeId) -> Option<u64> {
+    let bytes = std::fs::read(dir.join(format!("{}.report", node.name()))).ok()?;
+    NodeReport::from_bytes(&bytes).ok()?.diverged_at
 }
 
 /// A run id no other run on this machine has: pid and clock, within the transport's limit.
@@ -347,8 +356,11 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
     let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];
     let mut stopped = None;
     let mut fleet_stop = fleet.map(|f| f.stop.subscribe());
-    let raise = || {
-        if let Some(f) = fleet {
+    // A loop of a fleet that diverged ends alone: a divergence is the scheme's outcome, not a
+    // fault of the fleet, so the other loops go on (as in `etcnet fleet`).
+    let mut diverged = false;
+    let raise = |diverged: bool| {
+        if let Some(f) = fleet.filter(|_| !diverged) {
             f.raise();
         }
     };
@@ -358,9 +370,13 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
                 Some(end) => {
                     let failed = !end.1.is_some_and(|s| s.success());
                     pids[end.0] = None;
+                    if failed && fleet.is_some() && escalate.is_none() && diverged_at(&dir, NodeId::ALL[end.0]).is_some() {
+                        diverged = true;
+                        signal_all(&pids, Signal::SIGTERM);
+                    }
                     ends.push(end);
                     if failed && escalate.is_none() {
-                        raise();
+                        raise(diverged);
                         escalate = Some(Box::pin(tokio::time::sleep(grace)));
                         hurry = Some(Box::pin(tokio::time::sleep(patience)));
                     }
@@ -381,19 +397,19 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
             }
             _ = sigint.recv() => {
                 stopped.get_or_insert_with(|| "interrupted (SIGINT)".to_string());
-                raise();
+                raise(false);
                 signal_all(&pids, Signal::SIGTERM);
                 escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
             }
             _ = sigterm.recv() => {
                 stopped.get_or_insert_with(|| "terminated (SIGTERM)".to_string());
-                raise();
+                raise(false);
                 signal_all(&pids, Signal::SIGTERM);
                 escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
             }
             _ = &mut deadline, if stopped.is_none() => {
                 stopped = Some(format!("timed out after {:.0?}", opts.timeout));
-                raise();
+                raise(false);
                 signal_all(&pids, Signal::SIGTERM);
                 escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
             }
@@ -420,6 +436,7 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
         }
     });
     if let Some(f) = fleet {
+        f.ended[f.index].store(true, Ordering::Release);
         // A closed channel means the arbiter is gone too.
         let _ = f.released.clone().wait_for(|&released| released).await;
     }

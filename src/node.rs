@@ -19,7 +19,7 @@ use proto::{Channel, Clock, Machine, MediumChannel, Msg, NodeId, Override, Pace,
 use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::{GoWait, Iox2, Line};
 use transport::link::Lossy;
-use transport::medium::{AfterGo, Consulted};
+use transport::medium::{AfterGo, Consulted, Reserved};
 use transport::tap::{Tap, Traced};
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
@@ -127,9 +127,10 @@ pub struct NodeArgs {
     /// Log the steps done and the frames sent every this many steps, at info (0: never).
     #[arg(long, value_name = "N", default_value_t = 1000)]
     pub progress_every: u64,
-    /// A node of a fleet's loop (`etcnet run --loops`, lock-step, iceoryx2): it begins at the
-    /// fleet's go, and the observer's event frames wait each step for the grant of the fleet's
-    /// arbiter (the scenario's `[medium]`), asked over the run's medium channels.
+    /// A node of a fleet's loop (`etcnet run --loops`, iceoryx2): it begins at the fleet's go,
+    /// and the observer's event frames wait for the word of the fleet's arbiter (the scenario's
+    /// `[medium]`), asked over the run's medium channels: each step's grant in lock-step, each
+    /// frame's slot in real time.
     #[arg(long)]
     pub medium: bool,
     /// Record every frame this node sends and receives, and the shell's calls into its state
@@ -269,8 +270,11 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
     };
     // A node that lost a peer does not wait for it to end: a killed peer is gone, a hung one
     // may never end (and the nodes still waiting on this one would notice a peer timeout later).
+    // Nor does a fleet loop's node that failed: its end is the launcher's word to stop the loop's
+    // other nodes, and the fleet's arbiter and other loops wait until they have.
     let lost_peer = result.as_ref().err().is_some_and(|e| !e.blames().is_empty());
-    clean_if_last(&args, if lost_peer { Duration::ZERO } else { Duration::from_millis(args.peer_timeout_ms) });
+    let hurry = lost_peer || (args.medium && result.is_err());
+    clean_if_last(&args, if hurry { Duration::ZERO } else { Duration::from_millis(args.peer_timeout_ms) });
     report.peak_rss_kb = status_kb("VmHWM:");
     report.anon_rss_kb = status_kb("RssAnon:");
     if let Some(dir) = &args.out {
@@ -287,8 +291,8 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
-    if args.medium && (args.clock != Clock::Lockstep || args.transport != Backend::Iceoryx2) {
-        return Err(NodeError::Argument("--medium is for lock-step over iceoryx2".into()));
+    if args.medium && args.transport != Backend::Iceoryx2 {
+        return Err(NodeError::Argument("--medium is for iceoryx2".into()));
     }
     let recorder = match &args.record_dir {
         Some(dir) => {
@@ -310,14 +314,18 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
     let go = || GoWait::open(&RunScope::new(&args.run_id)?, &format!("{}-go", node.process()));
+    let line = || Line::open(&RunScope::new(&args.run_id)?, "observer-medium", MediumChannel::Request, MediumChannel::Grant);
+    let medium_timeout = Duration::from_millis(args.peer_timeout_ms);
     let result = match node {
         NodeId::Plant if args.medium => drive(PlantNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report),
         NodeId::Plant => drive(PlantNode::new(s, pace), transport, s, r, args, report),
+        NodeId::Observer if args.medium && args.clock == Clock::Realtime => {
+            let transport = Reserved::new(transport, line()?, medium_timeout, crate::stop::requested);
+            drive(ObserverNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report)
+        }
         NodeId::Observer if args.medium => {
-            let line = Line::open(&RunScope::new(&args.run_id)?, "observer-medium", MediumChannel::Request, MediumChannel::Grant)?;
             let margin = Rc::new(Cell::new(f64::INFINITY));
-            let timeout = Duration::from_millis(args.peer_timeout_ms);
-            let transport = Consulted::new(transport, line, Rc::clone(&margin), s.medium.overflow, timeout, crate::stop::requested);
+            let transport = Consulted::new(transport, line()?, Rc::clone(&margin), s.medium.overflow, medium_timeout, crate::stop::requested);
             drive(Margined { inner: ObserverNode::new(s, pace), margin }, AfterGo::new(transport, go()?), s, r, args, report)
         }
         NodeId::Observer => drive(ObserverNode::new(s, pace), transport, s, r, args, report),

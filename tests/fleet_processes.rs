@@ -2,7 +2,7 @@
 //! the launcher). In lock-step every loop's trace is `etcnet fleet`'s bit for bit, under both
 //! protocols and both overflows, on a medium that drops or delays; a node killed in one loop ends
 //! the whole fleet naming loop and node, and leaves nothing behind; bad combinations exit 2
-//! naming the flag or key.
+//! naming the flag or key. In real time the medium is a bus of so many frames a second.
 
 mod common;
 
@@ -165,7 +165,7 @@ fn bad_combinations_exit_2_naming_the_flag_or_key() {
     for (args, named) in [
         (&["--loops", "0"][..], "--loops"),
         (&["--loops", "65"][..], "--loops"),
-        (&["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3"][..], "--clock realtime"),
+        (&["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3", "--set", "medium.protocol=priority"][..], "medium.protocol"),
         (&["--loops", "2", "--transport", "zenoh"][..], "--transport zenoh"),
         (&["--loops", "2", "--record", "x.mcap"][..], "--record"),
         (&["--loops", "2", "--set", "medium.capacity=0"][..], "medium.capacity"),
@@ -178,4 +178,69 @@ fn bad_combinations_exit_2_naming_the_flag_or_key() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
         assert!(stderr.contains(named), "{args:?}: expected `{named}` in {stderr}");
     }
+}
+
+#[test]
+fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
+    // Three loops of paper_kmax every 2 ms offer about 570 event frames in their second; the
+    // medium carries 150 a second.
+    let (capacity, steps, period) = (150.0, 500.0, 0.002);
+    for overflow in ["drop", "delay"] {
+        let summary = tmp(&format!("realtime-medium-{overflow}.json"));
+        let start = Instant::now();
+        let out = etcnet()
+            .args(["run", "--loops", "3", "--clock", "realtime", "--period-ms", "2", "--seed", "3", "--vary", VARY])
+            .args(["--set", "steps=500", "--set", "medium.capacity=150", "--set", &format!("medium.overflow={overflow}")])
+            .arg("--summary")
+            .arg(&summary)
+            .output()
+            .unwrap();
+        let wall = start.elapsed().as_secs_f64();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{overflow}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+        assert!(stdout.contains("medium capacity 150 frames/s, first_come"), "{stdout}");
+        assert_nothing_left(&fleet_id(&stdout), 3);
+        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+        let count = |m: &serde_json::Value, key: &str| m[key].as_u64().unwrap_or_else(|| panic!("no {key} in {m}"));
+        for m in json["per_loop"].as_array().unwrap().iter().map(|l| &l["medium"]).chain([&json["medium"]]) {
+            assert_eq!(count(m, "offered"), count(m, "delivered") + count(m, "dropped") + count(m, "held"), "{overflow}: {m}");
+        }
+        let m = &json["medium"];
+        let (offered, delivered) = (count(m, "offered") as f64, count(m, "delivered") as f64);
+        assert!(offered >= 2.0 * capacity * steps * period, "{overflow}: the loops offer twice what it carries: {m}");
+        assert!(delivered <= capacity * wall + 1.0, "{overflow}: {delivered} frames in {wall:.2} s: {m}");
+        assert!(delivered >= 0.5 * capacity * steps * period, "{overflow}: the medium carried too little: {m}");
+        let late = if overflow == "drop" { "dropped" } else { "delayed" };
+        assert!(count(m, late) > 0, "{overflow}: {m}");
+    }
+}
+
+#[test]
+fn a_loop_that_diverges_ends_alone_and_the_others_run_to_their_end() {
+    // Loop 1's actor learns 100 times too fast and diverges near step 18; loops 0 and 2 go on.
+    // (They are not compared with `etcnet fleet` bit for bit: in process the diverged loop claims
+    // nothing from the step after its divergence, as processes its observer, which learns of a
+    // controller's divergence only from the data that stops coming, still offers that step's
+    // frames, and round robin's turns shift from there.)
+    let (set, vary) = (["steps=400", "medium.capacity=2"], "action.gamma_a=list(0.28,30,0.28)");
+    let summary = tmp("diverging.json");
+    let mut cmd = etcnet();
+    cmd.args(["run", "--loops", "3", "--scenario", "paper_kmax", "--vary", vary]);
+    for s in set {
+        cmd.args(["--set", s]);
+    }
+    let out = cmd.arg("--summary").arg(&summary).output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(1), "a divergence is an error of the run: {stdout}\n{stderr}");
+    assert!(stderr.contains("error: loop 1 (run ") && stderr.contains("diverged at step"), "{stderr}");
+    assert!(!stderr.contains("stopped with its fleet") && !stderr.contains("arbiter"), "no other loop was stopped: {stderr}");
+    assert_nothing_left(&fleet_id(&stdout), 3);
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let lines = json["per_loop"].as_array().unwrap();
+    assert!(lines[1]["failed"].as_str().is_some_and(|f| f.contains("diverged")), "{}", lines[1]);
+    for i in [0, 2] {
+        assert!(lines[i].get("failed").is_none(), "loop {i}: {}", lines[i]);
+        assert!(lines[i]["mste"].as_f64().unwrap() < 0.1, "loop {i} tracks: {}", lines[i]);
+    }
+    assert!(json["steps"].as_u64().unwrap() >= 800, "loops 0 and 2 ran their 400 steps: {json}");
 }

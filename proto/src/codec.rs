@@ -7,7 +7,7 @@
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::medium::{Go, Grant, Request};
+use crate::medium::{Go, Grant, Request, Slot};
 use crate::message::{Channel, Control, Event, Gap, Msg, Output, Start, Tick};
 
 /// The frame header's magic bytes.
@@ -99,6 +99,11 @@ impl Message for Grant {
 impl Message for Go {
     const KIND: u8 = 9;
     const NAME: &'static str = "medium_go";
+}
+
+impl Message for Slot {
+    const KIND: u8 = 10;
+    const NAME: &'static str = "medium_slot";
 }
 
 /// Why a frame was rejected.
@@ -292,6 +297,10 @@ mod tests {
         let g = Grant { k: 5, frames: 2 };
         assert_eq!(decode::<Grant>(&encode(&g), 0).unwrap(), g);
         assert_eq!(decode::<Go>(&encode(&Go { loops: 4 }), 0).unwrap(), Go { loops: 4 });
+        for wait_ns in [None, Some(0), Some(u64::MAX)] {
+            assert_eq!(decode::<Slot>(&encode(&Slot { k: 5, wait_ns }), 0).unwrap(), Slot { k: 5, wait_ns });
+        }
+        assert!(decode::<Slot>(&encode(&g), 0).is_err(), "a grant is no slot");
         assert!(decode::<Grant>(&encode(&Request { k: 5, waiting: 3, margin: 0.0 }), 0).is_err(), "a request is no grant");
         for m in [
             Msg::Output(o.clone()),

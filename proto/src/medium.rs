@@ -1,28 +1,31 @@
-//! The scenario's shared medium (`[medium]`): how many event frames per step the medium that
-//! every loop of a fleet shares carries, in what order it grants them, and what becomes of a
-//! frame that does not fit. Absent, the medium is unlimited: every loop's events go through as
-//! if on a link of its own. Read by `etcnet fleet` (lock-step, in one process) and `etcnet run
-//! --loops` (lock-step, as processes: [`Request`] and [`Grant`] are the messages between each
-//! loop's observer and the fleet's arbiter, [`Go`] the arbiter's word to every node that the
-//! fleet is up, on the channels of [`crate::topology::MediumChannel`]); the model is `transport::medium`, what the keys mean `docs/FLEET.md`.
+//! The scenario's shared medium (`[medium]`): how many event frames the medium that every loop
+//! of a fleet shares carries (per step in lock-step, per second in real time), in what order it
+//! grants them, and what becomes of a frame that does not fit. Absent, the medium is unlimited:
+//! every loop's events go through as if on a link of its own. Read by `etcnet fleet` (lock-step,
+//! in one process) and `etcnet run --loops` (as processes: [`Request`] and [`Grant`], or in real
+//! time [`Slot`], are the messages between each loop's observer and the fleet's arbiter, [`Go`]
+//! the arbiter's word to every node that the fleet is up, on the channels of
+//! [`crate::topology::MediumChannel`]); the model is `transport::medium`, what the keys mean
+//! `docs/FLEET.md`.
 //!
 //! ```toml
 //! [medium]
-//! capacity = 20            # event frames per step
+//! capacity = 20            # event frames per step (lock-step), per second (real time)
 //! protocol = "priority"    # or "round_robin"
 //! overflow = "drop"        # or "delay"
 //! ```
 
 use serde::{Deserialize, Serialize};
 
-/// The largest `capacity`, in frames per step.
+/// The largest `capacity`, in frames per step or per second.
 pub const MAX_CAPACITY: u64 = 1_000_000_000;
 
 /// `[medium]`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MediumConfig {
-    /// Event frames the medium carries per step, over all loops; absent, unlimited.
+    /// Event frames the medium carries over all loops, per step in lock-step, per second in
+    /// real time; absent, unlimited.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub capacity: Option<u64>,
     #[serde(default)]
@@ -87,6 +90,8 @@ pub struct MediumCount {
 /// Observer to arbiter, once a step (lock-step): step `k` is decided, `waiting` event frames
 /// wait at the loop's gate, and the observer's trigger margin is `margin` (`|xhat(k) -
 /// xhat(k_s)|^2 - T` of (67), infinite before the first event), the priority protocol's key.
+/// In real time, once an event frame, step `k`'s: `waiting` counts it and the frames the
+/// observer holds for their slots; `margin` is NaN (no protocol orders real-time frames).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Request {
     pub k: u64,
@@ -99,6 +104,15 @@ pub struct Request {
 pub struct Grant {
     pub k: u64,
     pub frames: u32,
+}
+
+/// Arbiter to observer in real time, for the event frame of step `k` it has just offered: sent
+/// after `wait_ns` nanoseconds (0: at once) when the medium has room for it by then, or dropped
+/// (`None`, `overflow = "drop"` and the medium busy).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Slot {
+    pub k: u64,
+    pub wait_ns: Option<u64>,
 }
 
 /// Arbiter to each loop's nodes, once: all `loops` loops of the fleet are connected; begin.
@@ -118,7 +132,7 @@ pub fn validate(m: &MediumConfig) -> Result<(), (String, String)> {
     match m.capacity {
         Some(c) if !(1..=MAX_CAPACITY).contains(&c) => Err((
             "medium.capacity".into(),
-            format!("must be in [1, {MAX_CAPACITY}] frames per step (leave it out for an unlimited medium), got {c}"),
+            format!("must be in [1, {MAX_CAPACITY}] frames per step, or per second in real time (leave it out for an unlimited medium), got {c}"),
         )),
         _ => Ok(()),
     }

@@ -151,15 +151,16 @@ impl std::fmt::Display for Channel {
     }
 }
 
-/// The channels of a fleet's medium (`etcnet run --loops`, lock-step): between a loop's observer
+/// The channels of a fleet's medium (`etcnet run --loops`): between a loop's observer
 /// and the fleet's arbiter, below the loop's own run prefix. Not channels of the loop: no link
 /// carries them, no node's traffic counts them, and the event link carries nothing but events.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MediumChannel {
-    /// Observer to arbiter: `(k, frames waiting, trigger margin)`, once a step.
+    /// Observer to arbiter: `(k, frames waiting, trigger margin)`, once a step in lock-step,
+    /// once an event frame in real time.
     Request,
-    /// Arbiter to observer: `(k, frames granted)`, once a step.
+    /// Arbiter to observer: `(k, frames granted)` in lock-step, the frame's slot in real time.
     Grant,
     /// Arbiter to the loop's three nodes, once: every loop of the fleet is up, begin. Without it
     /// a loop up early would wait for its first grant (all loops' step 0) past its peer timeout.

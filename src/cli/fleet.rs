@@ -69,7 +69,7 @@ pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
     let results = fleet::run(&scenarios, &medium, false, || progress.inc(1));
     let seconds = start.elapsed().as_secs_f64();
     progress.finish_and_clear();
-    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, &medium, args.loops.seed, &args.loops.vary, seconds);
+    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, Clock::Lockstep, &medium, args.loops.seed, &args.loops.vary, seconds);
     summary.peak_rss_mib = peak_rss_mib();
     if let Some(path) = &args.summary {
         write_json(path, &summary)?;

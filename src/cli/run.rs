@@ -72,7 +72,8 @@ pub struct RunArgs {
     #[command(flatten)]
     out: OutputArgs,
     /// Run this many loops, three processes each, whose event links share the scenario's
-    /// [medium] (lock-step, iceoryx2; the arbiter runs in this process; docs/FLEET.md): prints
+    /// [medium] (iceoryx2; frames per step in lock-step, per second in real time; the arbiter
+    /// runs in this process; docs/FLEET.md): prints
     /// each loop and what `etcnet fleet` prints; --trace FILE writes FILE-l<i> per loop.
     #[arg(long, value_name = "M")]
     loops: Option<usize>,

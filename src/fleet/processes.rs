@@ -5,25 +5,33 @@
 //! (`transport::medium::Consulted`), and the arbiter, [`serve`], a thread of the launcher, decides
 //! with the same [`Arbiter`] as `etcnet fleet`, over the loops' medium lines (their own channels,
 //! `proto::MediumChannel`, in each loop's run): the loops' traces are the in-process fleet's.
+//! In real time with a `[medium]`, the observer asks for a slot for each event frame
+//! (`transport::medium::Reserved`), and the arbiter, [`serve_bus`], answers from its model of
+//! the bus (`transport::medium::Bus`).
 //!
-//! A loop whose node fails (killed, diverged, lost) or that is stopped stops the fleet: every
-//! other loop's nodes get SIGTERM, the arbiter ends, and every loop's files are removed once the
-//! arbiter has closed its ports.
+//! A loop whose node fails (killed, lost) or that is stopped stops the fleet: every other loop's
+//! nodes get SIGTERM, the arbiter ends, and every loop's files are removed once the arbiter has
+//! closed its ports. A loop that diverges ends alone: its nodes are stopped, the arbiter counts
+//! it as ended once they all have, and the other loops go on.
 
 use std::sync::Arc;
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use proto::codec::{decode, encode_into};
-use proto::medium::{Go, Grant, MediumConfig, Request};
-use proto::{MediumChannel, NodeId};
+use proto::medium::{Go, Grant, MediumConfig, Request, Slot};
+use proto::{Clock, MediumChannel, NodeId};
 use tokio::sync::watch;
 use transport::RunScope;
-use transport::iox2::{GoSend, Line};
-use transport::medium::{Arbiter, Claim};
+use transport::iox2::{GoSend, Line, Switchboard};
+use transport::medium::{Arbiter, Bus, Claim};
 
 use crate::launch::{FleetLink, LaunchOptions, Launched, fresh_run_id, launch_run};
 use crate::trace::Record;
+
+/// How often the arbiter, waiting for a request, looks whether the loops have ended.
+const LOOK: Duration = Duration::from_millis(20);
 
 /// The most loops `etcnet run --loops` starts (three processes each; every loop's run id must
 /// fit the transport's limit).
@@ -33,6 +41,8 @@ pub const MAX_LOOPS: usize = 64;
 #[derive(Debug, Clone)]
 pub struct Medium {
     pub config: MediumConfig,
+    /// Lock-step: the arbiter decides each step ([`serve`]); real time: each frame ([`serve_bus`]).
+    pub clock: Clock,
     pub steps: Vec<u64>,
 }
 
@@ -63,11 +73,17 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
     }
     let stop = Arc::new(watch::channel(None).0);
     let (released_tx, released) = watch::channel(medium.is_none());
+    let ended: Arc<[AtomicBool]> = ids.iter().map(|_| AtomicBool::new(false)).collect();
     let arbiter = medium.map(|m| {
-        let (ids, stop) = (ids.clone(), stop.subscribe());
+        let (ids, stop, ended) = (ids.clone(), stop.subscribe(), Arc::clone(&ended));
         let timeout = opts.iter().map(|o| o.timeout).max().unwrap_or_default();
         std::thread::spawn(move || {
-            let served = serve(&ids, &m, connect, timeout, &|| stop.borrow().is_some());
+            let stopped = || stop.borrow().is_some();
+            let ended = |i: usize| ended[i].load(Ordering::Acquire);
+            let served = match m.clock {
+                Clock::Lockstep => serve(&ids, &m, connect, timeout, &stopped, &ended),
+                Clock::Realtime => serve_bus(&ids, &m, connect, &stopped, &ended),
+            };
             released_tx.send_replace(true);
             served
         })
@@ -78,7 +94,7 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
         .zip(&ids)
         .enumerate()
         .map(|(index, (o, id))| {
-            let link = FleetLink { index, stop: Arc::clone(&stop), released: released.clone() };
+            let link = FleetLink { index, stop: Arc::clone(&stop), released: released.clone(), ended: Arc::clone(&ended) };
             let id = id.clone();
             local.spawn_local(async move {
                 let mut records = Vec::new();
@@ -120,7 +136,98 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
 /// [`Arbiter::arbitrate`] over all of them (a loop that has ended claims nothing, as in
 /// `etcnet fleet`), and one [`Grant`] back to each. Ends after the last step, or once `stop`
 /// says so; waits for a request at most `timeout`.
-pub fn serve(run_ids: &[String], medium: &Medium, connect: Duration, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), String> {
+pub fn serve(
+    run_ids: &[String],
+    medium: &Medium,
+    connect: Duration,
+    timeout: Duration,
+    stop: &dyn Fn() -> bool,
+    ended: &dyn Fn(usize) -> bool,
+) -> Result<(), String> {
+    let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
+    let Some(mut lines) = open_and_go(run_ids, connect, stop)? else { return Ok(()) };
+    let mut frame = Vec::new();
+    let mut arbiter = Arbiter::new(medium.config.protocol, medium.config.capacity);
+    let (mut claims, mut grants) = (Vec::with_capacity(lines.len()), Vec::new());
+    // A loop's last step: its scenario's, or the one it was at when its nodes ended (it diverged).
+    let mut ends = medium.steps.clone();
+    let last = ends.iter().copied().max().unwrap_or(0);
+    for k in 0..last {
+        claims.clear();
+        for (i, line) in lines.iter_mut().enumerate() {
+            if k >= ends[i] {
+                claims.push(Claim { waiting: 0, margin: f64::NEG_INFINITY });
+                continue;
+            }
+            let Some(request) = request(line, timeout, stop, &|| ended(i)).map_err(at(i))? else {
+                if stop() {
+                    return Ok(());
+                }
+                if !ended(i) {
+                    return Err(format!("loop {i} (run {}): no request for step {k} within {timeout:?}", run_ids[i]));
+                }
+                ends[i] = k;
+                claims.push(Claim { waiting: 0, margin: f64::NEG_INFINITY });
+                continue;
+            };
+            let request: Request = decode(&request, 0).map_err(|e| format!("loop {i}: a request that does not decode: {e}"))?;
+            if request.k != k {
+                return Err(format!("loop {i}: a request for step {} at step {k}", request.k));
+            }
+            claims.push(Claim { waiting: request.waiting as usize, margin: request.margin });
+        }
+        arbiter.arbitrate(&claims, &mut grants);
+        for (i, line) in lines.iter_mut().enumerate().filter(|(i, _)| k < ends[*i]) {
+            encode_into(&Grant { k, frames: grants[i] as u32 }, &mut frame);
+            line.send(&frame).map_err(at(i))?;
+        }
+    }
+    Ok(())
+}
+
+/// The next request on `line`, at most `timeout` after the call; `None` when it did not come:
+/// `timeout` passed, `stop` said so, or the loop has `ended`.
+fn request(line: &mut Line, timeout: Duration, stop: &dyn Fn() -> bool, ended: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, transport::Error> {
+    let until = Instant::now() + timeout;
+    loop {
+        let left = until.saturating_duration_since(Instant::now());
+        match line.recv(left.min(LOOK), stop) {
+            Err(transport::Error::Stopped) => return Ok(None),
+            Ok(None) if !left.is_zero() && !ended() => {}
+            received => return received,
+        }
+    }
+}
+
+/// The fleet's arbiter in real time ([`Bus`]): after the go, every event frame's [`Request`],
+/// from whichever loop, is answered at once with its [`Slot`]. Ends once every loop has `ended`
+/// (all its nodes), or once `stop` says so.
+pub fn serve_bus(run_ids: &[String], medium: &Medium, connect: Duration, stop: &dyn Fn() -> bool, ended: &dyn Fn(usize) -> bool) -> Result<(), String> {
+    let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
+    let Some(lines) = open_and_go(run_ids, connect, stop)? else { return Ok(()) };
+    let mut lines = Switchboard::new(lines);
+    let capacity = medium.config.capacity.unwrap_or(proto::medium::MAX_CAPACITY);
+    let mut bus = Bus::new(capacity, medium.config.overflow);
+    let mut frame = Vec::new();
+    loop {
+        let (i, request) = match lines.recv(LOOK, stop) {
+            Err(transport::Error::Stopped) => return Ok(()),
+            Ok(None) if (0..run_ids.len()).all(ended) => return Ok(()),
+            Ok(None) => continue,
+            Ok(Some(got)) => got,
+            Err(e) => return Err(format!("the medium's lines: {e}")),
+        };
+        let request: Request = decode(&request, 0).map_err(|e| format!("loop {i}: a request that does not decode: {e}"))?;
+        let wait_ns = bus.offer(Instant::now()).map(|w| u64::try_from(w.as_nanos()).unwrap_or(u64::MAX));
+        encode_into(&Slot { k: request.k, wait_ns }, &mut frame);
+        lines.send(i, &frame).map_err(at(i))?;
+    }
+}
+
+/// Opens the arbiter's end of every loop's medium line and go, waits until every loop's
+/// observer is on its line and its three nodes wait for the go, and gives the go. `None` once
+/// `stop` says so.
+fn open_and_go(run_ids: &[String], connect: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<Line>>, String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
     let (mut lines, mut gos) = (Vec::with_capacity(run_ids.len()), Vec::with_capacity(run_ids.len()));
     for (i, id) in run_ids.iter().enumerate() {
@@ -133,39 +240,12 @@ pub fn serve(run_ids: &[String], medium: &Medium, connect: Duration, timeout: Du
     for (i, (line, go)) in lines.iter_mut().zip(&mut gos).enumerate() {
         let connected = line.connect(connect, stop).and_then(|()| go.connect(NodeId::ALL.len(), connect, stop));
         match connected {
-            Err(transport::Error::Stopped) => return Ok(()),
+            Err(transport::Error::Stopped) => return Ok(None),
             connected => connected.map_err(at(i))?,
         }
     }
     for (i, go) in gos.iter_mut().enumerate() {
         go.send(&frame).map_err(at(i))?;
     }
-    let mut arbiter = Arbiter::new(medium.config.protocol, medium.config.capacity);
-    let (mut claims, mut grants) = (Vec::with_capacity(lines.len()), Vec::new());
-    let last = medium.steps.iter().copied().max().unwrap_or(0);
-    for k in 0..last {
-        claims.clear();
-        for (i, line) in lines.iter_mut().enumerate() {
-            if k >= medium.steps[i] {
-                claims.push(Claim { waiting: 0, margin: f64::NEG_INFINITY });
-                continue;
-            }
-            let request = match line.recv(timeout, stop) {
-                Err(transport::Error::Stopped) => return Ok(()),
-                received => received.map_err(at(i))?,
-            };
-            let request = request.ok_or_else(|| format!("loop {i} (run {}): no request for step {k} within {timeout:?}", run_ids[i]))?;
-            let request: Request = decode(&request, 0).map_err(|e| format!("loop {i}: a request that does not decode: {e}"))?;
-            if request.k != k {
-                return Err(format!("loop {i}: a request for step {} at step {k}", request.k));
-            }
-            claims.push(Claim { waiting: request.waiting as usize, margin: request.margin });
-        }
-        arbiter.arbitrate(&claims, &mut grants);
-        for (i, line) in lines.iter_mut().enumerate().filter(|(i, _)| k < medium.steps[*i]) {
-            encode_into(&Grant { k, frames: grants[i] as u32 }, &mut frame);
-            line.send(&frame).map_err(at(i))?;
-        }
-    }
-    Ok(())
+    Ok(Some(lines))
 }

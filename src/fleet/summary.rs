@@ -4,6 +4,7 @@
 
 use serde::Serialize;
 
+use proto::Clock;
 use proto::medium::MediumConfig;
 
 use super::{LoopResult, MediumCount, Vary};
@@ -46,8 +47,11 @@ pub struct FleetSummary {
     pub scenario: String,
     pub loops: usize,
     pub steps: u64,
-    /// `medium.capacity`, frames per step; none: unlimited.
+    /// The loops' clock: lock-step, or real time (`etcnet run --loops --clock realtime`).
+    pub clock: Clock,
+    /// `medium.capacity`, frames per step (lock-step) or per second (real time); none: unlimited.
     pub capacity: Option<u64>,
+    /// `medium.protocol`; in real time `first_come`, the one order there is.
     pub protocol: String,
     pub overflow: String,
     pub seed: u64,
@@ -85,6 +89,7 @@ impl FleetSummary {
             scenario: String::new(),
             loops: results.len(),
             steps: results.iter().map(|r| r.figures.steps).sum(),
+            clock: Clock::Lockstep,
             capacity: None,
             protocol: String::new(),
             overflow: String::new(),
@@ -112,12 +117,16 @@ impl FleetSummary {
         }
     }
 
-    /// With the run's description: the scenario, the medium, the `--vary` rules and their seed,
-    /// and how long the loops took.
-    pub fn described(mut self, scenario: &str, medium: &MediumConfig, seed: u64, vary: &[Vary], seconds: f64) -> Self {
+    /// With the run's description: the scenario, the clock and the medium, the `--vary` rules
+    /// and their seed, and how long the loops took.
+    pub fn described(mut self, scenario: &str, clock: Clock, medium: &MediumConfig, seed: u64, vary: &[Vary], seconds: f64) -> Self {
         self.scenario = scenario.to_string();
+        self.clock = clock;
         self.capacity = medium.capacity;
-        self.protocol = medium.protocol.to_string();
+        self.protocol = match clock {
+            Clock::Lockstep => medium.protocol.to_string(),
+            Clock::Realtime => "first_come".to_string(),
+        };
         self.overflow = medium.overflow.to_string();
         self.seed = seed;
         self.vary = vary.iter().map(Vary::to_string).collect();
@@ -138,7 +147,11 @@ impl FleetSummary {
 
     /// The table `etcnet fleet` prints.
     pub fn table(&self) -> String {
-        let capacity = self.capacity.map_or("unlimited".to_string(), |c| format!("capacity {c} frames/step"));
+        let unit = match self.clock {
+            Clock::Lockstep => "frames/step",
+            Clock::Realtime => "frames/s",
+        };
+        let capacity = self.capacity.map_or("unlimited".to_string(), |c| format!("capacity {c} {unit}"));
         let mut out = format!(
             "fleet of {} of {}, medium {capacity}, {}, overflow {}\n{:<10}{:>14}{:>14}{:>14}\n",
             count(self.loops as u64, "loop"),

@@ -63,7 +63,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 mod line;
 mod monitor;
-pub use line::{GoSend, GoWait, Line};
+pub use line::{GoSend, GoWait, Line, Switchboard};
 pub use monitor::Monitor;
 
 /// Frames a subscriber can hold per publisher before the publisher blocks.
@@ -523,6 +523,25 @@ fn queued(subscribers: &[(Channel, Subscriber)]) -> Result<bool, Error> {
         }
     }
     Ok(false)
+}
+
+/// Sleeps until one of `fds` (wake-up listeners' descriptors, each alive for the call) is
+/// readable, `timeout` passes, or a signal comes.
+fn ppoll(fds: &mut [libc::pollfd], timeout: Duration) -> io::Result<()> {
+    for fd in fds.iter_mut() {
+        fd.revents = 0;
+    }
+    let timeout = libc::timespec {
+        tv_sec: libc::time_t::try_from(timeout.as_secs()).unwrap_or(libc::time_t::MAX),
+        tv_nsec: libc::c_long::from(timeout.subsec_nanos().cast_signed()),
+    };
+    // SAFETY: the pointer and length are the slice's own; `ppoll` only writes `revents`.
+    let woke = unsafe { libc::ppoll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, &raw const timeout, std::ptr::null()) };
+    let error = io::Error::last_os_error();
+    match woke {
+        -1 if error.kind() != io::ErrorKind::Interrupted => Err(error),
+        _ => Ok(()),
+    }
 }
 
 /// Messages and bytes moved through one port.
@@ -1015,6 +1034,19 @@ impl Subscriber {
     fn has_frames(&self) -> Result<bool, Error> {
         self.port.has_samples().map_err(|e| iox_err("look at the queue", &self.services.name, e))
     }
+
+    /// The wake-up listener's descriptor, for [`ppoll`] (valid while this subscriber lives):
+    /// after [`Subscriber::consume_wakeups`], readable once a frame has come since.
+    fn wake_fd(&self) -> libc::pollfd {
+        // SAFETY: the descriptor is only read, by `ppoll`, while the listener lives.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        libc::pollfd { fd, events: libc::POLLIN, revents: 0 }
+    }
+
+    /// Consumes the wake-ups that have come.
+    fn consume_wakeups(&self) -> Result<(), Error> {
+        self.listener.try_wait(|_| {}).map(drop).map_err(|e| iox_err("wait for wake-up", &self.services.name, e))
+    }
 }
 
 /// A node's [`crate::Transport`] over iceoryx2: one publisher per channel the node publishes,
@@ -1050,15 +1082,7 @@ impl Iox2 {
             .subscribes(clock)
             .map(|c| Ok((c, ports.subscriber(c.service(), proto::codec::MAX_FRAME, wait)?)))
             .collect::<Result<_, Error>>()?;
-        let wake_fds = subscribers
-            .iter()
-            .map(|(_, s)| libc::pollfd {
-                // SAFETY: only read, by `ppoll`, while the listener lives.
-                fd: unsafe { s.listener.file_descriptor().native_handle() },
-                events: libc::POLLIN,
-                revents: 0,
-            })
-            .collect();
+        let wake_fds = subscribers.iter().map(|(_, s)| s.wake_fd()).collect();
         Ok(Self { publishers, subscribers, wake_fds, wait, spin: Spin::default(), next: 0, ports })
     }
 
@@ -1068,28 +1092,14 @@ impl Iox2 {
     /// sender's wake-up costs no system call, so a spinning wait makes none.
     fn sleep(&mut self, timeout: Duration) -> Result<(), Error> {
         for (_, s) in &self.subscribers {
-            s.listener.try_wait(|_| {}).map_err(|e| iox_err("wait for wake-up", &s.services.name, e))?;
+            s.consume_wakeups()?;
         }
         if queued(&self.subscribers)? {
             return Ok(());
         }
-        for fd in &mut self.wake_fds {
-            fd.revents = 0;
-        }
-        let timeout = libc::timespec {
-            tv_sec: libc::time_t::try_from(timeout.as_secs()).unwrap_or(libc::time_t::MAX),
-            tv_nsec: libc::c_long::from(timeout.subsec_nanos().cast_signed()),
-        };
-        // SAFETY: `wake_fds` holds the descriptors of the listeners in `subscribers`, which
-        // live as long as it (both are emptied together); the pointer and length are its own.
-        let woke = unsafe {
-            libc::ppoll(self.wake_fds.as_mut_ptr(), self.wake_fds.len() as libc::nfds_t, &raw const timeout, std::ptr::null())
-        };
-        let error = io::Error::last_os_error();
-        match woke {
-            -1 if error.kind() != io::ErrorKind::Interrupted => Err(iox_err("wait", self.ports.node.name().as_str(), error)),
-            _ => Ok(()),
-        }
+        // `wake_fds` holds the descriptors of the listeners in `subscribers`, which live as
+        // long as it (both are emptied together).
+        ppoll(&mut self.wake_fds, timeout).map_err(|e| iox_err("wait", self.ports.node.name().as_str(), e))
     }
 }
 

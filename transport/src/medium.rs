@@ -174,7 +174,9 @@ impl Arbiter {
     }
 }
 
+mod bus;
 mod consult;
+pub use bus::{Bus, Reserved};
 pub use consult::{AfterGo, Consulted};
 
 #[cfg(test)]

@@ -12,7 +12,7 @@ use etcnet::launch::{LaunchOptions, Launched};
 use etcnet::network::Network;
 use etcnet::node::Backend;
 use etcnet::trace::{self, Record};
-use proto::medium::MediumCount;
+use proto::medium::{MediumCount, Protocol};
 use proto::report::NodeReport;
 use proto::{Channel, Clock, NodeId};
 
@@ -66,19 +66,20 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     let name = args.scenario.name(DEFAULT_SCENARIO);
     let scenarios = fleets::scenarios(name, &args.scenario.set, &args.vary, loops, seed).map_err(Failure::input)?;
     let medium = scenarios[0].medium.clone();
-    if args.clock == Clock::Realtime && !medium.is_default() {
+    if args.clock == Clock::Realtime && medium.protocol == Protocol::Priority {
         return Err(Failure::input(anyhow!(
-            "--clock realtime with --loops and a [medium] (medium.capacity, medium.protocol, medium.overflow) is not built: the medium is lock-step only (a step is its unit of time); use --clock lockstep, or leave [medium] out for independent loops"
+            "medium.protocol = \"priority\" is for --clock lockstep: in real time the medium serves the frames in the order they come (there is no step at which the loops' frames stand side by side to be ordered)"
         )));
     }
     link_for(&scenarios[0], args.clock)?;
     let timeout = timeout(args, scenarios.iter().map(|s| s.steps).max().unwrap_or(0))?;
-    let arbitrated = args.clock == Clock::Lockstep;
+    // In real time an unlimited medium needs no arbiter: the loops are independent.
+    let arbitrated = args.clock == Clock::Lockstep || !medium.is_default();
     let opts = scenarios
         .iter()
         .map(|s| Ok(LaunchOptions { live: false, medium: arbitrated, ..launch_options(args, s, &Network::Iceoryx2, timeout, None)? }))
         .collect::<Result<Vec<_>, Failure>>()?;
-    let arbiter = arbitrated.then(|| Medium { config: medium.clone(), steps: scenarios.iter().map(|s| s.steps).collect() });
+    let arbiter = arbitrated.then(|| Medium { config: medium.clone(), clock: args.clock, steps: scenarios.iter().map(|s| s.steps).collect() });
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::failed(e.into()))?;
     let start = Instant::now();
     let fleet = runtime.block_on(processes::launch(opts, arbiter, CONNECT, args.out.trace.is_some()))?;
@@ -101,7 +102,7 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
             records: Vec::new(),
         })
         .collect();
-    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, &medium, seed, &args.vary, seconds);
+    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, args.clock, &medium, seed, &args.vary, seconds);
     for (line, o) in summary.per_loop.iter_mut().zip(&outcomes) {
         line.failed.clone_from(&o.error);
     }

@@ -1,7 +1,8 @@
 //! The medium's channels ([`proto::MediumChannel`]) in a fleet loop's run (`etcnet run
 //! --loops`), each end an iceoryx2 node of its own, beside the loop's channels and never on them:
 //! [`Line`], one publisher and one subscriber, between the loop's observer and the fleet's
-//! arbiter; [`GoWait`] and [`GoSend`], the fleet's go, at which every node of every loop begins.
+//! arbiter ([`Switchboard`]: the arbiter's ends of all of them, waited on together); [`GoWait`]
+//! and [`GoSend`], the fleet's go, at which every node of every loop begins.
 
 use std::time::{Duration, Instant};
 
@@ -50,6 +51,64 @@ impl Line {
     /// [`Error::Stopped`] once `stop` says so.
     pub fn recv(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, Error> {
         recv_within(&mut self.input, timeout, stop)
+    }
+}
+
+/// The arbiter's ends of many [`Line`]s (a real-time fleet's, one a loop), waited on together.
+#[derive(Debug)]
+pub struct Switchboard {
+    lines: Vec<Line>,
+    /// The lines' wake-up descriptors, in their order.
+    fds: Vec<libc::pollfd>,
+    /// Where the next look starts (round robin, so that no line starves the others).
+    next: usize,
+}
+
+impl Switchboard {
+    pub fn new(lines: Vec<Line>) -> Self {
+        let fds = lines.iter().map(|l| l.input.wake_fd()).collect();
+        Self { lines, fds, next: 0 }
+    }
+
+    /// The next frame from any line, with the line's index, waiting at most `timeout`; `None`
+    /// once it has passed, [`Error::Stopped`] once `stop` says so.
+    pub fn recv(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<(usize, Vec<u8>)>, Error> {
+        let until = Instant::now() + timeout;
+        loop {
+            if stop() {
+                return Err(Error::Stopped);
+            }
+            if let Some(got) = self.try_recv()? {
+                return Ok(Some(got));
+            }
+            for line in &self.lines {
+                line.input.consume_wakeups()?;
+            }
+            if let Some(got) = self.try_recv()? {
+                return Ok(Some(got));
+            }
+            let left = until.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            super::ppoll(&mut self.fds, left.min(SLICE)).map_err(|e| super::iox_err("wait", "the medium's lines", e))?;
+        }
+    }
+
+    fn try_recv(&mut self) -> Result<Option<(usize, Vec<u8>)>, Error> {
+        let n = self.lines.len();
+        for i in (0..n).map(|j| (self.next + j) % n) {
+            if let Some(frame) = self.lines[i].input.try_recv()? {
+                self.next = (i + 1) % n;
+                return Ok(Some((i, frame)));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Sends `frame` on line `i`.
+    pub fn send(&mut self, i: usize, frame: &[u8]) -> Result<(), Error> {
+        self.lines[i].send(frame)
     }
 }
 
