@@ -108,10 +108,11 @@ pub struct NodeArgs {
     /// How long to wait for the other nodes to come up, in milliseconds.
     #[arg(long, default_value_t = 30000)]
     pub connect_timeout_ms: u64,
-    /// How to wait for the next frame: blocking (sleep on the wake-up event), busy-poll, or
-    /// adaptive (spin a short, adaptive budget, then sleep).
-    #[arg(long, default_value_t = Wait::Blocking)]
-    pub wait: Wait,
+    /// How to wait for the next frame over iceoryx2: blocking (sleep on the wake-up event),
+    /// busy-poll, or adaptive (poll with yields for an adaptive budget, then sleep) [default:
+    /// adaptive]. Zenoh's nodes block.
+    #[arg(long)]
+    pub wait: Option<Wait>,
     #[command(flatten)]
     pub rt: crate::rt::RtArgs,
     /// The transport between the nodes: the same for all three.
@@ -210,8 +211,10 @@ impl NodeArgs {
             Backend::Iceoryx2 if self.zenoh.given() => {
                 Err(NodeError::Argument("--listen, --connect, --zenoh-config and --tls-* need --transport zenoh".into()))
             }
-            Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, self.clock, self.wait)?)),
-            Backend::Zenoh if self.wait != Wait::Blocking => Err(NodeError::Argument("--wait is for --transport iceoryx2".into())),
+            Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, self.clock, self.wait.unwrap_or(Wait::DEFAULT))?)),
+            Backend::Zenoh if self.wait.is_some_and(|w| w != Wait::Blocking) => {
+                Err(NodeError::Argument("--wait is for --transport iceoryx2".into()))
+            }
             Backend::Zenoh => {
                 let zenoh = Zenoh::open(&scope, node, self.clock, &self.zenoh.options(), peer_timeout)?;
                 wake_on_signal(zenoh.waker());

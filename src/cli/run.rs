@@ -45,10 +45,11 @@ pub struct RunArgs {
     /// (default: generous for the scenario and clock).
     #[arg(long)]
     timeout_s: Option<f64>,
-    /// How the nodes wait for their next frame: blocking (sleep on the wake-up event),
-    /// busy-poll, or adaptive (spin a short, adaptive budget, then sleep).
-    #[arg(long, default_value_t = transport::Wait::Blocking)]
-    wait: transport::Wait,
+    /// How the nodes wait for their next frame over iceoryx2: blocking (sleep on the wake-up
+    /// event), busy-poll, or adaptive (poll with yields for an adaptive budget, then sleep)
+    /// [default: adaptive]. Zenoh's nodes block.
+    #[arg(long)]
+    wait: Option<transport::Wait>,
     #[command(flatten)]
     rt: etcnet::rt::RtArgs,
     /// Skip the time-triggered baseline run (then no savings are measured).
@@ -95,7 +96,7 @@ pub enum Hosts {
 /// The launcher's [`Network`] for the flags; namespaces are made here (exit 2 if they cannot be).
 fn network(args: &RunArgs) -> Result<Network, Failure> {
     match (args.transport, args.hosts) {
-        (Backend::Zenoh, _) if args.wait != transport::Wait::Blocking => {
+        (Backend::Zenoh, _) if args.wait.is_some_and(|w| w != transport::Wait::Blocking) => {
             Err(Failure::input(anyhow!("--wait is for --transport iceoryx2")))
         }
         (Backend::Iceoryx2, Hosts::Netns) => Err(Failure::input(anyhow!("--hosts netns needs --transport zenoh"))),
@@ -281,7 +282,10 @@ fn launch_options(
         period_ms: args.period_ms,
         offset: args.offset,
         peer_timeout_ms: args.peer_timeout_ms,
-        wait: args.wait,
+        wait: args.wait.unwrap_or(match args.transport {
+            Backend::Iceoryx2 => transport::Wait::DEFAULT,
+            Backend::Zenoh => transport::Wait::Blocking,
+        }),
         rt: args.rt.clone(),
         network: network.clone(),
         tls: args.tls,

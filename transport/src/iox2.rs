@@ -419,7 +419,7 @@ pub enum Wait {
     /// Poll the queues: spin for [`BUSY_SPIN`], then poll with `yield_now` in between
     /// (lowest latency while it has a core of its own, burns it).
     BusyPoll,
-    /// Spin a budget (a CPU relax, then yields, so that a peer sharing the core runs), then sleep
+    /// Poll for a budget, yielding between looks (so that a peer sharing the core runs), then sleep
     /// as [`Wait::Blocking`] does. The budget adapts between [`SPIN_MIN`] and [`SPIN_MAX`]: it
     /// grows toward twice any wait up to [`SPIN_MAX`], caught spinning or not (a peer that slept
     /// once is slow once), and halves after a longer one.
@@ -428,6 +428,10 @@ pub enum Wait {
 
 impl Wait {
     pub const ALL: [Wait; 3] = [Wait::Blocking, Wait::BusyPoll, Wait::Adaptive];
+    /// The nodes' wait unless told otherwise: the fastest lock-step step on two cores and three
+    /// nodes, and in real time, whose waits are long, a sleep after a spin of [`SPIN_MIN`]
+    /// (`etcnet bench`, BENCHMARKS.md).
+    pub const DEFAULT: Wait = Wait::Adaptive;
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -459,42 +463,59 @@ pub const SPIN_MIN: Duration = Duration::from_micros(1);
 /// The longest spin of [`Wait::Adaptive`]: a few times a kernel wake-up on this kind of machine
 /// (4-40 us), so that a frame a sleeping peer is slow to send is still caught spinning.
 pub const SPIN_MAX: Duration = Duration::from_micros(200);
-/// How long [`Wait::Adaptive`] spins on the CPU before it polls with yields in between.
-const SPIN_RELAX: Duration = Duration::from_micros(2);
+
+/// A yield that takes longer than this gave the core to a process that is not a node of the
+/// run (a node runs a step in microseconds, then waits): the cores are contended.
+const YIELD_LONG: Duration = Duration::from_micros(50);
+/// After a yield longer than [`YIELD_LONG`], [`Wait::Adaptive`] sleeps at once for this many
+/// waits: on contended cores a yield hands the core away for a whole time slice, while a sleeper
+/// woken by its frame is run first.
+const CONTENDED_WAITS: u32 = 512;
 
 /// The spin budget of [`Wait::Adaptive`].
 #[derive(Debug, Clone, Copy)]
 struct Spin {
     budget: Duration,
+    /// Waits left that sleep at once (the cores were found contended).
+    contended: u32,
 }
 
 impl Default for Spin {
     fn default() -> Self {
-        Self { budget: SPIN_MAX / 2 }
+        Self { budget: SPIN_MAX / 2, contended: 0 }
     }
 }
 
 impl Spin {
-    /// Spins until `ready` says so (true) or the budget, at most `limit`, is spent (false): a
-    /// CPU relax between looks for [`SPIN_RELAX`], a yield after, so that a peer on the same
-    /// core can run.
+    /// Spins until `ready` says so (true) or the budget, at most `limit`, is spent (false), with
+    /// a yield between looks: three nodes share two cores, and the one whose turn it is may be
+    /// waiting for this core (a CPU relax instead, for the first 2 us, made a lock-step step 1.7x
+    /// slower: `etcnet bench`, BENCHMARKS.md).
+    /// A yield longer than [`YIELD_LONG`] ends the spin, and the next [`CONTENDED_WAITS`] waits
+    /// do not spin.
     fn spin(&mut self, limit: Duration, mut ready: impl FnMut() -> Result<bool, Error>) -> Result<bool, Error> {
+        if self.contended > 0 {
+            self.contended -= 1;
+            return ready();
+        }
         let start = Instant::now();
         let budget = self.budget.min(limit);
+        let mut spent = Duration::ZERO;
         loop {
             if ready()? {
                 self.learn(start.elapsed());
                 return Ok(true);
             }
-            let spent = start.elapsed();
+            let before = spent;
+            spent = start.elapsed();
+            if spent - before > YIELD_LONG {
+                self.contended = CONTENDED_WAITS;
+                return Ok(false);
+            }
             if spent >= budget {
                 return Ok(false);
             }
-            if spent < SPIN_RELAX {
-                spin_loop();
-            } else {
-                thread::yield_now();
-            }
+            thread::yield_now();
         }
     }
 
@@ -502,6 +523,9 @@ impl Spin {
     /// caught grows the budget (a peer that slept is slow once, and spinning wakes it no
     /// faster), a longer one halves it.
     fn slept(&mut self, waited: Duration) {
+        if self.contended > 0 {
+            return;
+        }
         if waited <= SPIN_MAX {
             self.learn(waited);
         } else {
@@ -1190,7 +1214,7 @@ mod tests {
 
     #[test]
     fn the_spin_budget_grows_to_cover_short_waits_and_halves_after_long_ones() {
-        let mut spin = Spin { budget: Duration::from_micros(10) };
+        let mut spin = Spin { budget: Duration::from_micros(10), contended: 0 };
         spin.slept(Duration::from_micros(40));
         assert_eq!(spin.budget, Duration::from_micros(80), "a short wait that slept: twice it");
         spin.slept(Duration::from_micros(30));
@@ -1206,8 +1230,31 @@ mod tests {
     }
 
     #[test]
+    fn a_long_yield_stops_the_spinning_for_a_while() {
+        let mut spin = Spin { budget: SPIN_MAX, contended: 0 };
+        let mut looks = 0;
+        let came = spin.spin(Duration::from_secs(1), || {
+            looks += 1;
+            if looks == 2 {
+                thread::sleep(YIELD_LONG * 2);
+            }
+            Ok(false)
+        });
+        assert!(!came.unwrap());
+        assert!(looks <= 3, "the spin ended after the long look: {looks}");
+        assert_eq!(spin.contended, CONTENDED_WAITS);
+        for _ in 0..CONTENDED_WAITS {
+            let mut looks = 0;
+            assert!(!spin.spin(Duration::from_secs(1), || { looks += 1; Ok(false) }).unwrap());
+            assert_eq!(looks, 1, "a contended wait looks once and sleeps");
+            spin.slept(Duration::from_micros(10));
+        }
+        assert_eq!((spin.contended, spin.budget), (0, SPIN_MAX), "then it spins again, its budget kept");
+    }
+
+    #[test]
     fn a_spin_ends_when_ready_or_when_its_budget_is_spent() {
-        let mut spin = Spin { budget: SPIN_MAX };
+        let mut spin = Spin { budget: SPIN_MAX, contended: 0 };
         let mut looks = 0;
         let ready = spin.spin(Duration::from_secs(1), || {
             looks += 1;
@@ -1219,7 +1266,7 @@ mod tests {
         let start = Instant::now();
         assert!(!spin.spin(Duration::from_secs(1), || Ok(false)).unwrap());
         assert!(start.elapsed() < Duration::from_secs(1), "the budget, not the limit, ended it");
-        let mut spin = Spin { budget: SPIN_MAX };
+        let mut spin = Spin { budget: SPIN_MAX, contended: 0 };
         let start = Instant::now();
         assert!(!spin.spin(Duration::ZERO, || Ok(false)).unwrap());
         assert!(start.elapsed() < SPIN_MAX, "a limit below the budget ends it sooner");
