@@ -105,6 +105,16 @@ fn real_time_carries_nothing_but_events_from_observer_to_controller() {
 }
 
 #[test]
+fn sched_fifo_nodes_that_would_share_a_cpu_are_refused() {
+    for cpus in ["0", "0,1", "1,1,1"] {
+        let out = etcnet().args(["run", "--clock", "realtime", "--rt-priority", "10", "--cpus", cpus, "--no-baseline"]).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--cpus {cpus}: {stderr}");
+        assert!(stderr.contains(&format!("--rt-priority with --cpus {cpus} puts two nodes on one CPU")), "{stderr}");
+    }
+}
+
+#[test]
 fn real_time_knobs_are_applied_after_start_up_or_reported_as_refused() {
     // SCHED_FIFO is tested on its own (src/rt.rs): three FIFO nodes sharing one of this VM's two
     // vCPUs have been seen to hang it, so a test must not risk that on a CI machine.

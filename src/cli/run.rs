@@ -95,6 +95,16 @@ pub enum Hosts {
 
 /// The launcher's [`Network`] for the flags; namespaces are made here (exit 2 if they cannot be).
 fn network(args: &RunArgs) -> Result<Network, Failure> {
+    if let (Some(_), Some(cpus)) = (args.rt.rt_priority, &args.rt.cpus) {
+        let mut distinct = cpus.0.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        if distinct.len() < NodeId::ALL.len() {
+            return Err(Failure::input(anyhow!(
+                "--rt-priority with --cpus {cpus} puts two nodes on one CPU: SCHED_FIFO nodes that share a CPU can starve each other (seen here: three on one vCPU hung so that not even SIGKILL got through); give --cpus three CPUs, or leave out --rt-priority"
+            )));
+        }
+    }
     match (args.transport, args.hosts) {
         (Backend::Zenoh, _) if args.wait.is_some_and(|w| w != transport::Wait::Blocking) => {
             Err(Failure::input(anyhow!("--wait is for --transport iceoryx2")))
