@@ -69,6 +69,9 @@ pub struct FleetLink {
     pub released: watch::Receiver<bool>,
     /// Per loop, set once all its nodes have ended: the arbiter stops waiting for that loop.
     pub ended: Arc<[AtomicBool]>,
+    /// Over Zenoh: the fleet's arbiter's endpoint, which the loop's nodes connect to for the
+    /// medium's channels (`etcnet node --medium-connect`).
+    pub arbiter: Option<String>,
 }
 
 impl FleetLink {
@@ -185,7 +188,7 @@ pub fn fresh_run_id() -> String {
     format!("r{}-{:x}", std::process::id(), nanos & 0xff_ffff)
 }
 
-fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, dir: &Path) -> Result<Child> {
+fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, dir: &Path, arbiter: Option<&str>) -> Result<Child> {
     let (program, prefix) = place.program(node).split_first().expect("a program");
     let mut cmd = Command::new(program);
     cmd.args(prefix)
@@ -232,6 +235,9 @@ fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, di
     }
     if opts.medium {
         cmd.arg("--medium");
+        if let Some(a) = arbiter {
+            cmd.args(["--medium-connect", a]);
+        }
     }
     if let Some(d) = &opts.record_dir {
         cmd.arg("--record-dir").arg(d);
@@ -295,8 +301,12 @@ pub async fn launch(opts: &LaunchOptions, each: &mut dyn FnMut(&Record)) -> Resu
 pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&FleetLink>, each: &mut dyn FnMut(&Record)) -> Result<Launched> {
     let run_id = run_id.to_string();
     let scope = transport::RunScope::new(&run_id)?;
-    let mut place = opts.network.place(&opts.program, &run_id)?;
-    let before = opts.network.hosts().map(|h| h.snapshot()).transpose()?;
+    // A fleet's loops share the hosts: each listens on a port of its own, and the fleet counts
+    // the wire as a whole.
+    let port = crate::netns::PORT + fleet.map_or(0, |f| f.index as u16);
+    let mut place = opts.network.place(&opts.program, &run_id, port)?;
+    let hosts = opts.network.hosts().filter(|_| fleet.is_none());
+    let before = hosts.map(|h| h.snapshot()).transpose()?;
     // The run's files sit in its own directory inside the user's private runtime directory.
     remove_stale_runs();
     let dir = scope.files_dir()?;
@@ -314,7 +324,7 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
     let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();
     let mut pids = Vec::new();
     for (i, &node) in NodeId::ALL.iter().enumerate() {
-        let mut child = match spawn(opts, &place, node, &run_id, &dir) {
+        let mut child = match spawn(opts, &place, node, &run_id, &dir, fleet.and_then(|f| f.arbiter.as_deref())) {
             Ok(c) => c,
             Err(e) => {
                 signal_all(&pids, Signal::SIGKILL);
@@ -428,7 +438,7 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
         }
     }
 
-    let wire = opts.network.hosts().zip(before).and_then(|(hosts, before)| match hosts.snapshot() {
+    let wire = hosts.zip(before).and_then(|(hosts, before)| match hosts.snapshot() {
         Ok(after) => Some(hosts.wire(&before, &after)),
         Err(e) => {
             tracing::warn!("run {run_id}: {e}");

@@ -3,6 +3,13 @@
 //! addresses (`10.77.0.1` plant, `.2` observer, `.3` controller, /24) exist only inside them:
 //! nothing of a run appears in the machine's own namespace, and two runs never meet.
 //!
+//! A fleet's hosts ([`Hosts::with_medium`], `etcnet run --loops M --hosts netns`) are the same
+//! three, each holding that role's node of every loop, and a second network for the fleet's
+//! medium: each host has a second interface (`med0`, `10.78.0.1`-`.3`) to a second bridge in the
+//! switch, where the fleet's arbiter listens (`10.78.0.254`, [`ARBITER`]; its thread enters the
+//! switch, [`Hosts::enter_switch`]). So `eth0` carries only the loops' links, and what it counts
+//! is theirs; the medium's request, grant and go ride on `med0`.
+//!
 //! Made and removed with iproute2's `ip` command (root or CAP_NET_ADMIN + CAP_SYS_ADMIN).
 //! [`Hosts`] removes every namespace it made when it is dropped (deleting a namespace removes
 //! its interfaces, and a veth pair goes with either end); [`Hosts::create`] first removes the
@@ -18,8 +25,13 @@ use serde::Serialize;
 pub const IFACE: &str = "eth0";
 /// The port every node listens on, at its own address.
 pub const PORT: u16 = 7447;
+/// A fleet host's interface to the medium's network.
+pub const MEDIUM_IFACE: &str = "med0";
+/// Where a fleet's arbiter listens, in the switch, on the medium's network.
+pub const ARBITER: &str = "tcp/10.78.0.254:7447";
 const PREFIX: &str = "etcnet-";
 const BRIDGE: &str = "br0";
+const MEDIUM_BRIDGE: &str = "br1";
 
 /// Why the namespaces could not be made or read.
 #[derive(Debug, thiserror::Error)]
@@ -97,6 +109,8 @@ pub struct Hosts {
     id: String,
     /// Namespaces made so far, removed in reverse order.
     made: Vec<String>,
+    /// A fleet's hosts: with the medium's network.
+    medium: bool,
 }
 
 /// `node`'s address on the run's network.
@@ -112,8 +126,17 @@ pub fn endpoint(node: NodeId) -> String {
 impl Hosts {
     /// Makes the switch and the three hosts of run `id` (`[A-Za-z0-9_-]`, e.g. a run id).
     pub fn create(id: &str) -> Result<Hosts, NetnsError> {
+        Self::make(id, false)
+    }
+
+    /// The hosts of fleet `id`: the switch and the three hosts, and the medium's network.
+    pub fn with_medium(id: &str) -> Result<Hosts, NetnsError> {
+        Self::make(id, true)
+    }
+
+    fn make(id: &str, medium: bool) -> Result<Hosts, NetnsError> {
         remove_stale();
-        let mut hosts = Hosts { id: id.to_owned(), made: Vec::new() };
+        let mut hosts = Hosts { id: id.to_owned(), made: Vec::new(), medium };
         hosts.build().map_err(|e| match e {
             // The first command that fails to make a namespace says why none can be made.
             NetnsError::Command { command, reason } if hosts.made.is_empty() => NetnsError::Unavailable { command, reason },
@@ -147,7 +170,39 @@ impl Hosts {
             ip(&["-n", &ns, "link", "set", IFACE, "up"])?;
             ip(&["-n", &ns, "link", "set", "lo", "up"])?;
         }
+        if self.medium {
+            self.build_medium()?;
+        }
         Ok(())
+    }
+
+    /// The medium's network: a bridge in the switch with the arbiter's address, and `med0` of
+    /// each host on it.
+    fn build_medium(&self) -> Result<(), NetnsError> {
+        let sw = self.switch();
+        ip(&["-n", &sw, "link", "add", MEDIUM_BRIDGE, "type", "bridge"])?;
+        ip(&["-n", &sw, "link", "set", MEDIUM_BRIDGE, "addrgenmode", "none"])?;
+        ip(&["-n", &sw, "addr", "add", "10.78.0.254/24", "dev", MEDIUM_BRIDGE])?;
+        ip(&["-n", &sw, "link", "set", MEDIUM_BRIDGE, "up"])?;
+        for (i, node) in NodeId::ALL.into_iter().enumerate() {
+            let (ns, port) = (self.namespace(node), format!("m-{}", node.name()));
+            ip(&["link", "add", MEDIUM_IFACE, "netns", &ns, "type", "veth", "peer", "name", &port, "netns", &sw])?;
+            ip(&["-n", &sw, "link", "set", &port, "addrgenmode", "none"])?;
+            ip(&["-n", &sw, "link", "set", &port, "master", MEDIUM_BRIDGE, "up"])?;
+            ip(&["-n", &ns, "link", "set", MEDIUM_IFACE, "addrgenmode", "none"])?;
+            ip(&["-n", &ns, "addr", "add", &format!("10.78.0.{}/24", i + 1), "dev", MEDIUM_IFACE])?;
+            ip(&["-n", &ns, "link", "set", MEDIUM_IFACE, "up"])?;
+        }
+        Ok(())
+    }
+
+    /// Moves the calling thread (only it) into the switch's network namespace, where the fleet's
+    /// arbiter listens at [`ARBITER`]; the sockets it opens from then on are the switch's.
+    pub fn enter_switch(&self) -> Result<(), NetnsError> {
+        let path = format!("/run/netns/{}", self.switch());
+        let fail = |reason: String| NetnsError::Command { command: format!("setns({path}, CLONE_NEWNET)"), reason };
+        let ns = std::fs::File::open(&path).map_err(|e| fail(e.to_string()))?;
+        nix::sched::setns(ns, nix::sched::CloneFlags::CLONE_NEWNET).map_err(|e| fail(e.to_string()))
     }
 
     fn switch(&self) -> String {

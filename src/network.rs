@@ -2,7 +2,8 @@
 //! --hosts`): iceoryx2 on this host; Zenoh on this host's loopback; or Zenoh with each node in
 //! its own network namespace ([`crate::netns`]).
 //!
-//! Over Zenoh every node listens at its own address on port [`netns::PORT`], and each connects
+//! Over Zenoh every node listens at its own address on port [`netns::PORT`] (loop `i` of a fleet:
+//! `netns::PORT + i`, so that every loop's nodes of one role share their host), and each connects
 //! to the ones before it in [`NodeId::ALL`] (observer to plant, controller to plant and
 //! observer): one TCP connection per pair, whatever order the processes come up in. On loopback
 //! the addresses are `127.a.b.1`, `.2`, `.3` (all of 127/8 is this host's), with `a.b` from the
@@ -96,9 +97,10 @@ impl Placement {
     }
 }
 
-/// Zenoh endpoints for nodes at `addresses`: each listens at its own, and connects to the earlier ones.
-fn zenoh_endpoints(addresses: [Ipv4Addr; 3]) -> [Endpoints; 3] {
-    let endpoint = |a: Ipv4Addr| format!("tcp/{a}:{}", netns::PORT);
+/// Zenoh endpoints for nodes at `addresses`, port `port`: each listens at its own, and connects
+/// to the earlier ones.
+fn zenoh_endpoints(addresses: [Ipv4Addr; 3], port: u16) -> [Endpoints; 3] {
+    let endpoint = |a: Ipv4Addr| format!("tcp/{a}:{port}");
     std::array::from_fn(|i| Endpoints {
         address: addresses[i],
         listen: endpoint(addresses[i]),
@@ -106,31 +108,31 @@ fn zenoh_endpoints(addresses: [Ipv4Addr; 3]) -> [Endpoints; 3] {
     })
 }
 
-/// Three loopback addresses for run `run_id` whose port [`netns::PORT`] is free now.
-fn loopback(run_id: &str) -> Result<[Ipv4Addr; 3]> {
+/// Three loopback addresses for run `run_id` whose port `port` is free now.
+fn loopback(run_id: &str, port: u16) -> Result<[Ipv4Addr; 3]> {
     // FNV-1a: a stable spread of run ids over the 254 x 256 choices of `a.b`.
     let mut h = run_id.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
     for _ in 0..64 {
         let (a, b) = (1 + (h >> 8) % 254, h % 256);
         let addresses: [Ipv4Addr; 3] = std::array::from_fn(|i| Ipv4Addr::new(127, a as u8, b as u8, 1 + i as u8));
-        if addresses.iter().all(|&ip| TcpListener::bind((ip, netns::PORT)).is_ok()) {
+        if addresses.iter().all(|&ip| TcpListener::bind((ip, port)).is_ok()) {
             return Ok(addresses);
         }
         h = h.wrapping_mul(0x100_0000_01b3).wrapping_add(1);
     }
-    bail!("no three loopback addresses 127.a.b.1-3 with port {} free in 64 tries", netns::PORT)
+    bail!("no three loopback addresses 127.a.b.1-3 with port {port} free in 64 tries")
 }
 
 impl Network {
-    /// Where run `run_id`'s nodes go, started by `program`.
-    pub fn place(&self, program: &Path, run_id: &str) -> Result<Placement> {
+    /// Where run `run_id`'s nodes go, started by `program`, listening (Zenoh) on `port`.
+    pub fn place(&self, program: &Path, run_id: &str, port: u16) -> Result<Placement> {
         let program = program.to_string_lossy().into_owned();
         let (program, zenoh) = match self {
             Network::Iceoryx2 => (std::array::from_fn(|_| vec![program.clone()]), None),
-            Network::ZenohLoopback => (std::array::from_fn(|_| vec![program.clone()]), Some(zenoh_endpoints(loopback(run_id)?))),
+            Network::ZenohLoopback => (std::array::from_fn(|_| vec![program.clone()]), Some(zenoh_endpoints(loopback(run_id, port)?, port))),
             Network::ZenohNetns(hosts) => (
                 NodeId::ALL.map(|n| vec!["ip".into(), "netns".into(), "exec".into(), hosts.namespace(n), program.clone()]),
-                Some(zenoh_endpoints(NodeId::ALL.map(netns::address))),
+                Some(zenoh_endpoints(NodeId::ALL.map(netns::address), port)),
             ),
         };
         Ok(Placement { program, zenoh, tls: None })
@@ -151,7 +153,7 @@ mod tests {
 
     #[test]
     fn each_node_listens_at_its_own_address_and_connects_to_the_earlier_ones() {
-        let place = Placement { program: Default::default(), zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address))), tls: None };
+        let place = Placement { program: Default::default(), zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address), netns::PORT)), tls: None };
         let flags = NodeId::ALL.map(|n| place.flags(n));
         assert_eq!(flags[0].join(" "), "--transport zenoh --listen tcp/10.77.0.1:7447");
         assert_eq!(flags[1].join(" "), "--transport zenoh --listen tcp/10.77.0.2:7447 --connect tcp/10.77.0.1:7447");
@@ -163,12 +165,12 @@ mod tests {
 
     #[test]
     fn loopback_addresses_differ_by_run_and_skip_a_taken_port() {
-        let a = loopback("r1-aa").unwrap();
+        let a = loopback("r1-aa", netns::PORT).unwrap();
         assert_eq!(a[0].octets()[0], 127);
         assert_eq!(a.map(|ip| ip.octets()[3]), [1, 2, 3]);
-        assert_ne!(loopback("r1-ab").unwrap(), a);
+        assert_ne!(loopback("r1-ab", netns::PORT).unwrap(), a);
         let taken = TcpListener::bind((a[1], netns::PORT)).unwrap();
-        let b = loopback("r1-aa").unwrap();
+        let b = loopback("r1-aa", netns::PORT).unwrap();
         assert_ne!(b, a, "the taken address is skipped");
         drop(taken);
     }

@@ -19,8 +19,9 @@ use proto::{Channel, Clock, Machine, MediumChannel, Msg, NodeId, Override, Pace,
 use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::{GoWait, Iox2, Line};
 use transport::link::Lossy;
-use transport::medium::{AfterGo, Consulted, Reserved};
+use transport::medium::{AfterGo, Consulted, GoReceiver, MediumLine, Reserved};
 use transport::tap::{Tap, Traced};
+use transport::zenoh::medium::MediumSession;
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
 
@@ -128,12 +129,16 @@ pub struct NodeArgs {
     /// Log the steps done and the frames sent every this many steps, at info (0: never).
     #[arg(long, value_name = "N", default_value_t = 1000)]
     pub progress_every: u64,
-    /// A node of a fleet's loop (`etcnet run --loops`, iceoryx2): it begins at the fleet's go,
-    /// and the observer's event frames wait for the word of the fleet's arbiter (the scenario's
-    /// `[medium]`), asked over the run's medium channels: each step's grant in lock-step, each
-    /// frame's slot in real time.
+    /// A node of a fleet's loop (`etcnet run --loops`): it begins at the fleet's go, and the
+    /// observer's event frames wait for the word of the fleet's arbiter (the scenario's
+    /// `[medium]`), asked over the run's medium channels (iceoryx2), or over Zenoh on a session
+    /// of their own to --medium-connect: each step's grant in lock-step, each frame's slot in
+    /// real time (iceoryx2 only).
     #[arg(long)]
     pub medium: bool,
+    /// With --medium over Zenoh: the fleet's arbiter's endpoint, e.g. tcp/10.78.0.254:7447.
+    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint, requires = "medium")]
+    pub medium_connect: Option<EndPoint>,
     /// Record every frame this node sends and receives, and the shell's calls into its state
     /// machine, into DIR/<node>.rec (what `etcnet run --record` merges into MCAP).
     #[arg(long, value_name = "DIR")]
@@ -224,6 +229,34 @@ impl NodeArgs {
     }
 }
 
+/// A fleet loop's node's ends of the medium: where it waits for the go, and (the observer's) its
+/// line to the arbiter.
+type MediumEnds = (Box<dyn GoReceiver>, Option<Box<dyn MediumLine>>);
+
+impl NodeArgs {
+    /// The node's ends of the medium: over iceoryx2 in the run's own channels, over Zenoh on a
+    /// session of their own to the arbiter (`--medium-connect`).
+    fn medium_ends(&self, node: NodeId) -> Result<MediumEnds, NodeError> {
+        let observer = node == NodeId::Observer;
+        let (request, grant) = (MediumChannel::Request, MediumChannel::Grant);
+        Ok(match &self.medium_connect {
+            None => {
+                let scope = RunScope::new(&self.run_id)?;
+                let go = GoWait::open(&scope, &format!("{}-go", node.process()))?;
+                let line: Option<Box<dyn MediumLine>> =
+                    if observer { Some(Box::new(Line::open(&scope, "observer-medium", request, grant)?)) } else { None };
+                (Box::new(go), line)
+            }
+            Some(arbiter) => {
+                let session = MediumSession::connect(arbiter.clone(), Duration::from_millis(self.peer_timeout_ms))?;
+                let line: Option<Box<dyn MediumLine>> =
+                    if observer { Some(Box::new(session.line(&self.run_id, request, grant)?)) } else { None };
+                (Box::new(session.go_wait(&self.run_id, node)?), line)
+            }
+        })
+    }
+}
+
 /// A signal wakes a Zenoh node from its wait (iceoryx2's waits are interrupted by signals
 /// themselves), so that it sees the stop flag ([`crate::stop::flag`]) at once.
 fn wake_on_signal(waker: transport::zenoh::Waker) {
@@ -294,8 +327,15 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
-    if args.medium && args.transport != Backend::Iceoryx2 {
-        return Err(NodeError::Argument("--medium is for iceoryx2".into()));
+    match (args.medium, args.transport, &args.medium_connect) {
+        (true, Backend::Zenoh, None) => {
+            return Err(NodeError::Argument("--medium over --transport zenoh needs --medium-connect (the fleet's arbiter's endpoint)".into()));
+        }
+        (true, Backend::Zenoh, Some(_)) if args.clock == Clock::Realtime => {
+            return Err(NodeError::Argument("--medium in real time is for --transport iceoryx2".into()));
+        }
+        (_, Backend::Iceoryx2, Some(_)) => return Err(NodeError::Argument("--medium-connect is for --transport zenoh".into())),
+        _ => {}
     }
     let recorder = match &args.record_dir {
         Some(dir) => {
@@ -316,24 +356,23 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
-    let go = || GoWait::open(&RunScope::new(&args.run_id)?, &format!("{}-go", node.process()));
-    let line = || Line::open(&RunScope::new(&args.run_id)?, "observer-medium", MediumChannel::Request, MediumChannel::Grant);
+    let medium = if args.medium { Some(args.medium_ends(node)?) } else { None };
     let medium_timeout = Duration::from_millis(args.peer_timeout_ms);
-    let result = match node {
-        NodeId::Plant if args.medium => drive(PlantNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report),
-        NodeId::Plant => drive(PlantNode::new(s, pace), transport, s, r, args, report),
-        NodeId::Observer if args.medium && args.clock == Clock::Realtime => {
-            let transport = Reserved::new(transport, line()?, medium_timeout, crate::stop::requested);
-            drive(ObserverNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report)
+    let result = match (node, medium) {
+        (NodeId::Plant, Some((go, _))) => drive(PlantNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report),
+        (NodeId::Plant, None) => drive(PlantNode::new(s, pace), transport, s, r, args, report),
+        (NodeId::Observer, Some((go, Some(line)))) if args.clock == Clock::Realtime => {
+            let transport = Reserved::new(transport, line, medium_timeout, crate::stop::requested);
+            drive(ObserverNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report)
         }
-        NodeId::Observer if args.medium => {
+        (NodeId::Observer, Some((go, Some(line)))) => {
             let margin = Rc::new(Cell::new(f64::INFINITY));
-            let transport = Consulted::new(transport, line()?, Rc::clone(&margin), s.medium.overflow, medium_timeout, crate::stop::requested);
-            drive(Margined { inner: ObserverNode::new(s, pace), margin }, AfterGo::new(transport, go()?), s, r, args, report)
+            let transport = Consulted::new(transport, line, Rc::clone(&margin), s.medium.overflow, medium_timeout, crate::stop::requested);
+            drive(Margined { inner: ObserverNode::new(s, pace), margin }, AfterGo::new(transport, go), s, r, args, report)
         }
-        NodeId::Observer => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
-        NodeId::Controller if args.medium => drive(ControllerNode::new(s, pace), AfterGo::new(transport, go()?), s, r, args, report),
-        NodeId::Controller => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
+        (NodeId::Observer, _) => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
+        (NodeId::Controller, Some((go, _))) => drive(ControllerNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report),
+        (NodeId::Controller, None) => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
     };
     report.run = Some(RunInfo {
         run_id: args.run_id.clone(),

@@ -1,8 +1,10 @@
-//! `etcnet run --loops M`: the fleet as processes (three a loop, over iceoryx2, the arbiter in
-//! the launcher). In lock-step every loop's trace is `etcnet fleet`'s bit for bit, under both
-//! protocols and both overflows, on a medium that drops or delays; a node killed in one loop ends
-//! the whole fleet naming loop and node, and leaves nothing behind; bad combinations exit 2
-//! naming the flag or key. In real time the medium is a bus of so many frames a second.
+//! `etcnet run --loops M`: the fleet as processes (three a loop, over iceoryx2, or Zenoh on
+//! loopback or across namespaces, the arbiter in the launcher). In lock-step every loop's trace
+//! is `etcnet fleet`'s bit for bit, under both protocols and both overflows, on a medium that
+//! drops or delays; a node killed in one loop ends the whole fleet naming loop and node, and
+//! leaves nothing behind (processes, shared memory, namespaces); bad combinations exit 2 naming
+//! the flag or key. In real time the medium is a bus of so many frames a second. Namespaces need
+//! root; elsewhere those tests say why and pass without running.
 
 mod common;
 
@@ -10,7 +12,7 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{etcnet, stderr_lines, tmp};
+use common::{etcnet, namespaces_of, namespaces_or_skip, stderr_lines, tmp};
 use etcnet::fleet::{self, Vary};
 use proto::Override;
 
@@ -30,6 +32,51 @@ fn assert_nothing_left(fleet: &str, loops: usize) {
     }
 }
 
+/// `etcnet run --loops LOOPS --scenario SCENARIO --seed 7 ARGS` with `set` (300 steps) and
+/// `vary`: every loop's trace is `etcnet fleet`'s of the same loops bit for bit, and so are its
+/// events, MSTE and medium counts in `--summary` (returned); the medium dropped or delayed
+/// frames; the fleet left nothing behind.
+fn assert_equals_the_in_process_fleet(tag: &str, loops: usize, scenario: &str, medium: &[&str], vary: &[&str], args: &[&str]) -> serde_json::Value {
+    let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
+    let mut set = vec!["steps=300"];
+    set.extend(medium);
+    let mut cmd = etcnet();
+    cmd.args(["run", "--loops", &loops.to_string(), "--scenario", scenario, "--seed", "7"]).args(args);
+    for s in &set {
+        cmd.args(["--set", s]);
+    }
+    for v in vary {
+        cmd.args(["--vary", v]);
+    }
+    let child = cmd.arg("--trace").arg(&trace).arg("--summary").arg(&summary).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let launcher = child.id();
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{tag}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert_nothing_left(&fleet_id(&stdout), loops);
+    assert_eq!(namespaces_of(launcher), Vec::<String>::new(), "{tag}: namespaces left behind");
+
+    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+    let vary: Vec<Vary> = vary.iter().map(|v| v.parse().unwrap()).collect();
+    let scenarios = fleet::scenarios(scenario, &o, &vary, loops, 7).unwrap();
+    let results = fleet::run(&scenarios, &scenarios[0].medium, true, || {});
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let mut squeezed = 0;
+    for (i, r) in results.iter().enumerate() {
+        let mut want = Vec::new();
+        etcnet::trace::write(&mut want, scenarios[i].n, &r.records).unwrap();
+        let file = trace.with_file_name(format!("{tag}-l{i}.csv"));
+        assert!(std::fs::read(&file).unwrap() == want, "{tag}: loop {i}'s trace differs from etcnet fleet's");
+        let line = &json["per_loop"][i];
+        assert_eq!(line["events"], r.figures.events, "{tag} loop {i}");
+        assert_eq!(line["mste"].as_f64().unwrap().to_bits(), r.figures.mste.to_bits(), "{tag} loop {i}");
+        assert_eq!(line["medium"], serde_json::to_value(r.medium).unwrap(), "{tag} loop {i}");
+        squeezed += r.medium.dropped + r.medium.delayed;
+    }
+    assert!(squeezed > 0, "{tag}: the medium must drop or delay frames for the test to mean anything");
+    json
+}
+
 #[test]
 fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
     // The last: loops of different lengths (a loop that has ended claims nothing).
@@ -41,42 +88,43 @@ fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
         ("paper_kmax", ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=delay"], Some("steps=list(100,300,180,240)")),
     ] {
         let tag = format!("{scenario}-{}{}", medium.join("-"), if steps.is_some() { "-steps" } else { "" });
-        let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
-        let mut set = vec!["steps=300"];
-        set.extend(medium);
-        let mut vary: Vec<&str> = vec![VARY];
+        let mut vary = vec![VARY];
         vary.extend(steps);
-        let mut cmd = etcnet();
-        cmd.args(["run", "--loops", "4", "--scenario", scenario, "--seed", "7"]);
-        for s in &set {
-            cmd.args(["--set", s]);
-        }
-        for v in &vary {
-            cmd.args(["--vary", v]);
-        }
-        let out = cmd.arg("--trace").arg(&trace).arg("--summary").arg(&summary).output().unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{tag}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-        assert_nothing_left(&fleet_id(&stdout), 4);
+        let json = assert_equals_the_in_process_fleet(&tag, 4, scenario, &medium, &vary, &[]);
+        assert!(json.get("hosts").is_none(), "{tag}: one host, no wire counters");
+    }
+}
 
-        let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-        let vary: Vec<Vary> = vary.iter().map(|v| v.parse().unwrap()).collect();
-        let scenarios = fleet::scenarios(scenario, &o, &vary, 4, 7).unwrap();
-        let results = fleet::run(&scenarios, &scenarios[0].medium, true, || {});
-        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-        let mut squeezed = 0;
-        for (i, r) in results.iter().enumerate() {
-            let mut want = Vec::new();
-            etcnet::trace::write(&mut want, scenarios[i].n, &r.records).unwrap();
-            let file = trace.with_file_name(format!("{tag}-l{i}.csv"));
-            assert!(std::fs::read(&file).unwrap() == want, "{tag}: loop {i}'s trace differs from etcnet fleet's");
-            let line = &json["per_loop"][i];
-            assert_eq!(line["events"], r.figures.events, "{tag} loop {i}");
-            assert_eq!(line["mste"].as_f64().unwrap().to_bits(), r.figures.mste.to_bits(), "{tag} loop {i}");
-            assert_eq!(line["medium"], serde_json::to_value(r.medium).unwrap(), "{tag} loop {i}");
-            squeezed += r.medium.dropped + r.medium.delayed;
-        }
-        assert!(squeezed > 0, "{tag}: the medium must drop or delay frames for the test to mean anything");
+#[test]
+fn over_zenoh_on_loopback_every_loop_is_the_in_process_fleet_bit_for_bit() {
+    for medium in [["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=drop"], [
+        "medium.capacity=1",
+        "medium.protocol=priority",
+        "medium.overflow=delay",
+    ]] {
+        let tag = format!("zenoh-{}", medium.join("-"));
+        let json = assert_equals_the_in_process_fleet(&tag, 3, "paper_kmax", &medium, &[VARY], &["--transport", "zenoh"]);
+        assert!(json.get("hosts").is_none(), "{tag}: loopback, no wire counters");
+    }
+}
+
+#[test]
+fn across_namespaces_every_loop_is_the_in_process_fleet_and_each_host_counts_the_loops_links() {
+    if !namespaces_or_skip("across_namespaces_every_loop_is_the_in_process_fleet") {
+        return;
+    }
+    let medium = ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=drop"];
+    let args = ["--transport", "zenoh", "--hosts", "netns"];
+    let json = assert_equals_the_in_process_fleet("netns", 3, "paper_kmax", &medium, &[VARY, "steps=list(300,200,250)"], &args);
+    let hosts = json["hosts"].as_array().unwrap_or_else(|| panic!("no hosts in {json}"));
+    assert_eq!(hosts.len(), 3, "{json}");
+    for (h, node) in hosts.iter().zip(["plant", "observer", "controller"]) {
+        assert_eq!((h["node"].as_str(), h["interface"].as_str()), (Some(node), Some("eth0")), "{json}");
+        // In lock-step every loop's node of this role sends at least one packet a step (the
+        // plant its output, the observer its tick, the controller its control), all from this
+        // one host: 300 + 200 + 250 steps.
+        let packets = h["tx_packets"].as_u64().unwrap();
+        assert!(packets >= 750, "{node} host: {packets} packets, fewer than its loops' 750 steps");
     }
 }
 
@@ -116,15 +164,19 @@ fn nodes(launcher: u32) -> Vec<(i32, String)> {
         .collect()
 }
 
-#[test]
-fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_nothing() {
+/// Starts `etcnet run --loops 4 ARGS` (a medium of capacity 2, long), kills loop `i`'s `node`
+/// once all 12 nodes are connected, and checks that the fleet ends within 30 s, exit 1, naming
+/// loop and node, its row marked, with no process, shared memory or namespace left.
+fn kill_one_node(args: &[&str], i: usize, node: &str) {
     let mut child = etcnet()
         .args(["run", "--loops", "4", "--scenario", "paper_kmax", "--set", "steps=1000000", "--set", "medium.capacity=2"])
+        .args(args)
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    let launcher = child.id();
     let lines = stderr_lines(&mut child);
     let mut seen: Vec<String> = Vec::new();
     let until = Instant::now() + Duration::from_secs(60);
@@ -134,9 +186,12 @@ fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_noth
             Err(_) => panic!("not all 12 nodes connected: {seen:#?}"),
         }
     }
-    let nodes = nodes(child.id());
+    let nodes = nodes(launcher);
     assert_eq!(nodes.len(), 12, "{nodes:?}");
-    let (victim, _) = nodes.iter().find(|(_, cmd)| cmd.contains("node observer") && cmd.contains("-l2 ")).expect("loop 2's observer");
+    let (victim, _) = nodes
+        .iter()
+        .find(|(_, cmd)| cmd.contains(&format!("node {node} ")) && cmd.contains(&format!("-l{i} ")))
+        .unwrap_or_else(|| panic!("no {node} of loop {i} among {nodes:?}"));
     assert!(Command::new("kill").args(["-9", &victim.to_string()]).status().unwrap().success());
     let start = Instant::now();
     let status = loop {
@@ -151,13 +206,28 @@ fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_noth
     seen.extend(lines.iter());
     let stderr = seen.join("\n");
     assert_eq!(status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("error: loop 2 (run ") && stderr.contains("observer-node failed: it was killed by signal 9"), "{stderr}");
+    let named = format!("{node}-node failed: it was killed by signal 9");
+    assert!(stderr.contains(&format!("error: loop {i} (run ")) && stderr.contains(&named), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
-    assert!(stdout.lines().any(|l| l.starts_with("2 ") && l.ends_with("ended early")), "loop 2's row says it ended early: {stdout}");
+    assert!(stdout.lines().any(|l| l.starts_with(&format!("{i} ")) && l.ends_with("ended early")), "loop {i}'s row says it ended early: {stdout}");
     for (pid, cmd) in &nodes {
         assert!(std::fs::metadata(format!("/proc/{pid}")).is_err(), "{cmd} outlived the fleet");
     }
     assert_nothing_left(&fleet_id(&stdout), 4);
+    assert_eq!(namespaces_of(launcher), Vec::<String>::new(), "namespaces left behind");
+}
+
+#[test]
+fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_nothing() {
+    kill_one_node(&[], 2, "observer");
+}
+
+#[test]
+fn a_node_killed_in_a_fleet_across_namespaces_ends_it_naming_loop_and_node_and_leaves_nothing() {
+    if !namespaces_or_skip("a_node_killed_in_a_fleet_across_namespaces") {
+        return;
+    }
+    kill_one_node(&["--transport", "zenoh", "--hosts", "netns"], 1, "plant");
 }
 
 #[test]
@@ -166,7 +236,9 @@ fn bad_combinations_exit_2_naming_the_flag_or_key() {
         (&["--loops", "0"][..], "--loops"),
         (&["--loops", "65"][..], "--loops"),
         (&["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3", "--set", "medium.protocol=priority"][..], "medium.protocol"),
-        (&["--loops", "2", "--transport", "zenoh"][..], "--transport zenoh"),
+        (&["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3", "--transport", "zenoh"][..], "--transport zenoh"),
+        (&["--loops", "2", "--transport", "zenoh", "--tls"][..], "--tls"),
+        (&["--loops", "2", "--hosts", "netns"][..], "--hosts netns needs --transport zenoh"),
         (&["--loops", "2", "--record", "x.mcap"][..], "--record"),
         (&["--loops", "2", "--set", "medium.capacity=0"][..], "medium.capacity"),
         (&["--loops", "2", "--vary", "medium.capacity=list(1,2)"][..], "medium.capacity"),

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{Live, both, etcnet, pid_alive, scenario, sim_trace_bytes, stderr_lines, tmp};
+use common::{Live, both, etcnet, namespaces_of, namespaces_or_skip, pid_alive, scenario, sim_trace_bytes, stderr_lines, tmp};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
@@ -14,25 +14,6 @@ use std::time::{Duration, Instant};
 use etcnet::netns::{self, Hosts};
 use proto::report::NodeReport;
 use proto::{NodeId, Scenario};
-
-/// Whether this machine lets us make network namespaces; if not, says why (the test then passes
-/// without running).
-fn namespaces_or_skip(test: &str) -> bool {
-    match Hosts::create(&format!("r{}-probe", std::process::id())) {
-        Ok(_) => true,
-        Err(e) => {
-            eprintln!("SKIPPED {test}: {e}");
-            false
-        }
-    }
-}
-
-/// The namespaces of runs started by the launcher `pid` (their ids begin `r<pid>-`).
-fn namespaces_of(pid: u32) -> Vec<String> {
-    let out = Command::new("ip").args(["netns", "list"]).output().unwrap();
-    let head = format!("etcnet-r{pid}-");
-    String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.starts_with(&head)).map(str::to_owned).collect()
-}
 
 /// `etcnet run --transport zenoh` with `args`, its trace and summary in files tagged `tag`.
 fn run(tag: &str, args: &[&str]) -> (Output, PathBuf, serde_json::Value) {

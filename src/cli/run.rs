@@ -73,9 +73,10 @@ pub struct RunArgs {
     #[command(flatten)]
     out: OutputArgs,
     /// Run this many loops, three processes each, whose event links share the scenario's
-    /// [medium] (iceoryx2; frames per step in lock-step, per second in real time; the arbiter
-    /// runs in this process; docs/FLEET.md): prints
-    /// each loop and what `etcnet fleet` prints; --trace FILE writes FILE-l<i> per loop.
+    /// [medium] (frames per step in lock-step, per second in real time; iceoryx2, or zenoh in
+    /// lock-step, with --hosts netns the loops share the three hosts; the arbiter runs in this
+    /// process; docs/FLEET.md): prints each loop and what `etcnet fleet` prints; --trace FILE
+    /// writes FILE-l<i> per loop.
     #[arg(long, value_name = "M")]
     loops: Option<usize>,
     /// With --loops: spread a scenario key over the loops, as `etcnet fleet --vary` does.
@@ -103,9 +104,12 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
         (Backend::Iceoryx2, _) if args.tls => Err(Failure::input(anyhow!("--tls needs --transport zenoh"))),
         (Backend::Iceoryx2, Hosts::Local) => Ok(Network::Iceoryx2),
         (Backend::Zenoh, Hosts::Local) => Ok(Network::ZenohLoopback),
-        (Backend::Zenoh, Hosts::Netns) => etcnet::netns::Hosts::create(&fresh_run_id())
-            .map(|h| Network::ZenohNetns(Arc::new(h)))
-            .map_err(|e| Failure::input(e.into())),
+        (Backend::Zenoh, Hosts::Netns) => {
+            // A fleet's loops share the hosts, and its arbiter has a network of its own to them.
+            let id = fresh_run_id();
+            let hosts = if args.loops.is_some() { etcnet::netns::Hosts::with_medium(&id) } else { etcnet::netns::Hosts::create(&id) };
+            hosts.map(|h| Network::ZenohNetns(Arc::new(h))).map_err(|e| Failure::input(e.into()))
+        }
     }
 }
 

@@ -1,33 +1,40 @@
 //! `etcnet run --loops M`: the fleet as processes. Each loop is an ordinary run of three nodes
-//! with a run id of its own (`<fleet id>-l<i>`, so its own iceoryx2 prefix), launched and
-//! supervised by [`crate::launch::launch_run`], all `M` at once in the launcher's runtime. With
-//! a medium (lock-step), each observer's gate asks the fleet's arbiter for every step's grant
-//! (`transport::medium::Consulted`), and the arbiter, [`serve`], a thread of the launcher, decides
-//! with the same [`Arbiter`] as `etcnet fleet`, over the loops' medium lines (their own channels,
-//! `proto::MediumChannel`, in each loop's run): the loops' traces are the in-process fleet's.
+//! with a run id of its own (`<fleet id>-l<i>`, so its own iceoryx2 prefix and Zenoh keys),
+//! launched and supervised by [`crate::launch::launch_run`], all `M` at once in the launcher's
+//! runtime. With a medium (lock-step), each observer's gate asks the fleet's arbiter for every
+//! step's grant (`transport::medium::Consulted`), and the arbiter, [`serve`], a thread of the
+//! launcher, decides with the same [`Arbiter`] as `etcnet fleet`, over the loops' medium lines
+//! (their own channels, `proto::MediumChannel`: over iceoryx2 in each loop's run; over Zenoh on
+//! sessions of their own to the arbiter's, [`open_ends`]): the loops' traces are the in-process
+//! fleet's. On namespaced hosts the loops share the three hosts (a port a loop), and the fleet
+//! counts what each host's `eth0` carried, all loops together.
 //! In real time with a `[medium]`, the observer asks for a slot for each event frame
 //! (`transport::medium::Reserved`), and the arbiter, [`serve_bus`], answers from its model of
-//! the bus (`transport::medium::Bus`).
+//! the bus (`transport::medium::Bus`), over iceoryx2.
 //!
 //! A loop whose node fails (killed, lost) or that is stopped stops the fleet: every other loop's
 //! nodes get SIGTERM, the arbiter ends, and every loop's files are removed once the arbiter has
 //! closed its ports. A loop that diverges ends alone: its nodes are stopped, the arbiter counts
 //! it as ended once they all have, and the other loops go on.
 
+use std::net::{Ipv4Addr, TcpListener};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::Result;
+use anyhow::{Result, anyhow};
 use proto::codec::{decode, encode_into};
 use proto::medium::{Go, Grant, MediumConfig, Request, Slot};
 use proto::{Clock, MediumChannel, NodeId};
 use tokio::sync::watch;
 use transport::RunScope;
 use transport::iox2::{GoSend, Line, Switchboard};
-use transport::medium::{Arbiter, Bus, Claim};
+use transport::medium::{Arbiter, Bus, Claim, GoSender, MediumLine};
+use transport::zenoh::medium::MediumSession;
 
 use crate::launch::{FleetLink, LaunchOptions, Launched, fresh_run_id, launch_run};
+use crate::netns::{self, Wire};
+use crate::network::Network;
 use crate::trace::Record;
 
 /// How often the arbiter, waiting for a request, looks whether the loops have ended.
@@ -56,6 +63,52 @@ pub struct FleetLaunched {
     pub first: Option<usize>,
     /// Why the arbiter failed, if it did.
     pub arbiter: Option<String>,
+    /// On namespaced hosts: what each host's `eth0` carried, every loop's links together.
+    pub wire: Option<Vec<Wire>>,
+}
+
+/// The arbiter's ends of each loop's medium channels: its line and its go.
+pub type Ends = Vec<(Box<dyn MediumLine>, Box<dyn GoSender>)>;
+
+/// The arbiter's ends over iceoryx2, in each loop's run.
+fn iox2_ends(run_ids: &[String]) -> Result<Vec<(Line, GoSend)>, String> {
+    let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
+    let open = |id: &String| -> Result<(Line, GoSend), transport::Error> {
+        let scope = RunScope::new(id)?;
+        Ok((Line::open(&scope, "medium", MediumChannel::Grant, MediumChannel::Request)?, GoSend::open(&scope, "medium-go")?))
+    };
+    run_ids.iter().enumerate().map(|(i, id)| open(id).map_err(at(i))).collect()
+}
+
+/// Opens the arbiter's ends for the loops of `run_ids` on `network`: over iceoryx2 in each
+/// loop's run; over Zenoh on one session, listening on loopback at a free port, or on
+/// namespaced hosts in the switch at [`netns::ARBITER`] (the calling thread enters the switch,
+/// and so do the threads of Zenoh's runtime that its session starts: the launcher opens no other
+/// Zenoh session); with the endpoint the nodes connect to (Zenoh). A send that cannot be queued
+/// for `timeout` ends the session with that node.
+pub fn open_ends(run_ids: &[String], network: &Network, timeout: Duration) -> Result<(Ends, Option<String>), String> {
+    let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
+    let endpoint = match network {
+        Network::Iceoryx2 => {
+            let boxed = |(line, go): (Line, GoSend)| (Box::new(line) as Box<dyn MediumLine>, Box::new(go) as Box<dyn GoSender>);
+            return Ok((iox2_ends(run_ids)?.into_iter().map(boxed).collect(), None));
+        }
+        Network::ZenohLoopback => {
+            let free = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).and_then(|l| l.local_addr());
+            format!("tcp/{}", free.map_err(|e| format!("no free loopback port for the arbiter: {e}"))?)
+        }
+        Network::ZenohNetns(hosts) => {
+            hosts.enter_switch().map_err(|e| e.to_string())?;
+            netns::ARBITER.to_string()
+        }
+    };
+    let session = MediumSession::listen(transport::zenoh::endpoint(&endpoint)?, timeout).map_err(|e| e.to_string())?;
+    let mut ends: Ends = Vec::with_capacity(run_ids.len());
+    for (i, id) in run_ids.iter().enumerate() {
+        let line = session.line(id, MediumChannel::Grant, MediumChannel::Request).map_err(at(i))?;
+        ends.push((Box::new(line), Box::new(session.go_send(id).map_err(at(i))?)));
+    }
+    Ok((ends, Some(endpoint)))
 }
 
 /// Loop `i`'s run id in fleet `fleet_id`.
@@ -74,27 +127,51 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
     let stop = Arc::new(watch::channel(None).0);
     let (released_tx, released) = watch::channel(medium.is_none());
     let ended: Arc<[AtomicBool]> = ids.iter().map(|_| AtomicBool::new(false)).collect();
+    let network = opts.first().map(|o| o.network.clone()).unwrap_or_default();
+    let (ready_tx, ready) = std::sync::mpsc::channel();
     let arbiter = medium.map(|m| {
-        let (ids, stop, ended) = (ids.clone(), stop.subscribe(), Arc::clone(&ended));
+        let (ids, stop, ended, network) = (ids.clone(), stop.subscribe(), Arc::clone(&ended), network.clone());
         let timeout = opts.iter().map(|o| o.timeout).max().unwrap_or_default();
+        let peer_timeout = Duration::from_millis(opts.iter().map(|o| o.peer_timeout_ms).max().unwrap_or_default());
         std::thread::spawn(move || {
             let stopped = || stop.borrow().is_some();
             let ended = |i: usize| ended[i].load(Ordering::Acquire);
+            // The ends are dropped (their ports closed) before the loops' files may be removed.
             let served = match m.clock {
-                Clock::Lockstep => serve(&ids, &m, connect, timeout, &stopped, &ended),
-                Clock::Realtime => serve_bus(&ids, &m, connect, &stopped, &ended),
+                Clock::Lockstep => match open_ends(&ids, &network, peer_timeout) {
+                    Ok((mut ends, endpoint)) => {
+                        let _ = ready_tx.send(Ok(endpoint));
+                        serve(&ids, &mut ends, &m, connect, timeout, &stopped, &ended)
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e.clone()));
+                        Err(e)
+                    }
+                },
+                Clock::Realtime => {
+                    let _ = ready_tx.send(Ok(None));
+                    serve_bus(&ids, &m, connect, &stopped, &ended)
+                }
             };
             released_tx.send_replace(true);
             served
         })
     });
+    let endpoint = match &arbiter {
+        Some(_) => {
+            let up = ready.recv().map_err(|_| anyhow!("the fleet's arbiter ended before it was up"))?;
+            up.map_err(|e| anyhow!("the fleet's arbiter: {e}"))?
+        }
+        None => None,
+    };
+    let before = network.hosts().map(netns::Hosts::snapshot).transpose()?;
     let local = tokio::task::LocalSet::new();
     let runs: Vec<_> = opts
         .into_iter()
         .zip(&ids)
         .enumerate()
         .map(|(index, (o, id))| {
-            let link = FleetLink { index, stop: Arc::clone(&stop), released: released.clone(), ended: Arc::clone(&ended) };
+            let link = FleetLink { index, stop: Arc::clone(&stop), released: released.clone(), ended: Arc::clone(&ended), arbiter: endpoint.clone() };
             let id = id.clone();
             local.spawn_local(async move {
                 let mut records = Vec::new();
@@ -127,10 +204,15 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
     };
     let loops = loops?.into_iter().collect::<Result<Vec<_>>>()?;
     let first = *stop.borrow();
-    Ok(FleetLaunched { fleet_id, loops, first, arbiter })
+    let wire = match (network.hosts(), before) {
+        (Some(hosts), Some(before)) => Some(hosts.wire(&before, &hosts.snapshot()?)),
+        _ => None,
+    };
+    Ok(FleetLaunched { fleet_id, loops, first, arbiter, wire })
 }
 
-/// The fleet's arbiter over the loops of `run_ids` (loop `i` takes `medium.steps[i]` steps):
+/// The fleet's arbiter over the loops of `run_ids` and their `ends` (loop `i` takes
+/// `medium.steps[i]` steps):
 /// once every loop's observer is on its line and its three nodes wait for the go, the go to all;
 /// then every step, one [`Request`] from each loop still running (in loop order), one decision of
 /// [`Arbiter::arbitrate`] over all of them (a loop that has ended claims nothing, as in
@@ -138,6 +220,7 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
 /// says so; waits for a request at most `timeout`.
 pub fn serve(
     run_ids: &[String],
+    ends: &mut Ends,
     medium: &Medium,
     connect: Duration,
     timeout: Duration,
@@ -145,28 +228,30 @@ pub fn serve(
     ended: &dyn Fn(usize) -> bool,
 ) -> Result<(), String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
-    let Some(mut lines) = open_and_go(run_ids, connect, stop)? else { return Ok(()) };
+    if !give_go(run_ids, ends, connect, stop)? {
+        return Ok(());
+    }
     let mut frame = Vec::new();
     let mut arbiter = Arbiter::new(medium.config.protocol, medium.config.capacity);
-    let (mut claims, mut grants) = (Vec::with_capacity(lines.len()), Vec::new());
+    let (mut claims, mut grants) = (Vec::with_capacity(ends.len()), Vec::new());
     // A loop's last step: its scenario's, or the one it was at when its nodes ended (it diverged).
-    let mut ends = medium.steps.clone();
-    let last = ends.iter().copied().max().unwrap_or(0);
+    let mut last_steps = medium.steps.clone();
+    let last = last_steps.iter().copied().max().unwrap_or(0);
     for k in 0..last {
         claims.clear();
-        for (i, line) in lines.iter_mut().enumerate() {
-            if k >= ends[i] {
+        for (i, (line, _)) in ends.iter_mut().enumerate() {
+            if k >= last_steps[i] {
                 claims.push(Claim { waiting: 0, margin: f64::NEG_INFINITY });
                 continue;
             }
-            let Some(request) = request(line, timeout, stop, &|| ended(i)).map_err(at(i))? else {
+            let Some(request) = request(line.as_mut(), timeout, stop, &|| ended(i)).map_err(at(i))? else {
                 if stop() {
                     return Ok(());
                 }
                 if !ended(i) {
                     return Err(format!("loop {i} (run {}): no request for step {k} within {timeout:?}", run_ids[i]));
                 }
-                ends[i] = k;
+                last_steps[i] = k;
                 claims.push(Claim { waiting: 0, margin: f64::NEG_INFINITY });
                 continue;
             };
@@ -177,7 +262,7 @@ pub fn serve(
             claims.push(Claim { waiting: request.waiting as usize, margin: request.margin });
         }
         arbiter.arbitrate(&claims, &mut grants);
-        for (i, line) in lines.iter_mut().enumerate().filter(|(i, _)| k < ends[*i]) {
+        for (i, (line, _)) in ends.iter_mut().enumerate().filter(|(i, _)| k < last_steps[*i]) {
             encode_into(&Grant { k, frames: grants[i] as u32 }, &mut frame);
             line.send(&frame).map_err(at(i))?;
         }
@@ -187,7 +272,7 @@ pub fn serve(
 
 /// The next request on `line`, at most `timeout` after the call; `None` when it did not come:
 /// `timeout` passed, `stop` said so, or the loop has `ended`.
-fn request(line: &mut Line, timeout: Duration, stop: &dyn Fn() -> bool, ended: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, transport::Error> {
+fn request(line: &mut dyn MediumLine, timeout: Duration, stop: &dyn Fn() -> bool, ended: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, transport::Error> {
     let until = Instant::now() + timeout;
     loop {
         let left = until.saturating_duration_since(Instant::now());
@@ -204,8 +289,11 @@ fn request(line: &mut Line, timeout: Duration, stop: &dyn Fn() -> bool, ended: &
 /// (all its nodes), or once `stop` says so.
 pub fn serve_bus(run_ids: &[String], medium: &Medium, connect: Duration, stop: &dyn Fn() -> bool, ended: &dyn Fn(usize) -> bool) -> Result<(), String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
-    let Some(lines) = open_and_go(run_ids, connect, stop)? else { return Ok(()) };
-    let mut lines = Switchboard::new(lines);
+    let mut ends = iox2_ends(run_ids)?;
+    if !give_go(run_ids, &mut ends, connect, stop)? {
+        return Ok(());
+    }
+    let mut lines = Switchboard::new(ends.into_iter().map(|(line, _)| line).collect());
     let capacity = medium.config.capacity.unwrap_or(proto::medium::MAX_CAPACITY);
     let mut bus = Bus::new(capacity, medium.config.overflow);
     let mut frame = Vec::new();
@@ -224,28 +312,21 @@ pub fn serve_bus(run_ids: &[String], medium: &Medium, connect: Duration, stop: &
     }
 }
 
-/// Opens the arbiter's end of every loop's medium line and go, waits until every loop's
-/// observer is on its line and its three nodes wait for the go, and gives the go. `None` once
-/// `stop` says so.
-fn open_and_go(run_ids: &[String], connect: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<Line>>, String> {
+/// Waits until every loop's observer is on its line and its three nodes wait for the go, and
+/// gives the go; false once `stop` says so.
+fn give_go<L: MediumLine, G: GoSender>(run_ids: &[String], ends: &mut [(L, G)], connect: Duration, stop: &dyn Fn() -> bool) -> Result<bool, String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
-    let (mut lines, mut gos) = (Vec::with_capacity(run_ids.len()), Vec::with_capacity(run_ids.len()));
-    for (i, id) in run_ids.iter().enumerate() {
-        let scope = RunScope::new(id).map_err(at(i))?;
-        lines.push(Line::open(&scope, "medium", MediumChannel::Grant, MediumChannel::Request).map_err(at(i))?);
-        gos.push(GoSend::open(&scope, "medium-go").map_err(at(i))?);
-    }
     let mut frame = Vec::new();
     encode_into(&Go { loops: run_ids.len() as u32 }, &mut frame);
-    for (i, (line, go)) in lines.iter_mut().zip(&mut gos).enumerate() {
+    for (i, (line, go)) in ends.iter_mut().enumerate() {
         let connected = line.connect(connect, stop).and_then(|()| go.connect(NodeId::ALL.len(), connect, stop));
         match connected {
-            Err(transport::Error::Stopped) => return Ok(None),
+            Err(transport::Error::Stopped) => return Ok(false),
             connected => connected.map_err(at(i))?,
         }
     }
-    for (i, go) in gos.iter_mut().enumerate() {
+    for (i, (_, go)) in ends.iter_mut().enumerate() {
         go.send(&frame).map_err(at(i))?;
     }
-    Ok(Some(lines))
+    Ok(true)
 }

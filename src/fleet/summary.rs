@@ -69,6 +69,10 @@ pub struct FleetSummary {
     /// The process's peak resident memory (`VmHWM`), where the system tells it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub peak_rss_mib: Option<f64>,
+    /// As processes on namespaced hosts: what each host's `eth0` carried, every loop's links
+    /// together.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<Vec<crate::netns::Wire>>,
     pub per_loop: Vec<LoopLine>,
 }
 
@@ -104,6 +108,7 @@ impl FleetSummary {
             seconds: 0.0,
             loop_steps_per_second: 0.0,
             peak_rss_mib: None,
+            hosts: None,
             per_loop: results
                 .iter()
                 .map(|r| LoopLine {

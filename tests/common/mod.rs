@@ -79,6 +79,25 @@ pub fn stderr_lines(child: &mut Child) -> mpsc::Receiver<String> {
     lines
 }
 
+/// Whether this machine lets us make network namespaces; if not, says why (the test then passes
+/// without running).
+pub fn namespaces_or_skip(test: &str) -> bool {
+    match etcnet::netns::Hosts::create(&format!("r{}-probe", std::process::id())) {
+        Ok(_) => true,
+        Err(e) => {
+            eprintln!("SKIPPED {test}: {e}");
+            false
+        }
+    }
+}
+
+/// The namespaces of runs started by the launcher `pid` (their ids begin `r<pid>-`).
+pub fn namespaces_of(pid: u32) -> Vec<String> {
+    let out = Command::new("ip").args(["netns", "list"]).output().unwrap();
+    let head = format!("etcnet-r{pid}-");
+    String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.starts_with(&head)).map(str::to_owned).collect()
+}
+
 /// Whether process `pid` exists (a zombie does).
 pub fn pid_alive(pid: i32) -> bool {
     std::fs::metadata(format!("/proc/{pid}")).is_ok()

@@ -4,7 +4,7 @@
 //! granted, drops or keeps the rest (`medium.overflow`), and sends the tick announcing how many
 //! event frames it let through, as the link model does ([`crate::link`]). Lock-step only: a step
 //! is the medium's unit of time. As processes ([`Consulted`]), the gate asks the fleet's arbiter
-//! over a line of its own for each step's grant. What the keys mean is `docs/FLEET.md`.
+//! over a line of its own ([`MediumLine`], over iceoryx2 or Zenoh) for each step's grant. What the keys mean is `docs/FLEET.md`.
 //!
 //! Counts per gate: every frame the observer offered is, at the end, delivered, dropped, or still
 //! held (`offered = delivered + dropped + held`); `delayed` counts the frames held past their
@@ -176,8 +176,11 @@ impl Arbiter {
 
 mod bus;
 mod consult;
+mod line;
 pub use bus::{Bus, Reserved};
 pub use consult::{AfterGo, Consulted};
+pub(crate) use line::{SLICE, no_go, recv_within};
+pub use line::{GoReceiver, GoSender, MediumLine};
 
 #[cfg(test)]
 mod tests;

@@ -50,6 +50,8 @@ use zenoh::{Config, Session, Wait};
 
 use crate::{Error, RunScope};
 
+pub mod medium;
+
 /// The first key chunk of everything etcnet declares.
 const ROOT: &str = "etcnet";
 
@@ -434,22 +436,28 @@ fn same_place(a: &Locator, b: &Locator) -> bool {
     a.protocol() == b.protocol() && addrs(a).iter().any(|x| addrs(b).contains(x))
 }
 
-impl Drop for Zenoh {
-    /// Closes the session, waiting at most the peer timeout: a graceful close waits up to 10 s
-    /// for a peer it cannot reach (its link cut), and the process is about to end anyway.
-    fn drop(&mut self) {
-        let session = self.session.clone();
-        let (done, closed) = mpsc::channel();
-        let closing = std::thread::spawn(move || {
-            if let Err(e) = session.close().wait() {
-                tracing::debug!("closing the Zenoh session: {e}");
-            }
-            let _ = done.send(());
-        });
-        match closed.recv_timeout(self.peer_timeout) {
-            Ok(()) => drop(closing.join()),
-            Err(_) => tracing::warn!("{}: the Zenoh session did not close within {:.1?}; left to the process's end", self.node, self.peer_timeout),
+/// Closes `session`, waiting at most `timeout`: a graceful close waits up to 10 s for a peer it
+/// cannot reach (its link cut), and the process is about to end anyway. `who` names it in the
+/// warning.
+fn close_within(session: &Session, timeout: Duration, who: &str) {
+    let session = session.clone();
+    let (done, closed) = mpsc::channel();
+    let closing = std::thread::spawn(move || {
+        if let Err(e) = session.close().wait() {
+            tracing::debug!("closing the Zenoh session: {e}");
         }
+        let _ = done.send(());
+    });
+    match closed.recv_timeout(timeout) {
+        Ok(()) => drop(closing.join()),
+        Err(_) => tracing::warn!("{who}: the Zenoh session did not close within {timeout:.1?}; left to the process's end"),
+    }
+}
+
+impl Drop for Zenoh {
+    /// Closes the session, waiting at most the peer timeout.
+    fn drop(&mut self) {
+        close_within(&self.session, self.peer_timeout, &self.node.to_string());
     }
 }
 

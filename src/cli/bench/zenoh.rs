@@ -410,7 +410,7 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, config: Option<&Path>
         let mut step: Option<LockstepRun> = None;
         for i in 1..=repeat {
             eprintln!("bench: zenoh {where_} {i}/{repeat}: Zenoh and TCP ping-pong, lock-step");
-            let place = network.place(&program, &fresh_run_id())?;
+            let place = network.place(&program, &fresh_run_id(), etcnet::netns::PORT)?;
             for (b, stack) in best.iter_mut().zip([Peer::ZenohPing, Peer::TcpPing]) {
                 let before = network.hosts().map(|h| h.counters(NodeId::Plant)).transpose()?;
                 let rows = ping_pong(&place, stack, rounds, config)?;

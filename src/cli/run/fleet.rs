@@ -1,5 +1,7 @@
-//! `etcnet run --loops M`: the fleet as `3 M` processes (`etcnet::fleet::processes`), summed up
-//! as `etcnet fleet` sums up its loops, with a row per loop.
+//! `etcnet run --loops M`: the fleet as `3 M` processes (`etcnet::fleet::processes`), over
+//! iceoryx2 or Zenoh (on loopback, or on namespaced hosts shared by the loops), summed up as
+//! `etcnet fleet` sums up its loops, with a row per loop; on namespaced hosts, what each host's
+//! `eth0` carried.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -9,14 +11,14 @@ use etcnet::fleet::processes::{self, MAX_LOOPS, Medium};
 use etcnet::fleet::summary::FleetSummary;
 use etcnet::fleet::{self as fleets, LoopResult};
 use etcnet::launch::{LaunchOptions, Launched};
-use etcnet::network::Network;
+use etcnet::netns::Wire;
 use etcnet::node::Backend;
 use etcnet::trace::{self, Record};
 use proto::medium::{MediumCount, Protocol};
 use proto::report::NodeReport;
 use proto::{Channel, Clock, NodeId};
 
-use super::{DEFAULT_SCENARIO, Hosts, Outcome, RunArgs, launch_options, timeout};
+use super::{DEFAULT_SCENARIO, Outcome, RunArgs, launch_options, network, timeout};
 use crate::cli::common::{Failure, link_for, write_json};
 
 /// How long the arbiter waits for the loops' observers to come up: the nodes' default
@@ -42,13 +44,29 @@ fn medium_count(observer: &NodeReport) -> MediumCount {
     })
 }
 
+/// What the loops' event links carried against a frame every step (the time-triggered loop on
+/// an unlimited medium).
+fn event_links(summary: &FleetSummary) -> String {
+    let (sent, steps) = (summary.medium.delivered, summary.steps);
+    let saved = 100.0 * (1.0 - sent as f64 / steps.max(1) as f64);
+    format!("event links: {sent} frames in {steps} loop-steps, {saved:.1} % fewer than a frame every step\n")
+}
+
+/// What each host's `eth0` carried, every loop's links together (the medium's frames ride on
+/// `med0`, not counted here).
+fn on_the_wire(wire: &[Wire]) -> String {
+    let hosts: Vec<String> = wire
+        .iter()
+        .map(|w| format!("{} host {} sent {} bytes ({} packets)", w.node.name(), w.address, w.counters.tx_bytes, w.counters.tx_packets))
+        .collect();
+    format!("on the wire (eth0, every loop's links, TCP/IP and Zenoh included; the medium's frames ride on med0): {}\n", hosts.join(", "))
+}
+
 /// The flags a fleet of processes does not take, if one is given.
 fn refused(args: &RunArgs) -> Option<&'static str> {
     [
         (args.record.is_some(), "--record"),
         (args.out.plots.is_some(), "--plots"),
-        (args.transport != Backend::Iceoryx2, "--transport zenoh"),
-        (args.hosts != Hosts::Local, "--hosts netns"),
         (args.tls, "--tls"),
     ]
     .into_iter()
@@ -60,7 +78,7 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
         return Err(Failure::input(anyhow!("--loops must be in [1, {MAX_LOOPS}] (three processes a loop), got {loops}")));
     }
     if let Some(flag) = refused(args) {
-        return Err(Failure::input(anyhow!("{flag} is not built for --loops: a fleet of processes runs over iceoryx2 on this host (one trace per loop with --trace)")));
+        return Err(Failure::input(anyhow!("{flag} is not built for --loops (one trace per loop with --trace)")));
     }
     let seed = args.seed.unwrap_or(0);
     let name = args.scenario.name(DEFAULT_SCENARIO);
@@ -71,13 +89,19 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
             "medium.protocol = \"priority\" is for --clock lockstep: in real time the medium serves the frames in the order they come (there is no step at which the loops' frames stand side by side to be ordered)"
         )));
     }
+    if args.clock == Clock::Realtime && !medium.is_default() && args.transport == Backend::Zenoh {
+        return Err(Failure::input(anyhow!(
+            "--clock realtime with a [medium] over --transport zenoh is not built: the real-time arbiter waits on the loops' iceoryx2 lines at once; use --transport iceoryx2, or --clock lockstep"
+        )));
+    }
     link_for(&scenarios[0], args.clock)?;
     let timeout = timeout(args, scenarios.iter().map(|s| s.steps).max().unwrap_or(0))?;
     // In real time an unlimited medium needs no arbiter: the loops are independent.
     let arbitrated = args.clock == Clock::Lockstep || !medium.is_default();
+    let network = network(args)?;
     let opts = scenarios
         .iter()
-        .map(|s| Ok(LaunchOptions { live: false, medium: arbitrated, ..launch_options(args, s, &Network::Iceoryx2, timeout, None)? }))
+        .map(|s| Ok(LaunchOptions { live: false, medium: arbitrated, ..launch_options(args, s, &network, timeout, None)? }))
         .collect::<Result<Vec<_>, Failure>>()?;
     let arbiter = arbitrated.then(|| Medium { config: medium.clone(), clock: args.clock, steps: scenarios.iter().map(|s| s.steps).collect() });
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::failed(e.into()))?;
@@ -106,11 +130,15 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     for (line, o) in summary.per_loop.iter_mut().zip(&outcomes) {
         line.failed.clone_from(&o.error);
     }
+    summary.hosts.clone_from(&fleet.wire);
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;
     }
     println!("fleet {} of {} processes, loop i's run {}", fleet.fleet_id, 3 * loops, processes::loop_run_id(&fleet.fleet_id, 0).replace("-l0", "-l<i>"));
-    print!("{}{}", summary.loop_table(), summary.table());
+    print!("{}{}{}", summary.loop_table(), summary.table(), event_links(&summary));
+    if let Some(wire) = &fleet.wire {
+        print!("{}", on_the_wire(wire));
+    }
     let failed = |i: usize| outcomes[i].error.as_ref().map(|e| format!("loop {i} (run {}): {e}", outcomes[i].launched.run_id));
     let error = fleet
         .arbiter

@@ -2,18 +2,18 @@
 //! --loops`), each end an iceoryx2 node of its own, beside the loop's channels and never on them:
 //! [`Line`], one publisher and one subscriber, between the loop's observer and the fleet's
 //! arbiter ([`Switchboard`]: the arbiter's ends of all of them, waited on together); [`GoWait`]
-//! and [`GoSend`], the fleet's go, at which every node of every loop begins.
+//! and [`GoSend`], the fleet's go, at which every node of every loop begins. They are the
+//! iceoryx2 [`MediumLine`], [`GoReceiver`] and [`GoSender`].
 
 use std::time::{Duration, Instant};
 
 use proto::MediumChannel;
 
 use super::{Error, Ports, Publisher, RunScope, ServiceSettings, Subscriber, Wait};
+use crate::medium::{GoReceiver, GoSender, MediumLine, SLICE, no_go, recv_within};
 
 /// The medium's frames are small and fixed: a header and a few numbers.
 const MAX_LEN: usize = 64;
-/// How often a wait on the medium's channels looks at `stop`.
-const SLICE: Duration = Duration::from_millis(20);
 
 /// A line of the medium in one run: frames out on `out`, in on `input`.
 #[derive(Debug)]
@@ -33,24 +33,23 @@ impl Line {
         let input = ports.subscriber(input.service(), MAX_LEN, Wait::Blocking)?;
         Ok(Self { out, input, _ports: ports })
     }
+}
 
-    /// Waits until the other end's subscriber and publisher are there, at most `timeout`;
-    /// [`Error::Stopped`] once `stop` says so.
-    pub fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+impl MediumLine for Line {
+    /// Waits until the other end's subscriber and publisher are there.
+    fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let until = Instant::now() + timeout;
         self.out.connect(1, timeout, stop)?;
         self.input.connect(until.saturating_duration_since(Instant::now()), stop)
     }
 
-    /// Sends `frame` to the other end.
-    pub fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
+    fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
         self.out.send(frame).map(drop)
     }
 
-    /// The next frame from the other end, waiting at most `timeout`; `None` once it has passed,
-    /// [`Error::Stopped`] once `stop` says so.
-    pub fn recv(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, Error> {
-        recv_within(&mut self.input, timeout, stop)
+    fn recv(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, Error> {
+        let input = &mut self.input;
+        recv_within(timeout, stop, |slice| input.recv_timeout(slice))
     }
 }
 
@@ -112,24 +111,6 @@ impl Switchboard {
     }
 }
 
-/// The next frame of `input`, waiting at most `timeout` in slices of [`SLICE`], between which
-/// `stop` is asked ([`Error::Stopped`]); `None` once `timeout` has passed.
-fn recv_within(input: &mut Subscriber, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, Error> {
-    let until = Instant::now() + timeout;
-    loop {
-        if stop() {
-            return Err(Error::Stopped);
-        }
-        let left = until.saturating_duration_since(Instant::now());
-        if let Some(frame) = input.recv_timeout(left.min(SLICE))? {
-            return Ok(Some(frame));
-        }
-        if left <= SLICE {
-            return Ok(None);
-        }
-    }
-}
-
 /// Where a fleet loop's node waits for the fleet's go ([`MediumChannel::Go`]): its own iceoryx2
 /// node with one subscriber.
 #[derive(Debug)]
@@ -146,13 +127,15 @@ impl GoWait {
         let input = ports.subscriber(MediumChannel::Go.service(), MAX_LEN, Wait::Blocking)?;
         Ok(Self { input, _ports: ports })
     }
+}
 
-    /// The go's frame, at most `timeout` after the call; [`Error::Stopped`] once `stop` says so.
-    pub fn wait(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Vec<u8>, Error> {
+impl GoReceiver for GoWait {
+    fn wait(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Vec<u8>, Error> {
         let until = Instant::now() + timeout;
         self.input.connect(timeout, stop)?;
-        recv_within(&mut self.input, until.saturating_duration_since(Instant::now()), stop)?
-            .ok_or_else(|| Error::Medium(format!("no go from the fleet within {timeout:?} (its other loops did not all come up)")))
+        let input = &mut self.input;
+        recv_within(until.saturating_duration_since(Instant::now()), stop, |slice| input.recv_timeout(slice))?
+            .ok_or_else(|| no_go(timeout))
     }
 }
 
@@ -171,13 +154,14 @@ impl GoSend {
         let out = ports.publisher(MediumChannel::Go.service(), MAX_LEN)?;
         Ok(Self { out, _ports: ports })
     }
+}
 
-    /// Waits until `nodes` nodes wait for the go, at most `timeout`.
-    pub fn connect(&mut self, nodes: usize, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+impl GoSender for GoSend {
+    fn connect(&mut self, nodes: usize, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         self.out.connect(nodes, timeout, stop)
     }
 
-    pub fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
+    fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
         self.out.send(frame).map(drop)
     }
 }

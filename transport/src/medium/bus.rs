@@ -14,8 +14,7 @@ use proto::codec::{decode, encode_into, frame_step};
 use proto::medium::{MediumCount, Overflow, Request, Slot};
 use proto::Channel;
 
-use super::MAX_HELD;
-use crate::iox2::Line;
+use super::{MAX_HELD, MediumLine};
 use crate::{Error, Transport};
 
 /// The arbiter's model of the bus: when it is next free.
@@ -49,11 +48,11 @@ impl Bus {
 }
 
 /// An observer's transport in a real-time fleet: each event frame waits for its [`Slot`] from
-/// the fleet's arbiter, over the observer's own [`Line`].
+/// the fleet's arbiter, over the observer's own [`MediumLine`].
 #[derive(Debug)]
-pub struct Reserved<T> {
+pub struct Reserved<T, L> {
     inner: T,
-    line: Line,
+    line: L,
     /// Frames waiting for their slot, in slot order: when each goes, and the frame.
     held: VecDeque<(Instant, Vec<u8>)>,
     counts: MediumCount,
@@ -63,10 +62,10 @@ pub struct Reserved<T> {
     frame: Vec<u8>,
 }
 
-impl<T: Transport> Reserved<T> {
+impl<T: Transport, L: MediumLine> Reserved<T, L> {
     /// `inner`, its event frames sent when `line`'s arbiter says; a slot later than `timeout`
     /// is an error, and so is `stop`.
-    pub fn new(inner: T, line: Line, timeout: Duration, stop: fn() -> bool) -> Self {
+    pub fn new(inner: T, line: L, timeout: Duration, stop: fn() -> bool) -> Self {
         Self { inner, line, held: VecDeque::new(), counts: MediumCount::default(), timeout, stop, frame: Vec::new() }
     }
 
@@ -99,7 +98,7 @@ impl<T: Transport> Reserved<T> {
     }
 }
 
-impl<T: Transport> Transport for Reserved<T> {
+impl<T: Transport, L: MediumLine> Transport for Reserved<T, L> {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         self.inner.connect(timeout, stop)?;
         self.line.connect(timeout, stop)

@@ -1,7 +1,7 @@
 //! [`Consulted`]: the medium at the sender of a process fleet (`etcnet run --loops`, lock-step);
 //! [`AfterGo`]: every node of the fleet begins at the fleet's go.
 //! The observer's [`Gate`] holds its event frames and its tick of step `k` as in the in-process
-//! fleet; when the tick comes, the observer asks the fleet's arbiter over its own [`Line`]
+//! fleet; when the tick comes, the observer asks the fleet's arbiter over its own [`MediumLine`]
 //! ([`Request`]: `k`, the frames waiting, the trigger margin), waits for the [`Grant`], and lets
 //! the gate send what was granted, then the tick. The arbiter decides with the same
 //! [`super::Arbiter`] as `etcnet fleet`, so the loop's trace is the in-process fleet's.
@@ -14,15 +14,14 @@ use proto::codec::{decode, encode_into, frame_step};
 use proto::medium::{Go, Grant, MediumCount, Overflow, Request};
 use proto::Channel;
 
-use super::Gate;
-use crate::iox2::{GoWait, Line};
+use super::{Gate, GoReceiver, MediumLine};
 use crate::{Error, Transport};
 
 /// An observer's transport whose event frames wait for the fleet's arbiter.
 #[derive(Debug)]
-pub struct Consulted<T> {
+pub struct Consulted<T, L> {
     gate: Gate<T>,
-    line: Line,
+    line: L,
     /// The observer's trigger margin at its newest step, written by its shell.
     margin: Rc<Cell<f64>>,
     overflow: Overflow,
@@ -32,12 +31,12 @@ pub struct Consulted<T> {
     frame: Vec<u8>,
 }
 
-impl<T: Transport> Consulted<T> {
+impl<T: Transport, L: MediumLine> Consulted<T, L> {
     /// `inner` behind a gate, arbitrated over `line`; `margin` is kept up to date by whoever
     /// drives the observer; a grant later than `timeout` is an error, and so is `stop`.
     pub fn new(
         inner: T,
-        line: Line,
+        line: L,
         margin: Rc<Cell<f64>>,
         overflow: Overflow,
         timeout: Duration,
@@ -64,7 +63,7 @@ impl<T: Transport> Consulted<T> {
     }
 }
 
-impl<T: Transport> Transport for Consulted<T> {
+impl<T: Transport, L: MediumLine> Transport for Consulted<T, L> {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         self.gate.connect(timeout, stop)?;
         self.line.connect(timeout, stop)
@@ -95,18 +94,18 @@ impl<T: Transport> Transport for Consulted<T> {
 /// connected) before the node begins, so that no loop's peer timeout runs while the others
 /// come up.
 #[derive(Debug)]
-pub struct AfterGo<T> {
+pub struct AfterGo<T, G> {
     inner: T,
-    go: GoWait,
+    go: G,
 }
 
-impl<T: Transport> AfterGo<T> {
-    pub fn new(inner: T, go: GoWait) -> Self {
+impl<T: Transport, G: GoReceiver> AfterGo<T, G> {
+    pub fn new(inner: T, go: G) -> Self {
         Self { inner, go }
     }
 }
 
-impl<T: Transport> Transport for AfterGo<T> {
+impl<T: Transport, G: GoReceiver> Transport for AfterGo<T, G> {
     /// The inner transport's connect, then the go, each within `timeout`.
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         self.inner.connect(timeout, stop)?;
