@@ -466,11 +466,11 @@ pub const SPIN_MAX: Duration = Duration::from_micros(200);
 
 /// A yield that takes longer than this gave the core to a process that is not a node of the
 /// run (a node runs a step in microseconds, then waits): the cores are contended.
-const YIELD_LONG: Duration = Duration::from_micros(50);
+const YIELD_LONG: Duration = Duration::from_micros(300);
 /// After a yield longer than [`YIELD_LONG`], [`Wait::Adaptive`] sleeps at once for this many
 /// waits: on contended cores a yield hands the core away for a whole time slice, while a sleeper
 /// woken by its frame is run first.
-const CONTENDED_WAITS: u32 = 512;
+const CONTENDED_WAITS: u32 = 128;
 
 /// The spin budget of [`Wait::Adaptive`].
 #[derive(Debug, Clone, Copy)]
