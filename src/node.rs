@@ -306,11 +306,13 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
     };
     // A node that lost a peer does not wait for it to end: a killed peer is gone, a hung one
     // may never end (and the nodes still waiting on this one would notice a peer timeout later).
-    // Nor does a fleet loop's node that failed: its end is the launcher's word to stop the loop's
-    // other nodes, and the fleet's arbiter and other loops wait until they have.
-    let lost_peer = result.as_ref().err().is_some_and(|e| !e.blames().is_empty());
-    let hurry = lost_peer || (args.medium && result.is_err());
-    clean_if_last(&args, if hurry { Duration::ZERO } else { Duration::from_millis(args.peer_timeout_ms) });
+    // A fleet loop's nodes do not wait at all: the fleet's arbiter has ports in the loop's run
+    // until every loop has ended, and the launcher removes the loop's files once it has closed
+    // them.
+    if !args.medium {
+        let lost_peer = result.as_ref().err().is_some_and(|e| !e.blames().is_empty());
+        clean_if_last(&args, if lost_peer { Duration::ZERO } else { Duration::from_millis(args.peer_timeout_ms) });
+    }
     report.peak_rss_kb = status_kb("VmHWM:");
     report.anon_rss_kb = status_kb("RssAnon:");
     if let Some(dir) = &args.out {

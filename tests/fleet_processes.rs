@@ -254,15 +254,17 @@ fn bad_combinations_exit_2_naming_the_flag_or_key() {
 
 #[test]
 fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
-    // Three loops of paper_kmax every 2 ms offer about 570 event frames in their second; the
-    // medium carries 150 a second.
-    let (capacity, steps, period) = (150.0, 500.0, 0.002);
+    // Three loops of paper_kmax every 4 ms offer about 450 event frames in their 1.6 s (the
+    // heartbeat alone: 400); the medium carries 100 a second. The loops sample together, so
+    // with drops the same loops may lose for long: a long peer timeout keeps their controllers
+    // from taking the starved observers for lost (docs/FLEET.md).
+    let (capacity, steps, period) = (100.0, 400.0, 0.004);
     for overflow in ["drop", "delay"] {
         let summary = tmp(&format!("realtime-medium-{overflow}.json"));
         let start = Instant::now();
         let out = etcnet()
-            .args(["run", "--loops", "3", "--clock", "realtime", "--period-ms", "2", "--seed", "3", "--vary", VARY])
-            .args(["--set", "steps=500", "--set", "medium.capacity=150", "--set", &format!("medium.overflow={overflow}")])
+            .args(["run", "--loops", "3", "--clock", "realtime", "--period-ms", "4", "--peer-timeout-ms", "3000", "--seed", "3", "--vary", VARY])
+            .args(["--set", "steps=400", "--set", "medium.capacity=100", "--set", &format!("medium.overflow={overflow}")])
             .arg("--summary")
             .arg(&summary)
             .output()
@@ -270,7 +272,7 @@ fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
         let wall = start.elapsed().as_secs_f64();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success(), "{overflow}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-        assert!(stdout.contains("medium capacity 150 frames/s, first_come"), "{stdout}");
+        assert!(stdout.contains("medium capacity 100 frames/s, first_come"), "{stdout}");
         assert_nothing_left(&fleet_id(&stdout), 3);
         let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
         let count = |m: &serde_json::Value, key: &str| m[key].as_u64().unwrap_or_else(|| panic!("no {key} in {m}"));

@@ -1231,7 +1231,9 @@ mod tests {
 
     #[test]
     fn a_long_yield_stops_the_spinning_for_a_while() {
-        let mut spin = Spin { budget: SPIN_MAX, contended: 0 };
+        // A budget of a second, so that only the long look (or a long yield of a loaded
+        // machine) ends the spin.
+        let mut spin = Spin { budget: Duration::from_secs(1), contended: 0 };
         let mut looks = 0;
         let came = spin.spin(Duration::from_secs(1), || {
             looks += 1;
@@ -1249,7 +1251,13 @@ mod tests {
             assert_eq!(looks, 1, "a contended wait looks once and sleeps");
             spin.slept(Duration::from_micros(10));
         }
-        assert_eq!((spin.contended, spin.budget), (0, SPIN_MAX), "then it spins again, its budget kept");
+        assert_eq!(spin.contended, 0);
+        let mut looks = 0;
+        let came = spin.spin(Duration::from_secs(1), || {
+            looks += 1;
+            Ok(looks == 3)
+        });
+        assert!(came.unwrap() && looks == 3, "then it spins again");
     }
 
     #[test]
