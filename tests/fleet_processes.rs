@@ -299,7 +299,9 @@ fn a_loop_that_diverges_ends_alone_and_the_others_run_to_their_end() {
     let (set, vary) = (["steps=400", "medium.capacity=2"], "action.gamma_a=list(0.28,30,0.28)");
     let summary = tmp("diverging.json");
     let mut cmd = etcnet();
-    cmd.args(["run", "--loops", "3", "--scenario", "paper_kmax", "--vary", vary]);
+    // The other loops' observers wait for their grants while the launcher stops the diverged
+    // loop's nodes: a peer timeout of 3 s leaves a loaded machine room for that.
+    cmd.args(["run", "--loops", "3", "--scenario", "paper_kmax", "--peer-timeout-ms", "3000", "--vary", vary]);
     for s in set {
         cmd.args(["--set", s]);
     }
