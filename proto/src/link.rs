@@ -153,19 +153,9 @@ pub fn validate(link: &LinkConfig) -> Result<(), (String, String)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{Override, Scenario, ScenarioError};
+    use crate::Scenario;
+    use crate::scenario::testing::{load, refused_key};
 
-    fn load(set: &[&str]) -> Result<Scenario, ScenarioError> {
-        let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-        Scenario::load("paper", &o)
-    }
-
-    fn refused_key(set: &[&str]) -> (String, String) {
-        match load(set) {
-            Err(ScenarioError::Invalid { key, reason, .. }) => (key, reason),
-            other => panic!("{set:?}: {other:?}"),
-        }
-    }
 
     #[test]
     fn the_link_is_off_by_default_and_left_out_of_the_toml() {
@@ -178,7 +168,7 @@ mod tests {
 
     #[test]
     fn every_key_is_usable_with_set_and_round_trips() {
-        let s = load(&[
+        let s = load("paper", &[
             "link.seed=42",
             "link.event.loss=0.1",
             "link.event.delay=3",
@@ -200,37 +190,37 @@ mod tests {
 
     #[test]
     fn a_channel_without_loss_or_delay_is_perfect() {
-        let s = load(&["link.seed=3", "link.event.loss=0", "link.control.burst={p_gb=0.5, p_bg=0.5, loss=0}"]).unwrap();
+        let s = load("paper", &["link.seed=3", "link.event.loss=0", "link.control.burst={p_gb=0.5, p_bg=0.5, loss=0}"]).unwrap();
         assert!(s.link.is_perfect());
         assert!(s.link.imperfect(Channel::Event).is_none());
-        assert!(!load(&["link.event.delay=1"]).unwrap().link.is_perfect());
+        assert!(!load("paper", &["link.event.delay=1"]).unwrap().link.is_perfect());
     }
 
     #[test]
     fn bad_settings_are_refused_naming_the_key() {
-        assert_eq!(refused_key(&["link.event.loss=1.5"]).0, "link.event.loss");
-        assert_eq!(refused_key(&["link.control.loss=-0.1"]).0, "link.control.loss");
-        assert_eq!(refused_key(&["link.event.loss=nan"]).0, "link.event.loss");
-        assert_eq!(refused_key(&["link.event.burst={p_gb=2, p_bg=0.5, loss=1}"]).0, "link.event.burst.p_gb");
-        assert_eq!(refused_key(&["link.event.burst={p_gb=0.1, p_bg=0.5}"]).0, "link.event.burst");
-        let (key, reason) = refused_key(&["link.event.delay=-1"]);
+        assert_eq!(refused_key("paper", &["link.event.loss=1.5"]).0, "link.event.loss");
+        assert_eq!(refused_key("paper", &["link.control.loss=-0.1"]).0, "link.control.loss");
+        assert_eq!(refused_key("paper", &["link.event.loss=nan"]).0, "link.event.loss");
+        assert_eq!(refused_key("paper", &["link.event.burst={p_gb=2, p_bg=0.5, loss=1}"]).0, "link.event.burst.p_gb");
+        assert_eq!(refused_key("paper", &["link.event.burst={p_gb=0.1, p_bg=0.5}"]).0, "link.event.burst");
+        let (key, reason) = refused_key("paper", &["link.event.delay=-1"]);
         assert_eq!(key, "link.event.delay", "{reason}");
-        assert_eq!(refused_key(&["link.event.delay=1001"]).0, "link.event.delay");
-        assert_eq!(refused_key(&["link.output.delay_ms=-2"]).0, "link.output.delay_ms");
-        let (key, reason) = refused_key(&["link.sim_clock.loss=0.1"]);
+        assert_eq!(refused_key("paper", &["link.event.delay=1001"]).0, "link.event.delay");
+        assert_eq!(refused_key("paper", &["link.output.delay_ms=-2"]).0, "link.output.delay_ms");
+        let (key, reason) = refused_key("paper", &["link.sim_clock.loss=0.1"]);
         assert!(key.starts_with("link"), "{key}");
         assert!(reason.contains("sim_clock") && reason.contains("event"), "{reason}");
-        let (key, _) = refused_key(&["link.event.jitter=1"]);
+        let (key, _) = refused_key("paper", &["link.event.jitter=1"]);
         assert!(key.starts_with("link.event"), "{key}");
     }
 
     #[test]
     fn a_delay_in_milliseconds_is_refused_in_lock_step() {
-        let s = load(&["link.event.delay_ms=4"]).unwrap();
+        let s = load("paper", &["link.event.delay_ms=4"]).unwrap();
         assert_eq!(s.link.check_clock(Clock::Realtime), Ok(()));
         let (key, reason) = s.link.check_clock(Clock::Lockstep).unwrap_err();
         assert_eq!(key, "link.event.delay_ms");
         assert!(reason.contains("link.event.delay, in steps"), "{reason}");
-        assert_eq!(load(&["link.event.delay=4"]).unwrap().link.check_clock(Clock::Lockstep), Ok(()));
+        assert_eq!(load("paper", &["link.event.delay=4"]).unwrap().link.check_clock(Clock::Lockstep), Ok(()));
     }
 }

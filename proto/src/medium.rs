@@ -141,44 +141,34 @@ pub fn validate(m: &MediumConfig) -> Result<(), (String, String)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{Override, Scenario, ScenarioError};
+    use crate::Scenario;
+    use crate::scenario::testing::{load, refused_key};
 
-    fn load(set: &[&str]) -> Result<Scenario, ScenarioError> {
-        let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-        Scenario::load("paper_watch", &o)
-    }
-
-    fn refused_key(set: &[&str]) -> (String, String) {
-        match load(set) {
-            Err(ScenarioError::Invalid { key, reason, .. }) => (key, reason),
-            other => panic!("{set:?}: {other:?}"),
-        }
-    }
 
     #[test]
     fn the_medium_is_unlimited_by_default_and_left_out_of_the_toml() {
-        let s = load(&[]).unwrap();
+        let s = load("paper_watch", &[]).unwrap();
         assert!(s.medium.is_default() && s.medium.capacity.is_none());
         assert!(!s.to_toml().contains("medium"));
     }
 
     #[test]
     fn every_key_is_usable_with_set_and_round_trips() {
-        let s = load(&["medium.capacity=7", "medium.protocol=priority", "medium.overflow=delay"]).unwrap();
+        let s = load("paper_watch", &["medium.capacity=7", "medium.protocol=priority", "medium.overflow=delay"]).unwrap();
         assert_eq!(s.medium, MediumConfig { capacity: Some(7), protocol: Protocol::Priority, overflow: Overflow::Delay });
         assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
     }
 
     #[test]
     fn bad_settings_are_refused_naming_the_key() {
-        let (key, reason) = refused_key(&["medium.capacity=0"]);
+        let (key, reason) = refused_key("paper_watch", &["medium.capacity=0"]);
         assert_eq!(key, "medium.capacity");
         assert!(reason.contains("[1, "), "{reason}");
-        assert_eq!(refused_key(&["medium.capacity=-3"]).0, "medium.capacity");
-        let (key, reason) = refused_key(&["medium.protocol=csma"]);
+        assert_eq!(refused_key("paper_watch", &["medium.capacity=-3"]).0, "medium.capacity");
+        let (key, reason) = refused_key("paper_watch", &["medium.protocol=csma"]);
         assert_eq!(key, "medium.protocol");
         assert!(reason.contains("csma") && reason.contains("round_robin"), "{reason}");
-        assert_eq!(refused_key(&["medium.overflow=retry"]).0, "medium.overflow");
-        assert!(refused_key(&["medium.slots=3"]).0.starts_with("medium"));
+        assert_eq!(refused_key("paper_watch", &["medium.overflow=retry"]).0, "medium.overflow");
+        assert!(refused_key("paper_watch", &["medium.slots=3"]).0.starts_with("medium"));
     }
 }

@@ -37,7 +37,8 @@ use crate::netns::{self, Wire};
 use crate::network::Network;
 use crate::trace::Record;
 
-/// How often the arbiter, waiting for a request, looks whether the loops have ended.
+/// How long the real-time arbiter waits for a request at a time (it looks whether the loops
+/// have ended more often, between slices of its wait).
 const LOOK: Duration = Duration::from_millis(20);
 
 /// The most loops `etcnet run --loops` starts (three processes each; every loop's run id must
@@ -273,14 +274,9 @@ pub fn serve(
 /// The next request on `line`, at most `timeout` after the call; `None` when it did not come:
 /// `timeout` passed, `stop` said so, or the loop has `ended`.
 fn request(line: &mut dyn MediumLine, timeout: Duration, stop: &dyn Fn() -> bool, ended: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, transport::Error> {
-    let until = Instant::now() + timeout;
-    loop {
-        let left = until.saturating_duration_since(Instant::now());
-        match line.recv(left.min(LOOK), stop) {
-            Err(transport::Error::Stopped) => return Ok(None),
-            Ok(None) if !left.is_zero() && !ended() => {}
-            received => return received,
-        }
+    match line.recv(timeout, &|| stop() || ended()) {
+        Err(transport::Error::Stopped) => Ok(None),
+        received => received,
     }
 }
 
@@ -297,10 +293,10 @@ pub fn serve_bus(run_ids: &[String], medium: &Medium, connect: Duration, stop: &
     let capacity = medium.config.capacity.unwrap_or(proto::medium::MAX_CAPACITY);
     let mut bus = Bus::new(capacity, medium.config.overflow);
     let mut frame = Vec::new();
+    let done = || stop() || (0..run_ids.len()).all(ended);
     loop {
-        let (i, request) = match lines.recv(LOOK, stop) {
+        let (i, request) = match lines.recv(LOOK, &done) {
             Err(transport::Error::Stopped) => return Ok(()),
-            Ok(None) if (0..run_ids.len()).all(ended) => return Ok(()),
             Ok(None) => continue,
             Ok(Some(got)) => got,
             Err(e) => return Err(format!("the medium's lines: {e}")),

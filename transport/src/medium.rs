@@ -179,7 +179,7 @@ mod consult;
 mod line;
 pub use bus::{Bus, Reserved};
 pub use consult::{AfterGo, Consulted};
-pub(crate) use line::{SLICE, no_go, recv_within};
+pub(crate) use line::{SLICE, ask, no_go, recv_within};
 pub use line::{GoReceiver, GoSender, MediumLine};
 
 #[cfg(test)]

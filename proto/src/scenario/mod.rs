@@ -274,6 +274,27 @@ pub enum ScenarioError {
     BadOverride { arg: String, reason: String },
 }
 
+/// What the tests of the scenario's sections (`crate::link`, `crate::medium`) share.
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::{Scenario, ScenarioError};
+    use crate::Override;
+
+    /// The built-in scenario `name` with `set` applied.
+    pub(crate) fn load(name: &str, set: &[&str]) -> Result<Scenario, ScenarioError> {
+        let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+        Scenario::load(name, &o)
+    }
+
+    /// The key and the reason `set` is refused with, on the built-in scenario `name`.
+    pub(crate) fn refused_key(name: &str, set: &[&str]) -> (String, String) {
+        match load(name, set) {
+            Err(ScenarioError::Invalid { key, reason, .. }) => (key, reason),
+            other => panic!("{set:?}: {other:?}"),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,11 +10,11 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use proto::codec::{decode, encode_into, frame_step};
+use proto::codec::frame_step;
 use proto::medium::{MediumCount, Overflow, Request, Slot};
 use proto::Channel;
 
-use super::{MAX_HELD, MediumLine};
+use super::{MAX_HELD, MediumLine, ask};
 use crate::{Error, Transport};
 
 /// The arbiter's model of the bus: when it is next free.
@@ -72,17 +72,8 @@ impl<T: Transport, L: MediumLine> Reserved<T, L> {
     /// Asks the arbiter for the slot of step `k`'s frame.
     fn reserve(&mut self, k: u64) -> Result<Option<Duration>, Error> {
         let waiting = u32::try_from(self.held.len() + 1).unwrap_or(u32::MAX);
-        encode_into(&Request { k, waiting, margin: f64::NAN }, &mut self.frame);
-        self.line.send(&self.frame)?;
-        let lost = |why: String| Error::Medium(format!("step {k}: {why}"));
-        let frame = self
-            .line
-            .recv(self.timeout, &self.stop)?
-            .ok_or_else(|| lost(format!("no slot from the fleet's arbiter within {:?}", self.timeout)))?;
-        let slot: Slot = decode(&frame, 0).map_err(|e| lost(format!("the arbiter's frame: {e}")))?;
-        if slot.k != k {
-            return Err(lost(format!("the arbiter gave a slot for step {}", slot.k)));
-        }
+        let request = Request { k, waiting, margin: f64::NAN };
+        let slot: Slot = ask(&mut self.line, &mut self.frame, &request, "slot", (self.timeout, &self.stop), |s: &Slot| s.k)?;
         Ok(slot.wait_ns.map(Duration::from_nanos))
     }
 

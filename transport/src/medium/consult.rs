@@ -10,11 +10,11 @@ use std::cell::Cell;
 use std::rc::Rc;
 use std::time::Duration;
 
-use proto::codec::{decode, encode_into, frame_step};
+use proto::codec::{decode, frame_step};
 use proto::medium::{Go, Grant, MediumCount, Overflow, Request};
 use proto::Channel;
 
-use super::{Gate, GoReceiver, MediumLine};
+use super::{Gate, GoReceiver, MediumLine, ask};
 use crate::{Error, Transport};
 
 /// An observer's transport whose event frames wait for the fleet's arbiter.
@@ -48,17 +48,8 @@ impl<T: Transport, L: MediumLine> Consulted<T, L> {
     /// Asks the arbiter about step `k` and waits for its word.
     fn arbitrate(&mut self, k: u64) -> Result<usize, Error> {
         let waiting = u32::try_from(self.gate.waiting()).unwrap_or(u32::MAX);
-        encode_into(&Request { k, waiting, margin: self.margin.get() }, &mut self.frame);
-        self.line.send(&self.frame)?;
-        let lost = |why: String| Error::Medium(format!("step {k}: {why}"));
-        let frame = self
-            .line
-            .recv(self.timeout, &self.stop)?
-            .ok_or_else(|| lost(format!("no grant from the fleet's arbiter within {:?}", self.timeout)))?;
-        let grant: Grant = decode(&frame, 0).map_err(|e| lost(format!("the arbiter's frame: {e}")))?;
-        if grant.k != k {
-            return Err(lost(format!("the arbiter granted step {}", grant.k)));
-        }
+        let request = Request { k, waiting, margin: self.margin.get() };
+        let grant: Grant = ask(&mut self.line, &mut self.frame, &request, "grant", (self.timeout, &self.stop), |g: &Grant| g.k)?;
         Ok(grant.frames as usize)
     }
 }

@@ -6,6 +6,9 @@
 
 use std::time::Duration;
 
+use proto::codec::{Message, decode, encode_into};
+use proto::medium::Request;
+
 use crate::Error;
 
 /// One end of a loop's line to the fleet's arbiter.
@@ -84,6 +87,29 @@ pub(crate) fn recv_within(
         if left <= SLICE {
             return Ok(None);
         }
+    }
+}
+
+/// Sends `request` on `line` (through `frame`) and waits at most `timeout` for the fleet
+/// arbiter's answer to it, `M` of the same step (`step` reads it; `what` names it in errors);
+/// [`Error::Stopped`] once `stop` says so.
+pub(crate) fn ask<M: Message>(
+    line: &mut impl MediumLine,
+    frame: &mut Vec<u8>,
+    request: &Request,
+    what: &str,
+    (timeout, stop): (Duration, &dyn Fn() -> bool),
+    step: fn(&M) -> u64,
+) -> Result<M, Error> {
+    let k = request.k;
+    encode_into(request, frame);
+    line.send(frame)?;
+    let lost = |why: String| Error::Medium(format!("step {k}: {why}"));
+    let answer = line.recv(timeout, stop)?.ok_or_else(|| lost(format!("no {what} from the fleet's arbiter within {timeout:?}")))?;
+    let answer: M = decode(&answer, 0).map_err(|e| lost(format!("the arbiter's frame: {e}")))?;
+    match step(&answer) {
+        at if at == k => Ok(answer),
+        at => Err(lost(format!("the arbiter's {what} is for step {at}"))),
     }
 }
 
