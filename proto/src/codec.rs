@@ -39,9 +39,26 @@ pub trait Message: Serialize + DeserializeOwned {
     }
 }
 
-impl Message for Output {
-    const KIND: u8 = 1;
-    const NAME: &'static str = "output";
+/// `impl Message` for types without checks: `Type = kind byte, name;`.
+macro_rules! messages {
+    ($($t:ty = $kind:literal, $name:literal;)+) => {
+        $(impl Message for $t {
+            const KIND: u8 = $kind;
+            const NAME: &'static str = $name;
+        })+
+    };
+}
+
+messages! {
+    Output = 1, "output";
+    Control = 3, "control";
+    Tick = 4, "sim_clock";
+    Gap = 6, "gap";
+    // The medium's messages (`etcnet run --loops`), on its own channels, never on a loop's link.
+    Request = 7, "medium_request";
+    Grant = 8, "medium_grant";
+    Go = 9, "medium_go";
+    Slot = 10, "medium_slot";
 }
 
 impl Message for Event {
@@ -59,21 +76,6 @@ impl Message for Event {
     }
 }
 
-impl Message for Control {
-    const KIND: u8 = 3;
-    const NAME: &'static str = "control";
-}
-
-impl Message for Tick {
-    const KIND: u8 = 4;
-    const NAME: &'static str = "sim_clock";
-}
-
-impl Message for Gap {
-    const KIND: u8 = 6;
-    const NAME: &'static str = "gap";
-}
-
 impl Message for Start {
     const KIND: u8 = 5;
     const NAME: &'static str = "start";
@@ -83,27 +85,6 @@ impl Message for Start {
         }
         Ok(())
     }
-}
-
-/// The medium's messages (`etcnet run --loops`), on its own channels, never on a loop's link.
-impl Message for Request {
-    const KIND: u8 = 7;
-    const NAME: &'static str = "medium_request";
-}
-
-impl Message for Grant {
-    const KIND: u8 = 8;
-    const NAME: &'static str = "medium_grant";
-}
-
-impl Message for Go {
-    const KIND: u8 = 9;
-    const NAME: &'static str = "medium_go";
-}
-
-impl Message for Slot {
-    const KIND: u8 = 10;
-    const NAME: &'static str = "medium_slot";
 }
 
 /// Why a frame was rejected.
