@@ -12,6 +12,11 @@ fn series(records: &[Record], f: impl Fn(&Record) -> f64) -> Vec<(f64, f64)> {
     records.iter().map(|r| (r.k as f64, f(r))).collect()
 }
 
+/// A panel of one line against k: `(title, y label, the line's name)`, its points, its colour.
+fn line_panel((title, y, name): (&str, &str, &str), points: Vec<(f64, f64)>, colour: plotters::style::RGBColor) -> Panel {
+    Panel::new(title, K, y).with(Series::new(name, points, Style::Line, colour))
+}
+
 fn titled(what: &str, run: &str) -> String {
     if run.is_empty() {
         what.to_string()
@@ -51,13 +56,7 @@ pub fn paper_figures(records: &[Record], run: &str) -> Vec<Figure> {
                     Style::Dashed,
                     VERMILLION,
                 )),
-            Panel::new("tracking error z1(k) = y(k) - yd(k)", K, "z1")
-                .with(Series::new(
-                    "z1(k)",
-                    series(records, |r| r.z1),
-                    Style::Line,
-                    GREEN,
-                ))
+            line_panel(("tracking error z1(k) = y(k) - yd(k)", "z1", "z1(k)"), series(records, |r| r.z1), GREEN)
                 .note(format!("MSTE = {mste:.6}")),
         ],
     };
@@ -133,18 +132,8 @@ pub fn paper_figures(records: &[Record], run: &str) -> Vec<Figure> {
             run,
         ),
         panels: vec![
-            Panel::new("control input u(k)", K, "u").with(Series::new(
-                "u(k)",
-                series(records, |r| r.u),
-                Style::Line,
-                BLUE,
-            )),
-            Panel::new("critic estimate J(k)", K, "J").with(Series::new(
-                "J(k)",
-                series(records, |r| r.j),
-                Style::Line,
-                VERMILLION,
-            )),
+            line_panel(("control input u(k)", "u", "u(k)"), series(records, |r| r.u), BLUE),
+            line_panel(("critic estimate J(k)", "J", "J(k)"), series(records, |r| r.j), VERMILLION),
         ],
     };
 
@@ -168,18 +157,8 @@ pub fn paper_figures(records: &[Record], run: &str) -> Vec<Figure> {
         name: "fig7".into(),
         title: titled("Fig. 7: critic and action NN weight norms", run),
         panels: vec![
-            Panel::new("critic weights", K, "|Wc|").with(Series::new(
-                "|Wc(k)|",
-                series(records, |r| r.wc),
-                Style::Line,
-                BLUE,
-            )),
-            Panel::new("action weights", K, "|Wa|").with(Series::new(
-                "|Wa(k)|",
-                series(records, |r| r.wa),
-                Style::Line,
-                VERMILLION,
-            )),
+            line_panel(("critic weights", "|Wc|", "|Wc(k)|"), series(records, |r| r.wc), BLUE),
+            line_panel(("action weights", "|Wa|", "|Wa(k)|"), series(records, |r| r.wa), VERMILLION),
         ],
     };
 
