@@ -267,6 +267,25 @@ fn check_protocols(config: &Config, tls: bool) -> Result<(), Error> {
     Ok(())
 }
 
+/// A publisher on `key` that blocks rather than drops a frame and sends it at once (express),
+/// whose subscriber coming and going is handed to `matching`; and whether it has one now.
+fn declare_matched(session: &Session, key: &str, matching: impl Fn(bool) + Send + Sync + 'static) -> Result<(Publisher<'static>, bool), Error> {
+    let publisher = session
+        .declare_publisher(key.to_string())
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(call(format!("declaring the publisher {key}")))?;
+    publisher
+        .matching_listener()
+        .callback(move |s| matching(s.matching()))
+        .background()
+        .wait()
+        .map_err(call(format!("declaring the matching listener of {key}")))?;
+    let matched = publisher.matching_status().wait().map_err(call(format!("the matching status of {key}")))?.matching();
+    Ok((publisher, matched))
+}
+
 impl Zenoh {
     /// Opens `node`'s session of run `scope` under `clock`: its publishers (one per link it
     /// sends on), its subscribers, then its liveliness token. A send that cannot get its frame
@@ -281,20 +300,8 @@ impl Zenoh {
         for channel in node.publishes(clock) {
             for &to in channel.subscribers() {
                 let k = key(&run_id, &format!("{}/{}", channel.service(), to.name()));
-                let publisher = session
-                    .declare_publisher(k.clone())
-                    .congestion_control(CongestionControl::Block)
-                    .express(true)
-                    .wait()
-                    .map_err(call(format!("declaring the publisher {k}")))?;
                 let (i, tx) = (outs.len(), tx.clone());
-                publisher
-                    .matching_listener()
-                    .callback(move |s| drop(tx.send(Incoming::Matching(i, s.matching()))))
-                    .background()
-                    .wait()
-                    .map_err(call(format!("declaring the matching listener of {k}")))?;
-                let matched = publisher.matching_status().wait().map_err(call(format!("the matching status of {k}")))?.matching();
+                let (publisher, matched) = declare_matched(&session, &k, move |m| drop(tx.send(Incoming::Matching(i, m))))?;
                 outs.push(Out { channel, to, publisher, matched });
             }
         }

@@ -17,10 +17,9 @@ use std::time::{Duration, Instant};
 
 use proto::{MediumChannel, NodeId};
 use zenoh::pubsub::{Publisher, Subscriber};
-use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
-use super::{EndPoint, Options, call, close_within, config, key};
+use super::{EndPoint, Options, call, close_within, config, declare_matched, key};
 use crate::Error;
 use crate::medium::{GoReceiver, GoSender, MediumLine, no_go, recv_within};
 
@@ -73,23 +72,8 @@ impl MediumSession {
     /// A publisher on `key` whose matching status goes to `tx` as [`Incoming::Matching`] `i`,
     /// and its status now.
     fn publisher(&self, key: String, i: usize, tx: &Sender<Incoming>) -> Result<(Publisher<'static>, bool), Error> {
-        let publisher = self
-            .0
-            .session
-            .declare_publisher(key.clone())
-            .congestion_control(CongestionControl::Block)
-            .express(true)
-            .wait()
-            .map_err(call(format!("declaring the publisher {key}")))?;
         let tx = tx.clone();
-        publisher
-            .matching_listener()
-            .callback(move |s| drop(tx.send(Incoming::Matching(i, s.matching()))))
-            .background()
-            .wait()
-            .map_err(call(format!("declaring the matching listener of {key}")))?;
-        let matched = publisher.matching_status().wait().map_err(call(format!("the matching status of {key}")))?.matching();
-        Ok((publisher, matched))
+        declare_matched(&self.0.session, &key, move |m| drop(tx.send(Incoming::Matching(i, m))))
     }
 
     /// A subscriber on `key` whose frames go to `tx`.
