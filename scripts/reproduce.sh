@@ -1,7 +1,7 @@
 #!/bin/sh
 # Every measured number and figure of docs/REPORT.md, from scratch: traces, summaries, sweeps
 # into $OUT (default target/report), the PNGs copied into docs/figures/.
-# Usage: sh docs/reproduce.sh   (from the repository root)
+# Usage: sh scripts/reproduce.sh   (from the repository root)
 set -eu
 OUT=${OUT:-target/report}
 cargo build --release --quiet
@@ -29,7 +29,7 @@ for N in 5 20; do
 done
 for P in centralized networked; do
     $E sim --scenario paper --pattern $P --set trigger.gamma_term=denominator --trace "$OUT/denominator-$P.csv" --summary "$OUT/denominator-$P.json"
-    python3 docs/trigger_margin.py "$OUT/denominator-$P.csv" --gamma-term denominator > "$OUT/margin-denominator-$P.txt"
+    python3 scripts/trigger_margin.py "$OUT/denominator-$P.csv" --gamma-term denominator > "$OUT/margin-denominator-$P.txt"
 done
 $E sweep --scenario paper --pattern networked \
     --grid 'trigger.gamma=0,0.01,0.1,0.5,1,2.85' --grid 'trigger.kmax=2,3,4,5,6,8,10,15,20,none' --out "$OUT/sweep-networked"
@@ -37,8 +37,8 @@ $E sweep --scenario paper --pattern centralized \
     --grid 'trigger.gamma=0,0.01,0.1,0.5,1,2.85' --grid 'trigger.kmax=2,3,4,5,6,8,10,15,20,none' --out "$OUT/sweep-centralized"
 $E sweep --scenario paper --pattern networked \
     --grid 'trigger.gamma=0,0.1,0.5,2.85' --grid 'trigger.kmax=2,3,5,10,none' --grid 'trigger.a=0.0002,0.0022,0.01' --out "$OUT/sweep-networked-a"
-python3 docs/trigger_margin.py "$OUT/paper-centralized.csv" > "$OUT/margin-centralized.txt"
-python3 docs/trigger_margin.py "$OUT/paper-networked.csv" > "$OUT/margin-networked.txt"
+python3 scripts/trigger_margin.py "$OUT/paper-centralized.csv" > "$OUT/margin-centralized.txt"
+python3 scripts/trigger_margin.py "$OUT/paper-networked.csv" > "$OUT/margin-networked.txt"
 
 L="this scheme,stand-in for [44] (critic off, J = 0)"
 $E plot "$OUT/paper-centralized.csv" --compare "$OUT/standin-centralized.csv" --labels "$L" --out "$OUT/fig-paper-centralized"

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Why the paper's trigger (67) starves, measured on a trace of `etcnet sim --trace`.
 
-usage: python3 docs/trigger_margin.py TRACE.csv [--gamma 2.85 --a 0.0022 --b 1 --c 1.5 --n 2]
-                                               [--gamma-term numerator|denominator]
+usage: python3 scripts/trigger_margin.py TRACE.csv [--gamma 2.85 --a 0.0022 --b 1 --c 1.5 --n 2]
+                                                  [--gamma-term numerator|denominator]
 
 Reads a trace of the centralized pattern (there w(k) = |Wa(k)|^2, the trace's `wa` squared; in
 the networked pattern it is the same while Wa does not change) and prints: how far the signals

@@ -1,10 +1,11 @@
 #!/bin/sh
-# Issue 6: every sweep, summary and figure of docs/TRIGGERS.md ("Issue 6"), from scratch.
-# CSVs and plots go to docs/figures/issue6/<sweep>/, summaries and traces to $OUT.
-# Usage: sh docs/figures/issue6/reproduce.sh   (from the repository root)
+# Every sweep, summary and figure of docs/TRIGGERS.md ("Beating Table 1 under the networked
+# pattern"), from scratch.
+# CSVs and plots go to docs/figures/triggers/<sweep>/, summaries and traces to $OUT.
+# Usage: sh scripts/reproduce-triggers.sh   (from the repository root)
 set -eu
-OUT=${OUT:-target/issue6}
-D=docs/figures/issue6
+OUT=${OUT:-target/triggers}
+D=docs/figures/triggers
 cargo build --release --quiet
 E=target/release/etcnet
 mkdir -p "$OUT"

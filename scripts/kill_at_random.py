@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""kill -9 of a random node at a random moment of `etcnet run`, N times (issue 15).
+"""kill -9 of a random node at a random moment of `etcnet run`, N times.
 
 For each run: start `etcnet run` (lock-step or real time, alternating), wait a random time
 (0-1.5 s, so that some kills land during start-up), SIGKILL one node chosen at random, and
 measure the time from the kill to the launcher's exit. Checks that the launcher exits 1 naming
 the killed node, and that no process and no /dev/shm file of the run is left.
 
-    python3 docs/kill_at_random.py [--runs 30] [--seed 1] [--etcnet target/release/etcnet]
+    python3 scripts/kill_at_random.py [--runs 30] [--seed 1] [--etcnet target/release/etcnet]
 """
 import argparse
 import os

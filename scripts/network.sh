@@ -2,7 +2,7 @@
 # Every measured number and figure of docs/NETWORK.md: the link sweeps (in-process sim) and the
 # 10 % and 30 % loss rows again as three processes per run, into $OUT (default target/network),
 # the figures copied into docs/figures/network/. Checks that the three-process rows are the sim's.
-# Usage: sh docs/network.sh   (from the repository root; E=path/to/etcnet to use another build)
+# Usage: sh scripts/network.sh   (from the repository root; E=path/to/etcnet to use another build)
 set -eu
 OUT=${OUT:-target/network}
 if [ -z "${E:-}" ]; then
