@@ -2,7 +2,7 @@
 //! the shell loop's endpoint (`transport::endpoint::Endpoint`: codec, counters) over the link
 //! model and the in-memory transport, as `etcnet sim` runs them, with their reports given room
 //! for the run (`NodeReport::reserve`; a node process gives room for a chunk of rows and drains
-//! it into its row stream, `etcnet::stream`): once warm, a step of the three allocates nothing
+//! it into its row stream, `launch::stream`): once warm, a step of the three allocates nothing
 //! at all. Counted by a counting global allocator, per thread (the
 //! harness runs tests side by side).
 
@@ -126,7 +126,7 @@ fn counted(scenario: &str, pace: Pace) -> (u64, usize) {
     (allocated, run.events_from(WARM))
 }
 
-const LOCKSTEP: Pace = etcnet::sim::PACE;
+const LOCKSTEP: Pace = sim::simulate::PACE;
 
 const REALTIME: Pace = Pace { clock: Clock::Realtime, period: 1_000_000, offset: 500_000, peer_timeout: u64::MAX / 4 };
 

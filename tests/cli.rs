@@ -50,7 +50,7 @@ fn sim_writes_the_trace_and_a_summary_that_agree() {
     assert!(o.status.success(), "{}", stderr(&o));
     let table = String::from_utf8_lossy(&o.stdout);
     assert!(table.contains("event-triggered") && table.contains("time-triggered"));
-    let (n, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
+    let (n, records) = sim::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
     assert_eq!((n, records.len()), (2, 300));
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let events = records.iter().filter(|r| r.event).count() as u64;
@@ -77,7 +77,7 @@ fn a_diverging_run_exits_1_naming_step_and_signal_and_keeps_its_trace() {
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
     assert!(e.contains("diverged at step"), "{e}");
-    let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
+    let (_, records) = sim::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
     let k: u64 = e.split("step ").nth(1).unwrap().split(':').next().unwrap().parse().unwrap();
     assert_eq!(records.last().unwrap().k, k);
 }
@@ -287,7 +287,7 @@ fn ctrl_c_ends_a_long_sim_with_a_message_and_its_trace_so_far() {
     let e = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{e}");
     let k: u64 = e.split("interrupted by a signal at step ").nth(1).expect(&e).split(';').next().unwrap().parse().unwrap();
-    let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
+    let (_, records) = sim::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
     assert_eq!(records.len() as u64, k, "the trace holds every step done");
     assert_eq!(listing(&dir), ["t.csv"]);
     std::fs::remove_dir_all(&dir).unwrap();

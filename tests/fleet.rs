@@ -7,9 +7,9 @@ mod common;
 
 use common::{etcnet_output, scenario};
 
-use etcnet::fleet::{self, LoopResult, Vary};
-use etcnet::sim::simulate;
-use etcnet::summary::Figures;
+use sim::fleet::{self, LoopResult, Vary};
+use sim::simulate::simulate;
+use sim::summary::Figures;
 use proto::medium::{MediumConfig, Overflow, Protocol};
 use proto::{Pattern, Scenario};
 
@@ -22,7 +22,7 @@ fn run(scenarios: &[Scenario], m: &MediumConfig) -> Vec<LoopResult> {
 }
 
 /// Every record, written out to the last bit (Debug prints the shortest exact form, and -0).
-fn bits(records: &[etcnet::trace::Record]) -> String {
+fn bits(records: &[sim::trace::Record]) -> String {
     format!("{records:?}")
 }
 

@@ -13,7 +13,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{etcnet, namespaces_of, namespaces_or_skip, stderr_lines, tmp};
-use etcnet::fleet::{self, Vary};
+use sim::fleet::{self, Vary};
 use proto::Override;
 
 const VARY: &str = "plant.x0.0=uniform(-0.3,0.3)";
@@ -26,7 +26,7 @@ fn fleet_id(stdout: &str) -> String {
 
 fn assert_nothing_left(fleet: &str, loops: usize) {
     for i in 0..loops {
-        let id = etcnet::fleet::processes::loop_run_id(fleet, i);
+        let id = launch::fleet::loop_run_id(fleet, i);
         let scope = transport::RunScope::new(&id).unwrap();
         assert_eq!(scope.leftovers(), Vec::<PathBuf>::new(), "loop {i} (run {id}) left shared memory behind");
     }
@@ -64,7 +64,7 @@ fn assert_equals_the_in_process_fleet(tag: &str, loops: usize, scenario: &str, m
     let mut squeezed = 0;
     for (i, r) in results.iter().enumerate() {
         let mut want = Vec::new();
-        etcnet::trace::write(&mut want, scenarios[i].n, &r.records).unwrap();
+        sim::trace::write(&mut want, scenarios[i].n, &r.records).unwrap();
         let file = trace.with_file_name(format!("{tag}-l{i}.csv"));
         assert!(std::fs::read(&file).unwrap() == want, "{tag}: loop {i}'s trace differs from etcnet fleet's");
         let line = &json["per_loop"][i];
@@ -147,7 +147,7 @@ fn thirty_six_processes_begin_together_and_equal_the_in_process_fleet() {
     let scenarios = fleet::scenarios("paper_kmax", &o, &[VARY.parse().unwrap()], 12, 2).unwrap();
     let results = fleet::run(&scenarios, &scenarios[0].medium, false, || {});
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-    let want = etcnet::fleet::summary::FleetSummary::of(&results);
+    let want = sim::fleet::summary::FleetSummary::of(&results);
     assert_eq!(json["per_loop"], serde_json::to_value(&want.per_loop).unwrap());
     assert!(want.medium.dropped > 0, "the medium must drop frames for the test to mean anything");
 }

@@ -8,7 +8,7 @@ use common::{both, etcnet_output, run_id, scenario, tmp};
 use std::path::PathBuf;
 use std::process::Command;
 
-use etcnet::sim::{simulate, simulate_with};
+use sim::simulate::{simulate, simulate_with};
 use proto::{Pattern, Scenario};
 
 fn with_sets<'a>(mut args: Vec<&'a str>, set: &[&'a str]) -> Vec<&'a str> {
@@ -20,7 +20,7 @@ fn with_sets<'a>(mut args: Vec<&'a str>, set: &[&'a str]) -> Vec<&'a str> {
 
 fn trace_bytes(s: &Scenario) -> Vec<u8> {
     let mut buf = Vec::new();
-    etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
+    sim::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
     buf
 }
 

@@ -31,7 +31,7 @@ fn peak_during(pattern: proto::Pattern, steps: u64) -> usize {
     let before = LIVE.load(Ordering::Relaxed);
     PEAK.store(before, Ordering::Relaxed);
     let mut events = 0;
-    let end = etcnet::sim::simulate_with(&s, pattern, |r| {
+    let end = sim::simulate::simulate_with(&s, pattern, |r| {
         events += u64::from(r.event);
         ControlFlow::Continue(())
     });

@@ -51,7 +51,7 @@ fn peaks(steps: u64) -> ([u64; 3], u64) {
         assert!(r.peak_rss_kb > 0 && r.anon_rss_kb > 0, "{n}: the node says its memory");
         r.anon_rss_kb
     });
-    let records = etcnet::stream::Streams::open(&dir).unwrap().count() as u64;
+    let records = launch::stream::Streams::open(&dir).unwrap().count() as u64;
     std::fs::remove_dir_all(&dir).unwrap();
     (peaks, records)
 }

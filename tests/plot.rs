@@ -7,7 +7,7 @@ use common::{scenario, tmp_dir};
 use std::path::Path;
 use std::process::Command;
 
-use etcnet::sim::simulate;
+use sim::simulate::simulate;
 use proto::Pattern;
 
 /// The width and height a PNG's IHDR states, after checking the signature.
@@ -67,7 +67,7 @@ fn figures_2_to_7_are_valid_png_and_svg_with_their_legends() {
         &scenario("paper", &["steps=400", "trigger.kmax=5"]),
         Pattern::Centralized,
     );
-    let files = etcnet::plot::figures(&run.records, &dir).unwrap();
+    let files = plot::figures(&run.records, &dir).unwrap();
     let names: Vec<String> = files
         .iter()
         .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
@@ -128,7 +128,7 @@ fn figure_4_shows_the_intervals_of_the_trace() {
     let max = *gaps.iter().max().unwrap();
     assert!(max <= 5);
     let mean = gaps.iter().sum::<u64>() as f64 / gaps.len() as f64;
-    etcnet::plot::figures(&run.records, &dir).unwrap();
+    plot::figures(&run.records, &dir).unwrap();
     let s = svg(&dir.join("fig4.svg"));
     assert!(
         s.contains(&format!("interval: mean {mean:.1}, max {max} steps")),
@@ -149,8 +149,8 @@ fn plot_compares_two_traces_into_figures_8_and_9() {
         &scenario("paper", &["steps=300", "trigger.kmax=4", "critic.enabled=false"]),
         Pattern::Networked,
     );
-    etcnet::trace::write_file(&a, 2, &ra.records).unwrap();
-    etcnet::trace::write_file(&b, 2, &rb.records).unwrap();
+    sim::trace::write_file(&a, 2, &ra.records).unwrap();
+    sim::trace::write_file(&b, 2, &rb.records).unwrap();
     let out = dir.join("out");
     let o = Command::new(env!("CARGO_BIN_EXE_etcnet"))
         .args([
@@ -233,7 +233,7 @@ fn plot_refuses_bad_input_with_exit_2() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an etcnet trace"));
     let t = dir.join("t.csv");
     let run = simulate(&scenario("paper", &["steps=20"]), Pattern::Centralized);
-    etcnet::trace::write_file(&t, 2, &run.records).unwrap();
+    sim::trace::write_file(&t, 2, &run.records).unwrap();
     let o = etcnet(&[
         "plot",
         t.to_str().unwrap(),
@@ -279,7 +279,7 @@ fn a_zigzag_stays_inside_its_plot() {
     // A signal that flips every step (as z1 and u do under the paper's parameters). Drawn as one
     // wide path, plotters' bitmap rasteriser would join its segments with miters reaching far
     // outside the plot, into the title and the axis labels.
-    use etcnet::plot::{Figure, Panel, Series, Style};
+    use plot::{Figure, Panel, Series, Style};
     let dir = tmp_dir("zigzag");
     let zz: Vec<(f64, f64)> = (0..3000)
         .map(|k| (k as f64, if k % 2 == 0 { 0.0 } else { 1.0 }))

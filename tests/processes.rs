@@ -58,7 +58,7 @@ fn link(links: &serde_json::Value, from: &str, to: &str) -> (u64, u64, u64) {
 fn link_counts_match_the_events_and_the_steps_and_savings_compare_two_real_runs() {
     let (out, trace, summary) = run("counts", &["--set", "steps=700", "--set", "trigger.kmax=5"]);
     assert!(out.status.success(), "{}", both(&out));
-    let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
+    let (_, records) = sim::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
     let events = records.iter().filter(|r| r.event).count() as u64;
     assert!(events > 1 && events < 700);
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
@@ -88,7 +88,7 @@ fn real_time_carries_nothing_but_events_from_observer_to_controller() {
     let (out, _, summary) = run("rt-links", &["--clock", "realtime", "--period-ms", "2", "--set", "steps=300", "--no-baseline"]);
     assert!(out.status.success(), "{}", both(&out));
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-    let (trace, _) = etcnet::trace::read(std::fs::File::open(tmp("rt-links.csv")).unwrap()).map(|(_, r)| (r, ())).unwrap();
+    let (trace, _) = sim::trace::read(std::fs::File::open(tmp("rt-links.csv")).unwrap()).map(|(_, r)| (r, ())).unwrap();
     let (sent, bytes, received) = link(&j["links"], "observer", "controller");
     // Every event frame reached the controller, but one of the last step may land after the
     // controller's run has ended (at t0 + K T) on a loaded machine.
@@ -264,9 +264,9 @@ fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
         assert!(mste < 0.05, "{victim}: MSTE {mste}");
         // Recovery: after the gap, the tracking error's RMS over 100 records is back within twice
         // its RMS over the 300 records before the gap.
-        let (_, records) = etcnet::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
+        let (_, records) = sim::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
         let at = records.windows(2).enumerate().max_by_key(|(_, w)| w[1].k - w[0].k).unwrap().0 + 1;
-        let rms = |r: &[etcnet::trace::Record]| (r.iter().map(|r| r.z1 * r.z1).sum::<f64>() / r.len() as f64).sqrt();
+        let rms = |r: &[sim::trace::Record]| (r.iter().map(|r| r.z1 * r.z1).sum::<f64>() / r.len() as f64).sqrt();
         let before = rms(&records[at.saturating_sub(300)..at]);
         let recovered = (at..records.len().saturating_sub(100)).position(|i| rms(&records[i..i + 100]) < 2.0 * before);
         assert!(recovered.is_some_and(|n| n < 300), "{victim}: recovered {recovered:?} records after the gap at k = {}", records[at].k);

@@ -4,14 +4,14 @@
 mod common;
 
 use common::{etcnet, scenario, tmp};
-use etcnet::record::file::{self, Recording};
-use etcnet::record::log::Item;
-use etcnet::record::replay::replay;
-use etcnet::sim::simulate;
+use record::file::{self, Recording};
+use record::log::Item;
+use record::replay::replay;
+use sim::simulate::simulate;
 use proto::{Channel, NodeId, Pattern, Scenario};
 
 fn sim_recording(s: &Scenario) -> Recording {
-    let (net, rec) = etcnet::record::sim::record(s, "test".into());
+    let (net, rec) = record::sim::record(s, "test".into());
     assert_eq!(net.run.records, simulate(s, Pattern::Networked).records, "recording does not change the run");
     rec
 }
@@ -193,7 +193,7 @@ fn inspect_of_a_truncated_or_corrupt_file_says_what_is_wrong_and_exits_2() {
         // Read, rebuilt and summed up, or refused: never a panic.
         if let Ok(c) = file::read(&flipped) {
             let _ = c.recording().map(|r| NodeId::ALL.map(|n| replay(&r, n, &[]).map(|x| x.first_difference())));
-            let _ = etcnet::record::inspect::inspect(&c);
+            let _ = record::inspect::inspect(&c);
         }
     }
     let cut = tmp("cut.mcap");
@@ -267,11 +267,11 @@ fn nodes_by_hand(id: &str, set: &[&str], dir: &Path) -> Vec<Child> {
 /// The node reports and row streams in `dir` against the in-process run's: trace rows and
 /// counts bit for bit.
 fn assert_same_as_sim(dir: &Path, s: &Scenario) {
-    let sim = etcnet::sim::networked_reports(s).reports;
-    let got = etcnet::reports::read_dir(dir).unwrap();
+    let sim = sim::simulate::networked_reports(s).reports;
+    let got = launch::reports::read_dir(dir).unwrap();
     for (g, w) in got.iter().zip(&sim) {
         assert_eq!(g.error, None, "{}", g.node);
-        let (rows, _) = etcnet::stream::read_rows(dir, g.node).unwrap();
+        let (rows, _) = launch::stream::read_rows(dir, g.node).unwrap();
         assert!(g.rows.is_empty(), "{}: the report holds no rows, its stream does", g.node);
         assert_eq!((g.steps, &rows), (w.steps, &w.rows), "{}: trace differs", g.node);
         assert_eq!((&g.sent, &g.received, &g.rejected, &g.stale), (&w.sent, &w.received, &w.rejected, &w.stale), "{}: counts differ", g.node);
@@ -302,7 +302,7 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
     }
     let out = echo.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", text(&out));
-    let plant = etcnet::sim::networked_reports(&s).reports[0].clone();
+    let plant = sim::simulate::networked_reports(&s).reports[0].clone();
     let proto::report::Rows::Plant(rows) = &plant.rows else { panic!() };
     let echoed: Vec<(u64, f64)> = String::from_utf8_lossy(&out.stdout)
         .lines()
@@ -326,7 +326,7 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
     let events = sim.records.iter().filter(|r| r.event).count();
     assert!(table.starts_with(&format!("run {id}: scenario paper_kmax, networked pattern, lock-step clock\n")), "{table}");
     assert!(table.contains(&format!("steps 300   events {events}   ")), "{table}");
-    assert!(table.contains(&format!("MSTE {:.6}", etcnet::summary::Figures::of(&sim).mste)), "{table}");
+    assert!(table.contains(&format!("MSTE {:.6}", sim::summary::Figures::of(&sim).mste)), "{table}");
     assert!(table.lines().any(|l| l.starts_with("output   plant -> observer") && l.split_whitespace().nth(4) == Some("300")), "{table}");
     // What the nodes recorded meanwhile, merged, replays identical.
     let file = tmp("by-hand.mcap");

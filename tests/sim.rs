@@ -1,8 +1,8 @@
 //! The in-process simulator: the `paper` scenario's summary pinned in both patterns, and the
 //! relations between patterns and trigger modes that must hold whatever the numbers.
 
-use etcnet::sim::simulate;
-use etcnet::summary::Figures;
+use sim::simulate::simulate;
+use sim::summary::Figures;
 use proto::{Override, Pattern, Scenario};
 
 fn paper(overrides: &[&str]) -> Scenario {

@@ -6,9 +6,9 @@ mod common;
 
 use common::{etcnet_output, tmp_dir};
 
-use etcnet::sim::simulate;
-use etcnet::summary::Figures;
-use etcnet::sweep::{Outcome, pareto_front};
+use sim::simulate::simulate;
+use sim::summary::Figures;
+use sim::sweep::{Outcome, pareto_front};
 use proto::{Override, Pattern, Scenario};
 
 fn direct(sets: &[String], pattern: Pattern) -> Figures {

@@ -1,5 +1,5 @@
 //! The three nodes over Zenoh, tested by spawning the real processes: on loopback, and each in
-//! its own network namespace (`--hosts netns`, or made here with `etcnet::netns` for nodes
+//! its own network namespace (`--hosts netns`, or made here with `launch::netns` for nodes
 //! started by hand). Namespaces need root (CI runs as root); elsewhere those tests print why
 //! they cannot run and pass without running.
 
@@ -11,7 +11,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use etcnet::netns::{self, Hosts};
+use launch::netns::{self, Hosts};
 use proto::report::NodeReport;
 use proto::{NodeId, Scenario};
 
@@ -235,8 +235,8 @@ fn nodes_started_by_hand_on_three_hosts_in_reverse_order_equal_the_sim() {
     }
     let mut trace = Vec::new();
     let s = scenario("paper", &set);
-    let records: Vec<_> = etcnet::stream::Streams::open(&dir).unwrap().collect();
-    etcnet::trace::write(&mut trace, s.n, &records).unwrap();
+    let records: Vec<_> = launch::stream::Streams::open(&dir).unwrap().collect();
+    sim::trace::write(&mut trace, s.n, &records).unwrap();
     assert_eq!(trace, sim_trace_bytes(&s));
     drop(hosts);
     assert_eq!(netns::leftovers(&id), Vec::<String>::new());
@@ -364,8 +364,8 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     let p = report(NodeId::Plant);
     let s = scenario("paper", &["steps=400"]);
     let mut trace = Vec::new();
-    let records: Vec<_> = etcnet::stream::Streams::open(&dir).unwrap().collect();
-    etcnet::trace::write(&mut trace, s.n, &records).unwrap();
+    let records: Vec<_> = launch::stream::Streams::open(&dir).unwrap().collect();
+    sim::trace::write(&mut trace, s.n, &records).unwrap();
     assert_eq!(trace, sim_trace_bytes(&s), "the intruder changed the run");
     let controls = p.received.get(&proto::Channel::Control).map_or(0, |c| c.messages);
     assert_eq!(controls, s.steps, "the plant took one control per step, none from the intruder");

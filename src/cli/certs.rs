@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use etcnet::certs::{self, Host};
+use launch::certs::{self, Host};
 
 use crate::cli::common::Failure;
 

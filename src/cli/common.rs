@@ -69,7 +69,7 @@ impl From<anyhow::Error> for Failure {
 /// Writes `value` as pretty JSON to `path`, whole or not at all.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;
-    etcnet::files::write_atomic(path, |w| Ok(w.write_all((text + "\n").as_bytes())?))
+    sim::files::write_atomic(path, |w| Ok(w.write_all((text + "\n").as_bytes())?))
 }
 
 /// The link model's settings that only real time takes are refused in lock-step (`sim`, `sweep`,
@@ -84,3 +84,10 @@ pub(crate) fn lockstep_link(s: &Scenario) -> Result<(), Failure> {
     link_for(s, proto::Clock::Lockstep)
 }
 
+/// A progress bar on stderr, drawn only if stderr is a terminal.
+pub(crate) fn bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    let template = format!("{what} {{bar:40}} {{pos}}/{{len}}, {{elapsed}} elapsed, eta {{eta}}");
+    bar.set_style(indicatif::ProgressStyle::with_template(&template).expect("a valid template"));
+    bar
+}

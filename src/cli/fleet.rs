@@ -1,17 +1,17 @@
-//! `etcnet fleet` and `etcnet fleet-sweep`: many loops on one shared medium (`etcnet::fleet`).
+//! `etcnet fleet` and `etcnet fleet-sweep`: many loops on one shared medium (`sim::fleet`).
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
-use etcnet::fleet::summary::{FleetSummary, peak_rss_mib};
-use etcnet::fleet::{self, Vary};
-use etcnet::link_sweep::Scheme;
+use sim::fleet::summary::{FleetSummary, peak_rss_mib};
+use sim::fleet::{self, Vary};
+use sim::link_sweep::Scheme;
 use proto::medium::{Overflow, Protocol};
 use proto::{Clock, Override, Scenario};
 
-use crate::cli::common::{Failure, link_for, write_json};
+use crate::cli::common::{Failure, bar, link_for, write_json};
 
 /// The loops: how many, of which scenario, how they differ.
 #[derive(Args)]
@@ -51,14 +51,6 @@ fn scenarios(name: &str, loops: &LoopArgs) -> Result<Vec<Scenario>, Failure> {
     let scenarios = fleet::scenarios(name, &loops.set, &loops.vary, loops.loops, loops.seed).map_err(Failure::input)?;
     link_for(&scenarios[0], Clock::Lockstep)?;
     Ok(scenarios)
-}
-
-/// A progress bar on stderr, drawn only if stderr is a terminal.
-fn bar(len: u64, what: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(len);
-    let template = format!("{what} {{bar:40}} {{pos}}/{{len}}, {{elapsed}} elapsed, eta {{eta}}");
-    bar.set_style(indicatif::ProgressStyle::with_template(&template).expect("a valid template"));
-    bar
 }
 
 pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
@@ -121,7 +113,7 @@ enum OverflowArg {
 }
 
 pub fn fleet_sweep(args: FleetSweepArgs) -> Result<(), Failure> {
-    use etcnet::fleet::sweep;
+    use sim::fleet::sweep;
     let schemes = if args.schemes.is_empty() { sweep::default_schemes() } else { args.schemes };
     let protocols = match args.protocol.is_empty() {
         true => vec![Protocol::RoundRobin, Protocol::Priority],
@@ -142,7 +134,7 @@ pub fn fleet_sweep(args: FleetSweepArgs) -> Result<(), Failure> {
     progress.finish_and_clear();
     let csv = args.out.join("fleet.csv");
     sweep::write_csv(&rows, &csv)?;
-    let files = sweep::plot(&rows, &plan, &args.out)?;
+    let files = plot::fleet_sweep(&rows, &plan, &args.out)?;
     print!("{}", sweep::markdown(&rows, &plan));
     for f in std::iter::once(&csv).chain(&files) {
         println!("wrote {}", f.display());

@@ -1,15 +1,15 @@
-//! `etcnet link-sweep`: the link model's sweeps from the command line (`etcnet::link_sweep`).
+//! `etcnet link-sweep`: the link model's sweeps from the command line (`sim::link_sweep`).
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
 use clap::Args;
-use etcnet::launch::{LaunchOptions, launch};
-use etcnet::link_sweep::{self, Scheme};
-use etcnet::joined::links;
-use etcnet::summary::Figures;
-use etcnet::sweep::Axis;
+use launch::launcher::{LaunchOptions, launch};
+use sim::link_sweep::{self, Scheme};
+use sim::links::links;
+use sim::summary::Figures;
+use sim::sweep::Axis;
 use proto::{Clock, NodeId, Override, Scenario};
 
 use crate::cli::common::Failure;
@@ -59,7 +59,7 @@ pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
     let name = args.name.unwrap_or_else(|| sweep.key.replace('.', "_"));
     let csv = args.out.join(format!("{name}.csv"));
     sweep.write_csv(&csv)?;
-    let files = sweep.plot(&args.out, &name)?;
+    let files = plot::link_sweep(&sweep, &args.out, &name)?;
     print!("{}", sweep.markdown());
     for f in std::iter::once(&csv).chain(&files) {
         println!("wrote {}", f.display());
@@ -69,7 +69,7 @@ pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
 
 /// One lock-step three-process run of `s` (what `etcnet run --no-baseline` does): its figures
 /// and links. A run that diverged is a result; a run that failed otherwise is an error.
-fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path, s: &Scenario) -> anyhow::Result<(Figures, Vec<etcnet::joined::LinkCount>)> {
+fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path, s: &Scenario) -> anyhow::Result<(Figures, Vec<sim::links::LinkCount>)> {
     let opts = LaunchOptions {
         program: program.to_path_buf(),
         scenario_toml: s.to_toml(),
@@ -78,8 +78,8 @@ fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path,
         offset: 0.5,
         peer_timeout_ms: 1000,
         wait: transport::Wait::DEFAULT,
-        rt: etcnet::rt::RtArgs::default(),
-        network: etcnet::network::Network::Iceoryx2,
+        rt: launch::rt::RtArgs::default(),
+        network: launch::network::Network::Iceoryx2,
         tls: false,
         timeout: Duration::from_secs_f64(60.0 + s.steps as f64 * 1e-3),
         record_dir: None,

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::anyhow;
 use clap::Args;
-use etcnet::record::log::Item;
-use etcnet::record::{Parts, command_line, inspect, merge_dir, read_file, replay, write_file};
+use record::log::Item;
+use record::{Parts, command_line, inspect, merge_dir, read_file, replay, write_file};
 use proto::{NodeId, Override};
 
 use crate::cli::common::{Failure, write_json};
@@ -121,11 +121,11 @@ pub struct ReportArgs {
 
 pub fn report(args: ReportArgs) -> Result<(), Failure> {
     let input = |e: String| Failure::input(anyhow!(e));
-    let summary = etcnet::reports::summary(&args.dir).map_err(input)?;
+    let summary = launch::reports::summary(&args.dir).map_err(input)?;
     if let Some(path) = &args.summary {
         write_json(path, &summary)?;
     }
-    print!("{}", etcnet::joined::table(&summary));
+    print!("{}", sim::joined::table(&summary));
     match &summary.error {
         Some(e) => Err(Failure::failed(anyhow!("run {} failed: {e}", summary.run_id))),
         None => Ok(()),
@@ -133,11 +133,11 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
 }
 
 /// `etcnet sim --record`: the networked run, recorded into `path`.
-pub fn record_sim(s: &proto::Scenario, pattern: proto::Pattern, path: &Path) -> Result<etcnet::sim::Trajectory, Failure> {
+pub fn record_sim(s: &proto::Scenario, pattern: proto::Pattern, path: &Path) -> Result<sim::trajectory::Trajectory, Failure> {
     if pattern != proto::Pattern::Networked {
         return Err(Failure::input(anyhow!("--record needs --pattern networked: the {pattern} pattern sends no frames")));
     }
-    let (networked, rec) = etcnet::record::sim::record(s, command_line());
+    let (networked, rec) = record::sim::record(s, command_line());
     write_file(path, &rec)?;
     Ok(networked.run)
 }

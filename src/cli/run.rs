@@ -6,12 +6,13 @@ use std::time::Duration;
 
 use anyhow::anyhow;
 use clap::{Args, Parser};
-use etcnet::launch::{LaunchOptions, Launched, fresh_run_id, launch};
-use etcnet::network::Network;
-use etcnet::node::{Backend, NodeArgs};
-use etcnet::joined::{Baseline, RunSummary, Savings, Timing, WireSavings, event_link, links, pacing, table, timing};
-use etcnet::summary::{Figures, tracking_warning};
-use etcnet::trace::{self, Record};
+use launch::launcher::{LaunchOptions, Launched, fresh_run_id, launch};
+use launch::network::Network;
+use launch::node::{Backend, NodeArgs};
+use sim::joined::{Baseline, RunSummary, Savings, Timing, WireSavings, pacing, table, timing};
+use sim::links::{event_link, links};
+use sim::summary::{Figures, tracking_warning};
+use sim::trace::{self, Record};
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern, Scenario};
 
@@ -51,7 +52,7 @@ pub struct RunArgs {
     #[arg(long)]
     wait: Option<transport::Wait>,
     #[command(flatten)]
-    rt: etcnet::rt::RtArgs,
+    rt: launch::rt::RtArgs,
     /// Skip the time-triggered baseline run (then no savings are measured).
     #[arg(long)]
     no_baseline: bool,
@@ -81,7 +82,7 @@ pub struct RunArgs {
     loops: Option<usize>,
     /// With --loops: spread a scenario key over the loops, as `etcnet fleet --vary` does.
     #[arg(long = "vary", value_name = "KEY=SPEC", requires = "loops")]
-    vary: Vec<etcnet::fleet::Vary>,
+    vary: Vec<sim::fleet::Vary>,
     /// With --loops: the seed of the --vary uniform(A,B) draws [default: 0].
     #[arg(long, requires = "loops")]
     seed: Option<u64>,
@@ -117,7 +118,7 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
         (Backend::Zenoh, Hosts::Netns) => {
             // A fleet's loops share the hosts, and its arbiter has a network of its own to them.
             let id = fresh_run_id();
-            let hosts = if args.loops.is_some() { etcnet::netns::Hosts::with_medium(&id) } else { etcnet::netns::Hosts::create(&id) };
+            let hosts = if args.loops.is_some() { launch::netns::Hosts::with_medium(&id) } else { launch::netns::Hosts::create(&id) };
             hosts.map(|h| Network::ZenohNetns(Arc::new(h))).map_err(|e| Failure::input(e.into()))
         }
     }
@@ -132,14 +133,14 @@ pub struct NodeCmd {
 }
 
 pub fn node(cmd: NodeCmd) -> ExitCode {
-    etcnet::node::main(cmd.node, cmd.args)
+    launch::node::main(cmd.node, cmd.args)
 }
 
 /// What one launched run adds up to.
 struct Outcome {
     launched: Launched,
     figures: Figures,
-    links: Vec<etcnet::joined::LinkCount>,
+    links: Vec<sim::links::LinkCount>,
     /// Why it failed, if it did.
     error: Option<String>,
 }
@@ -177,7 +178,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     crate::cli::common::link_for(&scenario, args.clock)?;
     let timeout = timeout(&args, scenario.steps)?;
     let network = network(&args)?;
-    let parts = args.record.as_ref().map(|_| etcnet::record::Parts::create()).transpose()?;
+    let parts = args.record.as_ref().map(|_| record::Parts::create()).transpose()?;
     let opts = |s: &Scenario, record_dir: Option<&std::path::Path>| launch_options(&args, s, &network, timeout, record_dir);
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -192,7 +193,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     };
     // The trace streams to its file as the nodes' rows are joined: memory does not grow with the
     // steps, unless --plots asks for the whole trace.
-    let file = args.out.trace.as_deref().map(etcnet::files::AtomicFile::create).transpose()?;
+    let file = args.out.trace.as_deref().map(sim::files::AtomicFile::create).transpose()?;
     let mut writer = file.map(|f| trace::Writer::new(f, scenario.n)).transpose()?;
     let mut kept = args.out.plots.as_ref().map(|_| Vec::new());
     let mut failed = None;
@@ -216,7 +217,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     }
     if let (Some(dir), Some(records)) = (&args.out.plots, &kept) {
         let title = format!("scenario {}, three processes ({})", scenario.name, Pattern::Networked);
-        etcnet::plot::figures(etcnet::plot::Trace::records(records).titled(title), dir)?;
+        plot::figures(plot::Trace::records(records).titled(title), dir)?;
     }
     // The baseline is the same experiment with the trigger off: only worth running (and only
     // comparable) when this run completed.
@@ -267,7 +268,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
 /// The pace flags checked, and the timeout of a run of `steps` steps: `--timeout-s`, or generous
 /// for the scenario and clock.
 fn timeout(args: &RunArgs, steps: u64) -> Result<Duration, Failure> {
-    etcnet::node::pace(args.clock, args.period_ms, args.offset, args.peer_timeout_ms).map_err(|e| Failure::input(anyhow!(e)))?;
+    launch::node::pace(args.clock, args.period_ms, args.offset, args.peer_timeout_ms).map_err(|e| Failure::input(anyhow!(e)))?;
     match args.timeout_s {
         Some(t) if t > 0.0 && t <= 1e9 => Ok(Duration::from_secs_f64(t)),
         Some(t) => Err(Failure::input(anyhow!("--timeout-s must be in (0, 1e9], got {t}"))),

@@ -3,9 +3,9 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use etcnet::sim::simulate_with;
-use etcnet::summary::{Summary, Tally, table};
-use etcnet::trace;
+use sim::simulate::simulate_with;
+use sim::summary::{Summary, Tally, table};
+use sim::trace;
 use proto::Pattern;
 
 use crate::cli::common::{Failure, OutputArgs, ScenarioArgs, lockstep_link, write_json};
@@ -29,14 +29,14 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
     use std::ops::ControlFlow::{Break, Continue};
     let s = args.scenario.load("paper")?;
     lockstep_link(&s)?;
-    etcnet::stop::flag();
+    launch::stop::flag();
     // The trace streams to its file and the figures are running sums: memory does not grow with
     // the steps, unless --plots asks for the whole trace.
-    let file = args.out.trace.as_deref().map(etcnet::files::AtomicFile::create).transpose()?;
+    let file = args.out.trace.as_deref().map(sim::files::AtomicFile::create).transpose()?;
     let mut writer = file.map(|f| trace::Writer::new(f, s.n)).transpose()?;
     let mut kept = args.out.plots.as_ref().map(|_| Vec::new());
     let (mut tally, mut failed) = (Tally::default(), None);
-    let mut sink = |r: &etcnet::trace::Record| {
+    let mut sink = |r: &sim::trace::Record| {
         tally.add(r);
         if let Some(e) = writer.as_mut().and_then(|w| w.record(r).err()) {
             failed = Some(e);
@@ -45,18 +45,18 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
         if let Some(k) = &mut kept {
             k.push(r.clone());
         }
-        if etcnet::stop::requested() { Break(()) } else { Continue(()) }
+        if launch::stop::requested() { Break(()) } else { Continue(()) }
     };
     let end = match &args.record {
         None => simulate_with(&s, args.pattern, &mut sink),
         // A recorded run keeps its frames (and so its trace) until it is written out.
         Some(path) => {
             let run = crate::cli::record::record_sim(&s, args.pattern, path)?;
-            let mut end = etcnet::sim::Ended { steps: 0, divergence: run.divergence.clone(), stopped: false, links: Vec::new() };
+            let mut end = sim::simulate::Ended { steps: 0, divergence: run.divergence.clone(), stopped: false, links: Vec::new() };
             for r in &run.records {
                 end.steps += 1;
                 if sink(r).is_break() {
-                    end.stopped = etcnet::stop::requested();
+                    end.stopped = launch::stop::requested();
                     break;
                 }
             }
@@ -74,12 +74,12 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
     }
     if let (Some(dir), Some(records)) = (&args.out.plots, &kept) {
         let title = format!("scenario {}, {}", s.name, args.pattern);
-        etcnet::plot::figures(etcnet::plot::Trace::records(records).titled(title), dir)?;
+        plot::figures(plot::Trace::records(records).titled(title), dir)?;
     }
     let mut baseline = Tally::default();
     let tt = simulate_with(&s.time_triggered(), args.pattern, |r| {
         baseline.add(r);
-        if etcnet::stop::requested() { Break(()) } else { Continue(()) }
+        if launch::stop::requested() { Break(()) } else { Continue(()) }
     });
     if tt.stopped {
         return Err(Failure::failed(anyhow::anyhow!("interrupted by a signal in the time-triggered baseline at step {}", tt.steps)));
@@ -89,7 +89,7 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
     let summary = Summary {
         scenario: s.name.clone(),
         pattern: args.pattern.to_string(),
-        warning: etcnet::summary::tracking_warning(&figures, &time_triggered),
+        warning: sim::summary::tracking_warning(&figures, &time_triggered),
         figures,
         time_triggered,
         links: end.links,

@@ -4,11 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use etcnet::sim::simulate;
-use etcnet::summary::Figures;
+use sim::simulate::simulate;
+use sim::summary::Figures;
 use proto::{Pattern, Scenario};
 
-use crate::cli::common::{Failure, ScenarioArgs, lockstep_link};
+use crate::cli::common::{Failure, ScenarioArgs, bar, lockstep_link};
 
 #[derive(Args)]
 pub struct SweepArgs {
@@ -17,7 +17,7 @@ pub struct SweepArgs {
     /// A scenario key and its values, e.g. trigger.gamma=0,0.5,2.85 or trigger.kmax=2,3,none;
     /// repeat for a cartesian grid.
     #[arg(long = "grid", value_name = "KEY=V1,V2,...", required = true)]
-    grid: Vec<etcnet::sweep::Axis>,
+    grid: Vec<sim::sweep::Axis>,
     /// Information pattern of every run.
     #[arg(long, default_value = "centralized")]
     pattern: Pattern,
@@ -30,7 +30,7 @@ pub struct SweepArgs {
 }
 
 pub fn main(args: SweepArgs) -> Result<(), Failure> {
-    use etcnet::sweep;
+    use sim::sweep;
     let points = sweep::points(args.scenario.name("paper"), &args.scenario.set, &args.grid).map_err(Failure::input)?;
     for p in &points {
         lockstep_link(&p.scenario)?;
@@ -43,18 +43,20 @@ pub fn main(args: SweepArgs) -> Result<(), Failure> {
         .map_err(|e| Failure::input(e.into()))?;
     let name = points[0].scenario.name.clone();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let result = sweep::evaluate(&name, args.pattern, &args.grid, points, true);
+    let bar = bar(points.len() as u64, "sweep");
+    let result = sweep::evaluate(&name, args.pattern, &args.grid, points, || bar.inc(1));
+    bar.finish_and_clear();
     let csv = args.out.join("sweep.csv");
     result.write_csv(&csv)?;
-    let marks: Vec<etcnet::plot::ParetoPoint> = marked
+    let marks: Vec<plot::ParetoPoint> = marked
         .iter()
         .map(|s| {
             let f = Figures::of(&simulate(s, args.pattern));
             let label = format!("{}: {:.1} %, {:.4}", s.name, 100.0 * f.trigger_rate, f.mste);
-            etcnet::plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, deadlocked: f.deadlocked(), label }
+            plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, deadlocked: f.deadlocked(), label }
         })
         .collect();
-    let plots = result.plot(&args.out, &marks)?;
+    let plots = plot::sweep(&result, &args.out, &marks)?;
     print!("{}", result.front_table());
     println!("wrote {}", csv.display());
     for p in plots {

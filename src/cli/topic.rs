@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::anyhow;
 use clap::{Args, Subcommand};
-use etcnet::live::{Rate, attach, detach, follow, show};
+use launch::live::{Rate, attach, detach, follow, show};
 use proto::Channel;
 
 use crate::cli::common::Failure;

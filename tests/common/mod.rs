@@ -8,7 +8,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use etcnet::sim::simulate;
+use sim::simulate::simulate;
 use proto::{Override, Pattern, Scenario};
 
 /// The `etcnet` binary.
@@ -50,7 +50,7 @@ pub fn both(out: &Output) -> String {
 /// The trace file the in-process networked simulation of `s` writes.
 pub fn sim_trace_bytes(s: &Scenario) -> Vec<u8> {
     let mut buf = Vec::new();
-    etcnet::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
+    sim::trace::write(&mut buf, s.n, &simulate(s, Pattern::Networked).records).unwrap();
     buf
 }
 
@@ -82,7 +82,7 @@ pub fn stderr_lines(child: &mut Child) -> mpsc::Receiver<String> {
 /// Whether this machine lets us make network namespaces; if not, says why (the test then passes
 /// without running).
 pub fn namespaces_or_skip(test: &str) -> bool {
-    match etcnet::netns::Hosts::create(&format!("r{}-probe", std::process::id())) {
+    match launch::netns::Hosts::create(&format!("r{}-probe", std::process::id())) {
         Ok(_) => true,
         Err(e) => {
             eprintln!("SKIPPED {test}: {e}");

@@ -7,7 +7,7 @@
 //! 3. The three-process lock-step loop (a real `etcnet run`), blocking and busy-poll: the time
 //!    per step as the plant node measured it (first send to last receive, so start-up is out),
 //!    against `hops x one-way latency` (hops = 3: output, tick, control), the raw ring, and the
-//!    same steps in one process without transport (`etcnet::sim::simulate`).
+//!    same steps in one process without transport (`sim::simulate::simulate`).
 //! 4. Over Zenoh ([`zenoh`]): raw Zenoh and TCP ping-pong across two network
 //!    namespaces and on loopback, the lock-step loop over both, beside iceoryx2's.
 //! 5. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses, beside the jitter
@@ -20,9 +20,9 @@ use std::time::Duration;
 
 use anyhow::{Result, anyhow, bail};
 use clap::Args;
-use etcnet::joined::timing;
+use sim::joined::timing;
 use proto::{Channel, Clock, Scenario};
-use etcnet::network::Network;
+use launch::network::Network;
 use transport::Wait;
 
 use crate::cli::common::{Failure, write_json};

@@ -6,8 +6,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use clap::ValueEnum;
-use etcnet::launch::fresh_run_id;
-use etcnet::joined::quantile;
+use launch::launcher::fresh_run_id;
+use sim::joined::quantile;
 use proto::codec::{self, encode};
 use proto::{Channel, Control, Event, Output, Tick};
 use transport::iox2::Ports;

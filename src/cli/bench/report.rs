@@ -2,7 +2,7 @@
 
 
 use anyhow::Result;
-use etcnet::joined::Timing;
+use sim::joined::Timing;
 use serde::{Deserialize, Serialize};
 use transport::Wait;
 

@@ -4,10 +4,10 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
-use etcnet::launch::{LaunchOptions, Launched, launch};
-use etcnet::joined::quantile;
+use launch::launcher::{LaunchOptions, Launched, launch};
+use sim::joined::quantile;
 use proto::{Channel, Clock, Pattern, Scenario};
-use etcnet::network::Network;
+use launch::network::Network;
 use transport::Wait;
 
 use super::*;
@@ -45,7 +45,7 @@ pub(crate) fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: 
         clock,
         period_ms,
         offset: 0.5,
-        rt: etcnet::rt::RtArgs::default(),
+        rt: launch::rt::RtArgs::default(),
         peer_timeout_ms: 1000,
         wait,
         network,
@@ -135,7 +135,7 @@ pub(crate) fn compute_per_step(s: &Scenario) -> f64 {
     (0..5)
         .map(|_| {
             let start = Instant::now();
-            std::hint::black_box(etcnet::sim::simulate(s, Pattern::Networked));
+            std::hint::black_box(sim::simulate::simulate(s, Pattern::Networked));
             start.elapsed().as_secs_f64() * 1e6 / s.steps as f64
         })
         .fold(f64::INFINITY, f64::min)

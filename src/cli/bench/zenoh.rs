@@ -21,9 +21,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
-use etcnet::launch::fresh_run_id;
-use etcnet::netns::Hosts;
-use etcnet::network::{Network, Placement};
+use launch::launcher::fresh_run_id;
+use launch::netns::Hosts;
+use launch::network::{Network, Placement};
 use proto::{Channel, NodeId, Scenario};
 use serde::{Deserialize, Serialize};
 use transport::zenoh::{EndPoint, Options};
@@ -410,7 +410,7 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, config: Option<&Path>
         let mut step: Option<LockstepRun> = None;
         for i in 1..=repeat {
             eprintln!("bench: zenoh {where_} {i}/{repeat}: Zenoh and TCP ping-pong, lock-step");
-            let place = network.place(&program, &fresh_run_id(), etcnet::netns::PORT)?;
+            let place = network.place(&program, &fresh_run_id(), launch::netns::PORT)?;
             for (b, stack) in best.iter_mut().zip([Peer::ZenohPing, Peer::TcpPing]) {
                 let before = network.hosts().map(|h| h.counters(NodeId::Plant)).transpose()?;
                 let rows = ping_pong(&place, stack, rounds, config)?;

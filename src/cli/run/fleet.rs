@@ -1,4 +1,4 @@
-//! `etcnet run --loops M`: the fleet as `3 M` processes (`etcnet::fleet::processes`), over
+//! `etcnet run --loops M`: the fleet as `3 M` processes (`launch::fleet`), over
 //! iceoryx2 or Zenoh (on loopback, or on namespaced hosts shared by the loops), summed up as
 //! `etcnet fleet` sums up its loops, with a row per loop; on namespaced hosts, what each host's
 //! `eth0` carried.
@@ -7,13 +7,13 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::anyhow;
-use etcnet::fleet::processes::{self, MAX_LOOPS, Medium};
-use etcnet::fleet::summary::FleetSummary;
-use etcnet::fleet::{self as fleets, LoopResult};
-use etcnet::launch::{LaunchOptions, Launched};
-use etcnet::netns::Wire;
-use etcnet::node::Backend;
-use etcnet::trace::{self, Record};
+use launch::fleet::{self as processes, MAX_LOOPS, Medium};
+use sim::fleet::summary::FleetSummary;
+use sim::fleet::{self as fleets, LoopResult};
+use launch::launcher::{LaunchOptions, Launched};
+use sim::links::Wire;
+use launch::node::Backend;
+use sim::trace::{self, Record};
 use proto::medium::{MediumCount, Protocol};
 use proto::report::NodeReport;
 use proto::{Channel, Clock, NodeId};

@@ -1,0 +1,498 @@
+//! The launcher: starts the three node processes of one run where its [`Network`] puts them,
+//! supervises them (tokio), forwards Ctrl-C and SIGTERM, enforces a per-run timeout, reaps every
+//! child, removes the run's shared memory, and gathers the nodes' reports (and, on namespaced
+//! hosts, what each host's interface carried), joining their row streams step by step.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::path::{Path, PathBuf};
+use std::process::{ExitStatus, Stdio};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use proto::{Clock, NodeId};
+use proto::report::NodeReport;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+use tokio::signal::unix::{SignalKind, signal};
+use tokio::sync::{mpsc, watch};
+
+use sim::links::Wire;
+use sim::joined::Timings;
+use crate::network::{Network, Placement};
+use sim::summary::Summed;
+use sim::trace::Record;
+
+/// How to run the three processes.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    /// The program whose `node <name>` subcommand runs a node (the `etcnet` binary itself).
+    pub program: PathBuf,
+    /// The resolved scenario, as TOML.
+    pub scenario_toml: String,
+    pub clock: Clock,
+    pub period_ms: f64,
+    /// The controller's offset inside the period, as a fraction of it.
+    pub offset: f64,
+    pub peer_timeout_ms: u64,
+    /// How the nodes wait for their next frame.
+    pub wait: transport::Wait,
+    /// Real-time knobs for every node; a CPU list is dealt out, one CPU per node, round robin.
+    pub rt: crate::rt::RtArgs,
+    /// The transport and where the nodes run.
+    pub network: Network,
+    /// Zenoh: mutual TLS with credentials made for the run (in its private directory).
+    pub tls: bool,
+    /// The whole run is stopped after this long.
+    pub timeout: Duration,
+    /// The nodes record into this directory (`etcnet node --record-dir`).
+    pub record_dir: Option<PathBuf>,
+    /// Write the run's iceoryx2 config and say how to attach to the run live.
+    pub live: bool,
+    /// The run is a loop of a fleet whose medium arbitrates its events: its nodes begin at the
+    /// fleet's go and the observer consults the fleet's arbiter (`etcnet node --medium`).
+    pub medium: bool,
+}
+
+/// What ties a loop to the rest of its fleet (`etcnet run --loops`, [`sim::fleet::processes`]).
+#[derive(Debug, Clone)]
+pub struct FleetLink {
+    /// The loop's index in the fleet.
+    pub index: usize,
+    /// The fleet's stop: the index of the first loop that failed or was stopped. Every other
+    /// loop stops when it is set (SIGTERM to its nodes), and so does the arbiter.
+    pub stop: Arc<watch::Sender<Option<usize>>>,
+    /// Set once the fleet's arbiter has closed its ports, which live in the loop's run: the
+    /// loop's files are removed only then.
+    pub released: watch::Receiver<bool>,
+    /// Per loop, set once all its nodes have ended: the arbiter stops waiting for that loop.
+    pub ended: Arc<[AtomicBool]>,
+    /// Over Zenoh: the fleet's arbiter's endpoint, which the loop's nodes connect to for the
+    /// medium's channels (`etcnet node --medium-connect`).
+    pub arbiter: Option<String>,
+}
+
+impl FleetLink {
+    /// This loop failed or was stopped: the fleet stops with it, unless another loop was first.
+    pub fn raise(&self) {
+        self.stop.send_if_modified(|first| match first {
+            Some(_) => false,
+            None => {
+                *first = Some(self.index);
+                true
+            }
+        });
+    }
+}
+
+/// How one node ended.
+#[derive(Debug, Clone)]
+pub struct NodeEnd {
+    pub node: NodeId,
+    pub status: Option<ExitStatus>,
+    /// The node's own report, if it wrote one.
+    pub report: Option<NodeReport>,
+    /// The last line it logged at error level, if any.
+    pub last_error: Option<String>,
+    /// The launcher killed it (it had not ended within the grace period).
+    pub killed: bool,
+}
+
+impl NodeEnd {
+    pub fn ok(&self) -> bool {
+        self.status.is_some_and(|s| s.success())
+    }
+
+    /// "exited with code 1: <its error>", "killed by signal 9", ...
+    pub fn how(&self) -> String {
+        if self.killed {
+            return "stopped answering and was killed by the launcher after the grace period".to_string();
+        }
+        use std::os::unix::process::ExitStatusExt;
+        let status = match self.status {
+            None => "could not be waited for".to_string(),
+            Some(s) => match (s.code(), s.signal()) {
+                (Some(c), _) => format!("exited with code {c}"),
+                (None, Some(sig)) => format!("was killed by signal {sig}"),
+                _ => s.to_string(),
+            },
+        };
+        match self.report.as_ref().and_then(|r| r.error.clone()).or_else(|| self.last_error.clone()) {
+            Some(e) => format!("{status}: {e}"),
+            None => status,
+        }
+    }
+}
+
+/// A finished run.
+#[derive(Debug)]
+pub struct Launched {
+    pub run_id: String,
+    pub nodes: Vec<NodeEnd>,
+    /// Set when the launcher stopped the run itself (signal, timeout).
+    pub stopped: Option<String>,
+    /// What the run left in shared memory after cleanup (should be nothing).
+    pub leftovers: Vec<PathBuf>,
+    /// On namespaced hosts: what each host's interface carried during the run.
+    pub wire: Option<Vec<Wire>>,
+    /// The joined trace, summed (empty unless all three nodes wrote their reports).
+    pub trace: Summed,
+    /// The plant's per-step timings (lock-step rounds, or real-time lateness).
+    pub timings: Timings,
+}
+
+impl Launched {
+    /// The node whose failure caused the others': the one that diverged first, if any did; else,
+    /// of the nodes that failed, the first (in the order they ended) that blames no peer (it was
+    /// killed, hung, or had an error of its own); else the first that failed. A peer that only
+    /// noticed the failure ("X is not answering") is never named first while X itself failed.
+    pub fn failure(&self) -> Option<&NodeEnd> {
+        fn blames(n: &NodeEnd) -> &[NodeId] {
+            n.report.as_ref().map_or(&[], |r| &r.blames)
+        }
+        let failed = || self.nodes.iter().filter(|n| !n.ok());
+        let blamed = |n: &NodeEnd| self.nodes.iter().any(|m| blames(m).contains(&n.node));
+        let diverged = |n: &&NodeEnd| n.report.as_ref().and_then(|r| r.diverged_at);
+        failed()
+            .filter(|n| diverged(n).is_some())
+            .min_by_key(diverged)
+            .or_else(|| failed().find(|n| blames(n).is_empty() && (blamed(n) || !n.killed)))
+            .or_else(|| failed().find(|n| blames(n).is_empty()))
+            .or_else(|| failed().next())
+    }
+
+    pub fn report(&self, node: NodeId) -> Option<&NodeReport> {
+        self.nodes.iter().find(|n| n.node == node).and_then(|n| n.report.as_ref())
+    }
+
+    /// The reports the nodes wrote, in [`NodeId::ALL`] order.
+    pub fn reports(&self) -> Vec<&NodeReport> {
+        NodeId::ALL.iter().filter_map(|&n| self.report(n)).collect()
+    }
+}
+
+/// The step at which `node` diverged, from the report it wrote in `dir` before it exited.
+fn diverged_at(dir: &Path, node: NodeId) -> Option<u64> {
+    let bytes = std::fs::read(dir.join(format!("{}.report", node.name()))).ok()?;
+    NodeReport::from_bytes(&bytes).ok()?.diverged_at
+}
+
+/// A run id no other run on this machine has: pid and clock, within the transport's limit.
+pub fn fresh_run_id() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("r{}-{:x}", std::process::id(), nanos & 0xff_ffff)
+}
+
+fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, dir: &Path, arbiter: Option<&str>) -> Result<Child> {
+    let (program, prefix) = place.program(node).split_first().expect("a program");
+    let mut cmd = Command::new(program);
+    cmd.args(prefix)
+        .arg("node")
+        .arg(node.name())
+        .arg("--scenario")
+        .arg(dir.join("scenario.toml"))
+        .args(["--run-id", run_id])
+        .args(["--clock", match opts.clock {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }])
+        .args(["--period-ms", &opts.period_ms.to_string()])
+        .args(["--offset", &opts.offset.to_string()])
+        .args(["--peer-timeout-ms", &opts.peer_timeout_ms.to_string()])
+        .args(place.flags(node))
+        .arg("--out")
+        .arg(dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true);
+    // If the launcher itself dies (even by kill -9), its nodes get SIGTERM and stop cleanly
+    // (`ip netns exec` execs the node in its place, keeping this).
+    // SAFETY: prctl is async-signal-safe and touches nothing of the parent's.
+    unsafe {
+        cmd.pre_exec(|| {
+            nix::sys::prctl::set_pdeathsig(Some(Signal::SIGTERM)).map_err(std::io::Error::from)
+        });
+    }
+    if std::env::var_os("RUST_LOG").is_none() {
+        cmd.env("RUST_LOG", "warn");
+    }
+    cmd.args(["--wait", opts.wait.as_str()]);
+    if let Some(p) = opts.rt.rt_priority {
+        cmd.args(["--rt-priority", &p.to_string()]);
+    }
+    if let Some(cpus) = opts.rt.cpus.as_ref().filter(|c| !c.0.is_empty()) {
+        let i = NodeId::ALL.iter().position(|&n| n == node).unwrap_or(0);
+        cmd.args(["--cpus", &cpus.0[i % cpus.0.len()].to_string()]);
+    }
+    if opts.rt.lock_memory {
+        cmd.arg("--lock-memory");
+    }
+    if opts.medium {
+        cmd.arg("--medium");
+        if let Some(a) = arbiter {
+            cmd.args(["--medium-connect", a]);
+        }
+    }
+    if let Some(d) = &opts.record_dir {
+        cmd.arg("--record-dir").arg(d);
+    }
+    cmd.spawn().with_context(|| format!("cannot start the {node} ({})", opts.program.display()))
+}
+
+/// The loop that stopped the fleet, once one has; never without a fleet.
+async fn first_stop(stop: Option<&mut watch::Receiver<Option<usize>>>) -> usize {
+    match stop {
+        Some(rx) => match rx.wait_for(Option::is_some).await {
+            Ok(first) => first.unwrap_or_default(),
+            Err(_) => std::future::pending().await,
+        },
+        None => std::future::pending().await,
+    }
+}
+
+fn signal_all(pids: &[Option<u32>], sig: Signal) {
+    for pid in pids.iter().flatten() {
+        let _ = kill(Pid::from_raw(*pid as i32), sig);
+    }
+}
+
+/// The file in a run's files directory that names the launcher's process id.
+const LAUNCHER: &str = "launcher.pid";
+
+/// Removes what runs whose launcher was killed (`kill -9`: no clean-up) left in the user's
+/// runtime directory: a run's files directory whose [`LAUNCHER`] names a process that no longer
+/// exists, and the run's iceoryx2 files if none of its nodes is alive. Runs of nodes started by
+/// hand have no launcher file and are never touched.
+fn remove_stale_runs() {
+    let Ok(runtime) = transport::iox2::runtime_dir() else { return };
+    let Ok(entries) = std::fs::read_dir(&runtime) else { return };
+    for dir in entries.flatten().map(|e| e.path()) {
+        let Some(run_id) = dir.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_suffix(".run")) else { continue };
+        let Some(pid) = std::fs::read_to_string(dir.join(LAUNCHER)).ok().and_then(|p| p.trim().parse::<u32>().ok()) else {
+            continue;
+        };
+        if Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        let Ok(scope) = transport::RunScope::new(run_id) else { continue };
+        if scope.live_nodes() > 0 {
+            continue;
+        }
+        tracing::info!("removing the files of run {run_id}, whose launcher is gone");
+        let _ = scope.cleanup();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+/// Runs the three nodes to their end. Each record of the joined trace goes to `each` as it is
+/// read from the nodes' row streams (none is kept).
+pub async fn launch(opts: &LaunchOptions, each: &mut dyn FnMut(&Record)) -> Result<Launched> {
+    launch_run(opts, &fresh_run_id(), None, each).await
+}
+
+/// Runs the three nodes of run `run_id` to their end, `each` given every record of the joined
+/// trace; as a loop of a fleet, stopped with it.
+pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&FleetLink>, each: &mut dyn FnMut(&Record)) -> Result<Launched> {
+    let run_id = run_id.to_string();
+    let scope = transport::RunScope::new(&run_id)?;
+    // A fleet's loops share the hosts: each listens on a port of its own, and the fleet counts
+    // the wire as a whole.
+    let port = crate::netns::PORT + fleet.map_or(0, |f| f.index as u16);
+    let mut place = opts.network.place(&opts.program, &run_id, port)?;
+    let hosts = opts.network.hosts().filter(|_| fleet.is_none());
+    let before = hosts.map(|h| h.snapshot()).transpose()?;
+    // The run's files sit in its own directory inside the user's private runtime directory.
+    remove_stale_runs();
+    let dir = scope.files_dir()?;
+    std::fs::write(dir.join(LAUNCHER), std::process::id().to_string())?;
+    if opts.tls {
+        place.use_tls(&dir.join("tls"))?;
+    }
+    std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
+    if opts.live {
+        crate::live::write_iceoryx2_config(&scope, &dir)?;
+        eprintln!("{}", crate::live::hint(&run_id, &dir));
+    }
+    tracing::info!(run_id, "starting plant, observer and controller nodes");
+
+    let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();
+    let mut pids = Vec::new();
+    for (i, &node) in NodeId::ALL.iter().enumerate() {
+        let mut child = match spawn(opts, &place, node, &run_id, &dir, fleet.and_then(|f| f.arbiter.as_deref())) {
+            Ok(c) => c,
+            Err(e) => {
+                signal_all(&pids, Signal::SIGKILL);
+                return Err(e);
+            }
+        };
+        pids.push(child.id());
+        let stderr = child.stderr.take().expect("stderr is piped");
+        let tx = tx.clone();
+        let tag = fleet.map_or_else(|| node.name().to_string(), |f| format!("l{} {}", f.index, node.name()));
+        tokio::spawn(async move {
+            let mut lines = BufReader::new(stderr).lines();
+            let mut last_error = None;
+            while let Ok(Some(line)) = lines.next_line().await {
+                if line.contains("ERROR") {
+                    last_error = Some(line.clone());
+                }
+                eprintln!("[{tag}] {line}");
+            }
+            let status = child.wait().await.ok();
+            let _ = tx.send((i, status, last_error));
+        });
+    }
+    drop(tx);
+
+    let mut sigint = signal(SignalKind::interrupt())?;
+    let mut sigterm = signal(SignalKind::terminate())?;
+    let deadline = tokio::time::sleep(opts.timeout);
+    tokio::pin!(deadline);
+    // After the first failure or a stop, the others get this long to notice and end on their own.
+    let grace = Duration::from_millis(opts.peer_timeout_ms) + Duration::from_secs(2);
+    let mut escalate: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
+    // A peer of a failed node notices within its peer timeout; a node still running after that
+    // (and a moment to exit) waits on something that will not come, e.g. a peer that died while
+    // the run was starting: it is told to stop.
+    let patience = Duration::from_millis(opts.peer_timeout_ms) + Duration::from_millis(300);
+    let mut hurry: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
+    let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
+    let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];
+    let mut stopped = None;
+    let mut fleet_stop = fleet.map(|f| f.stop.subscribe());
+    // A loop of a fleet that diverged ends alone: a divergence is the scheme's outcome, not a
+    // fault of the fleet, so the other loops go on (as in `etcnet fleet`).
+    let mut diverged = false;
+    let raise = |diverged: bool| {
+        if let Some(f) = fleet.filter(|_| !diverged) {
+            f.raise();
+        }
+    };
+    while ends.len() < NodeId::ALL.len() {
+        tokio::select! {
+            end = rx.recv() => match end {
+                Some(end) => {
+                    let failed = !end.1.is_some_and(|s| s.success());
+                    pids[end.0] = None;
+                    if failed && fleet.is_some() && escalate.is_none() && diverged_at(&dir, NodeId::ALL[end.0]).is_some() {
+                        diverged = true;
+                        signal_all(&pids, Signal::SIGTERM);
+                    }
+                    ends.push(end);
+                    if failed && escalate.is_none() {
+                        raise(diverged);
+                        escalate = Some(Box::pin(tokio::time::sleep(grace)));
+                        hurry = Some(Box::pin(tokio::time::sleep(patience)));
+                    }
+                    // A second failure is a peer that noticed the first: a node still running
+                    // may be waiting on that peer and would notice only one peer timeout later
+                    // (in real time the plant waits on the controller, which waits on the
+                    // observer), so it is told to stop now.
+                    if failed && ends.iter().filter(|e| !e.1.is_some_and(|s| s.success())).count() == 2 {
+                        signal_all(&pids, Signal::SIGTERM);
+                    }
+                }
+                None => break,
+            },
+            first = first_stop(fleet_stop.as_mut()), if stopped.is_none() && escalate.is_none() => {
+                stopped = Some(format!("was stopped with its fleet (loop {first} failed or was stopped)"));
+                signal_all(&pids, Signal::SIGTERM);
+                escalate = Some(Box::pin(tokio::time::sleep(grace)));
+            }
+            _ = sigint.recv() => {
+                stopped.get_or_insert_with(|| "interrupted (SIGINT)".to_string());
+                raise(false);
+                signal_all(&pids, Signal::SIGTERM);
+                escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+            }
+            _ = sigterm.recv() => {
+                stopped.get_or_insert_with(|| "terminated (SIGTERM)".to_string());
+                raise(false);
+                signal_all(&pids, Signal::SIGTERM);
+                escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+            }
+            _ = &mut deadline, if stopped.is_none() => {
+                stopped = Some(format!("timed out after {:.0?}", opts.timeout));
+                raise(false);
+                signal_all(&pids, Signal::SIGTERM);
+                escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+            }
+            _ = async { hurry.as_mut().expect("guarded").await }, if hurry.is_some() => {
+                signal_all(&pids, Signal::SIGTERM);
+                hurry = None;
+            }
+            _ = async { escalate.as_mut().expect("guarded").await }, if escalate.is_some() => {
+                tracing::warn!("nodes still running after the grace period: killing them");
+                for (i, pid) in pids.iter().enumerate() {
+                    killed[i] |= pid.is_some();
+                }
+                signal_all(&pids, Signal::SIGKILL);
+                escalate = None;
+            }
+        }
+    }
+
+    let wire = hosts.zip(before).and_then(|(hosts, before)| match hosts.snapshot() {
+        Ok(after) => Some(hosts.wire(&before, &after)),
+        Err(e) => {
+            tracing::warn!("run {run_id}: {e}");
+            None
+        }
+    });
+    if let Some(f) = fleet {
+        f.ended[f.index].store(true, Ordering::Release);
+        // A closed channel means the arbiter is gone too.
+        let _ = f.released.clone().wait_for(|&released| released).await;
+    }
+    let cleanup = scope.cleanup();
+    let leftovers = scope.leftovers();
+    if let Err(e) = cleanup {
+        tracing::warn!("cleaning up run {run_id}: {e}");
+    }
+    let nodes: Vec<NodeEnd> = ends
+        .into_iter()
+        .map(|(i, status, last_error)| NodeEnd {
+            node: NodeId::ALL[i],
+            status,
+            report: std::fs::read(dir.join(format!("{}.report", NodeId::ALL[i].name())))
+                .ok()
+                .and_then(|b| NodeReport::from_bytes(&b).ok()),
+            last_error,
+            killed: killed[i],
+        })
+        .collect();
+    let (trace, timings) = join_streams(&dir, &nodes, each);
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(Launched { run_id, nodes, stopped, leftovers, wire, trace, timings })
+}
+
+/// The nodes' row streams in `dir`, joined into `each` and summed, once all three nodes wrote
+/// their reports (a node that did not has no complete stream), with the plant's timings.
+fn join_streams(dir: &Path, nodes: &[NodeEnd], each: &mut dyn FnMut(&Record)) -> (Summed, Timings) {
+    let mut summed = Summed::default();
+    if nodes.iter().filter(|n| n.report.is_some()).count() < NodeId::ALL.len() {
+        return (summed, Timings::default());
+    }
+    let mut streams = match crate::stream::Streams::open(dir) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("{e}");
+            return (summed, Timings::default());
+        }
+    };
+    for r in streams.by_ref() {
+        summed.add(&r);
+        each(&r);
+    }
+    let (timings, broken) = streams.timings();
+    if let Some(e) = broken {
+        tracing::warn!("{e}");
+    }
+    (summed, timings)
+}

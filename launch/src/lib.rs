@@ -1,0 +1,20 @@
+//! etcnet as processes: one node as its own process ([`node`], the shell around a node's state
+//! machine), the launcher of a run's three nodes ([`launcher`]) where its [`network`] puts them
+//! (this host, or network namespaces: [`netns`]), credentials for mutual TLS ([`certs`]),
+//! real-time knobs ([`rt`]), the nodes' row streams and reports ([`stream`], [`reports`]), many
+//! loops as processes ([`fleet`]), a live run's channels ([`live`]) and clean stops on a signal
+//! ([`stop`]).
+
+pub mod certs;
+pub mod fleet;
+pub mod launcher;
+pub mod live;
+pub mod netns;
+pub mod network;
+pub mod node;
+pub mod reports;
+pub mod rt;
+pub mod stop;
+pub mod stream;
+
+pub use launcher::{LaunchOptions, Launched, fresh_run_id, launch};

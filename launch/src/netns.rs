@@ -1,0 +1,288 @@
+//! The run's own test hosts: one Linux network namespace per node, each with one interface
+//! (`eth0`, a veth pair) to a bridge that lives in a fourth namespace, the "switch". Their
+//! addresses (`10.77.0.1` plant, `.2` observer, `.3` controller, /24) exist only inside them:
+//! nothing of a run appears in the machine's own namespace, and two runs never meet.
+//!
+//! A fleet's hosts ([`Hosts::with_medium`], `etcnet run --loops M --hosts netns`) are the same
+//! three, each holding that role's node of every loop, and a second network for the fleet's
+//! medium: each host has a second interface (`med0`, `10.78.0.1`-`.3`) to a second bridge in the
+//! switch, where the fleet's arbiter listens (`10.78.0.254`, [`ARBITER`]; its thread enters the
+//! switch, [`Hosts::enter_switch`]). So `eth0` carries only the loops' links, and what it counts
+//! is theirs; the medium's request, grant and go ride on `med0`.
+//!
+//! Made and removed with iproute2's `ip` command (root or CAP_NET_ADMIN + CAP_SYS_ADMIN).
+//! [`Hosts`] removes every namespace it made when it is dropped (deleting a namespace removes
+//! its interfaces, and a veth pair goes with either end); [`Hosts::create`] first removes the
+//! namespaces of launchers that died without cleaning up (killed with SIGKILL).
+
+use std::net::Ipv4Addr;
+use std::process::Command;
+
+use proto::NodeId;
+use sim::links::{Counters, Wire};
+
+/// The host interface in every node's namespace.
+pub const IFACE: &str = "eth0";
+/// The port every node listens on, at its own address.
+pub const PORT: u16 = 7447;
+/// A fleet host's interface to the medium's network.
+pub const MEDIUM_IFACE: &str = "med0";
+/// Where a fleet's arbiter listens, in the switch, on the medium's network.
+pub const ARBITER: &str = "tcp/10.78.0.254:7447";
+const PREFIX: &str = "etcnet-";
+const BRIDGE: &str = "br0";
+const MEDIUM_BRIDGE: &str = "br1";
+
+/// Why the namespaces could not be made or read.
+#[derive(Debug, thiserror::Error)]
+pub enum NetnsError {
+    /// `ip` is missing or refused (typically: not root).
+    #[error("cannot make network namespaces: `{command}` failed: {reason} (--hosts netns needs root, or CAP_NET_ADMIN and CAP_SYS_ADMIN, and iproute2)")]
+    Unavailable { command: String, reason: String },
+    /// A command on a namespace that exists failed.
+    #[error("`{command}` failed: {reason}")]
+    Command { command: String, reason: String },
+}
+
+/// Runs `ip args...`; its stdout, or what it said on failure.
+fn ip(args: &[&str]) -> Result<String, NetnsError> {
+    let command = format!("ip {}", args.join(" "));
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| NetnsError::Unavailable { command: command.clone(), reason: e.to_string() })?;
+    if !out.status.success() {
+        let reason = String::from_utf8_lossy(&out.stderr).trim().to_string();
+        return Err(NetnsError::Command { command, reason });
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// The counters in `ip -s -j link show` output (`stats64`).
+fn parse_counters(json: &str) -> Option<Counters> {
+    let v: serde_json::Value = serde_json::from_str(json).ok()?;
+    let s = &v.get(0)?["stats64"];
+    let n = |dir: &str, what: &str| s[dir][what].as_u64();
+    Some(Counters {
+        tx_bytes: n("tx", "bytes")?,
+        tx_packets: n("tx", "packets")?,
+        rx_bytes: n("rx", "bytes")?,
+        rx_packets: n("rx", "packets")?,
+    })
+}
+
+/// The namespaces of one `etcnet run`, removed when dropped.
+#[derive(Debug)]
+pub struct Hosts {
+    id: String,
+    /// Namespaces made so far, removed in reverse order.
+    made: Vec<String>,
+    /// A fleet's hosts: with the medium's network.
+    medium: bool,
+}
+
+/// `node`'s address on the run's network.
+pub fn address(node: NodeId) -> Ipv4Addr {
+    Ipv4Addr::new(10, 77, 0, 1 + NodeId::ALL.iter().position(|&n| n == node).expect("one of ALL") as u8)
+}
+
+/// `node`'s Zenoh endpoint on the run's network.
+pub fn endpoint(node: NodeId) -> String {
+    format!("tcp/{}:{PORT}", address(node))
+}
+
+impl Hosts {
+    /// Makes the switch and the three hosts of run `id` (`[A-Za-z0-9_-]`, e.g. a run id).
+    pub fn create(id: &str) -> Result<Hosts, NetnsError> {
+        Self::make(id, false)
+    }
+
+    /// The hosts of fleet `id`: the switch and the three hosts, and the medium's network.
+    pub fn with_medium(id: &str) -> Result<Hosts, NetnsError> {
+        Self::make(id, true)
+    }
+
+    fn make(id: &str, medium: bool) -> Result<Hosts, NetnsError> {
+        remove_stale();
+        let mut hosts = Hosts { id: id.to_owned(), made: Vec::new(), medium };
+        hosts.build().map_err(|e| match e {
+            // The first command that fails to make a namespace says why none can be made.
+            NetnsError::Command { command, reason } if hosts.made.is_empty() => NetnsError::Unavailable { command, reason },
+            e => e,
+        })?;
+        Ok(hosts)
+    }
+
+    fn add(&mut self, ns: String) -> Result<(), NetnsError> {
+        ip(&["netns", "add", &ns])?;
+        self.made.push(ns);
+        Ok(())
+    }
+
+    fn build(&mut self) -> Result<(), NetnsError> {
+        let sw = self.switch();
+        self.add(sw.clone())?;
+        ip(&["-n", &sw, "link", "add", BRIDGE, "type", "bridge"])?;
+        // No IPv6 link-local addresses anywhere, so no neighbour discovery chatter on the wire.
+        ip(&["-n", &sw, "link", "set", BRIDGE, "addrgenmode", "none"])?;
+        ip(&["-n", &sw, "link", "set", BRIDGE, "up"])?;
+        for node in NodeId::ALL {
+            let ns = self.namespace(node);
+            self.add(ns.clone())?;
+            let port = node.name();
+            ip(&["link", "add", IFACE, "netns", &ns, "type", "veth", "peer", "name", port, "netns", &sw])?;
+            ip(&["-n", &sw, "link", "set", port, "addrgenmode", "none"])?;
+            ip(&["-n", &sw, "link", "set", port, "master", BRIDGE, "up"])?;
+            ip(&["-n", &ns, "link", "set", IFACE, "addrgenmode", "none"])?;
+            ip(&["-n", &ns, "addr", "add", &format!("{}/24", address(node)), "dev", IFACE])?;
+            ip(&["-n", &ns, "link", "set", IFACE, "up"])?;
+            ip(&["-n", &ns, "link", "set", "lo", "up"])?;
+        }
+        if self.medium {
+            self.build_medium()?;
+        }
+        Ok(())
+    }
+
+    /// The medium's network: a bridge in the switch with the arbiter's address, and `med0` of
+    /// each host on it.
+    fn build_medium(&self) -> Result<(), NetnsError> {
+        let sw = self.switch();
+        ip(&["-n", &sw, "link", "add", MEDIUM_BRIDGE, "type", "bridge"])?;
+        ip(&["-n", &sw, "link", "set", MEDIUM_BRIDGE, "addrgenmode", "none"])?;
+        ip(&["-n", &sw, "addr", "add", "10.78.0.254/24", "dev", MEDIUM_BRIDGE])?;
+        ip(&["-n", &sw, "link", "set", MEDIUM_BRIDGE, "up"])?;
+        for (i, node) in NodeId::ALL.into_iter().enumerate() {
+            let (ns, port) = (self.namespace(node), format!("m-{}", node.name()));
+            ip(&["link", "add", MEDIUM_IFACE, "netns", &ns, "type", "veth", "peer", "name", &port, "netns", &sw])?;
+            ip(&["-n", &sw, "link", "set", &port, "addrgenmode", "none"])?;
+            ip(&["-n", &sw, "link", "set", &port, "master", MEDIUM_BRIDGE, "up"])?;
+            ip(&["-n", &ns, "link", "set", MEDIUM_IFACE, "addrgenmode", "none"])?;
+            ip(&["-n", &ns, "addr", "add", &format!("10.78.0.{}/24", i + 1), "dev", MEDIUM_IFACE])?;
+            ip(&["-n", &ns, "link", "set", MEDIUM_IFACE, "up"])?;
+        }
+        Ok(())
+    }
+
+    /// Moves the calling thread (only it) into the switch's network namespace, where the fleet's
+    /// arbiter listens at [`ARBITER`]; the sockets it opens from then on are the switch's.
+    pub fn enter_switch(&self) -> Result<(), NetnsError> {
+        let path = format!("/run/netns/{}", self.switch());
+        let fail = |reason: String| NetnsError::Command { command: format!("setns({path}, CLONE_NEWNET)"), reason };
+        let ns = std::fs::File::open(&path).map_err(|e| fail(e.to_string()))?;
+        nix::sched::setns(ns, nix::sched::CloneFlags::CLONE_NEWNET).map_err(|e| fail(e.to_string()))
+    }
+
+    fn switch(&self) -> String {
+        format!("{PREFIX}{}-sw", self.id)
+    }
+
+    /// The namespace `node` runs in.
+    pub fn namespace(&self, node: NodeId) -> String {
+        format!("{PREFIX}{}-{}", self.id, node.name())
+    }
+
+    /// What `node`'s interface has carried since its host was made.
+    pub fn counters(&self, node: NodeId) -> Result<Counters, NetnsError> {
+        let ns = self.namespace(node);
+        let json = ip(&["-n", &ns, "-s", "-j", "link", "show", "dev", IFACE])?;
+        parse_counters(&json).ok_or_else(|| NetnsError::Command {
+            command: format!("ip -n {ns} -s -j link show dev {IFACE}"),
+            reason: format!("no stats64 counters in {json:?}"),
+        })
+    }
+
+    /// Every host's counters now.
+    pub fn snapshot(&self) -> Result<Vec<Counters>, NetnsError> {
+        NodeId::ALL.iter().map(|&n| self.counters(n)).collect()
+    }
+
+    /// What each host's interface carried between two snapshots.
+    pub fn wire(&self, before: &[Counters], after: &[Counters]) -> Vec<Wire> {
+        NodeId::ALL
+            .iter()
+            .zip(before.iter().zip(after))
+            .map(|(&node, (b, a))| Wire {
+                node,
+                namespace: self.namespace(node),
+                interface: IFACE,
+                address: address(node),
+                counters: a.since(*b),
+            })
+            .collect()
+    }
+
+    /// Cuts `node`'s link: its interface down, as if its cable were pulled.
+    pub fn cut(&self, node: NodeId) -> Result<(), NetnsError> {
+        ip(&["-n", &self.namespace(node), "link", "set", IFACE, "down"]).map(drop)
+    }
+
+    /// Removes every namespace made (and with them their interfaces and the bridge); the ones
+    /// that could not be removed, with why.
+    pub fn remove(&mut self) -> Vec<NetnsError> {
+        let mut failed = Vec::new();
+        while let Some(ns) = self.made.pop() {
+            if let Err(e) = ip(&["netns", "del", &ns]) {
+                failed.push(e);
+            }
+        }
+        failed
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for e in self.remove() {
+            tracing::warn!("{e}");
+        }
+    }
+}
+
+/// The namespaces on this machine whose name starts with `etcnet-<id>`.
+pub fn leftovers(id: &str) -> Vec<String> {
+    let head = format!("{PREFIX}{id}-");
+    namespaces().into_iter().filter(|n| n.starts_with(&head)).collect()
+}
+
+fn namespaces() -> Vec<String> {
+    ip(&["netns", "list"])
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(str::to_owned))
+        .collect()
+}
+
+/// Removes the namespaces of runs whose launcher is gone: ids `r<pid>-...` (the launcher's
+/// [`crate::launcher::fresh_run_id`]) whose process no longer exists.
+fn remove_stale() {
+    for ns in namespaces() {
+        let Some(pid) = ns.strip_prefix(PREFIX).and_then(|r| r.strip_prefix('r')).and_then(|r| r.split('-').next()) else {
+            continue;
+        };
+        if pid.parse::<u32>().is_ok_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists()) {
+            tracing::info!("removing the namespace {ns} of a run whose launcher is gone");
+            let _ = ip(&["netns", "del", &ns]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counters_come_from_ip_json_and_subtract() {
+        let json = r#"[{"ifname":"eth0","stats64":{"rx":{"bytes":200,"packets":2,"errors":0},"tx":{"bytes":960,"packets":9}}}]"#;
+        let c = parse_counters(json).unwrap();
+        assert_eq!(c, Counters { tx_bytes: 960, tx_packets: 9, rx_bytes: 200, rx_packets: 2 });
+        let later = Counters { tx_bytes: 1000, tx_packets: 10, rx_bytes: 300, rx_packets: 4 };
+        assert_eq!(later.since(c), Counters { tx_bytes: 40, tx_packets: 1, rx_bytes: 100, rx_packets: 2 });
+        assert_eq!(parse_counters("[]"), None);
+    }
+
+    #[test]
+    fn every_node_has_its_own_address_and_endpoint() {
+        let ends: Vec<String> = NodeId::ALL.iter().map(|&n| endpoint(n)).collect();
+        assert_eq!(ends, ["tcp/10.77.0.1:7447", "tcp/10.77.0.2:7447", "tcp/10.77.0.3:7447"]);
+    }
+}

@@ -1,0 +1,653 @@
+//! `etcnet node plant|observer|controller`: one node as its own process. It loads the scenario,
+//! opens the node's transport (iceoryx2 on one host, or Zenoh across hosts), runs the node's state machine in the generic shell loop
+//! ([`transport::endpoint::run`]), and leaves its report for the launcher: its rows stream to
+//! `--out DIR/<node>.rows` as the run goes ([`crate::stream`]), so that its memory does not grow
+//! with the steps, and `DIR/<node>.report` holds its counts. It logs at `info` the peers it
+//! connected to, its progress every `--progress-every` steps and its final counts.
+
+use std::cell::Cell;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+use controller_node::ControllerNode;
+use observer_node::ObserverNode;
+use plant_node::PlantNode;
+use proto::report::{NodeReport, Rows, RunInfo};
+use proto::{Channel, Clock, Machine, MediumChannel, Msg, NodeId, Override, Pace, Scenario, ScenarioError, Status, Time};
+use transport::endpoint::{self, Endpoint, Stop};
+use transport::iox2::{GoWait, Iox2, Line};
+use transport::link::Lossy;
+use transport::medium::{AfterGo, Consulted, GoReceiver, MediumLine, Reserved};
+use transport::tap::{Tap, Traced};
+use transport::zenoh::medium::MediumSession;
+use transport::zenoh::{EndPoint, Zenoh};
+use transport::{RunScope, Transport, Wait};
+
+use record::NodeRecorder;
+use record::log::{Header, Run, TimeBase};
+use crate::stream::{CHUNK, RowSink};
+use sim::summary::count;
+
+/// The transport between the nodes.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// iceoryx2 shared memory: the three nodes on one host.
+    #[default]
+    Iceoryx2,
+    /// Zenoh over TCP: each node on any host (see --listen, --connect).
+    Zenoh,
+}
+
+/// Where a Zenoh node listens and whom it connects to.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ZenohArgs {
+    /// Zenoh: listen on this endpoint, e.g. tcp/10.0.0.2:7447 (repeatable).
+    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint)]
+    pub listen: Vec<EndPoint>,
+    /// Zenoh: connect to a peer's endpoint, e.g. tcp/10.0.0.1:7447 (repeatable); retried until
+    /// the peer is there or the connect timeout passes.
+    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint)]
+    pub connect: Vec<EndPoint>,
+    /// Zenoh: its own json5 configuration for anything else (etcnet's defaults fill in what it
+    /// leaves unset; --listen and --connect replace its endpoints).
+    #[arg(long, value_name = "FILE.json5")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh: mutual TLS, with this certificate authority's PEM file (see `etcnet certs`): only
+    /// peers holding a certificate it signed are let in; every endpoint is then tls/.
+    #[arg(long, value_name = "CA.pem", requires_all = ["tls_cert", "tls_key"])]
+    pub tls_ca: Option<PathBuf>,
+    /// Zenoh: this node's certificate (PEM; its address among the names), for --tls-ca.
+    #[arg(long, value_name = "CERT.pem", requires_all = ["tls_ca", "tls_key"])]
+    pub tls_cert: Option<PathBuf>,
+    /// Zenoh: this node's private key (PEM), for --tls-ca.
+    #[arg(long, value_name = "KEY.pem", requires_all = ["tls_ca", "tls_cert"])]
+    pub tls_key: Option<PathBuf>,
+}
+
+impl ZenohArgs {
+    fn given(&self) -> bool {
+        !self.listen.is_empty() || !self.connect.is_empty() || self.zenoh_config.is_some() || self.tls_ca.is_some()
+    }
+
+    fn options(&self) -> transport::zenoh::Options {
+        let tls = match (&self.tls_ca, &self.tls_cert, &self.tls_key) {
+            (Some(ca), Some(cert), Some(key)) => Some(transport::zenoh::Tls { ca: ca.clone(), cert: cert.clone(), key: key.clone() }),
+            _ => None,
+        };
+        transport::zenoh::Options { listen: self.listen.clone(), connect: self.connect.clone(), config: self.zenoh_config.clone(), tls }
+    }
+}
+
+/// The arguments every node takes. The launcher passes them all; by hand, only `--run-id` is
+/// needed (and the same `--scenario`, `--set` and `--clock` for all three).
+#[derive(clap::Args, Debug, Clone)]
+pub struct NodeArgs {
+    /// A shipped scenario's name or a path to a .toml file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Override a scenario key, e.g. trigger.kmax=3.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<Override>,
+    /// The run's id: the three nodes of one run share it, and no other run may.
+    #[arg(long)]
+    pub run_id: String,
+    /// lockstep (deterministic) or realtime (the plant samples on the wall clock).
+    #[arg(long, default_value = "lockstep")]
+    pub clock: Clock,
+    /// The sampling period in real-time mode, in milliseconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub period_ms: f64,
+    /// Real time: the controller acts on step k this long after its sampling instant, as a
+    /// fraction of the period; an event arriving later is late.
+    #[arg(long, default_value_t = 0.5)]
+    pub offset: f64,
+    /// A peer silent for this long is taken as lost, in milliseconds.
+    #[arg(long, default_value_t = 1000)]
+    pub peer_timeout_ms: u64,
+    /// How long to wait for the other nodes to come up, in milliseconds.
+    #[arg(long, default_value_t = 30000)]
+    pub connect_timeout_ms: u64,
+    /// How to wait for the next frame over iceoryx2: blocking (sleep on the wake-up event),
+    /// busy-poll, or adaptive (poll with yields for an adaptive budget, then sleep) [default:
+    /// adaptive]. Zenoh's nodes block.
+    #[arg(long)]
+    pub wait: Option<Wait>,
+    #[command(flatten)]
+    pub rt: crate::rt::RtArgs,
+    /// The transport between the nodes: the same for all three.
+    #[arg(long, value_enum, default_value_t = Backend::Iceoryx2)]
+    pub transport: Backend,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    /// Write this node's report (counts) into this directory as <node>.report, and its part of
+    /// the trace and its timings as <node>.rows, streamed as the run goes (without it the node
+    /// keeps no rows).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Log the steps done and the frames sent every this many steps, at info (0: never).
+    #[arg(long, value_name = "N", default_value_t = 1000)]
+    pub progress_every: u64,
+    /// A node of a fleet's loop (`etcnet run --loops`): it begins at the fleet's go, and the
+    /// observer's event frames wait for the word of the fleet's arbiter (the scenario's
+    /// `[medium]`), asked over the run's medium channels (iceoryx2), or over Zenoh on a session
+    /// of their own to --medium-connect: each step's grant in lock-step, each frame's slot in
+    /// real time (iceoryx2 only).
+    #[arg(long)]
+    pub medium: bool,
+    /// With --medium over Zenoh: the fleet's arbiter's endpoint, e.g. tcp/10.78.0.254:7447.
+    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint, requires = "medium")]
+    pub medium_connect: Option<EndPoint>,
+    /// Record every frame this node sends and receives, and the shell's calls into its state
+    /// machine, into DIR/<node>.rec (what `etcnet run --record` merges into MCAP).
+    #[arg(long, value_name = "DIR")]
+    pub record_dir: Option<PathBuf>,
+}
+
+/// Why a node could not run or stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("bad argument: {0}")]
+    Argument(String),
+    #[error("scenario key `{0}`: {1}")]
+    Link(String, String),
+    #[error(transparent)]
+    Transport(#[from] transport::Error),
+    #[error(transparent)]
+    Run(#[from] Stop),
+    #[error("{0}")]
+    Recording(String),
+    #[error("{0}")]
+    Rows(String),
+}
+
+impl NodeError {
+    /// The peers this error says are lost.
+    fn blames(&self) -> Vec<NodeId> {
+        match self {
+            NodeError::Run(Stop::Fault(proto::Fault::PeerLost { peer, .. })) => vec![*peer],
+            _ => Vec::new(),
+        }
+    }
+
+    /// 2 for bad input, 1 for everything else.
+    fn exit_code(&self) -> u8 {
+        use transport::zenoh::ZenohError;
+        match self {
+            NodeError::Scenario(_) | NodeError::Argument(_) | NodeError::Link(..) => 2,
+            NodeError::Transport(transport::Error::Zenoh(ZenohError::Config { .. })) => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// The run's pace from the command line's values, checked: the message names the flag.
+pub fn pace(clock: Clock, period_ms: f64, offset: f64, peer_timeout_ms: u64) -> Result<Pace, String> {
+    if !(period_ms > 0.0 && period_ms <= 3.6e6) {
+        return Err(format!("--period-ms must be in (0, 3600000], got {period_ms}"));
+    }
+    if !(0.0..1.0).contains(&offset) {
+        return Err(format!("--offset must be in [0, 1), got {offset}"));
+    }
+    if !(1..=86_400_000).contains(&peer_timeout_ms) {
+        return Err(format!("--peer-timeout-ms must be in [1, 86400000], got {peer_timeout_ms}"));
+    }
+    if clock == Clock::Realtime && period_ms >= peer_timeout_ms as f64 {
+        return Err(format!("--period-ms {period_ms} must be shorter than --peer-timeout-ms {peer_timeout_ms}"));
+    }
+    let period = (period_ms * 1e6) as u64;
+    Ok(Pace { clock, period, offset: (period as f64 * offset) as u64, peer_timeout: peer_timeout_ms * 1_000_000 })
+}
+
+impl NodeArgs {
+    /// The run's pace, checked.
+    pub fn pace(&self) -> Result<Pace, NodeError> {
+        pace(self.clock, self.period_ms, self.offset, self.peer_timeout_ms).map_err(NodeError::Argument)
+    }
+
+    /// The node's transport, as the flags say.
+    fn open(&self, node: NodeId) -> Result<Box<dyn Transport>, NodeError> {
+        let scope = RunScope::new(&self.run_id)?;
+        let peer_timeout = Duration::from_millis(self.peer_timeout_ms);
+        match self.transport {
+            Backend::Iceoryx2 if self.zenoh.given() => {
+                Err(NodeError::Argument("--listen, --connect, --zenoh-config and --tls-* need --transport zenoh".into()))
+            }
+            Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, self.clock, self.wait.unwrap_or(Wait::DEFAULT))?)),
+            Backend::Zenoh if self.wait.is_some_and(|w| w != Wait::Blocking) => {
+                Err(NodeError::Argument("--wait is for --transport iceoryx2".into()))
+            }
+            Backend::Zenoh => {
+                let zenoh = Zenoh::open(&scope, node, self.clock, &self.zenoh.options(), peer_timeout)?;
+                wake_on_signal(zenoh.waker());
+                Ok(Box::new(zenoh))
+            }
+        }
+    }
+}
+
+/// A fleet loop's node's ends of the medium: where it waits for the go, and (the observer's) its
+/// line to the arbiter.
+type MediumEnds = (Box<dyn GoReceiver>, Option<Box<dyn MediumLine>>);
+
+impl NodeArgs {
+    /// The node's ends of the medium: over iceoryx2 in the run's own channels, over Zenoh on a
+    /// session of their own to the arbiter (`--medium-connect`).
+    fn medium_ends(&self, node: NodeId) -> Result<MediumEnds, NodeError> {
+        let observer = node == NodeId::Observer;
+        let (request, grant) = (MediumChannel::Request, MediumChannel::Grant);
+        Ok(match &self.medium_connect {
+            None => {
+                let scope = RunScope::new(&self.run_id)?;
+                let go = GoWait::open(&scope, &format!("{}-go", node.process()))?;
+                let line: Option<Box<dyn MediumLine>> =
+                    if observer { Some(Box::new(Line::open(&scope, "observer-medium", request, grant)?)) } else { None };
+                (Box::new(go), line)
+            }
+            Some(arbiter) => {
+                let session = MediumSession::connect(arbiter.clone(), Duration::from_millis(self.peer_timeout_ms))?;
+                let line: Option<Box<dyn MediumLine>> =
+                    if observer { Some(Box::new(session.line(&self.run_id, request, grant)?)) } else { None };
+                (Box::new(session.go_wait(&self.run_id, node)?), line)
+            }
+        })
+    }
+}
+
+/// A signal wakes a Zenoh node from its wait (iceoryx2's waits are interrupted by signals
+/// themselves), so that it sees the stop flag ([`crate::stop::flag`]) at once.
+fn wake_on_signal(waker: transport::zenoh::Waker) {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    match signal_hook::iterator::Signals::new([SIGTERM, SIGINT]) {
+        Ok(mut signals) => drop(std::thread::spawn(move || signals.forever().for_each(|_| waker.wake()))),
+        Err(e) => tracing::warn!("a signal will be seen at the next frame or timeout only: {e}"),
+    }
+}
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`), and turns SIGTERM and SIGINT into
+/// a clean stop: the node ends at its next wait, writes its report and, if it is the last of
+/// its run, removes the run's files. A second signal terminates at once.
+fn init() {
+    crate::stop::flag();
+    transport::quiet_iceoryx_logs();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    use std::io::IsTerminal;
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        // The launcher reads the logs through a pipe; if it is gone, a node must still end
+        // cleanly rather than panic on "failed printing to stderr".
+        .log_internal_errors(false)
+        .init();
+}
+
+/// A node process from start to end; returns its exit code.
+pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
+    init();
+    let mut report = NodeReport::new(node);
+    let result = run(node, &args, &mut report);
+    let code = match &result {
+        Ok(()) => 0,
+        Err(e) => {
+            tracing::error!("{node}: {e}");
+            report.error = Some(e.to_string());
+            report.blames = e.blames();
+            if let NodeError::Run(Stop::Fault(proto::Fault::Diverged { k, .. })) = e {
+                report.diverged_at = Some(*k);
+            }
+            e.exit_code()
+        }
+    };
+    // A node that lost a peer does not wait for it to end: a killed peer is gone, a hung one
+    // may never end (and the nodes still waiting on this one would notice a peer timeout later).
+    // A fleet loop's nodes do not wait at all: the fleet's arbiter has ports in the loop's run
+    // until every loop has ended, and the launcher removes the loop's files once it has closed
+    // them.
+    if !args.medium {
+        let lost_peer = result.as_ref().err().is_some_and(|e| !e.blames().is_empty());
+        clean_if_last(&args, if lost_peer { Duration::ZERO } else { Duration::from_millis(args.peer_timeout_ms) });
+    }
+    report.peak_rss_kb = status_kb("VmHWM:");
+    report.anon_rss_kb = status_kb("RssAnon:");
+    if let Some(dir) = &args.out {
+        let path = dir.join(format!("{}.report", node.name()));
+        if let Err(e) = std::fs::write(&path, report.to_bytes()) {
+            tracing::error!("cannot write the report {}: {e}", path.display());
+            return ExitCode::from(1);
+        }
+    }
+    ExitCode::from(code)
+}
+
+fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+    let scenario = Scenario::load(&args.scenario, &args.set)?;
+    let pace = args.pace()?;
+    scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
+    match (args.medium, args.transport, &args.medium_connect) {
+        (true, Backend::Zenoh, None) => {
+            return Err(NodeError::Argument("--medium over --transport zenoh needs --medium-connect (the fleet's arbiter's endpoint)".into()));
+        }
+        (true, Backend::Zenoh, Some(_)) if args.clock == Clock::Realtime => {
+            return Err(NodeError::Argument("--medium in real time is for --transport iceoryx2".into()));
+        }
+        (_, Backend::Iceoryx2, Some(_)) => return Err(NodeError::Argument("--medium-connect is for --transport zenoh".into())),
+        _ => {}
+    }
+    let recorder = match &args.record_dir {
+        Some(dir) => {
+            let run = Run {
+                run_id: args.run_id.clone(),
+                scenario: scenario.to_toml(),
+                clock: pace.clock,
+                period: pace.period,
+                offset: pace.offset,
+                peer_timeout: pace.peer_timeout,
+                time: TimeBase::RealTime,
+            };
+            Some(NodeRecorder::create(dir, &Header { node, run }).map_err(NodeError::Argument)?)
+        }
+        None => None,
+    };
+    let transport = args.open(node)?;
+    tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
+    let transport = Lossy::new(transport, &scenario.link, node, &pace);
+    let (s, r) = (&scenario, recorder.as_ref());
+    let medium = if args.medium { Some(args.medium_ends(node)?) } else { None };
+    let medium_timeout = Duration::from_millis(args.peer_timeout_ms);
+    let result = match (node, medium) {
+        (NodeId::Plant, Some((go, _))) => drive(PlantNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report),
+        (NodeId::Plant, None) => drive(PlantNode::new(s, pace), transport, s, r, args, report),
+        (NodeId::Observer, Some((go, Some(line)))) if args.clock == Clock::Realtime => {
+            let transport = Reserved::new(transport, line, medium_timeout, crate::stop::requested);
+            drive(ObserverNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report)
+        }
+        (NodeId::Observer, Some((go, Some(line)))) => {
+            let margin = Rc::new(Cell::new(f64::INFINITY));
+            let transport = Consulted::new(transport, line, Rc::clone(&margin), s.medium.overflow, medium_timeout, crate::stop::requested);
+            drive(Margined { inner: ObserverNode::new(s, pace), margin }, AfterGo::new(transport, go), s, r, args, report)
+        }
+        (NodeId::Observer, _) => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
+        (NodeId::Controller, Some((go, _))) => drive(ControllerNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report),
+        (NodeId::Controller, None) => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
+    };
+    report.run = Some(RunInfo {
+        run_id: args.run_id.clone(),
+        scenario: scenario.name.clone(),
+        steps: scenario.steps,
+        clock: pace.clock,
+        period: pace.period,
+    });
+    let recorded = recorder.map_or(Ok(()), |r| r.finish().map_err(NodeError::Recording));
+    result.and(recorded)
+}
+
+/// The observer, its trigger margin handed to the medium ([`Consulted`]) whenever it has a
+/// message to send: the margin of the step it has just decided.
+struct Margined {
+    inner: ObserverNode,
+    margin: Rc<Cell<f64>>,
+}
+
+impl Machine for Margined {
+    fn node(&self) -> NodeId {
+        self.inner.node()
+    }
+    fn start(&mut self, now: proto::Time) {
+        self.inner.start(now);
+    }
+    fn handle_message(&mut self, now: proto::Time, msg: &proto::Msg) {
+        self.inner.handle_message(now, msg);
+    }
+    fn handle_timeout(&mut self, now: proto::Time) {
+        self.inner.handle_timeout(now);
+    }
+    fn poll_transmit(&mut self) -> Option<&proto::Msg> {
+        self.margin.set(self.inner.margin());
+        self.inner.poll_transmit()
+    }
+    fn poll_timeout(&self) -> Option<proto::Time> {
+        self.inner.poll_timeout()
+    }
+    fn status(&self) -> &proto::Status {
+        self.inner.status()
+    }
+    fn report(&mut self) -> &mut NodeReport {
+        self.inner.report()
+    }
+}
+
+/// Runs `machine` over `transport`, through a tap and traced when recording, its rows streamed
+/// ([`Watched`]). The machine's report is given room for a chunk of rows and timings first,
+/// drained whenever it is full, so that its steps allocate nothing whatever the run's length.
+fn drive(
+    mut machine: impl Machine,
+    transport: impl Transport,
+    s: &Scenario,
+    recorder: Option<&NodeRecorder>,
+    args: &NodeArgs,
+    report: &mut NodeReport,
+) -> Result<(), NodeError> {
+    machine.report().reserve(2 * CHUNK, args.clock);
+    let rows = match &args.out {
+        Some(dir) => RowSink::create(dir, machine.report()).map_err(NodeError::Rows)?,
+        None => RowSink::none(),
+    };
+    let progress = Progress::new(s, machine.node(), args.clock, args.progress_every);
+    let n = s.n;
+    match recorder {
+        None => shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report),
+        Some(r) => {
+            let transport = Tap::new(transport, r.log(), endpoint::now);
+            let machine = Traced::new(machine, r.log());
+            shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report)
+        }
+    }
+}
+
+fn shell(mut machine: Watched<impl Machine>, mut endpoint: Endpoint<impl Transport>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+    let node = machine.node();
+    let connect = Duration::from_millis(args.connect_timeout_ms);
+    let mut knobs = Vec::new();
+    let result = endpoint::run(&mut machine, &mut endpoint, connect, crate::stop::flag(), || {
+        let peers: Vec<&str> = NodeId::ALL.iter().filter(|&&p| p != node).map(|p| p.name()).collect();
+        tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected to {}", node.name(), peers.join(" and "));
+        knobs = crate::rt::apply(&args.rt).iter().map(ToString::to_string).collect();
+    });
+    let rows = machine.rows.finish(machine.machine.report());
+    *report = std::mem::replace(machine.report(), NodeReport::new(node));
+    report.knobs = knobs;
+    endpoint.count_into(report);
+    endpoint.transport().count_into(report);
+    tracing::info!("{}", machine.progress.ended(report));
+    // Leave the peers' channels first, so that each side's linger ends. Only a clean end
+    // lingers: after a fault no peer is waiting for this node's last frames, and a dead peer
+    // would hold the linger for the whole peer timeout.
+    endpoint.transport().close_inputs();
+    if result.is_ok() {
+        endpoint.transport().linger(Duration::from_millis(args.peer_timeout_ms));
+    }
+    result?;
+    rows.map_err(NodeError::Rows)
+}
+
+/// A node's machine as its process's shell drives it: after each input, the rows the machine
+/// logged go to the row stream once a chunk of them is there, and progress is logged every
+/// `--progress-every` steps. What it sends is counted on the way out.
+struct Watched<M> {
+    machine: M,
+    rows: RowSink,
+    progress: Progress,
+}
+
+impl<M: Machine> Watched<M> {
+    fn after_input(&mut self) {
+        let report = self.machine.report();
+        self.progress.observe(report);
+        if report.pending() >= CHUNK {
+            self.rows.drain(report);
+            self.progress.drained();
+        }
+    }
+}
+
+impl<M: Machine> Machine for Watched<M> {
+    fn node(&self) -> NodeId {
+        self.machine.node()
+    }
+
+    fn start(&mut self, now: Time) {
+        self.machine.start(now);
+        self.after_input();
+    }
+
+    fn handle_message(&mut self, now: Time, msg: &Msg) {
+        self.machine.handle_message(now, msg);
+        self.after_input();
+    }
+
+    fn handle_timeout(&mut self, now: Time) {
+        self.machine.handle_timeout(now);
+        self.after_input();
+    }
+
+    fn poll_transmit(&mut self) -> Option<&Msg> {
+        let msg = self.machine.poll_transmit();
+        if let Some(m) = &msg {
+            self.progress.sent(m.channel());
+        }
+        msg
+    }
+
+    fn poll_timeout(&self) -> Option<Time> {
+        self.machine.poll_timeout()
+    }
+
+    fn status(&self) -> &Status {
+        self.machine.status()
+    }
+
+    fn report(&mut self) -> &mut NodeReport {
+        self.machine.report()
+    }
+}
+
+/// What a node has done so far, for its `info` lines.
+struct Progress {
+    node: NodeId,
+    clock: Clock,
+    /// Log every this many steps (0: never), next at `next`.
+    every: u64,
+    next: u64,
+    /// `K`.
+    steps: u64,
+    /// Frames handed to the transport, per channel (in [`Channel::ALL`] order).
+    sent: [u64; Channel::ALL.len()],
+    /// Plant: `sum z1(k)^2` over its rows so far, `z1 = y - yd`, and the rows summed.
+    sum: f64,
+    summed: u64,
+    /// Plant: the rows of its report already summed (they stay there until drained).
+    seen: usize,
+    /// The scenario, for `yd(k)`.
+    scenario: Scenario,
+}
+
+impl Progress {
+    fn new(s: &Scenario, node: NodeId, clock: Clock, every: u64) -> Self {
+        Self { node, clock, every, next: every, steps: s.steps, sent: [0; Channel::ALL.len()], sum: 0.0, summed: 0, seen: 0, scenario: s.clone() }
+    }
+
+    fn sent(&mut self, channel: Channel) {
+        if let Some(i) = Channel::ALL.iter().position(|&c| c == channel) {
+            self.sent[i] += 1;
+        }
+    }
+
+    /// Sums the plant's new rows and logs a line if a multiple of `every` steps is done.
+    fn observe(&mut self, report: &NodeReport) {
+        if let Rows::Plant(t) = &report.rows {
+            for r in &t.heads()[self.seen..] {
+                let z1 = r.y - self.scenario.yd(r.k);
+                self.sum += z1 * z1;
+                self.summed += 1;
+            }
+            self.seen = t.len();
+        }
+        if self.every > 0 && report.steps >= self.next {
+            self.next = (report.steps / self.every + 1) * self.every;
+            tracing::info!("{} node: step {} of {}; sent {}{}", self.node.name(), report.steps, self.steps, self.frames(), self.mste("MSTE so far"));
+        }
+    }
+
+    /// The report's rows were drained.
+    fn drained(&mut self) {
+        self.seen = 0;
+    }
+
+    /// `12 frames on output, 1 frame on start`: the frames sent on each channel the node publishes.
+    fn frames(&self) -> String {
+        let on = self.node.publishes(self.clock).map(|c| {
+            let i = Channel::ALL.iter().position(|&a| a == c).unwrap_or(0);
+            format!("{} on {c}", count(self.sent[i], "frame"))
+        });
+        on.collect::<Vec<_>>().join(", ")
+    }
+
+    /// Plant: `; MSTE so far 0.0123`, `(1/k) sum z1(k)^2` over its steps so far.
+    fn mste(&self, label: &str) -> String {
+        match self.node {
+            NodeId::Plant if self.summed > 0 => format!("; {label} {:.6}", self.sum / self.summed as f64),
+            _ => String::new(),
+        }
+    }
+
+    /// The final line: steps, events (observer), and frames sent and received per channel.
+    fn ended(&self, report: &NodeReport) -> String {
+        let list = |counts: &std::collections::BTreeMap<Channel, proto::report::Count>| {
+            let each: Vec<String> = counts.iter().map(|(c, n)| format!("{} ({} bytes) on {c}", count(n.messages, "frame"), n.bytes)).collect();
+            if each.is_empty() { "nothing".to_string() } else { each.join(", ") }
+        };
+        let events = match report.node {
+            NodeId::Observer => format!(", {}", count(report.sent.get(&Channel::Event).map_or(0, |c| c.messages), "event")),
+            _ => String::new(),
+        };
+        format!(
+            "{} node ended after {} of {}{events}{}; sent {}; received {}",
+            report.node.name(),
+            count(report.steps, "step"),
+            self.steps,
+            self.mste("MSTE"),
+            list(&report.sent),
+            list(&report.received)
+        )
+    }
+}
+
+/// A figure of the process's memory from `/proc/self/status` (`VmHWM:`, ...), in kB; 0 if it
+/// does not say.
+fn status_kb(field: &str) -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let line = status.lines().find_map(|l| l.strip_prefix(field));
+    line.and_then(|l| l.trim().trim_end_matches("kB").trim().parse().ok()).unwrap_or(0)
+}
+
+/// Without a launcher (nodes started by hand) nobody else removes the run's files: the node that
+/// ends last does, once no other node of the run is alive (waiting at most `patience`).
+fn clean_if_last(args: &NodeArgs, patience: Duration) {
+    let Ok(scope) = RunScope::new(&args.run_id) else { return };
+    let until = Instant::now() + patience;
+    while scope.live_nodes() > 0 && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    if scope.live_nodes() > 0 {
+        return;
+    }
+    if let Err(e) = scope.cleanup() {
+        tracing::warn!("cleaning up run {}: {e}", args.run_id);
+    }
+}

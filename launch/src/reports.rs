@@ -1,0 +1,81 @@
+//! The `.report` files and row streams that node processes leave in `--out DIR`, read back:
+//! what `etcnet report` prints for nodes started by hand, the same summary as `etcnet run`'s.
+//! The rows are joined and summed as they are read, never held.
+
+use std::path::Path;
+
+use proto::report::NodeReport;
+use proto::{Clock, NodeId, Pattern};
+
+use sim::joined::{RunSummary, Timing, pacing, timing};
+use sim::links::links;
+use crate::stream::Streams;
+use sim::summary::Summed;
+
+/// The three nodes' reports in `dir` (`plant.report`, ...), in [`NodeId::ALL`] order.
+pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
+    NodeId::ALL
+        .iter()
+        .map(|node| {
+            let path = dir.join(format!("{}.report", node.name()));
+            let bytes = std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            let report = NodeReport::from_bytes(&bytes).map_err(|e| format!("{}: not a node report: {e}", path.display()))?;
+            if report.node != *node {
+                return Err(format!("{}: the report of the {}", path.display(), report.node.name()));
+            }
+            Ok(report)
+        })
+        .collect()
+}
+
+/// What the reports and row streams of one run in `dir` add up to (no baseline: that is a
+/// second run).
+pub fn summary(dir: &Path) -> Result<RunSummary, String> {
+    let reports = read_dir(dir)?;
+    let mut streams = Streams::open(dir)?;
+    let mut summed = Summed::default();
+    streams.by_ref().for_each(|r| summed.add(&r));
+    let (timings, broken) = streams.timings();
+    let [plant, observer, controller] = &reports[..] else {
+        return Err(format!("expected the reports of the three nodes, got {}", reports.len()));
+    };
+    let info = |r: &NodeReport| r.run.clone().ok_or_else(|| format!("the {}'s report does not say which run it is of", r.node.name()));
+    let run = info(plant)?;
+    for r in [observer, controller] {
+        let other = info(r)?;
+        if other.run_id != run.run_id {
+            return Err(format!("the {}'s report is of run {}, the plant's of run {}", r.node.name(), other.run_id, run.run_id));
+        }
+    }
+    let refs = [plant, observer, controller];
+    let records = summed.records();
+    let error = refs
+        .iter()
+        .find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())))
+        .or(broken)
+        .or_else(|| {
+            // In real time a node woken too late for a step skips it: no record, no failure.
+            (run.clock == Clock::Lockstep && records != run.steps).then(|| format!("the nodes logged {records} of {} steps", run.steps))
+        });
+    Ok(RunSummary {
+        scenario: run.scenario,
+        pattern: Pattern::Networked.to_string(),
+        clock: run.clock,
+        run_id: run.run_id,
+        figures: summed.figures(),
+        error,
+        time_triggered: None,
+        decided_steps: observer.steps,
+        links: links(&refs),
+        pacing: pacing(&refs, run.clock),
+        event_link_savings: None,
+        observer_host_savings: None,
+        hosts: None,
+        warning: None,
+        realtime: (run.clock == Clock::Realtime).then(|| Timing {
+            skipped_steps: run.steps.saturating_sub(records),
+            ..timing(&refs, &timings, run.period as f64 / 1e6)
+        }),
+        knobs: refs.iter().filter(|r| !r.knobs.is_empty()).map(|r| (r.node.name().to_string(), r.knobs.clone())).collect(),
+    })
+}

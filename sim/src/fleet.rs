@@ -1,0 +1,170 @@
+//! `etcnet fleet`: many independent loops (each its own plant, observer and controller machine,
+//! as `etcnet sim --pattern networked` wires them) whose event links share one medium
+//! (`proto::medium`, `transport::medium`), lock-step, in one process.
+//!
+//! A step of the fleet: every loop runs, in parallel (rayon), up to its observer's tick of the
+//! step, its event frames held at its [`Gate`]; the medium arbitrates the frames of all loops
+//! (sequentially: it is the one sync point of the step); then every loop, in parallel again, is
+//! granted its frames, the controller acts, and the loop runs up to the next step's tick. Each
+//! loop keeps running sums, never its trace: memory grows with the loops, not with the steps.
+
+pub mod summary;
+pub mod sweep;
+pub mod vary;
+
+use std::cell::Cell;
+use std::ops::ControlFlow;
+
+use anyhow::{Context, Result};
+use controller_node::ControllerNode;
+use observer_node::ObserverNode;
+use plant_node::PlantNode;
+pub use proto::medium::MediumCount;
+use proto::medium::MediumConfig;
+use proto::{Machine, NodeId, Override, Scenario, Time};
+use rayon::prelude::*;
+use transport::endpoint::Endpoint;
+use transport::link::Lossy;
+use transport::medium::{Arbiter, Claim, Gate};
+use transport::memory::{Hub, Memory};
+
+use crate::joined::Joiner;
+use crate::simulate::{PACE, settle};
+use crate::trajectory::{Divergence, find_divergence};
+use crate::summary::{Figures, Tally};
+use crate::trace::Record;
+
+pub use vary::Vary;
+
+/// Below this many loops a step runs on one thread: a pool's hand-off costs more than a loop.
+const MIN_PER_THREAD: usize = 64;
+
+/// The scenarios of a fleet's loops: `set` then each `--vary`'s value for the loop, the `--vary`
+/// rules drawn under `seed` (`vary`). Loaded in parallel; the first refusal is the error, naming
+/// the loop and the key.
+pub fn scenarios(name: &str, set: &[Override], vary: &[Vary], loops: usize, seed: u64) -> Result<Vec<Scenario>> {
+    if loops == 0 {
+        anyhow::bail!("--loops 0: a fleet has at least one loop");
+    }
+    if vary.is_empty() {
+        let s = Scenario::load(name, set)?;
+        return Ok(vec![s; loops]);
+    }
+    let values: Vec<Vec<String>> = vary.iter().enumerate().map(|(j, v)| v.values(loops, seed, j as u64)).collect();
+    (0..loops)
+        .into_par_iter()
+        .map(|i| {
+            let mut o = set.to_vec();
+            for (v, values) in vary.iter().zip(&values) {
+                let text = format!("{}={}", v.key, values[i]);
+                o.push(text.parse().map_err(|e: String| anyhow::anyhow!("--vary {v}: loop {i}: {e}"))?);
+            }
+            let here = || format!("--vary {}: loop {i}", vary.iter().map(Vary::to_string).collect::<Vec<_>>().join(" --vary "));
+            Scenario::load(name, &o).with_context(here)
+        })
+        .collect()
+}
+
+/// One loop of the fleet: its three machines over their in-memory transports behind its link
+/// model, the observer's behind the medium's [`Gate`], and its running sums.
+struct Member {
+    plant: (PlantNode, Endpoint<Lossy<Memory>>),
+    observer: (ObserverNode, Endpoint<Gate<Lossy<Memory>>>),
+    controller: (ControllerNode, Endpoint<Lossy<Memory>>),
+    clock: Cell<Time>,
+    rows: Joiner,
+    tally: Tally,
+    divergence: Option<Divergence>,
+    /// With `trace`: every record (tests; memory grows with the steps).
+    records: Option<Vec<Record>>,
+    ended: bool,
+}
+
+impl Member {
+    fn new(s: &Scenario, trace: bool) -> Self {
+        let hub = Hub::new();
+        let lossy = |node| Lossy::new(hub.attach(node, PACE.clock), &s.link, node, &PACE);
+        let mut m = Self {
+            plant: (PlantNode::new(s, PACE), Endpoint::new(lossy(NodeId::Plant), s.n)),
+            observer: (ObserverNode::new(s, PACE), Endpoint::new(Gate::new(lossy(NodeId::Observer)), s.n)),
+            controller: (ControllerNode::new(s, PACE), Endpoint::new(lossy(NodeId::Controller), s.n)),
+            clock: Cell::new(0),
+            rows: Joiner::default(),
+            tally: Tally::default(),
+            divergence: None,
+            records: trace.then(Vec::new),
+            ended: false,
+        };
+        m.plant.0.start(0);
+        m.observer.0.start(0);
+        m.controller.0.start(0);
+        m
+    }
+
+    fn gate(&mut self) -> &mut Gate<Lossy<Memory>> {
+        self.observer.1.transport()
+    }
+
+    /// Runs the loop until it waits for the medium (its observer has ticked the step) or has
+    /// ended: every node done, one failed, or a signal diverged.
+    fn advance(&mut self) {
+        let (tally, divergence, records) = (&mut self.tally, &mut self.divergence, &mut self.records);
+        let mut take = |r: &Record| {
+            tally.add(r);
+            *divergence = find_divergence(r);
+            if let Some(kept) = records {
+                kept.push(r.clone());
+            }
+            if divergence.is_some() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        };
+        let settled = settle(&mut self.plant, &mut self.observer, &mut self.controller, &self.clock, Some(&mut self.rows), &mut take);
+        self.ended = !settled || !self.gate().ticked();
+    }
+
+    fn claim(&mut self) -> Claim {
+        let waiting = if self.ended { 0 } else { self.gate().waiting() };
+        Claim { waiting, margin: self.observer.0.margin() }
+    }
+
+    fn grant(&mut self, frames: usize, overflow: proto::medium::Overflow) {
+        // The in-memory transport fails only on a channel the node does not publish: a bug.
+        self.gate().grant(frames, overflow).expect("the observer sends on its own channels");
+        self.advance();
+    }
+
+    fn result(mut self) -> LoopResult {
+        let held = self.gate().waiting() as u64;
+        let medium = self.gate().counts();
+        LoopResult {
+            figures: self.tally.figures(self.divergence.as_ref().map(Divergence::to_string)),
+            medium: MediumCount { offered: medium.offered, delivered: medium.delivered, dropped: medium.dropped, delayed: medium.delayed, held },
+            records: self.records.unwrap_or_default(),
+        }
+    }
+}
+
+/// One loop's run.
+#[derive(Debug, Clone)]
+pub struct LoopResult {
+    pub figures: Figures,
+    pub medium: MediumCount,
+    /// Its trace, if the fleet was run with `trace`.
+    pub records: Vec<Record>,
+}
+
+/// Runs the loops of `scenarios` on one medium, `medium`, lock-step, until every loop has ended;
+/// `tick` is called once a step (a progress bar). With `trace` each loop keeps its records.
+pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: impl Fn()) -> Vec<LoopResult> {
+    let mut members: Vec<Member> = scenarios.par_iter().with_min_len(MIN_PER_THREAD).map(|s| Member::new(s, trace)).collect();
+    members.par_iter_mut().with_min_len(MIN_PER_THREAD).for_each(Member::advance);
+    let mut arbiter = Arbiter::new(medium.protocol, medium.capacity);
+    let (mut claims, mut grants) = (Vec::with_capacity(members.len()), Vec::with_capacity(members.len()));
+    while members.iter().any(|m| !m.ended) {
+        claims.clear();
+        claims.extend(members.iter_mut().map(Member::claim));
+        arbiter.arbitrate(&claims, &mut grants);
+        members.par_iter_mut().zip(&grants).with_min_len(MIN_PER_THREAD).filter(|(m, _)| !m.ended).for_each(|(m, &g)| m.grant(g, medium.overflow));
+        tick();
+    }
+    members.into_iter().map(Member::result).collect()
+}

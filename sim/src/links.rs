@@ -1,0 +1,122 @@
+//! What each link carried, as both of its ends counted it, and what each host's interface
+//! carried on namespaced hosts.
+
+use std::net::Ipv4Addr;
+
+use proto::report::{Count, NodeReport};
+use proto::{Channel, Link, NodeId};
+use serde::Serialize;
+
+/// One link, one direction, as both of its ends counted it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LinkCount {
+    pub from: NodeId,
+    pub to: NodeId,
+    pub channel: Channel,
+    /// Frames the sender sent on the link's channel (each reaches every subscriber), and their
+    /// bytes (the whole frame: header and bincode payload): what the node offered the link.
+    pub sent: Count,
+    /// Of those, frames the link model lost (`docs/NETWORK.md`).
+    pub dropped: u64,
+    /// Frames it held back: delivered late, or not at all if the run ended first.
+    pub delayed: u64,
+    /// Frames the receiver took off the channel, rejected ones included.
+    pub received: Count,
+    /// Frames that failed to decode at the receiver.
+    pub rejected: u64,
+    /// Well-formed frames older than the receiver needed, discarded.
+    pub stale: u64,
+}
+
+/// Frames a channel that is not a link carried, as its sender counted them.
+pub(crate) fn sent(reports: &[&NodeReport], channel: Channel) -> Count {
+    reports.iter().find(|r| r.node == channel.publisher()).and_then(|r| r.sent.get(&channel).copied()).unwrap_or_default()
+}
+
+/// A per-channel figure of the channel's publisher.
+fn of_sender(reports: &[&NodeReport], channel: Channel, figure: impl Fn(&NodeReport) -> Option<u64>) -> u64 {
+    reports.iter().find(|r| r.node == channel.publisher()).and_then(|r| figure(r)).unwrap_or(0)
+}
+
+/// The per-link counts from the nodes' reports.
+pub fn links(reports: &[&NodeReport]) -> Vec<LinkCount> {
+    let of = |node: NodeId| reports.iter().find(|r| r.node == node);
+    Link::all()
+        .map(|l| {
+            let to = of(l.to);
+            LinkCount {
+                from: l.from,
+                to: l.to,
+                channel: l.channel,
+                sent: sent(reports, l.channel),
+                dropped: of_sender(reports, l.channel, |r| r.dropped.get(&l.channel).copied()),
+                delayed: of_sender(reports, l.channel, |r| r.delayed.get(&l.channel).copied()),
+                received: to.and_then(|r| r.received.get(&l.channel).copied()).unwrap_or_default(),
+                rejected: to.and_then(|r| r.rejected.get(&l.channel).copied()).unwrap_or(0),
+                stale: to.and_then(|r| r.stale.get(&l.channel).copied()).unwrap_or(0),
+            }
+        })
+        .collect()
+}
+
+/// One line per link: what its sender sent, what the link model dropped and held back, what its
+/// receiver took, rejected and discarded as stale.
+pub fn links_table(links: &[LinkCount]) -> String {
+    let mut out = format!(
+        "{:<9}{:<24}{:>9}{:>11}{:>9}{:>9}{:>10}{:>10}{:>7}\n",
+        "channel", "link", "sent", "bytes", "dropped", "delayed", "received", "rejected", "stale"
+    );
+    for l in links {
+        out += &format!(
+            "{:<9}{:<24}{:>9}{:>11}{:>9}{:>9}{:>10}{:>10}{:>7}\n",
+            l.channel.service(),
+            format!("{} -> {}", l.from.name(), l.to.name()),
+            l.sent.messages,
+            l.sent.bytes,
+            l.dropped,
+            l.delayed,
+            l.received.messages,
+            l.rejected,
+            l.stale
+        );
+    }
+    out
+}
+
+/// The event link's count in `links`.
+pub fn event_link(links: &[LinkCount]) -> Count {
+    links.iter().find(|l| (l.from, l.to, l.channel) == (Link::EVENT.from, Link::EVENT.to, Link::EVENT.channel)).map_or_else(Count::default, |l| l.sent)
+}
+
+/// What one host's interface carried: every frame of TCP/IP and Zenoh, both ways.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    pub tx_bytes: u64,
+    pub tx_packets: u64,
+    pub rx_bytes: u64,
+    pub rx_packets: u64,
+}
+
+impl Counters {
+    /// What was carried since `before`.
+    pub fn since(self, before: Counters) -> Counters {
+        Counters {
+            tx_bytes: self.tx_bytes - before.tx_bytes,
+            tx_packets: self.tx_packets - before.tx_packets,
+            rx_bytes: self.rx_bytes - before.rx_bytes,
+            rx_packets: self.rx_packets - before.rx_packets,
+        }
+    }
+}
+
+/// One node's host and what its interface carried during a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Wire {
+    pub node: NodeId,
+    pub namespace: String,
+    pub interface: &'static str,
+    pub address: Ipv4Addr,
+    #[serde(flatten)]
+    pub counters: Counters,
+}
+
