@@ -15,7 +15,8 @@ use std::collections::VecDeque;
 
 use proto::divergence::scalar;
 use proto::machine::{Outbox, after};
-use proto::report::{Clock, ControllerRow, NodeReport, Rows};
+use proto::Clock;
+use proto::report::{ControllerRow, NodeReport, Rows};
 use proto::{Channel, Event, Fault, Machine, Msg, NodeId, Pace, Pattern, Scenario, Start, Status, Tick, Time};
 
 use crate::{Controller, Receipt};

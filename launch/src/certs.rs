@@ -3,11 +3,16 @@
 //! signed by that authority. The authority's private key is never written: once the nodes'
 //! certificates exist nobody can sign another, so a node accepts these peers and no one else.
 
+#[cfg(feature = "zenoh")]
 use std::io::Write;
+#[cfg(feature = "zenoh")]
 use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
+#[cfg(feature = "zenoh")]
+use anyhow::{Context, bail};
+#[cfg(feature = "zenoh")]
 use rcgen::{BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair, KeyUsagePurpose};
 
 /// The authority's certificate in a credentials directory.
@@ -43,6 +48,7 @@ impl std::str::FromStr for Host {
 
 /// Makes a new authority and a certificate and key for each of `hosts` in `dir` (created,
 /// private, if missing): [`CA`], and [`files`] per host. Returns the files written.
+#[cfg(feature = "zenoh")]
 pub fn make(dir: &Path, hosts: &[Host]) -> Result<Vec<PathBuf>> {
     if hosts.is_empty() {
         bail!("no host to make a certificate for");
@@ -80,6 +86,7 @@ pub fn make(dir: &Path, hosts: &[Host]) -> Result<Vec<PathBuf>> {
 }
 
 /// Writes `bytes` to `path` with permissions `mode` (also when it existed with others).
+#[cfg(feature = "zenoh")]
 fn write(path: &Path, bytes: &[u8], mode: u32) -> Result<()> {
     use std::os::unix::fs::PermissionsExt;
     let mut file = std::fs::OpenOptions::new()
@@ -93,7 +100,13 @@ fn write(path: &Path, bytes: &[u8], mode: u32) -> Result<()> {
     file.write_all(bytes).with_context(|| format!("cannot write {}", path.display()))
 }
 
-#[cfg(test)]
+/// Certificates are for Zenoh's TLS, which this build leaves out.
+#[cfg(not(feature = "zenoh"))]
+pub fn make(_dir: &Path, _hosts: &[Host]) -> Result<Vec<PathBuf>> {
+    anyhow::bail!(crate::NO_ZENOH)
+}
+
+#[cfg(all(test, feature = "zenoh"))]
 mod tests {
     use super::*;
 

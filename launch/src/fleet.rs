@@ -30,6 +30,7 @@ use tokio::sync::watch;
 use transport::RunScope;
 use transport::iox2::{GoSend, Line, Switchboard};
 use transport::medium::{Arbiter, Bus, Claim, GoSender, MediumLine};
+#[cfg(feature = "zenoh")]
 use transport::zenoh::medium::MediumSession;
 
 use crate::launcher::{FleetLink, LaunchOptions, Launched, fresh_run_id, launch_run};
@@ -89,7 +90,6 @@ fn iox2_ends(run_ids: &[String]) -> Result<Vec<(Line, GoSend)>, String> {
 /// Zenoh session); with the endpoint the nodes connect to (Zenoh). A send that cannot be queued
 /// for `timeout` ends the session with that node.
 pub fn open_ends(run_ids: &[String], network: &Network, timeout: Duration) -> Result<(Ends, Option<String>), String> {
-    let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
     let endpoint = match network {
         Network::Iceoryx2 => {
             let boxed = |(line, go): (Line, GoSend)| (Box::new(line) as Box<dyn MediumLine>, Box::new(go) as Box<dyn GoSender>);
@@ -104,6 +104,13 @@ pub fn open_ends(run_ids: &[String], network: &Network, timeout: Duration) -> Re
             netns::ARBITER.to_string()
         }
     };
+    zenoh_ends(run_ids, endpoint, timeout)
+}
+
+/// The arbiter's ends over one Zenoh session listening at `endpoint`.
+#[cfg(feature = "zenoh")]
+fn zenoh_ends(run_ids: &[String], endpoint: String, timeout: Duration) -> Result<(Ends, Option<String>), String> {
+    let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
     let session = MediumSession::listen(transport::zenoh::endpoint(&endpoint)?, timeout).map_err(|e| e.to_string())?;
     let mut ends: Ends = Vec::with_capacity(run_ids.len());
     for (i, id) in run_ids.iter().enumerate() {
@@ -111,6 +118,11 @@ pub fn open_ends(run_ids: &[String], network: &Network, timeout: Duration) -> Re
         ends.push((Box::new(line), Box::new(session.go_send(id).map_err(at(i))?)));
     }
     Ok((ends, Some(endpoint)))
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn zenoh_ends(_: &[String], _: String, _: Duration) -> Result<(Ends, Option<String>), String> {
+    Err(crate::NO_ZENOH.into())
 }
 
 /// Loop `i`'s run id in fleet `fleet_id`.
@@ -134,7 +146,7 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
     let arbiter = medium.map(|m| {
         let (ids, stop, ended, network) = (ids.clone(), stop.subscribe(), Arc::clone(&ended), network.clone());
         let timeout = opts.iter().map(|o| o.timeout).max().unwrap_or_default();
-        let peer_timeout = Duration::from_millis(opts.iter().map(|o| o.peer_timeout_ms).max().unwrap_or_default());
+        let peer_timeout = Duration::from_millis(opts.iter().map(|o| o.pace.peer_timeout_ms).max().unwrap_or_default());
         std::thread::spawn(move || {
             let stopped = || stop.borrow().is_some();
             let ended = |i: usize| ended[i].load(Ordering::Acquire);

@@ -12,7 +12,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
-use proto::{Clock, NodeId};
+use proto::NodeId;
 use proto::report::NodeReport;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
@@ -22,6 +22,7 @@ use tokio::sync::{mpsc, watch};
 use sim::links::Wire;
 use sim::joined::Timings;
 use crate::network::{Network, Placement};
+use crate::pace::PaceArgs;
 use sim::summary::Summed;
 use sim::trace::Record;
 
@@ -32,15 +33,8 @@ pub struct LaunchOptions {
     pub program: PathBuf,
     /// The resolved scenario, as TOML.
     pub scenario_toml: String,
-    pub clock: Clock,
-    pub period_ms: f64,
-    /// The controller's offset inside the period, as a fraction of it.
-    pub offset: f64,
-    pub peer_timeout_ms: u64,
-    /// How the nodes wait for their next frame.
-    pub wait: transport::Wait,
-    /// Real-time knobs for every node; a CPU list is dealt out, one CPU per node, round robin.
-    pub rt: crate::rt::RtArgs,
+    /// The pace every node is started with (a CPU list dealt out, one CPU per node).
+    pub pace: PaceArgs,
     /// The transport and where the nodes run.
     pub network: Network,
     /// Zenoh: mutual TLS with credentials made for the run (in its private directory).
@@ -197,13 +191,7 @@ fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, di
         .arg("--scenario")
         .arg(dir.join("scenario.toml"))
         .args(["--run-id", run_id])
-        .args(["--clock", match opts.clock {
-            Clock::Lockstep => "lockstep",
-            Clock::Realtime => "realtime",
-        }])
-        .args(["--period-ms", &opts.period_ms.to_string()])
-        .args(["--offset", &opts.offset.to_string()])
-        .args(["--peer-timeout-ms", &opts.peer_timeout_ms.to_string()])
+        .args(opts.pace.node_args(node))
         .args(place.flags(node))
         .arg("--out")
         .arg(dir)
@@ -221,17 +209,6 @@ fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, di
     }
     if std::env::var_os("RUST_LOG").is_none() {
         cmd.env("RUST_LOG", "warn");
-    }
-    cmd.args(["--wait", opts.wait.as_str()]);
-    if let Some(p) = opts.rt.rt_priority {
-        cmd.args(["--rt-priority", &p.to_string()]);
-    }
-    if let Some(cpus) = opts.rt.cpus.as_ref().filter(|c| !c.0.is_empty()) {
-        let i = NodeId::ALL.iter().position(|&n| n == node).unwrap_or(0);
-        cmd.args(["--cpus", &cpus.0[i % cpus.0.len()].to_string()]);
-    }
-    if opts.rt.lock_memory {
-        cmd.arg("--lock-memory");
     }
     if opts.medium {
         cmd.arg("--medium");
@@ -355,12 +332,12 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
     let deadline = tokio::time::sleep(opts.timeout);
     tokio::pin!(deadline);
     // After the first failure or a stop, the others get this long to notice and end on their own.
-    let grace = Duration::from_millis(opts.peer_timeout_ms) + Duration::from_secs(2);
+    let grace = Duration::from_millis(opts.pace.peer_timeout_ms) + Duration::from_secs(2);
     let mut escalate: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
     // A peer of a failed node notices within its peer timeout; a node still running after that
     // (and a moment to exit) waits on something that will not come, e.g. a peer that died while
     // the run was starting: it is told to stop.
-    let patience = Duration::from_millis(opts.peer_timeout_ms) + Duration::from_millis(300);
+    let patience = Duration::from_millis(opts.pace.peer_timeout_ms) + Duration::from_millis(300);
     let mut hurry: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
     let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
     let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];

@@ -12,9 +12,17 @@ pub mod live;
 pub mod netns;
 pub mod network;
 pub mod node;
+pub mod pace;
 pub mod reports;
 pub mod rt;
 pub mod stop;
 pub mod stream;
 
 pub use launcher::{LaunchOptions, Launched, fresh_run_id, launch};
+pub use pace::PaceArgs;
+
+/// Whether this build has the Zenoh transport (cargo feature `zenoh`).
+pub const ZENOH: bool = cfg!(feature = "zenoh");
+
+/// What a command that needs Zenoh says in a build without it.
+pub const NO_ZENOH: &str = "the Zenoh transport is not in this build: rebuild etcnet with the cargo feature `zenoh` (cargo run --release --features zenoh -- ...)";

@@ -21,127 +21,143 @@ use transport::iox2::{GoWait, Iox2, Line};
 use transport::link::Lossy;
 use transport::medium::{AfterGo, Consulted, GoReceiver, MediumLine, Reserved};
 use transport::tap::{Tap, Traced};
+#[cfg(feature = "zenoh")]
 use transport::zenoh::medium::MediumSession;
+#[cfg(feature = "zenoh")]
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
 
 use record::NodeRecorder;
 use record::log::{Header, Run, TimeBase};
+use crate::pace::PaceArgs;
 use crate::stream::{CHUNK, RowSink};
 use sim::summary::count;
 
 /// The transport between the nodes.
-#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Backend {
     /// iceoryx2 shared memory: the three nodes on one host.
     #[default]
     Iceoryx2,
-    /// Zenoh over TCP: each node on any host (see --listen, --connect).
+    /// Zenoh over TCP: each node on any host (see [`ZenohArgs`]).
     Zenoh,
 }
 
-/// Where a Zenoh node listens and whom it connects to.
-#[derive(clap::Args, Debug, Clone, Default)]
+impl Backend {
+    /// Its name on the command line: `iceoryx2` or `zenoh`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Iceoryx2 => "iceoryx2",
+            Backend::Zenoh => "zenoh",
+        }
+    }
+
+    /// Refuses a backend this build leaves out, naming the cargo feature that brings it.
+    pub fn check_built(self) -> Result<(), String> {
+        match self {
+            Backend::Zenoh if !crate::ZENOH => Err(crate::NO_ZENOH.to_string()),
+            _ => Ok(()),
+        }
+    }
+}
+
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "iceoryx2" => Ok(Backend::Iceoryx2),
+            "zenoh" => Ok(Backend::Zenoh),
+            _ => Err(format!("unknown transport `{s}` (expected iceoryx2 or zenoh)")),
+        }
+    }
+}
+
+/// Where a Zenoh node listens and whom it connects to, and its TLS credentials. Endpoints are
+/// as given (`tcp/10.0.0.2:7447`); the command line checks them ([`check_endpoint`]).
+#[derive(Debug, Clone, Default)]
 pub struct ZenohArgs {
-    /// Zenoh: listen on this endpoint, e.g. tcp/10.0.0.2:7447 (repeatable).
-    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint)]
-    pub listen: Vec<EndPoint>,
-    /// Zenoh: connect to a peer's endpoint, e.g. tcp/10.0.0.1:7447 (repeatable); retried until
-    /// the peer is there or the connect timeout passes.
-    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint)]
-    pub connect: Vec<EndPoint>,
-    /// Zenoh: its own json5 configuration for anything else (etcnet's defaults fill in what it
-    /// leaves unset; --listen and --connect replace its endpoints).
-    #[arg(long, value_name = "FILE.json5")]
+    /// Listen on these endpoints.
+    pub listen: Vec<String>,
+    /// Connect to these peers' endpoints; retried until the peer is there or the connect
+    /// timeout passes.
+    pub connect: Vec<String>,
+    /// Zenoh's own json5 configuration for anything else.
     pub zenoh_config: Option<PathBuf>,
-    /// Zenoh: mutual TLS, with this certificate authority's PEM file (see `etcnet certs`): only
-    /// peers holding a certificate it signed are let in; every endpoint is then tls/.
-    #[arg(long, value_name = "CA.pem", requires_all = ["tls_cert", "tls_key"])]
-    pub tls_ca: Option<PathBuf>,
-    /// Zenoh: this node's certificate (PEM; its address among the names), for --tls-ca.
-    #[arg(long, value_name = "CERT.pem", requires_all = ["tls_ca", "tls_key"])]
-    pub tls_cert: Option<PathBuf>,
-    /// Zenoh: this node's private key (PEM), for --tls-ca.
-    #[arg(long, value_name = "KEY.pem", requires_all = ["tls_ca", "tls_cert"])]
-    pub tls_key: Option<PathBuf>,
+    /// Mutual TLS: the certificate authority, this node's certificate and its private key (PEM).
+    pub tls: Option<Tls>,
+}
+
+/// Mutual TLS credentials of one node (`etcnet certs`).
+#[derive(Debug, Clone)]
+pub struct Tls {
+    pub ca: PathBuf,
+    pub cert: PathBuf,
+    pub key: PathBuf,
+}
+
+/// A Zenoh endpoint checked as the Zenoh transport takes it; without the feature, the error
+/// that names it.
+pub fn check_endpoint(endpoint: &str) -> Result<String, String> {
+    #[cfg(feature = "zenoh")]
+    return transport::zenoh::endpoint(endpoint).map(|_| endpoint.to_string());
+    #[cfg(not(feature = "zenoh"))]
+    return Err(format!("`{endpoint}`: {}", crate::NO_ZENOH));
 }
 
 impl ZenohArgs {
     fn given(&self) -> bool {
-        !self.listen.is_empty() || !self.connect.is_empty() || self.zenoh_config.is_some() || self.tls_ca.is_some()
+        !self.listen.is_empty() || !self.connect.is_empty() || self.zenoh_config.is_some() || self.tls.is_some()
     }
 
-    fn options(&self) -> transport::zenoh::Options {
-        let tls = match (&self.tls_ca, &self.tls_cert, &self.tls_key) {
-            (Some(ca), Some(cert), Some(key)) => Some(transport::zenoh::Tls { ca: ca.clone(), cert: cert.clone(), key: key.clone() }),
-            _ => None,
+    #[cfg(feature = "zenoh")]
+    fn options(&self) -> Result<transport::zenoh::Options, NodeError> {
+        let endpoints = |list: &[String]| -> Result<Vec<EndPoint>, NodeError> {
+            list.iter().map(|e| transport::zenoh::endpoint(e).map_err(NodeError::Argument)).collect()
         };
-        transport::zenoh::Options { listen: self.listen.clone(), connect: self.connect.clone(), config: self.zenoh_config.clone(), tls }
+        let tls = self.tls.as_ref().map(|t| transport::zenoh::Tls { ca: t.ca.clone(), cert: t.cert.clone(), key: t.key.clone() });
+        Ok(transport::zenoh::Options {
+            listen: endpoints(&self.listen)?,
+            connect: endpoints(&self.connect)?,
+            config: self.zenoh_config.clone(),
+            tls,
+        })
     }
 }
 
-/// The arguments every node takes. The launcher passes them all; by hand, only `--run-id` is
-/// needed (and the same `--scenario`, `--set` and `--clock` for all three).
-#[derive(clap::Args, Debug, Clone)]
+/// What a node is started with. The launcher gives them all; by hand, only `run_id` is needed
+/// (and the same scenario, overrides and clock for all three).
+#[derive(Debug, Clone)]
 pub struct NodeArgs {
     /// A shipped scenario's name or a path to a .toml file.
-    #[arg(long, default_value = "paper")]
     pub scenario: String,
-    /// Override a scenario key, e.g. trigger.kmax=3.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// Overrides of scenario keys.
     pub set: Vec<Override>,
     /// The run's id: the three nodes of one run share it, and no other run may.
-    #[arg(long)]
     pub run_id: String,
-    /// lockstep (deterministic) or realtime (the plant samples on the wall clock).
-    #[arg(long, default_value = "lockstep")]
-    pub clock: Clock,
-    /// The sampling period in real-time mode, in milliseconds.
-    #[arg(long, default_value_t = 10.0)]
-    pub period_ms: f64,
-    /// Real time: the controller acts on step k this long after its sampling instant, as a
-    /// fraction of the period; an event arriving later is late.
-    #[arg(long, default_value_t = 0.5)]
-    pub offset: f64,
-    /// A peer silent for this long is taken as lost, in milliseconds.
-    #[arg(long, default_value_t = 1000)]
-    pub peer_timeout_ms: u64,
+    pub pace: PaceArgs,
     /// How long to wait for the other nodes to come up, in milliseconds.
-    #[arg(long, default_value_t = 30000)]
     pub connect_timeout_ms: u64,
-    /// How to wait for the next frame over iceoryx2: blocking (sleep on the wake-up event),
-    /// busy-poll, or adaptive (poll with yields for an adaptive budget, then sleep) [default:
-    /// adaptive]. Zenoh's nodes block.
-    #[arg(long)]
-    pub wait: Option<Wait>,
-    #[command(flatten)]
-    pub rt: crate::rt::RtArgs,
     /// The transport between the nodes: the same for all three.
-    #[arg(long, value_enum, default_value_t = Backend::Iceoryx2)]
     pub transport: Backend,
-    #[command(flatten)]
     pub zenoh: ZenohArgs,
-    /// Write this node's report (counts) into this directory as <node>.report, and its part of
-    /// the trace and its timings as <node>.rows, streamed as the run goes (without it the node
-    /// keeps no rows).
-    #[arg(long)]
+    /// Write this node's report into this directory as <node>.report, and its part of the trace
+    /// and its timings as <node>.rows, streamed as the run goes (made if missing).
     pub out: Option<PathBuf>,
     /// Log the steps done and the frames sent every this many steps, at info (0: never).
-    #[arg(long, value_name = "N", default_value_t = 1000)]
     pub progress_every: u64,
     /// A node of a fleet's loop (`etcnet run --loops`): it begins at the fleet's go, and the
-    /// observer's event frames wait for the word of the fleet's arbiter (the scenario's
-    /// `[medium]`), asked over the run's medium channels (iceoryx2), or over Zenoh on a session
-    /// of their own to --medium-connect: each step's grant in lock-step, each frame's slot in
-    /// real time (iceoryx2 only).
-    #[arg(long)]
+    /// observer's event frames wait for the word of the fleet's arbiter.
     pub medium: bool,
-    /// With --medium over Zenoh: the fleet's arbiter's endpoint, e.g. tcp/10.78.0.254:7447.
-    #[arg(long, value_name = "ENDPOINT", value_parser = transport::zenoh::endpoint, requires = "medium")]
-    pub medium_connect: Option<EndPoint>,
+    /// With `medium` over Zenoh: the fleet's arbiter's endpoint.
+    pub medium_connect: Option<String>,
     /// Record every frame this node sends and receives, and the shell's calls into its state
-    /// machine, into DIR/<node>.rec (what `etcnet run --record` merges into MCAP).
-    #[arg(long, value_name = "DIR")]
+    /// machine, into DIR/<node>.rec (made if missing).
     pub record_dir: Option<PathBuf>,
 }
 
@@ -175,65 +191,45 @@ impl NodeError {
 
     /// 2 for bad input, 1 for everything else.
     fn exit_code(&self) -> u8 {
-        use transport::zenoh::ZenohError;
         match self {
             NodeError::Scenario(_) | NodeError::Argument(_) | NodeError::Link(..) => 2,
-            NodeError::Transport(transport::Error::Zenoh(ZenohError::Config { .. })) => 2,
+            #[cfg(feature = "zenoh")]
+            NodeError::Transport(transport::Error::Zenoh(transport::zenoh::ZenohError::Config { .. })) => 2,
             _ => 1,
         }
     }
 }
 
-/// The run's pace from the command line's values, checked: the message names the flag.
-pub fn pace(clock: Clock, period_ms: f64, offset: f64, peer_timeout_ms: u64) -> Result<Pace, String> {
-    if !(period_ms > 0.0 && period_ms <= 3.6e6) {
-        return Err(format!("--period-ms must be in (0, 3600000], got {period_ms}"));
-    }
-    if !(0.0..1.0).contains(&offset) {
-        return Err(format!("--offset must be in [0, 1), got {offset}"));
-    }
-    if !(1..=86_400_000).contains(&peer_timeout_ms) {
-        return Err(format!("--peer-timeout-ms must be in [1, 86400000], got {peer_timeout_ms}"));
-    }
-    if clock == Clock::Realtime && period_ms >= peer_timeout_ms as f64 {
-        return Err(format!("--period-ms {period_ms} must be shorter than --peer-timeout-ms {peer_timeout_ms}"));
-    }
-    let period = (period_ms * 1e6) as u64;
-    Ok(Pace { clock, period, offset: (period as f64 * offset) as u64, peer_timeout: peer_timeout_ms * 1_000_000 })
-}
-
 impl NodeArgs {
     /// The run's pace, checked.
     pub fn pace(&self) -> Result<Pace, NodeError> {
-        pace(self.clock, self.period_ms, self.offset, self.peer_timeout_ms).map_err(NodeError::Argument)
+        self.pace.pace().map_err(NodeError::Argument)
     }
 
     /// The node's transport, as the flags say.
     fn open(&self, node: NodeId) -> Result<Box<dyn Transport>, NodeError> {
         let scope = RunScope::new(&self.run_id)?;
-        let peer_timeout = Duration::from_millis(self.peer_timeout_ms);
+        let (clock, wait) = (self.pace.clock, self.pace.wait);
         match self.transport {
             Backend::Iceoryx2 if self.zenoh.given() => {
                 Err(NodeError::Argument("--listen, --connect, --zenoh-config and --tls-* need --transport zenoh".into()))
             }
-            Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, self.clock, self.wait.unwrap_or(Wait::DEFAULT))?)),
-            Backend::Zenoh if self.wait.is_some_and(|w| w != Wait::Blocking) => {
+            Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, clock, wait.unwrap_or(Wait::DEFAULT))?)),
+            Backend::Zenoh if wait.is_some_and(|w| w != Wait::Blocking) => {
                 Err(NodeError::Argument("--wait is for --transport iceoryx2".into()))
             }
+            #[cfg(feature = "zenoh")]
             Backend::Zenoh => {
-                let zenoh = Zenoh::open(&scope, node, self.clock, &self.zenoh.options(), peer_timeout)?;
+                let peer_timeout = Duration::from_millis(self.pace.peer_timeout_ms);
+                let zenoh = Zenoh::open(&scope, node, clock, &self.zenoh.options()?, peer_timeout)?;
                 wake_on_signal(zenoh.waker());
                 Ok(Box::new(zenoh))
             }
+            #[cfg(not(feature = "zenoh"))]
+            Backend::Zenoh => Err(NodeError::Argument(crate::NO_ZENOH.into())),
         }
     }
-}
 
-/// A fleet loop's node's ends of the medium: where it waits for the go, and (the observer's) its
-/// line to the arbiter.
-type MediumEnds = (Box<dyn GoReceiver>, Option<Box<dyn MediumLine>>);
-
-impl NodeArgs {
     /// The node's ends of the medium: over iceoryx2 in the run's own channels, over Zenoh on a
     /// session of their own to the arbiter (`--medium-connect`).
     fn medium_ends(&self, node: NodeId) -> Result<MediumEnds, NodeError> {
@@ -247,16 +243,25 @@ impl NodeArgs {
                     if observer { Some(Box::new(Line::open(&scope, "observer-medium", request, grant)?)) } else { None };
                 (Box::new(go), line)
             }
+            #[cfg(feature = "zenoh")]
             Some(arbiter) => {
-                let session = MediumSession::connect(arbiter.clone(), Duration::from_millis(self.peer_timeout_ms))?;
+                let arbiter = transport::zenoh::endpoint(arbiter).map_err(NodeError::Argument)?;
+                let session = MediumSession::connect(arbiter, Duration::from_millis(self.pace.peer_timeout_ms))?;
                 let line: Option<Box<dyn MediumLine>> =
                     if observer { Some(Box::new(session.line(&self.run_id, request, grant)?)) } else { None };
                 (Box::new(session.go_wait(&self.run_id, node)?), line)
             }
+            #[cfg(not(feature = "zenoh"))]
+            Some(_) => return Err(NodeError::Argument(crate::NO_ZENOH.into())),
         })
     }
 }
 
+/// A fleet loop's node's ends of the medium: where it waits for the go, and (the observer's) its
+/// line to the arbiter.
+type MediumEnds = (Box<dyn GoReceiver>, Option<Box<dyn MediumLine>>);
+
+#[cfg(feature = "zenoh")]
 /// A signal wakes a Zenoh node from its wait (iceoryx2's waits are interrupted by signals
 /// themselves), so that it sees the stop flag ([`crate::stop::flag`]) at once.
 fn wake_on_signal(waker: transport::zenoh::Waker) {
@@ -311,7 +316,7 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
     // them.
     if !args.medium {
         let lost_peer = result.as_ref().err().is_some_and(|e| !e.blames().is_empty());
-        clean_if_last(&args, if lost_peer { Duration::ZERO } else { Duration::from_millis(args.peer_timeout_ms) });
+        clean_if_last(&args, if lost_peer { Duration::ZERO } else { Duration::from_millis(args.pace.peer_timeout_ms) });
     }
     report.peak_rss_kb = status_kb("VmHWM:");
     report.anon_rss_kb = status_kb("RssAnon:");
@@ -326,14 +331,17 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
 }
 
 fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+    for dir in [&args.out, &args.record_dir].into_iter().flatten() {
+        sim::files::output_dir(dir).map_err(NodeError::Argument)?;
+    }
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
-    scenario.link.check_clock(args.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
+    scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
     match (args.medium, args.transport, &args.medium_connect) {
         (true, Backend::Zenoh, None) => {
             return Err(NodeError::Argument("--medium over --transport zenoh needs --medium-connect (the fleet's arbiter's endpoint)".into()));
         }
-        (true, Backend::Zenoh, Some(_)) if args.clock == Clock::Realtime => {
+        (true, Backend::Zenoh, Some(_)) if args.pace.clock == Clock::Realtime => {
             return Err(NodeError::Argument("--medium in real time is for --transport iceoryx2".into()));
         }
         (_, Backend::Iceoryx2, Some(_)) => return Err(NodeError::Argument("--medium-connect is for --transport zenoh".into())),
@@ -359,11 +367,11 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
     let medium = if args.medium { Some(args.medium_ends(node)?) } else { None };
-    let medium_timeout = Duration::from_millis(args.peer_timeout_ms);
+    let medium_timeout = Duration::from_millis(args.pace.peer_timeout_ms);
     let result = match (node, medium) {
         (NodeId::Plant, Some((go, _))) => drive(PlantNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report),
         (NodeId::Plant, None) => drive(PlantNode::new(s, pace), transport, s, r, args, report),
-        (NodeId::Observer, Some((go, Some(line)))) if args.clock == Clock::Realtime => {
+        (NodeId::Observer, Some((go, Some(line)))) if args.pace.clock == Clock::Realtime => {
             let transport = Reserved::new(transport, line, medium_timeout, crate::stop::requested);
             drive(ObserverNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report)
         }
@@ -433,12 +441,12 @@ fn drive(
     args: &NodeArgs,
     report: &mut NodeReport,
 ) -> Result<(), NodeError> {
-    machine.report().reserve(2 * CHUNK, args.clock);
+    machine.report().reserve(2 * CHUNK, args.pace.clock);
     let rows = match &args.out {
         Some(dir) => RowSink::create(dir, machine.report()).map_err(NodeError::Rows)?,
         None => RowSink::none(),
     };
-    let progress = Progress::new(s, machine.node(), args.clock, args.progress_every);
+    let progress = Progress::new(s, machine.node(), args.pace.clock, args.progress_every);
     let n = s.n;
     match recorder {
         None => shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report),
@@ -457,7 +465,7 @@ fn shell(mut machine: Watched<impl Machine>, mut endpoint: Endpoint<impl Transpo
     let result = endpoint::run(&mut machine, &mut endpoint, connect, crate::stop::flag(), || {
         let peers: Vec<&str> = NodeId::ALL.iter().filter(|&&p| p != node).map(|p| p.name()).collect();
         tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected to {}", node.name(), peers.join(" and "));
-        knobs = crate::rt::apply(&args.rt).iter().map(ToString::to_string).collect();
+        knobs = crate::rt::apply(&args.pace.knobs).iter().map(ToString::to_string).collect();
     });
     let rows = machine.rows.finish(machine.machine.report());
     *report = std::mem::replace(machine.report(), NodeReport::new(node));
@@ -470,7 +478,7 @@ fn shell(mut machine: Watched<impl Machine>, mut endpoint: Endpoint<impl Transpo
     // would hold the linger for the whole peer timeout.
     endpoint.transport().close_inputs();
     if result.is_ok() {
-        endpoint.transport().linger(Duration::from_millis(args.peer_timeout_ms));
+        endpoint.transport().linger(Duration::from_millis(args.pace.peer_timeout_ms));
     }
     result?;
     rows.map_err(NodeError::Rows)

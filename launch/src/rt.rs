@@ -6,18 +6,14 @@
 
 use serde::{Deserialize, Serialize};
 
-/// The knobs asked for on the command line.
-#[derive(clap::Args, Debug, Clone, Default)]
-pub struct RtArgs {
-    /// Run the node under SCHED_FIFO at this priority (1 to 99; needs CAP_SYS_NICE or root).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i32).range(1..=99))]
+/// The knobs asked for (`--rt-priority`, `--cpus`, `--lock-memory`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Knobs {
+    /// SCHED_FIFO at this priority (1 to 99; needs CAP_SYS_NICE or root).
     pub rt_priority: Option<i32>,
-    /// Pin the node to these CPUs, e.g. `1` or `0,2-3` (`etcnet run` deals one list out over
-    /// the three nodes, one CPU each, round robin).
-    #[arg(long, value_name = "LIST", value_parser = parse_cpus)]
+    /// Pin the node to these CPUs.
     pub cpus: Option<Cpus>,
-    /// Lock the node's memory (mlockall, current and future pages): no page faults to disk.
-    #[arg(long)]
+    /// Lock the node's memory (mlockall, current and future pages).
     pub lock_memory: bool,
 }
 
@@ -76,7 +72,7 @@ impl std::fmt::Display for Knob {
 /// warning). Call it once the node's memory is set up (its transport connected): pages are
 /// locked first, and the priority raised last, so that no set-up work (page faults, the shared
 /// memory's creation) runs at real-time priority and starves the kernel's own threads.
-pub fn apply(args: &RtArgs) -> Vec<Knob> {
+pub fn apply(args: &Knobs) -> Vec<Knob> {
     let mut knobs = Vec::new();
     if args.lock_memory {
         knobs.push(lock_memory());

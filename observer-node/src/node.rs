@@ -18,7 +18,8 @@
 
 use proto::divergence::components;
 use proto::machine::{Outbox, after};
-use proto::report::{Clock, NodeReport, ObserverRow, Rows};
+use proto::Clock;
+use proto::report::{NodeReport, ObserverRow, Rows};
 use proto::{Channel, Control, Fault, Machine, Msg, NodeId, Pace, Scenario, Status, Tick, Time};
 
 use crate::Sensor;

@@ -10,7 +10,8 @@
 
 use proto::divergence::components;
 use proto::machine::{Outbox, after};
-use proto::report::{Clock, NodeReport, PlantRow, Rows};
+use proto::Clock;
+use proto::report::{NodeReport, PlantRow, Rows};
 use proto::{Channel, Fault, Machine, Msg, NodeId, Output, Pace, Scenario, Start, Status, Time};
 
 use crate::Plant;

@@ -2,6 +2,7 @@
 //! types, codec and framing, the state-machine interface, scenario types, and the report each
 //! node leaves for the launcher.
 
+pub mod clock;
 pub mod codec;
 pub mod divergence;
 pub mod link;
@@ -15,6 +16,6 @@ pub mod topology;
 
 pub use machine::{Fault, Machine, Pace, Status, Time};
 pub use message::{Control, Event, Gap, Msg, Output, Start, Tick};
-pub use report::Clock;
+pub use clock::Clock;
 pub use scenario::{Override, Pattern, Scenario, ScenarioError, TriggerMode};
 pub use topology::{Channel, ChannelKind, Link, MediumChannel, NodeId};

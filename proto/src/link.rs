@@ -17,7 +17,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::report::Clock;
+use crate::clock::Clock;
 use crate::topology::Channel;
 
 /// The largest `delay`, in steps: a sender holds up to this many frames per channel, and the

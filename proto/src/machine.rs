@@ -14,7 +14,8 @@
 use std::collections::VecDeque;
 
 use crate::message::{Event, Msg};
-use crate::report::{Clock, NodeReport};
+use crate::clock::Clock;
+use crate::report::NodeReport;
 use crate::topology::{Channel, NodeId};
 
 /// A point in time: nanoseconds on a clock every node of the run shares (the shells use the

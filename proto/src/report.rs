@@ -6,28 +6,8 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::clock::Clock;
 use crate::topology::{Channel, NodeId};
-
-/// How the three processes keep time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Clock {
-    /// Each node waits for the message it needs next: deterministic, as fast as the transport.
-    Lockstep,
-    /// The plant samples on the wall clock at the period; the others use whatever has arrived.
-    Realtime,
-}
-
-impl std::str::FromStr for Clock {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "lockstep" => Ok(Clock::Lockstep),
-            "realtime" => Ok(Clock::Realtime),
-            _ => Err(format!("unknown clock `{s}` (expected lockstep or realtime)")),
-        }
-    }
-}
 
 /// Messages and bytes through one end of a channel.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]

@@ -120,7 +120,8 @@ impl<R: BufRead> Reader<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::{Clock, ObserverRow};
+    use crate::clock::Clock;
+    use crate::report::ObserverRow;
 
     #[test]
     fn drained_rows_read_back_bit_for_bit_and_a_cut_stream_ends_with_an_error() {

@@ -119,6 +119,16 @@ impl Drop for AtomicFile {
     }
 }
 
+/// Makes the output directory `dir`, and its parents, if it is missing. Something in the way
+/// that is not a directory is an error that names it.
+pub fn output_dir(dir: &Path) -> std::result::Result<(), String> {
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => Ok(()),
+        Ok(_) => Err(format!("{} is not a directory: it is in the way of the output directory", dir.display())),
+        Err(_) => std::fs::create_dir_all(dir).map_err(|e| format!("cannot make the output directory {}: {e}", dir.display())),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

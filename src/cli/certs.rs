@@ -21,6 +21,9 @@ pub struct CertsArgs {
 }
 
 pub fn main(args: CertsArgs) -> Result<(), Failure> {
+    if !launch::ZENOH {
+        return Err(Failure::input(anyhow::anyhow!(launch::NO_ZENOH)));
+    }
     let written = certs::make(&args.out, &args.hosts).map_err(Failure::failed)?;
     for f in written {
         println!("wrote {}", f.display());

@@ -45,6 +45,18 @@ pub(crate) struct OutputArgs {
     pub(crate) plots: Option<PathBuf>,
 }
 
+impl OutputArgs {
+    /// Makes the --plots directory now, so that a path in the way fails before the run.
+    pub(crate) fn make_dirs(&self) -> Result<(), Failure> {
+        self.plots.as_deref().map_or(Ok(()), output_dir)
+    }
+}
+
+/// Makes an output directory and its parents if missing; a path in the way is bad input.
+pub(crate) fn output_dir(dir: &std::path::Path) -> Result<(), Failure> {
+    sim::files::output_dir(dir).map_err(|e| Failure::input(anyhow::anyhow!(e)))
+}
+
 /// An error with the exit code it deserves.
 pub(crate) struct Failure {
     pub(crate) code: u8,

@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Context;
 use clap::Args;
 use sim::fleet::summary::{FleetSummary, peak_rss_mib};
 use sim::fleet::{self, Vary};
@@ -128,7 +127,7 @@ pub fn fleet_sweep(args: FleetSweepArgs) -> Result<(), Failure> {
     for (_, s) in &plan.schemes {
         link_for(&s[0], Clock::Lockstep)?;
     }
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    crate::cli::common::output_dir(&args.out)?;
     let progress = bar(sweep::fleets(&plan), "fleets");
     let rows = sweep::evaluate(&plan, || progress.inc(1));
     progress.finish_and_clear();

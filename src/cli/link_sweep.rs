@@ -3,14 +3,13 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::Context;
 use clap::Args;
 use launch::launcher::{LaunchOptions, launch};
 use sim::link_sweep::{self, Scheme};
 use sim::links::links;
 use sim::summary::Figures;
 use sim::sweep::Axis;
-use proto::{Clock, NodeId, Override, Scenario};
+use proto::{NodeId, Override, Scenario};
 
 use crate::cli::common::Failure;
 
@@ -48,7 +47,7 @@ pub struct LinkSweepArgs {
 pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
     let schemes = if args.schemes.is_empty() { link_sweep::default_schemes() } else { args.schemes };
     let plan = link_sweep::plan(schemes, &args.set, &args.axis, args.seeds, args.seed_from).map_err(Failure::input)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    crate::cli::common::output_dir(&args.out)?;
     let sweep = if args.processes {
         let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::failed(e.into()))?;
         let program = std::env::current_exe().map_err(|e| Failure::failed(e.into()))?;
@@ -73,12 +72,7 @@ fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path,
     let opts = LaunchOptions {
         program: program.to_path_buf(),
         scenario_toml: s.to_toml(),
-        clock: Clock::Lockstep,
-        period_ms: 10.0,
-        offset: 0.5,
-        peer_timeout_ms: 1000,
-        wait: transport::Wait::DEFAULT,
-        rt: launch::rt::RtArgs::default(),
+        pace: launch::PaceArgs::DEFAULT,
         network: launch::network::Network::Iceoryx2,
         tls: false,
         timeout: Duration::from_secs_f64(60.0 + s.steps as f64 * 1e-3),

@@ -11,6 +11,8 @@ pub mod certs;
 pub mod common;
 pub mod fleet;
 pub mod link_sweep;
+pub mod node;
+pub mod pace;
 pub mod plot;
 pub mod record;
 pub mod run;
@@ -51,7 +53,7 @@ enum Command {
     Bench(bench::BenchArgs),
     /// One node of a run as its own process: what `run` starts, and how to start the three by
     /// hand (same --run-id, --scenario, --set and --clock for all three).
-    Node(run::NodeCmd),
+    Node(node::NodeCmd),
     /// Feed one node's recorded inputs to its state machine and check its outputs bit for bit.
     Replay(record::ReplayArgs),
     /// What a recording holds: channels, counts, bytes, rates, steps, latencies, the scenario.
@@ -71,7 +73,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         None => run::run(run::RunArgs::parse_from(["etcnet run"])),
         Some(Command::Run(args)) => run::run(args),
-        Some(Command::Node(cmd)) => return run::node(cmd),
+        Some(Command::Node(cmd)) => return node::main(cmd),
         Some(Command::Sim(args)) => sim::main(args),
         Some(Command::Plot(args)) => plot::main(args),
         Some(Command::Sweep(args)) => sweep::main(args),

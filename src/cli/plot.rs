@@ -40,6 +40,7 @@ pub fn main(args: PlotArgs) -> Result<(), Failure> {
     }
     let a = read_trace(&args.trace).map_err(Failure::input)?;
     let b = args.compare.as_deref().map(read_trace).transpose().map_err(Failure::input)?;
+    crate::cli::common::output_dir(&args.out)?;
     let mut files = figures(Trace::records(&a).titled(labels[0].clone()), &args.out)?;
     if let Some(b) = &b {
         files.extend(compare(&a, b, [&labels[0], &labels[1]], &args.out)?);

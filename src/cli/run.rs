@@ -1,14 +1,13 @@
 //! `etcnet run` and the hidden `etcnet node`: the three-process system from the command line.
 
-use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::anyhow;
-use clap::{Args, Parser};
+use clap::Parser;
 use launch::launcher::{LaunchOptions, Launched, fresh_run_id, launch};
 use launch::network::Network;
-use launch::node::{Backend, NodeArgs};
+use launch::node::Backend;
 use sim::joined::{Baseline, RunSummary, Savings, Timing, WireSavings, pacing, table, timing};
 use sim::links::{event_link, links};
 use sim::summary::{Figures, tracking_warning};
@@ -17,6 +16,7 @@ use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern, Scenario};
 
 use crate::cli::common::{Failure, OutputArgs, ScenarioArgs, write_json};
+use crate::cli::pace::PaceFlags;
 
 mod fleet;
 
@@ -27,32 +27,12 @@ pub const DEFAULT_SCENARIO: &str = "paper_kmax";
 pub struct RunArgs {
     #[command(flatten)]
     scenario: ScenarioArgs,
-    /// lockstep: each node waits for what it needs (deterministic); realtime: the plant samples
-    /// on the wall clock every --period-ms, the controller acts on its own clock and the
-    /// observer with whatever has arrived.
-    #[arg(long, default_value = "lockstep")]
-    clock: Clock,
-    /// The sampling period in real-time mode, in milliseconds.
-    #[arg(long, default_value_t = 10.0)]
-    period_ms: f64,
-    /// Real time: the controller acts on step k this fraction of a period after its sampling
-    /// instant; an event that arrives later is late.
-    #[arg(long, default_value_t = 0.5)]
-    offset: f64,
-    /// A node whose peer is silent this long says so and exits, in milliseconds.
-    #[arg(long, default_value_t = 1000)]
-    peer_timeout_ms: u64,
+    #[command(flatten)]
+    pace: PaceFlags,
     /// Stop each run (the event-triggered one, then its baseline) after this many seconds
     /// (default: generous for the scenario and clock).
     #[arg(long)]
     timeout_s: Option<f64>,
-    /// How the nodes wait for their next frame over iceoryx2: blocking (sleep on the wake-up
-    /// event), busy-poll, or adaptive (poll with yields for an adaptive budget, then sleep)
-    /// [default: adaptive]. Zenoh's nodes block.
-    #[arg(long)]
-    wait: Option<transport::Wait>,
-    #[command(flatten)]
-    rt: launch::rt::RtArgs,
     /// Skip the time-triggered baseline run (then no savings are measured).
     #[arg(long)]
     no_baseline: bool,
@@ -60,8 +40,9 @@ pub struct RunArgs {
     /// this MCAP file (see `etcnet replay` and `etcnet inspect`).
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<std::path::PathBuf>,
-    /// The transport between the nodes: iceoryx2 (shared memory) or zenoh (TCP).
-    #[arg(long, value_enum, default_value_t = Backend::Iceoryx2)]
+    /// The transport between the nodes: iceoryx2 (shared memory) or zenoh (TCP; the cargo
+    /// feature `zenoh`).
+    #[arg(long, default_value_t = Backend::Iceoryx2)]
     transport: Backend,
     /// Where the nodes run: all on this host (zenoh: over loopback), or, with zenoh, each in its
     /// own network namespace made for the run (root only; both runs on the same hosts).
@@ -97,7 +78,8 @@ pub enum Hosts {
 
 /// The launcher's [`Network`] for the flags; namespaces are made here (exit 2 if they cannot be).
 fn network(args: &RunArgs) -> Result<Network, Failure> {
-    if let (Some(_), Some(cpus)) = (args.rt.rt_priority, &args.rt.cpus) {
+    args.transport.check_built().map_err(|e| Failure::input(anyhow!(e)))?;
+    if let (Some(_), Some(cpus)) = (args.pace.rt_priority, &args.pace.cpus) {
         let mut distinct = cpus.0.clone();
         distinct.sort_unstable();
         distinct.dedup();
@@ -108,7 +90,7 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
         }
     }
     match (args.transport, args.hosts) {
-        (Backend::Zenoh, _) if args.wait.is_some_and(|w| w != transport::Wait::Blocking) => {
+        (Backend::Zenoh, _) if args.pace.wait.is_some_and(|w| w != transport::Wait::Blocking) => {
             Err(Failure::input(anyhow!("--wait is for --transport iceoryx2")))
         }
         (Backend::Iceoryx2, Hosts::Netns) => Err(Failure::input(anyhow!("--hosts netns needs --transport zenoh"))),
@@ -122,18 +104,6 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
             hosts.map(|h| Network::ZenohNetns(Arc::new(h))).map_err(|e| Failure::input(e.into()))
         }
     }
-}
-
-#[derive(Args)]
-pub struct NodeCmd {
-    /// plant, observer or controller.
-    node: NodeId,
-    #[command(flatten)]
-    args: NodeArgs,
-}
-
-pub fn node(cmd: NodeCmd) -> ExitCode {
-    launch::node::main(cmd.node, cmd.args)
 }
 
 /// What one launched run adds up to.
@@ -175,7 +145,8 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         return fleet::run(&args, loops);
     }
     let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
-    crate::cli::common::link_for(&scenario, args.clock)?;
+    crate::cli::common::link_for(&scenario, args.pace.clock)?;
+    args.out.make_dirs()?;
     let timeout = timeout(&args, scenario.steps)?;
     let network = network(&args)?;
     let parts = args.record.as_ref().map(|_| record::Parts::create()).transpose()?;
@@ -189,7 +160,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         if !launched.leftovers.is_empty() {
             tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
         }
-        Ok(Outcome::of(launched, s, args.clock))
+        Ok(Outcome::of(launched, s, args.pace.clock))
     };
     // The trace streams to its file as the nodes' rows are joined: memory does not grow with the
     // steps, unless --plots asks for the whole trace.
@@ -230,20 +201,20 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let summary = RunSummary {
         scenario: scenario.name.clone(),
         pattern: Pattern::Networked.to_string(),
-        clock: args.clock,
+        clock: args.pace.clock,
         run_id: et.launched.run_id.clone(),
         error: et.error.clone(),
         decided_steps: decided,
-        pacing: pacing(&reports, args.clock),
+        pacing: pacing(&reports, args.pace.clock),
         event_link_savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
         observer_host_savings: tt
             .as_ref()
             .and_then(|b| WireSavings::of(NodeId::Observer, et.launched.wire.as_deref(), b.launched.wire.as_deref())),
         hosts: et.launched.wire.clone(),
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
-        realtime: (args.clock == Clock::Realtime).then(|| Timing {
+        realtime: (args.pace.clock == Clock::Realtime).then(|| Timing {
             skipped_steps: scenario.steps.saturating_sub(et.launched.trace.records()),
-            ..timing(&et.launched.reports(), &et.launched.timings, args.period_ms)
+            ..timing(&et.launched.reports(), &et.launched.timings, args.pace.period_ms)
         }),
         time_triggered: tt.map(|b| Baseline {
             run_id: b.launched.run_id.clone(),
@@ -268,14 +239,14 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
 /// The pace flags checked, and the timeout of a run of `steps` steps: `--timeout-s`, or generous
 /// for the scenario and clock.
 fn timeout(args: &RunArgs, steps: u64) -> Result<Duration, Failure> {
-    launch::node::pace(args.clock, args.period_ms, args.offset, args.peer_timeout_ms).map_err(|e| Failure::input(anyhow!(e)))?;
+    args.pace.args().pace().map_err(|e| Failure::input(anyhow!(e)))?;
     match args.timeout_s {
         Some(t) if t > 0.0 && t <= 1e9 => Ok(Duration::from_secs_f64(t)),
         Some(t) => Err(Failure::input(anyhow!("--timeout-s must be in (0, 1e9], got {t}"))),
         None => {
-            let paced = match args.clock {
+            let paced = match args.pace.clock {
                 Clock::Lockstep => 0.0,
-                Clock::Realtime => steps as f64 * args.period_ms / 1000.0,
+                Clock::Realtime => steps as f64 * args.pace.period_ms / 1000.0,
             };
             Ok(Duration::from_secs_f64((60.0 + 2.0 * paced + steps as f64 * 1e-3).min(1e9)))
         }
@@ -293,15 +264,7 @@ fn launch_options(
     Ok(LaunchOptions {
         program: std::env::current_exe().map_err(|e| Failure::failed(e.into()))?,
         scenario_toml: s.to_toml(),
-        clock: args.clock,
-        period_ms: args.period_ms,
-        offset: args.offset,
-        peer_timeout_ms: args.peer_timeout_ms,
-        wait: args.wait.unwrap_or(match args.transport {
-            Backend::Iceoryx2 => transport::Wait::DEFAULT,
-            Backend::Zenoh => transport::Wait::Blocking,
-        }),
-        rt: args.rt.clone(),
+        pace: args.pace.args(),
         network: network.clone(),
         tls: args.tls,
         timeout,

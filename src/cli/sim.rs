@@ -34,6 +34,7 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
     // the steps, unless --plots asks for the whole trace.
     let file = args.out.trace.as_deref().map(sim::files::AtomicFile::create).transpose()?;
     let mut writer = file.map(|f| trace::Writer::new(f, s.n)).transpose()?;
+    args.out.make_dirs()?;
     let mut kept = args.out.plots.as_ref().map(|_| Vec::new());
     let (mut tally, mut failed) = (Tally::default(), None);
     let mut sink = |r: &sim::trace::Record| {

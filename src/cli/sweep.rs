@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Args;
 use sim::simulate::simulate;
 use sim::summary::Figures;
@@ -42,7 +41,7 @@ pub fn main(args: SweepArgs) -> Result<(), Failure> {
         .collect::<Result<_, _>>()
         .map_err(|e| Failure::input(e.into()))?;
     let name = points[0].scenario.name.clone();
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    crate::cli::common::output_dir(&args.out)?;
     let bar = bar(points.len() as u64, "sweep");
     let result = sweep::evaluate(&name, args.pattern, &args.grid, points, || bar.inc(1));
     bar.finish_and_clear();

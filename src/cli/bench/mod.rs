@@ -35,9 +35,14 @@ pub mod zenoh;
 use raw::*;
 use report::*;
 use runs::*;
+#[cfg(feature = "zenoh")]
 pub(crate) use raw::{frames, summarise};
-pub(crate) use report::{PingPong, ratio};
-pub(crate) use runs::{LockstepRun, lockstep_run};
+pub(crate) use report::PingPong;
+#[cfg(feature = "zenoh")]
+pub(crate) use report::ratio;
+pub(crate) use runs::LockstepRun;
+#[cfg(feature = "zenoh")]
+pub(crate) use runs::lockstep_run;
 
 /// Sequential transport hops per lock-step step: output, tick, control.
 pub const HOPS: usize = 3;
@@ -134,11 +139,14 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
     let lock: Vec<Lockstep> = measured.into_iter().map(|(mode, step, ring_us)| lockstep_row(&s, mode, &pp, step, ring_us, compute_us)).collect();
     let zenoh = if args.no_zenoh {
         None
+    } else if !launch::ZENOH {
+        eprintln!("bench: no Zenoh rows: {}", launch::NO_ZENOH);
+        None
     } else {
         let iox2 = lock.iter().find(|l| l.wait == Wait::Blocking).expect("every mode measured");
         let run = LockstepRun { step_us: iox2.step_us, round_us_p50: iox2.round_us_p50, round_us_p99: iox2.round_us_p99, events: iox2.events };
         let rows: Vec<PingPong> = pp.iter().filter(|p| p.wait == Wait::Blocking).cloned().collect();
-        Some(crate::cli::bench::zenoh::measure(&s, args.rounds, args.repeat, args.zenoh_config.as_deref(), (run, &rows))?)
+        Some(zenoh_rows(&s, args, (run, &rows))?)
     };
     let mut realtime = Vec::new();
     if !args.no_realtime {
@@ -160,17 +168,38 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
     Ok(BenchReport { machine: machine(load_start), ping_pong: pp, hops: HOPS, lockstep: lock, zenoh, realtime })
 }
 
+#[cfg(feature = "zenoh")]
+fn zenoh_rows(s: &Scenario, args: &BenchArgs, iox2: (LockstepRun, &[PingPong])) -> Result<zenoh::ZenohBench> {
+    zenoh::measure::measure(s, args.rounds, args.repeat, args.zenoh_config.as_deref(), iox2)
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn zenoh_rows(_: &Scenario, _: &BenchArgs, _: (LockstepRun, &[PingPong])) -> Result<zenoh::ZenohBench> {
+    bail!(launch::NO_ZENOH)
+}
+
+/// The hidden Zenoh or TCP peer process of a measurement.
+#[cfg(feature = "zenoh")]
+fn zenoh_peer(peer: zenoh::Peer, args: &BenchArgs) -> Result<()> {
+    let id = args.run_id.as_deref().expect("clap requires --run-id with --zenoh-peer");
+    let a = zenoh::measure::PeerArgs {
+        id,
+        listen: args.listen.as_deref(),
+        connect: args.connect.as_deref(),
+        rounds: args.rounds,
+        config: args.zenoh_config.as_deref(),
+    };
+    zenoh::measure::peer(peer, &a)
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn zenoh_peer(_: zenoh::Peer, _: &BenchArgs) -> Result<()> {
+    bail!(launch::NO_ZENOH)
+}
+
 pub fn main(args: BenchArgs) -> Result<(), Failure> {
     if let Some(peer) = args.zenoh_peer {
-        let id = args.run_id.as_deref().expect("clap requires --run-id with --zenoh-peer");
-        let a = crate::cli::bench::zenoh::PeerArgs {
-            id,
-            listen: args.listen.as_deref(),
-            connect: args.connect.as_deref(),
-            rounds: args.rounds,
-            config: args.zenoh_config.as_deref(),
-        };
-        return crate::cli::bench::zenoh::peer(peer, &a).map_err(Failure::failed);
+        return zenoh_peer(peer, &args).map_err(Failure::failed);
     }
     if let Some(peer) = args.peer {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");

@@ -4,6 +4,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
+use launch::PaceArgs;
 use launch::launcher::{LaunchOptions, Launched, launch};
 use sim::joined::quantile;
 use proto::{Channel, Clock, Pattern, Scenario};
@@ -42,12 +43,7 @@ pub(crate) fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: 
     let opts = LaunchOptions {
         program: std::env::current_exe()?,
         scenario_toml: s.to_toml(),
-        clock,
-        period_ms,
-        offset: 0.5,
-        rt: launch::rt::RtArgs::default(),
-        peer_timeout_ms: 1000,
-        wait,
+        pace: PaceArgs { clock, period_ms, wait: Some(wait), ..PaceArgs::DEFAULT },
         network,
         tls: false,
         timeout: Duration::from_secs_f64(60.0 + 2.0 * paced + s.steps as f64 * 1e-3),

@@ -84,32 +84,32 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     let name = args.scenario.name(DEFAULT_SCENARIO);
     let scenarios = fleets::scenarios(name, &args.scenario.set, &args.vary, loops, seed).map_err(Failure::input)?;
     let medium = scenarios[0].medium.clone();
-    if args.clock == Clock::Realtime && medium.protocol == Protocol::Priority {
+    if args.pace.clock == Clock::Realtime && medium.protocol == Protocol::Priority {
         return Err(Failure::input(anyhow!(
             "medium.protocol = \"priority\" is for --clock lockstep: in real time the medium serves the frames in the order they come (there is no step at which the loops' frames stand side by side to be ordered)"
         )));
     }
-    if args.clock == Clock::Realtime && !medium.is_default() && args.transport == Backend::Zenoh {
+    if args.pace.clock == Clock::Realtime && !medium.is_default() && args.transport == Backend::Zenoh {
         return Err(Failure::input(anyhow!(
             "--clock realtime with a [medium] over --transport zenoh is not built: the real-time arbiter waits on the loops' iceoryx2 lines at once; use --transport iceoryx2, or --clock lockstep"
         )));
     }
-    link_for(&scenarios[0], args.clock)?;
+    link_for(&scenarios[0], args.pace.clock)?;
     let timeout = timeout(args, scenarios.iter().map(|s| s.steps).max().unwrap_or(0))?;
     // In real time an unlimited medium needs no arbiter: the loops are independent.
-    let arbitrated = args.clock == Clock::Lockstep || !medium.is_default();
+    let arbitrated = args.pace.clock == Clock::Lockstep || !medium.is_default();
     let network = network(args)?;
     let opts = scenarios
         .iter()
         .map(|s| Ok(LaunchOptions { live: false, medium: arbitrated, ..launch_options(args, s, &network, timeout, None)? }))
         .collect::<Result<Vec<_>, Failure>>()?;
-    let arbiter = arbitrated.then(|| Medium { config: medium.clone(), clock: args.clock, steps: scenarios.iter().map(|s| s.steps).collect() });
+    let arbiter = arbitrated.then(|| Medium { config: medium.clone(), clock: args.pace.clock, steps: scenarios.iter().map(|s| s.steps).collect() });
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::failed(e.into()))?;
     let start = Instant::now();
     let fleet = runtime.block_on(processes::launch(opts, arbiter, CONNECT, args.out.trace.is_some()))?;
     let seconds = start.elapsed().as_secs_f64();
     let (launched, traces): (Vec<Launched>, Vec<Vec<Record>>) = fleet.loops.into_iter().unzip();
-    let outcomes: Vec<Outcome> = launched.into_iter().zip(&scenarios).map(|(l, s)| Outcome::of(l, s, args.clock)).collect();
+    let outcomes: Vec<Outcome> = launched.into_iter().zip(&scenarios).map(|(l, s)| Outcome::of(l, s, args.pace.clock)).collect();
     for o in outcomes.iter().filter(|o| !o.launched.leftovers.is_empty()) {
         tracing::warn!("run {} left {:?}", o.launched.run_id, o.launched.leftovers);
     }
@@ -126,7 +126,7 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
             records: Vec::new(),
         })
         .collect();
-    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, args.clock, &medium, seed, &args.vary, seconds);
+    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, args.pace.clock, &medium, seed, &args.vary, seconds);
     for (line, o) in summary.per_loop.iter_mut().zip(&outcomes) {
         line.failed.clone_from(&o.error);
     }
