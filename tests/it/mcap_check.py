@@ -3,7 +3,7 @@
 that is not etcnet's: the file must open, every channel must carry JSON with a JSON Schema,
 every message must parse, and its times and step must agree with the raw frame it carries.
 
-    python3 tests/mcap_check.py FILE.mcap
+    python3 tests/it/mcap_check.py FILE.mcap
 
 Prints one line per topic and "ok: ..." and exits 0, or prints what is wrong and exits 1.
 """

@@ -3,9 +3,7 @@
 //! started by hand). Namespaces need root (CI runs as root); elsewhere those tests print why
 //! they cannot run and pass without running.
 
-mod common;
-
-use common::{Live, both, etcnet, namespaces_of, namespaces_or_skip, pid_alive, scenario, sim_trace_bytes, stderr_lines, tmp};
+use crate::common::{Live, both, etcnet, namespaces_of, namespaces_or_skip, pid_alive, scenario, sim_trace_bytes, stderr_lines, tmp};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;

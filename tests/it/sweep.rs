@@ -2,9 +2,7 @@
 //! point; the Pareto column agreeing with `pareto_front`, with neither diverged nor deadlocked
 //! points on it; every point of the front named in the plot; bad grids refused before any run.
 
-mod common;
-
-use common::{etcnet_output, tmp_dir};
+use crate::common::{etcnet_output, tmp_dir};
 
 use sim::simulate::simulate;
 use sim::summary::Figures;

@@ -1,8 +1,6 @@
 //! The `etcnet` binary as a user meets it: exit codes, error messages, the files it writes.
 
-mod common;
-
-use common::{etcnet_output, tmp};
+use crate::common::{etcnet_output, tmp};
 use std::process::{Command, Output};
 
 fn stderr(o: &Output) -> String {

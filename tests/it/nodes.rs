@@ -1,12 +1,10 @@
 //! Node processes started by hand: their memory does not grow with the steps (the rows stream to
 //! `--out DIR/<node>.rows`), and they say at `info` what they are doing.
 
-mod common;
-
 use std::path::Path;
 use std::process::{Output, Stdio};
 
-use common::{etcnet, tmp_dir};
+use crate::common::{etcnet, tmp_dir};
 use proto::NodeId;
 use proto::report::NodeReport;
 

@@ -3,9 +3,7 @@
 //! up; round robin shares the medium evenly; `--vary` is a function of the seed; bad settings
 //! exit 2 naming the key.
 
-mod common;
-
-use common::{etcnet_output, scenario};
+use crate::common::{etcnet_output, scenario};
 
 use sim::fleet::{self, LoopResult, Vary};
 use sim::simulate::simulate;

@@ -1,9 +1,7 @@
 //! The three-process system, tested by spawning the real processes (`etcnet run`, or one node
 //! with the test playing its peers over iceoryx2).
 
-mod common;
-
-use common::{Live, assert_nothing_left, both, etcnet, pid_alive, run_id, scenario, sim_trace_bytes, tmp};
+use crate::common::{Live, assert_nothing_left, both, etcnet, pid_alive, run_id, scenario, sim_trace_bytes, tmp};
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};

@@ -1,9 +1,7 @@
 //! Recordings: written through the in-memory backend and by the three processes, read back,
 //! replayed node by node, inspected, and checked by the Python `mcap` reader.
 
-mod common;
-
-use common::{etcnet, scenario, tmp};
+use crate::common::{etcnet, scenario, tmp};
 use record::file::{self, Recording};
 use record::log::Item;
 use record::replay::replay;
@@ -68,13 +66,13 @@ fn python_mcap() -> bool {
     Command::new("python3").args(["-c", "import mcap"]).output().is_ok_and(|o| o.status.success())
 }
 
-/// Checks `file` with the Python `mcap` reader (tests/mcap_check.py), if it is installed.
+/// Checks `file` with the Python `mcap` reader (tests/it/mcap_check.py), if it is installed.
 fn python_check(file: &Path) {
     if !python_mcap() {
         eprintln!("python3 with the mcap package is not installed: {} not checked by it", file.display());
         return;
     }
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/mcap_check.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/it/mcap_check.py");
     let out = Command::new("python3").arg(script).arg(file).output().unwrap();
     assert!(out.status.success(), "the Python mcap reader refuses {}: {}", file.display(), text(&out));
     assert!(String::from_utf8_lossy(&out.stdout).contains("ok: "), "{}", text(&out));

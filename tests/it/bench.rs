@@ -75,8 +75,14 @@ fn a_short_bench_writes_every_row() {
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("raw ring") && table.contains("busy-poll"), "{table}");
     // Zenoh: ping-pong over Zenoh and plain TCP per place (namespaces only where they can be
-    // made, else said why), the lock-step loop over Zenoh per place and over iceoryx2.
+    // made, else said why), the lock-step loop over Zenoh per place and over iceoryx2; none in a
+    // build without it, which says so.
     let z = &v["zenoh"];
+    if !cfg!(feature = "zenoh") {
+        assert!(z.is_null(), "{z}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("cargo feature `zenoh`"));
+        return;
+    }
     let places: &[&str] = if z["no_netns"].is_string() { &["loopback"] } else { &["netns", "loopback"] };
     let hops = z["hops"].as_array().unwrap();
     assert_eq!(hops.len(), places.len() * 2 * 4);

@@ -6,13 +6,13 @@
 //! the flag or key. In real time the medium is a bus of so many frames a second. Namespaces need
 //! root; elsewhere those tests say why and pass without running.
 
-mod common;
-
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{etcnet, namespaces_of, namespaces_or_skip, stderr_lines, tmp};
+#[cfg(feature = "zenoh")]
+use crate::common::namespaces_or_skip;
+use crate::common::{etcnet, namespaces_of, stderr_lines, tmp};
 use sim::fleet::{self, Vary};
 use proto::Override;
 
@@ -95,6 +95,7 @@ fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
     }
 }
 
+#[cfg(feature = "zenoh")]
 #[test]
 fn over_zenoh_on_loopback_every_loop_is_the_in_process_fleet_bit_for_bit() {
     for medium in [["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=drop"], [
@@ -108,6 +109,7 @@ fn over_zenoh_on_loopback_every_loop_is_the_in_process_fleet_bit_for_bit() {
     }
 }
 
+#[cfg(feature = "zenoh")]
 #[test]
 fn across_namespaces_every_loop_is_the_in_process_fleet_and_each_host_counts_the_loops_links() {
     if !namespaces_or_skip("across_namespaces_every_loop_is_the_in_process_fleet") {
@@ -222,6 +224,7 @@ fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_noth
     kill_one_node(&[], 2, "observer");
 }
 
+#[cfg(feature = "zenoh")]
 #[test]
 fn a_node_killed_in_a_fleet_across_namespaces_ends_it_naming_loop_and_node_and_leaves_nothing() {
     if !namespaces_or_skip("a_node_killed_in_a_fleet_across_namespaces") {

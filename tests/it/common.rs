@@ -1,6 +1,5 @@
 //! What the integration tests share: the binary under test, scratch paths, scenarios, and
-//! reading what a run printed. Each test binary uses its own part of it.
-#![allow(dead_code)]
+//! reading what a run printed.
 
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
@@ -21,16 +20,21 @@ pub fn etcnet_output(args: &[&str]) -> Output {
     etcnet().args(args).output().unwrap()
 }
 
-/// `name` in this test binary's scratch directory (made if missing).
+/// This test's own name, as libtest names its thread (`module::test`), for scratch paths.
+fn test_name() -> String {
+    std::thread::current().name().unwrap_or("main").replace("::", "-")
+}
+
+/// `name` in this test's scratch directory (made if missing).
 pub fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-{}-{}", env!("CARGO_CRATE_NAME"), std::process::id()));
+    let dir = std::env::temp_dir().join(format!("etcnet-{}-{}", std::process::id(), test_name()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
 }
 
 /// A fresh, empty scratch directory called `name`.
 pub fn tmp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("etcnet-{}-{}-{name}", env!("CARGO_CRATE_NAME"), std::process::id()));
+    let dir = std::env::temp_dir().join(format!("etcnet-{}-{}-{name}", std::process::id(), test_name()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -79,6 +83,7 @@ pub fn stderr_lines(child: &mut Child) -> mpsc::Receiver<String> {
     lines
 }
 
+#[cfg(feature = "zenoh")]
 /// Whether this machine lets us make network namespaces; if not, says why (the test then passes
 /// without running).
 pub fn namespaces_or_skip(test: &str) -> bool {

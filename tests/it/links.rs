@@ -2,9 +2,7 @@
 //! loss and delay equals the in-process sim bit for bit, a real-time run gets through a lossy
 //! and late link, a perfect link changes nothing, and bad settings exit 2 naming the key.
 
-mod common;
-
-use common::{both, etcnet_output, run_id, scenario, tmp};
+use crate::common::{both, etcnet_output, run_id, scenario, tmp};
 use std::path::PathBuf;
 use std::process::Command;
 

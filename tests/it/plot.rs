@@ -1,9 +1,7 @@
 //! The figures: written as real PNG and SVG files of the stated size, with their series drawn
 //! and their legends present; `etcnet plot` as a user meets it.
 
-mod common;
-
-use common::{scenario, tmp_dir};
+use crate::common::{scenario, tmp_dir};
 use std::path::Path;
 use std::process::Command;
 
