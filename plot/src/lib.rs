@@ -139,9 +139,9 @@ pub fn read_trace(path: &Path) -> Result<Vec<Record>> {
 /// ```no_run
 /// # fn main() -> anyhow::Result<()> {
 /// let s = proto::Scenario::load("paper", &[])?;
-/// let run = etcnet::sim::simulate(&s, proto::Pattern::Centralized);
-/// etcnet::plot::figures(&run.records, std::path::Path::new("out"))?;
-/// etcnet::plot::figures(std::path::Path::new("trace.csv"), std::path::Path::new("out"))?;
+/// let run = sim::simulate(&s, proto::Pattern::Centralized);
+/// plot::figures(&run.records, std::path::Path::new("out"))?;
+/// plot::figures(std::path::Path::new("trace.csv"), std::path::Path::new("out"))?;
 /// # Ok(()) }
 /// ```
 pub fn figures<'a>(trace: impl Into<Trace<'a>>, dir: &Path) -> Result<Vec<PathBuf>> {
