@@ -13,7 +13,7 @@ use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
 use proto::Clock;
-use proto::report::{Rows};
+use proto::report::Rows;
 use proto::{Machine, NodeId, Pace, Scenario, Time};
 use transport::endpoint::Endpoint;
 use transport::link::Lossy;
@@ -71,7 +71,8 @@ struct Run {
 impl Run {
     fn new(s: &Scenario, pace: Pace) -> Self {
         let hub = Hub::new();
-        let endpoint = |node| Endpoint::new(Lossy::new(hub.attach(node, pace.clock), &s.link, node, &pace), s.n);
+        let endpoint =
+            |node| Endpoint::new(Lossy::new(hub.attach(node, pace.clock), &s.link, node, &pace), s.n);
         let mut run = Self {
             plant: (PlantNode::new(s, pace), endpoint(NodeId::Plant)),
             observer: (ObserverNode::new(s, pace), endpoint(NodeId::Observer)),
@@ -91,8 +92,16 @@ impl Run {
     /// real time, each round at the next instant a node asked for if nothing moved.
     fn to_step(&mut self, k: u64) {
         while self.controller.0.report().steps < k {
-            let moved = [turn(&mut self.plant, self.now), turn(&mut self.observer, self.now), turn(&mut self.controller, self.now)];
-            let next = [self.plant.0.poll_timeout(), self.observer.0.poll_timeout(), self.controller.0.poll_timeout()];
+            let moved = [
+                turn(&mut self.plant, self.now),
+                turn(&mut self.observer, self.now),
+                turn(&mut self.controller, self.now),
+            ];
+            let next = [
+                self.plant.0.poll_timeout(),
+                self.observer.0.poll_timeout(),
+                self.controller.0.poll_timeout(),
+            ];
             let next = next.into_iter().flatten().min().expect("a node is running");
             match moved.contains(&true) {
                 true => self.now += 1_000,
@@ -129,7 +138,8 @@ fn counted(scenario: &str, pace: Pace) -> (u64, usize) {
 
 const LOCKSTEP: Pace = sim::simulate::PACE;
 
-const REALTIME: Pace = Pace { clock: Clock::Realtime, period: 1_000_000, offset: 500_000, peer_timeout: u64::MAX / 4 };
+const REALTIME: Pace =
+    Pace { clock: Clock::Realtime, period: 1_000_000, offset: 500_000, peer_timeout: u64::MAX / 4 };
 
 /// `scenarios`, each over `COUNTED` steps under `pace`: no allocation in any, and among them
 /// steps with an event and steps without.
@@ -137,7 +147,11 @@ fn none_allocate(scenarios: &[&str], pace: Pace) {
     let mut events = 0;
     for scenario in scenarios {
         let (allocated, e) = counted(scenario, pace);
-        assert_eq!(allocated, 0, "{scenario}: allocations over {COUNTED} {:?} steps ({e} with an event)", pace.clock);
+        assert_eq!(
+            allocated, 0,
+            "{scenario}: allocations over {COUNTED} {:?} steps ({e} with an event)",
+            pace.clock
+        );
         events += e;
     }
     let steps = COUNTED as usize * scenarios.len();

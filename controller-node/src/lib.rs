@@ -137,7 +137,9 @@ impl Controller {
     /// nothing if `PhiA(j-n)` is not kept (too old, or a step that was skipped).
     fn action_update(&mut self, j: u64, z1: f64) {
         let n = self.n() as u64;
-        let Some(h) = j.checked_sub(n).map(|i| self.history(i)).filter(|&h| self.at[h] == Some(j - n)) else { return };
+        let Some(h) = j.checked_sub(n).map(|i| self.history(i)).filter(|&h| self.at[h] == Some(j - n)) else {
+            return;
+        };
         let scale = self.scenario.action.gamma_a * (z1 + self.j_at[h]);
         let r = self.slot(j);
         for (w, p) in self.wa[r].as_mut_slice().iter_mut().zip(self.phi_a[h].as_slice()) {

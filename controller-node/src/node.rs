@@ -13,11 +13,13 @@
 
 use std::collections::VecDeque;
 
+use proto::Clock;
 use proto::divergence::scalar;
 use proto::machine::{Outbox, after};
-use proto::Clock;
 use proto::report::{ControllerRow, NodeReport, Rows};
-use proto::{Channel, Event, Fault, Machine, Msg, NodeId, Pace, Pattern, Scenario, Start, Status, Tick, Time};
+use proto::{
+    Channel, Event, Fault, Machine, Msg, NodeId, Pace, Pattern, Scenario, Start, Status, Tick, Time,
+};
 
 use crate::{Controller, Receipt};
 
@@ -140,7 +142,12 @@ impl ControllerNode {
         }
         if tick.k > self.k {
             let (want, got) = (self.k, tick.k);
-            return self.fail(Fault::OutOfStep { peer: NodeId::Observer, channel: Channel::SimClock, want, got });
+            return self.fail(Fault::OutOfStep {
+                peer: NodeId::Observer,
+                channel: Channel::SimClock,
+                want,
+                got,
+            });
         }
         self.tick = Some(tick);
         self.try_act();
@@ -150,7 +157,12 @@ impl ControllerNode {
         match self.pace.clock {
             Clock::Lockstep if e.k > self.k => {
                 let (want, got) = (self.k, e.k);
-                return self.fail(Fault::OutOfStep { peer: NodeId::Observer, channel: Channel::Event, want, got });
+                return self.fail(Fault::OutOfStep {
+                    peer: NodeId::Observer,
+                    channel: Channel::Event,
+                    want,
+                    got,
+                });
             }
             Clock::Realtime if e.k < self.k => self.report.late_events += 1,
             _ => {}
@@ -177,7 +189,8 @@ impl ControllerNode {
 
     /// The next timeout and the fault it means if it expires, if it is a fault.
     fn next(&self) -> (Time, Option<Fault>) {
-        let lost = |peer, channel, step| Fault::PeerLost { peer, channel, step, waited: self.pace.peer_timeout };
+        let lost =
+            |peer, channel, step| Fault::PeerLost { peer, channel, step, waited: self.pace.peer_timeout };
         match (&self.clock, self.pace.clock) {
             (_, Clock::Lockstep) => (
                 after(self.heard_observer, self.pace.peer_timeout),
@@ -324,10 +337,12 @@ mod tests {
     }
 
     fn controls(msgs: &[Msg]) -> Vec<u64> {
-        msgs.iter().map(|m| match m {
-            Msg::Control(c) => c.k,
-            other => panic!("not a control message: {other:?}"),
-        }).collect()
+        msgs.iter()
+            .map(|m| match m {
+                Msg::Control(c) => c.k,
+                other => panic!("not a control message: {other:?}"),
+            })
+            .collect()
     }
 
     #[test]
@@ -395,7 +410,10 @@ mod tests {
         let mut m = ControllerNode::new(&scenario(5, &[]), Pace::lockstep(MS));
         m.start(0);
         m.handle_message(1, &Msg::Event(event(1)));
-        assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { channel: Channel::Event, want: 0, got: 1, .. })));
+        assert!(matches!(
+            m.status(),
+            Status::Failed(Fault::OutOfStep { channel: Channel::Event, want: 0, got: 1, .. })
+        ));
     }
 
     #[test]
@@ -491,7 +509,10 @@ mod tests {
         // The event of step 3 was due at its instant; the observer gets the peer timeout on top.
         assert_eq!(now, 3 * period + offset + timeout);
         let Status::Failed(f) = m.status() else { panic!() };
-        assert_eq!(f.to_string(), "observer-node is not answering: no event message for step 3 within 50.0ms");
+        assert_eq!(
+            f.to_string(),
+            "observer-node is not answering: no event message for step 3 within 50.0ms"
+        );
 
         let silent = scenario(100, &[]);
         let mut m = ControllerNode::new(&silent, pace);

@@ -141,6 +141,9 @@ fn the_critic_update_is_right_up_to_the_largest_horizon() {
         let td = out.j + discount;
         let norm = phi_c.map(|p| W0 - 0.21 * p * td).iter().map(|w| w * w).sum::<f64>().sqrt();
         let got = c.critic_norm();
-        assert!((got - norm).abs() <= 1e-12 * norm, "N = {horizon}: |Wc| = {got}, want {norm} (gamma^(N+1) = {discount})");
+        assert!(
+            (got - norm).abs() <= 1e-12 * norm,
+            "N = {horizon}: |Wc| = {got}, want {norm} (gamma^(N+1) = {discount})"
+        );
     }
 }

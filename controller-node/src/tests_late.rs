@@ -74,7 +74,10 @@ fn an_event_later_than_the_history_is_held_but_feeds_no_update() {
     let as_if = Event { k: 5, xhat: e4.xhat.clone(), chi: vec![-j3, e4.chi[1]] };
     let want = reference.act(5, Some(&as_if));
     assert_eq!(got.control.u, want.control.u);
-    assert_eq!((delayed.action_norm(4), delayed.action_norm(5)), (reference.action_norm(4), reference.action_norm(5)));
+    assert_eq!(
+        (delayed.action_norm(4), delayed.action_norm(5)),
+        (reference.action_norm(4), reference.action_norm(5))
+    );
     assert_eq!(delayed.held_event(), Some(4));
 }
 

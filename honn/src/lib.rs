@@ -118,13 +118,7 @@ impl Basis {
 
 /// Appends the exponent vectors of total degree `degree` over `remaining` more variables, in
 /// descending lexicographic order, stopping once `out` holds `limit` vectors.
-fn push_degree(
-    remaining: usize,
-    degree: u32,
-    prefix: &mut Vec<u32>,
-    out: &mut Vec<Vec<u32>>,
-    limit: usize,
-) {
+fn push_degree(remaining: usize, degree: u32, prefix: &mut Vec<u32>, out: &mut Vec<Vec<u32>>, limit: usize) {
     if out.len() >= limit {
         return;
     }
@@ -148,20 +142,8 @@ mod tests {
     #[test]
     fn order_for_two_inputs_matches_the_spec() {
         let b = Basis::new(2, 12);
-        let want: [[u32; 2]; 12] = [
-            [0, 0],
-            [1, 0],
-            [0, 1],
-            [2, 0],
-            [1, 1],
-            [0, 2],
-            [3, 0],
-            [2, 1],
-            [1, 2],
-            [0, 3],
-            [4, 0],
-            [3, 1],
-        ];
+        let want: [[u32; 2]; 12] =
+            [[0, 0], [1, 0], [0, 1], [2, 0], [1, 1], [0, 2], [3, 0], [2, 1], [1, 2], [0, 3], [4, 0], [3, 1]];
         for (i, w) in want.iter().enumerate() {
             assert_eq!(b.exponent(i), w, "neuron {i}");
         }

@@ -13,7 +13,10 @@ use anyhow::Result;
 #[cfg(feature = "zenoh")]
 use anyhow::{Context, bail};
 #[cfg(feature = "zenoh")]
-use rcgen::{BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair, KeyUsagePurpose};
+use rcgen::{
+    BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
+    KeyUsagePurpose,
+};
 
 /// The authority's certificate in a credentials directory.
 pub const CA: &str = "ca.pem";
@@ -37,7 +40,9 @@ impl std::str::FromStr for Host {
         let (name, address) = s.split_once('=').ok_or_else(|| format!("expected NAME=ADDRESS, got {s:?}"))?;
         let plain = |c: char| c.is_ascii_alphanumeric() || c == '-' || c == '_';
         if name.is_empty() || !name.chars().all(plain) {
-            return Err(format!("bad host name {name:?}: letters, digits, - and _ only (it names its files)"));
+            return Err(format!(
+                "bad host name {name:?}: letters, digits, - and _ only (it names its files)"
+            ));
         }
         if address.is_empty() {
             return Err(format!("no address for host {name:?}"));
@@ -72,11 +77,14 @@ pub fn make(dir: &Path, hosts: &[Host]) -> Result<Vec<PathBuf>> {
     let mut written = vec![dir.join(CA)];
     write(&written[0], ca_cert.pem().as_bytes(), 0o644)?;
     for host in hosts {
-        let mut params = CertificateParams::new(vec![host.address.clone()]).map_err(failed(&format!("a certificate for {}", host.address)))?;
+        let mut params = CertificateParams::new(vec![host.address.clone()])
+            .map_err(failed(&format!("a certificate for {}", host.address)))?;
         params.distinguished_name.push(DnType::CommonName, format!("etcnet {}", host.name));
-        params.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
+        params.extended_key_usages =
+            vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
         let key = KeyPair::generate().map_err(failed("a key"))?;
-        let cert = params.signed_by(&key, &issuer).map_err(failed(&format!("the certificate of {}", host.name)))?;
+        let cert =
+            params.signed_by(&key, &issuer).map_err(failed(&format!("the certificate of {}", host.name)))?;
         let (cert_path, key_path) = files(dir, &host.name);
         write(&cert_path, cert.pem().as_bytes(), 0o644)?;
         write(&key_path, key.serialize_pem().as_bytes(), 0o600)?;
@@ -121,7 +129,8 @@ mod tests {
     #[test]
     fn an_authority_and_one_private_key_per_host_are_written() {
         let dir = std::env::temp_dir().join(format!("etcnet-certs-{}", std::process::id()));
-        let hosts: Vec<Host> = ["plant=127.0.0.1", "observer=localhost"].iter().map(|h| h.parse().unwrap()).collect();
+        let hosts: Vec<Host> =
+            ["plant=127.0.0.1", "observer=localhost"].iter().map(|h| h.parse().unwrap()).collect();
         let written = make(&dir, &hosts).unwrap();
         assert_eq!(written.len(), 5);
         use std::os::unix::fs::PermissionsExt;

@@ -35,8 +35,8 @@ use transport::zenoh::medium::MediumSession;
 
 use crate::launcher::{FleetLink, LaunchOptions, Launched, fresh_run_id, launch_run};
 use crate::netns;
-use sim::links::Wire;
 use crate::network::Network;
+use sim::links::Wire;
 use sim::trace::Record;
 
 /// How long the real-time arbiter waits for a request at a time (it looks whether the loops
@@ -78,7 +78,10 @@ fn iox2_ends(run_ids: &[String]) -> Result<Vec<(Line, GoSend)>, String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
     let open = |id: &String| -> Result<(Line, GoSend), transport::Error> {
         let scope = RunScope::new(id)?;
-        Ok((Line::open(&scope, "medium", MediumChannel::Grant, MediumChannel::Request)?, GoSend::open(&scope, "medium-go")?))
+        Ok((
+            Line::open(&scope, "medium", MediumChannel::Grant, MediumChannel::Request)?,
+            GoSend::open(&scope, "medium-go")?,
+        ))
     };
     run_ids.iter().enumerate().map(|(i, id)| open(id).map_err(at(i))).collect()
 }
@@ -89,10 +92,16 @@ fn iox2_ends(run_ids: &[String]) -> Result<Vec<(Line, GoSend)>, String> {
 /// and so do the threads of Zenoh's runtime that its session starts: the launcher opens no other
 /// Zenoh session); with the endpoint the nodes connect to (Zenoh). A send that cannot be queued
 /// for `timeout` ends the session with that node.
-pub fn open_ends(run_ids: &[String], network: &Network, timeout: Duration) -> Result<(Ends, Option<String>), String> {
+pub fn open_ends(
+    run_ids: &[String],
+    network: &Network,
+    timeout: Duration,
+) -> Result<(Ends, Option<String>), String> {
     let endpoint = match network {
         Network::Iceoryx2 => {
-            let boxed = |(line, go): (Line, GoSend)| (Box::new(line) as Box<dyn MediumLine>, Box::new(go) as Box<dyn GoSender>);
+            let boxed = |(line, go): (Line, GoSend)| {
+                (Box::new(line) as Box<dyn MediumLine>, Box::new(go) as Box<dyn GoSender>)
+            };
             return Ok((iox2_ends(run_ids)?.into_iter().map(boxed).collect(), None));
         }
         Network::ZenohLoopback => {
@@ -109,9 +118,14 @@ pub fn open_ends(run_ids: &[String], network: &Network, timeout: Duration) -> Re
 
 /// The arbiter's ends over one Zenoh session listening at `endpoint`.
 #[cfg(feature = "zenoh")]
-fn zenoh_ends(run_ids: &[String], endpoint: String, timeout: Duration) -> Result<(Ends, Option<String>), String> {
+fn zenoh_ends(
+    run_ids: &[String],
+    endpoint: String,
+    timeout: Duration,
+) -> Result<(Ends, Option<String>), String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
-    let session = MediumSession::listen(transport::zenoh::endpoint(&endpoint)?, timeout).map_err(|e| e.to_string())?;
+    let session =
+        MediumSession::listen(transport::zenoh::endpoint(&endpoint)?, timeout).map_err(|e| e.to_string())?;
     let mut ends: Ends = Vec::with_capacity(run_ids.len());
     for (i, id) in run_ids.iter().enumerate() {
         let line = session.line(id, MediumChannel::Grant, MediumChannel::Request).map_err(at(i))?;
@@ -132,7 +146,12 @@ pub fn loop_run_id(fleet_id: &str, i: usize) -> String {
 
 /// Runs one loop per entry of `opts` (each with its own scenario), on `medium` if given, to
 /// the end of every loop.
-pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: Duration, keep: bool) -> Result<FleetLaunched> {
+pub async fn launch(
+    opts: Vec<LaunchOptions>,
+    medium: Option<Medium>,
+    connect: Duration,
+    keep: bool,
+) -> Result<FleetLaunched> {
     let fleet_id = fresh_run_id();
     let ids: Vec<String> = (0..opts.len()).map(|i| loop_run_id(&fleet_id, i)).collect();
     for id in &ids {
@@ -144,9 +163,11 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
     let network = opts.first().map(|o| o.network.clone()).unwrap_or_default();
     let (ready_tx, ready) = std::sync::mpsc::channel();
     let arbiter = medium.map(|m| {
-        let (ids, stop, ended, network) = (ids.clone(), stop.subscribe(), Arc::clone(&ended), network.clone());
+        let (ids, stop, ended, network) =
+            (ids.clone(), stop.subscribe(), Arc::clone(&ended), network.clone());
         let timeout = opts.iter().map(|o| o.timeout).max().unwrap_or_default();
-        let peer_timeout = Duration::from_millis(opts.iter().map(|o| o.pace.peer_timeout_ms).max().unwrap_or_default());
+        let peer_timeout =
+            Duration::from_millis(opts.iter().map(|o| o.pace.peer_timeout_ms).max().unwrap_or_default());
         std::thread::spawn(move || {
             let stopped = || stop.borrow().is_some();
             let ended = |i: usize| ended[i].load(Ordering::Acquire);
@@ -185,7 +206,13 @@ pub async fn launch(opts: Vec<LaunchOptions>, medium: Option<Medium>, connect: D
         .zip(&ids)
         .enumerate()
         .map(|(index, (o, id))| {
-            let link = FleetLink { index, stop: Arc::clone(&stop), released: released.clone(), ended: Arc::clone(&ended), arbiter: endpoint.clone() };
+            let link = FleetLink {
+                index,
+                stop: Arc::clone(&stop),
+                released: released.clone(),
+                ended: Arc::clone(&ended),
+                arbiter: endpoint.clone(),
+            };
             let id = id.clone();
             local.spawn_local(async move {
                 let mut records = Vec::new();
@@ -263,13 +290,17 @@ pub fn serve(
                     return Ok(());
                 }
                 if !ended(i) {
-                    return Err(format!("loop {i} (run {}): no request for step {k} within {timeout:?}", run_ids[i]));
+                    return Err(format!(
+                        "loop {i} (run {}): no request for step {k} within {timeout:?}",
+                        run_ids[i]
+                    ));
                 }
                 last_steps[i] = k;
                 claims.push(Claim { waiting: 0, margin: f64::NEG_INFINITY });
                 continue;
             };
-            let request: Request = decode(&request, 0).map_err(|e| format!("loop {i}: a request that does not decode: {e}"))?;
+            let request: Request =
+                decode(&request, 0).map_err(|e| format!("loop {i}: a request that does not decode: {e}"))?;
             if request.k != k {
                 return Err(format!("loop {i}: a request for step {} at step {k}", request.k));
             }
@@ -286,7 +317,12 @@ pub fn serve(
 
 /// The next request on `line`, at most `timeout` after the call; `None` when it did not come:
 /// `timeout` passed, `stop` said so, or the loop has `ended`.
-fn request(line: &mut dyn MediumLine, timeout: Duration, stop: &dyn Fn() -> bool, ended: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, transport::Error> {
+fn request(
+    line: &mut dyn MediumLine,
+    timeout: Duration,
+    stop: &dyn Fn() -> bool,
+    ended: &dyn Fn() -> bool,
+) -> Result<Option<Vec<u8>>, transport::Error> {
     match line.recv(timeout, &|| stop() || ended()) {
         Err(transport::Error::Stopped) => Ok(None),
         received => received,
@@ -296,7 +332,13 @@ fn request(line: &mut dyn MediumLine, timeout: Duration, stop: &dyn Fn() -> bool
 /// The fleet's arbiter in real time ([`Bus`]): after the go, every event frame's [`Request`],
 /// from whichever loop, is answered at once with its [`Slot`]. Ends once every loop has `ended`
 /// (all its nodes), or once `stop` says so.
-pub fn serve_bus(run_ids: &[String], medium: &Medium, connect: Duration, stop: &dyn Fn() -> bool, ended: &dyn Fn(usize) -> bool) -> Result<(), String> {
+pub fn serve_bus(
+    run_ids: &[String],
+    medium: &Medium,
+    connect: Duration,
+    stop: &dyn Fn() -> bool,
+    ended: &dyn Fn(usize) -> bool,
+) -> Result<(), String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
     let mut ends = iox2_ends(run_ids)?;
     if !give_go(run_ids, &mut ends, connect, stop)? {
@@ -314,7 +356,8 @@ pub fn serve_bus(run_ids: &[String], medium: &Medium, connect: Duration, stop: &
             Ok(Some(got)) => got,
             Err(e) => return Err(format!("the medium's lines: {e}")),
         };
-        let request: Request = decode(&request, 0).map_err(|e| format!("loop {i}: a request that does not decode: {e}"))?;
+        let request: Request =
+            decode(&request, 0).map_err(|e| format!("loop {i}: a request that does not decode: {e}"))?;
         let wait_ns = bus.offer(Instant::now()).map(|w| u64::try_from(w.as_nanos()).unwrap_or(u64::MAX));
         encode_into(&Slot { k: request.k, wait_ns }, &mut frame);
         lines.send(i, &frame).map_err(at(i))?;
@@ -323,12 +366,18 @@ pub fn serve_bus(run_ids: &[String], medium: &Medium, connect: Duration, stop: &
 
 /// Waits until every loop's observer is on its line and its three nodes wait for the go, and
 /// gives the go; false once `stop` says so.
-fn give_go<L: MediumLine, G: GoSender>(run_ids: &[String], ends: &mut [(L, G)], connect: Duration, stop: &dyn Fn() -> bool) -> Result<bool, String> {
+fn give_go<L: MediumLine, G: GoSender>(
+    run_ids: &[String],
+    ends: &mut [(L, G)],
+    connect: Duration,
+    stop: &dyn Fn() -> bool,
+) -> Result<bool, String> {
     let at = |i: usize| move |e: transport::Error| format!("loop {i} (run {}): {e}", run_ids[i]);
     let mut frame = Vec::new();
     encode_into(&Go { loops: run_ids.len() as u32 }, &mut frame);
     for (i, (line, go)) in ends.iter_mut().enumerate() {
-        let connected = line.connect(connect, stop).and_then(|()| go.connect(NodeId::ALL.len(), connect, stop));
+        let connected =
+            line.connect(connect, stop).and_then(|()| go.connect(NodeId::ALL.len(), connect, stop));
         match connected {
             Err(transport::Error::Stopped) => return Ok(false),
             connected => connected.map_err(at(i))?,

@@ -3,10 +3,10 @@
 //! child, removes the run's shared memory, and gathers the nodes' reports (and, on namespaced
 //! hosts, what each host's interface carried), joining their row streams step by step.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::path::{Path, PathBuf};
 use std::process::{ExitStatus, Stdio};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -19,10 +19,10 @@ use tokio::process::{Child, Command};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::{mpsc, watch};
 
-use sim::links::Wire;
-use sim::joined::Timings;
 use crate::network::{Network, Placement};
 use crate::pace::PaceArgs;
+use sim::joined::Timings;
+use sim::links::Wire;
 use sim::summary::Summed;
 use sim::trace::Record;
 
@@ -182,7 +182,14 @@ pub fn fresh_run_id() -> String {
     format!("r{}-{:x}", std::process::id(), nanos & 0xff_ffff)
 }
 
-fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, dir: &Path, arbiter: Option<&str>) -> Result<Child> {
+fn spawn(
+    opts: &LaunchOptions,
+    place: &Placement,
+    node: NodeId,
+    run_id: &str,
+    dir: &Path,
+    arbiter: Option<&str>,
+) -> Result<Child> {
     let (program, prefix) = place.program(node).split_first().expect("a program");
     let mut cmd = Command::new(program);
     cmd.args(prefix)
@@ -203,9 +210,7 @@ fn spawn(opts: &LaunchOptions, place: &Placement, node: NodeId, run_id: &str, di
     // (`ip netns exec` execs the node in its place, keeping this).
     // SAFETY: prctl is async-signal-safe and touches nothing of the parent's.
     unsafe {
-        cmd.pre_exec(|| {
-            nix::sys::prctl::set_pdeathsig(Some(Signal::SIGTERM)).map_err(std::io::Error::from)
-        });
+        cmd.pre_exec(|| nix::sys::prctl::set_pdeathsig(Some(Signal::SIGTERM)).map_err(std::io::Error::from));
     }
     if std::env::var_os("RUST_LOG").is_none() {
         cmd.env("RUST_LOG", "warn");
@@ -250,8 +255,13 @@ fn remove_stale_runs() {
     let Ok(runtime) = transport::iox2::runtime_dir() else { return };
     let Ok(entries) = std::fs::read_dir(&runtime) else { return };
     for dir in entries.flatten().map(|e| e.path()) {
-        let Some(run_id) = dir.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_suffix(".run")) else { continue };
-        let Some(pid) = std::fs::read_to_string(dir.join(LAUNCHER)).ok().and_then(|p| p.trim().parse::<u32>().ok()) else {
+        let Some(run_id) = dir.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_suffix(".run"))
+        else {
+            continue;
+        };
+        let Some(pid) =
+            std::fs::read_to_string(dir.join(LAUNCHER)).ok().and_then(|p| p.trim().parse::<u32>().ok())
+        else {
             continue;
         };
         if Path::new(&format!("/proc/{pid}")).exists() {
@@ -275,7 +285,12 @@ pub async fn launch(opts: &LaunchOptions, each: &mut dyn FnMut(&Record)) -> Resu
 
 /// Runs the three nodes of run `run_id` to their end, `each` given every record of the joined
 /// trace; as a loop of a fleet, stopped with it.
-pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&FleetLink>, each: &mut dyn FnMut(&Record)) -> Result<Launched> {
+pub async fn launch_run(
+    opts: &LaunchOptions,
+    run_id: &str,
+    fleet: Option<&FleetLink>,
+    each: &mut dyn FnMut(&Record),
+) -> Result<Launched> {
     let run_id = run_id.to_string();
     let scope = transport::RunScope::new(&run_id)?;
     // A fleet's loops share the hosts: each listens on a port of its own, and the fleet counts
@@ -301,13 +316,14 @@ pub async fn launch_run(opts: &LaunchOptions, run_id: &str, fleet: Option<&Fleet
     let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();
     let mut pids = Vec::new();
     for (i, &node) in NodeId::ALL.iter().enumerate() {
-        let mut child = match spawn(opts, &place, node, &run_id, &dir, fleet.and_then(|f| f.arbiter.as_deref())) {
-            Ok(c) => c,
-            Err(e) => {
-                signal_all(&pids, Signal::SIGKILL);
-                return Err(e);
-            }
-        };
+        let mut child =
+            match spawn(opts, &place, node, &run_id, &dir, fleet.and_then(|f| f.arbiter.as_deref())) {
+                Ok(c) => c,
+                Err(e) => {
+                    signal_all(&pids, Signal::SIGKILL);
+                    return Err(e);
+                }
+            };
         pids.push(child.id());
         let stderr = child.stderr.take().expect("stderr is piped");
         let tx = tx.clone();

@@ -17,7 +17,8 @@ use transport::iox2::Monitor;
 pub fn write_iceoryx2_config(scope: &RunScope, dir: &Path) -> Result<PathBuf> {
     let path = dir.join("config").join("iceoryx2.toml");
     let text = toml::to_string(&scope.config()).context("the run's iceoryx2 config does not serialise")?;
-    std::fs::create_dir_all(dir.join("config")).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::create_dir_all(dir.join("config"))
+        .with_context(|| format!("cannot create {}", dir.display()))?;
     std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(path)
 }
@@ -49,7 +50,12 @@ pub fn show(channel: Channel, frame: &[u8], json: bool) -> String {
 
 /// Attaches to `channel` of run `run_id`, waiting at most `wait` for it to come up. If it does
 /// not (the run has ended, or never started), what the attempt created is removed.
-pub fn attach(run_id: &str, channel: Channel, wait: Duration, stop: &dyn Fn() -> bool) -> Result<(RunScope, Monitor)> {
+pub fn attach(
+    run_id: &str,
+    channel: Channel,
+    wait: Duration,
+    stop: &dyn Fn() -> bool,
+) -> Result<(RunScope, Monitor)> {
     let scope = RunScope::new(run_id)?;
     match Monitor::attach(&scope, channel.service(), wait, stop) {
         Ok(monitor) => Ok((scope, monitor)),
@@ -65,7 +71,11 @@ const LOOK: Duration = Duration::from_millis(10);
 
 /// Hands every frame to `each` until the channel's publisher has left (the run has ended: then
 /// what is still queued is taken too), `each` says stop, or `stop` is set; the frames taken.
-pub fn follow(monitor: &mut Monitor, stop: &dyn Fn() -> bool, mut each: impl FnMut(Vec<u8>, Instant) -> bool) -> Result<u64> {
+pub fn follow(
+    monitor: &mut Monitor,
+    stop: &dyn Fn() -> bool,
+    mut each: impl FnMut(Vec<u8>, Instant) -> bool,
+) -> Result<u64> {
     let mut taken = 0;
     loop {
         let gone = monitor.publishers() == 0;

@@ -37,7 +37,9 @@ const MEDIUM_BRIDGE: &str = "br1";
 #[derive(Debug, thiserror::Error)]
 pub enum NetnsError {
     /// `ip` is missing or refused (typically: not root).
-    #[error("cannot make network namespaces: `{command}` failed: {reason} (--hosts netns needs root, or CAP_NET_ADMIN and CAP_SYS_ADMIN, and iproute2)")]
+    #[error(
+        "cannot make network namespaces: `{command}` failed: {reason} (--hosts netns needs root, or CAP_NET_ADMIN and CAP_SYS_ADMIN, and iproute2)"
+    )]
     Unavailable { command: String, reason: String },
     /// A command on a namespace that exists failed.
     #[error("`{command}` failed: {reason}")]
@@ -107,7 +109,9 @@ impl Hosts {
         let mut hosts = Hosts { id: id.to_owned(), made: Vec::new(), medium };
         hosts.build().map_err(|e| match e {
             // The first command that fails to make a namespace says why none can be made.
-            NetnsError::Command { command, reason } if hosts.made.is_empty() => NetnsError::Unavailable { command, reason },
+            NetnsError::Command { command, reason } if hosts.made.is_empty() => {
+                NetnsError::Unavailable { command, reason }
+            }
             e => e,
         })?;
         Ok(hosts)
@@ -154,7 +158,20 @@ impl Hosts {
         ip(&["-n", &sw, "link", "set", MEDIUM_BRIDGE, "up"])?;
         for (i, node) in NodeId::ALL.into_iter().enumerate() {
             let (ns, port) = (self.namespace(node), format!("m-{}", node.name()));
-            ip(&["link", "add", MEDIUM_IFACE, "netns", &ns, "type", "veth", "peer", "name", &port, "netns", &sw])?;
+            ip(&[
+                "link",
+                "add",
+                MEDIUM_IFACE,
+                "netns",
+                &ns,
+                "type",
+                "veth",
+                "peer",
+                "name",
+                &port,
+                "netns",
+                &sw,
+            ])?;
             ip(&["-n", &sw, "link", "set", &port, "addrgenmode", "none"])?;
             ip(&["-n", &sw, "link", "set", &port, "master", MEDIUM_BRIDGE, "up"])?;
             ip(&["-n", &ns, "link", "set", MEDIUM_IFACE, "addrgenmode", "none"])?;
@@ -168,7 +185,8 @@ impl Hosts {
     /// arbiter listens at [`ARBITER`]; the sockets it opens from then on are the switch's.
     pub fn enter_switch(&self) -> Result<(), NetnsError> {
         let path = format!("/run/netns/{}", self.switch());
-        let fail = |reason: String| NetnsError::Command { command: format!("setns({path}, CLONE_NEWNET)"), reason };
+        let fail =
+            |reason: String| NetnsError::Command { command: format!("setns({path}, CLONE_NEWNET)"), reason };
         let ns = std::fs::File::open(&path).map_err(|e| fail(e.to_string()))?;
         nix::sched::setns(ns, nix::sched::CloneFlags::CLONE_NEWNET).map_err(|e| fail(e.to_string()))
     }
@@ -256,7 +274,9 @@ fn namespaces() -> Vec<String> {
 /// [`crate::launcher::fresh_run_id`]) whose process no longer exists.
 fn remove_stale() {
     for ns in namespaces() {
-        let Some(pid) = ns.strip_prefix(PREFIX).and_then(|r| r.strip_prefix('r')).and_then(|r| r.split('-').next()) else {
+        let Some(pid) =
+            ns.strip_prefix(PREFIX).and_then(|r| r.strip_prefix('r')).and_then(|r| r.split('-').next())
+        else {
             continue;
         };
         if pid.parse::<u32>().is_ok_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists()) {

@@ -73,7 +73,8 @@ impl Placement {
         }
         if let Some(dir) = &self.tls {
             let (cert, key) = certs::files(dir, node.name());
-            for (flag, file) in [("--tls-ca", dir.join(certs::CA)), ("--tls-cert", cert), ("--tls-key", key)] {
+            for (flag, file) in [("--tls-ca", dir.join(certs::CA)), ("--tls-cert", cert), ("--tls-key", key)]
+            {
                 flags.extend([flag.to_string(), file.to_string_lossy().into_owned()]);
             }
         }
@@ -84,8 +85,11 @@ impl Placement {
     /// its address) and switches every endpoint to `tls/`. Nothing for iceoryx2.
     pub fn use_tls(&mut self, dir: &Path) -> Result<()> {
         let Some(zenoh) = &mut self.zenoh else { return Ok(()) };
-        let hosts: Vec<certs::Host> =
-            NodeId::ALL.iter().zip(zenoh.iter()).map(|(n, e)| certs::Host { name: n.name().into(), address: e.address.to_string() }).collect();
+        let hosts: Vec<certs::Host> = NodeId::ALL
+            .iter()
+            .zip(zenoh.iter())
+            .map(|(n, e)| certs::Host { name: n.name().into(), address: e.address.to_string() })
+            .collect();
         certs::make(dir, &hosts)?;
         let tls = |e: &str| e.replacen("tcp/", "tls/", 1);
         for e in zenoh.iter_mut() {
@@ -111,10 +115,12 @@ fn zenoh_endpoints(addresses: [Ipv4Addr; 3], port: u16) -> [Endpoints; 3] {
 /// Three loopback addresses for run `run_id` whose port `port` is free now.
 fn loopback(run_id: &str, port: u16) -> Result<[Ipv4Addr; 3]> {
     // FNV-1a: a stable spread of run ids over the 254 x 256 choices of `a.b`.
-    let mut h = run_id.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
+    let mut h =
+        run_id.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
     for _ in 0..64 {
         let (a, b) = (1 + (h >> 8) % 254, h % 256);
-        let addresses: [Ipv4Addr; 3] = std::array::from_fn(|i| Ipv4Addr::new(127, a as u8, b as u8, 1 + i as u8));
+        let addresses: [Ipv4Addr; 3] =
+            std::array::from_fn(|i| Ipv4Addr::new(127, a as u8, b as u8, 1 + i as u8));
         if addresses.iter().all(|&ip| TcpListener::bind((ip, port)).is_ok()) {
             return Ok(addresses);
         }
@@ -129,9 +135,14 @@ impl Network {
         let program = program.to_string_lossy().into_owned();
         let (program, zenoh) = match self {
             Network::Iceoryx2 => (std::array::from_fn(|_| vec![program.clone()]), None),
-            Network::ZenohLoopback => (std::array::from_fn(|_| vec![program.clone()]), Some(zenoh_endpoints(loopback(run_id, port)?, port))),
+            Network::ZenohLoopback => (
+                std::array::from_fn(|_| vec![program.clone()]),
+                Some(zenoh_endpoints(loopback(run_id, port)?, port)),
+            ),
             Network::ZenohNetns(hosts) => (
-                NodeId::ALL.map(|n| vec!["ip".into(), "netns".into(), "exec".into(), hosts.namespace(n), program.clone()]),
+                NodeId::ALL.map(|n| {
+                    vec!["ip".into(), "netns".into(), "exec".into(), hosts.namespace(n), program.clone()]
+                }),
                 Some(zenoh_endpoints(NodeId::ALL.map(netns::address), port)),
             ),
         };
@@ -153,10 +164,17 @@ mod tests {
 
     #[test]
     fn each_node_listens_at_its_own_address_and_connects_to_the_earlier_ones() {
-        let place = Placement { program: Default::default(), zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address), netns::PORT)), tls: None };
+        let place = Placement {
+            program: Default::default(),
+            zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address), netns::PORT)),
+            tls: None,
+        };
         let flags = NodeId::ALL.map(|n| place.flags(n));
         assert_eq!(flags[0].join(" "), "--transport zenoh --listen tcp/10.77.0.1:7447");
-        assert_eq!(flags[1].join(" "), "--transport zenoh --listen tcp/10.77.0.2:7447 --connect tcp/10.77.0.1:7447");
+        assert_eq!(
+            flags[1].join(" "),
+            "--transport zenoh --listen tcp/10.77.0.2:7447 --connect tcp/10.77.0.1:7447"
+        );
         assert_eq!(
             flags[2].join(" "),
             "--transport zenoh --listen tcp/10.77.0.3:7447 --connect tcp/10.77.0.1:7447 --connect tcp/10.77.0.2:7447"

@@ -15,7 +15,10 @@ use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
 use proto::report::{NodeReport, Rows, RunInfo};
-use proto::{Channel, Clock, Machine, MediumChannel, Msg, NodeId, Override, Pace, Scenario, ScenarioError, Status, Time};
+use proto::{
+    Channel, Clock, Machine, MediumChannel, Msg, NodeId, Override, Pace, Scenario, ScenarioError, Status,
+    Time,
+};
 use transport::endpoint::{self, Endpoint, Stop};
 use transport::iox2::{GoWait, Iox2, Line};
 use transport::link::Lossy;
@@ -27,10 +30,10 @@ use transport::zenoh::medium::MediumSession;
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
 
-use record::NodeRecorder;
-use record::log::{Header, Run, TimeBase};
 use crate::pace::PaceArgs;
 use crate::stream::{CHUNK, RowSink};
+use record::NodeRecorder;
+use record::log::{Header, Run, TimeBase};
 use sim::summary::count;
 
 /// The transport between the nodes.
@@ -112,7 +115,10 @@ pub fn check_endpoint(endpoint: &str) -> Result<String, String> {
 
 impl ZenohArgs {
     fn given(&self) -> bool {
-        !self.listen.is_empty() || !self.connect.is_empty() || self.zenoh_config.is_some() || self.tls.is_some()
+        !self.listen.is_empty()
+            || !self.connect.is_empty()
+            || self.zenoh_config.is_some()
+            || self.tls.is_some()
     }
 
     #[cfg(feature = "zenoh")]
@@ -120,7 +126,11 @@ impl ZenohArgs {
         let endpoints = |list: &[String]| -> Result<Vec<EndPoint>, NodeError> {
             list.iter().map(|e| transport::zenoh::endpoint(e).map_err(NodeError::Argument)).collect()
         };
-        let tls = self.tls.as_ref().map(|t| transport::zenoh::Tls { ca: t.ca.clone(), cert: t.cert.clone(), key: t.key.clone() });
+        let tls = self.tls.as_ref().map(|t| transport::zenoh::Tls {
+            ca: t.ca.clone(),
+            cert: t.cert.clone(),
+            key: t.key.clone(),
+        });
         Ok(transport::zenoh::Options {
             listen: endpoints(&self.listen)?,
             connect: endpoints(&self.connect)?,
@@ -194,7 +204,9 @@ impl NodeError {
         match self {
             NodeError::Scenario(_) | NodeError::Argument(_) | NodeError::Link(..) => 2,
             #[cfg(feature = "zenoh")]
-            NodeError::Transport(transport::Error::Zenoh(transport::zenoh::ZenohError::Config { .. })) => 2,
+            NodeError::Transport(transport::Error::Zenoh(transport::zenoh::ZenohError::Config {
+                ..
+            })) => 2,
             _ => 1,
         }
     }
@@ -211,10 +223,12 @@ impl NodeArgs {
         let scope = RunScope::new(&self.run_id)?;
         let (clock, wait) = (self.pace.clock, self.pace.wait);
         match self.transport {
-            Backend::Iceoryx2 if self.zenoh.given() => {
-                Err(NodeError::Argument("--listen, --connect, --zenoh-config and --tls-* need --transport zenoh".into()))
+            Backend::Iceoryx2 if self.zenoh.given() => Err(NodeError::Argument(
+                "--listen, --connect, --zenoh-config and --tls-* need --transport zenoh".into(),
+            )),
+            Backend::Iceoryx2 => {
+                Ok(Box::new(Iox2::open(&scope, node, clock, wait.unwrap_or(Wait::DEFAULT))?))
             }
-            Backend::Iceoryx2 => Ok(Box::new(Iox2::open(&scope, node, clock, wait.unwrap_or(Wait::DEFAULT))?)),
             Backend::Zenoh if wait.is_some_and(|w| w != Wait::Blocking) => {
                 Err(NodeError::Argument("--wait is for --transport iceoryx2".into()))
             }
@@ -239,14 +253,18 @@ impl NodeArgs {
             None => {
                 let scope = RunScope::new(&self.run_id)?;
                 let go = GoWait::open(&scope, &format!("{}-go", node.process()))?;
-                let line: Option<Box<dyn MediumLine>> =
-                    if observer { Some(Box::new(Line::open(&scope, "observer-medium", request, grant)?)) } else { None };
+                let line: Option<Box<dyn MediumLine>> = if observer {
+                    Some(Box::new(Line::open(&scope, "observer-medium", request, grant)?))
+                } else {
+                    None
+                };
                 (Box::new(go), line)
             }
             #[cfg(feature = "zenoh")]
             Some(arbiter) => {
                 let arbiter = transport::zenoh::endpoint(arbiter).map_err(NodeError::Argument)?;
-                let session = MediumSession::connect(arbiter, Duration::from_millis(self.pace.peer_timeout_ms))?;
+                let session =
+                    MediumSession::connect(arbiter, Duration::from_millis(self.pace.peer_timeout_ms))?;
                 let line: Option<Box<dyn MediumLine>> =
                     if observer { Some(Box::new(session.line(&self.run_id, request, grant)?)) } else { None };
                 (Box::new(session.go_wait(&self.run_id, node)?), line)
@@ -316,7 +334,10 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
     // them.
     if !args.medium {
         let lost_peer = result.as_ref().err().is_some_and(|e| !e.blames().is_empty());
-        clean_if_last(&args, if lost_peer { Duration::ZERO } else { Duration::from_millis(args.pace.peer_timeout_ms) });
+        clean_if_last(
+            &args,
+            if lost_peer { Duration::ZERO } else { Duration::from_millis(args.pace.peer_timeout_ms) },
+        );
     }
     report.peak_rss_kb = status_kb("VmHWM:");
     report.anon_rss_kb = status_kb("RssAnon:");
@@ -339,12 +360,17 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
     match (args.medium, args.transport, &args.medium_connect) {
         (true, Backend::Zenoh, None) => {
-            return Err(NodeError::Argument("--medium over --transport zenoh needs --medium-connect (the fleet's arbiter's endpoint)".into()));
+            return Err(NodeError::Argument(
+                "--medium over --transport zenoh needs --medium-connect (the fleet's arbiter's endpoint)"
+                    .into(),
+            ));
         }
         (true, Backend::Zenoh, Some(_)) if args.pace.clock == Clock::Realtime => {
             return Err(NodeError::Argument("--medium in real time is for --transport iceoryx2".into()));
         }
-        (_, Backend::Iceoryx2, Some(_)) => return Err(NodeError::Argument("--medium-connect is for --transport zenoh".into())),
+        (_, Backend::Iceoryx2, Some(_)) => {
+            return Err(NodeError::Argument("--medium-connect is for --transport zenoh".into()));
+        }
         _ => {}
     }
     let recorder = match &args.record_dir {
@@ -369,7 +395,9 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let medium = if args.medium { Some(args.medium_ends(node)?) } else { None };
     let medium_timeout = Duration::from_millis(args.pace.peer_timeout_ms);
     let result = match (node, medium) {
-        (NodeId::Plant, Some((go, _))) => drive(PlantNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report),
+        (NodeId::Plant, Some((go, _))) => {
+            drive(PlantNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report)
+        }
         (NodeId::Plant, None) => drive(PlantNode::new(s, pace), transport, s, r, args, report),
         (NodeId::Observer, Some((go, Some(line)))) if args.pace.clock == Clock::Realtime => {
             let transport = Reserved::new(transport, line, medium_timeout, crate::stop::requested);
@@ -377,11 +405,27 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         (NodeId::Observer, Some((go, Some(line)))) => {
             let margin = Rc::new(Cell::new(f64::INFINITY));
-            let transport = Consulted::new(transport, line, Rc::clone(&margin), s.medium.overflow, medium_timeout, crate::stop::requested);
-            drive(Margined { inner: ObserverNode::new(s, pace), margin }, AfterGo::new(transport, go), s, r, args, report)
+            let transport = Consulted::new(
+                transport,
+                line,
+                Rc::clone(&margin),
+                s.medium.overflow,
+                medium_timeout,
+                crate::stop::requested,
+            );
+            drive(
+                Margined { inner: ObserverNode::new(s, pace), margin },
+                AfterGo::new(transport, go),
+                s,
+                r,
+                args,
+                report,
+            )
         }
         (NodeId::Observer, _) => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
-        (NodeId::Controller, Some((go, _))) => drive(ControllerNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report),
+        (NodeId::Controller, Some((go, _))) => {
+            drive(ControllerNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report)
+        }
         (NodeId::Controller, None) => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
     };
     report.run = Some(RunInfo {
@@ -458,7 +502,12 @@ fn drive(
     }
 }
 
-fn shell(mut machine: Watched<impl Machine>, mut endpoint: Endpoint<impl Transport>, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+fn shell(
+    mut machine: Watched<impl Machine>,
+    mut endpoint: Endpoint<impl Transport>,
+    args: &NodeArgs,
+    report: &mut NodeReport,
+) -> Result<(), NodeError> {
     let node = machine.node();
     let connect = Duration::from_millis(args.connect_timeout_ms);
     let mut knobs = Vec::new();
@@ -567,7 +616,18 @@ struct Progress {
 
 impl Progress {
     fn new(s: &Scenario, node: NodeId, clock: Clock, every: u64) -> Self {
-        Self { node, clock, every, next: every, steps: s.steps, sent: [0; Channel::ALL.len()], sum: 0.0, summed: 0, seen: 0, scenario: s.clone() }
+        Self {
+            node,
+            clock,
+            every,
+            next: every,
+            steps: s.steps,
+            sent: [0; Channel::ALL.len()],
+            sum: 0.0,
+            summed: 0,
+            seen: 0,
+            scenario: s.clone(),
+        }
     }
 
     fn sent(&mut self, channel: Channel) {
@@ -588,7 +648,14 @@ impl Progress {
         }
         if self.every > 0 && report.steps >= self.next {
             self.next = (report.steps / self.every + 1) * self.every;
-            tracing::info!("{} node: step {} of {}; sent {}{}", self.node.name(), report.steps, self.steps, self.frames(), self.mste("MSTE so far"));
+            tracing::info!(
+                "{} node: step {} of {}; sent {}{}",
+                self.node.name(),
+                report.steps,
+                self.steps,
+                self.frames(),
+                self.mste("MSTE so far")
+            );
         }
     }
 
@@ -617,11 +684,16 @@ impl Progress {
     /// The final line: steps, events (observer), and frames sent and received per channel.
     fn ended(&self, report: &NodeReport) -> String {
         let list = |counts: &std::collections::BTreeMap<Channel, proto::report::Count>| {
-            let each: Vec<String> = counts.iter().map(|(c, n)| format!("{} ({} bytes) on {c}", count(n.messages, "frame"), n.bytes)).collect();
+            let each: Vec<String> = counts
+                .iter()
+                .map(|(c, n)| format!("{} ({} bytes) on {c}", count(n.messages, "frame"), n.bytes))
+                .collect();
             if each.is_empty() { "nothing".to_string() } else { each.join(", ") }
         };
         let events = match report.node {
-            NodeId::Observer => format!(", {}", count(report.sent.get(&Channel::Event).map_or(0, |c| c.messages), "event")),
+            NodeId::Observer => {
+                format!(", {}", count(report.sent.get(&Channel::Event).map_or(0, |c| c.messages), "event"))
+            }
             _ => String::new(),
         };
         format!(

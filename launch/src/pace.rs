@@ -50,10 +50,17 @@ impl PaceArgs {
             return Err(format!("--peer-timeout-ms must be in [1, 86400000], got {peer_timeout_ms}"));
         }
         if clock == Clock::Realtime && period_ms >= peer_timeout_ms as f64 {
-            return Err(format!("--period-ms {period_ms} must be shorter than --peer-timeout-ms {peer_timeout_ms}"));
+            return Err(format!(
+                "--period-ms {period_ms} must be shorter than --peer-timeout-ms {peer_timeout_ms}"
+            ));
         }
         let period = (period_ms * 1e6) as u64;
-        Ok(Pace { clock, period, offset: (period as f64 * offset) as u64, peer_timeout: peer_timeout_ms * 1_000_000 })
+        Ok(Pace {
+            clock,
+            period,
+            offset: (period as f64 * offset) as u64,
+            peer_timeout: peer_timeout_ms * 1_000_000,
+        })
     }
 
     /// The flags that give `node` this pace on its command line (`etcnet node`): a CPU list is
@@ -108,8 +115,13 @@ mod tests {
         assert!(bad(|p| p.period_ms = 0.0).starts_with("--period-ms"));
         assert!(bad(|p| p.offset = 1.0).starts_with("--offset"));
         assert!(bad(|p| p.peer_timeout_ms = 0).starts_with("--peer-timeout-ms"));
-        assert!(bad(|p| (p.clock, p.period_ms) = (Clock::Realtime, 1000.0)).contains("shorter than --peer-timeout-ms"));
-        let pace = PaceArgs { clock: Clock::Realtime, period_ms: 2.0, offset: 0.25, ..PaceArgs::DEFAULT }.pace().unwrap();
+        assert!(
+            bad(|p| (p.clock, p.period_ms) = (Clock::Realtime, 1000.0))
+                .contains("shorter than --peer-timeout-ms")
+        );
+        let pace = PaceArgs { clock: Clock::Realtime, period_ms: 2.0, offset: 0.25, ..PaceArgs::DEFAULT }
+            .pace()
+            .unwrap();
         assert_eq!((pace.period, pace.offset, pace.peer_timeout), (2_000_000, 500_000, 1_000_000_000));
     }
 
@@ -125,6 +137,9 @@ mod tests {
         assert_eq!(line(NodeId::Plant), format!("{head} --cpus 4 --lock-memory"));
         assert_eq!(line(NodeId::Observer), format!("{head} --cpus 5 --lock-memory"));
         assert_eq!(line(NodeId::Controller), format!("{head} --cpus 4 --lock-memory"));
-        assert_eq!(PaceArgs::DEFAULT.node_args(NodeId::Plant).join(" "), "--clock lockstep --period-ms 10 --offset 0.5 --peer-timeout-ms 1000");
+        assert_eq!(
+            PaceArgs::DEFAULT.node_args(NodeId::Plant).join(" "),
+            "--clock lockstep --period-ms 10 --offset 0.5 --peer-timeout-ms 1000"
+        );
     }
 }

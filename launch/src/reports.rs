@@ -7,9 +7,9 @@ use std::path::Path;
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern};
 
+use crate::stream::Streams;
 use sim::joined::{RunSummary, Timing, pacing, timing};
 use sim::links::links;
-use crate::stream::Streams;
 use sim::summary::Summed;
 
 /// The three nodes' reports in `dir` (`plant.report`, ...), in [`NodeId::ALL`] order.
@@ -19,7 +19,8 @@ pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
         .map(|node| {
             let path = dir.join(format!("{}.report", node.name()));
             let bytes = std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-            let report = NodeReport::from_bytes(&bytes).map_err(|e| format!("{}: not a node report: {e}", path.display()))?;
+            let report = NodeReport::from_bytes(&bytes)
+                .map_err(|e| format!("{}: not a node report: {e}", path.display()))?;
             if report.node != *node {
                 return Err(format!("{}: the report of the {}", path.display(), report.node.name()));
             }
@@ -39,12 +40,19 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
     let [plant, observer, controller] = &reports[..] else {
         return Err(format!("expected the reports of the three nodes, got {}", reports.len()));
     };
-    let info = |r: &NodeReport| r.run.clone().ok_or_else(|| format!("the {}'s report does not say which run it is of", r.node.name()));
+    let info = |r: &NodeReport| {
+        r.run.clone().ok_or_else(|| format!("the {}'s report does not say which run it is of", r.node.name()))
+    };
     let run = info(plant)?;
     for r in [observer, controller] {
         let other = info(r)?;
         if other.run_id != run.run_id {
-            return Err(format!("the {}'s report is of run {}, the plant's of run {}", r.node.name(), other.run_id, run.run_id));
+            return Err(format!(
+                "the {}'s report is of run {}, the plant's of run {}",
+                r.node.name(),
+                other.run_id,
+                run.run_id
+            ));
         }
     }
     let refs = [plant, observer, controller];
@@ -55,7 +63,8 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
         .or(broken)
         .or_else(|| {
             // In real time a node woken too late for a step skips it: no record, no failure.
-            (run.clock == Clock::Lockstep && records != run.steps).then(|| format!("the nodes logged {records} of {} steps", run.steps))
+            (run.clock == Clock::Lockstep && records != run.steps)
+                .then(|| format!("the nodes logged {records} of {} steps", run.steps))
         });
     Ok(RunSummary {
         scenario: run.scenario,
@@ -76,6 +85,10 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
             skipped_steps: run.steps.saturating_sub(records),
             ..timing(&refs, &timings, run.period as f64 / 1e6)
         }),
-        knobs: refs.iter().filter(|r| !r.knobs.is_empty()).map(|r| (r.node.name().to_string(), r.knobs.clone())).collect(),
+        knobs: refs
+            .iter()
+            .filter(|r| !r.knobs.is_empty())
+            .map(|r| (r.node.name().to_string(), r.knobs.clone()))
+            .collect(),
     })
 }

@@ -32,7 +32,9 @@ impl std::fmt::Display for Cpus {
 pub fn parse_cpus(s: &str) -> Result<Cpus, String> {
     let mut cpus = Vec::new();
     for part in s.split(',') {
-        let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("bad CPU `{t}` in `{s}` (expected e.g. 0,2-3)"));
+        let num = |t: &str| {
+            t.trim().parse::<usize>().map_err(|_| format!("bad CPU `{t}` in `{s}` (expected e.g. 0,2-3)"))
+        };
         match part.split_once('-') {
             Some((a, b)) => {
                 let (a, b) = (num(a)?, num(b)?);
@@ -107,7 +109,8 @@ fn affinity(cpus: &Cpus) -> Knob {
     let mut now: libc::cpu_set_t = unsafe { std::mem::zeroed() };
     // SAFETY: as above, reading the mask back.
     unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut now) };
-    let allowed: Vec<usize> = (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &now) }).collect();
+    let allowed: Vec<usize> =
+        (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &now) }).collect();
     Knob { knob, applied: allowed == cpus.0, detail: format!("allowed now: {}", Cpus(allowed)) }
 }
 
@@ -120,14 +123,22 @@ fn fifo(priority: i32) -> Knob {
     }
     // SAFETY: reading this process's policy back.
     let policy = unsafe { libc::sched_getscheduler(0) };
-    Knob { knob, applied: policy == libc::SCHED_FIFO, detail: format!("policy now {policy} (SCHED_FIFO = {})", libc::SCHED_FIFO) }
+    Knob {
+        knob,
+        applied: policy == libc::SCHED_FIFO,
+        detail: format!("policy now {policy} (SCHED_FIFO = {})", libc::SCHED_FIFO),
+    }
 }
 
 fn lock_memory() -> Knob {
     let knob = "mlockall".to_string();
     // SAFETY: mlockall takes flags only.
     if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
-        return Knob { knob, applied: false, detail: format!("{} (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)", errno()) };
+        return Knob {
+            knob,
+            applied: false,
+            detail: format!("{} (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)", errno()),
+        };
     }
     Knob { knob, applied: true, detail: "current and future pages locked".into() }
 }

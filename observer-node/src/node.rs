@@ -16,9 +16,9 @@
 //! control channel's step `K-1` has arrived (lock-step); in real time after the last step, or a
 //! period after `u(K-1)` if the last outputs never come.
 
+use proto::Clock;
 use proto::divergence::components;
 use proto::machine::{Outbox, after};
-use proto::Clock;
 use proto::report::{NodeReport, ObserverRow, Rows};
 use proto::{Channel, Control, Fault, Machine, Msg, NodeId, Pace, Scenario, Status, Tick, Time};
 
@@ -105,7 +105,12 @@ impl ObserverNode {
                 }
                 if k > self.k || self.k == self.scenario.steps {
                     let want = self.k;
-                    return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got: k });
+                    return self.fail(Fault::OutOfStep {
+                        peer: NodeId::Plant,
+                        channel: Channel::Output,
+                        want,
+                        got: k,
+                    });
                 }
                 self.output = Some((k, y));
                 self.try_step();
@@ -131,7 +136,12 @@ impl ObserverNode {
         let Some(&(k, _)) = self.output.as_ref() else { return };
         if k >= self.scenario.steps {
             let want = self.k;
-            return self.fail(Fault::OutOfStep { peer: NodeId::Plant, channel: Channel::Output, want, got: k });
+            return self.fail(Fault::OutOfStep {
+                peer: NodeId::Plant,
+                channel: Channel::Output,
+                want,
+                got: k,
+            });
         }
         self.report.skipped_steps += k - self.k;
         self.k = k;
@@ -159,7 +169,12 @@ impl ObserverNode {
                 let fresh = want == Some(k) && !self.control_pending;
                 if !fresh && want.is_none_or(|w| k > w) {
                     let want = want.unwrap_or(0);
-                    return self.fail(Fault::OutOfStep { peer: NodeId::Controller, channel: Channel::Control, want, got: k });
+                    return self.fail(Fault::OutOfStep {
+                        peer: NodeId::Controller,
+                        channel: Channel::Control,
+                        want,
+                        got: k,
+                    });
                 }
                 // Late or on time, the newest message is the one used.
                 if c.is_some() && newer(&self.control) {
@@ -243,9 +258,15 @@ impl ObserverNode {
             && (self.k == steps || (self.k > 0 && !self.control_pending && self.output.is_some()));
         if waiting_for_control {
             let step = self.k.min(steps) - 1;
-            (after(self.heard_controller, self.pace.peer_timeout), self.lost(NodeId::Controller, Channel::Control, step))
+            (
+                after(self.heard_controller, self.pace.peer_timeout),
+                self.lost(NodeId::Controller, Channel::Control, step),
+            )
         } else {
-            (after(self.heard_plant, self.pace.peer_timeout), self.lost(NodeId::Plant, Channel::Output, self.k))
+            (
+                after(self.heard_plant, self.pace.peer_timeout),
+                self.lost(NodeId::Plant, Channel::Output, self.k),
+            )
         }
     }
 }
@@ -266,9 +287,13 @@ impl Machine for ObserverNode {
         }
         match msg {
             Msg::Output(o) => self.on_output(now, o.k, Some(o.y)),
-            Msg::Gap(Channel::Output, g) if self.pace.clock == Clock::Lockstep => self.on_output(now, g.k, None),
+            Msg::Gap(Channel::Output, g) if self.pace.clock == Clock::Lockstep => {
+                self.on_output(now, g.k, None)
+            }
             Msg::Control(c) => self.on_control(now, c.k, Some(c.clone())),
-            Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => self.on_control(now, g.k, None),
+            Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => {
+                self.on_control(now, g.k, None)
+            }
             _ => {}
         }
     }
@@ -296,7 +321,8 @@ impl Machine for ObserverNode {
 
     fn poll_timeout(&self) -> Option<Time> {
         let held = self.pace.clock == Clock::Realtime && self.output.is_some();
-        let next = if held { self.output_at } else { self.ends_at.unwrap_or(Time::MAX).min(self.awaited().0) };
+        let next =
+            if held { self.output_at } else { self.ends_at.unwrap_or(Time::MAX).min(self.awaited().0) };
         (self.status == Status::Running).then_some(next)
     }
 
@@ -318,7 +344,8 @@ mod tests {
     const MS: u64 = 1_000_000;
 
     fn scenario(steps: u64) -> Scenario {
-        let set: Vec<proto::Override> = [format!("steps={steps}"), "trigger.kmax=2".into()].iter().map(|s| s.parse().unwrap()).collect();
+        let set: Vec<proto::Override> =
+            [format!("steps={steps}"), "trigger.kmax=2".into()].iter().map(|s| s.parse().unwrap()).collect();
         Scenario::load("paper", &set).unwrap()
     }
 
@@ -458,7 +485,10 @@ mod tests {
         m.handle_message(6, &output(1, 0.3));
         assert_eq!(m.poll_timeout(), Some(10 * MS), "waiting for u(0) since the start");
         m.handle_timeout(10 * MS);
-        assert!(matches!(m.status(), Status::Failed(Fault::PeerLost { peer: NodeId::Controller, step: 0, .. })));
+        assert!(matches!(
+            m.status(),
+            Status::Failed(Fault::PeerLost { peer: NodeId::Controller, step: 0, .. })
+        ));
     }
 
     fn gap(channel: Channel, k: u64) -> Msg {
@@ -551,10 +581,11 @@ mod tests {
         // trigger.ack with only the watch's change: z1(0) = 0.2, z1(1) about 0.19. Measured from
         // the held z1 = 0 (event 0 not acknowledged) that is a change of 0.19 > 0.1: an event;
         // from the acknowledged z1(0) a change of 0.01: none.
-        let set: Vec<proto::Override> = ["steps=3", "trigger.ack=true", "trigger.delta_test=false", "trigger.track.change=0.1"]
-            .iter()
-            .map(|s| s.parse().unwrap())
-            .collect();
+        let set: Vec<proto::Override> =
+            ["steps=3", "trigger.ack=true", "trigger.delta_test=false", "trigger.track.change=0.1"]
+                .iter()
+                .map(|s| s.parse().unwrap())
+                .collect();
         let s = Scenario::load("paper", &set).unwrap();
         let fired_at_1 = |ack: Option<u64>| {
             let mut m = ObserverNode::new(&s, Pace::lockstep(MS));

@@ -24,8 +24,7 @@ impl Observer {
     /// The observer at `xhat(0)`, every weight `theta0`.
     pub fn new(cfg: &ObserverConfig) -> Self {
         // psi_i has dimension i + 1 (1-based), psi_n has n + 1: 0-based i has i + 2.
-        let bases: Vec<Basis> =
-            cfg.neurons.iter().enumerate().map(|(i, &l)| Basis::new(i + 2, l)).collect();
+        let bases: Vec<Basis> = cfg.neurons.iter().enumerate().map(|(i, &l)| Basis::new(i + 2, l)).collect();
         let theta = bases.iter().map(|b| DVector::from_element(b.neurons(), cfg.theta0)).collect();
         let psi = bases.iter().map(|b| DVector::zeros(b.neurons())).collect();
         let n = cfg.xhat0.len();
@@ -111,8 +110,7 @@ mod tests {
         assert!((o.estimate()[1] - xhat2).abs() < 1e-15);
 
         let n1: f64 = psi1.iter().map(|p| p * p).sum();
-        let w1: Vec<f64> =
-            psi1.iter().map(|p| 0.999 * th - 0.058 * p * e / (1.0 + n1 * e * e)).collect();
+        let w1: Vec<f64> = psi1.iter().map(|p| 0.999 * th - 0.058 * p * e / (1.0 + n1 * e * e)).collect();
         let want = w1.iter().map(|w| w * w).sum::<f64>().sqrt();
         assert!((o.weight_norms().next().unwrap() - want).abs() < 1e-15);
     }

@@ -387,7 +387,8 @@ mod tests {
     /// `Gamma = 1`, `a = 3`, `b = c = 1` in the reading `gamma_term = "denominator"`: at `z1 = 1`,
     /// `w = 1` the threshold is `3 / (1 + 1 + 1) = 1`, and `(1 + 3) / (1 + 1) = 2` in (67).
     fn denominator() -> TriggerConfig {
-        let mut cfg = Scenario::load("paper", &["trigger.gamma_term=denominator".parse().unwrap()]).unwrap().trigger;
+        let mut cfg =
+            Scenario::load("paper", &["trigger.gamma_term=denominator".parse().unwrap()]).unwrap().trigger;
         (cfg.gamma, cfg.a, cfg.b, cfg.c) = (1.0, 3.0, 1.0, 1.0);
         cfg
     }

@@ -8,9 +8,9 @@
 //! lock-step plant steps on the gap of a control message not delivered at its step, holding the
 //! newest `u` it has (a late one too).
 
+use proto::Clock;
 use proto::divergence::components;
 use proto::machine::{Outbox, after};
-use proto::Clock;
 use proto::report::{NodeReport, PlantRow, Rows};
 use proto::{Channel, Fault, Machine, Msg, NodeId, Output, Pace, Scenario, Start, Status, Time};
 
@@ -192,7 +192,9 @@ impl Machine for PlantNode {
         }
         match msg {
             Msg::Control(c) => self.on_control(now, c.k, Some(c.u)),
-            Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => self.on_control(now, g.k, None),
+            Msg::Gap(Channel::Control, g) if self.pace.clock == Clock::Lockstep => {
+                self.on_control(now, g.k, None)
+            }
             _ => {}
         }
     }
@@ -349,7 +351,10 @@ mod tests {
         assert_eq!(m.status(), &Status::Running);
         m.handle_timeout(100 + 10 * MS);
         let Status::Failed(f) = m.status() else { panic!() };
-        assert_eq!(f.to_string(), "controller-node is not answering: no control message for step 0 within 10.0ms");
+        assert_eq!(
+            f.to_string(),
+            "controller-node is not answering: no control message for step 0 within 10.0ms"
+        );
     }
 
     #[test]

@@ -53,20 +53,8 @@ pub struct Series {
 }
 
 impl Series {
-    pub fn new(
-        label: impl Into<String>,
-        points: Vec<(f64, f64)>,
-        style: Style,
-        colour: RGBColor,
-    ) -> Self {
-        Self {
-            label: label.into(),
-            points,
-            style,
-            colour,
-            point_labels: Vec::new(),
-            labels_below: false,
-        }
+    pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, style: Style, colour: RGBColor) -> Self {
+        Self { label: label.into(), points, style, colour, point_labels: Vec::new(), labels_below: false }
     }
 }
 
@@ -88,11 +76,7 @@ pub struct Panel {
 }
 
 impl Panel {
-    pub fn new(
-        title: impl Into<String>,
-        x_label: impl Into<String>,
-        y_label: impl Into<String>,
-    ) -> Self {
+    pub fn new(title: impl Into<String>, x_label: impl Into<String>, y_label: impl Into<String>) -> Self {
         Self {
             title: title.into(),
             x_label: x_label.into(),
@@ -142,27 +126,19 @@ impl Figure {
         let svg = dir.join(format!("{}.svg", self.name));
         let size = self.size();
         let mut rgb = vec![0u8; 3 * size.0 as usize * size.1 as usize];
-        self.draw(
-            BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(),
-            Joins::Segments,
-        )
-        .with_context(|| format!("drawing {}", png.display()))?;
+        self.draw(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(), Joins::Segments)
+            .with_context(|| format!("drawing {}", png.display()))?;
         sim::files::write_atomic(&png, |w| write_png(w, size, &rgb))?;
         let mut text = String::new();
-        self.draw(
-            SVGBackend::with_string(&mut text, size).into_drawing_area(),
-            Joins::Native,
-        )
-        .with_context(|| format!("drawing {}", svg.display()))?;
+        self.draw(SVGBackend::with_string(&mut text, size).into_drawing_area(), Joins::Native)
+            .with_context(|| format!("drawing {}", svg.display()))?;
         sim::files::write_atomic(&svg, |w| Ok(w.write_all(text.as_bytes())?))?;
         Ok(vec![png, svg])
     }
 
     fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>, joins: Joins) -> Result<()> {
         root.fill(&WHITE).map_err(err)?;
-        let body = root
-            .titled(&self.title, (FONT, 30).into_font().color(&INK))
-            .map_err(err)?;
+        let body = root.titled(&self.title, (FONT, 30).into_font().color(&INK)).map_err(err)?;
         let areas = body.split_evenly((self.panels.len().max(1), 1));
         for (panel, area) in self.panels.iter().zip(&areas) {
             draw_panel(panel, area, joins)?;
@@ -203,10 +179,7 @@ fn dashes(px: &[Px], on: f64, off: f64) -> Vec<(Px, Px)> {
     let mut out = Vec::new();
     let mut phase = 0.0; // distance into the current on+off period
     for w in px.windows(2) {
-        let (a, b) = (
-            (w[0].0 as f64, w[0].1 as f64),
-            (w[1].0 as f64, w[1].1 as f64),
-        );
+        let (a, b) = ((w[0].0 as f64, w[0].1 as f64), (w[1].0 as f64, w[1].1 as f64));
         let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
         let at = |t: f64| {
             (
@@ -216,11 +189,7 @@ fn dashes(px: &[Px], on: f64, off: f64) -> Vec<(Px, Px)> {
         };
         let mut t = 0.0;
         while t < len {
-            let (drawing, left) = if phase < on {
-                (true, on - phase)
-            } else {
-                (false, on + off - phase)
-            };
+            let (drawing, left) = if phase < on { (true, on - phase) } else { (false, on + off - phase) };
             let step = left.min(len - t);
             if drawing && step > 0.0 {
                 out.push((at(t), at(t + step)));
@@ -237,11 +206,7 @@ fn err(e: impl std::fmt::Display) -> anyhow::Error {
 }
 
 /// The finite values of the panel's series on one axis.
-fn values(
-    p: &Panel,
-    axis: fn(&(f64, f64)) -> f64,
-    positive: bool,
-) -> impl Iterator<Item = f64> + '_ {
+fn values(p: &Panel, axis: fn(&(f64, f64)) -> f64, positive: bool) -> impl Iterator<Item = f64> + '_ {
     p.series
         .iter()
         .flat_map(|s| s.points.iter())
@@ -251,9 +216,7 @@ fn values(
 
 /// `[lo, hi]` of `vals`, padded by `pad` of the span on each side; never empty.
 fn range(vals: impl Iterator<Item = f64>, pad: f64, log: bool) -> (f64, f64) {
-    let (lo, hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-        (a.min(v), b.max(v))
-    });
+    let (lo, hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
     if !lo.is_finite() {
         return if log { (1e-3, 1.0) } else { (0.0, 1.0) };
     }
@@ -274,23 +237,12 @@ fn range(vals: impl Iterator<Item = f64>, pad: f64, log: bool) -> (f64, f64) {
     (lo - pad * span, hi + pad * span)
 }
 
-fn draw_panel<DB: DrawingBackend>(
-    p: &Panel,
-    area: &DrawingArea<DB, Shift>,
-    joins: Joins,
-) -> Result<()> {
-    let (x0, x1) = p.x_range.unwrap_or_else(|| {
-        range(
-            values(p, |v| v.0, false),
-            if p.x_pad { 0.06 } else { 0.0 },
-            false,
-        )
-    });
+fn draw_panel<DB: DrawingBackend>(p: &Panel, area: &DrawingArea<DB, Shift>, joins: Joins) -> Result<()> {
+    let (x0, x1) = p
+        .x_range
+        .unwrap_or_else(|| range(values(p, |v| v.0, false), if p.x_pad { 0.06 } else { 0.0 }, false));
     // Stems stand on 0, so a linear axis with stems includes it.
-    let stems = !p.y_log
-        && p.series
-            .iter()
-            .any(|s| s.style == Style::Stems && !s.points.is_empty());
+    let stems = !p.y_log && p.series.iter().any(|s| s.style == Style::Stems && !s.points.is_empty());
     let ys = values(p, |v| v.1, p.y_log).chain(stems.then_some(0.0));
     let (y0, y1) = range(ys, if p.y_log { 0.08 } else { 0.06 }, p.y_log);
     let mut b = ChartBuilder::on(area);
@@ -300,9 +252,7 @@ fn draw_panel<DB: DrawingBackend>(
         .x_label_area_size(52)
         .y_label_area_size(96);
     if p.y_log {
-        let chart = b
-            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
-            .map_err(err)?;
+        let chart = b.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(err)?;
         draw_body(p, chart, joins)
     } else {
         let chart = b.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?;
@@ -362,88 +312,69 @@ where
             Style::Line | Style::Dashed | Style::Stems => c.stroke_width(3),
             Style::Points(_) => c.filled(),
         };
-        let anno = match (s.style, joins) {
-            (Style::Line | Style::Dashed, Joins::Segments) => {
-                // One 2-point path per piece: plotters' bitmap rasteriser joins the segments of a
-                // wide path with unlimited miters, which shoot far out of the plot where a signal
-                // zig-zags from step to step.
-                let px: Vec<Px> = pts.iter().map(|q| chart.backend_coord(q)).collect();
-                let (bx, by) = chart.plotting_area().get_base_pixel();
-                let pieces = if s.style == Style::Dashed {
-                    dashes(&px, 9.0, 6.0)
-                } else {
-                    px.windows(2).map(|w| (w[0], w[1])).collect()
-                };
-                let area = chart.plotting_area().strip_coord_spec();
-                let style = c.stroke_width(2);
-                for (a, b) in pieces {
-                    area.draw(&PathElement::new(
-                        vec![(a.0 - bx, a.1 - by), (b.0 - bx, b.1 - by)],
-                        style,
-                    ))
-                    .map_err(err)?;
+        let anno =
+            match (s.style, joins) {
+                (Style::Line | Style::Dashed, Joins::Segments) => {
+                    // One 2-point path per piece: plotters' bitmap rasteriser joins the segments of a
+                    // wide path with unlimited miters, which shoot far out of the plot where a signal
+                    // zig-zags from step to step.
+                    let px: Vec<Px> = pts.iter().map(|q| chart.backend_coord(q)).collect();
+                    let (bx, by) = chart.plotting_area().get_base_pixel();
+                    let pieces = if s.style == Style::Dashed {
+                        dashes(&px, 9.0, 6.0)
+                    } else {
+                        px.windows(2).map(|w| (w[0], w[1])).collect()
+                    };
+                    let area = chart.plotting_area().strip_coord_spec();
+                    let style = c.stroke_width(2);
+                    for (a, b) in pieces {
+                        area.draw(&PathElement::new(vec![(a.0 - bx, a.1 - by), (b.0 - bx, b.1 - by)], style))
+                            .map_err(err)?;
+                    }
+                    chart.draw_series(std::iter::empty::<PathElement<(f64, f64)>>()).map_err(err)?
                 }
-                chart
-                    .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-                    .map_err(err)?
-            }
-            (Style::Line, Joins::Native) => chart
-                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
-                .map_err(err)?,
-            (Style::Dashed, Joins::Native) => chart
-                .draw_series(DashedLineSeries::new(pts.clone(), 9, 6, c.stroke_width(2)))
-                .map_err(err)?,
-            (Style::Points(r), _) => chart
-                .draw_series(pts.iter().map(|&q| Circle::new(q, r, c.filled())))
-                .map_err(err)?,
-            (Style::Stems, _) => {
-                let base = if p.y_log { y_floor } else { 0.0 };
-                chart
-                    .draw_series(pts.iter().map(|&(x, y)| {
-                        PathElement::new(vec![(x, base), (x, y)], c.mix(0.6).stroke_width(1))
-                    }))
-                    .map_err(err)?;
-                chart
-                    .draw_series(pts.iter().map(|&q| Circle::new(q, 2, c.filled())))
-                    .map_err(err)?
-            }
-        };
+                (Style::Line, Joins::Native) => {
+                    chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(err)?
+                }
+                (Style::Dashed, Joins::Native) => chart
+                    .draw_series(DashedLineSeries::new(pts.clone(), 9, 6, c.stroke_width(2)))
+                    .map_err(err)?,
+                (Style::Points(r), _) => {
+                    chart.draw_series(pts.iter().map(|&q| Circle::new(q, r, c.filled()))).map_err(err)?
+                }
+                (Style::Stems, _) => {
+                    let base = if p.y_log { y_floor } else { 0.0 };
+                    chart
+                        .draw_series(pts.iter().map(|&(x, y)| {
+                            PathElement::new(vec![(x, base), (x, y)], c.mix(0.6).stroke_width(1))
+                        }))
+                        .map_err(err)?;
+                    chart.draw_series(pts.iter().map(|&q| Circle::new(q, 2, c.filled()))).map_err(err)?
+                }
+            };
         if !s.label.is_empty() && !pts.is_empty() {
             labelled = true;
             match s.style {
-                Style::Points(_) => anno
+                Style::Points(_) => {
+                    anno.label(&s.label).legend(move |(x, y)| Circle::new((x + 10, y), 6, legend_style))
+                }
+                _ => anno
                     .label(&s.label)
-                    .legend(move |(x, y)| Circle::new((x + 10, y), 6, legend_style)),
-                _ => anno.label(&s.label).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 24, y)], legend_style)
-                }),
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], legend_style)),
             };
         }
         if !s.point_labels.is_empty() {
             let (xs, xe) = (chart.x_range().start, chart.x_range().end);
             let right = xs + 0.67 * (xe - xs);
             let font = (FONT, 15).into_font().color(&c);
-            let (dy, v) = if s.labels_below {
-                (10, VPos::Top)
-            } else {
-                (-10, VPos::Bottom)
-            };
+            let (dy, v) = if s.labels_below { (10, VPos::Top) } else { (-10, VPos::Bottom) };
             chart
-                .draw_series(
-                    s.points
-                        .iter()
-                        .zip(&s.point_labels)
-                        .filter(|(_, l)| !l.is_empty())
-                        .map(|(&q, l)| {
-                            let (dx, h) = if q.0 > right {
-                                (-9, HPos::Right)
-                            } else {
-                                (9, HPos::Left)
-                            };
-                            EmptyElement::at(q)
-                                + Text::new(l.clone(), (dx, dy), font.clone().pos(Pos::new(h, v)))
-                        }),
-                )
+                .draw_series(s.points.iter().zip(&s.point_labels).filter(|(_, l)| !l.is_empty()).map(
+                    |(&q, l)| {
+                        let (dx, h) = if q.0 > right { (-9, HPos::Right) } else { (9, HPos::Left) };
+                        EmptyElement::at(q) + Text::new(l.clone(), (dx, dy), font.clone().pos(Pos::new(h, v)))
+                    },
+                ))
                 .map_err(err)?;
         }
     }
@@ -460,27 +391,14 @@ where
     }
     let pixels = chart.plotting_area().strip_coord_spec();
     let h = 10 + 24 * p.notes.len() as i32;
-    let top = if p.notes_below {
-        pixels.dim_in_pixel().1 as i32 - h - 6
-    } else {
-        6
-    };
+    let top = if p.notes_below { pixels.dim_in_pixel().1 as i32 - h - 6 } else { 6 };
     if let Some(widest) = p.notes.iter().map(|l| l.chars().count()).max() {
         let w = 20 + 10 * widest as i32;
-        pixels
-            .draw(&Rectangle::new(
-                [(8, top), (8 + w, top + h)],
-                WHITE.mix(0.85).filled(),
-            ))
-            .map_err(err)?;
+        pixels.draw(&Rectangle::new([(8, top), (8 + w, top + h)], WHITE.mix(0.85).filled())).map_err(err)?;
     }
     for (i, line) in p.notes.iter().enumerate() {
         pixels
-            .draw(&Text::new(
-                line.clone(),
-                (14, top + 4 + 24 * i as i32),
-                (FONT, 18).into_font().color(&INK),
-            ))
+            .draw(&Text::new(line.clone(), (14, top + 4 + 24 * i as i32), (FONT, 18).into_font().color(&INK)))
             .map_err(err)?;
     }
     Ok(())
@@ -505,20 +423,9 @@ mod tests {
         // 20 px right then 20 px down, dashes of 9 on and 6 off: the second dash bends round the
         // corner, so it is two pieces.
         let d = dashes(&[(0, 0), (20, 0), (20, 20)], 9.0, 6.0);
-        assert_eq!(
-            d,
-            [
-                ((0, 0), (9, 0)),
-                ((15, 0), (20, 0)),
-                ((20, 0), (20, 4)),
-                ((20, 10), (20, 19))
-            ]
-        );
+        assert_eq!(d, [((0, 0), (9, 0)), ((15, 0), (20, 0)), ((20, 0), (20, 4)), ((20, 10), (20, 19))]);
         assert!(dashes(&[(5, 5)], 9.0, 6.0).is_empty());
-        assert_eq!(
-            dashes(&[(0, 0), (0, 0), (5, 0)], 9.0, 6.0),
-            [((0, 0), (5, 0))]
-        );
+        assert_eq!(dashes(&[(0, 0), (0, 0), (5, 0)], 9.0, 6.0), [((0, 0), (5, 0))]);
     }
 
     #[test]

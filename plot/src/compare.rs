@@ -37,12 +37,7 @@ pub fn comparison_figures(a: &[Record], b: &[Record], labels: [&str; 2]) -> Vec<
         title: format!("Fig. 8: tracking errors — {vs}"),
         panels: vec![
             Panel::new("tracking error z1(k)", "k (step)", "z1")
-                .with(Series::new(
-                    format!("{} (MSTE {:.6})", labels[0], mste(a)),
-                    z1(a),
-                    Style::Line,
-                    BLUE,
-                ))
+                .with(Series::new(format!("{} (MSTE {:.6})", labels[0], mste(a)), z1(a), Style::Line, BLUE))
                 .with(Series::new(
                     format!("{} (MSTE {:.6})", labels[1], mste(b)),
                     z1(b),

@@ -22,10 +22,10 @@ use sim::trace::{self, Record};
 
 pub use chart::{Figure, Panel, Series, Style, colour, tick};
 pub use compare::compare;
-pub use pareto::{ParetoPoint, pareto};
 pub use fleet_sweep::fleet_sweep;
 pub use link_sweep::link_sweep;
 pub use paper::paper_figures;
+pub use pareto::{ParetoPoint, pareto};
 pub use sweep::sweep;
 
 static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
@@ -34,12 +34,8 @@ static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 pub fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
-        if plotters::style::register_font(
-            chart::FONT,
-            plotters::style::FontStyle::Normal,
-            FONT_BYTES,
-        )
-        .is_err()
+        if plotters::style::register_font(chart::FONT, plotters::style::FontStyle::Normal, FONT_BYTES)
+            .is_err()
         {
             panic!("the shipped assets/DejaVuSans.ttf is not a valid font");
         }
@@ -62,17 +58,11 @@ enum Source<'a> {
 impl<'a> Trace<'a> {
     /// A trace file written by `etcnet sim --trace` (or [`trace::write_file`]).
     pub fn file(path: &'a Path) -> Self {
-        Self {
-            source: Source::File(path),
-            title: None,
-        }
+        Self { source: Source::File(path), title: None }
     }
     /// Records in memory.
     pub fn records(records: &'a [Record]) -> Self {
-        Self {
-            source: Source::Records(records),
-            title: None,
-        }
+        Self { source: Source::Records(records), title: None }
     }
     /// What the figures' titles call this run, e.g. `scenario paper, centralized`.
     /// By default a file is called by its name and records by nothing.
@@ -116,15 +106,12 @@ impl<'a> From<&'a Vec<Record>> for Trace<'a> {
 }
 
 fn file_name(p: &Path) -> String {
-    p.file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| p.display().to_string())
+    p.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
 }
 
 /// Reads a trace file; an empty trace is an error (there is nothing to plot).
 pub fn read_trace(path: &Path) -> Result<Vec<Record>> {
-    let f = std::fs::File::open(path)
-        .with_context(|| format!("cannot open trace {}", path.display()))?;
+    let f = std::fs::File::open(path).with_context(|| format!("cannot open trace {}", path.display()))?;
     let (_, records) = trace::read(std::io::BufReader::new(f))
         .with_context(|| format!("reading trace {}", path.display()))?;
     if records.is_empty() {

@@ -23,8 +23,10 @@ pub fn link_sweep(sweep: &LinkSweep, dir: &Path, name: &str) -> Result<Vec<PathB
 /// The figure `name` of `sweep`.
 fn figure(sweep: &LinkSweep, name: &str) -> Figure {
     let xs: Vec<f64> = sweep.values.iter().map(|(_, x)| *x).collect();
-    let cells: Vec<Vec<Cell>> = (0..sweep.schemes.len()).map(|i| (0..xs.len()).map(|j| sweep.cell(i, j)).collect()).collect();
-    let highest = cells.iter().flatten().map(|c| c.mste).filter(|m| m.is_finite() && *m > 0.0).fold(f64::NAN, f64::max);
+    let cells: Vec<Vec<Cell>> =
+        (0..sweep.schemes.len()).map(|i| (0..xs.len()).map(|j| sweep.cell(i, j)).collect()).collect();
+    let highest =
+        cells.iter().flatten().map(|c| c.mste).filter(|m| m.is_finite() && *m > 0.0).fold(f64::NAN, f64::max);
     let top = if highest.is_finite() { highest * 3.0 } else { 1.0 };
     let seeds = sweep.rows.iter().map(|r| r.seed).collect::<std::collections::BTreeSet<_>>().len() as u64;
     let mut mste = Panel::new(
@@ -37,8 +39,12 @@ fn figure(sweep: &LinkSweep, name: &str) -> Figure {
         "MSTE",
     );
     mste.y_log = true;
-    let mut frames = Panel::new("event-link frames: sent (solid), received by the controller (dashed)", sweep.key.clone(), "frames")
-        .legend_at(SeriesLabelPosition::UpperRight);
+    let mut frames = Panel::new(
+        "event-link frames: sent (solid), received by the controller (dashed)",
+        sweep.key.clone(),
+        "frames",
+    )
+    .legend_at(SeriesLabelPosition::UpperRight);
     let mut most = 0.0f64;
     for (i, label) in sweep.schemes.iter().enumerate() {
         let colour = crate::colour(i);
@@ -62,5 +68,9 @@ fn figure(sweep: &LinkSweep, name: &str) -> Figure {
     if let Some(&x) = xs.first() {
         frames = frames.with(Series::new("", vec![(x, most * KEY_ROOM)], Style::Line, crate::colour(0)));
     }
-    Figure { name: name.to_string(), title: format!("Over a lossy or late event link: {}", sweep.key), panels: vec![mste, frames] }
+    Figure {
+        name: name.to_string(),
+        title: format!("Over a lossy or late event link: {}", sweep.key),
+        panels: vec![mste, frames],
+    }
 }

@@ -13,16 +13,16 @@ fn series(records: &[Record], f: impl Fn(&Record) -> f64) -> Vec<(f64, f64)> {
 }
 
 /// A panel of one line against k: `(title, y label, the line's name)`, its points, its colour.
-fn line_panel((title, y, name): (&str, &str, &str), points: Vec<(f64, f64)>, colour: plotters::style::RGBColor) -> Panel {
+fn line_panel(
+    (title, y, name): (&str, &str, &str),
+    points: Vec<(f64, f64)>,
+    colour: plotters::style::RGBColor,
+) -> Panel {
     Panel::new(title, K, y).with(Series::new(name, points, Style::Line, colour))
 }
 
 fn titled(what: &str, run: &str) -> String {
-    if run.is_empty() {
-        what.to_string()
-    } else {
-        format!("{what} — {run}")
-    }
+    if run.is_empty() { what.to_string() } else { format!("{what} — {run}") }
 }
 
 /// The instants of the events and, for each event after the first, the interval since the
@@ -44,20 +44,14 @@ pub fn paper_figures(records: &[Record], run: &str) -> Vec<Figure> {
         title: titled("Fig. 2: output, reference and tracking error", run),
         panels: vec![
             Panel::new("output y(k) and reference yd(k)", K, "y, yd")
-                .with(Series::new(
-                    "y(k)",
-                    series(records, |r| r.y),
-                    Style::Line,
-                    BLUE,
-                ))
-                .with(Series::new(
-                    "yd(k)",
-                    series(records, |r| r.yd),
-                    Style::Dashed,
-                    VERMILLION,
-                )),
-            line_panel(("tracking error z1(k) = y(k) - yd(k)", "z1", "z1(k)"), series(records, |r| r.z1), GREEN)
-                .note(format!("MSTE = {mste:.6}")),
+                .with(Series::new("y(k)", series(records, |r| r.y), Style::Line, BLUE))
+                .with(Series::new("yd(k)", series(records, |r| r.yd), Style::Dashed, VERMILLION)),
+            line_panel(
+                ("tracking error z1(k) = y(k) - yd(k)", "z1", "z1(k)"),
+                series(records, |r| r.z1),
+                GREEN,
+            )
+            .note(format!("MSTE = {mste:.6}")),
         ],
     };
 
@@ -66,23 +60,19 @@ pub fn paper_figures(records: &[Record], run: &str) -> Vec<Figure> {
         title: titled("Fig. 3: plant states and observer estimates", run),
         panels: (0..n)
             .map(|i| {
-                Panel::new(
-                    format!("x{0}(k) and its estimate xhat{0}(k)", i + 1),
-                    K,
-                    format!("x{}", i + 1),
-                )
-                .with(Series::new(
-                    format!("x{}(k)", i + 1),
-                    series(records, |r| r.x[i]),
-                    Style::Line,
-                    BLUE,
-                ))
-                .with(Series::new(
-                    format!("xhat{}(k)", i + 1),
-                    series(records, |r| r.xhat[i]),
-                    Style::Dashed,
-                    VERMILLION,
-                ))
+                Panel::new(format!("x{0}(k) and its estimate xhat{0}(k)", i + 1), K, format!("x{}", i + 1))
+                    .with(Series::new(
+                        format!("x{}(k)", i + 1),
+                        series(records, |r| r.x[i]),
+                        Style::Line,
+                        BLUE,
+                    ))
+                    .with(Series::new(
+                        format!("xhat{}(k)", i + 1),
+                        series(records, |r| r.xhat[i]),
+                        Style::Dashed,
+                        VERMILLION,
+                    ))
             })
             .collect(),
     };
@@ -102,22 +92,14 @@ pub fn paper_figures(records: &[Record], run: &str) -> Vec<Figure> {
         count(steps as u64, "step"),
         100.0 * events as f64 / steps.max(1) as f64
     );
-    let mut p4 = Panel::new(
-        caption,
-        "event instant k_s",
-        "interval k_s - k_(s-1) (steps)",
-    )
-    // Stems while they stay apart; beyond a few hundred they would merge into a block.
-    .with(Series::new(
-        "",
-        iv.iter().map(|&(k, d)| (k as f64, d as f64)).collect(),
-        if iv.len() <= 300 {
-            Style::Stems
-        } else {
-            Style::Points(3)
-        },
-        BLUE,
-    ));
+    let mut p4 = Panel::new(caption, "event instant k_s", "interval k_s - k_(s-1) (steps)")
+        // Stems while they stay apart; beyond a few hundred they would merge into a block.
+        .with(Series::new(
+            "",
+            iv.iter().map(|&(k, d)| (k as f64, d as f64)).collect(),
+            if iv.len() <= 300 { Style::Stems } else { Style::Points(3) },
+            BLUE,
+        ));
     p4.x_range = Some((0.0, records.last().map_or(1.0, |r| r.k as f64 + 1.0)));
     let fig4 = Figure {
         name: "fig4".into(),
@@ -127,10 +109,7 @@ pub fn paper_figures(records: &[Record], run: &str) -> Vec<Figure> {
 
     let fig5 = Figure {
         name: "fig5".into(),
-        title: titled(
-            "Fig. 5: control input and long-term performance estimate",
-            run,
-        ),
+        title: titled("Fig. 5: control input and long-term performance estimate", run),
         panels: vec![
             line_panel(("control input u(k)", "u", "u(k)"), series(records, |r| r.u), BLUE),
             line_panel(("critic estimate J(k)", "J", "J(k)"), series(records, |r| r.j), VERMILLION),

@@ -26,36 +26,20 @@ pub struct ParetoPoint {
 }
 
 /// The paper's Table 1: (what, trigger rate, MSTE).
-pub const PAPER_TABLE1: [(&str, f64, f64); 2] = [
-    ("paper (this scheme): 51.2 %, 0.0022", 0.512, 0.0022),
-    ("paper [44]: 60.4 %, 0.0028", 0.604, 0.0028),
-];
+pub const PAPER_TABLE1: [(&str, f64, f64); 2] =
+    [("paper (this scheme): 51.2 %, 0.0022", 0.512, 0.0022), ("paper [44]: 60.4 %, 0.0028", 0.604, 0.0028)];
 
 /// The figure: the dominated points grey, the deadlocked ones purple, the front in vermillion with
 /// every point of it named (beside it, or by a number and a numbered entry in the key at the
 /// bottom left, which no point of a front can be below and to the left of), the named runs of
 /// `marks` (e.g. a shipped scenario) in blue and labelled, the paper's two rows.
-pub fn pareto_figure(
-    points: &[ParetoPoint],
-    marks: &[ParetoPoint],
-    diverged: usize,
-    title: &str,
-) -> Figure {
+pub fn pareto_figure(points: &[ParetoPoint], marks: &[ParetoPoint], diverged: usize, title: &str) -> Figure {
     let pct = |p: &ParetoPoint| (100.0 * p.rate, p.mste);
     let mut front: Vec<&ParetoPoint> = points.iter().filter(|p| p.front).collect();
     front.sort_by(|a, b| a.rate.total_cmp(&b.rate));
-    let rest: Vec<(f64, f64)> = points
-        .iter()
-        .filter(|p| !p.front && !p.deadlocked)
-        .map(pct)
-        .collect();
+    let rest: Vec<(f64, f64)> = points.iter().filter(|p| !p.front && !p.deadlocked).map(pct).collect();
     let deadlocked: Vec<(f64, f64)> = points.iter().filter(|p| p.deadlocked).map(pct).collect();
-    let front_line = Series::new(
-        "",
-        front.iter().map(|p| pct(p)).collect(),
-        Style::Dashed,
-        VERMILLION,
-    );
+    let front_line = Series::new("", front.iter().map(|p| pct(p)).collect(), Style::Dashed, VERMILLION);
     let mut front_pts = Series::new(
         format!("Pareto front ({})", count(front.len() as u64, "point")),
         front.iter().map(|p| pct(p)).collect(),
@@ -75,48 +59,30 @@ pub fn pareto_figure(
     numbers.labels_below = true;
     let mut paper = Series::new(
         "paper, Table 1 (quoted)",
-        PAPER_TABLE1
-            .iter()
-            .map(|&(_, r, m)| (100.0 * r, m))
-            .collect(),
+        PAPER_TABLE1.iter().map(|&(_, r, m)| (100.0 * r, m)).collect(),
         Style::Points(8),
         INK,
     );
-    paper.point_labels = PAPER_TABLE1
-        .iter()
-        .map(|&(l, _, _)| l.to_string())
-        .collect();
+    paper.point_labels = PAPER_TABLE1.iter().map(|&(l, _, _)| l.to_string()).collect();
     paper.labels_below = true;
-    let mut marked = Series::new(
-        "named runs (measured)",
-        marks.iter().map(pct).collect(),
-        Style::Points(8),
-        BLUE,
-    );
+    let mut marked =
+        Series::new("named runs (measured)", marks.iter().map(pct).collect(), Style::Points(8), BLUE);
     marked.point_labels = marks.iter().map(|m| m.label.clone()).collect();
     marked.labels_below = true;
-    let mut panel = Panel::new(
-        "trigger rate against mean square tracking error",
-        "trigger rate (%)",
-        "MSTE (log scale)",
-    )
-    .legend_at(SeriesLabelPosition::UpperRight)
-    .with(Series::new(
-        format!("sweep point ({})", rest.len()),
-        rest,
-        Style::Points(5),
-        GREY,
-    ))
-    .with(Series::new(
-        format!("deadlocked: only the event at k = 0 ({})", deadlocked.len()),
-        deadlocked,
-        Style::Points(5),
-        PURPLE,
-    ))
-    .with(front_line)
-    .with(front_pts)
-    .with(numbers)
-    .with(paper);
+    let mut panel =
+        Panel::new("trigger rate against mean square tracking error", "trigger rate (%)", "MSTE (log scale)")
+            .legend_at(SeriesLabelPosition::UpperRight)
+            .with(Series::new(format!("sweep point ({})", rest.len()), rest, Style::Points(5), GREY))
+            .with(Series::new(
+                format!("deadlocked: only the event at k = 0 ({})", deadlocked.len()),
+                deadlocked,
+                Style::Points(5),
+                PURPLE,
+            ))
+            .with(front_line)
+            .with(front_pts)
+            .with(numbers)
+            .with(paper);
     panel.notes = names.key;
     if !marks.is_empty() {
         panel = panel.with(marked);
@@ -125,16 +91,9 @@ pub fn pareto_figure(
     panel.x_pad = true;
     panel.notes_below = true;
     if diverged > 0 {
-        panel = panel.note(format!(
-            "{} not shown",
-            count(diverged as u64, "diverged point")
-        ));
+        panel = panel.note(format!("{} not shown", count(diverged as u64, "diverged point")));
     }
-    Figure {
-        name: "pareto".into(),
-        title: title.to_string(),
-        panels: vec![panel],
-    }
+    Figure { name: "pareto".into(), title: title.to_string(), panels: vec![panel] }
 }
 
 /// How the front's points (sorted by rate) are named, one entry per point in `beside` and
@@ -152,17 +111,12 @@ struct FrontNames {
 
 fn front_names(front: &[&ParetoPoint]) -> FrontNames {
     let span = |v: &mut dyn Iterator<Item = f64>| {
-        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(x), b.max(x))
-        });
+        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
         (hi - lo).max(1e-12)
     };
     let mste = |p: &ParetoPoint| p.mste.max(1e-300).log10();
     let all = || {
-        front
-            .iter()
-            .map(|p| (p.rate, mste(p)))
-            .chain(PAPER_TABLE1.iter().map(|&(_, r, m)| (r, m.log10())))
+        front.iter().map(|p| (p.rate, mste(p))).chain(PAPER_TABLE1.iter().map(|&(_, r, m)| (r, m.log10())))
     };
     let (sx, sy) = (span(&mut all().map(|v| v.0)), span(&mut all().map(|v| v.1)));
     let mut placed: Vec<(f64, f64)> = Vec::new();
@@ -171,15 +125,9 @@ fn front_names(front: &[&ParetoPoint]) -> FrontNames {
         let coincident = |q: &&&ParetoPoint| q.rate == p.rate && q.mste == p.mste;
         let (mut beside, mut number) = (String::new(), String::new());
         if !front[..i].iter().any(|q| coincident(&q)) {
-            let same: Vec<&str> = front
-                .iter()
-                .filter(coincident)
-                .map(|q| q.label.as_str())
-                .collect();
+            let same: Vec<&str> = front.iter().filter(coincident).map(|q| q.label.as_str()).collect();
             let here = (p.rate / sx, mste(p) / sy);
-            let near = placed
-                .iter()
-                .any(|q| (q.0 - here.0).abs() < 0.12 && (q.1 - here.1).abs() < 0.07);
+            let near = placed.iter().any(|q| (q.0 - here.0).abs() < 0.12 && (q.1 - here.1).abs() < 0.07);
             if near || same.len() > 2 {
                 number = (names.key.len() + 1).to_string();
                 names.key.push(format!("{number}: {}", same.join(" | ")));
@@ -210,21 +158,11 @@ mod tests {
     use super::*;
 
     fn point(rate: f64, mste: f64, front: bool, deadlocked: bool, label: &str) -> ParetoPoint {
-        ParetoPoint {
-            rate,
-            mste,
-            front,
-            deadlocked,
-            label: label.to_string(),
-        }
+        ParetoPoint { rate, mste, front, deadlocked, label: label.to_string() }
     }
 
     fn series<'a>(f: &'a Figure, starts: &str) -> Vec<&'a Series> {
-        f.panels[0]
-            .series
-            .iter()
-            .filter(|s| s.label.starts_with(starts))
-            .collect()
+        f.panels[0].series.iter().filter(|s| s.label.starts_with(starts)).collect()
     }
 
     #[test]
@@ -234,13 +172,7 @@ mod tests {
         let mut points: Vec<ParetoPoint> = (0..12)
             .map(|i| {
                 let r = 0.30 + 0.01 * i as f64;
-                point(
-                    r,
-                    0.005 - 0.0001 * i as f64,
-                    true,
-                    false,
-                    &format!("crowd={i}"),
-                )
+                point(r, 0.005 - 0.0001 * i as f64, true, false, &format!("crowd={i}"))
             })
             .collect();
         for t in ["tie=a", "tie=b", "tie=c"] {
@@ -260,11 +192,7 @@ mod tests {
             .filter(|(n, _)| n.parse::<usize>().is_ok())
             .collect();
         // The numbers' series: no legend entry, one number below each numbered point.
-        let numbers = f.panels[0]
-            .series
-            .iter()
-            .find(|s| s.label.is_empty() && s.labels_below)
-            .unwrap();
+        let numbers = f.panels[0].series.iter().find(|s| s.label.is_empty() && s.labels_below).unwrap();
         let (mut beside, mut by_number) = (0, 0);
         for p in points.iter().filter(|p| p.front) {
             let at = (100.0 * p.rate, p.mste);
@@ -275,37 +203,19 @@ mod tests {
                 continue;
             }
             let n = numbers.points.iter().position(|&q| q == at);
-            let text =
-                &numbers.point_labels[n.unwrap_or_else(|| panic!("`{}` is not named", p.label))];
+            let text = &numbers.point_labels[n.unwrap_or_else(|| panic!("`{}` is not named", p.label))];
             let entry = numbered.iter().find(|(n, _)| n == text);
-            let (_, names) =
-                entry.unwrap_or_else(|| panic!("`{}` is not named: `{text}`", p.label));
-            assert!(
-                names.split(" | ").any(|l| l == p.label),
-                "{}: {names}",
-                p.label
-            );
+            let (_, names) = entry.unwrap_or_else(|| panic!("`{}` is not named: `{text}`", p.label));
+            assert!(names.split(" | ").any(|l| l == p.label), "{}: {names}", p.label);
             by_number += 1;
         }
-        assert!(
-            beside > 0 && by_number > 0,
-            "{beside} beside, {by_number} numbered"
-        );
+        assert!(beside > 0 && by_number > 0, "{beside} beside, {by_number} numbered");
         // Numbers run 1, 2, ..., one key entry each.
         let numbers: Vec<usize> = numbered.iter().map(|(n, _)| n.parse().unwrap()).collect();
         assert_eq!(numbers, (1..=numbers.len()).collect::<Vec<_>>());
         // The three coincident points are one spot with one number, naming all three.
-        assert!(
-            numbered
-                .iter()
-                .any(|(_, names)| *names == "tie=a | tie=b | tie=c"),
-            "{numbered:?}"
-        );
-        assert_eq!(
-            f.panels[0].notes.len(),
-            numbers.len(),
-            "the key holds only the numbered entries"
-        );
+        assert!(numbered.iter().any(|(_, names)| *names == "tie=a | tie=b | tie=c"), "{numbered:?}");
+        assert_eq!(f.panels[0].notes.len(), numbers.len(), "the key holds only the numbered entries");
         // Nobody else's label is written anywhere.
         let all: String = f.panels[0]
             .series
@@ -329,10 +239,7 @@ mod tests {
         let stuck = series(&f, "deadlocked");
         assert_eq!(stuck.len(), 1);
         assert_eq!(stuck[0].label, "deadlocked: only the event at k = 0 (2)");
-        assert_eq!(
-            stuck[0].points,
-            [(100.0 * 0.0004, 0.47), (100.0 * 0.0004, 0.48)]
-        );
+        assert_eq!(stuck[0].points, [(100.0 * 0.0004, 0.47), (100.0 * 0.0004, 0.48)]);
         assert_eq!(series(&f, "sweep point")[0].points, [(50.0, 0.01)]);
         assert_eq!(f.panels[0].notes, ["2 diverged points not shown"]);
         let f = pareto_figure(&points, &[], 1, "t");

@@ -21,10 +21,7 @@ pub const HEADER: usize = 8;
 pub const MAX_FRAME: usize = 4096;
 
 fn config() -> impl bincode::config::Config {
-    bincode::config::standard()
-        .with_little_endian()
-        .with_fixed_int_encoding()
-        .with_limit::<MAX_FRAME>()
+    bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<MAX_FRAME>()
 }
 
 /// A message type with its kind byte and its checks against `n`.
@@ -120,8 +117,8 @@ pub fn encode_into<M: Message>(m: &M, frame: &mut Vec<u8>) {
     frame.push(VERSION);
     frame.push(M::KIND);
     frame.extend_from_slice(&[0; 4]);
-    let len = bincode::serde::encode_into_std_write(m, frame, config())
-        .expect("etcnet messages always encode");
+    let len =
+        bincode::serde::encode_into_std_write(m, frame, config()).expect("etcnet messages always encode");
     frame[4..HEADER].copy_from_slice(&(len as u32).to_le_bytes());
 }
 
@@ -282,7 +279,10 @@ mod tests {
             assert_eq!(decode::<Slot>(&encode(&Slot { k: 5, wait_ns }), 0).unwrap(), Slot { k: 5, wait_ns });
         }
         assert!(decode::<Slot>(&encode(&g), 0).is_err(), "a grant is no slot");
-        assert!(decode::<Grant>(&encode(&Request { k: 5, waiting: 3, margin: 0.0 }), 0).is_err(), "a request is no grant");
+        assert!(
+            decode::<Grant>(&encode(&Request { k: 5, waiting: 3, margin: 0.0 }), 0).is_err(),
+            "a request is no grant"
+        );
         for m in [
             Msg::Output(o.clone()),
             Msg::Event(e.clone()),
@@ -318,9 +318,15 @@ mod tests {
     #[test]
     fn a_frame_on_the_wrong_channel_is_refused() {
         let f = encode(&Output { k: 1, y: 0.5 });
-        assert!(matches!(decode_msg(Channel::Control, &f, 2), Err(DecodeError::Kind { want: "control", got: 1 })));
+        assert!(matches!(
+            decode_msg(Channel::Control, &f, 2),
+            Err(DecodeError::Kind { want: "control", got: 1 })
+        ));
         let zero = encode(&Start { t0: 5, period: 0 });
-        assert!(matches!(decode_msg(Channel::Start, &zero, 2), Err(DecodeError::Check { what: "start", .. })));
+        assert!(matches!(
+            decode_msg(Channel::Start, &zero, 2),
+            Err(DecodeError::Check { what: "start", .. })
+        ));
     }
 
     #[test]
@@ -389,7 +395,10 @@ mod tests {
         f.extend_from_slice(&[0; 3]);
         let len = (f.len() - HEADER) as u32;
         f[4..8].copy_from_slice(&len.to_le_bytes());
-        assert_eq!(decode_event_into(&f, 2, &mut e), Err(DecodeError::Payload { what: "event", reason: "3 trailing bytes".into() }));
+        assert_eq!(
+            decode_event_into(&f, 2, &mut e),
+            Err(DecodeError::Payload { what: "event", reason: "3 trailing bytes".into() })
+        );
         assert!(matches!(decode_event_into(&encode(&event()), 3, &mut e), Err(DecodeError::Check { .. })));
     }
 

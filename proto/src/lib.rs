@@ -14,8 +14,8 @@ pub mod rows;
 pub mod scenario;
 pub mod topology;
 
+pub use clock::Clock;
 pub use machine::{Fault, Machine, Pace, Status, Time};
 pub use message::{Control, Event, Gap, Msg, Output, Start, Tick};
-pub use clock::Clock;
 pub use scenario::{Override, Pattern, Scenario, ScenarioError, TriggerMode};
 pub use topology::{Channel, ChannelKind, Link, MediumChannel, NodeId};

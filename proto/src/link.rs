@@ -78,7 +78,10 @@ pub struct Burst {
 impl ChannelLink {
     /// Whether this channel may lose or hold back a frame.
     pub fn is_perfect(&self) -> bool {
-        self.loss == 0.0 && self.burst.as_ref().is_none_or(|b| b.loss == 0.0 || b.p_gb == 0.0) && self.delay == 0 && self.delay_ms == 0.0
+        self.loss == 0.0
+            && self.burst.as_ref().is_none_or(|b| b.loss == 0.0 || b.p_gb == 0.0)
+            && self.delay == 0
+            && self.delay_ms == 0.0
     }
 }
 
@@ -109,7 +112,9 @@ impl LinkConfig {
 
     /// The channels that have a model, and their models.
     fn channels(&self) -> impl Iterator<Item = (Channel, &ChannelLink)> {
-        [Channel::Output, Channel::Event, Channel::Control].into_iter().filter_map(|c| self.channel(c).map(|l| (c, l)))
+        [Channel::Output, Channel::Event, Channel::Control]
+            .into_iter()
+            .filter_map(|c| self.channel(c).map(|l| (c, l)))
     }
 
     /// Checks what depends on the clock, which a scenario does not know: `delay_ms` is a real-time
@@ -121,7 +126,9 @@ impl LinkConfig {
         match self.channels().find(|(_, l)| l.delay_ms != 0.0) {
             Some((c, _)) => Err((
                 format!("link.{c}.delay_ms"),
-                format!("a delay in milliseconds applies in real time only (--clock realtime); in lock-step the delay is link.{c}.delay, in steps"),
+                format!(
+                    "a delay in milliseconds applies in real time only (--clock realtime); in lock-step the delay is link.{c}.delay, in steps"
+                ),
             )),
             None => Ok(()),
         }
@@ -131,7 +138,11 @@ impl LinkConfig {
 /// The checks of `[link]`, as [`crate::scenario::validate`] runs them: `(key, reason)` of the first failure.
 pub fn validate(link: &LinkConfig) -> Result<(), (String, String)> {
     let probability = |key: String, p: f64| {
-        if (0.0..=1.0).contains(&p) { Ok(()) } else { Err((key, format!("must be a probability in [0, 1], got {p}"))) }
+        if (0.0..=1.0).contains(&p) {
+            Ok(())
+        } else {
+            Err((key, format!("must be a probability in [0, 1], got {p}")))
+        }
     };
     for (c, l) in link.channels() {
         probability(format!("link.{c}.loss"), l.loss)?;
@@ -141,10 +152,16 @@ pub fn validate(link: &LinkConfig) -> Result<(), (String, String)> {
             probability(format!("link.{c}.burst.loss"), b.loss)?;
         }
         if l.delay > MAX_DELAY {
-            return Err((format!("link.{c}.delay"), format!("must be in [0, {MAX_DELAY}] steps, got {}", l.delay)));
+            return Err((
+                format!("link.{c}.delay"),
+                format!("must be in [0, {MAX_DELAY}] steps, got {}", l.delay),
+            ));
         }
         if !(0.0..=MAX_DELAY_MS).contains(&l.delay_ms) {
-            return Err((format!("link.{c}.delay_ms"), format!("must be in [0, {MAX_DELAY_MS}] ms, got {}", l.delay_ms)));
+            return Err((
+                format!("link.{c}.delay_ms"),
+                format!("must be in [0, {MAX_DELAY_MS}] ms, got {}", l.delay_ms),
+            ));
         }
     }
     Ok(())
@@ -155,7 +172,6 @@ mod tests {
     use super::*;
     use crate::Scenario;
     use crate::scenario::testing::{load, refused_key};
-
 
     #[test]
     fn the_link_is_off_by_default_and_left_out_of_the_toml() {
@@ -168,14 +184,17 @@ mod tests {
 
     #[test]
     fn every_key_is_usable_with_set_and_round_trips() {
-        let s = load("paper", &[
-            "link.seed=42",
-            "link.event.loss=0.1",
-            "link.event.delay=3",
-            "link.control.burst={p_gb=0.05, p_bg=0.5, loss=0.9}",
-            "link.control.delay_ms=2.5",
-            "link.output.loss=1",
-        ])
+        let s = load(
+            "paper",
+            &[
+                "link.seed=42",
+                "link.event.loss=0.1",
+                "link.event.delay=3",
+                "link.control.burst={p_gb=0.05, p_bg=0.5, loss=0.9}",
+                "link.control.delay_ms=2.5",
+                "link.output.loss=1",
+            ],
+        )
         .unwrap();
         assert_eq!(s.link.seed, 42);
         let e = s.link.channel(Channel::Event).unwrap();
@@ -190,7 +209,11 @@ mod tests {
 
     #[test]
     fn a_channel_without_loss_or_delay_is_perfect() {
-        let s = load("paper", &["link.seed=3", "link.event.loss=0", "link.control.burst={p_gb=0.5, p_bg=0.5, loss=0}"]).unwrap();
+        let s = load(
+            "paper",
+            &["link.seed=3", "link.event.loss=0", "link.control.burst={p_gb=0.5, p_bg=0.5, loss=0}"],
+        )
+        .unwrap();
         assert!(s.link.is_perfect());
         assert!(s.link.imperfect(Channel::Event).is_none());
         assert!(!load("paper", &["link.event.delay=1"]).unwrap().link.is_perfect());
@@ -201,7 +224,10 @@ mod tests {
         assert_eq!(refused_key("paper", &["link.event.loss=1.5"]).0, "link.event.loss");
         assert_eq!(refused_key("paper", &["link.control.loss=-0.1"]).0, "link.control.loss");
         assert_eq!(refused_key("paper", &["link.event.loss=nan"]).0, "link.event.loss");
-        assert_eq!(refused_key("paper", &["link.event.burst={p_gb=2, p_bg=0.5, loss=1}"]).0, "link.event.burst.p_gb");
+        assert_eq!(
+            refused_key("paper", &["link.event.burst={p_gb=2, p_bg=0.5, loss=1}"]).0,
+            "link.event.burst.p_gb"
+        );
         assert_eq!(refused_key("paper", &["link.event.burst={p_gb=0.1, p_bg=0.5}"]).0, "link.event.burst");
         let (key, reason) = refused_key("paper", &["link.event.delay=-1"]);
         assert_eq!(key, "link.event.delay", "{reason}");

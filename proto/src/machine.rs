@@ -13,8 +13,8 @@
 
 use std::collections::VecDeque;
 
-use crate::message::{Event, Msg};
 use crate::clock::Clock;
+use crate::message::{Event, Msg};
 use crate::report::NodeReport;
 use crate::topology::{Channel, NodeId};
 

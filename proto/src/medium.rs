@@ -132,7 +132,9 @@ pub fn validate(m: &MediumConfig) -> Result<(), (String, String)> {
     match m.capacity {
         Some(c) if !(1..=MAX_CAPACITY).contains(&c) => Err((
             "medium.capacity".into(),
-            format!("must be in [1, {MAX_CAPACITY}] frames per step, or per second in real time (leave it out for an unlimited medium), got {c}"),
+            format!(
+                "must be in [1, {MAX_CAPACITY}] frames per step, or per second in real time (leave it out for an unlimited medium), got {c}"
+            ),
         )),
         _ => Ok(()),
     }
@@ -144,7 +146,6 @@ mod tests {
     use crate::Scenario;
     use crate::scenario::testing::{load, refused_key};
 
-
     #[test]
     fn the_medium_is_unlimited_by_default_and_left_out_of_the_toml() {
         let s = load("paper_watch", &[]).unwrap();
@@ -154,8 +155,13 @@ mod tests {
 
     #[test]
     fn every_key_is_usable_with_set_and_round_trips() {
-        let s = load("paper_watch", &["medium.capacity=7", "medium.protocol=priority", "medium.overflow=delay"]).unwrap();
-        assert_eq!(s.medium, MediumConfig { capacity: Some(7), protocol: Protocol::Priority, overflow: Overflow::Delay });
+        let s =
+            load("paper_watch", &["medium.capacity=7", "medium.protocol=priority", "medium.overflow=delay"])
+                .unwrap();
+        assert_eq!(
+            s.medium,
+            MediumConfig { capacity: Some(7), protocol: Protocol::Priority, overflow: Overflow::Delay }
+        );
         assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
     }
 

@@ -288,8 +288,7 @@ impl NodeReport {
 
     /// The report as bytes for its file.
     pub fn to_bytes(&self) -> Vec<u8> {
-        bincode::serde::encode_to_vec(self, bincode::config::standard())
-            .expect("a report always encodes")
+        bincode::serde::encode_to_vec(self, bincode::config::standard()).expect("a report always encodes")
     }
 
     /// A report read back from its file.

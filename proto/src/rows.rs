@@ -77,8 +77,12 @@ impl NodeReport {
         if let Some(out) = out {
             match &self.rows {
                 Rows::Plant(t) => t.rows().try_for_each(|(r, v)| encode(&EntryRef::Plant(r, v), out))?,
-                Rows::Observer(t) => t.rows().try_for_each(|(r, v)| encode(&EntryRef::Observer(r, v), out))?,
-                Rows::Controller(t) => t.rows().try_for_each(|(r, _)| encode(&EntryRef::Controller(r), out))?,
+                Rows::Observer(t) => {
+                    t.rows().try_for_each(|(r, v)| encode(&EntryRef::Observer(r, v), out))?
+                }
+                Rows::Controller(t) => {
+                    t.rows().try_for_each(|(r, _)| encode(&EntryRef::Controller(r), out))?
+                }
             }
             self.round_ns.iter().try_for_each(|&ns| encode(&EntryRef::Round(ns), out))?;
             self.lateness_ns.iter().try_for_each(|&ns| encode(&EntryRef::Lateness(ns), out))?;
@@ -100,7 +104,8 @@ pub struct Reader<R> {
 impl<R: BufRead> Reader<R> {
     /// Reads the stream's [`Head`]; a stream of another kind is an error.
     pub fn new(mut input: R) -> Result<Self, String> {
-        let head: Head = bincode::serde::decode_from_std_read(&mut input, config()).map_err(|e| format!("not a row stream: {e}"))?;
+        let head: Head = bincode::serde::decode_from_std_read(&mut input, config())
+            .map_err(|e| format!("not a row stream: {e}"))?;
         if head.magic != MAGIC {
             return Err("not a row stream (or of another version)".into());
         }
@@ -113,7 +118,9 @@ impl<R: BufRead> Reader<R> {
         if self.input.fill_buf().map_err(|e| e.to_string())?.is_empty() {
             return Ok(None);
         }
-        bincode::serde::decode_from_std_read(&mut self.input, config()).map(Some).map_err(|e| format!("a broken entry: {e}"))
+        bincode::serde::decode_from_std_read(&mut self.input, config())
+            .map(Some)
+            .map_err(|e| format!("a broken entry: {e}"))
     }
 }
 
@@ -137,7 +144,10 @@ mod tests {
         let mut r = Reader::new(out.as_slice()).unwrap();
         assert_eq!(r.head, Head { magic: MAGIC, node: NodeId::Observer, width: 4 });
         let Some(Entry::Observer(row, v)) = r.next_entry().unwrap() else { panic!() };
-        assert_eq!((row.yd.to_bits(), row.z1.to_bits(), v[1].to_bits()), ((0.1f64 + 0.2).to_bits(), (-0.0f64).to_bits(), (-2.5e-310f64).to_bits()));
+        assert_eq!(
+            (row.yd.to_bits(), row.z1.to_bits(), v[1].to_bits()),
+            ((0.1f64 + 0.2).to_bits(), (-0.0f64).to_bits(), (-2.5e-310f64).to_bits())
+        );
         assert!(matches!(r.next_entry().unwrap(), Some(Entry::Observer(ObserverRow { k: 1, .. }, _))));
         assert_eq!(r.next_entry().unwrap(), None);
         let cut = &out[..out.len() - 3];

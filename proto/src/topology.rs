@@ -221,7 +221,12 @@ mod tests {
         let links: Vec<String> = Link::all().map(|l| format!("{} {l}", l.channel)).collect();
         assert_eq!(
             links,
-            ["output plant -> observer", "event observer -> controller", "control controller -> plant", "control controller -> observer"]
+            [
+                "output plant -> observer",
+                "event observer -> controller",
+                "control controller -> plant",
+                "control controller -> observer"
+            ]
         );
         assert!(Link::all().any(|l| l == Link::EVENT));
     }

@@ -106,14 +106,19 @@ impl TopicKind {
         if let Some(n) = node("node") {
             return Some(TopicKind::Shell { node: n });
         }
-        let channel = Channel::ALL.into_iter().find(|c| metadata.get("channel").is_some_and(|m| m == c.service()))?;
+        let channel =
+            Channel::ALL.into_iter().find(|c| metadata.get("channel").is_some_and(|m| m == c.service()))?;
         Some(TopicKind::Link { channel, from: node("from")?, to: node("to")? })
     }
 
     /// The topics of a run under `clock`.
     pub fn all(clock: Clock) -> Vec<TopicKind> {
         let links = Channel::ALL.into_iter().filter(|c| c.used_in(clock)).flat_map(|channel| {
-            channel.subscribers().iter().map(move |&to| TopicKind::Link { channel, from: channel.publisher(), to })
+            channel.subscribers().iter().map(move |&to| TopicKind::Link {
+                channel,
+                from: channel.publisher(),
+                to,
+            })
         });
         links.chain(NodeId::ALL.map(|node| TopicKind::Shell { node })).collect()
     }
@@ -232,8 +237,13 @@ fn receives(log: &NodeLog, channel: Channel) -> Vec<Received<'_>> {
 /// Checks that every `Handled` follows the `Received` of the frame it hands over.
 fn check(log: &NodeLog) -> Result<(), String> {
     for (i, item) in log.items.iter().enumerate() {
-        if matches!(item, Item::Handled { .. }) && !matches!(i.checked_sub(1).map(|j| &log.items[j]), Some(Item::Received { .. })) {
-            return Err(format!("the {}'s log, entry {i}: a frame handed over that was not just received", log.node.name()));
+        if matches!(item, Item::Handled { .. })
+            && !matches!(i.checked_sub(1).map(|j| &log.items[j]), Some(Item::Received { .. }))
+        {
+            return Err(format!(
+                "the {}'s log, entry {i}: a frame handed over that was not just received",
+                log.node.name()
+            ));
         }
     }
     Ok(())
@@ -248,7 +258,13 @@ struct Out {
 }
 
 /// The deliveries of one link: the sender's frames matched with the receiver's, in order.
-fn deliveries(sent: &[Sent<'_>], received: &[Received<'_>], channel: Channel, n: usize, topic: u16) -> Vec<Out> {
+fn deliveries(
+    sent: &[Sent<'_>],
+    received: &[Received<'_>],
+    channel: Channel,
+    n: usize,
+    topic: u16,
+) -> Vec<Out> {
     let delivery = |s: Option<&Sent<'_>>, r: Option<&Received<'_>>| {
         let frame = s.map(|s| s.frame).or(r.map(|r| r.frame)).unwrap_or_default();
         let (sent_ns, received_ns) = (s.map(|s| s.at), r.map(|r| r.at));
@@ -296,7 +312,8 @@ fn mcap_err(e: ::mcap::McapError) -> String {
 
 /// Writes `rec` as an MCAP file into `out`.
 pub fn write(rec: &Recording, out: impl Write + Seek) -> Result<(), String> {
-    let scenario = Scenario::from_toml("the recorded scenario", &rec.run.scenario, &[]).map_err(|e| e.to_string())?;
+    let scenario =
+        Scenario::from_toml("the recorded scenario", &rec.run.scenario, &[]).map_err(|e| e.to_string())?;
     for log in &rec.nodes {
         check(log)?;
     }
@@ -325,7 +342,8 @@ pub fn write(rec: &Recording, out: impl Write + Seek) -> Result<(), String> {
                         Item::Timeout { at } => ("timeout", *at),
                         _ => continue,
                     };
-                    let data = serde_json::to_vec(&Call { call: call.into(), at_ns: at, seq: i as u64 }).expect("a call always serialises");
+                    let data = serde_json::to_vec(&Call { call: call.into(), at_ns: at, seq: i as u64 })
+                        .expect("a call always serialises");
                     messages.push(Out { channel: topic, log_time: at, publish_time: at, data });
                 }
             }
@@ -335,11 +353,17 @@ pub fn write(rec: &Recording, out: impl Write + Seek) -> Result<(), String> {
     let mut sequence: BTreeMap<u16, u32> = BTreeMap::new();
     for m in &messages {
         let seq = sequence.entry(m.channel).or_default();
-        let header = ::mcap::records::MessageHeader { channel_id: m.channel, sequence: *seq, log_time: m.log_time, publish_time: m.publish_time };
+        let header = ::mcap::records::MessageHeader {
+            channel_id: m.channel,
+            sequence: *seq,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+        };
         *seq += 1;
         w.write_to_known_channel(&header, &m.data).map_err(mcap_err)?;
     }
-    w.write_metadata(&::mcap::records::Metadata { name: METADATA.into(), metadata: metadata(rec) }).map_err(mcap_err)?;
+    w.write_metadata(&::mcap::records::Metadata { name: METADATA.into(), metadata: metadata(rec) })
+        .map_err(mcap_err)?;
     w.finish().map_err(mcap_err)?;
     Ok(())
 }
@@ -440,7 +464,8 @@ pub fn read(bytes: &[u8]) -> Result<Contents, String> {
         };
         match ::mcap::read::parse_record(opcode, data).map_err(|e| describe(&e))? {
             Record::Channel(c) => {
-                let kind = TopicKind::of(&c.metadata).ok_or_else(|| format!("topic {}: not a topic of an etcnet recording", c.topic))?;
+                let kind = TopicKind::of(&c.metadata)
+                    .ok_or_else(|| format!("topic {}: not a topic of an etcnet recording", c.topic))?;
                 if kind.topic() != c.topic {
                     return Err(format!("topic {}: its metadata says {}", c.topic, kind.topic()));
                 }
@@ -451,8 +476,15 @@ pub fn read(bytes: &[u8]) -> Result<Contents, String> {
                 channels.insert(c.id, at);
             }
             Record::Message { header, data } => {
-                let topic = *channels.get(&header.channel_id).ok_or_else(|| format!("a message of unknown channel {}", header.channel_id))?;
-                messages.push(Message { topic, log_time: header.log_time, publish_time: header.publish_time, data: data.into_owned() });
+                let topic = *channels
+                    .get(&header.channel_id)
+                    .ok_or_else(|| format!("a message of unknown channel {}", header.channel_id))?;
+                messages.push(Message {
+                    topic,
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    data: data.into_owned(),
+                });
             }
             Record::Metadata(m) if m.name == METADATA => metadata = Some(m.metadata),
             _ => {}
@@ -510,11 +542,14 @@ impl Contents {
     /// The recording back: each node's log rebuilt from the topics.
     pub fn recording(&self) -> Result<Recording, String> {
         let nodes = self.nodes()?;
-        let mut entries: BTreeMap<NodeId, BTreeMap<u64, Item>> = nodes.iter().map(|&n| (n, BTreeMap::new())).collect();
+        let mut entries: BTreeMap<NodeId, BTreeMap<u64, Item>> =
+            nodes.iter().map(|&n| (n, BTreeMap::new())).collect();
         let mut put = |node: NodeId, seq: u64, item: Item, topic: &str| -> Result<(), String> {
             let Some(log) = entries.get_mut(&node) else { return Ok(()) };
             match log.insert(seq, item.clone()) {
-                Some(old) if old != item => Err(format!("{topic}: the {}'s entry {seq} appears twice, differently", node.name())),
+                Some(old) if old != item => {
+                    Err(format!("{topic}: the {}'s entry {seq} appears twice, differently", node.name()))
+                }
                 _ => Ok(()),
             }
         };

@@ -60,7 +60,8 @@ pub struct Inspection {
 /// Sums up `contents`.
 pub fn inspect(contents: &Contents) -> Result<Inspection, String> {
     let run = &contents.run;
-    let scenario = Scenario::from_toml("the recorded scenario", &run.scenario, &[]).map_err(|e| e.to_string())?;
+    let scenario =
+        Scenario::from_toml("the recorded scenario", &run.scenario, &[]).map_err(|e| e.to_string())?;
     let mut topics = Vec::with_capacity(contents.topics.len());
     for (i, topic) in contents.topics.iter().enumerate() {
         let messages: Vec<_> = contents.messages.iter().filter(|m| m.topic == i).collect();
@@ -106,7 +107,9 @@ pub fn inspect(contents: &Contents) -> Result<Inspection, String> {
         }
         latencies.sort_unstable();
         if let Some(&max_ns) = latencies.last() {
-            let q = |q: f64| latencies[((q * latencies.len() as f64).ceil() as usize).clamp(1, latencies.len()) - 1];
+            let q = |q: f64| {
+                latencies[((q * latencies.len() as f64).ceil() as usize).clamp(1, latencies.len()) - 1]
+            };
             t.latency = Some(Latency { p50_ns: q(0.5), p99_ns: q(0.99), max_ns });
         }
         topics.push(t);
@@ -151,11 +154,23 @@ pub fn table(i: &Inspection) -> String {
     );
     out += &format!(
         "{:<22}{:>9}{:>10}{:>10}{:>11}{:>8}{:>8}   {:>10}{:>10}{:>10}\n",
-        "topic", "messages", "received", "bytes", "rate Hz", "first k", "last k", "p50 us", "p99 us", "max us"
+        "topic",
+        "messages",
+        "received",
+        "bytes",
+        "rate Hz",
+        "first k",
+        "last k",
+        "p50 us",
+        "p99 us",
+        "max us"
     );
     let opt = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
     for t in &i.topics {
-        let (p50, p99, max) = t.latency.as_ref().map_or(("-".into(), "-".into(), "-".into()), |l| (us(l.p50_ns), us(l.p99_ns), us(l.max_ns)));
+        let (p50, p99, max) = t
+            .latency
+            .as_ref()
+            .map_or(("-".into(), "-".into(), "-".into()), |l| (us(l.p50_ns), us(l.p99_ns), us(l.max_ns)));
         let received = if t.topic.starts_with("/shell/") { "-".to_string() } else { t.received.to_string() };
         out += &format!(
             "{:<22}{:>9}{:>10}{:>10}{:>11}{:>8}{:>8}   {:>10}{:>10}{:>10}\n",
@@ -171,7 +186,10 @@ pub fn table(i: &Inspection) -> String {
             max
         );
         if t.rejected > 0 || t.unmatched > 0 {
-            out += &format!("{:<22}({} rejected by the receiver, {} matching no frame sent)\n", "", t.rejected, t.unmatched);
+            out += &format!(
+                "{:<22}({} rejected by the receiver, {} matching no frame sent)\n",
+                "", t.rejected, t.unmatched
+            );
         }
     }
     out += "\nscenario (resolved):\n";

@@ -51,7 +51,11 @@ pub fn merge_dir(dir: &Path, command_line: String) -> Result<(Recording, Vec<Str
     for node in NodeId::ALL {
         let path = log::path(dir, node);
         if !path.exists() {
-            warnings.push(format!("the {} left no log ({}): the recording lacks its part", node.name(), path.display()));
+            warnings.push(format!(
+                "the {} left no log ({}): the recording lacks its part",
+                node.name(),
+                path.display()
+            ));
             continue;
         }
         let read = log::read(&path)?;
@@ -63,7 +67,9 @@ pub fn merge_dir(dir: &Path, command_line: String) -> Result<(Recording, Vec<Str
         }
         match &run {
             None => run = Some(read.header.run),
-            Some(r) if *r != read.header.run => return Err(format!("{}: a log of another run than the others", path.display())),
+            Some(r) if *r != read.header.run => {
+                return Err(format!("{}: a log of another run than the others", path.display()));
+            }
             Some(_) => {}
         }
         nodes.push(read.log);
@@ -111,8 +117,11 @@ pub fn read_file(path: &Path) -> Result<Contents, String> {
 
 /// The command line of this process, as one string (arguments with spaces quoted).
 pub fn command_line() -> String {
-    let quote = |a: String| if a.is_empty() || a.contains(char::is_whitespace) { format!("'{a}'") } else { a };
+    let quote =
+        |a: String| if a.is_empty() || a.contains(char::is_whitespace) { format!("'{a}'") } else { a };
     let mut args = std::env::args();
-    let program = args.next().map(|p| Path::new(&p).file_name().map_or(p.clone(), |f| f.to_string_lossy().into_owned()));
+    let program = args
+        .next()
+        .map(|p| Path::new(&p).file_name().map_or(p.clone(), |f| f.to_string_lossy().into_owned()));
     program.into_iter().chain(args.map(quote)).collect::<Vec<_>>().join(" ")
 }

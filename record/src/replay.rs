@@ -43,10 +43,15 @@ pub type Error = String;
 /// Replays `node` of `rec`, with `overrides` applied to the recorded scenario.
 pub fn replay(rec: &Recording, node: NodeId, overrides: &[Override]) -> Result<Replay, Error> {
     let log = rec.node(node).ok_or_else(|| format!("the recording has no log of the {}", node.name()))?;
-    let recorded_scenario = Scenario::from_toml("the recorded scenario", &rec.run.scenario, &[]).map_err(|e| e.to_string())?;
-    let s = Scenario::from_toml("the recorded scenario", &rec.run.scenario, overrides).map_err(|e| e.to_string())?;
+    let recorded_scenario =
+        Scenario::from_toml("the recorded scenario", &rec.run.scenario, &[]).map_err(|e| e.to_string())?;
+    let s = Scenario::from_toml("the recorded scenario", &rec.run.scenario, overrides)
+        .map_err(|e| e.to_string())?;
     if s.n != recorded_scenario.n {
-        return Err(format!("the recorded frames are of a system of order n = {}: --set cannot change it", recorded_scenario.n));
+        return Err(format!(
+            "the recorded frames are of a system of order n = {}: --set cannot change it",
+            recorded_scenario.n
+        ));
     }
     let pace = rec.run.pace();
     let replayed = match node {
@@ -66,7 +71,9 @@ fn sent(log: &NodeLog) -> (usize, Vec<Frame>) {
         match item {
             Item::Start { .. } | Item::Received { .. } | Item::Timeout { .. } => inputs += 1,
             Item::Handled { .. } => {}
-            Item::Sent { channel, frame, .. } => frames.push(Frame { after: inputs, channel: *channel, bytes: frame.clone() }),
+            Item::Sent { channel, frame, .. } => {
+                frames.push(Frame { after: inputs, channel: *channel, bytes: frame.clone() })
+            }
         }
     }
     (inputs, frames)
@@ -89,9 +96,13 @@ fn feed(mut machine: impl Machine, log: &NodeLog, n: usize) -> Result<Vec<Frame>
                 match (decode_msg(*channel, frame, n), handled) {
                     (Ok(msg), Some(at)) => machine.handle_message(at, &msg),
                     (Err(_), None) => {}
-                    (Ok(_), None) => return Err(format!("entry {i}: a {channel} frame recorded as rejected decodes")),
+                    (Ok(_), None) => {
+                        return Err(format!("entry {i}: a {channel} frame recorded as rejected decodes"));
+                    }
                     (Err(e), Some(_)) => {
-                        return Err(format!("entry {i}: a {channel} frame handed to the machine does not decode: {e}"));
+                        return Err(format!(
+                            "entry {i}: a {channel} frame handed to the machine does not decode: {e}"
+                        ));
                     }
                 }
             }
@@ -219,9 +230,14 @@ impl Replay {
                 (Some(r), Some(p)) if r == p => return None,
                 (None, Some(p)) => format!("the replay sent a frame more (after input {})", p.after),
                 (Some(r), None) => format!("the replay did not send it (recorded after input {})", r.after),
-                (Some(r), Some(p)) if r.channel != p.channel => format!("recorded on {}, replayed on {}", r.channel, p.channel),
+                (Some(r), Some(p)) if r.channel != p.channel => {
+                    format!("recorded on {}, replayed on {}", r.channel, p.channel)
+                }
                 (Some(r), Some(p)) if r.bytes != p.bytes => describe(r, p, n),
-                (Some(r), Some(p)) => format!("sent after input {} in the recording, after input {} in the replay", r.after, p.after),
+                (Some(r), Some(p)) => format!(
+                    "sent after input {} in the recording, after input {} in the replay",
+                    r.after, p.after
+                ),
                 (None, None) => unreachable!(),
             };
             Some(Difference { number: i + 1, channel: shown.channel, k: step(shown, n), what })
@@ -233,7 +249,9 @@ impl Replay {
         let n = self.n;
         let by_step = |frames: &[Frame], channel: Channel| -> BTreeMap<u64, Msg> {
             let of = frames.iter().filter(|f| f.channel == channel);
-            let decoded = of.enumerate().filter_map(|(i, f)| Some((step(f, n).unwrap_or(i as u64), decode_msg(channel, &f.bytes, n).ok()?)));
+            let decoded = of.enumerate().filter_map(|(i, f)| {
+                Some((step(f, n).unwrap_or(i as u64), decode_msg(channel, &f.bytes, n).ok()?))
+            });
             decoded.collect()
         };
         let channels: Vec<Channel> = Channel::ALL
@@ -244,7 +262,14 @@ impl Replay {
             .into_iter()
             .map(|channel| {
                 let (r, p) = (by_step(&self.recorded, channel), by_step(&self.replayed, channel));
-                let mut d = Divergence { channel, recorded: r.len(), replayed: p.len(), differing: 0, first: None, largest: None };
+                let mut d = Divergence {
+                    channel,
+                    recorded: r.len(),
+                    replayed: p.len(),
+                    differing: 0,
+                    first: None,
+                    largest: None,
+                };
                 let steps: std::collections::BTreeSet<u64> = r.keys().chain(p.keys()).copied().collect();
                 for k in steps {
                     let same = match (r.get(&k), p.get(&k)) {
@@ -285,7 +310,10 @@ fn describe(r: &Frame, p: &Frame, n: usize) -> String {
             }
             format!("recorded {} fields, replayed {}", fa.len(), fb.len())
         }
-        (Err(e), _) => format!("the recorded frame does not decode ({e}); first differing byte {}", first_byte(&r.bytes, &p.bytes)),
+        (Err(e), _) => format!(
+            "the recorded frame does not decode ({e}); first differing byte {}",
+            first_byte(&r.bytes, &p.bytes)
+        ),
         (_, Err(e)) => format!("the replayed frame does not decode ({e})"),
     }
 }
@@ -319,7 +347,9 @@ impl std::fmt::Display for Divergence {
             Some(k) => {
                 write!(f, "; {} steps differ, the first at k = {k}", self.differing)?;
                 match &self.largest {
-                    Some((name, gap, at)) => write!(f, "; largest difference {gap:.3e} in {name} at k = {at}"),
+                    Some((name, gap, at)) => {
+                        write!(f, "; largest difference {gap:.3e} in {name} at k = {at}")
+                    }
                     None => Ok(()),
                 }
             }

@@ -5,8 +5,8 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use sim::simulate::simulate;
 use proto::{Pattern, Scenario};
+use sim::simulate::simulate;
 
 fn sim(c: &mut Criterion) {
     let s = Scenario::load("paper", &[]).unwrap();

@@ -7,8 +7,8 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
-use sim::simulate::Loop;
 use proto::{Pattern, Scenario};
+use sim::simulate::Loop;
 
 const SCENARIOS: [&str; 4] = ["paper", "third_order", "chain6", "chain10"];
 const WARM: u64 = 1000;
@@ -58,7 +58,11 @@ fn controller(c: &mut Criterion) {
             )
         });
         g.bench_function(format!("{name}/hold"), |b| {
-            b.iter_batched_ref(|| closed.controller.clone(), |c| c.act(black_box(k), None), BatchSize::SmallInput)
+            b.iter_batched_ref(
+                || closed.controller.clone(),
+                |c| c.act(black_box(k), None),
+                BatchSize::SmallInput,
+            )
         });
     }
     g.finish();

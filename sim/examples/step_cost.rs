@@ -21,11 +21,11 @@
 use std::hint::black_box;
 
 use controller_node::{Controller, Step};
-use sim::simulate::Loop;
-use sim::trace::Record;
 use observer_node::Sensor;
 use plant_node::Plant;
 use proto::{Event, Pattern, Scenario};
+use sim::simulate::Loop;
+use sim::trace::Record;
 
 const WARM: u64 = 1000;
 

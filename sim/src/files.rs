@@ -62,22 +62,29 @@ impl AtomicFile {
         let (temp, file) = loop {
             let mut temp_name = OsString::from(".");
             temp_name.push(name);
-            temp_name.push(format!(".{}.{}.tmp", std::process::id(), SEQUENCE.fetch_add(1, Ordering::Relaxed)));
+            temp_name.push(format!(
+                ".{}.{}.tmp",
+                std::process::id(),
+                SEQUENCE.fetch_add(1, Ordering::Relaxed)
+            ));
             let temp = dir.join(temp_name);
             // create_new: never an existing file (a stale temporary of an earlier process with
             // this id, or a symlink planted there).
             match OpenOptions::new().write(true).create_new(true).open(&temp) {
                 Ok(file) => break (temp, file),
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-                Err(e) => return Err(e).with_context(|| format!("cannot create {} (beside {})", temp.display(), path.display())),
+                Err(e) => {
+                    return Err(e).with_context(|| {
+                        format!("cannot create {} (beside {})", temp.display(), path.display())
+                    });
+                }
             }
         };
         let file = AtomicFile { path: path.into(), temp: Some(temp), out: BufWriter::new(file) };
         if let Some(m) = existing {
-            file.out
-                .get_ref()
-                .set_permissions(m.permissions())
-                .with_context(|| format!("cannot give the permissions of {} to its replacement", path.display()))?;
+            file.out.get_ref().set_permissions(m.permissions()).with_context(|| {
+                format!("cannot give the permissions of {} to its replacement", path.display())
+            })?;
         }
         Ok(file)
     }
@@ -95,9 +102,9 @@ impl AtomicFile {
             .with_context(|| format!("cannot rename {} to {}", temp.display(), path.display()))?;
         self.temp = None;
         let dir = temp.parent().unwrap_or(Path::new("."));
-        File::open(dir)
-            .and_then(|d| d.sync_all())
-            .with_context(|| format!("wrote {}, but cannot sync its directory {}", path.display(), dir.display()))
+        File::open(dir).and_then(|d| d.sync_all()).with_context(|| {
+            format!("wrote {}, but cannot sync its directory {}", path.display(), dir.display())
+        })
     }
 }
 
@@ -124,8 +131,11 @@ impl Drop for AtomicFile {
 pub fn output_dir(dir: &Path) -> std::result::Result<(), String> {
     match std::fs::metadata(dir) {
         Ok(m) if m.is_dir() => Ok(()),
-        Ok(_) => Err(format!("{} is not a directory: it is in the way of the output directory", dir.display())),
-        Err(_) => std::fs::create_dir_all(dir).map_err(|e| format!("cannot make the output directory {}: {e}", dir.display())),
+        Ok(_) => {
+            Err(format!("{} is not a directory: it is in the way of the output directory", dir.display()))
+        }
+        Err(_) => std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot make the output directory {}: {e}", dir.display())),
     }
 }
 
@@ -142,8 +152,10 @@ mod tests {
     }
 
     fn listing(dir: &Path) -> Vec<String> {
-        let mut names: Vec<String> =
-            std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
         names.sort();
         names
     }
@@ -177,14 +189,19 @@ mod tests {
             bail!("the disk is full");
         })
         .unwrap_err();
-        assert!(format!("{err:#}").contains("out.json") && format!("{err:#}").contains("the disk is full"), "{err:#}");
+        assert!(
+            format!("{err:#}").contains("out.json") && format!("{err:#}").contains("the disk is full"),
+            "{err:#}"
+        );
         assert_eq!(listing(&dir), Vec::<String>::new());
         std::fs::write(&path, "old\n").unwrap();
-        assert!(write_atomic(&path, |w| -> Result<()> {
-            w.write_all(b"partial")?;
-            bail!("the disk is full")
-        })
-        .is_err());
+        assert!(
+            write_atomic(&path, |w| -> Result<()> {
+                w.write_all(b"partial")?;
+                bail!("the disk is full")
+            })
+            .is_err()
+        );
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "old\n");
         assert_eq!(listing(&dir), ["out.json"]);
         std::fs::remove_dir_all(&dir).unwrap();

@@ -19,8 +19,8 @@ use anyhow::{Context, Result};
 use controller_node::ControllerNode;
 use observer_node::ObserverNode;
 use plant_node::PlantNode;
-pub use proto::medium::MediumCount;
 use proto::medium::MediumConfig;
+pub use proto::medium::MediumCount;
 use proto::{Machine, NodeId, Override, Scenario, Time};
 use rayon::prelude::*;
 use transport::endpoint::Endpoint;
@@ -30,9 +30,9 @@ use transport::memory::{Hub, Memory};
 
 use crate::joined::Joiner;
 use crate::simulate::{PACE, settle};
-use crate::trajectory::{Divergence, find_divergence};
 use crate::summary::{Figures, Tally};
 use crate::trace::Record;
+use crate::trajectory::{Divergence, find_divergence};
 
 pub use vary::Vary;
 
@@ -42,7 +42,13 @@ const MIN_PER_THREAD: usize = 64;
 /// The scenarios of a fleet's loops: `set` then each `--vary`'s value for the loop, the `--vary`
 /// rules drawn under `seed` (`vary`). Loaded in parallel; the first refusal is the error, naming
 /// the loop and the key.
-pub fn scenarios(name: &str, set: &[Override], vary: &[Vary], loops: usize, seed: u64) -> Result<Vec<Scenario>> {
+pub fn scenarios(
+    name: &str,
+    set: &[Override],
+    vary: &[Vary],
+    loops: usize,
+    seed: u64,
+) -> Result<Vec<Scenario>> {
     if loops == 0 {
         anyhow::bail!("--loops 0: a fleet has at least one loop");
     }
@@ -50,7 +56,8 @@ pub fn scenarios(name: &str, set: &[Override], vary: &[Vary], loops: usize, seed
         let s = Scenario::load(name, set)?;
         return Ok(vec![s; loops]);
     }
-    let values: Vec<Vec<String>> = vary.iter().enumerate().map(|(j, v)| v.values(loops, seed, j as u64)).collect();
+    let values: Vec<Vec<String>> =
+        vary.iter().enumerate().map(|(j, v)| v.values(loops, seed, j as u64)).collect();
     (0..loops)
         .into_par_iter()
         .map(|i| {
@@ -59,7 +66,12 @@ pub fn scenarios(name: &str, set: &[Override], vary: &[Vary], loops: usize, seed
                 let text = format!("{}={}", v.key, values[i]);
                 o.push(text.parse().map_err(|e: String| anyhow::anyhow!("--vary {v}: loop {i}: {e}"))?);
             }
-            let here = || format!("--vary {}: loop {i}", vary.iter().map(Vary::to_string).collect::<Vec<_>>().join(" --vary "));
+            let here = || {
+                format!(
+                    "--vary {}: loop {i}",
+                    vary.iter().map(Vary::to_string).collect::<Vec<_>>().join(" --vary ")
+                )
+            };
             Scenario::load(name, &o).with_context(here)
         })
         .collect()
@@ -117,7 +129,14 @@ impl Member {
             }
             if divergence.is_some() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
         };
-        let settled = settle(&mut self.plant, &mut self.observer, &mut self.controller, &self.clock, Some(&mut self.rows), &mut take);
+        let settled = settle(
+            &mut self.plant,
+            &mut self.observer,
+            &mut self.controller,
+            &self.clock,
+            Some(&mut self.rows),
+            &mut take,
+        );
         self.ended = !settled || !self.gate().ticked();
     }
 
@@ -137,7 +156,13 @@ impl Member {
         let medium = self.gate().counts();
         LoopResult {
             figures: self.tally.figures(self.divergence.as_ref().map(Divergence::to_string)),
-            medium: MediumCount { offered: medium.offered, delivered: medium.delivered, dropped: medium.dropped, delayed: medium.delayed, held },
+            medium: MediumCount {
+                offered: medium.offered,
+                delivered: medium.delivered,
+                dropped: medium.dropped,
+                delayed: medium.delayed,
+                held,
+            },
             records: self.records.unwrap_or_default(),
         }
     }
@@ -155,7 +180,8 @@ pub struct LoopResult {
 /// Runs the loops of `scenarios` on one medium, `medium`, lock-step, until every loop has ended;
 /// `tick` is called once a step (a progress bar). With `trace` each loop keeps its records.
 pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: impl Fn()) -> Vec<LoopResult> {
-    let mut members: Vec<Member> = scenarios.par_iter().with_min_len(MIN_PER_THREAD).map(|s| Member::new(s, trace)).collect();
+    let mut members: Vec<Member> =
+        scenarios.par_iter().with_min_len(MIN_PER_THREAD).map(|s| Member::new(s, trace)).collect();
     members.par_iter_mut().with_min_len(MIN_PER_THREAD).for_each(Member::advance);
     let mut arbiter = Arbiter::new(medium.protocol, medium.capacity);
     let (mut claims, mut grants) = (Vec::with_capacity(members.len()), Vec::with_capacity(members.len()));
@@ -163,7 +189,12 @@ pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: imp
         claims.clear();
         claims.extend(members.iter_mut().map(Member::claim));
         arbiter.arbitrate(&claims, &mut grants);
-        members.par_iter_mut().zip(&grants).with_min_len(MIN_PER_THREAD).filter(|(m, _)| !m.ended).for_each(|(m, &g)| m.grant(g, medium.overflow));
+        members
+            .par_iter_mut()
+            .zip(&grants)
+            .with_min_len(MIN_PER_THREAD)
+            .filter(|(m, _)| !m.ended)
+            .for_each(|(m, &g)| m.grant(g, medium.overflow));
         tick();
     }
     members.into_iter().map(Member::result).collect()

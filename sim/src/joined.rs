@@ -71,7 +71,8 @@ impl Joiner {
             self.observer.pop_front_if(|(r, _)| r.k < k);
             self.controller.pop_front_if(|r| r.k < k);
         }
-        let ((p, x), (o, mut xhat), c) = (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
+        let ((p, x), (o, mut xhat), c) =
+            (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
         let theta = xhat.split_off(xhat.len() / 2);
         Some(Record {
             k: p.k,
@@ -217,7 +218,10 @@ pub struct Timings {
 
 impl Default for Timings {
     fn default() -> Self {
-        Self { histogram: hdrhistogram::Histogram::new(3).expect("3 significant digits are in range"), max: 0 }
+        Self {
+            histogram: hdrhistogram::Histogram::new(3).expect("3 significant digits are in range"),
+            max: 0,
+        }
     }
 }
 
@@ -330,7 +334,13 @@ pub fn table(s: &RunSummary) -> String {
             Clock::Realtime => "real-time",
         }
     );
-    out += &format!("steps {}   events {}   trigger rate {:.1} %   MSTE {:.6}", f.steps, f.events, 100.0 * f.trigger_rate, f.mste);
+    out += &format!(
+        "steps {}   events {}   trigger rate {:.1} %   MSTE {:.6}",
+        f.steps,
+        f.events,
+        100.0 * f.trigger_rate,
+        f.mste
+    );
     match &s.time_triggered {
         Some(b) => out += &format!("   (time-triggered run {}: MSTE {:.6})\n", b.run_id, b.figures.mste),
         None => out += "\n",
@@ -370,7 +380,8 @@ pub fn table(s: &RunSummary) -> String {
     out += "\n";
     out += &links_table(&s.links);
     let p = &s.pacing;
-    let gaps: Vec<String> = p.gaps.iter().map(|(c, n)| format!("{} on {c}", crate::summary::count(*n, "gap"))).collect();
+    let gaps: Vec<String> =
+        p.gaps.iter().map(|(c, n)| format!("{} on {c}", crate::summary::count(*n, "gap"))).collect();
     let gaps = if gaps.is_empty() { String::new() } else { format!("; {}", gaps.join(", ")) };
     out += &match p.channel {
         Channel::SimClock => format!(
@@ -378,7 +389,10 @@ pub fn table(s: &RunSummary) -> String {
             crate::summary::count(p.sent.messages, "tick"),
             p.sent.bytes
         ),
-        _ => format!("start handshake (plant -> controller): {}\n", crate::summary::count(p.sent.messages, "frame")),
+        _ => format!(
+            "start handshake (plant -> controller): {}\n",
+            crate::summary::count(p.sent.messages, "frame")
+        ),
     };
     for (node, knobs) in &s.knobs {
         out += &format!("real-time knobs, {node}: {}\n", knobs.join("; "));
@@ -422,7 +436,10 @@ fn host_table(hosts: &[Wire]) -> String {
             c.rx_packets
         );
     }
-    out + &format!("(on each host's {}: every frame of TCP/IP and Zenoh, both ways)\n", hosts.first().map_or("", |w| w.interface))
+    out + &format!(
+        "(on each host's {}: every frame of TCP/IP and Zenoh, both ways)\n",
+        hosts.first().map_or("", |w| w.interface)
+    )
 }
 
 #[cfg(test)]

@@ -3,7 +3,6 @@
 //! the in-process sim in parallel, or the same points as three processes each (lock-step: the same
 //! figures, bit for bit). Diverged points are kept and shown as diverged.
 
-
 use std::path::Path;
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -36,7 +35,10 @@ impl std::str::FromStr for Scheme {
         if label.is_empty() || scenario.is_empty() {
             return Err(format!("--scheme `{raw}`: expected [LABEL=]SCENARIO[,KEY=VALUE...]"));
         }
-        let set = parts[1..].iter().map(|p| p.parse::<Override>().map_err(|e| format!("--scheme `{raw}`: {e}"))).collect::<Result<_, _>>()?;
+        let set = parts[1..]
+            .iter()
+            .map(|p| p.parse::<Override>().map_err(|e| format!("--scheme `{raw}`: {e}")))
+            .collect::<Result<_, _>>()?;
         Ok(Scheme { label, scenario: scenario.to_string(), set })
     }
 }
@@ -52,9 +54,9 @@ pub fn default_schemes() -> Vec<Scheme> {
         "paper_watch",
         "paper_watch + ack=paper_watch,trigger.ack=true",
     ]
-        .iter()
-        .map(|s| s.parse().expect("a valid scheme"))
-        .collect()
+    .iter()
+    .map(|s| s.parse().expect("a valid scheme"))
+    .collect()
 }
 
 /// One run of the sweep: which scheme, which value of the axis, which seed, and its scenario.
@@ -85,7 +87,11 @@ pub fn plan(schemes: Vec<Scheme>, set: &[Override], axis: &Axis, seeds: u64, see
     let values = axis
         .values
         .iter()
-        .map(|v| v.parse::<f64>().map(|x| (v.clone(), x)).map_err(|_| anyhow!("--axis {}: value `{v}` is not a number", axis.key)))
+        .map(|v| {
+            v.parse::<f64>()
+                .map(|x| (v.clone(), x))
+                .map_err(|_| anyhow!("--axis {}: value `{v}` is not a number", axis.key))
+        })
         .collect::<Result<Vec<_>>>()?;
     let mut points = Vec::new();
     for (i, scheme) in schemes.iter().enumerate() {
@@ -98,7 +104,10 @@ pub fn plan(schemes: Vec<Scheme>, set: &[Override], axis: &Axis, seeds: u64, see
                     o.push(extra.parse().map_err(|e: String| anyhow!("{here}: {e}"))?);
                 }
                 let scenario = Scenario::load(&scheme.scenario, &o).with_context(|| here.clone())?;
-                scenario.link.check_clock(proto::Clock::Lockstep).map_err(|(key, reason)| anyhow!("{here}: key `{key}`: {reason}"))?;
+                scenario
+                    .link
+                    .check_clock(proto::Clock::Lockstep)
+                    .map_err(|(key, reason)| anyhow!("{here}: key `{key}`: {reason}"))?;
                 points.push(Point { scheme: i, value: j, seed, scenario });
             }
         }
@@ -120,7 +129,12 @@ impl EventLink {
         links
             .iter()
             .find(|l| (l.from, l.to, l.channel) == (Link::EVENT.from, Link::EVENT.to, Link::EVENT.channel))
-            .map_or_else(Self::default, |l| Self { sent: l.sent.messages, dropped: l.dropped, delayed: l.delayed, received: l.received.messages })
+            .map_or_else(Self::default, |l| Self {
+                sent: l.sent.messages,
+                dropped: l.dropped,
+                delayed: l.delayed,
+                received: l.received.messages,
+            })
     }
 }
 
@@ -163,7 +177,13 @@ pub struct Cell {
 }
 
 fn finish(plan: Plan, rows: Vec<Row>, processes: bool) -> LinkSweep {
-    LinkSweep { key: plan.key, values: plan.values, schemes: plan.schemes.into_iter().map(|s| s.label).collect(), rows, processes }
+    LinkSweep {
+        key: plan.key,
+        values: plan.values,
+        schemes: plan.schemes.into_iter().map(|s| s.label).collect(),
+        rows,
+        processes,
+    }
 }
 
 /// Runs every point with the in-process sim (networked, lock-step), in parallel.
@@ -189,11 +209,25 @@ pub fn run_sim(plan: Plan) -> LinkSweep {
 /// but for the frame counts of a run that diverged: those are the frames sent until each node
 /// stopped, and the sim stops all three at the step that diverged, the processes each on its own
 /// (a step later at most).
-pub fn run_processes(plan: Plan, mut launch: impl FnMut(&Scenario) -> Result<(Figures, Vec<LinkCount>)>) -> Result<LinkSweep> {
+pub fn run_processes(
+    plan: Plan,
+    mut launch: impl FnMut(&Scenario) -> Result<(Figures, Vec<LinkCount>)>,
+) -> Result<LinkSweep> {
     let mut rows = Vec::with_capacity(plan.points.len());
     for p in &plan.points {
-        let (figures, links) = launch(&p.scenario).with_context(|| format!("scheme `{}`, {}={}, link.seed={}", plan.schemes[p.scheme].label, plan.key, plan.values[p.value].0, p.seed))?;
-        rows.push(Row { scheme: p.scheme, value: p.value, seed: p.seed, figures, event: EventLink::of(&links) });
+        let (figures, links) = launch(&p.scenario).with_context(|| {
+            format!(
+                "scheme `{}`, {}={}, link.seed={}",
+                plan.schemes[p.scheme].label, plan.key, plan.values[p.value].0, p.seed
+            )
+        })?;
+        rows.push(Row {
+            scheme: p.scheme,
+            value: p.value,
+            seed: p.seed,
+            figures,
+            event: EventLink::of(&links),
+        });
     }
     Ok(finish(plan, rows, true))
 }
@@ -202,7 +236,8 @@ impl LinkSweep {
     /// The runs of scheme `i` at value `j`, summed up.
     pub fn cell(&self, i: usize, j: usize) -> Cell {
         let runs: Vec<&Row> = self.rows.iter().filter(|r| r.scheme == i && r.value == j).collect();
-        let ok: Vec<f64> = runs.iter().filter(|r| r.figures.diverged.is_none()).map(|r| r.figures.mste).collect();
+        let ok: Vec<f64> =
+            runs.iter().filter(|r| r.figures.diverged.is_none()).map(|r| r.figures.mste).collect();
         let n = runs.len().max(1) as f64;
         let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
         Cell {
@@ -214,7 +249,11 @@ impl LinkSweep {
             sent: runs.iter().map(|r| r.event.sent as f64).sum::<f64>() / n,
             received: runs.iter().map(|r| r.event.received as f64).sum::<f64>() / n,
             // A diverged run's last step is the one it diverged at.
-            diverged_at: runs.iter().filter(|r| r.figures.diverged.is_some()).map(|r| r.figures.steps.saturating_sub(1)).min(),
+            diverged_at: runs
+                .iter()
+                .filter(|r| r.figures.diverged.is_some())
+                .map(|r| r.figures.steps.saturating_sub(1))
+                .min(),
         }
     }
 
@@ -223,7 +262,18 @@ impl LinkSweep {
         crate::files::write_atomic(path, |out| {
             let mut w = csv::Writer::from_writer(out);
             w.write_record([
-                "scheme", &self.key, "seed", "steps", "events", "trigger_rate", "mste", "diverged", "event_sent", "event_dropped", "event_delayed", "event_received",
+                "scheme",
+                &self.key,
+                "seed",
+                "steps",
+                "events",
+                "trigger_rate",
+                "mste",
+                "diverged",
+                "event_sent",
+                "event_dropped",
+                "event_delayed",
+                "event_received",
             ])?;
             for r in &self.rows {
                 let f = &r.figures;
@@ -297,7 +347,8 @@ mod tests {
 
     #[test]
     fn a_scheme_is_a_label_a_scenario_and_overrides() {
-        let s: Scheme = "watch + ack=paper_watch,trigger.ack=true,observer.kappa=[-0.6, -0.2]".parse().unwrap();
+        let s: Scheme =
+            "watch + ack=paper_watch,trigger.ack=true,observer.kappa=[-0.6, -0.2]".parse().unwrap();
         assert_eq!((s.label.as_str(), s.scenario.as_str(), s.set.len()), ("watch + ack", "paper_watch", 2));
         let s: Scheme = "paper_kmax".parse().unwrap();
         assert_eq!((s.label.as_str(), s.scenario.as_str(), s.set.len()), ("paper_kmax", "paper_kmax", 0));
@@ -321,7 +372,9 @@ mod tests {
         let words: Axis = "trigger.mode=time,event".parse().unwrap();
         assert!(plan(default_schemes(), &[], &words, 1, 1).unwrap_err().to_string().contains("not a number"));
         let ms: Axis = "link.event.delay_ms=1".parse().unwrap();
-        assert!(format!("{:#}", plan(default_schemes(), &[], &ms, 1, 1).unwrap_err()).contains("real time only"));
+        assert!(
+            format!("{:#}", plan(default_schemes(), &[], &ms, 1, 1).unwrap_err()).contains("real time only")
+        );
     }
 
     #[test]
@@ -338,16 +391,29 @@ mod tests {
                     scheme: 0,
                     value: 0,
                     seed: seed as u64,
-                    figures: Figures { mste, steps: if diverged.is_some() { 4 } else { 100 }, diverged, ..Figures::default() },
+                    figures: Figures {
+                        mste,
+                        steps: if diverged.is_some() { 4 } else { 100 },
+                        diverged,
+                        ..Figures::default()
+                    },
                     event: EventLink { sent: 10, dropped: 2, delayed: 0, received: 8 },
                 })
                 .collect(),
             processes: false,
         };
         let c = sweep.cell(0, 0);
-        assert_eq!((c.runs, c.diverged, c.mste, c.mste_min, c.mste_max, c.sent, c.received), (3, 1, 1.0, 0.5, 1.5, 10.0, 8.0));
+        assert_eq!(
+            (c.runs, c.diverged, c.mste, c.mste_min, c.mste_max, c.sent, c.received),
+            (3, 1, 1.0, 0.5, 1.5, 10.0, 8.0)
+        );
         assert_eq!(c.diverged_at, Some(3));
         let table = sweep.markdown();
-        assert!(table.contains("| 0 | 1.000000 [0.500000, 1.500000] (**1 of 3 diverged**, first at step 3) · 10 → 8 |"), "{table}");
+        assert!(
+            table.contains(
+                "| 0 | 1.000000 [0.500000, 1.500000] (**1 of 3 diverged**, first at step 3) · 10 → 8 |"
+            ),
+            "{table}"
+        );
     }
 }

@@ -30,7 +30,11 @@ pub struct LinkCount {
 
 /// Frames a channel that is not a link carried, as its sender counted them.
 pub(crate) fn sent(reports: &[&NodeReport], channel: Channel) -> Count {
-    reports.iter().find(|r| r.node == channel.publisher()).and_then(|r| r.sent.get(&channel).copied()).unwrap_or_default()
+    reports
+        .iter()
+        .find(|r| r.node == channel.publisher())
+        .and_then(|r| r.sent.get(&channel).copied())
+        .unwrap_or_default()
 }
 
 /// A per-channel figure of the channel's publisher.
@@ -85,7 +89,10 @@ pub fn links_table(links: &[LinkCount]) -> String {
 
 /// The event link's count in `links`.
 pub fn event_link(links: &[LinkCount]) -> Count {
-    links.iter().find(|l| (l.from, l.to, l.channel) == (Link::EVENT.from, Link::EVENT.to, Link::EVENT.channel)).map_or_else(Count::default, |l| l.sent)
+    links
+        .iter()
+        .find(|l| (l.from, l.to, l.channel) == (Link::EVENT.from, Link::EVENT.to, Link::EVENT.channel))
+        .map_or_else(Count::default, |l| l.sent)
 }
 
 /// What one host's interface carried: every frame of TCP/IP and Zenoh, both ways.
@@ -119,4 +126,3 @@ pub struct Wire {
     #[serde(flatten)]
     pub counters: Counters,
 }
-

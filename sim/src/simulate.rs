@@ -11,7 +11,7 @@ use controller_node::{Controller, ControllerNode};
 use observer_node::{ObserverNode, Sensor};
 use plant_node::{Plant, PlantNode};
 use proto::Clock;
-use proto::report::{NodeReport};
+use proto::report::NodeReport;
 use proto::{Machine, NodeId, Pace, Pattern, Scenario, Time};
 use transport::Transport;
 use transport::endpoint::Endpoint;
@@ -110,13 +110,21 @@ pub struct Ended {
 /// Runs `s` as [`simulate`] does, handing each step's record to `each` as soon as it is made
 /// and keeping none: memory does not grow with the number of steps. `each` returns
 /// `ControlFlow::Break` to stop the run early.
-pub fn simulate_with(s: &Scenario, pattern: Pattern, mut each: impl FnMut(&Record) -> ControlFlow<()>) -> Ended {
+pub fn simulate_with(
+    s: &Scenario,
+    pattern: Pattern,
+    mut each: impl FnMut(&Record) -> ControlFlow<()>,
+) -> Ended {
     let mut ended = Ended { steps: 0, divergence: None, stopped: false, links: Vec::new() };
     let mut take = |r: &Record| {
         ended.steps += 1;
         ended.divergence = find_divergence(r);
         ended.stopped = each(r).is_break();
-        if ended.divergence.is_some() || ended.stopped { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        if ended.divergence.is_some() || ended.stopped {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
     };
     let links = match pattern {
         Pattern::Networked => networked(s, &mut take),
@@ -141,7 +149,8 @@ pub const PACE: Pace = Pace { clock: Clock::Lockstep, period: 0, offset: 0, peer
 /// its record as soon as all three nodes have logged it.
 fn networked(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) -> Vec<LinkCount> {
     let hub = Hub::new();
-    let endpoint = |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &PACE), s.n);
+    let endpoint =
+        |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &PACE), s.n);
     let reports = networked_over(
         (PlantNode::new(s, PACE), endpoint(NodeId::Plant)),
         (ObserverNode::new(s, PACE), endpoint(NodeId::Observer)),
@@ -164,7 +173,8 @@ pub struct Networked {
 /// grows with the steps; [`simulate_with`] streams instead).
 pub fn networked_reports(s: &Scenario) -> Networked {
     let hub = Hub::new();
-    let endpoint = |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &PACE), s.n);
+    let endpoint =
+        |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &PACE), s.n);
     let mut records = Vec::new();
     let reports = networked_over(
         (PlantNode::new(s, PACE), endpoint(NodeId::Plant)),
@@ -252,7 +262,6 @@ fn pump<T: Transport>(node: &mut (impl Machine, Endpoint<T>), now: impl Fn() -> 
     endpoint.flush(machine).expect("a node sends on its own channels");
     endpoint.pump(machine, now).expect("a node sends on its own channels")
 }
-
 
 fn centralized(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) {
     let mut closed = Loop::new(s, Pattern::Centralized);

@@ -3,8 +3,8 @@
 
 use serde::Serialize;
 
-use crate::trajectory::Trajectory;
 use crate::trace::Record;
+use crate::trajectory::Trajectory;
 
 /// The headline figures of one run.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -107,7 +107,10 @@ impl Summed {
 /// a loop mean nothing.
 pub fn tracking_warning(event_triggered: &Figures, time_triggered: &Figures) -> Option<String> {
     if event_triggered.deadlocked() {
-        return Some("the loop deadlocked: one event in the whole run, so it never learned; the savings mean nothing".into());
+        return Some(
+            "the loop deadlocked: one event in the whole run, so it never learned; the savings mean nothing"
+                .into(),
+        );
     }
     let ratio = event_triggered.mste / time_triggered.mste;
     (ratio > 3.0).then(|| {
@@ -141,7 +144,12 @@ pub fn table(s: &Summary) -> String {
     let (e, t) = (&s.figures, &s.time_triggered);
     let mut out = format!(
         "scenario {}, pattern {}, {}\n{:<14}{:>18}{:>18}\n",
-        s.scenario, s.pattern, count(e.steps, "step"), "", "event-triggered", "time-triggered"
+        s.scenario,
+        s.pattern,
+        count(e.steps, "step"),
+        "",
+        "event-triggered",
+        "time-triggered"
     );
     let rows = [
         ("events", e.events.to_string(), t.events.to_string()),
@@ -183,7 +191,15 @@ mod tests {
     use super::*;
 
     fn figures(events: u64, mste: f64) -> Figures {
-        Figures { steps: 100, events, trigger_rate: events as f64 / 100.0, savings: 0.0, mste, half_mste: mste / 2.0, diverged: None }
+        Figures {
+            steps: 100,
+            events,
+            trigger_rate: events as f64 / 100.0,
+            savings: 0.0,
+            mste,
+            half_mste: mste / 2.0,
+            diverged: None,
+        }
     }
 
     #[test]

@@ -22,27 +22,17 @@ pub struct Axis {
 impl std::str::FromStr for Axis {
     type Err = String;
     fn from_str(raw: &str) -> Result<Self, String> {
-        let (key, values) = raw
-            .split_once('=')
-            .ok_or_else(|| format!("--grid `{raw}`: expected KEY=V1,V2,..."))?;
+        let (key, values) =
+            raw.split_once('=').ok_or_else(|| format!("--grid `{raw}`: expected KEY=V1,V2,..."))?;
         let key = key.trim();
         if key.is_empty() {
             return Err(format!("--grid `{raw}`: empty key"));
         }
-        let values: Vec<String> = split_top_level(values)
-            .into_iter()
-            .map(|v| v.trim().to_string())
-            .collect();
+        let values: Vec<String> = split_top_level(values).into_iter().map(|v| v.trim().to_string()).collect();
         if let Some(i) = values.iter().position(String::is_empty) {
-            return Err(format!(
-                "--grid `{raw}`: value {} of `{key}` is empty",
-                i + 1
-            ));
+            return Err(format!("--grid `{raw}`: value {} of `{key}` is empty", i + 1));
         }
-        Ok(Axis {
-            key: key.to_string(),
-            values,
-        })
+        Ok(Axis { key: key.to_string(), values })
     }
 }
 
@@ -89,11 +79,7 @@ pub fn points(scenario: &str, set: &[Override], grid: &[Axis]) -> Result<Vec<Poi
     for a in grid {
         combos = combos
             .into_iter()
-            .flat_map(|c| {
-                a.values
-                    .iter()
-                    .map(move |v| [c.clone(), vec![v.clone()]].concat())
-            })
+            .flat_map(|c| a.values.iter().map(move |v| [c.clone(), vec![v.clone()]].concat()))
             .collect();
     }
     combos
@@ -107,19 +93,15 @@ pub fn points(scenario: &str, set: &[Override], grid: &[Axis]) -> Result<Vec<Poi
                     .map_err(|e: String| anyhow::anyhow!("grid point {here}: {e}"))?;
                 overrides.push(o);
             }
-            let scenario = Scenario::load(scenario, &overrides)
-                .with_context(|| format!("grid point {here}"))?;
+            let scenario =
+                Scenario::load(scenario, &overrides).with_context(|| format!("grid point {here}"))?;
             Ok(Point { values, scenario })
         })
         .collect()
 }
 
 fn describe(grid: &[Axis], values: &[String]) -> String {
-    grid.iter()
-        .zip(values)
-        .map(|(a, v)| format!("{}={v}", a.key))
-        .collect::<Vec<_>>()
-        .join(", ")
+    grid.iter().zip(values).map(|(a, v)| format!("{}={v}", a.key)).collect::<Vec<_>>().join(", ")
 }
 
 /// One row of `sweep.csv`.
@@ -165,8 +147,7 @@ pub struct Outcome {
 /// front when no other such outcome is at least as good in both and strictly better in one;
 /// equal outcomes do not dominate each other, so ties are all on the front.
 pub fn pareto_front(outcomes: &[Outcome]) -> Vec<bool> {
-    let eligible =
-        |o: &Outcome| !o.diverged && !o.deadlocked && o.rate.is_finite() && o.mste.is_finite();
+    let eligible = |o: &Outcome| !o.diverged && !o.deadlocked && o.rate.is_finite() && o.mste.is_finite();
     outcomes
         .iter()
         .map(|p| {
@@ -183,17 +164,19 @@ pub fn pareto_front(outcomes: &[Outcome]) -> Vec<bool> {
 
 /// Runs every point under `pattern` in parallel, calling `tick` once a point is done (a
 /// progress bar's step), and marks the Pareto front.
-pub fn evaluate(scenario: &str, pattern: Pattern, grid: &[Axis], points: Vec<Point>, tick: impl Fn() + Sync) -> Sweep {
+pub fn evaluate(
+    scenario: &str,
+    pattern: Pattern,
+    grid: &[Axis],
+    points: Vec<Point>,
+    tick: impl Fn() + Sync,
+) -> Sweep {
     let mut rows: Vec<Row> = points
         .into_par_iter()
         .map(|p| {
             let figures = Figures::of(&simulate(&p.scenario, pattern));
             tick();
-            Row {
-                values: p.values,
-                figures,
-                pareto: false,
-            }
+            Row { values: p.values, figures, pareto: false }
         })
         .collect();
     let outcomes: Vec<Outcome> = rows
@@ -221,17 +204,7 @@ impl Sweep {
     /// `deadlocked` (one event: [`Figures::deadlocked`]) and `pareto` (on the front).
     pub fn header(&self) -> Vec<String> {
         let mut h = self.keys.clone();
-        h.extend(
-            [
-                "events",
-                "trigger_rate",
-                "mste",
-                "diverged",
-                "deadlocked",
-                "pareto",
-            ]
-            .map(String::from),
-        );
+        h.extend(["events", "trigger_rate", "mste", "diverged", "deadlocked", "pareto"].map(String::from));
         h
     }
 
@@ -281,11 +254,7 @@ impl Sweep {
             count(self.rows.len() as u64, "point"),
             front.len()
         );
-        let width = self
-            .keys
-            .iter()
-            .map(|k| k.len().max(8) + 2)
-            .collect::<Vec<_>>();
+        let width = self.keys.iter().map(|k| k.len().max(8) + 2).collect::<Vec<_>>();
         for (k, w) in self.keys.iter().zip(&width) {
             out += &format!("{k:<w$}");
         }
@@ -310,52 +279,30 @@ mod tests {
     use super::*;
 
     fn o(rate: f64, mste: f64) -> Outcome {
-        Outcome {
-            rate,
-            mste,
-            diverged: false,
-            deadlocked: false,
-        }
+        Outcome { rate, mste, diverged: false, deadlocked: false }
     }
 
     #[test]
     fn the_front_keeps_ties_drops_dominated_diverged_and_deadlocked_points() {
         let set = [
-            o(0.2, 0.010), // 0 front: lowest rate
-            o(0.5, 0.003), // 1 front
-            o(0.5, 0.003), // 2 front: tie with 1
-            o(0.5, 0.004), // 3 dominated by 1 (same rate, worse MSTE)
-            o(0.6, 0.003), // 4 dominated by 1 (same MSTE, higher rate)
-            o(0.9, 0.020), // 5 dominated by 0 in both
-            Outcome {
-                diverged: true,
-                ..o(0.1, 0.001)
-            }, // 6 diverged: excluded, dominates nothing
-            o(1.0, 0.001), // 7 front: lowest MSTE among the rest
-            o(0.3, f64::NAN), // 8 not finite: excluded
-            Outcome {
-                deadlocked: true,
-                ..o(0.0004, 0.47)
-            }, // 9 deadlocked: excluded although its rate is the lowest
-            Outcome {
-                deadlocked: true,
-                ..o(0.1, 0.0001)
-            }, // 10 deadlocked: excluded, dominates nothing (it would dominate 0 and 7)
+            o(0.2, 0.010),                                   // 0 front: lowest rate
+            o(0.5, 0.003),                                   // 1 front
+            o(0.5, 0.003),                                   // 2 front: tie with 1
+            o(0.5, 0.004),                                   // 3 dominated by 1 (same rate, worse MSTE)
+            o(0.6, 0.003),                                   // 4 dominated by 1 (same MSTE, higher rate)
+            o(0.9, 0.020),                                   // 5 dominated by 0 in both
+            Outcome { diverged: true, ..o(0.1, 0.001) },     // 6 diverged: excluded, dominates nothing
+            o(1.0, 0.001),                                   // 7 front: lowest MSTE among the rest
+            o(0.3, f64::NAN),                                // 8 not finite: excluded
+            Outcome { deadlocked: true, ..o(0.0004, 0.47) }, // 9 deadlocked: excluded although its rate is the lowest
+            Outcome { deadlocked: true, ..o(0.1, 0.0001) }, // 10 deadlocked: excluded, dominates nothing (it would dominate 0 and 7)
         ];
         assert_eq!(
             pareto_front(&set),
-            [
-                true, true, true, false, false, false, false, true, false, false, false
-            ]
+            [true, true, true, false, false, false, false, true, false, false, false]
         );
         assert_eq!(pareto_front(&[]), Vec::<bool>::new());
-        assert_eq!(
-            pareto_front(&[Outcome {
-                diverged: true,
-                ..o(0.1, 0.1)
-            }]),
-            [false]
-        );
+        assert_eq!(pareto_front(&[Outcome { diverged: true, ..o(0.1, 0.1) }]), [false]);
     }
 
     #[test]
@@ -374,50 +321,28 @@ mod tests {
 
     #[test]
     fn points_are_the_cartesian_product_first_axis_slowest() {
-        let grid: Vec<Axis> = ["trigger.gamma=0,1", "trigger.kmax=2,none,5"]
-            .iter()
-            .map(|s| s.parse().unwrap())
-            .collect();
+        let grid: Vec<Axis> =
+            ["trigger.gamma=0,1", "trigger.kmax=2,none,5"].iter().map(|s| s.parse().unwrap()).collect();
         let ps = points("paper", &["steps=10".parse().unwrap()], &grid).unwrap();
-        let got: Vec<(f64, Option<u64>)> = ps
-            .iter()
-            .map(|p| (p.scenario.trigger.gamma, p.scenario.trigger.kmax))
-            .collect();
+        let got: Vec<(f64, Option<u64>)> =
+            ps.iter().map(|p| (p.scenario.trigger.gamma, p.scenario.trigger.kmax)).collect();
         assert_eq!(
             got,
-            [
-                (0.0, Some(2)),
-                (0.0, None),
-                (0.0, Some(5)),
-                (1.0, Some(2)),
-                (1.0, None),
-                (1.0, Some(5))
-            ]
+            [(0.0, Some(2)), (0.0, None), (0.0, Some(5)), (1.0, Some(2)), (1.0, None), (1.0, Some(5))]
         );
         assert!(ps.iter().all(|p| p.scenario.steps == 10));
     }
 
     #[test]
     fn a_bad_grid_point_is_named() {
-        let grid: Vec<Axis> = ["trigger.gamma=0,-1", "trigger.kmax=2"]
-            .iter()
-            .map(|s| s.parse().unwrap())
-            .collect();
+        let grid: Vec<Axis> =
+            ["trigger.gamma=0,-1", "trigger.kmax=2"].iter().map(|s| s.parse().unwrap()).collect();
         let e = format!("{:#}", points("paper", &[], &grid).unwrap_err());
         assert!(
-            e.contains("grid point trigger.gamma=-1, trigger.kmax=2")
-                && e.contains("`trigger.gamma`"),
+            e.contains("grid point trigger.gamma=-1, trigger.kmax=2") && e.contains("`trigger.gamma`"),
             "{e}"
         );
-        let dup: Vec<Axis> = ["trigger.a=1", "trigger.a=2"]
-            .iter()
-            .map(|s| s.parse().unwrap())
-            .collect();
-        assert!(
-            points("paper", &[], &dup)
-                .unwrap_err()
-                .to_string()
-                .contains("twice")
-        );
+        let dup: Vec<Axis> = ["trigger.a=1", "trigger.a=2"].iter().map(|s| s.parse().unwrap()).collect();
+        assert!(points("paper", &[], &dup).unwrap_err().to_string().contains("twice"));
     }
 }

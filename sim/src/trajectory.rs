@@ -37,8 +37,7 @@ pub fn as_trajectory(records: Vec<Record>) -> Trajectory {
 /// The first signal of `r` that has diverged (`proto::divergence`).
 pub fn find_divergence(r: &Record) -> Option<Divergence> {
     use proto::divergence::{components, first, scalar};
-    let named = components("x", &r.x)
-        .chain(components("xhat", &r.xhat))
-        .chain([scalar("u", r.u), scalar("J", r.j)]);
+    let named =
+        components("x", &r.x).chain(components("xhat", &r.xhat)).chain([scalar("u", r.u), scalar("J", r.j)]);
     first(named).map(|(signal, value)| Divergence { k: r.k, signal, value })
 }

@@ -87,9 +87,9 @@ pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) 
 /// The link model's settings that only real time takes are refused in lock-step (`sim`, `sweep`,
 /// and `run --clock lockstep`), naming the key.
 pub(crate) fn link_for(s: &Scenario, clock: proto::Clock) -> Result<(), Failure> {
-    s.link
-        .check_clock(clock)
-        .map_err(|(key, reason)| Failure::input(anyhow::anyhow!("scenario `{}`: key `{key}`: {reason}", s.name)))
+    s.link.check_clock(clock).map_err(|(key, reason)| {
+        Failure::input(anyhow::anyhow!("scenario `{}`: key `{key}`: {reason}", s.name))
+    })
 }
 
 pub(crate) fn lockstep_link(s: &Scenario) -> Result<(), Failure> {

@@ -4,11 +4,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Args;
+use proto::medium::{Overflow, Protocol};
+use proto::{Clock, Override, Scenario};
 use sim::fleet::summary::{FleetSummary, peak_rss_mib};
 use sim::fleet::{self, Vary};
 use sim::link_sweep::Scheme;
-use proto::medium::{Overflow, Protocol};
-use proto::{Clock, Override, Scenario};
 
 use crate::cli::common::{Failure, bar, link_for, write_json};
 
@@ -47,7 +47,8 @@ pub struct FleetArgs {
 
 /// The loops' scenarios, each checked for lock-step.
 fn scenarios(name: &str, loops: &LoopArgs) -> Result<Vec<Scenario>, Failure> {
-    let scenarios = fleet::scenarios(name, &loops.set, &loops.vary, loops.loops, loops.seed).map_err(Failure::input)?;
+    let scenarios =
+        fleet::scenarios(name, &loops.set, &loops.vary, loops.loops, loops.seed).map_err(Failure::input)?;
     link_for(&scenarios[0], Clock::Lockstep)?;
     Ok(scenarios)
 }
@@ -60,7 +61,14 @@ pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
     let results = fleet::run(&scenarios, &medium, false, || progress.inc(1));
     let seconds = start.elapsed().as_secs_f64();
     progress.finish_and_clear();
-    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, Clock::Lockstep, &medium, args.loops.seed, &args.loops.vary, seconds);
+    let mut summary = FleetSummary::of(&results).described(
+        &scenarios[0].name,
+        Clock::Lockstep,
+        &medium,
+        args.loops.seed,
+        &args.loops.vary,
+        seconds,
+    );
     summary.peak_rss_mib = peak_rss_mib();
     if let Some(path) = &args.summary {
         write_json(path, &summary)?;
@@ -116,14 +124,22 @@ pub fn fleet_sweep(args: FleetSweepArgs) -> Result<(), Failure> {
     let schemes = if args.schemes.is_empty() { sweep::default_schemes() } else { args.schemes };
     let protocols = match args.protocol.is_empty() {
         true => vec![Protocol::RoundRobin, Protocol::Priority],
-        false => args.protocol.iter().map(|p| match p { ProtocolArg::RoundRobin => Protocol::RoundRobin, ProtocolArg::Priority => Protocol::Priority }).collect(),
+        false => args
+            .protocol
+            .iter()
+            .map(|p| match p {
+                ProtocolArg::RoundRobin => Protocol::RoundRobin,
+                ProtocolArg::Priority => Protocol::Priority,
+            })
+            .collect(),
     };
     let overflow = match args.overflow {
         OverflowArg::Drop => Overflow::Drop,
         OverflowArg::Delay => Overflow::Delay,
     };
     let l = &args.loops;
-    let plan = sweep::plan(schemes, &l.set, &l.vary, l.loops, l.seed, args.capacity, protocols, overflow).map_err(Failure::input)?;
+    let plan = sweep::plan(schemes, &l.set, &l.vary, l.loops, l.seed, args.capacity, protocols, overflow)
+        .map_err(Failure::input)?;
     for (_, s) in &plan.schemes {
         link_for(&s[0], Clock::Lockstep)?;
     }

@@ -5,11 +5,11 @@ use std::time::Duration;
 
 use clap::Args;
 use launch::launcher::{LaunchOptions, launch};
+use proto::{NodeId, Override, Scenario};
 use sim::link_sweep::{self, Scheme};
 use sim::links::links;
 use sim::summary::Figures;
 use sim::sweep::Axis;
-use proto::{NodeId, Override, Scenario};
 
 use crate::cli::common::Failure;
 
@@ -46,10 +46,14 @@ pub struct LinkSweepArgs {
 
 pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
     let schemes = if args.schemes.is_empty() { link_sweep::default_schemes() } else { args.schemes };
-    let plan = link_sweep::plan(schemes, &args.set, &args.axis, args.seeds, args.seed_from).map_err(Failure::input)?;
+    let plan = link_sweep::plan(schemes, &args.set, &args.axis, args.seeds, args.seed_from)
+        .map_err(Failure::input)?;
     crate::cli::common::output_dir(&args.out)?;
     let sweep = if args.processes {
-        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::failed(e.into()))?;
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| Failure::failed(e.into()))?;
         let program = std::env::current_exe().map_err(|e| Failure::failed(e.into()))?;
         link_sweep::run_processes(plan, |s| three_processes(&runtime, &program, s))?
     } else {
@@ -68,7 +72,11 @@ pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
 
 /// One lock-step three-process run of `s` (what `etcnet run --no-baseline` does): its figures
 /// and links. A run that diverged is a result; a run that failed otherwise is an error.
-fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path, s: &Scenario) -> anyhow::Result<(Figures, Vec<sim::links::LinkCount>)> {
+fn three_processes(
+    runtime: &tokio::runtime::Runtime,
+    program: &std::path::Path,
+    s: &Scenario,
+) -> anyhow::Result<(Figures, Vec<sim::links::LinkCount>)> {
     let opts = LaunchOptions {
         program: program.to_path_buf(),
         scenario_toml: s.to_toml(),
@@ -86,8 +94,13 @@ fn three_processes(runtime: &tokio::runtime::Runtime, program: &std::path::Path,
         anyhow::bail!("run {}: a node left no report", launched.run_id);
     }
     let figures = launched.trace.figures();
-    if figures.diverged.is_none() && (launched.stopped.is_some() || launched.failure().is_some() || figures.steps != s.steps) {
-        let why = launched.failure().map_or_else(|| launched.stopped.clone().unwrap_or_default(), |n| format!("{} {}", n.node, n.how()));
+    if figures.diverged.is_none()
+        && (launched.stopped.is_some() || launched.failure().is_some() || figures.steps != s.steps)
+    {
+        let why = launched.failure().map_or_else(
+            || launched.stopped.clone().unwrap_or_default(),
+            |n| format!("{} {}", n.node, n.how()),
+        );
         anyhow::bail!("run {} failed: {why}", launched.run_id);
     }
     Ok((figures, links(&reports)))

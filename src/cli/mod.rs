@@ -22,7 +22,11 @@ pub mod sweep;
 pub mod topic;
 
 #[derive(Parser)]
-#[command(name = "etcnet", version, about = "Event-triggered output-feedback optimal tracking control (Wang & Wang, IJNDI 2024)")]
+#[command(
+    name = "etcnet",
+    version,
+    about = "Event-triggered output-feedback optimal tracking control (Wang & Wang, IJNDI 2024)"
+)]
 struct Cli {
     /// Without a subcommand: `run` on its defaults.
     #[command(subcommand)]
@@ -97,4 +101,3 @@ pub fn main() -> ExitCode {
         }
     }
 }
-

@@ -50,7 +50,11 @@ impl PaceFlags {
             offset: self.offset,
             peer_timeout_ms: self.peer_timeout_ms,
             wait: self.wait,
-            knobs: Knobs { rt_priority: self.rt_priority, cpus: self.cpus.clone(), lock_memory: self.lock_memory },
+            knobs: Knobs {
+                rt_priority: self.rt_priority,
+                cpus: self.cpus.clone(),
+                lock_memory: self.lock_memory,
+            },
         }
     }
 }

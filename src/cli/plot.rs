@@ -25,10 +25,14 @@ pub struct PlotArgs {
 
 pub fn main(args: PlotArgs) -> Result<(), Failure> {
     use plot::{Trace, compare, figures, read_trace};
-    let name = |p: &std::path::Path| p.file_name().map_or(p.display().to_string(), |s| s.to_string_lossy().into_owned());
-    let mut labels: Vec<String> = std::iter::once(&args.trace).chain(&args.compare).map(|p| name(p)).collect();
+    let name = |p: &std::path::Path| {
+        p.file_name().map_or(p.display().to_string(), |s| s.to_string_lossy().into_owned())
+    };
+    let mut labels: Vec<String> =
+        std::iter::once(&args.trace).chain(&args.compare).map(|p| name(p)).collect();
     if let Some(given) = &args.labels {
-        let given: Vec<String> = sim::sweep::split_top_level(given).iter().map(|l| l.trim().to_string()).collect();
+        let given: Vec<String> =
+            sim::sweep::split_top_level(given).iter().map(|l| l.trim().to_string()).collect();
         if given.len() != labels.len() || given.iter().any(String::is_empty) {
             return Err(Failure::input(anyhow::anyhow!(
                 "--labels `{}`: expected {}, one per trace",
@@ -50,4 +54,3 @@ pub fn main(args: PlotArgs) -> Result<(), Failure> {
     }
     Ok(())
 }
-

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::anyhow;
 use clap::Args;
+use proto::{NodeId, Override};
 use record::log::Item;
 use record::{Parts, command_line, inspect, merge_dir, read_file, replay, write_file};
-use proto::{NodeId, Override};
 
 use crate::cli::common::{Failure, write_json};
 
@@ -62,7 +62,8 @@ pub fn replay(args: ReplayArgs) -> Result<(), Failure> {
     let input = |e: String| Failure::input(anyhow!(e));
     let contents = read_file(&args.file).map_err(input)?;
     let rec = contents.recording().map_err(|e| input(format!("{}: {e}", args.file.display())))?;
-    let r = replay::replay(&rec, args.node, &args.set).map_err(|e| input(format!("{}: {e}", args.file.display())))?;
+    let r = replay::replay(&rec, args.node, &args.set)
+        .map_err(|e| input(format!("{}: {e}", args.file.display())))?;
     println!(
         "replayed the {} of run {} ({} inputs): {} frames recorded, {} replayed",
         args.node.name(),
@@ -84,7 +85,9 @@ pub fn replay(args: ReplayArgs) -> Result<(), Failure> {
             println!("identical: {} frames", r.recorded.len());
             Ok(())
         }
-        Some(d) => Err(Failure::failed(anyhow!("the {}'s replay differs from the recording: {d}", args.node.name()))),
+        Some(d) => {
+            Err(Failure::failed(anyhow!("the {}'s replay differs from the recording: {d}", args.node.name())))
+        }
     }
 }
 
@@ -133,9 +136,15 @@ pub fn report(args: ReportArgs) -> Result<(), Failure> {
 }
 
 /// `etcnet sim --record`: the networked run, recorded into `path`.
-pub fn record_sim(s: &proto::Scenario, pattern: proto::Pattern, path: &Path) -> Result<sim::trajectory::Trajectory, Failure> {
+pub fn record_sim(
+    s: &proto::Scenario,
+    pattern: proto::Pattern,
+    path: &Path,
+) -> Result<sim::trajectory::Trajectory, Failure> {
     if pattern != proto::Pattern::Networked {
-        return Err(Failure::input(anyhow!("--record needs --pattern networked: the {pattern} pattern sends no frames")));
+        return Err(Failure::input(anyhow!(
+            "--record needs --pattern networked: the {pattern} pattern sends no frames"
+        )));
     }
     let (networked, rec) = record::sim::record(s, command_line());
     write_file(path, &rec)?;

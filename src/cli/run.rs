@@ -8,12 +8,12 @@ use clap::Parser;
 use launch::launcher::{LaunchOptions, Launched, fresh_run_id, launch};
 use launch::network::Network;
 use launch::node::Backend;
+use proto::report::NodeReport;
+use proto::{Clock, NodeId, Pattern, Scenario};
 use sim::joined::{Baseline, RunSummary, Savings, Timing, WireSavings, pacing, table, timing};
 use sim::links::{event_link, links};
 use sim::summary::{Figures, tracking_warning};
 use sim::trace::{self, Record};
-use proto::report::NodeReport;
-use proto::{Clock, NodeId, Pattern, Scenario};
 
 use crate::cli::common::{Failure, OutputArgs, ScenarioArgs, write_json};
 use crate::cli::pace::PaceFlags;
@@ -93,14 +93,20 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
         (Backend::Zenoh, _) if args.pace.wait.is_some_and(|w| w != transport::Wait::Blocking) => {
             Err(Failure::input(anyhow!("--wait is for --transport iceoryx2")))
         }
-        (Backend::Iceoryx2, Hosts::Netns) => Err(Failure::input(anyhow!("--hosts netns needs --transport zenoh"))),
+        (Backend::Iceoryx2, Hosts::Netns) => {
+            Err(Failure::input(anyhow!("--hosts netns needs --transport zenoh")))
+        }
         (Backend::Iceoryx2, _) if args.tls => Err(Failure::input(anyhow!("--tls needs --transport zenoh"))),
         (Backend::Iceoryx2, Hosts::Local) => Ok(Network::Iceoryx2),
         (Backend::Zenoh, Hosts::Local) => Ok(Network::ZenohLoopback),
         (Backend::Zenoh, Hosts::Netns) => {
             // A fleet's loops share the hosts, and its arbiter has a network of its own to them.
             let id = fresh_run_id();
-            let hosts = if args.loops.is_some() { launch::netns::Hosts::with_medium(&id) } else { launch::netns::Hosts::create(&id) };
+            let hosts = if args.loops.is_some() {
+                launch::netns::Hosts::with_medium(&id)
+            } else {
+                launch::netns::Hosts::create(&id)
+            };
             hosts.map(|h| Network::ZenohNetns(Arc::new(h))).map_err(|e| Failure::input(e.into()))
         }
     }
@@ -129,14 +135,19 @@ fn failure(l: &Launched, scenario: &Scenario, clock: Clock) -> Option<String> {
         return Some(format!("run {} {why}", l.run_id));
     }
     if let Some(failed) = l.failure() {
-        let others: Vec<String> =
-            l.nodes.iter().filter(|n| n.node != failed.node).map(|n| format!("{} {}", n.node, n.how())).collect();
+        let others: Vec<String> = l
+            .nodes
+            .iter()
+            .filter(|n| n.node != failed.node)
+            .map(|n| format!("{} {}", n.node, n.how()))
+            .collect();
         return Some(format!("{} failed: it {}\n(then {})", failed.node, failed.how(), others.join("; ")));
     }
     // In real time a node woken too late for a step skips it (counted): the trace then has no
     // record of that step. In lock-step every step is logged by all three.
     let records = l.trace.records();
-    (clock == Clock::Lockstep && records != scenario.steps).then(|| format!("the nodes logged {records} of {} steps", scenario.steps))
+    (clock == Clock::Lockstep && records != scenario.steps)
+        .then(|| format!("the nodes logged {records} of {} steps", scenario.steps))
 }
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
@@ -150,12 +161,17 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let timeout = timeout(&args, scenario.steps)?;
     let network = network(&args)?;
     let parts = args.record.as_ref().map(|_| record::Parts::create()).transpose()?;
-    let opts = |s: &Scenario, record_dir: Option<&std::path::Path>| launch_options(&args, s, &network, timeout, record_dir);
+    let opts = |s: &Scenario, record_dir: Option<&std::path::Path>| {
+        launch_options(&args, s, &network, timeout, record_dir)
+    };
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .map_err(|e| Failure::failed(e.into()))?;
-    let launch_one = |s: &Scenario, record_dir: Option<&std::path::Path>, each: &mut dyn FnMut(&Record)| -> Result<Outcome, Failure> {
+    let launch_one = |s: &Scenario,
+                      record_dir: Option<&std::path::Path>,
+                      each: &mut dyn FnMut(&Record)|
+     -> Result<Outcome, Failure> {
         let launched = runtime.block_on(launch(&opts(s, record_dir)?, each))?;
         if !launched.leftovers.is_empty() {
             tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
@@ -192,7 +208,11 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     }
     // The baseline is the same experiment with the trigger off: only worth running (and only
     // comparable) when this run completed.
-    let tt = if args.no_baseline || et.error.is_some() { None } else { Some(launch_one(&scenario.time_triggered(), None, &mut |_| {})?) };
+    let tt = if args.no_baseline || et.error.is_some() {
+        None
+    } else {
+        Some(launch_one(&scenario.time_triggered(), None, &mut |_| {})?)
+    };
     if let Some(e) = tt.as_ref().and_then(|b| b.error.as_ref()) {
         return Err(Failure::failed(anyhow!("the time-triggered baseline failed: {e}")));
     }
@@ -207,9 +227,9 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         decided_steps: decided,
         pacing: pacing(&reports, args.pace.clock),
         event_link_savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
-        observer_host_savings: tt
-            .as_ref()
-            .and_then(|b| WireSavings::of(NodeId::Observer, et.launched.wire.as_deref(), b.launched.wire.as_deref())),
+        observer_host_savings: tt.as_ref().and_then(|b| {
+            WireSavings::of(NodeId::Observer, et.launched.wire.as_deref(), b.launched.wire.as_deref())
+        }),
         hosts: et.launched.wire.clone(),
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
         realtime: (args.pace.clock == Clock::Realtime).then(|| Timing {
@@ -224,7 +244,11 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         }),
         figures: et.figures.clone(),
         links: et.links.clone(),
-        knobs: reports.iter().filter(|r| !r.knobs.is_empty()).map(|r| (r.node.name().to_string(), r.knobs.clone())).collect(),
+        knobs: reports
+            .iter()
+            .filter(|r| !r.knobs.is_empty())
+            .map(|r| (r.node.name().to_string(), r.knobs.clone()))
+            .collect(),
     };
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;

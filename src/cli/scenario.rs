@@ -39,8 +39,7 @@ pub fn main(cmd: ScenarioCmd) -> Result<(), Failure> {
             Ok(())
         }
         Action::Show(args) => {
-            let s =
-                Scenario::load(&args.scenario, &args.set).map_err(|e| Failure::input(e.into()))?;
+            let s = Scenario::load(&args.scenario, &args.set).map_err(|e| Failure::input(e.into()))?;
             print!("{}", show(&s, &args.scenario, &args.set));
             Ok(())
         }
@@ -54,13 +53,7 @@ fn list() -> Result<String, Failure> {
         .map(|(name, _)| Scenario::load(name, &[]))
         .collect::<Result<_, _>>()
         .map_err(|e| Failure::failed(e.into()))?;
-    let width = shipped
-        .iter()
-        .map(|s| s.name.len())
-        .max()
-        .unwrap_or(0)
-        .max("scenario".len())
-        + 2;
+    let width = shipped.iter().map(|s| s.name.len()).max().unwrap_or(0).max("scenario".len()) + 2;
     let mut out = format!("{:<width$}{:>3}  description\n", "scenario", "n");
     for s in &shipped {
         out += &format!("{:<width$}{:>3}  {}\n", s.name, s.n, s.description);
@@ -72,9 +65,8 @@ fn list() -> Result<String, Failure> {
 /// naming the options that are off.
 fn show(s: &Scenario, origin: &str, set: &[Override]) -> String {
     let sets: String = set.iter().map(|o| format!(" --set {o}")).collect();
-    let mut out = format!(
-        "# etcnet scenario show {origin}{sets}: every key at its value, defaults written out\n"
-    );
+    let mut out =
+        format!("# etcnet scenario show {origin}{sets}: every key at its value, defaults written out\n");
     let absent = s.absent_options();
     if !absent.is_empty() {
         out += &format!("# off (absent, no value to write): {}\n", absent.join(", "));

@@ -3,10 +3,10 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use proto::Pattern;
 use sim::simulate::simulate_with;
 use sim::summary::{Summary, Tally, table};
 use sim::trace;
-use proto::Pattern;
 
 use crate::cli::common::{Failure, OutputArgs, ScenarioArgs, lockstep_link, write_json};
 
@@ -53,7 +53,12 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
         // A recorded run keeps its frames (and so its trace) until it is written out.
         Some(path) => {
             let run = crate::cli::record::record_sim(&s, args.pattern, path)?;
-            let mut end = sim::simulate::Ended { steps: 0, divergence: run.divergence.clone(), stopped: false, links: Vec::new() };
+            let mut end = sim::simulate::Ended {
+                steps: 0,
+                divergence: run.divergence.clone(),
+                stopped: false,
+                links: Vec::new(),
+            };
             for r in &run.records {
                 end.steps += 1;
                 if sink(r).is_break() {
@@ -65,13 +70,19 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
         }
     };
     if let Some(e) = failed {
-        return Err(Failure::failed(e.context(format!("writing trace {}", args.out.trace.as_ref().map_or(String::new(), |p| p.display().to_string())))));
+        return Err(Failure::failed(e.context(format!(
+            "writing trace {}",
+            args.out.trace.as_ref().map_or(String::new(), |p| p.display().to_string())
+        ))));
     }
     if let Some(w) = writer {
         w.finish()?.commit()?;
     }
     if end.stopped {
-        return Err(Failure::failed(anyhow::anyhow!("interrupted by a signal at step {}; the trace up to there is written", end.steps)));
+        return Err(Failure::failed(anyhow::anyhow!(
+            "interrupted by a signal at step {}; the trace up to there is written",
+            end.steps
+        )));
     }
     if let (Some(dir), Some(records)) = (&args.out.plots, &kept) {
         let title = format!("scenario {}, {}", s.name, args.pattern);
@@ -83,7 +94,10 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
         if launch::stop::requested() { Break(()) } else { Continue(()) }
     });
     if tt.stopped {
-        return Err(Failure::failed(anyhow::anyhow!("interrupted by a signal in the time-triggered baseline at step {}", tt.steps)));
+        return Err(Failure::failed(anyhow::anyhow!(
+            "interrupted by a signal in the time-triggered baseline at step {}",
+            tt.steps
+        )));
     }
     let figures = tally.figures(end.divergence.as_ref().map(|d| d.to_string()));
     let time_triggered = baseline.figures(tt.divergence.as_ref().map(|d| d.to_string()));
@@ -104,4 +118,3 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
         None => Ok(()),
     }
 }
-

@@ -3,9 +3,9 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use proto::{Pattern, Scenario};
 use sim::simulate::simulate;
 use sim::summary::Figures;
-use proto::{Pattern, Scenario};
 
 use crate::cli::common::{Failure, ScenarioArgs, bar, lockstep_link};
 
@@ -30,7 +30,8 @@ pub struct SweepArgs {
 
 pub fn main(args: SweepArgs) -> Result<(), Failure> {
     use sim::sweep;
-    let points = sweep::points(args.scenario.name("paper"), &args.scenario.set, &args.grid).map_err(Failure::input)?;
+    let points =
+        sweep::points(args.scenario.name("paper"), &args.scenario.set, &args.grid).map_err(Failure::input)?;
     for p in &points {
         lockstep_link(&p.scenario)?;
     }
@@ -52,7 +53,13 @@ pub fn main(args: SweepArgs) -> Result<(), Failure> {
         .map(|s| {
             let f = Figures::of(&simulate(s, args.pattern));
             let label = format!("{}: {:.1} %, {:.4}", s.name, 100.0 * f.trigger_rate, f.mste);
-            plot::ParetoPoint { rate: f.trigger_rate, mste: f.mste, front: false, deadlocked: f.deadlocked(), label }
+            plot::ParetoPoint {
+                rate: f.trigger_rate,
+                mste: f.mste,
+                front: false,
+                deadlocked: f.deadlocked(),
+                label,
+            }
         })
         .collect();
     let plots = plot::sweep(&result, &args.out, &marks)?;
@@ -63,4 +70,3 @@ pub fn main(args: SweepArgs) -> Result<(), Failure> {
     }
     Ok(())
 }
-

@@ -62,7 +62,10 @@ struct HzArgs {
 
 fn parse_channel(s: &str) -> Result<Channel, String> {
     let names: Vec<&str> = Channel::ALL.iter().map(|c| c.service()).collect();
-    Channel::ALL.into_iter().find(|c| c.service() == s).ok_or_else(|| format!("unknown channel `{s}` (expected {})", names.join(", ")))
+    Channel::ALL
+        .into_iter()
+        .find(|c| c.service() == s)
+        .ok_or_else(|| format!("unknown channel `{s}` (expected {})", names.join(", ")))
 }
 
 /// Set by SIGINT or SIGTERM: the monitor detaches and the command ends.
@@ -122,7 +125,13 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
         }
     };
     let taken = taken.map_err(Failure::failed)?;
-    let why = if stop() { "stopped" } else if monitor.publishers() == 0 { "the run's publisher has left" } else { "done" };
+    let why = if stop() {
+        "stopped"
+    } else if monitor.publishers() == 0 {
+        "the run's publisher has left"
+    } else {
+        "done"
+    };
     eprintln!("{taken} frames of {} ({why})", monitor.service());
     detach(&scope, monitor);
     Ok(())

@@ -87,12 +87,19 @@ fn a_short_bench_writes_every_row() {
     let hops = z["hops"].as_array().unwrap();
     assert_eq!(hops.len(), places.len() * 2 * 4);
     for h in hops {
-        assert!(places.contains(&h["hosts"].as_str().unwrap()) && ["zenoh", "tcp"].contains(&h["stack"].as_str().unwrap()));
+        assert!(
+            places.contains(&h["hosts"].as_str().unwrap())
+                && ["zenoh", "tcp"].contains(&h["stack"].as_str().unwrap())
+        );
         assert!(h["one_way_us_p50"].as_f64().unwrap() > 0.0);
         assert!(h["switches_per_round"].as_f64().unwrap() > 0.0 && h["threads"].as_u64().unwrap() >= 1);
     }
-    let steps: Vec<(&str, &str)> =
-        z["lockstep"].as_array().unwrap().iter().map(|l| (l["transport"].as_str().unwrap(), l["hosts"].as_str().unwrap())).collect();
+    let steps: Vec<(&str, &str)> = z["lockstep"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| (l["transport"].as_str().unwrap(), l["hosts"].as_str().unwrap()))
+        .collect();
     let mut want: Vec<(&str, &str)> = places.iter().map(|&p| ("zenoh", p)).collect();
     want.push(("iceoryx2", "one host"));
     assert_eq!(steps, want);

@@ -42,8 +42,17 @@ fn a_broken_file_exits_2() {
 fn sim_writes_the_trace_and_a_summary_that_agree() {
     let (trace, summary) = (tmp("t.csv"), tmp("s.json"));
     let o = etcnet_output(&[
-        "sim", "--set", "steps=300", "--set", "trigger.kmax=5", "--pattern", "networked",
-        "--trace", trace.to_str().unwrap(), "--summary", summary.to_str().unwrap(),
+        "sim",
+        "--set",
+        "steps=300",
+        "--set",
+        "trigger.kmax=5",
+        "--pattern",
+        "networked",
+        "--trace",
+        trace.to_str().unwrap(),
+        "--summary",
+        summary.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let table = String::from_utf8_lossy(&o.stdout);
@@ -69,8 +78,13 @@ fn sim_writes_the_trace_and_a_summary_that_agree() {
 fn a_diverging_run_exits_1_naming_step_and_signal_and_keeps_its_trace() {
     let trace = tmp("diverged.csv");
     let o = etcnet_output(&[
-        "sim", "--set", "trigger.mode=time", "--set", "action.gamma_a=50",
-        "--trace", trace.to_str().unwrap(),
+        "sim",
+        "--set",
+        "trigger.mode=time",
+        "--set",
+        "action.gamma_a=50",
+        "--trace",
+        trace.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
@@ -89,8 +103,10 @@ fn fresh_dir(test: &str) -> std::path::PathBuf {
 }
 
 fn listing(dir: &std::path::Path) -> Vec<String> {
-    let mut names: Vec<String> =
-        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     names.sort();
     names
 }
@@ -112,7 +128,9 @@ fn values_past_their_caps_exit_2_naming_the_key_before_anything_is_built() {
     }
     // A neuron count in a file that once panicked with "capacity overflow".
     let path = tmp("huge_neurons.toml");
-    let text = proto::scenario::builtin("paper").unwrap().replace("neurons = 10\n", &format!("neurons = {}\n", i64::MAX));
+    let text = proto::scenario::builtin("paper")
+        .unwrap()
+        .replace("neurons = 10\n", &format!("neurons = {}\n", i64::MAX));
     std::fs::write(&path, text).unwrap();
     let o = etcnet_output(&["sim", "--scenario", path.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
@@ -157,7 +175,8 @@ fn on_a_full_disk_no_partial_file_is_left_and_an_old_one_is_kept() {
     let dir = fresh_dir("full-disk");
     let at = |name: &str| dir.join(name).to_str().unwrap().to_string();
     // The trace of 300 steps and the figures are far over one block; the summary over none.
-    for (flag, name, blocks) in [("--trace", "t.csv", 1), ("--plots", "figs", 1), ("--summary", "s.json", 0)] {
+    for (flag, name, blocks) in [("--trace", "t.csv", 1), ("--plots", "figs", 1), ("--summary", "s.json", 0)]
+    {
         let o = etcnet_on_a_full_disk(blocks, &["sim", "--set", "steps=300", flag, &at(name)]);
         assert_eq!(o.status.code(), Some(1), "{flag}: {}", stderr(&o));
         assert!(stderr(&o).contains(name) && stderr(&o).contains("File too large"), "{flag}: {}", stderr(&o));
@@ -177,7 +196,17 @@ fn on_a_full_disk_no_partial_file_is_left_and_an_old_one_is_kept() {
 fn a_run_leaves_exactly_its_files_and_writes_a_device_in_place() {
     let dir = fresh_dir("exact");
     let at = |name: &str| dir.join(name).to_str().unwrap().to_string();
-    let o = etcnet_output(&["sim", "--set", "steps=50", "--trace", &at("t.csv"), "--summary", &at("s.json"), "--plots", &at("figs")]);
+    let o = etcnet_output(&[
+        "sim",
+        "--set",
+        "steps=50",
+        "--trace",
+        &at("t.csv"),
+        "--summary",
+        &at("s.json"),
+        "--plots",
+        &at("figs"),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(listing(&dir), ["figs", "s.json", "t.csv"]);
     let figs: Vec<String> = (2..=7).flat_map(|i| [format!("fig{i}.png"), format!("fig{i}.svg")]).collect();
@@ -229,7 +258,9 @@ fn scenario_show_writes_a_file_that_loads_back_to_the_same_scenario_and_run() {
     assert_eq!(proto::Scenario::load(file, &[]).unwrap(), want);
     // Shown again from the file, the TOML is the same (only the comment naming the origin differs).
     let again = etcnet_output(&["scenario", "show", file]);
-    let body = |b: &[u8]| String::from_utf8_lossy(b).lines().filter(|l| !l.starts_with('#')).collect::<Vec<_>>().join("\n");
+    let body = |b: &[u8]| {
+        String::from_utf8_lossy(b).lines().filter(|l| !l.starts_with('#')).collect::<Vec<_>>().join("\n")
+    };
     assert_eq!(body(&again.stdout), body(&o.stdout));
     // Every default is written out, and the options that are off are named.
     let text = String::from_utf8_lossy(&o.stdout);
@@ -240,9 +271,25 @@ fn scenario_show_writes_a_file_that_loads_back_to_the_same_scenario_and_run() {
     // The sim of the file gives the identical summary.
     let (a, b) = (tmp("shown-a.json"), tmp("shown-b.json"));
     for pattern in ["centralized", "networked"] {
-        let from_file = etcnet_output(&["sim", "--scenario", file, "--pattern", pattern, "--summary", a.to_str().unwrap()]);
-        let direct = etcnet_output(&with_sets(&["sim", "--scenario", "paper", "--pattern", pattern, "--summary", b.to_str().unwrap()], &sets));
-        assert!(from_file.status.success() && direct.status.success(), "{}{}", stderr(&from_file), stderr(&direct));
+        let from_file = etcnet_output(&[
+            "sim",
+            "--scenario",
+            file,
+            "--pattern",
+            pattern,
+            "--summary",
+            a.to_str().unwrap(),
+        ]);
+        let direct = etcnet_output(&with_sets(
+            &["sim", "--scenario", "paper", "--pattern", pattern, "--summary", b.to_str().unwrap()],
+            &sets,
+        ));
+        assert!(
+            from_file.status.success() && direct.status.success(),
+            "{}{}",
+            stderr(&from_file),
+            stderr(&direct)
+        );
         assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "{pattern}");
         assert_eq!(from_file.stdout, direct.stdout, "{pattern}");
     }
@@ -280,11 +327,20 @@ fn ctrl_c_ends_a_long_sim_with_a_message_and_its_trace_so_far() {
         assert!(started.elapsed() < std::time::Duration::from_secs(60), "the trace never grew");
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGINT).unwrap();
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGINT)
+        .unwrap();
     let out = child.wait_with_output().unwrap();
     let e = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{e}");
-    let k: u64 = e.split("interrupted by a signal at step ").nth(1).expect(&e).split(';').next().unwrap().parse().unwrap();
+    let k: u64 = e
+        .split("interrupted by a signal at step ")
+        .nth(1)
+        .expect(&e)
+        .split(';')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
     let (_, records) = sim::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
     assert_eq!(records.len() as u64, k, "the trace holds every step done");
     assert_eq!(listing(&dir), ["t.csv"]);

@@ -7,8 +7,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use sim::simulate::simulate;
 use proto::{Override, Pattern, Scenario};
+use sim::simulate::simulate;
 
 /// The `etcnet` binary.
 pub fn etcnet() -> Command {
@@ -148,7 +148,8 @@ impl Live {
 
     /// The pid of node `name`, a child of the launcher (`ip netns exec` execs it in place).
     pub fn node_pid(&self, name: &str) -> i32 {
-        let children = std::fs::read_to_string(format!("/proc/{0}/task/{0}/children", self.child.id())).unwrap();
+        let children =
+            std::fs::read_to_string(format!("/proc/{0}/task/{0}/children", self.child.id())).unwrap();
         children
             .split_whitespace()
             .map(|p| p.parse::<i32>().unwrap())

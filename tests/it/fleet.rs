@@ -5,11 +5,11 @@
 
 use crate::common::{etcnet_output, scenario};
 
+use proto::medium::{MediumConfig, Overflow, Protocol};
+use proto::{Pattern, Scenario};
 use sim::fleet::{self, LoopResult, Vary};
 use sim::simulate::simulate;
 use sim::summary::Figures;
-use proto::medium::{MediumConfig, Overflow, Protocol};
-use proto::{Pattern, Scenario};
 
 fn medium(capacity: Option<u64>, protocol: Protocol, overflow: Overflow) -> MediumConfig {
     MediumConfig { capacity, protocol, overflow }
@@ -31,7 +31,16 @@ fn a_fleet_of_one_on_an_unlimited_medium_is_the_networked_sim_bit_for_bit() {
         ("paper_kmax", &["steps=800"][..]),
         ("paper_watch", &["steps=800", "trigger.ack=true", "link.event.loss=0.05", "link.event.delay=1"][..]),
         // Diverges at step 654 over this link: in the fleet too, at the same step.
-        ("paper_watch", &["steps=800", "trigger.ack=true", "link.event.loss=0.2", "link.event.delay=2", "link.control.loss=0.1"][..]),
+        (
+            "paper_watch",
+            &[
+                "steps=800",
+                "trigger.ack=true",
+                "link.event.loss=0.2",
+                "link.event.delay=2",
+                "link.control.loss=0.1",
+            ][..],
+        ),
         ("paper", &["steps=400", "trigger.mode=time"][..]),
     ] {
         let s = scenario(name, set);
@@ -72,7 +81,10 @@ fn a_limited_medium_drops_or_delays_and_the_counts_add_up() {
         for overflow in [Overflow::Drop, Overflow::Delay] {
             let results = run(&scenarios, &medium(Some(1), protocol, overflow));
             let delivered: u64 = results.iter().map(|r| r.medium.delivered).sum();
-            assert!(delivered <= steps, "{protocol} {overflow}: {delivered} frames through a 1-frame medium in {steps} steps");
+            assert!(
+                delivered <= steps,
+                "{protocol} {overflow}: {delivered} frames through a 1-frame medium in {steps} steps"
+            );
             for r in &results {
                 let m = r.medium;
                 assert_eq!(m.offered, m.delivered + m.dropped + m.held, "{protocol} {overflow}: {m:?}");
@@ -82,7 +94,10 @@ fn a_limited_medium_drops_or_delays_and_the_counts_add_up() {
                     Overflow::Delay => assert_eq!(m.dropped, 0, "{m:?}"),
                 }
             }
-            let lost: u64 = results.iter().map(|r| if overflow == Overflow::Drop { r.medium.dropped } else { r.medium.delayed }).sum();
+            let lost: u64 = results
+                .iter()
+                .map(|r| if overflow == Overflow::Drop { r.medium.dropped } else { r.medium.delayed })
+                .sum();
             assert!(lost > 0, "{protocol} {overflow}: six loops on one frame a step lost nothing");
             // The loops that did not get the medium are not the loops alone.
             assert!(results.iter().zip(&alone).any(|(r, a)| r.figures.mste != a.figures.mste));
@@ -104,7 +119,10 @@ fn round_robin_shares_the_medium_evenly_among_time_triggered_loops() {
 
 #[test]
 fn vary_is_a_function_of_the_seed() {
-    let vary: Vec<Vary> = vec!["plant.x0.0=uniform(-0.3,0.3)".parse().unwrap(), "reference.sine.0.omega_pi=list(0.4,0.5,0.6)".parse().unwrap()];
+    let vary: Vec<Vary> = vec![
+        "plant.x0.0=uniform(-0.3,0.3)".parse().unwrap(),
+        "reference.sine.0.omega_pi=list(0.4,0.5,0.6)".parse().unwrap(),
+    ];
     let load = |seed| fleet::scenarios("paper_watch", &[], &vary, 5, seed).unwrap();
     let (a, b, c) = (load(1), load(1), load(2));
     assert_eq!(a, b);
@@ -113,7 +131,8 @@ fn vary_is_a_function_of_the_seed() {
     assert!(x0.windows(2).all(|w| w[0] != w[1]) && x0.iter().all(|x| (-0.3..0.3).contains(x)), "{x0:?}");
     let omegas: Vec<f64> = a.iter().map(|s| s.reference.sine[0].omega_pi).collect();
     assert_eq!(omegas, [0.4, 0.5, 0.6, 0.4, 0.5]);
-    let e = fleet::scenarios("paper_watch", &[], &["plant.bogus=list(1,2)".parse().unwrap()], 2, 0).unwrap_err();
+    let e =
+        fleet::scenarios("paper_watch", &[], &["plant.bogus=list(1,2)".parse().unwrap()], 2, 0).unwrap_err();
     assert!(format!("{e:#}").contains("plant.bogus"), "{e:#}");
 }
 
@@ -148,8 +167,19 @@ fn the_fleet_command_reports_every_loop_and_the_spread() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("fleet.json");
     let o = etcnet_output(&[
-        "fleet", "--loops", "3", "--set", "steps=300", "--set", "medium.capacity=1", "--vary", "plant.x0.0=uniform(-0.3,0.3)", "--seed", "4",
-        "--summary", path.to_str().unwrap(),
+        "fleet",
+        "--loops",
+        "3",
+        "--set",
+        "steps=300",
+        "--set",
+        "medium.capacity=1",
+        "--vary",
+        "plant.x0.0=uniform(-0.3,0.3)",
+        "--seed",
+        "4",
+        "--summary",
+        path.to_str().unwrap(),
     ]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(0), "{out}{}", String::from_utf8_lossy(&o.stderr));
@@ -161,7 +191,8 @@ fn the_fleet_command_reports_every_loop_and_the_spread() {
     assert_eq!(json["per_loop"].as_array().unwrap().len(), 3);
     assert_eq!(json["capacity"], 1);
     let worst = json["mste"]["worst"].as_f64().unwrap();
-    let per: Vec<f64> = json["per_loop"].as_array().unwrap().iter().map(|l| l["mste"].as_f64().unwrap()).collect();
+    let per: Vec<f64> =
+        json["per_loop"].as_array().unwrap().iter().map(|l| l["mste"].as_f64().unwrap()).collect();
     assert_eq!(worst, per.iter().copied().fold(f64::MIN, f64::max));
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -13,14 +13,17 @@ use std::time::{Duration, Instant};
 #[cfg(feature = "zenoh")]
 use crate::common::namespaces_or_skip;
 use crate::common::{etcnet, namespaces_of, stderr_lines, tmp};
-use sim::fleet::{self, Vary};
 use proto::Override;
+use sim::fleet::{self, Vary};
 
 const VARY: &str = "plant.x0.0=uniform(-0.3,0.3)";
 
 /// The fleet id `etcnet run --loops` prints first.
 fn fleet_id(stdout: &str) -> String {
-    let line = stdout.lines().find(|l| l.starts_with("fleet r")).unwrap_or_else(|| panic!("no fleet id in {stdout}"));
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("fleet r"))
+        .unwrap_or_else(|| panic!("no fleet id in {stdout}"));
     line.split_whitespace().nth(1).unwrap().to_string()
 }
 
@@ -36,7 +39,14 @@ fn assert_nothing_left(fleet: &str, loops: usize) {
 /// `vary`: every loop's trace is `etcnet fleet`'s of the same loops bit for bit, and so are its
 /// events, MSTE and medium counts in `--summary` (returned); the medium dropped or delayed
 /// frames; the fleet left nothing behind.
-fn assert_equals_the_in_process_fleet(tag: &str, loops: usize, scenario: &str, medium: &[&str], vary: &[&str], args: &[&str]) -> serde_json::Value {
+fn assert_equals_the_in_process_fleet(
+    tag: &str,
+    loops: usize,
+    scenario: &str,
+    medium: &[&str],
+    vary: &[&str],
+    args: &[&str],
+) -> serde_json::Value {
     let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
     let mut set = vec!["steps=300"];
     set.extend(medium);
@@ -48,7 +58,15 @@ fn assert_equals_the_in_process_fleet(tag: &str, loops: usize, scenario: &str, m
     for v in vary {
         cmd.args(["--vary", v]);
     }
-    let child = cmd.arg("--trace").arg(&trace).arg("--summary").arg(&summary).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let child = cmd
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--summary")
+        .arg(&summary)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let launcher = child.id();
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -85,7 +103,11 @@ fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
         ("paper_kmax", ["medium.capacity=2", "medium.protocol=priority", "medium.overflow=drop"], None),
         ("paper_watch", ["medium.capacity=2", "medium.protocol=priority", "medium.overflow=delay"], None),
         ("paper_kmax", ["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=delay"], None),
-        ("paper_kmax", ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=delay"], Some("steps=list(100,300,180,240)")),
+        (
+            "paper_kmax",
+            ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=delay"],
+            Some("steps=list(100,300,180,240)"),
+        ),
     ] {
         let tag = format!("{scenario}-{}{}", medium.join("-"), if steps.is_some() { "-steps" } else { "" });
         let mut vary = vec![VARY];
@@ -98,13 +120,19 @@ fn every_loop_of_the_process_fleet_is_the_in_process_fleet_bit_for_bit() {
 #[cfg(feature = "zenoh")]
 #[test]
 fn over_zenoh_on_loopback_every_loop_is_the_in_process_fleet_bit_for_bit() {
-    for medium in [["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=drop"], [
-        "medium.capacity=1",
-        "medium.protocol=priority",
-        "medium.overflow=delay",
-    ]] {
+    for medium in [
+        ["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=drop"],
+        ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=delay"],
+    ] {
         let tag = format!("zenoh-{}", medium.join("-"));
-        let json = assert_equals_the_in_process_fleet(&tag, 3, "paper_kmax", &medium, &[VARY], &["--transport", "zenoh"]);
+        let json = assert_equals_the_in_process_fleet(
+            &tag,
+            3,
+            "paper_kmax",
+            &medium,
+            &[VARY],
+            &["--transport", "zenoh"],
+        );
         assert!(json.get("hosts").is_none(), "{tag}: loopback, no wire counters");
     }
 }
@@ -117,7 +145,14 @@ fn across_namespaces_every_loop_is_the_in_process_fleet_and_each_host_counts_the
     }
     let medium = ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=drop"];
     let args = ["--transport", "zenoh", "--hosts", "netns"];
-    let json = assert_equals_the_in_process_fleet("netns", 3, "paper_kmax", &medium, &[VARY, "steps=list(300,200,250)"], &args);
+    let json = assert_equals_the_in_process_fleet(
+        "netns",
+        3,
+        "paper_kmax",
+        &medium,
+        &[VARY, "steps=list(300,200,250)"],
+        &args,
+    );
     let hosts = json["hosts"].as_array().unwrap_or_else(|| panic!("no hosts in {json}"));
     assert_eq!(hosts.len(), 3, "{json}");
     for (h, node) in hosts.iter().zip(["plant", "observer", "controller"]) {
@@ -171,7 +206,17 @@ fn nodes(launcher: u32) -> Vec<(i32, String)> {
 /// loop and node, its row marked, with no process, shared memory or namespace left.
 fn kill_one_node(args: &[&str], i: usize, node: &str) {
     let mut child = etcnet()
-        .args(["run", "--loops", "4", "--scenario", "paper_kmax", "--set", "steps=1000000", "--set", "medium.capacity=2"])
+        .args([
+            "run",
+            "--loops",
+            "4",
+            "--scenario",
+            "paper_kmax",
+            "--set",
+            "steps=1000000",
+            "--set",
+            "medium.capacity=2",
+        ])
         .args(args)
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
@@ -211,7 +256,10 @@ fn kill_one_node(args: &[&str], i: usize, node: &str) {
     let named = format!("{node}-node failed: it was killed by signal 9");
     assert!(stderr.contains(&format!("error: loop {i} (run ")) && stderr.contains(&named), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
-    assert!(stdout.lines().any(|l| l.starts_with(&format!("{i} ")) && l.ends_with("ended early")), "loop {i}'s row says it ended early: {stdout}");
+    assert!(
+        stdout.lines().any(|l| l.starts_with(&format!("{i} ")) && l.ends_with("ended early")),
+        "loop {i}'s row says it ended early: {stdout}"
+    );
     for (pid, cmd) in &nodes {
         assert!(std::fs::metadata(format!("/proc/{pid}")).is_err(), "{cmd} outlived the fleet");
     }
@@ -238,8 +286,23 @@ fn bad_combinations_exit_2_naming_the_flag_or_key() {
     for (args, named) in [
         (&["--loops", "0"][..], "--loops"),
         (&["--loops", "65"][..], "--loops"),
-        (&["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3", "--set", "medium.protocol=priority"][..], "medium.protocol"),
-        (&["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3", "--transport", "zenoh"][..], "--transport zenoh"),
+        (
+            &[
+                "--loops",
+                "2",
+                "--clock",
+                "realtime",
+                "--set",
+                "medium.capacity=3",
+                "--set",
+                "medium.protocol=priority",
+            ][..],
+            "medium.protocol",
+        ),
+        (
+            &["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3", "--transport", "zenoh"][..],
+            "--transport zenoh",
+        ),
         (&["--loops", "2", "--transport", "zenoh", "--tls"][..], "--tls"),
         (&["--loops", "2", "--hosts", "netns"][..], "--hosts netns needs --transport zenoh"),
         (&["--loops", "2", "--record", "x.mcap"][..], "--record"),
@@ -266,8 +329,29 @@ fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
         let summary = tmp(&format!("realtime-medium-{overflow}.json"));
         let start = Instant::now();
         let out = etcnet()
-            .args(["run", "--loops", "3", "--clock", "realtime", "--period-ms", "4", "--peer-timeout-ms", "3000", "--seed", "3", "--vary", VARY])
-            .args(["--set", "steps=400", "--set", "medium.capacity=100", "--set", &format!("medium.overflow={overflow}")])
+            .args([
+                "run",
+                "--loops",
+                "3",
+                "--clock",
+                "realtime",
+                "--period-ms",
+                "4",
+                "--peer-timeout-ms",
+                "3000",
+                "--seed",
+                "3",
+                "--vary",
+                VARY,
+            ])
+            .args([
+                "--set",
+                "steps=400",
+                "--set",
+                "medium.capacity=100",
+                "--set",
+                &format!("medium.overflow={overflow}"),
+            ])
             .arg("--summary")
             .arg(&summary)
             .output()
@@ -278,15 +362,26 @@ fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
         assert!(stdout.contains("medium capacity 100 frames/s, first_come"), "{stdout}");
         assert_nothing_left(&fleet_id(&stdout), 3);
         let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-        let count = |m: &serde_json::Value, key: &str| m[key].as_u64().unwrap_or_else(|| panic!("no {key} in {m}"));
+        let count =
+            |m: &serde_json::Value, key: &str| m[key].as_u64().unwrap_or_else(|| panic!("no {key} in {m}"));
         for m in json["per_loop"].as_array().unwrap().iter().map(|l| &l["medium"]).chain([&json["medium"]]) {
-            assert_eq!(count(m, "offered"), count(m, "delivered") + count(m, "dropped") + count(m, "held"), "{overflow}: {m}");
+            assert_eq!(
+                count(m, "offered"),
+                count(m, "delivered") + count(m, "dropped") + count(m, "held"),
+                "{overflow}: {m}"
+            );
         }
         let m = &json["medium"];
         let (offered, delivered) = (count(m, "offered") as f64, count(m, "delivered") as f64);
-        assert!(offered >= 2.0 * capacity * steps * period, "{overflow}: the loops offer twice what it carries: {m}");
+        assert!(
+            offered >= 2.0 * capacity * steps * period,
+            "{overflow}: the loops offer twice what it carries: {m}"
+        );
         assert!(delivered <= capacity * wall + 1.0, "{overflow}: {delivered} frames in {wall:.2} s: {m}");
-        assert!(delivered >= 0.5 * capacity * steps * period, "{overflow}: the medium carried too little: {m}");
+        assert!(
+            delivered >= 0.5 * capacity * steps * period,
+            "{overflow}: the medium carried too little: {m}"
+        );
         let late = if overflow == "drop" { "dropped" } else { "delayed" };
         assert!(count(m, late) > 0, "{overflow}: {m}");
     }
@@ -304,7 +399,17 @@ fn a_loop_that_diverges_ends_alone_and_the_others_run_to_their_end() {
     let mut cmd = etcnet();
     // The other loops' observers wait for their grants while the launcher stops the diverged
     // loop's nodes: a peer timeout of 3 s leaves a loaded machine room for that.
-    cmd.args(["run", "--loops", "3", "--scenario", "paper_kmax", "--peer-timeout-ms", "3000", "--vary", vary]);
+    cmd.args([
+        "run",
+        "--loops",
+        "3",
+        "--scenario",
+        "paper_kmax",
+        "--peer-timeout-ms",
+        "3000",
+        "--vary",
+        vary,
+    ]);
     for s in set {
         cmd.args(["--set", s]);
     }
@@ -312,7 +417,10 @@ fn a_loop_that_diverges_ends_alone_and_the_others_run_to_their_end() {
     let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert_eq!(out.status.code(), Some(1), "a divergence is an error of the run: {stdout}\n{stderr}");
     assert!(stderr.contains("error: loop 1 (run ") && stderr.contains("diverged at step"), "{stderr}");
-    assert!(!stderr.contains("stopped with its fleet") && !stderr.contains("arbiter"), "no other loop was stopped: {stderr}");
+    assert!(
+        !stderr.contains("stopped with its fleet") && !stderr.contains("arbiter"),
+        "no other loop was stopped: {stderr}"
+    );
     assert_nothing_left(&fleet_id(&stdout), 3);
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let lines = json["per_loop"].as_array().unwrap();

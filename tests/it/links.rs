@@ -6,8 +6,8 @@ use crate::common::{both, etcnet_output, run_id, scenario, tmp};
 use std::path::PathBuf;
 use std::process::Command;
 
-use sim::simulate::{simulate, simulate_with};
 use proto::{Pattern, Scenario};
+use sim::simulate::{simulate, simulate_with};
 
 fn with_sets<'a>(mut args: Vec<&'a str>, set: &[&'a str]) -> Vec<&'a str> {
     for s in set {
@@ -29,7 +29,9 @@ fn counts(links: &serde_json::Value) -> Vec<(u64, u64, u64, u64)> {
         .as_array()
         .unwrap()
         .iter()
-        .map(|l| (n(&l["sent"]["messages"]), n(&l["dropped"]), n(&l["delayed"]), n(&l["received"]["messages"])))
+        .map(|l| {
+            (n(&l["sent"]["messages"]), n(&l["dropped"]), n(&l["delayed"]), n(&l["received"]["messages"]))
+        })
         .collect()
 }
 
@@ -49,7 +51,17 @@ fn lockstep_run_equals_the_sim_bit_for_bit_under_loss_and_delay() {
                 "trigger.ack=true",
             ],
         ),
-        ("late", "paper_kmax", vec!["steps=700", "link.seed=2", "link.event.loss=0.3", "link.event.delay=2", "link.control.loss=0.1"]),
+        (
+            "late",
+            "paper_kmax",
+            vec![
+                "steps=700",
+                "link.seed=2",
+                "link.event.loss=0.3",
+                "link.event.delay=2",
+                "link.control.loss=0.1",
+            ],
+        ),
     ] {
         let (trace, summary) = (tmp(&format!("{tag}.csv")), tmp(&format!("{tag}.json")));
         let mut args = with_sets(vec!["run", "--scenario", name, "--no-baseline"], &set);
@@ -74,7 +86,14 @@ fn lockstep_run_equals_the_sim_bit_for_bit_under_loss_and_delay() {
 
 #[test]
 fn real_time_runs_through_a_lossy_and_late_link() {
-    let set = ["steps=400", "link.seed=3", "link.event.loss=0.3", "link.event.delay_ms=3", "link.control.loss=0.2", "link.output.loss=0.1"];
+    let set = [
+        "steps=400",
+        "link.seed=3",
+        "link.event.loss=0.3",
+        "link.event.delay_ms=3",
+        "link.control.loss=0.2",
+        "link.output.loss=0.1",
+    ];
     let summary = tmp("rt.json");
     let mut args = with_sets(vec!["run", "--clock", "realtime", "--period-ms", "2", "--no-baseline"], &set);
     args.extend(["--summary", summary.to_str().unwrap()]);
@@ -102,7 +121,12 @@ fn a_perfect_link_and_an_ack_over_it_change_nothing() {
     let want = trace_bytes(&base);
     for set in [
         vec!["steps=600", "link.seed=99"],
-        vec!["steps=600", "link.event.loss=0", "link.control.delay=0", "link.output.burst={p_gb=0, p_bg=1, loss=1}"],
+        vec![
+            "steps=600",
+            "link.event.loss=0",
+            "link.control.delay=0",
+            "link.output.burst={p_gb=0, p_bg=1, loss=1}",
+        ],
         vec!["steps=600", "trigger.ack=true"],
     ] {
         assert_eq!(trace_bytes(&scenario("paper_watch", &set)), want, "{set:?}");
@@ -118,7 +142,12 @@ fn the_ack_makes_a_lost_event_be_followed_by_another() {
     let mut ack = plain.clone();
     ack.trigger.ack = true;
     let events = |s: &Scenario| simulate(s, Pattern::Networked).records.iter().filter(|r| r.event).count();
-    assert!(events(&ack) > events(&plain), "{} events with the ack, {} without", events(&ack), events(&plain));
+    assert!(
+        events(&ack) > events(&plain),
+        "{} events with the ack, {} without",
+        events(&ack),
+        events(&plain)
+    );
 }
 
 #[test]
@@ -186,7 +215,8 @@ fn link_sweep_shows_diverged_points_and_gives_the_same_figures_as_three_processe
         assert!(std::fs::metadata(sim.join(format!("{name}.{ext}"))).unwrap().len() > 1000);
     }
     // paper_watch diverges under one step of delay: its row says so, and so does the table.
-    let rows: Vec<Vec<String>> = csv(&sim).lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
+    let rows: Vec<Vec<String>> =
+        csv(&sim).lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
     let watch_late = rows.iter().find(|r| r[0] == "watch" && r[1] == "1").unwrap();
     assert!(watch_late[7].starts_with("diverged at step"), "{watch_late:?}");
     let table = String::from_utf8_lossy(&a.stdout);

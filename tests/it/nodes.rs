@@ -74,7 +74,9 @@ fn nodes_started_by_hand_log_their_peers_progress_and_final_counts() {
     let dir = tmp_dir("log");
     let id = format!("l{}", std::process::id());
     let outputs = by_hand(&id, &["--set", "steps=300", "--progress-every", "100"], &dir);
-    let log = |node: NodeId| String::from_utf8_lossy(&outputs.iter().find(|(n, _)| *n == node).unwrap().1.stderr).into_owned();
+    let log = |node: NodeId| {
+        String::from_utf8_lossy(&outputs.iter().find(|(n, _)| *n == node).unwrap().1.stderr).into_owned()
+    };
     let (plant, observer, controller) = (log(NodeId::Plant), log(NodeId::Observer), log(NodeId::Controller));
     assert!(plant.contains("plant node connected to observer and controller"), "{plant}");
     assert!(controller.contains("controller node connected to plant and observer"), "{controller}");
@@ -84,14 +86,29 @@ fn nodes_started_by_hand_log_their_peers_progress_and_final_counts() {
     assert_eq!(plant.matches("plant node: step").count(), 3, "{plant}");
     assert!(plant.contains("frames on output; MSTE so far "), "{plant}");
     let events = report(&dir, NodeId::Observer).sent[&proto::Channel::Event].messages;
-    assert!(observer.contains(&format!("observer node ended after 300 steps of 300, {events} events; sent {events} frames (")), "{observer}");
-    assert!(plant.contains("plant node ended after 300 steps of 300; MSTE ") && plant.contains("; received 300 frames ("), "{plant}");
-    assert!(controller.contains("on control; received ") && controller.contains(" on event, 300 frames ("), "{controller}");
+    assert!(
+        observer.contains(&format!(
+            "observer node ended after 300 steps of 300, {events} events; sent {events} frames ("
+        )),
+        "{observer}"
+    );
+    assert!(
+        plant.contains("plant node ended after 300 steps of 300; MSTE ")
+            && plant.contains("; received 300 frames ("),
+        "{plant}"
+    );
+    assert!(
+        controller.contains("on control; received ") && controller.contains(" on event, 300 frames ("),
+        "{controller}"
+    );
 
     // One step: singulars, and 0 turns progress off.
     let one = by_hand(&format!("{id}-1"), &["--set", "steps=1", "--progress-every", "0"], &dir);
     let observer = String::from_utf8_lossy(&one[1].1.stderr).into_owned();
-    assert!(observer.contains("observer node ended after 1 step of 1, 1 event; sent 1 frame ("), "{observer}");
+    assert!(
+        observer.contains("observer node ended after 1 step of 1, 1 event; sent 1 frame ("),
+        "{observer}"
+    );
     assert!(!observer.contains("observer node: step"), "{observer}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -5,8 +5,8 @@ use crate::common::{scenario, tmp_dir};
 use std::path::Path;
 use std::process::Command;
 
-use sim::simulate::simulate;
 use proto::Pattern;
+use sim::simulate::simulate;
 
 /// The width and height a PNG's IHDR states, after checking the signature.
 fn png_size(bytes: &[u8]) -> (u32, u32) {
@@ -18,16 +18,11 @@ fn png_size(bytes: &[u8]) -> (u32, u32) {
 
 /// Decodes a PNG to RGB pixels.
 fn pixels(path: &Path) -> (u32, u32, Vec<[u8; 3]>) {
-    let mut r = png::Decoder::new(std::fs::File::open(path).unwrap())
-        .read_info()
-        .unwrap();
+    let mut r = png::Decoder::new(std::fs::File::open(path).unwrap()).read_info().unwrap();
     let mut buf = vec![0; r.output_buffer_size()];
     let info = r.next_frame(&mut buf).unwrap();
     let ch = info.color_type.samples();
-    let px = buf[..info.buffer_size()]
-        .chunks(ch)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
+    let px = buf[..info.buffer_size()].chunks(ch).map(|c| [c[0], c[1], c[2]]).collect();
     (info.width, info.height, px)
 }
 
@@ -40,18 +35,9 @@ fn svg(path: &Path) -> String {
         path.display(),
         &head[..40.min(head.len())]
     );
-    assert!(
-        text.trim_end().ends_with("</svg>"),
-        "{} is not closed",
-        path.display()
-    );
+    assert!(text.trim_end().ends_with("</svg>"), "{} is not closed", path.display());
     // Balanced elements: every opened <text> is closed.
-    assert_eq!(
-        text.matches("<text").count(),
-        text.matches("</text>").count(),
-        "{}",
-        path.display()
-    );
+    assert_eq!(text.matches("<text").count(), text.matches("</text>").count(), "{}", path.display());
     text
 }
 
@@ -61,35 +47,19 @@ const VERMILLION: [u8; 3] = [213, 94, 0];
 #[test]
 fn figures_2_to_7_are_valid_png_and_svg_with_their_legends() {
     let dir = tmp_dir("figs");
-    let run = simulate(
-        &scenario("paper", &["steps=400", "trigger.kmax=5"]),
-        Pattern::Centralized,
-    );
+    let run = simulate(&scenario("paper", &["steps=400", "trigger.kmax=5"]), Pattern::Centralized);
     let files = plot::figures(&run.records, &dir).unwrap();
-    let names: Vec<String> = files
-        .iter()
-        .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
-        .collect();
-    let want: Vec<String> = (2..=7)
-        .flat_map(|i| [format!("fig{i}.png"), format!("fig{i}.svg")])
-        .collect();
+    let names: Vec<String> =
+        files.iter().map(|f| f.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    let want: Vec<String> = (2..=7).flat_map(|i| [format!("fig{i}.png"), format!("fig{i}.svg")]).collect();
     assert_eq!(names, want);
     for f in files.iter().filter(|f| f.extension().unwrap() == "png") {
-        assert_eq!(
-            png_size(&std::fs::read(f).unwrap()),
-            (1200, 700),
-            "{}",
-            f.display()
-        );
+        assert_eq!(png_size(&std::fs::read(f).unwrap()), (1200, 700), "{}", f.display());
         let (_, _, px) = pixels(f);
         // The first series of every figure is drawn in blue; the background is white.
         let blue = px.iter().filter(|p| **p == BLUE).count();
         assert!(blue > 500, "{}: {blue} blue pixels", f.display());
-        assert!(
-            px.iter().filter(|p| **p == [255, 255, 255]).count() > px.len() / 2,
-            "{}",
-            f.display()
-        );
+        assert!(px.iter().filter(|p| **p == [255, 255, 255]).count() > px.len() / 2, "{}", f.display());
     }
     let legends = [
         ("fig2", &["y(k)", "yd(k)", "z1(k)", "MSTE = "][..]),
@@ -112,26 +82,15 @@ fn figure_4_shows_the_intervals_of_the_trace() {
     // With kmax = 5 no interval exceeds 5; the figure's note states the mean and maximum of
     // the intervals between the trace's events.
     let dir = tmp_dir("fig4");
-    let run = simulate(
-        &scenario("paper", &["steps=300", "trigger.kmax=5"]),
-        Pattern::Networked,
-    );
-    let ks: Vec<u64> = run
-        .records
-        .iter()
-        .filter(|r| r.event)
-        .map(|r| r.k)
-        .collect();
+    let run = simulate(&scenario("paper", &["steps=300", "trigger.kmax=5"]), Pattern::Networked);
+    let ks: Vec<u64> = run.records.iter().filter(|r| r.event).map(|r| r.k).collect();
     let gaps: Vec<u64> = ks.windows(2).map(|w| w[1] - w[0]).collect();
     let max = *gaps.iter().max().unwrap();
     assert!(max <= 5);
     let mean = gaps.iter().sum::<u64>() as f64 / gaps.len() as f64;
     plot::figures(&run.records, &dir).unwrap();
     let s = svg(&dir.join("fig4.svg"));
-    assert!(
-        s.contains(&format!("interval: mean {mean:.1}, max {max} steps")),
-        "fig4 note"
-    );
+    assert!(s.contains(&format!("interval: mean {mean:.1}, max {max} steps")), "fig4 note");
     assert!(s.contains(&format!("{} events in 300 steps", ks.len())));
 }
 
@@ -139,10 +98,7 @@ fn figure_4_shows_the_intervals_of_the_trace() {
 fn plot_compares_two_traces_into_figures_8_and_9() {
     let dir = tmp_dir("compare");
     let (a, b) = (dir.join("a.csv"), dir.join("b.csv"));
-    let ra = simulate(
-        &scenario("paper", &["steps=300", "trigger.kmax=4"]),
-        Pattern::Networked,
-    );
+    let ra = simulate(&scenario("paper", &["steps=300", "trigger.kmax=4"]), Pattern::Networked);
     let rb = simulate(
         &scenario("paper", &["steps=300", "trigger.kmax=4", "critic.enabled=false"]),
         Pattern::Networked,
@@ -151,12 +107,7 @@ fn plot_compares_two_traces_into_figures_8_and_9() {
     sim::trace::write_file(&b, 2, &rb.records).unwrap();
     let out = dir.join("out");
     let o = Command::new(env!("CARGO_BIN_EXE_etcnet"))
-        .args([
-            "plot",
-            a.to_str().unwrap(),
-            "--compare",
-            b.to_str().unwrap(),
-        ])
+        .args(["plot", a.to_str().unwrap(), "--compare", b.to_str().unwrap()])
         .args([
             "--labels",
             "this scheme,stand-in for [44] (critic off, J = 0)",
@@ -172,14 +123,8 @@ fn plot_compares_two_traces_into_figures_8_and_9() {
         let png = out.join(format!("{fig}.png"));
         assert_eq!(png_size(&std::fs::read(&png).unwrap()), (1200, 700));
         let (_, _, px) = pixels(&png);
-        assert!(
-            px.iter().filter(|p| **p == BLUE).count() > 300,
-            "{fig}: run A drawn"
-        );
-        assert!(
-            px.iter().filter(|p| **p == VERMILLION).count() > 300,
-            "{fig}: run B drawn"
-        );
+        assert!(px.iter().filter(|p| **p == BLUE).count() > 300, "{fig}: run A drawn");
+        assert!(px.iter().filter(|p| **p == VERMILLION).count() > 300, "{fig}: run B drawn");
         let s = svg(&out.join(format!("{fig}.svg")));
         assert!(
             s.contains("this scheme") && s.contains("stand-in for [44] (critic off, J = 0)"),
@@ -190,10 +135,7 @@ fn plot_compares_two_traces_into_figures_8_and_9() {
     let s = svg(&out.join("fig9.svg"));
     for r in [&ra, &rb] {
         let events = r.records.iter().filter(|r| r.event).count();
-        assert!(
-            s.contains(&format!("({events} events in 300 steps)")),
-            "fig9 total {events}"
-        );
+        assert!(s.contains(&format!("({events} events in 300 steps)")), "fig9 total {events}");
     }
     // Figure 8's legend states each run's MSTE.
     let s = svg(&out.join("fig8.svg"));
@@ -204,29 +146,14 @@ fn plot_compares_two_traces_into_figures_8_and_9() {
 #[test]
 fn plot_refuses_bad_input_with_exit_2() {
     let dir = tmp_dir("bad");
-    let etcnet = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_etcnet"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
+    let etcnet = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_etcnet")).args(args).output().unwrap();
     let out = dir.join("out");
-    let o = etcnet(&[
-        "plot",
-        dir.join("missing.csv").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = etcnet(&["plot", dir.join("missing.csv").to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("missing.csv"));
     let foreign = dir.join("foreign.csv");
     std::fs::write(&foreign, "a,b\n1,2\n").unwrap();
-    let o = etcnet(&[
-        "plot",
-        foreign.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = etcnet(&["plot", foreign.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an etcnet trace"));
     let t = dir.join("t.csv");
@@ -251,25 +178,13 @@ fn plot_refuses_bad_input_with_exit_2() {
 fn sim_plots_draw_the_event_triggered_run() {
     let dir = tmp_dir("simplots");
     let o = Command::new(env!("CARGO_BIN_EXE_etcnet"))
-        .args([
-            "sim",
-            "--set",
-            "steps=200",
-            "--plots",
-            dir.to_str().unwrap(),
-        ])
+        .args(["sim", "--set", "steps=200", "--plots", dir.to_str().unwrap()])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s = svg(&dir.join("fig2.svg"));
-    assert!(
-        s.contains("scenario paper, centralized"),
-        "title names the run"
-    );
-    assert_eq!(
-        png_size(&std::fs::read(dir.join("fig7.png")).unwrap()),
-        (1200, 700)
-    );
+    assert!(s.contains("scenario paper, centralized"), "title names the run");
+    assert_eq!(png_size(&std::fs::read(dir.join("fig7.png")).unwrap()), (1200, 700));
 }
 
 #[test]
@@ -279,9 +194,7 @@ fn a_zigzag_stays_inside_its_plot() {
     // outside the plot, into the title and the axis labels.
     use plot::{Figure, Panel, Series, Style};
     let dir = tmp_dir("zigzag");
-    let zz: Vec<(f64, f64)> = (0..3000)
-        .map(|k| (k as f64, if k % 2 == 0 { 0.0 } else { 1.0 }))
-        .collect();
+    let zz: Vec<(f64, f64)> = (0..3000).map(|k| (k as f64, if k % 2 == 0 { 0.0 } else { 1.0 })).collect();
     let fig = Figure {
         name: "zz".into(),
         title: "zigzag".into(),
@@ -302,31 +215,17 @@ fn a_zigzag_stays_inside_its_plot() {
     };
     fig.save(&dir).unwrap();
     let (w, h, px) = pixels(&dir.join("zz.png"));
-    let blue_rows: Vec<u32> = (0..h)
-        .filter(|y| (0..w).any(|x| px[(y * w + x) as usize] == BLUE))
-        .collect();
+    let blue_rows: Vec<u32> = (0..h).filter(|y| (0..w).any(|x| px[(y * w + x) as usize] == BLUE)).collect();
     assert!(!blue_rows.is_empty());
     // The figure title band (top 40 rows), the panels' captions and the x axis labels stay clear.
-    assert!(
-        blue_rows.iter().all(|&y| y >= 40),
-        "blue in the title band: row {}",
-        blue_rows[0]
-    );
-    let blue_cols: Vec<u32> = (0..w)
-        .filter(|x| (0..h).any(|y| px[(y * w + x) as usize] == BLUE))
-        .collect();
+    assert!(blue_rows.iter().all(|&y| y >= 40), "blue in the title band: row {}", blue_rows[0]);
+    let blue_cols: Vec<u32> = (0..w).filter(|x| (0..h).any(|y| px[(y * w + x) as usize] == BLUE)).collect();
     // The y labels occupy the left 96 px of each panel; the plot starts to their right.
-    assert!(
-        blue_cols.iter().all(|&x| x >= 96),
-        "blue left of the plot: column {}",
-        blue_cols[0]
-    );
+    assert!(blue_cols.iter().all(|&x| x >= 96), "blue left of the plot: column {}", blue_cols[0]);
     // Each panel's own band: the solid line stays in the top half's plot, the dashed one in the
     // bottom half's, with no pixel of either in the 30 rows around the boundary.
     assert!(
-        blue_rows
-            .iter()
-            .all(|&y| !(h / 2 - 15..h / 2 + 15).contains(&y)),
+        blue_rows.iter().all(|&y| !(h / 2 - 15..h / 2 + 15).contains(&y)),
         "blue across the panel boundary"
     );
 }

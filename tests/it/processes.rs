@@ -1,11 +1,12 @@
 //! The three-process system, tested by spawning the real processes (`etcnet run`, or one node
 //! with the test playing its peers over iceoryx2).
 
-use crate::common::{Live, assert_nothing_left, both, etcnet, pid_alive, run_id, scenario, sim_trace_bytes, tmp};
+use crate::common::{
+    Live, assert_nothing_left, both, etcnet, pid_alive, run_id, scenario, sim_trace_bytes, tmp,
+};
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
 
 /// `etcnet run` with `args`, writing its trace and summary to files tagged `tag`.
 fn run(tag: &str, args: &[&str]) -> (Output, PathBuf, PathBuf) {
@@ -61,7 +62,8 @@ fn link_counts_match_the_events_and_the_steps_and_savings_compare_two_real_runs(
     assert!(events > 1 && events < 700);
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     assert_eq!(j["events"].as_u64(), Some(events));
-    let frame = proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
+    let frame =
+        proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
     // One event frame per event and nothing else on the observer -> controller link.
     assert_eq!(link(&j["links"], "observer", "controller"), (events, events * frame, events));
     assert_eq!(link(&j["links"], "plant", "observer").0, 700);
@@ -76,39 +78,58 @@ fn link_counts_match_the_events_and_the_steps_and_savings_compare_two_real_runs(
     assert_eq!(tt["events"].as_u64(), Some(700));
     assert_eq!(link(&tt["links"], "observer", "controller"), (700, 700 * frame, 700));
     assert_eq!(j["event_link_savings"]["frames"].as_f64(), Some(1.0 - events as f64 / 700.0));
-    assert_eq!(j["event_link_savings"]["bytes"].as_f64(), Some(1.0 - (events * frame) as f64 / (700 * frame) as f64));
+    assert_eq!(
+        j["event_link_savings"]["bytes"].as_f64(),
+        Some(1.0 - (events * frame) as f64 / (700 * frame) as f64)
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains(&format!("({events} instead of 700)")), "{stdout}");
 }
 
 #[test]
 fn real_time_carries_nothing_but_events_from_observer_to_controller() {
-    let (out, _, summary) = run("rt-links", &["--clock", "realtime", "--period-ms", "2", "--set", "steps=300", "--no-baseline"]);
+    let (out, _, summary) =
+        run("rt-links", &["--clock", "realtime", "--period-ms", "2", "--set", "steps=300", "--no-baseline"]);
     assert!(out.status.success(), "{}", both(&out));
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-    let (trace, _) = sim::trace::read(std::fs::File::open(tmp("rt-links.csv")).unwrap()).map(|(_, r)| (r, ())).unwrap();
+    let (trace, _) =
+        sim::trace::read(std::fs::File::open(tmp("rt-links.csv")).unwrap()).map(|(_, r)| (r, ())).unwrap();
     let (sent, bytes, received) = link(&j["links"], "observer", "controller");
     // Every event frame reached the controller, but one of the last step may land after the
     // controller's run has ended (at t0 + K T) on a loaded machine.
     assert!(received <= sent && sent - received <= 1, "{received} of {sent} event frames received");
-    let frame = proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
+    let frame =
+        proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
     assert_eq!(bytes, sent * frame, "nothing but event frames");
     // The trace leaves out the steps a node skipped (woken too late), and the events among them.
     let events = trace.iter().filter(|r| r.event).count() as u64;
     let skipped = j["realtime"]["skipped_steps"].as_u64().unwrap();
-    assert!(events <= sent && sent - events <= skipped, "{events} events in the trace, {sent} sent, {skipped} steps skipped");
+    assert!(
+        events <= sent && sent - events <= skipped,
+        "{events} events in the trace, {sent} sent, {skipped} steps skipped"
+    );
     assert_eq!(j["pacing"]["channel"], "start");
-    assert_eq!(j["pacing"]["sent"]["messages"].as_u64(), Some(1), "one start handshake, then no clock traffic");
+    assert_eq!(
+        j["pacing"]["sent"]["messages"].as_u64(),
+        Some(1),
+        "one start handshake, then no clock traffic"
+    );
     assert!(j.get("event_link_savings").is_none(), "no baseline, no savings");
 }
 
 #[test]
 fn sched_fifo_nodes_that_would_share_a_cpu_are_refused() {
     for cpus in ["0", "0,1", "1,1,1"] {
-        let out = etcnet().args(["run", "--clock", "realtime", "--rt-priority", "10", "--cpus", cpus, "--no-baseline"]).output().unwrap();
+        let out = etcnet()
+            .args(["run", "--clock", "realtime", "--rt-priority", "10", "--cpus", cpus, "--no-baseline"])
+            .output()
+            .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "--cpus {cpus}: {stderr}");
-        assert!(stderr.contains(&format!("--rt-priority with --cpus {cpus} puts two nodes on one CPU")), "{stderr}");
+        assert!(
+            stderr.contains(&format!("--rt-priority with --cpus {cpus} puts two nodes on one CPU")),
+            "{stderr}"
+        );
     }
 }
 
@@ -116,25 +137,48 @@ fn sched_fifo_nodes_that_would_share_a_cpu_are_refused() {
 fn real_time_knobs_are_applied_after_start_up_or_reported_as_refused() {
     // SCHED_FIFO is tested on its own (src/rt.rs): three FIFO nodes sharing one of this VM's two
     // vCPUs have been seen to hang it, so a test must not risk that on a CI machine.
-    let args = ["--clock", "realtime", "--period-ms", "2", "--set", "steps=200", "--no-baseline", "--cpus", "0", "--lock-memory"];
+    let args = [
+        "--clock",
+        "realtime",
+        "--period-ms",
+        "2",
+        "--set",
+        "steps=200",
+        "--no-baseline",
+        "--cpus",
+        "0",
+        "--lock-memory",
+    ];
     let (out, _, summary) = run("knobs", &args);
     assert!(out.status.success(), "{}", both(&out));
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     // SAFETY: geteuid has no preconditions.
     let root = unsafe { libc::geteuid() } == 0;
     for node in ["plant", "observer", "controller"] {
-        let knobs: Vec<&str> = j["knobs"][node].as_array().unwrap().iter().map(|k| k.as_str().unwrap()).collect();
+        let knobs: Vec<&str> =
+            j["knobs"][node].as_array().unwrap().iter().map(|k| k.as_str().unwrap()).collect();
         assert_eq!(knobs.len(), 2, "{node}: {knobs:?}");
         for (knob, name) in knobs.iter().zip(["mlockall ", "cpus 0 "]) {
             assert!(knob.starts_with(name), "{node}: {knob}");
             // As root every knob takes effect (and is read back); otherwise a refusal says so.
-            assert!(if root { knob.contains(" applied (") } else { knob.contains(" applied (") || knob.contains(" REFUSED (") }, "{node}: {knob}");
+            assert!(
+                if root {
+                    knob.contains(" applied (")
+                } else {
+                    knob.contains(" applied (") || knob.contains(" REFUSED (")
+                },
+                "{node}: {knob}"
+            );
         }
         if root {
             assert!(knobs[1].contains("allowed now: 0"), "{knobs:?}");
         }
     }
-    assert!(String::from_utf8_lossy(&out.stdout).contains("real-time knobs, plant: mlockall applied"), "{}", both(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("real-time knobs, plant: mlockall applied"),
+        "{}",
+        both(&out)
+    );
 }
 
 #[test]
@@ -226,14 +270,33 @@ fn a_hung_node_is_noticed_by_its_peers() {
 fn the_headline_names_the_node_that_failed_first_not_the_peer_that_noticed() {
     // A hung observer in lock-step: plant and controller notice; the observer is to blame.
     let lockstep = Live::run(&["--set", "steps=100000000"]);
-    fault_test_in(lockstep, "observer", "-STOP", &["error: observer-node failed: it stopped answering and was killed by the launcher"]);
+    fault_test_in(
+        lockstep,
+        "observer",
+        "-STOP",
+        &["error: observer-node failed: it stopped answering and was killed by the launcher"],
+    );
     // A divergence: the controller's u diverges first, then the plant's state; the observer only
     // loses the plant. The headline names the controller, however the three happen to end.
     for _ in 0..3 {
-        let (out, _, _) = run("diverges", &["--no-baseline", "--scenario", "paper", "--set", "trigger.mode=time", "--set", "action.gamma_a=50"]);
+        let (out, _, _) = run(
+            "diverges",
+            &[
+                "--no-baseline",
+                "--scenario",
+                "paper",
+                "--set",
+                "trigger.mode=time",
+                "--set",
+                "action.gamma_a=50",
+            ],
+        );
         let log = both(&out);
         assert_eq!(out.status.code(), Some(1), "{log}");
-        assert!(log.contains("error: controller-node failed: it exited with code 1: diverged at step 8: u = "), "{log}");
+        assert!(
+            log.contains("error: controller-node failed: it exited with code 1: diverged at step 8: u = "),
+            "{log}"
+        );
     }
 }
 
@@ -244,7 +307,16 @@ fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
         let trace_s = trace.to_str().unwrap().to_string();
         let summary_s = summary.to_str().unwrap().to_string();
         let live = Live::run(&[
-            "--clock", "realtime", "--period-ms", "2", "--set", "steps=2000", "--trace", &trace_s, "--summary", &summary_s,
+            "--clock",
+            "realtime",
+            "--period-ms",
+            "2",
+            "--set",
+            "steps=2000",
+            "--trace",
+            &trace_s,
+            "--summary",
+            &summary_s,
         ]);
         let pid = nix::unistd::Pid::from_raw(live.node_pid(victim));
         // The fault: one second into the run, the node stops for half a second (250 periods).
@@ -264,10 +336,16 @@ fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
         // its RMS over the 300 records before the gap.
         let (_, records) = sim::trace::read(std::fs::File::open(&trace).unwrap()).unwrap();
         let at = records.windows(2).enumerate().max_by_key(|(_, w)| w[1].k - w[0].k).unwrap().0 + 1;
-        let rms = |r: &[sim::trace::Record]| (r.iter().map(|r| r.z1 * r.z1).sum::<f64>() / r.len() as f64).sqrt();
+        let rms =
+            |r: &[sim::trace::Record]| (r.iter().map(|r| r.z1 * r.z1).sum::<f64>() / r.len() as f64).sqrt();
         let before = rms(&records[at.saturating_sub(300)..at]);
-        let recovered = (at..records.len().saturating_sub(100)).position(|i| rms(&records[i..i + 100]) < 2.0 * before);
-        assert!(recovered.is_some_and(|n| n < 300), "{victim}: recovered {recovered:?} records after the gap at k = {}", records[at].k);
+        let recovered =
+            (at..records.len().saturating_sub(100)).position(|i| rms(&records[i..i + 100]) < 2.0 * before);
+        assert!(
+            recovered.is_some_and(|n| n < 300),
+            "{victim}: recovered {recovered:?} records after the gap at k = {}",
+            records[at].k
+        );
         eprintln!(
             "{victim}: {skipped} steps skipped, MSTE {mste:.6}, RMS z1 back within 2x of {before:.4} {} steps after the gap at k = {}",
             recovered.unwrap(),
@@ -281,7 +359,8 @@ fn a_second_publisher_is_refused_and_a_reader_that_never_reads_cannot_stall_the_
     use transport::iox2::{Ports, ServiceSettings};
     let mut live = Live::run(&["--set", "steps=20000", "--summary", tmp("intruded.json").to_str().unwrap()]);
     let cmdline = std::fs::read(format!("/proc/{}/cmdline", live.node_pid("plant"))).unwrap();
-    let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+    let args: Vec<String> =
+        cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
     let id = args[args.iter().position(|a| a == "--run-id").unwrap() + 1].clone();
     let scope = transport::RunScope::new(&id).unwrap();
     let mut ports = Ports::open(&scope, "intruder").unwrap();
@@ -294,13 +373,22 @@ fn a_second_publisher_is_refused_and_a_reader_that_never_reads_cannot_stall_the_
     // A node started twice: the second plant is refused and says why; the run goes on.
     let twice = etcnet().args(["node", "plant", "--run-id", &id]).output().unwrap();
     assert_eq!(twice.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&twice.stderr).contains("\"etcnet/output\" already has its 1 publisher(s): is this node already running"), "{}", both(&twice));
+    assert!(
+        String::from_utf8_lossy(&twice.stderr)
+            .contains("\"etcnet/output\" already has its 1 publisher(s): is this node already running"),
+        "{}",
+        both(&twice)
+    );
     live.seen.clear();
     let (status, stdout, stderr) = live.finish();
     assert_eq!(status.code(), Some(0), "{stdout}\n{stderr}");
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp("intruded.json")).unwrap()).unwrap();
     assert_eq!(j["steps"].as_u64(), Some(20000));
-    assert_eq!(link(&j["links"], "controller", "plant").2, 20000, "the plant got every control frame, only the run's");
+    assert_eq!(
+        link(&j["links"], "controller", "plant").2,
+        20000,
+        "the plant got every control frame, only the run's"
+    );
     drop(ports);
 }
 
@@ -345,7 +433,9 @@ fn garbage_frames_are_rejected_and_counted_not_a_crash() {
         let tick = decode::<Tick>(&clock.recv_timeout(second).unwrap().expect("a tick per step"), 2).unwrap();
         assert_eq!(tick.k, k);
         if tick.events == 1 {
-            let e: Event = decode(&event.recv_timeout(second).unwrap().expect("the event the tick announces"), 2).unwrap();
+            let e: Event =
+                decode(&event.recv_timeout(second).unwrap().expect("the event the tick announces"), 2)
+                    .unwrap();
             assert_eq!(e.k, k);
             events += 1;
         }
@@ -410,7 +500,8 @@ fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
     let mut live = Live::run(LONG_REALTIME);
     let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
     let cmdline = std::fs::read(format!("/proc/{}/cmdline", pids[0])).unwrap();
-    let args: Vec<String> = cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+    let args: Vec<String> =
+        cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
     let id = args[args.iter().position(|a| a == "--run-id").unwrap() + 1].clone();
     // iceoryx2 makes the run's global management segment 0666; the nodes make it owner-only.
     use std::os::unix::fs::PermissionsExt;
@@ -418,7 +509,10 @@ fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
     let mgmt: Vec<u32> = std::fs::read_dir("/dev/shm")
         .unwrap()
         .flatten()
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix) && e.file_name().to_string_lossy().ends_with(".global_mgmt"))
+        .filter(|e| {
+            e.file_name().to_string_lossy().starts_with(&prefix)
+                && e.file_name().to_string_lossy().ends_with(".global_mgmt")
+        })
         .map(|e| e.metadata().unwrap().permissions().mode() & 0o777)
         .collect();
     assert_eq!(mgmt, [0o600], "the run's global management segment");

@@ -2,11 +2,11 @@
 //! replayed node by node, inspected, and checked by the Python `mcap` reader.
 
 use crate::common::{etcnet, scenario, tmp};
+use proto::{Channel, NodeId, Pattern, Scenario};
 use record::file::{self, Recording};
 use record::log::Item;
 use record::replay::replay;
 use sim::simulate::simulate;
-use proto::{Channel, NodeId, Pattern, Scenario};
 
 fn sim_recording(s: &Scenario) -> Recording {
     let (net, rec) = record::sim::record(s, "test".into());
@@ -110,7 +110,12 @@ fn inspect_json(file: &Path) -> serde_json::Value {
 }
 
 fn topic<'a>(inspection: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
-    inspection["topics"].as_array().unwrap().iter().find(|t| t["topic"] == name).unwrap_or_else(|| panic!("no {name}"))
+    inspection["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == name)
+        .unwrap_or_else(|| panic!("no {name}"))
 }
 
 #[test]
@@ -138,7 +143,10 @@ fn a_recorded_run_replays_identical_node_by_node_in_lock_step_and_real_time() {
         let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
         let inspection = inspect_json(&file);
         for link in summary["links"].as_array().unwrap() {
-            let t = topic(&inspection, &format!("/{}/{}", link["channel"].as_str().unwrap(), link["to"].as_str().unwrap()));
+            let t = topic(
+                &inspection,
+                &format!("/{}/{}", link["channel"].as_str().unwrap(), link["to"].as_str().unwrap()),
+            );
             assert_eq!(t["messages"], link["sent"]["messages"], "{tag}: {t}");
             assert_eq!(t["bytes"], link["sent"]["bytes"], "{tag}: {t}");
             assert_eq!(t["received"], link["received"]["messages"], "{tag}: {t}");
@@ -165,7 +173,8 @@ fn with_a_flipped_byte(rec: &Recording, name: &str) -> PathBuf {
 #[test]
 fn replay_names_the_frame_that_differs_and_exits_1() {
     let good = tmp("flip-good.mcap");
-    let out = etcnet().args(["run", "--set", "steps=40", "--no-baseline", "--record"]).arg(&good).output().unwrap();
+    let out =
+        etcnet().args(["run", "--set", "steps=40", "--no-baseline", "--record"]).arg(&good).output().unwrap();
     assert!(out.status.success(), "{}", text(&out));
     let rec = file::read(&std::fs::read(&good).unwrap()).unwrap().recording().unwrap();
     let bad = with_a_flipped_byte(&rec, "flip-bad.mcap");
@@ -190,7 +199,8 @@ fn inspect_of_a_truncated_or_corrupt_file_says_what_is_wrong_and_exits_2() {
         flipped[at] ^= 0x5a;
         // Read, rebuilt and summed up, or refused: never a panic.
         if let Ok(c) = file::read(&flipped) {
-            let _ = c.recording().map(|r| NodeId::ALL.map(|n| replay(&r, n, &[]).map(|x| x.first_difference())));
+            let _ =
+                c.recording().map(|r| NodeId::ALL.map(|n| replay(&r, n, &[]).map(|x| x.first_difference())));
             let _ = record::inspect::inspect(&c);
         }
     }
@@ -198,7 +208,8 @@ fn inspect_of_a_truncated_or_corrupt_file_says_what_is_wrong_and_exits_2() {
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let not = tmp("not.mcap");
     std::fs::write(&not, b"name = \"paper\"\n").unwrap();
-    for (path, says) in [(&cut, "truncated"), (&not, "not an MCAP file"), (&tmp("none.mcap"), "cannot read")] {
+    for (path, says) in [(&cut, "truncated"), (&not, "not an MCAP file"), (&tmp("none.mcap"), "cannot read")]
+    {
         for cmd in [vec!["inspect"], vec!["replay", "--node", "plant"]] {
             let out = etcnet().args(&cmd[..1]).arg(path).args(&cmd[1..]).output().unwrap();
             assert_eq!(out.status.code(), Some(2), "{cmd:?} {}: {}", path.display(), text(&out));
@@ -222,11 +233,23 @@ fn replay_with_a_changed_parameter_says_how_the_outputs_diverge() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", text(&out));
     assert!(stdout.contains("with action.gamma_a=0.5:"), "{stdout}");
-    let line = stdout.lines().find(|l| l.trim_start().starts_with("control: ")).unwrap_or_else(|| panic!("{stdout}"));
-    assert!(line.contains("200 recorded, 200 replayed;") && line.contains("the first at k = ") && line.contains("largest difference"), "{line}");
+    let line = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("control: "))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(
+        line.contains("200 recorded, 200 replayed;")
+            && line.contains("the first at k = ")
+            && line.contains("largest difference"),
+        "{line}"
+    );
     // Unchanged, the same command says nothing differs.
     let same = replay_cli(&file, "controller", &["action.gamma_a=0.28"]);
-    assert!(String::from_utf8_lossy(&same.stdout).contains("control: 200 recorded, 200 replayed, all identical"), "{}", text(&same));
+    assert!(
+        String::from_utf8_lossy(&same.stdout).contains("control: 200 recorded, 200 replayed, all identical"),
+        "{}",
+        text(&same)
+    );
     let out = replay_cli(&file, "controller", &["n=3"]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     assert!(String::from_utf8_lossy(&out.stderr).contains("n = 3"), "{}", text(&out));
@@ -253,7 +276,10 @@ fn nodes_by_hand(id: &str, set: &[&str], dir: &Path) -> Vec<Child> {
         .iter()
         .map(|node| {
             let mut cmd = etcnet();
-            cmd.args(["node", node, "--run-id", id, "--scenario", "paper_kmax", "--out"]).arg(dir).arg("--record-dir").arg(dir);
+            cmd.args(["node", node, "--run-id", id, "--scenario", "paper_kmax", "--out"])
+                .arg(dir)
+                .arg("--record-dir")
+                .arg(dir);
             for s in set {
                 cmd.args(["--set", s]);
             }
@@ -272,7 +298,12 @@ fn assert_same_as_sim(dir: &Path, s: &Scenario) {
         let (rows, _) = launch::stream::read_rows(dir, g.node).unwrap();
         assert!(g.rows.is_empty(), "{}: the report holds no rows, its stream does", g.node);
         assert_eq!((g.steps, &rows), (w.steps, &w.rows), "{}: trace differs", g.node);
-        assert_eq!((&g.sent, &g.received, &g.rejected, &g.stale), (&w.sent, &w.received, &w.rejected, &w.stale), "{}: counts differ", g.node);
+        assert_eq!(
+            (&g.sent, &g.received, &g.rejected, &g.stale),
+            (&w.sent, &w.received, &w.rejected, &w.stale),
+            "{}: counts differ",
+            g.node
+        );
     }
 }
 
@@ -293,7 +324,12 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
     let dir = tmp("echo-out");
     std::fs::create_dir_all(&dir).unwrap();
     // The echo comes first and waits for the run: it sees every frame.
-    let echo = etcnet().args(["topic", "echo", "output", "--json", "--run-id", &id]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let echo = etcnet()
+        .args(["topic", "echo", "output", "--json", "--run-id", &id])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let mut nodes = nodes_by_hand(&id, &set, &dir);
     for (n, child) in nodes.iter_mut().enumerate() {
         assert!(wait(child, Duration::from_secs(60), &format!("node {n}")).success());
@@ -312,8 +348,16 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
     let want: Vec<(u64, f64)> = rows.rows().map(|(r, _)| (r.k, r.y)).collect();
     // A monitor is no peer: the plant does not wait for it, so it may attach after the first
     // frames. What it shows is the frames as sent, from where it attached to the end.
-    assert!(echoed.len() >= 290 && want.ends_with(&echoed), "the echo shows the output frames as sent: {echoed:?}");
-    assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("{} frames of etcnet/output (the run's publisher has left)", echoed.len())), "{}", text(&out));
+    assert!(
+        echoed.len() >= 290 && want.ends_with(&echoed),
+        "the echo shows the output frames as sent: {echoed:?}"
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr)
+            .contains(&format!("{} frames of etcnet/output (the run's publisher has left)", echoed.len())),
+        "{}",
+        text(&out)
+    );
     assert_same_as_sim(&dir, &s);
     assert_nothing_left(&id);
 
@@ -322,10 +366,18 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
     let table = String::from_utf8_lossy(&out.stdout);
     let sim = simulate(&s, Pattern::Networked);
     let events = sim.records.iter().filter(|r| r.event).count();
-    assert!(table.starts_with(&format!("run {id}: scenario paper_kmax, networked pattern, lock-step clock\n")), "{table}");
+    assert!(
+        table.starts_with(&format!("run {id}: scenario paper_kmax, networked pattern, lock-step clock\n")),
+        "{table}"
+    );
     assert!(table.contains(&format!("steps 300   events {events}   ")), "{table}");
     assert!(table.contains(&format!("MSTE {:.6}", sim::summary::Figures::of(&sim).mste)), "{table}");
-    assert!(table.lines().any(|l| l.starts_with("output   plant -> observer") && l.split_whitespace().nth(4) == Some("300")), "{table}");
+    assert!(
+        table.lines().any(
+            |l| l.starts_with("output   plant -> observer") && l.split_whitespace().nth(4) == Some("300")
+        ),
+        "{table}"
+    );
     // What the nodes recorded meanwhile, merged, replays identical.
     let file = tmp("by-hand.mcap");
     let out = etcnet().arg("merge").arg(&dir).arg("--out").arg(&file).output().unwrap();

@@ -1,9 +1,9 @@
 //! The in-process simulator: the `paper` scenario's summary pinned in both patterns, and the
 //! relations between patterns and trigger modes that must hold whatever the numbers.
 
+use proto::{Override, Pattern, Scenario};
 use sim::simulate::simulate;
 use sim::summary::Figures;
-use proto::{Override, Pattern, Scenario};
 
 fn paper(overrides: &[&str]) -> Scenario {
     let o: Vec<Override> = overrides.iter().map(|s| s.parse().unwrap()).collect();

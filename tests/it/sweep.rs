@@ -4,10 +4,10 @@
 
 use crate::common::{etcnet_output, tmp_dir};
 
+use proto::{Override, Pattern, Scenario};
 use sim::simulate::simulate;
 use sim::summary::Figures;
 use sim::sweep::{Outcome, pareto_front};
-use proto::{Override, Pattern, Scenario};
 
 fn direct(sets: &[String], pattern: Pattern) -> Figures {
     let o: Vec<Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
@@ -63,11 +63,7 @@ fn each_row_is_a_direct_simulate_of_its_point() {
         }
     }
     for (row, p) in rows.iter().zip(&points) {
-        assert_eq!(
-            &row.iter().take(3).collect::<Vec<_>>(),
-            p,
-            "first axis slowest"
-        );
+        assert_eq!(&row.iter().take(3).collect::<Vec<_>>(), p, "first axis slowest");
         let sets = vec![
             "steps=250".to_string(),
             format!("trigger.gamma={}", p[0]),
@@ -76,23 +72,11 @@ fn each_row_is_a_direct_simulate_of_its_point() {
         ];
         let f = direct(&sets, Pattern::Networked);
         assert_eq!(row[3].parse::<u64>().unwrap(), f.events, "events of {p:?}");
-        assert_eq!(
-            row[4].parse::<f64>().unwrap(),
-            f.trigger_rate,
-            "trigger rate of {p:?}"
-        );
+        assert_eq!(row[4].parse::<f64>().unwrap(), f.trigger_rate, "trigger rate of {p:?}");
         assert_eq!(row[5].parse::<f64>().unwrap(), f.mste, "MSTE of {p:?}");
-        assert_eq!(
-            &row[6],
-            if f.diverged.is_some() { "1" } else { "0" },
-            "diverged of {p:?}"
-        );
+        assert_eq!(&row[6], if f.diverged.is_some() { "1" } else { "0" }, "diverged of {p:?}");
         let deadlocked = f.diverged.is_none() && f.events == 1;
-        assert_eq!(
-            &row[7],
-            if deadlocked { "1" } else { "0" },
-            "deadlocked of {p:?}"
-        );
+        assert_eq!(&row[7], if deadlocked { "1" } else { "0" }, "deadlocked of {p:?}");
         outcomes.push(Outcome {
             rate: f.trigger_rate,
             mste: f.mste,
@@ -101,10 +85,7 @@ fn each_row_is_a_direct_simulate_of_its_point() {
         });
     }
     let front: Vec<&str> = rows.iter().map(|r| &r[8]).collect();
-    let want: Vec<&str> = pareto_front(&outcomes)
-        .into_iter()
-        .map(|b| if b { "1" } else { "0" })
-        .collect();
+    let want: Vec<&str> = pareto_front(&outcomes).into_iter().map(|b| if b { "1" } else { "0" }).collect();
     assert_eq!(front, want);
     assert!(front.contains(&"1"));
     // The grid was chosen so that some points diverge, some deadlock, and none of those is on
@@ -114,10 +95,8 @@ fn each_row_is_a_direct_simulate_of_its_point() {
     let deadlocked = rows.iter().filter(|r| &r[7] == "1").count();
     assert!(deadlocked > 0, "some point deadlocks");
     assert!(rows.iter().all(|r| !(&r[7] == "1" && &r[8] == "1")));
-    let lowest = rows
-        .iter()
-        .min_by(|a, b| a[4].parse::<f64>().unwrap().total_cmp(&b[4].parse().unwrap()))
-        .unwrap();
+    let lowest =
+        rows.iter().min_by(|a, b| a[4].parse::<f64>().unwrap().total_cmp(&b[4].parse().unwrap())).unwrap();
     assert_eq!(&lowest[7], "1", "the lowest rate is a deadlocked point's");
 
     let png = std::fs::read(out.join("pareto.png")).unwrap();
@@ -173,15 +152,8 @@ fn a_bad_grid_fails_before_running_with_exit_2() {
         ("trigger.gamma=0,,1", "empty"),
     ] {
         let out = tmp_dir("bad").join("out");
-        let o = etcnet_output(&[
-            "sweep",
-            "--set",
-            "steps=50",
-            "--grid",
-            grid,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let o =
+            etcnet_output(&["sweep", "--set", "steps=50", "--grid", grid, "--out", out.to_str().unwrap()]);
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{grid}: {e}");
         assert!(e.contains(named), "{grid}: {e}");
@@ -205,8 +177,17 @@ fn a_bad_grid_fails_before_running_with_exit_2() {
 fn a_marked_scenario_is_measured_and_drawn_and_a_bad_one_refused() {
     let out = tmp_dir("mark").join("out");
     let o = etcnet_output(&[
-        "sweep", "--set", "steps=200", "--pattern", "networked", "--grid", "trigger.kmax=3,5",
-        "--mark", "paper_watch", "--out", out.to_str().unwrap(),
+        "sweep",
+        "--set",
+        "steps=200",
+        "--pattern",
+        "networked",
+        "--grid",
+        "trigger.kmax=3,5",
+        "--mark",
+        "paper_watch",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let f = Figures::of(&simulate(&Scenario::load("paper_watch", &[]).unwrap(), Pattern::Networked));
@@ -215,7 +196,15 @@ fn a_marked_scenario_is_measured_and_drawn_and_a_bad_one_refused() {
     assert!(svg.contains(&label), "no `{label}` in the plot");
     assert!(svg.contains("named runs (measured)"));
     let bad = tmp_dir("mark-bad").join("out");
-    let o = etcnet_output(&["sweep", "--grid", "trigger.kmax=3", "--mark", "no_such", "--out", bad.to_str().unwrap()]);
+    let o = etcnet_output(&[
+        "sweep",
+        "--grid",
+        "trigger.kmax=3",
+        "--mark",
+        "no_such",
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown scenario `no_such`"));
     assert!(!bad.join("sweep.csv").exists(), "a refused sweep writes nothing");

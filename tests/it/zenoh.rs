@@ -3,7 +3,10 @@
 //! started by hand). Namespaces need root (CI runs as root); elsewhere those tests print why
 //! they cannot run and pass without running.
 
-use crate::common::{Live, both, etcnet, namespaces_of, namespaces_or_skip, pid_alive, scenario, sim_trace_bytes, stderr_lines, tmp};
+use crate::common::{
+    Live, both, etcnet, namespaces_of, namespaces_or_skip, pid_alive, scenario, sim_trace_bytes,
+    stderr_lines, tmp,
+};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
@@ -50,7 +53,11 @@ fn assert_equals_the_sim(tag: &str, out: &Output, trace: &Path, j: &serde_json::
     assert_eq!(std::fs::read(trace).unwrap(), sim_trace_bytes(s), "{tag}: traces differ");
     let events = j["events"].as_u64().unwrap();
     assert!(events > 1 && events < s.steps, "{tag}: {events} events");
-    assert_eq!(link(&j["links"], "observer", "controller"), (events, events), "{tag}: event-link frames = events");
+    assert_eq!(
+        link(&j["links"], "observer", "controller"),
+        (events, events),
+        "{tag}: event-link frames = events"
+    );
     assert_no_shared_memory(j["run_id"].as_str().unwrap());
 }
 
@@ -68,14 +75,16 @@ fn lockstep_across_namespaces_equals_the_sim_and_counts_every_host_on_the_wire()
         return;
     }
     let set = ["steps=500", "trigger.kmax=4"];
-    let (out, trace, j) = run("netns", &["--hosts", "netns", "--scenario", "third_order", "--set", set[0], "--set", set[1]]);
+    let (out, trace, j) =
+        run("netns", &["--hosts", "netns", "--scenario", "third_order", "--set", set[0], "--set", set[1]]);
     assert_equals_the_sim("netns", &out, &trace, &j, &scenario("third_order", &set));
     // What a node's frames took, as many copies as subscribers (one TCP connection each); both
     // runs have the same ticks.
     let frames_bytes = |run: &serde_json::Value, node: &str| -> u64 {
         let links = run["links"].as_array().unwrap();
         let ticks = if node == "observer" { j["pacing"]["sent"]["bytes"].as_u64().unwrap() } else { 0 };
-        links.iter().filter(|l| l["from"] == node).map(|l| l["sent"]["bytes"].as_u64().unwrap()).sum::<u64>() + ticks
+        links.iter().filter(|l| l["from"] == node).map(|l| l["sent"]["bytes"].as_u64().unwrap()).sum::<u64>()
+            + ticks
     };
     for (label, run) in [("event-triggered", &j), ("time-triggered", &j["time_triggered"])] {
         let hosts = run["hosts"].as_array().unwrap_or_else(|| panic!("{label}: no hosts in {run}"));
@@ -103,8 +112,18 @@ fn lockstep_across_namespaces_equals_the_sim_and_counts_every_host_on_the_wire()
 }
 
 /// A long real-time run across namespaces.
-const ACROSS: &[&str] =
-    &["--transport", "zenoh", "--hosts", "netns", "--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"];
+const ACROSS: &[&str] = &[
+    "--transport",
+    "zenoh",
+    "--hosts",
+    "netns",
+    "--clock",
+    "realtime",
+    "--period-ms",
+    "2",
+    "--set",
+    "steps=100000",
+];
 
 /// Starts a real-time run across namespaces, does `fault` to it, and checks that it ends with
 /// `expect` in its log and leaves nothing.
@@ -141,11 +160,16 @@ fn a_node_killed_across_namespaces_is_named_by_its_peers_and_the_launcher() {
         "a_node_killed_across_namespaces",
         |live| {
             let pid = live.node_pid("controller");
-            nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL).unwrap();
+            nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
+                .unwrap();
         },
         // The plant hears only the controller; the observer names whichever of its two peers'
         // deadlines passes first (the plant, failing too, falls silent at the same time).
-        &["controller-node failed: it was killed by signal 9", "plant-node: controller-node is not answering", "within 1.0s"],
+        &[
+            "controller-node failed: it was killed by signal 9",
+            "plant-node: controller-node is not answering",
+            "within 1.0s",
+        ],
     );
 }
 
@@ -155,7 +179,8 @@ fn a_cut_link_is_named_by_the_peers_of_the_host_cut_off() {
         "a_cut_link",
         |live| {
             let ns = namespaces_of(live.child.id()).into_iter().find(|n| n.ends_with("-observer")).unwrap();
-            let down = Command::new("ip").args(["-n", &ns, "link", "set", netns::IFACE, "down"]).status().unwrap();
+            let down =
+                Command::new("ip").args(["-n", &ns, "link", "set", netns::IFACE, "down"]).status().unwrap();
             assert!(down.success());
         },
         // The controller names the host cut off; whichever node ends first, the launcher's error
@@ -171,7 +196,8 @@ fn ctrl_c_to_the_launcher_removes_its_namespaces() {
     }
     let live = Live::run(ACROSS);
     let launcher = live.child.id();
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(launcher as i32), nix::sys::signal::Signal::SIGINT).unwrap();
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(launcher as i32), nix::sys::signal::Signal::SIGINT)
+        .unwrap();
     let (status, _, stderr) = live.finish();
     assert_eq!(status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("interrupted (SIGINT)"), "{stderr}");
@@ -181,7 +207,13 @@ fn ctrl_c_to_the_launcher_removes_its_namespaces() {
 }
 
 /// A node started by hand in `hosts`: `ip netns exec <its namespace> etcnet node ...`.
-fn node_by_hand(hosts: &Hosts, node: NodeId, run_id: &str, set: &[&str], dir: &Path) -> (Child, mpsc::Receiver<String>) {
+fn node_by_hand(
+    hosts: &Hosts,
+    node: NodeId,
+    run_id: &str,
+    set: &[&str],
+    dir: &Path,
+) -> (Child, mpsc::Receiver<String>) {
     let i = NodeId::ALL.iter().position(|&n| n == node).unwrap();
     let mut cmd = Command::new("ip");
     cmd.args(["netns", "exec", &hosts.namespace(node), env!("CARGO_BIN_EXE_etcnet"), "node", node.name()])
@@ -258,16 +290,53 @@ fn bad_zenoh_flags_are_input_errors() {
     for (args, expect) in [
         (vec!["run", "--hosts", "netns"], "--hosts netns needs --transport zenoh"),
         (vec!["run", "--transport", "zenoh", "--wait", "busy-poll"], "--wait is for --transport iceoryx2"),
-        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--wait", "adaptive"], "--wait is for --transport iceoryx2"),
-        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--listen", "udp/1.2.3.4:5"], "only tcp/<host>:<port>"),
-        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--connect", "tcp/1.2.3.4"], "expected tcp/<host>:<port>"),
+        (
+            vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--wait", "adaptive"],
+            "--wait is for --transport iceoryx2",
+        ),
+        (
+            vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--listen", "udp/1.2.3.4:5"],
+            "only tcp/<host>:<port>",
+        ),
+        (
+            vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--connect", "tcp/1.2.3.4"],
+            "expected tcp/<host>:<port>",
+        ),
         (vec!["node", "plant", "--run-id", "x", "--listen", "tcp/1.2.3.4:5"], "need --transport zenoh"),
-        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--zenoh-config", "/nonexistent.json5"], "/nonexistent.json5"),
+        (
+            vec![
+                "node",
+                "plant",
+                "--run-id",
+                "x",
+                "--transport",
+                "zenoh",
+                "--zenoh-config",
+                "/nonexistent.json5",
+            ],
+            "/nonexistent.json5",
+        ),
         (vec!["run", "--tls"], "--tls needs --transport zenoh"),
         (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--tls-ca", "ca.pem"], "--tls-cert"),
-        (vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--listen", "tls/127.0.0.1:5"], "needs --tls-ca"),
         (
-            vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--tls-ca", "/no/ca.pem", "--tls-cert", "c", "--tls-key", "k"],
+            vec!["node", "plant", "--run-id", "x", "--transport", "zenoh", "--listen", "tls/127.0.0.1:5"],
+            "needs --tls-ca",
+        ),
+        (
+            vec![
+                "node",
+                "plant",
+                "--run-id",
+                "x",
+                "--transport",
+                "zenoh",
+                "--tls-ca",
+                "/no/ca.pem",
+                "--tls-cert",
+                "c",
+                "--tls-key",
+                "k",
+            ],
             "/no/ca.pem",
         ),
     ] {
@@ -290,7 +359,11 @@ fn without_the_rights_to_make_namespaces_the_run_is_refused_with_exit_2() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", both(&out));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot make network namespaces"), "{}", both(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("cannot make network namespaces"),
+        "{}",
+        both(&out)
+    );
 }
 
 /// `N` loopback ports free now, below the kernel's ephemeral range (32768 and up here): a port
@@ -298,17 +371,33 @@ fn without_the_rights_to_make_namespaces_the_run_is_refused_with_exit_2() {
 /// connection, another test's included, between this call and the node's own bind.
 fn free_ports<const N: usize>() -> [u16; N] {
     let base = 20000 + (std::process::id() % 1000) as u16 * 12;
-    let free: Vec<u16> = (base..32768).filter(|&p| std::net::TcpListener::bind(("127.0.0.1", p)).is_ok()).take(N).collect();
+    let free: Vec<u16> =
+        (base..32768).filter(|&p| std::net::TcpListener::bind(("127.0.0.1", p)).is_ok()).take(N).collect();
     free.try_into().expect("free loopback ports below 32768")
 }
 
 /// `etcnet node NODE` over Zenoh with mutual TLS on loopback, the credentials of `name` in `certs`.
-fn tls_node(node: NodeId, name: &str, certs: &Path, run_id: &str, listen: u16, connect: &[u16], dir: &Path) -> (Child, mpsc::Receiver<String>) {
+fn tls_node(
+    node: NodeId,
+    name: &str,
+    certs: &Path,
+    run_id: &str,
+    listen: u16,
+    connect: &[u16],
+    dir: &Path,
+) -> (Child, mpsc::Receiver<String>) {
     let file = |f: String| certs.join(f).to_string_lossy().into_owned();
     let mut cmd = etcnet();
     cmd.args(["node", node.name(), "--run-id", run_id, "--transport", "zenoh", "--set", "steps=400"])
         .args(["--listen", &format!("tls/127.0.0.1:{listen}"), "--connect-timeout-ms", "5000"])
-        .args(["--tls-ca", &file("ca.pem".into()), "--tls-cert", &file(format!("{name}.pem")), "--tls-key", &file(format!("{name}.key"))]);
+        .args([
+            "--tls-ca",
+            &file("ca.pem".into()),
+            "--tls-cert",
+            &file(format!("{name}.pem")),
+            "--tls-key",
+            &file(format!("{name}.key")),
+        ]);
     for p in connect {
         cmd.args(["--connect", &format!("tls/127.0.0.1:{p}")]);
     }
@@ -322,7 +411,8 @@ fn lockstep_over_zenoh_with_tls_equals_the_sim_and_leaves_no_credentials() {
     let set = ["steps=600"];
     let (out, trace, j) = run("tls", &["--tls", "--set", set[0], "--no-baseline"]);
     assert_equals_the_sim("tls", &out, &trace, &j, &scenario("paper_kmax", &set));
-    let files = transport::iox2::runtime_dir().unwrap().join(format!("{}.run", j["run_id"].as_str().unwrap()));
+    let files =
+        transport::iox2::runtime_dir().unwrap().join(format!("{}.run", j["run_id"].as_str().unwrap()));
     assert!(!files.exists(), "the run's directory (and its keys) is removed: {}", files.display());
 }
 
@@ -341,24 +431,38 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     let [plant, observer, controller, intruder] = free_ports::<4>();
     std::fs::create_dir_all(dir.join("intruder")).unwrap();
     // The intruder first: a second controller, retrying the plant and the observer all along.
-    let (mut bad, bad_lines) = tls_node(NodeId::Controller, "controller", &theirs, &id, intruder, &[plant, observer], &dir.join("intruder"));
+    let (mut bad, bad_lines) = tls_node(
+        NodeId::Controller,
+        "controller",
+        &theirs,
+        &id,
+        intruder,
+        &[plant, observer],
+        &dir.join("intruder"),
+    );
     wait_line(&bad_lines, "controller node open, waiting for its peers");
     let mut nodes = Vec::new();
-    for (node, listen, connect) in
-        [(NodeId::Plant, plant, vec![]), (NodeId::Observer, observer, vec![plant]), (NodeId::Controller, controller, vec![plant, observer])]
-    {
+    for (node, listen, connect) in [
+        (NodeId::Plant, plant, vec![]),
+        (NodeId::Observer, observer, vec![plant]),
+        (NodeId::Controller, controller, vec![plant, observer]),
+    ] {
         nodes.push((node, tls_node(node, node.name(), &ours, &id, listen, &connect, &dir)));
     }
     // Every node's status and log, so that a failure shows all three sides.
     let ends: Vec<(NodeId, std::process::ExitStatus, String)> = nodes
         .iter_mut()
-        .map(|(node, (child, lines))| (*node, child.wait().unwrap(), lines.iter().collect::<Vec<_>>().join("\n")))
+        .map(|(node, (child, lines))| {
+            (*node, child.wait().unwrap(), lines.iter().collect::<Vec<_>>().join("\n"))
+        })
         .collect();
     let logs = || ends.iter().map(|(n, s, l)| format!("== {n}: {s}\n{l}")).collect::<Vec<_>>().join("\n");
     for (node, status, _) in &ends {
         assert!(status.success(), "{node}: {status}\n{}", logs());
     }
-    let report = |n: NodeId| NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap();
+    let report = |n: NodeId| {
+        NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap()
+    };
     let p = report(NodeId::Plant);
     let s = scenario("paper", &["steps=400"]);
     let mut trace = Vec::new();
@@ -370,6 +474,10 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     let status = bad.wait().unwrap();
     let log: Vec<String> = bad_lines.try_iter().collect();
     assert_eq!(status.code(), Some(1), "{}", log.join("\n"));
-    assert!(log.iter().any(|l| l.contains("could not reach plant-node, observer-node")), "{}", log.join("\n"));
+    assert!(
+        log.iter().any(|l| l.contains("could not reach plant-node, observer-node")),
+        "{}",
+        log.join("\n")
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

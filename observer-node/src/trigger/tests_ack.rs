@@ -78,7 +78,8 @@ fn acknowledged_before_the_next_step_ack_decides_as_without_it() {
     let mut with = unit(true);
     let mut without = unit(false);
     for (k, &x) in xs.iter().enumerate() {
-        let (a, b) = (with.decide(k as u64, &v(x, 0.0), 0.0, 0.0), without.decide(k as u64, &v(x, 0.0), 0.0, 0.0));
+        let (a, b) =
+            (with.decide(k as u64, &v(x, 0.0), 0.0, 0.0), without.decide(k as u64, &v(x, 0.0), 0.0, 0.0));
         assert_eq!(a, b, "step {k}");
         with.acknowledge(with.last_event());
     }

@@ -83,25 +83,17 @@ impl Scenario {
 
     /// Parses and validates a scenario from TOML text, after applying `overrides`.
     /// `origin` names the text in errors (a scenario name or a path).
-    pub fn from_toml(
-        origin: &str,
-        text: &str,
-        overrides: &[Override],
-    ) -> Result<Scenario, ScenarioError> {
+    pub fn from_toml(origin: &str, text: &str, overrides: &[Override]) -> Result<Scenario, ScenarioError> {
         let origin = &clip(origin);
-        let parse_err = |message: String| ScenarioError::Parse {
-            origin: origin.clone(),
-            message: clip(&message),
-        };
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-            parse_err(e.to_string().trim_end().to_string())
-        })?;
+        let parse_err =
+            |message: String| ScenarioError::Parse { origin: origin.clone(), message: clip(&message) };
+        let mut table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| parse_err(e.to_string().trim_end().to_string()))?;
         for o in overrides {
-            o.apply(&mut table)
-                .map_err(|reason| ScenarioError::BadOverride {
-                    arg: clip(&o.to_string()),
-                    reason: clip(&reason),
-                })?;
+            o.apply(&mut table).map_err(|reason| ScenarioError::BadOverride {
+                arg: clip(&o.to_string()),
+                reason: clip(&reason),
+            })?;
         }
         let text = toml::to_string(&table).map_err(|e| parse_err(e.to_string()))?;
         let de = toml::Deserializer::parse(&text).map_err(|e| parse_err(e.message().into()))?;
@@ -125,10 +117,8 @@ impl Scenario {
     /// `.toml`), and applies `overrides`.
     pub fn load(name_or_path: &str, overrides: &[Override]) -> Result<Scenario, ScenarioError> {
         if name_or_path.contains('/') || name_or_path.ends_with(".toml") {
-            let text = read_capped(Path::new(name_or_path)).map_err(|reason| ScenarioError::Read {
-                path: clip(name_or_path),
-                reason,
-            })?;
+            let text = read_capped(Path::new(name_or_path))
+                .map_err(|reason| ScenarioError::Read { path: clip(name_or_path), reason })?;
             return Self::from_toml(name_or_path, &text, overrides);
         }
         let text = builtin(name_or_path).ok_or_else(|| ScenarioError::Unknown {
@@ -265,11 +255,7 @@ pub enum ScenarioError {
     #[error("scenario `{origin}` is not valid TOML: {message}")]
     Parse { origin: String, message: String },
     #[error("scenario `{origin}`: key `{key}`: {reason}")]
-    Invalid {
-        origin: String,
-        key: String,
-        reason: String,
-    },
+    Invalid { origin: String, key: String, reason: String },
     #[error("--set {arg}: {reason}")]
     BadOverride { arg: String, reason: String },
 }
@@ -322,7 +308,13 @@ mod tests {
 
     #[test]
     fn overrides_reach_nested_keys_arrays_and_optional_keys() {
-        let s = set(&["trigger.kmax=3", "critic.horizon=4", "trigger.mode=time", "reference.sine.1.amplitude=0.25"]).unwrap();
+        let s = set(&[
+            "trigger.kmax=3",
+            "critic.horizon=4",
+            "trigger.mode=time",
+            "reference.sine.1.amplitude=0.25",
+        ])
+        .unwrap();
         assert_eq!(s.trigger.kmax, Some(3));
         assert_eq!(s.critic.horizon, 4);
         assert_eq!(s.trigger.mode, TriggerMode::Time);
@@ -362,7 +354,10 @@ mod tests {
         assert_eq!(Scenario::load(path.to_str().unwrap(), &[]).unwrap(), set(&[]).unwrap());
         std::fs::write(&path, format!("{full}\n")).unwrap();
         let e = Scenario::load(path.to_str().unwrap(), &[]).unwrap_err();
-        assert!(matches!(&e, ScenarioError::Read { path: p, reason } if *p == path.to_str().unwrap() && reason.contains("1 MiB")), "{e}");
+        assert!(
+            matches!(&e, ScenarioError::Read { path: p, reason } if *p == path.to_str().unwrap() && reason.contains("1 MiB")),
+            "{e}"
+        );
         // A device is never read past the cap, however long it is.
         let start = std::time::Instant::now();
         let e = Scenario::load("/dev/zero", &[]).unwrap_err();
@@ -388,7 +383,10 @@ mod tests {
             assert!(e.contains("more characters"), "case {i}: {e}");
         }
         let e = Scenario::from_toml("long", &cases[2], &[]).unwrap_err();
-        assert!(matches!(&e, ScenarioError::Invalid { key, .. } if key.starts_with("kkk") && key.len() < 300), "{e}");
+        assert!(
+            matches!(&e, ScenarioError::Invalid { key, .. } if key.starts_with("kkk") && key.len() < 300),
+            "{e}"
+        );
         // What fits is quoted whole.
         assert_eq!(clip("line one\nline two"), "line one\nline two");
         let many = (0..100).map(|i| i.to_string()).collect::<Vec<_>>().join("\n");
@@ -417,7 +415,10 @@ mod tests {
         assert!(s.to_toml().contains("gamma_term = \"denominator\""));
         assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
         let e = set(&["trigger.gamma_term=middle"]).unwrap_err();
-        assert!(matches!(&e, ScenarioError::Invalid { key, reason, .. } if key == "trigger.gamma_term" && reason.contains("denominator")), "{e}");
+        assert!(
+            matches!(&e, ScenarioError::Invalid { key, reason, .. } if key == "trigger.gamma_term" && reason.contains("denominator")),
+            "{e}"
+        );
     }
 
     /// The trigger's keys in `to_toml` of a scenario with every option on and away from its
@@ -448,12 +449,21 @@ mod tests {
 
     #[test]
     fn the_resolved_toml_writes_every_default_names_the_absent_options_and_loads_back() {
-        for sets in [&[][..], &["trigger.track.level=0.03", "trigger.kmax=4"], &["trigger.gamma_term=denominator", "trigger.delta_test=false", "trigger.track.change=0.1"]] {
+        for sets in [
+            &[][..],
+            &["trigger.track.level=0.03", "trigger.kmax=4"],
+            &["trigger.gamma_term=denominator", "trigger.delta_test=false", "trigger.track.change=0.1"],
+        ] {
             let s = set(sets).unwrap();
             let text = s.to_toml_resolved();
             assert_eq!(Scenario::from_toml("copy", &text, &[]).unwrap(), s, "{sets:?}");
             let table: toml::Table = text.parse().unwrap();
-            let mut keys: Vec<String> = s.absent_options().iter().filter(|k| k.starts_with("trigger.")).map(|k| k.to_string()).collect();
+            let mut keys: Vec<String> = s
+                .absent_options()
+                .iter()
+                .filter(|k| k.starts_with("trigger."))
+                .map(|k| k.to_string())
+                .collect();
             for (k, v) in table["trigger"].as_table().unwrap() {
                 keys.push(format!("trigger.{k}"));
                 if k == "track" {
@@ -468,10 +478,19 @@ mod tests {
             assert_eq!(keys, every_trigger_key(), "{sets:?}: written and absent keys are all the keys");
         }
         let paper = set(&[]).unwrap().to_toml_resolved();
-        for line in ["gamma_term = \"numerator\"", "delta_test = true", "ack = false", "mode = \"event\"", "enabled = true"] {
+        for line in [
+            "gamma_term = \"numerator\"",
+            "delta_test = true",
+            "ack = false",
+            "mode = \"event\"",
+            "enabled = true",
+        ] {
             assert!(paper.lines().any(|l| l == line), "no `{line}` in\n{paper}");
         }
-        assert_eq!(set(&[]).unwrap().absent_options(), ["trigger.kmax", "trigger.min_interval", "trigger.dynamic", "trigger.track", "link", "medium"]);
+        assert_eq!(
+            set(&[]).unwrap().absent_options(),
+            ["trigger.kmax", "trigger.min_interval", "trigger.dynamic", "trigger.track", "link", "medium"]
+        );
         // Every shipped scenario, too.
         for (name, _) in BUILTIN {
             let s = Scenario::load(name, &[]).unwrap();

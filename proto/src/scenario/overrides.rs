@@ -21,9 +21,7 @@ impl std::fmt::Display for Override {
 impl std::str::FromStr for Override {
     type Err = String;
     fn from_str(raw: &str) -> Result<Self, String> {
-        let (key, value) = raw
-            .split_once('=')
-            .ok_or_else(|| format!("`{raw}`: expected KEY=VALUE"))?;
+        let (key, value) = raw.split_once('=').ok_or_else(|| format!("`{raw}`: expected KEY=VALUE"))?;
         let key = key.trim();
         let path: Vec<String> = key.split('.').map(|p| p.trim().to_string()).collect();
         if path.iter().any(|p| p.is_empty()) {
@@ -36,17 +34,10 @@ impl std::str::FromStr for Override {
         let value = if value == "none" {
             None
         } else {
-            let parsed = format!("v = {value}")
-                .parse::<toml::Table>()
-                .ok()
-                .and_then(|mut t| t.remove("v"));
+            let parsed = format!("v = {value}").parse::<toml::Table>().ok().and_then(|mut t| t.remove("v"));
             Some(parsed.unwrap_or_else(|| toml::Value::String(value.to_string())))
         };
-        Ok(Override {
-            path,
-            value,
-            raw: raw.to_string(),
-        })
+        Ok(Override { path, value, raw: raw.to_string() })
     }
 }
 
@@ -80,9 +71,7 @@ fn set_path(
                 };
                 return Ok(());
             }
-            let child = t
-                .entry(head.clone())
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            let child = t.entry(head.clone()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
             set_path(child, rest, &here, value)
         }
         toml::Value::Array(items) => {

@@ -69,7 +69,13 @@ fn at_most_bound(key: &str, v: f64) -> Check {
     if v.abs() <= divergence::BOUND {
         Ok(())
     } else {
-        fail(key, format!("must be in [-{b:e}, {b:e}] (beyond it a signal counts as diverged), got {v:e}", b = divergence::BOUND))
+        fail(
+            key,
+            format!(
+                "must be in [-{b:e}, {b:e}] (beyond it a signal counts as diverged), got {v:e}",
+                b = divergence::BOUND
+            ),
+        )
     }
 }
 
@@ -167,7 +173,10 @@ pub fn scenario(s: &Scenario) -> Check {
     if reach > divergence::BOUND {
         return fail(
             "reference",
-            format!("|offset| + the sum of |amplitude| is {reach:e}: yd must stay within the divergence bound {:e}", divergence::BOUND),
+            format!(
+                "|offset| + the sum of |amplitude| is {reach:e}: yd must stay within the divergence bound {:e}",
+                divergence::BOUND
+            ),
         );
     }
 
@@ -197,7 +206,9 @@ pub fn scenario(s: &Scenario) -> Check {
         };
         return fail(
             "observer.kappa",
-            format!("the observer matrix A (first column kappa, superdiagonal g) must be Schur, but its spectral radius is {shown}"),
+            format!(
+                "the observer matrix A (first column kappa, superdiagonal g) must be Schur, but its spectral radius is {shown}"
+            ),
         );
     }
 
@@ -234,7 +245,10 @@ pub fn scenario(s: &Scenario) -> Check {
     }
     if let Some(d) = &t.dynamic {
         if !t.delta_test {
-            return fail("trigger.dynamic", "is the dynamic form of the test on Delta, but trigger.delta_test = false");
+            return fail(
+                "trigger.dynamic",
+                "is the dynamic form of the test on Delta, but trigger.delta_test = false",
+            );
         }
         in_unit("trigger.dynamic.lambda", d.lambda, true)?;
         positive("trigger.dynamic.sigma", d.sigma)?;
@@ -256,7 +270,10 @@ pub fn scenario(s: &Scenario) -> Check {
         }
     }
     if !t.delta_test && t.track.is_none() && t.kmax.is_none() {
-        return fail("trigger.delta_test", "is false, and neither trigger.track nor trigger.kmax is given: only k = 0 would fire");
+        return fail(
+            "trigger.delta_test",
+            "is false, and neither trigger.track nor trigger.kmax is given: only k = 0 would fire",
+        );
     }
     crate::link::validate(&s.link)?;
     crate::medium::validate(&s.medium)
@@ -375,7 +392,8 @@ mod tests {
         let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
         let s = crate::Scenario::load("paper", &o).unwrap();
         assert_eq!(s.n, MAX_ORDER);
-        let frame = crate::codec::encode(&crate::Event { k: u64::MAX, xhat: vec![1.0; n], chi: vec![1.0; n] });
+        let frame =
+            crate::codec::encode(&crate::Event { k: u64::MAX, xhat: vec![1.0; n], chi: vec![1.0; n] });
         assert!(frame.len() <= crate::codec::MAX_FRAME, "{} > {}", frame.len(), crate::codec::MAX_FRAME);
         let mut sets = sets;
         sets[1] = format!("n={}", n + 1);
@@ -416,7 +434,10 @@ mod tests {
         assert_eq!(key_of(&["trigger.dynamic.sigma=1.5"]), "trigger.dynamic.sigma");
         assert_eq!(key_of(&["trigger.dynamic.theta=0"]), "trigger.dynamic.theta");
         assert_eq!(key_of(&["trigger.dynamic.eta0=-1"]), "trigger.dynamic.eta0");
-        assert_eq!(key_of(&["trigger.dynamic.theta=2", "trigger.delta_test=false", "trigger.kmax=3"]), "trigger.dynamic");
+        assert_eq!(
+            key_of(&["trigger.dynamic.theta=2", "trigger.delta_test=false", "trigger.kmax=3"]),
+            "trigger.dynamic"
+        );
         assert_eq!(key_of(&["trigger.track.level=-0.1"]), "trigger.track.level");
         assert_eq!(key_of(&["trigger.track.change=-0.1"]), "trigger.track.change");
         assert_eq!(key_of(&["trigger.track={}"]), "trigger.track");
@@ -429,7 +450,13 @@ mod tests {
         let d = load(&["trigger.dynamic.lambda=0.5"]).unwrap().trigger.dynamic.unwrap();
         assert_eq!((d.lambda, d.sigma, d.eta0), (0.5, 1.0, 0.0));
         // Every option set survives the trip through TOML that hands a scenario to a node.
-        let all = ["trigger.kmax=9", "trigger.min_interval=2", "trigger.dynamic.theta=3", "trigger.track.change=0.1", "trigger.track.level=0.2"];
+        let all = [
+            "trigger.kmax=9",
+            "trigger.min_interval=2",
+            "trigger.dynamic.theta=3",
+            "trigger.track.change=0.1",
+            "trigger.track.level=0.2",
+        ];
         let s = load(&all).unwrap();
         assert_eq!(crate::Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
         let s = load(&["trigger.delta_test=false", "trigger.kmax=4"]).unwrap();

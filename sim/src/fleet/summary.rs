@@ -22,7 +22,11 @@ impl Spread {
     pub fn of(values: impl Iterator<Item = f64>) -> Self {
         let mut v: Vec<f64> = values.collect();
         v.sort_by(f64::total_cmp);
-        let at = |q: f64| v.get(((q * v.len() as f64).ceil() as usize).clamp(1, v.len().max(1)) - 1).copied().unwrap_or(f64::NAN);
+        let at = |q: f64| {
+            v.get(((q * v.len() as f64).ceil() as usize).clamp(1, v.len().max(1)) - 1)
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
         Spread { median: at(0.5), p90: at(0.9), worst: v.last().copied().unwrap_or(f64::NAN) }
     }
 }
@@ -124,7 +128,15 @@ impl FleetSummary {
 
     /// With the run's description: the scenario, the clock and the medium, the `--vary` rules
     /// and their seed, and how long the loops took.
-    pub fn described(mut self, scenario: &str, clock: Clock, medium: &MediumConfig, seed: u64, vary: &[Vary], seconds: f64) -> Self {
+    pub fn described(
+        mut self,
+        scenario: &str,
+        clock: Clock,
+        medium: &MediumConfig,
+        seed: u64,
+        vary: &[Vary],
+        seconds: f64,
+    ) -> Self {
         self.scenario = scenario.to_string();
         self.clock = clock;
         self.capacity = medium.capacity;
@@ -142,10 +154,14 @@ impl FleetSummary {
 
     /// A row per loop: its events, MSTE, and the frames the medium dropped and delayed.
     pub fn loop_table(&self) -> String {
-        let mut out = format!("{:<6}{:>10}{:>16}{:>10}{:>10}\n", "loop", "events", "MSTE", "dropped", "delayed");
+        let mut out =
+            format!("{:<6}{:>10}{:>16}{:>10}{:>10}\n", "loop", "events", "MSTE", "dropped", "delayed");
         for (i, l) in self.per_loop.iter().enumerate() {
             let cut = if l.failed.is_some() { "  ended early" } else { "" };
-            out += &format!("{i:<6}{:>10}{:>16.9}{:>10}{:>10}{cut}\n", l.events, l.mste, l.medium.dropped, l.medium.delayed);
+            out += &format!(
+                "{i:<6}{:>10}{:>16.9}{:>10}{:>10}{cut}\n",
+                l.events, l.mste, l.medium.dropped, l.medium.delayed
+            );
         }
         out
     }
@@ -190,7 +206,10 @@ impl FleetSummary {
         if self.diverged > 0 {
             out += &format!("{} diverged\n", count(self.diverged as u64, "loop"));
         }
-        out += &format!("{} loop-steps in {:.2} s: {:.0} loop-steps/s", self.steps, self.seconds, self.loop_steps_per_second);
+        out += &format!(
+            "{} loop-steps in {:.2} s: {:.0} loop-steps/s",
+            self.steps, self.seconds, self.loop_steps_per_second
+        );
         if let Some(mib) = self.peak_rss_mib {
             out += &format!(", peak RSS {mib:.1} MiB");
         }

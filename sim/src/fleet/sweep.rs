@@ -19,10 +19,15 @@ pub const CARRIED: f64 = 2.0;
 /// The schemes the issue compares: the time-triggered loop, `paper_kmax`, `paper_watch`, and
 /// `paper_watch` with the acknowledgement-aware trigger.
 pub fn default_schemes() -> Vec<Scheme> {
-    ["time-triggered=paper_watch,trigger.mode=time", "paper_kmax", "paper_watch", "paper_watch + ack=paper_watch,trigger.ack=true"]
-        .iter()
-        .map(|s| s.parse().expect("a valid scheme"))
-        .collect()
+    [
+        "time-triggered=paper_watch,trigger.mode=time",
+        "paper_kmax",
+        "paper_watch",
+        "paper_watch + ack=paper_watch,trigger.ack=true",
+    ]
+    .iter()
+    .map(|s| s.parse().expect("a valid scheme"))
+    .collect()
 }
 
 /// Every fleet of the sweep, its scenarios loaded and checked before any runs.
@@ -37,16 +42,28 @@ pub struct Plan {
 
 /// The plan: each scheme's `loops` scenarios (`set`, the scheme's own overrides, then `vary`
 /// under `seed`); every capacity at least 1.
-pub fn plan(schemes: Vec<Scheme>, set: &[Override], vary: &[Vary], loops: usize, seed: u64, capacities: Vec<u64>, protocols: Vec<Protocol>, overflow: Overflow) -> Result<Plan> {
+pub fn plan(
+    schemes: Vec<Scheme>,
+    set: &[Override],
+    vary: &[Vary],
+    loops: usize,
+    seed: u64,
+    capacities: Vec<u64>,
+    protocols: Vec<Protocol>,
+    overflow: Overflow,
+) -> Result<Plan> {
     if capacities.is_empty() || capacities.contains(&0) {
-        anyhow::bail!("--capacity {capacities:?}: give capacities of at least 1 frame per step (medium.capacity)");
+        anyhow::bail!(
+            "--capacity {capacities:?}: give capacities of at least 1 frame per step (medium.capacity)"
+        );
     }
     let schemes = schemes
         .into_iter()
         .map(|scheme| {
             let mut o = set.to_vec();
             o.extend(scheme.set.iter().cloned());
-            let scenarios = super::scenarios(&scheme.scenario, &o, vary, loops, seed).map_err(|e| e.context(format!("scheme `{}`", scheme.label)))?;
+            let scenarios = super::scenarios(&scheme.scenario, &o, vary, loops, seed)
+                .map_err(|e| e.context(format!("scheme `{}`", scheme.label)))?;
             Ok((scheme, scenarios))
         })
         .collect::<Result<_>>()?;
@@ -78,7 +95,11 @@ pub fn carried(results: &[LoopResult], alone: &[LoopResult]) -> usize {
     results
         .iter()
         .zip(alone)
-        .filter(|(r, a)| r.figures.diverged.is_none() && a.figures.diverged.is_none() && r.figures.mste <= CARRIED * a.figures.mste)
+        .filter(|(r, a)| {
+            r.figures.diverged.is_none()
+                && a.figures.diverged.is_none()
+                && r.figures.mste <= CARRIED * a.figures.mste
+        })
         .count()
 }
 
@@ -124,7 +145,19 @@ pub fn fleets(plan: &Plan) -> u64 {
 pub fn write_csv(rows: &[Row], path: &Path) -> Result<()> {
     crate::files::write_atomic(path, |w| {
         let mut csv = csv::Writer::from_writer(w);
-        csv.write_record(["scheme", "protocol", "capacity", "loops", "carried", "diverged", "offered", "delivered", "median_mste", "median_mste_alone", "demand_per_step"])?;
+        csv.write_record([
+            "scheme",
+            "protocol",
+            "capacity",
+            "loops",
+            "carried",
+            "diverged",
+            "offered",
+            "delivered",
+            "median_mste",
+            "median_mste_alone",
+            "demand_per_step",
+        ])?;
         for r in rows {
             csv.write_record([
                 r.scheme.clone(),
@@ -157,7 +190,10 @@ pub fn capacity_for_all(rows: &[Row], scheme: &str, protocol: Protocol) -> Optio
 pub fn markdown(rows: &[Row], plan: &Plan) -> String {
     let mut out = String::new();
     for &protocol in &plan.protocols {
-        out += &format!("\n{protocol}, {} loops, overflow {}: loops carried (MSTE within {CARRIED}x alone)\n\n| scheme | events/step alone |", plan.loops, plan.overflow);
+        out += &format!(
+            "\n{protocol}, {} loops, overflow {}: loops carried (MSTE within {CARRIED}x alone)\n\n| scheme | events/step alone |",
+            plan.loops, plan.overflow
+        );
         for c in &plan.capacities {
             out += &format!(" {c} |");
         }
@@ -165,13 +201,15 @@ pub fn markdown(rows: &[Row], plan: &Plan) -> String {
         out += &"---|".repeat(plan.capacities.len() + 1);
         out += "\n";
         for (scheme, _) in &plan.schemes {
-            let mine: Vec<&Row> = rows.iter().filter(|r| r.scheme == scheme.label && r.protocol == protocol).collect();
+            let mine: Vec<&Row> =
+                rows.iter().filter(|r| r.scheme == scheme.label && r.protocol == protocol).collect();
             let demand = mine.first().map_or(0.0, |r| r.demand);
             out += &format!("| {} | {demand:.1} |", scheme.label);
             for r in &mine {
                 out += &format!(" {} |", r.carried);
             }
-            let all = capacity_for_all(rows, &scheme.label, protocol).map_or("-".to_string(), |c| c.to_string());
+            let all =
+                capacity_for_all(rows, &scheme.label, protocol).map_or("-".to_string(), |c| c.to_string());
             out += &format!(" {all} |\n");
         }
     }
@@ -183,7 +221,19 @@ mod tests {
     use super::*;
 
     fn row(capacity: u64, carried: usize) -> Row {
-        Row { scheme: "s".into(), protocol: Protocol::RoundRobin, capacity, loops: 10, carried, diverged: 0, offered: 0, delivered: 0, mste: 0.0, mste_alone: 0.0, demand: 0.0 }
+        Row {
+            scheme: "s".into(),
+            protocol: Protocol::RoundRobin,
+            capacity,
+            loops: 10,
+            carried,
+            diverged: 0,
+            offered: 0,
+            delivered: 0,
+            mste: 0.0,
+            mste_alone: 0.0,
+            demand: 0.0,
+        }
     }
 
     #[test]

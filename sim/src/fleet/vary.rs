@@ -57,8 +57,15 @@ impl std::str::FromStr for Vary {
             .ok_or_else(|| bad(&format!("rule `{spec}`: {expected}")))?;
         let args: Vec<String> = split_top_level(args).iter().map(|a| a.trim().to_string()).collect();
         let range = |args: &[String]| -> Result<(f64, f64), String> {
-            let [a, b] = args else { return Err(bad(&format!("{name}(A,B) takes two numbers, got {}", args.len()))) };
-            let num = |v: &String| v.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| bad(&format!("`{v}` is not a finite number")));
+            let [a, b] = args else {
+                return Err(bad(&format!("{name}(A,B) takes two numbers, got {}", args.len())));
+            };
+            let num = |v: &String| {
+                v.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| bad(&format!("`{v}` is not a finite number")))
+            };
             let (a, b) = (num(a)?, num(b)?);
             if a > b {
                 return Err(bad(&format!("{name}({a},{b}): A must not exceed B")));
@@ -86,9 +93,13 @@ impl Vary {
                 key[..8].copy_from_slice(&seed.to_le_bytes());
                 let mut rng = ChaCha8Rng::from_seed(key);
                 rng.set_stream(place);
-                (0..m).map(|_| number(a + (b - a) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64))).collect()
+                (0..m)
+                    .map(|_| number(a + (b - a) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64)))
+                    .collect()
             }
-            Rule::Linspace(a, b) => (0..m).map(|i| number(if m > 1 { a + (b - a) * i as f64 / (m - 1) as f64 } else { *a })).collect(),
+            Rule::Linspace(a, b) => (0..m)
+                .map(|i| number(if m > 1 { a + (b - a) * i as f64 / (m - 1) as f64 } else { *a }))
+                .collect(),
             Rule::List(items) => (0..m).map(|i| items[i % items.len()].clone()).collect(),
         }
     }

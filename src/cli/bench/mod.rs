@@ -20,9 +20,9 @@ use std::time::Duration;
 
 use anyhow::{Result, anyhow, bail};
 use clap::Args;
-use sim::joined::timing;
-use proto::{Channel, Clock, Scenario};
 use launch::network::Network;
+use proto::{Channel, Clock, Scenario};
+use sim::joined::timing;
 use transport::Wait;
 
 use crate::cli::common::{Failure, write_json};
@@ -33,16 +33,16 @@ mod runs;
 pub mod zenoh;
 
 use raw::*;
-use report::*;
-use runs::*;
 #[cfg(feature = "zenoh")]
 pub(crate) use raw::{frames, summarise};
 pub(crate) use report::PingPong;
 #[cfg(feature = "zenoh")]
 pub(crate) use report::ratio;
+use report::*;
 pub(crate) use runs::LockstepRun;
 #[cfg(feature = "zenoh")]
 pub(crate) use runs::lockstep_run;
+use runs::*;
 
 /// Sequential transport hops per lock-step step: output, tick, control.
 pub const HOPS: usize = 3;
@@ -122,7 +122,12 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         for i in 1..=args.repeat {
             eprintln!("bench: {} {i}/{}: ping-pong, raw ring, lock-step", mode.as_str(), args.repeat);
             let rows = ping_pong(mode, args.rounds)?;
-            let limit = |r: &[PingPong]| [Channel::Output, Channel::SimClock, Channel::Control].map(|ch| hop(r, mode, ch)).iter().sum::<f64>();
+            let limit = |r: &[PingPong]| {
+                [Channel::Output, Channel::SimClock, Channel::Control]
+                    .map(|ch| hop(r, mode, ch))
+                    .iter()
+                    .sum::<f64>()
+            };
             if best_pp.as_deref().is_none_or(|b| limit(&rows) < limit(b)) {
                 best_pp = Some(rows);
             }
@@ -136,7 +141,10 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         measured.push((mode, step.expect("repeat >= 1"), ring_us));
     }
     // Each row is also set against the best hops of all (busy-poll's): all are measured first.
-    let lock: Vec<Lockstep> = measured.into_iter().map(|(mode, step, ring_us)| lockstep_row(&s, mode, &pp, step, ring_us, compute_us)).collect();
+    let lock: Vec<Lockstep> = measured
+        .into_iter()
+        .map(|(mode, step, ring_us)| lockstep_row(&s, mode, &pp, step, ring_us, compute_us))
+        .collect();
     let zenoh = if args.no_zenoh {
         None
     } else if !launch::ZENOH {
@@ -144,14 +152,22 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         None
     } else {
         let iox2 = lock.iter().find(|l| l.wait == Wait::Blocking).expect("every mode measured");
-        let run = LockstepRun { step_us: iox2.step_us, round_us_p50: iox2.round_us_p50, round_us_p99: iox2.round_us_p99, events: iox2.events };
+        let run = LockstepRun {
+            step_us: iox2.step_us,
+            round_us_p50: iox2.round_us_p50,
+            round_us_p99: iox2.round_us_p99,
+            events: iox2.events,
+        };
         let rows: Vec<PingPong> = pp.iter().filter(|p| p.wait == Wait::Blocking).cloned().collect();
         Some(zenoh_rows(&s, args, (run, &rows))?)
     };
     let mut realtime = Vec::new();
     if !args.no_realtime {
         for period_ms in [10.0, 1.0] {
-            eprintln!("bench: real time at {period_ms} ms ({:.0} s, twice)", s.steps as f64 * period_ms / 1000.0);
+            eprintln!(
+                "bench: real time at {period_ms} ms ({:.0} s, twice)",
+                s.steps as f64 * period_ms / 1000.0
+            );
             let [p50, p99, max] = sleep_only(Duration::from_secs_f64(period_ms / 1000.0), s.steps);
             let l = three_processes(&s, Clock::Realtime, period_ms, Wait::Blocking, Network::Iceoryx2)?;
             realtime.push(Realtime {
@@ -165,7 +181,14 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
             });
         }
     }
-    Ok(BenchReport { machine: machine(load_start), ping_pong: pp, hops: HOPS, lockstep: lock, zenoh, realtime })
+    Ok(BenchReport {
+        machine: machine(load_start),
+        ping_pong: pp,
+        hops: HOPS,
+        lockstep: lock,
+        zenoh,
+        realtime,
+    })
 }
 
 #[cfg(feature = "zenoh")]
@@ -213,7 +236,11 @@ pub fn main(args: BenchArgs) -> Result<(), Failure> {
     }
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
     let report = measure(&args).map_err(Failure::failed)?;
     if let Some(path) = &args.json {
         write_json(path, &report)?;
@@ -247,7 +274,10 @@ mod tests {
         let pp: Vec<PingPong> = [(Wait::Blocking, 1000), (Wait::BusyPoll, 500)]
             .into_iter()
             .flat_map(|(wait, ns)| {
-                frames(2).into_iter().enumerate().map(move |(i, (frame, f))| summarise(frame, f.len(), wait, vec![ns * (i as u64 + 1); 4]))
+                frames(2)
+                    .into_iter()
+                    .enumerate()
+                    .map(move |(i, (frame, f))| summarise(frame, f.len(), wait, vec![ns * (i as u64 + 1); 4]))
             })
             .collect();
         let s = Scenario::load("paper", &[]).unwrap();
@@ -265,7 +295,13 @@ mod tests {
     fn the_table_shows_every_row() {
         let pp = vec![summarise("output".into(), 24, Wait::BusyPoll, vec![1500, 2500])];
         let r = BenchReport {
-            machine: Machine { nproc: 2, cpu: "cpu".into(), kernel: "k".into(), load_start: "1".into(), load_end: "2".into() },
+            machine: Machine {
+                nproc: 2,
+                cpu: "cpu".into(),
+                kernel: "k".into(),
+                load_start: "1".into(),
+                load_end: "2".into(),
+            },
             ping_pong: pp,
             hops: HOPS,
             lockstep: vec![Lockstep {

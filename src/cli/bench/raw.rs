@@ -7,9 +7,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, anyhow, bail};
 use clap::ValueEnum;
 use launch::launcher::fresh_run_id;
-use sim::joined::quantile;
 use proto::codec::{self, encode};
 use proto::{Channel, Control, Event, Output, Tick};
+use sim::joined::quantile;
 use transport::iox2::Ports;
 use transport::{RunScope, Wait};
 
@@ -28,8 +28,14 @@ pub fn frames(n: usize) -> Vec<(String, Vec<u8>)> {
     vec![
         (Channel::Output.service().to_string(), encode(&Output { k: 1, y: 0.25 })),
         (Channel::SimClock.service().to_string(), encode(&Tick { k: 1, events: 0 })),
-        (Channel::Control.service().to_string(), encode(&Control { k: 1, u: 0.5, w_next: 1e-5, ack: Some(1) })),
-        (format!("{} (n = {n})", Channel::Event.service()), encode(&Event { k: 1, xhat: vec![0.1; n], chi: vec![0.2; n] })),
+        (
+            Channel::Control.service().to_string(),
+            encode(&Control { k: 1, u: 0.5, w_next: 1e-5, ack: Some(1) }),
+        ),
+        (
+            format!("{} (n = {n})", Channel::Event.service()),
+            encode(&Event { k: 1, xhat: vec![0.1; n], chi: vec![0.2; n] }),
+        ),
     ]
 }
 
@@ -52,8 +58,14 @@ pub(crate) fn pong(run_id: &str, wait: Wait) -> Result<()> {
 }
 
 /// Starts `etcnet bench --peer <peer>` in `scope`.
-pub(crate) fn spawn_peer(peer: Peer, scope: &RunScope, mode: Wait, fanout: usize) -> Result<std::process::Child> {
-    let name = |v: Option<clap::builder::PossibleValue>| v.expect("no skipped variants").get_name().to_string();
+pub(crate) fn spawn_peer(
+    peer: Peer,
+    scope: &RunScope,
+    mode: Wait,
+    fanout: usize,
+) -> Result<std::process::Child> {
+    let name =
+        |v: Option<clap::builder::PossibleValue>| v.expect("no skipped variants").get_name().to_string();
     Command::new(std::env::current_exe()?)
         .args(["bench", "--peer", &name(peer.to_possible_value()), "--run-id", scope.run_id()])
         .args(["--wait", mode.as_str()])
@@ -80,7 +92,8 @@ pub(crate) fn ping_pong(mode: Wait, rounds: usize) -> Result<Vec<PingPong>> {
                 for i in 0..rounds + rounds / 10 {
                     let start = Instant::now();
                     tx.send(&frame)?;
-                    let back = rx.recv_timeout(CONNECT)?.ok_or_else(|| anyhow!("the pong process went silent"))?;
+                    let back =
+                        rx.recv_timeout(CONNECT)?.ok_or_else(|| anyhow!("the pong process went silent"))?;
                     let rtt = start.elapsed();
                     if back != frame {
                         bail!("the pong process echoed {} bytes for {}", back.len(), frame.len());
@@ -134,7 +147,8 @@ pub(crate) fn ring_observer(run_id: &str, wait: Wait, fanout: usize) -> Result<(
     let t = Ports::open(&scope, "bench-observer")?;
     let mut clock = t.publisher(Channel::SimClock.service(), codec::MAX_FRAME)?;
     let mut output = t.subscriber(Channel::Output.service(), codec::MAX_FRAME, wait)?;
-    let mut control = (fanout > 1).then(|| t.subscriber(Channel::Control.service(), codec::MAX_FRAME, wait)).transpose()?;
+    let mut control =
+        (fanout > 1).then(|| t.subscriber(Channel::Control.service(), codec::MAX_FRAME, wait)).transpose()?;
     clock.wait_for_subscribers(Channel::SimClock.subscribers().len(), CONNECT)?;
     output.wait_for_publisher(CONNECT)?;
     if let Some(control) = &mut control {

@@ -1,11 +1,9 @@
 //! What `etcnet bench` measured (the JSON) and the printed table.
 
-
 use anyhow::Result;
-use sim::joined::Timing;
 use serde::{Deserialize, Serialize};
+use sim::joined::Timing;
 use transport::Wait;
-
 
 /// A wait mode in the JSON, as on the command line.
 pub(crate) fn wait_name<S: serde::Serializer>(w: &Wait, s: S) -> Result<S::Ok, S::Error> {
@@ -39,7 +37,12 @@ pub(crate) fn load() -> String {
 pub(crate) fn machine(load_start: String) -> Machine {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
         .unwrap_or_else(|| "?".into());
     Machine {
         nproc: std::thread::available_parallelism().map_or(0, |n| n.get()),
@@ -137,7 +140,10 @@ pub fn table(r: &BenchReport) -> String {
         m.nproc, m.cpu, m.kernel, m.load_start, m.load_end
     );
     if let Some(p) = r.ping_pong.first() {
-        out += &format!("raw iceoryx2 ping-pong between two processes, one-way = RTT/2, {} rounds per row (us)\n", p.rounds);
+        out += &format!(
+            "raw iceoryx2 ping-pong between two processes, one-way = RTT/2, {} rounds per row (us)\n",
+            p.rounds
+        );
     }
     out += &format!("{:<16}{:>6}  {:<10}{:>8}{:>8}{:>8}\n", "frame", "bytes", "wait", "p50", "p99", "mean");
     for p in &r.ping_pong {
@@ -158,7 +164,17 @@ pub fn table(r: &BenchReport) -> String {
         );
         out += &format!(
             "{:<10}{:>7}{:>9}{:>11}{:>10}{:>12}{:>9}{:>9}{:>12}{:>12}{:>8}\n",
-            "wait", "events", "step", "3 x 1-way", "raw ring", "in-process", "rest", "ratio", "round p50", "round p99", "vs hw"
+            "wait",
+            "events",
+            "step",
+            "3 x 1-way",
+            "raw ring",
+            "in-process",
+            "rest",
+            "ratio",
+            "round p50",
+            "round p99",
+            "vs hw"
         );
     }
     for l in &r.lockstep {

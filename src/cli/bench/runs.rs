@@ -6,9 +6,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, anyhow, bail};
 use launch::PaceArgs;
 use launch::launcher::{LaunchOptions, Launched, launch};
-use sim::joined::quantile;
-use proto::{Channel, Clock, Pattern, Scenario};
 use launch::network::Network;
+use proto::{Channel, Clock, Pattern, Scenario};
+use sim::joined::quantile;
 use transport::Wait;
 
 use super::*;
@@ -38,7 +38,13 @@ pub(crate) fn sleep_only(period: Duration, steps: u64) -> [f64; 3] {
 }
 
 /// One `etcnet run` of `s` through the launcher; fails unless all three nodes finished.
-pub(crate) fn three_processes(s: &Scenario, clock: Clock, period_ms: f64, wait: Wait, network: Network) -> Result<Launched> {
+pub(crate) fn three_processes(
+    s: &Scenario,
+    clock: Clock,
+    period_ms: f64,
+    wait: Wait,
+    network: Network,
+) -> Result<Launched> {
     let paced = if clock == Clock::Realtime { s.steps as f64 * period_ms / 1000.0 } else { 0.0 };
     let opts = LaunchOptions {
         program: std::env::current_exe()?,
@@ -83,7 +89,8 @@ pub(crate) fn lockstep_run(s: &Scenario, mode: Wait, network: Network) -> Result
     if plant.loop_ns == 0 || plant.steps != s.steps {
         bail!("the plant node timed {} of {} steps", plant.steps, s.steps);
     }
-    let events = l.report(proto::NodeId::Observer).and_then(|r| r.sent.get(&Channel::Event)).map_or(0, |c| c.messages);
+    let events =
+        l.report(proto::NodeId::Observer).and_then(|r| r.sent.get(&Channel::Event)).map_or(0, |c| c.messages);
     let us = |q| l.timings.quantile(q) as f64 / 1000.0;
     Ok(LockstepRun {
         step_us: plant.loop_ns as f64 / s.steps as f64 / 1000.0,
@@ -103,9 +110,17 @@ pub(crate) fn hop(pp: &[PingPong], mode: Wait, channel: Channel) -> f64 {
 }
 
 /// The lock-step row of `mode` from its measurements.
-pub(crate) fn lockstep_row(s: &Scenario, mode: Wait, pp: &[PingPong], run: LockstepRun, ring_us: f64, compute_us: f64) -> Lockstep {
+pub(crate) fn lockstep_row(
+    s: &Scenario,
+    mode: Wait,
+    pp: &[PingPong],
+    run: LockstepRun,
+    ring_us: f64,
+    compute_us: f64,
+) -> Lockstep {
     let step_us = run.step_us;
-    let hops: [f64; HOPS] = [Channel::Output, Channel::SimClock, Channel::Control].map(|ch| hop(pp, mode, ch));
+    let hops: [f64; HOPS] =
+        [Channel::Output, Channel::SimClock, Channel::Control].map(|ch| hop(pp, mode, ch));
     Lockstep {
         wait: mode,
         scenario: s.name.clone(),
@@ -120,7 +135,10 @@ pub(crate) fn lockstep_row(s: &Scenario, mode: Wait, pp: &[PingPong], run: Locks
         ratio: ratio(step_us, &hops),
         rest_us: step_us - ring_us - compute_us,
         hardware_ratio: step_us
-            / ([Channel::Output, Channel::SimClock, Channel::Control].map(|ch| hop(pp, Wait::BusyPoll, ch)).iter().sum::<f64>()
+            / ([Channel::Output, Channel::SimClock, Channel::Control]
+                .map(|ch| hop(pp, Wait::BusyPoll, ch))
+                .iter()
+                .sum::<f64>()
                 + compute_us),
     }
 }

@@ -8,15 +8,15 @@ use std::time::{Duration, Instant};
 
 use anyhow::anyhow;
 use launch::fleet::{self as processes, MAX_LOOPS, Medium};
-use sim::fleet::summary::FleetSummary;
-use sim::fleet::{self as fleets, LoopResult};
 use launch::launcher::{LaunchOptions, Launched};
-use sim::links::Wire;
 use launch::node::Backend;
-use sim::trace::{self, Record};
 use proto::medium::{MediumCount, Protocol};
 use proto::report::NodeReport;
 use proto::{Channel, Clock, NodeId};
+use sim::fleet::summary::FleetSummary;
+use sim::fleet::{self as fleets, LoopResult};
+use sim::links::Wire;
+use sim::trace::{self, Record};
 
 use super::{DEFAULT_SCENARIO, Outcome, RunArgs, launch_options, network, timeout};
 use crate::cli::common::{Failure, link_for, write_json};
@@ -57,32 +57,44 @@ fn event_links(summary: &FleetSummary) -> String {
 fn on_the_wire(wire: &[Wire]) -> String {
     let hosts: Vec<String> = wire
         .iter()
-        .map(|w| format!("{} host {} sent {} bytes ({} packets)", w.node.name(), w.address, w.counters.tx_bytes, w.counters.tx_packets))
+        .map(|w| {
+            format!(
+                "{} host {} sent {} bytes ({} packets)",
+                w.node.name(),
+                w.address,
+                w.counters.tx_bytes,
+                w.counters.tx_packets
+            )
+        })
         .collect();
-    format!("on the wire (eth0, every loop's links, TCP/IP and Zenoh included; the medium's frames ride on med0): {}\n", hosts.join(", "))
+    format!(
+        "on the wire (eth0, every loop's links, TCP/IP and Zenoh included; the medium's frames ride on med0): {}\n",
+        hosts.join(", ")
+    )
 }
 
 /// The flags a fleet of processes does not take, if one is given.
 fn refused(args: &RunArgs) -> Option<&'static str> {
-    [
-        (args.record.is_some(), "--record"),
-        (args.out.plots.is_some(), "--plots"),
-        (args.tls, "--tls"),
-    ]
-    .into_iter()
-    .find_map(|(given, flag)| given.then_some(flag))
+    [(args.record.is_some(), "--record"), (args.out.plots.is_some(), "--plots"), (args.tls, "--tls")]
+        .into_iter()
+        .find_map(|(given, flag)| given.then_some(flag))
 }
 
 pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     if !(1..=MAX_LOOPS).contains(&loops) {
-        return Err(Failure::input(anyhow!("--loops must be in [1, {MAX_LOOPS}] (three processes a loop), got {loops}")));
+        return Err(Failure::input(anyhow!(
+            "--loops must be in [1, {MAX_LOOPS}] (three processes a loop), got {loops}"
+        )));
     }
     if let Some(flag) = refused(args) {
-        return Err(Failure::input(anyhow!("{flag} is not built for --loops (one trace per loop with --trace)")));
+        return Err(Failure::input(anyhow!(
+            "{flag} is not built for --loops (one trace per loop with --trace)"
+        )));
     }
     let seed = args.seed.unwrap_or(0);
     let name = args.scenario.name(DEFAULT_SCENARIO);
-    let scenarios = fleets::scenarios(name, &args.scenario.set, &args.vary, loops, seed).map_err(Failure::input)?;
+    let scenarios =
+        fleets::scenarios(name, &args.scenario.set, &args.vary, loops, seed).map_err(Failure::input)?;
     let medium = scenarios[0].medium.clone();
     if args.pace.clock == Clock::Realtime && medium.protocol == Protocol::Priority {
         return Err(Failure::input(anyhow!(
@@ -101,15 +113,29 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     let network = network(args)?;
     let opts = scenarios
         .iter()
-        .map(|s| Ok(LaunchOptions { live: false, medium: arbitrated, ..launch_options(args, s, &network, timeout, None)? }))
+        .map(|s| {
+            Ok(LaunchOptions {
+                live: false,
+                medium: arbitrated,
+                ..launch_options(args, s, &network, timeout, None)?
+            })
+        })
         .collect::<Result<Vec<_>, Failure>>()?;
-    let arbiter = arbitrated.then(|| Medium { config: medium.clone(), clock: args.pace.clock, steps: scenarios.iter().map(|s| s.steps).collect() });
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| Failure::failed(e.into()))?;
+    let arbiter = arbitrated.then(|| Medium {
+        config: medium.clone(),
+        clock: args.pace.clock,
+        steps: scenarios.iter().map(|s| s.steps).collect(),
+    });
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| Failure::failed(e.into()))?;
     let start = Instant::now();
     let fleet = runtime.block_on(processes::launch(opts, arbiter, CONNECT, args.out.trace.is_some()))?;
     let seconds = start.elapsed().as_secs_f64();
     let (launched, traces): (Vec<Launched>, Vec<Vec<Record>>) = fleet.loops.into_iter().unzip();
-    let outcomes: Vec<Outcome> = launched.into_iter().zip(&scenarios).map(|(l, s)| Outcome::of(l, s, args.pace.clock)).collect();
+    let outcomes: Vec<Outcome> =
+        launched.into_iter().zip(&scenarios).map(|(l, s)| Outcome::of(l, s, args.pace.clock)).collect();
     for o in outcomes.iter().filter(|o| !o.launched.leftovers.is_empty()) {
         tracing::warn!("run {} left {:?}", o.launched.run_id, o.launched.leftovers);
     }
@@ -126,7 +152,14 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
             records: Vec::new(),
         })
         .collect();
-    let mut summary = FleetSummary::of(&results).described(&scenarios[0].name, args.pace.clock, &medium, seed, &args.vary, seconds);
+    let mut summary = FleetSummary::of(&results).described(
+        &scenarios[0].name,
+        args.pace.clock,
+        &medium,
+        seed,
+        &args.vary,
+        seconds,
+    );
     for (line, o) in summary.per_loop.iter_mut().zip(&outcomes) {
         line.failed.clone_from(&o.error);
     }
@@ -134,12 +167,19 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     if let Some(path) = &args.out.summary {
         write_json(path, &summary)?;
     }
-    println!("fleet {} of {} processes, loop i's run {}", fleet.fleet_id, 3 * loops, processes::loop_run_id(&fleet.fleet_id, 0).replace("-l0", "-l<i>"));
+    println!(
+        "fleet {} of {} processes, loop i's run {}",
+        fleet.fleet_id,
+        3 * loops,
+        processes::loop_run_id(&fleet.fleet_id, 0).replace("-l0", "-l<i>")
+    );
     print!("{}{}{}", summary.loop_table(), summary.table(), event_links(&summary));
     if let Some(wire) = &fleet.wire {
         print!("{}", on_the_wire(wire));
     }
-    let failed = |i: usize| outcomes[i].error.as_ref().map(|e| format!("loop {i} (run {}): {e}", outcomes[i].launched.run_id));
+    let failed = |i: usize| {
+        outcomes[i].error.as_ref().map(|e| format!("loop {i} (run {}): {e}", outcomes[i].launched.run_id))
+    };
     let error = fleet
         .arbiter
         .map(|e| format!("the fleet's arbiter: {e}"))

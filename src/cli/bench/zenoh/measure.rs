@@ -34,7 +34,9 @@ fn switches() -> (usize, u64) {
             let status = std::fs::read_to_string(t.path().join("status")).unwrap_or_default();
             status
                 .lines()
-                .filter(|l| l.starts_with("voluntary_ctxt_switches") || l.starts_with("nonvoluntary_ctxt_switches"))
+                .filter(|l| {
+                    l.starts_with("voluntary_ctxt_switches") || l.starts_with("nonvoluntary_ctxt_switches")
+                })
                 .filter_map(|l| l.split_whitespace().nth(1).and_then(|n| n.parse::<u64>().ok()))
                 .sum()
         })
@@ -115,7 +117,10 @@ fn ends<'a>(
     id: &str,
     send: &str,
     recv: &str,
-) -> Result<(zenoh::pubsub::Publisher<'a>, zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>)> {
+) -> Result<(
+    zenoh::pubsub::Publisher<'a>,
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+)> {
     let sub = session.declare_subscriber(key(id, recv)).wait().map_err(|e| anyhow!("{e}"))?;
     let publisher = session
         .declare_publisher(key(id, send))
@@ -132,7 +137,10 @@ fn zenoh_ping(a: &PeerArgs, listen: &str) -> Result<Vec<PingRow>> {
     matched(&tx)?;
     let out = ping_rows(a.rounds, |name, frame| {
         tx.put(frame).wait().map_err(|e| anyhow!("{e}"))?;
-        let back = rx.recv_timeout(PATIENCE).map_err(|e| anyhow!("{e}"))?.ok_or_else(|| anyhow!("the pong went silent"))?;
+        let back = rx
+            .recv_timeout(PATIENCE)
+            .map_err(|e| anyhow!("{e}"))?
+            .ok_or_else(|| anyhow!("the pong went silent"))?;
         if back.payload().to_bytes() != frame {
             bail!("the pong echoed something else for {name}");
         }
@@ -147,7 +155,10 @@ fn zenoh_pong(a: &PeerArgs, listen: &str) -> Result<()> {
     let (tx, rx) = ends(&session, a.id, "pong", "ping")?;
     let mut first = true;
     loop {
-        let frame = rx.recv_timeout(PATIENCE).map_err(|e| anyhow!("{e}"))?.ok_or_else(|| anyhow!("no ping for {PATIENCE:?}"))?;
+        let frame = rx
+            .recv_timeout(PATIENCE)
+            .map_err(|e| anyhow!("{e}"))?
+            .ok_or_else(|| anyhow!("no ping for {PATIENCE:?}"))?;
         let frame = frame.payload().to_bytes();
         if *frame == *STOP {
             return Ok(());
@@ -162,7 +173,10 @@ fn zenoh_pong(a: &PeerArgs, listen: &str) -> Result<()> {
 
 /// The socket address of a `tcp/<ip>:<port>` endpoint.
 fn socket(endpoint: &str) -> Result<SocketAddr> {
-    endpoint.strip_prefix("tcp/").and_then(|a| a.parse().ok()).ok_or_else(|| anyhow!("not tcp/<ip>:<port>: {endpoint}"))
+    endpoint
+        .strip_prefix("tcp/")
+        .and_then(|a| a.parse().ok())
+        .ok_or_else(|| anyhow!("not tcp/<ip>:<port>: {endpoint}"))
 }
 
 /// Reads one codec frame (its header says its length), or `None` at the end of the stream.
@@ -230,7 +244,8 @@ pub fn peer(peer: Peer, a: &PeerArgs) -> Result<()> {
 
 /// A ping on the plant's host and a pong on the observer's, over `stack`; the ping's rows.
 fn ping_pong(place: &Placement, stack: Peer, rounds: usize, config: Option<&Path>) -> Result<Vec<PingRow>> {
-    let name = |p: Peer| clap::ValueEnum::to_possible_value(&p).expect("no skipped variants").get_name().to_string();
+    let name =
+        |p: Peer| clap::ValueEnum::to_possible_value(&p).expect("no skipped variants").get_name().to_string();
     let pong = if stack == Peer::ZenohPing { Peer::ZenohPong } else { Peer::TcpPong };
     let id = fresh_run_id();
     let start = |node: NodeId, peer: Peer| -> Result<std::process::Child> {
@@ -244,11 +259,16 @@ fn ping_pong(place: &Placement, stack: Peer, rounds: usize, config: Option<&Path
         }
         match (peer, e.connect.first()) {
             // The TCP ping connects to the pong's listening address.
-            (Peer::TcpPing, _) => cmd.args(["--connect", &place.endpoints(NodeId::Observer).expect("endpoints").listen]),
+            (Peer::TcpPing, _) => {
+                cmd.args(["--connect", &place.endpoints(NodeId::Observer).expect("endpoints").listen])
+            }
             (_, Some(c)) => cmd.args(["--connect", c]),
             _ => &mut cmd,
         };
-        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).spawn().with_context(|| format!("cannot start the {peer:?} process"))
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("cannot start the {peer:?} process"))
     };
     let mut pong = start(NodeId::Observer, pong)?;
     let ping = start(NodeId::Plant, stack);
@@ -272,7 +292,10 @@ fn ping_pong(place: &Placement, stack: Peer, rounds: usize, config: Option<&Path
 
 /// The median one-way latency of `channel`'s frame in `rows`.
 fn hop(rows: &[PingPong], channel: Channel) -> f64 {
-    rows.iter().find(|p| p.frame == channel.service()).map(|p| p.one_way_us_p50).expect("every channel's frame was measured")
+    rows.iter()
+        .find(|p| p.frame == channel.service())
+        .map(|p| p.one_way_us_p50)
+        .expect("every channel's frame was measured")
 }
 
 fn pp(rows: &[PingRow]) -> Vec<PingPong> {
@@ -302,7 +325,13 @@ fn step_row(transport: &str, hosts: &str, s: &Scenario, run: LockstepRun, rows: 
 /// Measures each row `repeat` times, interleaved, keeping the best; `iox2` is the iceoryx2
 /// lock-step run and ping-pong rows (blocking) of the same bench, for the side-by-side row.
 /// `config` (Zenoh's json5) is given to the raw Zenoh ping and pong.
-pub fn measure(s: &Scenario, rounds: usize, repeat: usize, config: Option<&Path>, iox2: (LockstepRun, &[PingPong])) -> Result<ZenohBench> {
+pub fn measure(
+    s: &Scenario,
+    rounds: usize,
+    repeat: usize,
+    config: Option<&Path>,
+    iox2: (LockstepRun, &[PingPong]),
+) -> Result<ZenohBench> {
     let (hosts, no_netns) = match Hosts::create(&fresh_run_id()) {
         Ok(h) => (Some(Arc::new(h)), None),
         Err(e) => {
@@ -328,7 +357,8 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, config: Option<&Path>
                 if let (Some(h), Some(before), true) = (network.hosts(), before, i == repeat) {
                     let sent = h.counters(NodeId::Plant)?.since(before);
                     let all = (rounds + rounds / 10) * rows.len();
-                    let frame = rows.iter().map(|r| r.ping_pong.bytes).sum::<usize>() as f64 / rows.len() as f64;
+                    let frame =
+                        rows.iter().map(|r| r.ping_pong.bytes).sum::<usize>() as f64 / rows.len() as f64;
                     wire.push(WireRound {
                         stack: if stack == Peer::ZenohPing { "zenoh" } else { "tcp" }.into(),
                         frame_bytes: frame,
@@ -348,7 +378,11 @@ pub fn measure(s: &Scenario, rounds: usize, repeat: usize, config: Option<&Path>
         let [zenoh, tcp] = best.map(|b| b.expect("repeat >= 1"));
         lockstep.push(step_row("zenoh", where_, s, step.expect("repeat >= 1"), &pp(&zenoh)));
         for (stack, rows) in [("zenoh", zenoh), ("tcp", tcp)] {
-            hops.extend(rows.into_iter().map(|row| Hop { stack: stack.into(), hosts: where_.to_string(), row }));
+            hops.extend(rows.into_iter().map(|row| Hop {
+                stack: stack.into(),
+                hosts: where_.to_string(),
+                row,
+            }));
         }
     }
     lockstep.push(step_row("iceoryx2", "one host", s, iox2.0, iox2.1));

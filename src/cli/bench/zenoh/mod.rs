@@ -117,7 +117,15 @@ pub fn table(z: &ZenohBench) -> String {
         let p = &h.row.ping_pong;
         out += &format!(
             "{:<7}{:<10}{:<16}{:>6}{:>9.2}{:>9.2}{:>9.2}{:>16.2}{:>9}\n",
-            h.stack, h.hosts, p.frame, p.bytes, p.one_way_us_p50, p.one_way_us_p99, p.one_way_us_mean, h.row.switches_per_round, h.row.threads
+            h.stack,
+            h.hosts,
+            p.frame,
+            p.bytes,
+            p.one_way_us_p50,
+            p.one_way_us_p99,
+            p.one_way_us_mean,
+            h.row.switches_per_round,
+            h.row.threads
         );
     }
     if !z.hops.is_empty() {
