@@ -90,7 +90,7 @@ impl Run {
 
     /// Rounds until the controller has acted on step `k - 1`: lock-step, a round a microsecond;
     /// real time, each round at the next instant a node asked for if nothing moved.
-    fn to_step(&mut self, k: u64) {
+    fn run_to_step(&mut self, k: u64) {
         while self.controller.0.report().steps < k {
             let moved = [
                 turn(&mut self.plant, self.now),
@@ -122,9 +122,9 @@ fn counted(scenario: &str, pace: Pace) -> (u64, usize) {
     let set = [format!("steps={}", WARM + COUNTED + 100).parse().unwrap()];
     let s = Scenario::load(scenario, &set).unwrap();
     let mut run = Run::new(&s, pace);
-    run.to_step(WARM);
+    run.run_to_step(WARM);
     let before = allocations();
-    run.to_step(WARM + COUNTED);
+    run.run_to_step(WARM + COUNTED);
     let allocated = allocations() - before;
     for (machine, failed) in [
         ("plant", run.plant.0.status()),

@@ -26,7 +26,7 @@ pub struct Joiner {
 
 impl Joiner {
     /// Takes the rows `report` holds (leaving it none, with the room they took).
-    pub fn take(&mut self, report: &mut NodeReport) {
+    pub fn take_rows(&mut self, report: &mut NodeReport) {
         match &mut report.rows {
             Rows::Plant(t) => {
                 self.plant.extend(t.rows().map(|(r, x)| (r.clone(), x.to_vec())));
@@ -58,9 +58,14 @@ impl Joiner {
         [self.plant.is_empty(), self.observer.is_empty(), self.controller.is_empty()]
     }
 
+}
+
+impl Iterator for Joiner {
+    type Item = Record;
+
     /// The next step's record, once all three have logged it. A step that one of them skipped
     /// (real time, after a pause) has no record: the others' rows of it are dropped.
-    pub fn next(&mut self) -> Option<Record> {
+    fn next(&mut self) -> Option<Record> {
         loop {
             let ks = [self.plant.front()?.0.k, self.observer.front()?.0.k, self.controller.front()?.k];
             let k = ks.into_iter().max()?;
@@ -96,9 +101,9 @@ impl Joiner {
 pub fn join(plant: &NodeReport, observer: &NodeReport, controller: &NodeReport) -> Vec<Record> {
     let mut joiner = Joiner::default();
     for r in [plant, observer, controller] {
-        joiner.take(&mut r.clone());
+        joiner.take_rows(&mut r.clone());
     }
-    std::iter::from_fn(|| joiner.next()).collect()
+    joiner.collect()
 }
 
 /// What the run's pacing cost apart from the links: the simulation clock's ticks (lock-step) or

@@ -210,7 +210,7 @@ pub fn networked_over<A: Transport, B: Transport, C: Transport>(
     settle(&mut plant, &mut observer, &mut controller, clock, rows, each);
     let reports = [report(plant), report(observer), report(controller)];
     if keep_rows {
-        let _ = crate::joined::join(&reports[0], &reports[1], &reports[2]).iter().try_for_each(|r| each(r));
+        let _ = crate::joined::join(&reports[0], &reports[1], &reports[2]).iter().try_for_each(&mut *each);
     }
     reports
 }
@@ -234,10 +234,10 @@ pub fn settle<A: Transport, B: Transport, C: Transport>(
         let mut stop = false;
         if let Some(rows) = rows.as_deref_mut() {
             for report in [plant.0.report(), observer.0.report(), controller.0.report()] {
-                rows.take(report);
+                rows.take_rows(report);
                 report.round_ns.clear();
             }
-            stop = std::iter::from_fn(|| rows.next()).any(|record| each(&record).is_break());
+            stop = rows.any(|record| each(&record).is_break());
         }
         if stop || !moved.contains(&true) {
             return !stop;

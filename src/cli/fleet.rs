@@ -138,7 +138,8 @@ pub fn fleet_sweep(args: FleetSweepArgs) -> Result<(), Failure> {
         OverflowArg::Delay => Overflow::Delay,
     };
     let l = &args.loops;
-    let plan = sweep::plan(schemes, &l.set, &l.vary, l.loops, l.seed, args.capacity, protocols, overflow)
+    let grid = sweep::MediumGrid { capacities: args.capacity, protocols, overflow };
+    let plan = sweep::plan(schemes, &l.set, &l.vary, l.loops, l.seed, grid)
         .map_err(Failure::input)?;
     for (_, s) in &plan.schemes {
         link_for(&s[0], Clock::Lockstep)?;

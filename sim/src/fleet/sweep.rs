@@ -40,18 +40,25 @@ pub struct Plan {
     pub loops: usize,
 }
 
+/// The media a fleet sweep tries: every capacity under every protocol, with one overflow.
+#[derive(Debug, Clone)]
+pub struct MediumGrid {
+    pub capacities: Vec<u64>,
+    pub protocols: Vec<Protocol>,
+    pub overflow: Overflow,
+}
+
 /// The plan: each scheme's `loops` scenarios (`set`, the scheme's own overrides, then `vary`
-/// under `seed`); every capacity at least 1.
+/// under `seed`) on each medium of `grid`; every capacity at least 1.
 pub fn plan(
     schemes: Vec<Scheme>,
     set: &[Override],
     vary: &[Vary],
     loops: usize,
     seed: u64,
-    capacities: Vec<u64>,
-    protocols: Vec<Protocol>,
-    overflow: Overflow,
+    grid: MediumGrid,
 ) -> Result<Plan> {
+    let MediumGrid { capacities, protocols, overflow } = grid;
     if capacities.is_empty() || capacities.contains(&0) {
         anyhow::bail!(
             "--capacity {capacities:?}: give capacities of at least 1 frame per step (medium.capacity)"
