@@ -159,10 +159,14 @@ pub fn run<T: Transport>(
             continue;
         }
         if stopped() {
-            return Err(Stop::Signal { step: machine.report().steps });
+            return Err(Stop::Signal {
+                step: machine.report().steps,
+            });
         }
         let t = now();
-        let left = machine.poll_timeout().map_or(Duration::from_secs(1), |d| Duration::from_nanos(d.saturating_sub(t)));
+        let left = machine.poll_timeout().map_or(Duration::from_secs(1), |d| {
+            Duration::from_nanos(d.saturating_sub(t))
+        });
         if left.is_zero() {
             machine.handle_timeout(t);
         } else if left >= COARSE {

@@ -105,7 +105,10 @@ fn effective_uid() -> u32 {
 /// Creates `dir` (mode `0700`) if missing, then checks that it is safe to keep a run's files in.
 pub fn private_dir(dir: &Path) -> Result<(), Error> {
     use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
-    let unsafe_dir = |why: String| Error::UnsafeDir { path: dir.to_owned(), why };
+    let unsafe_dir = |why: String| Error::UnsafeDir {
+        path: dir.to_owned(),
+        why,
+    };
     match std::fs::DirBuilder::new().mode(0o700).create(dir) {
         Ok(()) => {}
         Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
@@ -119,11 +122,17 @@ pub fn private_dir(dir: &Path) -> Result<(), Error> {
         return Err(unsafe_dir("it is not a directory".into()));
     }
     if m.uid() != effective_uid() {
-        return Err(unsafe_dir(format!("it belongs to uid {}, not to this user (uid {})", m.uid(), effective_uid())));
+        return Err(unsafe_dir(format!(
+            "it belongs to uid {}, not to this user (uid {})",
+            m.uid(),
+            effective_uid()
+        )));
     }
     let mode = m.permissions().mode() & 0o777;
     if mode & 0o077 != 0 {
-        return Err(unsafe_dir(format!("its mode is {mode:o}: others may use it (expected 700)")));
+        return Err(unsafe_dir(format!(
+            "its mode is {mode:o}: others may use it (expected 700)"
+        )));
     }
     Ok(())
 }
@@ -133,7 +142,8 @@ pub fn private_dir(dir: &Path) -> Result<(), Error> {
 /// a socket path must fit in `sun_path` (108 bytes including the NUL); the root path
 /// (`<dir>/<run id>/`) and the prefix both hold the run id.
 pub fn max_run_id_len(dir: &Path) -> usize {
-    let fixed = dir.as_os_str().len() + "/".len() + "/".len() + PREFIX_HEAD.len() + "_".len() + 39 + ".event".len();
+    let fixed =
+        dir.as_os_str().len() + "/".len() + "/".len() + PREFIX_HEAD.len() + "_".len() + 39 + ".event".len();
     107usize.saturating_sub(fixed) / 2
 }
 
@@ -203,7 +213,9 @@ pub enum Error {
     NotPublished(Channel),
     /// The service already has all the publishers it admits (a run's channel has one: a node
     /// started twice, or another process publishing into the run).
-    #[error("service {service:?} already has its {max} publisher(s): is this node already running in this run, or another process publishing into it?")]
+    #[error(
+        "service {service:?} already has its {max} publisher(s): is this node already running in this run, or another process publishing into it?"
+    )]
     PublisherTaken { service: String, max: usize },
     /// A fleet's medium failed the observer: its arbiter did not answer, or out of step.
     #[error("the medium: {0}")]
@@ -226,7 +238,11 @@ pub enum Error {
 }
 
 fn service_name(name: &str) -> Result<ServiceName, Error> {
-    ServiceName::new(name).map_err(|e| Error::BadName { kind: "service", name: name.to_owned(), reason: format!("{e:?}") })
+    ServiceName::new(name).map_err(|e| Error::BadName {
+        kind: "service",
+        name: name.to_owned(),
+        reason: format!("{e:?}"),
+    })
 }
 
 fn iox_err(what: &'static str, subject: &str, reason: impl std::fmt::Debug) -> Error {
@@ -262,11 +278,19 @@ impl RunScope {
         let dir = runtime_dir()?;
         let max = max_run_id_len(&dir);
         let valid = (1..=max).contains(&run_id.len())
-            && run_id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+            && run_id
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
         if !valid {
-            return Err(Error::BadRunId { id: run_id.to_owned(), max });
+            return Err(Error::BadRunId {
+                id: run_id.to_owned(),
+                max,
+            });
         }
-        Ok(Self { run_id: run_id.to_owned(), dir })
+        Ok(Self {
+            run_id: run_id.to_owned(),
+            dir,
+        })
     }
 
     /// The longest run id in this scope's runtime directory.
@@ -482,7 +506,10 @@ struct Spin {
 
 impl Default for Spin {
     fn default() -> Self {
-        Self { budget: SPIN_MAX / 2, contended: 0 }
+        Self {
+            budget: SPIN_MAX / 2,
+            contended: 0,
+        }
     }
 }
 
@@ -493,7 +520,11 @@ impl Spin {
     /// slower: `etcnet bench`, BENCHMARKS.md).
     /// A yield longer than [`YIELD_LONG`] ends the spin, and the next [`CONTENDED_WAITS`] waits
     /// do not spin.
-    fn spin(&mut self, limit: Duration, mut ready: impl FnMut() -> Result<bool, Error>) -> Result<bool, Error> {
+    fn spin(
+        &mut self,
+        limit: Duration,
+        mut ready: impl FnMut() -> Result<bool, Error>,
+    ) -> Result<bool, Error> {
         if self.contended > 0 {
             self.contended -= 1;
             return ready();
@@ -560,7 +591,14 @@ fn ppoll(fds: &mut [libc::pollfd], timeout: Duration) -> io::Result<()> {
         tv_nsec: libc::c_long::from(timeout.subsec_nanos().cast_signed()),
     };
     // SAFETY: the pointer and length are the slice's own; `ppoll` only writes `revents`.
-    let woke = unsafe { libc::ppoll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, &raw const timeout, std::ptr::null()) };
+    let woke = unsafe {
+        libc::ppoll(
+            fds.as_mut_ptr(),
+            fds.len() as libc::nfds_t,
+            &raw const timeout,
+            std::ptr::null(),
+        )
+    };
     let error = io::Error::last_os_error();
     match woke {
         -1 if error.kind() != io::ErrorKind::Interrupted => Err(error),
@@ -604,10 +642,16 @@ pub struct ServiceSettings {
 
 impl ServiceSettings {
     /// Back-pressure and up to [`MAX_PUBLISHERS`] publishers: [`Ports::open`]'s default.
-    pub const STRICT: Self = Self { safe_overflow: false, max_publishers: MAX_PUBLISHERS };
+    pub const STRICT: Self = Self {
+        safe_overflow: false,
+        max_publishers: MAX_PUBLISHERS,
+    };
     /// The run's channels ([`Iox2`]): newest data wins, and exactly the one publisher the
     /// topology has, so that a second one (an intruder, a node started twice) is refused.
-    pub const RUN: Self = Self { safe_overflow: true, max_publishers: 1 };
+    pub const RUN: Self = Self {
+        safe_overflow: true,
+        max_publishers: 1,
+    };
 }
 
 #[derive(Debug)]
@@ -632,14 +676,21 @@ impl Ports {
             .create::<ipc::Service>()
             .map_err(|e| iox_err("create node", node_name, e))?;
         scope.restrict_global_mgmt();
-        Ok(Self { node, send_timeout: SEND_TIMEOUT, services: ServiceSettings::STRICT })
+        Ok(Self {
+            node,
+            send_timeout: SEND_TIMEOUT,
+            services: ServiceSettings::STRICT,
+        })
     }
 
     /// Opens (or creates) service `etcnet/<name>` and its wake-up event service
     /// `etcnet/<name>/wake`, with the same settings from every side.
     fn services(&self, name: &str) -> Result<Services, Error> {
         let full = format!("{SERVICE_NAMESPACE}/{name}");
-        let data = self.data_service(&full)?.open_or_create().map_err(|e| iox_err("open service", &full, e))?;
+        let data = self
+            .data_service(&full)?
+            .open_or_create()
+            .map_err(|e| iox_err("open service", &full, e))?;
         let wake_name = format!("{full}/wake");
         let wake = self
             .node
@@ -655,7 +706,10 @@ impl Ports {
     }
 
     /// The builder of the data service `full`, with the settings every side uses.
-    fn data_service(&self, full: &str) -> Result<iceoryx2::service::builder::publish_subscribe::Builder<[u8], (), ipc::Service>, Error> {
+    fn data_service(
+        &self,
+        full: &str,
+    ) -> Result<iceoryx2::service::builder::publish_subscribe::Builder<[u8], (), ipc::Service>, Error> {
         Ok(self
             .node
             .service_builder(&service_name(full)?)
@@ -692,7 +746,9 @@ impl Ports {
             .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
                 // Once connected, a full queue of anyone but the peers connected to (a monitor)
                 // loses the frame at once.
-                let peer = known.lock().map_or(true, |k| k.as_ref().is_none_or(|ids| ids.contains(&info.receiver_port_id)));
+                let peer = known.lock().map_or(true, |k| {
+                    k.as_ref().is_none_or(|ids| ids.contains(&info.receiver_port_id))
+                });
                 if !peer {
                     BackpressureAction::DiscardData
                 } else if info.elapsed_time < send_timeout {
@@ -704,7 +760,10 @@ impl Ports {
             .create()
             .map_err(|e| match e {
                 iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                    Error::PublisherTaken { service: services.name.clone(), max: self.services.max_publishers }
+                    Error::PublisherTaken {
+                        service: services.name.clone(),
+                        max: self.services.max_publishers,
+                    }
                 }
                 e => iox_err("create publisher", &services.name, e),
             })?;
@@ -868,7 +927,9 @@ impl Publisher {
     /// linger does for each of its publishers).
     pub fn linger(&self, timeout: Duration) {
         let until = Instant::now() + timeout;
-        let _ = wait_until(timeout, &never, || Instant::now() >= until || self.subscribers() == 0);
+        let _ = wait_until(timeout, &never, || {
+            Instant::now() >= until || self.subscribers() == 0
+        });
     }
 
     /// The port ids of the subscribers that are not monitors.
@@ -886,11 +947,7 @@ impl Publisher {
     /// Blocks until at least `subscribers` subscribers and as many wake-up listeners are
     /// connected to this service, then connects to them. Else, after `timeout`,
     /// [`Error::PeersMissing`].
-    pub fn wait_for_subscribers(
-        &mut self,
-        subscribers: usize,
-        timeout: Duration,
-    ) -> Result<(), Error> {
+    pub fn wait_for_subscribers(&mut self, subscribers: usize, timeout: Duration) -> Result<(), Error> {
         self.connect(subscribers, timeout, &never)
     }
 
@@ -905,11 +962,22 @@ impl Publisher {
         (have < subscribers).then_some(("wake-up listeners", have))
     }
 
-    fn connect(&mut self, subscribers: usize, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
+    fn connect(
+        &mut self,
+        subscribers: usize,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<(), Error> {
         wait_until(timeout, stop, || self.missing(subscribers).is_none()).map_err(|e| {
             e.unwrap_or_else(|| {
                 let (peers, have) = self.missing(subscribers).unwrap_or(("subscribers", subscribers));
-                Error::PeersMissing { service: self.services.name.clone(), peers, have, want: subscribers, timeout }
+                Error::PeersMissing {
+                    service: self.services.name.clone(),
+                    peers,
+                    have,
+                    want: subscribers,
+                    timeout,
+                }
             })
         })?;
         if let Ok(mut peers) = self.peers.lock() {
@@ -941,11 +1009,7 @@ impl Subscriber {
     /// is consumed and reported as [`Error::FrameTooLong`].
     pub fn try_recv(&mut self) -> Result<Option<Vec<u8>>, Error> {
         let service = &self.services.name;
-        let Some(sample) = self
-            .port
-            .receive()
-            .map_err(|e| iox_err("receive", service, e))?
-        else {
+        let Some(sample) = self.port.receive().map_err(|e| iox_err("receive", service, e))? else {
             return Ok(None);
         };
         let frame = sample.payload();
@@ -981,7 +1045,10 @@ impl Subscriber {
                 Wait::Blocking => self.sleep(remaining)?,
                 Wait::Adaptive => {
                     let (port, name) = (&self.port, &self.services.name);
-                    let came = self.spin.spin(remaining, || port.has_samples().map_err(|e| iox_err("look at the queue", name, e)))?;
+                    let came = self.spin.spin(remaining, || {
+                        port.has_samples()
+                            .map_err(|e| iox_err("look at the queue", name, e))
+                    })?;
                     if !came {
                         self.sleep(deadline.saturating_duration_since(Instant::now()))?;
                         self.spin.slept(start.elapsed());
@@ -1046,7 +1113,11 @@ impl Subscriber {
 impl Subscriber {
     /// The next queued frame copied into `buf`, counted as received; false if none is queued.
     fn recv_into(&mut self, buf: &mut Vec<u8>) -> Result<bool, Error> {
-        let Some(sample) = self.port.receive().map_err(|e| iox_err("receive", &self.services.name, e))? else {
+        let Some(sample) = self
+            .port
+            .receive()
+            .map_err(|e| iox_err("receive", &self.services.name, e))?
+        else {
             return Ok(false);
         };
         buf.clear();
@@ -1056,7 +1127,9 @@ impl Subscriber {
     }
 
     fn has_frames(&self) -> Result<bool, Error> {
-        self.port.has_samples().map_err(|e| iox_err("look at the queue", &self.services.name, e))
+        self.port
+            .has_samples()
+            .map_err(|e| iox_err("look at the queue", &self.services.name, e))
     }
 
     /// The wake-up listener's descriptor, for [`ppoll`] (valid while this subscriber lives):
@@ -1064,12 +1137,19 @@ impl Subscriber {
     fn wake_fd(&self) -> libc::pollfd {
         // SAFETY: the descriptor is only read, by `ppoll`, while the listener lives.
         let fd = unsafe { self.listener.file_descriptor().native_handle() };
-        libc::pollfd { fd, events: libc::POLLIN, revents: 0 }
+        libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        }
     }
 
     /// Consumes the wake-ups that have come.
     fn consume_wakeups(&self) -> Result<(), Error> {
-        self.listener.try_wait(|_| {}).map(drop).map_err(|e| iox_err("wait for wake-up", &self.services.name, e))
+        self.listener
+            .try_wait(|_| {})
+            .map(drop)
+            .map_err(|e| iox_err("wait for wake-up", &self.services.name, e))
     }
 }
 
@@ -1107,7 +1187,15 @@ impl Iox2 {
             .map(|c| Ok((c, ports.subscriber(c.service(), proto::codec::MAX_FRAME, wait)?)))
             .collect::<Result<_, Error>>()?;
         let wake_fds = subscribers.iter().map(|(_, s)| s.wake_fd()).collect();
-        Ok(Self { publishers, subscribers, wake_fds, wait, spin: Spin::default(), next: 0, ports })
+        Ok(Self {
+            publishers,
+            subscribers,
+            wake_fds,
+            wait,
+            spin: Spin::default(),
+            next: 0,
+            ports,
+        })
     }
 
     /// Sleeps until a frame comes, at most `timeout`, or a signal. The wake-ups are consumed
@@ -1131,7 +1219,11 @@ impl crate::Transport for Iox2 {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let until = Instant::now() + timeout;
         for (c, p) in &mut self.publishers {
-            p.connect(c.subscribers().len(), until.saturating_duration_since(Instant::now()), stop)?;
+            p.connect(
+                c.subscribers().len(),
+                until.saturating_duration_since(Instant::now()),
+                stop,
+            )?;
         }
         for (_, s) in &mut self.subscribers {
             s.connect(until.saturating_duration_since(Instant::now()), stop)?;
@@ -1214,11 +1306,22 @@ mod tests {
 
     #[test]
     fn the_spin_budget_grows_to_cover_short_waits_and_halves_after_long_ones() {
-        let mut spin = Spin { budget: Duration::from_micros(10), contended: 0 };
+        let mut spin = Spin {
+            budget: Duration::from_micros(10),
+            contended: 0,
+        };
         spin.slept(Duration::from_micros(40));
-        assert_eq!(spin.budget, Duration::from_micros(80), "a short wait that slept: twice it");
+        assert_eq!(
+            spin.budget,
+            Duration::from_micros(80),
+            "a short wait that slept: twice it"
+        );
         spin.slept(Duration::from_micros(30));
-        assert_eq!(spin.budget, Duration::from_micros(80), "a shorter one does not shrink it");
+        assert_eq!(
+            spin.budget,
+            Duration::from_micros(80),
+            "a shorter one does not shrink it"
+        );
         spin.slept(SPIN_MAX * 10);
         assert_eq!(spin.budget, Duration::from_micros(40), "a long one halves it");
         for _ in 0..20 {
@@ -1233,7 +1336,10 @@ mod tests {
     fn a_long_yield_stops_the_spinning_for_a_while() {
         // A budget of a second, so that only the long look (or a long yield of a loaded
         // machine) ends the spin.
-        let mut spin = Spin { budget: Duration::from_secs(1), contended: 0 };
+        let mut spin = Spin {
+            budget: Duration::from_secs(1),
+            contended: 0,
+        };
         let mut looks = 0;
         let came = spin.spin(Duration::from_secs(1), || {
             looks += 1;
@@ -1247,7 +1353,14 @@ mod tests {
         assert_eq!(spin.contended, CONTENDED_WAITS);
         for _ in 0..CONTENDED_WAITS {
             let mut looks = 0;
-            assert!(!spin.spin(Duration::from_secs(1), || { looks += 1; Ok(false) }).unwrap());
+            assert!(
+                !spin
+                    .spin(Duration::from_secs(1), || {
+                        looks += 1;
+                        Ok(false)
+                    })
+                    .unwrap()
+            );
             assert_eq!(looks, 1, "a contended wait looks once and sleeps");
             spin.slept(Duration::from_micros(10));
         }
@@ -1262,7 +1375,10 @@ mod tests {
 
     #[test]
     fn a_spin_ends_when_ready_or_when_its_budget_is_spent() {
-        let mut spin = Spin { budget: SPIN_MAX, contended: 0 };
+        let mut spin = Spin {
+            budget: SPIN_MAX,
+            contended: 0,
+        };
         let mut looks = 0;
         let ready = spin.spin(Duration::from_secs(1), || {
             looks += 1;
@@ -1302,22 +1418,42 @@ mod tests {
         let open = scratch("open");
         std::fs::create_dir(&open).unwrap();
         std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o777)).unwrap();
-        assert!(private_dir(&open).unwrap_err().to_string().contains("its mode is 777"));
+        assert!(
+            private_dir(&open)
+                .unwrap_err()
+                .to_string()
+                .contains("its mode is 777")
+        );
 
         let link = scratch("link");
         std::os::unix::fs::symlink(&open, &link).unwrap();
-        assert!(private_dir(&link).unwrap_err().to_string().contains("symbolic link"));
+        assert!(
+            private_dir(&link)
+                .unwrap_err()
+                .to_string()
+                .contains("symbolic link")
+        );
 
         let file = scratch("file");
         std::fs::write(&file, b"").unwrap();
-        assert!(private_dir(&file).unwrap_err().to_string().contains("not a directory"));
+        assert!(
+            private_dir(&file)
+                .unwrap_err()
+                .to_string()
+                .contains("not a directory")
+        );
 
         if effective_uid() == 0 {
             let foreign = scratch("foreign");
             std::fs::DirBuilder::new().create(&foreign).unwrap();
             std::fs::set_permissions(&foreign, std::fs::Permissions::from_mode(0o700)).unwrap();
             std::os::unix::fs::chown(&foreign, Some(4242), None).unwrap();
-            assert!(private_dir(&foreign).unwrap_err().to_string().contains("belongs to uid 4242"));
+            assert!(
+                private_dir(&foreign)
+                    .unwrap_err()
+                    .to_string()
+                    .contains("belongs to uid 4242")
+            );
             std::fs::remove_dir(&foreign).unwrap();
         }
         for p in [&link, &file] {
@@ -1331,7 +1467,13 @@ mod tests {
         let dir = Path::new("/tmp/etcnet-0");
         let max = max_run_id_len(dir);
         assert_eq!(max, 19);
-        let path = format!("{}/{}/{PREFIX_HEAD}{}_{}.event", dir.display(), "x".repeat(max), "x".repeat(max), "9".repeat(39));
+        let path = format!(
+            "{}/{}/{PREFIX_HEAD}{}_{}.event",
+            dir.display(),
+            "x".repeat(max),
+            "x".repeat(max),
+            "9".repeat(39)
+        );
         assert!(path.len() <= 107, "{} bytes", path.len());
     }
 }

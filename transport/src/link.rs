@@ -78,7 +78,10 @@ impl<T: Transport> Lossy<T> {
             .publishes(pace.clock)
             .filter_map(|channel| {
                 let l = link.imperfect(channel)?;
-                let ns = l.delay.saturating_mul(pace.period).saturating_add((l.delay_ms * 1e6) as u64);
+                let ns = l
+                    .delay
+                    .saturating_mul(pace.period)
+                    .saturating_add((l.delay_ms * 1e6) as u64);
                 Some(Wire {
                     channel,
                     losses: Losses::new(link.seed, channel, l),
@@ -90,9 +93,14 @@ impl<T: Transport> Lossy<T> {
                 })
             })
             .collect();
-        Self { inner, clock: pace.clock, wires, events: 0, scratch: Vec::new() }
+        Self {
+            inner,
+            clock: pace.clock,
+            wires,
+            events: 0,
+            scratch: Vec::new(),
+        }
     }
-
 
     fn wire(&mut self, channel: Channel) -> Option<usize> {
         self.wires.iter().position(|w| w.channel == channel)
@@ -128,7 +136,10 @@ impl<T: Transport> Lossy<T> {
 
     /// The next real-time release, if a frame is held.
     fn next_release(&self) -> Option<Time> {
-        self.wires.iter().filter_map(|w| w.held.front().map(|(at, _)| *at)).min()
+        self.wires
+            .iter()
+            .filter_map(|w| w.held.front().map(|(at, _)| *at))
+            .min()
     }
 
     /// The fate of wire `i`'s frame of step `k`, counted.
@@ -151,7 +162,9 @@ impl<T: Transport> Lossy<T> {
     /// Lock-step: the observer's tick of step `k`, after the event frames due by it, announcing
     /// how many event frames were delivered since the last tick.
     fn tick(&mut self, frame: &[u8]) -> Result<(), Error> {
-        let Ok(mut tick) = decode::<Tick>(frame, 0) else { return self.inner.send(Channel::SimClock, frame) };
+        let Ok(mut tick) = decode::<Tick>(frame, 0) else {
+            return self.inner.send(Channel::SimClock, frame);
+        };
         if let Some(i) = self.wire(Channel::Event) {
             self.release(i, tick.k)?;
         }

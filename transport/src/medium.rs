@@ -43,7 +43,12 @@ pub struct Gate<T> {
 
 impl<T: Transport> Gate<T> {
     pub fn new(inner: T) -> Self {
-        Self { inner, held: VecDeque::new(), tick: None, counts: Counts::default() }
+        Self {
+            inner,
+            held: VecDeque::new(),
+            tick: None,
+            counts: Counts::default(),
+        }
     }
 
     /// Event frames waiting for the medium.
@@ -80,7 +85,9 @@ impl<T: Transport> Gate<T> {
                 }
             }
         }
-        let Some(mut frame) = self.tick.take() else { return Ok(()) };
+        let Some(mut frame) = self.tick.take() else {
+            return Ok(());
+        };
         if let Ok(mut tick) = decode::<Tick>(&frame, 0) {
             tick.events = granted as u32;
             encode_into(&tick, &mut frame);
@@ -132,7 +139,12 @@ pub struct Arbiter {
 impl Arbiter {
     /// `capacity` frames per step (`None`: unlimited) under `protocol`.
     pub fn new(protocol: Protocol, capacity: Option<u64>) -> Self {
-        Self { protocol, capacity, next: 0, order: Vec::new() }
+        Self {
+            protocol,
+            capacity,
+            next: 0,
+            order: Vec::new(),
+        }
     }
 
     /// Frames granted to each loop (`grants[i]`, loop `i` of `claims`): every waiting frame when
@@ -143,15 +155,22 @@ impl Arbiter {
         grants.clear();
         grants.extend(claims.iter().map(|c| c.waiting));
         let total: u64 = claims.iter().map(|c| c.waiting as u64).sum();
-        let Some(capacity) = self.capacity.filter(|&c| c < total) else { return };
+        let Some(capacity) = self.capacity.filter(|&c| c < total) else {
+            return;
+        };
         grants.iter_mut().for_each(|g| *g = 0);
         self.order.clear();
         let m = claims.len();
         match self.protocol {
-            Protocol::RoundRobin => self.order.extend((0..m).map(|i| (self.next + i) % m).filter(|&i| claims[i].waiting > 0)),
+            Protocol::RoundRobin => self.order.extend(
+                (0..m)
+                    .map(|i| (self.next + i) % m)
+                    .filter(|&i| claims[i].waiting > 0),
+            ),
             Protocol::Priority => {
                 self.order.extend((0..m).filter(|&i| claims[i].waiting > 0));
-                self.order.sort_by(|&a, &b| claims[b].margin.total_cmp(&claims[a].margin).then(a.cmp(&b)));
+                self.order
+                    .sort_by(|&a, &b| claims[b].margin.total_cmp(&claims[a].margin).then(a.cmp(&b)));
             }
         }
         let mut left = capacity;
@@ -179,8 +198,8 @@ mod consult;
 mod line;
 pub use bus::{Bus, Reserved};
 pub use consult::{AfterGo, Consulted};
-pub(crate) use line::{SLICE, ask, no_go, recv_within};
 pub use line::{GoReceiver, GoSender, MediumLine};
+pub(crate) use line::{SLICE, ask, no_go, recv_within};
 
 #[cfg(test)]
 mod tests;

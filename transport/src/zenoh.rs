@@ -40,8 +40,8 @@ use std::time::{Duration, Instant};
 
 use proto::report::Clock;
 use proto::{Channel, NodeId};
-use zenoh::config::Locator;
 pub use zenoh::config::EndPoint;
+use zenoh::config::Locator;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
@@ -100,7 +100,9 @@ impl Tls {
 pub fn endpoint(s: &str) -> Result<EndPoint, String> {
     let e = EndPoint::from_str(s).map_err(|e| format!("bad Zenoh endpoint {s:?}: {e}"))?;
     if !matches!(e.protocol().as_str(), "tcp" | "tls") {
-        return Err(format!("bad Zenoh endpoint {s:?}: only tcp/<host>:<port> and tls/<host>:<port> are built in"));
+        return Err(format!(
+            "bad Zenoh endpoint {s:?}: only tcp/<host>:<port> and tls/<host>:<port> are built in"
+        ));
     }
     match e.address().as_str().rsplit_once(':') {
         Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => Ok(e),
@@ -118,7 +120,10 @@ pub enum ZenohError {
     #[error("Zenoh: {what} failed: {reason}")]
     Call { what: String, reason: String },
     /// Not every peer was there at the connect timeout.
-    #[error("could not reach {missing} within {timeout:.1?}{}", endpoints_note(silent, answered))]
+    #[error(
+        "could not reach {missing} within {timeout:.1?}{}",
+        endpoints_note(silent, answered)
+    )]
     NotConnected {
         /// The peers and subscriptions still missing, e.g. `plant-node (no token), observer-node
         /// (not subscribed to event)`.
@@ -134,14 +139,23 @@ pub enum ZenohError {
 fn endpoints_note(silent: &[String], answered: &[String]) -> String {
     match (silent.is_empty(), answered.is_empty()) {
         (false, _) => format!(": nothing answered at {}", silent.join(", ")),
-        (true, false) => format!(" (connected to {}: is every node started with the same --run-id?)", answered.join(", ")),
+        (true, false) => format!(
+            " (connected to {}: is every node started with the same --run-id?)",
+            answered.join(", ")
+        ),
         (true, true) => " (no --connect endpoint: the peers must connect to this node)".to_string(),
     }
 }
 
 fn call(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> Error {
     let what = what.into();
-    move |e| ZenohError::Call { what, reason: e.to_string() }.into()
+    move |e| {
+        ZenohError::Call {
+            what,
+            reason: e.to_string(),
+        }
+        .into()
+    }
 }
 
 /// What the callbacks hand to the node's thread.
@@ -197,7 +211,11 @@ pub struct Zenoh {
 
 impl std::fmt::Debug for Zenoh {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Zenoh").field("node", &self.node).field("run_id", &self.run_id).field("present", &self.present).finish()
+        f.debug_struct("Zenoh")
+            .field("node", &self.node)
+            .field("run_id", &self.run_id)
+            .field("present", &self.present)
+            .finish()
     }
 }
 
@@ -212,7 +230,12 @@ fn key(run_id: &str, rest: &str) -> String {
 pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error> {
     let bad = |path: Option<&Path>| {
         let path = path.map(Path::to_path_buf);
-        move |e: zenoh::Error| Error::from(ZenohError::Config { path, reason: e.to_string() })
+        move |e: zenoh::Error| {
+            Error::from(ZenohError::Config {
+                path,
+                reason: e.to_string(),
+            })
+        }
     };
     let mut config = match &options.config {
         Some(path) => Config::from_file(path).map_err(bad(Some(path)))?,
@@ -222,28 +245,47 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
         ("mode", r#""peer""#),
         ("scouting/multicast/enabled", "false"),
         ("open/return_conditions/connect_scouted", "false"),
-        ("connect/retry", r#"{ period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2 }"#),
+        (
+            "connect/retry",
+            r#"{ period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2 }"#,
+        ),
     ] {
         if config.get_json(key).map_err(bad(None))? == "null" {
             config.insert_json5(key, value).map_err(bad(None))?;
         }
     }
-    let list = |eps: &[EndPoint]| serde_json::to_string(&eps.iter().map(ToString::to_string).collect::<Vec<_>>()).expect("strings");
+    let list = |eps: &[EndPoint]| {
+        serde_json::to_string(&eps.iter().map(ToString::to_string).collect::<Vec<_>>()).expect("strings")
+    };
     // A node listens where it is told, nowhere else (Zenoh's default: a random port everywhere).
-    let default_listen = Config::default().get_json("listen/endpoints").map_err(bad(None))?;
+    let default_listen = Config::default()
+        .get_json("listen/endpoints")
+        .map_err(bad(None))?;
     if !options.listen.is_empty() {
-        config.insert_json5("listen/endpoints", &list(&options.listen)).map_err(bad(None))?;
+        config
+            .insert_json5("listen/endpoints", &list(&options.listen))
+            .map_err(bad(None))?;
     } else if config.get_json("listen/endpoints").map_err(bad(None))? == default_listen {
         config.insert_json5("listen/endpoints", "[]").map_err(bad(None))?;
     }
     if !options.connect.is_empty() {
-        config.insert_json5("connect/endpoints", &list(&options.connect)).map_err(bad(None))?;
+        config
+            .insert_json5("connect/endpoints", &list(&options.connect))
+            .map_err(bad(None))?;
     }
     let micros = peer_timeout.as_micros().to_string();
-    config.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close", &micros).map_err(bad(None))?;
+    config
+        .insert_json5(
+            "transport/link/tx/queue/congestion_control/block/wait_before_close",
+            &micros,
+        )
+        .map_err(bad(None))?;
     if let Some(tls) = &options.tls {
         for file in [&tls.ca, &tls.cert, &tls.key] {
-            std::fs::metadata(file).map_err(|e| ZenohError::Config { path: Some(file.clone()), reason: format!("cannot read it: {e}") })?;
+            std::fs::metadata(file).map_err(|e| ZenohError::Config {
+                path: Some(file.clone()),
+                reason: format!("cannot read it: {e}"),
+            })?;
         }
         for (key, value) in tls.keys() {
             config.insert_json5(key, &value).map_err(bad(None))?;
@@ -256,10 +298,15 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
 /// With TLS every endpoint must be `tls/` (a `tcp/` one would let anyone in); without, a `tls/`
 /// endpoint has no credentials to use.
 fn check_protocols(config: &Config, tls: bool) -> Result<(), Error> {
-    for e in ["listen/endpoints", "connect/endpoints"].into_iter().flat_map(|key| configured(config, key)) {
+    for e in ["listen/endpoints", "connect/endpoints"]
+        .into_iter()
+        .flat_map(|key| configured(config, key))
+    {
         let reason = match (tls, e.protocol().as_str() == "tls") {
             (true, false) => format!("endpoint {e}: with TLS every endpoint must be tls/<host>:<port>"),
-            (false, true) => format!("endpoint {e}: a tls/ endpoint needs --tls-ca, --tls-cert and --tls-key"),
+            (false, true) => {
+                format!("endpoint {e}: a tls/ endpoint needs --tls-ca, --tls-cert and --tls-key")
+            }
             _ => continue,
         };
         return Err(ZenohError::Config { path: None, reason }.into());
@@ -269,7 +316,11 @@ fn check_protocols(config: &Config, tls: bool) -> Result<(), Error> {
 
 /// A publisher on `key` that blocks rather than drops a frame and sends it at once (express),
 /// whose subscriber coming and going is handed to `matching`; and whether it has one now.
-fn declare_matched(session: &Session, key: &str, matching: impl Fn(bool) + Send + Sync + 'static) -> Result<(Publisher<'static>, bool), Error> {
+fn declare_matched(
+    session: &Session,
+    key: &str,
+    matching: impl Fn(bool) + Send + Sync + 'static,
+) -> Result<(Publisher<'static>, bool), Error> {
     let publisher = session
         .declare_publisher(key.to_string())
         .congestion_control(CongestionControl::Block)
@@ -282,7 +333,11 @@ fn declare_matched(session: &Session, key: &str, matching: impl Fn(bool) + Send 
         .background()
         .wait()
         .map_err(call(format!("declaring the matching listener of {key}")))?;
-    let matched = publisher.matching_status().wait().map_err(call(format!("the matching status of {key}")))?.matching();
+    let matched = publisher
+        .matching_status()
+        .wait()
+        .map_err(call(format!("the matching status of {key}")))?
+        .matching();
     Ok((publisher, matched))
 }
 
@@ -290,19 +345,33 @@ impl Zenoh {
     /// Opens `node`'s session of run `scope` under `clock`: its publishers (one per link it
     /// sends on), its subscribers, then its liveliness token. A send that cannot get its frame
     /// queued for `peer_timeout` (the peer takes nothing) ends the session with that peer.
-    pub fn open(scope: &RunScope, node: NodeId, clock: Clock, options: &Options, peer_timeout: Duration) -> Result<Self, Error> {
+    pub fn open(
+        scope: &RunScope,
+        node: NodeId,
+        clock: Clock,
+        options: &Options,
+        peer_timeout: Duration,
+    ) -> Result<Self, Error> {
         let config = config(options, peer_timeout)?;
         let connect = configured(&config, "connect/endpoints");
         let run_id = scope.run_id().to_owned();
-        let session = zenoh::open(config).wait().map_err(call(format!("opening the {node} session")))?;
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(call(format!("opening the {node} session")))?;
         let (tx, rx) = mpsc::channel();
         let mut outs = Vec::new();
         for channel in node.publishes(clock) {
             for &to in channel.subscribers() {
                 let k = key(&run_id, &format!("{}/{}", channel.service(), to.name()));
                 let (i, tx) = (outs.len(), tx.clone());
-                let (publisher, matched) = declare_matched(&session, &k, move |m| drop(tx.send(Incoming::Matching(i, m))))?;
-                outs.push(Out { channel, to, publisher, matched });
+                let (publisher, matched) =
+                    declare_matched(&session, &k, move |m| drop(tx.send(Incoming::Matching(i, m))))?;
+                outs.push(Out {
+                    channel,
+                    to,
+                    publisher,
+                    matched,
+                });
             }
         }
         let subscribers = node
@@ -312,7 +381,9 @@ impl Zenoh {
                 let tx = tx.clone();
                 session
                     .declare_subscriber(k.clone())
-                    .callback(move |s| drop(tx.send(Incoming::Frame(channel, s.payload().to_bytes().into_owned()))))
+                    .callback(move |s| {
+                        drop(tx.send(Incoming::Frame(channel, s.payload().to_bytes().into_owned())))
+                    })
                     .wait()
                     .map_err(call(format!("declaring the subscriber {k}")))
             })
@@ -398,8 +469,12 @@ impl Zenoh {
         self.peers
             .iter()
             .filter_map(|&peer| {
-                let unmatched: Vec<&str> =
-                    self.outs.iter().filter(|o| o.to == peer && !o.matched).map(|o| o.channel.service()).collect();
+                let unmatched: Vec<&str> = self
+                    .outs
+                    .iter()
+                    .filter(|o| o.to == peer && !o.matched)
+                    .map(|o| o.channel.service())
+                    .collect();
                 match (self.present.contains(&peer), unmatched.is_empty()) {
                     (false, _) => Some(format!("{peer}")),
                     (true, false) => Some(format!("{peer} (not yet subscribed to {})", unmatched.join(", "))),
@@ -411,7 +486,13 @@ impl Zenoh {
 
     /// The `connect` endpoints with and without an open link, as (answered, silent).
     fn endpoints(&self) -> (Vec<String>, Vec<String>) {
-        let dsts: Vec<Locator> = self.session.info().links().wait().map(|l| l.dst().clone()).collect();
+        let dsts: Vec<Locator> = self
+            .session
+            .info()
+            .links()
+            .wait()
+            .map(|l| l.dst().clone())
+            .collect();
         self.connect.iter().map(ToString::to_string).partition(|e| {
             let e = EndPoint::from_str(e).expect("configured endpoints parse");
             dsts.iter().any(|d| same_place(&e.to_locator(), d))
@@ -438,7 +519,11 @@ fn configured(config: &Config, key: &str) -> Vec<EndPoint> {
 /// Whether two locators are the same protocol at the same socket address (names resolved).
 fn same_place(a: &Locator, b: &Locator) -> bool {
     let addrs = |l: &Locator| -> Vec<SocketAddr> {
-        l.address().as_str().to_socket_addrs().map(Iterator::collect).unwrap_or_default()
+        l.address()
+            .as_str()
+            .to_socket_addrs()
+            .map(Iterator::collect)
+            .unwrap_or_default()
     };
     a.protocol() == b.protocol() && addrs(a).iter().any(|x| addrs(b).contains(x))
 }
@@ -457,7 +542,9 @@ fn close_within(session: &Session, timeout: Duration, who: &str) {
     });
     match closed.recv_timeout(timeout) {
         Ok(()) => drop(closing.join()),
-        Err(_) => tracing::warn!("{who}: the Zenoh session did not close within {timeout:.1?}; left to the process's end"),
+        Err(_) => tracing::warn!(
+            "{who}: the Zenoh session did not close within {timeout:.1?}; left to the process's end"
+        ),
     }
 }
 
@@ -496,10 +583,17 @@ impl crate::Transport for Zenoh {
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         let mut sent = false;
         for out in self.outs.iter().filter(|o| o.channel == channel) {
-            out.publisher.put(frame).wait().map_err(call(format!("sending on {channel} to {}", out.to)))?;
+            out.publisher
+                .put(frame)
+                .wait()
+                .map_err(call(format!("sending on {channel} to {}", out.to)))?;
             sent = true;
         }
-        if sent { Ok(()) } else { Err(Error::NotPublished(channel)) }
+        if sent {
+            Ok(())
+        } else {
+            Err(Error::NotPublished(channel))
+        }
     }
 
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {

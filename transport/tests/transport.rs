@@ -6,8 +6,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use transport::iox2::{
-    Counters, Error, Ports, QUEUE_DEPTH, RunScope, SEND_TIMEOUT, Wait, max_run_id_len, runtime_dir,
-    quiet_iceoryx_logs,
+    Counters, Error, Ports, QUEUE_DEPTH, RunScope, SEND_TIMEOUT, Wait, max_run_id_len, quiet_iceoryx_logs,
+    runtime_dir,
 };
 
 const PEER_TIMEOUT: Duration = Duration::from_secs(10);
@@ -73,10 +73,7 @@ fn recv_timeout_returns_none_after_the_timeout() {
         let start = Instant::now();
         assert_eq!(subscriber.recv_timeout(timeout).unwrap(), None, "{wait:?}");
         let elapsed = start.elapsed();
-        assert!(
-            elapsed >= timeout,
-            "{wait:?}: returned early after {elapsed:?}"
-        );
+        assert!(elapsed >= timeout, "{wait:?}: returned early after {elapsed:?}");
         assert!(
             elapsed < timeout + Duration::from_secs(2),
             "{wait:?}: took {elapsed:?}"
@@ -116,12 +113,8 @@ fn blocked_receiver_is_woken_by_a_sender_in_another_thread() {
 #[test]
 fn runs_with_different_ids_do_not_cross_talk() {
     let scopes = [scope("iso-a"), scope("iso-b")];
-    let transports = scopes
-        .each_ref()
-        .map(|s| Ports::open(s, "node").unwrap());
-    let mut publishers = transports
-        .each_ref()
-        .map(|t| t.publisher("output", 64).unwrap());
+    let transports = scopes.each_ref().map(|s| Ports::open(s, "node").unwrap());
+    let mut publishers = transports.each_ref().map(|t| t.publisher("output", 64).unwrap());
     let mut subscribers = transports
         .each_ref()
         .map(|t| t.subscriber("output", 64, Wait::Blocking).unwrap());
@@ -130,9 +123,7 @@ fn runs_with_different_ids_do_not_cross_talk() {
         publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
         // Each run sees exactly its own subscriber, not the other run's.
         match publisher.wait_for_subscribers(2, Duration::from_millis(100)) {
-            Err(Error::PeersMissing {
-                have: 1, want: 2, ..
-            }) => {}
+            Err(Error::PeersMissing { have: 1, want: 2, .. }) => {}
             other => panic!("run {i}: expected PeersMissing(have 1, want 2), got {other:?}"),
         }
         publisher.send(format!("from run {i}").as_bytes()).unwrap();
@@ -140,10 +131,7 @@ fn runs_with_different_ids_do_not_cross_talk() {
     for (i, subscriber) in subscribers.iter_mut().enumerate() {
         let got = subscriber.recv_timeout(RECV_TIMEOUT).unwrap();
         assert_eq!(got, Some(format!("from run {i}").into_bytes()));
-        assert_eq!(
-            subscriber.recv_timeout(Duration::from_millis(50)).unwrap(),
-            None
-        );
+        assert_eq!(subscriber.recv_timeout(Duration::from_millis(50)).unwrap(), None);
         assert_eq!(subscriber.counters().messages, 1);
     }
     drop((publishers, subscribers, transports));
@@ -163,10 +151,7 @@ fn cleanup_removes_all_leftovers() {
     assert!(subscriber.recv_timeout(RECV_TIMEOUT).unwrap().is_some());
 
     let alive = scope.leftovers();
-    assert!(
-        alive.iter().any(|p| p.starts_with("/dev/shm")),
-        "{alive:#?}"
-    );
+    assert!(alive.iter().any(|p| p.starts_with("/dev/shm")), "{alive:#?}");
     assert!(alive.contains(&scope.root_path()), "{alive:#?}");
 
     drop((publisher, subscriber, t));
@@ -231,10 +216,7 @@ fn oversized_frames_are_errors() {
         }
     );
 
-    assert_eq!(
-        subscriber.recv_timeout(RECV_TIMEOUT).unwrap(),
-        Some(vec![7; 8])
-    );
+    assert_eq!(subscriber.recv_timeout(RECV_TIMEOUT).unwrap(), Some(vec![7; 8]));
     assert_eq!(
         subscriber.try_recv().unwrap(),
         None,
@@ -289,14 +271,7 @@ fn full_queue_blocks_the_sender_then_errors_without_losing_queued_frames() {
 #[test]
 fn run_ids_are_validated() {
     let max = max_run_id_len(&runtime_dir().unwrap());
-    for bad in [
-        "",
-        "a/b",
-        "a b",
-        "ä",
-        "../x",
-        &"x".repeat(max + 1),
-    ] {
+    for bad in ["", "a/b", "a b", "ä", "../x", &"x".repeat(max + 1)] {
         match RunScope::new(bad) {
             Err(e @ Error::BadRunId { .. }) => {
                 assert!(e.to_string().contains(&format!("{bad:?}")), "{e}")
@@ -331,14 +306,7 @@ fn waiting_for_a_missing_publisher_times_out() {
         .wait_for_publisher(Duration::from_millis(100))
         .unwrap_err();
     assert!(
-        matches!(
-            err,
-            Error::PeersMissing {
-                have: 0,
-                want: 1,
-                ..
-            }
-        ),
+        matches!(err, Error::PeersMissing { have: 0, want: 1, .. }),
         "{err:?}"
     );
     assert!(err.to_string().contains("etcnet/output"), "{err}");
@@ -349,12 +317,7 @@ fn waiting_for_a_missing_publisher_times_out() {
 /// Re-executes this test binary, running only [`child_process`] in role `role`.
 fn spawn_child(role: &str, scope: &RunScope) -> Child {
     Command::new(std::env::current_exe().unwrap())
-        .args([
-            "--exact",
-            "child_process",
-            "--nocapture",
-            "--test-threads=1",
-        ])
+        .args(["--exact", "child_process", "--nocapture", "--test-threads=1"])
         .env(CHILD_ENV, format!("{role}:{}", scope.run_id()))
         .stdout(Stdio::null()) // the harness chatter; panics go to stderr
         .spawn()
@@ -415,11 +378,7 @@ fn cross_process_ping_pong() {
             .recv_timeout(RECV_TIMEOUT)
             .unwrap()
             .expect("pong within timeout");
-        assert_eq!(
-            pong,
-            ping.iter().rev().copied().collect::<Vec<_>>(),
-            "round {i}"
-        );
+        assert_eq!(pong, ping.iter().rev().copied().collect::<Vec<_>>(), "round {i}");
     }
     assert!(child.wait().unwrap().success(), "child failed");
     assert_eq!(pings.counters(), pongs.counters());
@@ -481,7 +440,11 @@ fn the_first_frame_after_a_simultaneous_start_always_arrives() {
         let t = Ports::open(&scope, "pub").unwrap();
         let mut publisher = t.publisher("x", 64).unwrap();
         publisher.wait_for_subscribers(1, second).unwrap();
-        assert_eq!(publisher.send(b"first").unwrap(), 1, "start {i}: the frame reached no subscriber");
+        assert_eq!(
+            publisher.send(b"first").unwrap(),
+            1,
+            "start {i}: the frame reached no subscriber"
+        );
         let got = subscriber.join().unwrap();
         assert_eq!(got.as_deref(), Some(&b"first"[..]), "start {i}");
         drop((publisher, t));

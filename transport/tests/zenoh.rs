@@ -15,9 +15,20 @@ const WAIT: Duration = Duration::from_secs(30);
 /// `node`'s options at `127.<net>.<pid>.<1..3>`: each listens, and connects to the earlier ones.
 fn options(net: u8, node: NodeId) -> Options {
     let pid = (std::process::id() % 250) as u8;
-    let at = |n: NodeId| EndPoint::from_str(&format!("tcp/127.{net}.{pid}.{}:7447", 1 + NodeId::ALL.iter().position(|&m| m == n).unwrap())).unwrap();
+    let at = |n: NodeId| {
+        EndPoint::from_str(&format!(
+            "tcp/127.{net}.{pid}.{}:7447",
+            1 + NodeId::ALL.iter().position(|&m| m == n).unwrap()
+        ))
+        .unwrap()
+    };
     let i = NodeId::ALL.iter().position(|&m| m == node).unwrap();
-    Options { listen: vec![at(node)], connect: NodeId::ALL[..i].iter().map(|&n| at(n)).collect(), config: None, tls: None }
+    Options {
+        listen: vec![at(node)],
+        connect: NodeId::ALL[..i].iter().map(|&n| at(n)).collect(),
+        config: None,
+        tls: None,
+    }
 }
 
 /// The three transports of run `id`, connected, opened controller first.
@@ -28,7 +39,14 @@ fn three(net: u8, id: &str) -> Vec<Zenoh> {
         .map(|node| {
             let scope = scope.clone();
             thread::spawn(move || {
-                let mut t = Zenoh::open(&scope, node, Clock::Lockstep, &options(net, node), Duration::from_secs(1)).unwrap();
+                let mut t = Zenoh::open(
+                    &scope,
+                    node,
+                    Clock::Lockstep,
+                    &options(net, node),
+                    Duration::from_secs(1),
+                )
+                .unwrap();
                 t.connect(WAIT, &|| false).unwrap();
                 t
             })
@@ -54,7 +72,9 @@ fn recv(t: &mut Zenoh) -> (Channel, Vec<u8>) {
 #[test]
 fn frames_reach_every_subscriber_of_their_channel_in_order() {
     let mut ts = three(61, "zt-order");
-    let [plant, observer, controller] = &mut ts[..] else { unreachable!() };
+    let [plant, observer, controller] = &mut ts[..] else {
+        unreachable!()
+    };
     plant.send(Channel::Output, b"y0").unwrap();
     assert_eq!(recv(observer), (Channel::Output, b"y0".to_vec()));
     controller.send(Channel::Control, b"u0").unwrap();
@@ -67,7 +87,10 @@ fn frames_reach_every_subscriber_of_their_channel_in_order() {
     observer.send(Channel::SimClock, b"t0").unwrap();
     assert_eq!(recv(controller), (Channel::Event, b"e0".to_vec()));
     assert_eq!(recv(controller), (Channel::SimClock, b"t0".to_vec()));
-    assert!(matches!(plant.send(Channel::Event, b"x"), Err(transport::Error::NotPublished(Channel::Event))));
+    assert!(matches!(
+        plant.send(Channel::Event, b"x"),
+        Err(transport::Error::NotPublished(Channel::Event))
+    ));
 }
 
 #[test]
@@ -93,5 +116,8 @@ fn linger_ends_once_the_subscribers_have_left() {
     }
     let start = Instant::now();
     controller.linger(WAIT);
-    assert!(start.elapsed() < WAIT, "linger ran to its timeout with no subscriber left");
+    assert!(
+        start.elapsed() < WAIT,
+        "linger ran to its timeout with no subscriber left"
+    );
 }

@@ -26,12 +26,21 @@ pub struct Line {
 
 impl Line {
     /// The iceoryx2 node `name` in `scope`, publishing on `out` and subscribing to `input`.
-    pub fn open(scope: &RunScope, name: &str, out: MediumChannel, input: MediumChannel) -> Result<Self, Error> {
+    pub fn open(
+        scope: &RunScope,
+        name: &str,
+        out: MediumChannel,
+        input: MediumChannel,
+    ) -> Result<Self, Error> {
         let mut ports = Ports::open(scope, name)?;
         ports.set_service_settings(ServiceSettings::RUN);
         let out = ports.publisher(out.service(), MAX_LEN)?;
         let input = ports.subscriber(input.service(), MAX_LEN, Wait::Blocking)?;
-        Ok(Self { out, input, _ports: ports })
+        Ok(Self {
+            out,
+            input,
+            _ports: ports,
+        })
     }
 }
 
@@ -40,7 +49,8 @@ impl MediumLine for Line {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let until = Instant::now() + timeout;
         self.out.connect(1, timeout, stop)?;
-        self.input.connect(until.saturating_duration_since(Instant::now()), stop)
+        self.input
+            .connect(until.saturating_duration_since(Instant::now()), stop)
     }
 
     fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
@@ -71,7 +81,11 @@ impl Switchboard {
 
     /// The next frame from any line, with the line's index, waiting at most `timeout`; `None`
     /// once it has passed, [`Error::Stopped`] once `stop` says so.
-    pub fn recv(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<(usize, Vec<u8>)>, Error> {
+    pub fn recv(
+        &mut self,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<(usize, Vec<u8>)>, Error> {
         let until = Instant::now() + timeout;
         loop {
             if stop() {
@@ -90,7 +104,8 @@ impl Switchboard {
             if left.is_zero() {
                 return Ok(None);
             }
-            super::ppoll(&mut self.fds, left.min(SLICE)).map_err(|e| super::iox_err("wait", "the medium's lines", e))?;
+            super::ppoll(&mut self.fds, left.min(SLICE))
+                .map_err(|e| super::iox_err("wait", "the medium's lines", e))?;
         }
     }
 
@@ -134,8 +149,10 @@ impl GoReceiver for GoWait {
         let until = Instant::now() + timeout;
         self.input.connect(timeout, stop)?;
         let input = &mut self.input;
-        recv_within(until.saturating_duration_since(Instant::now()), stop, |slice| input.recv_timeout(slice))?
-            .ok_or_else(|| no_go(timeout))
+        recv_within(until.saturating_duration_since(Instant::now()), stop, |slice| {
+            input.recv_timeout(slice)
+        })?
+        .ok_or_else(|| no_go(timeout))
     }
 }
 

@@ -28,7 +28,12 @@ impl Monitor {
     /// Attaches to service `etcnet/<service>` of `scope` once it exists and has a publisher,
     /// waiting at most `timeout` ([`Error::PeersMissing`]); `stop` ends the wait
     /// ([`Error::Stopped`]). It never creates the service.
-    pub fn attach(scope: &RunScope, service: &str, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Self, Error> {
+    pub fn attach(
+        scope: &RunScope,
+        service: &str,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Self, Error> {
         let mut ports = Ports::open(scope, MONITOR_PORT)?;
         ports.set_service_settings(super::ServiceSettings::RUN);
         let full = format!("{SERVICE_NAMESPACE}/{service}");
@@ -42,7 +47,8 @@ impl Monitor {
                     Err(e) => why = e.to_string(),
                 }
             }
-            data.as_ref().is_some_and(|d| d.dynamic_config().number_of_publishers() > 0)
+            data.as_ref()
+                .is_some_and(|d| d.dynamic_config().number_of_publishers() > 0)
         });
         match (found, data) {
             (Ok(()), Some(data)) => {
@@ -53,12 +59,22 @@ impl Monitor {
                     .buffer_size(QUEUE_DEPTH)
                     .create()
                     .map_err(|e| iox_err("create subscriber", &full, e))?;
-                port.update_connections().map_err(|e| iox_err("connect to publishers", &full, e))?;
-                Ok(Self { port, data, service: full, _ports: ports })
+                port.update_connections()
+                    .map_err(|e| iox_err("connect to publishers", &full, e))?;
+                Ok(Self {
+                    port,
+                    data,
+                    service: full,
+                    _ports: ports,
+                })
             }
             (Err(Some(e)), _) => Err(e),
             (_, data) => Err(Error::PeersMissing {
-                service: if data.is_some() { full } else { format!("{full} ({why})") },
+                service: if data.is_some() {
+                    full
+                } else {
+                    format!("{full} ({why})")
+                },
                 peers: "publishers",
                 have: 0,
                 want: 1,
@@ -79,7 +95,10 @@ impl Monitor {
 
     /// The next queued frame, if any.
     pub fn try_recv(&mut self) -> Result<Option<Vec<u8>>, Error> {
-        let sample = self.port.receive().map_err(|e| iox_err("receive", &self.service, e))?;
+        let sample = self
+            .port
+            .receive()
+            .map_err(|e| iox_err("receive", &self.service, e))?;
         Ok(sample.map(|s| s.payload().to_vec()))
     }
 

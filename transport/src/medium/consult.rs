@@ -10,9 +10,9 @@ use std::cell::Cell;
 use std::rc::Rc;
 use std::time::Duration;
 
+use proto::Channel;
 use proto::codec::{decode, frame_step};
 use proto::medium::{Go, Grant, MediumCount, Overflow, Request};
-use proto::Channel;
 
 use super::{Gate, GoReceiver, MediumLine, ask};
 use crate::{Error, Transport};
@@ -42,14 +42,33 @@ impl<T: Transport, L: MediumLine> Consulted<T, L> {
         timeout: Duration,
         stop: fn() -> bool,
     ) -> Self {
-        Self { gate: Gate::new(inner), line, margin, overflow, timeout, stop, frame: Vec::new() }
+        Self {
+            gate: Gate::new(inner),
+            line,
+            margin,
+            overflow,
+            timeout,
+            stop,
+            frame: Vec::new(),
+        }
     }
 
     /// Asks the arbiter about step `k` and waits for its word.
     fn arbitrate(&mut self, k: u64) -> Result<usize, Error> {
         let waiting = u32::try_from(self.gate.waiting()).unwrap_or(u32::MAX);
-        let request = Request { k, waiting, margin: self.margin.get() };
-        let grant: Grant = ask(&mut self.line, &mut self.frame, &request, "grant", (self.timeout, &self.stop), |g: &Grant| g.k)?;
+        let request = Request {
+            k,
+            waiting,
+            margin: self.margin.get(),
+        };
+        let grant: Grant = ask(
+            &mut self.line,
+            &mut self.frame,
+            &request,
+            "grant",
+            (self.timeout, &self.stop),
+            |g: &Grant| g.k,
+        )?;
         Ok(grant.frames as usize)
     }
 }
@@ -75,7 +94,13 @@ impl<T: Transport, L: MediumLine> Transport for Consulted<T, L> {
         self.gate.count_into(report);
         let c = self.gate.counts();
         let held = self.gate.waiting() as u64;
-        report.medium = Some(MediumCount { offered: c.offered, delivered: c.delivered, dropped: c.dropped, delayed: c.delayed, held });
+        report.medium = Some(MediumCount {
+            offered: c.offered,
+            delivered: c.delivered,
+            dropped: c.dropped,
+            delayed: c.delayed,
+            held,
+        });
     }
 
     crate::forward!(gate: try_recv, wait, close_inputs, linger);
@@ -101,7 +126,9 @@ impl<T: Transport, G: GoReceiver> Transport for AfterGo<T, G> {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         self.inner.connect(timeout, stop)?;
         let frame = self.go.wait(timeout, stop)?;
-        decode::<Go>(&frame, 0).map(drop).map_err(|e| Error::Medium(format!("the fleet's go: {e}")))
+        decode::<Go>(&frame, 0)
+            .map(drop)
+            .map_err(|e| Error::Medium(format!("the fleet's go: {e}")))
     }
 
     crate::forward!(inner: send, try_recv, wait, close_inputs, linger, count_into);

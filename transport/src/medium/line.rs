@@ -105,7 +105,9 @@ pub(crate) fn ask<M: Message>(
     encode_into(request, frame);
     line.send(frame)?;
     let lost = |why: String| Error::Medium(format!("step {k}: {why}"));
-    let answer = line.recv(timeout, stop)?.ok_or_else(|| lost(format!("no {what} from the fleet's arbiter within {timeout:?}")))?;
+    let answer = line
+        .recv(timeout, stop)?
+        .ok_or_else(|| lost(format!("no {what} from the fleet's arbiter within {timeout:?}")))?;
     let answer: M = decode(&answer, 0).map_err(|e| lost(format!("the arbiter's frame: {e}")))?;
     match step(&answer) {
         at if at == k => Ok(answer),
@@ -115,5 +117,7 @@ pub(crate) fn ask<M: Message>(
 
 /// A fleet's go that did not come within `timeout`.
 pub(crate) fn no_go(timeout: Duration) -> Error {
-    Error::Medium(format!("no go from the fleet within {timeout:?} (its other loops did not all come up)"))
+    Error::Medium(format!(
+        "no go from the fleet within {timeout:?} (its other loops did not all come up)"
+    ))
 }
