@@ -61,6 +61,11 @@ use iceoryx2::port::{BackpressureAction, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+pub use crate::Error;
+use crate::scope::effective_uid;
+pub use crate::scope::{RUNTIME_DIR_VAR, RunScope, max_run_id_len, private_dir, runtime_dir};
+pub use crate::wait::{BUSY_SPIN, SPIN_MAX, SPIN_MIN, Wait};
+
 mod line;
 mod monitor;
 pub use line::{GoSend, GoWait, Line, Switchboard};
@@ -71,171 +76,18 @@ pub const QUEUE_DEPTH: usize = 64;
 /// How long [`Publisher::send`] waits by default for space in a full subscriber queue before
 /// it returns [`Error::SubscriberStalled`] ([`Ports::set_send_timeout`] changes it).
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(1);
-/// [`Wait::BusyPoll`] spins this long per call, then yields the CPU between polls (on a
-/// 2-core machine pure spinning could starve the very peer it waits for).
-pub const BUSY_SPIN: Duration = Duration::from_micros(100);
 /// Maximum number of subscribers per service.
 pub const MAX_SUBSCRIBERS: usize = 4;
 /// The port name of a [`Monitor`]'s subscriber, by which publishers tell it from their peers.
 pub const MONITOR_PORT: &str = "etcnet-monitor";
 /// Maximum number of publishers per service.
 pub const MAX_PUBLISHERS: usize = 2;
-/// The environment variable that sets the private runtime directory (see [`runtime_dir`]).
-pub const RUNTIME_DIR_VAR: &str = "ETCNET_RUNTIME_DIR";
 
-/// The user's private runtime directory, under which every run has its iceoryx2 root path
-/// (`<dir>/<run id>/`) and its launcher files: `$ETCNET_RUNTIME_DIR` if set, else
-/// `/tmp/etcnet-<uid>`. Created `0700` if missing; refused (naming the path and why) unless it
-/// is a real directory (not a symlink), owned by this user and closed to everyone else, so that
-/// another local user can neither plant it nor read, rename or remove what a run keeps there.
-pub fn runtime_dir() -> Result<PathBuf, Error> {
-    let dir = match std::env::var_os(RUNTIME_DIR_VAR) {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(format!("/tmp/etcnet-{}", effective_uid())),
-    };
-    private_dir(&dir)?;
-    Ok(dir)
-}
-
-fn effective_uid() -> u32 {
-    // SAFETY: geteuid has no preconditions and cannot fail.
-    unsafe { libc::geteuid() }
-}
-
-/// Creates `dir` (mode `0700`) if missing, then checks that it is safe to keep a run's files in.
-pub fn private_dir(dir: &Path) -> Result<(), Error> {
-    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
-    let unsafe_dir = |why: String| Error::UnsafeDir {
-        path: dir.to_owned(),
-        why,
-    };
-    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
-        Ok(()) => {}
-        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
-        Err(e) => return Err(unsafe_dir(format!("cannot create it: {e}"))),
-    }
-    let m = std::fs::symlink_metadata(dir).map_err(|e| unsafe_dir(format!("cannot look at it: {e}")))?;
-    if m.file_type().is_symlink() {
-        return Err(unsafe_dir("it is a symbolic link".into()));
-    }
-    if !m.is_dir() {
-        return Err(unsafe_dir("it is not a directory".into()));
-    }
-    if m.uid() != effective_uid() {
-        return Err(unsafe_dir(format!(
-            "it belongs to uid {}, not to this user (uid {})",
-            m.uid(),
-            effective_uid()
-        )));
-    }
-    let mode = m.permissions().mode() & 0o777;
-    if mode & 0o077 != 0 {
-        return Err(unsafe_dir(format!(
-            "its mode is {mode:o}: others may use it (expected 700)"
-        )));
-    }
-    Ok(())
-}
-
-/// The longest run id whose iceoryx2 files fit under `dir`. iceoryx2 puts each wake-up
-/// listener's Unix datagram socket at `<root_path><prefix><port id, up to 39 digits>.event`, and
-/// a socket path must fit in `sun_path` (108 bytes including the NUL); the root path
-/// (`<dir>/<run id>/`) and the prefix both hold the run id.
-pub fn max_run_id_len(dir: &Path) -> usize {
-    let fixed =
-        dir.as_os_str().len() + "/".len() + "/".len() + PREFIX_HEAD.len() + "_".len() + 39 + ".event".len();
-    107usize.saturating_sub(fixed) / 2
-}
-
-const PREFIX_HEAD: &str = "etcnet_";
 const SHM_DIR: &str = "/dev/shm";
 const SERVICE_NAMESPACE: &str = "etcnet";
 /// How often a connecting port looks at its service's peer counts again: iceoryx2 0.10 has no
 /// notification for a port that connects, so start-up waits on a WaitSet interval.
 const CONNECT_INTERVAL: Duration = Duration::from_millis(1);
-
-/// Everything that can go wrong in this crate. Messages name the run, node or service
-/// involved and the reason.
-#[derive(Debug, thiserror::Error)]
-pub enum Error {
-    /// A run id outside `[A-Za-z0-9_-]{1,max}`.
-    #[error("bad run id {id:?}: expected 1 to {max} characters from [A-Za-z0-9_-]")]
-    BadRunId { id: String, max: usize },
-    /// The runtime directory is not safe to keep a run's files in ([`runtime_dir`]).
-    #[error("runtime directory {path:?}: {why}")]
-    UnsafeDir { path: PathBuf, why: String },
-    /// A node or service name that iceoryx2 rejects.
-    #[error("bad {kind} name {name:?}: {reason}")]
-    BadName {
-        /// `"node"` or `"service"`.
-        kind: &'static str,
-        /// The name as given.
-        name: String,
-        /// Why iceoryx2 rejected it.
-        reason: String,
-    },
-    /// An iceoryx2 call failed.
-    #[error("{what} failed for {subject:?}: {reason}")]
-    Iceoryx {
-        /// The operation, e.g. `"open service"`, `"create publisher"`, `"receive"`.
-        what: &'static str,
-        /// The node or service concerned.
-        subject: String,
-        /// The iceoryx2 error.
-        reason: String,
-    },
-    /// A frame longer than the `max_len` of the port.
-    #[error("service {service:?}: frame of {len} bytes exceeds max_len {max_len}")]
-    FrameTooLong {
-        /// The service concerned.
-        service: String,
-        /// Length of the frame.
-        len: usize,
-        /// The port's limit.
-        max_len: usize,
-    },
-    /// Not enough peers connected within the timeout.
-    #[error("service {service:?}: only {have} of {want} {peers} connected within {timeout:?}")]
-    PeersMissing {
-        /// The service concerned.
-        service: String,
-        /// What was counted: `"subscribers"`, `"wake-up listeners"` or `"publishers"`.
-        peers: &'static str,
-        /// How many were connected at the deadline.
-        have: usize,
-        /// How many were wanted.
-        want: usize,
-        /// The timeout that expired.
-        timeout: Duration,
-    },
-    /// A node sent on a channel it does not publish (see `proto::topology`).
-    #[error("this node does not publish on channel {0}")]
-    NotPublished(Channel),
-    /// The service already has all the publishers it admits (a run's channel has one: a node
-    /// started twice, or another process publishing into the run).
-    #[error(
-        "service {service:?} already has its {max} publisher(s): is this node already running in this run, or another process publishing into it?"
-    )]
-    PublisherTaken { service: String, max: usize },
-    /// A fleet's medium failed the observer: its arbiter did not answer, or out of step.
-    #[error("the medium: {0}")]
-    Medium(String),
-    /// A stop signal arrived while waiting.
-    #[error("stopped by a signal")]
-    Stopped,
-    /// The Zenoh backend failed.
-    #[error(transparent)]
-    Zenoh(#[from] crate::zenoh::ZenohError),
-    /// A subscriber's queue stayed full for [`SEND_TIMEOUT`]: the frame was not delivered to
-    /// it (other subscribers got it). The subscriber is probably hung or dead.
-    #[error(
-        "service {service:?}: a subscriber's queue stayed full for {SEND_TIMEOUT:?}, frame not delivered to it (peer hung or dead?)"
-    )]
-    SubscriberStalled {
-        /// The service concerned.
-        service: String,
-    },
-}
 
 fn service_name(name: &str) -> Result<ServiceName, Error> {
     ServiceName::new(name).map_err(|e| Error::BadName {
@@ -259,68 +111,8 @@ pub fn quiet_iceoryx_logs() {
     set_log_level_from_env_or(LogLevel::Warn);
 }
 
-/// One run: the isolation domain shared by all processes of that run.
-///
-/// All iceoryx2 files of the run carry the prefix [`RunScope::prefix`] (in `/dev/shm`) or
-/// live under [`RunScope::root_path`], so runs with different ids never see each other.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RunScope {
-    run_id: String,
-    /// The user's private runtime directory ([`runtime_dir`]).
-    dir: PathBuf,
-}
-
+/// What a [`RunScope`] means to iceoryx2: the run's config, its live nodes, and its files.
 impl RunScope {
-    /// Scope for `run_id` in the user's [`runtime_dir`]. The id must match
-    /// `[A-Za-z0-9_-]{1,max}` ([`max_run_id_len`]; 19 in `/tmp/etcnet-0`), else
-    /// [`Error::BadRunId`].
-    pub fn new(run_id: &str) -> Result<Self, Error> {
-        let dir = runtime_dir()?;
-        let max = max_run_id_len(&dir);
-        let valid = (1..=max).contains(&run_id.len())
-            && run_id
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
-        if !valid {
-            return Err(Error::BadRunId {
-                id: run_id.to_owned(),
-                max,
-            });
-        }
-        Ok(Self {
-            run_id: run_id.to_owned(),
-            dir,
-        })
-    }
-
-    /// The longest run id in this scope's runtime directory.
-    pub fn max_run_id_len(&self) -> usize {
-        max_run_id_len(&self.dir)
-    }
-
-    /// A private directory of the run's own for files beside iceoryx2's (the launcher's
-    /// reports): `<runtime dir>/<run id>.run/`, created `0700`.
-    pub fn files_dir(&self) -> Result<PathBuf, Error> {
-        let dir = self.dir.join(format!("{}.run", self.run_id));
-        private_dir(&dir)?;
-        Ok(dir)
-    }
-
-    /// The run id.
-    pub fn run_id(&self) -> &str {
-        &self.run_id
-    }
-
-    /// File-name prefix of all the run's iceoryx2 resources: `etcnet_<run_id>_`.
-    pub fn prefix(&self) -> String {
-        format!("{PREFIX_HEAD}{}_", self.run_id)
-    }
-
-    /// The run's iceoryx2 root directory: `<runtime dir>/<run_id>/`.
-    pub fn root_path(&self) -> PathBuf {
-        self.dir.join(&self.run_id)
-    }
-
     /// The iceoryx2 config of this run: iceoryx2 defaults (no config file is read), with
     /// `global.prefix` = [`RunScope::prefix`] and `global.root_path` = [`RunScope::root_path`].
     pub fn config(&self) -> Config {
@@ -404,7 +196,7 @@ impl RunScope {
             ignore_not_found(std::fs::remove_file(path))?;
         }
         ignore_not_found(std::fs::remove_dir_all(&root))?;
-        tracing::debug!(run_id = %self.run_id, removed = found.len(), "iceoryx2 leftovers removed");
+        tracing::debug!(run_id = %self.run_id(), removed = found.len(), "iceoryx2 leftovers removed");
         Ok(found.len())
     }
 }
@@ -434,59 +226,6 @@ fn ignore_not_found(result: io::Result<()>) -> io::Result<()> {
         other => other,
     }
 }
-
-/// How a node (or a [`Subscriber`]) waits for its next frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Wait {
-    /// Sleep on the wake-up listeners (costs a kernel wake-up, frees the core).
-    Blocking,
-    /// Poll the queues: spin for [`BUSY_SPIN`], then poll with `yield_now` in between
-    /// (lowest latency while it has a core of its own, burns it).
-    BusyPoll,
-    /// Poll for a budget, yielding between looks (so that a peer sharing the core runs), then sleep
-    /// as [`Wait::Blocking`] does. The budget adapts between [`SPIN_MIN`] and [`SPIN_MAX`]: it
-    /// grows toward twice any wait up to [`SPIN_MAX`], caught spinning or not (a peer that slept
-    /// once is slow once), and halves after a longer one.
-    Adaptive,
-}
-
-impl Wait {
-    pub const ALL: [Wait; 3] = [Wait::Blocking, Wait::BusyPoll, Wait::Adaptive];
-    /// The nodes' wait unless told otherwise: the fastest lock-step step on two cores and three
-    /// nodes, and in real time, whose waits are long, a sleep after a spin of [`SPIN_MIN`]
-    /// (`etcnet bench`, BENCHMARKS.md).
-    pub const DEFAULT: Wait = Wait::Adaptive;
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Wait::Blocking => "blocking",
-            Wait::BusyPoll => "busy-poll",
-            Wait::Adaptive => "adaptive",
-        }
-    }
-}
-
-impl std::fmt::Display for Wait {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl std::str::FromStr for Wait {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Wait::ALL
-            .into_iter()
-            .find(|w| w.as_str() == s)
-            .ok_or_else(|| format!("unknown wait `{s}` (expected blocking, busy-poll or adaptive)"))
-    }
-}
-
-/// The shortest spin of [`Wait::Adaptive`].
-pub const SPIN_MIN: Duration = Duration::from_micros(1);
-/// The longest spin of [`Wait::Adaptive`]: a few times a kernel wake-up on this kind of machine
-/// (4-40 us), so that a frame a sleeping peer is slow to send is still caught spinning.
-pub const SPIN_MAX: Duration = Duration::from_micros(200);
 
 /// A yield that takes longer than this gave the core to a process that is not a node of the
 /// run (a node runs a step in microseconds, then waits): the cores are contended.
@@ -1302,7 +1041,6 @@ impl crate::Transport for Iox2 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::os::unix::fs::PermissionsExt;
 
     #[test]
     fn the_spin_budget_grows_to_cover_short_waits_and_halves_after_long_ones() {
@@ -1396,84 +1134,5 @@ mod tests {
         // Were the budget not to end it, this would spin for an hour.
         spin.budget = SPIN_MIN;
         assert!(!spin.spin(Duration::from_secs(3600), || Ok(false)).unwrap());
-    }
-
-    fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("etcnet-priv-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        let _ = std::fs::remove_file(&d);
-        d
-    }
-
-    #[test]
-    fn a_missing_runtime_dir_is_made_private() {
-        let d = scratch("new");
-        private_dir(&d).unwrap();
-        assert_eq!(std::fs::metadata(&d).unwrap().permissions().mode() & 0o777, 0o700);
-        std::fs::remove_dir(&d).unwrap();
-    }
-
-    #[test]
-    fn a_planted_open_foreign_or_linked_runtime_dir_is_refused() {
-        let open = scratch("open");
-        std::fs::create_dir(&open).unwrap();
-        std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o777)).unwrap();
-        assert!(
-            private_dir(&open)
-                .unwrap_err()
-                .to_string()
-                .contains("its mode is 777")
-        );
-
-        let link = scratch("link");
-        std::os::unix::fs::symlink(&open, &link).unwrap();
-        assert!(
-            private_dir(&link)
-                .unwrap_err()
-                .to_string()
-                .contains("symbolic link")
-        );
-
-        let file = scratch("file");
-        std::fs::write(&file, b"").unwrap();
-        assert!(
-            private_dir(&file)
-                .unwrap_err()
-                .to_string()
-                .contains("not a directory")
-        );
-
-        if effective_uid() == 0 {
-            let foreign = scratch("foreign");
-            std::fs::DirBuilder::new().create(&foreign).unwrap();
-            std::fs::set_permissions(&foreign, std::fs::Permissions::from_mode(0o700)).unwrap();
-            std::os::unix::fs::chown(&foreign, Some(4242), None).unwrap();
-            assert!(
-                private_dir(&foreign)
-                    .unwrap_err()
-                    .to_string()
-                    .contains("belongs to uid 4242")
-            );
-            std::fs::remove_dir(&foreign).unwrap();
-        }
-        for p in [&link, &file] {
-            std::fs::remove_file(p).unwrap();
-        }
-        std::fs::remove_dir(&open).unwrap();
-    }
-
-    #[test]
-    fn the_longest_run_id_fits_the_socket_path() {
-        let dir = Path::new("/tmp/etcnet-0");
-        let max = max_run_id_len(dir);
-        assert_eq!(max, 19);
-        let path = format!(
-            "{}/{}/{PREFIX_HEAD}{}_{}.event",
-            dir.display(),
-            "x".repeat(max),
-            "x".repeat(max),
-            "9".repeat(39)
-        );
-        assert!(path.len() <= 107, "{} bytes", path.len());
     }
 }

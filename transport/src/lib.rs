@@ -49,18 +49,24 @@ macro_rules! forward {
 pub(crate) use forward;
 
 pub mod endpoint;
+mod error;
 pub mod iox2;
 pub mod link;
 pub mod medium;
 pub mod memory;
+pub mod scope;
 pub mod tap;
+pub mod wait;
 pub mod zenoh;
 
 use std::time::Duration;
 
 use proto::Channel;
 
-pub use iox2::{Error, RunScope, Wait, quiet_iceoryx_logs};
+pub use error::Error;
+pub use iox2::quiet_iceoryx_logs;
+pub use scope::RunScope;
+pub use wait::Wait;
 
 /// One node's attachment to its run's channels. A backend is opened for one node, and its
 /// channels are that node's in the topology (`proto::topology`): it publishes and subscribes
