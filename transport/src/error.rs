@@ -1,10 +1,13 @@
-//! The crate's one error type, [`Error`], for its backend-agnostic parts and its backends alike.
+//! The crate's one error type, [`Error`]: the variants of its backend-agnostic parts, and, behind
+//! each backend's cargo feature, the variants that backend adds.
 
 use std::path::PathBuf;
+#[cfg(feature = "iceoryx2")]
 use std::time::Duration;
 
 use proto::Channel;
 
+#[cfg(feature = "iceoryx2")]
 use crate::iox2::SEND_TIMEOUT;
 
 /// Everything that can go wrong in this crate. Messages name the run, node or service
@@ -19,6 +22,7 @@ pub enum Error {
     #[error("runtime directory {path:?}: {why}")]
     UnsafeDir { path: PathBuf, why: String },
     /// A node or service name that iceoryx2 rejects.
+    #[cfg(feature = "iceoryx2")]
     #[error("bad {kind} name {name:?}: {reason}")]
     BadName {
         /// `"node"` or `"service"`.
@@ -29,6 +33,7 @@ pub enum Error {
         reason: String,
     },
     /// An iceoryx2 call failed.
+    #[cfg(feature = "iceoryx2")]
     #[error("{what} failed for {subject:?}: {reason}")]
     Iceoryx {
         /// The operation, e.g. `"open service"`, `"create publisher"`, `"receive"`.
@@ -39,6 +44,7 @@ pub enum Error {
         reason: String,
     },
     /// A frame longer than the `max_len` of the port.
+    #[cfg(feature = "iceoryx2")]
     #[error("service {service:?}: frame of {len} bytes exceeds max_len {max_len}")]
     FrameTooLong {
         /// The service concerned.
@@ -49,6 +55,7 @@ pub enum Error {
         max_len: usize,
     },
     /// Not enough peers connected within the timeout.
+    #[cfg(feature = "iceoryx2")]
     #[error("service {service:?}: only {have} of {want} {peers} connected within {timeout:?}")]
     PeersMissing {
         /// The service concerned.
@@ -67,6 +74,7 @@ pub enum Error {
     NotPublished(Channel),
     /// The service already has all the publishers it admits (a run's channel has one: a node
     /// started twice, or another process publishing into the run).
+    #[cfg(feature = "iceoryx2")]
     #[error(
         "service {service:?} already has its {max} publisher(s): is this node already running in this run, or another process publishing into it?"
     )]
@@ -78,10 +86,12 @@ pub enum Error {
     #[error("stopped by a signal")]
     Stopped,
     /// The Zenoh backend failed.
+    #[cfg(feature = "zenoh")]
     #[error(transparent)]
     Zenoh(#[from] crate::zenoh::ZenohError),
     /// A subscriber's queue stayed full for [`SEND_TIMEOUT`]: the frame was not delivered to
     /// it (other subscribers got it). The subscriber is probably hung or dead.
+    #[cfg(feature = "iceoryx2")]
     #[error(
         "service {service:?}: a subscriber's queue stayed full for {SEND_TIMEOUT:?}, frame not delivered to it (peer hung or dead?)"
     )]

@@ -1,10 +1,22 @@
 //! How etcnet nodes move frames: one [`Transport`] trait (publish and subscribe by channel, send
 //! bytes, receive, wait with a deadline), its backends side by side ([`memory`] for the
-//! in-process simulator, [`iox2`] for processes on one host, [`zenoh`] for processes on any
+//! in-process simulator, `iox2` for processes on one host, `zenoh` for processes on any
 //! hosts), [`link`], the link model that decorates any of them (loss and delay), [`medium`], the
 //! medium a fleet's loops share, and
 //! [`endpoint`], the one shell loop that joins any node's [`proto::Machine`] to any transport:
 //! encoding, decoding, counting, waiting; [`tap`] records what a node's shell does.
+//!
+//! # Features
+//!
+//! Each process backend is behind a cargo feature of its own, and none is on by default:
+//!
+//! * `iceoryx2` enables `iox2`, the iceoryx2 backend (shared memory, one host), its medium
+//!   lines, and `quiet_iceoryx_logs`;
+//! * `zenoh` enables `zenoh`, the Zenoh backend (TCP or TLS, any hosts), and its medium session.
+//!
+//! Without either, the crate is what an in-process run needs: [`Transport`], [`memory`],
+//! [`link`], [`medium`], [`tap`], [`endpoint`], [`Error`] (whose backend variants come with
+//! their features), [`RunScope`] and [`Wait`].
 
 /// Writes, inside a decorator's `impl Transport`, the methods it passes unchanged to its field
 /// `$inner` (the transport it decorates): `forward!(inner: wait, close_inputs, linger);`.
@@ -50,6 +62,7 @@ pub(crate) use forward;
 
 pub mod endpoint;
 mod error;
+#[cfg(feature = "iceoryx2")]
 pub mod iox2;
 pub mod link;
 pub mod medium;
@@ -57,6 +70,7 @@ pub mod memory;
 pub mod scope;
 pub mod tap;
 pub mod wait;
+#[cfg(feature = "zenoh")]
 pub mod zenoh;
 
 use std::time::Duration;
@@ -64,6 +78,7 @@ use std::time::Duration;
 use proto::Channel;
 
 pub use error::Error;
+#[cfg(feature = "iceoryx2")]
 pub use iox2::quiet_iceoryx_logs;
 pub use scope::RunScope;
 pub use wait::Wait;

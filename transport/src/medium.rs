@@ -198,8 +198,8 @@ mod consult;
 mod line;
 pub use bus::{Bus, Reserved};
 pub use consult::{AfterGo, Consulted};
-pub use line::{GoReceiver, GoSender, MediumLine};
-pub(crate) use line::{SLICE, ask, no_go, recv_within};
+pub(crate) use line::ask;
+pub use line::{GoReceiver, GoSender, MediumLine, SLICE, no_go, recv_within};
 
 #[cfg(test)]
 mod tests;

@@ -1,8 +1,8 @@
 //! The medium's channels ([`proto::MediumChannel`]) as three small traits, so that the fleet's
 //! medium works over any backend: [`MediumLine`], between a loop's observer and the fleet's
 //! arbiter (request and grant); [`GoReceiver`] and [`GoSender`], the fleet's go, at which every
-//! node of every loop begins. Over iceoryx2: [`crate::iox2::Line`], [`crate::iox2::GoWait`],
-//! [`crate::iox2::GoSend`]; over Zenoh: [`crate::zenoh::medium`].
+//! node of every loop begins. The backends implement them, each behind its cargo feature: over
+//! iceoryx2 its `Line`, `GoWait` and `GoSend`; over Zenoh its `medium` module.
 
 use std::time::Duration;
 
@@ -64,13 +64,14 @@ impl<G: GoSender + ?Sized> GoSender for Box<G> {
     }
 }
 
-/// How often a wait on the medium's channels looks at `stop`.
-pub(crate) const SLICE: Duration = Duration::from_millis(20);
+/// How often a wait on the medium's channels looks at `stop` (a backend's [`MediumLine`] and go
+/// wait with [`recv_within`]).
+pub const SLICE: Duration = Duration::from_millis(20);
 
 /// The next frame that `recv` (a receive waiting at most its argument) gives, waiting at most
 /// `timeout` in slices of [`SLICE`], between which `stop` is asked ([`Error::Stopped`]); `None`
 /// once `timeout` has passed.
-pub(crate) fn recv_within(
+pub fn recv_within(
     timeout: Duration,
     stop: &dyn Fn() -> bool,
     mut recv: impl FnMut(Duration) -> Result<Option<Vec<u8>>, Error>,
@@ -116,7 +117,7 @@ pub(crate) fn ask<M: Message>(
 }
 
 /// A fleet's go that did not come within `timeout`.
-pub(crate) fn no_go(timeout: Duration) -> Error {
+pub fn no_go(timeout: Duration) -> Error {
     Error::Medium(format!(
         "no go from the fleet within {timeout:?} (its other loops did not all come up)"
     ))
