@@ -1,5 +1,5 @@
-//! Integration tests of the transport crate. Every test uses its own run id (tag + pid), so
-//! tests running in parallel, and several `cargo test` runs, are isolated from each other.
+//! Integration tests of the iceoryx2 backend's ports. Every test uses its own run id (tag + pid),
+//! so tests running in parallel, and several `cargo test` runs, are isolated from each other.
 
 use std::os::unix::process::ExitStatusExt;
 use std::process::{Child, Command, Stdio};
@@ -317,7 +317,12 @@ fn waiting_for_a_missing_publisher_times_out() {
 /// Re-executes this test binary, running only [`child_process`] in role `role`.
 fn spawn_child(role: &str, scope: &RunScope) -> Child {
     Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "child_process", "--nocapture", "--test-threads=1"])
+        .args([
+            "--exact",
+            "iox2::child_process",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env(CHILD_ENV, format!("{role}:{}", scope.run_id()))
         .stdout(Stdio::null()) // the harness chatter; panics go to stderr
         .spawn()
