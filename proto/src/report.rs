@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-pub use crate::clock::Clock;
+use crate::clock::Clock;
 use crate::topology::{Channel, NodeId};
 
 /// Messages and bytes through one end of a channel.

@@ -57,7 +57,6 @@ impl Joiner {
     pub fn empty(&self) -> [bool; 3] {
         [self.plant.is_empty(), self.observer.is_empty(), self.controller.is_empty()]
     }
-
 }
 
 impl Iterator for Joiner {

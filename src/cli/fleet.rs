@@ -139,8 +139,7 @@ pub fn fleet_sweep(args: FleetSweepArgs) -> Result<(), Failure> {
     };
     let l = &args.loops;
     let grid = sweep::MediumGrid { capacities: args.capacity, protocols, overflow };
-    let plan = sweep::plan(schemes, &l.set, &l.vary, l.loops, l.seed, grid)
-        .map_err(Failure::input)?;
+    let plan = sweep::plan(schemes, &l.set, &l.vary, l.loops, l.seed, grid).map_err(Failure::input)?;
     for (_, s) in &plan.schemes {
         link_for(&s[0], Clock::Lockstep)?;
     }

@@ -35,9 +35,7 @@ const COARSE: Duration = Duration::from_millis(2);
 
 /// Nanoseconds since the Unix epoch on the system's real-time clock: the [`Time`] of the shells.
 pub fn now() -> Time {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// A machine's transport with its codec and counters.
@@ -159,14 +157,12 @@ pub fn run<T: Transport>(
             continue;
         }
         if stopped() {
-            return Err(Stop::Signal {
-                step: machine.report().steps,
-            });
+            return Err(Stop::Signal { step: machine.report().steps });
         }
         let t = now();
-        let left = machine.poll_timeout().map_or(Duration::from_secs(1), |d| {
-            Duration::from_nanos(d.saturating_sub(t))
-        });
+        let left = machine
+            .poll_timeout()
+            .map_or(Duration::from_secs(1), |d| Duration::from_nanos(d.saturating_sub(t)));
         if left.is_zero() {
             machine.handle_timeout(t);
         } else if left >= COARSE {

@@ -50,7 +50,7 @@ use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use proto::report::Clock;
+use proto::Clock;
 use proto::{Channel, NodeId};
 
 use iceoryx2::config::Config;
@@ -98,11 +98,7 @@ fn service_name(name: &str) -> Result<ServiceName, Error> {
 }
 
 fn iox_err(what: &'static str, subject: &str, reason: impl std::fmt::Debug) -> Error {
-    Error::Iceoryx {
-        what,
-        subject: subject.to_owned(),
-        reason: format!("{reason:?}"),
-    }
+    Error::Iceoryx { what, subject: subject.to_owned(), reason: format!("{reason:?}") }
 }
 
 /// Limits iceoryx2's own console logging to warnings and errors, unless the environment
@@ -207,12 +203,8 @@ fn collect_tree(path: &Path, out: &mut Vec<PathBuf>) {
     }
     out.push(path.to_owned());
     if path.is_dir() && !path.is_symlink() {
-        let mut children: Vec<PathBuf> = std::fs::read_dir(path)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .map(|e| e.path())
-            .collect();
+        let mut children: Vec<PathBuf> =
+            std::fs::read_dir(path).into_iter().flatten().flatten().map(|e| e.path()).collect();
         children.sort();
         for child in children {
             collect_tree(&child, out);
@@ -245,10 +237,7 @@ struct Spin {
 
 impl Default for Spin {
     fn default() -> Self {
-        Self {
-            budget: SPIN_MAX / 2,
-            contended: 0,
-        }
+        Self { budget: SPIN_MAX / 2, contended: 0 }
     }
 }
 
@@ -331,12 +320,7 @@ fn ppoll(fds: &mut [libc::pollfd], timeout: Duration) -> io::Result<()> {
     };
     // SAFETY: the pointer and length are the slice's own; `ppoll` only writes `revents`.
     let woke = unsafe {
-        libc::ppoll(
-            fds.as_mut_ptr(),
-            fds.len() as libc::nfds_t,
-            &raw const timeout,
-            std::ptr::null(),
-        )
+        libc::ppoll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, &raw const timeout, std::ptr::null())
     };
     let error = io::Error::last_os_error();
     match woke {
@@ -381,16 +365,10 @@ pub struct ServiceSettings {
 
 impl ServiceSettings {
     /// Back-pressure and up to [`MAX_PUBLISHERS`] publishers: [`Ports::open`]'s default.
-    pub const STRICT: Self = Self {
-        safe_overflow: false,
-        max_publishers: MAX_PUBLISHERS,
-    };
+    pub const STRICT: Self = Self { safe_overflow: false, max_publishers: MAX_PUBLISHERS };
     /// The run's channels ([`Iox2`]): newest data wins, and exactly the one publisher the
     /// topology has, so that a second one (an intruder, a node started twice) is refused.
-    pub const RUN: Self = Self {
-        safe_overflow: true,
-        max_publishers: 1,
-    };
+    pub const RUN: Self = Self { safe_overflow: true, max_publishers: 1 };
 }
 
 #[derive(Debug)]
@@ -415,21 +393,15 @@ impl Ports {
             .create::<ipc::Service>()
             .map_err(|e| iox_err("create node", node_name, e))?;
         scope.restrict_global_mgmt();
-        Ok(Self {
-            node,
-            send_timeout: SEND_TIMEOUT,
-            services: ServiceSettings::STRICT,
-        })
+        Ok(Self { node, send_timeout: SEND_TIMEOUT, services: ServiceSettings::STRICT })
     }
 
     /// Opens (or creates) service `etcnet/<name>` and its wake-up event service
     /// `etcnet/<name>/wake`, with the same settings from every side.
     fn services(&self, name: &str) -> Result<Services, Error> {
         let full = format!("{SERVICE_NAMESPACE}/{name}");
-        let data = self
-            .data_service(&full)?
-            .open_or_create()
-            .map_err(|e| iox_err("open service", &full, e))?;
+        let data =
+            self.data_service(&full)?.open_or_create().map_err(|e| iox_err("open service", &full, e))?;
         let wake_name = format!("{full}/wake");
         let wake = self
             .node
@@ -437,11 +409,7 @@ impl Ports {
             .event()
             .open_or_create()
             .map_err(|e| iox_err("open service", &wake_name, e))?;
-        Ok(Services {
-            name: full,
-            data,
-            wake,
-        })
+        Ok(Services { name: full, data, wake })
     }
 
     /// The builder of the data service `full`, with the settings every side uses.
@@ -485,9 +453,9 @@ impl Ports {
             .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
                 // Once connected, a full queue of anyone but the peers connected to (a monitor)
                 // loses the frame at once.
-                let peer = known.lock().map_or(true, |k| {
-                    k.as_ref().is_none_or(|ids| ids.contains(&info.receiver_port_id))
-                });
+                let peer = known
+                    .lock()
+                    .map_or(true, |k| k.as_ref().is_none_or(|ids| ids.contains(&info.receiver_port_id)));
                 if !peer {
                     BackpressureAction::DiscardData
                 } else if info.elapsed_time < send_timeout {
@@ -511,14 +479,7 @@ impl Ports {
             .notifier_builder()
             .create()
             .map_err(|e| iox_err("create notifier", &services.name, e))?;
-        Ok(Publisher {
-            port,
-            notifier,
-            services,
-            max_len,
-            counters: Counters::default(),
-            peers,
-        })
+        Ok(Publisher { port, notifier, services, max_len, counters: Counters::default(), peers })
     }
 
     /// Subscriber on service `name`, accepting frames of up to `max_len` bytes, waiting the
@@ -640,9 +601,7 @@ impl Publisher {
         let woken = self.notifier.notify();
         let delivered = match sent {
             Err(SendError::UnableToDeliver) => {
-                return Err(Error::SubscriberStalled {
-                    service: service.clone(),
-                });
+                return Err(Error::SubscriberStalled { service: service.clone() });
             }
             Err(e) => return Err(iox_err("send", service, e)),
             Ok(n) => n,
@@ -666,9 +625,7 @@ impl Publisher {
     /// linger does for each of its publishers).
     pub fn linger(&self, timeout: Duration) {
         let until = Instant::now() + timeout;
-        let _ = wait_until(timeout, &never, || {
-            Instant::now() >= until || self.subscribers() == 0
-        });
+        let _ = wait_until(timeout, &never, || Instant::now() >= until || self.subscribers() == 0);
     }
 
     /// The port ids of the subscribers that are not monitors.
@@ -785,8 +742,7 @@ impl Subscriber {
                 Wait::Adaptive => {
                     let (port, name) = (&self.port, &self.services.name);
                     let came = self.spin.spin(remaining, || {
-                        port.has_samples()
-                            .map_err(|e| iox_err("look at the queue", name, e))
+                        port.has_samples().map_err(|e| iox_err("look at the queue", name, e))
                     })?;
                     if !came {
                         self.sleep(deadline.saturating_duration_since(Instant::now()))?;
@@ -843,19 +799,14 @@ impl Subscriber {
                 timeout,
             })
         })?;
-        self.port
-            .update_connections()
-            .map_err(|e| iox_err("connect to publishers", &self.services.name, e))
+        self.port.update_connections().map_err(|e| iox_err("connect to publishers", &self.services.name, e))
     }
 }
 
 impl Subscriber {
     /// The next queued frame copied into `buf`, counted as received; false if none is queued.
     fn recv_into(&mut self, buf: &mut Vec<u8>) -> Result<bool, Error> {
-        let Some(sample) = self
-            .port
-            .receive()
-            .map_err(|e| iox_err("receive", &self.services.name, e))?
+        let Some(sample) = self.port.receive().map_err(|e| iox_err("receive", &self.services.name, e))?
         else {
             return Ok(false);
         };
@@ -866,9 +817,7 @@ impl Subscriber {
     }
 
     fn has_frames(&self) -> Result<bool, Error> {
-        self.port
-            .has_samples()
-            .map_err(|e| iox_err("look at the queue", &self.services.name, e))
+        self.port.has_samples().map_err(|e| iox_err("look at the queue", &self.services.name, e))
     }
 
     /// The wake-up listener's descriptor, for [`ppoll`] (valid while this subscriber lives):
@@ -876,11 +825,7 @@ impl Subscriber {
     fn wake_fd(&self) -> libc::pollfd {
         // SAFETY: the descriptor is only read, by `ppoll`, while the listener lives.
         let fd = unsafe { self.listener.file_descriptor().native_handle() };
-        libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        }
+        libc::pollfd { fd, events: libc::POLLIN, revents: 0 }
     }
 
     /// Consumes the wake-ups that have come.
@@ -926,15 +871,7 @@ impl Iox2 {
             .map(|c| Ok((c, ports.subscriber(c.service(), proto::codec::MAX_FRAME, wait)?)))
             .collect::<Result<_, Error>>()?;
         let wake_fds = subscribers.iter().map(|(_, s)| s.wake_fd()).collect();
-        Ok(Self {
-            publishers,
-            subscribers,
-            wake_fds,
-            wait,
-            spin: Spin::default(),
-            next: 0,
-            ports,
-        })
+        Ok(Self { publishers, subscribers, wake_fds, wait, spin: Spin::default(), next: 0, ports })
     }
 
     /// Sleeps until a frame comes, at most `timeout`, or a signal. The wake-ups are consumed
@@ -958,11 +895,7 @@ impl crate::Transport for Iox2 {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let until = Instant::now() + timeout;
         for (c, p) in &mut self.publishers {
-            p.connect(
-                c.subscribers().len(),
-                until.saturating_duration_since(Instant::now()),
-                stop,
-            )?;
+            p.connect(c.subscribers().len(), until.saturating_duration_since(Instant::now()), stop)?;
         }
         for (_, s) in &mut self.subscribers {
             s.connect(until.saturating_duration_since(Instant::now()), stop)?;
@@ -1044,22 +977,11 @@ mod tests {
 
     #[test]
     fn the_spin_budget_grows_to_cover_short_waits_and_halves_after_long_ones() {
-        let mut spin = Spin {
-            budget: Duration::from_micros(10),
-            contended: 0,
-        };
+        let mut spin = Spin { budget: Duration::from_micros(10), contended: 0 };
         spin.slept(Duration::from_micros(40));
-        assert_eq!(
-            spin.budget,
-            Duration::from_micros(80),
-            "a short wait that slept: twice it"
-        );
+        assert_eq!(spin.budget, Duration::from_micros(80), "a short wait that slept: twice it");
         spin.slept(Duration::from_micros(30));
-        assert_eq!(
-            spin.budget,
-            Duration::from_micros(80),
-            "a shorter one does not shrink it"
-        );
+        assert_eq!(spin.budget, Duration::from_micros(80), "a shorter one does not shrink it");
         spin.slept(SPIN_MAX * 10);
         assert_eq!(spin.budget, Duration::from_micros(40), "a long one halves it");
         for _ in 0..20 {
@@ -1074,10 +996,7 @@ mod tests {
     fn a_long_yield_stops_the_spinning_for_a_while() {
         // A budget of a second, so that only the long look (or a long yield of a loaded
         // machine) ends the spin.
-        let mut spin = Spin {
-            budget: Duration::from_secs(1),
-            contended: 0,
-        };
+        let mut spin = Spin { budget: Duration::from_secs(1), contended: 0 };
         let mut looks = 0;
         let came = spin.spin(Duration::from_secs(1), || {
             looks += 1;
@@ -1113,10 +1032,7 @@ mod tests {
 
     #[test]
     fn a_spin_ends_when_ready_or_when_its_budget_is_spent() {
-        let mut spin = Spin {
-            budget: SPIN_MAX,
-            contended: 0,
-        };
+        let mut spin = Spin { budget: SPIN_MAX, contended: 0 };
         let mut looks = 0;
         let ready = spin.spin(Duration::from_secs(1), || {
             looks += 1;

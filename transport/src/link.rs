@@ -25,9 +25,10 @@ pub mod model;
 use std::collections::VecDeque;
 use std::time::Duration;
 
+use proto::Clock;
 use proto::codec::{carries_gaps, decode, encode_into, frame_step};
 use proto::link::LinkConfig;
-use proto::report::{Clock, NodeReport};
+use proto::report::NodeReport;
 use proto::{Channel, Gap, NodeId, Pace, Tick, Time};
 
 use crate::endpoint::now;
@@ -78,10 +79,7 @@ impl<T: Transport> Lossy<T> {
             .publishes(pace.clock)
             .filter_map(|channel| {
                 let l = link.imperfect(channel)?;
-                let ns = l
-                    .delay
-                    .saturating_mul(pace.period)
-                    .saturating_add((l.delay_ms * 1e6) as u64);
+                let ns = l.delay.saturating_mul(pace.period).saturating_add((l.delay_ms * 1e6) as u64);
                 Some(Wire {
                     channel,
                     losses: Losses::new(link.seed, channel, l),
@@ -93,13 +91,7 @@ impl<T: Transport> Lossy<T> {
                 })
             })
             .collect();
-        Self {
-            inner,
-            clock: pace.clock,
-            wires,
-            events: 0,
-            scratch: Vec::new(),
-        }
+        Self { inner, clock: pace.clock, wires, events: 0, scratch: Vec::new() }
     }
 
     fn wire(&mut self, channel: Channel) -> Option<usize> {
@@ -136,10 +128,7 @@ impl<T: Transport> Lossy<T> {
 
     /// The next real-time release, if a frame is held.
     fn next_release(&self) -> Option<Time> {
-        self.wires
-            .iter()
-            .filter_map(|w| w.held.front().map(|(at, _)| *at))
-            .min()
+        self.wires.iter().filter_map(|w| w.held.front().map(|(at, _)| *at)).min()
     }
 
     /// The fate of wire `i`'s frame of step `k`, counted.

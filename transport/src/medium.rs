@@ -43,12 +43,7 @@ pub struct Gate<T> {
 
 impl<T: Transport> Gate<T> {
     pub fn new(inner: T) -> Self {
-        Self {
-            inner,
-            held: VecDeque::new(),
-            tick: None,
-            counts: Counts::default(),
-        }
+        Self { inner, held: VecDeque::new(), tick: None, counts: Counts::default() }
     }
 
     /// Event frames waiting for the medium.
@@ -139,12 +134,7 @@ pub struct Arbiter {
 impl Arbiter {
     /// `capacity` frames per step (`None`: unlimited) under `protocol`.
     pub fn new(protocol: Protocol, capacity: Option<u64>) -> Self {
-        Self {
-            protocol,
-            capacity,
-            next: 0,
-            order: Vec::new(),
-        }
+        Self { protocol, capacity, next: 0, order: Vec::new() }
     }
 
     /// Frames granted to each loop (`grants[i]`, loop `i` of `claims`): every waiting frame when
@@ -162,15 +152,12 @@ impl Arbiter {
         self.order.clear();
         let m = claims.len();
         match self.protocol {
-            Protocol::RoundRobin => self.order.extend(
-                (0..m)
-                    .map(|i| (self.next + i) % m)
-                    .filter(|&i| claims[i].waiting > 0),
-            ),
+            Protocol::RoundRobin => {
+                self.order.extend((0..m).map(|i| (self.next + i) % m).filter(|&i| claims[i].waiting > 0))
+            }
             Protocol::Priority => {
                 self.order.extend((0..m).filter(|&i| claims[i].waiting > 0));
-                self.order
-                    .sort_by(|&a, &b| claims[b].margin.total_cmp(&claims[a].margin).then(a.cmp(&b)));
+                self.order.sort_by(|&a, &b| claims[b].margin.total_cmp(&claims[a].margin).then(a.cmp(&b)));
             }
         }
         let mut left = capacity;

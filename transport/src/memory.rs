@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
-use proto::report::Clock;
+use proto::Clock;
 use proto::{Channel, NodeId};
 
 use crate::{Error, Transport};
@@ -35,12 +35,7 @@ impl Hub {
 
     /// `node`'s transport under `clock`.
     pub fn attach(&self, node: NodeId, clock: Clock) -> Memory {
-        Memory {
-            hub: self.clone(),
-            node,
-            subscribes: node.subscribes(clock).collect(),
-            next: 0,
-        }
+        Memory { hub: self.clone(), node, subscribes: node.subscribes(clock).collect(), next: 0 }
     }
 
     /// Frames queued and not yet taken, over all channels.
@@ -50,9 +45,7 @@ impl Hub {
 
     /// The queues; a panic elsewhere while they were held leaves them as they were.
     fn lock(&self) -> MutexGuard<'_, Queues> {
-        self.queues
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
+        self.queues.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
 
@@ -92,11 +85,7 @@ impl Transport for Memory {
         for i in 0..n {
             let at = (self.next + i) % n;
             let channel = self.subscribes[at];
-            if let Some(frame) = queues
-                .frames
-                .get_mut(&(channel, self.node))
-                .and_then(VecDeque::pop_front)
-            {
+            if let Some(frame) = queues.frames.get_mut(&(channel, self.node)).and_then(VecDeque::pop_front) {
                 buf.clear();
                 buf.extend_from_slice(&frame);
                 queues.free.push(frame);
@@ -145,9 +134,6 @@ mod tests {
     fn a_node_sends_only_on_what_it_publishes() {
         let hub = Hub::new();
         let mut plant = hub.attach(NodeId::Plant, Clock::Lockstep);
-        assert!(matches!(
-            plant.send(Channel::Event, b"x"),
-            Err(Error::NotPublished(Channel::Event))
-        ));
+        assert!(matches!(plant.send(Channel::Event, b"x"), Err(Error::NotPublished(Channel::Event))));
     }
 }

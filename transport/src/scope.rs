@@ -32,10 +32,7 @@ pub(crate) fn effective_uid() -> u32 {
 /// Creates `dir` (mode `0700`) if missing, then checks that it is safe to keep a run's files in.
 pub fn private_dir(dir: &Path) -> Result<(), Error> {
     use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
-    let unsafe_dir = |why: String| Error::UnsafeDir {
-        path: dir.to_owned(),
-        why,
-    };
+    let unsafe_dir = |why: String| Error::UnsafeDir { path: dir.to_owned(), why };
     match std::fs::DirBuilder::new().mode(0o700).create(dir) {
         Ok(()) => {}
         Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
@@ -57,9 +54,7 @@ pub fn private_dir(dir: &Path) -> Result<(), Error> {
     }
     let mode = m.permissions().mode() & 0o777;
     if mode & 0o077 != 0 {
-        return Err(unsafe_dir(format!(
-            "its mode is {mode:o}: others may use it (expected 700)"
-        )));
+        return Err(unsafe_dir(format!("its mode is {mode:o}: others may use it (expected 700)")));
     }
     Ok(())
 }
@@ -95,19 +90,11 @@ impl RunScope {
         let dir = runtime_dir()?;
         let max = max_run_id_len(&dir);
         let valid = (1..=max).contains(&run_id.len())
-            && run_id
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+            && run_id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
         if !valid {
-            return Err(Error::BadRunId {
-                id: run_id.to_owned(),
-                max,
-            });
+            return Err(Error::BadRunId { id: run_id.to_owned(), max });
         }
-        Ok(Self {
-            run_id: run_id.to_owned(),
-            dir,
-        })
+        Ok(Self { run_id: run_id.to_owned(), dir })
     }
 
     /// The longest run id in this scope's runtime directory.
@@ -164,42 +151,22 @@ mod tests {
         let open = scratch("open");
         std::fs::create_dir(&open).unwrap();
         std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o777)).unwrap();
-        assert!(
-            private_dir(&open)
-                .unwrap_err()
-                .to_string()
-                .contains("its mode is 777")
-        );
+        assert!(private_dir(&open).unwrap_err().to_string().contains("its mode is 777"));
 
         let link = scratch("link");
         std::os::unix::fs::symlink(&open, &link).unwrap();
-        assert!(
-            private_dir(&link)
-                .unwrap_err()
-                .to_string()
-                .contains("symbolic link")
-        );
+        assert!(private_dir(&link).unwrap_err().to_string().contains("symbolic link"));
 
         let file = scratch("file");
         std::fs::write(&file, b"").unwrap();
-        assert!(
-            private_dir(&file)
-                .unwrap_err()
-                .to_string()
-                .contains("not a directory")
-        );
+        assert!(private_dir(&file).unwrap_err().to_string().contains("not a directory"));
 
         if effective_uid() == 0 {
             let foreign = scratch("foreign");
             std::fs::DirBuilder::new().create(&foreign).unwrap();
             std::fs::set_permissions(&foreign, std::fs::Permissions::from_mode(0o700)).unwrap();
             std::os::unix::fs::chown(&foreign, Some(4242), None).unwrap();
-            assert!(
-                private_dir(&foreign)
-                    .unwrap_err()
-                    .to_string()
-                    .contains("belongs to uid 4242")
-            );
+            assert!(private_dir(&foreign).unwrap_err().to_string().contains("belongs to uid 4242"));
             std::fs::remove_dir(&foreign).unwrap();
         }
         for p in [&link, &file] {

@@ -19,17 +19,9 @@ pub enum Entry<'a> {
     /// [`Machine::start`] at `at`.
     Start { at: Time },
     /// A frame went out on `channel` at `at`.
-    Sent {
-        at: Time,
-        channel: Channel,
-        frame: &'a [u8],
-    },
+    Sent { at: Time, channel: Channel, frame: &'a [u8] },
     /// A frame was taken off `channel` at `at` (whether it decodes or not).
-    Received {
-        at: Time,
-        channel: Channel,
-        frame: &'a [u8],
-    },
+    Received { at: Time, channel: Channel, frame: &'a [u8] },
     /// The frame received last decoded and was handed to [`Machine::handle_message`] at `at`.
     Handled { at: Time },
     /// [`Machine::handle_timeout`] at `at`.
@@ -54,11 +46,7 @@ pub struct Tap<T> {
 impl<T> Tap<T> {
     /// `inner`, logging into `log` with times from `clock` (the shell's clock).
     pub fn new(inner: T, log: SharedLog, clock: impl Fn() -> Time + 'static) -> Self {
-        Self {
-            inner,
-            log,
-            clock: Box::new(clock),
-        }
+        Self { inner, log, clock: Box::new(clock) }
     }
 
     pub fn inner(&mut self) -> &mut T {
@@ -68,9 +56,7 @@ impl<T> Tap<T> {
 
 impl<T: std::fmt::Debug> std::fmt::Debug for Tap<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Tap")
-            .field("inner", &self.inner)
-            .finish_non_exhaustive()
+        f.debug_struct("Tap").field("inner", &self.inner).finish_non_exhaustive()
     }
 }
 
@@ -87,11 +73,7 @@ impl<T: Transport> Transport for Tap<T> {
         let got = self.inner.try_recv(buf)?;
         if let Some(channel) = got {
             let at = (self.clock)();
-            self.log.borrow_mut().log(Entry::Received {
-                at,
-                channel,
-                frame: buf,
-            });
+            self.log.borrow_mut().log(Entry::Received { at, channel, frame: buf });
         }
         Ok(got)
     }
@@ -157,8 +139,8 @@ mod tests {
     use super::*;
     use crate::endpoint::Endpoint;
     use crate::memory::Hub;
+    use proto::Clock;
     use proto::codec::encode;
-    use proto::report::Clock;
     use proto::{Control, Output, Tick};
 
     /// Entries as owned values, for comparing.
@@ -199,32 +181,19 @@ mod tests {
         let (memo, log) = memo();
         let now = Rc::new(std::cell::Cell::new(10));
         let clock = Rc::clone(&now);
-        let mut plant = Tap::new(hub.attach(NodeId::Plant, Clock::Lockstep), log, move || {
-            clock.get()
-        });
+        let mut plant = Tap::new(hub.attach(NodeId::Plant, Clock::Lockstep), log, move || clock.get());
         let out = encode(&Output { k: 0, y: 0.5 });
         plant.send(Channel::Output, &out).unwrap();
-        assert!(
-            plant.send(Channel::Control, &out).is_err(),
-            "the plant does not publish control"
-        );
+        assert!(plant.send(Channel::Control, &out).is_err(), "the plant does not publish control");
         now.set(20);
-        let ctl = encode(&Control {
-            k: 0,
-            u: 0.1,
-            w_next: 0.0,
-            ack: None,
-        });
+        let ctl = encode(&Control { k: 0, u: 0.1, w_next: 0.0, ack: None });
         controller.send(Channel::Control, &ctl).unwrap();
         let mut buf = Vec::new();
         assert_eq!(plant.try_recv(&mut buf).unwrap(), Some(Channel::Control));
         assert_eq!(plant.try_recv(&mut buf).unwrap(), None);
         assert_eq!(
             memo.borrow().0,
-            [
-                Owned::Sent(10, Channel::Output, out),
-                Owned::Received(20, Channel::Control, ctl)
-            ]
+            [Owned::Sent(10, Channel::Output, out), Owned::Received(20, Channel::Control, ctl)]
         );
     }
 
@@ -265,16 +234,11 @@ mod tests {
         let mut plant = hub.attach(NodeId::Plant, Clock::Lockstep);
         let (memo, log) = memo();
         let mut machine = Traced::new(
-            Ticker {
-                out: Default::default(),
-                report: NodeReport::new(NodeId::Observer),
-            },
+            Ticker { out: Default::default(), report: NodeReport::new(NodeId::Observer) },
             log.clone(),
         );
-        let mut endpoint = Endpoint::new(
-            Tap::new(hub.attach(NodeId::Observer, Clock::Lockstep), log, || 7),
-            2,
-        );
+        let mut endpoint =
+            Endpoint::new(Tap::new(hub.attach(NodeId::Observer, Clock::Lockstep), log, || 7), 2);
         machine.start(5);
         machine.handle_timeout(6);
         let out = encode(&Output { k: 3, y: 0.25 });

@@ -38,7 +38,7 @@ use std::str::FromStr;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::time::{Duration, Instant};
 
-use proto::report::Clock;
+use proto::Clock;
 use proto::{Channel, NodeId};
 pub use zenoh::config::EndPoint;
 use zenoh::config::Locator;
@@ -120,10 +120,7 @@ pub enum ZenohError {
     #[error("Zenoh: {what} failed: {reason}")]
     Call { what: String, reason: String },
     /// Not every peer was there at the connect timeout.
-    #[error(
-        "could not reach {missing} within {timeout:.1?}{}",
-        endpoints_note(silent, answered)
-    )]
+    #[error("could not reach {missing} within {timeout:.1?}{}", endpoints_note(silent, answered))]
     NotConnected {
         /// The peers and subscriptions still missing, e.g. `plant-node (no token), observer-node
         /// (not subscribed to event)`.
@@ -139,23 +136,16 @@ pub enum ZenohError {
 fn endpoints_note(silent: &[String], answered: &[String]) -> String {
     match (silent.is_empty(), answered.is_empty()) {
         (false, _) => format!(": nothing answered at {}", silent.join(", ")),
-        (true, false) => format!(
-            " (connected to {}: is every node started with the same --run-id?)",
-            answered.join(", ")
-        ),
+        (true, false) => {
+            format!(" (connected to {}: is every node started with the same --run-id?)", answered.join(", "))
+        }
         (true, true) => " (no --connect endpoint: the peers must connect to this node)".to_string(),
     }
 }
 
 fn call(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> Error {
     let what = what.into();
-    move |e| {
-        ZenohError::Call {
-            what,
-            reason: e.to_string(),
-        }
-        .into()
-    }
+    move |e| ZenohError::Call { what, reason: e.to_string() }.into()
 }
 
 /// What the callbacks hand to the node's thread.
@@ -230,12 +220,7 @@ fn key(run_id: &str, rest: &str) -> String {
 pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error> {
     let bad = |path: Option<&Path>| {
         let path = path.map(Path::to_path_buf);
-        move |e: zenoh::Error| {
-            Error::from(ZenohError::Config {
-                path,
-                reason: e.to_string(),
-            })
-        }
+        move |e: zenoh::Error| Error::from(ZenohError::Config { path, reason: e.to_string() })
     };
     let mut config = match &options.config {
         Some(path) => Config::from_file(path).map_err(bad(Some(path)))?,
@@ -245,10 +230,7 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
         ("mode", r#""peer""#),
         ("scouting/multicast/enabled", "false"),
         ("open/return_conditions/connect_scouted", "false"),
-        (
-            "connect/retry",
-            r#"{ period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2 }"#,
-        ),
+        ("connect/retry", r#"{ period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2 }"#),
     ] {
         if config.get_json(key).map_err(bad(None))? == "null" {
             config.insert_json5(key, value).map_err(bad(None))?;
@@ -258,27 +240,18 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
         serde_json::to_string(&eps.iter().map(ToString::to_string).collect::<Vec<_>>()).expect("strings")
     };
     // A node listens where it is told, nowhere else (Zenoh's default: a random port everywhere).
-    let default_listen = Config::default()
-        .get_json("listen/endpoints")
-        .map_err(bad(None))?;
+    let default_listen = Config::default().get_json("listen/endpoints").map_err(bad(None))?;
     if !options.listen.is_empty() {
-        config
-            .insert_json5("listen/endpoints", &list(&options.listen))
-            .map_err(bad(None))?;
+        config.insert_json5("listen/endpoints", &list(&options.listen)).map_err(bad(None))?;
     } else if config.get_json("listen/endpoints").map_err(bad(None))? == default_listen {
         config.insert_json5("listen/endpoints", "[]").map_err(bad(None))?;
     }
     if !options.connect.is_empty() {
-        config
-            .insert_json5("connect/endpoints", &list(&options.connect))
-            .map_err(bad(None))?;
+        config.insert_json5("connect/endpoints", &list(&options.connect)).map_err(bad(None))?;
     }
     let micros = peer_timeout.as_micros().to_string();
     config
-        .insert_json5(
-            "transport/link/tx/queue/congestion_control/block/wait_before_close",
-            &micros,
-        )
+        .insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close", &micros)
         .map_err(bad(None))?;
     if let Some(tls) = &options.tls {
         for file in [&tls.ca, &tls.cert, &tls.key] {
@@ -298,10 +271,7 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
 /// With TLS every endpoint must be `tls/` (a `tcp/` one would let anyone in); without, a `tls/`
 /// endpoint has no credentials to use.
 fn check_protocols(config: &Config, tls: bool) -> Result<(), Error> {
-    for e in ["listen/endpoints", "connect/endpoints"]
-        .into_iter()
-        .flat_map(|key| configured(config, key))
-    {
+    for e in ["listen/endpoints", "connect/endpoints"].into_iter().flat_map(|key| configured(config, key)) {
         let reason = match (tls, e.protocol().as_str() == "tls") {
             (true, false) => format!("endpoint {e}: with TLS every endpoint must be tls/<host>:<port>"),
             (false, true) => {
@@ -333,11 +303,8 @@ fn declare_matched(
         .background()
         .wait()
         .map_err(call(format!("declaring the matching listener of {key}")))?;
-    let matched = publisher
-        .matching_status()
-        .wait()
-        .map_err(call(format!("the matching status of {key}")))?
-        .matching();
+    let matched =
+        publisher.matching_status().wait().map_err(call(format!("the matching status of {key}")))?.matching();
     Ok((publisher, matched))
 }
 
@@ -355,9 +322,7 @@ impl Zenoh {
         let config = config(options, peer_timeout)?;
         let connect = configured(&config, "connect/endpoints");
         let run_id = scope.run_id().to_owned();
-        let session = zenoh::open(config)
-            .wait()
-            .map_err(call(format!("opening the {node} session")))?;
+        let session = zenoh::open(config).wait().map_err(call(format!("opening the {node} session")))?;
         let (tx, rx) = mpsc::channel();
         let mut outs = Vec::new();
         for channel in node.publishes(clock) {
@@ -366,12 +331,7 @@ impl Zenoh {
                 let (i, tx) = (outs.len(), tx.clone());
                 let (publisher, matched) =
                     declare_matched(&session, &k, move |m| drop(tx.send(Incoming::Matching(i, m))))?;
-                outs.push(Out {
-                    channel,
-                    to,
-                    publisher,
-                    matched,
-                });
+                outs.push(Out { channel, to, publisher, matched });
             }
         }
         let subscribers = node
@@ -486,13 +446,7 @@ impl Zenoh {
 
     /// The `connect` endpoints with and without an open link, as (answered, silent).
     fn endpoints(&self) -> (Vec<String>, Vec<String>) {
-        let dsts: Vec<Locator> = self
-            .session
-            .info()
-            .links()
-            .wait()
-            .map(|l| l.dst().clone())
-            .collect();
+        let dsts: Vec<Locator> = self.session.info().links().wait().map(|l| l.dst().clone()).collect();
         self.connect.iter().map(ToString::to_string).partition(|e| {
             let e = EndPoint::from_str(e).expect("configured endpoints parse");
             dsts.iter().any(|d| same_place(&e.to_locator(), d))
@@ -519,11 +473,7 @@ fn configured(config: &Config, key: &str) -> Vec<EndPoint> {
 /// Whether two locators are the same protocol at the same socket address (names resolved).
 fn same_place(a: &Locator, b: &Locator) -> bool {
     let addrs = |l: &Locator| -> Vec<SocketAddr> {
-        l.address()
-            .as_str()
-            .to_socket_addrs()
-            .map(Iterator::collect)
-            .unwrap_or_default()
+        l.address().as_str().to_socket_addrs().map(Iterator::collect).unwrap_or_default()
     };
     a.protocol() == b.protocol() && addrs(a).iter().any(|x| addrs(b).contains(x))
 }
@@ -583,17 +533,10 @@ impl crate::Transport for Zenoh {
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         let mut sent = false;
         for out in self.outs.iter().filter(|o| o.channel == channel) {
-            out.publisher
-                .put(frame)
-                .wait()
-                .map_err(call(format!("sending on {channel} to {}", out.to)))?;
+            out.publisher.put(frame).wait().map_err(call(format!("sending on {channel} to {}", out.to)))?;
             sent = true;
         }
-        if sent {
-            Ok(())
-        } else {
-            Err(Error::NotPublished(channel))
-        }
+        if sent { Ok(()) } else { Err(Error::NotPublished(channel)) }
     }
 
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {

@@ -36,11 +36,7 @@ impl Line {
         ports.set_service_settings(ServiceSettings::RUN);
         let out = ports.publisher(out.service(), MAX_LEN)?;
         let input = ports.subscriber(input.service(), MAX_LEN, Wait::Blocking)?;
-        Ok(Self {
-            out,
-            input,
-            _ports: ports,
-        })
+        Ok(Self { out, input, _ports: ports })
     }
 }
 
@@ -49,8 +45,7 @@ impl MediumLine for Line {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let until = Instant::now() + timeout;
         self.out.connect(1, timeout, stop)?;
-        self.input
-            .connect(until.saturating_duration_since(Instant::now()), stop)
+        self.input.connect(until.saturating_duration_since(Instant::now()), stop)
     }
 
     fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
@@ -149,10 +144,8 @@ impl GoReceiver for GoWait {
         let until = Instant::now() + timeout;
         self.input.connect(timeout, stop)?;
         let input = &mut self.input;
-        recv_within(until.saturating_duration_since(Instant::now()), stop, |slice| {
-            input.recv_timeout(slice)
-        })?
-        .ok_or_else(|| no_go(timeout))
+        recv_within(until.saturating_duration_since(Instant::now()), stop, |slice| input.recv_timeout(slice))?
+            .ok_or_else(|| no_go(timeout))
     }
 }
 

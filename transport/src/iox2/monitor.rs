@@ -47,8 +47,7 @@ impl Monitor {
                     Err(e) => why = e.to_string(),
                 }
             }
-            data.as_ref()
-                .is_some_and(|d| d.dynamic_config().number_of_publishers() > 0)
+            data.as_ref().is_some_and(|d| d.dynamic_config().number_of_publishers() > 0)
         });
         match (found, data) {
             (Ok(()), Some(data)) => {
@@ -59,22 +58,12 @@ impl Monitor {
                     .buffer_size(QUEUE_DEPTH)
                     .create()
                     .map_err(|e| iox_err("create subscriber", &full, e))?;
-                port.update_connections()
-                    .map_err(|e| iox_err("connect to publishers", &full, e))?;
-                Ok(Self {
-                    port,
-                    data,
-                    service: full,
-                    _ports: ports,
-                })
+                port.update_connections().map_err(|e| iox_err("connect to publishers", &full, e))?;
+                Ok(Self { port, data, service: full, _ports: ports })
             }
             (Err(Some(e)), _) => Err(e),
             (_, data) => Err(Error::PeersMissing {
-                service: if data.is_some() {
-                    full
-                } else {
-                    format!("{full} ({why})")
-                },
+                service: if data.is_some() { full } else { format!("{full} ({why})") },
                 peers: "publishers",
                 have: 0,
                 want: 1,
@@ -95,10 +84,7 @@ impl Monitor {
 
     /// The next queued frame, if any.
     pub fn try_recv(&mut self) -> Result<Option<Vec<u8>>, Error> {
-        let sample = self
-            .port
-            .receive()
-            .map_err(|e| iox_err("receive", &self.service, e))?;
+        let sample = self.port.receive().map_err(|e| iox_err("receive", &self.service, e))?;
         Ok(sample.map(|s| s.payload().to_vec()))
     }
 

@@ -51,14 +51,7 @@ impl Losses {
         key[..8].copy_from_slice(&seed.to_le_bytes());
         let mut rng = ChaCha8Rng::from_seed(key);
         rng.set_stream(stream(channel));
-        Self {
-            rng,
-            good: link.loss,
-            burst: link.burst.clone(),
-            bad: false,
-            step: None,
-            draw: 0.0,
-        }
+        Self { rng, good: link.loss, burst: link.burst.clone(), bad: false, step: None, draw: 0.0 }
     }
 
     /// Moves the chain to step `k` (drawing for every step up to it) and says whether a frame of
@@ -86,11 +79,7 @@ mod tests {
     use super::*;
 
     fn link(loss: f64, burst: Option<Burst>) -> ChannelLink {
-        ChannelLink {
-            loss,
-            burst,
-            ..ChannelLink::default()
-        }
+        ChannelLink { loss, burst, ..ChannelLink::default() }
     }
 
     fn pattern(seed: u64, channel: Channel, l: &ChannelLink, steps: u64) -> Vec<bool> {
@@ -121,38 +110,20 @@ mod tests {
 
     #[test]
     fn the_extremes_lose_nothing_and_everything() {
-        assert!(
-            pattern(1, Channel::Control, &link(0.0, None), 1000)
-                .iter()
-                .all(|&l| !l)
-        );
-        assert!(
-            pattern(1, Channel::Control, &link(1.0, None), 1000)
-                .iter()
-                .all(|&l| l)
-        );
+        assert!(pattern(1, Channel::Control, &link(0.0, None), 1000).iter().all(|&l| !l));
+        assert!(pattern(1, Channel::Control, &link(1.0, None), 1000).iter().all(|&l| l));
     }
 
     #[test]
     fn bernoulli_losses_come_at_their_rate() {
-        let lost = pattern(3, Channel::Event, &link(0.3, None), 100_000)
-            .iter()
-            .filter(|&&l| l)
-            .count();
+        let lost = pattern(3, Channel::Event, &link(0.3, None), 100_000).iter().filter(|&&l| l).count();
         // 100000 draws at p = 0.3: the standard deviation is 145 frames; 5 of them either way.
         assert!((29_275..=30_725).contains(&lost), "{lost}");
     }
 
     #[test]
     fn the_draws_of_a_step_do_not_depend_on_the_traffic_before_it() {
-        let l = link(
-            0.5,
-            Some(Burst {
-                p_gb: 0.1,
-                p_bg: 0.3,
-                loss: 0.9,
-            }),
-        );
+        let l = link(0.5, Some(Burst { p_gb: 0.1, p_bg: 0.3, loss: 0.9 }));
         let every = pattern(5, Channel::Event, &l, 500);
         let mut sparse = Losses::new(5, Channel::Event, &l);
         for k in (0..500).step_by(7) {
@@ -173,14 +144,7 @@ mod tests {
     fn a_burst_loses_in_runs_at_the_chain_s_stationary_rate() {
         // p_gb = 0.02, p_bg = 0.2: bad a fraction 0.02 / 0.22 = 0.0909 of the steps, bursts of
         // 1 / 0.2 = 5 steps on average; everything lost in the bad state, nothing in the good.
-        let l = link(
-            0.0,
-            Some(Burst {
-                p_gb: 0.02,
-                p_bg: 0.2,
-                loss: 1.0,
-            }),
-        );
+        let l = link(0.0, Some(Burst { p_gb: 0.02, p_bg: 0.2, loss: 1.0 }));
         let lost = pattern(11, Channel::Output, &l, 200_000);
         let rate = lost.iter().filter(|&&x| x).count() as f64 / lost.len() as f64;
         assert!((rate - 0.0909).abs() < 0.01, "{rate}");

@@ -15,20 +15,11 @@ fn link(set: &[&str]) -> LinkConfig {
 }
 
 fn control(k: u64) -> Vec<u8> {
-    encode(&Control {
-        k,
-        u: k as f64,
-        w_next: 0.0,
-        ack: None,
-    })
+    encode(&Control { k, u: k as f64, w_next: 0.0, ack: None })
 }
 
 fn event(k: u64) -> Vec<u8> {
-    encode(&Event {
-        k,
-        xhat: vec![k as f64, 0.0],
-        chi: vec![0.0; 2],
-    })
+    encode(&Event { k, xhat: vec![k as f64, 0.0], chi: vec![0.0; 2] })
 }
 
 fn tick(k: u64, events: u32) -> Vec<u8> {
@@ -38,12 +29,7 @@ fn tick(k: u64, events: u32) -> Vec<u8> {
 /// Every message queued for `at`, decoded.
 fn drain(at: &mut Memory) -> Vec<Msg> {
     let mut buf = Vec::new();
-    std::iter::from_fn(|| {
-        at.try_recv(&mut buf)
-            .unwrap()
-            .map(|c| decode_msg(c, &buf, 2).unwrap())
-    })
-    .collect()
+    std::iter::from_fn(|| at.try_recv(&mut buf).unwrap().map(|c| decode_msg(c, &buf, 2).unwrap())).collect()
 }
 
 fn lossy(hub: &Hub, node: NodeId, link: &LinkConfig, pace: Pace) -> Lossy<Memory> {
@@ -81,10 +67,7 @@ fn ks(msgs: &[Msg]) -> Vec<String> {
 
 #[test]
 fn a_perfect_link_passes_every_frame_through_untouched() {
-    for set in [
-        &[][..],
-        &["link.seed=9", "link.control.loss=0", "link.event.delay=0"],
-    ] {
+    for set in [&[][..], &["link.seed=9", "link.control.loss=0", "link.event.delay=0"]] {
         let (steps, report) = control_channel(set, 5);
         for (k, msgs) in steps.iter().enumerate() {
             assert_eq!(ks(msgs), [format!("u{k}")], "{set:?}");
@@ -109,13 +92,7 @@ fn lock_step_a_lost_frame_is_replaced_by_a_gap_as_the_model_draws() {
         assert_eq!(ks(msgs), [want]);
     }
     assert!(lost > 50 && lost < 110, "{lost}");
-    assert_eq!(
-        (
-            report.dropped[&Channel::Control],
-            report.delayed[&Channel::Control]
-        ),
-        (lost, 0)
-    );
+    assert_eq!((report.dropped[&Channel::Control], report.delayed[&Channel::Control]), (lost, 0));
 }
 
 #[test]
@@ -134,13 +111,7 @@ fn lock_step_a_delayed_frame_goes_out_before_the_frame_delay_steps_later() {
         ]
     );
     // u4 and u5 are still held when the run ends: delayed, never delivered.
-    assert_eq!(
-        (
-            report.dropped[&Channel::Control],
-            report.delayed[&Channel::Control]
-        ),
-        (0, 6)
-    );
+    assert_eq!((report.dropped[&Channel::Control], report.delayed[&Channel::Control]), (0, 6));
 }
 
 #[test]
@@ -160,10 +131,7 @@ fn lock_step_loss_and_delay_together_drop_first_then_hold_the_rest() {
     }
     let dropped = lost.iter().filter(|&&x| x).count() as u64;
     assert_eq!(
-        (
-            report.dropped[&Channel::Control],
-            report.delayed[&Channel::Control]
-        ),
+        (report.dropped[&Channel::Control], report.delayed[&Channel::Control]),
         (dropped, 100 - dropped)
     );
 }
@@ -173,20 +141,13 @@ fn observer_step(observer: &mut Lossy<Memory>, k: u64, fired: bool) {
     if fired {
         observer.send(Channel::Event, &event(k)).unwrap();
     }
-    observer
-        .send(Channel::SimClock, &tick(k, u32::from(fired)))
-        .unwrap();
+    observer.send(Channel::SimClock, &tick(k, u32::from(fired))).unwrap();
 }
 
 #[test]
 fn lock_step_the_tick_announces_the_event_frames_the_link_delivers_at_its_step() {
     let hub = Hub::new();
-    let mut observer = lossy(
-        &hub,
-        NodeId::Observer,
-        &link(&["link.event.delay=2"]),
-        Pace::lockstep(MS),
-    );
+    let mut observer = lossy(&hub, NodeId::Observer, &link(&["link.event.delay=2"]), Pace::lockstep(MS));
     let mut controller = hub.attach(NodeId::Controller, Clock::Lockstep);
     let fired = [true, false, true, true, false, false];
     let got: Vec<Vec<String>> = fired
@@ -212,12 +173,7 @@ fn lock_step_the_tick_announces_the_event_frames_the_link_delivers_at_its_step()
     );
     // A perfect event link leaves the tick as the observer wrote it.
     let hub = Hub::new();
-    let mut observer = lossy(
-        &hub,
-        NodeId::Observer,
-        &link(&["link.control.loss=0.5"]),
-        Pace::lockstep(MS),
-    );
+    let mut observer = lossy(&hub, NodeId::Observer, &link(&["link.control.loss=0.5"]), Pace::lockstep(MS));
     let mut controller = hub.attach(NodeId::Controller, Clock::Lockstep);
     observer_step(&mut observer, 0, true);
     let mut msgs = ks(&drain(&mut controller));
@@ -228,12 +184,7 @@ fn lock_step_the_tick_announces_the_event_frames_the_link_delivers_at_its_step()
 #[test]
 fn lock_step_a_lost_event_is_announced_as_none() {
     let hub = Hub::new();
-    let mut observer = lossy(
-        &hub,
-        NodeId::Observer,
-        &link(&["link.event.loss=1"]),
-        Pace::lockstep(MS),
-    );
+    let mut observer = lossy(&hub, NodeId::Observer, &link(&["link.event.loss=1"]), Pace::lockstep(MS));
     let mut controller = hub.attach(NodeId::Controller, Clock::Lockstep);
     for k in 0..3 {
         observer_step(&mut observer, k, true);
@@ -246,40 +197,24 @@ fn lock_step_a_lost_event_is_announced_as_none() {
 
 #[test]
 fn real_time_a_lost_frame_is_not_sent_and_a_delayed_one_comes_after_its_delay() {
-    let pace = Pace {
-        clock: Clock::Realtime,
-        period: 2 * MS,
-        offset: MS,
-        peer_timeout: 100 * MS,
-    };
+    let pace = Pace { clock: Clock::Realtime, period: 2 * MS, offset: MS, peer_timeout: 100 * MS };
     let hub = Hub::new();
     let mut plant = lossy(&hub, NodeId::Plant, &link(&["link.output.loss=1"]), pace);
     let mut observer = hub.attach(NodeId::Observer, Clock::Realtime);
-    plant
-        .send(Channel::Output, &encode(&Output { k: 0, y: 1.0 }))
-        .unwrap();
+    plant.send(Channel::Output, &encode(&Output { k: 0, y: 1.0 })).unwrap();
     assert!(drain(&mut observer).is_empty(), "no gaps in real time");
 
     // Held for a minute: not there now. Held for 2 periods + 1 ms: there within a bounded wait.
     let hub = Hub::new();
-    let mut slow = lossy(
-        &hub,
-        NodeId::Controller,
-        &link(&["link.control.delay_ms=60000"]),
-        pace,
-    );
+    let mut slow = lossy(&hub, NodeId::Controller, &link(&["link.control.delay_ms=60000"]), pace);
     let mut plant = hub.attach(NodeId::Plant, Clock::Realtime);
     slow.send(Channel::Control, &control(0)).unwrap();
     slow.wait(Duration::ZERO).unwrap();
     assert!(drain(&mut plant).is_empty());
 
     let hub = Hub::new();
-    let mut controller = lossy(
-        &hub,
-        NodeId::Controller,
-        &link(&["link.control.delay=2", "link.control.delay_ms=1"]),
-        pace,
-    );
+    let mut controller =
+        lossy(&hub, NodeId::Controller, &link(&["link.control.delay=2", "link.control.delay_ms=1"]), pace);
     let mut plant = hub.attach(NodeId::Plant, Clock::Realtime);
     let sent = now();
     controller.send(Channel::Control, &control(0)).unwrap();
@@ -293,27 +228,15 @@ fn real_time_a_lost_frame_is_not_sent_and_a_delayed_one_comes_after_its_delay() 
     assert_eq!(ks(&got), ["u0"]);
     let mut report = NodeReport::new(NodeId::Controller);
     controller.count_into(&mut report);
-    assert_eq!(
-        (
-            report.dropped[&Channel::Control],
-            report.delayed[&Channel::Control]
-        ),
-        (0, 1)
-    );
+    assert_eq!((report.dropped[&Channel::Control], report.delayed[&Channel::Control]), (0, 1));
 }
 
 #[test]
 fn a_burst_on_one_channel_leaves_the_other_channels_draws_alone() {
-    let quiet = ChannelLink {
-        loss: 0.3,
-        ..ChannelLink::default()
-    };
+    let quiet = ChannelLink { loss: 0.3, ..ChannelLink::default() };
     let mut alone = model::Losses::new(8, Channel::Event, &quiet);
-    let with = link(&[
-        "link.seed=8",
-        "link.event.loss=0.3",
-        "link.control.burst={p_gb=0.5, p_bg=0.1, loss=1}",
-    ]);
+    let with =
+        link(&["link.seed=8", "link.event.loss=0.3", "link.control.burst={p_gb=0.5, p_bg=0.1, loss=1}"]);
     let mut beside = model::Losses::new(8, Channel::Event, with.channel(Channel::Event).unwrap());
     let mut bursty = model::Losses::new(8, Channel::Control, with.channel(Channel::Control).unwrap());
     for k in 0..300 {

@@ -84,11 +84,7 @@ impl<T: Transport, L: MediumLine> Reserved<T, L> {
     /// Asks the arbiter for the slot of step `k`'s frame.
     fn reserve(&mut self, k: u64) -> Result<Option<Duration>, Error> {
         let waiting = u32::try_from(self.held.len() + 1).unwrap_or(u32::MAX);
-        let request = Request {
-            k,
-            waiting,
-            margin: f64::NAN,
-        };
+        let request = Request { k, waiting, margin: f64::NAN };
         let slot: Slot = ask(
             &mut self.line,
             &mut self.frame,
@@ -151,10 +147,7 @@ impl<T: Transport, L: MediumLine> Transport for Reserved<T, L> {
     /// The inner wait, cut short when a held frame's slot comes first.
     fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
         self.release()?;
-        let until_slot = self
-            .held
-            .front()
-            .map(|(at, _)| at.saturating_duration_since(Instant::now()));
+        let until_slot = self.held.front().map(|(at, _)| at.saturating_duration_since(Instant::now()));
         self.inner.wait(until_slot.map_or(timeout, |s| s.min(timeout)))?;
         self.release()
     }
@@ -162,10 +155,7 @@ impl<T: Transport, L: MediumLine> Transport for Reserved<T, L> {
     /// The inner transport's counts, and what the medium did with the event frames.
     fn count_into(&self, report: &mut proto::report::NodeReport) {
         self.inner.count_into(report);
-        report.medium = Some(MediumCount {
-            held: self.held.len() as u64,
-            ..self.counts
-        });
+        report.medium = Some(MediumCount { held: self.held.len() as u64, ..self.counts });
     }
 
     crate::forward!(inner: close_inputs, linger);
@@ -183,11 +173,7 @@ mod tests {
         for overflow in [Overflow::Drop, Overflow::Delay] {
             let mut bus = Bus::new(100, overflow);
             assert_eq!(bus.offer(t0), Some(Duration::ZERO));
-            assert_eq!(
-                bus.offer(t0 + 10 * MS),
-                Some(Duration::ZERO),
-                "free again after 1/100 s"
-            );
+            assert_eq!(bus.offer(t0 + 10 * MS), Some(Duration::ZERO), "free again after 1/100 s");
             assert_eq!(bus.offer(t0 + 25 * MS), Some(Duration::ZERO));
         }
     }
@@ -198,22 +184,14 @@ mod tests {
         let mut drop = Bus::new(100, Overflow::Drop);
         assert_eq!(drop.offer(t0), Some(Duration::ZERO));
         assert_eq!(drop.offer(t0 + 3 * MS), None);
-        assert_eq!(
-            drop.offer(t0 + 9 * MS),
-            None,
-            "a dropped frame holds no slot, the first still does"
-        );
+        assert_eq!(drop.offer(t0 + 9 * MS), None, "a dropped frame holds no slot, the first still does");
         assert_eq!(drop.offer(t0 + 10 * MS), Some(Duration::ZERO));
 
         let mut delay = Bus::new(100, Overflow::Delay);
         assert_eq!(delay.offer(t0), Some(Duration::ZERO));
         assert_eq!(delay.offer(t0 + 3 * MS), Some(7 * MS));
         assert_eq!(delay.offer(t0 + 4 * MS), Some(16 * MS), "behind both");
-        assert_eq!(
-            delay.offer(t0 + 50 * MS),
-            Some(Duration::ZERO),
-            "the queue has drained by then"
-        );
+        assert_eq!(delay.offer(t0 + 50 * MS), Some(Duration::ZERO), "the queue has drained by then");
     }
 
     #[test]
@@ -230,16 +208,10 @@ mod tests {
                     bus.offer(t0 + at).map(|wait| at + wait)
                 })
                 .collect();
-            assert!(
-                starts.windows(2).all(|w| w[1] - w[0] >= MS),
-                "{overflow}: one frame a slot"
-            );
+            assert!(starts.windows(2).all(|w| w[1] - w[0] >= MS), "{overflow}: one frame a slot");
             let first_second = starts.iter().filter(|&&s| s < Duration::from_secs(1)).count();
             let least = if overflow == Overflow::Delay { 1000 } else { 769 };
-            assert!(
-                (least..=1000).contains(&first_second),
-                "{overflow}: {first_second}"
-            );
+            assert!((least..=1000).contains(&first_second), "{overflow}: {first_second}");
         }
     }
 }

@@ -42,25 +42,13 @@ impl<T: Transport, L: MediumLine> Consulted<T, L> {
         timeout: Duration,
         stop: fn() -> bool,
     ) -> Self {
-        Self {
-            gate: Gate::new(inner),
-            line,
-            margin,
-            overflow,
-            timeout,
-            stop,
-            frame: Vec::new(),
-        }
+        Self { gate: Gate::new(inner), line, margin, overflow, timeout, stop, frame: Vec::new() }
     }
 
     /// Asks the arbiter about step `k` and waits for its word.
     fn arbitrate(&mut self, k: u64) -> Result<usize, Error> {
         let waiting = u32::try_from(self.gate.waiting()).unwrap_or(u32::MAX);
-        let request = Request {
-            k,
-            waiting,
-            margin: self.margin.get(),
-        };
+        let request = Request { k, waiting, margin: self.margin.get() };
         let grant: Grant = ask(
             &mut self.line,
             &mut self.frame,
@@ -126,9 +114,7 @@ impl<T: Transport, G: GoReceiver> Transport for AfterGo<T, G> {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         self.inner.connect(timeout, stop)?;
         let frame = self.go.wait(timeout, stop)?;
-        decode::<Go>(&frame, 0)
-            .map(drop)
-            .map_err(|e| Error::Medium(format!("the fleet's go: {e}")))
+        decode::<Go>(&frame, 0).map(drop).map_err(|e| Error::Medium(format!("the fleet's go: {e}")))
     }
 
     crate::forward!(inner: send, try_recv, wait, close_inputs, linger, count_into);

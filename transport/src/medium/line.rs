@@ -118,7 +118,5 @@ pub(crate) fn ask<M: Message>(
 
 /// A fleet's go that did not come within `timeout`.
 pub fn no_go(timeout: Duration) -> Error {
-    Error::Medium(format!(
-        "no go from the fleet within {timeout:?} (its other loops did not all come up)"
-    ))
+    Error::Medium(format!("no go from the fleet within {timeout:?} (its other loops did not all come up)"))
 }

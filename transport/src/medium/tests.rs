@@ -1,16 +1,12 @@
+use proto::Clock;
 use proto::codec::{decode_msg, encode};
-use proto::report::Clock;
 use proto::{Event, Msg, NodeId};
 
 use super::*;
 use crate::memory::{Hub, Memory};
 
 fn event(k: u64) -> Vec<u8> {
-    encode(&Event {
-        k,
-        xhat: vec![k as f64, 0.0],
-        chi: vec![0.0; 2],
-    })
+    encode(&Event { k, xhat: vec![k as f64, 0.0], chi: vec![0.0; 2] })
 }
 
 fn tick(k: u64, events: u32) -> Vec<u8> {
@@ -20,17 +16,13 @@ fn tick(k: u64, events: u32) -> Vec<u8> {
 /// What the controller got: event steps and tick `(k, events)`, in order.
 fn drain(at: &mut Memory) -> Vec<String> {
     let mut buf = Vec::new();
-    std::iter::from_fn(|| {
-        at.try_recv(&mut buf)
-            .unwrap()
-            .map(|c| decode_msg(c, &buf, 2).unwrap())
-    })
-    .map(|m| match m {
-        Msg::Event(e) => format!("e{}", e.k),
-        Msg::Tick(t) => format!("t{}:{}", t.k, t.events),
-        other => format!("{other:?}"),
-    })
-    .collect()
+    std::iter::from_fn(|| at.try_recv(&mut buf).unwrap().map(|c| decode_msg(c, &buf, 2).unwrap()))
+        .map(|m| match m {
+            Msg::Event(e) => format!("e{}", e.k),
+            Msg::Tick(t) => format!("t{}:{}", t.k, t.events),
+            other => format!("{other:?}"),
+        })
+        .collect()
 }
 
 fn gate() -> (Gate<Memory>, Memory) {
@@ -42,11 +34,7 @@ fn gate() -> (Gate<Memory>, Memory) {
 }
 
 fn claims(waiting: &[usize], margins: &[f64]) -> Vec<Claim> {
-    waiting
-        .iter()
-        .zip(margins)
-        .map(|(&waiting, &margin)| Claim { waiting, margin })
-        .collect()
+    waiting.iter().zip(margins).map(|(&waiting, &margin)| Claim { waiting, margin }).collect()
 }
 
 #[test]
@@ -62,15 +50,7 @@ fn a_gate_holds_frames_and_tick_until_granted_then_announces_what_it_sent() {
     g.send(Channel::SimClock, &tick(1, 1)).unwrap();
     g.grant(0, Overflow::Drop).unwrap();
     assert_eq!(drain(&mut controller), ["t1:0"]);
-    assert_eq!(
-        g.counts(),
-        Counts {
-            offered: 2,
-            delivered: 1,
-            dropped: 1,
-            delayed: 0
-        }
-    );
+    assert_eq!(g.counts(), Counts { offered: 2, delivered: 1, dropped: 1, delayed: 0 });
 }
 
 #[test]
@@ -85,15 +65,7 @@ fn a_delayed_frame_goes_out_oldest_first_at_a_later_step_and_is_counted_once() {
     }
     assert_eq!(got, ["t0:0", "t1:0", "e0 t2:1"]);
     let c = g.counts();
-    assert_eq!(
-        c,
-        Counts {
-            offered: 3,
-            delivered: 1,
-            dropped: 0,
-            delayed: 3
-        }
-    );
+    assert_eq!(c, Counts { offered: 3, delivered: 1, dropped: 0, delayed: 3 });
     assert_eq!(c.offered, c.delivered + c.dropped + g.waiting() as u64);
 }
 

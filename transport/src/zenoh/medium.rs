@@ -40,9 +40,7 @@ impl Drop for Closing {
 
 impl std::fmt::Debug for MediumSession {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("MediumSession")
-            .field("zid", &self.0.session.zid())
-            .finish()
+        f.debug_struct("MediumSession").field("zid", &self.0.session.zid()).finish()
     }
 }
 
@@ -55,34 +53,21 @@ enum Incoming {
 
 impl MediumSession {
     fn open(options: &Options, timeout: Duration) -> Result<Self, Error> {
-        let session = zenoh::open(config(options, timeout)?)
-            .wait()
-            .map_err(call("opening the medium's session"))?;
+        let session =
+            zenoh::open(config(options, timeout)?).wait().map_err(call("opening the medium's session"))?;
         Ok(Self(Arc::new(Closing { session, timeout })))
     }
 
     /// The fleet's arbiter's session, listening at `endpoint`; a send that cannot be queued for
     /// `timeout` ends the session with that peer.
     pub fn listen(endpoint: EndPoint, timeout: Duration) -> Result<Self, Error> {
-        Self::open(
-            &Options {
-                listen: vec![endpoint],
-                ..Options::default()
-            },
-            timeout,
-        )
+        Self::open(&Options { listen: vec![endpoint], ..Options::default() }, timeout)
     }
 
     /// A fleet loop's node's session, connected to the arbiter at `arbiter` (retried until it
     /// is there), listening nowhere.
     pub fn connect(arbiter: EndPoint, timeout: Duration) -> Result<Self, Error> {
-        Self::open(
-            &Options {
-                connect: vec![arbiter],
-                ..Options::default()
-            },
-            timeout,
-        )
+        Self::open(&Options { connect: vec![arbiter], ..Options::default() }, timeout)
     }
 
     /// A publisher on `key` whose matching status goes to `tx` as [`Incoming::Matching`] `i`,
@@ -94,9 +79,7 @@ impl MediumSession {
         tx: &Sender<Incoming>,
     ) -> Result<(Publisher<'static>, bool), Error> {
         let tx = tx.clone();
-        declare_matched(&self.0.session, &key, move |m| {
-            drop(tx.send(Incoming::Matching(i, m)))
-        })
+        declare_matched(&self.0.session, &key, move |m| drop(tx.send(Incoming::Matching(i, m))))
     }
 
     /// A subscriber on `key` whose frames go to `tx`.
@@ -116,11 +99,7 @@ impl MediumSession {
         let (out, matched) = self.publisher(key(run_id, out.service()), 0, &tx)?;
         let input = self.subscriber(key(run_id, input.service()), &tx)?;
         Ok(Line {
-            ends: Ends {
-                rx,
-                queued: VecDeque::new(),
-                matched: vec![matched],
-            },
+            ends: Ends { rx, queued: VecDeque::new(), matched: vec![matched] },
             out,
             _input: input,
             _session: self.clone(),
@@ -132,11 +111,7 @@ impl MediumSession {
         let (tx, rx) = mpsc::channel();
         let input = self.subscriber(go_key(run_id, node), &tx)?;
         Ok(GoWait {
-            ends: Ends {
-                rx,
-                queued: VecDeque::new(),
-                matched: Vec::new(),
-            },
+            ends: Ends { rx, queued: VecDeque::new(), matched: Vec::new() },
             _input: input,
             _session: self.clone(),
         })
@@ -151,24 +126,13 @@ impl MediumSession {
             outs.push(out);
             matched.push(m);
         }
-        Ok(GoSend {
-            ends: Ends {
-                rx,
-                queued: VecDeque::new(),
-                matched,
-            },
-            outs,
-            _session: self.clone(),
-        })
+        Ok(GoSend { ends: Ends { rx, queued: VecDeque::new(), matched }, outs, _session: self.clone() })
     }
 }
 
 /// `etcnet/<run>/medium_go/<node>`.
 fn go_key(run_id: &str, node: NodeId) -> String {
-    key(
-        run_id,
-        &format!("{}/{}", MediumChannel::Go.service(), node.name()),
-    )
+    key(run_id, &format!("{}/{}", MediumChannel::Go.service(), node.name()))
 }
 
 /// What a medium channel's callbacks handed over: frames queued, its publishers' matching.
@@ -245,10 +209,7 @@ impl MediumLine for Line {
     }
 
     fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
-        self.out
-            .put(frame)
-            .wait()
-            .map_err(call(format!("sending on {}", self.out.key_expr())))
+        self.out.put(frame).wait().map_err(call(format!("sending on {}", self.out.key_expr())))
     }
 
     fn recv(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Option<Vec<u8>>, Error> {
@@ -279,19 +240,12 @@ pub struct GoSend {
 impl GoSender for GoSend {
     fn connect(&mut self, nodes: usize, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let keys: Vec<String> = self.outs.iter().map(|o| o.key_expr().to_string()).collect();
-        self.ends.matched(
-            nodes,
-            timeout,
-            stop,
-            &format!("the nodes waiting on {}", keys.join(", ")),
-        )
+        self.ends.matched(nodes, timeout, stop, &format!("the nodes waiting on {}", keys.join(", ")))
     }
 
     fn send(&mut self, frame: &[u8]) -> Result<(), Error> {
         for out in &self.outs {
-            out.put(frame)
-                .wait()
-                .map_err(call(format!("sending on {}", out.key_expr())))?;
+            out.put(frame).wait().map_err(call(format!("sending on {}", out.key_expr())))?;
         }
         Ok(())
     }
@@ -303,17 +257,10 @@ mod tests {
 
     /// The arbiter's session on a free loopback port, and a node's connected to it.
     fn sessions() -> (MediumSession, MediumSession) {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
         let at = || super::super::endpoint(&format!("tcp/127.0.0.1:{port}")).unwrap();
         let timeout = Duration::from_secs(1);
-        (
-            MediumSession::listen(at(), timeout).unwrap(),
-            MediumSession::connect(at(), timeout).unwrap(),
-        )
+        (MediumSession::listen(at(), timeout).unwrap(), MediumSession::connect(at(), timeout).unwrap())
     }
 
     #[test]
@@ -321,46 +268,25 @@ mod tests {
         let (arbiter, node) = sessions();
         let never = || false;
         let wait = Duration::from_secs(10);
-        let mut ours = node
-            .line("r1-l0", MediumChannel::Request, MediumChannel::Grant)
-            .unwrap();
-        let mut theirs = arbiter
-            .line("r1-l0", MediumChannel::Grant, MediumChannel::Request)
-            .unwrap();
+        let mut ours = node.line("r1-l0", MediumChannel::Request, MediumChannel::Grant).unwrap();
+        let mut theirs = arbiter.line("r1-l0", MediumChannel::Grant, MediumChannel::Request).unwrap();
         ours.connect(wait, &never).unwrap();
         theirs.connect(wait, &never).unwrap();
         ours.send(b"request").unwrap();
-        assert_eq!(
-            theirs.recv(wait, &never).unwrap().as_deref(),
-            Some(&b"request"[..])
-        );
+        assert_eq!(theirs.recv(wait, &never).unwrap().as_deref(), Some(&b"request"[..]));
         theirs.send(b"grant").unwrap();
         assert_eq!(ours.recv(wait, &never).unwrap().as_deref(), Some(&b"grant"[..]));
-        assert_eq!(
-            ours.recv(Duration::from_millis(50), &never).unwrap(),
-            None,
-            "nothing more was sent"
-        );
+        assert_eq!(ours.recv(Duration::from_millis(50), &never).unwrap(), None, "nothing more was sent");
         // Another loop's line does not hear this one.
-        let mut other = arbiter
-            .line("r1-l1", MediumChannel::Grant, MediumChannel::Request)
-            .unwrap();
+        let mut other = arbiter.line("r1-l1", MediumChannel::Grant, MediumChannel::Request).unwrap();
         ours.send(b"request").unwrap();
-        assert_eq!(
-            theirs.recv(wait, &never).unwrap().as_deref(),
-            Some(&b"request"[..])
-        );
+        assert_eq!(theirs.recv(wait, &never).unwrap().as_deref(), Some(&b"request"[..]));
         assert_eq!(other.recv(Duration::from_millis(50), &never).unwrap(), None);
 
         let mut go = arbiter.go_send("r1-l0").unwrap();
-        let mut waiting: Vec<GoWait> = NodeId::ALL[..2]
-            .iter()
-            .map(|&n| node.go_wait("r1-l0", n).unwrap())
-            .collect();
-        let short = go
-            .connect(3, Duration::from_millis(300), &never)
-            .unwrap_err()
-            .to_string();
+        let mut waiting: Vec<GoWait> =
+            NodeId::ALL[..2].iter().map(|&n| node.go_wait("r1-l0", n).unwrap()).collect();
+        let short = go.connect(3, Duration::from_millis(300), &never).unwrap_err().to_string();
         assert!(short.contains("medium_go/controller"), "{short}");
         waiting.push(node.go_wait("r1-l0", NodeId::Controller).unwrap());
         go.connect(3, wait, &never).unwrap();
@@ -368,9 +294,6 @@ mod tests {
         for w in &mut waiting {
             assert_eq!(w.wait(wait, &never).unwrap(), b"go");
         }
-        assert!(matches!(
-            waiting[0].wait(Duration::from_millis(50), &|| true),
-            Err(Error::Stopped)
-        ));
+        assert!(matches!(waiting[0].wait(Duration::from_millis(50), &|| true), Err(Error::Stopped)));
     }
 }

@@ -24,9 +24,7 @@ fn scope(tag: &str) -> RunScope {
 }
 
 fn frame(len: usize, seed: u8) -> Vec<u8> {
-    (0..len)
-        .map(|i| (i as u8).wrapping_mul(31).wrapping_add(seed))
-        .collect()
+    (0..len).map(|i| (i as u8).wrapping_mul(31).wrapping_add(seed)).collect()
 }
 
 #[test]
@@ -47,10 +45,8 @@ fn frames_arrive_byte_identical_and_counters_agree() {
         }
         assert_eq!(subscriber.try_recv().unwrap(), None);
 
-        let expected = Counters {
-            messages: lengths.len() as u64,
-            bytes: lengths.iter().sum::<usize>() as u64,
-        };
+        let expected =
+            Counters { messages: lengths.len() as u64, bytes: lengths.iter().sum::<usize>() as u64 };
         assert_eq!(publisher.counters(), expected);
         assert_eq!(subscriber.counters(), expected);
         drop((publisher, subscriber, t));
@@ -74,10 +70,7 @@ fn recv_timeout_returns_none_after_the_timeout() {
         assert_eq!(subscriber.recv_timeout(timeout).unwrap(), None, "{wait:?}");
         let elapsed = start.elapsed();
         assert!(elapsed >= timeout, "{wait:?}: returned early after {elapsed:?}");
-        assert!(
-            elapsed < timeout + Duration::from_secs(2),
-            "{wait:?}: took {elapsed:?}"
-        );
+        assert!(elapsed < timeout + Duration::from_secs(2), "{wait:?}: took {elapsed:?}");
         assert_eq!(subscriber.counters(), Counters::default());
         drop((publisher, subscriber, t));
         scope.cleanup().unwrap();
@@ -115,9 +108,7 @@ fn runs_with_different_ids_do_not_cross_talk() {
     let scopes = [scope("iso-a"), scope("iso-b")];
     let transports = scopes.each_ref().map(|s| Ports::open(s, "node").unwrap());
     let mut publishers = transports.each_ref().map(|t| t.publisher("output", 64).unwrap());
-    let mut subscribers = transports
-        .each_ref()
-        .map(|t| t.subscriber("output", 64, Wait::Blocking).unwrap());
+    let mut subscribers = transports.each_ref().map(|t| t.subscriber("output", 64, Wait::Blocking).unwrap());
 
     for (i, publisher) in publishers.iter_mut().enumerate() {
         publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
@@ -156,10 +147,7 @@ fn cleanup_removes_all_leftovers() {
 
     drop((publisher, subscriber, t));
     let left = scope.leftovers();
-    assert!(
-        !left.is_empty(),
-        "iceoryx2 leaves its global segment and directories"
-    );
+    assert!(!left.is_empty(), "iceoryx2 leaves its global segment and directories");
     assert_eq!(scope.cleanup().unwrap(), left.len());
     assert_eq!(scope.leftovers(), Vec::<std::path::PathBuf>::new());
     assert_eq!(scope.cleanup().unwrap(), 0, "cleanup is idempotent");
@@ -178,10 +166,7 @@ fn cleanup_after_a_simulated_crash() {
 
     let left = scope.leftovers();
     for suffix in [".data", ".connection", ".dynamic", ".event_mgmt"] {
-        assert!(
-            left.iter().any(|p| p.to_string_lossy().ends_with(suffix)),
-            "no {suffix} file in {left:#?}"
-        );
+        assert!(left.iter().any(|p| p.to_string_lossy().ends_with(suffix)), "no {suffix} file in {left:#?}");
     }
     assert_eq!(scope.cleanup().unwrap(), left.len());
     assert!(scope.leftovers().is_empty());
@@ -197,40 +182,19 @@ fn oversized_frames_are_errors() {
     publisher.wait_for_subscribers(2, PEER_TIMEOUT).unwrap();
 
     match publisher.send(&[0; 9]) {
-        Err(Error::FrameTooLong {
-            len: 9,
-            max_len: 8,
-            service,
-        }) => {
+        Err(Error::FrameTooLong { len: 9, max_len: 8, service }) => {
             assert_eq!(service, "etcnet/control")
         }
         other => panic!("expected FrameTooLong, got {other:?}"),
     }
     assert_eq!(publisher.counters(), Counters::default());
     publisher.send(&[7; 8]).unwrap();
-    assert_eq!(
-        publisher.counters(),
-        Counters {
-            messages: 1,
-            bytes: 8
-        }
-    );
+    assert_eq!(publisher.counters(), Counters { messages: 1, bytes: 8 });
 
     assert_eq!(subscriber.recv_timeout(RECV_TIMEOUT).unwrap(), Some(vec![7; 8]));
-    assert_eq!(
-        subscriber.try_recv().unwrap(),
-        None,
-        "the oversized frame was never sent"
-    );
+    assert_eq!(subscriber.try_recv().unwrap(), None, "the oversized frame was never sent");
     // A subscriber with a smaller limit rejects the frame instead of passing it on.
-    assert!(matches!(
-        small_subscriber.try_recv(),
-        Err(Error::FrameTooLong {
-            len: 8,
-            max_len: 4,
-            ..
-        })
-    ));
+    assert!(matches!(small_subscriber.try_recv(), Err(Error::FrameTooLong { len: 8, max_len: 4, .. })));
     assert_eq!(small_subscriber.counters(), Counters::default());
     drop((publisher, subscriber, small_subscriber, t));
     scope.cleanup().unwrap();
@@ -248,15 +212,8 @@ fn full_queue_blocks_the_sender_then_errors_without_losing_queued_frames() {
         publisher.send(&(i as u64).to_le_bytes()).unwrap();
     }
     let start = Instant::now();
-    assert!(matches!(
-        publisher.send(b"one more"),
-        Err(Error::SubscriberStalled { .. })
-    ));
-    assert!(
-        start.elapsed() >= SEND_TIMEOUT,
-        "gave up after {:?}",
-        start.elapsed()
-    );
+    assert!(matches!(publisher.send(b"one more"), Err(Error::SubscriberStalled { .. })));
+    assert!(start.elapsed() >= SEND_TIMEOUT, "gave up after {:?}", start.elapsed());
     assert_eq!(publisher.counters().messages, QUEUE_DEPTH as u64);
 
     for i in 0..QUEUE_DEPTH {
@@ -289,10 +246,7 @@ fn run_ids_are_validated() {
     let mut subscriber = t.subscriber("output", 8, Wait::Blocking).unwrap();
     publisher.wait_for_subscribers(1, PEER_TIMEOUT).unwrap();
     publisher.send(b"fits").unwrap();
-    assert_eq!(
-        subscriber.recv_timeout(RECV_TIMEOUT).unwrap(),
-        Some(b"fits".to_vec())
-    );
+    assert_eq!(subscriber.recv_timeout(RECV_TIMEOUT).unwrap(), Some(b"fits".to_vec()));
     drop((publisher, subscriber, t));
     scope.cleanup().unwrap();
 }
@@ -302,13 +256,8 @@ fn waiting_for_a_missing_publisher_times_out() {
     let scope = scope("nopub");
     let t = Ports::open(&scope, "node").unwrap();
     let mut subscriber = t.subscriber("output", 8, Wait::Blocking).unwrap();
-    let err = subscriber
-        .wait_for_publisher(Duration::from_millis(100))
-        .unwrap_err();
-    assert!(
-        matches!(err, Error::PeersMissing { have: 0, want: 1, .. }),
-        "{err:?}"
-    );
+    let err = subscriber.wait_for_publisher(Duration::from_millis(100)).unwrap_err();
+    assert!(matches!(err, Error::PeersMissing { have: 0, want: 1, .. }), "{err:?}");
     assert!(err.to_string().contains("etcnet/output"), "{err}");
     drop((subscriber, t));
     scope.cleanup().unwrap();
@@ -317,12 +266,7 @@ fn waiting_for_a_missing_publisher_times_out() {
 /// Re-executes this test binary, running only [`child_process`] in role `role`.
 fn spawn_child(role: &str, scope: &RunScope) -> Child {
     Command::new(std::env::current_exe().unwrap())
-        .args([
-            "--exact",
-            "iox2::child_process",
-            "--nocapture",
-            "--test-threads=1",
-        ])
+        .args(["--exact", "iox2::child_process", "--nocapture", "--test-threads=1"])
         .env(CHILD_ENV, format!("{role}:{}", scope.run_id()))
         .stdout(Stdio::null()) // the harness chatter; panics go to stderr
         .spawn()
@@ -379,10 +323,7 @@ fn cross_process_ping_pong() {
     for i in 0..100u8 {
         let ping = frame(1 + usize::from(i) * 2, i);
         pings.send(&ping).unwrap();
-        let pong = pongs
-            .recv_timeout(RECV_TIMEOUT)
-            .unwrap()
-            .expect("pong within timeout");
+        let pong = pongs.recv_timeout(RECV_TIMEOUT).unwrap().expect("pong within timeout");
         assert_eq!(pong, ping.iter().rev().copied().collect::<Vec<_>>(), "round {i}");
     }
     assert!(child.wait().unwrap().success(), "child failed");
@@ -406,13 +347,7 @@ fn dead_peer_is_noticed_and_cleaned_up() {
 
     // SIGTERM keeps its default effect (nodes do not install iceoryx2's signal handler).
     let pid = child.id().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-TERM", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
     let status = child.wait().unwrap(); // reaped: a zombie would still look alive
     assert_eq!(status.signal(), Some(15), "{status:?}");
     assert_eq!(t.dead_peers_cleanup(), 1);
@@ -445,11 +380,7 @@ fn the_first_frame_after_a_simultaneous_start_always_arrives() {
         let t = Ports::open(&scope, "pub").unwrap();
         let mut publisher = t.publisher("x", 64).unwrap();
         publisher.wait_for_subscribers(1, second).unwrap();
-        assert_eq!(
-            publisher.send(b"first").unwrap(),
-            1,
-            "start {i}: the frame reached no subscriber"
-        );
+        assert_eq!(publisher.send(b"first").unwrap(), 1, "start {i}: the frame reached no subscriber");
         let got = subscriber.join().unwrap();
         assert_eq!(got.as_deref(), Some(&b"first"[..]), "start {i}");
         drop((publisher, t));

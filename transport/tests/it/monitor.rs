@@ -40,35 +40,20 @@ fn a_monitor_is_not_a_peer_and_a_full_monitor_never_holds_a_publisher_up() {
     }
     let kept: Vec<Vec<u8>> = std::iter::from_fn(|| monitor.try_recv().unwrap()).collect();
     let newest: Vec<Vec<u8>> = (frames - QUEUE_DEPTH as u8..frames).map(|i| vec![i]).collect();
-    assert_eq!(
-        kept, newest,
-        "the monitor's full queue dropped its oldest frames: it holds the newest"
-    );
+    assert_eq!(kept, newest, "the monitor's full queue dropped its oldest frames: it holds the newest");
     publisher.send(&[frames]).unwrap();
-    assert_eq!(
-        monitor.recv_timeout(LONG).unwrap(),
-        Some(vec![frames]),
-        "once drained, it gets frames again"
-    );
+    assert_eq!(monitor.recv_timeout(LONG).unwrap(), Some(vec![frames]), "once drained, it gets frames again");
 
     // Nor does a peer that takes nothing hold the run's publisher up: its queue drops its
     // oldest frame (the peer is noticed by what it owes, within the peer timeout).
     for i in 0..=QUEUE_DEPTH {
         publisher.send(&[i as u8]).unwrap();
     }
-    assert_eq!(
-        peer.try_recv().unwrap(),
-        Some(vec![1]),
-        "the oldest frame (0) was dropped for the newest"
-    );
+    assert_eq!(peer.try_recv().unwrap(), Some(vec![1]), "the oldest frame (0) was dropped for the newest");
 
     assert_eq!(monitor.publishers(), 1);
     drop(publisher);
-    assert_eq!(
-        monitor.publishers(),
-        0,
-        "the monitor sees the run's publisher leave"
-    );
+    assert_eq!(monitor.publishers(), 0, "the monitor sees the run's publisher leave");
     drop((monitor, peer, peer_ports, ports));
     scope.cleanup().unwrap();
     assert!(scope.leftovers().is_empty());
@@ -81,13 +66,7 @@ fn a_monitor_waits_for_the_service_and_gives_up_naming_it() {
     scope.cleanup().unwrap();
     let err = Monitor::attach(&scope, "event", Duration::from_millis(30), &|| false).unwrap_err();
     let text = err.to_string();
-    assert!(
-        text.contains("etcnet/event") && text.contains("publishers"),
-        "{text}"
-    );
-    assert!(matches!(
-        Monitor::attach(&scope, "event", LONG, &|| true),
-        Err(Error::Stopped)
-    ));
+    assert!(text.contains("etcnet/event") && text.contains("publishers"), "{text}");
+    assert!(matches!(Monitor::attach(&scope, "event", LONG, &|| true), Err(Error::Stopped)));
     scope.cleanup().unwrap();
 }

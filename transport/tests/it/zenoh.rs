@@ -5,7 +5,7 @@ use std::str::FromStr;
 use std::thread;
 use std::time::{Duration, Instant};
 
-use proto::report::Clock;
+use proto::Clock;
 use proto::{Channel, NodeId};
 use transport::zenoh::{EndPoint, Options, Zenoh};
 use transport::{RunScope, Transport};
@@ -39,14 +39,9 @@ fn three(net: u8, id: &str) -> Vec<Zenoh> {
         .map(|node| {
             let scope = scope.clone();
             thread::spawn(move || {
-                let mut t = Zenoh::open(
-                    &scope,
-                    node,
-                    Clock::Lockstep,
-                    &options(net, node),
-                    Duration::from_secs(1),
-                )
-                .unwrap();
+                let mut t =
+                    Zenoh::open(&scope, node, Clock::Lockstep, &options(net, node), Duration::from_secs(1))
+                        .unwrap();
                 t.connect(WAIT, &|| false).unwrap();
                 t
             })
@@ -72,9 +67,7 @@ fn recv(t: &mut Zenoh) -> (Channel, Vec<u8>) {
 #[test]
 fn frames_reach_every_subscriber_of_their_channel_in_order() {
     let mut ts = three(61, "zt-order");
-    let [plant, observer, controller] = &mut ts[..] else {
-        unreachable!()
-    };
+    let [plant, observer, controller] = &mut ts[..] else { unreachable!() };
     plant.send(Channel::Output, b"y0").unwrap();
     assert_eq!(recv(observer), (Channel::Output, b"y0".to_vec()));
     controller.send(Channel::Control, b"u0").unwrap();
@@ -87,10 +80,7 @@ fn frames_reach_every_subscriber_of_their_channel_in_order() {
     observer.send(Channel::SimClock, b"t0").unwrap();
     assert_eq!(recv(controller), (Channel::Event, b"e0".to_vec()));
     assert_eq!(recv(controller), (Channel::SimClock, b"t0".to_vec()));
-    assert!(matches!(
-        plant.send(Channel::Event, b"x"),
-        Err(transport::Error::NotPublished(Channel::Event))
-    ));
+    assert!(matches!(plant.send(Channel::Event, b"x"), Err(transport::Error::NotPublished(Channel::Event))));
 }
 
 #[test]
@@ -116,8 +106,5 @@ fn linger_ends_once_the_subscribers_have_left() {
     }
     let start = Instant::now();
     controller.linger(WAIT);
-    assert!(
-        start.elapsed() < WAIT,
-        "linger ran to its timeout with no subscriber left"
-    );
+    assert!(start.elapsed() < WAIT, "linger ran to its timeout with no subscriber left");
 }
