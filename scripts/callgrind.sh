@@ -3,7 +3,7 @@
 #
 #   scripts/callgrind.sh [SCENARIO ...]      # default: paper third_order chain6 chain10
 #
-# Builds sim/examples/step_cost.rs (release), then runs it under `valgrind --tool=callgrind` once per
+# Builds sim/examples/step_cost.rs (the release build with debug info: profile `profiling`), then runs it under `valgrind --tool=callgrind` once per
 # scenario and node, counting only its `measured_*` functions (`--toggle-collect`): REPS steps,
 # each from the same state (a time-triggered closed loop after 1000 steps). Prints the mean
 # instructions per step, total / REPS. The counts are exact and repeat from run to run on one
@@ -17,8 +17,8 @@ NODES=(plant sensor act-event act-hold loop)
 SCENARIOS=("$@")
 [ ${#SCENARIOS[@]} -gt 0 ] || SCENARIOS=(paper third_order chain6 chain10)
 
-cargo build --release --quiet -p sim --example step_cost
-bin=target/release/examples/step_cost
+cargo build --profile profiling --quiet -p sim --example step_cost
+bin=target/profiling/examples/step_cost
 out=target/callgrind
 mkdir -p "$out"
 

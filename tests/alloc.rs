@@ -26,12 +26,16 @@ thread_local! {
 }
 
 // `alloc_zeroed` and `realloc` go through `alloc` by default: every allocation is counted.
+// SAFETY: every call goes to the system allocator with the same arguments; counting touches
+// no memory it hands out.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: the caller's `layout` is passed on as it came.
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `alloc` with this `layout`, that is from the system allocator.
         unsafe { System.dealloc(ptr, layout) }
     }
 }

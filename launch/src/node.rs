@@ -450,23 +450,23 @@ impl Machine for Margined {
     fn node(&self) -> NodeId {
         self.inner.node()
     }
-    fn start(&mut self, now: proto::Time) {
+    fn start(&mut self, now: Time) {
         self.inner.start(now);
     }
-    fn handle_message(&mut self, now: proto::Time, msg: &proto::Msg) {
+    fn handle_message(&mut self, now: Time, msg: &Msg) {
         self.inner.handle_message(now, msg);
     }
-    fn handle_timeout(&mut self, now: proto::Time) {
+    fn handle_timeout(&mut self, now: Time) {
         self.inner.handle_timeout(now);
     }
-    fn poll_transmit(&mut self) -> Option<&proto::Msg> {
+    fn poll_transmit(&mut self) -> Option<&Msg> {
         self.margin.set(self.inner.margin());
         self.inner.poll_transmit()
     }
-    fn poll_timeout(&self) -> Option<proto::Time> {
+    fn poll_timeout(&self) -> Option<Time> {
         self.inner.poll_timeout()
     }
-    fn status(&self) -> &proto::Status {
+    fn status(&self) -> &Status {
         self.inner.status()
     }
     fn report(&mut self) -> &mut NodeReport {

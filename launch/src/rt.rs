@@ -100,15 +100,18 @@ fn affinity(cpus: &Cpus) -> Knob {
     // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET stays within it (checked at parse).
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
     for &c in &cpus.0 {
+        // SAFETY: `c` is below CPU_SETSIZE (checked at parse), so within `set`.
         unsafe { libc::CPU_SET(c, &mut set) };
     }
     // SAFETY: pid 0 is this thread's process; `set` is a valid cpu_set_t of the size given.
-    if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) } != 0 {
+    if unsafe { libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) } != 0 {
         return Knob { knob, applied: false, detail: errno() };
     }
+    // SAFETY: a zeroed cpu_set_t is the empty set.
     let mut now: libc::cpu_set_t = unsafe { std::mem::zeroed() };
     // SAFETY: as above, reading the mask back.
-    unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut now) };
+    unsafe { libc::sched_getaffinity(0, size_of::<libc::cpu_set_t>(), &mut now) };
+    // SAFETY: every `c` is below CPU_SETSIZE, so within `now`.
     let allowed: Vec<usize> =
         (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &now) }).collect();
     Knob { knob, applied: allowed == cpus.0, detail: format!("allowed now: {}", Cpus(allowed)) }

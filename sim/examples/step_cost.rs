@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! valgrind --tool=callgrind --toggle-collect='step_cost::measured_*' \
-//!     target/release/examples/step_cost SCENARIO NODE REPS
+//!     target/profiling/examples/step_cost SCENARIO NODE REPS
 //! ```
 //!
 //! The scenario is made time-triggered and its closed loop (`sim::simulate::Loop`, networked) run

@@ -37,7 +37,7 @@ pub fn main(args: SimArgs) -> Result<(), Failure> {
     args.out.make_dirs()?;
     let mut kept = args.out.plots.as_ref().map(|_| Vec::new());
     let (mut tally, mut failed) = (Tally::default(), None);
-    let mut sink = |r: &sim::trace::Record| {
+    let mut sink = |r: &trace::Record| {
         tally.add(r);
         if let Some(e) = writer.as_mut().and_then(|w| w.record(r).err()) {
             failed = Some(e);

@@ -184,7 +184,7 @@ fn thirty_six_processes_begin_together_and_equal_the_in_process_fleet() {
     let scenarios = fleet::scenarios("paper_kmax", &o, &[VARY.parse().unwrap()], 12, 2).unwrap();
     let results = fleet::run(&scenarios, &scenarios[0].medium, false, || {});
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-    let want = sim::fleet::summary::FleetSummary::of(&results);
+    let want = fleet::summary::FleetSummary::of(&results);
     assert_eq!(json["per_loop"], serde_json::to_value(&want.per_loop).unwrap());
     assert!(want.medium.dropped > 0, "the medium must drop frames for the test to mean anything");
 }

@@ -303,7 +303,7 @@ mod tests {
 
     #[test]
     fn a_marginally_stable_observer_is_refused() {
-        let mut s = crate::Scenario::load("paper", &[]).unwrap();
+        let mut s = Scenario::load("paper", &[]).unwrap();
         s.observer.kappa = vec![0.0, -1.0];
         s.observer.g = vec![1.0];
         let (key, reason) = scenario(&s).unwrap_err();
@@ -313,7 +313,7 @@ mod tests {
 
     #[test]
     fn a_fixed_order_model_must_match_n_and_the_chain_takes_any() {
-        let mut s = crate::Scenario::load("third_order", &[]).unwrap();
+        let mut s = Scenario::load("third_order", &[]).unwrap();
         s.plant.model = crate::scenario::PlantModel::Paper;
         let (key, reason) = scenario(&s).unwrap_err();
         assert_eq!(key, "plant.model");
@@ -325,14 +325,14 @@ mod tests {
     #[test]
     fn the_shipped_scenarios_are_valid() {
         for (name, _) in crate::scenario::BUILTIN {
-            let s = crate::Scenario::load(name, &[]).unwrap();
+            let s = Scenario::load(name, &[]).unwrap();
             assert_eq!(&s.name, name);
         }
     }
 
     fn key_of(sets: &[String]) -> String {
         let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
-        match crate::Scenario::load("paper", &o) {
+        match Scenario::load("paper", &o) {
             Err(crate::ScenarioError::Invalid { key, .. }) => key,
             other => panic!("{sets:?}: expected a validation error, got {other:?}"),
         }
@@ -357,7 +357,7 @@ mod tests {
         // At the caps, accepted (validation only: nothing is built here).
         let at_caps = |sets: &[String]| {
             let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
-            crate::Scenario::load("paper", &o)
+            Scenario::load("paper", &o)
         };
         let s = at_caps(&[
             format!("critic.neurons={MAX_NEURONS}"),
@@ -390,7 +390,7 @@ mod tests {
             format!("observer.xhat0={}", list(0.0, n)),
         ];
         let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
-        let s = crate::Scenario::load("paper", &o).unwrap();
+        let s = Scenario::load("paper", &o).unwrap();
         assert_eq!(s.n, MAX_ORDER);
         let frame =
             crate::codec::encode(&crate::Event { k: u64::MAX, xhat: vec![1.0; n], chi: vec![1.0; n] });
@@ -421,7 +421,7 @@ mod tests {
     fn the_trigger_options_are_checked_by_key() {
         let load = |sets: &[&str]| {
             let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
-            crate::Scenario::load("paper", &o)
+            Scenario::load("paper", &o)
         };
         let key_of = |sets: &[&str]| match load(sets) {
             Err(crate::ScenarioError::Invalid { key, .. }) => key,
@@ -458,8 +458,8 @@ mod tests {
             "trigger.track.level=0.2",
         ];
         let s = load(&all).unwrap();
-        assert_eq!(crate::Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
+        assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
         let s = load(&["trigger.delta_test=false", "trigger.kmax=4"]).unwrap();
-        assert_eq!(crate::Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
+        assert_eq!(Scenario::from_toml("copy", &s.to_toml(), &[]).unwrap(), s);
     }
 }

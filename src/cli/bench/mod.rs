@@ -90,7 +90,7 @@ pub struct BenchArgs {
     peer: Option<Peer>,
     /// Internal: be this peer of a Zenoh or TCP measurement.
     #[arg(long, hide = true, value_enum, requires = "run_id")]
-    zenoh_peer: Option<crate::cli::bench::zenoh::Peer>,
+    zenoh_peer: Option<zenoh::Peer>,
     /// Internal: the peer's run id.
     #[arg(long, hide = true)]
     run_id: Option<String>,

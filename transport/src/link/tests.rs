@@ -80,7 +80,7 @@ fn a_perfect_link_passes_every_frame_through_untouched() {
 fn lock_step_a_lost_frame_is_replaced_by_a_gap_as_the_model_draws() {
     let l = link(&["link.seed=4", "link.control.loss=0.4"]);
     let (steps, report) = control_channel(&["link.seed=4", "link.control.loss=0.4"], 200);
-    let mut m = model::Losses::new(4, Channel::Control, l.channel(Channel::Control).unwrap());
+    let mut m = Losses::new(4, Channel::Control, l.channel(Channel::Control).unwrap());
     let mut lost = 0;
     for (k, msgs) in steps.iter().enumerate() {
         let want = if m.lost(k as u64) {
@@ -118,7 +118,7 @@ fn lock_step_a_delayed_frame_goes_out_before_the_frame_delay_steps_later() {
 fn lock_step_loss_and_delay_together_drop_first_then_hold_the_rest() {
     let set = ["link.seed=2", "link.control.loss=0.5", "link.control.delay=1"];
     let l = link(&set);
-    let mut m = model::Losses::new(2, Channel::Control, l.channel(Channel::Control).unwrap());
+    let mut m = Losses::new(2, Channel::Control, l.channel(Channel::Control).unwrap());
     let (steps, report) = control_channel(&set, 100);
     let lost: Vec<bool> = (0..100).map(|k| m.lost(k)).collect();
     for k in 1..100 {
@@ -234,11 +234,11 @@ fn real_time_a_lost_frame_is_not_sent_and_a_delayed_one_comes_after_its_delay() 
 #[test]
 fn a_burst_on_one_channel_leaves_the_other_channels_draws_alone() {
     let quiet = ChannelLink { loss: 0.3, ..ChannelLink::default() };
-    let mut alone = model::Losses::new(8, Channel::Event, &quiet);
+    let mut alone = Losses::new(8, Channel::Event, &quiet);
     let with =
         link(&["link.seed=8", "link.event.loss=0.3", "link.control.burst={p_gb=0.5, p_bg=0.1, loss=1}"]);
-    let mut beside = model::Losses::new(8, Channel::Event, with.channel(Channel::Event).unwrap());
-    let mut bursty = model::Losses::new(8, Channel::Control, with.channel(Channel::Control).unwrap());
+    let mut beside = Losses::new(8, Channel::Event, with.channel(Channel::Event).unwrap());
+    let mut bursty = Losses::new(8, Channel::Control, with.channel(Channel::Control).unwrap());
     for k in 0..300 {
         bursty.lost(k);
         assert_eq!(alone.lost(k), beside.lost(k));
