@@ -1,4 +1,4 @@
-//! The hot loop allocates nothing after start-up (issue 13). The three node machines, each in
+//! The hot loop allocates nothing after start-up. The three node machines, each in
 //! the shell loop's endpoint (`transport::endpoint::Endpoint`: codec, counters) over the link
 //! model and the in-memory transport, as `etcnet sim` runs them, with their reports given room
 //! for the run (`NodeReport::reserve`; a node process gives room for a chunk of rows and drains

@@ -1,4 +1,4 @@
-//! The controller as a sans-I/O state machine: critic (45), (56), action (51), (65), and the
+//! The controller as a sans-I/O state machine: critic (51), (56), action (45), (65), and the
 //! zero-order hold of the newest event's `xhat(k_s)`, `chi(k_s)`.
 //!
 //! Per step, in the spec's order: (1) the action weights `Wa(k)`; (2) `J(k) = Wc^T PhiC(chi(k_s))`;

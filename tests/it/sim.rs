@@ -110,7 +110,7 @@ fn divergence_stops_the_run_and_names_the_step_and_signal() {
 /// trigger (0.23) by two orders of magnitude, and a rate below 75 % is a real saving. The
 /// centralized pattern must not diverge either.
 ///
-/// `paper_watch` (issue 6; measured: 1019 events, 34.0 %, MSTE 0.00161): the bounds are the
+/// `paper_watch` (measured: 1019 events, 34.0 %, MSTE 0.00161): the bounds are the
 /// issue's target itself, the paper's Table 1 claim of MSTE 0.0022 at 51.2 %, so they fail if the
 /// scenario stops beating it.
 #[test]

@@ -74,7 +74,7 @@ pub struct ObserverConfig {
     pub xhat0: Vec<f64>,
 }
 
-/// The critic NN (45), (56).
+/// The critic NN (51), (56).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CriticConfig {
@@ -100,7 +100,7 @@ fn yes() -> bool {
     true
 }
 
-/// The action NN (51), (65).
+/// The action NN (45), (65).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActionConfig {

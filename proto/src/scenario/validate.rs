@@ -110,7 +110,7 @@ fn each(key: &str, v: &[f64], check: impl Fn(&str, f64) -> Check) -> Check {
     v.iter().enumerate().try_for_each(|(i, x)| check(&format!("{key}[{i}]"), *x))
 }
 
-/// The observer matrix `A` of (13): first column `kappa`, superdiagonal `g`, zeros elsewhere.
+/// The observer matrix `A` of the error system (12): first column `kappa`, superdiagonal `g`, zeros elsewhere.
 pub fn observer_matrix(kappa: &[f64], g: &[f64]) -> DMatrix<f64> {
     let n = kappa.len();
     DMatrix::from_fn(n, n, |r, c| {
