@@ -313,6 +313,13 @@ fn init() {
 /// A node process from start to end; returns its exit code.
 pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
     init();
+    // The output directories first: a report has nowhere to go if --out is not one.
+    for dir in [&args.out, &args.record_dir].into_iter().flatten() {
+        if let Err(e) = sim::files::output_dir(dir) {
+            tracing::error!("{node}: {}", NodeError::Argument(e));
+            return ExitCode::from(2);
+        }
+    }
     let mut report = NodeReport::new(node);
     let result = run(node, &args, &mut report);
     let code = match &result {
@@ -352,9 +359,6 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
 }
 
 fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
-    for dir in [&args.out, &args.record_dir].into_iter().flatten() {
-        sim::files::output_dir(dir).map_err(NodeError::Argument)?;
-    }
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;

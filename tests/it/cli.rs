@@ -224,6 +224,40 @@ fn a_run_leaves_exactly_its_files_and_writes_a_device_in_place() {
 }
 
 #[test]
+fn output_directories_are_made_with_their_parents_and_a_file_in_the_way_is_exit_2() {
+    let dir = fresh_dir("dirs");
+    let at = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let trace = at("t.csv");
+    let o = etcnet_output(&["sim", "--set", "steps=50", "--trace", &trace, "--plots", &at("a/b/figs")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(listing(&dir.join("a/b/figs")).len(), 12, "Figures 2-7, PNG and SVG");
+    let o = etcnet_output(&["plot", &trace, "--out", &at("c/d/plots")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(listing(&dir.join("c/d/plots")).len(), 12);
+    let o = etcnet_output(&[
+        "sweep",
+        "--set",
+        "steps=20",
+        "--grid",
+        "trigger.kmax=2,3",
+        "--out",
+        &at("e/f/sweep"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(listing(&dir.join("e/f/sweep")).contains(&"sweep.csv".to_string()));
+    for args in [
+        vec!["sim", "--set", "steps=50", "--plots", &trace],
+        vec!["plot", &trace, "--out", &trace],
+        vec!["sweep", "--set", "steps=20", "--grid", "trigger.kmax=2,3", "--out", &trace],
+    ] {
+        let o = etcnet_output(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("t.csv is not a directory"), "{args:?}: {}", stderr(&o));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn scenario_list_names_every_shipped_file_with_its_order_and_description() {
     let o = etcnet_output(&["scenario", "list"]);
     assert!(o.status.success(), "{}", stderr(&o));

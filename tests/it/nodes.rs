@@ -135,3 +135,31 @@ fn without_out_a_node_keeps_and_writes_no_rows() {
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "nothing written");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn out_and_record_dir_are_made_with_their_parents_and_a_file_in_the_way_is_exit_2() {
+    let dir = tmp_dir("made");
+    let (out, rec) = (dir.join("a/b/out"), dir.join("c/d/rec"));
+    let id = format!("d{}", std::process::id());
+    let rec_flag = rec.to_str().unwrap();
+    by_hand(&id, &["--set", "steps=20", "--record-dir", rec_flag], &out);
+    for node in NodeId::ALL {
+        assert_eq!(report(&out, node).steps, 20, "{node}: its report in the directory it made");
+        assert!(
+            rec.join(format!("{}.rec", node.name())).is_file(),
+            "{node}: its log in the directory it made"
+        );
+    }
+    let file = dir.join("a/b/out/plant.report");
+    for flag in ["--out", "--record-dir"] {
+        let got = etcnet()
+            .args(["node", "plant", "--run-id", &format!("{id}-x"), flag])
+            .arg(&file)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&got.stderr);
+        assert_eq!(got.status.code(), Some(2), "{flag} over a file: {stderr}");
+        assert!(stderr.contains("is not a directory") && stderr.contains("plant.report"), "{flag}: {stderr}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
