@@ -2,9 +2,10 @@
 //! machine), the launcher of a run's three nodes ([`launcher`]) where its [`network`] puts them
 //! (this host, or network namespaces: [`netns`]), credentials for mutual TLS ([`certs`]),
 //! real-time knobs ([`rt`]), the nodes' row streams and reports ([`stream`], [`reports`]), many
-//! loops as processes ([`fleet`]), a live run's channels ([`live`]) and clean stops on a signal
-//! ([`stop`]).
+//! loops as processes ([`fleet`]), a live run's channels ([`live`]), clean stops on a signal
+//! ([`stop`]) and the transport against its limit ([`bench`]).
 
+pub mod bench;
 pub mod certs;
 pub mod fleet;
 pub mod launcher;

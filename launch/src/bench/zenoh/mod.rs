@@ -13,12 +13,15 @@
 //! tcp-pong`, hidden), started in its namespace by `ip netns exec`; the ping prints its rows as
 //! JSON on stdout.
 
+use std::path::Path;
+
+use anyhow::Result;
 use serde::{Deserialize, Serialize};
 
-use crate::cli::bench::{HOPS, PingPong};
+use crate::bench::{HOPS, report::PingPong};
 
 #[cfg(feature = "zenoh")]
-pub mod measure;
+pub(crate) mod measure;
 
 /// One frame size's round trips as the ping process saw them.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -88,13 +91,55 @@ pub struct ZenohBench {
     pub no_netns: Option<String>,
 }
 
-/// The hidden peer processes of this part.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+/// The hidden peer processes of this part (`etcnet bench --zenoh-peer <name>`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Peer {
     ZenohPing,
     ZenohPong,
     TcpPing,
     TcpPong,
+}
+
+impl Peer {
+    pub const ALL: [Peer; 4] = [Peer::ZenohPing, Peer::ZenohPong, Peer::TcpPing, Peer::TcpPong];
+
+    /// The name on the command line (`--zenoh-peer <name>`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Peer::ZenohPing => "zenoh-ping",
+            Peer::ZenohPong => "zenoh-pong",
+            Peer::TcpPing => "tcp-ping",
+            Peer::TcpPong => "tcp-pong",
+        }
+    }
+}
+
+/// What a Zenoh or TCP peer process is told.
+#[derive(Debug, Clone, Copy)]
+pub struct PeerOptions<'a> {
+    /// The measurement's run id (its key expressions).
+    pub id: &'a str,
+    /// The endpoint to listen on (`--listen`).
+    pub listen: Option<&'a str>,
+    /// The endpoint to connect to (`--connect`).
+    pub connect: Option<&'a str>,
+    pub rounds: usize,
+    /// Zenoh's own configuration, the base of the session's.
+    pub config: Option<&'a Path>,
+}
+
+/// Runs the hidden peer `peer`; a ping prints its rows on stdout as JSON. Without the cargo
+/// feature `zenoh`, fails with [`crate::NO_ZENOH`].
+#[cfg(feature = "zenoh")]
+pub fn peer(peer: Peer, a: &PeerOptions) -> Result<()> {
+    measure::peer(peer, a)
+}
+
+/// Runs the hidden peer `peer`; a ping prints its rows on stdout as JSON. Without the cargo
+/// feature `zenoh`, fails with [`crate::NO_ZENOH`].
+#[cfg(not(feature = "zenoh"))]
+pub fn peer(_: Peer, _: &PeerOptions) -> Result<()> {
+    anyhow::bail!(crate::NO_ZENOH)
 }
 
 /// The printed table.

@@ -13,35 +13,27 @@
 //! 5. Real-time mode at 10 ms and 1 ms: sampling jitter and deadline misses, beside the jitter
 //!    of the same schedule kept by one idle process (the platform's own).
 //!
-//! Each peer process is reaped and each measurement's [`RunScope`] removed before the next.
+//! Each peer process is reaped and each measurement's [`RunScope`](transport::RunScope) removed before the next.
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Result, anyhow, bail};
-use clap::Args;
-use launch::network::Network;
 use proto::{Channel, Clock, Scenario};
 use sim::joined::timing;
 use transport::Wait;
 
-use crate::cli::common::{Failure, write_json};
+use crate::network::Network;
 
 mod raw;
-mod report;
+pub mod report;
 mod runs;
 pub mod zenoh;
 
+pub use raw::Peer;
 use raw::*;
-#[cfg(feature = "zenoh")]
-pub(crate) use raw::{frames, summarise};
-pub(crate) use report::PingPong;
-#[cfg(feature = "zenoh")]
-pub(crate) use report::ratio;
 use report::*;
-pub(crate) use runs::LockstepRun;
-#[cfg(feature = "zenoh")]
-pub(crate) use runs::lockstep_run;
+pub use report::{BenchReport, table};
 use runs::*;
 
 /// Sequential transport hops per lock-step step: output, tick, control.
@@ -52,60 +44,39 @@ pub(crate) const STOP: &[u8] = b"stop";
 pub(crate) const PONG_IDLE: Duration = Duration::from_secs(10);
 pub(crate) const CONNECT: Duration = Duration::from_secs(10);
 
-#[derive(Args)]
-pub struct BenchArgs {
-    /// Steps of each three-process run (lock-step and real-time); at least 3000 for the record.
-    #[arg(long, default_value_t = 3000)]
-    steps: u64,
+/// What `etcnet bench` measures, and how often (the flags of the command line).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchOptions {
+    /// Steps of each three-process run (lock-step and real-time).
+    pub steps: u64,
     /// Ping-pong round trips per frame size and wait mode (after 10 % more for warm-up).
-    #[arg(long, default_value_t = 20000)]
-    rounds: usize,
-    /// Measure each row this many times, interleaved, and keep the best (the least disturbed).
-    #[arg(long, default_value_t = 3)]
-    repeat: usize,
-    /// The scenario of the three-process runs (`paper`: events are rare, so a step is the 3 hops).
-    #[arg(long, default_value = "paper")]
-    scenario: String,
-    /// Skip the real-time runs (3000 steps at 10 ms take 30 s, and as long again for the
-    /// sleep-only baseline).
-    #[arg(long)]
-    no_realtime: bool,
-    /// Skip the Zenoh rows (ping-pong and lock-step across namespaces and on loopback).
-    #[arg(long)]
-    no_zenoh: bool,
-    /// Zenoh's own json5 configuration for the raw Zenoh ping-pong (to compare its settings; the
-    /// lock-step runs keep etcnet's).
-    #[arg(long, value_name = "FILE.json5")]
-    zenoh_config: Option<PathBuf>,
-    /// Also write the table as JSON here.
-    #[arg(long, value_name = "F.json")]
-    json: Option<PathBuf>,
-    /// Subscribers of the raw ring's control frame: 2 as in the real system (plant and
-    /// observer); 1 (plant only) shows what the second costs.
-    #[arg(long, default_value_t = 2, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=2))]
-    ring_fanout: usize,
-    /// Internal: be this peer of a raw measurement (`pong`: echo every frame until `stop`;
-    /// `observer`, `controller`: the raw three-process ring).
-    #[arg(long, hide = true, value_enum, requires = "run_id")]
-    peer: Option<Peer>,
-    /// Internal: be this peer of a Zenoh or TCP measurement.
-    #[arg(long, hide = true, value_enum, requires = "run_id")]
-    zenoh_peer: Option<zenoh::Peer>,
-    /// Internal: the peer's run id.
-    #[arg(long, hide = true)]
-    run_id: Option<String>,
-    /// Internal: the Zenoh or TCP peer's endpoint to listen on.
-    #[arg(long, hide = true)]
-    listen: Option<String>,
-    /// Internal: the Zenoh or TCP peer's endpoint to connect to.
-    #[arg(long, hide = true)]
-    connect: Option<String>,
-    /// Internal: the peer's wait mode.
-    #[arg(long, hide = true, default_value_t = Wait::Blocking)]
-    wait: Wait,
+    pub rounds: usize,
+    /// Each row is measured this many times, interleaved, and the best kept.
+    pub repeat: usize,
+    /// The scenario of the three-process runs, a shipped name or a path.
+    pub scenario: String,
+    /// Skip the real-time runs.
+    pub no_realtime: bool,
+    /// Skip the Zenoh rows.
+    pub no_zenoh: bool,
+    /// Zenoh's own json5 configuration for the raw Zenoh ping-pong.
+    pub zenoh_config: Option<PathBuf>,
+    /// Subscribers of the raw ring's control frame: 2 (plant and observer) or 1 (plant only).
+    pub ring_fanout: usize,
 }
 
-fn measure(args: &BenchArgs) -> Result<BenchReport> {
+/// Runs the hidden peer process `peer` of a raw measurement in run `run_id`: `pong` echoes
+/// every frame until [`STOP`]; `observer` and `controller` are the raw ring's.
+pub fn peer(peer: Peer, run_id: &str, wait: Wait, fanout: usize) -> Result<()> {
+    match peer {
+        Peer::Pong => pong(run_id, wait),
+        Peer::Observer => ring_observer(run_id, wait, fanout),
+        Peer::Controller => ring_controller(run_id, wait, fanout),
+    }
+}
+
+/// Measures everything `etcnet bench` reports, as `args` say (progress on stderr).
+pub fn measure(args: &BenchOptions) -> Result<BenchReport> {
     if args.steps == 0 || args.rounds == 0 || args.repeat == 0 {
         bail!("--steps, --rounds and --repeat must be >= 1");
     }
@@ -147,8 +118,8 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
         .collect();
     let zenoh = if args.no_zenoh {
         None
-    } else if !launch::ZENOH {
-        eprintln!("bench: no Zenoh rows: {}", launch::NO_ZENOH);
+    } else if !crate::ZENOH {
+        eprintln!("bench: no Zenoh rows: {}", crate::NO_ZENOH);
         None
     } else {
         let iox2 = lock.iter().find(|l| l.wait == Wait::Blocking).expect("every mode measured");
@@ -192,61 +163,17 @@ fn measure(args: &BenchArgs) -> Result<BenchReport> {
 }
 
 #[cfg(feature = "zenoh")]
-fn zenoh_rows(s: &Scenario, args: &BenchArgs, iox2: (LockstepRun, &[PingPong])) -> Result<zenoh::ZenohBench> {
+fn zenoh_rows(
+    s: &Scenario,
+    args: &BenchOptions,
+    iox2: (LockstepRun, &[PingPong]),
+) -> Result<zenoh::ZenohBench> {
     zenoh::measure::measure(s, args.rounds, args.repeat, args.zenoh_config.as_deref(), iox2)
 }
 
 #[cfg(not(feature = "zenoh"))]
-fn zenoh_rows(_: &Scenario, _: &BenchArgs, _: (LockstepRun, &[PingPong])) -> Result<zenoh::ZenohBench> {
-    bail!(launch::NO_ZENOH)
-}
-
-/// The hidden Zenoh or TCP peer process of a measurement.
-#[cfg(feature = "zenoh")]
-fn zenoh_peer(peer: zenoh::Peer, args: &BenchArgs) -> Result<()> {
-    let id = args.run_id.as_deref().expect("clap requires --run-id with --zenoh-peer");
-    let a = zenoh::measure::PeerArgs {
-        id,
-        listen: args.listen.as_deref(),
-        connect: args.connect.as_deref(),
-        rounds: args.rounds,
-        config: args.zenoh_config.as_deref(),
-    };
-    zenoh::measure::peer(peer, &a)
-}
-
-#[cfg(not(feature = "zenoh"))]
-fn zenoh_peer(_: zenoh::Peer, _: &BenchArgs) -> Result<()> {
-    bail!(launch::NO_ZENOH)
-}
-
-pub fn main(args: BenchArgs) -> Result<(), Failure> {
-    if let Some(peer) = args.zenoh_peer {
-        return zenoh_peer(peer, &args).map_err(Failure::failed);
-    }
-    if let Some(peer) = args.peer {
-        let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");
-        let wait = args.wait;
-        return match peer {
-            Peer::Pong => pong(id, wait),
-            Peer::Observer => ring_observer(id, wait, args.ring_fanout),
-            Peer::Controller => ring_controller(id, wait, args.ring_fanout),
-        }
-        .map_err(Failure::failed);
-    }
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .try_init();
-    let report = measure(&args).map_err(Failure::failed)?;
-    if let Some(path) = &args.json {
-        write_json(path, &report)?;
-    }
-    print!("{}", table(&report));
-    Ok(())
+fn zenoh_rows(_: &Scenario, _: &BenchOptions, _: (LockstepRun, &[PingPong])) -> Result<zenoh::ZenohBench> {
+    bail!(crate::NO_ZENOH)
 }
 
 #[cfg(test)]

@@ -4,14 +4,14 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
-use launch::PaceArgs;
-use launch::launcher::{LaunchOptions, Launched, launch};
-use launch::network::Network;
 use proto::{Channel, Clock, Pattern, Scenario};
 use sim::joined::quantile;
 use transport::Wait;
 
 use super::*;
+use crate::PaceArgs;
+use crate::launcher::{LaunchOptions, Launched, launch};
+use crate::network::Network;
 
 /// The lateness of `steps` wake-ups every `period` in one process with nothing else to do (a
 /// sleep to 100 us before each instant, then a spin): the OS's (or VM's) own jitter, the best a

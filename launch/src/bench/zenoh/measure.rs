@@ -9,15 +9,18 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
-use launch::launcher::fresh_run_id;
-use launch::netns::Hosts;
-use launch::network::{Network, Placement};
 use proto::{Channel, NodeId, Scenario};
 use transport::zenoh::{EndPoint, Options};
 use zenoh::Wait;
 
-use super::{Hop, Peer, PingRow, Step, WireRound, ZenohBench};
-use crate::cli::bench::{HOPS, LockstepRun, PingPong, frames, lockstep_run, ratio, summarise};
+use super::{Hop, Peer, PeerOptions, PingRow, Step, WireRound, ZenohBench};
+use crate::bench::HOPS;
+use crate::bench::raw::{frames, summarise};
+use crate::bench::report::{PingPong, ratio};
+use crate::bench::runs::{LockstepRun, lockstep_run};
+use crate::launcher::fresh_run_id;
+use crate::netns::Hosts;
+use crate::network::{Network, Placement};
 
 /// How long a peer waits for its other side to come up, or for the next frame.
 const PATIENCE: Duration = Duration::from_secs(10);
@@ -75,16 +78,6 @@ fn key(id: &str, what: &str) -> String {
     format!("etcnet/{id}/bench/{what}")
 }
 
-/// What a Zenoh or TCP peer process is told.
-pub struct PeerArgs<'a> {
-    pub id: &'a str,
-    pub listen: Option<&'a str>,
-    pub connect: Option<&'a str>,
-    pub rounds: usize,
-    /// Zenoh's own configuration, the base of the session's.
-    pub config: Option<&'a Path>,
-}
-
 fn session(listen: &str, connect: Option<&str>, config: Option<&Path>) -> Result<zenoh::Session> {
     let endpoint = |s: &str| transport::zenoh::endpoint(s).map_err(|e| anyhow!(e));
     let options = Options {
@@ -131,7 +124,7 @@ fn ends<'a>(
     Ok((publisher, sub))
 }
 
-fn zenoh_ping(a: &PeerArgs, listen: &str) -> Result<Vec<PingRow>> {
+fn zenoh_ping(a: &PeerOptions, listen: &str) -> Result<Vec<PingRow>> {
     let session = session(listen, a.connect, a.config)?;
     let (tx, rx) = ends(&session, a.id, "ping", "pong")?;
     matched(&tx)?;
@@ -150,7 +143,7 @@ fn zenoh_ping(a: &PeerArgs, listen: &str) -> Result<Vec<PingRow>> {
     Ok(out)
 }
 
-fn zenoh_pong(a: &PeerArgs, listen: &str) -> Result<()> {
+fn zenoh_pong(a: &PeerOptions, listen: &str) -> Result<()> {
     let session = session(listen, a.connect, a.config)?;
     let (tx, rx) = ends(&session, a.id, "pong", "ping")?;
     let mut first = true;
@@ -230,7 +223,7 @@ fn tcp_pong(listen: &str) -> Result<()> {
 }
 
 /// Runs the hidden peer `peer`; a ping prints its rows on stdout.
-pub fn peer(peer: Peer, a: &PeerArgs) -> Result<()> {
+pub(crate) fn peer(peer: Peer, a: &PeerOptions) -> Result<()> {
     let listen = a.listen.ok_or_else(|| anyhow!("--listen is needed"))?;
     let rows = match peer {
         Peer::ZenohPing => zenoh_ping(a, listen)?,
@@ -244,15 +237,21 @@ pub fn peer(peer: Peer, a: &PeerArgs) -> Result<()> {
 
 /// A ping on the plant's host and a pong on the observer's, over `stack`; the ping's rows.
 fn ping_pong(place: &Placement, stack: Peer, rounds: usize, config: Option<&Path>) -> Result<Vec<PingRow>> {
-    let name =
-        |p: Peer| clap::ValueEnum::to_possible_value(&p).expect("no skipped variants").get_name().to_string();
     let pong = if stack == Peer::ZenohPing { Peer::ZenohPong } else { Peer::TcpPong };
     let id = fresh_run_id();
     let start = |node: NodeId, peer: Peer| -> Result<std::process::Child> {
         let e = place.endpoints(node).expect("Zenoh endpoints");
         let (program, prefix) = place.program(node).split_first().expect("a program");
         let mut cmd = Command::new(program);
-        cmd.args(prefix).args(["bench", "--zenoh-peer", &name(peer), "--run-id", &id, "--listen", &e.listen]);
+        cmd.args(prefix).args([
+            "bench",
+            "--zenoh-peer",
+            peer.as_str(),
+            "--run-id",
+            &id,
+            "--listen",
+            &e.listen,
+        ]);
         cmd.args(["--rounds", &rounds.to_string()]);
         if let Some(c) = config {
             cmd.arg("--zenoh-config").arg(c);
@@ -325,7 +324,7 @@ fn step_row(transport: &str, hosts: &str, s: &Scenario, run: LockstepRun, rows: 
 /// Measures each row `repeat` times, interleaved, keeping the best; `iox2` is the iceoryx2
 /// lock-step run and ping-pong rows (blocking) of the same bench, for the side-by-side row.
 /// `config` (Zenoh's json5) is given to the raw Zenoh ping and pong.
-pub fn measure(
+pub(crate) fn measure(
     s: &Scenario,
     rounds: usize,
     repeat: usize,
@@ -350,7 +349,7 @@ pub fn measure(
         let mut step: Option<LockstepRun> = None;
         for i in 1..=repeat {
             eprintln!("bench: zenoh {where_} {i}/{repeat}: Zenoh and TCP ping-pong, lock-step");
-            let place = network.place(&program, &fresh_run_id(), launch::netns::PORT)?;
+            let place = network.place(&program, &fresh_run_id(), crate::netns::PORT)?;
             for (b, stack) in best.iter_mut().zip([Peer::ZenohPing, Peer::TcpPing]) {
                 let before = network.hosts().map(|h| h.counters(NodeId::Plant)).transpose()?;
                 let rows = ping_pong(&place, stack, rounds, config)?;

@@ -4,9 +4,8 @@
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
+use crate::launcher::fresh_run_id;
 use anyhow::{Context, Result, anyhow, bail};
-use clap::ValueEnum;
-use launch::launcher::fresh_run_id;
 use proto::codec::{self, encode};
 use proto::{Channel, Control, Event, Output, Tick};
 use sim::joined::quantile;
@@ -15,12 +14,25 @@ use transport::{RunScope, Wait};
 
 use super::*;
 
-/// The hidden peer processes of the raw measurements.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+/// The hidden peer processes of the raw measurements (`etcnet bench --peer <name>`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Peer {
     Pong,
     Observer,
     Controller,
+}
+
+impl Peer {
+    pub const ALL: [Peer; 3] = [Peer::Pong, Peer::Observer, Peer::Controller];
+
+    /// The name on the command line (`--peer <name>`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Peer::Pong => "pong",
+            Peer::Observer => "observer",
+            Peer::Controller => "controller",
+        }
+    }
 }
 
 /// A real frame of each channel, as the nodes send it (the event for `n`).
@@ -64,10 +76,8 @@ pub(crate) fn spawn_peer(
     mode: Wait,
     fanout: usize,
 ) -> Result<std::process::Child> {
-    let name =
-        |v: Option<clap::builder::PossibleValue>| v.expect("no skipped variants").get_name().to_string();
     Command::new(std::env::current_exe()?)
-        .args(["bench", "--peer", &name(peer.to_possible_value()), "--run-id", scope.run_id()])
+        .args(["bench", "--peer", peer.as_str(), "--run-id", scope.run_id()])
         .args(["--wait", mode.as_str()])
         .args(["--ring-fanout", &fanout.to_string()])
         .stdin(Stdio::null())

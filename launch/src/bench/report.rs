@@ -123,7 +123,7 @@ pub struct BenchReport {
     pub hops: usize,
     pub lockstep: Vec<Lockstep>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub zenoh: Option<crate::cli::bench::zenoh::ZenohBench>,
+    pub zenoh: Option<crate::bench::zenoh::ZenohBench>,
     pub realtime: Vec<Realtime>,
 }
 
@@ -204,7 +204,7 @@ pub fn table(r: &BenchReport) -> String {
         );
     }
     if let Some(z) = &r.zenoh {
-        out += &crate::cli::bench::zenoh::table(z);
+        out += &crate::bench::zenoh::table(z);
     }
     if let Some(t) = r.realtime.first() {
         out += &format!(
