@@ -187,6 +187,47 @@ fn replay_names_the_frame_that_differs_and_exits_1() {
     assert_eq!(replay_cli(&bad, "plant", &[]).status.code(), Some(0));
 }
 
+/// CRC-32 (IEEE), MCAP's.
+fn crc32(bytes: &[u8]) -> u32 {
+    !bytes.iter().fold(!0u32, |c, &b| {
+        (0..8).fold(c ^ u32::from(b), |c, _| if c & 1 == 1 { (c >> 1) ^ 0xedb8_8320 } else { c >> 1 })
+    })
+}
+
+/// The MCAP file `bytes` with byte `i` of its first chunk's (compressed) records flipped and the
+/// data section's CRC made right again, so that only the chunk's own CRC can tell; `None` past
+/// the chunk's records.
+fn flipped_in_a_chunk(bytes: &[u8], i: usize) -> Option<Vec<u8>> {
+    let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()) as usize;
+    let (mut at, mut records) = (8, None);
+    // Records after the magic: opcode, length, body; a chunk (0x06) is start and end time,
+    // uncompressed size and CRC, compression, then its records' length and bytes.
+    let data_end = loop {
+        let (op, body) = (bytes[at], at + 9);
+        if op == 0x06 && records.is_none() {
+            let compression = u32::from_le_bytes(bytes[body + 28..body + 32].try_into().unwrap()) as usize;
+            let len_at = body + 32 + compression;
+            records = Some((len_at + 8, u64_at(len_at)));
+        }
+        if op == 0x0f {
+            break at;
+        }
+        at = body + u64_at(at + 1);
+    };
+    let crc_at = data_end + 9;
+    assert_eq!(
+        crc32(&bytes[..data_end]).to_le_bytes(),
+        bytes[crc_at..crc_at + 4],
+        "the data section's CRC, as this test computes it"
+    );
+    let (start, len) = records.expect("a chunk");
+    let mut out = bytes.to_vec();
+    *out.get_mut(start + i).filter(|_| i < len)? ^= 0x5a;
+    let crc = crc32(&out[..data_end]);
+    out[crc_at..crc_at + 4].copy_from_slice(&crc.to_le_bytes());
+    Some(out)
+}
+
 #[test]
 fn inspect_of_a_truncated_or_corrupt_file_says_what_is_wrong_and_exits_2() {
     let s = scenario("paper_kmax", &["steps=60"]);
@@ -194,22 +235,43 @@ fn inspect_of_a_truncated_or_corrupt_file_says_what_is_wrong_and_exits_2() {
     for cut in (0..bytes.len()).step_by((bytes.len() / 400).max(1)).chain(bytes.len() - 16..bytes.len()) {
         assert!(file::read(&bytes[..cut]).is_err(), "a file cut at {cut} of {} bytes was read", bytes.len());
     }
+    // Every flipped byte is refused, never read as a recording that differs: the CRCs of the
+    // chunks (of what they decompress to), of the data section and of the summary cover every
+    // byte but the magic, which is checked as well. Most are caught by a CRC alone: a flip in a
+    // message's bytes decompresses and parses.
+    let mut by_crc = Vec::new();
     for at in (0..bytes.len()).step_by((bytes.len() / 400).max(1)) {
         let mut flipped = bytes.clone();
         flipped[at] ^= 0x5a;
-        // Read, rebuilt and summed up, or refused: never a panic.
-        if let Ok(c) = file::read(&flipped) {
-            let _ =
-                c.recording().map(|r| NodeId::ALL.map(|n| replay(&r, n, &[]).map(|x| x.first_difference())));
-            let _ = record::inspect::inspect(&c);
+        match file::read(&flipped) {
+            Ok(_) => panic!("a file with byte {at} of {} flipped was read", bytes.len()),
+            Err(e) if e.contains("CRC failed") => by_crc.push(flipped),
+            Err(_) => {}
         }
     }
+    assert!(!by_crc.is_empty(), "no flip was caught by a CRC");
+    // The chunks' own CRCs, with the data section's made right: every flip in a chunk refused.
+    let mut by_chunk_crc = 0;
+    let step = (bytes.len() / 400).max(1);
+    for (i, flipped) in (0..).step_by(step).map_while(|i| flipped_in_a_chunk(&bytes, i).map(|f| (i, f))) {
+        match file::read(&flipped) {
+            Ok(_) => panic!("a file with byte {i} of its first chunk flipped was read"),
+            Err(e) => by_chunk_crc += usize::from(e.contains("Chunk CRC failed")),
+        }
+    }
+    assert!(by_chunk_crc > 0, "no flip in a chunk was caught by its CRC");
     let cut = tmp("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let not = tmp("not.mcap");
     std::fs::write(&not, b"name = \"paper\"\n").unwrap();
-    for (path, says) in [(&cut, "truncated"), (&not, "not an MCAP file"), (&tmp("none.mcap"), "cannot read")]
-    {
+    let crc = tmp("crc.mcap");
+    std::fs::write(&crc, &by_crc[by_crc.len() / 2]).unwrap();
+    for (path, says) in [
+        (&cut, "truncated"),
+        (&not, "not an MCAP file"),
+        (&crc, "CRC failed"),
+        (&tmp("none.mcap"), "cannot read"),
+    ] {
         for cmd in [vec!["inspect"], vec!["replay", "--node", "plant"]] {
             let out = etcnet().args(&cmd[..1]).arg(path).args(&cmd[1..]).output().unwrap();
             assert_eq!(out.status.code(), Some(2), "{cmd:?} {}: {}", path.display(), text(&out));
@@ -270,22 +332,34 @@ fn wait(child: &mut Child, limit: Duration, what: &str) -> std::process::ExitSta
     }
 }
 
+/// Starts node `node` of run `id` by hand, its report and recording into `dir`, its log into
+/// `dir/NODE.log` (for [`wait`]'s message).
+fn node_by_hand(id: &str, node: &str, set: &[&str], dir: &Path) -> Child {
+    let mut cmd = etcnet();
+    cmd.args(["node", node, "--run-id", id, "--scenario", "paper_kmax", "--out"])
+        .arg(dir)
+        .arg("--record-dir")
+        .arg(dir);
+    for s in set {
+        cmd.args(["--set", s]);
+    }
+    let log = std::fs::File::create(dir.join(format!("{node}.log"))).unwrap();
+    cmd.stderr(log).spawn().unwrap()
+}
+
+/// Waits for the nodes started by [`nodes_by_hand`] (in its order) to end, each successfully,
+/// else shows its log.
+fn wait_nodes(nodes: &mut [Child], dir: &Path) {
+    for (child, node) in nodes.iter_mut().zip(["plant", "observer", "controller"]) {
+        let status = wait(child, Duration::from_secs(60), node);
+        let log = std::fs::read_to_string(dir.join(format!("{node}.log"))).unwrap_or_default();
+        assert!(status.success(), "{node}: {status}\n{log}");
+    }
+}
+
 /// Starts the three nodes of run `id` by hand, reports and recordings into `dir`.
 fn nodes_by_hand(id: &str, set: &[&str], dir: &Path) -> Vec<Child> {
-    ["plant", "observer", "controller"]
-        .iter()
-        .map(|node| {
-            let mut cmd = etcnet();
-            cmd.args(["node", node, "--run-id", id, "--scenario", "paper_kmax", "--out"])
-                .arg(dir)
-                .arg("--record-dir")
-                .arg(dir);
-            for s in set {
-                cmd.args(["--set", s]);
-            }
-            cmd.stderr(Stdio::null()).spawn().unwrap()
-        })
-        .collect()
+    ["plant", "observer", "controller"].iter().map(|node| node_by_hand(id, node, set, dir)).collect()
 }
 
 /// The node reports and row streams in `dir` against the in-process run's: trace rows and
@@ -323,35 +397,38 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
     let s = scenario("paper_kmax", &set);
     let dir = tmp("echo-out");
     std::fs::create_dir_all(&dir).unwrap();
-    // The echo comes first and waits for the run: it sees every frame.
-    let echo = etcnet()
+    // The echo comes first and waits for the run. The plant makes the output channel, then
+    // waits for the observer before it sends a frame; the observer is started once the echo
+    // says it is attached: it sees every frame.
+    let mut echo = etcnet()
         .args(["topic", "echo", "output", "--json", "--run-id", &id])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut nodes = nodes_by_hand(&id, &set, &dir);
-    for (n, child) in nodes.iter_mut().enumerate() {
-        assert!(wait(child, Duration::from_secs(60), &format!("node {n}")).success());
-    }
-    let out = echo.wait_with_output().unwrap();
+    let echo_lines = crate::common::stderr_lines(&mut echo);
+    let mut nodes = vec![node_by_hand(&id, "plant", &set, &dir)];
+    // (The echo gives up 30 s after its start, and its lines end.)
+    let attached = echo_lines.iter().find(|l| l.starts_with("attached to"));
+    assert_eq!(attached, Some(format!("attached to etcnet/output of run {id}")), "{:?}", echo.try_wait());
+    nodes.extend(["observer", "controller"].map(|node| node_by_hand(&id, node, &set, &dir)));
+    wait_nodes(&mut nodes, &dir);
+    let mut out = echo.wait_with_output().unwrap();
+    out.stderr = echo_lines.iter().collect::<Vec<_>>().join("\n").into_bytes();
     assert!(out.status.success(), "{}", text(&out));
     let plant = sim::simulate::networked_reports(&s).reports[0].clone();
     let proto::report::Rows::Plant(rows) = &plant.rows else { panic!() };
     let echoed: Vec<(u64, f64)> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l.strip_prefix("output ").unwrap()).unwrap();
+            let json = l.strip_prefix("output ").unwrap_or_else(|| panic!("not an output frame: {l}"));
+            let v: serde_json::Value = serde_json::from_str(json).unwrap_or_else(|e| panic!("{e}: {l}"));
             (v["k"].as_u64().unwrap(), v["y"].as_f64().unwrap())
         })
         .collect();
     let want: Vec<(u64, f64)> = rows.rows().map(|(r, _)| (r.k, r.y)).collect();
-    // A monitor is no peer: the plant does not wait for it, so it may attach after the first
-    // frames. What it shows is the frames as sent, from where it attached to the end.
-    assert!(
-        echoed.len() >= 290 && want.ends_with(&echoed),
-        "the echo shows the output frames as sent: {echoed:?}"
-    );
+    // Attached before the plant could send: every output frame, as sent.
+    assert_eq!(echoed, want, "the echo shows every output frame as sent");
     assert!(
         String::from_utf8_lossy(&out.stderr)
             .contains(&format!("{} frames of etcnet/output (the run's publisher has left)", echoed.len())),
@@ -402,9 +479,7 @@ fn a_monitor_that_never_reads_neither_holds_up_nor_changes_a_run() {
     // Attached as soon as the controller publishes control, then never read: its queue fills
     // after QUEUE_DEPTH frames, and the controller must go on regardless.
     let mut stalled = Monitor::attach(&scope, "control", Duration::from_secs(30), &|| false).unwrap();
-    for (n, child) in nodes.iter_mut().enumerate() {
-        assert!(wait(child, Duration::from_secs(60), &format!("node {n}")).success());
-    }
+    wait_nodes(&mut nodes, &dir);
     assert_same_as_sim(&dir, &s);
     let held = std::iter::from_fn(|| stalled.try_recv().unwrap()).count();
     assert_eq!(held, QUEUE_DEPTH, "the monitor's queue was full");
