@@ -248,25 +248,33 @@ impl Spin {
     /// slower: `etcnet bench`, BENCHMARKS.md).
     /// A yield longer than [`YIELD_LONG`] ends the spin, and the next [`CONTENDED_WAITS`] waits
     /// do not spin.
-    fn spin(
+    fn spin(&mut self, limit: Duration, ready: impl FnMut() -> Result<bool, Error>) -> Result<bool, Error> {
+        self.spin_on(limit, ready, Instant::now, thread::yield_now)
+    }
+
+    /// [`Spin::spin`] on the clock `now`, yielding with `yield_now` (the tests' seam: a clock
+    /// they advance themselves).
+    fn spin_on(
         &mut self,
         limit: Duration,
         mut ready: impl FnMut() -> Result<bool, Error>,
+        mut now: impl FnMut() -> Instant,
+        mut yield_now: impl FnMut(),
     ) -> Result<bool, Error> {
         if self.contended > 0 {
             self.contended -= 1;
             return ready();
         }
-        let start = Instant::now();
+        let start = now();
         let budget = self.budget.min(limit);
         let mut spent = Duration::ZERO;
         loop {
             if ready()? {
-                self.learn(start.elapsed());
+                self.learn(now().saturating_duration_since(start));
                 return Ok(true);
             }
             let before = spent;
-            spent = start.elapsed();
+            spent = now().saturating_duration_since(start);
             if spent - before > YIELD_LONG {
                 self.contended = CONTENDED_WAITS;
                 return Ok(false);
@@ -274,7 +282,7 @@ impl Spin {
             if spent >= budget {
                 return Ok(false);
             }
-            thread::yield_now();
+            yield_now();
         }
     }
 
@@ -994,40 +1002,61 @@ mod tests {
 
     #[test]
     fn a_long_yield_stops_the_spinning_for_a_while() {
-        // A budget of a second, so that only the long look (or a long yield of a loaded
-        // machine) ends the spin.
+        // On a clock of the test's own: each yield takes 1 us, but the one after the second
+        // look takes twice YIELD_LONG (a loaded machine's long yield). A budget of a second, so
+        // that only that yield ends the spin.
+        let t0 = Instant::now();
+        let clock = std::cell::Cell::new(t0);
+        let yields = std::cell::Cell::new(0u32);
+        let now = || clock.get();
+        let yield_now = || {
+            yields.set(yields.get() + 1);
+            let took = if yields.get() == 2 { YIELD_LONG * 2 } else { Duration::from_micros(1) };
+            clock.set(clock.get() + took);
+        };
         let mut spin = Spin { budget: Duration::from_secs(1), contended: 0 };
         let mut looks = 0;
-        let came = spin.spin(Duration::from_secs(1), || {
-            looks += 1;
-            if looks == 2 {
-                thread::sleep(YIELD_LONG * 2);
-            }
-            Ok(false)
-        });
+        let came = spin.spin_on(
+            Duration::from_secs(1),
+            || {
+                looks += 1;
+                Ok(false)
+            },
+            now,
+            yield_now,
+        );
         assert!(!came.unwrap());
-        assert!(looks <= 3, "the spin ended after the long look: {looks}");
+        assert_eq!(looks, 3, "the spin ended at the look after the long yield");
         assert_eq!(spin.contended, CONTENDED_WAITS);
         for _ in 0..CONTENDED_WAITS {
             let mut looks = 0;
-            assert!(
-                !spin
-                    .spin(Duration::from_secs(1), || {
-                        looks += 1;
-                        Ok(false)
-                    })
-                    .unwrap()
+            let came = spin.spin_on(
+                Duration::from_secs(1),
+                || {
+                    looks += 1;
+                    Ok(false)
+                },
+                now,
+                || panic!("a contended wait does not yield"),
             );
+            assert!(!came.unwrap());
             assert_eq!(looks, 1, "a contended wait looks once and sleeps");
             spin.slept(Duration::from_micros(10));
         }
         assert_eq!(spin.contended, 0);
+        assert_eq!(spin.budget, SPIN_MAX, "the last sleep, no longer contended, was learnt");
         let mut looks = 0;
-        let came = spin.spin(Duration::from_secs(1), || {
-            looks += 1;
-            Ok(looks == 3)
-        });
+        let came = spin.spin_on(
+            Duration::from_secs(1),
+            || {
+                looks += 1;
+                Ok(looks == 3)
+            },
+            now,
+            yield_now,
+        );
         assert!(came.unwrap() && looks == 3, "then it spins again");
+        assert_eq!(yields.get(), 4, "two yields before the long look, two after the contended waits");
     }
 
     #[test]

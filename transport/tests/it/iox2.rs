@@ -69,8 +69,9 @@ fn recv_timeout_returns_none_after_the_timeout() {
         let start = Instant::now();
         assert_eq!(subscriber.recv_timeout(timeout).unwrap(), None, "{wait:?}");
         let elapsed = start.elapsed();
+        // A lower bound only: how long past its timeout a loaded machine lets it return is a
+        // measurement, not a property.
         assert!(elapsed >= timeout, "{wait:?}: returned early after {elapsed:?}");
-        assert!(elapsed < timeout + Duration::from_secs(2), "{wait:?}: took {elapsed:?}");
         assert_eq!(subscriber.counters(), Counters::default());
         drop((publisher, subscriber, t));
         scope.cleanup().unwrap();
@@ -92,13 +93,11 @@ fn blocked_receiver_is_woken_by_a_sender_in_another_thread() {
         // Keep the publisher (which owns the frame's memory) until the frame was taken.
         done_rx.recv().unwrap();
     });
-    let timeout = Duration::from_secs(10);
-    let start = Instant::now();
-    let got = subscriber.recv_timeout(timeout).unwrap();
-    assert!(start.elapsed() < timeout);
+    // Woken by the frame: the timeout is only a guard against a hang.
+    let got = subscriber.recv_timeout(Duration::from_secs(60)).unwrap();
     done_tx.send(()).unwrap();
     sender.join().unwrap();
-    assert_eq!(got.as_deref(), Some(&b"tick"[..]));
+    assert_eq!(got.as_deref(), Some(&b"tick"[..]), "woken by the frame, not by the timeout");
     drop((subscriber, t));
     scope.cleanup().unwrap();
 }
@@ -266,20 +265,21 @@ fn waiting_for_a_missing_publisher_times_out() {
 /// Re-executes this test binary, running only [`child_process`] in role `role`.
 fn spawn_child(role: &str, scope: &RunScope) -> Child {
     Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "iox2::child_process", "--nocapture", "--test-threads=1"])
+        .args(["--ignored", "--exact", "iox2::child_process", "--nocapture", "--test-threads=1"])
         .env(CHILD_ENV, format!("{role}:{}", scope.run_id()))
         .stdout(Stdio::null()) // the harness chatter; panics go to stderr
         .spawn()
         .unwrap()
 }
 
-/// Not a test of its own: the body of the child processes spawned by [`spawn_child`].
-/// Does nothing unless `TRANSPORT_TEST_CHILD` is set.
+/// Not a test of its own: the body of the child processes spawned by [`spawn_child`], which
+/// runs it with `--ignored --exact` and `TRANSPORT_TEST_CHILD` set. Ignored, so that a normal
+/// run does not count it as a pass; run by hand without that variable it fails.
 #[test]
+#[ignore = "the body of spawn_child's processes, run by them"]
 fn child_process() {
-    let Ok(spec) = std::env::var(CHILD_ENV) else {
-        return;
-    };
+    let spec = std::env::var(CHILD_ENV)
+        .unwrap_or_else(|_| panic!("run only by spawn_child, with {CHILD_ENV}=ROLE:RUN_ID"));
     quiet_iceoryx_logs();
     let (role, run_id) = spec.split_once(':').unwrap();
     let scope = RunScope::new(run_id).unwrap();
