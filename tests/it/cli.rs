@@ -144,11 +144,18 @@ fn values_past_their_caps_exit_2_naming_the_key_before_anything_is_built() {
 
 #[test]
 fn a_device_or_a_huge_line_as_scenario_fails_fast_and_briefly() {
-    let start = std::time::Instant::now();
-    let o = etcnet_output(&["sim", "--scenario", "/dev/zero"]);
+    // Read past the cap, /dev/zero never ends. Run in 1 GiB of address space, a read without
+    // the cap aborts when it runs out of it (no bound on the duration here: timings belong in
+    // benchmarks).
+    let o = Command::new("/bin/sh")
+        .arg("-c")
+        .arg("ulimit -v 1048576; exec \"$0\" \"$@\"")
+        .arg(env!("CARGO_BIN_EXE_etcnet"))
+        .args(["sim", "--scenario", "/dev/zero"])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("`/dev/zero`") && stderr(&o).contains("1 MiB"), "{}", stderr(&o));
-    assert!(start.elapsed() < std::time::Duration::from_secs(10), "{:?}", start.elapsed());
     let path = tmp("nested.toml");
     std::fs::write(&path, format!("a = {}", "[".repeat(200_000))).unwrap();
     let o = etcnet_output(&["sim", "--scenario", path.to_str().unwrap()]);

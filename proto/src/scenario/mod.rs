@@ -358,11 +358,11 @@ mod tests {
             matches!(&e, ScenarioError::Read { path: p, reason } if *p == path.to_str().unwrap() && reason.contains("1 MiB")),
             "{e}"
         );
-        // A device is never read past the cap, however long it is.
-        let start = std::time::Instant::now();
+        // A device is never read past the cap, however long it is (read past it, /dev/zero
+        // runs out of memory: `tests/it/cli.rs` does so in 1 GiB). Not timed: timings belong in
+        // benchmarks.
         let e = Scenario::load("/dev/zero", &[]).unwrap_err();
         assert!(e.to_string().contains("`/dev/zero`") && e.to_string().contains("cap"), "{e}");
-        assert!(start.elapsed() < std::time::Duration::from_secs(5), "{:?}", start.elapsed());
         std::fs::remove_file(&path).unwrap();
         let e = Scenario::load(path.to_str().unwrap(), &[]).unwrap_err();
         assert!(matches!(&e, ScenarioError::Read { .. }), "{e}");
