@@ -137,3 +137,53 @@ fn the_tuned_scenarios_track_under_their_own_event_triggers() {
     let o = Figures::of(&simulate(&off, Pattern::Networked));
     assert!(o.events < 30 && o.mste > 0.1, "without the watch: {} events, MSTE {}", o.events, o.mste);
 }
+
+/// FNV-1a, 64 bits: a fingerprint of a trace file that does not depend on the toolchain.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// Regression pins, not properties: the headline figures of the manual and the trace of every
+/// shipped scenario, as this reading of the scheme gives them. `paper_kmax`'s are README.md's
+/// (`etcnet run` on its defaults is this run, bit for bit: `tests/it/processes.rs`), `paper_watch`'s
+/// are docs/TRIGGERS.md's and docs/REPORT.md's (`etcnet sim --scenario paper_watch --pattern
+/// networked`); the fingerprints (FNV-1a of the networked trace CSV, as `etcnet sim --trace`
+/// writes it) pin docs/NETWORK.md's "bit for bit what they were". A deliberate change of the
+/// scheme updates them here and in the docs together; a change that was not meant to be one is a
+/// bug.
+#[test]
+fn headline_figures_and_shipped_traces_regression() {
+    for (name, events, rate, mste, time_mste) in [
+        ("paper_kmax", 1352, "45.1", "0.007622", "0.002827"),
+        ("paper_watch", 1019, "34.0", "0.001611", "0.001084"),
+    ] {
+        let s = Scenario::load(name, &[]).unwrap();
+        let f = Figures::of(&simulate(&s, Pattern::Networked));
+        let t = Figures::of(&simulate(&s.time_triggered(), Pattern::Networked));
+        assert_eq!(
+            (f.steps, f.events, format!("{:.1}", 100.0 * f.trigger_rate), format!("{:.6}", f.mste)),
+            (3000, events, rate.to_string(), mste.to_string()),
+            "{name}"
+        );
+        assert_eq!(format!("{:.6}", t.mste), time_mste, "{name}: its time-triggered run");
+    }
+    let mut got = Vec::new();
+    for (name, _) in proto::scenario::BUILTIN {
+        let s = Scenario::load(name, &[]).unwrap();
+        let mut csv = Vec::new();
+        sim::trace::write(&mut csv, s.n, &simulate(&s, Pattern::Networked).records).unwrap();
+        got.push((*name, fnv1a(&csv)));
+    }
+    assert_eq!(
+        got,
+        [
+            ("paper", 0x87639b16c8afbc2d),
+            ("paper_kmax", 0x532a82dadb533b9f),
+            ("paper_watch", 0x96837fe7a4824d41),
+            ("third_order", 0x300c94bf21d67c76),
+            ("chain6", 0xeb23ab53a99fd147),
+            ("chain10", 0x6610f5a57b5a0348),
+        ],
+        "the networked traces of the shipped scenarios (FNV-1a of the CSV)"
+    );
+}
