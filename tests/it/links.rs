@@ -206,8 +206,15 @@ fn link_sweep_shows_diverged_points_and_gives_the_same_figures_as_three_processe
     // Three processes give the sim's rows; of a run that diverged, the figures (its frames are
     // those sent until each node stopped: the sim stops all three at the step that diverged, the
     // processes each on its own, a step later at most).
-    for (s, p) in csv(&sim).lines().zip(csv(&procs).lines()) {
+    let (sim_csv, procs_csv) = (csv(&sim), csv(&procs));
+    let (sim_lines, procs_lines): (Vec<&str>, Vec<&str>) =
+        (sim_csv.lines().collect(), procs_csv.lines().collect());
+    // The header and 2 schemes x 2 delays, in both.
+    assert_eq!(sim_lines.len(), 5, "{sim_csv}");
+    assert_eq!(procs_lines.len(), sim_lines.len(), "sim:\n{sim_csv}\nprocesses:\n{procs_csv}");
+    for (s, p) in sim_lines.iter().zip(&procs_lines) {
         let (s, p): (Vec<&str>, Vec<&str>) = (s.split(',').collect(), p.split(',').collect());
+        assert_eq!(s.len(), p.len(), "{s:?}\n{p:?}");
         let n = if s[7].is_empty() { s.len() } else { 8 };
         assert_eq!(s[..n], p[..n]);
     }

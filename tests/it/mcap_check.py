@@ -5,7 +5,8 @@ every message must parse, and its times and step must agree with the raw frame i
 
     python3 tests/it/mcap_check.py FILE.mcap
 
-Prints one line per topic and "ok: ..." and exits 0, or prints what is wrong and exits 1.
+Prints one line per topic and "ok: ..." and exits 0, or prints what is wrong and exits 1 (a
+recording without a message is wrong: every run sends frames).
 """
 
 import base64
@@ -78,11 +79,18 @@ def main(path):
                 fail(f"{topic} #{message.sequence}: log_time {message.log_time}, received_ns {received}, sent_ns {sent}")
             if sent is not None and message.publish_time != sent:
                 fail(f"{topic} #{message.sequence}: publish_time {message.publish_time} is not sent_ns {sent}")
+        if not counts:
+            fail("no messages: a recording holds at least the frames of its run")
+        if summary.statistics is None:
+            fail("no statistics record")
         stats = {c.topic: summary.statistics.channel_message_counts.get(i, 0) for i, c in summary.channels.items()}
-        for topic, n in sorted(counts.items()):
+        for topic in sorted(set(stats) | set(counts)):
+            n = counts.get(topic, 0)
             if stats.get(topic) != n:
                 fail(f"{topic}: {n} messages read, the statistics say {stats.get(topic)}")
             print(f"{topic}: {n} messages")
+        if summary.statistics.message_count != sum(counts.values()):
+            fail(f"{sum(counts.values())} messages read, the statistics say {summary.statistics.message_count}")
         print(f"ok: {sum(counts.values())} messages on {len(counts)} topics, run {meta['run_id']}, {meta['clock']}")
 
 
