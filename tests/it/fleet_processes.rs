@@ -324,10 +324,13 @@ fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
     // heartbeat alone: 400); the medium carries 100 a second. The loops sample together, so
     // with drops the same loops may lose for long: a long peer timeout keeps their controllers
     // from taking the starved observers for lost (docs/FLEET.md).
+    // How many frames a second the bus carries is the arbiter's `Bus` on instants of its own
+    // (`transport::medium::bus` tests, exact); here, that the three processes of each loop go
+    // through it: every frame counted once, and frames late. Not timed: a wall-clock bound on
+    // the frames delivered holds for a bus that limits nothing as well (timings: BENCHMARKS.md).
     let (capacity, steps, period) = (100.0, 400.0, 0.004);
     for overflow in ["drop", "delay"] {
         let summary = tmp(&format!("realtime-medium-{overflow}.json"));
-        let start = Instant::now();
         let out = etcnet()
             .args([
                 "run",
@@ -356,7 +359,6 @@ fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
             .arg(&summary)
             .output()
             .unwrap();
-        let wall = start.elapsed().as_secs_f64();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success(), "{overflow}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
         assert!(stdout.contains("medium capacity 100 frames/s, first_come"), "{stdout}");
@@ -372,18 +374,18 @@ fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
             );
         }
         let m = &json["medium"];
-        let (offered, delivered) = (count(m, "offered") as f64, count(m, "delivered") as f64);
         assert!(
-            offered >= 2.0 * capacity * steps * period,
-            "{overflow}: the loops offer twice what it carries: {m}"
+            count(m, "offered") as f64 >= 2.0 * capacity * steps * period,
+            "{overflow}: the loops offer twice what it carries in their run: {m}"
         );
-        assert!(delivered <= capacity * wall + 1.0, "{overflow}: {delivered} frames in {wall:.2} s: {m}");
-        assert!(
-            delivered >= 0.5 * capacity * steps * period,
-            "{overflow}: the medium carried too little: {m}"
-        );
-        let late = if overflow == "drop" { "dropped" } else { "delayed" };
-        assert!(count(m, late) > 0, "{overflow}: {m}");
+        // Offered twice what it carries, the bus was busy for some: dropped, or held for their
+        // slot (of those only the ones past MAX_HELD are dropped); a bus that limits nothing
+        // has none.
+        if overflow == "drop" {
+            assert!(count(m, "dropped") > 0 && count(m, "delayed") == 0, "{overflow}: {m}");
+        } else {
+            assert!(count(m, "delayed") > 0, "{overflow}: {m}");
+        }
     }
 }
 
