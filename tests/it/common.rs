@@ -148,8 +148,8 @@ impl Live {
 
     /// The pid of node `name`, a child of the launcher (`ip netns exec` execs it in place).
     pub fn node_pid(&self, name: &str) -> i32 {
-        let children =
-            std::fs::read_to_string(format!("/proc/{0}/task/{0}/children", self.child.id())).unwrap();
+        let children = std::fs::read_to_string(format!("/proc/{0}/task/{0}/children", self.child.id()))
+            .unwrap_or_else(|e| panic!("the launcher has ended ({e}); its log:\n{}", self.seen.join("\n")));
         children
             .split_whitespace()
             .map(|p| p.parse::<i32>().unwrap())
@@ -157,7 +157,7 @@ impl Live {
                 let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
                 String::from_utf8_lossy(&cmd).contains(&format!("node\0{name}\0"))
             })
-            .unwrap_or_else(|| panic!("no {name} node among {children}"))
+            .unwrap_or_else(|| panic!("no {name} node among {children}; the log:\n{}", self.seen.join("\n")))
     }
 
     /// Waits for the launcher to exit (bounded), then gathers the rest of its output.

@@ -41,6 +41,33 @@ fn lockstep_equals_the_in_process_networked_sim_bit_for_bit() {
     }
 }
 
+/// Regression pin: README.md's first figures, `etcnet run` on its defaults (`paper_kmax`,
+/// lock-step, then its time-triggered baseline), as printed. A deliberate change of the scheme
+/// updates them here and in README.md and docs/HOSTS.md together (the in-process figures:
+/// `sim::headline_figures_and_shipped_traces_regression`).
+#[test]
+fn the_default_run_prints_the_readme_figures() {
+    let out = etcnet().arg("run").output().unwrap();
+    assert!(out.status.success(), "{}", both(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let second = stdout.lines().nth(1).unwrap_or_else(|| panic!("{}", both(&out)));
+    let (head, tail) = second.split_once("(time-triggered run ").unwrap_or_else(|| panic!("{second}"));
+    assert_eq!(head, "steps 3000   events 1352   trigger rate 45.1 %   MSTE 0.007622   ", "{stdout}");
+    assert!(tail.ends_with(": MSTE 0.002827)"), "{stdout}");
+    let table = "\
+savings on the observer -> controller link: 54.9 % of frames (1352 instead of 3000), 54.9 % of bytes (86528 instead of 192000)
+
+channel  link                         sent      bytes  dropped  delayed  received  rejected  stale
+output   plant -> observer            3000      72000        0        0      3000         0      0
+event    observer -> controller       1352      86528        0        0      1352         0      0
+control  controller -> plant          3000     123000        0        0      3000         0      0
+control  controller -> observer       3000     123000        0        0      3000         0      0
+simulation clock (lock-step pacing, not link traffic): 3000 ticks, 60000 bytes
+";
+    assert!(stdout.contains(table), "{stdout}");
+    assert_nothing_left(&run_id(&out.stdout));
+}
+
 /// `links[]` of a summary: (sent frames, sent bytes, received frames) of the link `from -> to`.
 fn link(links: &serde_json::Value, from: &str, to: &str) -> (u64, u64, u64) {
     let l = links
@@ -233,7 +260,7 @@ fn fault_test_in(live: Live, victim: &str, sig: &str, expect: &[&str]) {
     let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
     let target = live.node_pid(victim);
     let killed = Command::new("kill").args([sig, &target.to_string()]).status().unwrap();
-    assert!(killed.success());
+    assert!(killed.success(), "{victim} had ended before its {sig}: {:#?}", live.seen);
     let (status, stdout, stderr) = live.finish();
     assert_eq!(status.code(), Some(1), "{stderr}");
     // A failed run says so, and claims no savings.
@@ -300,6 +327,14 @@ fn the_headline_names_the_node_that_failed_first_not_the_peer_that_noticed() {
     }
 }
 
+/// The run id of `live`, from its plant's command line.
+fn live_run_id(live: &Live) -> String {
+    let cmdline = std::fs::read(format!("/proc/{}/cmdline", live.node_pid("plant"))).unwrap();
+    let args: Vec<String> =
+        cmdline.split(|&b| b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+    args[args.iter().position(|a| a == "--run-id").expect("a node is given its run id") + 1].clone()
+}
+
 #[test]
 fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
     for victim in ["plant", "observer", "controller"] {
@@ -319,11 +354,29 @@ fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
             &summary_s,
         ]);
         let pid = nix::unistd::Pid::from_raw(live.node_pid(victim));
-        // The fault: one second into the run, the node stops for half a second (250 periods).
-        std::thread::sleep(Duration::from_secs(1));
-        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
+        // The fault: once the plant has sent the output of step 500 (seen by a read-only
+        // monitor), the node stops for half a second (250 periods).
+        let scope = transport::RunScope::new(&live_run_id(&live)).unwrap();
+        let mut output = transport::iox2::Monitor::attach(
+            &scope,
+            proto::Channel::Output.service(),
+            Duration::from_secs(30),
+            &|| false,
+        )
+        .unwrap();
+        loop {
+            let frame = output.recv_timeout(Duration::from_secs(30)).unwrap();
+            let frame =
+                frame.unwrap_or_else(|| panic!("{victim}: no output frame in 30 s: {:#?}", live.seen));
+            if proto::codec::frame_step(&frame).expect("an output frame has its step") >= 500 {
+                break;
+            }
+        }
+        drop(output);
+        let ended = |e| panic!("{victim} had ended before its pause ({e}): {:#?}", live.seen);
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap_or_else(ended);
         std::thread::sleep(Duration::from_millis(500));
-        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGCONT).unwrap();
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGCONT).unwrap_or_else(ended);
         let (status, stdout, stderr) = live.finish();
         assert_eq!(status.code(), Some(0), "{victim}: {stdout}\n{stderr}");
         let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
@@ -358,10 +411,7 @@ fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
 fn a_second_publisher_is_refused_and_a_reader_that_never_reads_cannot_stall_the_loop() {
     use transport::iox2::{Ports, ServiceSettings};
     let mut live = Live::run(&["--set", "steps=20000", "--summary", tmp("intruded.json").to_str().unwrap()]);
-    let cmdline = std::fs::read(format!("/proc/{}/cmdline", live.node_pid("plant"))).unwrap();
-    let args: Vec<String> =
-        cmdline.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
-    let id = args[args.iter().position(|a| a == "--run-id").unwrap() + 1].clone();
+    let id = live_run_id(&live);
     let scope = transport::RunScope::new(&id).unwrap();
     let mut ports = Ports::open(&scope, "intruder").unwrap();
     ports.set_service_settings(ServiceSettings::RUN);
@@ -470,8 +520,13 @@ fn sigterm_to_the_launcher_stops_every_node_cleanly() {
     let (status, stdout, stderr) = live.finish();
     assert_eq!(status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("terminated (SIGTERM)"), "{stderr}");
-    // Each node ended on its own, with its report, rather than being killed.
-    assert!(stderr.matches("stopped by a signal").count() >= 1, "{stderr}");
+    // Each node ended on its own, saying so, rather than being killed.
+    for node in ["plant", "observer", "controller"] {
+        assert!(
+            stderr.lines().any(|l| l.starts_with(&format!("[{node}] ")) && l.contains("stopped by a signal")),
+            "{node}: {stderr}"
+        );
+    }
     assert!(!stderr.contains("killed by signal"), "{stderr}");
     for pid in pids {
         assert!(!pid_alive(pid), "node process {pid} outlived the run");

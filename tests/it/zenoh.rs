@@ -201,8 +201,14 @@ fn ctrl_c_to_the_launcher_removes_its_namespaces() {
     let (status, _, stderr) = live.finish();
     assert_eq!(status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("interrupted (SIGINT)"), "{stderr}");
-    assert!(stderr.contains("stopped by a signal"), "{stderr}");
-    assert!(!stderr.contains("killed by signal"), "every node ended on its own: {stderr}");
+    // Each node ended on its own, saying so, rather than being killed.
+    for node in ["plant", "observer", "controller"] {
+        assert!(
+            stderr.lines().any(|l| l.starts_with(&format!("[{node}] ")) && l.contains("stopped by a signal")),
+            "{node}: {stderr}"
+        );
+    }
+    assert!(!stderr.contains("killed by signal"), "{stderr}");
     assert_eq!(namespaces_of(launcher), Vec::<String>::new());
 }
 
