@@ -239,7 +239,10 @@ fn kill_one_node(args: &[&str], i: usize, node: &str) {
         .iter()
         .find(|(_, cmd)| cmd.contains(&format!("node {node} ")) && cmd.contains(&format!("-l{i} ")))
         .unwrap_or_else(|| panic!("no {node} of loop {i} among {nodes:?}"));
-    assert!(Command::new("kill").args(["-9", &victim.to_string()]).status().unwrap().success());
+    assert!(
+        Command::new("kill").args(["-9", &victim.to_string()]).status().unwrap().success(),
+        "{node} of loop {i} had ended before its kill: {seen:#?}"
+    );
     let start = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
