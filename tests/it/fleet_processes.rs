@@ -322,7 +322,7 @@ fn bad_combinations_exit_2_naming_the_flag_or_key() {
 }
 
 #[test]
-fn in_real_time_the_medium_carries_at_most_its_capacity_a_second() {
+fn in_real_time_every_loop_goes_through_the_bus_and_finds_it_busy() {
     // Three loops of paper_kmax every 4 ms offer about 450 event frames in their 1.6 s (the
     // heartbeat alone: 400); the medium carries 100 a second. The loops sample together, so
     // with drops the same loops may lose for long: a long peer timeout keeps their controllers
