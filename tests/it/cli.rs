@@ -387,3 +387,21 @@ fn ctrl_c_ends_a_long_sim_with_a_message_and_its_trace_so_far() {
     assert_eq!(listing(&dir), ["t.csv"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A build without the feature `zenoh` refuses everything that needs Zenoh, naming the feature.
+#[cfg(not(feature = "zenoh"))]
+#[test]
+fn without_the_zenoh_feature_zenoh_is_refused_naming_the_feature() {
+    for args in [
+        &["run", "--transport", "zenoh"][..],
+        &["run", "--transport", "zenoh", "--hosts", "netns", "--tls"],
+        &["node", "plant", "--run-id", "nz", "--transport", "zenoh"],
+        &["node", "plant", "--run-id", "nz", "--listen", "tcp/127.0.0.1:7447"],
+        &["certs", "--out", "nz-certs", "plant=127.0.0.1"],
+    ] {
+        let o = etcnet_output(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("cargo feature `zenoh`"), "{args:?}: {}", stderr(&o));
+    }
+    assert!(!std::path::Path::new("nz-certs").exists(), "nothing made");
+}
