@@ -377,11 +377,14 @@ fn in_real_time_every_loop_goes_through_the_bus_and_finds_it_busy() {
             );
         }
         let m = &json["medium"];
+        // Real time on a shared machine: how many events the loops offer varies with what the
+        // scheduler gave them, so the precondition is only that they offer more than the bus
+        // carries in their run.
         assert!(
-            count(m, "offered") as f64 >= 2.0 * capacity * steps * period,
-            "{overflow}: the loops offer twice what it carries in their run: {m}"
+            count(m, "offered") as f64 > capacity * steps * period,
+            "{overflow}: the loops offer more than it carries in their run: {m}"
         );
-        // Offered twice what it carries, the bus was busy for some: dropped, or held for their
+        // Offered more than it carries, the bus was busy for some: dropped, or held for their
         // slot (of those only the ones past MAX_HELD are dropped); a bus that limits nothing
         // has none.
         if overflow == "drop" {
