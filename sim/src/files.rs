@@ -4,12 +4,21 @@
 //! destroys the file that was there). A failed write removes its temporary; only a process
 //! killed mid-write leaves one (`.NAME.PID.N.tmp`, beside `NAME`).
 //!
-//! A path that exists and is neither a regular file nor a directory (`/dev/stdout`, a pipe, a
-//! terminal) is written in place: there is no file to rename over.
+//! A path that exists and is neither a regular file nor a directory is written in place only
+//! when it is named as a device (`/dev/stdout`, `/dev/null`, `/dev/pts/0`, `/proc/self/fd/1`):
+//! there is no file to rename over. Anything else that is not a regular file (a FIFO, a device
+//! reached through a link elsewhere) is refused, and so is a symlink of another user in a
+//! sticky, world-writable directory (`/tmp`), whatever it points to. A file replaced keeps its
+//! permissions only if it is this user's own and not writable by others.
+//!
+//! Inputs are read through [`read_limited`] (or opened through [`open_regular`]): a regular
+//! file only, never more than a limit, so that a FIFO, `/dev/zero` or a huge file fails fast,
+//! naming the file.
 
 use std::ffi::OsString;
 use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, Read, Write};
+use std::os::unix::fs::{FileTypeExt, MetadataExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -40,19 +49,24 @@ static SEQUENCE: AtomicU64 = AtomicU64::new(0);
 impl AtomicFile {
     /// Starts writing `path`: creates a new temporary beside it (in the same directory, so that
     /// the rename cannot cross file systems), with the permissions of the file it will replace,
-    /// if any.
+    /// if that is this user's own and not writable by others.
     pub fn create(path: &Path) -> Result<AtomicFile> {
+        refuse_foreign_link(path)?;
         let existing = std::fs::metadata(path).ok();
         if let Some(m) = &existing {
             if m.is_dir() {
                 bail!("cannot write {}: it is a directory", path.display());
             }
             if !m.is_file() {
-                let file = OpenOptions::new()
-                    .write(true)
-                    .open(path)
-                    .with_context(|| format!("cannot open {}", path.display()))?;
-                return Ok(AtomicFile { path: path.into(), temp: None, out: BufWriter::new(file) });
+                if !named_device(path) {
+                    bail!(
+                        "cannot write {}: it is {}, not a regular file (a device is written into only \
+                         when named by its path in /dev)",
+                        path.display(),
+                        kind(&m.file_type())
+                    );
+                }
+                return Ok(AtomicFile { path: path.into(), temp: None, out: BufWriter::new(open_device(path)?) });
             }
         }
         let Some(name) = path.file_name() else {
@@ -81,7 +95,7 @@ impl AtomicFile {
             }
         };
         let file = AtomicFile { path: path.into(), temp: Some(temp), out: BufWriter::new(file) };
-        if let Some(m) = existing {
+        if let Some(m) = existing.filter(|m| m.uid() == euid() && m.mode() & 0o002 == 0) {
             file.out.get_ref().set_permissions(m.permissions()).with_context(|| {
                 format!("cannot give the permissions of {} to its replacement", path.display())
             })?;
@@ -124,6 +138,114 @@ impl Drop for AtomicFile {
             let _ = std::fs::remove_file(temp);
         }
     }
+}
+
+/// This process's effective user id.
+fn euid() -> u32 {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// What a file that is not a regular one is, for an error.
+fn kind(t: &std::fs::FileType) -> &'static str {
+    if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_socket() {
+        "a socket"
+    } else if t.is_dir() {
+        "a directory"
+    } else {
+        "not a regular file"
+    }
+}
+
+/// Whether `path` names a device as one: a name in `/dev` (not in `/dev/shm` or `/dev/mqueue`,
+/// which anyone may write), `/dev/fd`, `/dev/pts` or `/proc/self/fd`.
+fn named_device(path: &Path) -> bool {
+    let parent = path.parent().and_then(Path::to_str);
+    matches!(parent, Some("/dev" | "/dev/fd" | "/dev/pts" | "/proc/self/fd"))
+}
+
+/// Opens the device `path` for writing without blocking in `open` (a FIFO without a reader
+/// fails at once instead of hanging), then makes its writes blocking again.
+fn open_device(path: &Path) -> Result<File> {
+    use std::os::fd::AsRawFd;
+    let file = OpenOptions::new()
+        .write(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    let fd = file.as_raw_fd();
+    // SAFETY: fd is the open descriptor `file` owns; F_GETFL and F_SETFL take an int and touch
+    // no memory.
+    let cleared = unsafe {
+        let flags = libc::fcntl(fd, libc::F_GETFL);
+        flags >= 0 && libc::fcntl(fd, libc::F_SETFL, flags & !libc::O_NONBLOCK) == 0
+    };
+    if !cleared {
+        return Err(std::io::Error::last_os_error()).with_context(|| format!("cannot open {}", path.display()));
+    }
+    Ok(file)
+}
+
+/// Refuses `path` if it is a symlink that another user owns in a sticky, world-writable
+/// directory (such as `/tmp`), as the kernel's `fs.protected_symlinks` would: whoever planted
+/// it chooses what a write through it reaches. The directory's owner's links are followed.
+fn refuse_foreign_link(path: &Path) -> Result<()> {
+    let Ok(link) = std::fs::symlink_metadata(path) else { return Ok(()) };
+    if !link.file_type().is_symlink() || link.uid() == euid() {
+        return Ok(());
+    }
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let d = std::fs::metadata(dir).with_context(|| format!("cannot examine {}", dir.display()))?;
+    if d.mode() & 0o1002 == 0o1002 && link.uid() != d.uid() {
+        bail!(
+            "cannot write {}: it is a symlink of another user (uid {}) in the sticky, world-writable \
+             directory {}; refusing to follow it",
+            path.display(),
+            link.uid(),
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Opens `path` for reading if it is a regular file (without blocking in `open`: a FIFO is
+/// refused, not waited on); anything else is an error naming it.
+pub fn open_regular(path: &Path) -> std::result::Result<File, String> {
+    let file = OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let m = file.metadata().map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    if !m.is_file() {
+        return Err(format!("cannot read {}: it is {}, not a regular file", path.display(), kind(&m.file_type())));
+    }
+    Ok(file)
+}
+
+/// The bytes of the regular file `path`, at most `limit` of them: a larger file, or anything
+/// but a regular file, is an error naming it, found before anything is allocated for it.
+pub fn read_limited(path: &Path, limit: u64) -> std::result::Result<Vec<u8>, String> {
+    let too_big = |len: u64| {
+        format!("cannot read {}: {len} bytes or more, over the limit of {limit} bytes for this file", path.display())
+    };
+    let file = open_regular(path)?;
+    let len = file.metadata().map_err(|e| format!("cannot read {}: {e}", path.display()))?.len();
+    if len > limit {
+        return Err(too_big(len));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    file.take(limit + 1).read_to_end(&mut bytes).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    if bytes.len() as u64 > limit {
+        return Err(too_big(bytes.len() as u64));
+    }
+    Ok(bytes)
 }
 
 /// Makes the output directory `dir`, and its parents, if it is missing. Something in the way
@@ -256,6 +378,49 @@ mod tests {
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
         write_atomic(&path, |w| Ok(w.write_all(b"new")?)).unwrap();
         assert_eq!(std::fs::metadata(&path).unwrap().permissions().mode() & 0o777, 0o600);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_file_of_others_writable_by_all_is_replaced_with_this_user_s_permissions() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = scratch("mode666");
+        let path = dir.join("shared.csv");
+        std::fs::write(&path, "old").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o666)).unwrap();
+        write_atomic(&path, |w| Ok(w.write_all(b"new")?)).unwrap();
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode & 0o022, 0, "0{mode:o}: still writable by others");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_device_reached_through_a_link_elsewhere_is_refused() {
+        let dir = scratch("devlink");
+        let link = dir.join("x.csv");
+        std::os::unix::fs::symlink("/dev/null", &link).unwrap();
+        let err = write_atomic(&link, |w| Ok(w.write_all(b"x")?)).unwrap_err();
+        let text = format!("{err:#}");
+        assert!(text.contains("x.csv") && text.contains("character device"), "{text}");
+        assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink(), "the link stays");
+        write_atomic(Path::new("/dev/stdout"), |w| Ok(w.write_all(b"")?)).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn read_limited_takes_regular_files_within_the_limit_only() {
+        let dir = scratch("read");
+        let path = dir.join("in.rec");
+        std::fs::write(&path, b"12345").unwrap();
+        assert_eq!(read_limited(&path, 5).unwrap(), b"12345");
+        let err = read_limited(&path, 4).unwrap_err();
+        assert!(err.contains("in.rec") && err.contains("limit of 4 bytes"), "{err}");
+        let err = read_limited(Path::new("/dev/zero"), 1 << 20).unwrap_err();
+        assert!(err.contains("/dev/zero") && err.contains("character device"), "{err}");
+        let err = read_limited(&dir, 1 << 20).unwrap_err();
+        assert!(err.contains("directory"), "{err}");
+        let err = read_limited(&dir.join("missing"), 1).unwrap_err();
+        assert!(err.contains("missing"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
