@@ -21,6 +21,7 @@ use tokio::sync::{mpsc, watch};
 
 use crate::network::{Network, Placement};
 use crate::pace::PaceArgs;
+use crate::reports::MAX_REPORT;
 use sim::joined::Timings;
 use sim::links::Wire;
 use sim::summary::Summed;
@@ -169,7 +170,7 @@ impl Launched {
 
 /// The step at which `node` diverged, from the report it wrote in `dir` before it exited.
 fn diverged_at(dir: &Path, node: NodeId) -> Option<u64> {
-    let bytes = std::fs::read(dir.join(format!("{}.report", node.name()))).ok()?;
+    let bytes = sim::files::read_limited(&dir.join(format!("{}.report", node.name())), MAX_REPORT).ok()?;
     NodeReport::from_bytes(&bytes).ok()?.diverged_at
 }
 
@@ -453,7 +454,7 @@ pub async fn launch_run(
         .map(|(i, status, last_error)| NodeEnd {
             node: NodeId::ALL[i],
             status,
-            report: std::fs::read(dir.join(format!("{}.report", NodeId::ALL[i].name())))
+            report: sim::files::read_limited(&dir.join(format!("{}.report", NodeId::ALL[i].name())), MAX_REPORT)
                 .ok()
                 .and_then(|b| NodeReport::from_bytes(&b).ok()),
             last_error,

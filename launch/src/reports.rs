@@ -12,13 +12,17 @@ use sim::joined::{RunSummary, Timing, pacing, timing};
 use sim::links::links;
 use sim::summary::Summed;
 
+/// The largest `.report` file read (64 MiB): a node drains its rows into its stream, so its report
+/// holds counts and at most [`crate::stream::CHUNK`] rows.
+pub const MAX_REPORT: u64 = 64 << 20;
+
 /// The three nodes' reports in `dir` (`plant.report`, ...), in [`NodeId::ALL`] order.
 pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
     NodeId::ALL
         .iter()
         .map(|node| {
             let path = dir.join(format!("{}.report", node.name()));
-            let bytes = std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            let bytes = sim::files::read_limited(&path, MAX_REPORT)?;
             let report = NodeReport::from_bytes(&bytes)
                 .map_err(|e| format!("{}: not a node report: {e}", path.display()))?;
             if report.node != *node {

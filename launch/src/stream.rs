@@ -90,7 +90,7 @@ impl Streams {
     pub fn open(dir: &Path) -> Result<Self, String> {
         let open = |node: NodeId| -> Result<Source, String> {
             let path = path(dir, node);
-            let file = File::open(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            let file = sim::files::open_regular(&path)?;
             let reader = Reader::new(BufReader::new(file)).map_err(|e| format!("{}: {e}", path.display()))?;
             if reader.head.node != node {
                 return Err(format!("{}: the rows of the {}", path.display(), reader.head.node.name()));
@@ -155,7 +155,7 @@ impl Iterator for Streams {
 /// Memory grows with the steps: for comparing short runs (the tests), not for summing long ones.
 pub fn read_rows(dir: &Path, node: NodeId) -> Result<(Rows, Vec<u64>), String> {
     let path = path(dir, node);
-    let file = File::open(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let file = sim::files::open_regular(&path)?;
     let mut reader = Reader::new(BufReader::new(file)).map_err(|e| format!("{}: {e}", path.display()))?;
     let width = reader.head.width as usize;
     let mut rows = match node {

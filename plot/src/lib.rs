@@ -109,10 +109,17 @@ fn file_name(p: &Path) -> String {
     p.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
 }
 
-/// Reads a trace file; an empty trace is an error (there is nothing to plot).
+/// The most of a trace file read (4 GiB): a trace is held whole to be drawn.
+pub const MAX_TRACE: u64 = 4 << 30;
+
+/// Reads a trace file (a regular file, at most [`MAX_TRACE`] of it); an empty trace is an error
+/// (there is nothing to plot).
 pub fn read_trace(path: &Path) -> Result<Vec<Record>> {
-    let f = std::fs::File::open(path).with_context(|| format!("cannot open trace {}", path.display()))?;
-    let (_, records) = trace::read(std::io::BufReader::new(f))
+    let f = sim::files::open_regular(path).map_err(anyhow::Error::msg)?;
+    if f.metadata().is_ok_and(|m| m.len() > MAX_TRACE) {
+        bail!("trace {} is larger than the {MAX_TRACE}-byte limit on traces", path.display());
+    }
+    let (_, records) = trace::read(std::io::BufReader::new(std::io::Read::take(f, MAX_TRACE)))
         .with_context(|| format!("reading trace {}", path.display()))?;
     if records.is_empty() {
         bail!("trace {} has no rows", path.display());

@@ -293,7 +293,10 @@ impl NodeReport {
 
     /// A report read back from its file.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
-        bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+        // No length in it may claim more than a report holds (64 MiB): a crafted length is an
+        // error, not an allocation that aborts.
+        let config = bincode::config::standard().with_limit::<{ 64 << 20 }>();
+        bincode::serde::decode_from_slice(bytes, config)
             .map(|(r, _)| r)
             .map_err(|e| e.to_string())
     }

@@ -52,6 +52,14 @@ fn config() -> bincode::config::Configuration {
     bincode::config::standard()
 }
 
+/// The longest entry read back (64 MiB, a row of 8 million values): a length a crafted stream
+/// claims beyond it is an error, not an allocation.
+const MAX_ENTRY: usize = 64 << 20;
+
+fn read_config() -> impl bincode::config::Config {
+    config().with_limit::<MAX_ENTRY>()
+}
+
 fn encode(value: &impl Serialize, out: &mut impl Write) -> std::io::Result<()> {
     bincode::serde::encode_into_std_write(value, out, config()).map(drop).map_err(|e| match e {
         bincode::error::EncodeError::Io { inner, .. } => inner,
@@ -104,7 +112,7 @@ pub struct Reader<R> {
 impl<R: BufRead> Reader<R> {
     /// Reads the stream's [`Head`]; a stream of another kind is an error.
     pub fn new(mut input: R) -> Result<Self, String> {
-        let head: Head = bincode::serde::decode_from_std_read(&mut input, config())
+        let head: Head = bincode::serde::decode_from_std_read(&mut input, read_config())
             .map_err(|e| format!("not a row stream: {e}"))?;
         if head.magic != MAGIC {
             return Err("not a row stream (or of another version)".into());
@@ -118,7 +126,7 @@ impl<R: BufRead> Reader<R> {
         if self.input.fill_buf().map_err(|e| e.to_string())?.is_empty() {
             return Ok(None);
         }
-        bincode::serde::decode_from_std_read(&mut self.input, config())
+        bincode::serde::decode_from_std_read(&mut self.input, read_config())
             .map(Some)
             .map_err(|e| format!("a broken entry: {e}"))
     }

@@ -445,6 +445,7 @@ pub fn read(bytes: &[u8]) -> Result<Contents, String> {
         .with_prevalidate_chunk_crcs(true)
         .with_validate_data_section_crc(true)
         .with_validate_summary_section_crc(true);
+    check_sizes(bytes)?;
     let mut reader = LinearReader::new_with_options(options);
     let mut rest = bytes;
     let mut channels: BTreeMap<u16, usize> = BTreeMap::new();
@@ -497,6 +498,72 @@ pub fn read(bytes: &[u8]) -> Result<Contents, String> {
 
 /// The longest record accepted when reading, decompressed chunks included (ours are well below).
 const RECORD_LIMIT: usize = 64 << 20;
+
+/// The largest recording file read (2 GiB): it is read whole.
+pub const MAX_FILE: u64 = 2 << 30;
+
+/// The most a chunk may decompress to (16 MiB): the writer closes a chunk once it passes 1 MiB
+/// (`mcap`'s default chunk size), and no message of a recording is near 15 MiB.
+pub const MAX_CHUNK: u64 = 16 << 20;
+
+/// What the messages of one step of a run of order `n` decompress to, at most: each step carries
+/// fewer than 16 messages (one per link and shell call), each under 1 KiB and 96 bytes a state.
+fn step_bytes(n: u64) -> u64 {
+    16 * (1024 + 96 * n)
+}
+
+/// Checks, before anything is decompressed, what the file's chunks say they decompress to:
+/// each at most [`MAX_CHUNK`], all together at most what a recording of the steps of the
+/// scenario in its metadata can hold (a file without that metadata: one chunk's worth). A small
+/// file that claims gigabytes is refused at once, instead of costing minutes to decompress.
+/// Only the top-level records are walked, by their lengths; anything malformed is left to the
+/// reader, which says what it is.
+fn check_sizes(bytes: &[u8]) -> Result<(), String> {
+    use ::mcap::records::{Record, op};
+    let mut at = ::mcap::MAGIC.len();
+    let mut chunks: Vec<u64> = Vec::new();
+    let mut scenario = None;
+    while let Some(head) = bytes.get(at..at + 9) {
+        let opcode = head[0];
+        let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let Some(body) = usize::try_from(len).ok().and_then(|l| bytes.get(at + 9..(at + 9).checked_add(l)?))
+        else {
+            break;
+        };
+        at += 9 + body.len();
+        match opcode {
+            op::CHUNK => match ::mcap::read::parse_record(opcode, body) {
+                Ok(Record::Chunk { header, .. }) => chunks.push(header.uncompressed_size),
+                _ => break,
+            },
+            op::METADATA => {
+                if let Ok(Record::Metadata(m)) = ::mcap::read::parse_record(opcode, body)
+                    && m.name == METADATA
+                {
+                    scenario = m.metadata.get("scenario").cloned();
+                }
+            }
+            op::FOOTER => break,
+            _ => {}
+        }
+    }
+    let steps = scenario.and_then(|text| Scenario::from_toml("the recorded scenario", &text, &[]).ok());
+    let total_limit = steps.map_or(MAX_CHUNK, |s| s.steps.saturating_mul(step_bytes(s.n as u64)).max(MAX_CHUNK));
+    if let Some(big) = chunks.iter().find(|&&c| c > MAX_CHUNK) {
+        return Err(format!(
+            "a chunk that decompresses to {big} bytes, over the limit of {MAX_CHUNK} bytes a chunk of a \
+             recording may hold"
+        ));
+    }
+    let total = chunks.iter().fold(0u64, |t, &c| t.saturating_add(c));
+    if total > total_limit {
+        return Err(format!(
+            "chunks that decompress to {total} bytes in all, over the limit of {total_limit} bytes a \
+             recording of its scenario's steps can hold"
+        ));
+    }
+    Ok(())
+}
 
 /// Says what is wrong with a file the MCAP reader refused.
 fn describe(e: &::mcap::McapError) -> String {

@@ -111,7 +111,7 @@ pub fn write_file(path: &Path, rec: &Recording) -> anyhow::Result<()> {
 
 /// Reads the recording `path`: what is wrong with it, if anything, names it.
 pub fn read_file(path: &Path) -> Result<Contents, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let bytes = ::sim::files::read_limited(path, file::MAX_FILE)?;
     file::read(&bytes).map_err(|e| format!("{}: {e}", path.display()))
 }
 

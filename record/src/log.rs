@@ -95,6 +95,16 @@ fn config() -> impl bincode::config::Config {
     bincode::config::standard()
 }
 
+/// The largest node log read back (2 GiB): a log is read whole, so a larger file (or one that
+/// is not a regular file, such as `/dev/zero`) is refused before anything is allocated.
+pub const MAX_LOG: u64 = 2 << 30;
+
+/// [`config`] for reading: a header or an entry is at most 16 MiB (a scenario is at most 1 MiB,
+/// a frame far less), so a crafted length is an error, not an allocation that aborts.
+fn read_config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<{ 16 << 20 }>()
+}
+
 /// A node's entries written to its file as they come.
 #[derive(Debug)]
 pub struct FileLog {
@@ -153,15 +163,15 @@ pub struct Read {
 
 /// Reads a node's log file.
 pub fn read(path: &Path) -> Result<Read, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let bytes = sim::files::read_limited(path, MAX_LOG)?;
     let bad = |what: String| format!("{}: {what}", path.display());
     let body = bytes.strip_prefix(MAGIC.as_slice()).ok_or_else(|| bad("not an etcnet node log".into()))?;
     let (header, mut at): (Header, usize) =
-        bincode::serde::decode_from_slice(body, config()).map_err(|e| bad(format!("bad header: {e}")))?;
+        bincode::serde::decode_from_slice(body, read_config()).map_err(|e| bad(format!("bad header: {e}")))?;
     let mut items = Vec::new();
     let mut truncated = false;
     while at < body.len() {
-        match bincode::serde::decode_from_slice::<Item, _>(&body[at..], config()) {
+        match bincode::serde::decode_from_slice::<Item, _>(&body[at..], read_config()) {
             Ok((item, used)) => {
                 items.push(item);
                 at += used;

@@ -190,7 +190,19 @@ pub const MAX_FILE: u64 = 1 << 20;
 fn read_capped(path: &Path) -> Result<String, String> {
     use std::io::Read;
     let too_big = || format!("larger than the {MAX_FILE}-byte (1 MiB) cap on scenario files");
-    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    use std::os::unix::fs::OpenOptionsExt;
+    // A device named as one (`/dev/stdin`, `/dev/fd/63` of `<(...)`) is read as it is; any other
+    // path must be a regular file, opened without blocking so that a FIFO is refused, not
+    // waited on.
+    let named_device = path.parent().and_then(Path::to_str).is_some_and(|d| {
+        matches!(d, "/dev" | "/dev/fd" | "/proc/self/fd")
+    });
+    let flags = if named_device { 0 } else { libc::O_NONBLOCK };
+    let file =
+        std::fs::OpenOptions::new().read(true).custom_flags(flags).open(path).map_err(|e| e.to_string())?;
+    if !named_device && file.metadata().is_ok_and(|m| !m.is_file()) {
+        return Err("not a regular file".into());
+    }
     if file.metadata().is_ok_and(|m| m.len() > MAX_FILE) {
         return Err(too_big());
     }
