@@ -32,8 +32,14 @@ impl std::fmt::Display for Cpus {
 pub fn parse_cpus(s: &str) -> Result<Cpus, String> {
     let mut cpus = Vec::new();
     for part in s.split(',') {
+        // Each number is checked before a range is expanded: `0-4294967295` is refused, not
+        // a list of four billion CPUs.
         let num = |t: &str| {
-            t.trim().parse::<usize>().map_err(|_| format!("bad CPU `{t}` in `{s}` (expected e.g. 0,2-3)"))
+            let c = t.trim().parse::<usize>().map_err(|_| format!("bad CPU `{t}` in `{s}` (expected e.g. 0,2-3)"))?;
+            if c >= libc::CPU_SETSIZE as usize {
+                return Err(format!("CPU {c} in `{s}` is past the largest CPU number {}", libc::CPU_SETSIZE - 1));
+            }
+            Ok(c)
         };
         match part.split_once('-') {
             Some((a, b)) => {
@@ -45,9 +51,6 @@ pub fn parse_cpus(s: &str) -> Result<Cpus, String> {
             }
             None => cpus.push(num(part)?),
         }
-    }
-    if let Some(&c) = cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
-        return Err(format!("CPU {c} in `{s}` is past the largest CPU number {}", libc::CPU_SETSIZE - 1));
     }
     Ok(Cpus(cpus))
 }
@@ -157,6 +160,9 @@ mod tests {
         assert!(parse_cpus("0,x").unwrap_err().contains("`x`"));
         assert!(parse_cpus("3-1").unwrap_err().contains("`3-1`"));
         assert!(parse_cpus("99999").unwrap_err().contains("largest CPU"));
+        // A huge range is refused before it is expanded (it used to take 34 GB, or panic).
+        assert!(parse_cpus("0-4294967295").unwrap_err().contains("CPU 4294967295"));
+        assert!(parse_cpus("0-18446744073709551615").unwrap_err().contains("largest CPU"));
     }
 
     #[test]

@@ -32,8 +32,9 @@ pub const MAX_DELAY_MS: f64 = 60_000.0;
 #[serde(deny_unknown_fields)]
 pub struct LinkConfig {
     /// The seed of every draw: channel `c` draws from its own ChaCha8 stream of this seed, so
-    /// that channels do not perturb each other (`transport::link`).
-    #[serde(default)]
+    /// that channels do not perturb each other (`transport::link`). Any u64: TOML integers
+    /// stop at `i64::MAX`, so a larger seed is written (and may be given) as a string of digits.
+    #[serde(default, with = "seed")]
     pub seed: u64,
     /// Plant to observer, `y(k)`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -167,6 +168,43 @@ pub fn validate(link: &LinkConfig) -> Result<(), (String, String)> {
     Ok(())
 }
 
+/// A seed as TOML holds it: an integer up to `i64::MAX`, a string of digits above (a binary
+/// format keeps the plain u64).
+mod seed {
+    use serde::{Deserializer, Serializer, de};
+
+    pub fn serialize<S: Serializer>(seed: &u64, s: S) -> Result<S::Ok, S::Error> {
+        match i64::try_from(*seed) {
+            Ok(i) if s.is_human_readable() => s.serialize_i64(i),
+            Err(_) if s.is_human_readable() => s.serialize_str(&seed.to_string()),
+            _ => s.serialize_u64(*seed),
+        }
+    }
+
+    struct Seed;
+
+    impl de::Visitor<'_> for Seed {
+        type Value = u64;
+
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "a seed in [0, {}] (above {}, a string of digits)", u64::MAX, i64::MAX)
+        }
+        fn visit_u64<E: de::Error>(self, v: u64) -> Result<u64, E> {
+            Ok(v)
+        }
+        fn visit_i64<E: de::Error>(self, v: i64) -> Result<u64, E> {
+            u64::try_from(v).map_err(|_| E::invalid_value(de::Unexpected::Signed(v), &self))
+        }
+        fn visit_str<E: de::Error>(self, v: &str) -> Result<u64, E> {
+            v.parse().map_err(|_| E::invalid_value(de::Unexpected::Str(v), &self))
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+        if d.is_human_readable() { d.deserialize_any(Seed) } else { d.deserialize_u64(Seed) }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -180,6 +218,17 @@ mod tests {
             assert!(s.link.is_default() && s.link.is_perfect(), "{name}");
             assert!(!s.to_toml().contains("link"), "{name}");
         }
+    }
+
+    #[test]
+    fn any_u64_seed_is_taken_and_round_trips() {
+        let s = load("paper", &["link.seed=18446744073709551615"]).unwrap();
+        assert_eq!(s.link.seed, u64::MAX);
+        let back = Scenario::from_toml("back", &s.to_toml(), &[]).unwrap();
+        assert_eq!(back.link.seed, u64::MAX);
+        assert_eq!(load("paper", &["link.seed=42"]).unwrap().to_toml().matches("seed = 42").count(), 1);
+        assert_eq!(refused_key("paper", &["link.seed=-1"]).0, "link.seed");
+        assert_eq!(refused_key("paper", &["link.seed=18446744073709551616"]).0, "link.seed");
     }
 
     #[test]

@@ -52,6 +52,7 @@ pub fn scenarios(
     if loops == 0 {
         anyhow::bail!("--loops 0: a fleet has at least one loop");
     }
+    check_loops(loops, available_memory())?;
     if vary.is_empty() {
         let s = Scenario::load(name, set)?;
         return Ok(vec![s; loops]);
@@ -75,6 +76,40 @@ pub fn scenarios(
             Scenario::load(name, &o).with_context(here)
         })
         .collect()
+}
+
+/// What one loop of a fleet holds, about: 40 KiB (33 KiB measured for paper_watch's loops,
+/// whatever the steps: a loop keeps running sums, not its trace).
+pub const LOOP_BYTES: u64 = 40 << 10;
+
+/// The most loops a fleet has, whatever the memory: ten million (400 GiB of loops).
+pub const MAX_LOOPS: usize = 10_000_000;
+
+/// Refuses, before anything is allocated for them, more loops than [`MAX_LOOPS`] or than the
+/// `available` memory holds (in bytes, if known), with the estimate.
+pub fn check_loops(loops: usize, available: Option<u64>) -> Result<()> {
+    let need = (loops as u64).saturating_mul(LOOP_BYTES);
+    let gib = |bytes: u64| bytes as f64 / f64::from(1u32 << 30);
+    let estimate = format!("about {:.1} GiB, {} KiB a loop", gib(need), LOOP_BYTES >> 10);
+    if loops > MAX_LOOPS {
+        anyhow::bail!("--loops {loops}: a fleet has at most {MAX_LOOPS} loops (these would need {estimate})");
+    }
+    if let Some(available) = available.filter(|&a| need > a) {
+        anyhow::bail!(
+            "--loops {loops}: the fleet would need {estimate}, more than the {:.1} GiB of memory available",
+            gib(available)
+        );
+    }
+    Ok(())
+}
+
+/// The memory available to a new allocation (`MemAvailable` of `/proc/meminfo`), in bytes, if
+/// the system says.
+fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib.saturating_mul(1024))
 }
 
 /// One loop of the fleet: its three machines over their in-memory transports behind its link
@@ -198,4 +233,22 @@ pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: imp
         tick();
     }
     members.into_iter().map(Member::result).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn too_many_loops_are_refused_up_front_with_the_estimate() {
+        check_loops(1000, Some(1 << 30)).unwrap();
+        check_loops(1000, None).unwrap();
+        let e = check_loops(4_000_000, Some(8 << 30)).unwrap_err().to_string();
+        assert!(e.contains("--loops 4000000") && e.contains("152.6 GiB") && e.contains("8.0 GiB"), "{e}");
+        let e = check_loops(usize::MAX, None).unwrap_err().to_string();
+        assert!(e.contains("at most 10000000 loops"), "{e}");
+        // Refused before a scenario is cloned for each loop.
+        let e = scenarios("paper_watch", &[], &[], usize::MAX, 0).unwrap_err().to_string();
+        assert!(e.contains("at most"), "{e}");
+    }
 }

@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use anyhow::Result;
-use proto::medium::{MediumConfig, Overflow, Protocol};
+use proto::medium::{MAX_CAPACITY, MediumConfig, Overflow, Protocol};
 use proto::{Override, Scenario};
 
 use super::{LoopResult, Vary};
@@ -59,9 +59,9 @@ pub fn plan(
     grid: MediumGrid,
 ) -> Result<Plan> {
     let MediumGrid { capacities, protocols, overflow } = grid;
-    if capacities.is_empty() || capacities.contains(&0) {
+    if capacities.is_empty() || capacities.iter().any(|c| !(1..=MAX_CAPACITY).contains(c)) {
         anyhow::bail!(
-            "--capacity {capacities:?}: give capacities of at least 1 frame per step (medium.capacity)"
+            "--capacity {capacities:?}: give capacities in [1, {MAX_CAPACITY}] frames per step (medium.capacity)"
         );
     }
     let schemes = schemes
