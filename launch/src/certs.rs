@@ -6,7 +6,7 @@
 #[cfg(feature = "zenoh")]
 use std::io::Write;
 #[cfg(feature = "zenoh")]
-use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
+use std::os::unix::fs::DirBuilderExt;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
@@ -93,19 +93,11 @@ pub fn make(dir: &Path, hosts: &[Host]) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
-/// Writes `bytes` to `path` with permissions `mode` (also when it existed with others).
+/// Writes `bytes` to `path` with permissions `mode` (also when it existed with others), whole
+/// or not at all (`sim::files`).
 #[cfg(feature = "zenoh")]
 fn write(path: &Path, bytes: &[u8], mode: u32) -> Result<()> {
-    use std::os::unix::fs::PermissionsExt;
-    let mut file = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(mode)
-        .open(path)
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    file.set_permissions(std::fs::Permissions::from_mode(mode))?;
-    file.write_all(bytes).with_context(|| format!("cannot write {}", path.display()))
+    sim::files::write_atomic_mode(path, Some(mode), |w| Ok(w.write_all(bytes)?))
 }
 
 /// Certificates are for Zenoh's TLS, which this build leaves out.

@@ -6,6 +6,7 @@
 //! connected to, its progress every `--progress-every` steps and its final counts.
 
 use std::cell::Cell;
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::rc::Rc;
@@ -202,7 +203,10 @@ impl NodeError {
     /// 2 for bad input, 1 for everything else.
     fn exit_code(&self) -> u8 {
         match self {
-            NodeError::Scenario(_) | NodeError::Argument(_) | NodeError::Link(..) => 2,
+            NodeError::Scenario(_)
+            | NodeError::Argument(_)
+            | NodeError::Link(..)
+            | NodeError::Transport(transport::Error::BadRunId { .. }) => 2,
             #[cfg(feature = "zenoh")]
             NodeError::Transport(transport::Error::Zenoh(transport::zenoh::ZenohError::Config {
                 ..
@@ -342,9 +346,11 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
     report.peak_rss_kb = status_kb("VmHWM:");
     report.anon_rss_kb = status_kb("RssAnon:");
     if let Some(dir) = &args.out {
+        // Whole or not at all: a full disk leaves no report rather than a cut one.
         let path = dir.join(format!("{}.report", node.name()));
-        if let Err(e) = std::fs::write(&path, report.to_bytes()) {
-            tracing::error!("cannot write the report {}: {e}", path.display());
+        let bytes = report.to_bytes();
+        if let Err(e) = sim::files::write_atomic(&path, |w| Ok(w.write_all(&bytes)?)) {
+            tracing::error!("cannot write the report {}: {e:#}", path.display());
             return ExitCode::from(1);
         }
     }
@@ -352,6 +358,8 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
 }
 
 fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
+    // The run id first: it names files and shared memory, and a bad one is bad input.
+    RunScope::new(&args.run_id)?;
     for dir in [&args.out, &args.record_dir].into_iter().flatten() {
         sim::files::output_dir(dir).map_err(NodeError::Argument)?;
     }

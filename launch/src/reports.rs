@@ -61,15 +61,19 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
     }
     let refs = [plant, observer, controller];
     let records = summed.records();
-    let error = refs
-        .iter()
-        .find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())))
-        .or(broken)
+    let failed = refs.iter().find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())));
+    // A stream cut short or corrupt of nodes that say they ended well is a broken file, not a
+    // failed run: bad input, naming the file.
+    if let (None, Some(broken)) = (&failed, broken) {
+        return Err(broken);
+    }
+    let error = failed
         .or_else(|| {
             // In real time a node woken too late for a step skips it: no record, no failure.
             (run.clock == Clock::Lockstep && records != run.steps)
                 .then(|| format!("the nodes logged {records} of {} steps", run.steps))
-        });
+        })
+        .or_else(|| nothing_measured(records, observer.steps, plant.steps));
     Ok(RunSummary {
         scenario: run.scenario,
         pattern: Pattern::Networked.to_string(),
@@ -94,5 +98,16 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
             .filter(|r| !r.knobs.is_empty())
             .map(|r| (r.node.name().to_string(), r.knobs.clone()))
             .collect(),
+    })
+}
+
+/// Why a run that decided no step (or logged none) failed: it measured nothing, which is not
+/// perfect tracking. `None` if it decided some.
+pub fn nothing_measured(records: u64, decided: u64, plant_steps: u64) -> Option<String> {
+    (records == 0 || decided == 0).then(|| {
+        format!(
+            "nothing was measured: the observer decided {decided} steps and the nodes logged {records} \
+             (the plant stepped {plant_steps} times; did its outputs reach the observer?)"
+        )
     })
 }

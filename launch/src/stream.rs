@@ -69,6 +69,7 @@ impl RowSink {
 /// One node's stream, read entry by entry.
 struct Source {
     node: NodeId,
+    path: PathBuf,
     reader: Reader<BufReader<File>>,
     /// Read to its end (or to a broken entry).
     ended: bool,
@@ -95,7 +96,7 @@ impl Streams {
             if reader.head.node != node {
                 return Err(format!("{}: the rows of the {}", path.display(), reader.head.node.name()));
             }
-            Ok(Source { node, reader, ended: false })
+            Ok(Source { node, path, reader, ended: false })
         };
         let sources = [open(NodeId::Plant)?, open(NodeId::Observer)?, open(NodeId::Controller)?];
         Ok(Self { sources, joiner: Joiner::default(), timings: Timings::default(), broken: None })
@@ -117,7 +118,11 @@ impl Streams {
                 Ok(None) => source.ended = true,
                 Err(e) => {
                     source.ended = true;
-                    self.broken.get_or_insert(format!("the {}'s rows: {e}", source.node.name()));
+                    self.broken.get_or_insert(format!(
+                        "{}: the {}'s rows are cut short or corrupt: {e}",
+                        source.path.display(),
+                        source.node.name()
+                    ));
                 }
             }
         }

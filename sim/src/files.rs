@@ -18,7 +18,7 @@
 use std::ffi::OsString;
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Write};
-use std::os::unix::fs::{FileTypeExt, MetadataExt, OpenOptionsExt};
+use std::os::unix::fs::{FileTypeExt, MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -27,7 +27,17 @@ use anyhow::{Context, Result, bail};
 /// Writes the file `path` with `write`, all or nothing (see the module's doc). An error from
 /// `write` is returned with the path, and nothing is left under `path` or beside it.
 pub fn write_atomic<T>(path: &Path, write: impl FnOnce(&mut AtomicFile) -> Result<T>) -> Result<T> {
-    let mut file = AtomicFile::create(path)?;
+    write_atomic_mode(path, None, write)
+}
+
+/// [`write_atomic`], the file given permissions `mode` if some (from its creation on: a private
+/// key is never readable by others, not even empty), else as [`AtomicFile::create`] gives them.
+pub fn write_atomic_mode<T>(
+    path: &Path,
+    mode: Option<u32>,
+    write: impl FnOnce(&mut AtomicFile) -> Result<T>,
+) -> Result<T> {
+    let mut file = AtomicFile::create_mode(path, mode)?;
     let value = write(&mut file).with_context(|| format!("writing {}", path.display()))?;
     file.commit()?;
     Ok(value)
@@ -51,6 +61,11 @@ impl AtomicFile {
     /// the rename cannot cross file systems), with the permissions of the file it will replace,
     /// if that is this user's own and not writable by others.
     pub fn create(path: &Path) -> Result<AtomicFile> {
+        Self::create_mode(path, None)
+    }
+
+    /// [`AtomicFile::create`], with permissions `mode` instead if some.
+    fn create_mode(path: &Path, mode: Option<u32>) -> Result<AtomicFile> {
         refuse_foreign_link(path)?;
         let existing = std::fs::metadata(path).ok();
         if let Some(m) = &existing {
@@ -84,7 +99,7 @@ impl AtomicFile {
             let temp = dir.join(temp_name);
             // create_new: never an existing file (a stale temporary of an earlier process with
             // this id, or a symlink planted there).
-            match OpenOptions::new().write(true).create_new(true).open(&temp) {
+            match OpenOptions::new().write(true).create_new(true).mode(mode.unwrap_or(0o666)).open(&temp) {
                 Ok(file) => break (temp, file),
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
                 Err(e) => {
@@ -95,7 +110,11 @@ impl AtomicFile {
             }
         };
         let file = AtomicFile { path: path.into(), temp: Some(temp), out: BufWriter::new(file) };
-        if let Some(m) = existing.filter(|m| m.uid() == euid() && m.mode() & 0o002 == 0) {
+        if let Some(mode) = mode {
+            file.out.get_ref().set_permissions(std::fs::Permissions::from_mode(mode)).with_context(|| {
+                format!("cannot give {} its permissions", path.display())
+            })?;
+        } else if let Some(m) = existing.filter(|m| m.uid() == euid() && m.mode() & 0o002 == 0) {
             file.out.get_ref().set_permissions(m.permissions()).with_context(|| {
                 format!("cannot give the permissions of {} to its replacement", path.display())
             })?;
@@ -371,7 +390,6 @@ mod tests {
 
     #[test]
     fn the_replacement_keeps_the_old_file_s_permissions() {
-        use std::os::unix::fs::PermissionsExt;
         let dir = scratch("mode");
         let path = dir.join("private.json");
         std::fs::write(&path, "old").unwrap();
@@ -383,7 +401,6 @@ mod tests {
 
     #[test]
     fn a_file_of_others_writable_by_all_is_replaced_with_this_user_s_permissions() {
-        use std::os::unix::fs::PermissionsExt;
         let dir = scratch("mode666");
         let path = dir.join("shared.csv");
         std::fs::write(&path, "old").unwrap();

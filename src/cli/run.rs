@@ -146,8 +146,11 @@ fn failure(l: &Launched, scenario: &Scenario, clock: Clock) -> Option<String> {
     // In real time a node woken too late for a step skips it (counted): the trace then has no
     // record of that step. In lock-step every step is logged by all three.
     let records = l.trace.records();
-    (clock == Clock::Lockstep && records != scenario.steps)
-        .then(|| format!("the nodes logged {records} of {} steps", scenario.steps))
+    if clock == Clock::Lockstep && records != scenario.steps {
+        return Some(format!("the nodes logged {records} of {} steps", scenario.steps));
+    }
+    let steps = |n: NodeId| l.report(n).map_or(0, |r| r.steps);
+    launch::reports::nothing_measured(records, steps(NodeId::Observer), steps(NodeId::Plant))
 }
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
