@@ -9,6 +9,7 @@ mod cli;
 mod common;
 mod fleet;
 mod fleet_processes;
+mod hostile;
 mod links;
 mod nodes;
 mod plot;
