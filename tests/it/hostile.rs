@@ -309,3 +309,44 @@ fn report_names_a_broken_stream_or_report_as_bad_input() {
     let out = bounded(&["report", dir.to_str().unwrap()]);
     assert_refused(&out, 2, &["plant.report"]);
 }
+
+#[test]
+fn a_full_disk_leaves_no_cut_report() {
+    if !root_or_skip("a_full_disk_leaves_no_cut_report") {
+        return;
+    }
+    let dir = tmp_dir("full");
+    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"]).arg(&dir).status();
+    assert!(mounted.unwrap().success(), "mount a 64 KiB tmpfs on {}", dir.display());
+    // 3000 steps of rows are more than 64 KiB: the streams fill the disk, and a report would be
+    // cut. Whole or nothing: a report there decodes, and `report` names what is wrong.
+    let children: Vec<_> = ["plant", "observer", "controller"]
+        .iter()
+        .map(|node| {
+            let mut cmd = etcnet();
+            cmd.args(["node", node, "--run-id", &format!("f{}", std::process::id()), "--scenario"])
+                .args(["paper_kmax", "--set", "steps=3000", "--out"])
+                .arg(&dir);
+            std::thread::spawn(move || bounded_cmd(&mut cmd))
+        })
+        .collect();
+    let codes: Vec<Option<i32>> = children.into_iter().map(|c| c.join().unwrap().status.code()).collect();
+    let reports: Vec<(PathBuf, u64)> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "report"))
+        .map(|p| {
+            let len = std::fs::metadata(&p).unwrap().len();
+            (p, len)
+        })
+        .collect();
+    let out = bounded(&["report", dir.to_str().unwrap()]);
+    let unmounted = Command::new("umount").arg(&dir).status().unwrap().success();
+    assert!(unmounted, "umount {}", dir.display());
+    assert!(codes.iter().any(|c| *c != Some(0)), "a node saw the full disk: {codes:?}");
+    for (path, len) in &reports {
+        assert!(*len > 0, "{}: a cut (empty) report", path.display());
+    }
+    assert_eq!(out.status.code(), Some(2), "{}", both(&out));
+    assert!(!both(&out).contains("UnexpectedEnd"), "{}", both(&out));
+}
