@@ -454,9 +454,12 @@ pub async fn launch_run(
         .map(|(i, status, last_error)| NodeEnd {
             node: NodeId::ALL[i],
             status,
-            report: sim::files::read_limited(&dir.join(format!("{}.report", NodeId::ALL[i].name())), MAX_REPORT)
-                .ok()
-                .and_then(|b| NodeReport::from_bytes(&b).ok()),
+            report: sim::files::read_limited(
+                &dir.join(format!("{}.report", NodeId::ALL[i].name())),
+                MAX_REPORT,
+            )
+            .ok()
+            .and_then(|b| NodeReport::from_bytes(&b).ok()),
             last_error,
             killed: killed[i],
         })

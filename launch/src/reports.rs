@@ -61,7 +61,8 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
     }
     let refs = [plant, observer, controller];
     let records = summed.records();
-    let failed = refs.iter().find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())));
+    let failed =
+        refs.iter().find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())));
     // A stream cut short or corrupt of nodes that say they ended well is a broken file, not a
     // failed run: bad input, naming the file.
     if let (None, Some(broken)) = (&failed, broken) {

@@ -35,9 +35,15 @@ pub fn parse_cpus(s: &str) -> Result<Cpus, String> {
         // Each number is checked before a range is expanded: `0-4294967295` is refused, not
         // a list of four billion CPUs.
         let num = |t: &str| {
-            let c = t.trim().parse::<usize>().map_err(|_| format!("bad CPU `{t}` in `{s}` (expected e.g. 0,2-3)"))?;
+            let c = t
+                .trim()
+                .parse::<usize>()
+                .map_err(|_| format!("bad CPU `{t}` in `{s}` (expected e.g. 0,2-3)"))?;
             if c >= libc::CPU_SETSIZE as usize {
-                return Err(format!("CPU {c} in `{s}` is past the largest CPU number {}", libc::CPU_SETSIZE - 1));
+                return Err(format!(
+                    "CPU {c} in `{s}` is past the largest CPU number {}",
+                    libc::CPU_SETSIZE - 1
+                ));
             }
             Ok(c)
         };

@@ -296,8 +296,6 @@ impl NodeReport {
         // No length in it may claim more than a report holds (64 MiB): a crafted length is an
         // error, not an allocation that aborts.
         let config = bincode::config::standard().with_limit::<{ 64 << 20 }>();
-        bincode::serde::decode_from_slice(bytes, config)
-            .map(|(r, _)| r)
-            .map_err(|e| e.to_string())
+        bincode::serde::decode_from_slice(bytes, config).map(|(r, _)| r).map_err(|e| e.to_string())
     }
 }

@@ -548,7 +548,8 @@ fn check_sizes(bytes: &[u8]) -> Result<(), String> {
         }
     }
     let steps = scenario.and_then(|text| Scenario::from_toml("the recorded scenario", &text, &[]).ok());
-    let total_limit = steps.map_or(MAX_CHUNK, |s| s.steps.saturating_mul(step_bytes(s.n as u64)).max(MAX_CHUNK));
+    let total_limit =
+        steps.map_or(MAX_CHUNK, |s| s.steps.saturating_mul(step_bytes(s.n as u64)).max(MAX_CHUNK));
     if let Some(big) = chunks.iter().find(|&&c| c > MAX_CHUNK) {
         return Err(format!(
             "a chunk that decompresses to {big} bytes, over the limit of {MAX_CHUNK} bytes a chunk of a \

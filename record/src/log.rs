@@ -166,8 +166,8 @@ pub fn read(path: &Path) -> Result<Read, String> {
     let bytes = sim::files::read_limited(path, MAX_LOG)?;
     let bad = |what: String| format!("{}: {what}", path.display());
     let body = bytes.strip_prefix(MAGIC.as_slice()).ok_or_else(|| bad("not an etcnet node log".into()))?;
-    let (header, mut at): (Header, usize) =
-        bincode::serde::decode_from_slice(body, read_config()).map_err(|e| bad(format!("bad header: {e}")))?;
+    let (header, mut at): (Header, usize) = bincode::serde::decode_from_slice(body, read_config())
+        .map_err(|e| bad(format!("bad header: {e}")))?;
     let mut items = Vec::new();
     let mut truncated = false;
     while at < body.len() {

@@ -81,7 +81,11 @@ impl AtomicFile {
                         kind(&m.file_type())
                     );
                 }
-                return Ok(AtomicFile { path: path.into(), temp: None, out: BufWriter::new(open_device(path)?) });
+                return Ok(AtomicFile {
+                    path: path.into(),
+                    temp: None,
+                    out: BufWriter::new(open_device(path)?),
+                });
             }
         }
         let Some(name) = path.file_name() else {
@@ -111,9 +115,10 @@ impl AtomicFile {
         };
         let file = AtomicFile { path: path.into(), temp: Some(temp), out: BufWriter::new(file) };
         if let Some(mode) = mode {
-            file.out.get_ref().set_permissions(std::fs::Permissions::from_mode(mode)).with_context(|| {
-                format!("cannot give {} its permissions", path.display())
-            })?;
+            file.out
+                .get_ref()
+                .set_permissions(std::fs::Permissions::from_mode(mode))
+                .with_context(|| format!("cannot give {} its permissions", path.display()))?;
         } else if let Some(m) = existing.filter(|m| m.uid() == euid() && m.mode() & 0o002 == 0) {
             file.out.get_ref().set_permissions(m.permissions()).with_context(|| {
                 format!("cannot give the permissions of {} to its replacement", path.display())
@@ -206,7 +211,8 @@ fn open_device(path: &Path) -> Result<File> {
         flags >= 0 && libc::fcntl(fd, libc::F_SETFL, flags & !libc::O_NONBLOCK) == 0
     };
     if !cleared {
-        return Err(std::io::Error::last_os_error()).with_context(|| format!("cannot open {}", path.display()));
+        return Err(std::io::Error::last_os_error())
+            .with_context(|| format!("cannot open {}", path.display()));
     }
     Ok(file)
 }
@@ -243,7 +249,11 @@ pub fn open_regular(path: &Path) -> std::result::Result<File, String> {
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let m = file.metadata().map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     if !m.is_file() {
-        return Err(format!("cannot read {}: it is {}, not a regular file", path.display(), kind(&m.file_type())));
+        return Err(format!(
+            "cannot read {}: it is {}, not a regular file",
+            path.display(),
+            kind(&m.file_type())
+        ));
     }
     Ok(file)
 }
@@ -252,7 +262,10 @@ pub fn open_regular(path: &Path) -> std::result::Result<File, String> {
 /// but a regular file, is an error naming it, found before anything is allocated for it.
 pub fn read_limited(path: &Path, limit: u64) -> std::result::Result<Vec<u8>, String> {
     let too_big = |len: u64| {
-        format!("cannot read {}: {len} bytes or more, over the limit of {limit} bytes for this file", path.display())
+        format!(
+            "cannot read {}: {len} bytes or more, over the limit of {limit} bytes for this file",
+            path.display()
+        )
     };
     let file = open_regular(path)?;
     let len = file.metadata().map_err(|e| format!("cannot read {}: {e}", path.display()))?.len();
@@ -260,7 +273,9 @@ pub fn read_limited(path: &Path, limit: u64) -> std::result::Result<Vec<u8>, Str
         return Err(too_big(len));
     }
     let mut bytes = Vec::with_capacity(len as usize);
-    file.take(limit + 1).read_to_end(&mut bytes).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     if bytes.len() as u64 > limit {
         return Err(too_big(bytes.len() as u64));
     }

@@ -80,7 +80,11 @@ fn a_symlink_of_another_user_in_a_sticky_directory_is_not_followed() {
         return;
     }
     let sticky = Path::new("/tmp");
-    assert_eq!(std::fs::metadata(sticky).unwrap().mode() & 0o1002, 0o1002, "/tmp is sticky and world-writable");
+    assert_eq!(
+        std::fs::metadata(sticky).unwrap().mode() & 0o1002,
+        0o1002,
+        "/tmp is sticky and world-writable"
+    );
     let target = tmp("precious.txt");
     std::fs::write(&target, "precious\n").unwrap();
     for (name, to) in [("file", target.as_path()), ("device", Path::new("/dev/null"))] {
@@ -273,8 +277,18 @@ fn nodes_into(id: &str, dir: &Path) {
         .iter()
         .map(|node| {
             let mut cmd = etcnet();
-            cmd.args(["node", node, "--run-id", id, "--scenario", "paper_kmax", "--set", "steps=50", "--out"])
-                .arg(dir);
+            cmd.args([
+                "node",
+                node,
+                "--run-id",
+                id,
+                "--scenario",
+                "paper_kmax",
+                "--set",
+                "steps=50",
+                "--out",
+            ])
+            .arg(dir);
             std::thread::spawn(move || bounded_cmd(&mut cmd))
         })
         .collect();

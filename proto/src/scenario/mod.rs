@@ -194,9 +194,10 @@ fn read_capped(path: &Path) -> Result<String, String> {
     // A device named as one (`/dev/stdin`, `/dev/fd/63` of `<(...)`) is read as it is; any other
     // path must be a regular file, opened without blocking so that a FIFO is refused, not
     // waited on.
-    let named_device = path.parent().and_then(Path::to_str).is_some_and(|d| {
-        matches!(d, "/dev" | "/dev/fd" | "/proc/self/fd")
-    });
+    let named_device = path
+        .parent()
+        .and_then(Path::to_str)
+        .is_some_and(|d| matches!(d, "/dev" | "/dev/fd" | "/proc/self/fd"));
     let flags = if named_device { 0 } else { libc::O_NONBLOCK };
     let file =
         std::fs::OpenOptions::new().read(true).custom_flags(flags).open(path).map_err(|e| e.to_string())?;
