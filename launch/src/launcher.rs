@@ -260,9 +260,8 @@ fn remove_stale_runs() {
         else {
             continue;
         };
-        let Some(pid) =
-            std::fs::read_to_string(dir.join(LAUNCHER)).ok().and_then(|p| p.trim().parse::<u32>().ok())
-        else {
+        let pid = sim::files::read_limited(&dir.join(LAUNCHER), 64).ok();
+        let Some(pid) = pid.and_then(|p| String::from_utf8(p).ok()?.trim().parse::<u32>().ok()) else {
             continue;
         };
         if Path::new(&format!("/proc/{pid}")).exists() {

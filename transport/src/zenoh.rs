@@ -223,7 +223,10 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
         move |e: zenoh::Error| Error::from(ZenohError::Config { path, reason: e.to_string() })
     };
     let mut config = match &options.config {
-        Some(path) => Config::from_file(path).map_err(bad(Some(path)))?,
+        Some(path) => {
+            small_regular_file(path)?;
+            Config::from_file(path).map_err(bad(Some(path)))?
+        }
         None => Config::default(),
     };
     for (key, value) in [
@@ -255,10 +258,7 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
         .map_err(bad(None))?;
     if let Some(tls) = &options.tls {
         for file in [&tls.ca, &tls.cert, &tls.key] {
-            std::fs::metadata(file).map_err(|e| ZenohError::Config {
-                path: Some(file.clone()),
-                reason: format!("cannot read it: {e}"),
-            })?;
+            small_regular_file(file)?;
         }
         for (key, value) in tls.keys() {
             config.insert_json5(key, &value).map_err(bad(None))?;
@@ -266,6 +266,23 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
     }
     check_protocols(&config, options.tls.is_some())?;
     Ok(config)
+}
+
+/// The largest configuration, certificate or key file Zenoh is given to read (1 MiB).
+const MAX_FILE: u64 = 1 << 20;
+
+/// Zenoh reads the files it is given whole: each must be a regular file of at most
+/// [`MAX_FILE`] (a FIFO would hang it, `/dev/zero` fill the memory).
+fn small_regular_file(path: &Path) -> Result<(), Error> {
+    let refuse = |reason: String| Error::from(ZenohError::Config { path: Some(path.to_path_buf()), reason });
+    let m = std::fs::metadata(path).map_err(|e| refuse(format!("cannot read it: {e}")))?;
+    if !m.is_file() {
+        return Err(refuse("cannot read it: not a regular file".into()));
+    }
+    if m.len() > MAX_FILE {
+        return Err(refuse(format!("cannot read it: {} bytes, over the limit of {MAX_FILE}", m.len())));
+    }
+    Ok(())
 }
 
 /// With TLS every endpoint must be `tls/` (a `tcp/` one would let anyone in); without, a `tls/`
@@ -572,5 +589,21 @@ impl crate::Transport for Zenoh {
                 return;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn files_for_zenoh_must_be_small_regular_files() {
+        let text = |p: &str| small_regular_file(Path::new(p)).unwrap_err().to_string();
+        assert!(text("/dev/zero").contains("not a regular file"), "{}", text("/dev/zero"));
+        assert!(text("/no/such/file").contains("/no/such/file"), "{}", text("/no/such/file"));
+        let path = std::env::temp_dir().join(format!("etcnet-zenoh-file-{}", std::process::id()));
+        std::fs::write(&path, "{}").unwrap();
+        small_regular_file(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
     }
 }
