@@ -6,7 +6,8 @@
 //!
 //! A path that exists and is neither a regular file nor a directory is written in place only
 //! when it is named as a device (`/dev/stdout`, `/dev/null`, `/dev/pts/0`, `/proc/self/fd/1`):
-//! there is no file to rename over. Anything else that is not a regular file (a FIFO, a device
+//! there is no file to rename over (and a name in /dev is written in place whatever it leads
+//! to: `/dev/stdout` may be a regular file, but the name is not ours to replace). Anything else that is not a regular file (a FIFO, a device
 //! reached through a link elsewhere) is refused, and so is a symlink of another user in a
 //! sticky, world-writable directory (`/tmp`), whatever it points to. A file replaced keeps its
 //! permissions only if it is this user's own and not writable by others.
@@ -72,7 +73,10 @@ impl AtomicFile {
             if m.is_dir() {
                 bail!("cannot write {}: it is a directory", path.display());
             }
-            if !m.is_file() {
+            // A name in /dev is written in place even when it leads to a regular file
+            // (`--trace /dev/stdout > out.csv`): renaming over it would replace the name in
+            // /dev, not write the file.
+            if named_device(path) || !m.is_file() {
                 if !named_device(path) {
                     bail!(
                         "cannot write {}: it is {}, not a regular file (a device is written into only \
@@ -453,6 +457,19 @@ mod tests {
         assert!(err.contains("directory"), "{err}");
         let err = read_limited(&dir.join("missing"), 1).unwrap_err();
         assert!(err.contains("missing"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_named_descriptor_of_a_regular_file_is_written_in_place() {
+        use std::os::fd::AsRawFd;
+        let dir = scratch("fd");
+        let path = dir.join("stdout.csv");
+        let file = File::create(&path).unwrap();
+        let named = PathBuf::from(format!("/proc/self/fd/{}", file.as_raw_fd()));
+        write_atomic(&named, |w| Ok(w.write_all(b"k,y\n")?)).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"k,y\n");
+        drop(file);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
