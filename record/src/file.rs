@@ -663,3 +663,55 @@ impl Contents {
         Ok(Recording { run: self.run.clone(), command_line, nodes: logs })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(opcode: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![opcode];
+        r.extend((body.len() as u64).to_le_bytes());
+        r.extend(body);
+        r
+    }
+
+    fn string(s: &str) -> Vec<u8> {
+        let mut b = (s.len() as u32).to_le_bytes().to_vec();
+        b.extend(s.as_bytes());
+        b
+    }
+
+    /// A chunk header claiming `size` decompressed bytes, with no data.
+    fn chunk(size: u64) -> Vec<u8> {
+        let mut c = [0u64.to_le_bytes(), 0u64.to_le_bytes(), size.to_le_bytes()].concat();
+        c.extend(0u32.to_le_bytes());
+        c.extend(string("zstd"));
+        c.extend(0u64.to_le_bytes());
+        record(0x06, &c)
+    }
+
+    fn metadata(scenario: &str) -> Vec<u8> {
+        let pairs = [string("scenario"), string(scenario)].concat();
+        let body = [string(METADATA), (pairs.len() as u32).to_le_bytes().to_vec(), pairs].concat();
+        record(0x0C, &body)
+    }
+
+    #[test]
+    fn chunks_are_checked_against_their_limits_before_decompressing() {
+        let file = |records: &[Vec<u8>]| [::mcap::MAGIC.to_vec(), records.concat()].concat();
+        let three = [chunk(10 << 20), chunk(10 << 20), chunk(10 << 20)];
+        // No metadata: one chunk's worth in all.
+        let e = check_sizes(&file(&three)).unwrap_err();
+        assert!(e.contains("31457280 bytes in all") && e.contains("16777216"), "{e}");
+        // The recorded scenario's 3000 steps of order 2 hold 58 MB.
+        let scenario = Scenario::load("paper", &[]).unwrap().to_toml();
+        let mut with = three.to_vec();
+        with.push(metadata(&scenario));
+        check_sizes(&file(&with)).unwrap();
+        let short = Scenario::load("paper", &["steps=10".parse().unwrap()]).unwrap().to_toml();
+        *with.last_mut().unwrap() = metadata(&short);
+        assert!(check_sizes(&file(&with)).unwrap_err().contains("its scenario's steps"));
+        let e = check_sizes(&file(&[chunk(3 << 29)])).unwrap_err();
+        assert!(e.contains("1610612736") && e.contains("a chunk of a recording"), "{e}");
+    }
+}
