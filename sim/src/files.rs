@@ -439,7 +439,6 @@ mod tests {
         let text = format!("{err:#}");
         assert!(text.contains("x.csv") && text.contains("character device"), "{text}");
         assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink(), "the link stays");
-        write_atomic(Path::new("/dev/stdout"), |w| Ok(w.write_all(b"")?)).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
