@@ -42,7 +42,8 @@ impl RowSink {
     pub fn create(dir: &Path, report: &NodeReport) -> Result<Self, String> {
         let path = path(dir, report.node);
         let fail = |e: std::io::Error| format!("cannot write the rows {}: {e}", path.display());
-        let mut out = BufWriter::with_capacity(1 << 16, File::create(&path).map_err(fail)?);
+        let file = sim::files::create_in_place(&path).map_err(|e| format!("cannot write the rows: {e:#}"))?;
+        let mut out = BufWriter::with_capacity(1 << 16, file);
         write_head(&mut out, report).map_err(fail)?;
         Ok(Self { out: Some((path, out)), error: None })
     }

@@ -124,7 +124,8 @@ impl FileLog {
     pub fn create(dir: &Path, header: &Header) -> Result<Self, String> {
         let path = path(dir, header.node);
         let fail = |e: &dyn std::fmt::Display| format!("cannot write the recording {}: {e}", path.display());
-        let file = File::create(&path).map_err(|e| fail(&e))?;
+        let file =
+            sim::files::create_in_place(&path).map_err(|e| format!("cannot write the recording: {e:#}"))?;
         let mut out = BufWriter::new(file);
         out.write_all(MAGIC).map_err(|e| fail(&e))?;
         bincode::serde::encode_into_std_write(header, &mut out, config()).map_err(|e| fail(&e))?;

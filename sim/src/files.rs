@@ -243,6 +243,33 @@ fn refuse_foreign_link(path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Creates (or truncates) the file `path` to be written in place as a run goes (a node's row
+/// stream or log), under the rules of [`AtomicFile::create`] but for the rename: no symlink of
+/// another user in a sticky directory, nothing but a regular file (a FIFO or a device is refused,
+/// never waited on or written into).
+pub fn create_in_place(path: &Path) -> Result<File> {
+    refuse_foreign_link(path)?;
+    if let Ok(m) = std::fs::metadata(path)
+        && !m.is_file()
+    {
+        bail!("cannot write {}: it is {}, not a regular file", path.display(), kind(&m.file_type()));
+    }
+    // Without blocking in `open`, and checked again once open: a FIFO swapped in meanwhile is
+    // refused too.
+    let file = OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
+    let m = file.metadata().with_context(|| format!("cannot create {}", path.display()))?;
+    if !m.is_file() {
+        bail!("cannot write {}: it is {}, not a regular file", path.display(), kind(&m.file_type()));
+    }
+    Ok(file)
+}
+
 /// Opens `path` for reading if it is a regular file (without blocking in `open`: a FIFO is
 /// refused, not waited on); anything else is an error naming it.
 pub fn open_regular(path: &Path) -> std::result::Result<File, String> {
@@ -469,6 +496,20 @@ mod tests {
         write_atomic(&named, |w| Ok(w.write_all(b"k,y\n")?)).unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"k,y\n");
         drop(file);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_stream_is_created_only_as_a_regular_file() {
+        let dir = scratch("stream");
+        let link = dir.join("plant.rows");
+        std::os::unix::fs::symlink("/dev/null", &link).unwrap();
+        let err = format!("{:#}", create_in_place(&link).unwrap_err());
+        assert!(err.contains("plant.rows") && err.contains("character device"), "{err}");
+        let path = dir.join("observer.rows");
+        std::fs::write(&path, "old").unwrap();
+        create_in_place(&path).unwrap().write_all(b"new").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
