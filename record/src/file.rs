@@ -506,6 +506,10 @@ pub const MAX_FILE: u64 = 2 << 30;
 /// (`mcap`'s default chunk size), and no message of a recording is near 15 MiB.
 pub const MAX_CHUNK: u64 = 16 << 20;
 
+/// The most a recording's chunks may decompress to against its size: 1000 times (a recording's
+/// JSON compresses about tenfold), so that a small file claiming a long run is refused too.
+const MAX_RATIO: u64 = 1000;
+
 /// What the messages of one step of a run of order `n` decompress to, at most: each step carries
 /// fewer than 16 messages (one per link and shell call), each under 1 KiB and 96 bytes a state.
 fn step_bytes(n: u64) -> u64 {
@@ -514,7 +518,8 @@ fn step_bytes(n: u64) -> u64 {
 
 /// Checks, before anything is decompressed, what the file's chunks say they decompress to:
 /// each at most [`MAX_CHUNK`], all together at most what a recording of the steps of the
-/// scenario in its metadata can hold (a file without that metadata: one chunk's worth). A small
+/// scenario in its metadata can hold (a file without that metadata: one chunk's worth) and at
+/// most [`MAX_RATIO`] times the file's size (but never less than one chunk's worth). A small
 /// file that claims gigabytes is refused at once, instead of costing minutes to decompress.
 /// Only the top-level records are walked, by their lengths; anything malformed is left to the
 /// reader, which says what it is.
@@ -548,8 +553,9 @@ fn check_sizes(bytes: &[u8]) -> Result<(), String> {
         }
     }
     let steps = scenario.and_then(|text| Scenario::from_toml("the recorded scenario", &text, &[]).ok());
-    let total_limit =
-        steps.map_or(MAX_CHUNK, |s| s.steps.saturating_mul(step_bytes(s.n as u64)).max(MAX_CHUNK));
+    let by_size = (bytes.len() as u64).saturating_mul(MAX_RATIO);
+    let by_steps = steps.map_or(0, |s| s.steps.saturating_mul(step_bytes(s.n as u64)));
+    let total_limit = by_steps.min(by_size).max(MAX_CHUNK);
     if let Some(big) = chunks.iter().find(|&&c| c > MAX_CHUNK) {
         return Err(format!(
             "a chunk that decompresses to {big} bytes, over the limit of {MAX_CHUNK} bytes a chunk of a \
@@ -560,7 +566,7 @@ fn check_sizes(bytes: &[u8]) -> Result<(), String> {
     if total > total_limit {
         return Err(format!(
             "chunks that decompress to {total} bytes in all, over the limit of {total_limit} bytes a \
-             recording of its scenario's steps can hold"
+             recording of its scenario's steps and of its size can hold"
         ));
     }
     Ok(())
@@ -707,6 +713,9 @@ mod tests {
         let scenario = Scenario::load("paper", &[]).unwrap().to_toml();
         let mut with = three.to_vec();
         with.push(metadata(&scenario));
+        // The file is too small for 30 MiB (1000 times its size), until it is 40 kB.
+        assert!(check_sizes(&file(&with)).unwrap_err().contains("in all"));
+        with.insert(0, record(0x80, &vec![0; 40_000]));
         check_sizes(&file(&with)).unwrap();
         let short = Scenario::load("paper", &["steps=10".parse().unwrap()]).unwrap().to_toml();
         *with.last_mut().unwrap() = metadata(&short);
