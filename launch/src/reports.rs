@@ -12,13 +12,17 @@ use sim::joined::{RunSummary, Timing, pacing, timing};
 use sim::links::links;
 use sim::summary::Summed;
 
+/// The largest `.report` file read (64 MiB): a node drains its rows into its stream, so its report
+/// holds counts and at most [`crate::stream::CHUNK`] rows.
+pub const MAX_REPORT: u64 = 64 << 20;
+
 /// The three nodes' reports in `dir` (`plant.report`, ...), in [`NodeId::ALL`] order.
 pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
     NodeId::ALL
         .iter()
         .map(|node| {
             let path = dir.join(format!("{}.report", node.name()));
-            let bytes = std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            let bytes = sim::files::read_limited(&path, MAX_REPORT)?;
             let report = NodeReport::from_bytes(&bytes)
                 .map_err(|e| format!("{}: not a node report: {e}", path.display()))?;
             if report.node != *node {
@@ -57,15 +61,20 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
     }
     let refs = [plant, observer, controller];
     let records = summed.records();
-    let error = refs
-        .iter()
-        .find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())))
-        .or(broken)
+    let failed =
+        refs.iter().find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())));
+    // A stream cut short or corrupt of nodes that say they ended well is a broken file, not a
+    // failed run: bad input, naming the file.
+    if let (None, Some(broken)) = (&failed, broken) {
+        return Err(broken);
+    }
+    let error = failed
         .or_else(|| {
             // In real time a node woken too late for a step skips it: no record, no failure.
             (run.clock == Clock::Lockstep && records != run.steps)
                 .then(|| format!("the nodes logged {records} of {} steps", run.steps))
-        });
+        })
+        .or_else(|| nothing_measured(records, observer.steps, plant.steps));
     Ok(RunSummary {
         scenario: run.scenario,
         pattern: Pattern::Networked.to_string(),
@@ -90,5 +99,16 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
             .filter(|r| !r.knobs.is_empty())
             .map(|r| (r.node.name().to_string(), r.knobs.clone()))
             .collect(),
+    })
+}
+
+/// Why a run that decided no step (or logged none) failed: it measured nothing, which is not
+/// perfect tracking. `None` if it decided some.
+pub fn nothing_measured(records: u64, decided: u64, plant_steps: u64) -> Option<String> {
+    (records == 0 || decided == 0).then(|| {
+        format!(
+            "nothing was measured: the observer decided {decided} steps and the nodes logged {records} \
+             (the plant stepped {plant_steps} times; did its outputs reach the observer?)"
+        )
     })
 }

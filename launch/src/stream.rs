@@ -42,7 +42,8 @@ impl RowSink {
     pub fn create(dir: &Path, report: &NodeReport) -> Result<Self, String> {
         let path = path(dir, report.node);
         let fail = |e: std::io::Error| format!("cannot write the rows {}: {e}", path.display());
-        let mut out = BufWriter::with_capacity(1 << 16, File::create(&path).map_err(fail)?);
+        let file = sim::files::create_in_place(&path).map_err(|e| format!("cannot write the rows: {e:#}"))?;
+        let mut out = BufWriter::with_capacity(1 << 16, file);
         write_head(&mut out, report).map_err(fail)?;
         Ok(Self { out: Some((path, out)), error: None })
     }
@@ -69,6 +70,7 @@ impl RowSink {
 /// One node's stream, read entry by entry.
 struct Source {
     node: NodeId,
+    path: PathBuf,
     reader: Reader<BufReader<File>>,
     /// Read to its end (or to a broken entry).
     ended: bool,
@@ -90,12 +92,12 @@ impl Streams {
     pub fn open(dir: &Path) -> Result<Self, String> {
         let open = |node: NodeId| -> Result<Source, String> {
             let path = path(dir, node);
-            let file = File::open(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            let file = sim::files::open_regular(&path)?;
             let reader = Reader::new(BufReader::new(file)).map_err(|e| format!("{}: {e}", path.display()))?;
             if reader.head.node != node {
                 return Err(format!("{}: the rows of the {}", path.display(), reader.head.node.name()));
             }
-            Ok(Source { node, reader, ended: false })
+            Ok(Source { node, path, reader, ended: false })
         };
         let sources = [open(NodeId::Plant)?, open(NodeId::Observer)?, open(NodeId::Controller)?];
         Ok(Self { sources, joiner: Joiner::default(), timings: Timings::default(), broken: None })
@@ -117,7 +119,11 @@ impl Streams {
                 Ok(None) => source.ended = true,
                 Err(e) => {
                     source.ended = true;
-                    self.broken.get_or_insert(format!("the {}'s rows: {e}", source.node.name()));
+                    self.broken.get_or_insert(format!(
+                        "{}: the {}'s rows are cut short or corrupt: {e}",
+                        source.path.display(),
+                        source.node.name()
+                    ));
                 }
             }
         }
@@ -155,7 +161,7 @@ impl Iterator for Streams {
 /// Memory grows with the steps: for comparing short runs (the tests), not for summing long ones.
 pub fn read_rows(dir: &Path, node: NodeId) -> Result<(Rows, Vec<u64>), String> {
     let path = path(dir, node);
-    let file = File::open(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let file = sim::files::open_regular(&path)?;
     let mut reader = Reader::new(BufReader::new(file)).map_err(|e| format!("{}: {e}", path.display()))?;
     let width = reader.head.width as usize;
     let mut rows = match node {
