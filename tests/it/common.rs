@@ -83,14 +83,25 @@ pub fn stderr_lines(child: &mut Child) -> mpsc::Receiver<String> {
     lines
 }
 
+/// A test that cannot run here (`why`): under `CI=true` that fails it, since CI installs what the
+/// tests need; elsewhere it passes without running, and says so on the terminal itself (libtest
+/// captures only the print macros of a passing test, not writes to the stream).
+pub fn skip(test: &str, why: &str) {
+    assert!(std::env::var("CI").as_deref() != Ok("true"), "{test} cannot run: {why} (CI=true does not skip)");
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {why}");
+}
+
+/// Whether this machine lets us make network namespaces; if not, [`skip`]s. Each probe has a run
+/// id of its own, so that tests probing at once do not meet.
 #[cfg(feature = "zenoh")]
-/// Whether this machine lets us make network namespaces; if not, says why (the test then passes
-/// without running).
 pub fn namespaces_or_skip(test: &str) -> bool {
-    match launch::netns::Hosts::create(&format!("r{}-probe", std::process::id())) {
+    static PROBES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = PROBES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    match launch::netns::Hosts::create(&format!("r{}-p{n}", std::process::id())) {
         Ok(_) => true,
         Err(e) => {
-            eprintln!("SKIPPED {test}: {e}");
+            skip(test, &e.to_string());
             false
         }
     }

@@ -53,8 +53,7 @@ fn root_or_skip(test: &str) -> bool {
     if unsafe { libc::geteuid() } == 0 {
         return true;
     }
-    assert!(std::env::var("CI").as_deref() != Ok("true"), "{test} needs root, and CI=true does not skip");
-    println!("SKIPPED {test}: needs root (to make a file another user's)");
+    crate::common::skip(test, "needs root (to make a file another user's)");
     false
 }
 

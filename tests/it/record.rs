@@ -69,7 +69,9 @@ fn python_mcap() -> bool {
 /// Checks `file` with the Python `mcap` reader (tests/it/mcap_check.py), if it is installed.
 fn python_check(file: &Path) {
     if !python_mcap() {
-        eprintln!("python3 with the mcap package is not installed: {} not checked by it", file.display());
+        let why =
+            format!("python3 with the mcap package is not installed: {} not checked by it", file.display());
+        crate::common::skip("the Python mcap check", &why);
         return;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/it/mcap_check.py");
