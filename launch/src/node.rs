@@ -38,10 +38,9 @@ use record::log::{Header, Run, TimeBase};
 use sim::summary::count;
 
 /// The transport between the nodes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
     /// iceoryx2 shared memory: the three nodes on one host.
-    #[default]
     Iceoryx2,
     /// Zenoh over TCP: each node on any host (see [`ZenohArgs`]).
     Zenoh,
@@ -84,7 +83,7 @@ impl std::str::FromStr for Backend {
 
 /// Where a Zenoh node listens and whom it connects to, and its TLS credentials. Endpoints are
 /// as given (`tcp/10.0.0.2:7447`); the command line checks them ([`check_endpoint`]).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ZenohArgs {
     /// Listen on these endpoints.
     pub listen: Vec<String>,

@@ -94,12 +94,6 @@ impl PaceArgs {
     }
 }
 
-impl Default for PaceArgs {
-    fn default() -> Self {
-        Self::DEFAULT
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The knobs asked for (`--rt-priority`, `--cpus`, `--lock-memory`).
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Knobs {
     /// SCHED_FIFO at this priority (1 to 99; needs CAP_SYS_NICE or root).
     pub rt_priority: Option<i32>,

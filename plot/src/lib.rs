@@ -133,7 +133,7 @@ pub fn read_trace(path: &Path) -> Result<Vec<Record>> {
 /// ```no_run
 /// # fn main() -> anyhow::Result<()> {
 /// let s = proto::Scenario::load("paper", &[])?;
-/// let run = sim::simulate(&s, proto::Pattern::Centralized);
+/// let run = sim::simulate::simulate(&s, proto::Pattern::Centralized);
 /// plot::figures(&run.records, std::path::Path::new("out"))?;
 /// plot::figures(std::path::Path::new("trace.csv"), std::path::Path::new("out"))?;
 /// # Ok(()) }

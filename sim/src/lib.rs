@@ -18,6 +18,3 @@ pub mod summary;
 pub mod sweep;
 pub mod trace;
 pub mod trajectory;
-
-pub use simulate::{Loop, simulate, simulate_with};
-pub use trajectory::{Divergence, Trajectory};

@@ -189,13 +189,6 @@ fn replay_names_the_frame_that_differs_and_exits_1() {
     assert_eq!(replay_cli(&bad, "plant", &[]).status.code(), Some(0));
 }
 
-/// CRC-32 (IEEE), MCAP's.
-fn crc32(bytes: &[u8]) -> u32 {
-    !bytes.iter().fold(!0u32, |c, &b| {
-        (0..8).fold(c ^ u32::from(b), |c, _| if c & 1 == 1 { (c >> 1) ^ 0xedb8_8320 } else { c >> 1 })
-    })
-}
-
 /// The MCAP file `bytes` with byte `i` of its first chunk's (compressed) records flipped and the
 /// data section's CRC made right again, so that only the chunk's own CRC can tell; `None` past
 /// the chunk's records.
@@ -218,14 +211,14 @@ fn flipped_in_a_chunk(bytes: &[u8], i: usize) -> Option<Vec<u8>> {
     };
     let crc_at = data_end + 9;
     assert_eq!(
-        crc32(&bytes[..data_end]).to_le_bytes(),
+        crc32fast::hash(&bytes[..data_end]).to_le_bytes(),
         bytes[crc_at..crc_at + 4],
         "the data section's CRC, as this test computes it"
     );
     let (start, len) = records.expect("a chunk");
     let mut out = bytes.to_vec();
     *out.get_mut(start + i).filter(|_| i < len)? ^= 0x5a;
-    let crc = crc32(&out[..data_end]);
+    let crc = crc32fast::hash(&out[..data_end]);
     out[crc_at..crc_at + 4].copy_from_slice(&crc.to_le_bytes());
     Some(out)
 }
