@@ -13,7 +13,7 @@ use std::net::{Ipv4Addr, TcpListener};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use anyhow::{Result, bail};
+use anyhow::{Result, anyhow};
 use proto::NodeId;
 
 use crate::certs;
@@ -112,21 +112,29 @@ fn zenoh_endpoints(addresses: [Ipv4Addr; 3], port: u16) -> [Endpoints; 3] {
     })
 }
 
-/// Three loopback addresses for run `run_id` whose port `port` is free now.
-fn loopback(run_id: &str, port: u16) -> Result<[Ipv4Addr; 3]> {
+/// Three loopback addresses for run `run_id` and a port free on all three now: `port` if some
+/// 127.a.b.1-3 have it free, else one the kernel gives (another user's socket on `0.0.0.0:port`
+/// takes that port on every loopback address).
+fn loopback(run_id: &str, port: u16) -> Result<([Ipv4Addr; 3], u16)> {
     // FNV-1a: a stable spread of run ids over the 254 x 256 choices of `a.b`.
     let mut h =
         run_id.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
+    let mut kernel_port = None;
     for _ in 0..64 {
         let (a, b) = (1 + (h >> 8) % 254, h % 256);
         let addresses: [Ipv4Addr; 3] =
             std::array::from_fn(|i| Ipv4Addr::new(127, a as u8, b as u8, 1 + i as u8));
-        if addresses.iter().all(|&ip| TcpListener::bind((ip, port)).is_ok()) {
-            return Ok(addresses);
+        let free = |port| addresses.iter().all(|&ip| TcpListener::bind((ip, port)).is_ok());
+        if free(port) {
+            return Ok((addresses, port));
+        }
+        let given = TcpListener::bind((addresses[0], 0)).and_then(|l| l.local_addr()).map(|a| a.port());
+        if let Some(given) = given.ok().filter(|&p| free(p)) {
+            kernel_port.get_or_insert((addresses, given));
         }
         h = h.wrapping_mul(0x100_0000_01b3).wrapping_add(1);
     }
-    bail!("no three loopback addresses 127.a.b.1-3 with port {port} free in 64 tries")
+    kernel_port.ok_or_else(|| anyhow!("no three loopback addresses 127.a.b.1-3 with a free port in 64 tries"))
 }
 
 impl Network {
@@ -135,10 +143,10 @@ impl Network {
         let program = program.to_string_lossy().into_owned();
         let (program, zenoh) = match self {
             Network::Iceoryx2 => (std::array::from_fn(|_| vec![program.clone()]), None),
-            Network::ZenohLoopback => (
-                std::array::from_fn(|_| vec![program.clone()]),
-                Some(zenoh_endpoints(loopback(run_id, port)?, port)),
-            ),
+            Network::ZenohLoopback => {
+                let (addresses, port) = loopback(run_id, port)?;
+                (std::array::from_fn(|_| vec![program.clone()]), Some(zenoh_endpoints(addresses, port)))
+            }
             Network::ZenohNetns(hosts) => (
                 NodeId::ALL.map(|n| {
                     vec!["ip".into(), "netns".into(), "exec".into(), hosts.namespace(n), program.clone()]
@@ -183,13 +191,26 @@ mod tests {
 
     #[test]
     fn loopback_addresses_differ_by_run_and_skip_a_taken_port() {
-        let a = loopback("r1-aa", netns::PORT).unwrap();
+        let (a, port) = loopback("r1-aa", netns::PORT).unwrap();
+        assert_eq!(port, netns::PORT);
         assert_eq!(a[0].octets()[0], 127);
         assert_eq!(a.map(|ip| ip.octets()[3]), [1, 2, 3]);
-        assert_ne!(loopback("r1-ab", netns::PORT).unwrap(), a);
+        assert_ne!(loopback("r1-ab", netns::PORT).unwrap().0, a);
         let taken = TcpListener::bind((a[1], netns::PORT)).unwrap();
-        let b = loopback("r1-aa", netns::PORT).unwrap();
+        let (b, _) = loopback("r1-aa", netns::PORT).unwrap();
         assert_ne!(b, a, "the taken address is skipped");
         drop(taken);
+    }
+
+    #[test]
+    fn a_port_squatted_on_every_address_is_replaced_by_one_the_kernel_gives() {
+        // Another user's socket on 0.0.0.0:P takes P on every loopback address.
+        let squatter = TcpListener::bind((Ipv4Addr::UNSPECIFIED, 0)).unwrap();
+        let squatted = squatter.local_addr().unwrap().port();
+        let (addresses, port) = loopback("r1-aa", squatted).unwrap();
+        assert_ne!(port, squatted);
+        for ip in addresses {
+            drop(TcpListener::bind((ip, port)).expect("the port given is free on each address"));
+        }
     }
 }

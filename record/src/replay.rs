@@ -8,6 +8,7 @@
 //! ([`Divergence`]).
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use controller_node::ControllerNode;
 use observer_node::ObserverNode;
@@ -40,8 +41,14 @@ pub struct Replay {
 /// Why a recording cannot be replayed.
 pub type Error = String;
 
-/// Replays `node` of `rec`, with `overrides` applied to the recorded scenario.
-pub fn replay(rec: &Recording, node: NodeId, overrides: &[Override]) -> Result<Replay, Error> {
+/// Replays `node` of `rec`, with `overrides` applied to the recorded scenario; `None` if `stop`
+/// was set.
+pub fn replay(
+    rec: &Recording,
+    node: NodeId,
+    overrides: &[Override],
+    stop: &AtomicBool,
+) -> Result<Option<Replay>, Error> {
     let log = rec.node(node).ok_or_else(|| format!("the recording has no log of the {}", node.name()))?;
     let recorded_scenario =
         Scenario::from_toml("the recorded scenario", &rec.run.scenario, &[]).map_err(|e| e.to_string())?;
@@ -55,12 +62,13 @@ pub fn replay(rec: &Recording, node: NodeId, overrides: &[Override]) -> Result<R
     }
     let pace = rec.run.pace();
     let replayed = match node {
-        NodeId::Plant => feed(PlantNode::new(&s, pace), log, s.n)?,
-        NodeId::Observer => feed(ObserverNode::new(&s, pace), log, s.n)?,
-        NodeId::Controller => feed(ControllerNode::new(&s, pace), log, s.n)?,
+        NodeId::Plant => feed(PlantNode::new(&s, pace), log, s.n, stop)?,
+        NodeId::Observer => feed(ObserverNode::new(&s, pace), log, s.n, stop)?,
+        NodeId::Controller => feed(ControllerNode::new(&s, pace), log, s.n, stop)?,
     };
+    let Some(replayed) = replayed else { return Ok(None) };
     let (inputs, recorded) = sent(log);
-    Ok(Replay { node, inputs, recorded, replayed, n: s.n })
+    Ok(Some(Replay { node, inputs, recorded, replayed, n: s.n }))
 }
 
 /// The frames `log` says its node sent, and its number of inputs.
@@ -80,11 +88,19 @@ fn sent(log: &NodeLog) -> (usize, Vec<Frame>) {
 }
 
 /// Feeds `machine` the inputs of `log`; the frames it sends.
-fn feed(mut machine: impl Machine, log: &NodeLog, n: usize) -> Result<Vec<Frame>, Error> {
+fn feed(
+    mut machine: impl Machine,
+    log: &NodeLog,
+    n: usize,
+    stop: &AtomicBool,
+) -> Result<Option<Vec<Frame>>, Error> {
     let items = &log.items;
     let mut inputs = 0;
     let mut out = Vec::new();
     for (i, item) in items.iter().enumerate() {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
         match item {
             Item::Start { at } => machine.start(*at),
             Item::Timeout { at } => machine.handle_timeout(*at),
@@ -115,7 +131,7 @@ fn feed(mut machine: impl Machine, log: &NodeLog, n: usize) -> Result<Vec<Frame>
             out.push(Frame { after: inputs, channel: msg.channel(), bytes });
         }
     }
-    Ok(out)
+    Ok(Some(out))
 }
 
 /// A field's value.

@@ -14,6 +14,7 @@ pub mod vary;
 
 use std::cell::Cell;
 use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use controller_node::ControllerNode;
@@ -214,7 +215,14 @@ pub struct LoopResult {
 
 /// Runs the loops of `scenarios` on one medium, `medium`, lock-step, until every loop has ended;
 /// `tick` is called once a step (a progress bar). With `trace` each loop keeps its records.
-pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: impl Fn()) -> Vec<LoopResult> {
+/// `None` if `stop` was set: the fleet ends at the step it was set in.
+pub fn run(
+    scenarios: &[Scenario],
+    medium: &MediumConfig,
+    trace: bool,
+    tick: impl Fn(),
+    stop: &AtomicBool,
+) -> Option<Vec<LoopResult>> {
     let mut members: Vec<Member> =
         scenarios.par_iter().with_min_len(MIN_PER_THREAD).map(|s| Member::new(s, trace)).collect();
     members.par_iter_mut().with_min_len(MIN_PER_THREAD).for_each(Member::advance);
@@ -231,8 +239,11 @@ pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: imp
             .filter(|(m, _)| !m.ended)
             .for_each(|(m, &g)| m.grant(g, medium.overflow));
         tick();
+        if stop.load(Ordering::Relaxed) {
+            return None;
+        }
     }
-    members.into_iter().map(Member::result).collect()
+    Some(members.into_iter().map(Member::result).collect())
 }
 
 #[cfg(test)]

@@ -4,15 +4,15 @@
 //! figures, bit for bit). Diverged points are kept and shown as diverged.
 
 use std::path::Path;
+use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, anyhow, bail};
 use proto::{Link, Override, Pattern, Scenario};
 use rayon::prelude::*;
 
 use crate::links::LinkCount;
-use crate::simulate::simulate_with;
-use crate::summary::{Figures, Tally};
-use crate::sweep::{Axis, split_top_level};
+use crate::summary::Figures;
+use crate::sweep::{Axis, figures, split_top_level};
 
 /// One scheme of the comparison: a scenario with its own overrides, and what to call it.
 #[derive(Debug, Clone, PartialEq)]
@@ -186,22 +186,24 @@ fn finish(plan: Plan, rows: Vec<Row>, processes: bool) -> LinkSweep {
     }
 }
 
-/// Runs every point with the in-process sim (networked, lock-step), in parallel.
-pub fn run_sim(plan: Plan) -> LinkSweep {
+/// Runs every point with the in-process sim (networked, lock-step), in parallel. `None` if
+/// `stop` was set: every run ends at the step it was set in.
+pub fn run_sim(plan: Plan, stop: &AtomicBool) -> Option<LinkSweep> {
     let rows = plan
         .points
         .par_iter()
         .map(|p| {
-            let mut tally = Tally::default();
-            let end = simulate_with(&p.scenario, Pattern::Networked, |r| {
-                tally.add(r);
-                std::ops::ControlFlow::Continue(())
-            });
-            let figures = tally.figures(end.divergence.as_ref().map(|d| d.to_string()));
-            Row { scheme: p.scheme, value: p.value, seed: p.seed, figures, event: EventLink::of(&end.links) }
+            let (figures, links) = figures(&p.scenario, Pattern::Networked, stop)?;
+            Some(Row {
+                scheme: p.scheme,
+                value: p.value,
+                seed: p.seed,
+                figures,
+                event: EventLink::of(&links),
+            })
         })
-        .collect();
-    finish(plan, rows, false)
+        .collect::<Option<_>>()?;
+    Some(finish(plan, rows, false))
 }
 
 /// Runs every point as three processes (lock-step), one after the other, with `launch`: a run's

@@ -3,14 +3,17 @@
 //! points ([`Figures::deadlocked`]: one event, the loop never learns) are marked apart and kept
 //! off the front.
 
+use std::ops::ControlFlow;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 use proto::{Override, Pattern, Scenario};
 use rayon::prelude::*;
 
-use crate::simulate::simulate;
-use crate::summary::{Figures, count};
+use crate::links::LinkCount;
+use crate::simulate::simulate_with;
+use crate::summary::{Figures, Tally, count};
 
 /// One `--grid KEY=V1,V2,...`: a scenario key (as for `--set`) and the values it takes.
 #[derive(Debug, Clone, PartialEq)]
@@ -163,22 +166,24 @@ pub fn pareto_front(outcomes: &[Outcome]) -> Vec<bool> {
 }
 
 /// Runs every point under `pattern` in parallel, calling `tick` once a point is done (a
-/// progress bar's step), and marks the Pareto front.
+/// progress bar's step), and marks the Pareto front. `None` if `stop` was set: every run ends at
+/// the step it was set in.
 pub fn evaluate(
     scenario: &str,
     pattern: Pattern,
     grid: &[Axis],
     points: Vec<Point>,
     tick: impl Fn() + Sync,
-) -> Sweep {
+    stop: &AtomicBool,
+) -> Option<Sweep> {
     let mut rows: Vec<Row> = points
         .into_par_iter()
         .map(|p| {
-            let figures = Figures::of(&simulate(&p.scenario, pattern));
+            let (figures, _) = figures(&p.scenario, pattern, stop)?;
             tick();
-            Row { values: p.values, figures, pareto: false }
+            Some(Row { values: p.values, figures, pareto: false })
         })
-        .collect();
+        .collect::<Option<_>>()?;
     let outcomes: Vec<Outcome> = rows
         .iter()
         .map(|r| Outcome {
@@ -191,12 +196,27 @@ pub fn evaluate(
     for (r, on) in rows.iter_mut().zip(pareto_front(&outcomes)) {
         r.pareto = on;
     }
-    Sweep {
+    Some(Sweep {
         scenario: scenario.to_string(),
         pattern,
         keys: grid.iter().map(|a| a.key.clone()).collect(),
         rows,
-    }
+    })
+}
+
+/// Runs `s` under `pattern`, summed up as it goes: its figures and links, or `None` if `stop`
+/// was set (the run ends at that step).
+pub(crate) fn figures(
+    s: &Scenario,
+    pattern: Pattern,
+    stop: &AtomicBool,
+) -> Option<(Figures, Vec<LinkCount>)> {
+    let mut tally = Tally::default();
+    let end = simulate_with(s, pattern, |r| {
+        tally.add(r);
+        if stop.load(Ordering::Relaxed) { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    });
+    (!end.stopped).then(|| (tally.figures(end.divergence.as_ref().map(|d| d.to_string())), end.links))
 }
 
 impl Sweep {

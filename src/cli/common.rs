@@ -78,6 +78,12 @@ impl From<anyhow::Error> for Failure {
     }
 }
 
+/// A command stopped by SIGINT or SIGTERM (`launch::stop`) before it wrote anything: its files
+/// are written whole at the end, so none is.
+pub(crate) fn interrupted(when: String) -> Failure {
+    Failure::failed(anyhow::anyhow!("interrupted by a signal {when}; nothing written"))
+}
+
 /// Writes `value` as pretty JSON to `path`, whole or not at all.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;

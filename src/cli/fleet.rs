@@ -10,7 +10,7 @@ use sim::fleet::summary::{FleetSummary, peak_rss_mib};
 use sim::fleet::{self, Vary};
 use sim::link_sweep::Scheme;
 
-use crate::cli::common::{Failure, bar, link_for, write_json};
+use crate::cli::common::{Failure, bar, interrupted, link_for, write_json};
 
 /// The loops: how many, of which scenario, how they differ.
 #[derive(Args)]
@@ -58,9 +58,12 @@ pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
     let medium = scenarios[0].medium.clone();
     let progress = bar(scenarios[0].steps, "steps");
     let start = Instant::now();
-    let results = fleet::run(&scenarios, &medium, false, || progress.inc(1));
+    let results = fleet::run(&scenarios, &medium, false, || progress.inc(1), launch::stop::flag());
     let seconds = start.elapsed().as_secs_f64();
     progress.finish_and_clear();
+    let Some(results) = results else {
+        return Err(interrupted(format!("at step {}", progress.position())));
+    };
     let mut summary = FleetSummary::of(&results).described(
         &scenarios[0].name,
         Clock::Lockstep,
@@ -145,8 +148,11 @@ pub fn fleet_sweep(args: FleetSweepArgs) -> Result<(), Failure> {
     }
     crate::cli::common::output_dir(&args.out)?;
     let progress = bar(sweep::fleets(&plan), "fleets");
-    let rows = sweep::evaluate(&plan, || progress.inc(1));
+    let rows = sweep::evaluate(&plan, || progress.inc(1), launch::stop::flag());
     progress.finish_and_clear();
+    let Some(rows) = rows else {
+        return Err(interrupted(format!("in fleet {} of {}", progress.position() + 1, sweep::fleets(&plan))));
+    };
     let csv = args.out.join("fleet.csv");
     sweep::write_csv(&rows, &csv)?;
     let files = plot::fleet_sweep(&rows, &plan, &args.out)?;

@@ -11,7 +11,7 @@ use sim::links::links;
 use sim::summary::Figures;
 use sim::sweep::Axis;
 
-use crate::cli::common::Failure;
+use crate::cli::common::{Failure, interrupted};
 
 #[derive(Args)]
 pub struct LinkSweepArgs {
@@ -49,6 +49,7 @@ pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
     let plan = link_sweep::plan(schemes, &args.set, &args.axis, args.seeds, args.seed_from)
         .map_err(Failure::input)?;
     crate::cli::common::output_dir(&args.out)?;
+    launch::stop::flag();
     let sweep = if args.processes {
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_all()
@@ -57,7 +58,9 @@ pub fn main(args: LinkSweepArgs) -> Result<(), Failure> {
         let program = std::env::current_exe().map_err(|e| Failure::failed(e.into()))?;
         link_sweep::run_processes(plan, |s| three_processes(&runtime, &program, s))?
     } else {
-        link_sweep::run_sim(plan)
+        let points = plan.points.len();
+        link_sweep::run_sim(plan, launch::stop::flag())
+            .ok_or_else(|| interrupted(format!("before its {points} runs were done")))?
     };
     let name = args.name.unwrap_or_else(|| sweep.key.replace('.', "_"));
     let csv = args.out.join(format!("{name}.csv"));
@@ -77,6 +80,9 @@ fn three_processes(
     program: &std::path::Path,
     s: &Scenario,
 ) -> anyhow::Result<(Figures, Vec<sim::links::LinkCount>)> {
+    if launch::stop::requested() {
+        anyhow::bail!("interrupted by a signal; nothing written");
+    }
     let opts = LaunchOptions {
         program: program.to_path_buf(),
         scenario_toml: s.to_toml(),

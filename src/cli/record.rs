@@ -9,7 +9,7 @@ use proto::{NodeId, Override};
 use record::log::Item;
 use record::{Parts, command_line, inspect, merge_dir, read_file, replay, write_file};
 
-use crate::cli::common::{Failure, write_json};
+use crate::cli::common::{Failure, interrupted, write_json};
 
 /// Merges the nodes' logs in `parts` into the MCAP file `path`.
 pub fn save(path: &Path, parts: &Parts) -> Result<(), Failure> {
@@ -59,11 +59,13 @@ pub struct ReplayArgs {
 }
 
 pub fn replay(args: ReplayArgs) -> Result<(), Failure> {
+    let stop = launch::stop::flag();
     let input = |e: String| Failure::input(anyhow!(e));
     let contents = read_file(&args.file).map_err(input)?;
     let rec = contents.recording().map_err(|e| input(format!("{}: {e}", args.file.display())))?;
-    let r = replay::replay(&rec, args.node, &args.set)
-        .map_err(|e| input(format!("{}: {e}", args.file.display())))?;
+    let r = replay::replay(&rec, args.node, &args.set, stop)
+        .map_err(|e| input(format!("{}: {e}", args.file.display())))?
+        .ok_or_else(|| interrupted(format!("replaying the {}", args.node.name())))?;
     println!(
         "replayed the {} of run {} ({} inputs): {} frames recorded, {} replayed",
         args.node.name(),

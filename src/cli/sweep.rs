@@ -7,7 +7,7 @@ use proto::{Pattern, Scenario};
 use sim::simulate::simulate;
 use sim::summary::Figures;
 
-use crate::cli::common::{Failure, ScenarioArgs, bar, lockstep_link};
+use crate::cli::common::{Failure, ScenarioArgs, bar, interrupted, lockstep_link};
 
 #[derive(Args)]
 pub struct SweepArgs {
@@ -44,8 +44,13 @@ pub fn main(args: SweepArgs) -> Result<(), Failure> {
     let name = points[0].scenario.name.clone();
     crate::cli::common::output_dir(&args.out)?;
     let bar = bar(points.len() as u64, "sweep");
-    let result = sweep::evaluate(&name, args.pattern, &args.grid, points, || bar.inc(1));
+    let total = points.len();
+    let result =
+        sweep::evaluate(&name, args.pattern, &args.grid, points, || bar.inc(1), launch::stop::flag());
     bar.finish_and_clear();
+    let Some(result) = result else {
+        return Err(interrupted(format!("with {} of {total} points done", bar.position())));
+    };
     let csv = args.out.join("sweep.csv");
     result.write_csv(&csv)?;
     let marks: Vec<plot::ParetoPoint> = marked

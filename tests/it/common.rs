@@ -114,6 +114,12 @@ pub fn namespaces_of(pid: u32) -> Vec<String> {
     String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.starts_with(&head)).map(str::to_owned).collect()
 }
 
+/// Whether the tests run as root.
+pub fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions.
+    unsafe { libc::geteuid() == 0 }
+}
+
 /// Whether process `pid` exists (a zombie does).
 pub fn pid_alive(pid: i32) -> bool {
     std::fs::metadata(format!("/proc/{pid}")).is_ok()

@@ -5,6 +5,8 @@
 
 use crate::common::{etcnet_output, scenario};
 
+use std::sync::atomic::AtomicBool;
+
 use proto::medium::{MediumConfig, Overflow, Protocol};
 use proto::{Pattern, Scenario};
 use sim::fleet::{self, LoopResult, Vary};
@@ -16,7 +18,7 @@ fn medium(capacity: Option<u64>, protocol: Protocol, overflow: Overflow) -> Medi
 }
 
 fn run(scenarios: &[Scenario], m: &MediumConfig) -> Vec<LoopResult> {
-    fleet::run(scenarios, m, true, || {})
+    fleet::run(scenarios, m, true, || {}, &AtomicBool::new(false)).expect("not stopped")
 }
 
 /// Every record, written out to the last bit (Debug prints the shortest exact form, and -0).

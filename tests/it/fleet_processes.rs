@@ -8,6 +8,7 @@
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 #[cfg(feature = "zenoh")]
@@ -77,7 +78,8 @@ fn assert_equals_the_in_process_fleet(
     let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
     let vary: Vec<Vary> = vary.iter().map(|v| v.parse().unwrap()).collect();
     let scenarios = fleet::scenarios(scenario, &o, &vary, loops, 7).unwrap();
-    let results = fleet::run(&scenarios, &scenarios[0].medium, true, || {});
+    let results = fleet::run(&scenarios, &scenarios[0].medium, true, || {}, &AtomicBool::new(false))
+        .expect("not stopped");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let mut squeezed = 0;
     for (i, r) in results.iter().enumerate() {
@@ -182,7 +184,8 @@ fn thirty_six_processes_begin_together_and_equal_the_in_process_fleet() {
     assert_nothing_left(&fleet_id(&stdout), 12);
     let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
     let scenarios = fleet::scenarios("paper_kmax", &o, &[VARY.parse().unwrap()], 12, 2).unwrap();
-    let results = fleet::run(&scenarios, &scenarios[0].medium, false, || {});
+    let results = fleet::run(&scenarios, &scenarios[0].medium, false, || {}, &AtomicBool::new(false))
+        .expect("not stopped");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let want = fleet::summary::FleetSummary::of(&results);
     assert_eq!(json["per_loop"], serde_json::to_value(&want.per_loop).unwrap());

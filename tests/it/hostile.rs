@@ -49,8 +49,7 @@ fn assert_refused(out: &Output, code: i32, words: &[&str]) {
 /// Whether this test may act as another user (root only); if not, says it skipped, or fails
 /// under `CI=true`.
 fn root_or_skip(test: &str) -> bool {
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } == 0 {
+    if crate::common::is_root() {
         return true;
     }
     crate::common::skip(test, "needs root (to make a file another user's)");
@@ -125,8 +124,7 @@ fn a_file_writable_by_others_is_replaced_with_this_user_s_permissions() {
     let path = tmp("shared.json");
     std::fs::write(&path, "{}").unwrap();
     std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o666)).unwrap();
-    // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } == 0 {
+    if crate::common::is_root() {
         chown_nobody(&path);
     }
     let out = sim_writing("--summary", &path);

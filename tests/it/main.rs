@@ -15,6 +15,7 @@ mod nodes;
 mod plot;
 mod processes;
 mod record;
+mod signals;
 mod sim;
 mod sweep;
 #[cfg(feature = "zenoh")]

@@ -179,8 +179,7 @@ fn real_time_knobs_are_applied_after_start_up_or_reported_as_refused() {
     let (out, _, summary) = run("knobs", &args);
     assert!(out.status.success(), "{}", both(&out));
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
-    // SAFETY: geteuid has no preconditions.
-    let root = unsafe { libc::geteuid() } == 0;
+    let root = crate::common::is_root();
     for node in ["plant", "observer", "controller"] {
         let knobs: Vec<&str> =
             j["knobs"][node].as_array().unwrap().iter().map(|k| k.as_str().unwrap()).collect();
@@ -590,4 +589,25 @@ fn a_launcher_killed_by_sigkill_takes_its_nodes_with_it() {
     let out = etcnet().args(["run", "--set", "steps=5", "--no-baseline"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(!files.exists(), "{} outlived the next run", files.display());
+}
+
+#[test]
+fn a_run_past_its_timeout_is_stopped_naming_the_timeout_and_leaves_nothing() {
+    let mut args = LONG_REALTIME.to_vec();
+    args.extend(["--timeout-s", "3"]);
+    let mut live = Live::run(&args);
+    let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
+    live.wait_for("timed out after 3");
+    let (status, stdout, stderr) = live.finish();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    for node in ["plant", "observer", "controller"] {
+        assert!(
+            stderr.lines().any(|l| l.starts_with(&format!("[{node}] ")) && l.contains("stopped by a signal")),
+            "{node} was not stopped: {stderr}"
+        );
+    }
+    for pid in pids {
+        assert!(!pid_alive(pid), "node process {pid} outlived the run");
+    }
+    assert_nothing_left(&run_id(stdout.as_bytes()));
 }

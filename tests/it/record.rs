@@ -7,6 +7,7 @@ use record::file::{self, Recording};
 use record::log::Item;
 use record::replay::replay;
 use sim::simulate::simulate;
+use std::sync::atomic::AtomicBool;
 
 fn sim_recording(s: &Scenario) -> Recording {
     let (net, rec) = record::sim::record(s, "test".into());
@@ -22,7 +23,7 @@ fn a_simulated_recording_reads_back_whole_and_every_node_replays_identical() {
     let back = file::read(&bytes).unwrap().recording().unwrap();
     assert_eq!(back, rec);
     for node in NodeId::ALL {
-        let r = replay(&back, node, &[]).unwrap();
+        let r = replay(&back, node, &[], &AtomicBool::new(false)).unwrap().expect("not stopped");
         assert_eq!(r.first_difference(), None, "{node}");
         assert!(!r.recorded.is_empty());
         assert_eq!(r.recorded.len(), r.replayed.len());
@@ -46,7 +47,11 @@ fn a_flipped_byte_in_a_sent_frame_is_named() {
     // Byte 16 is the lowest byte of u (after the header and k).
     frame[16] ^= 0x01;
     let back = file::read(&file::to_bytes(&rec).unwrap()).unwrap().recording().unwrap();
-    let d = replay(&back, NodeId::Controller, &[]).unwrap().first_difference().expect("a difference");
+    let d = replay(&back, NodeId::Controller, &[], &AtomicBool::new(false))
+        .unwrap()
+        .expect("not stopped")
+        .first_difference()
+        .expect("a difference");
     assert_eq!((d.number, d.channel, d.k), (8, Channel::Control, Some(7)), "{d}");
     assert!(d.what.starts_with("field u: recorded"), "{d}");
 }

@@ -354,12 +354,18 @@ fn bad_zenoh_flags_are_input_errors() {
 
 #[test]
 fn without_the_rights_to_make_namespaces_the_run_is_refused_with_exit_2() {
-    if !namespaces_or_skip("without_the_rights") {
-        return;
-    }
-    // As root, drop to nobody: `ip netns add` is refused as it would be for any user.
-    let out = Command::new("setpriv")
-        .args(["--reuid=65534", "--regid=65534", "--clear-groups", env!("CARGO_BIN_EXE_etcnet")])
+    // Without rights the run is tried as it is; as root (where namespaces can be made), as
+    // nobody: `ip netns add` is then refused as it is for any user.
+    let mut cmd = match crate::common::is_root() {
+        false => etcnet(),
+        true if !namespaces_or_skip("without_the_rights") => return,
+        true => {
+            let mut c = Command::new("setpriv");
+            c.args(["--reuid=65534", "--regid=65534", "--clear-groups", env!("CARGO_BIN_EXE_etcnet")]);
+            c
+        }
+    };
+    let out = cmd
         .args(["run", "--transport", "zenoh", "--hosts", "netns"])
         .current_dir(std::env::temp_dir())
         .output()
@@ -375,11 +381,16 @@ fn without_the_rights_to_make_namespaces_the_run_is_refused_with_exit_2() {
 /// `N` loopback ports free now, below the kernel's ephemeral range (32768 and up here): a port
 /// the kernel hands out (`bind` to port 0) can be taken as the source port of any outgoing
 /// connection, another test's included, between this call and the node's own bind.
+/// Each call has ports of its own, so that tests running at once do not take the same ones.
 fn free_ports<const N: usize>() -> [u16; N] {
-    let base = 20000 + (std::process::id() % 1000) as u16 * 12;
+    static HANDED: std::sync::Mutex<u16> = std::sync::Mutex::new(0);
+    let mut handed = HANDED.lock().unwrap();
+    let base = 20000 + (std::process::id() % 1000) as u16 * 12 + *handed;
     let free: Vec<u16> =
         (base..32768).filter(|&p| std::net::TcpListener::bind(("127.0.0.1", p)).is_ok()).take(N).collect();
-    free.try_into().expect("free loopback ports below 32768")
+    let free: [u16; N] = free.try_into().expect("free loopback ports below 32768");
+    *handed = free[N - 1] + 1 - (base - *handed);
+    free
 }
 
 /// `etcnet node NODE` over Zenoh with mutual TLS on loopback, the credentials of `name` in `certs`.
@@ -422,8 +433,24 @@ fn lockstep_over_zenoh_with_tls_equals_the_sim_and_leaves_no_credentials() {
     assert!(!files.exists(), "the run's directory (and its keys) is removed: {}", files.display());
 }
 
-#[test]
-fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_on() {
+/// What a TLS run on loopback by hand gave, a second controller (the intruder) started first.
+struct Intruded {
+    /// Each node of the run: its status and log.
+    ends: Vec<(NodeId, std::process::ExitStatus, String)>,
+    /// Whether the nodes' rows are the sim's, bit for bit, and the plant took one control a step.
+    as_the_sim: bool,
+    intruder: (std::process::ExitStatus, Vec<String>),
+}
+
+impl Intruded {
+    fn logs(&self) -> String {
+        self.ends.iter().map(|(n, s, l)| format!("== {n}: {s}\n{l}")).collect::<Vec<_>>().join("\n")
+    }
+}
+
+/// The run's three nodes with their credentials, and the intruder with the run's own
+/// (`credentials` true) or another authority's for the same address.
+fn tls_run_with_an_intruder(credentials: bool) -> Intruded {
     let dir = tmp("tls-hand");
     let (ours, theirs) = (dir.join("ours"), dir.join("theirs"));
     let certs = |out: &Path, hosts: &[&str]| {
@@ -433,14 +460,15 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     certs(&ours, &["plant=127.0.0.1", "observer=127.0.0.1", "controller=127.0.0.1"]);
     // Another authority's certificate for the same address: valid, but not the run's.
     certs(&theirs, &["controller=127.0.0.1"]);
-    let id = format!("z{}-tls", std::process::id());
+    let id = format!("z{}-tls{}", std::process::id(), u8::from(credentials));
     let [plant, observer, controller, intruder] = free_ports::<4>();
     std::fs::create_dir_all(dir.join("intruder")).unwrap();
     // The intruder first: a second controller, retrying the plant and the observer all along.
+    let intruder_certs = if credentials { &ours } else { &theirs };
     let (mut bad, bad_lines) = tls_node(
         NodeId::Controller,
         "controller",
-        &theirs,
+        intruder_certs,
         &id,
         intruder,
         &[plant, observer],
@@ -462,28 +490,83 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
             (*node, child.wait().unwrap(), lines.iter().collect::<Vec<_>>().join("\n"))
         })
         .collect();
-    let logs = || ends.iter().map(|(n, s, l)| format!("== {n}: {s}\n{l}")).collect::<Vec<_>>().join("\n");
-    for (node, status, _) in &ends {
-        assert!(status.success(), "{node}: {status}\n{}", logs());
-    }
-    let report = |n: NodeId| {
-        NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap()
-    };
-    let p = report(NodeId::Plant);
     let s = scenario("paper", &["steps=400"]);
-    let mut trace = Vec::new();
-    let records: Vec<_> = launch::stream::Streams::open(&dir).unwrap().collect();
-    sim::trace::write(&mut trace, s.n, &records).unwrap();
-    assert_eq!(trace, sim_trace_bytes(&s), "the intruder changed the run");
-    let controls = p.received.get(&proto::Channel::Control).map_or(0, |c| c.messages);
-    assert_eq!(controls, s.steps, "the plant took one control per step, none from the intruder");
+    let as_the_sim = ends.iter().all(|(_, status, _)| status.success()) && {
+        let report = |n: NodeId| {
+            NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap()
+        };
+        let mut trace = Vec::new();
+        let records: Vec<_> = launch::stream::Streams::open(&dir).unwrap().collect();
+        sim::trace::write(&mut trace, s.n, &records).unwrap();
+        let controls = report(NodeId::Plant).received.get(&proto::Channel::Control).map_or(0, |c| c.messages);
+        trace == sim_trace_bytes(&s) && controls == s.steps
+    };
+    // Kept out, the intruder gives up on its own (its connect timeout); let in, it is ended here.
+    if credentials {
+        let _ = bad.kill();
+    }
     let status = bad.wait().unwrap();
     let log: Vec<String> = bad_lines.try_iter().collect();
+    let _ = std::fs::remove_dir_all(&dir);
+    Intruded { ends, as_the_sim, intruder: (status, log) }
+}
+
+#[test]
+fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_on() {
+    let run = tls_run_with_an_intruder(false);
+    for (node, status, _) in &run.ends {
+        assert!(status.success(), "{node}: {status}\n{}", run.logs());
+    }
+    assert!(run.as_the_sim, "the intruder changed the run:\n{}", run.logs());
+    let (status, log) = &run.intruder;
     assert_eq!(status.code(), Some(1), "{}", log.join("\n"));
     assert!(
         log.iter().any(|l| l.contains("could not reach plant-node, observer-node")),
         "{}",
         log.join("\n")
     );
+}
+
+/// What TLS does not promise: whoever holds the run's credentials is one of the run.
+#[test]
+fn with_tls_a_peer_with_the_runs_own_credentials_gets_in_and_breaks_the_run() {
+    let run = tls_run_with_an_intruder(true);
+    assert!(
+        !run.as_the_sim,
+        "a second controller with the run's credentials went unnoticed:\n{}",
+        run.logs()
+    );
+    let (_, log) = &run.intruder;
+    assert!(!log.iter().any(|l| l.contains("could not reach")), "it got in: {}", log.join("\n"));
+}
+
+#[test]
+fn with_tls_a_tcp_endpoint_is_refused() {
+    let dir = tmp("tls-tcp");
+    let o = etcnet().arg("certs").arg("--out").arg(&dir).arg("plant=127.0.0.1").output().unwrap();
+    assert!(o.status.success(), "{}", both(&o));
+    let file = |f: &str| dir.join(f).to_string_lossy().into_owned();
+    let [port] = free_ports::<1>();
+    for flag in ["--listen", "--connect"] {
+        let out = etcnet()
+            .args(["node", "plant", "--run-id", "tls-tcp", "--transport", "zenoh"])
+            .args([
+                "--tls-ca",
+                &file("ca.pem"),
+                "--tls-cert",
+                &file("plant.pem"),
+                "--tls-key",
+                &file("plant.key"),
+            ])
+            .args([flag, &format!("tcp/127.0.0.1:{port}")])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{flag}: {}", both(&out));
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("with TLS every endpoint must be tls/"),
+            "{flag}: {}",
+            both(&out)
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

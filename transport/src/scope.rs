@@ -15,13 +15,38 @@ pub const RUNTIME_DIR_VAR: &str = "ETCNET_RUNTIME_DIR";
 /// `/tmp/etcnet-<uid>`. Created `0700` if missing; refused (naming the path and why) unless it
 /// is a real directory (not a symlink), owned by this user and closed to everyone else, so that
 /// another local user can neither plant it nor read, rename or remove what a run keeps there.
+/// If another user has planted `/tmp/etcnet-<uid>`, the directory is `$XDG_RUNTIME_DIR/etcnet`
+/// or else `$HOME/.etcnet-run` (the same for every process of the user), said once on stderr.
 pub fn runtime_dir() -> Result<PathBuf, Error> {
-    let dir = match std::env::var_os(RUNTIME_DIR_VAR) {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(format!("/tmp/etcnet-{}", effective_uid())),
+    if let Some(d) = std::env::var_os(RUNTIME_DIR_VAR) {
+        let dir = PathBuf::from(d);
+        private_dir(&dir)?;
+        return Ok(dir);
+    }
+    let fallback = match std::env::var_os("XDG_RUNTIME_DIR").filter(|d| !d.is_empty()) {
+        Some(d) => Some(PathBuf::from(d).join("etcnet")),
+        None => {
+            std::env::var_os("HOME").filter(|d| !d.is_empty()).map(|d| PathBuf::from(d).join(".etcnet-run"))
+        }
     };
-    private_dir(&dir)?;
+    let default = PathBuf::from(format!("/tmp/etcnet-{}", effective_uid()));
+    let (dir, refused) = choose(default, fallback)?;
+    if let Some(e) = refused {
+        static SAID: std::sync::Once = std::sync::Once::new();
+        SAID.call_once(|| eprintln!("etcnet: {e}; using {} instead", dir.display()));
+    }
     Ok(dir)
+}
+
+/// `default` if it is a private directory, else `fallback` with why `default` was refused.
+fn choose(default: PathBuf, fallback: Option<PathBuf>) -> Result<(PathBuf, Option<Error>), Error> {
+    let refused = match private_dir(&default) {
+        Ok(()) => return Ok((default, None)),
+        Err(e) => e,
+    };
+    let Some(fallback) = fallback else { return Err(refused) };
+    private_dir(&fallback)?;
+    Ok((fallback, Some(refused)))
 }
 
 pub(crate) fn effective_uid() -> u32 {
@@ -136,6 +161,23 @@ mod tests {
         let _ = std::fs::remove_dir_all(&d);
         let _ = std::fs::remove_file(&d);
         d
+    }
+
+    #[test]
+    fn a_planted_default_falls_back_to_the_private_directory_and_says_why() {
+        let planted = scratch("planted");
+        std::fs::create_dir(&planted).unwrap();
+        std::fs::set_permissions(&planted, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let own = scratch("own");
+        let (dir, refused) = choose(planted.clone(), Some(own.clone())).unwrap();
+        assert_eq!(dir, own);
+        assert!(refused.unwrap().to_string().contains("its mode is 777"));
+        assert_eq!(std::fs::metadata(&own).unwrap().permissions().mode() & 0o777, 0o700);
+        // A private default is kept; with no fallback a planted one is refused.
+        assert_eq!(choose(own.clone(), None).unwrap().0, own);
+        assert!(choose(planted.clone(), None).unwrap_err().to_string().contains("its mode is 777"));
+        std::fs::remove_dir(&planted).unwrap();
+        std::fs::remove_dir(&own).unwrap();
     }
 
     #[test]

@@ -44,6 +44,15 @@ pub(crate) const STOP: &[u8] = b"stop";
 pub(crate) const PONG_IDLE: Duration = Duration::from_secs(10);
 pub(crate) const CONNECT: Duration = Duration::from_secs(10);
 
+/// An error once SIGINT or SIGTERM asked the bench to stop ([`crate::stop`]): each loop checks
+/// it, so that the peers are stopped and every run's files removed on the way out.
+pub(crate) fn interrupted() -> Result<()> {
+    match crate::stop::requested() {
+        true => bail!("interrupted by a signal; nothing written"),
+        false => Ok(()),
+    }
+}
+
 /// What `etcnet bench` measures, and how often (the flags of the command line).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BenchOptions {
@@ -80,6 +89,7 @@ pub fn measure(args: &BenchOptions) -> Result<BenchReport> {
     if args.steps == 0 || args.rounds == 0 || args.repeat == 0 {
         bail!("--steps, --rounds and --repeat must be >= 1");
     }
+    crate::stop::flag();
     let load_start = load();
     let set = [format!("steps={}", args.steps).parse().map_err(|e: String| anyhow!(e))?];
     let s = Scenario::load(&args.scenario, &set)?;
@@ -91,6 +101,7 @@ pub fn measure(args: &BenchOptions) -> Result<BenchReport> {
         let mut ring_us = f64::INFINITY;
         let mut step: Option<LockstepRun> = None;
         for i in 1..=args.repeat {
+            interrupted()?;
             eprintln!("bench: {} {i}/{}: ping-pong, raw ring, lock-step", mode.as_str(), args.repeat);
             let rows = ping_pong(mode, args.rounds)?;
             let limit = |r: &[PingPong]| {
@@ -139,7 +150,7 @@ pub fn measure(args: &BenchOptions) -> Result<BenchReport> {
                 "bench: real time at {period_ms} ms ({:.0} s, twice)",
                 s.steps as f64 * period_ms / 1000.0
             );
-            let [p50, p99, max] = sleep_only(Duration::from_secs_f64(period_ms / 1000.0), s.steps);
+            let [p50, p99, max] = sleep_only(Duration::from_secs_f64(period_ms / 1000.0), s.steps)?;
             let l = three_processes(&s, Clock::Realtime, period_ms, Wait::Blocking, Network::Iceoryx2)?;
             realtime.push(Realtime {
                 scenario: s.name.clone(),

@@ -100,6 +100,7 @@ pub(crate) fn ping_pong(mode: Wait, rounds: usize) -> Result<Vec<PingPong>> {
             for (name, frame) in frames(2) {
                 let mut one_way = Vec::with_capacity(rounds);
                 for i in 0..rounds + rounds / 10 {
+                    interrupted()?;
                     let start = Instant::now();
                     tx.send(&frame)?;
                     let back =
@@ -216,6 +217,7 @@ pub(crate) fn ring(mode: Wait, steps: u64, fanout: usize) -> Result<f64> {
             let frame = encode(&Output { k: 1, y: 0.25 });
             let start = Instant::now();
             for _ in 0..steps {
+                interrupted()?;
                 output.send(&frame)?;
                 recv(&mut control, "control")?;
             }

@@ -16,11 +16,12 @@ use crate::network::Network;
 /// The lateness of `steps` wake-ups every `period` in one process with nothing else to do (a
 /// sleep to 100 us before each instant, then a spin): the OS's (or VM's) own jitter, the best a
 /// process can keep, beside which the nodes' jitter is read.
-pub(crate) fn sleep_only(period: Duration, steps: u64) -> [f64; 3] {
+pub(crate) fn sleep_only(period: Duration, steps: u64) -> Result<[f64; 3]> {
     let spin = Duration::from_micros(100);
     let t0 = Instant::now();
     let mut late: Vec<u64> = (1..=steps)
         .map(|k| {
+            interrupted()?;
             let t = t0 + period.mul_f64(k as f64);
             let now = Instant::now();
             if t > now + spin {
@@ -29,12 +30,12 @@ pub(crate) fn sleep_only(period: Duration, steps: u64) -> [f64; 3] {
             while Instant::now() < t {
                 std::hint::spin_loop();
             }
-            Instant::now().duration_since(t).as_nanos() as u64
+            Ok(Instant::now().duration_since(t).as_nanos() as u64)
         })
-        .collect();
+        .collect::<Result<_>>()?;
     late.sort_unstable();
     let us = |v: u64| v as f64 / 1000.0;
-    [us(quantile(&late, 0.5)), us(quantile(&late, 0.99)), us(*late.last().unwrap_or(&0))]
+    Ok([us(quantile(&late, 0.5)), us(quantile(&late, 0.99)), us(*late.last().unwrap_or(&0))])
 }
 
 /// One `etcnet run` of `s` through the launcher; fails unless all three nodes finished.

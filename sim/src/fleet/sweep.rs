@@ -5,6 +5,7 @@
 //! did not diverge and its MSTE is at most [`CARRIED`] times its MSTE alone.
 
 use std::path::Path;
+use std::sync::atomic::AtomicBool;
 
 use anyhow::Result;
 use proto::medium::{MAX_CAPACITY, MediumConfig, Overflow, Protocol};
@@ -110,19 +111,20 @@ pub fn carried(results: &[LoopResult], alone: &[LoopResult]) -> usize {
         .count()
 }
 
-/// Runs the plan, fleet by fleet (each fleet in parallel); `tick` after each fleet.
-pub fn evaluate(plan: &Plan, tick: impl Fn()) -> Vec<Row> {
+/// Runs the plan, fleet by fleet (each fleet in parallel); `tick` after each fleet. `None` if
+/// `stop` was set: the sweep ends at the step of the fleet it was set in.
+pub fn evaluate(plan: &Plan, tick: impl Fn(), stop: &AtomicBool) -> Option<Vec<Row>> {
     let median = |rs: &[LoopResult]| super::summary::Spread::of(rs.iter().map(|r| r.figures.mste)).median;
     let mut rows = Vec::new();
     for (scheme, scenarios) in &plan.schemes {
-        let alone = super::run(scenarios, &MediumConfig::default(), false, || {});
+        let alone = super::run(scenarios, &MediumConfig::default(), false, || {}, stop)?;
         tick();
         let steps = scenarios.first().map_or(1, |s| s.steps.max(1));
         let demand = alone.iter().map(|r| r.medium.offered).sum::<u64>() as f64 / steps as f64;
         for &protocol in &plan.protocols {
             for &capacity in &plan.capacities {
                 let medium = MediumConfig { capacity: Some(capacity), protocol, overflow: plan.overflow };
-                let results = super::run(scenarios, &medium, false, || {});
+                let results = super::run(scenarios, &medium, false, || {}, stop)?;
                 tick();
                 rows.push(Row {
                     scheme: scheme.label.clone(),
@@ -140,7 +142,7 @@ pub fn evaluate(plan: &Plan, tick: impl Fn()) -> Vec<Row> {
             }
         }
     }
-    rows
+    Some(rows)
 }
 
 /// Fleets run by [`run`] for `plan`: one alone and one per protocol and capacity, per scheme.
