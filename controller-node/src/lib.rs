@@ -10,6 +10,13 @@
 //! step `j` taken at a later step `k` still feeds the update (65) of its own step,
 //! `-gamma_a PhiA(j-n) (z1(j) + J(j-n))`, added to the weights of residue `j mod n` as they
 //! stand, provided `k - j` is within the lateness the controller keeps `PhiA`, `J` for.
+//!
+//! With a delay bound `D` (`link.bound`, `docs/DELAY.md`): a late event that carries the
+//! observer's model is predicted through the observer's (10) to the step its control is applied
+//! at, `k + lag` (the controls in between known: the controller's own, `lag` steps old at the
+//! plant); the update (65) pairs `z1(j)` with the regressor of the input that produced it,
+//! `PhiA(j-n-lag)`, at a rate capped by the stability limit of a loop with that delay. With
+//! every delay 0 each of these is the scheme without them, bit for bit.
 
 pub mod node;
 
@@ -17,6 +24,9 @@ pub use node::ControllerNode;
 
 use honn::Basis;
 use nalgebra::DVector;
+use observer_node::Observer;
+#[cfg(test)]
+use proto::Model;
 use proto::{Control, Event, Pattern, Scenario};
 
 /// What one step produced.
@@ -45,7 +55,9 @@ pub struct Controller {
     phi_a: Vec<DVector<f64>>,
     /// `J(j)`, likewise.
     j_at: Vec<f64>,
-    /// The step each slot of `phi_a` and `j_at` holds, once written (a step a real-time
+    /// `u(j)`, likewise (for the prediction of a late event).
+    u_at: Vec<f64>,
+    /// The step each slot of `phi_a`, `j_at` and `u_at` holds, once written (a step a real-time
     /// controller skipped after a pause leaves its slot to an older step).
     at: Vec<Option<u64>>,
     /// Whether an event fired at `j`, by residue (the centralized pattern's due rule).
@@ -59,6 +71,13 @@ pub struct Controller {
     /// Reused by each step: `PhiC(chi(k_s))` and the action's input `[xhat(k_s), yd(k+n)]`.
     phi_c: DVector<f64>,
     xi: Vec<f64>,
+    /// `D`, the largest lateness the controller predicts over (0: no prediction).
+    bound: u64,
+    /// The observer's model (10), run forward from a late event (with a bound only).
+    predictor: Option<Observer>,
+    /// How many steps old the controls are at the plant, as the held event's model says (its
+    /// `lag`, at most `D`; 0 without a model): `u(k)` is applied at `k + lag`.
+    lag: u64,
 }
 
 /// What became of an event the controller got (networked pattern).
@@ -82,8 +101,16 @@ impl Controller {
     /// A controller that keeps `PhiA(j)`, `J(j)` long enough for an event up to `late` steps late
     /// to feed its update (65).
     pub fn with_lateness(s: &Scenario, pattern: Pattern, late: u64) -> Self {
+        Self::delay_tolerant(s, pattern, late, 0)
+    }
+
+    /// A controller as [`Controller::with_lateness`] that compensates delays up to `bound` steps
+    /// (`D`): it predicts a late event's estimate to the step its control is applied at, and
+    /// keeps `PhiA`, `J` and `u` `3 D` steps deeper (an event `D` late, of an output `D` late,
+    /// of an input `D` old).
+    pub fn delay_tolerant(s: &Scenario, pattern: Pattern, late: u64, bound: u64) -> Self {
         let n = s.n;
-        let depth = n + late as usize;
+        let depth = n + late as usize + 3 * bound as usize;
         let action = Basis::new(n + 1, s.action.neurons);
         Self {
             pattern,
@@ -93,13 +120,17 @@ impl Controller {
             phi_a: vec![DVector::zeros(action.neurons()); depth],
             action,
             j_at: vec![0.0; depth],
+            u_at: vec![0.0; depth],
             at: vec![None; depth],
             fired: vec![false; n],
             j_prev: 0.0,
-            held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n] },
+            held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n], model: None },
             held_k: None,
             phi_c: DVector::zeros(s.critic.neurons),
             xi: Vec::with_capacity(n + 1),
+            bound,
+            predictor: (bound > 0).then(|| Observer::new(&s.observer)),
+            lag: 0,
             scenario: s.clone(),
         }
     }
@@ -122,6 +153,11 @@ impl Controller {
         self.held_k
     }
 
+    /// The estimate held: `xhat(k_s)` as the event brought it, or, late, as predicted.
+    pub fn held_estimate(&self) -> &[f64] {
+        &self.held.xhat
+    }
+
     /// `|Wc|`.
     pub fn critic_norm(&self) -> f64 {
         self.wc.norm()
@@ -132,16 +168,31 @@ impl Controller {
         self.wa[self.slot(k)].norm()
     }
 
-    /// (65) of step `j >= n` with `z1(j)`: `-gamma_a PhiA(j-n) (z1(j) + J(j-n))` added to the
-    /// weights of residue `j mod n` (before step `j` they are `Wa(j-n)`, and this is step 1);
-    /// nothing if `PhiA(j-n)` is not kept (too old, or a step that was skipped).
-    fn action_update(&mut self, j: u64, z1: f64) {
-        let n = self.n() as u64;
-        let Some(h) = j.checked_sub(n).map(|i| self.history(i)).filter(|&h| self.at[h] == Some(j - n)) else {
-            return;
+    /// Where `PhiA(i)`, `J(i)`, `u(i)` are kept, if they still are (not too old, nor a step that
+    /// was skipped).
+    fn kept(&self, i: u64) -> Option<usize> {
+        let h = self.history(i);
+        (self.at[h] == Some(i)).then_some(h)
+    }
+
+    /// (65) of step `j` with `z1(j)`, the controls `lag` steps old at the plant: the input that
+    /// produced `z1(j)` through the `n` steps of relative degree is `u(m)`, `m = j - n - lag`, so
+    /// `-gamma_a PhiA(m) (z1(j) + J(m))` is added to the weights of residue `m mod n`, those that
+    /// computed `u(m)` (with `lag = 0`: `PhiA(j-n)`, residue `j mod n`, before step `j` the
+    /// weights `Wa(j-n)`, and this is step 1); nothing if `PhiA(m)` is not kept. `delay` is the
+    /// loop's delay from `z1(j)` to the plant's input (0 on time, or without a bound): above 0
+    /// the rate is `min(gamma_a, K(delay) / |PhiA(m)|^2)` ([`delayed_gain`]).
+    fn action_update(&mut self, j: u64, z1: f64, lag: u64, delay: u64) {
+        let Some(m) = j.checked_sub(self.n() as u64 + lag) else { return };
+        let Some(h) = self.kept(m) else { return };
+        let gamma_a = self.scenario.action.gamma_a;
+        let rate = if delay == 0 {
+            gamma_a
+        } else {
+            gamma_a.min(delayed_gain(delay) / self.phi_a[h].norm_squared())
         };
-        let scale = self.scenario.action.gamma_a * (z1 + self.j_at[h]);
-        let r = self.slot(j);
+        let scale = rate * (z1 + self.j_at[h]);
+        let r = self.slot(m);
         for (w, p) in self.wa[r].as_mut_slice().iter_mut().zip(self.phi_a[h].as_slice()) {
             *w -= p * scale;
         }
@@ -152,7 +203,7 @@ impl Controller {
     /// pattern step 1 is part of [`Controller::act`]: this only returns `w(k)`.)
     pub fn prepare(&mut self, k: u64, z1: f64) -> f64 {
         if self.pattern == Pattern::Centralized && self.fired[self.slot(k)] {
-            self.action_update(k, z1);
+            self.action_update(k, z1, 0, 0);
         }
         self.wa[self.slot(k)].norm_squared()
     }
@@ -165,10 +216,56 @@ impl Controller {
         if self.held_k.is_some_and(|h| e.k <= h) {
             return Receipt::Stale;
         }
-        self.action_update(e.k, e.chi[0]);
+        // With a bound: the controls' lag at the plant, and the newest measurement the event
+        // brings (of step j - age: under an output delay z1(j) itself is a prediction).
+        let (lag, measured) = match (&e.model, self.bound) {
+            (Some(m), b) if b > 0 => (m.lag.min(b), e.k.checked_sub(m.age).map(|j| (j, m.z1))),
+            _ => (0, Some((e.k, e.chi[0]))),
+        };
+        // A delayed update's rate is capped by the loop's delay from the measurement to the
+        // plant's input, k - j + lag ([`delayed_gain`]).
+        if let Some((j, z1)) = measured {
+            let delay = if self.bound > 0 { k - j + lag } else { 0 };
+            self.action_update(j, z1, lag, delay);
+        }
         self.held.clone_from(e);
         self.held_k = Some(e.k);
+        self.lag = lag;
+        self.predict(k);
         if e.k == k { Receipt::Fresh } else { Receipt::Late }
+    }
+
+    /// The held event of step `j`, taken at `k`, carried to `t = k + lag`, the step at which
+    /// `u(k)` reaches the plant: the observer's (10), (13) from `xhat(j)` and `Theta(j)`, with
+    /// `y(j) = z1(j) + yd(j)` at step `j` and without outputs after it (the prediction `xhat1`
+    /// standing in, as the observer does for an output it has not got), the plant's input at
+    /// step `i` being `u(i - lag)` (0 before the first). The window `chi(j)` stays the measured
+    /// one. False, and the event held as it came, when `t = j` (on time, controls current), when
+    /// `k - j > D`, or without a model.
+    fn predict(&mut self, k: u64) -> bool {
+        let j = self.held.k;
+        let (Some(model), Some(p)) = (&self.held.model, &mut self.predictor) else { return false };
+        let late = k - j;
+        if late + self.lag == 0 || late > self.bound || !p.set(&self.held.xhat, &model.theta) {
+            return false;
+        }
+        let y = self.held.chi[0] + self.scenario.yd(j);
+        let depth = self.phi_a.len() as u64;
+        for i in j..k + self.lag {
+            let u = match i.checked_sub(self.lag) {
+                None => 0.0,
+                Some(s) => {
+                    let h = (s % depth) as usize;
+                    if self.at[h] != Some(s) {
+                        break;
+                    }
+                    self.u_at[h]
+                }
+            };
+            if i == j { p.step(y, u) } else { p.predict(u) }
+        }
+        self.held.xhat.copy_from_slice(p.estimate().as_slice());
+        true
     }
 
     /// Steps 1 to 5 at `k`, given the event of step `k` if one fired: under the networked pattern
@@ -206,17 +303,26 @@ impl Controller {
         let n = self.n();
         self.xi.clear();
         self.xi.extend_from_slice(&self.held.xhat);
-        self.xi.push(self.scenario.yd(k + n as u64));
+        self.xi.push(self.scenario.yd(k + self.lag + n as u64));
         let (r, h) = (self.slot(k), self.history(k));
         self.action.eval_into(&self.xi, self.phi_a[h].as_mut_slice());
         let u = self.wa[r].dot(&self.phi_a[h]);
         self.j_at[h] = j;
+        self.u_at[h] = u;
         self.at[h] = Some(k);
         self.fired[r] = event;
         self.j_prev = j;
         let w_next = self.wa[self.slot(k + 1)].norm_squared();
         Step { control: Control { k, u, w_next, ack: self.held_k }, j }
     }
+}
+
+/// The largest gain `K` for which the delayed integrator `x(k+1) = x(k) - K x(k-d)` is stable,
+/// `2 sin(pi / (2 (2d + 1)))` (2 at `d = 0`, 1 at `d = 1`, 0.618 at 2, 0.445 at 3): a delayed
+/// update (65) feeds `z1(j)` back into the control through `gamma_a |PhiA|^2` with the loop's
+/// delay `d`, and its rate is capped so that this gain stays below `K(d)` (`docs/DELAY.md`).
+fn delayed_gain(d: u64) -> f64 {
+    2.0 * (std::f64::consts::PI / (2.0 * (2.0 * d as f64 + 1.0))).sin()
 }
 
 /// `gamma^(N+1)`, the weight of `p(k)` in the critic's update (56), right for every horizon `N`
@@ -231,5 +337,7 @@ fn discount(gamma: f64, horizon: u32) -> f64 {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_delay;
 #[cfg(test)]
 mod tests_late;

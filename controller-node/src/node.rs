@@ -60,7 +60,12 @@ impl ControllerNode {
             proto::TriggerMode::Event => t.kmax.map(|m| m.max(t.min_interval.unwrap_or(0))),
         };
         Self {
-            controller: Controller::with_lateness(s, Pattern::Networked, lateness(s, &pace)),
+            controller: Controller::delay_tolerant(
+                s,
+                Pattern::Networked,
+                lateness(s, &pace),
+                s.link.bound(&pace),
+            ),
             steps: s.steps,
             pace,
             max_silence,
@@ -325,7 +330,7 @@ mod tests {
     }
 
     fn event(k: u64) -> Event {
-        Event { k, xhat: vec![0.1 * k as f64, 0.0], chi: vec![0.05, 0.0] }
+        Event { k, xhat: vec![0.1 * k as f64, 0.0], chi: vec![0.05, 0.0], model: None }
     }
 
     fn tick(k: u64, event: bool) -> Msg {

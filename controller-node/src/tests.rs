@@ -14,7 +14,7 @@ fn scenario() -> Scenario {
 }
 
 fn event(k: u64, xhat: [f64; 2], chi: [f64; 2]) -> Event {
-    Event { k, xhat: xhat.to_vec(), chi: chi.to_vec() }
+    Event { k, xhat: xhat.to_vec(), chi: chi.to_vec(), model: None }
 }
 
 fn close(a: f64, b: f64) {

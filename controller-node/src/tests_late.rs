@@ -10,7 +10,7 @@ fn scenario() -> Scenario {
 }
 
 fn event(k: u64, z1: f64) -> Event {
-    Event { k, xhat: vec![0.1 + 0.01 * k as f64, -0.2], chi: vec![z1, 0.3] }
+    Event { k, xhat: vec![0.1 + 0.01 * k as f64, -0.2], chi: vec![z1, 0.3], model: None }
 }
 
 /// Both controllers through steps `0..until` with the same events (at 0 and 1).
@@ -71,7 +71,7 @@ fn an_event_later_than_the_history_is_held_but_feeds_no_update() {
     let got = delayed.decide(5, true);
     // The same estimate on time at step 5, with z1 = -J(3): its update (65) is exactly zero, so
     // u(5) is the held xhat(4) under unchanged weights.
-    let as_if = Event { k: 5, xhat: e4.xhat.clone(), chi: vec![-j3, e4.chi[1]] };
+    let as_if = Event { k: 5, xhat: e4.xhat.clone(), chi: vec![-j3, e4.chi[1]], model: None };
     let want = reference.act(5, Some(&as_if));
     assert_eq!(got.control.u, want.control.u);
     assert_eq!(

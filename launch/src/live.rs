@@ -172,7 +172,7 @@ mod tests {
         assert_eq!(show(Channel::Output, &f, false), "k=3 y=0.25");
         assert_eq!(show(Channel::Output, &f, true), r#"{"k":3,"y":0.25}"#);
         assert!(show(Channel::Control, &f, false).starts_with("(a frame that does not decode"));
-        let e = proto::codec::encode(&proto::Event { k: 7, xhat: vec![0.5], chi: vec![1.0] });
+        let e = proto::codec::encode(&proto::Event { k: 7, xhat: vec![0.5], chi: vec![1.0], model: None });
         assert_eq!(show(Channel::Event, &e, false), "k=7 chi=[1.0] xhat=[0.5]", "the step first");
     }
 }

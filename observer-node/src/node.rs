@@ -23,6 +23,7 @@ use proto::report::{NodeReport, ObserverRow, Rows};
 use proto::{Channel, Control, Fault, Machine, Msg, NodeId, Pace, Scenario, Status, Tick, Time};
 
 use crate::Sensor;
+use crate::sensor::Late;
 
 /// The observer node.
 #[derive(Debug)]
@@ -46,7 +47,11 @@ pub struct ObserverNode {
     /// last outputs may never come: lost, or skipped by a plant woken late).
     ends_at: Option<Time>,
     w: f64,
-    y_prev: f64,
+    /// `y(k-1)` for the observer's step `k-1 -> k`, if it was measured (else the prediction
+    /// `xhat1(k-1)` stands in).
+    y_prev: Option<f64>,
+    /// How many steps late the newest control message came (the model's `lag`).
+    lag: u64,
     heard_plant: Time,
     heard_controller: Time,
     outbox: Outbox,
@@ -58,7 +63,7 @@ impl ObserverNode {
     pub fn new(s: &Scenario, pace: Pace) -> Self {
         let report = NodeReport::with_order(NodeId::Observer, s.n);
         Self {
-            sensor: Sensor::new(s),
+            sensor: Sensor::with_bound(s, s.link.bound(&pace)),
             scenario: s.clone(),
             pace,
             k: 0,
@@ -68,7 +73,8 @@ impl ObserverNode {
             output_at: 0,
             ends_at: None,
             w: s.initial_w(),
-            y_prev: 0.0,
+            y_prev: None,
+            lag: 0,
             heard_plant: 0,
             heard_controller: 0,
             outbox: Outbox::default(),
@@ -99,8 +105,9 @@ impl ObserverNode {
     fn on_output(&mut self, now: Time, k: u64, y: Option<f64>) {
         self.heard_plant = now;
         match self.pace.clock {
+            _ if k < self.k => self.late(k, y),
             Clock::Lockstep => {
-                if k < self.k || (k == self.k && self.output.is_some()) {
+                if k == self.k && self.output.is_some() {
                     return self.stale(Channel::Output);
                 }
                 if k > self.k || self.k == self.scenario.steps {
@@ -119,7 +126,7 @@ impl ObserverNode {
             // node that wakes late to a backlog steps once, on the newest output, and counts the
             // older ones stale instead of replaying them as if they were current.
             Clock::Realtime => {
-                if k < self.k || self.output.as_ref().is_some_and(|held| k <= held.0) {
+                if self.output.as_ref().is_some_and(|held| k <= held.0) {
                     return self.stale(Channel::Output);
                 }
                 if self.output.replace((k, y)).is_some() {
@@ -127,6 +134,17 @@ impl ObserverNode {
                 }
                 self.output_at = now;
             }
+        }
+    }
+
+    /// An output of a step already passed: replayed into the observer if it is within the
+    /// bound and was not measured ([`Sensor::late`]), else stale.
+    fn late(&mut self, j: u64, y: Option<f64>) {
+        let used = y.is_some_and(|y| self.sensor.late(j, y, self.k, &mut self.y_prev) != Late::Stale);
+        if used {
+            self.report.late_outputs += 1;
+        } else {
+            self.stale(Channel::Output);
         }
     }
 
@@ -162,6 +180,10 @@ impl ObserverNode {
             self.sensor.acknowledge(c.ack);
         }
         let newer = |held: &Option<Control>| held.as_ref().is_none_or(|h| h.k < k);
+        if c.is_some() && newer(&self.control) {
+            // Step k (k > 0) steps with the control of k - 1: a message of an older step is late.
+            self.lag = self.k.min(self.scenario.steps).saturating_sub(1).saturating_sub(k);
+        }
         match self.pace.clock {
             Clock::Lockstep => {
                 // Step k (k > 0) needs the control channel's step k - 1; after the last, K - 1.
@@ -217,15 +239,21 @@ impl ObserverNode {
         if k > 0 {
             let (u, w) = self.control.as_ref().map_or((0.0, self.w), |c| (c.u, c.w_next));
             self.w = w;
-            self.sensor.learn(self.y_prev, u);
+            self.sensor.learn_at(k - 1, self.y_prev, u);
             self.control_pending = false;
         }
         let y = measured.unwrap_or_else(|| self.sensor.estimate()[0]);
         let z1 = self.sensor.measure(k, y);
+        if measured.is_some() {
+            self.sensor.measured(k, z1);
+        }
         let fired = match self.sensor.decide(k, self.w) {
             Some(e) => {
                 let mut sent = self.outbox.event();
                 sent.clone_from(e);
+                if let Some(m) = &mut sent.model {
+                    m.lag = self.lag;
+                }
                 self.outbox.push(Msg::Event(sent));
                 true
             }
@@ -240,7 +268,7 @@ impl ObserverNode {
             let values = xhat.iter().copied().chain(self.sensor.observer_norms());
             rows.push(ObserverRow { k, yd: self.scenario.yd(k), z1, event: fired }, values);
         }
-        self.y_prev = y;
+        self.y_prev = measured;
         self.k += 1;
         self.report.steps = self.k;
         if let Some((signal, value)) = diverged {

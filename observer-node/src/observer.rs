@@ -4,6 +4,20 @@ use honn::Basis;
 use nalgebra::DVector;
 use proto::scenario::ObserverConfig;
 
+/// A saved `xhat(k)` and `Theta(k)` ([`Observer::save`]), for a replay from step `k`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Snapshot {
+    xhat: Vec<f64>,
+    theta: Vec<f64>,
+}
+
+impl Snapshot {
+    /// `xhat_1(k)` as saved.
+    pub fn xhat1(&self) -> f64 {
+        self.xhat[0]
+    }
+}
+
 /// `xhat(k)` and the weights `Theta_1 .. Theta_n`.
 #[derive(Debug, Clone)]
 pub struct Observer {
@@ -47,9 +61,59 @@ impl Observer {
         &self.xhat
     }
 
+    /// `Theta_1 .. Theta_n` concatenated into `out` (cleared first): what an event carries with
+    /// a delay bound ([`proto::Model`]).
+    pub fn weights_into(&self, out: &mut Vec<f64>) {
+        out.clear();
+        for t in &self.theta {
+            out.extend_from_slice(t.as_slice());
+        }
+    }
+
+    /// The number of weights, `sum l_oi`.
+    pub fn weight_count(&self) -> usize {
+        self.theta.iter().map(|t| t.len()).sum()
+    }
+
+    /// Puts the observer at `xhat` with the weights `theta` (concatenated, as
+    /// [`Observer::weights_into`] gives them): the controller's copy of the observer's model at
+    /// an event. False, and nothing changed, if the lengths are not this observer's.
+    pub fn set(&mut self, xhat: &[f64], theta: &[f64]) -> bool {
+        if xhat.len() != self.xhat.len() || theta.len() != self.weight_count() {
+            return false;
+        }
+        self.xhat.copy_from_slice(xhat);
+        let mut rest = theta;
+        for t in &mut self.theta {
+            let (mine, tail) = rest.split_at(t.len());
+            t.copy_from_slice(mine);
+            rest = tail;
+        }
+        true
+    }
+
+    /// Saves `xhat(k)` and `Theta(k)` into `into` (its buffers reused).
+    pub fn save(&self, into: &mut Snapshot) {
+        into.xhat.clear();
+        into.xhat.extend_from_slice(self.xhat.as_slice());
+        self.weights_into(&mut into.theta);
+    }
+
+    /// Back to what [`Observer::save`] saved.
+    pub fn restore(&mut self, from: &Snapshot) {
+        let restored = self.set(&from.xhat, &from.theta);
+        debug_assert!(restored, "a snapshot of this observer");
+    }
+
     /// `|Theta_i|` for each `i`.
     pub fn weight_norms(&self) -> impl Iterator<Item = f64> + '_ {
         self.theta.iter().map(|t| t.norm())
+    }
+
+    /// One step without `y(k)`: (10), (13) with `e(k) = 0` (the prediction `xhat1(k)` stands in
+    /// for `y(k)`), so no correction, and the weights only leak.
+    pub fn predict(&mut self, u: f64) {
+        self.step(self.xhat[0], u);
     }
 
     /// One step with `y(k)` and `u(k)`: `xhat(k+1)` by (10) with `Theta(k)`, then `Theta(k+1)`

@@ -8,7 +8,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::medium::{Go, Grant, Request, Slot};
-use crate::message::{Channel, Control, Event, Gap, Msg, Output, Start, Tick};
+use crate::message::{Channel, Control, Event, Gap, Model, Msg, Output, Start, Tick};
 
 /// The frame header's magic bytes.
 pub const MAGIC: [u8; 2] = *b"EC";
@@ -24,8 +24,8 @@ fn config() -> impl bincode::config::Config {
     bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<MAX_FRAME>()
 }
 
-/// A message type with its kind byte and its checks against `n`.
-pub trait Message: Serialize + DeserializeOwned {
+/// A message type with its kind byte, its payload's parser and its checks against `n`.
+pub trait Message: Serialize + Sized {
     /// The frame's kind byte.
     const KIND: u8;
     /// For error messages.
@@ -34,6 +34,13 @@ pub trait Message: Serialize + DeserializeOwned {
     fn check(&self, _n: usize) -> Result<(), String> {
         Ok(())
     }
+    /// The message a payload holds and the bytes it took (bincode 2, [`config`]).
+    fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String>;
+}
+
+/// A payload in bincode 2: the message and the bytes it took.
+fn bincode_payload<M: DeserializeOwned>(payload: &[u8]) -> Result<(M, usize), String> {
+    bincode::serde::decode_from_slice(payload, config()).map_err(|e| e.to_string())
 }
 
 /// `impl Message` for types without checks: `Type = kind byte, name;`.
@@ -42,6 +49,9 @@ macro_rules! messages {
         $(impl Message for $t {
             const KIND: u8 = $kind;
             const NAME: &'static str = $name;
+            fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
+                bincode_payload(payload)
+            }
         })+
     };
 }
@@ -71,6 +81,11 @@ impl Message for Event {
         }
         Ok(())
     }
+    fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
+        let mut e = Event::default();
+        read_event(payload, &mut e)?;
+        Ok((e, payload.len()))
+    }
 }
 
 impl Message for Start {
@@ -81,6 +96,9 @@ impl Message for Start {
             return Err("period is 0".into());
         }
         Ok(())
+    }
+    fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
+        bincode_payload(payload)
     }
 }
 
@@ -179,29 +197,56 @@ pub fn decode<M: Message>(frame: &[u8], n: usize) -> Result<M, DecodeError> {
 }
 
 /// Decodes an event frame into `e` as [`decode`] does (the same checks, the same message), but
-/// into `e`'s vectors: no allocation once they have the capacity. The payload is bincode's
-/// fixed-int little-endian layout of [`Event`]: `k` (u64), then each vector as its length (u64)
-/// and its values (f64).
+/// into `e`'s vectors: no allocation once they have the capacity.
 pub fn decode_event_into(frame: &[u8], n: usize, e: &mut Event) -> Result<(), DecodeError> {
-    let mut payload = payload::<Event>(frame)?;
-    let fail = |reason: &str| DecodeError::Payload { what: Event::NAME, reason: reason.into() };
-    let mut word = || -> Result<[u8; 8], DecodeError> {
-        let (w, rest) = payload.split_first_chunk::<8>().ok_or_else(|| fail("unexpected end"))?;
-        payload = rest;
-        Ok(*w)
-    };
-    e.k = u64::from_le_bytes(word()?);
-    for v in [&mut e.xhat, &mut e.chi] {
-        let len = u64::from_le_bytes(word()?);
+    read_event(payload::<Event>(frame)?, e)
+        .map_err(|reason| DecodeError::Payload { what: Event::NAME, reason })?;
+    e.check(n).map_err(|reason| DecodeError::Check { what: Event::NAME, reason })
+}
+
+/// An event's payload, the whole of it, into `e`: bincode's fixed-int little-endian layout of
+/// [`Event`]: `k` (u64), then each vector as its length (u64) and its values (f64); then, only
+/// if the event has a [`Model`], its `theta` (likewise), `lag` and `age` (u64) and `z1` (f64).
+fn read_event(payload: &[u8], e: &mut Event) -> Result<(), String> {
+    let mut r = Words(payload);
+    e.k = r.word()?;
+    r.vector(&mut e.xhat)?;
+    r.vector(&mut e.chi)?;
+    // A model takes 32 bytes at least (an empty theta, lag, age, z1); fewer are trailing bytes.
+    if r.0.len() >= 32 {
+        let model = e.model.get_or_insert_with(Model::default);
+        r.vector(&mut model.theta)?;
+        model.lag = r.word()?;
+        model.age = r.word()?;
+        model.z1 = f64::from_bits(r.word()?);
+    } else {
+        e.model = None;
+    }
+    match r.0.len() {
+        0 => Ok(()),
+        extra => Err(format!("{extra} trailing bytes")),
+    }
+}
+
+/// A payload read 8 bytes at a time.
+struct Words<'a>(&'a [u8]);
+
+impl Words<'_> {
+    fn word(&mut self) -> Result<u64, String> {
+        let (w, rest) = self.0.split_first_chunk::<8>().ok_or("unexpected end")?;
+        self.0 = rest;
+        Ok(u64::from_le_bytes(*w))
+    }
+
+    /// A vector: its length, then its values, into `v` (its capacity reused).
+    fn vector(&mut self, v: &mut Vec<f64>) -> Result<(), String> {
+        let len = self.word()?;
         v.clear();
         for _ in 0..len {
-            v.push(f64::from_le_bytes(word()?));
+            v.push(f64::from_bits(self.word()?));
         }
+        Ok(())
     }
-    if !payload.is_empty() {
-        return Err(fail(&format!("{} trailing bytes", payload.len())));
-    }
-    e.check(n).map_err(|reason| DecodeError::Check { what: Event::NAME, reason })
 }
 
 /// A frame's payload, once its header is checked for a message of type `M`.
@@ -230,8 +275,8 @@ fn payload<M: Message>(frame: &[u8]) -> Result<&[u8], DecodeError> {
 /// Decodes one frame of type `M`, without the checks against `n`.
 fn parse<M: Message>(frame: &[u8]) -> Result<M, DecodeError> {
     let payload = payload::<M>(frame)?;
-    let (m, used): (M, usize) = bincode::serde::decode_from_slice(payload, config())
-        .map_err(|e| DecodeError::Payload { what: M::NAME, reason: e.to_string() })?;
+    let (m, used) =
+        M::parse_payload(payload).map_err(|reason| DecodeError::Payload { what: M::NAME, reason })?;
     if used != payload.len() {
         return Err(DecodeError::Payload {
             what: M::NAME,
@@ -247,7 +292,7 @@ mod tests {
     use proptest::prelude::*;
 
     fn event() -> Event {
-        Event { k: 7, xhat: vec![0.25, -1.5], chi: vec![1e-300, f64::MIN_POSITIVE] }
+        Event { k: 7, xhat: vec![0.25, -1.5], chi: vec![1e-300, f64::MIN_POSITIVE], model: None }
     }
 
     #[test]
@@ -346,7 +391,7 @@ mod tests {
         let k = 0x0102_0304_0506_0708;
         let frames = [
             encode(&Output { k, y: 1.0 }),
-            encode(&Event { k, xhat: vec![0.0; 2], chi: vec![0.0; 2] }),
+            encode(&Event { k, xhat: vec![0.0; 2], chi: vec![0.0; 2], model: None }),
             encode(&Control { k, u: 1.0, w_next: 2.0, ack: None }),
             encode(&Tick { k, events: 1 }),
             encode(&Gap { k }),
@@ -362,7 +407,7 @@ mod tests {
         let f = encode(&event());
         assert!(matches!(decode::<Event>(&f, 3), Err(DecodeError::Check { what: "event", .. })));
         assert_eq!(decode_msg_any(Channel::Event, &f), Ok(Msg::Event(event())), "without n, xhat gives it");
-        let odd = encode(&Event { k: 1, xhat: vec![0.0; 2], chi: vec![0.0; 3] });
+        let odd = encode(&Event { k: 1, xhat: vec![0.0; 2], chi: vec![0.0; 3], model: None });
         assert!(matches!(decode_msg_any(Channel::Event, &odd), Err(DecodeError::Check { .. })));
     }
 
@@ -377,7 +422,7 @@ mod tests {
 
     /// [`decode_event_into`] against [`decode`]: the same event, or both refuse.
     fn same_as_decode(frame: &[u8], n: usize) -> Result<(), TestCaseError> {
-        let mut into = Event { k: 99, xhat: vec![5.0; 7], chi: vec![] };
+        let mut into = Event { k: 99, xhat: vec![5.0; 7], chi: vec![], model: None };
         match (decode::<Event>(frame, n), decode_event_into(frame, n, &mut into)) {
             (Ok(e), Ok(())) => prop_assert_eq!(encode(&e), encode(&into), "bit for bit"),
             (Err(_), Err(_)) => {}
@@ -388,7 +433,7 @@ mod tests {
 
     #[test]
     fn an_event_decodes_into_a_used_one_as_decode_gives_it() {
-        let mut e = Event { k: 1, xhat: vec![9.0; 5], chi: vec![8.0] };
+        let mut e = Event { k: 1, xhat: vec![9.0; 5], chi: vec![8.0], model: None };
         decode_event_into(&encode(&event()), 2, &mut e).unwrap();
         assert_eq!(e, event());
         let mut f = encode(&event());
@@ -402,14 +447,48 @@ mod tests {
         assert!(matches!(decode_event_into(&encode(&event()), 3, &mut e), Err(DecodeError::Check { .. })));
     }
 
+    #[test]
+    fn an_event_without_a_model_is_the_frame_it_always_was_and_one_with_a_model_round_trips() {
+        // n = 2: header 8, k 8, two vectors of 8 + 16: 64 bytes, as before models existed.
+        let plain = encode(&event());
+        assert_eq!(plain.len(), 64);
+        let mut with = event();
+        with.model = Some(Model { theta: vec![0.5, -0.25, 1e-300], lag: 3, age: 2, z1: -0.0 });
+        let f = encode(&with);
+        assert_eq!(f.len(), 64 + 8 + 24 + 24);
+        assert_eq!(&f[HEADER..64], &plain[HEADER..64], "the model follows the event's fields");
+        assert_eq!(decode::<Event>(&f, 2).unwrap(), with);
+        assert_eq!(decode_msg(Channel::Event, &f, 2).unwrap(), Msg::Event(with.clone()));
+        let mut into = event();
+        decode_event_into(&f, 2, &mut into).unwrap();
+        assert_eq!(into, with);
+        decode_event_into(&plain, 2, &mut into).unwrap();
+        assert_eq!(into, event(), "a model held from before is dropped");
+        let empty = Event { model: Some(Model::default()), ..event() };
+        assert_eq!(decode::<Event>(&encode(&empty), 2).unwrap(), empty);
+    }
+
     proptest! {
+        #[test]
+        fn decoding_into_an_event_agrees_with_decode_with_a_model_too(
+            cut in 0usize..64, flip in 0usize..128, bit in 0u8..8,
+            theta in proptest::collection::vec(-1e9f64..1e9, 0..6), lag in any::<u64>(), z1 in any::<f64>(),
+        ) {
+            let mut f = encode(&Event { model: Some(Model { theta, lag, age: lag / 3, z1 }), ..event() });
+            same_as_decode(&f, 2)?;
+            let i = flip % f.len();
+            f[i] ^= 1 << bit;
+            f.truncate(f.len() - cut.min(f.len()));
+            same_as_decode(&f, 2)?;
+        }
+
         #[test]
         fn decoding_into_an_event_agrees_with_decode(
             cut in 0usize..64, flip in 0usize..64, bit in 0u8..8, n in 1usize..4,
             xhat in proptest::collection::vec(-1e9f64..1e9, 0..4),
             chi in proptest::collection::vec(-1e9f64..1e9, 0..4),
         ) {
-            let mut f = encode(&Event { k: 3, xhat, chi });
+            let mut f = encode(&Event { k: 3, xhat, chi, model: None });
             same_as_decode(&f, n)?;
             let i = flip % f.len();
             f[i] ^= 1 << bit;

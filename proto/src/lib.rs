@@ -16,6 +16,6 @@ pub mod topology;
 
 pub use clock::Clock;
 pub use machine::{Fault, Machine, Pace, Status, Time};
-pub use message::{Control, Event, Gap, Msg, Output, Start, Tick};
+pub use message::{Control, Event, Gap, Model, Msg, Output, Start, Tick};
 pub use scenario::{Override, Pattern, Scenario, ScenarioError, TriggerMode};
 pub use topology::{Channel, ChannelKind, Link, MediumChannel, NodeId};

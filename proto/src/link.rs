@@ -14,10 +14,14 @@
 //! [link.control]
 //! delay_ms = 3.5                                # real time only
 //! ```
+//!
+//! `bound` is not the network's but the loop's: the largest delay, in steps, that the observer
+//! and the controller compensate (`docs/DELAY.md`); by default the largest delay of the model.
 
 use serde::{Deserialize, Serialize};
 
 use crate::clock::Clock;
+use crate::machine::Pace;
 use crate::topology::Channel;
 
 /// The largest `delay`, in steps: a sender holds up to this many frames per channel, and the
@@ -26,6 +30,10 @@ pub const MAX_DELAY: u64 = 1000;
 
 /// The largest `delay_ms`: one minute.
 pub const MAX_DELAY_MS: f64 = 60_000.0;
+
+/// The largest `bound`, in steps: the observer keeps that many past steps (its state, output and
+/// control), the controller twice that many (its regressors, costs and controls).
+pub const MAX_BOUND: u64 = MAX_DELAY;
 
 /// `[link]`: the seed and each data channel's model.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -45,6 +53,12 @@ pub struct LinkConfig {
     /// Controller to plant and observer, `u(k)` (one draw per frame: both get it or neither).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub control: Option<ChannelLink>,
+    /// `D`, the largest delay in steps the loop compensates (`docs/DELAY.md`): a late output is
+    /// replayed into the observer, a late event predicted to the step it is used at, a late
+    /// datum learned at its own step, up to `D` steps late. Absent, the largest delay the
+    /// channels are given ([`LinkConfig::bound`]); `0` is the paper's scheme.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound: Option<u64>,
 }
 
 /// One channel's loss and delay.
@@ -118,6 +132,27 @@ impl LinkConfig {
             .filter_map(|c| self.channel(c).map(|l| (c, l)))
     }
 
+    /// `D` under `pace`: `bound` if given, else the largest delay of any channel in steps, and in
+    /// real time (`delay` periods plus `delay_ms`, rounded up to periods) 2 more for the
+    /// transport's own latency, if any channel is delayed at all; 0 without a delay.
+    pub fn bound(&self, pace: &Pace) -> u64 {
+        if let Some(b) = self.bound {
+            return b;
+        }
+        let steps = |l: &ChannelLink| match pace.clock {
+            Clock::Lockstep => l.delay,
+            Clock::Realtime => {
+                let ms = (l.delay_ms * 1e6 / pace.period.max(1) as f64).ceil() as u64;
+                l.delay.saturating_add(ms)
+            }
+        };
+        let most = self.channels().map(|(_, l)| steps(l)).max().unwrap_or(0);
+        match pace.clock {
+            Clock::Realtime if most > 0 => (most + 2).min(MAX_BOUND),
+            _ => most,
+        }
+    }
+
     /// Checks what depends on the clock, which a scenario does not know: `delay_ms` is a real-time
     /// delay and is refused in lock-step. The error is `(key, reason)`.
     pub fn check_clock(&self, clock: Clock) -> Result<(), (String, String)> {
@@ -165,7 +200,25 @@ pub fn validate(link: &LinkConfig) -> Result<(), (String, String)> {
             ));
         }
     }
-    Ok(())
+    let Some(bound) = link.bound else { return Ok(()) };
+    if bound > MAX_BOUND {
+        return Err((
+            "link.bound".into(),
+            format!(
+                "must be in [0, {MAX_BOUND}] steps (the observer keeps that many past steps, the controller twice that many), got {bound}"
+            ),
+        ));
+    }
+    match link.channels().find(|(_, l)| l.delay > bound) {
+        Some((c, l)) => Err((
+            format!("link.{c}.delay"),
+            format!(
+                "{} steps is beyond link.bound = {bound}, the largest delay the loop compensates (raise link.bound, or leave it out: it defaults to the largest delay)",
+                l.delay
+            ),
+        )),
+        None => Ok(()),
+    }
 }
 
 /// A seed as TOML holds it: an integer up to `i64::MAX`, a string of digits above (a binary

@@ -12,25 +12,69 @@ pub struct Output {
 }
 
 /// The event message `(k, xhat(k), chi(k))`, observer to controller, sent only at events.
-#[derive(Debug, Default, PartialEq, Serialize, Deserialize)]
+///
+/// With a delay bound (`link.bound > 0`, `docs/DELAY.md`) it also carries the observer's
+/// [`Model`] of step `k`, from which the controller predicts the estimate to the step it uses it
+/// at; without one, `model` is `None` and the frame is byte for byte the event without it
+/// (`crate::codec`).
+#[derive(Debug, Default, PartialEq)]
 pub struct Event {
     pub k: u64,
     /// `xhat(k)`, `n` values.
     pub xhat: Vec<f64>,
     /// `chi(k) = [z1(k), .., z1(k-n+1)]`, `n` values.
     pub chi: Vec<f64>,
+    /// The observer's model at `k`, with a delay bound only.
+    pub model: Option<Model>,
+}
+
+/// What the controller needs to run the observer's model (10) forward from an event of step
+/// `k`, and to learn from what was measured: the weights `Theta_1(k) .. Theta_n(k)`
+/// (concatenated, `observer.neurons[i]` values each); `lag`, how many steps late the newest
+/// control message reached the observer (the controls the plant applies are that much older);
+/// `age`, how many steps old the newest output the observer has measured is (`k - age` its
+/// step; more than `k` if none), and `z1`, its tracking error `y - yd`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Model {
+    pub theta: Vec<f64>,
+    pub lag: u64,
+    pub age: u64,
+    pub z1: f64,
+}
+
+/// Serialized as the struct of its fields, `model` only when present: bincode writes a struct's
+/// fields one after the other, so an event without a model is the frame it always was.
+impl Serialize for Event {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut st = s.serialize_struct("Event", 3 + usize::from(self.model.is_some()))?;
+        st.serialize_field("k", &self.k)?;
+        st.serialize_field("xhat", &self.xhat)?;
+        st.serialize_field("chi", &self.chi)?;
+        if let Some(m) = &self.model {
+            st.serialize_field("model", m)?;
+        }
+        st.end()
+    }
 }
 
 /// `clone_from` reuses the vectors' buffers (the derived one would allocate new ones).
 impl Clone for Event {
     fn clone(&self) -> Self {
-        Self { k: self.k, xhat: self.xhat.clone(), chi: self.chi.clone() }
+        Self { k: self.k, xhat: self.xhat.clone(), chi: self.chi.clone(), model: self.model.clone() }
     }
 
     fn clone_from(&mut self, source: &Self) {
         self.k = source.k;
         self.xhat.clone_from(&source.xhat);
         self.chi.clone_from(&source.chi);
+        match (&mut self.model, &source.model) {
+            (Some(m), Some(from)) => {
+                m.theta.clone_from(&from.theta);
+                (m.lag, m.age, m.z1) = (from.lag, from.age, from.z1);
+            }
+            (m, from) => m.clone_from(from),
+        }
     }
 }
 

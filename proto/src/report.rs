@@ -192,6 +192,10 @@ pub struct NodeReport {
     /// Controller: events taken at a step after their own (real time: arrived after the instant
     /// of their step; lock-step: held back by the link's delay).
     pub late_events: u64,
+    /// Observer, with a delay bound: outputs that came after their step and were used
+    /// (replayed into the observer, `docs/DELAY.md`); those of no use are `stale`.
+    #[serde(default)]
+    pub late_outputs: u64,
     /// Real time: steps this node missed, woken too late for them (a pause, a stop), and skipped
     /// rather than replayed as if they were current.
     pub skipped_steps: u64,
@@ -257,6 +261,7 @@ impl NodeReport {
             delayed: BTreeMap::new(),
             gaps: BTreeMap::new(),
             late_events: 0,
+            late_outputs: 0,
             skipped_steps: 0,
             deadline_misses: 0,
             lateness_ns: Vec::new(),

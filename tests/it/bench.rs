@@ -32,7 +32,7 @@ fn the_pong_peer_echoes_every_frame_byte_identical_and_stops_on_stop() {
                 encode(&Output { k: 3, y: -0.125 }),
                 encode(&Tick { k: u64::MAX, events: 1 }),
                 encode(&Control { k: 9, u: f64::MIN_POSITIVE, w_next: 1e300, ack: Some(u64::MAX) }),
-                encode(&Event { k: 1, xhat: vec![0.5, -1.5], chi: vec![1e-9, 2.0] }),
+                encode(&Event { k: 1, xhat: vec![0.5, -1.5], chi: vec![1e-9, 2.0], model: None }),
                 vec![0xff; 4000],
             ];
             for f in &frames {

@@ -89,8 +89,13 @@ fn link_counts_match_the_events_and_the_steps_and_savings_compare_two_real_runs(
     assert!(events > 1 && events < 700);
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     assert_eq!(j["events"].as_u64(), Some(events));
-    let frame =
-        proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
+    let frame = proto::codec::encode(&proto::Event {
+        k: 0,
+        xhat: vec![0.0; 2],
+        chi: vec![0.0; 2],
+        model: None,
+    })
+    .len() as u64;
     // One event frame per event and nothing else on the observer -> controller link.
     assert_eq!(link(&j["links"], "observer", "controller"), (events, events * frame, events));
     assert_eq!(link(&j["links"], "plant", "observer").0, 700);
@@ -125,8 +130,13 @@ fn real_time_carries_nothing_but_events_from_observer_to_controller() {
     // Every event frame reached the controller, but one of the last step may land after the
     // controller's run has ended (at t0 + K T) on a loaded machine.
     assert!(received <= sent && sent - received <= 1, "{received} of {sent} event frames received");
-    let frame =
-        proto::codec::encode(&proto::Event { k: 0, xhat: vec![0.0; 2], chi: vec![0.0; 2] }).len() as u64;
+    let frame = proto::codec::encode(&proto::Event {
+        k: 0,
+        xhat: vec![0.0; 2],
+        chi: vec![0.0; 2],
+        model: None,
+    })
+    .len() as u64;
     assert_eq!(bytes, sent * frame, "nothing but event frames");
     // The trace leaves out the steps a node skipped (woken too late), and the events among them.
     let events = trace.iter().filter(|r| r.event).count() as u64;

@@ -46,7 +46,7 @@ pub fn frames(n: usize) -> Vec<(String, Vec<u8>)> {
         ),
         (
             format!("{} (n = {n})", Channel::Event.service()),
-            encode(&Event { k: 1, xhat: vec![0.1; n], chi: vec![0.2; n] }),
+            encode(&Event { k: 1, xhat: vec![0.1; n], chi: vec![0.2; n], model: None }),
         ),
     ]
 }

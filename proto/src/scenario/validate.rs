@@ -276,7 +276,35 @@ pub fn scenario(s: &Scenario) -> Check {
         );
     }
     crate::link::validate(&s.link)?;
+    model_fits(s)?;
     crate::medium::validate(&s.medium)
+}
+
+/// With a delay bound the event carries the observer's weights ([`crate::Model`]): the frame
+/// must hold them.
+fn model_fits(s: &Scenario) -> Check {
+    let delayed = s.link.bound.map_or_else(
+        || {
+            [&s.link.output, &s.link.event, &s.link.control]
+                .into_iter()
+                .flatten()
+                .any(|l| l.delay > 0 || l.delay_ms > 0.0)
+        },
+        |b| b > 0,
+    );
+    let weights: usize = s.observer.neurons.iter().sum();
+    // Header, k, two vectors of n, and the model: theta's length and values, lag, age, z1.
+    let bytes = crate::codec::HEADER + 8 + 2 * (8 + 8 * s.n) + 8 + 8 * weights + 24;
+    if delayed && bytes > crate::codec::MAX_FRAME {
+        return fail(
+            "link.bound",
+            format!(
+                "a delay bound makes every event carry the observer's {weights} weights: {bytes} bytes, more than a frame holds ({}); fewer observer.neurons, or no delay",
+                crate::codec::MAX_FRAME
+            ),
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -392,8 +420,12 @@ mod tests {
         let o: Vec<crate::Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
         let s = Scenario::load("paper", &o).unwrap();
         assert_eq!(s.n, MAX_ORDER);
-        let frame =
-            crate::codec::encode(&crate::Event { k: u64::MAX, xhat: vec![1.0; n], chi: vec![1.0; n] });
+        let frame = crate::codec::encode(&crate::Event {
+            k: u64::MAX,
+            xhat: vec![1.0; n],
+            chi: vec![1.0; n],
+            model: None,
+        });
         assert!(frame.len() <= crate::codec::MAX_FRAME, "{} > {}", frame.len(), crate::codec::MAX_FRAME);
         let mut sets = sets;
         sets[1] = format!("n={}", n + 1);

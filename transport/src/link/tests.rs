@@ -19,7 +19,7 @@ fn control(k: u64) -> Vec<u8> {
 }
 
 fn event(k: u64) -> Vec<u8> {
-    encode(&Event { k, xhat: vec![k as f64, 0.0], chi: vec![0.0; 2] })
+    encode(&Event { k, xhat: vec![k as f64, 0.0], chi: vec![0.0; 2], model: None })
 }
 
 fn tick(k: u64, events: u32) -> Vec<u8> {

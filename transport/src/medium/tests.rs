@@ -6,7 +6,7 @@ use super::*;
 use crate::memory::{Hub, Memory};
 
 fn event(k: u64) -> Vec<u8> {
-    encode(&Event { k, xhat: vec![k as f64, 0.0], chi: vec![0.0; 2] })
+    encode(&Event { k, xhat: vec![k as f64, 0.0], chi: vec![0.0; 2], model: None })
 }
 
 fn tick(k: u64, events: u32) -> Vec<u8> {
