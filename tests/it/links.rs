@@ -52,6 +52,20 @@ fn lockstep_run_equals_the_sim_bit_for_bit_under_loss_and_delay() {
             ],
         ),
         (
+            "delays",
+            "paper_watch",
+            vec![
+                "steps=600",
+                "link.seed=4",
+                "link.output.delay=2",
+                "link.event.delay=1",
+                "link.event.loss=0.1",
+                "link.control.delay=1",
+                "link.control.loss=0.05",
+                "link.bound=3",
+            ],
+        ),
+        (
             "late",
             "paper_kmax",
             vec![
@@ -170,6 +184,21 @@ fn bad_link_settings_exit_2_naming_the_key() {
         assert!(e.contains(&format!("`{key}`")) && e.contains(reason), "{cmd} {set}: {e}");
         assert!(!e.contains("panicked"), "{cmd} {set}: {e}");
     }
+    // A delay beyond the bound, a bound beyond memory, a bound whose events would not fit a frame.
+    for (sets, key, reason) in [
+        (vec!["link.output.delay=4", "link.bound=3"], "link.output.delay", "beyond link.bound = 3"),
+        (vec!["link.bound=1001"], "link.bound", "[0, 1000]"),
+        (vec!["link.bound=-1"], "link.bound", "u64"),
+        (vec!["link.event.delay=1", "observer.neurons=[300, 300]"], "link.bound", "more than a frame holds"),
+    ] {
+        for cmd in ["sim", "run"] {
+            let o = etcnet_output(&with_sets(vec![cmd], &sets));
+            let e = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{cmd} {sets:?}: {e}");
+            assert!(e.contains(&format!("`{key}`")) && e.contains(reason), "{cmd} {sets:?}: {e}");
+            assert!(!e.contains("panicked"), "{cmd} {sets:?}: {e}");
+        }
+    }
     // One node by hand: the same refusal before it opens anything.
     let o = etcnet_output(&["node", "plant", "--run-id", "badlink", "--set", "link.output.delay_ms=1"]);
     assert_eq!(o.status.code(), Some(2), "{}", both(&o));
@@ -188,6 +217,8 @@ fn link_sweep_shows_diverged_points_and_gives_the_same_figures_as_three_processe
             "paper_kmax".into(),
             "--scheme".into(),
             "watch=paper_watch".into(),
+            "--scheme".into(),
+            "fast=paper_watch,action.gamma_a=1.5".into(),
             "--set".into(),
             "steps=300".into(),
             "--out".into(),
@@ -209,8 +240,8 @@ fn link_sweep_shows_diverged_points_and_gives_the_same_figures_as_three_processe
     let (sim_csv, procs_csv) = (csv(&sim), csv(&procs));
     let (sim_lines, procs_lines): (Vec<&str>, Vec<&str>) =
         (sim_csv.lines().collect(), procs_csv.lines().collect());
-    // The header and 2 schemes x 2 delays, in both.
-    assert_eq!(sim_lines.len(), 5, "{sim_csv}");
+    // The header and 3 schemes x 2 delays, in both.
+    assert_eq!(sim_lines.len(), 7, "{sim_csv}");
     assert_eq!(procs_lines.len(), sim_lines.len(), "sim:\n{sim_csv}\nprocesses:\n{procs_csv}");
     for (s, p) in sim_lines.iter().zip(&procs_lines) {
         let (s, p): (Vec<&str>, Vec<&str>) = (s.split(',').collect(), p.split(',').collect());
@@ -221,13 +252,16 @@ fn link_sweep_shows_diverged_points_and_gives_the_same_figures_as_three_processe
     for ext in ["png", "svg"] {
         assert!(std::fs::metadata(sim.join(format!("{name}.{ext}"))).unwrap().len() > 1000);
     }
-    // paper_watch diverges under one step of delay: its row says so, and so does the table.
+    // paper_watch with a fast action network diverges without delay: its row says so, and so
+    // does the table; paper_watch itself tracks under one step of delay (docs/DELAY.md).
     let rows: Vec<Vec<String>> =
         csv(&sim).lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
+    let fast = rows.iter().find(|r| r[0] == "fast" && r[1] == "0").unwrap();
+    assert!(fast[7].starts_with("diverged at step"), "{fast:?}");
     let watch_late = rows.iter().find(|r| r[0] == "watch" && r[1] == "1").unwrap();
-    assert!(watch_late[7].starts_with("diverged at step"), "{watch_late:?}");
+    assert!(watch_late[7].is_empty() && watch_late[6].parse::<f64>().unwrap() < 0.01, "{watch_late:?}");
     let table = String::from_utf8_lossy(&a.stdout);
-    let line = table.lines().find(|l| l.starts_with("| 1 |")).unwrap();
+    let line = table.lines().find(|l| l.starts_with("| 0 |")).unwrap();
     assert!(line.contains("**diverged** at step"), "{table}");
     for (args, named) in [
         (vec!["link-sweep", "--axis", "trigger.mode=time,event"], "not a number"),
