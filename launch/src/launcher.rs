@@ -49,6 +49,8 @@ pub struct LaunchOptions {
     /// The run is a loop of a fleet whose medium arbitrates its events: its nodes begin at the
     /// fleet's go and the observer consults the fleet's arbiter (`etcnet node --medium`).
     pub medium: bool,
+    /// A watcher of the run (`etcnet run --live`): the nodes begin once it has attached.
+    pub watch: Option<Arc<dyn crate::watch::Watch>>,
 }
 
 /// What ties a loop to the rest of its fleet (`etcnet run --loops`, [`sim::fleet::processes`]).
@@ -225,6 +227,9 @@ fn spawn(
     if let Some(d) = &opts.record_dir {
         cmd.arg("--record-dir").arg(d);
     }
+    if opts.watch.is_some() {
+        cmd.arg("--go");
+    }
     cmd.spawn().with_context(|| format!("cannot start the {node} ({})", opts.program.display()))
 }
 
@@ -342,6 +347,11 @@ pub async fn launch_run(
         });
     }
     drop(tx);
+    // A watched run: the watcher attaches while the nodes wait for its go.
+    let mut attached = opts.watch.clone().map(|w| {
+        let (id, timeout) = (run_id.clone(), Duration::from_millis(opts.pace.peer_timeout_ms.max(10_000)));
+        tokio::task::spawn_blocking(move || w.attach(&id, timeout))
+    });
 
     let mut sigint = signal(SignalKind::interrupt())?;
     let mut sigterm = signal(SignalKind::terminate())?;
@@ -416,6 +426,14 @@ pub async fn launch_run(
                 signal_all(&pids, Signal::SIGTERM);
                 escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
             }
+            r = async { attached.as_mut().expect("guarded").await }, if attached.is_some() => {
+                attached = None;
+                if let Err(e) = r.map_err(anyhow::Error::from).and_then(|r| r) {
+                    stopped.get_or_insert_with(|| format!("could not be watched: {e:#}"));
+                    signal_all(&pids, Signal::SIGTERM);
+                    escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+                }
+            }
             _ = async { hurry.as_mut().expect("guarded").await }, if hurry.is_some() => {
                 signal_all(&pids, Signal::SIGTERM);
                 hurry = None;
@@ -442,6 +460,9 @@ pub async fn launch_run(
         f.ended[f.index].store(true, Ordering::Release);
         // A closed channel means the arbiter is gone too.
         let _ = f.released.clone().wait_for(|&released| released).await;
+    }
+    if let Some(w) = &opts.watch {
+        w.detach();
     }
     let cleanup = scope.cleanup();
     let leftovers = scope.leftovers();

@@ -18,6 +18,7 @@ pub mod reports;
 pub mod rt;
 pub mod stop;
 pub mod stream;
+pub mod watch;
 
 pub use launcher::{LaunchOptions, Launched, fresh_run_id, launch};
 pub use pace::PaceArgs;

@@ -166,6 +166,8 @@ pub struct NodeArgs {
     pub medium: bool,
     /// With `medium` over Zenoh: the fleet's arbiter's endpoint.
     pub medium_connect: Option<String>,
+    /// Begin at the go of a watcher of the run (`etcnet run --live`, iceoryx2 only).
+    pub go: bool,
     /// Record every frame this node sends and receives, and the shell's calls into its state
     /// machine, into DIR/<node>.rec (made if missing).
     pub record_dir: Option<PathBuf>,
@@ -278,6 +280,13 @@ impl NodeArgs {
     }
 }
 
+/// Where a node of a watched run waits for the watcher's go (`etcnet node --go`), on the run's
+/// own go channel, as a fleet loop's node waits for the fleet's.
+fn watcher_go(run_id: &str, node: NodeId) -> Result<MediumEnds, NodeError> {
+    let scope = RunScope::new(run_id)?;
+    Ok((Box::new(GoWait::open(&scope, &format!("{}-go", node.process()))?), None))
+}
+
 /// A fleet loop's node's ends of the medium: where it waits for the go, and (the observer's) its
 /// line to the arbiter.
 type MediumEnds = (Box<dyn GoReceiver>, Option<Box<dyn MediumLine>>);
@@ -369,6 +378,9 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
+    if args.go && args.transport != Backend::Iceoryx2 {
+        return Err(NodeError::Argument("--go is for --transport iceoryx2".into()));
+    }
     match (args.medium, args.transport, &args.medium_connect) {
         (true, Backend::Zenoh, None) => {
             return Err(NodeError::Argument(
@@ -403,7 +415,13 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
-    let medium = if args.medium { Some(args.medium_ends(node)?) } else { None };
+    let medium = if args.medium {
+        Some(args.medium_ends(node)?)
+    } else if args.go {
+        Some(watcher_go(&args.run_id, node)?)
+    } else {
+        None
+    };
     let medium_timeout = Duration::from_millis(args.pace.peer_timeout_ms);
     let result = match (node, medium) {
         (NodeId::Plant, Some((go, _))) => {
@@ -433,7 +451,10 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
                 report,
             )
         }
-        (NodeId::Observer, _) => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
+        (NodeId::Observer, Some((go, None))) => {
+            drive(ObserverNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report)
+        }
+        (NodeId::Observer, None) => drive(ObserverNode::new(s, pace), transport, s, r, args, report),
         (NodeId::Controller, Some((go, _))) => {
             drive(ControllerNode::new(s, pace), AfterGo::new(transport, go), s, r, args, report)
         }

@@ -124,8 +124,8 @@ impl TopicKind {
     }
 }
 
-/// The JSON Schema of a topic's messages.
-fn schema(kind: TopicKind) -> Value {
+/// The JSON Schema of a topic's messages (a live run's topics have the same: `live`).
+pub fn schema(kind: TopicKind) -> Value {
     let int = json!({"type": "integer"});
     let real = json!({"type": ["number", "null"], "description": "null if not finite"});
     let reals = json!({"type": "array", "items": real});

@@ -87,6 +87,7 @@ fn three_processes(
         record_dir: None,
         live: false,
         medium: false,
+        watch: None,
     };
     let launched = runtime.block_on(launch(&opts, &mut |_| {}))?;
     let reports = launched.reports();

@@ -20,6 +20,7 @@ pub mod scenario;
 pub mod sim;
 pub mod sweep;
 pub mod topic;
+pub mod view;
 
 #[derive(Parser)]
 #[command(
@@ -70,6 +71,9 @@ enum Command {
     Merge(record::MergeArgs),
     /// Make a certificate authority and each node's certificate, for mutual TLS over Zenoh.
     Certs(certs::CertsArgs),
+    /// A recording on a page of its own (play, pause, seek), or a run started elsewhere, attached
+    /// read-only and served live (Foxglove WebSocket protocol and the page; docs/LIVE.md).
+    View(view::ViewArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -90,6 +94,7 @@ pub fn main() -> ExitCode {
         Some(Command::Merge(args)) => record::merge(args),
         Some(Command::LinkSweep(args)) => link_sweep::main(args),
         Some(Command::Certs(args)) => certs::main(args),
+        Some(Command::View(args)) => view::main(args),
         Some(Command::Fleet(args)) => fleet::fleet(args),
         Some(Command::FleetSweep(args)) => fleet::fleet_sweep(args),
     };

@@ -60,6 +60,10 @@ struct NodeFlags {
     /// With --medium over Zenoh: the fleet's arbiter's endpoint, e.g. tcp/10.78.0.254:7447.
     #[arg(long, value_name = "ENDPOINT", value_parser = check_endpoint, requires = "medium")]
     medium_connect: Option<String>,
+    /// Begin at the go of a watcher of the run (`etcnet run --live`), iceoryx2 only: the
+    /// watcher attaches to every channel first, so that it sees the first frame.
+    #[arg(long, conflicts_with = "medium")]
+    go: bool,
     /// Record every frame this node sends and receives, and the shell's calls into its state
     /// machine, into DIR/<node>.rec (what `etcnet run --record` merges into MCAP). Made, with
     /// its parents, if missing.
@@ -112,6 +116,7 @@ impl From<NodeFlags> for NodeArgs {
             progress_every: f.progress_every,
             medium: f.medium,
             medium_connect: f.medium_connect,
+            go: f.go,
             record_dir: f.record_dir,
         }
     }

@@ -54,6 +54,8 @@ pub struct RunArgs {
     tls: bool,
     #[command(flatten)]
     out: OutputArgs,
+    #[command(flatten)]
+    live: crate::cli::view::LiveFlags,
     /// Run this many loops, three processes each, whose event links share the scenario's
     /// [medium] (frames per step in lock-step, per second in real time; iceoryx2, or zenoh in
     /// lock-step, with --hosts netns the loops share the three hosts; the arbiter runs in this
@@ -156,6 +158,9 @@ fn failure(l: &Launched, scenario: &Scenario, clock: Clock) -> Option<String> {
 pub fn run(args: RunArgs) -> Result<(), Failure> {
     init_logging();
     if let Some(loops) = args.loops {
+        if args.live.live.is_some() {
+            return Err(Failure::input(anyhow!("--live watches one loop: leave out --loops")));
+        }
         return fleet::run(&args, loops);
     }
     let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
@@ -164,8 +169,16 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let timeout = timeout(&args, scenario.steps)?;
     let network = network(&args)?;
     let parts = args.record.as_ref().map(|_| record::Parts::create()).transpose()?;
-    let opts = |s: &Scenario, record_dir: Option<&std::path::Path>| {
-        launch_options(&args, s, &network, timeout, record_dir)
+    let view = crate::cli::view::RunView::start(
+        &args.live,
+        &scenario,
+        args.pace.clock,
+        args.transport == Backend::Iceoryx2,
+    )?;
+    let opts = |s: &Scenario, record_dir: Option<&std::path::Path>, watched: bool| {
+        let mut o = launch_options(&args, s, &network, timeout, record_dir)?;
+        o.watch = view.as_ref().filter(|_| watched).map(|v| v.watch());
+        Ok::<_, Failure>(o)
     };
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -173,9 +186,10 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         .map_err(|e| Failure::failed(e.into()))?;
     let launch_one = |s: &Scenario,
                       record_dir: Option<&std::path::Path>,
+                      watched: bool,
                       each: &mut dyn FnMut(&Record)|
      -> Result<Outcome, Failure> {
-        let launched = runtime.block_on(launch(&opts(s, record_dir)?, each))?;
+        let launched = runtime.block_on(launch(&opts(s, record_dir, watched)?, each))?;
         if !launched.leftovers.is_empty() {
             tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
         }
@@ -187,7 +201,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let mut writer = file.map(|f| trace::Writer::new(f, scenario.n)).transpose()?;
     let mut kept = args.out.plots.as_ref().map(|_| Vec::new());
     let mut failed = None;
-    let et = launch_one(&scenario, parts.as_ref().map(|p| p.path()), &mut |r| {
+    let et = launch_one(&scenario, parts.as_ref().map(|p| p.path()), true, &mut |r| {
         if let Some(w) = writer.as_mut().filter(|_| failed.is_none()) {
             failed = w.record(r).err();
         }
@@ -214,7 +228,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let tt = if args.no_baseline || et.error.is_some() {
         None
     } else {
-        Some(launch_one(&scenario.time_triggered(), None, &mut |_| {})?)
+        Some(launch_one(&scenario.time_triggered(), None, false, &mut |_| {})?)
     };
     if let Some(e) = tt.as_ref().and_then(|b| b.error.as_ref()) {
         return Err(Failure::failed(anyhow!("the time-triggered baseline failed: {e}")));
@@ -257,6 +271,9 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         write_json(path, &summary)?;
     }
     print!("{}", table(&summary));
+    if let Some(v) = &view {
+        v.finish(&summary);
+    }
     match et.error {
         Some(e) => Err(Failure::failed(anyhow!(e))),
         None => Ok(()),
@@ -298,6 +315,7 @@ fn launch_options(
         record_dir: record_dir.map(Into::into),
         live: true,
         medium: false,
+        watch: None,
     })
 }
 

@@ -11,6 +11,7 @@ mod fleet;
 mod fleet_processes;
 mod hostile;
 mod links;
+mod live;
 mod nodes;
 mod plot;
 mod processes;

@@ -39,7 +39,8 @@
 //! A [`Monitor`] attaches to a live run read-only: a subscriber port named [`MONITOR_PORT`],
 //! no wake-up listener. Publishers count only the other subscribers (the topology's) when they
 //! wait for their peers or linger, and drop a frame for a monitor whose queue is full at once
-//! instead of waiting: a monitor that falls behind loses frames, the run never waits for it.
+//! instead of waiting: a monitor that falls behind loses frames, the run never waits for it. A
+//! monitor's queue holds up to [`MONITOR_DEPTH`] frames per publisher.
 //!
 //! [iceoryx2]: https://docs.rs/iceoryx2/0.10
 
@@ -69,10 +70,14 @@ pub use crate::wait::{BUSY_SPIN, SPIN_MAX, SPIN_MIN, Wait};
 mod line;
 mod monitor;
 pub use line::{GoSend, GoWait, Line, Switchboard};
-pub use monitor::Monitor;
+pub use monitor::{Monitor, POLL};
 
 /// Frames a subscriber can hold per publisher before the publisher blocks.
 pub const QUEUE_DEPTH: usize = 64;
+/// Frames a [`Monitor`] can hold per publisher before it loses the oldest: deeper than a peer's
+/// queue, so that a watcher busy for a moment (`etcnet run --live`) still sees every frame of a
+/// lock-step run (a service's subscribers may each have up to this many).
+pub const MONITOR_DEPTH: usize = 1024;
 /// How long [`Publisher::send`] waits by default for space in a full subscriber queue before
 /// it returns [`Error::SubscriberStalled`] ([`Ports::set_send_timeout`] changes it).
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(1);
@@ -430,7 +435,7 @@ impl Ports {
             .service_builder(&service_name(full)?)
             .publish_subscribe::<[u8]>()
             .enable_safe_overflow(self.services.safe_overflow)
-            .subscriber_max_buffer_size(QUEUE_DEPTH)
+            .subscriber_max_buffer_size(MONITOR_DEPTH)
             .history_size(0)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_publishers(self.services.max_publishers))

@@ -56,6 +56,7 @@ pub(crate) fn three_processes(
         record_dir: None,
         live: false,
         medium: false,
+        watch: None,
     };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let l = runtime.block_on(launch(&opts, &mut |_| {}))?;

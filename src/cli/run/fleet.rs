@@ -117,6 +117,7 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
             Ok(LaunchOptions {
                 live: false,
                 medium: arbitrated,
+                watch: None,
                 ..launch_options(args, s, &network, timeout, None)?
             })
         })

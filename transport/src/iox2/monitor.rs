@@ -7,7 +7,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe;
 
-use super::{Error, MONITOR_PORT, Ports, QUEUE_DEPTH, RunScope, SERVICE_NAMESPACE, iox_err, wait_until};
+use super::{Error, MONITOR_DEPTH, MONITOR_PORT, Ports, RunScope, SERVICE_NAMESPACE, iox_err, wait_until};
 
 /// How often a monitor looks at its queue. It has no wake-up listener: a publisher waits for
 /// as many listeners as it has subscribers, and must not take a monitor's for a peer's.
@@ -55,7 +55,7 @@ impl Monitor {
                 let port = data
                     .subscriber_builder()
                     .name(&name)
-                    .buffer_size(QUEUE_DEPTH)
+                    .buffer_size(MONITOR_DEPTH)
                     .create()
                     .map_err(|e| iox_err("create subscriber", &full, e))?;
                 port.update_connections().map_err(|e| iox_err("connect to publishers", &full, e))?;

@@ -1,0 +1,351 @@
+//! The sans-I/O core of a live view: a run's frames in (as a watcher takes them off its
+//! channels, or as a recording holds them), the messages of the view's topics and its metrics
+//! out. No clock, thread or socket: the caller says when each frame came.
+//!
+//! * The link topics are the recording's (`/output/observer`, `/control/plant`, ...: one per
+//!   link, [`record::file::TopicKind`]), with its JSON Schemas: a frame of a channel is one
+//!   message on each of the channel's link topics, its decoded fields and the frame itself
+//!   (base64); the times a recording adds (sent, received) are null, as a watcher does not
+//!   know them.
+//! * `/tracking`: per step, `y(k)`, `yd(k)` and the tracking error `z1(k) = y(k) - yd(k)` (24).
+//! * `/metrics`: what the run has done so far ([`Metrics`]).
+//!
+//! A message's time is the run's own clock: `k T` in lock-step (the simulated time, which the
+//! server also broadcasts), the wall clock in real time.
+
+use base64::Engine;
+use base64::engine::general_purpose::STANDARD as BASE64;
+use proto::codec::decode_msg_any;
+use proto::{Channel, Clock, Msg, NodeId, Scenario};
+use record::file::{Delivery, TopicKind, msg_fields, schema};
+use serde::Serialize;
+use serde_json::{Map, Value, json};
+
+/// The derived topic of `y`, `yd` and `z1` per step.
+pub const TRACKING: &str = "/tracking";
+/// The topic of the run's metrics so far.
+pub const METRICS: &str = "/metrics";
+
+/// A topic of the view: its name and the JSON Schema of its messages.
+#[derive(Debug, Clone)]
+pub struct Topic {
+    pub name: String,
+    pub schema: Value,
+}
+
+/// The topics of a view of a run under `clock`: its links', then [`TRACKING`] and [`METRICS`].
+pub fn topics(clock: Clock) -> Vec<Topic> {
+    let links = TopicKind::all(clock)
+        .into_iter()
+        .filter(|k| matches!(k, TopicKind::Link { .. }))
+        .map(|k| Topic { name: k.topic(), schema: schema(k) });
+    let real = json!({"type": ["number", "null"], "description": "null if not finite"});
+    let tracking = json!({
+        "title": "etcnet tracking: y(k), yd(k), z1(k) = y(k) - yd(k)",
+        "type": "object",
+        "properties": {"k": {"type": "integer"}, "t": {"type": "number", "description": "k T, seconds"},
+                       "y": real, "yd": real, "z1": real},
+        "required": ["k", "t"],
+    });
+    let metrics = json!({
+        "title": "etcnet metrics of a run so far",
+        "type": "object",
+        "properties": {
+            "k": {"type": ["integer", "null"], "description": "the newest step seen"},
+            "steps": {"type": "integer"}, "events": {"type": "integer"},
+            "trigger_rate": real, "savings": real, "mste": real,
+            "links": {"type": "array", "items": {"type": "object"}},
+            "viewer_dropped": {"type": "integer", "description": "frames the viewer could not keep up with"},
+            "final": {"type": "boolean"},
+            "summary": {"type": ["object", "null"], "description": "the run's summary (final only)"},
+        },
+        "required": ["steps", "events", "links", "final"],
+    });
+    links
+        .chain([
+            Topic { name: TRACKING.into(), schema: tracking },
+            Topic { name: METRICS.into(), schema: metrics },
+        ])
+        .collect()
+}
+
+/// One message for topic `topic` (an index into [`topics`]) at `log_time` ns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Out {
+    pub topic: usize,
+    pub log_time: u64,
+    pub data: Vec<u8>,
+}
+
+/// One channel's frames as the view saw them.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LinkSeen {
+    pub channel: Option<Channel>,
+    pub from: Option<NodeId>,
+    /// The link topics the channel's frames go to.
+    pub topics: Vec<String>,
+    /// Frames seen (gaps apart) and their bytes.
+    pub frames: u64,
+    pub bytes: u64,
+    /// Lock-step: steps the link did not deliver at their step (lost or delayed), each said by
+    /// a gap frame in the frame's place.
+    pub gaps: u64,
+    /// Channels with a frame every step: steps skipped between two frames seen (the link lost
+    /// them in real time, or the viewer fell behind).
+    pub unseen: u64,
+    #[serde(skip)]
+    next: Option<u64>,
+}
+
+/// The metrics of a run so far: a [`METRICS`] message.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    pub k: Option<u64>,
+    pub steps: u64,
+    pub events: u64,
+    pub trigger_rate: Option<f64>,
+    pub savings: Option<f64>,
+    /// `(1/K) sum z1(k)^2` over the steps seen.
+    pub mste: Option<f64>,
+    pub links: Vec<LinkSeen>,
+    pub viewer_dropped: u64,
+    #[serde(rename = "final")]
+    pub last: bool,
+    pub summary: Option<Value>,
+}
+
+/// The state of a view of one run.
+#[derive(Debug, Clone)]
+pub struct Feed {
+    scenario: Scenario,
+    clock: Clock,
+    ts_ns: f64,
+    topics: Vec<Topic>,
+    links: Vec<LinkSeen>,
+    steps: u64,
+    events: u64,
+    sq_sum: f64,
+    newest: Option<u64>,
+    /// The first step whose output was not finite.
+    diverged: Option<u64>,
+    /// Frames the view's queue had no room for.
+    pub viewer_dropped: u64,
+}
+
+impl Feed {
+    pub fn new(scenario: &Scenario, clock: Clock) -> Self {
+        let topics = topics(clock);
+        let links = Channel::ALL
+            .into_iter()
+            .filter(|c| c.used_in(clock))
+            .map(|c| LinkSeen {
+                channel: Some(c),
+                from: Some(c.publisher()),
+                topics: c.subscribers().iter().map(|to| format!("/{c}/{}", to.name())).collect(),
+                ..LinkSeen::default()
+            })
+            .collect();
+        Self {
+            scenario: scenario.clone(),
+            clock,
+            ts_ns: scenario.ts * 1e9,
+            topics,
+            links,
+            steps: 0,
+            events: 0,
+            sq_sum: 0.0,
+            newest: None,
+            diverged: None,
+            viewer_dropped: 0,
+        }
+    }
+
+    pub fn topics(&self) -> &[Topic] {
+        &self.topics
+    }
+
+    pub fn clock(&self) -> Clock {
+        self.clock
+    }
+
+    fn topic(&self, name: &str) -> usize {
+        self.topics.iter().position(|t| t.name == name).expect("a topic of the view")
+    }
+
+    /// `k T` in ns.
+    fn step_time(&self, k: u64) -> u64 {
+        (k as f64 * self.ts_ns).round() as u64
+    }
+
+    /// The simulated time of the newest step seen, in lock-step.
+    pub fn sim_time(&self) -> Option<u64> {
+        (self.clock == Clock::Lockstep).then_some(self.step_time(self.newest?))
+    }
+
+    /// The first step whose output was not finite (the run has failed there).
+    pub fn diverged(&self) -> Option<u64> {
+        self.diverged
+    }
+
+    /// A frame of `channel` that came at `wall_ns` (ns since the Unix epoch): the messages it
+    /// makes.
+    pub fn frame(&mut self, channel: Channel, frame: &[u8], wall_ns: u64) -> Vec<Out> {
+        let msg = decode_msg_any(channel, frame).ok();
+        let k = msg.as_ref().and_then(step);
+        let log_time = match (self.clock, k) {
+            (Clock::Lockstep, Some(k)) => self.step_time(k),
+            _ => wall_ns,
+        };
+        let Some(link) = self.links.iter_mut().find(|l| l.channel == Some(channel)) else {
+            return Vec::new();
+        };
+        if let Some(Msg::Gap(..)) = msg {
+            link.gaps += 1;
+            return Vec::new();
+        }
+        link.frames += 1;
+        link.bytes += frame.len() as u64;
+        if let (Some(k), true) = (k, every_step(channel)) {
+            if let Some(next) = link.next {
+                link.unseen += k.saturating_sub(next);
+            }
+            link.next = Some(link.next.map_or(k + 1, |n| n.max(k + 1)));
+        }
+        let names = link.topics.clone();
+        let mut out = Vec::with_capacity(names.len() + 1);
+        let fields = match &msg {
+            Some(m) => msg_fields(m),
+            None => Map::from_iter([("rejected".to_string(), Value::from("the frame does not decode"))]),
+        };
+        let delivery = Delivery {
+            fields,
+            frame: BASE64.encode(frame),
+            sent_ns: None,
+            received_ns: None,
+            handled_ns: None,
+            latency_ns: None,
+            sender_seq: None,
+            receiver_seq: None,
+        };
+        let data = serde_json::to_vec(&delivery).expect("a delivery always serialises");
+        for name in &names {
+            out.push(Out { topic: self.topic(name), log_time, data: data.clone() });
+        }
+        match msg {
+            Some(Msg::Output(o)) => {
+                self.steps += 1;
+                self.newest = Some(self.newest.map_or(o.k, |n| n.max(o.k)));
+                let yd = self.scenario.yd(o.k);
+                let z1 = o.y - yd;
+                if z1.is_finite() {
+                    self.sq_sum += z1 * z1;
+                } else {
+                    self.diverged.get_or_insert(o.k);
+                }
+                let t = o.k as f64 * self.scenario.ts;
+                let data = json!({"k": o.k, "t": t, "y": finite(o.y), "yd": finite(yd), "z1": finite(z1)});
+                out.push(Out { topic: self.topic(TRACKING), log_time, data: data.to_string().into_bytes() });
+            }
+            Some(Msg::Event(_)) => self.events += 1,
+            _ => {}
+        }
+        out
+    }
+
+    /// The metrics so far; the last one carries the run's summary.
+    pub fn metrics(&self, summary: Option<Value>) -> Metrics {
+        let rate = (self.steps > 0).then(|| self.events as f64 / self.steps as f64);
+        Metrics {
+            k: self.newest,
+            steps: self.steps,
+            events: self.events,
+            trigger_rate: rate,
+            savings: rate.map(|r| 1.0 - r),
+            mste: (self.steps > 0).then(|| self.sq_sum / self.steps as f64).filter(|m| m.is_finite()),
+            links: self.links.clone(),
+            viewer_dropped: self.viewer_dropped,
+            last: summary.is_some(),
+            summary,
+        }
+    }
+
+    /// The metrics so far as a [`METRICS`] message at `log_time`.
+    pub fn metrics_out(&self, summary: Option<Value>, log_time: u64) -> Out {
+        let data = serde_json::to_vec(&self.metrics(summary)).expect("metrics always serialise");
+        Out { topic: self.topic(METRICS), log_time, data }
+    }
+}
+
+/// The step a message is of.
+fn step(msg: &Msg) -> Option<u64> {
+    match msg {
+        Msg::Output(m) => Some(m.k),
+        Msg::Event(m) => Some(m.k),
+        Msg::Control(m) => Some(m.k),
+        Msg::Tick(m) => Some(m.k),
+        Msg::Gap(_, g) => Some(g.k),
+        Msg::Start(_) => None,
+    }
+}
+
+/// Channels that carry a frame (or, in lock-step, a gap) at every step.
+fn every_step(channel: Channel) -> bool {
+    matches!(channel, Channel::Output | Channel::Control | Channel::SimClock)
+}
+
+fn finite(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proto::codec::encode;
+
+    fn feed(clock: Clock) -> Feed {
+        Feed::new(&Scenario::load("paper_kmax", &[]).unwrap(), clock)
+    }
+
+    fn names(f: &Feed, outs: &[Out]) -> Vec<String> {
+        outs.iter().map(|o| f.topics()[o.topic].name.clone()).collect()
+    }
+
+    #[test]
+    fn a_control_frame_goes_to_both_of_its_links_at_the_simulated_time() {
+        let mut f = feed(Clock::Lockstep);
+        let c = encode(&proto::Control { k: 4, u: 0.5, w_next: 1.0, ack: None });
+        let outs = f.frame(Channel::Control, &c, 123);
+        assert_eq!(names(&f, &outs), ["/control/plant", "/control/observer"]);
+        assert_eq!(outs[0].log_time, (4.0 * f.scenario.ts * 1e9).round() as u64);
+        let d: Delivery = serde_json::from_slice(&outs[0].data).unwrap();
+        assert_eq!(d.fields["u"], json!(0.5));
+        assert_eq!(BASE64.decode(d.frame).unwrap(), c, "the frame itself, bit for bit");
+    }
+
+    #[test]
+    fn outputs_make_tracking_and_metrics_count_events_and_unseen_steps() {
+        let mut f = feed(Clock::Realtime);
+        for k in [0, 1, 4] {
+            let outs = f.frame(Channel::Output, &encode(&proto::Output { k, y: 0.0 }), 7);
+            assert_eq!(names(&f, &outs), ["/output/observer", TRACKING]);
+            assert_eq!(outs[0].log_time, 7, "real time: the wall clock");
+        }
+        f.frame(Channel::Event, &encode(&proto::Event { k: 1, xhat: vec![0.0], chi: vec![0.0] }), 8);
+        let m = f.metrics(None);
+        assert_eq!((m.steps, m.events, m.k, m.last), (3, 1, Some(4), false));
+        let output = m.links.iter().find(|l| l.channel == Some(Channel::Output)).unwrap();
+        assert_eq!((output.frames, output.unseen), (3, 2), "steps 2 and 3 were not seen");
+        let yd: f64 = [0, 1, 4].iter().map(|&k| f.scenario.yd(k).powi(2)).sum();
+        assert!((m.mste.unwrap() - yd / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_gap_is_counted_not_shown_and_a_non_finite_output_is_a_divergence() {
+        let mut f = feed(Clock::Lockstep);
+        assert!(f.frame(Channel::Output, &encode(&proto::Gap { k: 2 }), 0).is_empty());
+        f.frame(Channel::Output, &encode(&proto::Output { k: 3, y: f64::NAN }), 0);
+        assert_eq!(f.diverged(), Some(3));
+        let output = f.metrics(None).links.into_iter().find(|l| l.channel == Some(Channel::Output)).unwrap();
+        assert_eq!((output.frames, output.gaps), (1, 1));
+    }
+}

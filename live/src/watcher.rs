@@ -1,0 +1,246 @@
+//! [`Watcher`]: a run's channels over iceoryx2, read-only, into a [`Live`] view.
+//!
+//! Two threads: the reader attaches a [`Monitor`] to every channel of the run, gives the nodes
+//! their go, and takes the frames off as they come into a queue of [`QUEUE`] frames (a frame
+//! that finds it full is dropped and counted); the publisher turns them into the view's
+//! messages ([`Feed`]), the simulated time and, every [`METRICS_EVERY`], the metrics. The run
+//! never waits for either: a monitor that falls behind loses frames
+//! ([`transport::iox2::MONITOR_DEPTH`]), and so does a viewer ([`crate::server::BACKLOG`]).
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, anyhow};
+use foxglove::websocket::Status;
+use proto::medium::Go;
+use proto::{Channel, Clock, NodeId, Scenario};
+use transport::RunScope;
+use transport::iox2::{GoSend, Monitor};
+use transport::medium::GoSender;
+
+use crate::feed::Feed;
+use crate::server::Live;
+
+/// Frames between the reader and the publisher.
+pub const QUEUE: usize = 65_536;
+/// The metrics go out at most this often (and once at the end).
+pub const METRICS_EVERY: Duration = Duration::from_millis(50);
+
+type Frame = (Channel, Vec<u8>, u64);
+/// The reader's ends of a run: a monitor per channel, and the go it gave (kept until the end:
+/// a frame lives in its publisher's memory).
+type Attached = (Vec<(Channel, Monitor)>, Option<GoSend>);
+
+/// A run's watcher: attach with [`launch::watch::Watch::attach`] (the launcher does), then
+/// [`Watcher::finish`] with the run's summary.
+#[derive(Debug)]
+pub struct Watcher {
+    live: Arc<Live>,
+    scenario: Scenario,
+    clock: Clock,
+    /// Give the nodes their go once attached (a run the launcher started with `--go`).
+    go: bool,
+    running: Mutex<Option<Running>>,
+    /// The view's state once the run has ended.
+    ended: Mutex<Option<Feed>>,
+}
+
+#[derive(Debug)]
+struct Running {
+    done: Arc<AtomicBool>,
+    dropped: Arc<AtomicU64>,
+    reader: JoinHandle<()>,
+    publisher: JoinHandle<Feed>,
+}
+
+/// Nanoseconds since the Unix epoch.
+pub fn wall_ns() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+impl Watcher {
+    /// A watcher of a run whose nodes wait for its go (`go`: the launcher started them with
+    /// `--go`), or of a run that goes on its own (`etcnet view --run-id`).
+    pub fn new(live: Arc<Live>, scenario: &Scenario, clock: Clock, go: bool) -> Self {
+        let (running, ended) = (Mutex::new(None), Mutex::new(None));
+        Self { live, scenario: scenario.clone(), clock, go, running, ended }
+    }
+
+    /// Whether the run has ended: every channel's publisher has left and all was taken.
+    pub fn ended(&self) -> bool {
+        self.running.lock().map_or(true, |r| r.as_ref().is_none_or(|r| r.reader.is_finished()))
+    }
+
+    /// The run is over: the last metrics, with the run's `summary`, and a status for a run that
+    /// does not track (`warning`) or failed (`error`, at step `failed_at`).
+    pub fn finish(&self, summary: serde_json::Value, warning: Option<&str>, error: Option<(u64, &str)>) {
+        let ended = self.ended.lock().ok().and_then(|mut e| e.take());
+        let feed = ended.unwrap_or_else(|| Feed::new(&self.scenario, self.clock));
+        let at = feed.sim_time().unwrap_or_else(wall_ns);
+        self.live.publish(&feed.metrics_out(Some(summary), at));
+        if let Some(w) = warning {
+            self.live.status(Status::warning(format!("WARNING: {w}")).with_id("warning"));
+        }
+        if let Some((k, e)) = error {
+            self.live.status(Status::error(format!("FAILED at step {k}: {e}")).with_id("failed"));
+        }
+    }
+}
+
+impl launch::watch::Watch for Watcher {
+    fn attach(&self, run_id: &str, timeout: Duration) -> Result<()> {
+        let done = Arc::new(AtomicBool::new(false));
+        let dropped = Arc::new(AtomicU64::new(0));
+        let (tx, rx) = sync_channel::<Frame>(QUEUE);
+        let (ready_tx, ready) = sync_channel::<Result<()>>(1);
+        let reader = {
+            let (run_id, clock, go) = (run_id.to_string(), self.clock, self.go);
+            let (done, dropped) = (done.clone(), dropped.clone());
+            std::thread::Builder::new().name("live-reader".into()).spawn(move || {
+                read(&run_id, (clock, go), timeout, &done, &tx, &ready_tx, &dropped);
+            })?
+        };
+        let publisher = {
+            let (live, feed, dropped) =
+                (self.live.clone(), Feed::new(&self.scenario, self.clock), dropped.clone());
+            std::thread::Builder::new()
+                .name("live-publisher".into())
+                .spawn(move || publish(&live, feed, &rx, &dropped))?
+        };
+        if let Ok(mut r) = self.running.lock() {
+            *r = Some(Running { done, dropped, reader, publisher });
+        }
+        match ready.recv_timeout(timeout + timeout) {
+            Ok(r) => r,
+            Err(_) => Err(anyhow!("the live view did not attach within {timeout:?}")),
+        }
+    }
+
+    fn detach(&self) {
+        let Some(r) = self.running.lock().ok().and_then(|mut r| r.take()) else { return };
+        r.done.store(true, Ordering::Release);
+        let _ = r.reader.join();
+        if let (Ok(feed), Ok(mut e)) = (r.publisher.join(), self.ended.lock()) {
+            *e = Some(feed);
+        }
+        let dropped = r.dropped.load(Ordering::Relaxed);
+        if dropped > 0 {
+            tracing::warn!(
+                "the live view fell behind the run: {dropped} frames dropped (the run was not held up)"
+            );
+        }
+    }
+}
+
+/// The reader: attaches, gives the go if it is to, and takes frames off until `done` or the
+/// run's publishers have all left, and nothing is left.
+fn read(
+    run_id: &str,
+    (clock, give_go): (Clock, bool),
+    timeout: Duration,
+    done: &AtomicBool,
+    tx: &SyncSender<Frame>,
+    ready: &SyncSender<Result<()>>,
+    dropped: &AtomicU64,
+) {
+    let stop = || done.load(Ordering::Acquire);
+    let attached = || -> Result<Attached> {
+        let scope = RunScope::new(run_id)?;
+        let mut monitors = Vec::new();
+        for channel in Channel::ALL.into_iter().filter(|c| c.used_in(clock)) {
+            let m = Monitor::attach(&scope, channel.service(), timeout, &stop)
+                .with_context(|| format!("attaching to {channel} of run {run_id}"))?;
+            monitors.push((channel, m));
+        }
+        if !give_go {
+            return Ok((monitors, None));
+        }
+        let mut go = GoSend::open(&scope, "watcher-go")?;
+        go.connect(NodeId::ALL.len(), timeout, &stop).context("waiting for the nodes to wait for the go")?;
+        go.send(&proto::codec::encode(&Go { loops: 1 }))?;
+        Ok((monitors, Some(go)))
+    };
+    let (mut monitors, _go) = match attached() {
+        Ok(a) => {
+            let _ = ready.send(Ok(()));
+            a
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    loop {
+        // Look before taking: what was queued before the run ended is taken below.
+        let ending = stop() || monitors.iter().all(|(_, m)| m.publishers() == 0);
+        let mut got = false;
+        for (channel, m) in &mut monitors {
+            while let Ok(Some(frame)) = m.try_recv() {
+                got = true;
+                if tx.try_send((*channel, frame, wall_ns())).is_err() {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+        if !got {
+            if ending {
+                return;
+            }
+            std::thread::sleep(transport::iox2::POLL);
+        }
+    }
+}
+
+/// The publisher: every frame into the view, the time, and the metrics now and then.
+fn publish(live: &Live, mut feed: Feed, rx: &Receiver<Frame>, dropped: &AtomicU64) -> Feed {
+    let mut metrics_at = Instant::now();
+    let mut told = false;
+    loop {
+        match rx.recv_timeout(METRICS_EVERY) {
+            Ok((channel, frame, wall)) => {
+                for out in feed.frame(channel, &frame, wall) {
+                    live.publish(&out);
+                }
+                if let (Channel::Output, Some(t)) = (channel, feed.sim_time()) {
+                    live.time(t);
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if let (Some(k), false) = (feed.diverged(), told) {
+            live.status(
+                Status::error(format!("FAILED at step {k}: the output is not finite")).with_id("failed"),
+            );
+            told = true;
+        }
+        if metrics_at.elapsed() >= METRICS_EVERY {
+            feed.viewer_dropped = dropped.load(Ordering::Relaxed);
+            live.publish(&feed.metrics_out(None, feed.sim_time().unwrap_or_else(wall_ns)));
+            metrics_at = Instant::now();
+        }
+    }
+    feed.viewer_dropped = dropped.load(Ordering::Relaxed);
+    feed
+}
+
+/// The clock of run `run_id`, from the channels it has (lock-step's `sim_clock`, real time's
+/// `start`), waiting up to `wait` for one of them to come up.
+pub fn clock_of(run_id: &str, wait: Duration, stop: &dyn Fn() -> bool) -> Result<Clock> {
+    let scope = RunScope::new(run_id)?;
+    let until = Instant::now() + wait;
+    let look = Duration::from_millis(50);
+    loop {
+        for (channel, clock) in [(Channel::SimClock, Clock::Lockstep), (Channel::Start, Clock::Realtime)] {
+            if Monitor::attach(&scope, channel.service(), look, stop).is_ok() {
+                return Ok(clock);
+            }
+        }
+        if stop() || Instant::now() >= until {
+            return Err(anyhow!("run {run_id} has no channels up (waited {wait:?}): is it running?"));
+        }
+    }
+}

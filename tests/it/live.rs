@@ -1,0 +1,261 @@
+//! `etcnet run --live`: a Foxglove WebSocket protocol client (tokio-tungstenite) against the
+//! real server of a real run; a client that never reads; a taken port and a bad address.
+
+use std::collections::BTreeMap;
+use std::process::{Child, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+use crate::common::{etcnet, etcnet_output, scenario, stderr_lines, tmp_dir};
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
+}
+
+/// `etcnet run ARGS --live 127.0.0.1:0 ...` started, and the address its view says it serves.
+fn start_live(args: &[&str]) -> (Child, mpsc::Receiver<String>, String, Vec<String>) {
+    let mut child = etcnet()
+        .arg("run")
+        .args(args)
+        .args(["--live", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut child);
+    let mut seen = Vec::new();
+    let until = Instant::now() + Duration::from_secs(60);
+    loop {
+        let line = lines
+            .recv_timeout(until.saturating_duration_since(Instant::now()))
+            .unwrap_or_else(|_| panic!("the run never said where its view is: {seen:#?}"));
+        if let Some(rest) = line.split("live view: http://").nth(1) {
+            let addr = rest.split('/').next().unwrap().to_string();
+            seen.push(line);
+            return (child, lines, addr, seen);
+        }
+        seen.push(line);
+    }
+}
+
+/// Waits (bounded) for `child` to exit; its stdout.
+fn wait_exit(mut child: Child) -> (std::process::ExitStatus, String) {
+    let until = Instant::now() + Duration::from_secs(120);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < until, "the run did not end");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut out = String::new();
+    std::io::Read::read_to_string(child.stdout.as_mut().unwrap(), &mut out).unwrap();
+    (status, out)
+}
+
+/// Connects offering `subprotocol` (the protocol's older name, which Lichtblick and the npm
+/// client offer, or the `foxglove` crate's); the server's info and its channels (by id, the
+/// whole advertisement).
+async fn connect(addr: &str, subprotocol: &str) -> (Ws, Value, BTreeMap<u64, Value>) {
+    let mut req = format!("ws://{addr}/").into_client_request().unwrap();
+    req.headers_mut().insert("Sec-WebSocket-Protocol", subprotocol.parse().unwrap());
+    let (mut ws, resp) = tokio_tungstenite::connect_async(req).await.unwrap();
+    assert_eq!(resp.headers()["sec-websocket-protocol"], subprotocol);
+    let (mut info, mut channels) = (Value::Null, BTreeMap::new());
+    while info.is_null() || channels.is_empty() {
+        let Some(Ok(Message::Text(t))) = ws.next().await else { panic!("no serverInfo and advertise") };
+        let m: Value = serde_json::from_str(&t).unwrap();
+        match m["op"].as_str() {
+            Some("serverInfo") => info = m,
+            Some("advertise") => {
+                for c in m["channels"].as_array().unwrap() {
+                    channels.insert(c["id"].as_u64().unwrap(), c.clone());
+                }
+            }
+            _ => {}
+        }
+    }
+    (ws, info, channels)
+}
+
+/// Subscribes to every channel, subscription id = channel id.
+async fn subscribe_all(ws: &mut Ws, channels: &BTreeMap<u64, Value>) {
+    let subs: Vec<Value> = channels.keys().map(|&id| json!({"id": id, "channelId": id})).collect();
+    ws.send(Message::Text(json!({"op": "subscribe", "subscriptions": subs}).to_string().into()))
+        .await
+        .unwrap();
+}
+
+/// What a client got until the final metrics: per topic, each message's log time and body; the
+/// time broadcasts; the status messages.
+#[derive(Default)]
+struct Got {
+    messages: BTreeMap<String, Vec<(u64, Value)>>,
+    times: Vec<u64>,
+    statuses: Vec<Value>,
+}
+
+async fn take_until_final(ws: &mut Ws, channels: &BTreeMap<u64, Value>) -> Got {
+    let mut got = Got::default();
+    loop {
+        let m = tokio::time::timeout(Duration::from_secs(120), ws.next()).await;
+        let Ok(Some(Ok(m))) = m else { panic!("the view closed before its final metrics") };
+        match m {
+            Message::Binary(b) if b[0] == 1 => {
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as u64;
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                let body: Value = serde_json::from_slice(&b[13..]).unwrap();
+                let topic = channels[&sub]["topic"].as_str().unwrap().to_string();
+                let last = topic == "/metrics" && body["final"] == json!(true);
+                got.messages.entry(topic).or_default().push((t, body));
+                if last {
+                    return got;
+                }
+            }
+            Message::Binary(b) if b[0] == 2 => {
+                got.times.push(u64::from_le_bytes(b[1..9].try_into().unwrap()))
+            }
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                if v["op"] == "status" {
+                    got.statuses.push(v);
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+#[test]
+fn a_foxglove_client_gets_every_frame_of_a_lockstep_run_its_metrics_and_its_time() {
+    let dir = tmp_dir("fox");
+    let summary = dir.join("s.json");
+    let steps = 400u64;
+    let (child, _lines, addr, _) = start_live(&[
+        "--set",
+        &format!("steps={steps}"),
+        "--no-baseline",
+        "--live-wait-s",
+        "60",
+        "--live-hold-s",
+        "60",
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    let got = runtime().block_on(async {
+        let (mut ws, info, channels) = connect(&addr, "foxglove.websocket.v1").await;
+        assert!(info["capabilities"].as_array().unwrap().contains(&json!("time")), "{info}");
+        let topics: Vec<&str> = channels.values().map(|c| c["topic"].as_str().unwrap()).collect();
+        let want = [
+            "/output/observer",
+            "/event/controller",
+            "/control/plant",
+            "/control/observer",
+            "/sim_clock/controller",
+            "/tracking",
+            "/metrics",
+        ];
+        for t in want {
+            assert!(topics.contains(&t), "{t} not advertised: {topics:?}");
+        }
+        for c in channels.values() {
+            assert_eq!(
+                (c["encoding"].as_str(), c["schemaEncoding"].as_str()),
+                (Some("json"), Some("jsonschema"))
+            );
+            let schema: Value = serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
+            assert_eq!(schema["type"], "object", "{c}");
+        }
+        subscribe_all(&mut ws, &channels).await;
+        let got = take_until_final(&mut ws, &channels).await;
+        ws.close(None).await.unwrap();
+        got
+    });
+    let (status, out) = wait_exit(child);
+    assert!(status.success(), "{out}");
+    let summary: Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let s = scenario("paper_kmax", &[]);
+    let step_ns = |k: u64| (k as f64 * s.ts * 1e9).round() as u64;
+    // Every frame of every link, as many as the run's own count, each step once.
+    for link in summary["links"].as_array().unwrap() {
+        let topic = format!("/{}/{}", link["channel"].as_str().unwrap(), link["to"].as_str().unwrap());
+        let msgs = got.messages.get(&topic).map_or(&[][..], |m| &m[..]);
+        assert_eq!(msgs.len() as u64, link["sent"]["messages"].as_u64().unwrap(), "{topic}");
+        let mut ks: Vec<u64> = msgs.iter().map(|(_, m)| m["k"].as_u64().unwrap()).collect();
+        for (t, m) in msgs {
+            assert_eq!(*t, step_ns(m["k"].as_u64().unwrap()), "{topic}: the message's time is k T");
+        }
+        ks.dedup();
+        assert_eq!(ks.len(), msgs.len(), "{topic}: a step twice");
+    }
+    let outputs: Vec<u64> =
+        got.messages["/output/observer"].iter().map(|(_, m)| m["k"].as_u64().unwrap()).collect();
+    assert_eq!(outputs, (0..steps).collect::<Vec<_>>());
+    assert_eq!(got.messages["/tracking"].len() as u64, steps);
+    assert_eq!(got.messages["/sim_clock/controller"].len() as u64, steps, "a tick every step");
+    // The metrics: some while it went, the last with the run's summary and its counts.
+    let metrics = &got.messages["/metrics"];
+    let last = &metrics.last().unwrap().1;
+    assert_eq!(last["summary"]["links"], summary["links"]);
+    assert_eq!(last["steps"].as_u64(), Some(steps));
+    assert_eq!(last["events"], summary["events"], "the events seen are the run's");
+    assert!((last["mste"].as_f64().unwrap() - summary["mste"].as_f64().unwrap()).abs() < 1e-9, "{last}");
+    assert_eq!(last["viewer_dropped"], 0);
+    // The simulated time: broadcast as it went, up to the last step's.
+    assert!(got.times.windows(2).all(|w| w[0] <= w[1]));
+    assert_eq!(got.times.last().copied(), Some(step_ns(steps - 1)));
+}
+
+#[test]
+fn a_client_that_never_reads_leaves_a_lockstep_run_bit_for_bit() {
+    let dir = tmp_dir("stuck");
+    let (plain, watched) = (dir.join("plain.csv"), dir.join("watched.csv"));
+    let common = ["--set", "steps=3000", "--no-baseline"];
+    let out = etcnet_output(&[&["run"][..], &common, &["--trace", plain.to_str().unwrap()]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (child, _lines, addr, _) = start_live(
+        &[&common[..], &["--trace", watched.to_str().unwrap(), "--live-wait-s", "60", "--live-hold-s", "0"]]
+            .concat(),
+    );
+    let rt = runtime();
+    // Subscribed to everything, then never read again while the run goes.
+    let ws = rt.block_on(async {
+        let (mut ws, _, channels) = connect(&addr, "foxglove.sdk.v1").await;
+        subscribe_all(&mut ws, &channels).await;
+        ws
+    });
+    let (status, table) = wait_exit(child);
+    drop(ws);
+    assert!(status.success(), "{table}");
+    assert_eq!(
+        std::fs::read(&plain).unwrap(),
+        std::fs::read(&watched).unwrap(),
+        "the watched run's trace differs"
+    );
+}
+
+#[test]
+fn a_taken_port_or_an_address_that_does_not_parse_is_exit_2_naming_it() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let out = etcnet_output(&["run", "--set", "steps=10", "--live", &addr]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(&format!("--live {addr}")) && err.contains("in use"), "{err}");
+    for bad in ["nonsense", "127.0.0.1:99999", "127.0.0.1"] {
+        let out = etcnet_output(&["run", "--set", "steps=10", "--live", bad]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {err}");
+        assert!(err.contains("--live") && err.contains(bad), "{bad}: {err}");
+    }
+    let out = etcnet_output(&["view", "--run-id", "x", "--addr", "nonsense"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--addr"));
+}
