@@ -259,3 +259,166 @@ fn a_taken_port_or_an_address_that_does_not_parse_is_exit_2_naming_it() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--addr"));
 }
+
+/// `node tests/live/page.mjs URL MODE SHOT`: the page in headless Chromium, what it showed;
+/// `None` (skipped) where Chromium or the npm packages are not installed (`.ci/run` installs
+/// them).
+fn page(test: &str, url: &str, mode: &str, shot: &std::path::Path) -> Option<Value> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/live");
+    let chromium = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    if !dir.join("node_modules/playwright-core").exists() || !std::path::Path::new(&chromium).exists() {
+        crate::common::skip(test, "no Chromium or no tests/live/node_modules (npm ci in tests/live)");
+        return None;
+    }
+    let out = std::process::Command::new("node")
+        .current_dir(&dir)
+        .args(["page.mjs", url, mode])
+        .arg(shot)
+        .env("CHROMIUM", &chromium)
+        .output()
+        .expect("node runs");
+    assert!(out.status.success(), "the page driver failed: {}", crate::common::both(&out));
+    let got: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(got["errors"], json!([]), "the page's errors");
+    Some(got)
+}
+
+fn cells(v: &Value) -> Vec<Vec<String>> {
+    serde_json::from_value(v.clone()).unwrap()
+}
+
+#[test]
+fn the_page_in_chromium_draws_a_realtime_run_and_its_links_table_is_the_summary() {
+    let test = "live::the_page_in_chromium_draws_a_realtime_run_and_its_links_table_is_the_summary";
+    let dir = tmp_dir("page");
+    let summary = dir.join("s.json");
+    let (child, _lines, addr, _) = start_live(&[
+        "--clock",
+        "realtime",
+        "--period-ms",
+        "10",
+        "--set",
+        "steps=300",
+        "--live-wait-s",
+        "60",
+        "--live-hold-s",
+        "60",
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    let got = page(test, &format!("http://{addr}/"), "live", &dir.join("live.png"));
+    let (status, table) = wait_exit(child);
+    let Some(got) = got else { return };
+    assert!(status.success(), "{table}");
+    let summary: Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    // The plot drew while the run went, and again at its end.
+    assert_eq!(got["during"]["ended"], json!(false), "{got}");
+    assert!(got["during"]["drawn"].as_u64().unwrap() > 50, "{got}");
+    assert!(got["drawn"].as_u64().unwrap() > got["during"]["drawn"].as_u64().unwrap(), "{got}");
+    // The links table: the summary's, number for number.
+    let want: Vec<Vec<String>> = summary["links"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| {
+            let n = |v: &Value| v.as_u64().unwrap().to_string();
+            vec![
+                format!(
+                    "{} {} -> {}",
+                    l["channel"].as_str().unwrap(),
+                    l["from"].as_str().unwrap(),
+                    l["to"].as_str().unwrap()
+                ),
+                n(&l["sent"]["messages"]),
+                n(&l["sent"]["bytes"]),
+                n(&l["dropped"]),
+                n(&l["delayed"]),
+                n(&l["received"]["messages"]),
+                n(&l["stale"]),
+            ]
+        })
+        .collect();
+    assert_eq!(cells(&got["links"]), want);
+    let s = &summary["event_link_savings"];
+    let savings = got["savings"].as_str().unwrap();
+    assert!(
+        savings.contains(&format!(
+            "{} frames against {}",
+            s["event_triggered"]["messages"], s["time_triggered"]["messages"]
+        )) && savings.contains(&format!("savings {:.4}", s["frames"].as_f64().unwrap())),
+        "{savings} against {s}"
+    );
+    // As seen live: every output frame the plant sent.
+    let live = cells(&got["live"]);
+    let output = live.iter().find(|r| r[0] == "/output/observer").expect("the output link");
+    assert_eq!(output[1], want[0][1], "{live:?}");
+    assert_eq!(got["end"]["points"].to_string(), want[0][1], "a point per output frame");
+    if let Some(w) = summary["warning"].as_str() {
+        assert!(got["banners"].as_array().unwrap().iter().any(|b| b.as_str().unwrap().contains(w)), "{got}");
+    }
+}
+
+#[test]
+fn the_page_plays_pauses_and_seeks_a_recording() {
+    let test = "live::the_page_plays_pauses_and_seeks_a_recording";
+    let dir = tmp_dir("file");
+    let rec = dir.join("run.mcap");
+    let out =
+        etcnet_output(&["run", "--set", "steps=400", "--no-baseline", "--record", rec.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", crate::common::both(&out));
+    let mut child = etcnet()
+        .args(["view", rec.to_str().unwrap(), "--addr", "127.0.0.1:0", "--serve-s", "120"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut child);
+    let line = lines.recv_timeout(Duration::from_secs(60)).expect("the view says where it is");
+    let addr = line.split("http://").nth(1).expect(&line).split('/').next().unwrap().to_string();
+    let got = page(test, &format!("http://{addr}/"), "file", &dir.join("file.png"));
+    let _ = child.kill();
+    let _ = child.wait();
+    let Some(got) = got else { return };
+    assert_eq!(got["max"], 399, "a step each: {got}");
+    assert_eq!(got["start"], json!({"k": 0, "points": 1}));
+    // Paused: the step stays where it was.
+    let paused = got["paused"]["k"].as_u64().unwrap();
+    assert!(paused > 10 && paused < 399, "{got}");
+    assert_eq!(got["pausedLater"], got["paused"]);
+    assert_eq!(got["button"], "Play");
+    // Seeking forward, back (the page replays from the start) and to the end.
+    let frames = |v: &Value| -> u64 {
+        let rows = cells(&v["live"]);
+        rows.iter().find(|r| r[0] == "/output/observer").unwrap()[1].parse().unwrap()
+    };
+    for (at, k) in [("middle", 199), ("back", 5), ("last", 399)] {
+        assert_eq!(got[at]["k"], k, "{at}: {got}");
+        assert_eq!(got[at]["points"], k + 1, "{at}");
+        assert!(frames(&got[at]) <= k + 1, "{at}: the metrics up to the step shown");
+    }
+    assert_eq!(frames(&got["last"]), 400);
+    assert!(got["drawn"].as_u64().unwrap() > 50);
+}
+
+#[test]
+fn the_vendored_uplot_is_the_npm_package_s() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let npm = root.join("tests/live/node_modules/uplot");
+    if !npm.exists() {
+        crate::common::skip(
+            "live::the_vendored_uplot_is_the_npm_package_s",
+            "no tests/live/node_modules (npm ci)",
+        );
+        return;
+    }
+    for (vendored, original) in [
+        ("assets/live/uPlot.iife.min.js", "dist/uPlot.iife.min.js"),
+        ("assets/live/uPlot.min.css", "dist/uPlot.min.css"),
+        ("assets/live/uPlot-LICENSE.txt", "LICENSE"),
+    ] {
+        assert_eq!(
+            std::fs::read(root.join(vendored)).unwrap(),
+            std::fs::read(npm.join(original)).unwrap(),
+            "{vendored}"
+        );
+    }
+}
