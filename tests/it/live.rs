@@ -422,3 +422,69 @@ fn the_vendored_uplot_is_the_npm_package_s() {
         );
     }
 }
+
+#[test]
+fn view_attaches_to_a_run_started_elsewhere_and_ends_with_it() {
+    let mut run = etcnet()
+        .args(["run", "--clock", "realtime", "--period-ms", "10", "--set", "steps=400", "--no-baseline"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let run_lines = stderr_lines(&mut run);
+    let id = loop {
+        let line = run_lines.recv_timeout(Duration::from_secs(60)).expect("the run names itself");
+        if let Some(rest) = line.strip_prefix("run ").filter(|l| l.contains(" is live")) {
+            break rest.split(' ').next().unwrap().to_string();
+        }
+    };
+    let mut view = etcnet()
+        .args(["view", "--run-id", &id, "--addr", "127.0.0.1:0", "--wait-s", "30"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let view_lines = stderr_lines(&mut view);
+    let addr = loop {
+        let line = view_lines.recv_timeout(Duration::from_secs(60)).expect("the view says where it is");
+        if let Some(rest) = line.split(&format!("view of run {id}: http://")).nth(1) {
+            break rest.split('/').next().unwrap().to_string();
+        }
+    };
+    let got = runtime().block_on(async {
+        let (mut ws, info, channels) = connect(&addr, "foxglove.websocket.v1").await;
+        assert!(
+            !info["capabilities"].as_array().unwrap().contains(&json!("time")),
+            "real time: no simulated time"
+        );
+        assert!(channels.values().any(|c| c["topic"] == "/start/controller"));
+        subscribe_all(&mut ws, &channels).await;
+        let got = take_until_final(&mut ws, &channels).await;
+        ws.close(None).await.unwrap();
+        got
+    });
+    let (status, table) = wait_exit(run);
+    assert!(status.success(), "{table}");
+    let until = Instant::now() + Duration::from_secs(30);
+    let view_status = loop {
+        if let Some(s) = view.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < until, "the view did not end with the run");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(view_status.success());
+    // What it saw of the outputs: in order, and each step it did not see counted.
+    let ks: Vec<u64> =
+        got.messages["/output/observer"].iter().map(|(_, m)| m["k"].as_u64().unwrap()).collect();
+    assert!(ks.len() > 50 && ks.windows(2).all(|w| w[0] < w[1]), "{ks:?}");
+    let last = &got.messages["/metrics"].last().unwrap().1;
+    let output = last["links"].as_array().unwrap().iter().find(|l| l["channel"] == "output").unwrap();
+    assert_eq!(output["frames"].as_u64(), Some(ks.len() as u64));
+    assert_eq!(
+        output["frames"].as_u64().unwrap() + output["unseen"].as_u64().unwrap(),
+        ks[ks.len() - 1] - ks[0] + 1
+    );
+    assert_eq!(last["final"], true);
+    assert!(table.contains("plant -> observer"));
+    crate::common::assert_nothing_left(&id);
+}
