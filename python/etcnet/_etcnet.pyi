@@ -67,3 +67,33 @@ def sim(
     scenario: ScenarioLike, pattern: str = "networked", baseline: bool = True, trace: bool = True
 ) -> SimResult:
     """The scheme in this process, as ``etcnet sim --pattern PATTERN``; GIL released, Ctrl-C stops it."""
+
+def sweep(
+    scenario: str,
+    grid: Mapping[str, list[OverrideValue]],
+    *,
+    overrides: Optional[Mapping[str, OverrideValue]] = None,
+    pattern: str = "centralized",
+) -> dict[str, Any]:
+    """``etcnet sweep``: sweep.csv's columns (grid keys as lists of str, figures as numpy arrays)."""
+
+def fleet(
+    scenario: str = "paper_watch",
+    loops: int = 1,
+    *,
+    overrides: Optional[Mapping[str, OverrideValue]] = None,
+    vary: Optional[list[str]] = None,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """``etcnet fleet --summary``'s JSON, ``per_loop`` as columns of numpy arrays."""
+
+def read_recording(path: Union[str, "os.PathLike[str]"]) -> dict[str, Any]:
+    """A recording (MCAP) as ``{"run": {...}, "topics": {topic: {field: array}}}``."""
+
+def replay(
+    path: Union[str, "os.PathLike[str]"], node: str, overrides: Optional[Mapping[str, OverrideValue]] = None
+) -> dict[str, Any]:
+    """``etcnet replay``: ``identical``, ``first_difference``, ``divergence``, counts."""
+
+def read_trace(path: Union[str, "os.PathLike[str]"]) -> dict[str, npt.NDArray[Any]]:
+    """A trace CSV as the columns of ``SimResult.trace``."""

@@ -7,9 +7,11 @@
 //! [`signals::EVERY`] steps, so that Ctrl-C interrupts them.
 
 mod convert;
+mod recording;
 mod scenario;
 mod signals;
 mod simulate;
+mod sweep;
 mod trace;
 
 use pyo3::prelude::*;
@@ -30,5 +32,10 @@ fn _etcnet(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(scenario::scenario, m)?)?;
     m.add_function(wrap_pyfunction!(scenario::scenarios, m)?)?;
     m.add_function(wrap_pyfunction!(simulate::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep::sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep::fleet, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::read_recording, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::replay, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::read_trace, m)?)?;
     Ok(())
 }

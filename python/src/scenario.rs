@@ -133,17 +133,23 @@ pub fn overrides_of(overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<Overr
         let key: String = key.extract().map_err(|_| {
             PyTypeError::new_err(format!("overrides: a key must be a dotted str, got {}", type_name(&key)))
         })?;
-        let text = match value.cast::<PyString>() {
-            Ok(s) => s.to_cow()?.into_owned(),
-            Err(_) if value.is_none() => "none".to_string(),
-            Err(_) => toml_value(&key, &value)?.to_string(),
-        };
+        let text = value_text(&key, &value)?;
         let o: Override = format!("{key}={text}")
             .parse()
             .map_err(|reason: String| raise(format!("--set {key}={text}: {reason}"), Some(&key)))?;
         set.push(o);
     }
     Ok(set)
+}
+
+/// A Python value of `key` as `--set KEY=VALUE` writes VALUE: a str as it is, None as `none`,
+/// anything else as TOML.
+pub fn value_text(key: &str, value: &Bound<'_, PyAny>) -> PyResult<String> {
+    Ok(match value.cast::<PyString>() {
+        Ok(s) => s.to_cow()?.into_owned(),
+        Err(_) if value.is_none() => "none".to_string(),
+        Err(_) => toml_value(key, value)?.to_string(),
+    })
 }
 
 /// A Python value as the TOML value `--set` would read (bool, int, float, lists and dicts of

@@ -215,6 +215,20 @@ pub struct LoopResult {
 /// Runs the loops of `scenarios` on one medium, `medium`, lock-step, until every loop has ended;
 /// `tick` is called once a step (a progress bar). With `trace` each loop keeps its records.
 pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: impl Fn()) -> Vec<LoopResult> {
+    run_until(scenarios, medium, trace, || {
+        tick();
+        ControlFlow::Continue(())
+    })
+}
+
+/// [`run`], `tick` able to stop it after any step (`Break`: a caller's interrupt); the loops'
+/// results are then of the steps they had done.
+pub fn run_until(
+    scenarios: &[Scenario],
+    medium: &MediumConfig,
+    trace: bool,
+    mut tick: impl FnMut() -> ControlFlow<()>,
+) -> Vec<LoopResult> {
     let mut members: Vec<Member> =
         scenarios.par_iter().with_min_len(MIN_PER_THREAD).map(|s| Member::new(s, trace)).collect();
     members.par_iter_mut().with_min_len(MIN_PER_THREAD).for_each(Member::advance);
@@ -230,7 +244,9 @@ pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: imp
             .with_min_len(MIN_PER_THREAD)
             .filter(|(m, _)| !m.ended)
             .for_each(|(m, &g)| m.grant(g, medium.overflow));
-        tick();
+        if tick().is_break() {
+            break;
+        }
     }
     members.into_iter().map(Member::result).collect()
 }
