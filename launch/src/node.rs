@@ -10,6 +10,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::rc::Rc;
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use controller_node::ControllerNode;
@@ -325,7 +326,13 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
     }
     let mut report = NodeReport::new(node);
     let result = run(node, &args, &mut report);
-    let code = match &result {
+    ExitCode::from(finish(node, &args, &mut report, &result))
+}
+
+/// After a node's run: its error into its report, the run's files removed if it is the last of
+/// its run, the report written to `--out DIR`; the exit code.
+fn finish(node: NodeId, args: &NodeArgs, report: &mut NodeReport, result: &Result<(), NodeError>) -> u8 {
+    let code = match result {
         Ok(()) => 0,
         Err(e) => {
             tracing::error!("{node}: {e}");
@@ -345,7 +352,7 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
     if !args.medium {
         let lost_peer = result.as_ref().err().is_some_and(|e| !e.blames().is_empty());
         clean_if_last(
-            &args,
+            args,
             if lost_peer { Duration::ZERO } else { Duration::from_millis(args.pace.peer_timeout_ms) },
         );
     }
@@ -357,10 +364,60 @@ pub fn main(node: NodeId, args: NodeArgs) -> ExitCode {
         let bytes = report.to_bytes();
         if let Err(e) = sim::files::write_atomic(&path, |w| Ok(w.write_all(&bytes)?)) {
             tracing::error!("cannot write the report {}: {e:#}", path.display());
-            return ExitCode::from(1);
+            return 1;
         }
     }
-    ExitCode::from(code)
+    code
+}
+
+/// The plant node with a machine of the caller's ([`plant_node::PlantNode::with_plant`] around
+/// a plant model outside this crate: `etcnet.serve_plant`, a plant written in Python), in this
+/// process, as `etcnet node plant` runs the built-in one: the same transport, codec, counts, row
+/// stream and report (written to `--out DIR`), and the run's files removed if it ends last. It
+/// installs no logger and no signal handler: it stops when `stop` is set. Not for a fleet's loop
+/// or a recorded run. Returns the node's report and its exit code (0, 1, or 2 for bad input).
+pub fn serve_plant<M: Machine>(
+    args: &NodeArgs,
+    machine: impl FnOnce(&Scenario, Pace) -> M,
+    stop: &AtomicBool,
+) -> (NodeReport, Result<(), NodeError>, u8) {
+    transport::quiet_iceoryx_logs();
+    let node = NodeId::Plant;
+    let mut report = NodeReport::new(node);
+    let result = serve(args, machine, stop, &mut report);
+    let code = finish(node, args, &mut report, &result);
+    (report, result, code)
+}
+
+fn serve<M: Machine>(
+    args: &NodeArgs,
+    machine: impl FnOnce(&Scenario, Pace) -> M,
+    stop: &AtomicBool,
+    report: &mut NodeReport,
+) -> Result<(), NodeError> {
+    if let Some(dir) = &args.out {
+        sim::files::output_dir(dir).map_err(NodeError::Argument)?;
+    }
+    if args.medium || args.record_dir.is_some() {
+        return Err(NodeError::Argument(
+            "a plant of the caller's is not for a fleet's loop or a recorded run".into(),
+        ));
+    }
+    RunScope::new(&args.run_id)?;
+    let scenario = Scenario::load(&args.scenario, &args.set)?;
+    let pace = args.pace()?;
+    scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
+    let transport = args.open(NodeId::Plant)?;
+    let transport = Lossy::new(transport, &scenario.link, NodeId::Plant, &pace);
+    let result = drive_until(machine(&scenario, pace), transport, &scenario, None, args, report, stop);
+    report.run = Some(RunInfo {
+        run_id: args.run_id.clone(),
+        scenario: scenario.name.clone(),
+        steps: scenario.steps,
+        clock: pace.clock,
+        period: pace.period,
+    });
+    result
 }
 
 fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
@@ -489,12 +546,25 @@ impl Machine for Margined {
 /// ([`Watched`]). The machine's report is given room for a chunk of rows and timings first,
 /// drained whenever it is full, so that its steps allocate nothing whatever the run's length.
 fn drive(
+    machine: impl Machine,
+    transport: impl Transport,
+    s: &Scenario,
+    recorder: Option<&NodeRecorder>,
+    args: &NodeArgs,
+    report: &mut NodeReport,
+) -> Result<(), NodeError> {
+    drive_until(machine, transport, s, recorder, args, report, crate::stop::flag())
+}
+
+/// [`drive`], stopped when `stop` is set.
+fn drive_until(
     mut machine: impl Machine,
     transport: impl Transport,
     s: &Scenario,
     recorder: Option<&NodeRecorder>,
     args: &NodeArgs,
     report: &mut NodeReport,
+    stop: &AtomicBool,
 ) -> Result<(), NodeError> {
     machine.report().reserve(2 * CHUNK, args.pace.clock);
     let rows = match &args.out {
@@ -504,11 +574,11 @@ fn drive(
     let progress = Progress::new(s, machine.node(), args.pace.clock, args.progress_every);
     let n = s.n;
     match recorder {
-        None => shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report),
+        None => shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report, stop),
         Some(r) => {
             let transport = Tap::new(transport, r.log(), endpoint::now);
             let machine = Traced::new(machine, r.log());
-            shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report)
+            shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report, stop)
         }
     }
 }
@@ -518,11 +588,12 @@ fn shell(
     mut endpoint: Endpoint<impl Transport>,
     args: &NodeArgs,
     report: &mut NodeReport,
+    stop: &AtomicBool,
 ) -> Result<(), NodeError> {
     let node = machine.node();
     let connect = Duration::from_millis(args.connect_timeout_ms);
     let mut knobs = Vec::new();
-    let result = endpoint::run(&mut machine, &mut endpoint, connect, crate::stop::flag(), || {
+    let result = endpoint::run(&mut machine, &mut endpoint, connect, stop, || {
         let peers: Vec<&str> = NodeId::ALL.iter().filter(|&&p| p != node).map(|p| p.name()).collect();
         tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected to {}", node.name(), peers.join(" and "));
         knobs = crate::rt::apply(&args.pace.knobs).iter().map(ToString::to_string).collect();

@@ -6,6 +6,35 @@ pub mod node;
 
 pub use node::PlantNode;
 
+/// What the plant node steps: the plant (1) with a built-in model ([`Plant`]), or a model of
+/// the caller's outside this crate (a plant written in Python, another simulator, a rig), which
+/// may fail. The node calls [`Dynamics::output`] once per step, then reads
+/// [`Dynamics::state`] for its rows, then [`Dynamics::step`].
+pub trait Dynamics {
+    /// `y(k)`, the current output.
+    fn output(&mut self) -> Result<f64, String>;
+    /// `x(k)`, `n` values, for the node's rows and its divergence check (a model that keeps its
+    /// state to itself gives `y` and zeros).
+    fn state(&self) -> &[f64];
+    /// Applies `u(k)` to the state of step `k`, advancing it to `k + 1`.
+    fn step(&mut self, k: u64, u: f64) -> Result<(), String>;
+}
+
+impl Dynamics for Plant {
+    fn output(&mut self) -> Result<f64, String> {
+        Ok(Plant::output(self))
+    }
+
+    fn state(&self) -> &[f64] {
+        self.x.as_slice()
+    }
+
+    fn step(&mut self, _k: u64, u: f64) -> Result<(), String> {
+        Plant::step(self, u);
+        Ok(())
+    }
+}
+
 use nalgebra::DVector;
 use proto::Scenario;
 use proto::scenario::PlantModel;

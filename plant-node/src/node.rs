@@ -14,12 +14,12 @@ use proto::machine::{Outbox, after};
 use proto::report::{NodeReport, PlantRow, Rows};
 use proto::{Channel, Fault, Machine, Msg, NodeId, Output, Pace, Scenario, Start, Status, Time};
 
-use crate::Plant;
+use crate::{Dynamics, Plant};
 
-/// The plant node.
+/// The plant node, stepping the built-in [`Plant`] or any other [`Dynamics`].
 #[derive(Debug)]
-pub struct PlantNode {
-    plant: Plant,
+pub struct PlantNode<P = Plant> {
+    plant: P,
     steps: u64,
     pace: Pace,
     /// Outputs `y(0..sampled)` sent so far.
@@ -40,9 +40,16 @@ pub struct PlantNode {
 
 impl PlantNode {
     pub fn new(s: &Scenario, pace: Pace) -> Self {
+        Self::with_plant(s, pace, Plant::new(s))
+    }
+}
+
+impl<P: Dynamics> PlantNode<P> {
+    /// The node stepping `plant`, of `s`'s order, from its `x(0)`.
+    pub fn with_plant(s: &Scenario, pace: Pace, plant: P) -> Self {
         let report = NodeReport::with_order(NodeId::Plant, s.n);
         Self {
-            plant: Plant::new(s),
+            plant,
             steps: s.steps,
             pace,
             sampled: 0,
@@ -62,8 +69,14 @@ impl PlantNode {
     /// after the step (its row and frame still go out, as the simulator keeps that step).
     fn sample(&mut self, now: Time) {
         let k = self.sampled;
-        let y = self.plant.output();
-        let x = self.plant.state().as_slice();
+        let y = match self.plant.output() {
+            Ok(y) => y,
+            Err(reason) => {
+                self.status = Status::Failed(Fault::Plant { k, reason });
+                return;
+            }
+        };
+        let x = self.plant.state();
         let diverged = proto::divergence::first(components("x", x));
         if let Rows::Plant(rows) = &mut self.report.rows {
             rows.push(PlantRow { k, y }, x.iter().copied());
@@ -75,6 +88,19 @@ impl PlantNode {
         self.report.steps = self.sampled;
         if let Some((signal, value)) = diverged {
             self.status = Status::Failed(Fault::Diverged { k, signal, value });
+        }
+    }
+
+    /// Steps the plant from `x(k)`, `k = sampled - 1`, under the held `u`; false (the node
+    /// failed) if the model did.
+    fn advance(&mut self) -> bool {
+        let k = self.sampled.saturating_sub(1);
+        match self.plant.step(k, self.u) {
+            Ok(()) => true,
+            Err(reason) => {
+                self.status = Status::Failed(Fault::Plant { k, reason });
+                false
+            }
         }
     }
 
@@ -116,8 +142,9 @@ impl PlantNode {
                 if self.sampled == self.steps {
                     return self.finish(now);
                 }
-                self.plant.step(self.u);
-                self.sample(now);
+                if self.advance() {
+                    self.sample(now);
+                }
             }
             Clock::Lockstep if want.is_none_or(|w| k > w) => {
                 self.status = Status::Failed(Fault::OutOfStep {
@@ -143,8 +170,8 @@ impl PlantNode {
         // hold), so it steps through them unsampled, and sampling resumes at the current one.
         let current = ((now - t0) / self.pace.period).min(self.steps);
         while self.sampled < current {
-            if self.sampled > 0 {
-                self.plant.step(self.u);
+            if self.sampled > 0 && !self.advance() {
+                return;
             }
             self.sampled += 1;
             self.report.skipped_steps += 1;
@@ -163,13 +190,15 @@ impl PlantNode {
                 }
             }
             self.report.lateness_ns.push(now - due);
-            self.plant.step(self.u);
+            if !self.advance() {
+                return;
+            }
         }
         self.sample(now);
     }
 }
 
-impl Machine for PlantNode {
+impl<P: Dynamics> Machine for PlantNode<P> {
     fn node(&self) -> NodeId {
         NodeId::Plant
     }
@@ -256,7 +285,7 @@ mod tests {
         Msg::Control(Control { k, u, w_next: 0.0, ack: None })
     }
 
-    fn drain(m: &mut PlantNode) -> Vec<Msg> {
+    fn drain<P: Dynamics>(m: &mut PlantNode<P>) -> Vec<Msg> {
         std::iter::from_fn(|| m.poll_transmit().cloned()).collect()
     }
 
@@ -425,5 +454,47 @@ mod tests {
         assert!(matches!(m.status(), Status::Failed(Fault::Diverged { k: 0, .. })));
         m.handle_message(1, &control(0, 0.0));
         assert!(drain(&mut m).is_empty(), "inputs after the end are ignored");
+    }
+
+    /// A model of the caller's: `y = x1`, `x1 += u`, failing at its step `fails_at`.
+    struct Counter {
+        x: [f64; 2],
+        steps: Vec<(u64, f64)>,
+        fails_at: u64,
+    }
+
+    impl Dynamics for Counter {
+        fn output(&mut self) -> Result<f64, String> {
+            Ok(self.x[0])
+        }
+        fn state(&self) -> &[f64] {
+            &self.x
+        }
+        fn step(&mut self, k: u64, u: f64) -> Result<(), String> {
+            if k == self.fails_at {
+                return Err(format!("boom at {k}"));
+            }
+            self.steps.push((k, u));
+            self.x[0] += u;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_model_of_the_caller_s_is_stepped_with_k_and_its_failure_ends_the_run_naming_the_step() {
+        let s = scenario(5);
+        let counter = Counter { x: [1.0, 0.0], steps: Vec::new(), fails_at: 2 };
+        let mut m = PlantNode::with_plant(&s, Pace::lockstep(1000 * MS), counter);
+        m.start(0);
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 0, y: 1.0 })]);
+        m.handle_message(1, &control(0, 0.5));
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 1, y: 1.5 })]);
+        m.handle_message(2, &control(1, 0.25));
+        assert_eq!(drain(&mut m), [Msg::Output(Output { k: 2, y: 1.75 })]);
+        assert_eq!(m.plant.steps, [(0, 0.5), (1, 0.25)]);
+        m.handle_message(3, &control(2, 1.0));
+        assert!(drain(&mut m).is_empty());
+        assert_eq!(m.status(), &Status::Failed(Fault::Plant { k: 2, reason: "boom at 2".into() }));
+        assert_eq!(m.report().steps, 3);
     }
 }

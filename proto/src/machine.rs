@@ -52,6 +52,9 @@ pub enum Fault {
     OutOfStep { peer: NodeId, channel: Channel, want: u64, got: u64 },
     #[error("diverged at step {k}: {signal} = {value}")]
     Diverged { k: u64, signal: String, value: f64 },
+    /// A plant model of the caller's (`plant_node::Dynamics`: one written in Python) failed.
+    #[error("the plant model failed at step {k}: {reason}")]
+    Plant { k: u64, reason: String },
 }
 
 /// Where a machine is.

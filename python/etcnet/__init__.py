@@ -8,6 +8,7 @@ See docs/PYTHON.md.
 """
 
 from etcnet._cli import RunError, run
+from etcnet._plant import serve_plant
 from etcnet._etcnet import (
     Scenario,
     ScenarioError,
@@ -36,6 +37,7 @@ __all__ = [
     "run",
     "scenario",
     "scenarios",
+    "serve_plant",
     "sim",
     "sweep",
 ]

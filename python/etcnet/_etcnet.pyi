@@ -97,3 +97,19 @@ def replay(
 
 def read_trace(path: Union[str, "os.PathLike[str]"]) -> dict[str, npt.NDArray[Any]]:
     """A trace CSV as the columns of ``SimResult.trace``."""
+
+def serve_plant(
+    plant: Any,
+    scenario: str,
+    *,
+    run_id: str,
+    transport: str,
+    out: Optional[str],
+    clock: str,
+    period_ms: Optional[float],
+    peer_timeout_ms: Optional[int],
+    connect_timeout_ms: Optional[int],
+    listen: list[str],
+    connect: list[str],
+) -> dict[str, Any]:
+    """The Rust side of ``etcnet.serve_plant`` (``etcnet/_plant.py``)."""

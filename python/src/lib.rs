@@ -7,6 +7,7 @@
 //! [`signals::EVERY`] steps, so that Ctrl-C interrupts them.
 
 mod convert;
+mod plant;
 mod recording;
 mod scenario;
 mod signals;
@@ -37,5 +38,6 @@ fn _etcnet(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(recording::read_recording, m)?)?;
     m.add_function(wrap_pyfunction!(recording::replay, m)?)?;
     m.add_function(wrap_pyfunction!(recording::read_trace, m)?)?;
+    m.add_function(wrap_pyfunction!(plant::serve_plant, m)?)?;
     Ok(())
 }

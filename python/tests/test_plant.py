@@ -1,0 +1,165 @@
+"""A plant written in Python served to the project's observer and controller nodes."""
+
+import json
+import os
+import pathlib
+import subprocess
+
+import numpy as np
+import pytest
+
+import etcnet
+from plants import DampedPendulum, PaperPlant
+
+
+def leftovers(run_id):
+    """What run `run_id` left in shared memory and the runtime directory."""
+    runtime = pathlib.Path(os.environ.get("ETCNET_RUNTIME_DIR", f"/tmp/etcnet-{os.geteuid()}"))
+    found = [p for p in pathlib.Path("/dev/shm").iterdir() if run_id in p.name]
+    if runtime.exists():
+        found += [p for p in runtime.rglob("*") if run_id in str(p)]
+    return found
+
+
+class Peers:
+    """The observer and controller nodes of run `run_id`, started by hand (`etcnet node`)."""
+
+    def __init__(self, binary, scenario, run_id, out, extra=()):
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / "scenario.toml"
+        path.write_text(scenario.toml())
+        self.procs = {
+            node: subprocess.Popen(
+                [str(binary), "node", node, "--scenario", str(path), "--run-id", run_id, "--out", str(out), *extra],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            )
+            for node in ["observer", "controller"]
+        }
+
+    def wait(self):
+        """Each node's exit code and stderr."""
+        return {n: (p.wait(timeout=60), p.stderr.read()) for n, p in self.procs.items()}
+
+
+def served(binary, tmp_path, run_id, plant, scenario, **kw):
+    out = tmp_path / "out"
+    peers = Peers(binary, scenario, run_id, out, kw.pop("extra", ()))
+    try:
+        report = etcnet.serve_plant(plant, scenario, run_id=run_id, out=out, **kw)
+    finally:
+        ends = peers.wait()
+    return report, ends, out
+
+
+def summary(cli, out):
+    path = out / "summary.json"
+    cli("report", out, "--summary", path)
+    return json.loads(path.read_text())
+
+
+def test_the_paper_s_plant_in_numpy_gives_the_built_in_plant_s_run_bit_for_bit(etcnet_bin, cli, tmp_path, run_id):
+    s = etcnet.scenario("paper_kmax", {"steps": 400})
+    plant = PaperPlant(s)
+    report, ends, out = served(etcnet_bin, tmp_path, run_id, plant, s)
+    assert {n: e[0] for n, e in ends.items()} == {"observer": 0, "controller": 0}
+    assert report["steps"] == 400 and report.get("error") is None
+    assert plant.steps == list(range(399)), "step(k, u) for k = 0..K-2: u(K-1) ends the run"
+    got = summary(cli, out)
+    want = etcnet.sim(s)
+    assert (got["events"], got["mste"]) == (want.events, want.mste)
+    assert got["mste"].hex() == want.mste.hex()
+    assert [l["sent"] for l in got["links"]] == [l["sent"] for l in want.links]
+    assert leftovers(run_id) == []
+
+
+def test_a_damped_pendulum_is_tracked_by_the_service_pair(etcnet_bin, cli, tmp_path, run_id):
+    s = etcnet.scenario("paper_kmax")
+    report, ends, out = served(etcnet_bin, tmp_path, run_id, DampedPendulum(), s)
+    assert [e[0] for e in ends.values()] == [0, 0]
+    got = summary(cli, out)
+    yd = etcnet.sim(s, baseline=False).trace["yd"]
+    # Tracked: the mean squared tracking error is a few per cent of the reference's mean square
+    # (an untracked output, y = 0, would make them equal), and the trigger saved frames.
+    assert got["mste"] < 0.05 * float(np.mean(yd * yd)), got["mste"]
+    assert got["events"] < 0.6 * s.steps
+    assert got.get("warning") is None
+
+
+class Raises:
+    def __init__(self, at):
+        self.at, self.y = at, 0.0
+
+    def output(self):
+        return self.y
+
+    def step(self, k, u):
+        if k == self.at:
+            raise ValueError(f"the rig stalled at {k}")
+        self.y = 0.5 * self.y + 0.1 * u
+
+
+class Returns(Raises):
+    def __init__(self, at, value):
+        super().__init__(at)
+        self.value, self.k = value, 0
+
+    def output(self):
+        return self.value if self.k == self.at else self.y
+
+    def step(self, k, u):
+        self.k = k + 1
+        self.y = 0.5 * self.y + 0.1 * u
+
+
+@pytest.mark.parametrize(
+    "plant, exception, words",
+    [
+        (Raises(7), ValueError, "the rig stalled at 7"),
+        (Returns(5, float("nan")), TypeError, "Returns.output() returned nan, not a finite float"),
+        (Returns(5, "0.3"), TypeError, "Returns.output() returned '0.3' (str), not a finite float"),
+    ],
+)
+def test_a_failing_plant_fails_the_run_naming_the_plant_and_the_step(
+    etcnet_bin, tmp_path, run_id, plant, exception, words
+):
+    s = etcnet.scenario("paper_kmax", {"steps": 100})
+    with pytest.raises(exception, match=words.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")) as e:
+        served(etcnet_bin, tmp_path, run_id, plant, s)
+    step = 7 if isinstance(plant, Raises) and not isinstance(plant, Returns) else 5
+    notes = "\n".join(getattr(e.value, "__notes__", []))
+    assert f"the plant node ({type(plant).__name__}) stopped" in notes
+    assert f"at step {step}" in notes
+    assert leftovers(run_id) == []
+
+
+def test_the_peers_of_a_failed_plant_exit_naming_it(etcnet_bin, tmp_path, run_id):
+    s = etcnet.scenario("paper_kmax", {"steps": 100})
+    out = tmp_path / "out"
+    peers = Peers(etcnet_bin, s, run_id, out)
+    with pytest.raises(ValueError):
+        etcnet.serve_plant(Raises(3), s, run_id=run_id, out=out)
+    ends = peers.wait()
+    # Both exit 1; the observer, the plant's one peer in lock-step, names it and the step it did
+    # not get (the controller then names the observer, which stopped ticking).
+    assert [code for code, _ in ends.values()] == [1, 1]
+    assert "plant-node is not answering: no output message for step 4" in ends["observer"][1]
+    assert "observer-node is not answering" in ends["controller"][1]
+    assert leftovers(run_id) == []
+
+
+def test_bad_arguments_are_exceptions_naming_them(run_id):
+    s = etcnet.scenario("paper_kmax", {"steps": 10})
+    with pytest.raises(TypeError, match="no method output"):
+        etcnet.serve_plant(object(), s, run_id=run_id)
+    with pytest.raises(ValueError, match="clock: unknown clock `fast`"):
+        etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, clock="fast")
+    with pytest.raises(ValueError, match="transport: unknown transport"):
+        etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, transport="udp")
+    with pytest.raises(etcnet.ScenarioError, match="unknown scenario"):
+        etcnet.serve_plant(DampedPendulum(), "nope", run_id=run_id)
+    with pytest.raises(ValueError, match="period-ms"):
+        etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, clock="realtime", period_ms=-1)
+    with pytest.raises(ValueError, match="run id|run_id"):
+        etcnet.serve_plant(DampedPendulum(), s, run_id="bad/id")
+    with pytest.raises(TypeError, match="run_id"):
+        etcnet.serve_plant(DampedPendulum(), s, run_id=3)
