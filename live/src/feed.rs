@@ -330,7 +330,11 @@ mod tests {
             assert_eq!(names(&f, &outs), ["/output/observer", TRACKING]);
             assert_eq!(outs[0].log_time, 7, "real time: the wall clock");
         }
-        f.frame(Channel::Event, &encode(&proto::Event { k: 1, xhat: vec![0.0], chi: vec![0.0] }), 8);
+        f.frame(
+            Channel::Event,
+            &encode(&proto::Event { k: 1, xhat: vec![0.0], chi: vec![0.0], model: None }),
+            8,
+        );
         let m = f.metrics(None);
         assert_eq!((m.steps, m.events, m.k, m.last), (3, 1, Some(4), false));
         let output = m.links.iter().find(|l| l.channel == Some(Channel::Output)).unwrap();
