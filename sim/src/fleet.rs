@@ -2,12 +2,18 @@
 //! as `etcnet sim --pattern networked` wires them) whose event links share one medium
 //! (`proto::medium`, `transport::medium`), lock-step, in one process.
 //!
-//! A step of the fleet: every loop runs, in parallel (rayon), up to its observer's tick of the
-//! step, its event frames held at its [`Gate`]; the medium arbitrates the frames of all loops
-//! (sequentially: it is the one sync point of the step); then every loop, in parallel again, is
-//! granted its frames, the controller acts, and the loop runs up to the next step's tick. Each
-//! loop keeps running sums, never its trace: memory grows with the loops, not with the steps.
+//! On an unlimited medium the loops never meet: every frame offered is granted at its step, so
+//! each loop runs alone from its first step to its last, on whichever thread is free (rayon),
+//! its state in that core's cache; only a few loops are in memory at a time. On a limited
+//! medium they meet at every step: each of the fleet's threads (rayon's number of them) builds
+//! and keeps a contiguous share of the loops and runs them up to their observer's tick of the
+//! step, their event frames held at the [`Gate`]; the last thread to get there arbitrates the
+//! frames of all loops (the one sync point of the step, [`meet`]) and wakes the others; then
+//! every loop is granted its frames, its controller acts, and it runs up to the next step's
+//! tick. Either way the results are the same, bit for bit. Each loop keeps running sums, never
+//! its trace: memory grows with the loops, not with the steps.
 
+mod meet;
 pub mod summary;
 pub mod sweep;
 pub mod vary;
@@ -25,7 +31,7 @@ use proto::{Machine, NodeId, Override, Scenario, Time};
 use rayon::prelude::*;
 use transport::endpoint::Endpoint;
 use transport::link::Lossy;
-use transport::medium::{Arbiter, Claim, Gate};
+use transport::medium::{Claim, Gate};
 use transport::memory::{Hub, Memory};
 
 use crate::joined::Joiner;
@@ -36,8 +42,9 @@ use crate::trajectory::{Divergence, find_divergence};
 
 pub use vary::Vary;
 
-/// Below this many loops a step runs on one thread: a pool's hand-off costs more than a loop.
-const MIN_PER_THREAD: usize = 64;
+/// On a limited medium, a thread of the fleet has at least this many loops: the meeting of
+/// the threads at each step (a wake-up) costs more than a few loop-steps.
+const MIN_PER_THREAD: usize = 256;
 
 /// The scenarios of a fleet's loops: `set` then each `--vary`'s value for the loop, the `--vary`
 /// rules drawn under `seed` (`vary`). Loaded in parallel; the first refusal is the error, naming
@@ -113,7 +120,8 @@ fn available_memory() -> Option<u64> {
 }
 
 /// One loop of the fleet: its three machines over their in-memory transports behind its link
-/// model, the observer's behind the medium's [`Gate`], and its running sums.
+/// model, the observer's behind the medium's [`Gate`], and its running sums. Made and run on
+/// one thread (the in-memory transport's queues are not shared between threads).
 struct Member {
     plant: (PlantNode, Endpoint<Lossy<Memory>>),
     observer: (ObserverNode, Endpoint<Gate<Lossy<Memory>>>),
@@ -145,7 +153,17 @@ impl Member {
         m.plant.0.start(0);
         m.observer.0.start(0);
         m.controller.0.start(0);
+        m.advance();
         m
+    }
+
+    /// The loop run to its end on a medium of its own that grants every frame at its step.
+    fn alone(mut self, overflow: proto::medium::Overflow) -> LoopResult {
+        while !self.ended {
+            let waiting = self.gate().waiting();
+            self.grant(waiting, overflow);
+        }
+        self.result()
     }
 
     fn gate(&mut self) -> &mut Gate<Lossy<Memory>> {
@@ -213,31 +231,91 @@ pub struct LoopResult {
 }
 
 /// Runs the loops of `scenarios` on one medium, `medium`, lock-step, until every loop has ended;
-/// `tick` is called once a step (a progress bar). With `trace` each loop keeps its records.
-pub fn run(scenarios: &[Scenario], medium: &MediumConfig, trace: bool, tick: impl Fn()) -> Vec<LoopResult> {
-    let mut members: Vec<Member> =
-        scenarios.par_iter().with_min_len(MIN_PER_THREAD).map(|s| Member::new(s, trace)).collect();
-    members.par_iter_mut().with_min_len(MIN_PER_THREAD).for_each(Member::advance);
-    let mut arbiter = Arbiter::new(medium.protocol, medium.capacity);
-    let (mut claims, mut grants) = (Vec::with_capacity(members.len()), Vec::with_capacity(members.len()));
-    while members.iter().any(|m| !m.ended) {
-        claims.clear();
-        claims.extend(members.iter_mut().map(Member::claim));
-        arbiter.arbitrate(&claims, &mut grants);
-        members
-            .par_iter_mut()
-            .zip(&grants)
-            .with_min_len(MIN_PER_THREAD)
-            .filter(|(m, _)| !m.ended)
-            .for_each(|(m, &g)| m.grant(g, medium.overflow));
-        tick();
+/// `progress` is told of the loop-steps done as they are (a progress bar). With `trace` each
+/// loop keeps its records.
+pub fn run(
+    scenarios: &[Scenario],
+    medium: &MediumConfig,
+    trace: bool,
+    progress: impl Fn(u64) + Sync,
+) -> Vec<LoopResult> {
+    if medium.capacity.is_none() {
+        return scenarios
+            .par_iter()
+            .map(|s| {
+                let result = Member::new(s, trace).alone(medium.overflow);
+                progress(result.figures.steps);
+                result
+            })
+            .collect();
     }
-    members.into_iter().map(Member::result).collect()
+    let threads = rayon::current_num_threads().min(scenarios.len().div_ceil(MIN_PER_THREAD)).max(1);
+    let share = scenarios.len().div_ceil(threads).max(1);
+    let meeting = meet::Meeting::new(scenarios.len().div_ceil(share), scenarios.len(), medium);
+    let run_share = &|i: usize| {
+        let part = &scenarios[i * share..((i + 1) * share).min(scenarios.len())];
+        meeting.run(i * share, part.iter().map(|s| Member::new(s, trace)).collect(), &progress)
+    };
+    std::thread::scope(|scope| {
+        let others: Vec<_> = (1..meeting.threads()).map(|i| scope.spawn(move || run_share(i))).collect();
+        let mut results = run_share(0);
+        for other in others {
+            results.extend(other.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)));
+        }
+        results
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proto::medium::{Overflow, Protocol};
+
+    /// `loops` loops of `paper_watch`, `steps` steps, each from its own `x1(0)`.
+    fn spread(loops: usize, steps: u64) -> Vec<Scenario> {
+        let s = Scenario::load("paper_watch", &[format!("steps={steps}").parse().unwrap()]).unwrap();
+        (0..loops)
+            .map(|i| {
+                let mut s = s.clone();
+                s.plant.x0[0] = -0.3 + 0.6 * i as f64 / loops as f64;
+                s
+            })
+            .collect()
+    }
+
+    /// The fleet's results on `threads` threads, every bit written out.
+    fn on(threads: usize, loops: &[Scenario], medium: &MediumConfig) -> (String, Vec<LoopResult>) {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let results = pool.install(|| run(loops, medium, false, |_| {}));
+        (format!("{results:?}"), results)
+    }
+
+    #[test]
+    fn the_threads_sharing_a_limited_medium_change_nothing() {
+        let loops = spread(600, 40);
+        for protocol in [Protocol::RoundRobin, Protocol::Priority] {
+            let medium = MediumConfig { capacity: Some(150), protocol, overflow: Overflow::Delay };
+            let (one, results) = on(1, &loops, &medium);
+            assert_eq!(one, on(3, &loops, &medium).0, "{protocol}");
+            assert!(
+                results.iter().map(|r| r.medium.delayed).sum::<u64>() > 0,
+                "{protocol}: the medium is full"
+            );
+        }
+    }
+
+    #[test]
+    fn loops_run_alone_on_an_unlimited_medium_are_those_of_a_medium_that_never_fills() {
+        let loops = spread(300, 60);
+        let never_full = MediumConfig { capacity: Some(u64::MAX), ..MediumConfig::default() };
+        assert_eq!(on(2, &loops, &MediumConfig::default()).0, on(2, &loops, &never_full).0);
+        let (counted, total) = (std::sync::atomic::AtomicU64::new(0), 300 * 60);
+        let results = run(&loops, &MediumConfig::default(), false, |n| {
+            counted.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+        });
+        assert_eq!(results.len(), 300);
+        assert_eq!(counted.into_inner(), total, "progress counts every loop-step");
+    }
 
     #[test]
     fn too_many_loops_are_refused_up_front_with_the_estimate() {

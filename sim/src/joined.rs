@@ -2,6 +2,7 @@
 //! and the per-channel counts as the nodes counted them at the transport.
 
 use std::collections::{BTreeMap, VecDeque};
+use std::ops::ControlFlow;
 
 use proto::report::{ControllerRow, Count, NodeReport, ObserverRow, PlantRow, Rows};
 use proto::rows::Entry;
@@ -16,12 +17,49 @@ use crate::trace::Record;
 /// Joins the nodes' parts of the trace as they come, step by step: a record once all three
 /// nodes have logged its step. The tracking error is the plant's, `z1 = y - yd` (the observer's
 /// own `z1` is the same unless the link lost `y(k)`, when the observer had only its prediction).
-#[derive(Debug, Default)]
+/// The rows' values are held flat, and [`Joiner::next_ref`] writes each record into the vectors
+/// of the one before: once its queues have grown, joining allocates nothing.
+#[derive(Debug)]
 pub struct Joiner {
-    /// Each row with its values (plant: `x`; observer: `xhat`, then `|Theta_i|`).
-    plant: VecDeque<(PlantRow, Vec<f64>)>,
-    observer: VecDeque<(ObserverRow, Vec<f64>)>,
+    plant: VecDeque<PlantRow>,
+    /// `x` of each plant row, `plant_width` values a row.
+    x: VecDeque<f64>,
+    plant_width: usize,
+    observer: VecDeque<ObserverRow>,
+    /// `xhat`, then `|Theta_i|`, of each observer row, `observer_width` values a row.
+    values: VecDeque<f64>,
+    observer_width: usize,
     controller: VecDeque<ControllerRow>,
+    /// The record handed out last.
+    record: Record,
+}
+
+impl Default for Joiner {
+    fn default() -> Self {
+        Self {
+            plant: VecDeque::new(),
+            x: VecDeque::new(),
+            plant_width: 0,
+            observer: VecDeque::new(),
+            values: VecDeque::new(),
+            observer_width: 0,
+            controller: VecDeque::new(),
+            record: Record {
+                k: 0,
+                y: 0.0,
+                yd: 0.0,
+                z1: 0.0,
+                x: Vec::new(),
+                xhat: Vec::new(),
+                u: 0.0,
+                j: 0.0,
+                event: false,
+                theta: Vec::new(),
+                wc: 0.0,
+                wa: 0.0,
+            },
+        }
+    }
 }
 
 impl Joiner {
@@ -29,25 +67,98 @@ impl Joiner {
     pub fn take_rows(&mut self, report: &mut NodeReport) {
         match &mut report.rows {
             Rows::Plant(t) => {
-                self.plant.extend(t.rows().map(|(r, x)| (r.clone(), x.to_vec())));
+                self.plant_width = t.width();
+                self.plant.extend(t.heads().iter().cloned());
+                t.rows().for_each(|(_, x)| self.x.extend(x));
                 t.clear();
             }
             Rows::Observer(t) => {
-                self.observer.extend(t.rows().map(|(r, v)| (r.clone(), v.to_vec())));
+                self.observer_width = t.width();
+                self.observer.extend(t.heads().iter().cloned());
+                t.rows().for_each(|(_, v)| self.values.extend(v));
                 t.clear();
             }
             Rows::Controller(t) => {
-                self.controller.extend(t.rows().map(|(r, _)| r.clone()));
+                self.controller.extend(t.heads().iter().cloned());
                 t.clear();
             }
         }
     }
 
+    /// Takes the rows of the three nodes' reports (plant, observer, controller; leaving them
+    /// none) and hands `each` every record they complete, in order, until it breaks (true).
+    /// When nothing is held from before, the records are joined straight from the reports'
+    /// rows, and only the rows left over are kept: the in-process run's steady state.
+    pub fn join(
+        &mut self,
+        [plant, observer, controller]: [&mut NodeReport; 3],
+        each: &mut impl FnMut(&Record) -> ControlFlow<()>,
+    ) -> bool {
+        let (Rows::Plant(p), Rows::Observer(o), Rows::Controller(c)) =
+            (&mut plant.rows, &mut observer.rows, &mut controller.rows)
+        else {
+            unreachable!("the reports of plant, observer and controller, in that order")
+        };
+        let mut stopped = false;
+        if self.empty() == [true; 3] {
+            self.plant_width = p.width();
+            self.observer_width = o.width();
+            let (mut ps, mut os, mut cs) =
+                (p.rows().peekable(), o.rows().peekable(), c.heads().iter().peekable());
+            while let (Some((pr, _)), Some((or, _)), Some(cr)) = (ps.peek(), os.peek(), cs.peek()) {
+                let k = pr.k.max(or.k).max(cr.k);
+                if (pr.k, or.k, cr.k) != (k, k, k) {
+                    ps.next_if(|(r, _)| r.k < k);
+                    os.next_if(|(r, _)| r.k < k);
+                    cs.next_if(|r| r.k < k);
+                    continue;
+                }
+                let ((pr, x), (or, v), cr) =
+                    (ps.next().expect("peeked"), os.next().expect("peeked"), cs.next().expect("peeked"));
+                self.record.fill(pr, x.iter().copied(), or, v.iter().copied(), v.len(), cr);
+                if each(&self.record).is_break() {
+                    stopped = true;
+                    break;
+                }
+            }
+            for (r, x) in ps {
+                self.plant.push_back(r.clone());
+                self.x.extend(x);
+            }
+            for (r, v) in os {
+                self.observer.push_back(r.clone());
+                self.values.extend(v);
+            }
+            self.controller.extend(cs.cloned());
+            p.clear();
+            o.clear();
+            c.clear();
+            return stopped;
+        }
+        for report in [plant, observer, controller] {
+            self.take_rows(report);
+        }
+        while let Some(record) = self.next_ref() {
+            if each(record).is_break() {
+                return true;
+            }
+        }
+        false
+    }
+
     /// Takes one entry of a node's row stream (timings are not rows: they are left out).
     pub fn push(&mut self, entry: Entry) {
         match entry {
-            Entry::Plant(r, x) => self.plant.push_back((r, x)),
-            Entry::Observer(r, v) => self.observer.push_back((r, v)),
+            Entry::Plant(r, x) => {
+                self.plant_width = x.len();
+                self.plant.push_back(r);
+                self.x.extend(x);
+            }
+            Entry::Observer(r, v) => {
+                self.observer_width = v.len();
+                self.observer.push_back(r);
+                self.values.extend(v);
+            }
             Entry::Controller(r) => self.controller.push_back(r),
             Entry::Round(_) | Entry::Lateness(_) => {}
         }
@@ -57,41 +168,62 @@ impl Joiner {
     pub fn empty(&self) -> [bool; 3] {
         [self.plant.is_empty(), self.observer.is_empty(), self.controller.is_empty()]
     }
+
+    /// The next step's record, once all three have logged it, written over the one handed out
+    /// before. A step that one of them skipped (real time, after a pause) has no record: the
+    /// others' rows of it are dropped.
+    pub fn next_ref(&mut self) -> Option<&Record> {
+        let (pw, ow) = (self.plant_width, self.observer_width);
+        loop {
+            let ks = [self.plant.front()?.k, self.observer.front()?.k, self.controller.front()?.k];
+            let k = ks.into_iter().max()?;
+            if ks == [k; 3] {
+                break;
+            }
+            if self.plant.pop_front_if(|r| r.k < k).is_some() {
+                self.x.drain(..pw);
+            }
+            if self.observer.pop_front_if(|r| r.k < k).is_some() {
+                self.values.drain(..ow);
+            }
+            self.controller.pop_front_if(|r| r.k < k);
+        }
+        let (p, o, c) = (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
+        self.record.fill(&p, self.x.drain(..pw), &o, self.values.drain(..ow), ow, &c);
+        Some(&self.record)
+    }
 }
 
 impl Iterator for Joiner {
     type Item = Record;
 
-    /// The next step's record, once all three have logged it. A step that one of them skipped
-    /// (real time, after a pause) has no record: the others' rows of it are dropped.
+    /// [`Joiner::next_ref`], as a record of its own.
     fn next(&mut self) -> Option<Record> {
-        loop {
-            let ks = [self.plant.front()?.0.k, self.observer.front()?.0.k, self.controller.front()?.k];
-            let k = ks.into_iter().max()?;
-            if ks == [k; 3] {
-                break;
-            }
-            self.plant.pop_front_if(|(r, _)| r.k < k);
-            self.observer.pop_front_if(|(r, _)| r.k < k);
-            self.controller.pop_front_if(|r| r.k < k);
-        }
-        let ((p, x), (o, mut xhat), c) =
-            (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
-        let theta = xhat.split_off(xhat.len() / 2);
-        Some(Record {
-            k: p.k,
-            y: p.y,
-            yd: o.yd,
-            z1: p.y - o.yd,
-            x,
-            xhat,
-            u: c.u,
-            j: c.j,
-            event: o.event,
-            theta,
-            wc: c.wc,
-            wa: c.wa,
-        })
+        self.next_ref().cloned()
+    }
+}
+
+impl Record {
+    /// This record, written over with step `k`'s rows: the plant's (`x(k)`), the observer's
+    /// (`xhat(k)`, then `|Theta_i|`: `width` values) and the controller's.
+    fn fill(
+        &mut self,
+        p: &PlantRow,
+        x: impl Iterator<Item = f64>,
+        o: &ObserverRow,
+        values: impl Iterator<Item = f64>,
+        width: usize,
+        c: &ControllerRow,
+    ) {
+        self.x.clear();
+        self.x.extend(x);
+        let mut values = values;
+        self.xhat.clear();
+        self.xhat.extend(values.by_ref().take(width / 2));
+        self.theta.clear();
+        self.theta.extend(values);
+        (self.k, self.y, self.yd, self.z1, self.u, self.j, self.event, self.wc, self.wa) =
+            (p.k, p.y, o.yd, p.y - o.yd, c.u, c.j, o.event, c.wc, c.wa);
     }
 }
 

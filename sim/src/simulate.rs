@@ -233,11 +233,8 @@ pub fn settle<A: Transport, B: Transport, C: Transport>(
         let moved = [pump(plant, now), pump(observer, now), pump(controller, now)];
         let mut stop = false;
         if let Some(rows) = rows.as_deref_mut() {
-            for report in [plant.0.report(), observer.0.report(), controller.0.report()] {
-                rows.take_rows(report);
-                report.round_ns.clear();
-            }
-            stop = rows.any(|record| each(&record).is_break());
+            plant.0.report().round_ns.clear();
+            stop = rows.join([plant.0.report(), observer.0.report(), controller.0.report()], each);
         }
         if stop || !moved.contains(&true) {
             return !stop;

@@ -56,9 +56,9 @@ fn scenarios(name: &str, loops: &LoopArgs) -> Result<Vec<Scenario>, Failure> {
 pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
     let scenarios = scenarios(&args.scenario, &args.loops)?;
     let medium = scenarios[0].medium.clone();
-    let progress = bar(scenarios[0].steps, "steps");
+    let progress = bar(scenarios.iter().map(|s| s.steps).sum(), "loop-steps");
     let start = Instant::now();
-    let results = fleet::run(&scenarios, &medium, false, || progress.inc(1));
+    let results = fleet::run(&scenarios, &medium, false, |n| progress.inc(n));
     let seconds = start.elapsed().as_secs_f64();
     progress.finish_and_clear();
     let mut summary = FleetSummary::of(&results).described(

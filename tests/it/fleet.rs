@@ -16,7 +16,7 @@ fn medium(capacity: Option<u64>, protocol: Protocol, overflow: Overflow) -> Medi
 }
 
 fn run(scenarios: &[Scenario], m: &MediumConfig) -> Vec<LoopResult> {
-    fleet::run(scenarios, m, true, || {})
+    fleet::run(scenarios, m, true, |_| {})
 }
 
 /// Every record, written out to the last bit (Debug prints the shortest exact form, and -0).
@@ -148,6 +148,9 @@ fn bad_fleet_settings_exit_2_naming_the_key() {
         (&["--vary", "plant.x0.7=list(1,2)"][..], "plant.x0"),
         (&["--vary", "medium.capacity=list(1,2)"][..], "medium.capacity"),
         (&["--loops", "0"][..], "--loops 0"),
+        // Refused up front, with the estimate, before anything is allocated for the loops.
+        (&["--loops", "9000000"][..], "--loops 9000000: the fleet would need about"),
+        (&["--loops", "10000001"][..], "at most 10000000 loops"),
     ] {
         let mut full = vec!["fleet", "--set", "steps=10"];
         full.extend_from_slice(args);

@@ -77,7 +77,7 @@ fn assert_equals_the_in_process_fleet(
     let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
     let vary: Vec<Vary> = vary.iter().map(|v| v.parse().unwrap()).collect();
     let scenarios = fleet::scenarios(scenario, &o, &vary, loops, 7).unwrap();
-    let results = fleet::run(&scenarios, &scenarios[0].medium, true, || {});
+    let results = fleet::run(&scenarios, &scenarios[0].medium, true, |_| {});
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let mut squeezed = 0;
     for (i, r) in results.iter().enumerate() {
@@ -182,7 +182,7 @@ fn thirty_six_processes_begin_together_and_equal_the_in_process_fleet() {
     assert_nothing_left(&fleet_id(&stdout), 12);
     let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
     let scenarios = fleet::scenarios("paper_kmax", &o, &[VARY.parse().unwrap()], 12, 2).unwrap();
-    let results = fleet::run(&scenarios, &scenarios[0].medium, false, || {});
+    let results = fleet::run(&scenarios, &scenarios[0].medium, false, |_| {});
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let want = fleet::summary::FleetSummary::of(&results);
     assert_eq!(json["per_loop"], serde_json::to_value(&want.per_loop).unwrap());

@@ -2,8 +2,9 @@
 //! the machine sends, decoding what arrives (a frame that does not decode is rejected, logged and
 //! counted, never a crash), counting both at the transport, and waiting for the next frame or the
 //! machine's next timeout. Once every buffer has grown to its size, it allocates nothing: frames
-//! are encoded into and received into one buffer, and an event is decoded into the vectors of
-//! the one before.
+//! are encoded into and received into one buffer (grown to the largest frame of the run, not
+//! to `MAX_FRAME`: a fleet holds three a loop), an event is decoded into the vectors of the one
+//! before, and the counts are arrays by channel.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -47,23 +48,26 @@ pub struct Endpoint<T> {
     frame: Vec<u8>,
     /// The event last received, whose vectors the next is decoded into.
     event: Event,
-    sent: BTreeMap<Channel, Count>,
-    received: BTreeMap<Channel, Count>,
-    rejected: BTreeMap<Channel, u64>,
-    gaps: BTreeMap<Channel, u64>,
+    /// By channel (`Channel as usize`).
+    sent: [Count; CHANNELS],
+    received: [Count; CHANNELS],
+    rejected: [u64; CHANNELS],
+    gaps: [u64; CHANNELS],
 }
+
+const CHANNELS: usize = Channel::ALL.len();
 
 impl<T: Transport> Endpoint<T> {
     pub fn new(transport: T, n: usize) -> Self {
         Self {
             transport,
             n,
-            frame: Vec::with_capacity(proto::codec::MAX_FRAME),
+            frame: Vec::new(),
             event: Event::default(),
-            sent: BTreeMap::new(),
-            received: BTreeMap::new(),
-            rejected: BTreeMap::new(),
-            gaps: BTreeMap::new(),
+            sent: [Count::default(); CHANNELS],
+            received: [Count::default(); CHANNELS],
+            rejected: [0; CHANNELS],
+            gaps: [0; CHANNELS],
         }
     }
 
@@ -94,7 +98,7 @@ impl<T: Transport> Endpoint<T> {
                 _ => decode_msg(channel, &self.frame, self.n),
             };
             match &decoded {
-                Ok(Msg::Gap(..)) => *self.gaps.entry(channel).or_default() += 1,
+                Ok(Msg::Gap(..)) => self.gaps[channel as usize] += 1,
                 _ => count(&mut self.received, channel, self.frame.len()),
             }
             match decoded {
@@ -105,7 +109,7 @@ impl<T: Transport> Endpoint<T> {
                     }
                 }
                 Err(e) => {
-                    *self.rejected.entry(channel).or_default() += 1;
+                    self.rejected[channel as usize] += 1;
                     tracing::warn!(%channel, "rejected a frame: {e}");
                 }
             }
@@ -114,17 +118,22 @@ impl<T: Transport> Endpoint<T> {
         Ok(any)
     }
 
-    /// Writes the transport's counts into `report`.
+    /// Writes the transport's counts into `report`: each channel that had any.
     pub fn count_into(&self, report: &mut NodeReport) {
-        report.sent.clone_from(&self.sent);
-        report.received.clone_from(&self.received);
-        report.rejected.clone_from(&self.rejected);
-        report.gaps.clone_from(&self.gaps);
+        report.sent = by_channel(&self.sent, |c| c.messages > 0);
+        report.received = by_channel(&self.received, |c| c.messages > 0);
+        report.rejected = by_channel(&self.rejected, |&n| n > 0);
+        report.gaps = by_channel(&self.gaps, |&n| n > 0);
     }
 }
 
-fn count(counts: &mut BTreeMap<Channel, Count>, channel: Channel, len: usize) {
-    let c = counts.entry(channel).or_default();
+/// The channels' counts that `any` says are there, as a report holds them.
+fn by_channel<C: Copy>(counts: &[C; CHANNELS], any: impl Fn(&C) -> bool) -> BTreeMap<Channel, C> {
+    Channel::ALL.into_iter().zip(counts.iter().copied()).filter(|(_, c)| any(c)).collect()
+}
+
+fn count(counts: &mut [Count; CHANNELS], channel: Channel, len: usize) {
+    let c = &mut counts[channel as usize];
     c.messages += 1;
     c.bytes += len as u64;
 }

@@ -1,12 +1,15 @@
-//! The in-memory backend: the three nodes in one thread, each channel a queue per subscriber.
-//! Nothing blocks: frames sent are queued at once, in order, for every subscriber of the channel.
-//! A frame taken leaves its buffer to the next one sent, so that a run in steady state allocates
-//! nothing.
-//! A hub and its transports may move to another thread together (`etcnet fleet` steps its loops
-//! on a thread pool); the lock is never contended, since one thread moves a loop at a time.
+//! The in-memory backend: the three nodes in one thread, each node's frames in one queue, in
+//! the order they were sent. Nothing blocks: a frame sent is queued at once for every subscriber
+//! of its channel. A queue is one byte buffer of frames (each its channel, its length and its
+//! bytes), emptied and reused whenever its node has taken everything, so that a run in steady
+//! state allocates nothing.
+//!
+//! A hub and its transports belong to the thread that made them (`Rc`, no lock: an uncontended
+//! lock costs about as much as the rest of a frame's trip, BENCHMARKS.md): `etcnet fleet` builds
+//! and runs each of its loops on one thread.
 
-use std::collections::{BTreeMap, VecDeque};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::cell::RefCell;
+use std::rc::Rc;
 use std::time::Duration;
 
 use proto::Clock;
@@ -14,18 +17,56 @@ use proto::{Channel, NodeId};
 
 use crate::{Error, Transport};
 
-/// The queues of one run, shared by its nodes' [`Memory`] transports.
+/// The queues of one run, one per node, shared by its nodes' [`Memory`] transports.
 #[derive(Debug, Clone, Default)]
 pub struct Hub {
-    queues: Arc<Mutex<Queues>>,
+    queues: Rc<RefCell<[Queue; NodeId::ALL.len()]>>,
 }
 
+/// Frames not yet taken, from `read` on: each its channel (a byte), its length (`u32`, native
+/// order), its bytes.
 #[derive(Debug, Default)]
-struct Queues {
-    /// Frames not yet taken, per channel and subscriber.
-    frames: BTreeMap<(Channel, NodeId), VecDeque<Vec<u8>>>,
-    /// Buffers of frames taken, for the next ones sent.
-    free: Vec<Vec<u8>>,
+struct Queue {
+    bytes: Vec<u8>,
+    read: usize,
+}
+
+/// A frame's channel and length, ahead of its bytes.
+const HEAD: usize = 5;
+
+impl Queue {
+    fn push(&mut self, channel: Channel, frame: &[u8]) {
+        let len = u32::try_from(frame.len()).expect("a frame is at most MAX_FRAME bytes");
+        self.bytes.push(channel as u8);
+        self.bytes.extend_from_slice(&len.to_ne_bytes());
+        self.bytes.extend_from_slice(frame);
+    }
+
+    /// The oldest frame's channel, its bytes copied into `buf`, if there is one.
+    fn pop_into(&mut self, buf: &mut Vec<u8>) -> Option<Channel> {
+        let head = self.bytes.get(self.read..self.read + HEAD)?;
+        let channel = Channel::ALL[usize::from(head[0])];
+        let len = u32::from_ne_bytes([head[1], head[2], head[3], head[4]]) as usize;
+        let at = self.read + HEAD;
+        buf.clear();
+        buf.extend_from_slice(&self.bytes[at..at + len]);
+        self.read = at + len;
+        if self.read == self.bytes.len() {
+            self.bytes.clear();
+            self.read = 0;
+        }
+        Some(channel)
+    }
+
+    fn frames(&self) -> usize {
+        let mut at = self.read;
+        let mut n = 0;
+        while let Some(head) = self.bytes.get(at..at + HEAD) {
+            at += HEAD + u32::from_ne_bytes([head[1], head[2], head[3], head[4]]) as usize;
+            n += 1;
+        }
+        n
+    }
 }
 
 impl Hub {
@@ -33,19 +74,15 @@ impl Hub {
         Self::default()
     }
 
-    /// `node`'s transport under `clock`.
-    pub fn attach(&self, node: NodeId, clock: Clock) -> Memory {
-        Memory { hub: self.clone(), node, subscribes: node.subscribes(clock).collect(), next: 0 }
+    /// `node`'s transport under `clock` (in lock-step and in real time alike it takes what is
+    /// sent to it on the channels it subscribes to under that clock).
+    pub fn attach(&self, node: NodeId, _clock: Clock) -> Memory {
+        Memory { hub: self.clone(), node, open: true }
     }
 
-    /// Frames queued and not yet taken, over all channels.
+    /// Frames queued and not yet taken, over all nodes.
     pub fn queued(&self) -> usize {
-        self.lock().frames.values().map(VecDeque::len).sum()
-    }
-
-    /// The queues; a panic elsewhere while they were held leaves them as they were.
-    fn lock(&self) -> MutexGuard<'_, Queues> {
-        self.queues.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+        self.queues.borrow().iter().map(Queue::frames).sum()
     }
 }
 
@@ -54,8 +91,8 @@ impl Hub {
 pub struct Memory {
     hub: Hub,
     node: NodeId,
-    subscribes: Vec<Channel>,
-    next: usize,
+    /// Until [`Transport::close_inputs`]: it takes frames.
+    open: bool,
 }
 
 impl Transport for Memory {
@@ -67,33 +104,18 @@ impl Transport for Memory {
         if channel.publisher() != self.node {
             return Err(Error::NotPublished(channel));
         }
-        let mut guard = self.hub.lock();
-        let queues = &mut *guard;
+        let mut queues = self.hub.queues.borrow_mut();
         for &to in channel.subscribers() {
-            let mut buf = queues.free.pop().unwrap_or_default();
-            buf.clear();
-            buf.extend_from_slice(frame);
-            queues.frames.entry((channel, to)).or_default().push_back(buf);
+            queues[to as usize].push(channel, frame);
         }
         Ok(())
     }
 
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
-        let mut guard = self.hub.lock();
-        let queues = &mut *guard;
-        let n = self.subscribes.len();
-        for i in 0..n {
-            let at = (self.next + i) % n;
-            let channel = self.subscribes[at];
-            if let Some(frame) = queues.frames.get_mut(&(channel, self.node)).and_then(VecDeque::pop_front) {
-                buf.clear();
-                buf.extend_from_slice(&frame);
-                queues.free.push(frame);
-                self.next = (at + 1) % n;
-                return Ok(Some(channel));
-            }
+        if !self.open {
+            return Ok(None);
         }
-        Ok(None)
+        Ok(self.hub.queues.borrow_mut()[self.node as usize].pop_into(buf))
     }
 
     fn wait(&mut self, _timeout: Duration) -> Result<(), Error> {
@@ -101,7 +123,7 @@ impl Transport for Memory {
     }
 
     fn close_inputs(&mut self) {
-        self.subscribes.clear();
+        self.open = false;
     }
 
     fn linger(&mut self, _timeout: Duration) {}
@@ -128,6 +150,49 @@ mod tests {
             assert_eq!(node.try_recv(&mut buf).unwrap(), None);
         }
         assert_eq!(hub.queued(), 0);
+    }
+
+    #[test]
+    fn channels_and_nodes_index_in_their_declared_order() {
+        assert!(Channel::ALL.iter().enumerate().all(|(i, &c)| c as usize == i));
+        assert!(NodeId::ALL.iter().enumerate().all(|(i, &n)| n as usize == i));
+    }
+
+    #[test]
+    fn frames_of_any_length_come_out_whole_in_the_order_sent() {
+        let hub = Hub::new();
+        let mut observer = hub.attach(NodeId::Observer, Clock::Lockstep);
+        let mut controller = hub.attach(NodeId::Controller, Clock::Lockstep);
+        let long = vec![7u8; proto::codec::MAX_FRAME];
+        observer.send(Channel::Event, &long).unwrap();
+        observer.send(Channel::Event, b"").unwrap();
+        observer.send(Channel::SimClock, b"t0").unwrap();
+        observer.send(Channel::Event, b"e2").unwrap();
+        assert_eq!(hub.queued(), 4);
+        let mut buf = Vec::new();
+        let mut got = Vec::new();
+        while let Some(c) = controller.try_recv(&mut buf).unwrap() {
+            got.push((c, buf.clone()));
+        }
+        let want = [
+            (Channel::Event, long),
+            (Channel::Event, Vec::new()),
+            (Channel::SimClock, b"t0".to_vec()),
+            (Channel::Event, b"e2".to_vec()),
+        ];
+        assert_eq!(got, want);
+        assert_eq!(hub.queued(), 0);
+    }
+
+    #[test]
+    fn a_node_whose_inputs_are_closed_takes_nothing_more() {
+        let hub = Hub::new();
+        let mut plant = hub.attach(NodeId::Plant, Clock::Lockstep);
+        let mut observer = hub.attach(NodeId::Observer, Clock::Lockstep);
+        plant.send(Channel::Output, b"y0").unwrap();
+        observer.close_inputs();
+        assert_eq!(observer.try_recv(&mut Vec::new()).unwrap(), None);
+        assert_eq!(hub.queued(), 1);
     }
 
     #[test]

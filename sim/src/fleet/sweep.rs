@@ -115,14 +115,14 @@ pub fn evaluate(plan: &Plan, tick: impl Fn()) -> Vec<Row> {
     let median = |rs: &[LoopResult]| super::summary::Spread::of(rs.iter().map(|r| r.figures.mste)).median;
     let mut rows = Vec::new();
     for (scheme, scenarios) in &plan.schemes {
-        let alone = super::run(scenarios, &MediumConfig::default(), false, || {});
+        let alone = super::run(scenarios, &MediumConfig::default(), false, |_| {});
         tick();
         let steps = scenarios.first().map_or(1, |s| s.steps.max(1));
         let demand = alone.iter().map(|r| r.medium.offered).sum::<u64>() as f64 / steps as f64;
         for &protocol in &plan.protocols {
             for &capacity in &plan.capacities {
                 let medium = MediumConfig { capacity: Some(capacity), protocol, overflow: plan.overflow };
-                let results = super::run(scenarios, &medium, false, || {});
+                let results = super::run(scenarios, &medium, false, |_| {});
                 tick();
                 rows.push(Row {
                     scheme: scheme.label.clone(),

@@ -1,0 +1,145 @@
+//! Where the threads of a fleet on a limited medium meet at each step: each hands in its loops'
+//! claims, the last to come arbitrates the frames of every loop with the medium's [`Arbiter`]
+//! and wakes the others, and each takes its loops' grants. One lock and one wake-up a thread a
+//! step, whatever the number of loops.
+
+use std::sync::{Condvar, Mutex, MutexGuard, PoisonError};
+
+use proto::medium::{MediumConfig, Overflow};
+use transport::medium::{Arbiter, Claim};
+
+use super::{LoopResult, Member};
+
+/// The fleet's threads at their meeting point.
+pub(super) struct Meeting {
+    threads: usize,
+    overflow: Overflow,
+    step: Mutex<Step>,
+    arbitrated: Condvar,
+}
+
+/// What the threads share at a step.
+struct Step {
+    arbiter: Arbiter,
+    /// Every loop's claim and grant, in the fleet's order.
+    claims: Vec<Claim>,
+    grants: Vec<usize>,
+    /// Threads that have handed in their claims for this step, and their loops still running.
+    arrived: usize,
+    running: usize,
+    /// Steps arbitrated: a thread waits for this to move on.
+    done: u64,
+    /// No loop runs any more.
+    over: bool,
+    /// A thread panicked: the others give up rather than wait for it.
+    broken: bool,
+}
+
+impl Meeting {
+    /// `threads` threads meeting over `loops` loops on `medium`.
+    pub(super) fn new(threads: usize, loops: usize, medium: &MediumConfig) -> Self {
+        let none = Claim { waiting: 0, margin: 0.0 };
+        Self {
+            threads,
+            overflow: medium.overflow,
+            step: Mutex::new(Step {
+                arbiter: Arbiter::new(medium.protocol, medium.capacity),
+                claims: vec![none; loops],
+                grants: Vec::with_capacity(loops),
+                arrived: 0,
+                running: 0,
+                done: 0,
+                over: false,
+                broken: false,
+            }),
+            arbitrated: Condvar::new(),
+        }
+    }
+
+    pub(super) fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// A panic elsewhere while the step was held leaves it as it was.
+    fn lock(&self) -> MutexGuard<'_, Step> {
+        self.step.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// One thread's share of the loops, the fleet's loops `first..` (already advanced to their
+    /// first tick), run step by step with the other threads' until every loop has ended;
+    /// `progress` is told of each step's loop-steps by the thread that arbitrated it.
+    pub(super) fn run(
+        &self,
+        first: usize,
+        mut members: Vec<Member>,
+        progress: &impl Fn(u64),
+    ) -> Vec<LoopResult> {
+        let _breaker = Breaker(self);
+        let (mut claims, mut grants) = (Vec::with_capacity(members.len()), Vec::with_capacity(members.len()));
+        loop {
+            claims.clear();
+            claims.extend(members.iter_mut().map(Member::claim));
+            let running = members.iter().filter(|m| !m.ended).count();
+            if self.meet(first, &claims, running, &mut grants, progress) {
+                break;
+            }
+            for (m, &g) in members.iter_mut().zip(&grants).filter(|(m, _)| !m.ended) {
+                m.grant(g, self.overflow);
+            }
+        }
+        members.into_iter().map(Member::result).collect()
+    }
+
+    /// Hands in `claims` (of the loops `first..`, `running` of them still running) and waits
+    /// for the step's arbitration, arbitrating it if this thread is the last to come; then
+    /// `grants` holds the loops' grants. True once no loop of the fleet runs any more.
+    fn meet(
+        &self,
+        first: usize,
+        claims: &[Claim],
+        running: usize,
+        grants: &mut Vec<usize>,
+        progress: &impl Fn(u64),
+    ) -> bool {
+        let mut step = self.lock();
+        let ours = first..first + claims.len();
+        step.claims[ours.clone()].copy_from_slice(claims);
+        step.running += running;
+        step.arrived += 1;
+        let done = step.done;
+        if step.arrived == self.threads {
+            let running = std::mem::take(&mut step.running);
+            step.arrived = 0;
+            step.over = running == 0;
+            if !step.over {
+                let Step { arbiter, claims, grants, .. } = &mut *step;
+                arbiter.arbitrate(claims, grants);
+                progress(running as u64);
+            }
+            step.done += 1;
+            self.arbitrated.notify_all();
+        }
+        while step.done == done && !step.broken {
+            step = self.arbitrated.wait(step).unwrap_or_else(PoisonError::into_inner);
+        }
+        assert!(!step.broken, "another thread of the fleet panicked");
+        if step.over {
+            return true;
+        }
+        grants.clear();
+        grants.extend_from_slice(&step.grants[ours]);
+        false
+    }
+}
+
+/// Tells the other threads when this one panics, so that none waits for it for ever.
+struct Breaker<'a>(&'a Meeting);
+
+impl Drop for Breaker<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.lock().broken = true;
+            self.0.arbitrated.notify_all();
+        }
+    }
+}
