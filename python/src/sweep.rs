@@ -1,8 +1,8 @@
 //! `etcnet.sweep` and `etcnet.fleet`: `sim::sweep` and `sim::fleet`, as `etcnet sweep` and
 //! `etcnet fleet` run them, their results as columns (numpy arrays).
 
-use std::cell::RefCell;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Mutex, PoisonError};
 
 use numpy::PyArray1;
 use proto::Clock;
@@ -148,14 +148,15 @@ pub fn fleet<'py>(
     let medium = scenarios[0].medium.clone();
     let (results, seconds, watch) = py.detach(|| {
         let start = std::time::Instant::now();
-        let (watch, stop) = (RefCell::new(Watch::default()), AtomicBool::new(false));
-        let tick = || {
-            if watch.borrow_mut().check() {
+        // Told of the loop-steps done, from any of the fleet's threads.
+        let (watch, stop) = (Mutex::new(Watch::default()), AtomicBool::new(false));
+        let progress = |_| {
+            if watch.lock().unwrap_or_else(PoisonError::into_inner).check() {
                 stop.store(true, Ordering::Relaxed);
             }
         };
-        let results = sim::fleet::run(&scenarios, &medium, false, tick, &stop);
-        (results, start.elapsed().as_secs_f64(), watch.into_inner())
+        let results = sim::fleet::run(&scenarios, &medium, false, progress, &stop);
+        (results, start.elapsed().as_secs_f64(), watch.into_inner().unwrap_or_else(PoisonError::into_inner))
     });
     watch.result()?;
     let results = results.expect("a fleet stops only when a signal handler raised");

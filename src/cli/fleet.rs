@@ -56,13 +56,13 @@ fn scenarios(name: &str, loops: &LoopArgs) -> Result<Vec<Scenario>, Failure> {
 pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
     let scenarios = scenarios(&args.scenario, &args.loops)?;
     let medium = scenarios[0].medium.clone();
-    let progress = bar(scenarios[0].steps, "steps");
+    let progress = bar(scenarios.iter().map(|s| s.steps).sum(), "loop-steps");
     let start = Instant::now();
-    let results = fleet::run(&scenarios, &medium, false, || progress.inc(1), launch::stop::flag());
+    let results = fleet::run(&scenarios, &medium, false, |n| progress.inc(n), launch::stop::flag());
     let seconds = start.elapsed().as_secs_f64();
     progress.finish_and_clear();
     let Some(results) = results else {
-        return Err(interrupted(format!("at step {}", progress.position())));
+        return Err(interrupted(format!("after {} loop-steps", progress.position())));
     };
     let mut summary = FleetSummary::of(&results).described(
         &scenarios[0].name,

@@ -85,7 +85,7 @@ fn fleet_ends_on_either_signal_and_on_sigint_when_started_ignoring_it() {
         let out = interrupted(child, signal);
         let what = format!("fleet, {signal}, SIGINT ignored: {ignoring}");
         assert_interrupted(&out, &what);
-        assert!(String::from_utf8_lossy(&out.stderr).contains("at step "), "{what}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains(" loop-steps"), "{what}");
         assert!(!summary.exists(), "{what}: no summary of an unfinished fleet");
         assert!(entries(summary.parent().unwrap()).is_empty(), "{what}: no temporary file left");
     }

@@ -117,14 +117,14 @@ pub fn evaluate(plan: &Plan, tick: impl Fn(), stop: &AtomicBool) -> Option<Vec<R
     let median = |rs: &[LoopResult]| super::summary::Spread::of(rs.iter().map(|r| r.figures.mste)).median;
     let mut rows = Vec::new();
     for (scheme, scenarios) in &plan.schemes {
-        let alone = super::run(scenarios, &MediumConfig::default(), false, || {}, stop)?;
+        let alone = super::run(scenarios, &MediumConfig::default(), false, |_| {}, stop)?;
         tick();
         let steps = scenarios.first().map_or(1, |s| s.steps.max(1));
         let demand = alone.iter().map(|r| r.medium.offered).sum::<u64>() as f64 / steps as f64;
         for &protocol in &plan.protocols {
             for &capacity in &plan.capacities {
                 let medium = MediumConfig { capacity: Some(capacity), protocol, overflow: plan.overflow };
-                let results = super::run(scenarios, &medium, false, || {}, stop)?;
+                let results = super::run(scenarios, &medium, false, |_| {}, stop)?;
                 tick();
                 rows.push(Row {
                     scheme: scheme.label.clone(),
