@@ -1,12 +1,13 @@
 //! etcnet as processes: one node as its own process ([`node`], the shell around a node's state
 //! machine), the launcher of a run's three nodes ([`launcher`]) where its [`network`] puts them
 //! (this host, or network namespaces: [`netns`]), credentials for mutual TLS ([`certs`]),
-//! real-time knobs ([`rt`]), the nodes' row streams and reports ([`stream`], [`reports`]), many
+//! real-time knobs ([`rt`]), the clock checks of a real-time run ([`clocks`]), the nodes' row streams and reports ([`stream`], [`reports`]), many
 //! loops as processes ([`fleet`]), a live run's channels ([`live`]), clean stops on a signal
 //! ([`stop`]) and the transport against its limit ([`bench`]).
 
 pub mod bench;
 pub mod certs;
+pub mod clocks;
 pub mod fleet;
 pub mod launcher;
 pub mod live;

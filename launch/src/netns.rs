@@ -10,6 +10,9 @@
 //! switch, [`Hosts::enter_switch`]). So `eth0` carries only the loops' links, and what it counts
 //! is theirs; the medium's request, grant and go ride on `med0`.
 //!
+//! With `--link-rate`, a token bucket on a host's `eth0` limits what it sends ([`tbf`]); it is the
+//! interface's, and goes with its namespace.
+//!
 //! Made and removed with iproute2's `ip` command (root or CAP_NET_ADMIN + CAP_SYS_ADMIN).
 //! [`Hosts`] removes every namespace it made when it is dropped (deleting a namespace removes
 //! its interfaces, and a veth pair goes with either end); [`Hosts::create`] first removes the
@@ -19,7 +22,16 @@ use std::net::Ipv4Addr;
 use std::process::Command;
 
 use proto::NodeId;
-use sim::links::{Counters, Wire};
+use sim::links::{Bucket, Counters, Wire};
+
+pub mod tbf;
+
+/// What a host's interface has carried, and its token bucket's counts if it has one.
+#[derive(Debug, Clone, Copy)]
+pub struct Reading {
+    pub counters: Counters,
+    pub bucket: Option<Bucket>,
+}
 
 /// The host interface in every node's namespace.
 pub const IFACE: &str = "eth0";
@@ -81,6 +93,8 @@ pub struct Hosts {
     made: Vec<String>,
     /// A fleet's hosts: with the medium's network.
     medium: bool,
+    /// Whether a host has a token bucket ([`Hosts::limit`]).
+    limited: bool,
 }
 
 /// `node`'s address on the run's network.
@@ -106,7 +120,7 @@ impl Hosts {
 
     fn make(id: &str, medium: bool) -> Result<Hosts, NetnsError> {
         remove_stale();
-        let mut hosts = Hosts { id: id.to_owned(), made: Vec::new(), medium };
+        let mut hosts = Hosts { id: id.to_owned(), made: Vec::new(), medium, limited: false };
         hosts.build().map_err(|e| match e {
             // The first command that fails to make a namespace says why none can be made.
             NetnsError::Command { command, reason } if hosts.made.is_empty() => {
@@ -211,12 +225,16 @@ impl Hosts {
     }
 
     /// Every host's counters now.
-    pub fn snapshot(&self) -> Result<Vec<Counters>, NetnsError> {
-        NodeId::ALL.iter().map(|&n| self.counters(n)).collect()
+    pub fn snapshot(&self) -> Result<Vec<Reading>, NetnsError> {
+        let read = |n: NodeId| -> Result<Reading, NetnsError> {
+            let bucket = if self.limited { tbf::bucket(&self.namespace(n))? } else { None };
+            Ok(Reading { counters: self.counters(n)?, bucket })
+        };
+        NodeId::ALL.iter().map(|&n| read(n)).collect()
     }
 
     /// What each host's interface carried between two snapshots.
-    pub fn wire(&self, before: &[Counters], after: &[Counters]) -> Vec<Wire> {
+    pub fn wire(&self, before: &[Reading], after: &[Reading]) -> Vec<Wire> {
         NodeId::ALL
             .iter()
             .zip(before.iter().zip(after))
@@ -225,9 +243,22 @@ impl Hosts {
                 namespace: self.namespace(node),
                 interface: IFACE,
                 address: address(node),
-                counters: a.since(*b),
+                counters: a.counters.since(b.counters),
+                bucket: a.bucket.zip(b.bucket).map(|(a, b)| a.since(b)),
             })
             .collect()
+    }
+
+    /// Limits what each host sends on its interface (`--link-rate`, `--link-burst`): a token
+    /// bucket at the rate that applies to it, if one does ([`tbf::rate_of`]).
+    pub fn limit(&mut self, rates: &[tbf::LinkRate], burst: Option<u64>) -> Result<(), NetnsError> {
+        for node in NodeId::ALL {
+            if let Some(rate) = tbf::rate_of(rates, node) {
+                tbf::limit(&self.namespace(node), rate, burst.unwrap_or_else(|| tbf::default_burst(rate)))?;
+                self.limited = true;
+            }
+        }
+        Ok(())
     }
 
     /// Cuts `node`'s link: its interface down, as if its cable were pulled.

@@ -31,6 +31,7 @@ use transport::zenoh::medium::MediumSession;
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
 
+use crate::clocks::Clocked;
 use crate::pace::PaceArgs;
 use crate::stream::{CHUNK, RowSink};
 use record::NodeRecorder;
@@ -205,7 +206,8 @@ impl NodeError {
             NodeError::Scenario(_)
             | NodeError::Argument(_)
             | NodeError::Link(..)
-            | NodeError::Transport(transport::Error::BadRunId { .. }) => 2,
+            | NodeError::Transport(transport::Error::BadRunId { .. })
+            | NodeError::Run(Stop::Transport(transport::Error::Clock { refused: true, .. })) => 2,
             #[cfg(feature = "zenoh")]
             NodeError::Transport(transport::Error::Zenoh(transport::zenoh::ZenohError::Config {
                 ..
@@ -399,7 +401,16 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         None => None,
     };
-    let transport = args.open(node)?;
+    let (budget, shift) = args.pace.clock(node).map_err(NodeError::Argument)?;
+    endpoint::shift_clock(shift);
+    let mut transport = args.open(node)?;
+    let mut clocks = None;
+    // A fleet's loops in real time run on one host (iceoryx2 only), whose processes share one
+    // clock: they are not checked.
+    if pace.clock == Clock::Realtime && !args.medium {
+        let (clocked, found) = Clocked::new(transport, node, budget);
+        (transport, clocks) = (Box::new(clocked), Some(found));
+    }
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
@@ -439,6 +450,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         (NodeId::Controller, None) => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
     };
+    report.clock = clocks.and_then(|c| c.borrow().clone());
     report.run = Some(RunInfo {
         run_id: args.run_id.clone(),
         scenario: scenario.name.clone(),

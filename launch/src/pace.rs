@@ -24,6 +24,23 @@ pub struct PaceArgs {
     pub wait: Option<Wait>,
     /// Real-time knobs; `etcnet run` deals a CPU list out over the nodes, one CPU each.
     pub knobs: Knobs,
+    /// Real time: a node whose clock is further than this from the plant's is refused at the
+    /// start and counted during the run ([`proto::clock_sync`]), in milliseconds.
+    pub clock_budget_ms: f64,
+    /// Shifts of the nodes' clocks in milliseconds (`--clock-offset-ms [NODE=]MS`, a testing
+    /// aid): an entry without a node is every node's it is given to; the last that applies
+    /// wins.
+    pub clock_offset_ms: Vec<(Option<NodeId>, f64)>,
+}
+
+/// Parses `--clock-offset-ms [NODE=]MS`.
+pub fn parse_clock_offset(s: &str) -> Result<(Option<NodeId>, f64), String> {
+    let (node, ms) = match s.split_once('=') {
+        Some((n, ms)) => (Some(n.parse::<NodeId>()?), ms),
+        None => (None, s),
+    };
+    let ms = ms.trim().parse::<f64>().map_err(|_| format!("`{ms}` is not a number of milliseconds"))?;
+    Ok((node, ms))
 }
 
 impl PaceArgs {
@@ -35,7 +52,31 @@ impl PaceArgs {
         peer_timeout_ms: 1000,
         wait: None,
         knobs: Knobs { rt_priority: None, cpus: None, lock_memory: false },
+        clock_budget_ms: proto::clock_sync::DEFAULT_BUDGET_MS,
+        clock_offset_ms: Vec::new(),
     };
+
+    /// The shift of `node`'s clock in milliseconds.
+    pub fn clock_offset_ms(&self, node: NodeId) -> f64 {
+        let applies = |(n, _): &&(Option<NodeId>, f64)| n.is_none_or(|n| n == node);
+        self.clock_offset_ms.iter().rev().find(applies).map_or(0.0, |&(_, ms)| ms)
+    }
+
+    /// The clock budget in ns and the shift of `node`'s clock in ns, checked: the message names
+    /// the flag.
+    pub fn clock(&self, node: NodeId) -> Result<(u64, i64), String> {
+        const DAY_MS: f64 = 86_400_000.0;
+        let budget = self.clock_budget_ms;
+        if !(0.0..=DAY_MS).contains(&budget) {
+            return Err(format!("--clock-budget-ms must be in [0, 86400000], got {budget}"));
+        }
+        for &(_, ms) in &self.clock_offset_ms {
+            if !(-DAY_MS..=DAY_MS).contains(&ms) {
+                return Err(format!("--clock-offset-ms must be within a day (+-86400000), got {ms}"));
+            }
+        }
+        Ok(((budget * 1e6) as u64, (self.clock_offset_ms(node) * 1e6) as i64))
+    }
 
     /// The run's pace in nanoseconds, checked: the message names the flag.
     pub fn pace(&self) -> Result<Pace, String> {
@@ -49,6 +90,7 @@ impl PaceArgs {
         if !(1..=86_400_000).contains(&peer_timeout_ms) {
             return Err(format!("--peer-timeout-ms must be in [1, 86400000], got {peer_timeout_ms}"));
         }
+        self.clock(NodeId::Plant)?;
         if clock == Clock::Realtime && period_ms >= peer_timeout_ms as f64 {
             return Err(format!(
                 "--period-ms {period_ms} must be shorter than --peer-timeout-ms {peer_timeout_ms}"
@@ -90,6 +132,13 @@ impl PaceArgs {
         if *lock_memory {
             args.push("--lock-memory".into());
         }
+        if self.clock_budget_ms != Self::DEFAULT.clock_budget_ms {
+            args.extend(["--clock-budget-ms".into(), self.clock_budget_ms.to_string()]);
+        }
+        let shift = self.clock_offset_ms(node);
+        if shift != 0.0 {
+            args.extend(["--clock-offset-ms".into(), shift.to_string()]);
+        }
         args
     }
 }
@@ -117,6 +166,26 @@ mod tests {
             .pace()
             .unwrap();
         assert_eq!((pace.period, pace.offset, pace.peer_timeout), (2_000_000, 500_000, 1_000_000_000));
+        assert!(bad(|p| p.clock_budget_ms = -1.0).starts_with("--clock-budget-ms"));
+        assert!(bad(|p| p.clock_budget_ms = f64::NAN).starts_with("--clock-budget-ms"));
+        assert!(bad(|p| p.clock_offset_ms = vec![(None, 86_400_001.0)]).starts_with("--clock-offset-ms"));
+    }
+
+    #[test]
+    fn a_clock_offset_goes_to_the_node_it_names_or_to_every_node() {
+        assert_eq!(parse_clock_offset("controller=-2.5"), Ok((Some(NodeId::Controller), -2.5)));
+        assert_eq!(parse_clock_offset("3"), Ok((None, 3.0)));
+        assert!(parse_clock_offset("sensor=3").unwrap_err().contains("sensor"));
+        assert!(parse_clock_offset("x").unwrap_err().contains("`x`"));
+        let p = PaceArgs {
+            clock_offset_ms: vec![(None, 1.0), (Some(NodeId::Observer), 4.0)],
+            clock_budget_ms: 2.0,
+            ..PaceArgs::DEFAULT
+        };
+        assert_eq!(p.clock(NodeId::Observer), Ok((2_000_000, 4_000_000)));
+        assert_eq!(p.clock(NodeId::Plant), Ok((2_000_000, 1_000_000)));
+        let line = p.node_args(NodeId::Observer).join(" ");
+        assert!(line.ends_with("--clock-budget-ms 2 --clock-offset-ms 4"), "{line}");
     }
 
     #[test]

@@ -8,7 +8,7 @@ use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern};
 
 use crate::stream::Streams;
-use sim::joined::{RunSummary, Timing, pacing, timing};
+use sim::joined::{RunSummary, Timing, clocks, pacing, timing};
 use sim::links::links;
 use sim::summary::Summed;
 
@@ -94,6 +94,7 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
             skipped_steps: run.steps.saturating_sub(records),
             ..timing(&refs, &timings, run.period as f64 / 1e6)
         }),
+        clocks: clocks(&refs),
         knobs: refs
             .iter()
             .filter(|r| !r.knobs.is_empty())

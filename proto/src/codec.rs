@@ -8,7 +8,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::medium::{Go, Grant, Request, Slot};
-use crate::message::{Channel, Control, Event, Gap, Msg, Output, Start, Tick};
+use crate::message::{Channel, ClockAsk, ClockReply, Control, Event, Gap, Msg, Output, Start, Tick};
 
 /// The frame header's magic bytes.
 pub const MAGIC: [u8; 2] = *b"EC";
@@ -56,6 +56,19 @@ messages! {
     Grant = 8, "medium_grant";
     Go = 9, "medium_go";
     Slot = 10, "medium_slot";
+    // The clock checks of a real-time run, between the nodes' shells.
+    ClockReply = 12, "clock_reply";
+}
+
+impl Message for ClockAsk {
+    const KIND: u8 = 11;
+    const NAME: &'static str = "clock_ask";
+    fn check(&self, _n: usize) -> Result<(), String> {
+        if self.from == crate::NodeId::Plant {
+            return Err("the plant asks no one for the time".into());
+        }
+        Ok(())
+    }
 }
 
 impl Message for Event {
@@ -131,6 +144,8 @@ pub fn encode_msg(m: &Msg, frame: &mut Vec<u8>) {
         Msg::Tick(m) => encode_into(m, frame),
         Msg::Start(m) => encode_into(m, frame),
         Msg::Gap(_, m) => encode_into(m, frame),
+        Msg::ClockAsk(m) => encode_into(m, frame),
+        Msg::ClockReply(m) => encode_into(m, frame),
     }
 }
 
@@ -158,6 +173,8 @@ pub fn decode_msg(channel: Channel, frame: &[u8], n: usize) -> Result<Msg, Decod
         Channel::Control => Msg::Control(decode(frame, n)?),
         Channel::SimClock => Msg::Tick(decode(frame, n)?),
         Channel::Start => Msg::Start(decode(frame, n)?),
+        Channel::ClockObserver | Channel::ClockController => Msg::ClockAsk(decode(frame, n)?),
+        Channel::ClockReply => Msg::ClockReply(decode(frame, n)?),
     })
 }
 

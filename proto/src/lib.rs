@@ -3,6 +3,7 @@
 //! node leaves for the launcher.
 
 pub mod clock;
+pub mod clock_sync;
 pub mod codec;
 pub mod divergence;
 pub mod link;

@@ -93,7 +93,11 @@ impl LinkConfig {
             Channel::Output => self.output.as_ref(),
             Channel::Event => self.event.as_ref(),
             Channel::Control => self.control.as_ref(),
-            Channel::SimClock | Channel::Start => None,
+            Channel::SimClock
+            | Channel::Start
+            | Channel::ClockObserver
+            | Channel::ClockController
+            | Channel::ClockReply => None,
         }
     }
 

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::clock_sync::{ClockAsk, ClockReply};
 pub use crate::topology::Channel;
 
 /// `y(k)`, plant to observer.
@@ -91,6 +92,9 @@ pub enum Msg {
     Start(Start),
     /// A [`Gap`] on the data channel it came on.
     Gap(Channel, Gap),
+    /// Real time, a node's shell to the plant's: a clock check ([`crate::clock_sync`]).
+    ClockAsk(ClockAsk),
+    ClockReply(ClockReply),
 }
 
 impl Msg {
@@ -103,6 +107,8 @@ impl Msg {
             Msg::Tick(_) => Channel::SimClock,
             Msg::Start(_) => Channel::Start,
             Msg::Gap(c, _) => *c,
+            Msg::ClockAsk(a) => a.channel(),
+            Msg::ClockReply(_) => Channel::ClockReply,
         }
     }
 }

@@ -230,6 +230,9 @@ pub struct NodeReport {
     /// Its private anonymous memory (`RssAnon`: the heap, mostly) as it ended, in kB; 0 where
     /// unknown.
     pub anon_rss_kb: u64,
+    /// Real time, observer and controller: their clock checks against the plant's.
+    #[serde(default)]
+    pub clock: Option<crate::clock_sync::ClockCheck>,
 }
 
 impl NodeReport {
@@ -271,6 +274,7 @@ impl NodeReport {
             run: None,
             peak_rss_kb: 0,
             anon_rss_kb: 0,
+            clock: None,
         }
     }
 

@@ -74,6 +74,10 @@ pub enum ChannelKind {
     SimClock,
     /// Real time only: one frame at the start that fixes the sampling instants for everyone.
     Handshake,
+    /// Real time only: the clock checks of the observer and the controller against the plant's
+    /// clock (`crate::clock_sync`), taken in the node's shell: no machine sees them, no link
+    /// counts them.
+    Clock,
 }
 
 /// A channel of the three-process system: one publish-subscribe topic each.
@@ -92,11 +96,25 @@ pub enum Channel {
     /// Real time only, plant to controller: the run's first sampling instant and period
     /// ([`ChannelKind::Handshake`]).
     Start,
+    /// Real time only, observer to plant: the observer's clock asks ([`ChannelKind::Clock`]).
+    ClockObserver,
+    /// Real time only, controller to plant: the controller's clock asks.
+    ClockController,
+    /// Real time only, plant to observer and controller: the answers to the clock asks.
+    ClockReply,
 }
 
 impl Channel {
-    pub const ALL: [Channel; 5] =
-        [Channel::Output, Channel::Event, Channel::Control, Channel::SimClock, Channel::Start];
+    pub const ALL: [Channel; 8] = [
+        Channel::Output,
+        Channel::Event,
+        Channel::Control,
+        Channel::SimClock,
+        Channel::Start,
+        Channel::ClockObserver,
+        Channel::ClockController,
+        Channel::ClockReply,
+    ];
 
     /// The topic name, below the run's own prefix.
     pub fn service(self) -> &'static str {
@@ -106,6 +124,9 @@ impl Channel {
             Channel::Control => "control",
             Channel::SimClock => "sim_clock",
             Channel::Start => "start",
+            Channel::ClockObserver => "clock_observer",
+            Channel::ClockController => "clock_controller",
+            Channel::ClockReply => "clock_reply",
         }
     }
 
@@ -114,6 +135,7 @@ impl Channel {
             Channel::Output | Channel::Event | Channel::Control => ChannelKind::Data,
             Channel::SimClock => ChannelKind::SimClock,
             Channel::Start => ChannelKind::Handshake,
+            Channel::ClockObserver | Channel::ClockController | Channel::ClockReply => ChannelKind::Clock,
         }
     }
 
@@ -122,16 +144,16 @@ impl Channel {
         match self.kind() {
             ChannelKind::Data => true,
             ChannelKind::SimClock => clock == Clock::Lockstep,
-            ChannelKind::Handshake => clock == Clock::Realtime,
+            ChannelKind::Handshake | ChannelKind::Clock => clock == Clock::Realtime,
         }
     }
 
     /// The node that publishes on the channel.
     pub fn publisher(self) -> NodeId {
         match self {
-            Channel::Output | Channel::Start => NodeId::Plant,
-            Channel::Event | Channel::SimClock => NodeId::Observer,
-            Channel::Control => NodeId::Controller,
+            Channel::Output | Channel::Start | Channel::ClockReply => NodeId::Plant,
+            Channel::Event | Channel::SimClock | Channel::ClockObserver => NodeId::Observer,
+            Channel::Control | Channel::ClockController => NodeId::Controller,
         }
     }
 
@@ -141,6 +163,8 @@ impl Channel {
             Channel::Output => &[NodeId::Observer],
             Channel::Event | Channel::SimClock | Channel::Start => &[NodeId::Controller],
             Channel::Control => &[NodeId::Plant, NodeId::Observer],
+            Channel::ClockReply => &[NodeId::Observer, NodeId::Controller],
+            Channel::ClockObserver | Channel::ClockController => &[NodeId::Plant],
         }
     }
 }
@@ -241,7 +265,20 @@ mod tests {
         let lockstep: Vec<Channel> = NodeId::Controller.subscribes(Clock::Lockstep).collect();
         assert_eq!(lockstep, [Channel::Event, Channel::SimClock]);
         let realtime: Vec<Channel> = NodeId::Controller.subscribes(Clock::Realtime).collect();
-        assert_eq!(realtime, [Channel::Event, Channel::Start]);
+        assert_eq!(realtime, [Channel::Event, Channel::Start, Channel::ClockReply]);
+    }
+
+    #[test]
+    fn in_real_time_the_observer_and_controller_ask_the_plant_for_the_time() {
+        let asked: Vec<Channel> = NodeId::Plant.subscribes(Clock::Realtime).collect();
+        assert_eq!(asked, [Channel::Control, Channel::ClockObserver, Channel::ClockController]);
+        assert!(
+            Channel::ALL
+                .iter()
+                .filter(|c| c.kind() == ChannelKind::Clock)
+                .all(|c| !c.used_in(Clock::Lockstep))
+        );
+        assert!(Link::all().all(|l| l.channel.kind() == ChannelKind::Data));
     }
 
     #[test]

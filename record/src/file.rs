@@ -24,7 +24,7 @@ use std::io::{Cursor, Seek, Write};
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD as BASE64;
 use proto::codec::decode_msg;
-use proto::{Channel, Clock, Msg, NodeId, Scenario};
+use proto::{Channel, ChannelKind, Clock, Msg, NodeId, Scenario};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 
@@ -113,7 +113,9 @@ impl TopicKind {
 
     /// The topics of a run under `clock`.
     pub fn all(clock: Clock) -> Vec<TopicKind> {
-        let links = Channel::ALL.into_iter().filter(|c| c.used_in(clock)).flat_map(|channel| {
+        // The clock checks are the shells' own, below the tap: never recorded.
+        let recorded = |c: &Channel| c.used_in(clock) && c.kind() != ChannelKind::Clock;
+        let links = Channel::ALL.into_iter().filter(recorded).flat_map(|channel| {
             channel.subscribers().iter().map(move |&to| TopicKind::Link {
                 channel,
                 from: channel.publisher(),
@@ -148,6 +150,12 @@ fn schema(kind: TopicKind) -> Value {
                 Channel::Control => json!({"k": int, "u": real, "w_next": real}),
                 Channel::SimClock => json!({"k": int, "event": {"type": "boolean"}}),
                 Channel::Start => json!({"t0": int, "period": int}),
+                Channel::ClockObserver | Channel::ClockController => {
+                    json!({"from": {"type": "string"}, "seq": int, "t1": int})
+                }
+                Channel::ClockReply => {
+                    json!({"to": {"type": "string"}, "seq": int, "t1": int, "t2": int, "t3": int})
+                }
             };
             let common = json!({
                 "rejected": {"type": "string", "description": "why the frame does not decode (then no decoded fields)"},
@@ -189,6 +197,8 @@ pub fn msg_fields(msg: &Msg) -> Map<String, Value> {
         Msg::Tick(m) => serde_json::to_value(m),
         Msg::Gap(_, m) => serde_json::to_value(m),
         Msg::Start(m) => serde_json::to_value(m),
+        Msg::ClockAsk(m) => serde_json::to_value(m),
+        Msg::ClockReply(m) => serde_json::to_value(m),
     };
     match value {
         Ok(Value::Object(m)) => m,

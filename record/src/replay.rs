@@ -181,6 +181,16 @@ fn fields(msg: &Msg) -> Vec<(String, Value)> {
             put("t0", Value::Int(m.t0));
             put("period", Value::Int(m.period));
         }
+        Msg::ClockAsk(m) => {
+            put("seq", Value::Int(u64::from(m.seq)));
+            put("t1", Value::Int(m.t1));
+        }
+        Msg::ClockReply(m) => {
+            put("seq", Value::Int(u64::from(m.seq)));
+            for (name, t) in [("t1", m.t1), ("t2", m.t2), ("t3", m.t3)] {
+                put(name, Value::Int(t));
+            }
+        }
     }
     out
 }
@@ -193,7 +203,7 @@ fn step(frame: &Frame, n: usize) -> Option<u64> {
         Msg::Control(m) => Some(m.k),
         Msg::Tick(m) => Some(m.k),
         Msg::Gap(_, m) => Some(m.k),
-        Msg::Start(_) => None,
+        Msg::Start(_) | Msg::ClockAsk(_) | Msg::ClockReply(_) => None,
     }
 }
 

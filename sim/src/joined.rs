@@ -3,6 +3,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
+use proto::clock_sync::ClockCheck;
 use proto::report::{ControllerRow, Count, NodeReport, ObserverRow, PlantRow, Rows};
 use proto::rows::Entry;
 use proto::{Channel, Clock, NodeId};
@@ -312,6 +313,46 @@ pub struct RunSummary {
     /// Per node, the real-time knobs asked for and how each went.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub knobs: BTreeMap<String, Vec<String>>,
+    /// Real time: the observer's and the controller's clock checks against the plant's.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub clocks: Vec<NodeClock>,
+}
+
+/// One node's clock checks against the plant's clock ([`proto::clock_sync`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct NodeClock {
+    pub node: NodeId,
+    #[serde(flatten)]
+    pub check: ClockCheck,
+}
+
+/// The clock checks the reports hold, in [`NodeId::ALL`] order.
+pub fn clocks(reports: &[&NodeReport]) -> Vec<NodeClock> {
+    let checked = reports.iter().filter_map(|r| Some(NodeClock { node: r.node, check: r.clock.clone()? }));
+    checked.collect()
+}
+
+/// `clock of the observer: ...`, one line per node.
+fn clock_lines(clocks: &[NodeClock]) -> String {
+    let mut out = String::new();
+    for NodeClock { node, check: c } in clocks {
+        let start = c.start.map_or("not measured".to_string(), |s| s.to_string());
+        let run = match c.worst {
+            Some(w) => format!(
+                "{}, the largest offset {w}, {} beyond the budget",
+                crate::summary::count(c.samples, "check"),
+                c.beyond_budget
+            ),
+            None => "no check".to_string(),
+        };
+        out += &format!(
+            "clock of the {} against the plant's (budget {} ms): at the start {start}; during the run {run}{}\n",
+            node.name(),
+            c.budget_ns as f64 / 1e6,
+            if c.unanswered > 0 { format!(", {} unanswered", c.unanswered) } else { String::new() }
+        );
+    }
+    out
 }
 
 /// The time-triggered baseline run.
@@ -323,6 +364,9 @@ pub struct Baseline {
     pub links: Vec<LinkCount>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hosts: Option<Vec<Wire>>,
+    /// Real time: the baseline's figures, as [`RunSummary::realtime`] has the run's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<Timing>,
 }
 
 /// The table printed by `etcnet run`.
@@ -404,10 +448,12 @@ pub fn table(s: &RunSummary) -> String {
     if let Some(hosts) = &s.hosts {
         out += &host_table(hosts);
     }
-    if let Some(t) = &s.realtime {
+    let baseline = s.time_triggered.as_ref().and_then(|b| b.realtime.as_ref());
+    for (t, which) in [(&s.realtime, ""), (&baseline.cloned(), ", time-triggered baseline")] {
+        let Some(t) = t else { continue };
         let misses: Vec<String> = t.deadline_misses.iter().map(|(n, m)| format!("{n} {m}")).collect();
         out += &format!(
-            "\nreal time at {} ms: deadline misses {}; late events {}; steps skipped (a node woke too late for them) {}; sampling jitter p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
+            "\nreal time at {} ms{which}: deadline misses {}; late events {}; steps skipped (a node woke too late for them) {}; sampling jitter p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
             t.period_ms,
             misses.join(", "),
             t.late_events,
@@ -417,7 +463,7 @@ pub fn table(s: &RunSummary) -> String {
             t.jitter_us_max
         );
     }
-    out
+    out + &clock_lines(&s.clocks)
 }
 
 /// What each host's interface carried.

@@ -125,4 +125,30 @@ pub struct Wire {
     pub address: Ipv4Addr,
     #[serde(flatten)]
     pub counters: Counters,
+    /// With `--link-rate`: the token bucket on the interface, and what it did during the run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bucket: Option<Bucket>,
+}
+
+/// A host's token bucket (`tc qdisc ... tbf`) and its counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Bucket {
+    pub rate_bits_per_s: u64,
+    pub burst_bytes: u64,
+    /// Packets it refused (its queue full: more than its latency at the rate). TCP on the same
+    /// host offers a refused packet again at once, so one frame may count many times.
+    pub dropped: u64,
+    /// Packets that had to wait for tokens.
+    pub overlimits: u64,
+}
+
+impl Bucket {
+    /// What it did since `before`.
+    pub fn since(self, before: Bucket) -> Bucket {
+        Bucket {
+            dropped: self.dropped.saturating_sub(before.dropped),
+            overlimits: self.overlimits.saturating_sub(before.overlimits),
+            ..self
+        }
+    }
 }

@@ -3,8 +3,9 @@
 
 use clap::Args;
 use launch::PaceArgs;
+use launch::pace::parse_clock_offset;
 use launch::rt::{Cpus, Knobs, parse_cpus};
-use proto::Clock;
+use proto::{Clock, NodeId};
 use transport::Wait;
 
 /// `--clock`, `--period-ms`, `--offset`, `--peer-timeout-ms`, `--wait` and the real-time knobs.
@@ -40,6 +41,17 @@ pub struct PaceFlags {
     /// Lock the nodes' memory (mlockall, current and future pages): no page faults to disk.
     #[arg(long)]
     pub lock_memory: bool,
+    /// Real time: the observer and the controller check their clocks against the plant's at
+    /// the start and every 2 s (round trip and offset, as NTP does); a node further off than
+    /// this, beyond the round's uncertainty, is refused at the start (exit 2) and counted with a
+    /// warning during the run, in milliseconds (docs/HOSTS.md).
+    #[arg(long, value_name = "MS", default_value_t = PaceArgs::DEFAULT.clock_budget_ms, allow_negative_numbers = true)]
+    pub clock_budget_ms: f64,
+    /// Shift a node's clock by this many milliseconds, to test the clock check on one machine
+    /// (whose processes share one clock): `controller=5` on `etcnet run` (repeatable), `5` on
+    /// `etcnet node`; at most a day either way.
+    #[arg(long, value_name = "[NODE=]MS", value_parser = parse_clock_offset, allow_negative_numbers = true)]
+    pub clock_offset_ms: Vec<(Option<NodeId>, f64)>,
 }
 
 impl PaceFlags {
@@ -55,6 +67,8 @@ impl PaceFlags {
                 cpus: self.cpus.clone(),
                 lock_memory: self.lock_memory,
             },
+            clock_budget_ms: self.clock_budget_ms,
+            clock_offset_ms: self.clock_offset_ms.clone(),
         }
     }
 }

@@ -6,11 +6,12 @@ use std::time::Duration;
 use anyhow::anyhow;
 use clap::Parser;
 use launch::launcher::{LaunchOptions, Launched, fresh_run_id, launch};
+use launch::netns::tbf::{LinkRate, MIN_BURST, parse_link_rate};
 use launch::network::Network;
 use launch::node::Backend;
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern, Scenario};
-use sim::joined::{Baseline, RunSummary, Savings, Timing, WireSavings, pacing, table, timing};
+use sim::joined::{Baseline, RunSummary, Savings, Timing, WireSavings, clocks, pacing, table, timing};
 use sim::links::{event_link, links};
 use sim::summary::{Figures, tracking_warning};
 use sim::trace::{self, Record};
@@ -48,6 +49,14 @@ pub struct RunArgs {
     /// own network namespace made for the run (root only; both runs on the same hosts).
     #[arg(long, value_enum, default_value_t = Hosts::Local)]
     hosts: Hosts,
+    /// With --hosts netns: limit what each host sends to RATE, e.g. 2mbit or 500kbit (a token
+    /// bucket on its interface, `tc ... tbf`); HOST=RATE limits that host's only (repeatable;
+    /// docs/NETWORK.md).
+    #[arg(long, value_name = "[HOST=]RATE", value_parser = parse_link_rate)]
+    link_rate: Vec<LinkRate>,
+    /// With --link-rate: the bucket's burst in bytes [default: 10 ms at the rate, at least 3028].
+    #[arg(long, value_name = "BYTES")]
+    link_burst: Option<u64>,
     /// Zenoh: mutual TLS between the nodes, with an authority and certificates made for the run
     /// (see `etcnet certs` for nodes started by hand).
     #[arg(long)]
@@ -79,6 +88,7 @@ pub enum Hosts {
 /// The launcher's [`Network`] for the flags; namespaces are made here (exit 2 if they cannot be).
 fn network(args: &RunArgs) -> Result<Network, Failure> {
     args.transport.check_built().map_err(|e| Failure::input(anyhow!(e)))?;
+    check_wire(args)?;
     if let (Some(_), Some(cpus)) = (args.pace.rt_priority, &args.pace.cpus) {
         let mut distinct = cpus.0.clone();
         distinct.sort_unstable();
@@ -107,8 +117,27 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
             } else {
                 launch::netns::Hosts::create(&id)
             };
-            hosts.map(|h| Network::ZenohNetns(Arc::new(h))).map_err(|e| Failure::input(e.into()))
+            let mut hosts = hosts.map_err(|e| Failure::input(e.into()))?;
+            hosts.limit(&args.link_rate, args.link_burst).map_err(|e| Failure::input(e.into()))?;
+            Ok(Network::ZenohNetns(Arc::new(hosts)))
         }
+    }
+}
+
+/// `--link-rate` and `--link-burst`: for namespaced hosts only, a burst a full frame fits in.
+fn check_wire(args: &RunArgs) -> Result<(), Failure> {
+    let refuse = |why: String| Err(Failure::input(anyhow!(why)));
+    if !args.link_rate.is_empty() && args.hosts != Hosts::Netns {
+        return refuse(
+            "--link-rate needs --hosts netns (a token bucket on each namespaced host's interface)".into(),
+        );
+    }
+    match args.link_burst {
+        Some(_) if args.link_rate.is_empty() => refuse("--link-burst needs --link-rate".into()),
+        Some(b) if !(MIN_BURST..=1 << 30).contains(&b) => {
+            refuse(format!("--link-burst must be in [{MIN_BURST}, {}] bytes, got {b}", 1u64 << 30))
+        }
+        _ => Ok(()),
     }
 }
 
@@ -220,6 +249,12 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         return Err(Failure::failed(anyhow!("the time-triggered baseline failed: {e}")));
     }
     let reports: Vec<&NodeReport> = NodeId::ALL.iter().filter_map(|&n| et.launched.report(n)).collect();
+    let realtime = |l: &Launched| {
+        (args.pace.clock == Clock::Realtime).then(|| Timing {
+            skipped_steps: scenario.steps.saturating_sub(l.trace.records()),
+            ..timing(&l.reports(), &l.timings, args.pace.period_ms)
+        })
+    };
     let decided = et.launched.report(NodeId::Observer).map_or(0, |r| r.steps);
     let summary = RunSummary {
         scenario: scenario.name.clone(),
@@ -235,12 +270,11 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         }),
         hosts: et.launched.wire.clone(),
         warning: tt.as_ref().and_then(|b| tracking_warning(&et.figures, &b.figures)),
-        realtime: (args.pace.clock == Clock::Realtime).then(|| Timing {
-            skipped_steps: scenario.steps.saturating_sub(et.launched.trace.records()),
-            ..timing(&et.launched.reports(), &et.launched.timings, args.pace.period_ms)
-        }),
+        realtime: realtime(&et.launched),
+        clocks: clocks(&reports),
         time_triggered: tt.map(|b| Baseline {
             run_id: b.launched.run_id.clone(),
+            realtime: realtime(&b.launched),
             figures: b.figures,
             links: b.links,
             hosts: b.launched.wire.clone(),
@@ -257,7 +291,10 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         write_json(path, &summary)?;
     }
     print!("{}", table(&summary));
+    // A node that refused its input (exit 2: a clock beyond --clock-budget-ms) makes the run's.
+    let refused = et.launched.failure().and_then(|n| n.status).and_then(|s| s.code()) == Some(2);
     match et.error {
+        Some(e) if refused => Err(Failure::input(anyhow!(e))),
         Some(e) => Err(Failure::failed(anyhow!(e))),
         None => Ok(()),
     }

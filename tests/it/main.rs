@@ -6,6 +6,7 @@
 
 mod bench;
 mod cli;
+mod clocks;
 mod common;
 mod fleet;
 mod fleet_processes;

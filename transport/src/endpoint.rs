@@ -6,7 +6,7 @@
 //! the one before.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::time::Duration;
 
 use proto::codec::{decode_event_into, decode_msg, encode_msg};
@@ -33,9 +33,21 @@ pub enum Stop {
 /// else on its CPU.
 const COARSE: Duration = Duration::from_millis(2);
 
-/// Nanoseconds since the Unix epoch on the system's real-time clock: the [`Time`] of the shells.
+/// Added to [`now`] ([`shift_clock`]).
+static SHIFT_NS: AtomicI64 = AtomicI64::new(0);
+
+/// Nanoseconds since the Unix epoch on the system's real-time clock, shifted by [`shift_clock`]:
+/// the [`Time`] of the shells.
 pub fn now() -> Time {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+    let t =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+    t.saturating_add_signed(SHIFT_NS.load(Ordering::Relaxed))
+}
+
+/// Shifts this process's [`now`] by `ns` (`etcnet node --clock-offset-ms`: a node whose clock
+/// is off, on a machine whose processes all share one clock).
+pub fn shift_clock(ns: i64) {
+    SHIFT_NS.store(ns, Ordering::Relaxed);
 }
 
 /// A machine's transport with its codec and counters.

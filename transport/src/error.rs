@@ -82,6 +82,10 @@ pub enum Error {
     /// A fleet's medium failed the observer: its arbiter did not answer, or out of step.
     #[error("the medium: {0}")]
     Medium(String),
+    /// The clock check of a real-time run: a node's clock beyond the run's budget at the start
+    /// (`refused`), or the check got no answer in time.
+    #[error("{reason}")]
+    Clock { reason: String, refused: bool },
     /// A stop signal arrived while waiting.
     #[error("stopped by a signal")]
     Stopped,

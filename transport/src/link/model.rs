@@ -24,6 +24,9 @@ pub fn stream(channel: Channel) -> u64 {
         Channel::Control => 3,
         Channel::SimClock => 4,
         Channel::Start => 5,
+        Channel::ClockObserver => 6,
+        Channel::ClockController => 7,
+        Channel::ClockReply => 8,
     }
 }
 
