@@ -18,5 +18,6 @@ mod processes;
 mod record;
 mod sim;
 mod sweep;
+mod wire;
 #[cfg(feature = "zenoh")]
 mod zenoh;
