@@ -284,7 +284,7 @@ fn step(msg: &Msg) -> Option<u64> {
         Msg::Control(m) => Some(m.k),
         Msg::Tick(m) => Some(m.k),
         Msg::Gap(_, g) => Some(g.k),
-        Msg::Start(_) => None,
+        Msg::Start(_) | Msg::ClockAsk(_) | Msg::ClockReply(_) => None,
     }
 }
 

@@ -6,6 +6,7 @@
 
 mod bench;
 mod cli;
+mod clocks;
 mod common;
 mod fleet;
 mod fleet_processes;
@@ -19,5 +20,6 @@ mod record;
 mod signals;
 mod sim;
 mod sweep;
+mod wire;
 #[cfg(feature = "zenoh")]
 mod zenoh;
