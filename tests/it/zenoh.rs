@@ -527,17 +527,18 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     );
 }
 
-/// What TLS does not promise: whoever holds the run's credentials is one of the run.
+/// What TLS does not promise: whoever holds the run's credentials is one of the run. (What the
+/// second controller then does to the run depends on whose frames come first.)
 #[test]
-fn with_tls_a_peer_with_the_runs_own_credentials_gets_in_and_breaks_the_run() {
+fn with_tls_a_peer_with_the_runs_own_credentials_gets_in() {
     let run = tls_run_with_an_intruder(true);
+    let (_, log) = &run.intruder;
     assert!(
-        !run.as_the_sim,
-        "a second controller with the run's credentials went unnoticed:\n{}",
+        log.iter().any(|l| l.contains("controller node connected to plant and observer")),
+        "it did not get in: {}\nthe run:\n{}",
+        log.join("\n"),
         run.logs()
     );
-    let (_, log) = &run.intruder;
-    assert!(!log.iter().any(|l| l.contains("could not reach")), "it got in: {}", log.join("\n"));
 }
 
 #[test]
