@@ -159,6 +159,11 @@ pub struct LinkSweep {
     pub processes: bool,
 }
 
+/// A cell whose mean MSTE is more than this many times the first row's (the axis' first value,
+/// the perfect link in the shipped sweeps) is marked with the ratio: it tracks less well than
+/// the goal of `docs/DELAY.md` asks, or not at all, without having diverged.
+pub const TRACKS: f64 = 2.0;
+
 /// One point's runs over the seeds, summed up.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Cell {
@@ -337,6 +342,11 @@ impl LinkSweep {
         if c.diverged > 0 {
             mste += &format!(" (**{} of {} diverged**, first{at})", c.diverged, c.runs);
         }
+        // A run that neither diverged nor tracks as well as at the axis' first value says so.
+        let first = self.cell(i, 0).mste;
+        if j > 0 && c.mste > TRACKS * first {
+            mste += &format!(" (**{:.1}x** the first row's)", c.mste / first);
+        }
         format!("{mste} · {frames}")
     }
 }
@@ -402,6 +412,17 @@ mod tests {
                 .collect(),
             processes: false,
         };
+        let mut worse = sweep.clone();
+        worse.values.push(("1".into(), 1.0));
+        for (seed, mste) in [(0, 2.0), (1, 2.2)] {
+            let figures = Figures { mste, steps: 100, ..Figures::default() };
+            worse.rows.push(Row { value: 1, seed, figures, ..worse.rows[0].clone() });
+        }
+        let table = worse.markdown();
+        assert!(
+            table.contains("| 1 | 2.100000 [2.000000, 2.200000] (**2.1x** the first row's) ·"),
+            "{table}"
+        );
         let c = sweep.cell(0, 0);
         assert_eq!(
             (c.runs, c.diverged, c.mste, c.mste_min, c.mste_max, c.sent, c.received),
