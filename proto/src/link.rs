@@ -32,7 +32,7 @@ pub const MAX_DELAY: u64 = 1000;
 pub const MAX_DELAY_MS: f64 = 60_000.0;
 
 /// The largest `bound`, in steps: the observer keeps that many past steps (its state, output and
-/// control), the controller twice that many (its regressors, costs and controls).
+/// control), the controller three times that many (its regressors, costs and controls).
 pub const MAX_BOUND: u64 = MAX_DELAY;
 
 /// `[link]`: the seed and each data channel's model.
@@ -205,7 +205,7 @@ pub fn validate(link: &LinkConfig) -> Result<(), (String, String)> {
         return Err((
             "link.bound".into(),
             format!(
-                "must be in [0, {MAX_BOUND}] steps (the observer keeps that many past steps, the controller twice that many), got {bound}"
+                "must be in [0, {MAX_BOUND}] steps (the observer keeps that many past steps, the controller three times that many), got {bound}"
             ),
         ));
     }

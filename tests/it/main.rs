@@ -7,6 +7,7 @@
 mod bench;
 mod cli;
 mod common;
+mod delay;
 mod fleet;
 mod fleet_processes;
 mod hostile;

@@ -1,0 +1,49 @@
+//! A loop that takes late frames (`link.bound`, `docs/DELAY.md`) end to end, in real time: three
+//! processes over iceoryx2 with a link held back one and two periods (`delay_ms`) on each
+//! channel, `paper_watch` (whose fast learning diverged within 220 steps under one period of
+//! event delay before the delay compensation) tracks. The lock-step runs equal the sim bit for
+//! bit (`links.rs`).
+
+use crate::common::{both, etcnet_output, tmp};
+
+#[test]
+fn real_time_runs_with_a_link_one_and_two_periods_late_track() {
+    for channel in ["event", "control", "output"] {
+        for periods in [1, 2] {
+            let tag = format!("{channel}-{periods}");
+            let summary = tmp(&format!("delay-rt-{tag}.json"));
+            let delay = format!("link.{channel}.delay_ms={}", 5 * periods);
+            let args = [
+                "run",
+                "--clock",
+                "realtime",
+                "--period-ms",
+                "5",
+                "--scenario",
+                "paper_watch",
+                "--no-baseline",
+                "--set",
+                "steps=600",
+                "--set",
+                &delay,
+                "--summary",
+                summary.to_str().unwrap(),
+            ];
+            let out = etcnet_output(&args);
+            assert!(out.status.success(), "{tag}: {}", both(&out));
+            let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+            let mste = j["mste"].as_f64().unwrap();
+            // Without delay about 0.003 over these 600 steps; diverged or above 30 before.
+            assert!(mste < 0.05, "{tag}: MSTE {mste}: {}", both(&out));
+            // The delay was there: the frames of the channel were held back.
+            let held: u64 = j["links"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|l| l["channel"] == channel)
+                .map(|l| l["delayed"].as_u64().unwrap())
+                .sum();
+            assert!(held > 0, "{tag}: nothing held back: {}", j["links"]);
+        }
+    }
+}
