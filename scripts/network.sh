@@ -12,7 +12,8 @@ fi
 mkdir -p "$OUT" docs/figures/network
 LOSS=0,0.05,0.1,0.15,0.2,0.25,0.3,0.35,0.4,0.45,0.5
 $E link-sweep --axis link.event.loss=$LOSS --seeds 5 --out "$OUT" --name event-loss > "$OUT/event-loss.md"
-$E link-sweep --axis link.event.delay=0,1,2,3,4,5 --out "$OUT" --name event-delay > "$OUT/event-delay.md"
+# The event-delay sweep of NETWORK.md is of the build before link.bound (commit 20dfec2); the
+# delay sweeps since are scripts/delay.sh's.
 $E link-sweep --axis link.event.loss=0.1,0.3 --seeds 5 --processes --out "$OUT" --name event-loss-processes > "$OUT/event-loss-processes.md"
 # Bursts: 10 steps long on average (p_bg = 0.1), everything lost in them; p_gb / (p_gb + p_bg) of
 # the steps are bad: mean losses 0, 0.1, 0.2, 0.3, 0.4, 0.5 for these p_gb, as the loss axis above.
