@@ -369,6 +369,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
+    scenario.link.check_bound(&pace).map_err(|(key, reason)| NodeError::Link(key, reason))?;
     match (args.medium, args.transport, &args.medium_connect) {
         (true, Backend::Zenoh, None) => {
             return Err(NodeError::Argument(

@@ -153,6 +153,29 @@ impl LinkConfig {
         }
     }
 
+    /// Real time, with a `bound` given: every channel's delay in periods (`delay` plus `delay_ms`
+    /// rounded up to periods of `pace`) must be within it (in lock-step [`validate`] checks
+    /// `delay`). The error is `(key, reason)`.
+    pub fn check_bound(&self, pace: &Pace) -> Result<(), (String, String)> {
+        let (Some(bound), Clock::Realtime) = (self.bound, pace.clock) else { return Ok(()) };
+        let period = pace.period.max(1) as f64;
+        for (c, l) in self.channels() {
+            let periods = l.delay.saturating_add((l.delay_ms * 1e6 / period).ceil() as u64);
+            if periods > bound {
+                return Err((
+                    format!("link.{c}.delay_ms"),
+                    format!(
+                        "link.{c}.delay = {} and delay_ms = {} make {periods} periods of {} ms, beyond link.bound = {bound}, the largest delay the loop compensates (raise link.bound, or leave it out: it defaults to the largest delay, plus 2)",
+                        l.delay,
+                        l.delay_ms,
+                        period / 1e6
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Checks what depends on the clock, which a scenario does not know: `delay_ms` is a real-time
     /// delay and is refused in lock-step. The error is `(key, reason)`.
     pub fn check_clock(&self, clock: Clock) -> Result<(), (String, String)> {
@@ -340,6 +363,29 @@ mod tests {
         assert!(reason.contains("sim_clock") && reason.contains("event"), "{reason}");
         let (key, _) = refused_key("paper", &["link.event.jitter=1"]);
         assert!(key.starts_with("link.event"), "{key}");
+    }
+
+    #[test]
+    fn a_bound_defaults_to_the_largest_delay_and_a_delay_beyond_it_is_refused() {
+        let lockstep = Pace::lockstep(1);
+        let rt = |period| Pace { clock: Clock::Realtime, period, offset: 0, peer_timeout: 1 };
+        assert_eq!(load("paper", &[]).unwrap().link.bound(&rt(1_000_000)), 0, "no delay: the paper's scheme");
+        let s = load("paper", &["link.event.delay=2", "link.output.delay=3"]).unwrap();
+        assert_eq!(s.link.bound(&lockstep), 3);
+        let s = load("paper", &["link.control.delay_ms=10.5"]).unwrap();
+        assert_eq!(
+            s.link.bound(&rt(5_000_000)),
+            3 + 2,
+            "10.5 ms is 3 periods of 5 ms, and 2 for the transport"
+        );
+        assert_eq!(s.link.bound(&lockstep), 0);
+        assert_eq!(load("paper", &["link.bound=7"]).unwrap().link.bound(&lockstep), 7);
+        assert_eq!(refused_key("paper", &["link.event.delay=4", "link.bound=3"]).0, "link.event.delay");
+        assert_eq!(refused_key("paper", &["link.bound=1001"]).0, "link.bound");
+        let s = load("paper", &["link.event.delay_ms=10", "link.bound=2"]).unwrap();
+        assert_eq!(s.link.check_bound(&rt(5_000_000)), Ok(()));
+        assert_eq!(s.link.check_bound(&rt(4_000_000)).unwrap_err().0, "link.event.delay_ms");
+        assert_eq!(s.link.check_bound(&lockstep), Ok(()));
     }
 
     #[test]

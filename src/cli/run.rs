@@ -160,6 +160,11 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     }
     let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
     crate::cli::common::link_for(&scenario, args.pace.clock)?;
+    if let Ok(pace) = args.pace.args().pace() {
+        scenario.link.check_bound(&pace).map_err(|(key, reason)| {
+            Failure::input(anyhow::anyhow!("scenario `{}`: key `{key}`: {reason}", scenario.name))
+        })?;
+    }
     args.out.make_dirs()?;
     let timeout = timeout(&args, scenario.steps)?;
     let network = network(&args)?;

@@ -47,3 +47,36 @@ fn real_time_runs_with_a_link_one_and_two_periods_late_track() {
         }
     }
 }
+
+#[test]
+fn a_real_time_delay_beyond_the_bound_exits_2_naming_the_key() {
+    let sets = ["--set", "link.event.delay_ms=20", "--set", "link.bound=2"];
+    for cmd in [
+        vec!["run", "--clock", "realtime", "--period-ms", "5", "--no-baseline"],
+        vec!["node", "observer", "--run-id", "badbound", "--clock", "realtime", "--period-ms", "5"],
+    ] {
+        let mut args = cmd.clone();
+        args.extend(sets);
+        let o = etcnet_output(&args);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}: {}", both(&o));
+        assert!(e.contains("link.event.delay_ms") && e.contains("beyond link.bound = 2"), "{cmd:?}: {e}");
+        assert!(!e.contains("panicked"), "{e}");
+    }
+    // 20 ms is 2 periods of 10 ms: within the bound.
+    let o = etcnet_output(&[
+        "run",
+        "--clock",
+        "realtime",
+        "--period-ms",
+        "10",
+        "--no-baseline",
+        "--set",
+        "steps=20",
+        sets[0],
+        sets[1],
+        sets[2],
+        sets[3],
+    ]);
+    assert!(o.status.success(), "{}", both(&o));
+}
