@@ -30,7 +30,6 @@ fn a_fleet_of_one_on_an_unlimited_medium_is_the_networked_sim_bit_for_bit() {
         ("paper_watch", &["steps=800"][..]),
         ("paper_kmax", &["steps=800"][..]),
         ("paper_watch", &["steps=800", "trigger.ack=true", "link.event.loss=0.05", "link.event.delay=1"][..]),
-        // Diverges at step 654 over this link: in the fleet too, at the same step.
         (
             "paper_watch",
             &[
@@ -41,6 +40,8 @@ fn a_fleet_of_one_on_an_unlimited_medium_is_the_networked_sim_bit_for_bit() {
                 "link.control.loss=0.1",
             ][..],
         ),
+        // A fast action network diverges (at step 93): in the fleet too, at the same step.
+        ("paper_watch", &["steps=800", "action.gamma_a=1.5"][..]),
         ("paper", &["steps=400", "trigger.mode=time"][..]),
     ] {
         let s = scenario(name, set);
@@ -49,7 +50,7 @@ fn a_fleet_of_one_on_an_unlimited_medium_is_the_networked_sim_bit_for_bit() {
         let [one] = &results[..] else { panic!("one loop, {} results", results.len()) };
         assert_eq!(bits(&one.records), bits(&sim.records), "{name} {set:?}");
         let diverged = sim.divergence.is_some();
-        assert_eq!(diverged, set.contains(&"link.event.loss=0.2"), "{name} {set:?}");
+        assert_eq!(diverged, set.contains(&"action.gamma_a=1.5"), "{name} {set:?}");
         assert_eq!(one.records.len() as u64 == s.steps, !diverged, "{name} {set:?}");
         assert_eq!(one.figures, Figures::of(&sim), "{name} {set:?}");
         assert_eq!((one.medium.dropped, one.medium.delayed), (0, 0));

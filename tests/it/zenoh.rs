@@ -487,3 +487,36 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn real_time_across_namespaces_with_a_link_one_and_two_periods_late_tracks() {
+    if !namespaces_or_skip("real_time_across_namespaces_late") {
+        return;
+    }
+    for channel in ["event", "control", "output"] {
+        for periods in [1, 2] {
+            let tag = format!("netns-late-{channel}-{periods}");
+            let delay = format!("link.{channel}.delay_ms={}", 10 * periods);
+            let args = [
+                "--hosts",
+                "netns",
+                "--clock",
+                "realtime",
+                "--period-ms",
+                "10",
+                "--scenario",
+                "paper_watch",
+                "--no-baseline",
+                "--set",
+                "steps=400",
+                "--set",
+                &delay,
+            ];
+            let (out, _, j) = run(&tag, &args);
+            assert!(out.status.success(), "{tag}: {}", both(&out));
+            // docs/DELAY.md: about 0.003 without delay; diverged within 220 steps before.
+            let mste = j["mste"].as_f64().unwrap();
+            assert!(mste < 0.05, "{tag}: MSTE {mste}: {}", both(&out));
+        }
+    }
+}
