@@ -440,6 +440,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
     if args.go && args.transport != Backend::Iceoryx2 {
         return Err(NodeError::Argument("--go is for --transport iceoryx2".into()));
     }
+    scenario.link.check_bound(&pace).map_err(|(key, reason)| NodeError::Link(key, reason))?;
     match (args.medium, args.transport, &args.medium_connect) {
         (true, Backend::Zenoh, None) => {
             return Err(NodeError::Argument(

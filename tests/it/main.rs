@@ -8,6 +8,7 @@ mod bench;
 mod cli;
 mod clocks;
 mod common;
+mod delay;
 mod fleet;
 mod fleet_processes;
 mod hostile;
