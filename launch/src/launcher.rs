@@ -315,6 +315,10 @@ pub async fn launch_run(
     if opts.live {
         crate::live::write_iceoryx2_config(&scope, &dir)?;
         eprintln!("{}", crate::live::hint(&run_id, &dir));
+        if let Some(eps) = &place.zenoh {
+            let listen: Vec<String> = eps.iter().map(|e| e.listen.clone()).collect();
+            eprintln!("{}", crate::live::zenoh_hint(&run_id, &listen));
+        }
     }
     tracing::info!(run_id, "starting plant, observer and controller nodes");
 

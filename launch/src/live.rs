@@ -1,7 +1,8 @@
 //! Looking at a run while it goes: the run's iceoryx2 config for iceoryx2's own CLI (`iox2`),
-//! and `etcnet topic echo|hz`, which attach to one channel as a [`Monitor`] (read-only: the
-//! run's publishers neither wait for it nor on it, see [`transport::iox2`]) and decode the
-//! frames as they come.
+//! and `etcnet topic echo|hz|bw`, which attach to one channel as a [`Tap`] — over iceoryx2 a
+//! [`Monitor`] (read-only: the run's publishers neither wait for it nor on it, see
+//! [`transport::iox2`]), over Zenoh a [`transport::zenoh::watch::Watch`] on the run's endpoints
+//! — and decode the frames as they come.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -26,10 +27,19 @@ pub fn write_iceoryx2_config(scope: &RunScope, dir: &Path) -> Result<PathBuf> {
 /// How to look at run `run_id` live, its iceoryx2 config being in `dir`.
 pub fn hint(run_id: &str, dir: &Path) -> String {
     format!(
-        "run {run_id} is live: `etcnet topic echo output --run-id {run_id}` (or `topic hz`, any channel of: {}); \
+        "run {run_id} is live: `etcnet topic echo output --run-id {run_id}` (or `topic hz`, `topic bw`, any channel of: {}); \
          with iceoryx2's CLI: `cd {} && iox2 service list` (or `iox2 service hz etcnet/output`)",
         Channel::ALL.map(|c| c.service()).join(", "),
         dir.display()
+    )
+}
+
+/// How to look at run `run_id` live over Zenoh, its nodes listening on `endpoints`.
+pub fn zenoh_hint(run_id: &str, endpoints: &[String]) -> String {
+    let connect: Vec<String> = endpoints.iter().map(|e| format!("--connect {e}")).collect();
+    format!(
+        "run {run_id} is live over Zenoh: `etcnet topic echo output --run-id {run_id} {}` (or `topic hz`, `topic bw`)",
+        connect.join(" ")
     )
 }
 
@@ -48,17 +58,52 @@ pub fn show(channel: Channel, frame: &[u8], json: bool) -> String {
     pairs.join(" ")
 }
 
-/// Attaches to `channel` of run `run_id`, waiting at most `wait` for it to come up. If it does
-/// not (the run has ended, or never started), what the attempt created is removed.
-pub fn attach(
-    run_id: &str,
-    channel: Channel,
-    wait: Duration,
-    stop: &dyn Fn() -> bool,
-) -> Result<(RunScope, Monitor)> {
+/// Where `topic` reads one channel of a run from.
+#[derive(Debug)]
+pub enum Tap {
+    Iox2 {
+        scope: RunScope,
+        monitor: Monitor,
+    },
+    #[cfg(feature = "zenoh")]
+    Zenoh(transport::zenoh::watch::Watch),
+}
+
+impl Tap {
+    /// What it reads: the iceoryx2 service or the Zenoh key.
+    pub fn name(&self) -> &str {
+        match self {
+            Tap::Iox2 { monitor, .. } => monitor.service(),
+            #[cfg(feature = "zenoh")]
+            Tap::Zenoh(w) => w.key(),
+        }
+    }
+
+    /// Whether the channel's publisher has left (the run has ended).
+    pub fn gone(&self) -> bool {
+        match self {
+            Tap::Iox2 { monitor, .. } => monitor.publishers() == 0,
+            #[cfg(feature = "zenoh")]
+            Tap::Zenoh(w) => w.gone(),
+        }
+    }
+
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>> {
+        match self {
+            Tap::Iox2 { monitor, .. } => Ok(monitor.recv_timeout(timeout)?),
+            #[cfg(feature = "zenoh")]
+            Tap::Zenoh(w) => Ok(w.recv_timeout(timeout)),
+        }
+    }
+}
+
+/// Attaches to `channel` of run `run_id` over iceoryx2, waiting at most `wait` for it to come
+/// up. If it does not (the run has ended, or never started), what the attempt created is
+/// removed.
+pub fn attach(run_id: &str, channel: Channel, wait: Duration, stop: &dyn Fn() -> bool) -> Result<Tap> {
     let scope = RunScope::new(run_id)?;
     match Monitor::attach(&scope, channel.service(), wait, stop) {
-        Ok(monitor) => Ok((scope, monitor)),
+        Ok(monitor) => Ok(Tap::Iox2 { scope, monitor }),
         Err(e) => {
             clean_if_last(&scope);
             Err(anyhow::Error::new(e).context(format!("cannot attach to {channel} of run {run_id}")))
@@ -66,20 +111,35 @@ pub fn attach(
     }
 }
 
-/// How often a monitor looks whether the run's publisher has left.
+/// Attaches to `channel` of run `run_id` over Zenoh, through the run's endpoints in `options`,
+/// waiting at most `wait` for its publisher.
+#[cfg(feature = "zenoh")]
+pub fn attach_zenoh(
+    run_id: &str,
+    channel: Channel,
+    options: &transport::zenoh::Options,
+    wait: Duration,
+    stop: &dyn Fn() -> bool,
+) -> Result<Tap> {
+    transport::zenoh::watch::Watch::open(run_id, channel, options, wait, stop)
+        .map(Tap::Zenoh)
+        .with_context(|| format!("cannot attach to {channel} of run {run_id} over Zenoh"))
+}
+
+/// How often a tap looks whether the run's publisher has left.
 const LOOK: Duration = Duration::from_millis(10);
 
 /// Hands every frame to `each` until the channel's publisher has left (the run has ended: then
 /// what is still queued is taken too), `each` says stop, or `stop` is set; the frames taken.
 pub fn follow(
-    monitor: &mut Monitor,
+    tap: &mut Tap,
     stop: &dyn Fn() -> bool,
     mut each: impl FnMut(Vec<u8>, Instant) -> bool,
 ) -> Result<u64> {
     let mut taken = 0;
     loop {
-        let gone = monitor.publishers() == 0;
-        while let Some(frame) = monitor.recv_timeout(if gone { Duration::ZERO } else { LOOK })? {
+        let gone = tap.gone();
+        while let Some(frame) = tap.recv_timeout(if gone { Duration::ZERO } else { LOOK })? {
             taken += 1;
             if !each(frame, Instant::now()) {
                 return Ok(taken);
@@ -91,11 +151,17 @@ pub fn follow(
     }
 }
 
-/// Drops `monitor` and, if no node of the run is alive any more, removes the run's files
-/// (the last one out cleans up, as a node started by hand does).
-pub fn detach(scope: &RunScope, monitor: Monitor) {
-    drop(monitor);
-    clean_if_last(scope);
+/// Drops `tap` and, over iceoryx2, if no node of the run is alive any more, removes the run's
+/// files (the last one out cleans up, as a node started by hand does).
+pub fn detach(tap: Tap) {
+    match tap {
+        Tap::Iox2 { scope, monitor } => {
+            drop(monitor);
+            clean_if_last(&scope);
+        }
+        #[cfg(feature = "zenoh")]
+        Tap::Zenoh(w) => drop(w),
+    }
 }
 
 fn clean_if_last(scope: &RunScope) {
@@ -136,6 +202,35 @@ impl Rate {
     }
 }
 
+/// Bytes per second over a window, as `topic bw` prints it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bandwidth {
+    pub frames: usize,
+    pub bytes: u64,
+    pub window: Duration,
+}
+
+impl Bandwidth {
+    /// Bytes per second.
+    pub fn per_second(&self) -> f64 {
+        self.bytes as f64 / self.window.as_secs_f64().max(1e-9)
+    }
+}
+
+impl std::fmt::Display for Bandwidth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mean = self.bytes as f64 / self.frames.max(1) as f64;
+        write!(
+            f,
+            "average: {:.1} B/s   mean {mean:.1} B/frame   window: {} frames, {} bytes over {:.3} s",
+            self.per_second(),
+            self.frames,
+            self.bytes,
+            self.window.as_secs_f64()
+        )
+    }
+}
+
 impl std::fmt::Display for Rate {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
@@ -164,6 +259,16 @@ mod tests {
         assert_eq!((r.min, r.max, r.frames), (Duration::from_millis(5), Duration::from_millis(5), 5));
         assert!(r.std_dev < Duration::from_nanos(1));
         assert_eq!(Rate::of(&at[..1]), None);
+    }
+
+    #[test]
+    fn bandwidth_is_bytes_over_the_window() {
+        let b = Bandwidth { frames: 4, bytes: 100, window: Duration::from_millis(500) };
+        assert!((b.per_second() - 200.0).abs() < 1e-9);
+        assert_eq!(
+            b.to_string(),
+            "average: 200.0 B/s   mean 25.0 B/frame   window: 4 frames, 100 bytes over 0.500 s"
+        );
     }
 
     #[test]

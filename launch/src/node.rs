@@ -121,8 +121,9 @@ impl ZenohArgs {
             || self.tls.is_some()
     }
 
+    /// The Zenoh options of these flags (`etcnet topic --connect` takes them too).
     #[cfg(feature = "zenoh")]
-    fn options(&self) -> Result<transport::zenoh::Options, NodeError> {
+    pub fn options(&self) -> Result<transport::zenoh::Options, NodeError> {
         let endpoints = |list: &[String]| -> Result<Vec<EndPoint>, NodeError> {
             list.iter().map(|e| transport::zenoh::endpoint(e).map_err(NodeError::Argument)).collect()
         };

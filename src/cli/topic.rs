@@ -1,4 +1,5 @@
-//! `etcnet topic echo|hz CHANNEL --run-id ID`: one channel of a live run, attached read-only.
+//! `etcnet topic echo|hz|bw CHANNEL --run-id ID`: one channel of a live run, attached read-only,
+//! over iceoryx2, or over Zenoh with `--connect` (the run's endpoints).
 
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -7,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::anyhow;
 use clap::{Args, Subcommand};
-use launch::live::{Rate, attach, detach, follow, show};
+use launch::live::{Bandwidth, Rate, Tap, attach, detach, follow, show};
 use proto::Channel;
 
 use crate::cli::common::Failure;
@@ -24,6 +25,8 @@ enum Topic {
     Echo(EchoArgs),
     /// Print the rate of CHANNEL's frames, once per window.
     Hz(HzArgs),
+    /// Print the bytes per second of CHANNEL's frames, once per window.
+    Bw(HzArgs),
 }
 
 #[derive(Args)]
@@ -37,6 +40,34 @@ struct Target {
     /// How long to wait for the run's channel to come up, in seconds.
     #[arg(long, default_value_t = 30.0)]
     wait_s: f64,
+    /// Over Zenoh (the cargo feature `zenoh`): connect to the run's endpoint, e.g.
+    /// tcp/127.0.0.1:7447 (repeatable: each node's, as `etcnet run --transport zenoh` prints them).
+    #[arg(long, value_name = "ENDPOINT", value_parser = launch::node::check_endpoint)]
+    connect: Vec<String>,
+    /// Over Zenoh: Zenoh's own json5 configuration for anything else.
+    #[arg(long, value_name = "FILE.json5", requires = "connect")]
+    zenoh_config: Option<std::path::PathBuf>,
+}
+
+/// Attaches to the target's channel: over Zenoh with --connect, else over iceoryx2.
+fn tap(target: &Target, wait: Duration, stop: &dyn Fn() -> bool) -> Result<Tap, Failure> {
+    if target.connect.is_empty() {
+        return attach(&target.run_id, target.channel, wait, stop).map_err(Failure::input);
+    }
+    #[cfg(feature = "zenoh")]
+    {
+        let flags = launch::node::ZenohArgs {
+            listen: Vec::new(),
+            connect: target.connect.clone(),
+            zenoh_config: target.zenoh_config.clone(),
+            tls: None,
+        };
+        let options = flags.options().map_err(|e| Failure::input(e.into()))?;
+        launch::live::attach_zenoh(&target.run_id, target.channel, &options, wait, stop)
+            .map_err(Failure::input)
+    }
+    #[cfg(not(feature = "zenoh"))]
+    Err(Failure::input(anyhow!("--connect: {}", launch::NO_ZENOH)))
 }
 
 #[derive(Args)]
@@ -87,16 +118,16 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
     let stop = || STOP.load(Ordering::Relaxed);
     let target = match &cmd.what {
         Topic::Echo(a) => &a.target,
-        Topic::Hz(a) => &a.target,
+        Topic::Hz(a) | Topic::Bw(a) => &a.target,
     };
     let wait = seconds("wait-s", target.wait_s)?;
     let window = match &cmd.what {
-        Topic::Hz(a) => seconds("window-s", a.window_s)?,
+        Topic::Hz(a) | Topic::Bw(a) => seconds("window-s", a.window_s)?,
         Topic::Echo(_) => Duration::ZERO,
     };
     let channel = target.channel;
-    let (scope, mut monitor) = attach(&target.run_id, channel, wait, &stop).map_err(Failure::input)?;
-    eprintln!("attached to {} of run {}", monitor.service(), target.run_id);
+    let mut monitor = tap(target, wait, &stop)?;
+    eprintln!("attached to {} of run {}", monitor.name(), target.run_id);
     // Printing stops at the first failed write (`| head`): the output is closed.
     let mut out = std::io::stdout().lock();
     let taken = match cmd.what {
@@ -123,16 +154,29 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
                 printed.is_ok()
             })
         }
+        Topic::Bw(_) => {
+            let (mut frames, mut bytes, mut since) = (0, 0, Instant::now());
+            follow(&mut monitor, &stop, |frame, t| {
+                frames += 1;
+                bytes += frame.len() as u64;
+                let mut printed = Ok(());
+                if t - since >= window {
+                    printed = writeln!(out, "{channel}: {}", Bandwidth { frames, bytes, window: t - since });
+                    (frames, bytes, since) = (0, 0, t);
+                }
+                printed.is_ok()
+            })
+        }
     };
     let taken = taken.map_err(Failure::failed)?;
     let why = if stop() {
         "stopped"
-    } else if monitor.publishers() == 0 {
+    } else if monitor.gone() {
         "the run's publisher has left"
     } else {
         "done"
     };
-    eprintln!("{taken} frames of {} ({why})", monitor.service());
-    detach(&scope, monitor);
+    eprintln!("{taken} frames of {} ({why})", monitor.name());
+    detach(monitor);
     Ok(())
 }

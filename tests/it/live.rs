@@ -488,3 +488,70 @@ fn view_attaches_to_a_run_started_elsewhere_and_ends_with_it() {
     assert!(table.contains("plant -> observer"));
     crate::common::assert_nothing_left(&id);
 }
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn topic_echo_hz_and_bw_over_zenoh_with_the_run_s_endpoints() {
+    let mut run = etcnet()
+        .args(["run", "--transport", "zenoh", "--clock", "realtime", "--period-ms", "10"])
+        .args(["--set", "steps=600", "--no-baseline"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut run);
+    // "run ID is live over Zenoh: `etcnet topic echo output --run-id ID --connect E ...`"
+    let command = loop {
+        let line =
+            lines.recv_timeout(Duration::from_secs(60)).expect("the run says how to watch it over Zenoh");
+        if line.contains("is live over Zenoh") {
+            break line.split('`').nth(1).unwrap().to_string();
+        }
+    };
+    let words: Vec<&str> = command.split_whitespace().collect();
+    assert_eq!(&words[..3], ["etcnet", "topic", "echo"]);
+    let target = &words[4..]; // --run-id ID --connect ...
+    assert_eq!(target.iter().filter(|w| **w == "--connect").count(), 3, "{command}");
+    let echo =
+        etcnet_output(&[&["topic", "echo", "output"][..], target, &["--json", "--count", "30"]].concat());
+    assert!(echo.status.success(), "{}", crate::common::both(&echo));
+    let ks: Vec<u64> = String::from_utf8_lossy(&echo.stdout)
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<Value>(l.strip_prefix("output ").unwrap()).unwrap()["k"].as_u64().unwrap()
+        })
+        .collect();
+    assert_eq!(ks.len(), 30);
+    assert!(ks.windows(2).all(|w| w[0] < w[1]), "{ks:?}");
+    // hz and bw at once, each until the run ends.
+    let watch = |what: &str, channel: &str| {
+        etcnet()
+            .args([&["topic", what, channel][..], target, &["--window-s", "0.5"]].concat())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (hz, bw) = (watch("hz", "output"), watch("bw", "control"));
+    let (status, table) = wait_exit(run);
+    assert!(status.success(), "{table}");
+    let (hz, bw) = (hz.wait_with_output().unwrap(), bw.wait_with_output().unwrap());
+    assert!(
+        hz.status.success() && bw.status.success(),
+        "{}{}",
+        crate::common::both(&hz),
+        crate::common::both(&bw)
+    );
+    let number = |line: &str, after: &str| -> f64 {
+        line.split(after).nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap()
+    };
+    let rates: Vec<f64> =
+        String::from_utf8_lossy(&hz.stdout).lines().map(|l| number(l, "average rate: ")).collect();
+    assert!(!rates.is_empty(), "{}", crate::common::both(&hz));
+    assert!(rates.iter().all(|&r| r > 20.0 && r < 150.0), "a frame every 10 ms: {rates:?}");
+    let bws: Vec<f64> = String::from_utf8_lossy(&bw.stdout).lines().map(|l| number(l, "average: ")).collect();
+    assert!(!bws.is_empty(), "{}", crate::common::both(&bw));
+    // A control frame is 41 bytes, one every 10 ms.
+    assert!(bws.iter().all(|&b| b > 41.0 * 20.0 && b < 41.0 * 150.0), "{bws:?}");
+    assert!(String::from_utf8_lossy(&bw.stderr).contains("the run's publisher has left"));
+}

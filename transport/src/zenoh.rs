@@ -51,6 +51,7 @@ use zenoh::{Config, Session, Wait};
 use crate::{Error, RunScope};
 
 pub mod medium;
+pub mod watch;
 
 /// The first key chunk of everything etcnet declares.
 const ROOT: &str = "etcnet";

@@ -1,0 +1,123 @@
+//! What `etcnet run --live` with one viewer costs a lock-step step, side by side in one run:
+//! `--pairs` times, a lock-step run of the three real node processes without a watcher, then one
+//! watched, with a Foxglove protocol client (tokio-tungstenite) subscribed to every channel and
+//! reading everything; each timed by its plant node (its loop per step, as `etcnet bench`).
+//!
+//! ```sh
+//! cargo build --release && cargo run --release -p live --example live_bench -- target/release/etcnet 7 20000
+//! ```
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use launch::launcher::{LaunchOptions, launch};
+use launch::network::Network;
+use launch::{PaceArgs, watch::Watch};
+use live::{Live, Page, Watcher};
+use proto::{Clock, NodeId, Scenario};
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let program = args.get(1).map(std::path::PathBuf::from).expect("the etcnet binary");
+    let pairs: usize = args.get(2).map_or(Ok(7), |a| a.parse())?;
+    let steps: u64 = args.get(3).map_or(Ok(20_000), |a| a.parse())?;
+    transport::quiet_iceoryx_logs();
+    let steps_key = format!("steps={steps}").parse().map_err(anyhow::Error::msg)?;
+    let scenario = Scenario::load("paper_kmax", &[steps_key])?;
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let run = |watch: Option<Arc<dyn Watch>>| -> anyhow::Result<f64> {
+        let opts = LaunchOptions {
+            program: program.clone(),
+            scenario_toml: scenario.to_toml(),
+            pace: PaceArgs { clock: Clock::Lockstep, ..PaceArgs::DEFAULT },
+            network: Network::Iceoryx2,
+            tls: false,
+            timeout: Duration::from_secs(600),
+            record_dir: None,
+            live: false,
+            medium: false,
+            watch,
+        };
+        let l = runtime.block_on(launch(&opts, &mut |_| {}))?;
+        let plant = l.report(NodeId::Plant).ok_or_else(|| anyhow::anyhow!("no plant report"))?;
+        anyhow::ensure!(plant.steps == steps && l.failure().is_none(), "run {} failed", l.run_id);
+        Ok(plant.loop_ns as f64 / steps as f64 / 1000.0)
+    };
+    let (mut plain, mut watched, mut received) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..pairs {
+        plain.push(run(None)?);
+        let topics = live::feed::topics(Clock::Lockstep);
+        let page =
+            Page { view: live::view_json("live", "bench", &scenario, Clock::Lockstep), recording: None };
+        let server = Arc::new(Live::start("127.0.0.1:0".parse()?, &topics, Clock::Lockstep, page)?);
+        let viewer = viewer(server.addr().to_string());
+        anyhow::ensure!(server.wait_for_viewer(Duration::from_secs(30)), "the viewer did not subscribe");
+        let watcher = Arc::new(Watcher::new(server.clone(), &scenario, Clock::Lockstep, true));
+        watched.push(run(Some(watcher.clone()))?);
+        watcher.finish(serde_json::Value::Null, None, None);
+        received.push(viewer.join().expect("the viewer"));
+        eprintln!("pair {}/{pairs}: {:.2} us plain, {:.2} us watched", i + 1, plain[i], watched[i]);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (p, w) = (median(&mut plain), median(&mut watched));
+    println!(
+        "lock-step step, paper_kmax, {steps} steps, {pairs} pairs side by side (median of the plant's loop per step):"
+    );
+    println!("  without --live                 {p:8.2} us");
+    println!("  with --live and one viewer     {w:8.2} us   ({:+.1} %)", (w / p - 1.0) * 100.0);
+    println!("  messages the viewer received per run: {received:?}");
+    Ok(())
+}
+
+/// A Foxglove protocol client on its own thread: subscribes to every channel, reads everything
+/// until the final metrics; the messages it got.
+fn viewer(addr: String) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("a runtime");
+        rt.block_on(async move {
+            let mut req = format!("ws://{addr}/").into_client_request().expect("a request");
+            req.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().expect("a header"));
+            let (mut ws, _) = tokio_tungstenite::connect_async(req).await.expect("connects");
+            let mut got = 0;
+            let mut topics = std::collections::HashMap::new();
+            while let Some(Ok(m)) = ws.next().await {
+                match m {
+                    Message::Text(t) => {
+                        let v: serde_json::Value = serde_json::from_str(&t).expect("JSON");
+                        if v["op"] == "advertise" {
+                            let subs: Vec<serde_json::Value> = v["channels"]
+                                .as_array()
+                                .expect("channels")
+                                .iter()
+                                .map(|c| {
+                                    topics.insert(c["id"].as_u64().unwrap_or(0), c["topic"].clone());
+                                    serde_json::json!({"id": c["id"], "channelId": c["id"]})
+                                })
+                                .collect();
+                            let msg = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                            ws.send(Message::Text(msg.to_string().into())).await.expect("subscribes");
+                        }
+                    }
+                    Message::Binary(b) if b.first() == Some(&1) && b.len() > 13 => {
+                        got += 1;
+                        let sub = u32::from_le_bytes([b[1], b[2], b[3], b[4]]) as u64;
+                        if topics.get(&sub).is_some_and(|t| t == "/metrics")
+                            && serde_json::from_slice::<serde_json::Value>(&b[13..])
+                                .is_ok_and(|v| v["final"] == true)
+                        {
+                            break;
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            got
+        })
+    })
+}
