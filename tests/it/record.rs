@@ -463,21 +463,21 @@ fn topic_echo_on_a_live_run_leaves_it_bit_for_bit_unchanged_and_report_prints_it
 
 #[test]
 fn a_monitor_that_never_reads_neither_holds_up_nor_changes_a_run() {
-    use transport::iox2::{Monitor, QUEUE_DEPTH};
+    use transport::iox2::{MONITOR_DEPTH, Monitor};
     let id = format!("stall{}", std::process::id());
-    let set = ["steps=1000"];
+    let set = ["steps=1500"];
     let s = scenario("paper_kmax", &set);
     let dir = tmp("stall-out");
     std::fs::create_dir_all(&dir).unwrap();
     let scope = transport::RunScope::new(&id).unwrap();
     let mut nodes = nodes_by_hand(&id, &set, &dir);
     // Attached as soon as the controller publishes control, then never read: its queue fills
-    // after QUEUE_DEPTH frames, and the controller must go on regardless.
+    // after MONITOR_DEPTH frames, and the controller must go on regardless.
     let mut stalled = Monitor::attach(&scope, "control", Duration::from_secs(30), &|| false).unwrap();
     wait_nodes(&mut nodes, &dir);
     assert_same_as_sim(&dir, &s);
     let held = std::iter::from_fn(|| stalled.try_recv().unwrap()).count();
-    assert_eq!(held, QUEUE_DEPTH, "the monitor's queue was full");
+    assert_eq!(held, MONITOR_DEPTH, "the monitor's queue was full");
     drop(stalled);
     // The nodes left the run's files to the last one out: the monitor's owner.
     scope.cleanup().unwrap();
