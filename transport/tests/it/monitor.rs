@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use transport::iox2::{
-    Error, Monitor, Ports, QUEUE_DEPTH, RunScope, ServiceSettings, Wait, quiet_iceoryx_logs,
+    Error, MONITOR_DEPTH, Monitor, Ports, QUEUE_DEPTH, RunScope, ServiceSettings, Wait, quiet_iceoryx_logs,
 };
 
 const LONG: Duration = Duration::from_secs(10);
@@ -33,16 +33,18 @@ fn a_monitor_is_not_a_peer_and_a_full_monitor_never_holds_a_publisher_up() {
     publisher.wait_for_subscribers(1, LONG).unwrap();
     assert_eq!(publisher.subscribers(), 1);
 
-    let frames = 3 * QUEUE_DEPTH as u8;
+    let frames = 3 * MONITOR_DEPTH as u16;
     for i in 0..frames {
-        publisher.send(&[i]).unwrap();
-        assert_eq!(peer.recv_timeout(LONG).unwrap(), Some(vec![i]));
+        publisher.send(&i.to_le_bytes()).unwrap();
+        assert_eq!(peer.recv_timeout(LONG).unwrap(), Some(i.to_le_bytes().to_vec()));
     }
     let kept: Vec<Vec<u8>> = std::iter::from_fn(|| monitor.try_recv().unwrap()).collect();
-    let newest: Vec<Vec<u8>> = (frames - QUEUE_DEPTH as u8..frames).map(|i| vec![i]).collect();
+    let newest: Vec<Vec<u8>> =
+        (frames - MONITOR_DEPTH as u16..frames).map(|i| i.to_le_bytes().to_vec()).collect();
     assert_eq!(kept, newest, "the monitor's full queue dropped its oldest frames: it holds the newest");
-    publisher.send(&[frames]).unwrap();
-    assert_eq!(monitor.recv_timeout(LONG).unwrap(), Some(vec![frames]), "once drained, it gets frames again");
+    publisher.send(&frames.to_le_bytes()).unwrap();
+    let again = monitor.recv_timeout(LONG).unwrap();
+    assert_eq!(again, Some(frames.to_le_bytes().to_vec()), "once drained, it gets frames again");
 
     // Nor does a peer that takes nothing hold the run's publisher up: its queue drops its
     // oldest frame (the peer is noticed by what it owes, within the peer timeout).
