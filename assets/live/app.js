@@ -258,6 +258,8 @@ async function main() {
   store = emptyStore(view.n);
   makePlots();
   if (view.mode === "file") {
+    $("links").style.display = "none";
+    $("live-links").caption.textContent = "Links, in the recording up to the step shown";
     const messages = await (await fetch("/recording.json")).json();
     player = new Player(messages);
     window.etcnetPlayer = player;
