@@ -291,6 +291,46 @@ pub async fn launch_run(
     fleet: Option<&FleetLink>,
     each: &mut dyn FnMut(&Record),
 ) -> Result<Launched> {
+    launch_nodes(opts, run_id, fleet, false, each).await
+}
+
+/// Runs the observer and controller of a run whose plant node is started by someone else
+/// (`etcnet run --plant external`: `etcnet node plant` by hand, or a plant written in Python,
+/// `etcnet.serve_plant`), told on stderr how to join; the plant's report, which it writes into
+/// the run's directory (`--out`), is waited for as its end.
+pub async fn launch_external_plant(opts: &LaunchOptions, each: &mut dyn FnMut(&Record)) -> Result<Launched> {
+    launch_nodes(opts, &fresh_run_id(), None, true, each).await
+}
+
+/// The plant of `etcnet run --plant external`: how long after its peers have ended its report
+/// is waited for, beyond the peer timeout.
+const EXTERNAL_GRACE: Duration = Duration::from_secs(5);
+
+/// How the external plant ended, from the report it wrote into `dir` (waited for until
+/// `deadline`): a code 0 or 1 as a node process's, or none if it wrote no report.
+async fn external_end(dir: &Path, deadline: tokio::time::Instant) -> (Option<ExitStatus>, Option<String>) {
+    use std::os::unix::process::ExitStatusExt;
+    let path = dir.join(format!("{}.report", NodeId::Plant.name()));
+    loop {
+        let report =
+            sim::files::read_limited(&path, MAX_REPORT).ok().and_then(|b| NodeReport::from_bytes(&b).ok());
+        if let Some(r) = report {
+            return (Some(ExitStatus::from_raw(if r.error.is_some() { 1 << 8 } else { 0 })), None);
+        }
+        if tokio::time::Instant::now() >= deadline {
+            return (None, Some(format!("the external plant wrote no report into {}", dir.display())));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+async fn launch_nodes(
+    opts: &LaunchOptions,
+    run_id: &str,
+    fleet: Option<&FleetLink>,
+    external_plant: bool,
+    each: &mut dyn FnMut(&Record),
+) -> Result<Launched> {
     let run_id = run_id.to_string();
     let scope = transport::RunScope::new(&run_id)?;
     // A fleet's loops share the hosts: each listens on a port of its own, and the fleet counts
@@ -316,6 +356,18 @@ pub async fn launch_run(
     let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Option<ExitStatus>, Option<String>)>();
     let mut pids = Vec::new();
     for (i, &node) in NodeId::ALL.iter().enumerate() {
+        if external_plant && node == NodeId::Plant {
+            pids.push(None);
+            let (scenario, pace) = (dir.join("scenario.toml"), opts.pace.node_args(node).join(" "));
+            eprintln!(
+                "waiting for the plant of run {run_id}: start it with\n  etcnet node plant --scenario {} --run-id {run_id} {pace} --out {}\nor from Python\n  etcnet.serve_plant(plant, {:?}, run_id={run_id:?}, out={:?}, ...)",
+                scenario.display(),
+                dir.display(),
+                scenario.display().to_string(),
+                dir.display().to_string(),
+            );
+            continue;
+        }
         let mut child =
             match spawn(opts, &place, node, &run_id, &dir, fleet.and_then(|f| f.arbiter.as_deref())) {
                 Ok(c) => c,
@@ -367,7 +419,8 @@ pub async fn launch_run(
             f.raise();
         }
     };
-    while ends.len() < NodeId::ALL.len() {
+    let spawned = NodeId::ALL.len() - usize::from(external_plant);
+    while ends.len() < spawned {
         tokio::select! {
             end = rx.recv() => match end {
                 Some(end) => {
@@ -431,6 +484,12 @@ pub async fn launch_run(
         }
     }
 
+    if external_plant {
+        let deadline =
+            tokio::time::Instant::now() + Duration::from_millis(opts.pace.peer_timeout_ms) + EXTERNAL_GRACE;
+        let (status, last_error) = external_end(&dir, deadline).await;
+        ends.insert(0, (0, status, last_error));
+    }
     let wire = hosts.zip(before).and_then(|(hosts, before)| match hosts.snapshot() {
         Ok(after) => Some(hosts.wire(&before, &after)),
         Err(e) => {

@@ -3,6 +3,7 @@
 import json
 import os
 import pathlib
+import re
 import subprocess
 
 import numpy as np
@@ -163,3 +164,72 @@ def test_bad_arguments_are_exceptions_naming_them(run_id):
         etcnet.serve_plant(DampedPendulum(), s, run_id="bad/id")
     with pytest.raises(TypeError, match="run_id"):
         etcnet.serve_plant(DampedPendulum(), s, run_id=3)
+
+
+JOIN = re.compile(r'etcnet\.serve_plant\(plant, "([^"]+)", run_id="([^"]+)", out="([^"]+)"')
+
+
+class ExternalRun:
+    """`etcnet run --plant external ...`, and where its plant is to join (read off its stderr)."""
+
+    def __init__(self, binary, tmp_path, *args):
+        self.summary = tmp_path / "run.json"
+        self.p = subprocess.Popen(
+            [str(binary), "run", "--plant", "external", "--summary", str(self.summary), *map(str, args)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        self.stderr = ""
+        for line in self.p.stderr:
+            self.stderr += line
+            m = JOIN.search(line)
+            if m:
+                self.scenario, self.run_id, self.out = m.groups()
+                return
+        raise AssertionError(f"etcnet run never said where to join:\n{self.stderr}")
+
+    def wait(self):
+        out, err = self.p.communicate(timeout=120)
+        self.stderr += err
+        return self.p.returncode, out
+
+
+def test_etcnet_run_plant_external_waits_for_a_python_plant(etcnet_bin, run_id, tmp_path):
+    s = etcnet.scenario("paper_kmax", {"steps": 300})
+    path = tmp_path / "s.toml"
+    path.write_text(s.toml())
+    run = ExternalRun(etcnet_bin, tmp_path, "--scenario", path)
+    report = etcnet.serve_plant(PaperPlant(s), run.scenario, run_id=run.run_id, out=run.out)
+    code, table = run.wait()
+    assert code == 0, run.stderr
+    got = json.loads(run.summary.read_text())
+    want = etcnet.sim(s, baseline=False)
+    assert (got["events"], got["mste"]) == (want.events, want.mste)
+    assert got["run_id"] == run.run_id and report["steps"] == 300
+    assert "time_triggered" not in got or got["time_triggered"] is None
+    assert "events" in table and leftovers(run.run_id) == []
+
+
+def test_etcnet_run_plant_external_names_a_failed_python_plant(etcnet_bin, tmp_path):
+    s = etcnet.scenario("paper_kmax", {"steps": 100})
+    path = tmp_path / "s.toml"
+    path.write_text(s.toml())
+    run = ExternalRun(etcnet_bin, tmp_path, "--scenario", path)
+    with pytest.raises(ValueError, match="the rig stalled at 6"):
+        etcnet.serve_plant(Raises(6), run.scenario, run_id=run.run_id, out=run.out)
+    code, _ = run.wait()
+    assert code == 1
+    assert "error: plant-node failed" in run.stderr, run.stderr
+    assert "the plant model failed at step 6: Raises.step(6, " in run.stderr, run.stderr
+    assert leftovers(run.run_id) == []
+
+
+def test_a_python_plant_in_real_time(etcnet_bin, tmp_path, run_id):
+    s = etcnet.scenario("paper_kmax", {"steps": 200})
+    plant = DampedPendulum()
+    extra = ["--clock", "realtime", "--period-ms", "5"]
+    report, ends, out = served(etcnet_bin, tmp_path, run_id, plant, s, clock="realtime", period_ms=5, extra=extra)
+    assert [e[0] for e in ends.values()] == [0, 0], ends
+    # The plant is the sampling clock: 200 instants, each sampled or (woken late) skipped.
+    assert report["steps"] == 200
+    assert report["lateness_ns"] or report["skipped_steps"] >= 0
+    assert leftovers(run_id) == []

@@ -36,6 +36,11 @@ pub struct RunArgs {
     /// Skip the time-triggered baseline run (then no savings are measured).
     #[arg(long)]
     no_baseline: bool,
+    /// `external`: start only the observer and controller, and wait for a plant node started
+    /// by someone else (`etcnet node plant`, or a plant written in Python: `etcnet.serve_plant`,
+    /// docs/PYTHON.md), told on stderr the run's id and directory to join with. No baseline.
+    #[arg(long, value_enum, default_value_t = PlantArg::Builtin, conflicts_with_all = ["loops", "record"])]
+    plant: PlantArg,
     /// Record every frame of the (event-triggered) run, with its send and receive times, into
     /// this MCAP file (see `etcnet replay` and `etcnet inspect`).
     #[arg(long, value_name = "FILE.mcap")]
@@ -67,6 +72,15 @@ pub struct RunArgs {
     /// With --loops: the seed of the --vary uniform(A,B) draws [default: 0].
     #[arg(long, requires = "loops")]
     seed: Option<u64>,
+}
+
+/// `etcnet run --plant`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlantArg {
+    /// The scenario's built-in plant model, as a node process of its own.
+    Builtin,
+    /// A plant node started by someone else, which the run waits for.
+    External,
 }
 
 /// `etcnet run --hosts`.
@@ -158,6 +172,10 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     if let Some(loops) = args.loops {
         return fleet::run(&args, loops);
     }
+    let external = args.plant == PlantArg::External;
+    if external && args.hosts != Hosts::Local {
+        return Err(Failure::input(anyhow!("--plant external is for --hosts local")));
+    }
     let scenario = args.scenario.load(DEFAULT_SCENARIO)?;
     crate::cli::common::link_for(&scenario, args.pace.clock)?;
     args.out.make_dirs()?;
@@ -175,7 +193,10 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
                       record_dir: Option<&std::path::Path>,
                       each: &mut dyn FnMut(&Record)|
      -> Result<Outcome, Failure> {
-        let launched = runtime.block_on(launch(&opts(s, record_dir)?, each))?;
+        let launched = match external {
+            true => runtime.block_on(launch::launcher::launch_external_plant(&opts(s, record_dir)?, each))?,
+            false => runtime.block_on(launch(&opts(s, record_dir)?, each))?,
+        };
         if !launched.leftovers.is_empty() {
             tracing::warn!("run {} left {:?}", launched.run_id, launched.leftovers);
         }
@@ -211,7 +232,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     }
     // The baseline is the same experiment with the trigger off: only worth running (and only
     // comparable) when this run completed.
-    let tt = if args.no_baseline || et.error.is_some() {
+    let tt = if args.no_baseline || external || et.error.is_some() {
         None
     } else {
         Some(launch_one(&scenario.time_triggered(), None, &mut |_| {})?)
