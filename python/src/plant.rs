@@ -196,8 +196,10 @@ pub fn serve_plant(
     let clock: Clock = clock.parse().map_err(|e: String| PyValueError::new_err(format!("clock: {e}")))?;
     let backend: Backend =
         transport.parse().map_err(|e: String| PyValueError::new_err(format!("transport: {e}")))?;
-    backend.check_built().map_err(|e| {
-        PyValueError::new_err(format!("transport: {e} (for Python: build etcnet with the feature zenoh)"))
+    backend.check_built().map_err(|_| {
+        PyValueError::new_err(
+            "transport: zenoh is not in this build of the package: install it with MATURIN_PEP517_ARGS=\"--features zenoh\" pip install ./python",
+        )
     })?;
     let mut pace = PaceArgs { clock, ..PaceArgs::DEFAULT };
     if let Some(p) = period_ms {
