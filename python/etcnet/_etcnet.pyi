@@ -95,6 +95,9 @@ def replay(
 ) -> dict[str, Any]:
     """``etcnet replay``: ``identical``, ``first_difference``, ``divergence``, counts."""
 
+def read_report(path: Union[str, "os.PathLike[str]"]) -> dict[str, Any]:
+    """A node's ``<node>.report`` (``--out DIR``) as a dict."""
+
 def read_trace(path: Union[str, "os.PathLike[str]"]) -> dict[str, npt.NDArray[Any]]:
     """A trace CSV as the columns of ``SimResult.trace``."""
 

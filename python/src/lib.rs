@@ -38,6 +38,7 @@ fn _etcnet(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(recording::read_recording, m)?)?;
     m.add_function(wrap_pyfunction!(recording::replay, m)?)?;
     m.add_function(wrap_pyfunction!(recording::read_trace, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::read_report, m)?)?;
     m.add_function(wrap_pyfunction!(plant::serve_plant, m)?)?;
     Ok(())
 }

@@ -185,6 +185,16 @@ pub fn replay<'py>(
     Ok(out)
 }
 
+/// Reads a node's report, `<node>.report` in a node's `--out DIR` (`etcnet node`, or
+/// `serve_plant(out=...)`), as a dict: its counts per channel, steps, timings and error.
+#[pyfunction]
+pub fn read_report(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyAny>> {
+    let bytes = ::sim::files::read_limited(&path, launch::reports::MAX_REPORT).map_err(unreadable)?;
+    let report = proto::report::NodeReport::from_bytes(&bytes)
+        .map_err(|e| PyValueError::new_err(format!("{}: not a node report: {e}", path.display())))?;
+    crate::convert::serialized(py, &report)
+}
+
 /// The largest trace CSV read back, in bytes (4 GiB).
 const MAX_TRACE_FILE: u64 = 4 << 30;
 
