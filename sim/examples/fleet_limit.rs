@@ -75,8 +75,8 @@ fn cpu_seconds() -> f64 {
     s(usage.ru_utime) + s(usage.ru_stime)
 }
 
-/// µs per step of the centralized pattern on one thread, of wall and of CPU time, each the
-/// least of three runs.
+/// µs per step of the centralized pattern on one thread: of wall time the least of three runs,
+/// of CPU time their mean (the kernel counts CPU time by its ticks: the least would be biased).
 fn centralized_us(s: &Scenario) -> (f64, f64) {
     (0..3)
         .map(|_| {
@@ -89,7 +89,7 @@ fn centralized_us(s: &Scenario) -> (f64, f64) {
             let per_step = 1e6 / s.steps as f64;
             (start.elapsed().as_secs_f64() * per_step, (cpu_seconds() - cpu) * per_step)
         })
-        .fold((f64::INFINITY, f64::INFINITY), |(w, c), (w2, c2)| (w.min(w2), c.min(c2)))
+        .fold((f64::INFINITY, 0.0), |(w, c), (w2, c2)| (w.min(w2), c + c2 / 3.0))
 }
 
 fn main() {
@@ -105,7 +105,7 @@ fn main() {
 
     let one = Scenario::load("paper_watch", &set).expect("a scenario");
     // The limit's run is long enough to time, whatever STEPS.
-    let long: Override = format!("steps={}", steps.max(100_000)).parse().expect("a key");
+    let long: Override = format!("steps={}", steps.max(1_000_000)).parse().expect("a key");
     let (c, c_cpu) = centralized_us(
         &Scenario::load("paper_watch", &[set.clone(), vec![long]].concat()).expect("a scenario"),
     );

@@ -3,8 +3,9 @@
 //! (`proto::medium`, `transport::medium`), lock-step, in one process.
 //!
 //! On an unlimited medium the loops never meet: every frame offered is granted at its step, so
-//! each loop runs alone from its first step to its last, on whichever thread is free (rayon),
-//! its state in that core's cache; only a few loops are in memory at a time. On a limited
+//! each loop is the networked simulator's run, from its first step to its last, on whichever
+//! thread is free (rayon), its state in that core's cache; only a few loops are in memory at a
+//! time. On a limited
 //! medium they meet at every step: each of the fleet's threads (rayon's number of them) builds
 //! and keeps a contiguous share of the loops and runs them up to their observer's tick of the
 //! step, their event frames held at the [`Gate`]; the last thread to get there arbitrates the
@@ -27,7 +28,7 @@ use observer_node::ObserverNode;
 use plant_node::PlantNode;
 use proto::medium::MediumConfig;
 pub use proto::medium::MediumCount;
-use proto::{Machine, NodeId, Override, Scenario, Time};
+use proto::{Machine, NodeId, Override, Pattern, Scenario, Time};
 use rayon::prelude::*;
 use transport::endpoint::Endpoint;
 use transport::link::Lossy;
@@ -35,7 +36,7 @@ use transport::medium::{Claim, Gate};
 use transport::memory::{Hub, Memory};
 
 use crate::joined::Joiner;
-use crate::simulate::{PACE, settle};
+use crate::simulate::{PACE, settle, simulate_with};
 use crate::summary::{Figures, Tally};
 use crate::trace::Record;
 use crate::trajectory::{Divergence, find_divergence};
@@ -157,15 +158,6 @@ impl Member {
         m
     }
 
-    /// The loop run to its end on a medium of its own that grants every frame at its step.
-    fn alone(mut self, overflow: proto::medium::Overflow) -> LoopResult {
-        while !self.ended {
-            let waiting = self.gate().waiting();
-            self.grant(waiting, overflow);
-        }
-        self.result()
-    }
-
     fn gate(&mut self) -> &mut Gate<Lossy<Memory>> {
         self.observer.1.transport()
     }
@@ -230,6 +222,26 @@ pub struct LoopResult {
     pub records: Vec<Record>,
 }
 
+/// A loop on a medium that grants every frame at its step, as if it were its own: the networked
+/// simulator's run of `s` (no gate; the medium's counts are the event link's), its records kept
+/// with `trace`.
+fn alone(s: &Scenario, trace: bool) -> LoopResult {
+    let (mut tally, mut records) = (Tally::default(), trace.then(Vec::new));
+    let end = simulate_with(s, Pattern::Networked, |r| {
+        tally.add(r);
+        if let Some(kept) = &mut records {
+            kept.push(r.clone());
+        }
+        ControlFlow::Continue(())
+    });
+    let offered = crate::links::event_link(&end.links).messages;
+    LoopResult {
+        figures: tally.figures(end.divergence.as_ref().map(Divergence::to_string)),
+        medium: MediumCount { offered, delivered: offered, dropped: 0, delayed: 0, held: 0 },
+        records: records.unwrap_or_default(),
+    }
+}
+
 /// Runs the loops of `scenarios` on one medium, `medium`, lock-step, until every loop has ended;
 /// `progress` is told of the loop-steps done as they are (a progress bar). With `trace` each
 /// loop keeps its records.
@@ -243,7 +255,7 @@ pub fn run(
         return scenarios
             .par_iter()
             .map(|s| {
-                let result = Member::new(s, trace).alone(medium.overflow);
+                let result = alone(s, trace);
                 progress(result.figures.steps);
                 result
             })

@@ -31,19 +31,31 @@ pub struct Counts {
     pub delayed: u64,
 }
 
-/// An observer's transport whose event frames and ticks wait for the medium.
+/// An observer's transport whose event frames and ticks wait for the medium. Its buffers are
+/// reused: once warm, holding and granting allocates nothing.
 #[derive(Debug)]
 pub struct Gate<T> {
     inner: T,
     /// Event frames waiting, oldest first, each with whether it has been held past its step.
     held: VecDeque<(Vec<u8>, bool)>,
-    tick: Option<Vec<u8>>,
+    /// Buffers of frames sent or dropped, for the next ones held.
+    spare: Vec<Vec<u8>>,
+    /// The tick of the step, once the observer has sent it.
+    tick: Vec<u8>,
+    ticked: bool,
     counts: Counts,
 }
 
 impl<T: Transport> Gate<T> {
     pub fn new(inner: T) -> Self {
-        Self { inner, held: VecDeque::new(), tick: None, counts: Counts::default() }
+        Self {
+            inner,
+            held: VecDeque::new(),
+            spare: Vec::new(),
+            tick: Vec::new(),
+            ticked: false,
+            counts: Counts::default(),
+        }
     }
 
     /// Event frames waiting for the medium.
@@ -53,7 +65,7 @@ impl<T: Transport> Gate<T> {
 
     /// Whether the observer has ticked the step the medium is to arbitrate.
     pub fn ticked(&self) -> bool {
-        self.tick.is_some()
+        self.ticked
     }
 
     pub fn counts(&self) -> Counts {
@@ -66,12 +78,13 @@ impl<T: Transport> Gate<T> {
         let granted = granted.min(self.held.len());
         for (frame, _) in self.held.drain(..granted) {
             self.inner.send(Channel::Event, &frame)?;
+            self.spare.push(frame);
         }
         self.counts.delivered += granted as u64;
         match overflow {
             Overflow::Drop => {
                 self.counts.dropped += self.held.len() as u64;
-                self.held.clear();
+                self.spare.extend(self.held.drain(..).map(|(frame, _)| frame));
             }
             Overflow::Delay => {
                 for (_, late) in self.held.iter_mut().filter(|(_, late)| !*late) {
@@ -80,14 +93,14 @@ impl<T: Transport> Gate<T> {
                 }
             }
         }
-        let Some(mut frame) = self.tick.take() else {
+        if !std::mem::take(&mut self.ticked) {
             return Ok(());
-        };
-        if let Ok(mut tick) = decode::<Tick>(&frame, 0) {
-            tick.events = granted as u32;
-            encode_into(&tick, &mut frame);
         }
-        self.inner.send(Channel::SimClock, &frame)
+        if let Ok(mut tick) = decode::<Tick>(&self.tick, 0) {
+            tick.events = granted as u32;
+            encode_into(&tick, &mut self.tick);
+        }
+        self.inner.send(Channel::SimClock, &self.tick)
     }
 }
 
@@ -95,16 +108,23 @@ impl<T: Transport> Transport for Gate<T> {
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         match channel {
             Channel::Event => {
-                if self.held.len() == MAX_HELD {
-                    self.held.pop_front();
+                if self.held.len() == MAX_HELD
+                    && let Some((oldest, _)) = self.held.pop_front()
+                {
+                    self.spare.push(oldest);
                     self.counts.dropped += 1;
                 }
-                self.held.push_back((frame.to_vec(), false));
+                let mut buf = self.spare.pop().unwrap_or_default();
+                buf.clear();
+                buf.extend_from_slice(frame);
+                self.held.push_back((buf, false));
                 self.counts.offered += 1;
                 Ok(())
             }
             Channel::SimClock => {
-                self.tick = Some(frame.to_vec());
+                self.tick.clear();
+                self.tick.extend_from_slice(frame);
+                self.ticked = true;
                 Ok(())
             }
             _ => self.inner.send(channel, frame),
