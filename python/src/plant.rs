@@ -6,6 +6,7 @@
 use std::cell::RefCell;
 use std::path::PathBuf;
 use std::rc::Rc;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use launch::PaceArgs;
@@ -226,9 +227,13 @@ pub fn serve_plant(
     let plant = plant.clone().unbind();
     // The shell and its machine live on this thread inside the closure (they are not Send);
     // the GIL is taken back for each callback.
+    // A signal stops the shell at once, in any of its waits (connecting too): Python's own
+    // handler writes it to the wakeup fd, which a thread watches for the run.
+    let stop = Arc::new(AtomicBool::new(false));
+    let wakeup = Wakeup::watch(py, Arc::clone(&stop));
     let (report, ended, raised) = py.detach(|| {
         let raised: Raised = Rc::default();
-        let stop = AtomicBool::new(false);
+        let stop = &*stop;
         let (report, result, code) = launch::node::serve_plant(
             &args,
             |s, pace| {
@@ -237,11 +242,11 @@ pub fn serve_plant(
                     PyPlant { plant, name: name.clone(), x, has_state, raised: Rc::clone(&raised) };
                 Interruptible {
                     inner: PlantNode::with_plant(s, pace, dynamics),
-                    stop: &stop,
+                    stop,
                     raised: Rc::clone(&raised),
                 }
             },
-            &stop,
+            stop,
         );
         let ended = match result {
             Ok(()) => Ended::Done,
@@ -253,6 +258,12 @@ pub fn serve_plant(
         let raised = raised.borrow_mut().take();
         (report, ended, raised)
     });
+    drop(wakeup);
+    // A signal that stopped the shell: Python's handler raises now (Ctrl-C: KeyboardInterrupt).
+    let raised = match raised {
+        None if stop.load(Ordering::Relaxed) => py.check_signals().err(),
+        other => other,
+    };
     if let Some(e) = raised {
         if let Ended::Failed(failure) = &ended {
             let note = format!("etcnet: the plant node ({name}) stopped: {failure}");
@@ -274,4 +285,51 @@ enum Ended {
     Scenario(proto::ScenarioError),
     BadInput(String),
     Failed(String),
+}
+
+/// Python's signal wakeup fd, pointed for a run at a socket that a thread watches: any signal
+/// Python's handler sees (Ctrl-C) sets `stop`. Dropped, it puts the previous wakeup fd back and
+/// ends the thread. Python allows this on its main thread only; elsewhere nothing is watched
+/// (no signal is handled there either).
+struct Wakeup<'py> {
+    py: Python<'py>,
+    previous: i64,
+    ours: std::os::unix::net::UnixStream,
+    done: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl<'py> Wakeup<'py> {
+    fn watch(py: Python<'py>, stop: Arc<AtomicBool>) -> Option<Self> {
+        use std::io::Read;
+        use std::os::fd::AsRawFd;
+        let (ours, mut theirs) = std::os::unix::net::UnixStream::pair().ok()?;
+        ours.set_nonblocking(true).ok()?;
+        let signal = py.import("signal").ok()?;
+        let previous: i64 = signal.call_method1("set_wakeup_fd", (ours.as_raw_fd(),)).ok()?.extract().ok()?;
+        let done = Arc::new(AtomicBool::new(false));
+        let finished = Arc::clone(&done);
+        let thread = std::thread::spawn(move || {
+            let mut byte = [0u8; 1];
+            while theirs.read(&mut byte).is_ok_and(|n| n > 0) && !finished.load(Ordering::Acquire) {
+                stop.store(true, Ordering::Release);
+            }
+        });
+        Some(Self { py, previous, ours, done, thread: Some(thread) })
+    }
+}
+
+impl Drop for Wakeup<'_> {
+    fn drop(&mut self) {
+        use std::io::Write;
+        if let Ok(signal) = self.py.import("signal") {
+            let _ = signal.call_method1("set_wakeup_fd", (self.previous,));
+        }
+        self.done.store(true, Ordering::Release);
+        let _ = self.ours.set_nonblocking(false);
+        let _ = self.ours.write_all(&[0]);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }

@@ -4,6 +4,9 @@ import json
 import os
 import pathlib
 import re
+import signal
+import threading
+import time
 import subprocess
 
 import numpy as np
@@ -234,4 +237,28 @@ def test_a_python_plant_in_real_time(etcnet_bin, tmp_path, run_id):
     # The plant is the sampling clock: 200 instants, each sampled or (woken late) skipped.
     assert report["steps"] == 200
     assert report["lateness_ns"] or report["skipped_steps"] >= 0
+    assert leftovers(run_id) == []
+
+
+def test_ctrl_c_stops_a_plant_waiting_for_its_peers(run_id):
+    s = etcnet.scenario("paper_kmax", {"steps": 10})
+
+    class Stopped(Exception):
+        pass
+
+    def handler(signum, frame):
+        raise Stopped()
+
+    old = signal.signal(signal.SIGINT, handler)
+    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+    start = time.perf_counter()
+    try:
+        timer.start()
+        # Nobody comes: without the signal it would wait the whole connect timeout.
+        with pytest.raises(Stopped):
+            etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, connect_timeout_ms=60_000)
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, old)
+    assert time.perf_counter() - start < 20
     assert leftovers(run_id) == []
