@@ -92,15 +92,15 @@ class DampedPendulum:
 
 binary = os.environ.get("ETCNET_BIN") or shutil.which("etcnet")
 if binary:
-    run_dir = tempfile.mkdtemp(prefix="etcnet-pendulum-")
-    scenario_file = os.path.join(run_dir, "scenario.toml")
-    with open(scenario_file, "w") as f:
-        f.write(s.toml())
-    run_id = f"pendulum{os.getpid()}"
-    peers = [subprocess.Popen([binary, "node", node, "--scenario", scenario_file, "--run-id", run_id,
-                               "--out", run_dir], stderr=subprocess.DEVNULL) for node in ("observer", "controller")]
-    report = etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, out=run_dir)
-    print("pendulum: the plant node did", report["steps"], "steps; peers exited", [p.wait() for p in peers])
-    print(subprocess.run([binary, "report", run_dir], capture_output=True, text=True).stdout)
+    with tempfile.TemporaryDirectory(prefix="etcnet-pendulum-") as run_dir:
+        scenario_file = os.path.join(run_dir, "scenario.toml")
+        with open(scenario_file, "w") as f:
+            f.write(s.toml())
+        run_id = f"pendulum{os.getpid()}"
+        peers = [subprocess.Popen([binary, "node", node, "--scenario", scenario_file, "--run-id", run_id,
+                                   "--out", run_dir], stderr=subprocess.DEVNULL) for node in ("observer", "controller")]
+        report = etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, out=run_dir)
+        print("pendulum: the plant node did", report["steps"], "steps; peers exited", [p.wait() for p in peers])
+        print(subprocess.run([binary, "report", run_dir], capture_output=True, text=True).stdout)
 else:
     print("no etcnet binary (set ETCNET_BIN): the served-plant cell is skipped")
