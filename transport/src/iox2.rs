@@ -76,8 +76,10 @@ pub use monitor::{Monitor, POLL};
 pub const QUEUE_DEPTH: usize = 64;
 /// Frames a [`Monitor`] can hold per publisher before it loses the oldest: deeper than a peer's
 /// queue, so that a watcher busy for a moment (`etcnet run --live`) still sees every frame of a
-/// lock-step run (a service's subscribers may each have up to this many).
-pub const MONITOR_DEPTH: usize = 1024;
+/// lock-step run. A service's subscribers may each have up to this many, and its publisher's
+/// shared memory holds that many frames per subscriber: 256 x 4 KiB x 4 = 4 MiB (1024 made
+/// real-time runs start measurably worse on this machine).
+pub const MONITOR_DEPTH: usize = 256;
 /// How long [`Publisher::send`] waits by default for space in a full subscriber queue before
 /// it returns [`Error::SubscriberStalled`] ([`Ports::set_send_timeout`] changes it).
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(1);
