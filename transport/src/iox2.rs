@@ -77,8 +77,7 @@ pub const QUEUE_DEPTH: usize = 64;
 /// Frames a [`Monitor`] can hold per publisher before it loses the oldest: deeper than a peer's
 /// queue, so that a watcher busy for a moment (`etcnet run --live`) still sees every frame of a
 /// lock-step run. A service's subscribers may each have up to this many, and its publisher's
-/// shared memory holds that many frames per subscriber: 256 x 4 KiB x 4 = 4 MiB (1024 made
-/// real-time runs start measurably worse on this machine).
+/// shared memory holds that many frames per subscriber: 256 x 4 KiB x 4 = 4 MiB.
 pub const MONITOR_DEPTH: usize = 256;
 /// How long [`Publisher::send`] waits by default for space in a full subscriber queue before
 /// it returns [`Error::SubscriberStalled`] ([`Ports::set_send_timeout`] changes it).
