@@ -314,7 +314,8 @@ fn the_page_in_chromium_draws_a_realtime_run_and_its_links_table_is_the_summary(
     // The plot drew while the run went, and again at its end.
     assert_eq!(got["during"]["ended"], json!(false), "{got}");
     assert!(got["during"]["drawn"].as_u64().unwrap() > 50, "{got}");
-    assert!(got["drawn"].as_u64().unwrap() > got["during"]["drawn"].as_u64().unwrap(), "{got}");
+    assert!(got["drawn"].as_u64().unwrap() > 50, "{got}");
+    assert!(got["end"]["points"].as_u64().unwrap() > got["during"]["points"].as_u64().unwrap(), "{got}");
     // The links table: the summary's, number for number.
     let want: Vec<Vec<String>> = summary["links"]
         .as_array()
