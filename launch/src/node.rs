@@ -419,7 +419,13 @@ fn serve<M: Machine>(
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
-    let transport = args.open(NodeId::Plant)?;
+    let (budget, shift) = args.pace.clock(NodeId::Plant).map_err(NodeError::Argument)?;
+    endpoint::shift_clock(shift);
+    let mut transport = args.open(NodeId::Plant)?;
+    // In real time the peers check their clocks against the plant's: it answers them.
+    if pace.clock == Clock::Realtime {
+        transport = Box::new(Clocked::new(transport, NodeId::Plant, budget).0);
+    }
     let transport = Lossy::new(transport, &scenario.link, NodeId::Plant, &pace);
     let result = drive_until(machine(&scenario, pace), transport, &scenario, None, args, report, stop);
     report.run = Some(RunInfo {
