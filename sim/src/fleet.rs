@@ -6,7 +6,7 @@
 //! each loop is the networked simulator's run, from its first step to its last, on whichever
 //! thread is free (rayon), its state in that core's cache; only a few loops are in memory at a
 //! time. On a limited
-//! medium they meet at every step: each of the fleet's threads (rayon's number of them) builds
+//! medium they meet at every step: each of the fleet's threads (one a core) builds
 //! and keeps a contiguous share of the loops and runs them up to their observer's tick of the
 //! step, their event frames held at the [`Gate`]; the last thread to get there arbitrates the
 //! frames of all loops (the one sync point of the step, [`meet`]) and wakes the others; then
@@ -43,8 +43,9 @@ use crate::trajectory::{Divergence, find_divergence};
 
 pub use vary::Vary;
 
-/// On a limited medium, a thread of the fleet has at least this many loops: the meeting of
-/// the threads at each step (a wake-up) costs more than a few loop-steps.
+/// On a limited medium the fleet has a thread for every this many loops, at most one a core
+/// (rayon's count): the meeting of the threads at each step (a wake-up) costs more than a few
+/// loop-steps.
 const MIN_PER_THREAD: usize = 256;
 
 /// The scenarios of a fleet's loops: `set` then each `--vary`'s value for the loop, the `--vary`
