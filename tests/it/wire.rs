@@ -44,7 +44,7 @@ fn a_rate_limited_host_sends_no_faster_than_its_rate_and_its_bucket_goes_with_it
     // 480 kbit/s): its bucket makes packets wait and refuses some; the others' at 50 mbit/s.
     let summary = tmp("limited.json");
     let started = std::time::Instant::now();
-    let mut child = etcnet()
+    let child = etcnet()
         .args(["run", "--transport", "zenoh", "--hosts", "netns", "--clock", "realtime", "--period-ms", "2"])
         .args([
             "--set",
