@@ -268,6 +268,13 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
     Ok(config)
 }
 
+/// The environment variable Zenoh reads its runtime's threads from.
+pub const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
+/// etcnet's setting of it when it is not set: one receive worker thread instead of two, which
+/// takes 1.5 to 2 context switches off each round trip (`BENCHMARKS.md`, "Zenoh close to the
+/// wire"). The `etcnet` binary sets it at its start, so that every process it starts has it.
+pub const RUNTIME: &str = "(rx: (worker_threads: 1))";
+
 /// The largest configuration, certificate or key file Zenoh is given to read (1 MiB).
 const MAX_FILE: u64 = 1 << 20;
 
