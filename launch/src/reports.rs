@@ -8,7 +8,7 @@ use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern};
 
 use crate::stream::Streams;
-use sim::joined::{RunSummary, Timing, clocks, pacing, timing};
+use sim::joined::{RunSummary, Timing, clocks, late_outputs, pacing, timing};
 use sim::links::links;
 use sim::summary::Summed;
 
@@ -85,6 +85,7 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
         time_triggered: None,
         decided_steps: observer.steps,
         links: links(&refs),
+        late_outputs: late_outputs(&refs),
         pacing: pacing(&refs, run.clock),
         event_link_savings: None,
         observer_host_savings: None,

@@ -16,7 +16,7 @@
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD as BASE64;
 use proto::codec::decode_msg_any;
-use proto::{Channel, Clock, Msg, NodeId, Scenario};
+use proto::{Channel, ChannelKind, Clock, Msg, NodeId, Scenario};
 use record::file::{Delivery, TopicKind, msg_fields, schema};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
@@ -67,6 +67,12 @@ pub fn topics(clock: Clock) -> Vec<Topic> {
             Topic { name: METRICS.into(), schema: metrics },
         ])
         .collect()
+}
+
+/// The channels a view watches in `clock`: the run's links and its pacing, not the clock checks
+/// of real time (below the nodes' taps, as in a recording: `launch::clocks`).
+pub fn watched(clock: Clock) -> impl Iterator<Item = Channel> {
+    Channel::ALL.into_iter().filter(move |c| c.used_in(clock) && c.kind() != ChannelKind::Clock)
 }
 
 /// One message for topic `topic` (an index into [`topics`]) at `log_time` ns.
@@ -135,9 +141,7 @@ pub struct Feed {
 impl Feed {
     pub fn new(scenario: &Scenario, clock: Clock) -> Self {
         let topics = topics(clock);
-        let links = Channel::ALL
-            .into_iter()
-            .filter(|c| c.used_in(clock))
+        let links = watched(clock)
             .map(|c| LinkSeen {
                 channel: Some(c),
                 from: Some(c.publisher()),

@@ -150,7 +150,7 @@ fn read(
     let attached = || -> Result<Attached> {
         let scope = RunScope::new(run_id)?;
         let mut monitors = Vec::new();
-        for channel in Channel::ALL.into_iter().filter(|c| c.used_in(clock)) {
+        for channel in crate::feed::watched(clock) {
             let m = Monitor::attach(&scope, channel.service(), timeout, &stop)
                 .with_context(|| format!("attaching to {channel} of run {run_id}"))?;
             monitors.push((channel, m));

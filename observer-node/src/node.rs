@@ -339,6 +339,15 @@ impl Machine for ObserverNode {
         }
         let (deadline, fault) = self.awaited();
         if now >= deadline {
+            // Real time: the last output may never come, and neither may u(K-2) (a plant or a
+            // controller woken too late for its last step skips it, then ends): the last step is
+            // skipped, not a fault. A plant that died there is its own exit's to tell.
+            let last = self.pace.clock == Clock::Realtime && self.k + 1 == self.scenario.steps;
+            if last && matches!(fault, Fault::PeerLost { peer: NodeId::Plant, .. }) {
+                self.report.skipped_steps += 1;
+                self.status = Status::Done;
+                return;
+            }
             self.fail(fault);
         }
     }
@@ -602,6 +611,17 @@ mod tests {
         m.handle_timeout(10 + 2 * MS);
         assert_eq!(m.status(), &Status::Done);
         assert_eq!(m.report().steps, 4);
+        // Neither the last output nor u(K-2) comes (plant and controller skipped their last
+        // step): after a peer timeout the last step is skipped, not a fault; an earlier one is.
+        for (last, done) in [(3, true), (2, false)] {
+            let mut m = ObserverNode::new(&s, pace);
+            m.start(0);
+            m.handle_message(1, &output(last, 0.2));
+            m.handle_timeout(1);
+            m.handle_timeout(1 + 100 * MS);
+            assert_eq!(m.status() == &Status::Done, done, "last output {last}: {:?}", m.status());
+            assert_eq!(m.report().skipped_steps, last + u64::from(done), "last output {last}");
+        }
     }
 
     #[test]

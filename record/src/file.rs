@@ -146,8 +146,15 @@ pub fn schema(kind: TopicKind) -> Value {
         TopicKind::Link { channel, from, to } => {
             let mut props = match channel {
                 Channel::Output => json!({"k": int, "y": real}),
-                Channel::Event => json!({"k": int, "xhat": reals, "chi": reals}),
-                Channel::Control => json!({"k": int, "u": real, "w_next": real}),
+                Channel::Event => json!({"k": int, "xhat": reals, "chi": reals, "model": {
+                    "type": "object",
+                    "description": "the observer's model, sent only with a delay bound (link.bound > 0)",
+                    "properties": {"theta": reals, "lag": int, "age": int, "z1": real},
+                }}),
+                Channel::Control => json!({"k": int, "u": real, "w_next": real, "ack": {
+                    "type": ["integer", "null"],
+                    "description": "the step of the newest event the controller holds after step k; null before the first",
+                }}),
                 Channel::SimClock => json!({"k": int, "event": {"type": "boolean"}}),
                 Channel::Start => json!({"t0": int, "period": int}),
                 Channel::ClockObserver | Channel::ClockController => {

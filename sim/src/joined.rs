@@ -428,6 +428,10 @@ pub struct RunSummary {
     pub links: Vec<LinkCount>,
     /// The run's pacing, apart from the links.
     pub pacing: Pacing,
+    /// Outputs that came late, within `link.bound`, and were replayed into the observer
+    /// (`docs/DELAY.md`): received, and neither stale nor lost.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub late_outputs: u64,
     /// The event link against the baseline's.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub event_link_savings: Option<Savings>,
@@ -448,6 +452,15 @@ pub struct RunSummary {
     /// Real time: the observer's and the controller's clock checks against the plant's.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub clocks: Vec<NodeClock>,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
+}
+
+/// The outputs the observer took late ([`RunSummary::late_outputs`]).
+pub fn late_outputs(reports: &[&NodeReport]) -> u64 {
+    reports.iter().filter(|r| r.node == NodeId::Observer).map(|r| r.late_outputs).sum()
 }
 
 /// One node's clock checks against the plant's clock ([`proto::clock_sync`]).
@@ -574,6 +587,9 @@ pub fn table(s: &RunSummary) -> String {
             crate::summary::count(p.sent.messages, "frame")
         ),
     };
+    if s.late_outputs > 0 {
+        out += &format!("late outputs replayed into the observer (within link.bound): {}\n", s.late_outputs);
+    }
     for (node, knobs) in &s.knobs {
         out += &format!("real-time knobs, {node}: {}\n", knobs.join("; "));
     }

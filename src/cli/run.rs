@@ -11,7 +11,9 @@ use launch::network::Network;
 use launch::node::Backend;
 use proto::report::NodeReport;
 use proto::{Clock, NodeId, Pattern, Scenario};
-use sim::joined::{Baseline, RunSummary, Savings, Timing, WireSavings, clocks, pacing, table, timing};
+use sim::joined::{
+    Baseline, RunSummary, Savings, Timing, WireSavings, clocks, late_outputs, pacing, table, timing,
+};
 use sim::links::{event_link, links};
 use sim::summary::{Figures, tracking_warning};
 use sim::trace::{self, Record};
@@ -304,6 +306,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         run_id: et.launched.run_id.clone(),
         error: et.error.clone(),
         decided_steps: decided,
+        late_outputs: late_outputs(&reports),
         pacing: pacing(&reports, args.pace.clock),
         event_link_savings: tt.as_ref().map(|b| Savings::of(event_link(&et.links), event_link(&b.links))),
         observer_host_savings: tt.as_ref().and_then(|b| {

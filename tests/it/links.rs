@@ -93,6 +93,12 @@ fn lockstep_run_equals_the_sim_bit_for_bit_under_loss_and_delay() {
         assert!(event.1 > 0 && event.2 > 0, "{tag}: the event link lost and delayed frames: {event:?}");
         assert!(event.1 + event.3 <= event.0 && event.0 <= event.1 + event.3 + 3, "{tag}: {event:?}");
         assert!(j["pacing"]["gaps"]["control"].as_u64().unwrap() > 0, "{tag}: {}", j["pacing"]);
+        // Outputs held back by the link are replayed into the observer, and the summary counts them.
+        let late = j["late_outputs"].as_u64();
+        match set.iter().any(|x| x.starts_with("link.output.delay")) {
+            true => assert!(late.is_some_and(|n| n > 0), "{tag}: {j}"),
+            false => assert_eq!(late, None, "{tag}: no output is late"),
+        }
         let scope = transport::RunScope::new(&run_id(&out.stdout)).unwrap();
         assert_eq!(scope.leftovers(), Vec::<PathBuf>::new());
     }
