@@ -32,7 +32,7 @@ use transport::zenoh::medium::MediumSession;
 use transport::zenoh::{EndPoint, Zenoh};
 use transport::{RunScope, Transport, Wait};
 
-use crate::clocks::Clocked;
+use crate::clocks::{Clocked, Found};
 use crate::pace::PaceArgs;
 use crate::stream::{CHUNK, RowSink};
 use record::NodeRecorder;
@@ -228,6 +228,24 @@ impl NodeArgs {
     }
 
     /// The node's transport, as the flags say.
+    /// `node`'s transport, its clock shifted as `--clock-offset-ms` says; in real time with the
+    /// clock checks against the plant's (the plant answers them), and what they found. A
+    /// fleet's loops are not checked: they run on one host, whose processes share one clock.
+    fn open_clocked(
+        &self,
+        node: NodeId,
+        pace: &Pace,
+    ) -> Result<(Box<dyn Transport>, Option<Found>), NodeError> {
+        let (budget, shift) = self.pace.clock(node).map_err(NodeError::Argument)?;
+        endpoint::shift_clock(shift);
+        let transport = self.open(node)?;
+        if pace.clock != Clock::Realtime || self.medium {
+            return Ok((transport, None));
+        }
+        let (clocked, found) = Clocked::new(transport, node, budget);
+        Ok((Box::new(clocked), Some(found)))
+    }
+
     fn open(&self, node: NodeId) -> Result<Box<dyn Transport>, NodeError> {
         let scope = RunScope::new(&self.run_id)?;
         let (clock, wait) = (self.pace.clock, self.pace.wait);
@@ -419,23 +437,23 @@ fn serve<M: Machine>(
     let scenario = Scenario::load(&args.scenario, &args.set)?;
     let pace = args.pace()?;
     scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
-    let (budget, shift) = args.pace.clock(NodeId::Plant).map_err(NodeError::Argument)?;
-    endpoint::shift_clock(shift);
-    let mut transport = args.open(NodeId::Plant)?;
-    // In real time the peers check their clocks against the plant's: it answers them.
-    if pace.clock == Clock::Realtime {
-        transport = Box::new(Clocked::new(transport, NodeId::Plant, budget).0);
-    }
+    scenario.link.check_bound(&pace).map_err(|(key, reason)| NodeError::Link(key, reason))?;
+    let (transport, _) = args.open_clocked(NodeId::Plant, &pace)?;
     let transport = Lossy::new(transport, &scenario.link, NodeId::Plant, &pace);
     let result = drive_until(machine(&scenario, pace), transport, &scenario, None, args, report, stop);
-    report.run = Some(RunInfo {
+    report.run = Some(run_info(args, &scenario, &pace));
+    result
+}
+
+/// What a node's report says of its run.
+fn run_info(args: &NodeArgs, scenario: &Scenario, pace: &Pace) -> RunInfo {
+    RunInfo {
         run_id: args.run_id.clone(),
         scenario: scenario.name.clone(),
         steps: scenario.steps,
         clock: pace.clock,
         period: pace.period,
-    });
-    result
+    }
 }
 
 fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), NodeError> {
@@ -478,16 +496,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         None => None,
     };
-    let (budget, shift) = args.pace.clock(node).map_err(NodeError::Argument)?;
-    endpoint::shift_clock(shift);
-    let mut transport = args.open(node)?;
-    let mut clocks = None;
-    // A fleet's loops in real time run on one host (iceoryx2 only), whose processes share one
-    // clock: they are not checked.
-    if pace.clock == Clock::Realtime && !args.medium {
-        let (clocked, found) = Clocked::new(transport, node, budget);
-        (transport, clocks) = (Box::new(clocked), Some(found));
-    }
+    let (transport, clocks) = args.open_clocked(node, &pace)?;
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());
@@ -537,13 +546,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         (NodeId::Controller, None) => drive(ControllerNode::new(s, pace), transport, s, r, args, report),
     };
     report.clock = clocks.and_then(|c| c.borrow().clone());
-    report.run = Some(RunInfo {
-        run_id: args.run_id.clone(),
-        scenario: scenario.name.clone(),
-        steps: scenario.steps,
-        clock: pace.clock,
-        period: pace.period,
-    });
+    report.run = Some(run_info(args, &scenario, &pace));
     let recorded = recorder.map_or(Ok(()), |r| r.finish().map_err(NodeError::Recording));
     result.and(recorded)
 }

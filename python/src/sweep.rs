@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
 use sim::fleet::Vary;
 use sim::fleet::summary::{FleetSummary, peak_rss_mib};
-use sim::sweep::{Axis, Outcome, Row, pareto_front};
+use sim::sweep::{Axis, Row};
 
 use crate::scenario::{overrides_of, raise, type_name, value_text};
 use crate::signals::Watch;
@@ -80,7 +80,7 @@ pub fn sweep<'py>(
     }
     let name = points[0].scenario.name.clone();
     let batch = std::thread::available_parallelism().map_or(2, |n| n.get()) * 2;
-    let (rows, watch) = py.detach(|| {
+    let (mut rows, watch) = py.detach(|| {
         let mut watch = Watch::default();
         let mut rows: Vec<Row> = Vec::with_capacity(points.len());
         let mut left = points.into_iter();
@@ -96,16 +96,7 @@ pub fn sweep<'py>(
     });
     watch.result()?;
     // The front over every point (each batch marked its own).
-    let outcomes: Vec<Outcome> = rows
-        .iter()
-        .map(|r| Outcome {
-            rate: r.figures.trigger_rate,
-            mste: r.figures.mste,
-            diverged: r.diverged(),
-            deadlocked: r.deadlocked(),
-        })
-        .collect();
-    let front = pareto_front(&outcomes);
+    sim::sweep::mark_front(&mut rows);
     let out = PyDict::new(py);
     for (i, a) in grid.iter().enumerate() {
         out.set_item(&a.key, PyList::new(py, rows.iter().map(|r| r.values[i].clone()))?)?;
@@ -115,7 +106,7 @@ pub fn sweep<'py>(
     out.set_item("mste", PyArray1::from_iter(py, rows.iter().map(|r| r.figures.mste)))?;
     out.set_item("diverged", PyArray1::from_iter(py, rows.iter().map(Row::diverged)))?;
     out.set_item("deadlocked", PyArray1::from_iter(py, rows.iter().map(Row::deadlocked)))?;
-    out.set_item("pareto", PyArray1::from_iter(py, front))?;
+    out.set_item("pareto", PyArray1::from_iter(py, rows.iter().map(|r| r.pareto)))?;
     Ok(out)
 }
 

@@ -184,6 +184,17 @@ pub fn evaluate(
             Some(Row { values: p.values, figures, pareto: false })
         })
         .collect::<Option<_>>()?;
+    mark_front(&mut rows);
+    Some(Sweep {
+        scenario: scenario.to_string(),
+        pattern,
+        keys: grid.iter().map(|a| a.key.clone()).collect(),
+        rows,
+    })
+}
+
+/// Marks the rows on the Pareto front of trigger rate against MSTE ([`pareto_front`]).
+pub fn mark_front(rows: &mut [Row]) {
     let outcomes: Vec<Outcome> = rows
         .iter()
         .map(|r| Outcome {
@@ -196,12 +207,6 @@ pub fn evaluate(
     for (r, on) in rows.iter_mut().zip(pareto_front(&outcomes)) {
         r.pareto = on;
     }
-    Some(Sweep {
-        scenario: scenario.to_string(),
-        pattern,
-        keys: grid.iter().map(|a| a.key.clone()).collect(),
-        rows,
-    })
 }
 
 /// Runs `s` under `pattern`, summed up as it goes: its figures and links, or `None` if `stop`
