@@ -10,7 +10,7 @@ use std::collections::VecDeque;
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
-use proto::clock_sync::{ClockAsk, ClockCheck, ClockClient, ClockReply, START_ROUNDS};
+use proto::clock_sync::{ClockAsk, ClockCheck, ClockClient, ClockReply, START_ROUNDS, Sample};
 use proto::codec::{decode, encode_into};
 use proto::{Channel, ChannelKind, NodeId, Time};
 use transport::endpoint::now;
@@ -31,6 +31,10 @@ enum Side {
     Asking(ClockClient),
 }
 
+/// Where each round goes as it is measured (`start`: a round of the start check): the node's
+/// recording.
+pub type Rounds = Box<dyn FnMut(Time, Sample, bool)>;
+
 /// A node's transport with its clock checks.
 pub struct Clocked<T> {
     inner: T,
@@ -39,6 +43,7 @@ pub struct Clocked<T> {
     held: VecDeque<(Channel, Vec<u8>)>,
     frame: Vec<u8>,
     found: Found,
+    rounds: Option<Rounds>,
 }
 
 impl<T: Transport> Clocked<T> {
@@ -50,9 +55,21 @@ impl<T: Transport> Clocked<T> {
             _ => Side::Asking(ClockClient::new(node, budget_ns)),
         };
         let found = Found::default();
-        let layer =
-            Self { inner, node, side, held: VecDeque::new(), frame: Vec::new(), found: Rc::clone(&found) };
+        let layer = Self {
+            inner,
+            node,
+            side,
+            held: VecDeque::new(),
+            frame: Vec::new(),
+            found: Rc::clone(&found),
+            rounds: None,
+        };
         (layer, found)
+    }
+
+    /// Hands every round measured to `rounds` as well.
+    pub fn with_rounds(self, rounds: Rounds) -> Self {
+        Self { rounds: Some(rounds), ..self }
     }
 
     /// Takes a clock frame of `channel` in `buf`; sends what it asks for.
@@ -81,15 +98,17 @@ impl<T: Transport> Clocked<T> {
                     }
                 };
                 let started = client.started();
-                if let Some(s) = client.handle_reply(t, &reply)
-                    && started
-                    && s.beyond(client.check.budget_ns)
-                {
-                    tracing::warn!(
-                        "the {}'s clock is {s} off the plant's, beyond --clock-budget-ms {}",
-                        self.node.name(),
-                        client.check.budget_ns as f64 / 1e6
-                    );
+                if let Some(s) = client.handle_reply(t, &reply) {
+                    if started && s.beyond(client.check.budget_ns) {
+                        tracing::warn!(
+                            "the {}'s clock is {s} off the plant's, beyond --clock-budget-ms {}",
+                            self.node.name(),
+                            client.check.budget_ns as f64 / 1e6
+                        );
+                    }
+                    if let Some(rounds) = &mut self.rounds {
+                        rounds(t, s, !started);
+                    }
                 }
                 *self.found.borrow_mut() = Some(client.check.clone());
                 Ok(())

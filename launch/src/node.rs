@@ -231,10 +231,13 @@ impl NodeArgs {
     /// `node`'s transport, its clock shifted as `--clock-offset-ms` says; in real time with the
     /// clock checks against the plant's (the plant answers them), and what they found. A
     /// fleet's loops are not checked: they run on one host, whose processes share one clock.
+    /// `node`'s transport, with its clock checks in real time (each round recorded in
+    /// `recorder`, if given).
     fn open_clocked(
         &self,
         node: NodeId,
         pace: &Pace,
+        recorder: Option<&NodeRecorder>,
     ) -> Result<(Box<dyn Transport>, Option<Found>), NodeError> {
         let (budget, shift) = self.pace.clock(node).map_err(NodeError::Argument)?;
         endpoint::shift_clock(shift);
@@ -243,6 +246,10 @@ impl NodeArgs {
             return Ok((transport, None));
         }
         let (clocked, found) = Clocked::new(transport, node, budget);
+        let clocked = match recorder.cloned() {
+            Some(r) => clocked.with_rounds(Box::new(move |at, sample, start| r.clock(at, sample, start))),
+            None => clocked,
+        };
         Ok((Box::new(clocked), Some(found)))
     }
 
@@ -438,7 +445,7 @@ fn serve<M: Machine>(
     let pace = args.pace()?;
     scenario.link.check_clock(args.pace.clock).map_err(|(key, reason)| NodeError::Link(key, reason))?;
     scenario.link.check_bound(&pace).map_err(|(key, reason)| NodeError::Link(key, reason))?;
-    let (transport, _) = args.open_clocked(NodeId::Plant, &pace)?;
+    let (transport, _) = args.open_clocked(NodeId::Plant, &pace, None)?;
     let transport = Lossy::new(transport, &scenario.link, NodeId::Plant, &pace);
     let result = drive_until(machine(&scenario, pace), transport, &scenario, None, args, report, stop);
     report.run = Some(run_info(args, &scenario, &pace));
@@ -496,7 +503,7 @@ fn run(node: NodeId, args: &NodeArgs, report: &mut NodeReport) -> Result<(), Nod
         }
         None => None,
     };
-    let (transport, clocks) = args.open_clocked(node, &pace)?;
+    let (transport, clocks) = args.open_clocked(node, &pace, recorder.as_ref())?;
     tracing::info!(run_id = %args.run_id, "{} node open, waiting for its peers", node.name());
     let transport = Lossy::new(transport, &scenario.link, node, &pace);
     let (s, r) = (&scenario, recorder.as_ref());

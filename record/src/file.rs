@@ -12,6 +12,9 @@
 //!   `log_time` = its send time; a frame received that matches no send, with `sent_ns` null.
 //! * One channel per node, `/shell/<node>`: the shell's other calls into the machine (`start`,
 //!   `timeout`) with their times and entry numbers.
+//! * In real time, one channel per asking node, `/clock/<node>` (observer, controller): each
+//!   round of its clock checks against the plant's clock (the offset and the round trip, four
+//!   timestamps as NTP takes them), `log_time` = when the answer came.
 //! * A metadata record `etcnet`: the resolved scenario (TOML), the pace, the run id, the time
 //!   base, which nodes' logs were merged, and the command line.
 //!
@@ -23,6 +26,7 @@ use std::io::{Cursor, Seek, Write};
 
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD as BASE64;
+use proto::clock_sync::Sample;
 use proto::codec::decode_msg;
 use proto::{Channel, ChannelKind, Clock, Msg, NodeId, Scenario};
 use serde::{Deserialize, Serialize};
@@ -76,11 +80,34 @@ pub struct Call {
     pub seq: u64,
 }
 
+/// A round of a node's clock checks: an MCAP message of a `/clock/<node>` topic.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClockRound {
+    /// When the answer came, by the node's clock.
+    pub at_ns: u64,
+    /// The node's clock less the plant's.
+    pub offset_ns: i64,
+    pub rtt_ns: u64,
+    /// A round of the start check (the node runs only if the best of them is within budget).
+    pub start: bool,
+    pub seq: u64,
+}
+
 /// What an MCAP channel of a recording carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TopicKind {
-    Link { channel: Channel, from: NodeId, to: NodeId },
-    Shell { node: NodeId },
+    Link {
+        channel: Channel,
+        from: NodeId,
+        to: NodeId,
+    },
+    Shell {
+        node: NodeId,
+    },
+    /// The clock checks of an asking node (real time only).
+    Clock {
+        node: NodeId,
+    },
 }
 
 impl TopicKind {
@@ -88,6 +115,7 @@ impl TopicKind {
         match self {
             TopicKind::Link { channel, to, .. } => format!("/{channel}/{}", to.name()),
             TopicKind::Shell { node } => format!("/shell/{}", node.name()),
+            TopicKind::Clock { node } => format!("/clock/{}", node.name()),
         }
     }
 
@@ -97,6 +125,7 @@ impl TopicKind {
                 vec![("channel", channel.service()), ("from", from.name()), ("to", to.name())]
             }
             TopicKind::Shell { node } => vec![("node", node.name())],
+            TopicKind::Clock { node } => vec![("clock_of", node.name())],
         };
         pairs.into_iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()
     }
@@ -105,6 +134,9 @@ impl TopicKind {
         let node = |key: &str| metadata.get(key)?.parse::<NodeId>().ok();
         if let Some(n) = node("node") {
             return Some(TopicKind::Shell { node: n });
+        }
+        if let Some(n) = node("clock_of") {
+            return Some(TopicKind::Clock { node: n });
         }
         let channel =
             Channel::ALL.into_iter().find(|c| metadata.get("channel").is_some_and(|m| m == c.service()))?;
@@ -122,7 +154,9 @@ impl TopicKind {
                 to,
             })
         });
-        links.chain(NodeId::ALL.map(|node| TopicKind::Shell { node })).collect()
+        let asking = [NodeId::Observer, NodeId::Controller].into_iter().filter(|_| clock == Clock::Realtime);
+        let shells = NodeId::ALL.map(|node| TopicKind::Shell { node });
+        links.chain(shells).chain(asking.map(|node| TopicKind::Clock { node })).collect()
     }
 }
 
@@ -142,6 +176,18 @@ pub fn schema(kind: TopicKind) -> Value {
                 "seq": {"type": "integer", "description": "entry number in the node's log"},
             },
             "required": ["call", "at_ns", "seq"],
+        }),
+        TopicKind::Clock { node } => json!({
+            "title": format!("etcnet clock checks of the {} against the plant", node.name()),
+            "type": "object",
+            "properties": {
+                "at_ns": {"type": "integer", "description": "when the answer came, by the node's clock"},
+                "offset_ns": {"type": "integer", "description": "the node's clock less the plant's"},
+                "rtt_ns": {"type": "integer", "description": "the round trip"},
+                "start": {"type": "boolean", "description": "a round of the start check"},
+                "seq": {"type": "integer", "description": "entry number in the node's log"},
+            },
+            "required": ["at_ns", "offset_ns", "rtt_ns", "start", "seq"],
         }),
         TopicKind::Link { channel, from, to } => {
             let mut props = match channel {
@@ -344,6 +390,7 @@ pub fn write(rec: &Recording, out: impl Write + Seek) -> Result<(), String> {
         let name = match kind {
             TopicKind::Link { channel, .. } => format!("etcnet.{channel}"),
             TopicKind::Shell { .. } => "etcnet.shell_call".to_string(),
+            TopicKind::Clock { .. } => "etcnet.clock_round".to_string(),
         };
         let schema = w.add_schema(&name, "jsonschema", &schema).map_err(mcap_err)?;
         let topic = w.add_channel(schema, &kind.topic(), "json", &kind.metadata()).map_err(mcap_err)?;
@@ -361,6 +408,20 @@ pub fn write(rec: &Recording, out: impl Write + Seek) -> Result<(), String> {
                     };
                     let data = serde_json::to_vec(&Call { call: call.into(), at_ns: at, seq: i as u64 })
                         .expect("a call always serialises");
+                    messages.push(Out { channel: topic, log_time: at, publish_time: at, data });
+                }
+            }
+            TopicKind::Clock { node } => {
+                for (i, item) in log(node).items.iter().enumerate() {
+                    let Item::Clock { at, sample, start } = *item else { continue };
+                    let round = ClockRound {
+                        at_ns: at,
+                        offset_ns: sample.offset_ns,
+                        rtt_ns: sample.rtt_ns,
+                        start,
+                        seq: i as u64,
+                    };
+                    let data = serde_json::to_vec(&round).expect("a clock round always serialises");
                     messages.push(Out { channel: topic, log_time: at, publish_time: at, data });
                 }
             }
@@ -656,6 +717,11 @@ impl Contents {
                         other => return Err(bad(&format!("unknown call {other:?}"))),
                     };
                     put(node, c.seq, item, &topic.name)?;
+                }
+                TopicKind::Clock { node } => {
+                    let c: ClockRound = serde_json::from_slice(&m.data).map_err(|e| bad(&e))?;
+                    let sample = Sample { offset_ns: c.offset_ns, rtt_ns: c.rtt_ns };
+                    put(node, c.seq, Item::Clock { at: c.at_ns, sample, start: c.start }, &topic.name)?;
                 }
                 TopicKind::Link { channel, from, to } => {
                     let d: Delivery = serde_json::from_slice(&m.data).map_err(|e| bad(&e))?;

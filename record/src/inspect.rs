@@ -5,7 +5,7 @@ use base64::engine::general_purpose::STANDARD as BASE64;
 use proto::Scenario;
 use serde::Serialize;
 
-use super::file::{Call, Contents, Delivery, TopicKind, clock_name};
+use super::file::{Call, ClockRound, Contents, Delivery, TopicKind, clock_name};
 use super::log::TimeBase;
 
 /// Send-to-receive latency over a topic's received frames, in ns (nearest-rank quantiles).
@@ -35,6 +35,17 @@ pub struct TopicStats {
     pub first_k: Option<u64>,
     pub last_k: Option<u64>,
     pub latency: Option<Latency>,
+    /// Of a `/clock/<node>` topic: what its rounds measured.
+    pub clock: Option<ClockStats>,
+}
+
+/// A node's clock checks as recorded: the range of its offsets from the plant's clock (ns,
+/// positive: the node ahead) and its largest round trip.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClockStats {
+    pub offset_min_ns: i64,
+    pub offset_max_ns: i64,
+    pub rtt_max_ns: u64,
 }
 
 /// What `etcnet inspect` shows.
@@ -76,6 +87,7 @@ pub fn inspect(contents: &Contents) -> Result<Inspection, String> {
             first_k: None,
             last_k: None,
             latency: None,
+            clock: None,
         };
         let mut latencies = Vec::new();
         for m in &messages {
@@ -83,6 +95,17 @@ pub fn inspect(contents: &Contents) -> Result<Inspection, String> {
             match topic.kind {
                 TopicKind::Shell { .. } => {
                     serde_json::from_slice::<Call>(&m.data).map_err(|e| bad(&e))?;
+                }
+                TopicKind::Clock { .. } => {
+                    let r: ClockRound = serde_json::from_slice(&m.data).map_err(|e| bad(&e))?;
+                    let c = t.clock.get_or_insert(ClockStats {
+                        offset_min_ns: r.offset_ns,
+                        offset_max_ns: r.offset_ns,
+                        rtt_max_ns: r.rtt_ns,
+                    });
+                    c.offset_min_ns = c.offset_min_ns.min(r.offset_ns);
+                    c.offset_max_ns = c.offset_max_ns.max(r.offset_ns);
+                    c.rtt_max_ns = c.rtt_max_ns.max(r.rtt_ns);
                 }
                 TopicKind::Link { .. } => {
                     let d: Delivery = serde_json::from_slice(&m.data).map_err(|e| bad(&e))?;
@@ -171,7 +194,10 @@ pub fn table(i: &Inspection) -> String {
             .latency
             .as_ref()
             .map_or(("-".into(), "-".into(), "-".into()), |l| (us(l.p50_ns), us(l.p99_ns), us(l.max_ns)));
-        let received = if t.topic.starts_with("/shell/") { "-".to_string() } else { t.received.to_string() };
+        let received = match t.clock.is_some() || t.topic.starts_with("/shell/") {
+            true => "-".to_string(),
+            false => t.received.to_string(),
+        };
         out += &format!(
             "{:<22}{:>9}{:>10}{:>10}{:>11}{:>8}{:>8}   {:>10}{:>10}{:>10}\n",
             t.topic,
@@ -185,6 +211,16 @@ pub fn table(i: &Inspection) -> String {
             p99,
             max
         );
+        if let Some(c) = &t.clock {
+            let ms = |ns: i64| ns as f64 / 1e6;
+            out += &format!(
+                "{:<22}(offset from the plant's clock {:+.3} to {:+.3} ms, round trip at most {:.3} ms)\n",
+                "",
+                ms(c.offset_min_ns),
+                ms(c.offset_max_ns),
+                ms(c.rtt_max_ns as i64)
+            );
+        }
         if t.rejected > 0 || t.unmatched > 0 {
             out += &format!(
                 "{:<22}({} rejected by the receiver, {} matching no frame sent)\n",

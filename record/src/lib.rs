@@ -36,6 +36,11 @@ impl NodeRecorder {
         self.0.clone()
     }
 
+    /// Logs a round of the node's clock checks at `at` (`start`: of the start check).
+    pub fn clock(&self, at: proto::Time, sample: proto::clock_sync::Sample, start: bool) {
+        self.0.borrow_mut().item(&log::Item::Clock { at, sample, start });
+    }
+
     /// Flushes the file; the first error of the whole recording, if there was one.
     pub fn finish(&self) -> Result<(), String> {
         self.0.borrow_mut().finish()

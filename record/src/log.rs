@@ -7,6 +7,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use proto::clock_sync::Sample;
 use proto::{Channel, Clock, NodeId, Pace, Time};
 use serde::{Deserialize, Serialize};
 use transport::tap::{Entry, Log};
@@ -55,11 +56,32 @@ pub struct Header {
 /// A [`transport::tap::Entry`], owned.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Item {
-    Start { at: Time },
-    Sent { at: Time, channel: Channel, frame: Vec<u8> },
-    Received { at: Time, channel: Channel, frame: Vec<u8> },
-    Handled { at: Time },
-    Timeout { at: Time },
+    Start {
+        at: Time,
+    },
+    Sent {
+        at: Time,
+        channel: Channel,
+        frame: Vec<u8>,
+    },
+    Received {
+        at: Time,
+        channel: Channel,
+        frame: Vec<u8>,
+    },
+    Handled {
+        at: Time,
+    },
+    Timeout {
+        at: Time,
+    },
+    /// A round of the node's clock checks (real time only): written by the shell's clock layer
+    /// below the tap, never an input of the machine. `start`: a round of the start check.
+    Clock {
+        at: Time,
+        sample: Sample,
+        start: bool,
+    },
 }
 
 impl From<Entry<'_>> for Item {
@@ -142,14 +164,21 @@ impl FileLog {
     }
 }
 
-impl Log for FileLog {
-    fn log(&mut self, entry: Entry<'_>) {
+impl FileLog {
+    /// Appends `item`; the first error stops the log (said by [`FileLog::finish`]).
+    pub fn item(&mut self, item: &Item) {
         if self.failed.is_some() {
             return;
         }
-        if let Err(e) = bincode::serde::encode_into_std_write(Item::from(entry), &mut self.out, config()) {
+        if let Err(e) = bincode::serde::encode_into_std_write(item, &mut self.out, config()) {
             self.failed = Some(std::io::Error::other(e.to_string()));
         }
+    }
+}
+
+impl Log for FileLog {
+    fn log(&mut self, entry: Entry<'_>) {
+        self.item(&Item::from(entry));
     }
 }
 

@@ -78,7 +78,7 @@ fn sent(log: &NodeLog) -> (usize, Vec<Frame>) {
     for item in &log.items {
         match item {
             Item::Start { .. } | Item::Received { .. } | Item::Timeout { .. } => inputs += 1,
-            Item::Handled { .. } => {}
+            Item::Handled { .. } | Item::Clock { .. } => {}
             Item::Sent { channel, frame, .. } => {
                 frames.push(Frame { after: inputs, channel: *channel, bytes: frame.clone() })
             }
@@ -122,7 +122,7 @@ fn feed(
                     }
                 }
             }
-            Item::Handled { .. } | Item::Sent { .. } => continue,
+            Item::Handled { .. } | Item::Sent { .. } | Item::Clock { .. } => continue,
         }
         inputs += 1;
         while let Some(msg) = machine.poll_transmit() {

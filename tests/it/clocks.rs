@@ -33,7 +33,8 @@ fn within_round_trip(sample: &serde_json::Value, ms: f64) -> bool {
 fn a_node_off_within_the_budget_runs_and_its_offset_is_measured_within_the_round_trip() {
     // 3 s of steps: the start check, then one every 2 s. The controller acts 1.5 ms late of
     // the 5 ms the period leaves it (a controller ahead acts before the event is there: at
-    // 3 ms ahead, at 2 ms, the loop diverges).
+    // 3 ms ahead, at 2 ms, the loop diverges). Recorded: every round is in the recording.
+    let recording = tmp("within.mcap");
     let (out, j) = realtime(
         "within",
         &[
@@ -45,6 +46,8 @@ fn a_node_off_within_the_budget_runs_and_its_offset_is_measured_within_the_round
             "10",
             "--clock-offset-ms",
             "controller=-1.5",
+            "--record",
+            recording.to_str().unwrap(),
         ],
     );
     assert!(out.status.success(), "{}", both(&out));
@@ -67,6 +70,35 @@ fn a_node_off_within_the_budget_runs_and_its_offset_is_measured_within_the_round
         "{table}"
     );
     assert_nothing_left(&run_id(&out.stdout));
+    recorded_rounds(&recording, &j);
+}
+
+/// The recording's `/clock/<node>` topics hold every round the summary counts (the start
+/// check's and those during the run), each within its round trip of the node's shift.
+fn recorded_rounds(recording: &std::path::Path, summary: &serde_json::Value) {
+    let bytes = std::fs::read(recording).unwrap();
+    let contents = record::file::read(&bytes).unwrap();
+    for (node, shift_ms) in [("observer", 0.0), ("controller", -1.5)] {
+        let name = format!("/clock/{node}");
+        let topic =
+            contents.topics.iter().position(|t| t.name == name).unwrap_or_else(|| panic!("no {name}"));
+        let rounds: Vec<record::file::ClockRound> = contents
+            .messages
+            .iter()
+            .filter(|m| m.topic == topic)
+            .map(|m| serde_json::from_slice(&m.data).unwrap())
+            .collect();
+        let check = clock(summary, node);
+        let during = rounds.iter().filter(|r| !r.start).count() as u64;
+        assert_eq!(during, check["samples"].as_u64().unwrap(), "{name}: {check}");
+        assert_eq!(rounds.len() as u64 - during, u64::from(proto::clock_sync::START_ROUNDS), "{name}");
+        for r in &rounds {
+            let sample = serde_json::json!({"offset_ns": r.offset_ns, "rtt_ns": r.rtt_ns});
+            assert!(within_round_trip(&sample, shift_ms), "{name}: {r:?}");
+        }
+        let best = rounds.iter().filter(|r| r.start).min_by_key(|r| r.rtt_ns).unwrap();
+        assert_eq!(check["start"]["offset_ns"], best.offset_ns, "{name}: the start check's best round");
+    }
 }
 
 #[test]
