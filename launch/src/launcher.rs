@@ -354,7 +354,7 @@ async fn launch_nodes(
     std::fs::write(dir.join("scenario.toml"), &opts.scenario_toml)?;
     if opts.live {
         crate::live::write_iceoryx2_config(&scope, &dir)?;
-        eprintln!("{}", crate::live::hint(&run_id, &dir));
+        eprintln!("{}", crate::live::hint(&run_id, opts.pace.clock, &dir));
         if let Some(eps) = &place.zenoh {
             let listen: Vec<String> = eps.iter().map(|e| e.listen.clone()).collect();
             eprintln!("{}", crate::live::zenoh_hint(&run_id, &listen));

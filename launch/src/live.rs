@@ -24,12 +24,14 @@ pub fn write_iceoryx2_config(scope: &RunScope, dir: &Path) -> Result<PathBuf> {
     Ok(path)
 }
 
-/// How to look at run `run_id` live, its iceoryx2 config being in `dir`.
-pub fn hint(run_id: &str, dir: &Path) -> String {
+/// How to look at run `run_id` live under `clock`, its iceoryx2 config being in `dir`.
+pub fn hint(run_id: &str, clock: proto::Clock, dir: &Path) -> String {
+    let channels: Vec<&str> =
+        Channel::ALL.into_iter().filter(|c| c.used_in(clock)).map(|c| c.service()).collect();
     format!(
         "run {run_id} is live: `etcnet topic echo output --run-id {run_id}` (or `topic hz`, `topic bw`, any channel of: {}); \
          with iceoryx2's CLI: `cd {} && iox2 service list` (or `iox2 service hz etcnet/output`)",
-        Channel::ALL.map(|c| c.service()).join(", "),
+        channels.join(", "),
         dir.display()
     )
 }
@@ -279,5 +281,17 @@ mod tests {
         assert!(show(Channel::Control, &f, false).starts_with("(a frame that does not decode"));
         let e = proto::codec::encode(&proto::Event { k: 7, xhat: vec![0.5], chi: vec![1.0], model: None });
         assert_eq!(show(Channel::Event, &e, false), "k=7 chi=[1.0] xhat=[0.5]", "the step first");
+    }
+
+    #[test]
+    fn the_hint_lists_the_channels_of_the_runs_clock_only() {
+        let dir = Path::new("/run/x");
+        let lockstep = hint("r1", proto::Clock::Lockstep, dir);
+        assert!(lockstep.contains("any channel of: output, event, control, sim_clock);"), "{lockstep}");
+        let realtime = hint("r1", proto::Clock::Realtime, dir);
+        assert!(
+            realtime.contains("any channel of: output, event, control, start, clock_observer, clock_controller, clock_reply);"),
+            "{realtime}"
+        );
     }
 }
