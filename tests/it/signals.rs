@@ -134,24 +134,25 @@ fn replay_ends_on_a_signal() {
     std::fs::remove_file(&rec).unwrap();
 }
 
-/// The ping-pong's `--peer pong` process, once the bench has started it.
-fn pong_of(bench: &mut Child) -> (i32, String) {
+/// The bench's peer process started with `flag peer` (e.g. `--peer pong`), once the bench has
+/// started it: its pid and run id.
+fn peer_of(bench: &mut Child, flag: &str, peer: &str) -> (i32, String) {
     let start = Instant::now();
     loop {
         if let Some(status) = bench.try_wait().unwrap() {
-            panic!("the bench ended before it started its pong peer: {status}");
+            panic!("the bench ended before it started its {flag} {peer} process: {status}");
         }
         let children = std::fs::read_to_string(format!("/proc/{0}/task/{0}/children", bench.id()));
         for pid in children.unwrap_or_default().split_whitespace() {
             let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
             let args: Vec<String> =
                 cmd.split(|&b| b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
-            if args.windows(2).any(|w| w == ["--peer", "pong"]) {
+            if args.windows(2).any(|w| w == [flag, peer]) {
                 let id = args.windows(2).find(|w| w[0] == "--run-id").expect("the peer's run id")[1].clone();
                 return (pid.parse().unwrap(), id);
             }
         }
-        assert!(start.elapsed() < Duration::from_secs(60), "no pong peer in 60 s");
+        assert!(start.elapsed() < Duration::from_secs(120), "no {flag} {peer} process in 120 s");
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -161,10 +162,38 @@ fn bench_ends_on_a_signal_with_its_peer_stopped_and_its_files_removed() {
     for signal in [Signal::SIGINT, Signal::SIGTERM] {
         let args = ["bench", "--steps", "300", "--rounds", "100000000", "--repeat", "1", "--no-zenoh"];
         let mut bench = started(&[&args[..], &["--no-realtime"]].concat(), false);
-        let (pong, run_id) = pong_of(&mut bench);
+        let (pong, run_id) = peer_of(&mut bench, "--peer", "pong");
         let out = interrupted(bench, signal);
         assert_interrupted(&out, &format!("bench, {signal}"));
         assert!(!pid_alive(pong), "{signal}: the pong peer {pong} is still there");
         assert_nothing_left(&run_id);
     }
+}
+
+/// The Zenoh rows: the signal comes while the bench waits for its raw Zenoh ping, whose pong is
+/// held stopped (SIGSTOP), so that the ping can never finish on its own: the bench kills both
+/// and removes its namespaces on the way out.
+#[cfg(feature = "zenoh")]
+#[test]
+fn bench_ends_on_a_signal_in_its_zenoh_rows_with_its_peers_killed_and_its_namespaces_removed() {
+    let args = ["bench", "--steps", "300", "--rounds", "2000", "--repeat", "1", "--no-realtime"];
+    let mut bench = started(&args, false);
+    let launcher = bench.id();
+    let (pong, _) = peer_of(&mut bench, "--zenoh-peer", "zenoh-pong");
+    // Whatever happens below, the stopped pong does not outlive the test.
+    struct Held(i32);
+    impl Drop for Held {
+        fn drop(&mut self) {
+            let _ = kill(Pid::from_raw(self.0), Signal::SIGKILL);
+        }
+    }
+    let _held = Held(pong);
+    kill(Pid::from_raw(pong), Signal::SIGSTOP).unwrap();
+    let (ping, _) = peer_of(&mut bench, "--zenoh-peer", "zenoh-ping");
+    let out = interrupted(bench, Signal::SIGINT);
+    assert_interrupted(&out, "bench, Zenoh rows");
+    for (what, pid) in [("pong", pong), ("ping", ping)] {
+        assert!(!pid_alive(pid), "the Zenoh {what} process {pid} is still there");
+    }
+    assert_eq!(crate::common::namespaces_of(launcher), Vec::<String>::new(), "namespaces left behind");
 }

@@ -61,6 +61,8 @@ pub(crate) fn three_processes(
     };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let l = runtime.block_on(launch(&opts, &mut |_| {}))?;
+    // A signal the launcher forwarded to the run's nodes is the bench's stop too.
+    interrupted()?;
     if let Some(why) = &l.stopped {
         bail!("run {} {why}", l.run_id);
     }

@@ -14,10 +14,10 @@ use transport::zenoh::{EndPoint, Options};
 use zenoh::Wait;
 
 use super::{Hop, Peer, PeerOptions, PingRow, Step, WireRound, ZenohBench};
-use crate::bench::HOPS;
 use crate::bench::raw::{frames, summarise};
 use crate::bench::report::{PingPong, ratio};
 use crate::bench::runs::{LockstepRun, lockstep_run};
+use crate::bench::{HOPS, interrupted};
 use crate::launcher::fresh_run_id;
 use crate::netns::Hosts;
 use crate::network::{Network, Placement};
@@ -271,9 +271,9 @@ fn ping_pong(place: &Placement, stack: Peer, rounds: usize, config: Option<&Path
     };
     let mut pong = start(NodeId::Observer, pong)?;
     let ping = start(NodeId::Plant, stack);
-    let out = ping.and_then(|p| Ok(p.wait_with_output()?));
+    let out = ping.and_then(until_done);
     let pong_status = match &out {
-        Ok(o) if o.status.success() => pong.wait()?,
+        Ok(o) if o.status.success() => ended(&mut pong)?,
         _ => {
             let _ = pong.kill();
             pong.wait()?
@@ -287,6 +287,37 @@ fn ping_pong(place: &Placement, stack: Peer, rounds: usize, config: Option<&Path
         bail!("the {pong:?} process {pong_status}");
     }
     Ok(serde_json::from_slice(&out.stdout)?)
+}
+
+/// How often a wait for a ping process looks at the stop flag.
+const LOOK: Duration = Duration::from_millis(10);
+
+/// `child`'s end; if a signal asks the bench to stop first ([`interrupted`]), it is killed and
+/// reaped, and that is the error.
+fn ended(child: &mut std::process::Child) -> Result<std::process::ExitStatus> {
+    loop {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status);
+        }
+        if let Err(e) = interrupted() {
+            let _ = child.kill();
+            child.wait()?;
+            return Err(e);
+        }
+        std::thread::sleep(LOOK);
+    }
+}
+
+/// `child`'s output once it has [`ended`].
+fn until_done(mut child: std::process::Child) -> Result<std::process::Output> {
+    let mut stdout = child.stdout.take().expect("stdout is piped");
+    let reader = std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        stdout.read_to_end(&mut bytes).map(|_| bytes)
+    });
+    let status = ended(&mut child)?;
+    let stdout = reader.join().map_err(|_| anyhow!("the reader of the ping's output panicked"))??;
+    Ok(std::process::Output { status, stdout, stderr: Vec::new() })
 }
 
 /// The median one-way latency of `channel`'s frame in `rows`.
@@ -348,9 +379,11 @@ pub(crate) fn measure(
         let mut best: [Option<Vec<PingRow>>; 2] = [None, None];
         let mut step: Option<LockstepRun> = None;
         for i in 1..=repeat {
+            interrupted()?;
             eprintln!("bench: zenoh {where_} {i}/{repeat}: Zenoh and TCP ping-pong, lock-step");
             let place = network.place(&program, &fresh_run_id(), crate::netns::PORT)?;
             for (b, stack) in best.iter_mut().zip([Peer::ZenohPing, Peer::TcpPing]) {
+                interrupted()?;
                 let before = network.hosts().map(|h| h.counters(NodeId::Plant)).transpose()?;
                 let rows = ping_pong(&place, stack, rounds, config)?;
                 if let (Some(h), Some(before), true) = (network.hosts(), before, i == repeat) {
@@ -369,6 +402,7 @@ pub(crate) fn measure(
                     *b = Some(rows);
                 }
             }
+            interrupted()?;
             let run = lockstep_run(s, transport::Wait::Blocking, network.clone())?;
             if step.is_none_or(|b| run.step_us < b.step_us) {
                 step = Some(run);
