@@ -244,6 +244,17 @@ async fn first_stop(stop: Option<&mut watch::Receiver<Option<usize>>>) -> usize 
     }
 }
 
+/// The next SIGINT or SIGTERM, as the run's stop reason says it.
+async fn signalled(
+    sigint: &mut tokio::signal::unix::Signal,
+    sigterm: &mut tokio::signal::unix::Signal,
+) -> &'static str {
+    tokio::select! {
+        _ = sigint.recv() => "interrupted (SIGINT)",
+        _ = sigterm.recv() => "terminated (SIGTERM)",
+    }
+}
+
 fn signal_all(pids: &[Option<u32>], sig: Signal) {
     for pid in pids.iter().flatten() {
         let _ = kill(Pid::from_raw(*pid as i32), sig);
@@ -424,6 +435,7 @@ async fn launch_nodes(
     let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
     let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];
     let mut stopped = None;
+    let mut signals = 0;
     let mut fleet_stop = fleet.map(|f| f.stop.subscribe());
     // A loop of a fleet that diverged ends alone: a divergence is the scheme's outcome, not a
     // fault of the fleet, so the other loops go on (as in `etcnet fleet`).
@@ -465,17 +477,26 @@ async fn launch_nodes(
                 signal_all(&pids, Signal::SIGTERM);
                 escalate = Some(Box::pin(tokio::time::sleep(grace)));
             }
-            _ = sigint.recv() => {
-                stopped.get_or_insert_with(|| "interrupted (SIGINT)".to_string());
-                raise(false);
-                signal_all(&pids, Signal::SIGTERM);
-                escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
-            }
-            _ = sigterm.recv() => {
-                stopped.get_or_insert_with(|| "terminated (SIGTERM)".to_string());
-                raise(false);
-                signal_all(&pids, Signal::SIGTERM);
-                escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+            why = signalled(&mut sigint, &mut sigterm) => {
+                signals += 1;
+                // A fleet's loops each hear the signal: the first loop says it for all.
+                let say = fleet.is_none_or(|f| f.index == 0);
+                if signals == 1 {
+                    if say {
+                        eprintln!("run {run_id} {why}: stopping its nodes (a second signal kills them at once)");
+                    }
+                    stopped.get_or_insert_with(|| why.to_string());
+                    raise(false);
+                    signal_all(&pids, Signal::SIGTERM);
+                    escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
+                } else if signals == 2 {
+                    if say {
+                        eprintln!("run {run_id}: a second signal: killing the nodes still running");
+                    }
+                    stopped = stopped.map(|s| format!("{s}; a second signal killed the nodes still running"));
+                    signal_all(&pids, Signal::SIGKILL);
+                    escalate = None;
+                }
             }
             _ = &mut deadline, if stopped.is_none() => {
                 stopped = Some(format!("timed out after {:.0?}", opts.timeout));

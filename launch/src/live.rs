@@ -130,7 +130,8 @@ pub fn attach_zenoh(
 const LOOK: Duration = Duration::from_millis(10);
 
 /// Hands every frame to `each` until the channel's publisher has left (the run has ended: then
-/// what is still queued is taken too), `each` says stop, or `stop` is set; the frames taken.
+/// what is still queued is taken too), `each` says stop, or `stop` is set (looked at after every
+/// frame too: a busy channel never pauses); the frames taken.
 pub fn follow(
     tap: &mut Tap,
     stop: &dyn Fn() -> bool,
@@ -141,7 +142,7 @@ pub fn follow(
         let gone = tap.gone();
         while let Some(frame) = tap.recv_timeout(if gone { Duration::ZERO } else { LOOK })? {
             taken += 1;
-            if !each(frame, Instant::now()) {
+            if !each(frame, Instant::now()) || stop() {
                 return Ok(taken);
             }
         }

@@ -33,6 +33,18 @@ pub fn read_dir(dir: &Path) -> Result<Vec<NodeReport>, String> {
         .collect()
 }
 
+/// The node whose failure caused the others', named as the launcher names it
+/// ([`crate::launcher::Launched::failure`]): the first to diverge, else one that failed blaming
+/// no peer, else the first that failed.
+fn first_failure<'a>(reports: &[&'a NodeReport]) -> Option<&'a NodeReport> {
+    let failed = || reports.iter().copied().filter(|r| r.error.is_some());
+    failed()
+        .filter(|r| r.diverged_at.is_some())
+        .min_by_key(|r| r.diverged_at)
+        .or_else(|| failed().find(|r| r.blames.is_empty()))
+        .or_else(|| failed().next())
+}
+
 /// What the reports and row streams of one run in `dir` add up to (no baseline: that is a
 /// second run).
 pub fn summary(dir: &Path) -> Result<RunSummary, String> {
@@ -61,8 +73,8 @@ pub fn summary(dir: &Path) -> Result<RunSummary, String> {
     }
     let refs = [plant, observer, controller];
     let records = summed.records();
-    let failed =
-        refs.iter().find_map(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())));
+    let failed = first_failure(&refs)
+        .and_then(|r| r.error.as_ref().map(|e| format!("the {} failed: {e}", r.node.name())));
     // A stream cut short or corrupt of nodes that say they ended well is a broken file, not a
     // failed run: bad input, naming the file.
     if let (None, Some(broken)) = (&failed, broken) {

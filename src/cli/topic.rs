@@ -2,8 +2,6 @@
 //! over iceoryx2, or over Zenoh with `--connect` (the run's endpoints).
 
 use std::io::Write;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, LazyLock};
 use std::time::{Duration, Instant};
 
 use anyhow::anyhow;
@@ -99,9 +97,6 @@ fn parse_channel(s: &str) -> Result<Channel, String> {
         .ok_or_else(|| format!("unknown channel `{s}` (expected {})", names.join(", ")))
 }
 
-/// Set by SIGINT or SIGTERM: the monitor detaches and the command ends.
-static STOP: LazyLock<Arc<AtomicBool>> = LazyLock::new(|| Arc::new(AtomicBool::new(false)));
-
 fn seconds(flag: &str, s: f64) -> Result<Duration, Failure> {
     if s > 0.0 && s <= 86_400.0 {
         Ok(Duration::from_secs_f64(s))
@@ -112,10 +107,9 @@ fn seconds(flag: &str, s: f64) -> Result<Duration, Failure> {
 
 pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
     transport::quiet_iceoryx_logs();
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&STOP)).map_err(|e| Failure::failed(e.into()))?;
-    }
-    let stop = || STOP.load(Ordering::Relaxed);
+    // SIGINT or SIGTERM: the monitor detaches and the command ends; a second ends it at once.
+    launch::stop::flag();
+    let stop = launch::stop::requested;
     let target = match &cmd.what {
         Topic::Echo(a) => &a.target,
         Topic::Hz(a) | Topic::Bw(a) => &a.target,
@@ -126,7 +120,13 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
         Topic::Echo(_) => Duration::ZERO,
     };
     let channel = target.channel;
-    let mut monitor = tap(target, wait, &stop)?;
+    let mut monitor = match tap(target, wait, &stop) {
+        Err(_) if stop() => {
+            eprintln!("0 frames of {channel} of run {} (stopped before it came up)", target.run_id);
+            return Ok(());
+        }
+        tapped => tapped?,
+    };
     eprintln!("attached to {} of run {}", monitor.name(), target.run_id);
     // Printing stops at the first failed write (`| head`): the output is closed.
     let mut out = std::io::stdout().lock();
@@ -139,9 +139,10 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
             })
         }
         Topic::Hz(_) => {
+            // Each window starts at the frame that ended the one before (its gaps are the rate's).
             let mut at: Vec<Instant> = Vec::new();
             let mut since = Instant::now();
-            follow(&mut monitor, &stop, |_, t| {
+            let taken = follow(&mut monitor, &stop, |_, t| {
                 at.push(t);
                 let mut printed = Ok(());
                 if t - since >= window {
@@ -152,11 +153,16 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
                     since = t;
                 }
                 printed.is_ok()
-            })
+            });
+            // The last window, cut short by the end.
+            if let (Ok(_), Some(r)) = (&taken, Rate::of(&at)) {
+                let _ = writeln!(out, "{channel}: {r}");
+            }
+            taken
         }
         Topic::Bw(_) => {
             let (mut frames, mut bytes, mut since) = (0, 0, Instant::now());
-            follow(&mut monitor, &stop, |frame, t| {
+            let taken = follow(&mut monitor, &stop, |frame, t| {
                 frames += 1;
                 bytes += frame.len() as u64;
                 let mut printed = Ok(());
@@ -165,7 +171,12 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
                     (frames, bytes, since) = (0, 0, t);
                 }
                 printed.is_ok()
-            })
+            });
+            // The last window, cut short by the end.
+            if taken.is_ok() && frames > 0 {
+                let _ = writeln!(out, "{channel}: {}", Bandwidth { frames, bytes, window: since.elapsed() });
+            }
+            taken
         }
     };
     let taken = taken.map_err(Failure::failed)?;

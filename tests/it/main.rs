@@ -17,6 +17,7 @@ mod live;
 mod nodes;
 mod plot;
 mod processes;
+mod promises;
 mod record;
 mod signals;
 mod sim;

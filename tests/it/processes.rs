@@ -544,7 +544,7 @@ fn sigterm_to_the_launcher_stops_every_node_cleanly() {
 }
 
 /// Reaps `pid` (a child of this process) within `limit`; true if it ended.
-fn reap_within(pid: i32, limit: Duration) -> bool {
+pub(crate) fn reap_within(pid: i32, limit: Duration) -> bool {
     use nix::sys::wait::{WaitPidFlag, WaitStatus, waitpid};
     let until = Instant::now() + limit;
     while Instant::now() < until {
