@@ -64,7 +64,7 @@ fn topic_hz_counts_every_frame_of_a_run_in_its_windows() {
     let dir = tmp("hz-out");
     std::fs::create_dir_all(&dir).unwrap();
     let mut hz = etcnet()
-        .args(["topic", "hz", "output", "--run-id", &id, "--window-s", "0.01"])
+        .args(["topic", "hz", "output", "--run-id", &id, "--window-s", "0.25"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -341,8 +341,7 @@ fn stop_run(live: Live, id: &str) {
     assert_nothing_left(id);
 }
 
-/// SIGINT or SIGTERM of `topic echo` on a busy channel (a frame every step of a lock-step run,
-/// no pause in which to look at a flag between frames): it detaches, says how many frames it
+/// SIGINT or SIGTERM of `topic echo` on a lock-step run: it detaches, says how many frames it
 /// took and that it was stopped, and exits 0, while the run goes on; it also ends so while it
 /// waits for a run that never comes.
 #[test]
@@ -392,6 +391,103 @@ fn topic_echo_ends_on_either_signal_while_the_run_goes_on() {
         "{}",
         both(&out)
     );
+}
+
+/// `k` of an echoed output frame (`output k=12 y=...`).
+fn echoed_k(line: &str) -> u64 {
+    let k = line.strip_prefix("output k=").unwrap_or_else(|| panic!("not an output frame: {line}"));
+    k.split_whitespace().next().unwrap().parse().unwrap()
+}
+
+/// Reads what `from` holds now, without waiting (its writer is stopped: nothing more comes).
+fn drain(from: &mut std::process::ChildStdout, into: &mut Vec<u8>) {
+    use std::io::Read;
+    use std::os::fd::AsRawFd;
+    let fd = from.as_raw_fd();
+    // SAFETY: fcntl on a pipe this test owns.
+    let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
+    unsafe { libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) };
+    let mut buf = [0u8; 65536];
+    loop {
+        match from.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => into.extend_from_slice(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+            Err(e) => panic!("{e}"),
+        }
+    }
+    unsafe { libc::fcntl(fd, libc::F_SETFL, flags) };
+}
+
+/// A signal to `topic echo` while frames are queued for it ends it at the next frame, not once
+/// the queue is empty (on a channel that never pauses it never would be): the echo is held
+/// (SIGSTOP) until a second monitor has seen the run go twice its queue's depth
+/// (`transport::iox2::MONITOR_DEPTH`, 256) further, then signalled and let go.
+#[test]
+fn topic_echo_stops_at_its_next_frame_with_frames_queued() {
+    use std::io::Read;
+    let live = busy_run();
+    let id = live_run_id(&live);
+    let echo_of = |id: &str| {
+        etcnet()
+            .args(["topic", "echo", "output", "--run-id", id])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let mut echo = echo_of(&id);
+    let err = stderr_lines(&mut echo);
+    let mut stdout = echo.stdout.take().unwrap();
+    let mut before = Vec::new();
+    while !before.contains(&b'\n') {
+        let mut buf = [0u8; 4096];
+        let n = stdout.read(&mut buf).unwrap();
+        assert!(n > 0, "the echo ended: {:?}", err.try_iter().collect::<Vec<_>>());
+        before.extend_from_slice(&buf[..n]);
+    }
+    let pid = Pid::from_raw(echo.id() as i32);
+    kill(pid, Signal::SIGSTOP).unwrap();
+    let until = Instant::now() + Duration::from_secs(60);
+    while std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .unwrap()
+        .rsplit(')')
+        .next()
+        .unwrap()
+        .trim_start()
+        .chars()
+        .next()
+        != Some('T')
+    {
+        assert!(Instant::now() < until, "the echo never stopped");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    drain(&mut stdout, &mut before);
+    let before = String::from_utf8(before).unwrap();
+    let lines: Vec<&str> = before.lines().collect();
+    assert!(before.ends_with('\n'), "a line cut short: {before}");
+    let k0 = echoed_k(lines[lines.len() - 1]);
+    let mut other = echo_of(&id);
+    let seen = stdout_lines(&mut other);
+    while seen
+        .recv_timeout(Duration::from_secs(60))
+        .map(|l| echoed_k(&l))
+        .expect("the second monitor sees frames")
+        < k0 + 512
+    {}
+    kill(Pid::from_raw(other.id() as i32), Signal::SIGINT).unwrap();
+    assert_eq!(ended(&mut other, "the second monitor").code(), Some(0));
+    kill(pid, Signal::SIGINT).unwrap();
+    kill(pid, Signal::SIGCONT).unwrap();
+    let mut after = String::new();
+    stdout.read_to_string(&mut after).unwrap();
+    let status = ended(&mut echo, "topic echo");
+    let said: Vec<String> = err.iter().collect();
+    let after = after.lines().count();
+    assert_eq!(status.code(), Some(0), "{said:?}");
+    assert!(after <= 2, "{after} frames printed after the signal, of a queue of 256");
+    assert_eq!(said.last(), Some(&format!("{} frames of etcnet/output (stopped)", lines.len() + after)));
+    stop_run(live, &id);
 }
 
 /// Waits (bounded) until `child` catches SIGINT and SIGTERM (its `SigCgt`).
