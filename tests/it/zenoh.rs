@@ -458,8 +458,11 @@ fn tls_run_with_an_intruder(credentials: bool) -> Intruded {
         assert!(o.status.success(), "{}", both(&o));
     };
     certs(&ours, &["plant=127.0.0.1", "observer=127.0.0.1", "controller=127.0.0.1"]);
-    // Another authority's certificate for the same address: valid, but not the run's.
+    // Another authority's certificate for the same address: valid, but not the run's. The run's
+    // authority's certificate is no secret: the intruder trusts it, so that only the nodes'
+    // check of the intruder's certificate (mutual TLS) keeps it out.
     certs(&theirs, &["controller=127.0.0.1"]);
+    std::fs::copy(ours.join("ca.pem"), theirs.join("ca.pem")).unwrap();
     let id = format!("z{}-tls{}", std::process::id(), u8::from(credentials));
     let [plant, observer, controller, intruder] = free_ports::<4>();
     std::fs::create_dir_all(dir.join("intruder")).unwrap();
