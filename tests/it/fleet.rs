@@ -69,6 +69,7 @@ fn loops_on_an_unlimited_medium_do_not_interact() {
     assert_eq!(scenarios[1].plant.x0[0], 0.0);
     assert_eq!(scenarios[1].plant.x0[1], base.plant.x0[1]);
     let results = run(&scenarios, &MediumConfig::default());
+    assert_eq!(results.len(), scenarios.len(), "a result per loop");
     for (s, r) in scenarios.iter().zip(&results) {
         assert_eq!(bits(&r.records), bits(&simulate(s, Pattern::Networked).records));
     }

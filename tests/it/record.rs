@@ -367,6 +367,7 @@ fn nodes_by_hand(id: &str, set: &[&str], dir: &Path) -> Vec<Child> {
 fn assert_same_as_sim(dir: &Path, s: &Scenario) {
     let sim = sim::simulate::networked_reports(s).reports;
     let got = launch::reports::read_dir(dir).unwrap();
+    assert_eq!(got.len(), sim.len(), "a report per node");
     for (g, w) in got.iter().zip(&sim) {
         assert_eq!(g.error, None, "{}", g.node);
         let (rows, _) = launch::stream::read_rows(dir, g.node).unwrap();
