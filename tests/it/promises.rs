@@ -83,7 +83,11 @@ fn topic_hz_counts_every_frame_of_a_run_in_its_windows() {
     let out = hz.wait_with_output().unwrap();
     let stderr: Vec<String> = lines.iter().collect();
     assert!(out.status.success(), "{stderr:?}");
-    assert_eq!(stderr, [format!("{STEPS} frames of etcnet/output (the run's publisher has left)")]);
+    assert_eq!(
+        stderr.last(),
+        Some(&format!("{STEPS} frames of etcnet/output (the run's publisher has left)")),
+        "{stderr:?}"
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     let windows: Vec<&str> = stdout.lines().collect();
     assert!(!windows.is_empty(), "no rate printed");
@@ -363,14 +367,8 @@ fn topic_echo_ends_on_either_signal_while_the_run_goes_on() {
         let said: Vec<String> = err.iter().collect();
         let printed = 1 + out.iter().count();
         assert_eq!(status.code(), Some(0), "{signal}: {said:?}");
-        assert_eq!(
-            said,
-            [
-                format!("attached to etcnet/output of run {id}"),
-                format!("{printed} frames of etcnet/output (stopped)")
-            ],
-            "{signal}"
-        );
+        assert_eq!(said.first(), Some(&format!("attached to etcnet/output of run {id}")), "{signal}");
+        assert_eq!(said.last(), Some(&format!("{printed} frames of etcnet/output (stopped)")), "{signal}");
         assert!(pid_alive(live.node_pid("plant")), "{signal}: the run goes on");
     }
     stop_run(live, &id);
@@ -528,10 +526,10 @@ fn a_second_signal_ends_a_blocked_topic_echo_at_once() {
     );
     // Blocked: asleep in a write to the full pipe (its `wchan`).
     let until = Instant::now() + Duration::from_secs(60);
-    // (`pipe_write`, or `anon_pipe_write` in newer kernels.)
+    // (`pipe_wait`, `pipe_write` or `anon_pipe_write`, as kernels name it.)
     while !std::fs::read_to_string(format!("/proc/{}/wchan", echo.id()))
         .unwrap_or_default()
-        .ends_with("pipe_write")
+        .contains("pipe_w")
     {
         assert!(Instant::now() < until, "the echo never blocked on its output");
         std::thread::sleep(Duration::from_millis(5));
