@@ -344,7 +344,10 @@ pub fn serve_bus(
     if !give_go(run_ids, &mut ends, connect, stop)? {
         return Ok(());
     }
-    let mut lines = Switchboard::new(ends.into_iter().map(|(line, _)| line).collect());
+    // The go's publishers stay until the end: a node still in its clock check when the go was
+    // given subscribes to it afterwards, and a publisher gone takes its go with it.
+    let (lines, _go): (Vec<Line>, Vec<GoSend>) = ends.into_iter().unzip();
+    let mut lines = Switchboard::new(lines);
     let capacity = medium.config.capacity.unwrap_or(proto::medium::MAX_CAPACITY);
     let mut bus = Bus::new(capacity, medium.config.overflow);
     let mut frame = Vec::new();

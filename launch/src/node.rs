@@ -229,8 +229,7 @@ impl NodeArgs {
 
     /// The node's transport, as the flags say.
     /// `node`'s transport, its clock shifted as `--clock-offset-ms` says; in real time with the
-    /// clock checks against the plant's (the plant answers them), and what they found. A
-    /// fleet's loops are not checked: they run on one host, whose processes share one clock.
+    /// clock checks against the plant's (the plant answers them), and what they found.
     fn open_clocked(
         &self,
         node: NodeId,
@@ -239,7 +238,7 @@ impl NodeArgs {
         let (budget, shift) = self.pace.clock(node).map_err(NodeError::Argument)?;
         endpoint::shift_clock(shift);
         let transport = self.open(node)?;
-        if pace.clock != Clock::Realtime || self.medium {
+        if pace.clock != Clock::Realtime {
             return Ok((transport, None));
         }
         let (clocked, found) = Clocked::new(transport, node, budget);

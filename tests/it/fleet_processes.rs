@@ -442,3 +442,25 @@ fn a_loop_that_diverges_ends_alone_and_the_others_run_to_their_end() {
     }
     assert!(json["steps"].as_u64().unwrap() >= 800, "loops 0 and 2 ran their 400 steps: {json}");
 }
+
+#[test]
+fn in_real_time_a_fleet_node_beyond_the_clock_budget_is_refused_naming_loop_and_node() {
+    // Every loop's observer 20 ms behind (the default budget is 1 ms), on a bus: each is refused
+    // at its clock check, before the fleet's go; the fleet exits 2 naming a loop and the node.
+    let out = etcnet()
+        .args(["run", "--loops", "2", "--clock", "realtime", "--period-ms", "4", "--seed", "3"])
+        .args(["--vary", VARY, "--set", "steps=200", "--set", "medium.capacity=100"])
+        .args(["--clock-offset-ms", "observer=-20"])
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(2), "{stdout}\n{stderr}");
+    let error = stderr.lines().find(|l| l.starts_with("error: ")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(error.starts_with("error: loop ") && error.contains("observer-node failed"), "{stderr}");
+    assert!(
+        stderr.contains("the observer's clock is -") && stderr.contains("beyond --clock-budget-ms 1"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("the controller's clock is"), "the controllers are within: {stderr}");
+    assert_nothing_left(&fleet_id(&stdout), 2);
+}

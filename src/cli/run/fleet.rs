@@ -178,16 +178,19 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     if let Some(wire) = &fleet.wire {
         print!("{}", on_the_wire(wire));
     }
-    let failed = |i: usize| {
-        outcomes[i].error.as_ref().map(|e| format!("loop {i} (run {}): {e}", outcomes[i].launched.run_id))
+    let failed = |i: &usize| outcomes[*i].error.is_some();
+    let culprit = fleet.first.filter(failed).or_else(|| (0..outcomes.len()).find(failed));
+    let error = |i: usize| {
+        let o = &outcomes[i];
+        format!("loop {i} (run {}): {}", o.launched.run_id, o.error.as_deref().unwrap_or_default())
     };
-    let error = fleet
-        .arbiter
-        .map(|e| format!("the fleet's arbiter: {e}"))
-        .or_else(|| fleet.first.and_then(failed))
-        .or_else(|| (0..outcomes.len()).find_map(failed));
-    match error {
-        Some(e) => Err(Failure::failed(anyhow!(e))),
-        None => Ok(()),
+    // A node that refused its input (exit 2: a clock beyond --clock-budget-ms) makes the fleet's.
+    let refused =
+        |i: usize| outcomes[i].launched.failure().and_then(|n| n.status).and_then(|s| s.code()) == Some(2);
+    match (fleet.arbiter, culprit) {
+        (Some(e), _) => Err(Failure::failed(anyhow!("the fleet's arbiter: {e}"))),
+        (None, Some(i)) if refused(i) => Err(Failure::input(anyhow!(error(i)))),
+        (None, Some(i)) => Err(Failure::failed(anyhow!(error(i)))),
+        (None, None) => Ok(()),
     }
 }
