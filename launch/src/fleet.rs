@@ -6,8 +6,9 @@
 //! launcher, decides with the same [`Arbiter`] as `etcnet fleet`, over the loops' medium lines
 //! (their own channels, `proto::MediumChannel`: over iceoryx2 in each loop's run; over Zenoh on
 //! sessions of their own to the arbiter's, [`open_ends`]): the loops' traces are the in-process
-//! fleet's. On namespaced hosts the loops share the three hosts (a port a loop), and the fleet
-//! counts what each host's `eth0` carried, all loops together.
+//! fleet's. On namespaced hosts the loops share the fleet's hosts (`--host-count`; which node
+//! goes where: [`netns::Hosts::of_loop`]), and the fleet counts what each host's `eth0` carried,
+//! all loops together.
 //! In real time with a `[medium]`, the observer asks for a slot for each event frame
 //! (`transport::medium::Reserved`), and the arbiter, [`serve_bus`], answers from its model of
 //! the bus (`transport::medium::Bus`), over iceoryx2.
@@ -108,7 +109,7 @@ pub fn open_ends(
             let free = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).and_then(|l| l.local_addr());
             format!("tcp/{}", free.map_err(|e| format!("no free loopback port for the arbiter: {e}"))?)
         }
-        Network::ZenohNetns(hosts) => {
+        Network::ZenohNetns(hosts) | Network::ZenohFleetLoop { hosts, .. } => {
             hosts.enter_switch().map_err(|e| e.to_string())?;
             netns::ARBITER.to_string()
         }
@@ -246,7 +247,7 @@ pub async fn launch(
     let loops = loops?.into_iter().collect::<Result<Vec<_>>>()?;
     let first = *stop.borrow();
     let wire = match (network.hosts(), before) {
-        (Some(hosts), Some(before)) => Some(hosts.wire(&before, &hosts.snapshot()?)),
+        (Some(hosts), Some(before)) => Some(hosts.fleet_wire(&before, &hosts.snapshot()?, loops.len())),
         _ => None,
     };
     Ok(FleetLaunched { fleet_id, loops, first, arbiter, wire })

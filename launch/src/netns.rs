@@ -3,9 +3,10 @@
 //! addresses (`10.77.0.1` plant, `.2` observer, `.3` controller, /24) exist only inside them:
 //! nothing of a run appears in the machine's own namespace, and two runs never meet.
 //!
-//! A fleet's hosts ([`Hosts::with_medium`], `etcnet run --loops M --hosts netns`) are the same
-//! three, each holding that role's node of every loop, and a second network for the fleet's
-//! medium: each host has a second interface (`med0`, `10.78.0.1`-`.3`) to a second bridge in the
+//! A fleet's hosts ([`Hosts::fleet`], `etcnet run --loops M --hosts netns [--host-count H]`)
+//! are `H` hosts `etcnet-<id>-h<j>` at `10.77.0.(j + 1)`, which the loops' nodes share
+//! ([`Hosts::of_loop`] says which node goes where), and a second network for the fleet's medium:
+//! each host has a second interface (`med0`, `10.78.0.(j + 1)`) to a second bridge in the
 //! switch, where the fleet's arbiter listens (`10.78.0.254`, [`ARBITER`]; its thread enters the
 //! switch, [`Hosts::enter_switch`]). So `eth0` carries only the loops' links, and what it counts
 //! is theirs; the medium's request, grant and go ride on `med0`.
@@ -89,6 +90,8 @@ fn parse_counters(json: &str) -> Option<Counters> {
 #[derive(Debug)]
 pub struct Hosts {
     id: String,
+    /// Each host's name: its node's for a run (`plant`, ...), `h<j>` for a fleet.
+    names: Vec<String>,
     /// Namespaces made so far, removed in reverse order.
     made: Vec<String>,
     /// A fleet's hosts: with the medium's network.
@@ -97,9 +100,27 @@ pub struct Hosts {
     limited: bool,
 }
 
+/// The most hosts a fleet has (their addresses `10.77.0.1`-`.253`; `.254` is the arbiter's on
+/// the medium's network).
+pub const MAX_HOSTS: usize = 253;
+
+fn role(node: NodeId) -> usize {
+    NodeId::ALL.iter().position(|&n| n == node).expect("one of ALL")
+}
+
+/// The hosts (of `hosts`) of loop `i`'s plant, observer and controller: [`Hosts::of_loop`].
+pub fn of_loop(i: usize, hosts: usize) -> [usize; 3] {
+    std::array::from_fn(|r| (3 * i + r) % hosts)
+}
+
+/// Host `j`'s address on the run's network.
+pub fn host_address(j: usize) -> Ipv4Addr {
+    Ipv4Addr::new(10, 77, 0, 1 + j as u8)
+}
+
 /// `node`'s address on the run's network.
 pub fn address(node: NodeId) -> Ipv4Addr {
-    Ipv4Addr::new(10, 77, 0, 1 + NodeId::ALL.iter().position(|&n| n == node).expect("one of ALL") as u8)
+    host_address(role(node))
 }
 
 /// `node`'s Zenoh endpoint on the run's network.
@@ -110,17 +131,19 @@ pub fn endpoint(node: NodeId) -> String {
 impl Hosts {
     /// Makes the switch and the three hosts of run `id` (`[A-Za-z0-9_-]`, e.g. a run id).
     pub fn create(id: &str) -> Result<Hosts, NetnsError> {
-        Self::make(id, false)
+        Self::make(id, NodeId::ALL.iter().map(|n| n.name().to_string()).collect(), false)
     }
 
-    /// The hosts of fleet `id`: the switch and the three hosts, and the medium's network.
-    pub fn with_medium(id: &str) -> Result<Hosts, NetnsError> {
-        Self::make(id, true)
+    /// The hosts of fleet `id`: the switch, `count` hosts (at most [`MAX_HOSTS`]) and the
+    /// medium's network.
+    pub fn fleet(id: &str, count: usize) -> Result<Hosts, NetnsError> {
+        assert!((1..=MAX_HOSTS).contains(&count), "a fleet has 1 to {MAX_HOSTS} hosts");
+        Self::make(id, (0..count).map(|j| format!("h{j}")).collect(), true)
     }
 
-    fn make(id: &str, medium: bool) -> Result<Hosts, NetnsError> {
+    fn make(id: &str, names: Vec<String>, medium: bool) -> Result<Hosts, NetnsError> {
         remove_stale();
-        let mut hosts = Hosts { id: id.to_owned(), made: Vec::new(), medium, limited: false };
+        let mut hosts = Hosts { id: id.to_owned(), names, made: Vec::new(), medium, limited: false };
         hosts.build().map_err(|e| match e {
             // The first command that fails to make a namespace says why none can be made.
             NetnsError::Command { command, reason } if hosts.made.is_empty() => {
@@ -144,15 +167,15 @@ impl Hosts {
         // No IPv6 link-local addresses anywhere, so no neighbour discovery chatter on the wire.
         ip(&["-n", &sw, "link", "set", BRIDGE, "addrgenmode", "none"])?;
         ip(&["-n", &sw, "link", "set", BRIDGE, "up"])?;
-        for node in NodeId::ALL {
-            let ns = self.namespace(node);
+        for j in 0..self.count() {
+            let ns = self.host_namespace(j);
             self.add(ns.clone())?;
-            let port = node.name();
-            ip(&["link", "add", IFACE, "netns", &ns, "type", "veth", "peer", "name", port, "netns", &sw])?;
-            ip(&["-n", &sw, "link", "set", port, "addrgenmode", "none"])?;
-            ip(&["-n", &sw, "link", "set", port, "master", BRIDGE, "up"])?;
+            let port = self.names[j].clone();
+            ip(&["link", "add", IFACE, "netns", &ns, "type", "veth", "peer", "name", &port, "netns", &sw])?;
+            ip(&["-n", &sw, "link", "set", &port, "addrgenmode", "none"])?;
+            ip(&["-n", &sw, "link", "set", &port, "master", BRIDGE, "up"])?;
             ip(&["-n", &ns, "link", "set", IFACE, "addrgenmode", "none"])?;
-            ip(&["-n", &ns, "addr", "add", &format!("{}/24", address(node)), "dev", IFACE])?;
+            ip(&["-n", &ns, "addr", "add", &format!("{}/24", host_address(j)), "dev", IFACE])?;
             ip(&["-n", &ns, "link", "set", IFACE, "up"])?;
             ip(&["-n", &ns, "link", "set", "lo", "up"])?;
         }
@@ -170,8 +193,8 @@ impl Hosts {
         ip(&["-n", &sw, "link", "set", MEDIUM_BRIDGE, "addrgenmode", "none"])?;
         ip(&["-n", &sw, "addr", "add", "10.78.0.254/24", "dev", MEDIUM_BRIDGE])?;
         ip(&["-n", &sw, "link", "set", MEDIUM_BRIDGE, "up"])?;
-        for (i, node) in NodeId::ALL.into_iter().enumerate() {
-            let (ns, port) = (self.namespace(node), format!("m-{}", node.name()));
+        for (i, name) in self.names.iter().enumerate() {
+            let (ns, port) = (self.host_namespace(i), format!("m-{name}"));
             ip(&[
                 "link",
                 "add",
@@ -209,14 +232,63 @@ impl Hosts {
         format!("{PREFIX}{}-sw", self.id)
     }
 
-    /// The namespace `node` runs in.
+    /// The namespace `node` runs in (a run's hosts: one a node).
     pub fn namespace(&self, node: NodeId) -> String {
-        format!("{PREFIX}{}-{}", self.id, node.name())
+        self.host_namespace(role(node))
     }
 
-    /// What `node`'s interface has carried since its host was made.
+    /// How many hosts there are.
+    pub fn count(&self) -> usize {
+        self.names.len()
+    }
+
+    /// Host `j`'s namespace.
+    pub fn host_namespace(&self, j: usize) -> String {
+        format!("{PREFIX}{}-{}", self.id, self.names[j])
+    }
+
+    /// Host `j`'s name: `plant`, `observer`, `controller` (a run), `h<j>` (a fleet).
+    pub fn name(&self, j: usize) -> &str {
+        &self.names[j]
+    }
+
+    /// The hosts of loop `i`'s plant, observer and controller on a fleet's `H` hosts:
+    /// `3i`, `3i + 1` and `3i + 2`, mod `H`. Round robin over the hosts, so that with `H >= 3`
+    /// a loop's three nodes are on three hosts (every link of the loop crosses the wire) and
+    /// the hosts hold the fleet's `3M` nodes evenly (at most one apart); with `H = 2` a loop's
+    /// plant and controller share a host and its observer is on the other; with `H = 1` all on
+    /// one. On a run's three hosts each node has its own.
+    pub fn of_loop(&self, i: usize) -> [usize; 3] {
+        of_loop(i, self.count())
+    }
+
+    /// What each of a fleet's hosts carried between two snapshots, with the nodes of the
+    /// fleet's `loops` loops it holds (and their role, if they all have one).
+    pub fn fleet_wire(&self, before: &[Reading], after: &[Reading], loops: usize) -> Vec<Wire> {
+        let mut wire = self.wire(before, after);
+        for i in 0..loops {
+            for (node, j) in NodeId::ALL.into_iter().zip(self.of_loop(i)) {
+                wire[j].holds.push(format!("l{i} {}", node.name()));
+            }
+        }
+        for w in &mut wire {
+            let role = |h: &String| h.split_once(' ').map(|(_, n)| n.to_string());
+            let first = w.holds.first().and_then(role);
+            if w.holds.iter().all(|h| role(h) == first) {
+                w.node = first.and_then(|n| n.parse().ok());
+            }
+        }
+        wire
+    }
+
+    /// What `node`'s interface has carried since its host was made (a run's hosts).
     pub fn counters(&self, node: NodeId) -> Result<Counters, NetnsError> {
-        let ns = self.namespace(node);
+        self.host_counters(role(node))
+    }
+
+    /// What host `j`'s interface has carried since it was made.
+    fn host_counters(&self, j: usize) -> Result<Counters, NetnsError> {
+        let ns = self.host_namespace(j);
         let json = ip(&["-n", &ns, "-s", "-j", "link", "show", "dev", IFACE])?;
         parse_counters(&json).ok_or_else(|| NetnsError::Command {
             command: format!("ip -n {ns} -s -j link show dev {IFACE}"),
@@ -226,23 +298,26 @@ impl Hosts {
 
     /// Every host's counters now.
     pub fn snapshot(&self) -> Result<Vec<Reading>, NetnsError> {
-        let read = |n: NodeId| -> Result<Reading, NetnsError> {
-            let bucket = if self.limited { tbf::bucket(&self.namespace(n))? } else { None };
-            Ok(Reading { counters: self.counters(n)?, bucket })
+        let read = |j: usize| -> Result<Reading, NetnsError> {
+            let bucket = if self.limited { tbf::bucket(&self.host_namespace(j))? } else { None };
+            Ok(Reading { counters: self.host_counters(j)?, bucket })
         };
-        NodeId::ALL.iter().map(|&n| read(n)).collect()
+        (0..self.count()).map(read).collect()
     }
 
-    /// What each host's interface carried between two snapshots.
+    /// What each host's interface carried between two snapshots; a run's hosts name their node.
     pub fn wire(&self, before: &[Reading], after: &[Reading]) -> Vec<Wire> {
-        NodeId::ALL
+        before
             .iter()
-            .zip(before.iter().zip(after))
-            .map(|(&node, (b, a))| Wire {
-                node,
-                namespace: self.namespace(node),
+            .zip(after)
+            .enumerate()
+            .map(|(j, (b, a))| Wire {
+                host: self.names[j].clone(),
+                node: (!self.medium).then(|| NodeId::ALL[j]),
+                holds: Vec::new(),
+                namespace: self.host_namespace(j),
                 interface: IFACE,
-                address: address(node),
+                address: host_address(j),
                 counters: a.counters.since(b.counters),
                 bucket: a.bucket.zip(b.bucket).map(|(a, b)| a.since(b)),
             })
@@ -250,11 +325,17 @@ impl Hosts {
     }
 
     /// Limits what each host sends on its interface (`--link-rate`, `--link-burst`): a token
-    /// bucket at the rate that applies to it, if one does ([`tbf::rate_of`]).
+    /// bucket at the rate that applies to it, if one does ([`tbf::rate_of`]; a fleet's hosts
+    /// hold no one node, so only a rate without a host applies to them).
     pub fn limit(&mut self, rates: &[tbf::LinkRate], burst: Option<u64>) -> Result<(), NetnsError> {
-        for node in NodeId::ALL {
-            if let Some(rate) = tbf::rate_of(rates, node) {
-                tbf::limit(&self.namespace(node), rate, burst.unwrap_or_else(|| tbf::default_burst(rate)))?;
+        for j in 0..self.count() {
+            let rate = match self.medium {
+                false => tbf::rate_of(rates, NodeId::ALL[j]),
+                true => rates.iter().rev().find(|r| r.host.is_none()).map(|r| r.bits_per_s),
+            };
+            if let Some(rate) = rate {
+                let burst = burst.unwrap_or_else(|| tbf::default_burst(rate));
+                tbf::limit(&self.host_namespace(j), rate, burst)?;
                 self.limited = true;
             }
         }
@@ -329,6 +410,27 @@ mod tests {
         let later = Counters { tx_bytes: 1000, tx_packets: 10, rx_bytes: 300, rx_packets: 4 };
         assert_eq!(later.since(c), Counters { tx_bytes: 40, tx_packets: 1, rx_bytes: 100, rx_packets: 2 });
         assert_eq!(parse_counters("[]"), None);
+    }
+
+    #[test]
+    fn a_fleets_loops_go_round_robin_over_the_hosts() {
+        assert_eq!([0, 1].map(|i| of_loop(i, 1)), [[0, 0, 0], [0, 0, 0]]);
+        // Two hosts: plant and controller together, the observer on the other.
+        assert_eq!([0, 1].map(|i| of_loop(i, 2)), [[0, 1, 0], [1, 0, 1]]);
+        assert_eq!([0, 1].map(|i| of_loop(i, 3)), [[0, 1, 2], [0, 1, 2]]);
+        assert_eq!([0, 1, 2].map(|i| of_loop(i, 4)), [[0, 1, 2], [3, 0, 1], [2, 3, 0]]);
+        for hosts in 3..=12 {
+            for loops in 1..=20 {
+                let mut held = vec![0; hosts];
+                for i in 0..loops {
+                    let on = of_loop(i, hosts);
+                    assert!(on[0] != on[1] && on[1] != on[2] && on[0] != on[2], "{hosts} hosts: {on:?}");
+                    on.iter().for_each(|&j| held[j] += 1);
+                }
+                let (min, max) = (held.iter().min().unwrap(), held.iter().max().unwrap());
+                assert!(max - min <= 1, "{loops} loops on {hosts} hosts, unevenly: {held:?}");
+            }
+        }
     }
 
     #[test]

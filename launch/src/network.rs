@@ -2,8 +2,10 @@
 //! --hosts`): iceoryx2 on this host; Zenoh on this host's loopback; or Zenoh with each node in
 //! its own network namespace ([`crate::netns`]).
 //!
-//! Over Zenoh every node listens at its own address on port [`netns::PORT`] (loop `i` of a fleet:
-//! `netns::PORT + i`, so that every loop's nodes of one role share their host), and each connects
+//! Over Zenoh every node listens at its own address on port [`netns::PORT`] (on loopback, loop
+//! `i` of a fleet: `netns::PORT + i`; on a fleet's namespaced hosts, loop `i`'s node of role `r`
+//! (plant 0, observer 1, controller 2): `netns::PORT + 3i + r`, on the host
+//! [`Hosts::of_loop`] gives it, so that the nodes that share a host never share a port), and each connects
 //! to the ones before it in [`NodeId::ALL`] (observer to plant, controller to plant and
 //! observer): one TCP connection per pair, whatever order the processes come up in. On loopback
 //! the addresses are `127.a.b.1`, `.2`, `.3` (all of 127/8 is this host's), with `a.b` from the
@@ -29,6 +31,9 @@ pub enum Network {
     ZenohLoopback,
     /// Zenoh over TCP, each node in its own namespace of these hosts.
     ZenohNetns(Arc<Hosts>),
+    /// Zenoh over TCP, loop `index` of a fleet on the fleet's hosts, each node where
+    /// [`Hosts::of_loop`] puts it.
+    ZenohFleetLoop { hosts: Arc<Hosts>, index: usize },
 }
 
 /// Where a Zenoh node listens and whom it connects to.
@@ -101,14 +106,14 @@ impl Placement {
     }
 }
 
-/// Zenoh endpoints for nodes at `addresses`, port `port`: each listens at its own, and connects
+/// Zenoh endpoints for nodes at `addresses` and `ports`: each listens at its own, and connects
 /// to the earlier ones.
-fn zenoh_endpoints(addresses: [Ipv4Addr; 3], port: u16) -> [Endpoints; 3] {
-    let endpoint = |a: Ipv4Addr| format!("tcp/{a}:{port}");
+fn zenoh_endpoints(addresses: [Ipv4Addr; 3], ports: [u16; 3]) -> [Endpoints; 3] {
+    let endpoint = |i: usize| format!("tcp/{}:{}", addresses[i], ports[i]);
     std::array::from_fn(|i| Endpoints {
         address: addresses[i],
-        listen: endpoint(addresses[i]),
-        connect: addresses[..i].iter().map(|&a| endpoint(a)).collect(),
+        listen: endpoint(i),
+        connect: (0..i).map(endpoint).collect(),
     })
 }
 
@@ -145,14 +150,20 @@ impl Network {
             Network::Iceoryx2 => (std::array::from_fn(|_| vec![program.clone()]), None),
             Network::ZenohLoopback => {
                 let (addresses, port) = loopback(run_id, port)?;
-                (std::array::from_fn(|_| vec![program.clone()]), Some(zenoh_endpoints(addresses, port)))
+                (std::array::from_fn(|_| vec![program.clone()]), Some(zenoh_endpoints(addresses, [port; 3])))
             }
             Network::ZenohNetns(hosts) => (
-                NodeId::ALL.map(|n| {
-                    vec!["ip".into(), "netns".into(), "exec".into(), hosts.namespace(n), program.clone()]
-                }),
-                Some(zenoh_endpoints(NodeId::ALL.map(netns::address), port)),
+                NodeId::ALL.map(|n| in_namespace(hosts.namespace(n), &program)),
+                Some(zenoh_endpoints(NodeId::ALL.map(netns::address), [port; 3])),
             ),
+            Network::ZenohFleetLoop { hosts, index } => {
+                let on = hosts.of_loop(*index);
+                let ports = std::array::from_fn(|r| netns::PORT + (3 * index + r) as u16);
+                (
+                    on.map(|j| in_namespace(hosts.host_namespace(j), &program)),
+                    Some(zenoh_endpoints(on.map(netns::host_address), ports)),
+                )
+            }
         };
         Ok(Placement { program, zenoh, tls: None })
     }
@@ -160,10 +171,24 @@ impl Network {
     /// The hosts, when the nodes run in namespaces.
     pub fn hosts(&self) -> Option<&Hosts> {
         match self {
-            Network::ZenohNetns(h) => Some(h),
+            Network::ZenohNetns(h) | Network::ZenohFleetLoop { hosts: h, .. } => Some(h),
             _ => None,
         }
     }
+
+    /// Where loop `index` of a fleet runs on this network: on a fleet's namespaced hosts, where
+    /// [`Hosts::of_loop`] puts its nodes; elsewhere as a run does.
+    pub fn for_loop(&self, index: usize) -> Network {
+        match self {
+            Network::ZenohNetns(hosts) => Network::ZenohFleetLoop { hosts: Arc::clone(hosts), index },
+            other => other.clone(),
+        }
+    }
+}
+
+/// `program` started in namespace `ns` (`ip netns exec` execs it in its place).
+fn in_namespace(ns: String, program: &str) -> Vec<String> {
+    vec!["ip".into(), "netns".into(), "exec".into(), ns, program.into()]
 }
 
 #[cfg(test)]
@@ -174,7 +199,7 @@ mod tests {
     fn each_node_listens_at_its_own_address_and_connects_to_the_earlier_ones() {
         let place = Placement {
             program: Default::default(),
-            zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address), netns::PORT)),
+            zenoh: Some(zenoh_endpoints(NodeId::ALL.map(netns::address), [netns::PORT; 3])),
             tls: None,
         };
         let flags = NodeId::ALL.map(|n| place.flags(n));

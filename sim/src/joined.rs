@@ -302,7 +302,7 @@ pub struct WireSavings {
 impl WireSavings {
     /// `node`'s host in `et` against `tt`, if both runs were on namespaced hosts.
     pub fn of(node: NodeId, et: Option<&[Wire]>, tt: Option<&[Wire]>) -> Option<Self> {
-        let sent = |w: Option<&[Wire]>| w?.iter().find(|w| w.node == node).map(|w| w.counters);
+        let sent = |w: Option<&[Wire]>| w?.iter().find(|w| w.node == Some(node)).map(|w| w.counters);
         let (e, t) = (sent(et)?, sent(tt)?);
         let saved = |a: u64, b: u64| 1.0 - a as f64 / b.max(1) as f64;
         Some(Self {
@@ -615,7 +615,7 @@ pub fn table(s: &RunSummary) -> String {
 }
 
 /// What each host's interface carried.
-fn host_table(hosts: &[Wire]) -> String {
+pub fn host_table(hosts: &[Wire]) -> String {
     let ns = hosts.iter().map(|w| w.namespace.len() + 2).max().unwrap_or(0);
     let mut out = format!(
         "\n{:<12}{:<ns$}{:<12}{:>12}{:>10}{:>12}{:>10}\n",
@@ -625,7 +625,7 @@ fn host_table(hosts: &[Wire]) -> String {
         let c = &w.counters;
         out += &format!(
             "{:<12}{:<ns$}{:<12}{:>12}{:>10}{:>12}{:>10}\n",
-            w.node.name(),
+            w.host,
             w.namespace,
             w.address.to_string(),
             c.tx_bytes,

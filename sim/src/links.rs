@@ -116,10 +116,17 @@ impl Counters {
     }
 }
 
-/// One node's host and what its interface carried during a run.
+/// A host and what its interface carried during a run.
 #[derive(Debug, Clone, Serialize)]
 pub struct Wire {
-    pub node: NodeId,
+    /// Its name: its node's on a run's hosts, `h<j>` on a fleet's.
+    pub host: String,
+    /// The node it holds (a run's hosts), or the role of every node it holds (a fleet's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub node: Option<NodeId>,
+    /// A fleet's host: the nodes it holds, `l<i> <node>`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub holds: Vec<String>,
     pub namespace: String,
     pub interface: &'static str,
     pub address: Ipv4Addr,

@@ -85,6 +85,11 @@ pub struct RunArgs {
     /// With --loops: the seed of the --vary uniform(A,B) draws [default: 0].
     #[arg(long, requires = "loops")]
     seed: Option<u64>,
+    /// With --loops and --hosts netns: spread the loops' nodes over this many namespaced hosts,
+    /// 1 to 3M [default: 3]: loop i's plant, observer and controller on hosts 3i, 3i+1, 3i+2
+    /// (mod H), so that with H >= 3 each loop's links cross hosts (docs/FLEET.md).
+    #[arg(long, value_name = "H", requires = "loops")]
+    host_count: Option<usize>,
 }
 
 /// `etcnet run --plant`.
@@ -130,10 +135,9 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
         (Backend::Zenoh, Hosts::Netns) => {
             // A fleet's loops share the hosts, and its arbiter has a network of its own to them.
             let id = fresh_run_id();
-            let hosts = if args.loops.is_some() {
-                launch::netns::Hosts::with_medium(&id)
-            } else {
-                launch::netns::Hosts::create(&id)
+            let hosts = match args.loops {
+                Some(loops) => launch::netns::Hosts::fleet(&id, host_count(args, loops)?),
+                None => launch::netns::Hosts::create(&id),
             };
             let mut hosts = hosts.map_err(|e| Failure::input(e.into()))?;
             hosts.limit(&args.link_rate, args.link_burst).map_err(|e| Failure::input(e.into()))?;
@@ -142,12 +146,32 @@ fn network(args: &RunArgs) -> Result<Network, Failure> {
     }
 }
 
-/// `--link-rate` and `--link-burst`: for namespaced hosts only, a burst a full frame fits in.
+/// A fleet's `--host-count`: 1 to its `3 loops` nodes, 3 if not given.
+fn host_count(args: &RunArgs, loops: usize) -> Result<usize, Failure> {
+    match args.host_count.unwrap_or(3) {
+        h if (1..=3 * loops).contains(&h) => Ok(h),
+        h => Err(Failure::input(anyhow!(
+            "--host-count must be in [1, {}] (the fleet's nodes, three a loop), got {h}",
+            3 * loops
+        ))),
+    }
+}
+
+/// `--link-rate`, `--link-burst` and `--host-count`: for namespaced hosts only, a burst a full
+/// frame fits in.
 fn check_wire(args: &RunArgs) -> Result<(), Failure> {
     let refuse = |why: String| Err(Failure::input(anyhow!(why)));
+    if args.host_count.is_some() && args.hosts != Hosts::Netns {
+        return refuse("--host-count needs --hosts netns (the fleet's namespaced hosts)".into());
+    }
     if !args.link_rate.is_empty() && args.hosts != Hosts::Netns {
         return refuse(
             "--link-rate needs --hosts netns (a token bucket on each namespaced host's interface)".into(),
+        );
+    }
+    if args.loops.is_some() && args.link_rate.iter().any(|r| r.host.is_some()) {
+        return refuse(
+            "--link-rate HOST=RATE names a single run's host (one node each); a fleet's hosts take one --link-rate RATE for all".into(),
         );
     }
     match args.link_burst {

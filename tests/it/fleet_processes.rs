@@ -206,8 +206,9 @@ fn nodes(launcher: u32) -> Vec<(i32, String)> {
 
 /// Starts `etcnet run --loops 4 ARGS` (a medium of capacity 2, long), kills loop `i`'s `node`
 /// once all 12 nodes are connected, and checks that the fleet ends within 30 s, exit 1, naming
-/// loop and node, its row marked, with no process, shared memory or namespace left.
-fn kill_one_node(args: &[&str], i: usize, node: &str) {
+/// loop and node (and, on namespaced hosts, `host`: where the node ran), its row marked, with no
+/// process, shared memory or namespace left.
+fn kill_one_node(args: &[&str], i: usize, node: &str, host: Option<&str>) {
     let mut child = etcnet()
         .args([
             "run",
@@ -260,7 +261,11 @@ fn kill_one_node(args: &[&str], i: usize, node: &str) {
     let stderr = seen.join("\n");
     assert_eq!(status.code(), Some(1), "{stderr}");
     let named = format!("{node}-node failed: it was killed by signal 9");
-    assert!(stderr.contains(&format!("error: loop {i} (run ")) && stderr.contains(&named), "{stderr}");
+    let error = stderr.lines().find(|l| l.starts_with("error: ")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(error.starts_with(&format!("error: loop {i} (run ")) && error.contains(&named), "{stderr}");
+    if let Some(host) = host {
+        assert!(error.contains(&format!("{node} on host {host}")), "the host named: {error}");
+    }
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(
         stdout.lines().any(|l| l.starts_with(&format!("{i} ")) && l.ends_with("ended early")),
@@ -275,7 +280,7 @@ fn kill_one_node(args: &[&str], i: usize, node: &str) {
 
 #[test]
 fn a_node_killed_in_one_loop_ends_the_fleet_naming_loop_and_node_and_leaves_nothing() {
-    kill_one_node(&[], 2, "observer");
+    kill_one_node(&[], 2, "observer", None);
 }
 
 #[cfg(feature = "zenoh")]
@@ -284,7 +289,13 @@ fn a_node_killed_in_a_fleet_across_namespaces_ends_it_naming_loop_and_node_and_l
     if !namespaces_or_skip("a_node_killed_in_a_fleet_across_namespaces") {
         return;
     }
-    kill_one_node(&["--transport", "zenoh", "--hosts", "netns"], 1, "plant");
+    // On five hosts loop 1's plant is on host 3 (3i mod 5).
+    kill_one_node(
+        &["--transport", "zenoh", "--hosts", "netns", "--host-count", "5"],
+        1,
+        "plant",
+        Some("h3 (10.77.0.4)"),
+    );
 }
 
 #[test]
@@ -309,18 +320,38 @@ fn bad_combinations_exit_2_naming_the_flag_or_key() {
             &["--loops", "2", "--clock", "realtime", "--set", "medium.capacity=3", "--transport", "zenoh"][..],
             "--transport zenoh",
         ),
-        (&["--loops", "2", "--transport", "zenoh", "--tls"][..], "--tls"),
         (&["--loops", "2", "--hosts", "netns"][..], "--hosts netns needs --transport zenoh"),
-        (&["--loops", "2", "--record", "x.mcap"][..], "--record"),
+        (&["--loops", "2", "--host-count", "2"][..], "--host-count needs --hosts netns"),
+        (&["--host-count", "2"][..], "--loops"),
+        (&["--loops", "2", "--plots", "figures"][..], "--plots"),
         (&["--loops", "2", "--set", "medium.capacity=0"][..], "medium.capacity"),
         (&["--loops", "2", "--vary", "medium.capacity=list(1,2)"][..], "medium.capacity"),
         (&["--loops", "2", "--vary", "plant.x0.0=gauss(0,1)"][..], "gauss"),
         (&["--vary", VARY][..], "--loops"),
     ] {
-        let out = etcnet().arg("run").args(args).output().unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(named), "{args:?}: expected `{named}` in {stderr}");
+        assert_refused(args, named);
+    }
+}
+
+fn assert_refused(args: &[&str], named: &str) {
+    let out = etcnet().arg("run").args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(stderr.contains(named), "{args:?}: expected `{named}` in {stderr}");
+}
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn a_host_count_out_of_range_or_a_rate_for_one_host_exits_2_naming_the_flag() {
+    // Refused before any namespace is made (so also without root).
+    let netns = ["--loops", "2", "--transport", "zenoh", "--hosts", "netns"];
+    for (extra, named) in [
+        (&["--host-count", "0"][..], "--host-count must be in [1, 6]"),
+        (&["--host-count", "7"][..], "--host-count must be in [1, 6]"),
+        (&["--link-rate", "observer=1mbit"][..], "--link-rate HOST=RATE"),
+    ] {
+        let args: Vec<&str> = netns.iter().chain(extra).copied().collect();
+        assert_refused(&args, named);
     }
 }
 
@@ -463,4 +494,192 @@ fn in_real_time_a_fleet_node_beyond_the_clock_budget_is_refused_naming_loop_and_
     );
     assert!(!stderr.contains("the controller's clock is"), "the controllers are within: {stderr}");
     assert_nothing_left(&fleet_id(&stdout), 2);
+}
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn on_four_hosts_every_loop_is_the_in_process_fleet_and_each_host_counts_what_it_holds() {
+    if !namespaces_or_skip("on_four_hosts_every_loop_is_the_in_process_fleet") {
+        return;
+    }
+    let medium = ["medium.capacity=1", "medium.protocol=round_robin", "medium.overflow=delay"];
+    let args = ["--transport", "zenoh", "--hosts", "netns", "--host-count", "4"];
+    let steps = [300, 200, 250];
+    let json = assert_equals_the_in_process_fleet(
+        "four-hosts",
+        3,
+        "paper_kmax",
+        &medium,
+        &[VARY, "steps=list(300,200,250)"],
+        &args,
+    );
+    let hosts = json["hosts"].as_array().unwrap_or_else(|| panic!("no hosts in {json}"));
+    assert_eq!(hosts.len(), 4, "{json}");
+    // Loop i's plant, observer and controller on hosts 3i, 3i + 1, 3i + 2 (mod 4).
+    let want: [&[&str]; 4] = [
+        &["l0 plant", "l1 observer", "l2 controller"],
+        &["l0 observer", "l1 controller"],
+        &["l0 controller", "l2 plant"],
+        &["l1 plant", "l2 observer"],
+    ];
+    for (j, (h, held)) in hosts.iter().zip(want).enumerate() {
+        assert_eq!(
+            (h["host"].as_str(), h["interface"].as_str()),
+            (Some(&*format!("h{j}")), Some("eth0")),
+            "{h}"
+        );
+        assert_eq!(h["address"], format!("10.77.0.{}", j + 1), "{h}");
+        let holds: Vec<&str> = h["holds"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        assert_eq!(holds, held, "host h{j}");
+        assert!(h.get("node").is_none(), "h{j} holds nodes of several roles: {h}");
+        // On three hosts or more every link of a loop crosses hosts: each node held sends at
+        // least one packet a step of its loop (the plant its output, the observer its tick, the
+        // controller its control) out of this host's eth0.
+        let at_least: u64 = held.iter().map(|n| steps[n[1..2].parse::<usize>().unwrap()]).sum();
+        let packets = h["tx_packets"].as_u64().unwrap();
+        assert!(packets >= at_least, "h{j}: {packets} packets, fewer than its nodes' {at_least} steps");
+    }
+}
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn a_cut_host_link_ends_the_fleet_naming_the_loop_its_nodes_and_their_hosts() {
+    if !namespaces_or_skip("a_cut_host_link_ends_the_fleet") {
+        return;
+    }
+    // Two loops on two hosts: loop 0's observer and loop 1's plant and controller on h1.
+    let mut child = etcnet()
+        .args(["run", "--loops", "2", "--scenario", "paper_kmax", "--set", "steps=1000000"])
+        .args(["--set", "medium.capacity=1", "--transport", "zenoh", "--hosts", "netns", "--host-count", "2"])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let launcher = child.id();
+    let lines = stderr_lines(&mut child);
+    let mut seen: Vec<String> = Vec::new();
+    let until = Instant::now() + Duration::from_secs(60);
+    while seen.iter().filter(|l| l.contains("node connected")).count() < 6 {
+        match lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+            Ok(l) => seen.push(l),
+            Err(_) => panic!("not all 6 nodes connected: {seen:#?}"),
+        }
+    }
+    let nodes = nodes(launcher);
+    let ns = namespaces_of(launcher).into_iter().find(|n| n.ends_with("-h1")).expect("host h1");
+    let down = Command::new("ip").args(["-n", &ns, "link", "set", "eth0", "down"]).status().unwrap();
+    assert!(down.success());
+    let out = child.wait_with_output().unwrap();
+    seen.extend(lines.iter());
+    let stderr = seen.join("\n");
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let error = stderr.lines().find(|l| l.starts_with("error: loop ")).unwrap_or_else(|| panic!("{stderr}"));
+    let i: usize = error["error: loop ".len()..].split(' ').next().unwrap().parse().unwrap();
+    let on_h1 = if i == 0 { "observer on host h1 (10.77.0.2)" } else { "plant on host h1 (10.77.0.2)" };
+    assert!(error.contains(on_h1) && stderr.contains("is not answering"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for (pid, cmd) in &nodes {
+        assert!(std::fs::metadata(format!("/proc/{pid}")).is_err(), "{cmd} outlived the fleet");
+    }
+    assert_nothing_left(&fleet_id(&String::from_utf8_lossy(&out.stdout)), 2);
+    assert_eq!(namespaces_of(launcher), Vec::<String>::new(), "namespaces left behind");
+}
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn with_tls_every_loop_talks_tls_and_is_the_in_process_fleet() {
+    let (loops, set) = (2, ["steps=300", "medium.capacity=1"]);
+    let summary = tmp("tls.json");
+    let mut cmd = etcnet();
+    cmd.args(["run", "--loops", "2", "--scenario", "paper_kmax", "--vary", VARY, "--seed", "4"]).args([
+        "--transport",
+        "zenoh",
+        "--tls",
+        "--peer-timeout-ms",
+        "5000",
+    ]);
+    for s in set {
+        cmd.args(["--set", s]);
+    }
+    let mut child = cmd
+        .arg("--summary")
+        .arg(&summary)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let launcher = child.id();
+    let lines = stderr_lines(&mut child);
+    // Every node's command line, read while the nodes wait for the fleet's go (each is opened
+    // and logs "open" before it connects).
+    let mut seen: Vec<String> = Vec::new();
+    let until = Instant::now() + Duration::from_secs(60);
+    while seen.iter().filter(|l| l.contains("node open")).count() < 3 * loops {
+        match lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+            Ok(l) => seen.push(l),
+            Err(_) => panic!("not all nodes opened: {seen:#?}"),
+        }
+    }
+    let nodes = nodes(launcher);
+    assert_eq!(nodes.len(), 3 * loops, "{nodes:?}");
+    for (_, cmd) in &nodes {
+        assert!(
+            cmd.contains("--listen tls/")
+                && cmd.contains("--tls-cert ")
+                && !cmd.contains("--listen tcp/")
+                && !cmd.contains("--connect tcp/"),
+            "{cmd}"
+        );
+    }
+    let out = child.wait_with_output().unwrap();
+    seen.extend(lines.iter());
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), seen.join("\n"));
+    assert_nothing_left(&fleet_id(&String::from_utf8_lossy(&out.stdout)), loops);
+    let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
+    let scenarios = fleet::scenarios("paper_kmax", &o, &[VARY.parse().unwrap()], loops, 4).unwrap();
+    let results = fleet::run(&scenarios, &scenarios[0].medium, false, |_| {}, &AtomicBool::new(false))
+        .expect("not stopped");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let want = fleet::summary::FleetSummary::of(&results);
+    assert_eq!(json["per_loop"], serde_json::to_value(&want.per_loop).unwrap());
+    assert!(want.medium.dropped > 0, "the medium must drop frames for the test to mean anything");
+}
+
+#[test]
+fn with_record_each_loop_has_a_recording_every_node_of_which_replays_identical() {
+    let file = tmp("fleet.mcap");
+    let out = etcnet()
+        .args(["run", "--loops", "2", "--scenario", "paper_kmax", "--vary", VARY, "--seed", "5"])
+        .args(["--set", "steps=200", "--set", "medium.capacity=1", "--record"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{}\n{stderr}", String::from_utf8_lossy(&out.stdout));
+    let fleet = fleet_id(&String::from_utf8_lossy(&out.stdout));
+    assert!(!file.exists(), "one file a loop, none for the fleet");
+    for i in 0..2 {
+        let loop_file = file.with_file_name(format!("fleet-l{i}.mcap"));
+        let id = launch::fleet::loop_run_id(&fleet, i);
+        assert!(stderr.contains(&format!("of run {id} into {}", loop_file.display())), "{stderr}");
+        for node in ["plant", "observer", "controller"] {
+            let replay = etcnet().arg("replay").arg(&loop_file).args(["--node", node]).output().unwrap();
+            let text = String::from_utf8_lossy(&replay.stdout);
+            assert!(
+                replay.status.success(),
+                "loop {i} {node}: {text}{}",
+                String::from_utf8_lossy(&replay.stderr)
+            );
+            let frames: u64 = text
+                .lines()
+                .find_map(|l| l.strip_prefix("identical: ")?.strip_suffix(" frames"))
+                .unwrap_or_else(|| panic!("loop {i} {node}: {text}"))
+                .parse()
+                .unwrap();
+            assert!(frames > 0, "loop {i} {node}: {text}");
+        }
+    }
+    assert_nothing_left(&fleet, 2);
 }

@@ -1,7 +1,7 @@
 //! `etcnet run --loops M`: the fleet as `3 M` processes (`launch::fleet`), over
-//! iceoryx2 or Zenoh (on loopback, or on namespaced hosts shared by the loops), summed up as
-//! `etcnet fleet` sums up its loops, with a row per loop; on namespaced hosts, what each host's
-//! `eth0` carried.
+//! iceoryx2 or Zenoh (on loopback, or on `--host-count` namespaced hosts shared by the loops),
+//! summed up as `etcnet fleet` sums up its loops, with a row per loop; on namespaced hosts, what
+//! each host's `eth0` carried. `--record FILE` and `--trace FILE` write `FILE-l<i>` per loop.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -9,12 +9,14 @@ use std::time::{Duration, Instant};
 use anyhow::anyhow;
 use launch::fleet::{self as processes, MAX_LOOPS, Medium};
 use launch::launcher::{LaunchOptions, Launched};
+use launch::netns;
 use launch::node::Backend;
 use proto::medium::{MediumCount, Protocol};
 use proto::report::NodeReport;
 use proto::{Channel, Clock, NodeId};
 use sim::fleet::summary::FleetSummary;
 use sim::fleet::{self as fleets, LoopResult};
+use sim::joined::host_table;
 use sim::links::Wire;
 use sim::trace::{self, Record};
 
@@ -53,31 +55,25 @@ fn event_links(summary: &FleetSummary) -> String {
 }
 
 /// What each host's `eth0` carried, every loop's links together (the medium's frames ride on
-/// `med0`, not counted here).
+/// `med0`, not counted here), and which nodes it holds.
 fn on_the_wire(wire: &[Wire]) -> String {
-    let hosts: Vec<String> = wire
-        .iter()
-        .map(|w| {
-            format!(
-                "{} host {} sent {} bytes ({} packets)",
-                w.node.name(),
-                w.address,
-                w.counters.tx_bytes,
-                w.counters.tx_packets
-            )
-        })
-        .collect();
+    let holds: Vec<String> = wire.iter().map(|w| format!("{}: {}", w.host, w.holds.join(", "))).collect();
     format!(
-        "on the wire (eth0, every loop's links, TCP/IP and Zenoh included; the medium's frames ride on med0): {}\n",
-        hosts.join(", ")
+        "{}(every loop's links together; the medium's frames ride on med0, not counted)\nnodes held: {}\n",
+        host_table(wire),
+        holds.join("; ")
     )
 }
 
-/// The flags a fleet of processes does not take, if one is given.
-fn refused(args: &RunArgs) -> Option<&'static str> {
-    [(args.record.is_some(), "--record"), (args.out.plots.is_some(), "--plots"), (args.tls, "--tls")]
-        .into_iter()
-        .find_map(|(given, flag)| given.then_some(flag))
+/// Where loop `i`'s nodes run, on namespaced hosts: `; plant on host h0 (10.77.0.1), ...`.
+fn placed(hosts: Option<&netns::Hosts>, i: usize) -> String {
+    let Some(hosts) = hosts else { return String::new() };
+    let on: Vec<String> = NodeId::ALL
+        .iter()
+        .zip(hosts.of_loop(i))
+        .map(|(n, j)| format!("{} on host {} ({})", n.name(), hosts.name(j), netns::host_address(j)))
+        .collect();
+    format!("; {}", on.join(", "))
 }
 
 pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
@@ -86,9 +82,9 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
             "--loops must be in [1, {MAX_LOOPS}] (three processes a loop), got {loops}"
         )));
     }
-    if let Some(flag) = refused(args) {
+    if args.out.plots.is_some() {
         return Err(Failure::input(anyhow!(
-            "{flag} is not built for --loops (one trace per loop with --trace)"
+            "--plots is not built for --loops (one trace per loop with --trace)"
         )));
     }
     let seed = args.seed.unwrap_or(0);
@@ -111,14 +107,21 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     // In real time an unlimited medium needs no arbiter: the loops are independent.
     let arbitrated = args.pace.clock == Clock::Lockstep || !medium.is_default();
     let network = network(args)?;
+    // Each loop records into a directory of its own, merged into FILE-l<i>.mcap at the end.
+    let parts = (0..loops)
+        .map(|_| args.record.as_ref().map(|_| record::Parts::create()).transpose())
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let opts = scenarios
         .iter()
-        .map(|s| {
+        .zip(&parts)
+        .enumerate()
+        .map(|(i, (s, part))| {
+            let dir = part.as_ref().map(record::Parts::path);
             Ok(LaunchOptions {
                 live: false,
                 medium: arbitrated,
                 watch: None,
-                ..launch_options(args, s, &network, timeout, None)?
+                ..launch_options(args, s, &network.for_loop(i), timeout, dir)?
             })
         })
         .collect::<Result<Vec<_>, Failure>>()?;
@@ -143,6 +146,11 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     if let Some(path) = &args.out.trace {
         for (i, (records, s)) in traces.iter().zip(&scenarios).enumerate() {
             trace::write_file(&loop_path(path, i), s.n, records)?;
+        }
+    }
+    if let Some(path) = &args.record {
+        for (i, part) in parts.iter().enumerate().filter_map(|(i, p)| Some((i, p.as_ref()?))) {
+            crate::cli::record::save(&loop_path(path, i), part)?;
         }
     }
     let results: Vec<LoopResult> = outcomes
@@ -179,10 +187,24 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
         print!("{}", on_the_wire(wire));
     }
     let failed = |i: &usize| outcomes[*i].error.is_some();
-    let culprit = fleet.first.filter(failed).or_else(|| (0..outcomes.len()).find(failed));
+    // A loop that failed only for want of the arbiter's grant, or was stopped with the fleet,
+    // followed another's failure (a cut host's loop stalls the arbiter for every loop).
+    let followed = |i: &usize| {
+        outcomes[*i]
+            .error
+            .as_deref()
+            .is_some_and(|e| e.contains("from the fleet's arbiter") || e.contains("stopped with its fleet"))
+    };
+    let led = |i: &usize| failed(i) && !followed(i);
+    let culprit = fleet
+        .first
+        .filter(led)
+        .or_else(|| (0..outcomes.len()).find(led))
+        .or_else(|| fleet.first.filter(failed))
+        .or_else(|| (0..outcomes.len()).find(failed));
     let error = |i: usize| {
-        let o = &outcomes[i];
-        format!("loop {i} (run {}): {}", o.launched.run_id, o.error.as_deref().unwrap_or_default())
+        let (o, on) = (&outcomes[i], placed(network.hosts(), i));
+        format!("loop {i} (run {}{on}): {}", o.launched.run_id, o.error.as_deref().unwrap_or_default())
     };
     // A node that refused its input (exit 2: a clock beyond --clock-budget-ms) makes the fleet's.
     let refused =
