@@ -140,6 +140,22 @@ fn zenoh_ends(_: &[String], _: String, _: Duration) -> Result<(Ends, Option<Stri
     Err(crate::NO_ZENOH.into())
 }
 
+/// The arbiter of a fleet whose nodes were started by hand (`etcnet arbiter`, lock-step): one
+/// Zenoh session listening at `endpoint`, the loops of `run_ids` on `medium`; it waits at most
+/// `connect` for every loop's nodes, and `timeout` for each request (it cannot see a loop's
+/// processes end). Ends after every loop's last step, or once `stop` says so.
+pub fn serve_by_hand(
+    run_ids: &[String],
+    medium: &Medium,
+    endpoint: String,
+    connect: Duration,
+    timeout: Duration,
+    stop: &dyn Fn() -> bool,
+) -> Result<(), String> {
+    let (mut ends, _) = zenoh_ends(run_ids, endpoint, timeout)?;
+    serve(run_ids, &mut ends, medium, connect, timeout, stop, &|_| false)
+}
+
 /// Loop `i`'s run id in fleet `fleet_id`.
 pub fn loop_run_id(fleet_id: &str, i: usize) -> String {
     format!("{fleet_id}-l{i}")

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod arbiter;
 pub mod bench;
 pub mod certs;
 pub mod common;
@@ -74,6 +75,9 @@ enum Command {
     /// A recording on a page of its own (play, pause, seek), or a run started elsewhere, attached
     /// read-only and served live (Foxglove WebSocket protocol and the page; docs/LIVE.md).
     View(view::ViewArgs),
+    /// The medium's arbiter of a fleet whose nodes are started by hand (`etcnet node --medium
+    /// --medium-connect`), over Zenoh, lock-step (docs/FLEET.md).
+    Arbiter(arbiter::ArbiterArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -97,6 +101,7 @@ pub fn main() -> ExitCode {
         Some(Command::View(args)) => view::main(args),
         Some(Command::Fleet(args)) => fleet::fleet(args),
         Some(Command::FleetSweep(args)) => fleet::fleet_sweep(args),
+        Some(Command::Arbiter(args)) => arbiter::main(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

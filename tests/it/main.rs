@@ -12,6 +12,8 @@ mod delay;
 mod fleet;
 mod fleet_processes;
 mod hostile;
+#[cfg(feature = "zenoh")]
+mod hosts;
 mod links;
 mod live;
 mod nodes;
