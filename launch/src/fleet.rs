@@ -6,8 +6,9 @@
 //! launcher, decides with the same [`Arbiter`] as `etcnet fleet`, over the loops' medium lines
 //! (their own channels, `proto::MediumChannel`: over iceoryx2 in each loop's run; over Zenoh on
 //! sessions of their own to the arbiter's, [`open_ends`]): the loops' traces are the in-process
-//! fleet's. On namespaced hosts the loops share the three hosts (a port a loop), and the fleet
-//! counts what each host's `eth0` carried, all loops together.
+//! fleet's. On namespaced hosts the loops share the fleet's hosts (`--host-count`; which node
+//! goes where: [`netns::Hosts::of_loop`]), and the fleet counts what each host's `eth0` carried,
+//! all loops together.
 //! In real time with a `[medium]`, the observer asks for a slot for each event frame
 //! (`transport::medium::Reserved`), and the arbiter, [`serve_bus`], answers from its model of
 //! the bus (`transport::medium::Bus`), over iceoryx2.
@@ -108,7 +109,7 @@ pub fn open_ends(
             let free = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).and_then(|l| l.local_addr());
             format!("tcp/{}", free.map_err(|e| format!("no free loopback port for the arbiter: {e}"))?)
         }
-        Network::ZenohNetns(hosts) => {
+        Network::ZenohNetns(hosts) | Network::ZenohFleetLoop { hosts, .. } => {
             hosts.enter_switch().map_err(|e| e.to_string())?;
             netns::ARBITER.to_string()
         }
@@ -137,6 +138,22 @@ fn zenoh_ends(
 #[cfg(not(feature = "zenoh"))]
 fn zenoh_ends(_: &[String], _: String, _: Duration) -> Result<(Ends, Option<String>), String> {
     Err(crate::NO_ZENOH.into())
+}
+
+/// The arbiter of a fleet whose nodes were started by hand (`etcnet arbiter`, lock-step): one
+/// Zenoh session listening at `endpoint`, the loops of `run_ids` on `medium`; it waits at most
+/// `connect` for every loop's nodes, and `timeout` for each request (it cannot see a loop's
+/// processes end). Ends after every loop's last step, or once `stop` says so.
+pub fn serve_by_hand(
+    run_ids: &[String],
+    medium: &Medium,
+    endpoint: String,
+    connect: Duration,
+    timeout: Duration,
+    stop: &dyn Fn() -> bool,
+) -> Result<(), String> {
+    let (mut ends, _) = zenoh_ends(run_ids, endpoint, timeout)?;
+    serve(run_ids, &mut ends, medium, connect, timeout, stop, &|_| false)
 }
 
 /// Loop `i`'s run id in fleet `fleet_id`.
@@ -246,7 +263,7 @@ pub async fn launch(
     let loops = loops?.into_iter().collect::<Result<Vec<_>>>()?;
     let first = *stop.borrow();
     let wire = match (network.hosts(), before) {
-        (Some(hosts), Some(before)) => Some(hosts.wire(&before, &hosts.snapshot()?)),
+        (Some(hosts), Some(before)) => Some(hosts.fleet_wire(&before, &hosts.snapshot()?, loops.len())),
         _ => None,
     };
     Ok(FleetLaunched { fleet_id, loops, first, arbiter, wire })
@@ -344,7 +361,10 @@ pub fn serve_bus(
     if !give_go(run_ids, &mut ends, connect, stop)? {
         return Ok(());
     }
-    let mut lines = Switchboard::new(ends.into_iter().map(|(line, _)| line).collect());
+    // The go's publishers stay until the end: a node still in its clock check when the go was
+    // given subscribes to it afterwards, and a publisher gone takes its go with it.
+    let (lines, _go): (Vec<Line>, Vec<GoSend>) = ends.into_iter().unzip();
+    let mut lines = Switchboard::new(lines);
     let capacity = medium.config.capacity.unwrap_or(proto::medium::MAX_CAPACITY);
     let mut bus = Bus::new(capacity, medium.config.overflow);
     let mut frame = Vec::new();

@@ -227,12 +227,9 @@ impl NodeArgs {
         self.pace.pace().map_err(NodeError::Argument)
     }
 
-    /// The node's transport, as the flags say.
-    /// `node`'s transport, its clock shifted as `--clock-offset-ms` says; in real time with the
-    /// clock checks against the plant's (the plant answers them), and what they found. A
-    /// fleet's loops are not checked: they run on one host, whose processes share one clock.
-    /// `node`'s transport, with its clock checks in real time (each round recorded in
-    /// `recorder`, if given).
+    /// `node`'s transport as the flags say, its clock shifted as `--clock-offset-ms` says; in real time with the
+    /// clock checks against the plant's (the plant answers them), and what they found, each
+    /// round recorded in `recorder` if given.
     fn open_clocked(
         &self,
         node: NodeId,
@@ -242,7 +239,7 @@ impl NodeArgs {
         let (budget, shift) = self.pace.clock(node).map_err(NodeError::Argument)?;
         endpoint::shift_clock(shift);
         let transport = self.open(node)?;
-        if pace.clock != Clock::Realtime || self.medium {
+        if pace.clock != Clock::Realtime {
             return Ok((transport, None));
         }
         let (clocked, found) = Clocked::new(transport, node, budget);
