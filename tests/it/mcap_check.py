@@ -67,6 +67,12 @@ def main(path):
             last = message.log_time
             msg = json.loads(message.data)
             counts[topic] = counts.get(topic, 0) + 1
+            if topic.startswith("/clock/"):
+                if message.log_time != msg["at_ns"]:
+                    fail(f"{topic}: log_time {message.log_time} is not at_ns {msg['at_ns']}")
+                if not isinstance(msg["offset_ns"], int) or not isinstance(msg["rtt_ns"], int) or msg["rtt_ns"] < 0:
+                    fail(f"{topic}: a round without an integer offset_ns and round trip rtt_ns: {msg}")
+                continue
             if topic.startswith("/shell/"):
                 if message.log_time != msg["at_ns"]:
                     fail(f"{topic}: log_time {message.log_time} is not at_ns {msg['at_ns']}")
