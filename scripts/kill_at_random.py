@@ -4,9 +4,11 @@
 For each run: start `etcnet run` (lock-step or real time, alternating), wait a random time
 (0-1.5 s, so that some kills land during start-up), SIGKILL one node chosen at random, and
 measure the time from the kill to the launcher's exit. Checks that the launcher exits 1 naming
-the killed node, and that no process and no /dev/shm file of the run is left.
+the killed node, and that no process and no /dev/shm file of the run is left. The peers end on
+the kill itself, not on a peer timeout: `--peer-timeout-ms 600000` shows it.
 
     python3 scripts/kill_at_random.py [--runs 30] [--seed 1] [--etcnet target/release/etcnet]
+                                      [--peer-timeout-ms 1000]
 """
 import argparse
 import os
@@ -40,8 +42,8 @@ def node_pids(launcher):
     return found
 
 
-def one(etcnet, clock, delay, victim):
-    args = [etcnet, "run", "--no-baseline", "--clock", clock]
+def one(etcnet, clock, delay, victim, peer_timeout_ms):
+    args = [etcnet, "run", "--no-baseline", "--clock", clock, "--peer-timeout-ms", str(peer_timeout_ms)]
     if clock == "realtime":
         args += ["--period-ms", "2", "--set", "steps=100000"]
     else:
@@ -73,13 +75,14 @@ def main():
     ap.add_argument("--runs", type=int, default=30)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--etcnet", default="target/release/etcnet")
+    ap.add_argument("--peer-timeout-ms", type=int, default=1000)
     a = ap.parse_args()
     rng = random.Random(a.seed)
     times, bad = [], 0
     for i in range(a.runs):
         clock = ["lockstep", "realtime"][i % 2]
         delay, victim = rng.uniform(0.0, 1.5), rng.choice(NODES)
-        took, code, named, left, alive = one(a.etcnet, clock, delay, victim)
+        took, code, named, left, alive = one(a.etcnet, clock, delay, victim, a.peer_timeout_ms)
         ok = code == 1 and named and not left and not alive and took <= 1.5
         bad += not ok
         times.append(took)

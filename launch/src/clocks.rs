@@ -207,6 +207,10 @@ impl<T: Transport> Transport for Clocked<T> {
         self.inner.linger(timeout)
     }
 
+    fn bye(&mut self, frame: &[u8]) {
+        self.inner.bye(frame)
+    }
+
     fn count_into(&self, report: &mut proto::report::NodeReport) {
         self.inner.count_into(report)
     }

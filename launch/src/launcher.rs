@@ -416,11 +416,6 @@ async fn launch_nodes(
     // After the first failure or a stop, the others get this long to notice and end on their own.
     let grace = Duration::from_millis(opts.pace.peer_timeout_ms) + Duration::from_secs(2);
     let mut escalate: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
-    // A peer of a failed node notices within its peer timeout; a node still running after that
-    // (and a moment to exit) waits on something that will not come, e.g. a peer that died while
-    // the run was starting: it is told to stop.
-    let patience = Duration::from_millis(opts.pace.peer_timeout_ms) + Duration::from_millis(300);
-    let mut hurry: Option<std::pin::Pin<Box<tokio::time::Sleep>>> = None;
     let mut ends: Vec<(usize, Option<ExitStatus>, Option<String>)> = Vec::new();
     let mut killed: Vec<bool> = vec![false; NodeId::ALL.len()];
     let mut stopped = None;
@@ -445,17 +440,14 @@ async fn launch_nodes(
                         signal_all(&pids, Signal::SIGTERM);
                     }
                     ends.push(end);
+                    // The one rule of the run's end: a connected node ends by itself once a
+                    // peer has ended (it sees the peer's process go, or its last word), so at
+                    // the first failure only the nodes still connecting, which may wait for a
+                    // peer that will never come, are told to stop (SIGUSR1 stops nothing else).
                     if failed && escalate.is_none() {
                         raise(diverged);
+                        signal_all(&pids, Signal::SIGUSR1);
                         escalate = Some(Box::pin(tokio::time::sleep(grace)));
-                        hurry = Some(Box::pin(tokio::time::sleep(patience)));
-                    }
-                    // A second failure is a peer that noticed the first: a node still running
-                    // may be waiting on that peer and would notice only one peer timeout later
-                    // (in real time the plant waits on the controller, which waits on the
-                    // observer), so it is told to stop now.
-                    if failed && ends.iter().filter(|e| !e.1.is_some_and(|s| s.success())).count() == 2 {
-                        signal_all(&pids, Signal::SIGTERM);
                     }
                 }
                 None => break,
@@ -490,10 +482,6 @@ async fn launch_nodes(
                     signal_all(&pids, Signal::SIGTERM);
                     escalate.get_or_insert_with(|| Box::pin(tokio::time::sleep(grace)));
                 }
-            }
-            _ = async { hurry.as_mut().expect("guarded").await }, if hurry.is_some() => {
-                signal_all(&pids, Signal::SIGTERM);
-                hurry = None;
             }
             _ = async { escalate.as_mut().expect("guarded").await }, if escalate.is_some() => {
                 tracing::warn!("nodes still running after the grace period: killing them");

@@ -10,7 +10,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::rc::Rc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use controller_node::ControllerNode;
@@ -193,13 +193,18 @@ pub enum NodeError {
     Recording(String),
     #[error("{0}")]
     Rows(String),
+    /// SIGUSR1 before every peer was there: the launcher's word that another node of the run
+    /// has ended, so that the peers this node waits for may never come.
+    #[error("told to stop while connecting: another node of the run has ended")]
+    StoppedConnecting,
 }
 
 impl NodeError {
     /// The peers this error says are lost.
     fn blames(&self) -> Vec<NodeId> {
         match self {
-            NodeError::Run(Stop::Fault(proto::Fault::PeerLost { peer, .. })) => vec![*peer],
+            NodeError::Run(Stop::Fault(proto::Fault::PeerLost { peer, .. }))
+            | NodeError::Run(Stop::Transport(transport::Error::PeerEnded { peer, .. })) => vec![*peer],
             _ => Vec::new(),
         }
     }
@@ -317,18 +322,38 @@ type MediumEnds = (Box<dyn GoReceiver>, Option<Box<dyn MediumLine>>);
 /// A signal wakes a Zenoh node from its wait (iceoryx2's waits are interrupted by signals
 /// themselves), so that it sees the stop flag ([`crate::stop::flag`]) at once.
 fn wake_on_signal(waker: transport::zenoh::Waker) {
-    use signal_hook::consts::{SIGINT, SIGTERM};
-    match signal_hook::iterator::Signals::new([SIGTERM, SIGINT]) {
+    use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
+    match signal_hook::iterator::Signals::new([SIGTERM, SIGINT, SIGUSR1]) {
         Ok(mut signals) => drop(std::thread::spawn(move || signals.forever().for_each(|_| waker.wake()))),
         Err(e) => tracing::warn!("a signal will be seen at the next frame or timeout only: {e}"),
     }
 }
 
+/// Set once every peer is there (`SIGUSR1` no longer stops the node: it notices a peer's end
+/// itself).
+static CONNECTED: AtomicBool = AtomicBool::new(false);
+/// Set by a `SIGUSR1` that stopped the node while it was connecting.
+static TOLD: AtomicBool = AtomicBool::new(false);
+
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`), and turns SIGTERM and SIGINT into
 /// a clean stop: the node ends at its next wait, writes its report and, if it is the last of
-/// its run, removes the run's files. A second signal terminates at once.
+/// its run, removes the run's files. A second signal terminates at once. `SIGUSR1` is the
+/// launcher's word that another node of the run has ended: it stops a node still connecting
+/// (whose peers may never come), and nothing else.
 fn init() {
-    crate::stop::flag();
+    let stop = crate::stop::flag();
+    // SAFETY: the action only loads and stores atomics, which is async-signal-safe.
+    let installed = unsafe {
+        signal_hook::low_level::register(signal_hook::consts::SIGUSR1, move || {
+            if !CONNECTED.load(Ordering::Relaxed) {
+                TOLD.store(true, Ordering::Relaxed);
+                stop.store(true, Ordering::Relaxed);
+            }
+        })
+    };
+    if let Err(e) = installed {
+        eprintln!("cannot install the handler of SIGUSR1: {e}");
+    }
     transport::quiet_iceoryx_logs();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -639,6 +664,7 @@ fn shell(
     let mut knobs = Vec::new();
     let result = endpoint::run(&mut machine, &mut endpoint, connect, stop, || {
         let peers: Vec<&str> = NodeId::ALL.iter().filter(|&&p| p != node).map(|p| p.name()).collect();
+        CONNECTED.store(true, Ordering::Relaxed);
         tracing::info!(scenario = %args.scenario, run_id = %args.run_id, "{} node connected to {}", node.name(), peers.join(" and "));
         knobs = crate::rt::apply(&args.pace.knobs).iter().map(ToString::to_string).collect();
     });
@@ -648,6 +674,16 @@ fn shell(
     endpoint.count_into(report);
     endpoint.transport().count_into(report);
     tracing::info!("{}", machine.progress.ended(report));
+    let result = match result {
+        Err(Stop::Signal { step: 0 }) if TOLD.load(Ordering::Relaxed) => Err(NodeError::StoppedConnecting),
+        other => other.map_err(NodeError::from),
+    };
+    // The node's last word to its peers: ended normally, or failed and why (a peer that takes
+    // the latter ends at once).
+    let why = result.as_ref().err().map(ToString::to_string);
+    let mut frame = Vec::new();
+    proto::codec::encode_into(&proto::message::Bye::new(node, why.as_deref()), &mut frame);
+    endpoint.transport().bye(&frame);
     // Leave the peers' channels first, so that each side's linger ends. Only a clean end
     // lingers: after a fault no peer is waiting for this node's last frames, and a dead peer
     // would hold the linger for the whole peer timeout.

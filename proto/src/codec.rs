@@ -8,13 +8,15 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::medium::{Go, Grant, Request, Slot};
-use crate::message::{Channel, ClockAsk, ClockReply, Control, Event, Gap, Model, Msg, Output, Start, Tick};
+use crate::message::{
+    Bye, Channel, ClockAsk, ClockReply, Control, Event, Gap, Model, Msg, Output, Start, Tick,
+};
 
 /// The frame header's magic bytes.
 pub const MAGIC: [u8; 2] = *b"EC";
-/// The wire version; bumped whenever a message type changes (3: `Control::ack`, `Tick::events`,
-/// [`Gap`]).
-pub const VERSION: u8 = 3;
+/// The wire version; bumped whenever a message type changes or one is added (3: `Control::ack`,
+/// `Tick::events`, [`Gap`]; 4: [`Bye`]).
+pub const VERSION: u8 = 4;
 /// Header length in bytes.
 pub const HEADER: usize = 8;
 /// The largest frame any channel carries (an [`Event`] of order up to 200 fits).
@@ -68,6 +70,14 @@ messages! {
     Slot = 10, "medium_slot";
     // The clock checks of a real-time run, between the nodes' shells.
     ClockReply = 12, "clock_reply";
+    // A node's last frame, between the shells, on any channel the node publishes.
+    Bye = 13, "bye";
+}
+
+/// Whether `frame` is a [`Bye`] of this wire version (its header says so; the rest is
+/// [`decode`]'s to check).
+pub fn is_bye(frame: &[u8]) -> bool {
+    frame.len() >= HEADER && frame[..2] == MAGIC && frame[2] == VERSION && frame[3] == Bye::KIND
 }
 
 impl Message for ClockAsk {
@@ -344,6 +354,14 @@ mod tests {
             assert_eq!(decode::<Slot>(&encode(&Slot { k: 5, wait_ns }), 0).unwrap(), Slot { k: 5, wait_ns });
         }
         assert!(decode::<Slot>(&encode(&g), 0).is_err(), "a grant is no slot");
+        let long = "é".repeat(Bye::MAX_REASON);
+        for bye in [Bye::new(crate::NodeId::Plant, None), Bye::new(crate::NodeId::Observer, Some(&long))] {
+            let frame = encode(&bye);
+            assert!(is_bye(&frame) && frame.len() <= MAX_FRAME, "{} bytes", frame.len());
+            assert_eq!(decode::<Bye>(&frame, 2).unwrap(), bye);
+        }
+        assert!(Bye::new(crate::NodeId::Plant, Some(&long)).failed.unwrap().len() <= Bye::MAX_REASON);
+        assert!(!is_bye(&encode(&o)), "an output is no bye");
         assert!(
             decode::<Grant>(&encode(&Request { k: 5, waiting: 3, margin: 0.0 }), 0).is_err(),
             "a request is no grant"

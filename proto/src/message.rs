@@ -126,6 +126,34 @@ pub struct Start {
     pub period: u64,
 }
 
+/// A node's last frame, sent by its shell as it ends, past any link model, to every peer it
+/// has (`transport`: on each channel it publishes; over Zenoh to every peer): it ended normally
+/// (`failed` is `None`) or failed, and why. A peer that takes a failed one ends at once naming
+/// it; one that sees a node's process end without it takes the node for killed. No machine
+/// sees it: it is the shells' word, as the clock checks are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Bye {
+    pub node: crate::NodeId,
+    pub failed: Option<String>,
+}
+
+impl Bye {
+    /// The longest reason a bye carries, in bytes (a frame holds at most `codec::MAX_FRAME`).
+    pub const MAX_REASON: usize = 1024;
+
+    /// `node`'s bye: ended normally, or failed for `reason` (cut to [`Bye::MAX_REASON`]).
+    pub fn new(node: crate::NodeId, reason: Option<&str>) -> Self {
+        let cut = |r: &str| {
+            let mut end = r.len().min(Self::MAX_REASON);
+            while !r.is_char_boundary(end) {
+                end -= 1;
+            }
+            r[..end].to_string()
+        };
+        Self { node, failed: reason.map(cut) }
+    }
+}
+
 /// A message of any channel.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Msg {

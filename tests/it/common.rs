@@ -186,7 +186,11 @@ impl Live {
             }
             if start.elapsed() > Duration::from_secs(30) {
                 let _ = self.child.kill();
-                panic!("the launcher did not end within 30 s of the fault");
+                self.seen.extend(self.lines.try_iter());
+                panic!(
+                    "the launcher did not end within 30 s of the fault; its log:\n{}",
+                    self.seen.join("\n")
+                );
             }
             std::thread::sleep(Duration::from_millis(20));
         };

@@ -278,9 +278,6 @@ fn fault_test_in(live: Live, victim: &str, sig: &str, expect: &[&str]) {
         assert!(stderr.contains(e), "expected `{e}` in:\n{stderr}");
     }
     assert!(!stderr.contains("panicked"), "{stderr}");
-    // Peers give up after the 1 s peer timeout (a bound, not a measurement: `finish` only
-    // guards against a hang).
-    assert!(stderr.contains("within 1.0s"), "{stderr}");
     for pid in pids {
         assert!(!pid_alive(pid), "node process {pid} outlived the run");
     }
@@ -292,14 +289,89 @@ fn a_killed_node_ends_the_run_with_a_clear_error_and_leaves_nothing() {
     fault_test(
         "controller",
         "-KILL",
-        &["controller-node failed: it was killed by signal 9", "controller-node is not answering"],
+        &["controller-node failed: it was killed by signal 9", "controller-node ended: its process ended"],
     );
 }
 
 #[test]
 fn a_hung_node_is_noticed_by_its_peers() {
-    // SIGSTOP: alive but silent. The others time out, the launcher kills the stopped one.
-    fault_test("observer", "-STOP", &["observer-node is not answering"]);
+    // SIGSTOP: alive but silent. The others time out after the 1 s peer timeout, the launcher
+    // kills the stopped one.
+    fault_test("observer", "-STOP", &["observer-node is not answering", "within 1.0s"]);
+}
+
+/// A peer timeout no run here waits out: only a peer's end seen at once ends a node.
+const NEVER: &[&str] = &["--peer-timeout-ms", "600000"];
+
+/// `[node] ... ERROR ...` lines of `log`: what each node said as it ended.
+fn node_error<'a>(log: &'a str, node: &str) -> Option<&'a str> {
+    log.lines().find(|l| l.starts_with(&format!("[{node}] ")) && l.contains("ERROR"))
+}
+
+#[test]
+fn a_killed_node_s_peers_end_at_once_naming_it_not_after_their_peer_timeout() {
+    let realtime = ["--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"];
+    let lockstep = ["--set", "steps=100000000"];
+    for (victim, clock) in
+        [("plant", &realtime[..]), ("observer", &lockstep[..]), ("controller", &realtime[..])]
+    {
+        let live = Live::run(&[clock, NEVER].concat());
+        let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
+        let killed =
+            Command::new("kill").args(["-KILL", &live.node_pid(victim).to_string()]).status().unwrap();
+        assert!(killed.success(), "{victim} had ended before its kill: {:#?}", live.seen);
+        let (status, stdout, stderr) = live.finish();
+        assert_eq!(status.code(), Some(1), "{stderr}");
+        assert!(
+            stderr.contains(&format!("error: {victim}-node failed: it was killed by signal 9")),
+            "{stderr}"
+        );
+        // Each peer saw the process go: none waited for a frame (600 s), none was told to stop.
+        for peer in ["plant", "observer", "controller"].into_iter().filter(|&p| p != victim) {
+            let said = node_error(&stderr, peer).unwrap_or_else(|| panic!("{peer} said nothing: {stderr}"));
+            assert!(
+                said.contains(&format!("{victim}-node ended: its process ended without a last word")),
+                "{said}"
+            );
+        }
+        assert!(
+            !stderr.contains("stopped by a signal") && !stderr.contains("killed by the launcher"),
+            "{stderr}"
+        );
+        for pid in pids {
+            assert!(!pid_alive(pid), "node process {pid} outlived the run");
+        }
+        assert_nothing_left(&run_id(stdout.as_bytes()));
+    }
+}
+
+#[test]
+fn a_node_still_connecting_is_told_to_stop_once_a_peer_has_ended() {
+    // The plant is left to someone else and never comes: the observer and the controller wait
+    // for it, with the default 30 s connect timeout. The controller is killed meanwhile.
+    let mut child = etcnet()
+        .args(["run", "--plant", "external", "--no-baseline"])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = crate::common::stderr_lines(&mut child);
+    let mut live = Live { child, lines, seen: Vec::new() };
+    for node in ["observer", "controller"] {
+        live.wait_for(&format!("{node} node open, waiting for its peers"));
+    }
+    let observer = live.node_pid("observer");
+    let killed =
+        Command::new("kill").args(["-KILL", &live.node_pid("controller").to_string()]).status().unwrap();
+    assert!(killed.success());
+    let (status, _, stderr) = live.finish();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    let said =
+        node_error(&stderr, "observer").unwrap_or_else(|| panic!("the observer said nothing: {stderr}"));
+    assert!(said.contains("told to stop while connecting: another node of the run has ended"), "{said}");
+    assert!(!pid_alive(observer), "the observer outlived the run");
+    assert!(!stderr.contains("could not reach") && !stderr.contains("killed by the launcher"), "{stderr}");
 }
 
 #[test]
@@ -319,6 +391,10 @@ fn the_headline_names_the_node_that_failed_first_not_the_peer_that_noticed() {
             "diverges",
             &[
                 "--no-baseline",
+                "--peer-timeout-ms",
+                "600000",
+                "--timeout-s",
+                "30",
                 "--scenario",
                 "paper",
                 "--set",
@@ -333,6 +409,11 @@ fn the_headline_names_the_node_that_failed_first_not_the_peer_that_noticed() {
             log.contains("error: controller-node failed: it exited with code 1: diverged at step 8: u = "),
             "{log}"
         );
+        // Its peers did not wait out their 600 s peer timeout, nor the run its 30 s: the
+        // observer, which diverges on nothing of its own, ended on a peer's last word.
+        assert!(!log.contains("timed out after"), "{log}");
+        let said = node_error(&log, "observer").unwrap_or_else(|| panic!("the observer said nothing: {log}"));
+        assert!(said.contains("ended: it failed: "), "{said}");
     }
 }
 

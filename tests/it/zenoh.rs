@@ -127,11 +127,11 @@ const ACROSS: &[&str] = &[
 
 /// Starts a real-time run across namespaces, does `fault` to it, and checks that it ends with
 /// `expect` in its log and leaves nothing.
-fn fault_test(test: &str, fault: impl FnOnce(&Live), expect: &[&str]) {
+fn fault_test(test: &str, more: &[&str], fault: impl FnOnce(&Live), expect: &[&str]) {
     if !namespaces_or_skip(test) {
         return;
     }
-    let live = Live::run(ACROSS);
+    let live = Live::run(&[ACROSS, more].concat());
     let launcher = live.child.id();
     let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
     assert_eq!(namespaces_of(launcher).len(), 4, "three hosts and the switch");
@@ -158,25 +158,54 @@ fn fault_test(test: &str, fault: impl FnOnce(&Live), expect: &[&str]) {
 fn a_node_killed_across_namespaces_is_named_by_its_peers_and_the_launcher() {
     fault_test(
         "a_node_killed_across_namespaces",
+        NEVER,
         |live| {
             let pid = live.node_pid("controller");
             nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL)
                 .unwrap();
         },
-        // The plant hears only the controller; the observer names whichever of its two peers'
-        // deadlines passes first (the plant, failing too, falls silent at the same time).
+        // Its peers see its session end (its TCP connections close with its process), not a
+        // deadline pass: they wait 600 s for a frame.
         &[
             "controller-node failed: it was killed by signal 9",
-            "plant-node: controller-node is not answering",
-            "within 1.0s",
+            "plant-node: controller-node ended: its session ended without a last word",
+            "observer-node: controller-node ended: its session ended without a last word",
         ],
     );
+}
+
+/// A peer timeout no run here waits out: only a peer's end seen at once ends a node.
+const NEVER: &[&str] = &["--peer-timeout-ms", "600000"];
+
+#[test]
+fn a_killed_node_s_peers_over_zenoh_end_at_once_naming_it() {
+    let live = Live::run(&[&["--transport", "zenoh", "--set", "steps=100000000"], NEVER].concat());
+    let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(live.node_pid("observer")),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .unwrap();
+    let (status, stdout, stderr) = live.finish();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("error: observer-node failed: it was killed by signal 9"), "{stderr}");
+    for peer in ["plant", "controller"] {
+        let said = stderr.lines().find(|l| l.starts_with(&format!("[{peer}] ")) && l.contains("ERROR"));
+        let said = said.unwrap_or_else(|| panic!("{peer} said nothing: {stderr}"));
+        assert!(said.contains("observer-node ended: its session ended without a last word"), "{said}");
+    }
+    for pid in pids {
+        assert!(!pid_alive(pid), "node process {pid} outlived the run");
+    }
+    let id = stdout.lines().find_map(|l| l.strip_prefix("run ")).and_then(|l| l.split(':').next()).unwrap();
+    assert_no_shared_memory(id);
 }
 
 #[test]
 fn a_cut_link_is_named_by_the_peers_of_the_host_cut_off() {
     fault_test(
         "a_cut_link",
+        &[],
         |live| {
             let ns = namespaces_of(live.child.id()).into_iter().find(|n| n.ends_with("-observer")).unwrap();
             let down =

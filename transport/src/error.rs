@@ -86,6 +86,10 @@ pub enum Error {
     /// (`refused`), or the check got no answer in time.
     #[error("{reason}")]
     Clock { reason: String, refused: bool },
+    /// A peer of the run ended while this node still ran: it said it failed (its
+    /// [`proto::message::Bye`]), or its process ended without a word (killed, crashed).
+    #[error("{peer} ended: {how}")]
+    PeerEnded { peer: proto::NodeId, how: String },
     /// A stop signal arrived while waiting.
     #[error("stopped by a signal")]
     Stopped,

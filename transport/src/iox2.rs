@@ -55,6 +55,8 @@ use proto::Clock;
 use proto::{Channel, NodeId};
 
 use iceoryx2::config::Config;
+use iceoryx2::identifiers::UniqueNodeId;
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -94,6 +96,9 @@ const SERVICE_NAMESPACE: &str = "etcnet";
 /// How often a connecting port looks at its service's peer counts again: iceoryx2 0.10 has no
 /// notification for a port that connects, so start-up waits on a WaitSet interval.
 const CONNECT_INTERVAL: Duration = Duration::from_millis(1);
+/// How often a node's [`Iox2`] looks whether a peer's process has died (iceoryx2 0.10 tells of
+/// a dead node only when asked: its node list): a wait lasts at most this long before it looks.
+pub const LIVENESS_EVERY: Duration = Duration::from_millis(50);
 
 fn service_name(name: &str) -> Result<ServiceName, Error> {
     ServiceName::new(name).map_err(|e| Error::BadName {
@@ -864,6 +869,11 @@ pub struct Iox2 {
     spin: Spin,
     /// Where the next [`crate::Transport::try_recv`] starts looking (round robin).
     next: usize,
+    /// The peers' iceoryx2 nodes and processes, once connected: a process that dies leaves its
+    /// node dead.
+    peers: Vec<(NodeId, UniqueNodeId, i32)>,
+    /// When [`Iox2::peers`] were last looked at.
+    looked: Instant,
     /// Last, so that it is dropped last: once the node is gone, peers may take the run as
     /// ended and remove its files, which the ports above must not find gone.
     ports: Ports,
@@ -885,9 +895,67 @@ impl Iox2 {
             .map(|c| Ok((c, ports.subscriber(c.service(), proto::codec::MAX_FRAME, wait)?)))
             .collect::<Result<_, Error>>()?;
         let wake_fds = subscribers.iter().map(|(_, s)| s.wake_fd()).collect();
-        Ok(Self { publishers, subscribers, wake_fds, wait, spin: Spin::default(), next: 0, ports })
+        let (peers, looked) = (Vec::new(), Instant::now());
+        Ok(Self {
+            publishers,
+            subscribers,
+            wake_fds,
+            wait,
+            spin: Spin::default(),
+            next: 0,
+            peers,
+            looked,
+            ports,
+        })
     }
 
+    /// The nodes of the run's other two processes that are alive now, by their names, and their
+    /// process ids.
+    fn alive_peers(&self) -> Vec<(NodeId, UniqueNodeId, i32)> {
+        let mut alive = Vec::new();
+        let me = self.ports.node.name().as_str().to_owned();
+        let _ = Node::<ipc::Service>::list(self.ports.node.config(), |state| {
+            if let NodeState::Alive(view) = &state {
+                if let Some(details) = view.details() {
+                    let name = details.name().as_str();
+                    let peer = NodeId::ALL.into_iter().find(|p| p.process() == name && name != me);
+                    if let Some(peer) = peer {
+                        alive.push((peer, *view.id(), details.process_id().value()));
+                    }
+                }
+            }
+            CallbackProgression::Continue
+        });
+        alive
+    }
+
+    /// A peer whose process has died (its node is dead: killed, or crashed), looked at once
+    /// every [`LIVENESS_EVERY`]: whether its process is there (cheap: `/proc`), and once it is
+    /// not, whether it left its node dead (iceoryx2's node list, which reads every node's
+    /// details: too dear to read often). A peer that ended cleanly has removed its node: its
+    /// last word, if it failed, came as its bye.
+    fn look_at_peers(&mut self) -> Result<(), Error> {
+        if self.peers.is_empty() || self.looked.elapsed() < LIVENESS_EVERY {
+            return Ok(());
+        }
+        self.looked = Instant::now();
+        let Some(at) = self.peers.iter().position(|&(_, _, pid)| !process_runs(pid)) else { return Ok(()) };
+        let (peer, id, _) = self.peers.swap_remove(at);
+        let dead = matches!(
+            Node::<ipc::Service>::state_of(self.ports.node.config(), id),
+            Ok(Some(NodeState::Dead(_)))
+        );
+        if dead {
+            return Err(Error::PeerEnded {
+                peer,
+                how: "its process ended without a last word (killed, or crashed)".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Iox2 {
     /// Sleeps until a frame comes, at most `timeout`, or a signal. The wake-ups are consumed
     /// first, then the queues looked at: a frame that lands after the look brings a fresh
     /// wake-up, so the sleep cannot miss it. Only a sleep consumes them: while one is pending, a
@@ -905,6 +973,14 @@ impl Iox2 {
     }
 }
 
+/// Whether process `pid` runs: it exists and has not ended (a zombie, not yet reaped, has).
+fn process_runs(pid: i32) -> bool {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // `pid (comm) state ...`: the state follows the last parenthesis (comm may hold any).
+    stat.rsplit_once(')')
+        .is_some_and(|(_, rest)| !matches!(rest.trim_start().chars().next(), None | Some('Z' | 'X')))
+}
+
 impl crate::Transport for Iox2 {
     fn connect(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let until = Instant::now() + timeout;
@@ -914,6 +990,8 @@ impl crate::Transport for Iox2 {
         for (_, s) in &mut self.subscribers {
             s.connect(until.saturating_duration_since(Instant::now()), stop)?;
         }
+        self.peers = self.alive_peers();
+        self.looked = Instant::now();
         Ok(())
     }
 
@@ -936,6 +1014,11 @@ impl crate::Transport for Iox2 {
             let (channel, s) = &mut self.subscribers[at];
             if s.recv_into(buf)? {
                 self.next = (at + 1) % n;
+                if proto::codec::is_bye(buf) {
+                    // One publisher a channel: it is the bye of the channel's publisher.
+                    crate::peer_bye(buf, channel.publisher())?;
+                    return self.try_recv(buf);
+                }
                 return Ok(Some(*channel));
             }
         }
@@ -943,6 +1026,8 @@ impl crate::Transport for Iox2 {
     }
 
     fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
+        self.look_at_peers()?;
+        let timeout = timeout.min(LIVENESS_EVERY);
         match self.wait {
             Wait::Blocking => self.sleep(timeout),
             Wait::Adaptive => {
@@ -981,6 +1066,16 @@ impl crate::Transport for Iox2 {
         let until = Instant::now() + timeout;
         for (_, p) in &self.publishers {
             p.linger(until.saturating_duration_since(Instant::now()));
+        }
+    }
+
+    /// On every channel the node publishes: together they reach every peer (in lock-step the
+    /// plant's reaches the observer only, whose own failure then tells the controller).
+    fn bye(&mut self, frame: &[u8]) {
+        for (channel, p) in &mut self.publishers {
+            if let Err(e) = p.send(frame) {
+                tracing::debug!(%channel, "the last frame: {e}");
+            }
         }
     }
 }

@@ -52,6 +52,11 @@ macro_rules! forward {
             self.$inner.linger(timeout)
         }
     };
+    (@ $inner:ident bye) => {
+        fn bye(&mut self, frame: &[u8]) {
+            self.$inner.bye(frame)
+        }
+    };
     (@ $inner:ident count_into) => {
         fn count_into(&self, report: &mut proto::report::NodeReport) {
             self.$inner.count_into(report)
@@ -75,7 +80,7 @@ pub mod zenoh;
 
 use std::time::Duration;
 
-use proto::Channel;
+use proto::{Channel, NodeId};
 
 pub use error::Error;
 #[cfg(feature = "iceoryx2")]
@@ -102,9 +107,37 @@ pub trait Transport {
     /// Waits, at most `timeout`, until the subscribers of what this node sent have left, so
     /// that frames not yet taken are not lost with the sender.
     fn linger(&mut self, timeout: Duration);
+    /// Sends the node's last frame, its [`proto::message::Bye`], to every peer, past any link
+    /// model or medium (it is the shells' word, no frame of the loop), as well as it can: a
+    /// node that is ending has no one to tell of a failure. Where a backend takes one from a
+    /// peer, [`Transport::try_recv`] gives [`Error::PeerEnded`] for a failed one, and a peer
+    /// whose process ends without one (killed) ends this node too.
+    fn bye(&mut self, frame: &[u8]);
     /// Adds what a decorator counted itself (the link model's dropped and delayed frames) to the
     /// node's report. Nothing for a backend: the shell counts what it sends and receives.
     fn count_into(&self, _report: &mut proto::report::NodeReport) {}
+}
+
+/// What a backend makes of a [`proto::message::Bye`] it took from `from` (the publisher of the
+/// channel or key it came on): `Ok(true)` for one that ended normally (its peers go on to their
+/// own end), [`Error::PeerEnded`] naming a failed one and its reason; a frame that does not
+/// decode, or names another node, is no one's word (`Ok(false)`, with a warning).
+pub fn peer_bye(frame: &[u8], from: NodeId) -> Result<bool, Error> {
+    let bye: proto::message::Bye = match proto::codec::decode(frame, 0) {
+        Ok(bye) => bye,
+        Err(e) => {
+            tracing::warn!("a last frame from {from} that does not decode, ignored: {e}");
+            return Ok(false);
+        }
+    };
+    if bye.node != from {
+        tracing::warn!("a last frame of {} on a channel of {from}, ignored", bye.node);
+        return Ok(false);
+    }
+    match bye.failed {
+        None => Ok(true),
+        Some(how) => Err(Error::PeerEnded { peer: from, how: format!("it failed: {how}") }),
+    }
 }
 
 /// A boxed transport is a transport: a node process picks its backend at run time.
@@ -126,6 +159,9 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     }
     fn linger(&mut self, timeout: Duration) {
         (**self).linger(timeout)
+    }
+    fn bye(&mut self, frame: &[u8]) {
+        (**self).bye(frame)
     }
     fn count_into(&self, report: &mut proto::report::NodeReport) {
         (**self).count_into(report)

@@ -127,6 +127,9 @@ impl Transport for Memory {
     }
 
     fn linger(&mut self, _timeout: Duration) {}
+
+    /// Nothing: in process every node ends with the run, and none outlives a failed one.
+    fn bye(&mut self, _frame: &[u8]) {}
 }
 
 #[cfg(test)]

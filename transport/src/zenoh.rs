@@ -7,7 +7,10 @@
 //!   status says whether *that* subscriber is routed: a frame sent to two subscribers is two
 //!   puts, which on the wire it is anyway (one TCP connection per peer).
 //! * Each node declares a liveliness token `etcnet/<run id>/node/<name>` once its subscribers
-//!   are declared, and watches its peers' tokens.
+//!   are declared, and watches its peers' tokens. Its last frame, its bye
+//!   ([`proto::message::Bye`]), goes to every peer on `etcnet/<run id>/bye/<name>`: once
+//!   connected, a peer that says it failed, or whose token goes without a bye (its process
+//!   killed: the session's TCP connection closes), ends this node at once, naming it.
 //! * Everything that arrives — frames, a peer's token coming or going, a publisher's matching
 //!   status changing, a [`Waker`]'s wake-up — goes through the callbacks into ONE channel, so
 //!   [`crate::Transport::wait`] is a single blocking receive and
@@ -153,6 +156,8 @@ fn call(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> Error {
 #[derive(Debug)]
 enum Incoming {
     Frame(Channel, Vec<u8>),
+    /// A peer's last frame.
+    Bye(NodeId, Vec<u8>),
     /// A peer's liveliness token appeared (true) or went (false).
     Node(NodeId, bool),
     /// The publisher at this index got (true) or lost (false) its subscriber.
@@ -194,6 +199,14 @@ pub struct Zenoh {
     queued: VecDeque<(Channel, Vec<u8>)>,
     connect: Vec<EndPoint>,
     peer_timeout: Duration,
+    /// From connected to [`crate::Transport::close_inputs`]: a peer's end is this node's.
+    running: bool,
+    /// The peers that said they ended normally.
+    said_bye: BTreeSet<NodeId>,
+    /// A peer's end, for the next [`crate::Transport::try_recv`].
+    ended: Option<Error>,
+    bye: Publisher<'static>,
+    _byes: Subscriber<()>,
     _token: LivelinessToken,
     _nodes: Subscriber<()>,
     /// Closed by `Drop` (which undeclares everything above), within the peer timeout.
@@ -373,6 +386,24 @@ impl Zenoh {
                     .map_err(call(format!("declaring the subscriber {k}")))
             })
             .collect::<Result<Vec<_>, Error>>()?;
+        let bye = session
+            .declare_publisher(key(&run_id, &format!("bye/{}", node.name())))
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .wait()
+            .map_err(call("declaring the publisher of the last frame"))?;
+        let byes_key = key(&run_id, "bye/*");
+        let bye_tx = tx.clone();
+        let byes = session
+            .declare_subscriber(byes_key.clone())
+            .callback(move |s| {
+                let name = s.key_expr().as_str().rsplit('/').next().unwrap_or_default();
+                if let Some(peer) = name.parse::<NodeId>().ok().filter(|&p| p != node) {
+                    let _ = bye_tx.send(Incoming::Bye(peer, s.payload().to_bytes().into_owned()));
+                }
+            })
+            .wait()
+            .map_err(call(format!("declaring the subscriber {byes_key}")))?;
         let nodes_key = key(&run_id, "node/*");
         let node_tx = tx.clone();
         let nodes = session
@@ -410,6 +441,11 @@ impl Zenoh {
             queued: VecDeque::new(),
             connect,
             peer_timeout,
+            running: false,
+            said_bye: BTreeSet::new(),
+            ended: None,
+            bye,
+            _byes: byes,
             _token: token,
             _nodes: nodes,
             session,
@@ -425,15 +461,35 @@ impl Zenoh {
     fn take(&mut self, incoming: Incoming) {
         match incoming {
             Incoming::Frame(channel, frame) => self.queued.push_back((channel, frame)),
+            Incoming::Bye(peer, frame) => match crate::peer_bye(&frame, peer) {
+                Ok(true) => drop(self.said_bye.insert(peer)),
+                Ok(false) => {}
+                Err(e) => self.end(e),
+            },
             Incoming::Node(peer, there) => {
                 if there {
                     self.present.insert(peer);
                 } else {
                     self.present.remove(&peer);
+                    if self.peers.contains(&peer) && !self.said_bye.contains(&peer) {
+                        self.end(Error::PeerEnded {
+                            peer,
+                            how:
+                                "its session ended without a last word (killed, crashed, or its host cut off)"
+                                    .into(),
+                        });
+                    }
                 }
             }
             Incoming::Matching(i, matched) => self.outs[i].matched = matched,
             Incoming::Wake => {}
+        }
+    }
+
+    /// A peer's end, while this node runs: the first is kept for [`crate::Transport::try_recv`].
+    fn end(&mut self, e: Error) {
+        if self.running && self.ended.is_none() {
+            self.ended = Some(e);
         }
     }
 
@@ -535,6 +591,7 @@ impl crate::Transport for Zenoh {
         let deadline = Instant::now() + timeout;
         loop {
             if self.missing().is_empty() {
+                self.running = true;
                 return Ok(());
             }
             if stop() {
@@ -572,21 +629,31 @@ impl crate::Transport for Zenoh {
             }
             match self.rx.try_recv() {
                 Ok(incoming) => self.take(incoming),
-                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return Ok(None),
+                // What came before a peer's end is taken first.
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => {
+                    return self.ended.take().map_or(Ok(None), Err);
+                }
             }
         }
     }
 
     fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
-        if self.queued.is_empty() {
+        if self.queued.is_empty() && self.ended.is_none() {
             self.next(timeout);
         }
         Ok(())
     }
 
     fn close_inputs(&mut self) {
+        self.running = false;
         self.subscribers.clear();
         self.queued.clear();
+    }
+
+    fn bye(&mut self, frame: &[u8]) {
+        if let Err(e) = self.bye.put(frame).wait() {
+            tracing::debug!("the last frame: {e}");
+        }
     }
 
     fn linger(&mut self, timeout: Duration) {
