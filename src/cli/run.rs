@@ -74,9 +74,9 @@ pub struct RunArgs {
     live: crate::cli::view::LiveFlags,
     /// Run this many loops, three processes each, whose event links share the scenario's
     /// [medium] (frames per step in lock-step, per second in real time; iceoryx2, or zenoh in
-    /// lock-step, with --hosts netns the loops share the three hosts; the arbiter runs in this
-    /// process; docs/FLEET.md): prints each loop and what `etcnet fleet` prints; --trace FILE
-    /// writes FILE-l<i> per loop.
+    /// lock-step, with --hosts netns the loops share --host-count hosts; the arbiter runs in
+    /// this process; docs/FLEET.md): prints each loop and what `etcnet fleet` prints; --trace
+    /// FILE and --record FILE write FILE-l<i> per loop.
     #[arg(long, value_name = "M")]
     loops: Option<usize>,
     /// With --loops: spread a scenario key over the loops, as `etcnet fleet --vary` does.

@@ -3,8 +3,10 @@
 //! is `etcnet fleet`'s bit for bit, under both protocols and both overflows, on a medium that
 //! drops or delays; a node killed in one loop ends the whole fleet naming loop and node, and
 //! leaves nothing behind (processes, shared memory, namespaces); bad combinations exit 2 naming
-//! the flag or key. In real time the medium is a bus of so many frames a second. Namespaces need
-//! root; elsewhere those tests say why and pass without running.
+//! the flag or key. In real time the medium is a bus of so many frames a second, and the loops'
+//! clocks are checked. Across namespaces the loops spread over `--host-count` hosts, and a kill
+//! or a cut host link names the loop, its nodes and their hosts; `--record` and `--tls` work per
+//! loop. Namespaces need root; elsewhere those tests say why and pass without running.
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};

@@ -114,3 +114,23 @@ fn a_fleet_started_by_hand_on_three_hosts_is_the_in_process_fleet_loop_by_loop()
     drop(hosts);
     assert_eq!(netns::leftovers(&id), Vec::<String>::new());
 }
+
+#[test]
+fn the_arbiter_refuses_bad_input_naming_the_flag() {
+    for (args, named) in [
+        (&["--fleet-id", "lab", "--loops", "0"][..], "--loops"),
+        (&["--fleet-id", "lab", "--loops", "65"][..], "--loops"),
+        (&["--fleet-id", "a/b", "--loops", "2"][..], "--fleet-id"),
+        (&["--fleet-id", "lab", "--loops", "2", "--set", "medium.capacity=0"][..], "medium.capacity"),
+    ] {
+        let out = crate::common::etcnet()
+            .arg("arbiter")
+            .args(args)
+            .args(["--listen", "tcp/127.0.0.1:7500"])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(named), "{args:?}: expected `{named}` in {stderr}");
+    }
+}
