@@ -685,3 +685,21 @@ fn with_record_each_loop_has_a_recording_every_node_of_which_replays_identical()
     }
     assert_nothing_left(&fleet, 2);
 }
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn on_one_host_every_loop_is_the_in_process_fleet_and_its_links_stay_off_the_wire() {
+    if !namespaces_or_skip("on_one_host_every_loop_is_the_in_process_fleet") {
+        return;
+    }
+    // Every node on h0, each on a port of its own: the links ride on the host's loopback.
+    let medium = ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=drop"];
+    let args = ["--transport", "zenoh", "--hosts", "netns", "--host-count", "1"];
+    let json = assert_equals_the_in_process_fleet("one-host", 2, "paper_kmax", &medium, &[VARY], &args);
+    let hosts = json["hosts"].as_array().unwrap_or_else(|| panic!("no hosts in {json}"));
+    assert_eq!(hosts.len(), 1, "{json}");
+    assert_eq!(hosts[0]["holds"].as_array().unwrap().len(), 6, "{json}");
+    // In lock-step a link crossing hosts sends a packet every step (600 loop-steps here).
+    let packets = hosts[0]["tx_packets"].as_u64().unwrap();
+    assert!(packets < 60, "h0's eth0 sent {packets} packets: the loops' links crossed it");
+}
