@@ -3,8 +3,10 @@
 //! is `etcnet fleet`'s bit for bit, under both protocols and both overflows, on a medium that
 //! drops or delays; a node killed in one loop ends the whole fleet naming loop and node, and
 //! leaves nothing behind (processes, shared memory, namespaces); bad combinations exit 2 naming
-//! the flag or key. In real time the medium is a bus of so many frames a second. Namespaces need
-//! root; elsewhere those tests say why and pass without running.
+//! the flag or key. In real time the medium is a bus of so many frames a second, and the loops'
+//! clocks are checked. Across namespaces the loops spread over `--host-count` hosts, and a kill
+//! or a cut host link names the loop, its nodes and their hosts; `--record` and `--tls` work per
+//! loop. Namespaces need root; elsewhere those tests say why and pass without running.
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -682,4 +684,22 @@ fn with_record_each_loop_has_a_recording_every_node_of_which_replays_identical()
         }
     }
     assert_nothing_left(&fleet, 2);
+}
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn on_one_host_every_loop_is_the_in_process_fleet_and_its_links_stay_off_the_wire() {
+    if !namespaces_or_skip("on_one_host_every_loop_is_the_in_process_fleet") {
+        return;
+    }
+    // Every node on h0, each on a port of its own: the links ride on the host's loopback.
+    let medium = ["medium.capacity=1", "medium.protocol=priority", "medium.overflow=drop"];
+    let args = ["--transport", "zenoh", "--hosts", "netns", "--host-count", "1"];
+    let json = assert_equals_the_in_process_fleet("one-host", 2, "paper_kmax", &medium, &[VARY], &args);
+    let hosts = json["hosts"].as_array().unwrap_or_else(|| panic!("no hosts in {json}"));
+    assert_eq!(hosts.len(), 1, "{json}");
+    assert_eq!(hosts[0]["holds"].as_array().unwrap().len(), 6, "{json}");
+    // In lock-step a link crossing hosts sends a packet every step (600 loop-steps here).
+    let packets = hosts[0]["tx_packets"].as_u64().unwrap();
+    assert!(packets < 60, "h0's eth0 sent {packets} packets: the loops' links crossed it");
 }
