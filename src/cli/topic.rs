@@ -162,7 +162,7 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
         }
         Topic::Bw(_) => {
             let (mut frames, mut bytes, mut since) = (0, 0, Instant::now());
-            let taken = follow(&mut monitor, &stop, |frame, t| {
+            follow(&mut monitor, &stop, |frame, t| {
                 frames += 1;
                 bytes += frame.len() as u64;
                 let mut printed = Ok(());
@@ -171,12 +171,7 @@ pub fn main(cmd: TopicCmd) -> Result<(), Failure> {
                     (frames, bytes, since) = (0, 0, t);
                 }
                 printed.is_ok()
-            });
-            // The last window, cut short by the end.
-            if taken.is_ok() && frames > 0 {
-                let _ = writeln!(out, "{channel}: {}", Bandwidth { frames, bytes, window: since.elapsed() });
-            }
-            taken
+            })
         }
     };
     let taken = taken.map_err(Failure::failed)?;

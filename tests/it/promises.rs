@@ -286,7 +286,7 @@ fn report_on_a_failed_run_exits_1_naming_the_failure() {
         .zip(&mut nodes)
         .map(|(node, child)| ended(child, node).code())
         .collect();
-    assert!(codes.iter().any(|c| *c == Some(1)), "a node fails: {codes:?}");
+    assert!(codes.contains(&Some(1)), "a node fails: {codes:?}");
     let summary = tmp("failed.json");
     let out = etcnet().arg("report").arg(&dir).arg("--summary").arg(&summary).output().unwrap();
     let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
@@ -322,6 +322,22 @@ fn pending(pid: u32) -> Option<u64> {
         status.lines().find_map(|l| l.strip_prefix(key)).and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
     };
     Some(mask("SigPnd:")? | mask("ShdPnd:")?)
+}
+
+/// Process `pid`'s state (`/proc/PID/stat`: `R`, `S`, `T` for stopped, ...), `gone` once reaped.
+fn state(pid: i32) -> String {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    stat.rsplit(')').next().and_then(|r| r.split_whitespace().next()).unwrap_or("gone").to_string()
+}
+
+/// Stops `pid` with SIGSTOP and waits (bounded) until it is stopped.
+fn sigstop(pid: i32) {
+    kill(Pid::from_raw(pid), Signal::SIGSTOP).unwrap();
+    let until = Instant::now() + Duration::from_secs(60);
+    while state(pid) != "T" {
+        assert!(Instant::now() < until, "{pid} never stopped: {}", state(pid));
+        std::thread::sleep(Duration::from_millis(1));
+    }
 }
 
 /// A long lock-step run over iceoryx2: frames come without a pause for minutes.
@@ -402,8 +418,9 @@ fn drain(from: &mut std::process::ChildStdout, into: &mut Vec<u8>) {
     use std::io::Read;
     use std::os::fd::AsRawFd;
     let fd = from.as_raw_fd();
-    // SAFETY: fcntl on a pipe this test owns.
+    // SAFETY: fcntl of the flags of a pipe this test owns (so too below).
     let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
+    // SAFETY: as above.
     unsafe { libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) };
     let mut buf = [0u8; 65536];
     loop {
@@ -414,6 +431,7 @@ fn drain(from: &mut std::process::ChildStdout, into: &mut Vec<u8>) {
             Err(e) => panic!("{e}"),
         }
     }
+    // SAFETY: as above.
     unsafe { libc::fcntl(fd, libc::F_SETFL, flags) };
 }
 
@@ -445,21 +463,7 @@ fn topic_echo_stops_at_its_next_frame_with_frames_queued() {
         before.extend_from_slice(&buf[..n]);
     }
     let pid = Pid::from_raw(echo.id() as i32);
-    kill(pid, Signal::SIGSTOP).unwrap();
-    let until = Instant::now() + Duration::from_secs(60);
-    while std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .unwrap()
-        .rsplit(')')
-        .next()
-        .unwrap()
-        .trim_start()
-        .chars()
-        .next()
-        != Some('T')
-    {
-        assert!(Instant::now() < until, "the echo never stopped");
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    sigstop(echo.id() as i32);
     drain(&mut stdout, &mut before);
     let before = String::from_utf8(before).unwrap();
     let lines: Vec<&str> = before.lines().collect();
@@ -576,21 +580,12 @@ fn a_second_signal_ends_a_run_at_once() {
         }
     }
     let _held = Held(observer);
-    kill(Pid::from_raw(observer), Signal::SIGSTOP).unwrap();
-    let state = || {
-        let stat = std::fs::read_to_string(format!("/proc/{observer}/stat")).unwrap_or_default();
-        stat.rsplit(')').next().and_then(|r| r.split_whitespace().next()).unwrap_or("gone").to_string()
-    };
-    let until = Instant::now() + Duration::from_secs(60);
-    while state() != "T" {
-        assert!(Instant::now() < until, "the observer never stopped: {}", state());
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    sigstop(observer);
     kill(launcher, Signal::SIGINT).unwrap();
     live.wait_for(&format!(
         "run {id} interrupted (SIGINT): stopping its nodes (a second signal kills them at once)"
     ));
-    assert_eq!(state(), "T", "the observer is still stopped");
+    assert_eq!(state(observer), "T", "the observer is still stopped");
     kill(launcher, Signal::SIGINT).unwrap();
     let (status, _, stderr) = live.finish();
     assert_eq!(status.code(), Some(1), "{stderr}");
