@@ -447,7 +447,7 @@ async fn launch_nodes(
                 Some(end) => {
                     let failed = !end.1.is_some_and(|s| s.success());
                     pids[end.0] = None;
-                    if failed && fleet.is_some() && escalate.is_none() && diverged_at(&dir, NodeId::ALL[end.0]).is_some() {
+                    if failed && fleet.is_some() && !diverged && diverged_at(&dir, NodeId::ALL[end.0]).is_some() {
                         diverged = true;
                         signal_all(&pids, Signal::SIGTERM);
                     }
@@ -457,7 +457,6 @@ async fn launch_nodes(
                     // the first failure only the nodes still connecting, which may wait for a
                     // peer that will never come, are told to stop (SIGUSR1 stops nothing else).
                     if failed && escalate.is_none() {
-                        raise(diverged);
                         signal_all(&pids, Signal::SIGUSR1);
                         escalate = Some(Box::pin(tokio::time::sleep(grace)));
                     }
@@ -515,6 +514,11 @@ async fn launch_nodes(
         }
     }
 
+    // A failed loop stops its fleet unless it diverged, which is known once all its nodes have
+    // ended: the node that diverged may end after the peers its last word ended.
+    if ends.iter().any(|e| !e.1.is_some_and(|s| s.success())) {
+        raise(diverged);
+    }
     if external_plant {
         let deadline =
             tokio::time::Instant::now() + Duration::from_millis(opts.pace.peer_timeout_ms) + EXTERNAL_GRACE;

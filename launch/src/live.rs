@@ -131,7 +131,7 @@ pub fn attach_zenoh(
 /// How often a tap looks whether the run's publisher has left.
 const LOOK: Duration = Duration::from_millis(10);
 
-/// Hands every frame to `each` until the channel's publisher has left (the run has ended: then
+/// Hands every frame of the channel to `each` until the channel's publisher has left (the run has ended: then
 /// what is still queued is taken too), `each` says stop, or `stop` is set (looked at after every
 /// frame too: a busy channel never pauses); the frames taken.
 pub fn follow(
@@ -143,6 +143,11 @@ pub fn follow(
     loop {
         let gone = tap.gone();
         while let Some(frame) = tap.recv_timeout(if gone { Duration::ZERO } else { LOOK })? {
+            // The publisher's last word to its peers (its shell's, over iceoryx2 on every channel
+            // it publishes), no frame of the channel.
+            if proto::codec::is_bye(&frame) {
+                continue;
+            }
             taken += 1;
             if !each(frame, Instant::now()) || stop() {
                 return Ok(taken);

@@ -126,6 +126,11 @@ impl<T: Transport> Endpoint<T> {
                 }
             }
             self.flush(machine)?;
+            // A machine that failed says so before anything else it might take: a peer's last
+            // word, which its own failure may have caused, must not be blamed instead.
+            if matches!(machine.status(), Status::Failed(_)) {
+                break;
+            }
         }
         Ok(any)
     }
