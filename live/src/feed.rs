@@ -8,7 +8,8 @@
 //!   (base64); the times a recording adds (sent, received) are null, as a watcher does not
 //!   know them.
 //! * `/tracking`: per step, `y(k)`, `yd(k)` and the tracking error `z1(k) = y(k) - yd(k)` (24).
-//! * `/metrics`: what the run has done so far ([`Metrics`]).
+//! * `/metrics`: what the run has done so far ([`Metrics`]); in real time also its timing as the
+//!   view sees it ([`LiveTiming`]: deadline misses and the sampling jitter's quantiles).
 //!
 //! A message's time is the run's own clock: `k T` in lock-step (the simulated time, which the
 //! server also broadcasts), the wall clock in real time.
@@ -20,6 +21,7 @@ use proto::{Channel, ChannelKind, Clock, Msg, NodeId, Scenario};
 use record::file::{Delivery, TopicKind, msg_fields, schema};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
+use sim::joined::Timings;
 
 /// The derived topic of `y`, `yd` and `z1` per step.
 pub const TRACKING: &str = "/tracking";
@@ -56,6 +58,10 @@ pub fn topics(clock: Clock) -> Vec<Topic> {
             "trigger_rate": real, "savings": real, "mste": real,
             "links": {"type": "array", "items": {"type": "object"}},
             "viewer_dropped": {"type": "integer", "description": "frames the viewer could not keep up with"},
+            "clients": {"type": "array", "items": {"type": "object"},
+                        "description": "each viewer connected: its address and the messages it lost (it did not read them in time)"},
+            "timing": {"type": ["object", "null"],
+                       "description": "real time, as the view sees it: deadline_misses, jitter_us_p50, jitter_us_p99, jitter_us_max"},
             "final": {"type": "boolean"},
             "summary": {"type": ["object", "null"], "description": "the run's summary (final only)"},
         },
@@ -103,6 +109,27 @@ pub struct LinkSeen {
     next: Option<u64>,
 }
 
+/// A viewer and the messages it lost: its outbox was full (it did not read them in time).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClientSeen {
+    pub addr: String,
+    pub dropped: u64,
+}
+
+/// Real time, as the view sees the frames: the sampling instants are `t0 + k T` (the plant's
+/// start frame).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LiveTiming {
+    /// Steps `k > 0` whose output came before the control of step `k - 1`: the control input was
+    /// not there when the plant sampled (the nodes count theirs, in the summary's `timing`).
+    pub deadline_misses: u64,
+    /// Lateness of each output `y(k)`, `k > 0`, against its instant `t0 + k T`, as it reached the
+    /// view (the plant's sampling lateness and the frame's way to the view), in microseconds.
+    pub jitter_us_p50: f64,
+    pub jitter_us_p99: f64,
+    pub jitter_us_max: f64,
+}
+
 /// The metrics of a run so far: a [`METRICS`] message.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Metrics {
@@ -115,6 +142,9 @@ pub struct Metrics {
     pub mste: Option<f64>,
     pub links: Vec<LinkSeen>,
     pub viewer_dropped: u64,
+    pub clients: Vec<ClientSeen>,
+    /// Real time only.
+    pub timing: Option<LiveTiming>,
     #[serde(rename = "final")]
     pub last: bool,
     pub summary: Option<Value>,
@@ -136,6 +166,14 @@ pub struct Feed {
     diverged: Option<u64>,
     /// Frames the view's queue had no room for.
     pub viewer_dropped: u64,
+    /// The viewers and what each lost.
+    pub clients: Vec<ClientSeen>,
+    /// Real time: the start (`t0`, `T`), the newest control step seen, the misses and the
+    /// outputs' lateness.
+    start: Option<(u64, u64)>,
+    control: Option<u64>,
+    misses: u64,
+    lateness: Timings,
 }
 
 impl Feed {
@@ -161,6 +199,11 @@ impl Feed {
             newest: None,
             diverged: None,
             viewer_dropped: 0,
+            clients: Vec::new(),
+            start: None,
+            control: None,
+            misses: 0,
+            lateness: Timings::default(),
         }
     }
 
@@ -235,6 +278,9 @@ impl Feed {
         for name in &names {
             out.push(Out { topic: self.topic(name), log_time, data: data.clone() });
         }
+        if self.clock == Clock::Realtime {
+            self.time(msg.as_ref(), wall_ns);
+        }
         match msg {
             Some(Msg::Output(o)) => {
                 self.steps += 1;
@@ -256,6 +302,35 @@ impl Feed {
         out
     }
 
+    /// Real time: a frame's part in the timing, seen at `wall_ns`.
+    fn time(&mut self, msg: Option<&Msg>, wall_ns: u64) {
+        match msg {
+            Some(Msg::Start(s)) => self.start = Some((s.t0, s.period)),
+            Some(Msg::Control(c)) => self.control = Some(self.control.map_or(c.k, |n| n.max(c.k))),
+            Some(Msg::Output(o)) if o.k > 0 => {
+                if self.control.is_none_or(|c| c + 1 < o.k) {
+                    self.misses += 1;
+                }
+                if let Some((t0, period)) = self.start {
+                    let due = t0.saturating_add(o.k.saturating_mul(period));
+                    self.lateness.add(wall_ns.saturating_sub(due));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Real time: the timing so far.
+    pub fn timing(&self) -> Option<LiveTiming> {
+        let us = |ns: u64| ns as f64 / 1000.0;
+        (self.clock == Clock::Realtime).then(|| LiveTiming {
+            deadline_misses: self.misses,
+            jitter_us_p50: us(self.lateness.quantile(0.5)),
+            jitter_us_p99: us(self.lateness.quantile(0.99)),
+            jitter_us_max: us(self.lateness.max()),
+        })
+    }
+
     /// The metrics so far; the last one carries the run's summary.
     pub fn metrics(&self, summary: Option<Value>) -> Metrics {
         let rate = (self.steps > 0).then(|| self.events as f64 / self.steps as f64);
@@ -268,6 +343,8 @@ impl Feed {
             mste: (self.steps > 0).then(|| self.sq_sum / self.steps as f64).filter(|m| m.is_finite()),
             links: self.links.clone(),
             viewer_dropped: self.viewer_dropped,
+            clients: self.clients.clone(),
+            timing: self.timing(),
             last: summary.is_some(),
             summary,
         }
@@ -355,5 +432,28 @@ mod tests {
         assert_eq!(f.diverged(), Some(3));
         let output = f.metrics(None).links.into_iter().find(|l| l.channel == Some(Channel::Output)).unwrap();
         assert_eq!((output.frames, output.gaps), (1, 1));
+    }
+
+    #[test]
+    fn real_time_counts_an_output_before_the_last_control_as_a_miss_and_its_lateness() {
+        let mut f = feed(Clock::Realtime);
+        let (t0, p) = (1_000_000_000u64, 10_000_000u64);
+        let output = |k| encode(&proto::Output { k, y: 0.0 });
+        let control = |k| encode(&proto::Control { k, u: 0.0, w_next: 0.0, ack: None });
+        f.frame(Channel::Start, &encode(&proto::Start { t0, period: p }), t0 - 5);
+        f.frame(Channel::Output, &output(0), t0 + 90_000);
+        f.frame(Channel::Control, &control(0), t0 + p / 2);
+        f.frame(Channel::Output, &output(1), t0 + p + 10_000);
+        // No control of step 1 before the output of step 2: a miss.
+        f.frame(Channel::Output, &output(2), t0 + 2 * p + 30_000);
+        f.frame(Channel::Control, &control(1), t0 + 2 * p + 40_000);
+        f.frame(Channel::Control, &control(2), t0 + 2 * p + p / 2);
+        f.frame(Channel::Output, &output(3), t0 + 3 * p + 5_000);
+        let t = f.metrics(None).timing.expect("real time has a timing");
+        assert_eq!(t.deadline_misses, 1);
+        assert_eq!(t.jitter_us_max, 30.0, "the largest exactly; step 0 is no sample of the schedule");
+        assert!((t.jitter_us_p50 - 10.0).abs() < 0.011, "{t:?}");
+        assert!((t.jitter_us_p99 - 30.0).abs() < 0.031, "{t:?}");
+        assert_eq!(feed(Clock::Lockstep).metrics(None).timing, None);
     }
 }

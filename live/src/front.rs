@@ -1,6 +1,7 @@
 //! The view's address: the page (static files built into the binary, and what the view is)
-//! over plain HTTP, and every WebSocket upgrade handed on, byte for byte, to the Foxglove
-//! server on its own loopback port. A request's head is read up to [`MAX_HEAD`] bytes within
+//! over plain HTTP, and every WebSocket upgrade handed on to the Foxglove server on its own
+//! loopback port: the client's bytes as they are, the server's frames through the client's
+//! outbox, which counts what the client loses ([`crate::outbox`]). A request's head is read up to [`MAX_HEAD`] bytes within
 //! [`HEAD_TIMEOUT`]; at most [`MAX_CONNECTIONS`] connections are served at once.
 
 use std::net::SocketAddr;
@@ -10,6 +11,8 @@ use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::Semaphore;
+
+use crate::outbox::{Clients, relay};
 
 /// A request's head (request line and headers) is at most this long.
 pub const MAX_HEAD: usize = 16 * 1024;
@@ -40,15 +43,16 @@ pub struct Page {
     pub recording: Option<Vec<u8>>,
 }
 
-/// Serves `listener` until the runtime stops, handing WebSocket upgrades to `inner`.
-pub async fn serve(listener: TcpListener, inner: SocketAddr, page: Arc<Page>) {
+/// Serves `listener` until the runtime stops, handing WebSocket upgrades to `inner`, each
+/// client's counts in `clients`.
+pub async fn serve(listener: TcpListener, inner: SocketAddr, page: Arc<Page>, clients: Arc<Clients>) {
     let slots = Arc::new(Semaphore::new(MAX_CONNECTIONS));
     loop {
         let Ok(permit) = slots.clone().acquire_owned().await else { return };
-        let Ok((stream, _)) = listener.accept().await else { continue };
-        let page = page.clone();
+        let Ok((stream, peer)) = listener.accept().await else { continue };
+        let (page, clients) = (page.clone(), clients.clone());
         tokio::spawn(async move {
-            if let Err(e) = connection(stream, inner, &page).await {
+            if let Err(e) = connection(stream, inner, &page, (&clients, peer)).await {
                 tracing::debug!("live view connection: {e}");
             }
             drop(permit);
@@ -56,7 +60,12 @@ pub async fn serve(listener: TcpListener, inner: SocketAddr, page: Arc<Page>) {
     }
 }
 
-async fn connection(mut stream: TcpStream, inner: SocketAddr, page: &Page) -> std::io::Result<()> {
+async fn connection(
+    mut stream: TcpStream,
+    inner: SocketAddr,
+    page: &Page,
+    (clients, peer): (&Clients, SocketAddr),
+) -> std::io::Result<()> {
     let head = match tokio::time::timeout(HEAD_TIMEOUT, read_head(&mut stream)).await {
         Ok(head) => head?,
         Err(_) => return respond(&mut stream, "408 Request Timeout", "text/plain", b"request timeout").await,
@@ -80,15 +89,14 @@ async fn connection(mut stream: TcpStream, inner: SocketAddr, page: &Page) -> st
         server.set_nodelay(true)?;
         stream.set_nodelay(true)?;
         server.write_all(head.as_bytes()).await?;
-        if legacy {
-            let Some(answer) = read_head(&mut server).await? else {
-                return Err(std::io::ErrorKind::InvalidData.into());
-            };
-            let answer = String::from_utf8_lossy(&answer).replace(SDK, LEGACY);
-            stream.write_all(answer.as_bytes()).await?;
-        }
-        tokio::io::copy_bidirectional(&mut stream, &mut server).await?;
-        return Ok(());
+        // The server's answer, then its frames from the first on: the outbox splits them.
+        let Some(answer) = read_head(&mut server).await? else {
+            return Err(std::io::ErrorKind::InvalidData.into());
+        };
+        let answer = String::from_utf8_lossy(&answer);
+        let answer = if legacy { answer.replace(SDK, LEGACY) } else { answer.into_owned() };
+        stream.write_all(answer.as_bytes()).await?;
+        return relay(stream, server, clients.join(peer)).await;
     }
     if method != "GET" {
         return respond(&mut stream, "405 Method Not Allowed", "text/plain", b"GET only").await;

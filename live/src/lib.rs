@@ -8,6 +8,7 @@
 pub mod feed;
 pub mod file;
 pub mod front;
+pub mod outbox;
 pub mod server;
 pub mod watcher;
 

@@ -2,8 +2,10 @@
 //!
 //! The `foxglove` crate's server listens on a port of its own on the loopback, which nobody is
 //! told; the view's address is [`crate::front`]'s, which serves the page and hands every
-//! WebSocket upgrade on to it. Every client has an outbox of [`BACKLOG`] messages: a client
-//! that does not keep up loses the oldest (the crate logs it), and nothing ever waits for it.
+//! WebSocket upgrade on to it. Every client has an outbox of [`crate::outbox::OUTBOX`] frames in
+//! the front: a client that does not keep up loses the oldest data messages, counted for it
+//! ([`Live::clients`]), and nothing ever waits for it. The crate's own outbox of [`BACKLOG`]
+//! messages behind it is emptied by the front as fast as the server fills it.
 
 use std::collections::HashSet;
 use std::net::SocketAddr;
@@ -17,8 +19,9 @@ use foxglove::{
 };
 use proto::Clock;
 
-use crate::feed::{Out, Topic};
+use crate::feed::{ClientSeen, Out, Topic};
 use crate::front::{self, Page};
+use crate::outbox::Clients;
 
 /// Messages a client's outbox holds before it loses the oldest.
 pub const BACKLOG: usize = 16_384;
@@ -49,6 +52,7 @@ pub struct Live {
     _context: Arc<Context>,
     channels: Vec<Arc<RawChannel>>,
     subscriptions: Arc<Subscriptions>,
+    clients: Arc<Clients>,
     clock: Clock,
     addr: SocketAddr,
 }
@@ -107,8 +111,10 @@ impl Live {
         let inner = SocketAddr::from(([127, 0, 0, 1], server.port()));
         let _guard = runtime.enter();
         let listener = tokio::net::TcpListener::from_std(listener).context("the listener")?;
-        runtime.spawn(front::serve(listener, inner, Arc::new(page)));
-        Ok(Self { runtime, server: Some(server), _context: context, channels, subscriptions, clock, addr })
+        let clients = Arc::new(Clients::default());
+        runtime.spawn(front::serve(listener, inner, Arc::new(page), clients.clone()));
+        let server = Some(server);
+        Ok(Self { runtime, server, _context: context, channels, subscriptions, clients, clock, addr })
     }
 
     /// Where the view listens.
@@ -119,6 +125,12 @@ impl Live {
     /// Viewers connected now.
     pub fn viewers(&self) -> usize {
         self.server.as_ref().map_or(0, |s| s.client_count())
+    }
+
+    /// Each viewer (those connected, and those gone that lost messages) and the messages it
+    /// lost.
+    pub fn clients(&self) -> Vec<ClientSeen> {
+        self.clients.seen()
     }
 
     /// Waits up to `timeout` for a first viewer to subscribe: to every channel, or to some

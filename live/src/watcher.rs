@@ -1,11 +1,14 @@
-//! [`Watcher`]: a run's channels over iceoryx2, read-only, into a [`Live`] view.
+//! [`Watcher`]: a run's channels over iceoryx2 or Zenoh, read-only, into a [`Live`] view.
 //!
-//! Two threads: the reader attaches a [`Monitor`] to every channel of the run, gives the nodes
-//! their go, and takes the frames off as they come into a queue of [`QUEUE`] frames (a frame
-//! that finds it full is dropped and counted); the publisher turns them into the view's
-//! messages ([`Feed`]), the simulated time and, every [`METRICS_EVERY`], the metrics. The run
-//! never waits for either: a monitor that falls behind loses frames
-//! ([`transport::iox2::MONITOR_DEPTH`]), and so does a viewer ([`crate::server::BACKLOG`]).
+//! Two threads: the reader attaches to every channel of the run — over iceoryx2 a [`Monitor`]
+//! each, over Zenoh a [`transport::zenoh::watch::Watch`] each on one session to the run's
+//! endpoints — gives the nodes their go (iceoryx2, a run the launcher started), and takes the
+//! frames off as they come into a queue of [`QUEUE`] frames (a frame that finds it full is
+//! dropped and counted); the publisher turns them into the view's messages ([`Feed`]), the
+//! simulated time and, every [`METRICS_EVERY`], the metrics. The run never waits for either: a
+//! monitor that falls behind loses frames ([`transport::iox2::MONITOR_DEPTH`]; a Zenoh watch's
+//! queue, [`transport::zenoh::watch::QUEUE`], counted with the rest), and so does a viewer
+//! ([`crate::server::BACKLOG`]).
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
@@ -30,9 +33,56 @@ pub const QUEUE: usize = 65_536;
 pub const METRICS_EVERY: Duration = Duration::from_millis(50);
 
 type Frame = (Channel, Vec<u8>, u64);
-/// The reader's ends of a run: a monitor per channel, and the go it gave (kept until the end:
+/// The reader's ends of a run: a tap per channel, and the go it gave (kept until the end:
 /// a frame lives in its publisher's memory).
-type Attached = (Vec<(Channel, Monitor)>, Option<GoSend>);
+type Attached = (Vec<(Channel, Tap)>, Option<GoSend>);
+
+/// Where a watcher reads the run's channels.
+#[derive(Debug, Clone, Default)]
+pub enum Via {
+    /// The run's iceoryx2 services on this host.
+    #[default]
+    Iceoryx2,
+    /// A Zenoh session of the watcher's own to the run's endpoints.
+    #[cfg(feature = "zenoh")]
+    Zenoh(transport::zenoh::Options),
+}
+
+/// One channel's reading end.
+enum Tap {
+    Iox2(Monitor),
+    #[cfg(feature = "zenoh")]
+    Zenoh(transport::zenoh::watch::Watch),
+}
+
+impl Tap {
+    /// The next frame, if one is there.
+    fn try_recv(&mut self) -> Option<Vec<u8>> {
+        match self {
+            Tap::Iox2(m) => m.try_recv().ok().flatten(),
+            #[cfg(feature = "zenoh")]
+            Tap::Zenoh(w) => w.recv_timeout(Duration::ZERO),
+        }
+    }
+
+    /// Whether the channel's publisher has left.
+    fn gone(&self) -> bool {
+        match self {
+            Tap::Iox2(m) => m.publishers() == 0,
+            #[cfg(feature = "zenoh")]
+            Tap::Zenoh(w) => w.gone(),
+        }
+    }
+
+    /// Frames it lost before the reader took them (counted: a Zenoh watch's full queue).
+    fn lost(&self) -> u64 {
+        match self {
+            Tap::Iox2(_) => 0,
+            #[cfg(feature = "zenoh")]
+            Tap::Zenoh(w) => w.dropped(),
+        }
+    }
+}
 
 /// A run's watcher: attach with [`launch::watch::Watch::attach`] (the launcher does), then
 /// [`Watcher::finish`] with the run's summary.
@@ -43,6 +93,7 @@ pub struct Watcher {
     clock: Clock,
     /// Give the nodes their go once attached (a run the launcher started with `--go`).
     go: bool,
+    via: Via,
     running: Mutex<Option<Running>>,
     /// The view's state once the run has ended.
     ended: Mutex<Option<Feed>>,
@@ -66,7 +117,19 @@ impl Watcher {
     /// `--go`), or of a run that goes on its own (`etcnet view --run-id`).
     pub fn new(live: Arc<Live>, scenario: &Scenario, clock: Clock, go: bool) -> Self {
         let (running, ended) = (Mutex::new(None), Mutex::new(None));
-        Self { live, scenario: scenario.clone(), clock, go, running, ended }
+        Self { live, scenario: scenario.clone(), clock, go, via: Via::Iceoryx2, running, ended }
+    }
+
+    /// A watcher of a run that goes on its own, over Zenoh through the run's endpoints in
+    /// `options` (`etcnet view --run-id --connect`).
+    #[cfg(feature = "zenoh")]
+    pub fn zenoh(
+        live: Arc<Live>,
+        scenario: &Scenario,
+        clock: Clock,
+        options: transport::zenoh::Options,
+    ) -> Self {
+        Self { via: Via::Zenoh(options), ..Self::new(live, scenario, clock, false) }
     }
 
     /// Whether the run has ended: every channel's publisher has left and all was taken.
@@ -78,7 +141,15 @@ impl Watcher {
     /// does not track (`warning`) or failed (`error`, at step `failed_at`).
     pub fn finish(&self, summary: serde_json::Value, warning: Option<&str>, error: Option<(u64, &str)>) {
         let ended = self.ended.lock().ok().and_then(|mut e| e.take());
-        let feed = ended.unwrap_or_else(|| Feed::new(&self.scenario, self.clock));
+        let mut feed = ended.unwrap_or_else(|| Feed::new(&self.scenario, self.clock));
+        feed.clients = self.live.clients();
+        for c in feed.clients.iter().filter(|c| c.dropped > 0) {
+            tracing::warn!(
+                "the viewer at {} did not keep up: it lost {} messages (the run was not held up)",
+                c.addr,
+                c.dropped
+            );
+        }
         let at = feed.sim_time().unwrap_or_else(wall_ns);
         self.live.publish(&feed.metrics_out(Some(summary), at));
         if let Some(w) = warning {
@@ -97,10 +168,10 @@ impl launch::watch::Watch for Watcher {
         let (tx, rx) = sync_channel::<Frame>(QUEUE);
         let (ready_tx, ready) = sync_channel::<Result<()>>(1);
         let reader = {
-            let (run_id, clock, go) = (run_id.to_string(), self.clock, self.go);
+            let (run_id, clock, go, via) = (run_id.to_string(), self.clock, self.go, self.via.clone());
             let (done, dropped) = (done.clone(), dropped.clone());
             std::thread::Builder::new().name("live-reader".into()).spawn(move || {
-                read(&run_id, (clock, go), timeout, &done, &tx, &ready_tx, &dropped);
+                read(&run_id, (clock, go, &via), timeout, &done, &tx, &ready_tx, &dropped);
             })?
         };
         let publisher = {
@@ -135,11 +206,32 @@ impl launch::watch::Watch for Watcher {
     }
 }
 
+/// Attaches to every channel of run `run_id` over Zenoh: one session, every subscriber declared
+/// before it waits for the first publisher.
+#[cfg(feature = "zenoh")]
+fn attach_zenoh(
+    run_id: &str,
+    clock: Clock,
+    options: &transport::zenoh::Options,
+    timeout: Duration,
+    stop: &dyn Fn() -> bool,
+) -> Result<Vec<(Channel, Tap)>> {
+    use transport::zenoh::watch::Watch;
+    let session = Watch::session(options, timeout).context("the view's Zenoh session")?;
+    let watches = crate::feed::watched(clock)
+        .map(|c| Ok((c, Watch::subscribe(&session, run_id, c)?)))
+        .collect::<Result<Vec<_>, transport::Error>>()?;
+    for (channel, w) in &watches {
+        w.wait_seen(timeout, stop).with_context(|| format!("attaching to {channel} of run {run_id}"))?;
+    }
+    Ok(watches.into_iter().map(|(c, w)| (c, Tap::Zenoh(w))).collect())
+}
+
 /// The reader: attaches, gives the go if it is to, and takes frames off until `done` or the
 /// run's publishers have all left, and nothing is left.
 fn read(
     run_id: &str,
-    (clock, give_go): (Clock, bool),
+    (clock, give_go, via): (Clock, bool, &Via),
     timeout: Duration,
     done: &AtomicBool,
     tx: &SyncSender<Frame>,
@@ -148,12 +240,17 @@ fn read(
 ) {
     let stop = || done.load(Ordering::Acquire);
     let attached = || -> Result<Attached> {
+        match via {
+            Via::Iceoryx2 => {}
+            #[cfg(feature = "zenoh")]
+            Via::Zenoh(options) => return Ok((attach_zenoh(run_id, clock, options, timeout, &stop)?, None)),
+        }
         let scope = RunScope::new(run_id)?;
         let mut monitors = Vec::new();
         for channel in crate::feed::watched(clock) {
             let m = Monitor::attach(&scope, channel.service(), timeout, &stop)
                 .with_context(|| format!("attaching to {channel} of run {run_id}"))?;
-            monitors.push((channel, m));
+            monitors.push((channel, Tap::Iox2(m)));
         }
         if !give_go {
             return Ok((monitors, None));
@@ -173,18 +270,24 @@ fn read(
             return;
         }
     };
+    let mut lost = 0;
     loop {
         // Look before taking: what was queued before the run ended is taken below.
-        let ending = stop() || monitors.iter().all(|(_, m)| m.publishers() == 0);
+        let ending = stop() || monitors.iter().all(|(_, m)| m.gone());
         let mut got = false;
-        for (channel, m) in &mut monitors {
-            while let Ok(Some(frame)) = m.try_recv() {
+        // Controls before outputs: a control that came before the next step's output is taken
+        // first (the live deadline misses, `Feed`), and the start before either.
+        for (channel, m) in monitors.iter_mut().rev() {
+            while let Some(frame) = m.try_recv() {
                 got = true;
                 if tx.try_send((*channel, frame, wall_ns())).is_err() {
                     dropped.fetch_add(1, Ordering::Relaxed);
                 }
             }
         }
+        let now_lost: u64 = monitors.iter().map(|(_, m)| m.lost()).sum();
+        dropped.fetch_add(now_lost - lost, Ordering::Relaxed);
+        lost = now_lost;
         if !got {
             if ending {
                 return;
@@ -219,6 +322,7 @@ fn publish(live: &Live, mut feed: Feed, rx: &Receiver<Frame>, dropped: &AtomicU6
         }
         if metrics_at.elapsed() >= METRICS_EVERY {
             feed.viewer_dropped = dropped.load(Ordering::Relaxed);
+            feed.clients = live.clients();
             live.publish(&feed.metrics_out(None, feed.sim_time().unwrap_or_else(wall_ns)));
             metrics_at = Instant::now();
         }

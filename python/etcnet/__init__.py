@@ -12,6 +12,7 @@ from etcnet._plant import serve_plant
 from etcnet._etcnet import (
     Scenario,
     ScenarioError,
+    TRANSPORTS,
     SimResult,
     __version__,
     fleet,
@@ -30,6 +31,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SimResult",
+    "TRANSPORTS",
     "__version__",
     "fleet",
     "read_recording",

@@ -7,6 +7,9 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+#: The transports a served plant can use in this build: ("iceoryx2",), and "zenoh" in a build
+#: with the cargo feature `zenoh` (MATURIN_PEP517_ARGS="--features zenoh" pip install ./python).
+TRANSPORTS: tuple[str, ...]
 
 OverrideValue = Union[bool, int, float, str, None, list, dict]
 ScenarioLike = Union["Scenario", str, "os.PathLike[str]"]

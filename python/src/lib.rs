@@ -28,6 +28,7 @@ pyo3::create_exception!(
 fn _etcnet(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ScenarioError", m.py().get_type::<ScenarioError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("TRANSPORTS", plant::TRANSPORTS)?;
     m.add_class::<scenario::Scenario>()?;
     m.add_class::<simulate::SimResult>()?;
     m.add_function(wrap_pyfunction!(scenario::scenario, m)?)?;

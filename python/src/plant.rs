@@ -120,6 +120,12 @@ impl Dynamics for PyPlant {
     }
 }
 
+/// The transports a served plant can use in this build (`etcnet.TRANSPORTS`).
+#[cfg(feature = "zenoh")]
+pub const TRANSPORTS: (&str, &str) = ("iceoryx2", "zenoh");
+#[cfg(not(feature = "zenoh"))]
+pub const TRANSPORTS: (&str,) = ("iceoryx2",);
+
 /// How often a waiting plant node looks at Python's signals, in ns (100 ms).
 const SIGNALS_NS: Time = 100_000_000;
 

@@ -5,6 +5,7 @@ import os
 import pathlib
 import re
 import signal
+import socket
 import threading
 import time
 import subprocess
@@ -29,12 +30,14 @@ class Peers:
     """The observer and controller nodes of run `run_id`, started by hand (`etcnet node`)."""
 
     def __init__(self, binary, scenario, run_id, out, extra=()):
+        """``extra``: more flags for both nodes, or a dict of them per node."""
         out.mkdir(parents=True, exist_ok=True)
+        flags = extra if isinstance(extra, dict) else {"observer": extra, "controller": extra}
         path = out / "scenario.toml"
         path.write_text(scenario.toml())
         self.procs = {
             node: subprocess.Popen(
-                [str(binary), "node", node, "--scenario", str(path), "--run-id", run_id, "--out", str(out), *extra],
+                [str(binary), "node", node, "--scenario", str(path), "--run-id", run_id, "--out", str(out), *flags[node]],
                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             )
             for node in ["observer", "controller"]
@@ -262,3 +265,68 @@ def test_ctrl_c_stops_a_plant_waiting_for_its_peers(run_id):
         signal.signal(signal.SIGINT, old)
     assert time.perf_counter() - start < 20
     assert leftovers(run_id) == []
+
+
+def free_endpoints(n):
+    """n loopback TCP endpoints on ports the kernel gave (free when this returns)."""
+    socks = [socket.socket() for _ in range(n)]
+    for sock in socks:
+        sock.bind(("127.0.0.1", 0))
+    ports = [sock.getsockname()[1] for sock in socks]
+    for sock in socks:
+        sock.close()
+    return [f"tcp/127.0.0.1:{p}" for p in ports]
+
+
+def zenoh_or_skip():
+    if "zenoh" not in etcnet.TRANSPORTS:
+        message = 'this build of the package has no Zenoh (MATURIN_PEP517_ARGS="--features zenoh" pip install ./python)'
+        if os.environ.get("CI") == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+def test_the_paper_s_plant_over_zenoh_gives_the_iceoryx2_run_bit_for_bit(etcnet_bin, cli, tmp_path, run_id):
+    zenoh_or_skip()
+    s = etcnet.scenario("paper_kmax", {"steps": 400})
+    plant_at, observer_at, controller_at = free_endpoints(3)
+    zenoh = ["--transport", "zenoh"]
+    extra = {
+        "observer": [*zenoh, "--listen", observer_at, "--connect", plant_at, "--connect", controller_at],
+        "controller": [*zenoh, "--listen", controller_at, "--connect", plant_at, "--connect", observer_at],
+    }
+    plant = PaperPlant(s)
+    report, ends, out = served(
+        etcnet_bin, tmp_path, run_id, plant, s,
+        transport="zenoh", listen=plant_at, connect=[observer_at, controller_at], extra=extra,
+    )
+    assert {n: e[0] for n, e in ends.items()} == {"observer": 0, "controller": 0}, ends
+    assert report["steps"] == 400 and report.get("error") is None
+    assert plant.steps == list(range(399))
+    got = summary(cli, out)
+    # The iceoryx2 run is etcnet.sim's to the bit (the test above): so is this one.
+    want = etcnet.sim(s)
+    assert (got["events"], got["mste"].hex()) == (want.events, want.mste.hex())
+    assert [l["sent"] for l in got["links"]] == [l["sent"] for l in want.links]
+    assert leftovers(run_id) == []
+
+
+def test_a_failing_plant_over_zenoh_fails_the_run_naming_the_plant_and_its_peers_exit(etcnet_bin, tmp_path, run_id):
+    zenoh_or_skip()
+    s = etcnet.scenario("paper_kmax", {"steps": 100})
+    plant_at, observer_at, controller_at = free_endpoints(3)
+    zenoh = ["--transport", "zenoh", "--peer-timeout-ms", "1000"]
+    extra = {
+        "observer": [*zenoh, "--listen", observer_at, "--connect", plant_at, "--connect", controller_at],
+        "controller": [*zenoh, "--listen", controller_at, "--connect", plant_at, "--connect", observer_at],
+    }
+    out = tmp_path / "out"
+    peers = Peers(etcnet_bin, s, run_id, out, extra)
+    with pytest.raises(ValueError, match="the rig stalled at 3") as e:
+        etcnet.serve_plant(Raises(3), s, run_id=run_id, out=out, transport="zenoh",
+                           listen=plant_at, connect=[observer_at, controller_at])
+    ends = peers.wait()
+    notes = "\n".join(getattr(e.value, "__notes__", []))
+    assert "the plant node (Raises) stopped" in notes and "at step 3" in notes
+    assert [code for code, _ in ends.values()] == [1, 1], ends
+    assert "plant-node" in ends["observer"][1], ends["observer"][1]

@@ -129,9 +129,19 @@ pub struct ViewArgs {
     #[arg(value_name = "FILE.mcap", conflicts_with = "run_id", required_unless_present = "run_id")]
     file: Option<PathBuf>,
     /// Attach to run ID, started elsewhere (by `etcnet run`, or nodes by hand), read-only
-    /// (iceoryx2), and serve it until it ends.
+    /// (iceoryx2, or Zenoh with --connect), and serve it until it ends.
     #[arg(long, value_name = "ID")]
     run_id: Option<String>,
+    /// With --run-id, over Zenoh (the cargo feature `zenoh`): connect to the run's endpoint, e.g.
+    /// tcp/127.0.0.1:7447 (repeatable: each node's, as `etcnet run --transport zenoh` prints them).
+    #[arg(long, value_name = "ENDPOINT", requires = "run_id", value_parser = launch::node::check_endpoint)]
+    connect: Vec<String>,
+    /// Over Zenoh: Zenoh's own json5 configuration for anything else.
+    #[arg(long, value_name = "FILE.json5", requires = "connect")]
+    zenoh_config: Option<PathBuf>,
+    /// Over Zenoh: the run's clock (which channels it has cannot be seen from outside).
+    #[arg(long, requires = "connect")]
+    clock: Option<Clock>,
     /// Where to serve.
     #[arg(long, value_name = "ADDR", default_value = live::DEFAULT_ADDR, value_parser = parse_addr)]
     addr: SocketAddr,
@@ -187,27 +197,60 @@ fn view_file(args: &ViewArgs, file: &std::path::Path, stop: &dyn Fn() -> bool) -
 
 fn view_run(args: &ViewArgs, run_id: &str, stop: &dyn Fn() -> bool) -> Result<(), Failure> {
     let wait = seconds("wait-s", args.wait_s)?;
+    let zenoh = !args.connect.is_empty();
     let scenario = run_scenario(args, run_id)?;
-    let clock = live::watcher::clock_of(run_id, wait, stop).map_err(Failure::input)?;
+    let clock = match args.clock {
+        Some(c) => c,
+        None if zenoh => {
+            return Err(Failure::input(anyhow!("--connect: give the run's --clock (lockstep or realtime)")));
+        }
+        None => live::watcher::clock_of(run_id, wait, stop).map_err(Failure::input)?,
+    };
     let title =
         format!("run {run_id}, scenario {}, {} (attached)", scenario.name, record::file::clock_name(clock));
     let page = Page { view: live::view_json("live", &title, &scenario, clock), recording: None };
     let live = Arc::new(start("--addr", args.addr, &scenario, clock, page)?);
     say_where(&live, &format!("view of run {run_id}"));
-    let watcher = Watcher::new(live.clone(), &scenario, clock, false);
+    let watcher = watcher(args, live.clone(), &scenario, clock)?;
     watcher.attach(run_id, wait).map_err(Failure::input)?;
+    eprintln!("attached to run {run_id}");
     while !watcher.ended() && !stop() {
         std::thread::sleep(Duration::from_millis(50));
     }
     watcher.detach();
     watcher.finish(serde_json::Value::Null, None, None);
-    let scope = transport::RunScope::new(run_id).map_err(|e| Failure::failed(e.into()))?;
-    if scope.live_nodes() == 0 {
-        let _ = scope.cleanup();
+    if !zenoh {
+        let scope = transport::RunScope::new(run_id).map_err(|e| Failure::failed(e.into()))?;
+        if scope.live_nodes() == 0 {
+            let _ = scope.cleanup();
+        }
     }
     eprintln!("run {run_id} {}", if stop() { "left (stopped)" } else { "has ended" });
     live.linger(Duration::from_secs(2));
     Ok(())
+}
+
+/// The view's watcher: over Zenoh with --connect, else over iceoryx2.
+fn watcher(args: &ViewArgs, live: Arc<Live>, scenario: &Scenario, clock: Clock) -> Result<Watcher, Failure> {
+    if args.connect.is_empty() {
+        return Ok(Watcher::new(live, scenario, clock, false));
+    }
+    #[cfg(feature = "zenoh")]
+    {
+        let flags = launch::node::ZenohArgs {
+            listen: Vec::new(),
+            connect: args.connect.clone(),
+            zenoh_config: args.zenoh_config.clone(),
+            tls: None,
+        };
+        let options = flags.options().map_err(|e| Failure::input(e.into()))?;
+        Ok(Watcher::zenoh(live, scenario, clock, options))
+    }
+    #[cfg(not(feature = "zenoh"))]
+    {
+        let _ = (live, scenario, clock);
+        Err(Failure::input(anyhow!("--connect: {}", launch::NO_ZENOH)))
+    }
 }
 
 /// The scenario of run `run_id`: --scenario if given, else the one `etcnet run` left in the

@@ -556,3 +556,176 @@ fn topic_echo_hz_and_bw_over_zenoh_with_the_run_s_endpoints() {
     assert!(bws.iter().all(|&b| b > 41.0 * 20.0 && b < 41.0 * 150.0), "{bws:?}");
     assert!(String::from_utf8_lossy(&bw.stderr).contains("the run's publisher has left"));
 }
+
+/// The steps `k` of the trace at `path` whose row says an event.
+#[cfg(feature = "zenoh")]
+fn trace_events(path: &std::path::Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (k, event) = (column("k"), column("event"));
+    lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|row| row[event] == "1")
+        .map(|row| row[k].parse().unwrap())
+        .collect()
+}
+
+#[cfg(feature = "zenoh")]
+#[test]
+fn view_follows_a_lockstep_run_over_zenoh_with_the_run_s_endpoints_frame_for_frame() {
+    let dir = tmp_dir("zview");
+    let (summary, trace) = (dir.join("s.json"), dir.join("t.csv"));
+    let steps = 3_000u64;
+    let mut run = etcnet()
+        .args([
+            "run",
+            "--transport",
+            "zenoh",
+            "--set",
+            &format!("steps={steps}"),
+            "--no-baseline",
+            "--timeout-s",
+            "600",
+        ])
+        .args(["--summary", summary.to_str().unwrap(), "--trace", trace.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut run);
+    // "run ID is live over Zenoh: `etcnet topic echo output --run-id ID --connect E ...`"
+    let command = loop {
+        let line =
+            lines.recv_timeout(Duration::from_secs(60)).expect("the run says how to watch it over Zenoh");
+        if line.contains("is live over Zenoh") {
+            break line.split('`').nth(1).unwrap().to_string();
+        }
+    };
+    let words: Vec<&str> = command.split_whitespace().collect();
+    let target = &words[4..]; // --run-id ID --connect ...
+    let mut view = etcnet()
+        .arg("view")
+        .args(target)
+        .args(["--clock", "lockstep", "--addr", "127.0.0.1:0", "--wait-s", "60"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let view_lines = stderr_lines(&mut view);
+    let addr = loop {
+        let line = view_lines.recv_timeout(Duration::from_secs(60)).expect("the view says where it is");
+        if let Some(rest) = line.split(&format!("view of run {}: http://", target[1])).nth(1) {
+            break rest.split('/').next().unwrap().to_string();
+        }
+    };
+    let got = runtime().block_on(async {
+        let (mut ws, info, channels) = connect(&addr, "foxglove.websocket.v1").await;
+        assert!(info["capabilities"].as_array().unwrap().contains(&json!("time")), "{info}");
+        subscribe_all(&mut ws, &channels).await;
+        let got = take_until_final(&mut ws, &channels).await;
+        ws.close(None).await.unwrap();
+        got
+    });
+    let (status, table) = wait_exit(run);
+    assert!(status.success(), "{table}");
+    let until = Instant::now() + Duration::from_secs(60);
+    while view.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < until, "the view did not end with the run");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(view.wait().unwrap().success());
+    let summary: Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    let last = &got.messages["/metrics"].last().unwrap().1;
+    assert_eq!(last["viewer_dropped"], 0, "{last}");
+    // The view attached while the run went (or before it), and from then on got every frame of
+    // every link: a channel with a frame every step from its first step seen to the run's last,
+    // the events exactly the trace's from the first one seen.
+    let ks = |topic: &str| -> Vec<u64> {
+        got.messages.get(topic).map_or(vec![], |m| m.iter().map(|(_, m)| m["k"].as_u64().unwrap()).collect())
+    };
+    for link in summary["links"].as_array().unwrap() {
+        let topic = format!("/{}/{}", link["channel"].as_str().unwrap(), link["to"].as_str().unwrap());
+        let seen = ks(&topic);
+        assert!(!seen.is_empty(), "{topic}: nothing seen");
+        let sent = link["sent"]["messages"].as_u64().unwrap();
+        let want: Vec<u64> = if topic == "/event/controller" {
+            trace_events(&trace).into_iter().filter(|&k| k >= seen[0]).collect()
+        } else {
+            (seen[0]..sent).collect()
+        };
+        assert_eq!(seen, want, "{topic}");
+    }
+    let ticks = ks("/sim_clock/controller");
+    assert_eq!(ticks, (ticks[0]..steps).collect::<Vec<_>>(), "a tick every step");
+    assert_eq!(
+        got.times.last().copied(),
+        Some((((steps - 1) as f64) * scenario("paper_kmax", &[]).ts * 1e9).round() as u64)
+    );
+}
+
+#[test]
+fn a_client_that_never_reads_loses_messages_counted_for_it_and_a_reader_loses_none() {
+    let steps = 10_000u64;
+    let (child, lines, addr, _) = start_live(&[
+        "--set",
+        &format!("steps={steps}"),
+        "--no-baseline",
+        "--timeout-s",
+        "600",
+        "--live-wait-s",
+        "60",
+        "--live-hold-s",
+        "60",
+    ]);
+    let rt = runtime();
+    // The reader subscribes first (the run begins at a first viewer's subscriptions), then the
+    // client that never reads.
+    let (stuck, reader) = rt.block_on(async {
+        let (mut ws, _, channels) = connect(&addr, "foxglove.sdk.v1").await;
+        subscribe_all(&mut ws, &channels).await;
+        let (mut stuck, _, stuck_channels) = connect(&addr, "foxglove.sdk.v1").await;
+        subscribe_all(&mut stuck, &stuck_channels).await;
+        (stuck, (ws, channels))
+    });
+    let (mut ws, channels) = reader;
+    // The reader counts the outputs and keeps the last metrics; it parses nothing else.
+    let (outputs, last) = rt.block_on(async {
+        let id = |topic: &str| *channels.iter().find(|(_, c)| c["topic"] == topic).unwrap().0;
+        let (output, metrics) = (id("/output/observer"), id("/metrics"));
+        let mut outputs = 0u64;
+        loop {
+            let m = tokio::time::timeout(Duration::from_secs(120), ws.next()).await;
+            let Ok(Some(Ok(m))) = m else { panic!("the view closed before its final metrics") };
+            let Message::Binary(b) = m else { continue };
+            if b[0] != 1 {
+                continue;
+            }
+            let sub = u64::from(u32::from_le_bytes(b[1..5].try_into().unwrap()));
+            if sub == output {
+                outputs += 1;
+            } else if sub == metrics {
+                let body: Value = serde_json::from_slice(&b[13..]).unwrap();
+                if body["final"] == true {
+                    ws.close(None).await.unwrap();
+                    return (outputs, body);
+                }
+            }
+        }
+    });
+    drop(stuck);
+    let (status, table) = wait_exit(child);
+    assert!(status.success(), "{table}");
+    let clients = last["clients"].as_array().unwrap();
+    assert_eq!(clients.len(), 2, "{last}");
+    // The reader connected first and lost nothing; the stuck client's loss is counted for it.
+    let dropped: Vec<u64> = clients.iter().map(|c| c["dropped"].as_u64().unwrap()).collect();
+    assert!(dropped[0] == 0 && dropped[1] > 0, "{clients:?}");
+    // The reader got every output the view published: all the run's but those the watcher's
+    // monitor lost under load, which it counts as unseen.
+    let seen = last["links"].as_array().unwrap().iter().find(|l| l["channel"] == "output").unwrap();
+    let log: Vec<String> = lines.try_iter().collect();
+    assert_eq!(outputs, seen["frames"].as_u64().unwrap(), "{seen} {log:#?}");
+    assert_eq!(outputs + seen["unseen"].as_u64().unwrap(), steps, "{seen}");
+    assert_eq!(last["summary"]["links"][0]["sent"]["messages"], steps, "the run went on to its end");
+}

@@ -1,5 +1,6 @@
-//! [`Watch`]: one channel of a live run over Zenoh, read-only (`etcnet topic --connect`): a
-//! session of its own connected to the run's endpoints, subscribed to the channel's first link
+//! [`Watch`]: one channel of a live run over Zenoh, read-only (`etcnet topic --connect`,
+//! `etcnet view --connect`): a session connected to the run's endpoints (its own, or one that
+//! the watches of a view share), subscribed to the channel's first link
 //! (`etcnet/<run id>/<channel>/<subscriber>`), and watching the publisher's liveliness token to
 //! know when the run has ended. Its callback never blocks Zenoh: a frame that finds the queue of
 //! [`QUEUE`] frames full is dropped and counted, so a watcher that falls behind loses frames
@@ -51,8 +52,20 @@ impl Watch {
         wait: Duration,
         stop: &dyn Fn() -> bool,
     ) -> Result<Self, Error> {
-        let session =
-            zenoh::open(config(options, wait)?).wait().map_err(call("opening the watcher's session"))?;
+        let watch = Self::subscribe(&Self::session(options, wait)?, run_id, channel)?;
+        watch.wait_seen(wait, stop)?;
+        Ok(watch)
+    }
+
+    /// A watcher's session, connected to the endpoints of `options` (several [`Watch`]es may
+    /// share it: a [`Session`] is a handle).
+    pub fn session(options: &Options, wait: Duration) -> Result<Session, Error> {
+        zenoh::open(config(options, wait)?).wait().map_err(call("opening the watcher's session"))
+    }
+
+    /// Subscribes to `channel` of run `run_id` on `session`, without waiting for its publisher
+    /// ([`Watch::wait_seen`]).
+    pub fn subscribe(session: &Session, run_id: &str, channel: Channel) -> Result<Self, Error> {
         let to = channel.subscribers()[0];
         let k = key(run_id, &format!("{}/{}", channel.service(), to.name()));
         let (tx, rx) = sync_channel(QUEUE);
@@ -80,14 +93,21 @@ impl Watch {
             })
             .wait()
             .map_err(call(format!("watching the token {token}")))?;
+        let session = session.clone();
+        Ok(Self { rx, key: k, seen, gone, dropped, _frames: frames, _tokens: tokens, _session: session })
+    }
+
+    /// Waits at most `wait` for the channel's publisher to be there ([`Error::PeersMissing`]);
+    /// `stop` ends the wait ([`Error::Stopped`]).
+    pub fn wait_seen(&self, wait: Duration, stop: &dyn Fn() -> bool) -> Result<(), Error> {
         let until = Instant::now() + wait;
-        while !seen.load(Ordering::Acquire) {
+        while !self.seen.load(Ordering::Acquire) {
             if stop() {
                 return Err(Error::Stopped);
             }
             if Instant::now() >= until {
                 return Err(Error::PeersMissing {
-                    service: k,
+                    service: self.key.clone(),
                     peers: "publishers",
                     have: 0,
                     want: 1,
@@ -96,7 +116,7 @@ impl Watch {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        Ok(Self { rx, key: k, seen, gone, dropped, _frames: frames, _tokens: tokens, _session: session })
+        Ok(())
     }
 
     /// The key subscribed to.
