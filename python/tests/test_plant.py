@@ -164,8 +164,12 @@ def test_bad_arguments_are_exceptions_naming_them(run_id):
         etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, transport="udp")
     with pytest.raises(etcnet.ScenarioError, match="unknown scenario"):
         etcnet.serve_plant(DampedPendulum(), "nope", run_id=run_id)
-    with pytest.raises(ValueError, match="zenoh is not in this build"):
-        etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, transport="zenoh")
+    if "zenoh" in etcnet.TRANSPORTS:
+        with pytest.raises(ValueError, match="no-such-endpoint"):
+            etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, transport="zenoh", listen="no-such-endpoint")
+    else:
+        with pytest.raises(ValueError, match="zenoh is not in this build"):
+            etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, transport="zenoh")
     with pytest.raises(ValueError, match="period-ms"):
         etcnet.serve_plant(DampedPendulum(), s, run_id=run_id, clock="realtime", period_ms=-1)
     with pytest.raises(ValueError, match="run id|run_id"):
