@@ -1,7 +1,10 @@
 //! What `etcnet run --live` with one viewer costs a lock-step step, side by side in one run:
 //! `--pairs` times, a lock-step run of the three real node processes without a watcher, then one
 //! watched, with a Foxglove protocol client (tokio-tungstenite) subscribed to every channel and
-//! reading everything; each timed by its plant node (its loop per step, as `etcnet bench`).
+//! reading everything; each timed by its plant node (its loop per step, as `etcnet bench`). Also
+//! the CPU time per step of this process (the launcher, and in a watched run the watcher, the
+//! server and the viewer) and of the three nodes (`/proc/self/stat`, children once waited for):
+//! on a machine the nodes already saturate, what the view's threads take is what the nodes lose.
 //!
 //! ```sh
 //! cargo build --release && cargo run --release -p live --example live_bench -- target/release/etcnet 7 20000
@@ -28,7 +31,8 @@ fn main() -> anyhow::Result<()> {
     let steps_key = format!("steps={steps}").parse().map_err(anyhow::Error::msg)?;
     let scenario = Scenario::load("paper_kmax", &[steps_key])?;
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    let run = |watch: Option<Arc<dyn Watch>>| -> anyhow::Result<f64> {
+    let run = |watch: Option<Arc<dyn Watch>>| -> anyhow::Result<(f64, [f64; 2])> {
+        let before = cpu()?;
         let opts = LaunchOptions {
             program: program.clone(),
             scenario_toml: scenario.to_toml(),
@@ -44,11 +48,16 @@ fn main() -> anyhow::Result<()> {
         let l = runtime.block_on(launch(&opts, &mut |_| {}))?;
         let plant = l.report(NodeId::Plant).ok_or_else(|| anyhow::anyhow!("no plant report"))?;
         anyhow::ensure!(plant.steps == steps && l.failure().is_none(), "run {} failed", l.run_id);
-        Ok(plant.loop_ns as f64 / steps as f64 / 1000.0)
+        let after = cpu()?;
+        let per_step = |i: usize| (after[i] - before[i]) / steps as f64 * 1e6;
+        Ok((plant.loop_ns as f64 / steps as f64 / 1000.0, [per_step(0), per_step(1)]))
     };
     let (mut plain, mut watched, mut received) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut plain_cpu, mut watched_cpu) = (Vec::new(), Vec::new());
     for i in 0..pairs {
-        plain.push(run(None)?);
+        let (step, cpu) = run(None)?;
+        plain.push(step);
+        plain_cpu.push(cpu);
         let topics = live::feed::topics(Clock::Lockstep);
         let page =
             Page { view: live::view_json("live", "bench", &scenario, Clock::Lockstep), recording: None };
@@ -56,7 +65,9 @@ fn main() -> anyhow::Result<()> {
         let viewer = viewer(server.addr().to_string());
         anyhow::ensure!(server.wait_for_viewer(Duration::from_secs(30)), "the viewer did not subscribe");
         let watcher = Arc::new(Watcher::new(server.clone(), &scenario, Clock::Lockstep, true));
-        watched.push(run(Some(watcher.clone()))?);
+        let (step, cpu) = run(Some(watcher.clone()))?;
+        watched.push(step);
+        watched_cpu.push(cpu);
         watcher.finish(serde_json::Value::Null, None, None);
         received.push(viewer.join().expect("the viewer"));
         eprintln!("pair {}/{pairs}: {:.2} us plain, {:.2} us watched", i + 1, plain[i], watched[i]);
@@ -72,7 +83,31 @@ fn main() -> anyhow::Result<()> {
     println!("  without --live                 {p:8.2} us");
     println!("  with --live and one viewer     {w:8.2} us   ({:+.1} %)", (w / p - 1.0) * 100.0);
     println!("  messages the viewer received per run: {received:?}");
+    let mean = |v: &[[f64; 2]], i: usize| v.iter().map(|c| c[i]).sum::<f64>() / v.len() as f64;
+    let (nodes, watcher) = (mean(&watched_cpu, 1), mean(&watched_cpu, 0) - mean(&plain_cpu, 0));
+    println!("CPU per step (mean over the pairs; /proc/self/stat, 10 ms ticks):");
+    println!("  the three nodes, without --live  {:8.2} us", mean(&plain_cpu, 1));
+    println!("  the three nodes, with --live     {nodes:8.2} us");
+    println!(
+        "  the view (watcher, server, viewer) {watcher:6.2} us   ({:.1} % of the nodes')",
+        watcher / nodes * 100.0
+    );
     Ok(())
+}
+
+/// This process's CPU seconds and its waited-for children's (user + system).
+fn cpu() -> anyhow::Result<[f64; 2]> {
+    let stat = std::fs::read_to_string("/proc/self/stat")?;
+    let fields: Vec<f64> = stat
+        .rsplit_once(')')
+        .ok_or_else(|| anyhow::anyhow!("/proc/self/stat"))?
+        .1
+        .split_whitespace()
+        .map(|f| f.parse().unwrap_or(0.0))
+        .collect();
+    // After the name: state is field 3, utime 14, stime 15, cutime 16, cstime 17 (proc(5)).
+    let tick = 100.0;
+    Ok([(fields[11] + fields[12]) / tick, (fields[13] + fields[14]) / tick])
 }
 
 /// A Foxglove protocol client on its own thread: subscribes to every channel, reads everything

@@ -124,10 +124,11 @@ pub struct LiveTiming {
     /// not there when the plant sampled (the nodes count theirs, in the summary's `timing`).
     pub deadline_misses: u64,
     /// Lateness of each output `y(k)`, `k > 0`, against its instant `t0 + k T`, as it reached the
-    /// view (the plant's sampling lateness and the frame's way to the view), in microseconds.
-    pub jitter_us_p50: f64,
-    pub jitter_us_p99: f64,
-    pub jitter_us_max: f64,
+    /// view (the plant's sampling lateness and the frame's way to the view), in microseconds;
+    /// `None` until there is one (a view that attached after the start has no `t0`).
+    pub jitter_us_p50: Option<f64>,
+    pub jitter_us_p99: Option<f64>,
+    pub jitter_us_max: Option<f64>,
 }
 
 /// The metrics of a run so far: a [`METRICS`] message.
@@ -237,6 +238,18 @@ impl Feed {
     /// A frame of `channel` that came at `wall_ns` (ns since the Unix epoch): the messages it
     /// makes.
     pub fn frame(&mut self, channel: Channel, frame: &[u8], wall_ns: u64) -> Vec<Out> {
+        self.frame_for(channel, frame, wall_ns, &|_| true)
+    }
+
+    /// [`Feed::frame`], making only the messages of the topics `wanted` (by index into
+    /// [`topics`]: those some viewer subscribes to); the metrics count every frame.
+    pub fn frame_for(
+        &mut self,
+        channel: Channel,
+        frame: &[u8],
+        wall_ns: u64,
+        wanted: &dyn Fn(usize) -> bool,
+    ) -> Vec<Out> {
         let msg = decode_msg_any(channel, frame).ok();
         let k = msg.as_ref().and_then(step);
         let log_time = match (self.clock, k) {
@@ -260,23 +273,10 @@ impl Feed {
         }
         let names = link.topics.clone();
         let mut out = Vec::with_capacity(names.len() + 1);
-        let fields = match &msg {
-            Some(m) => msg_fields(m),
-            None => Map::from_iter([("rejected".to_string(), Value::from("the frame does not decode"))]),
-        };
-        let delivery = Delivery {
-            fields,
-            frame: BASE64.encode(frame),
-            sent_ns: None,
-            received_ns: None,
-            handled_ns: None,
-            latency_ns: None,
-            sender_seq: None,
-            receiver_seq: None,
-        };
-        let data = serde_json::to_vec(&delivery).expect("a delivery always serialises");
-        for name in &names {
-            out.push(Out { topic: self.topic(name), log_time, data: data.clone() });
+        let to: Vec<usize> = names.iter().map(|n| self.topic(n)).filter(|&t| wanted(t)).collect();
+        if !to.is_empty() {
+            let data = delivery(msg.as_ref(), frame);
+            out.extend(to.into_iter().map(|topic| Out { topic, log_time, data: data.clone() }));
         }
         if self.clock == Clock::Realtime {
             self.time(msg.as_ref(), wall_ns);
@@ -292,9 +292,13 @@ impl Feed {
                 } else {
                     self.diverged.get_or_insert(o.k);
                 }
-                let t = o.k as f64 * self.scenario.ts;
-                let data = json!({"k": o.k, "t": t, "y": finite(o.y), "yd": finite(yd), "z1": finite(z1)});
-                out.push(Out { topic: self.topic(TRACKING), log_time, data: data.to_string().into_bytes() });
+                let topic = self.topic(TRACKING);
+                if wanted(topic) {
+                    let t = o.k as f64 * self.scenario.ts;
+                    let data =
+                        json!({"k": o.k, "t": t, "y": finite(o.y), "yd": finite(yd), "z1": finite(z1)});
+                    out.push(Out { topic, log_time, data: data.to_string().into_bytes() });
+                }
             }
             Some(Msg::Event(_)) => self.events += 1,
             _ => {}
@@ -322,7 +326,7 @@ impl Feed {
 
     /// Real time: the timing so far.
     pub fn timing(&self) -> Option<LiveTiming> {
-        let us = |ns: u64| ns as f64 / 1000.0;
+        let us = |ns: u64| (!self.lateness.is_empty()).then_some(ns as f64 / 1000.0);
         (self.clock == Clock::Realtime).then(|| LiveTiming {
             deadline_misses: self.misses,
             jitter_us_p50: us(self.lateness.quantile(0.5)),
@@ -355,6 +359,25 @@ impl Feed {
         let data = serde_json::to_vec(&self.metrics(summary)).expect("metrics always serialise");
         Out { topic: self.topic(METRICS), log_time, data }
     }
+}
+
+/// A link message: the frame's decoded fields (or that it does not decode) and the frame.
+fn delivery(msg: Option<&Msg>, frame: &[u8]) -> Vec<u8> {
+    let fields = match msg {
+        Some(m) => msg_fields(m),
+        None => Map::from_iter([("rejected".to_string(), Value::from("the frame does not decode"))]),
+    };
+    let delivery = Delivery {
+        fields,
+        frame: BASE64.encode(frame),
+        sent_ns: None,
+        received_ns: None,
+        handled_ns: None,
+        latency_ns: None,
+        sender_seq: None,
+        receiver_seq: None,
+    };
+    serde_json::to_vec(&delivery).expect("a delivery always serialises")
 }
 
 /// The step a message is of.
@@ -451,9 +474,30 @@ mod tests {
         f.frame(Channel::Output, &output(3), t0 + 3 * p + 5_000);
         let t = f.metrics(None).timing.expect("real time has a timing");
         assert_eq!(t.deadline_misses, 1);
-        assert_eq!(t.jitter_us_max, 30.0, "the largest exactly; step 0 is no sample of the schedule");
-        assert!((t.jitter_us_p50 - 10.0).abs() < 0.011, "{t:?}");
-        assert!((t.jitter_us_p99 - 30.0).abs() < 0.031, "{t:?}");
+        assert_eq!(t.jitter_us_max, Some(30.0), "the largest exactly; step 0 is no sample of the schedule");
+        assert!((t.jitter_us_p50.unwrap() - 10.0).abs() < 0.011, "{t:?}");
+        assert!((t.jitter_us_p99.unwrap() - 30.0).abs() < 0.031, "{t:?}");
         assert_eq!(feed(Clock::Lockstep).metrics(None).timing, None);
+        // Attached after the start: the misses, but no schedule to be late against.
+        let mut late = feed(Clock::Realtime);
+        late.frame(Channel::Output, &output(5), t0 + 5 * p);
+        late.frame(Channel::Output, &output(6), t0 + 6 * p);
+        let t = late.metrics(None).timing.unwrap();
+        assert_eq!((t.deadline_misses, t.jitter_us_max), (2, None));
+    }
+
+    #[test]
+    fn only_the_wanted_topics_are_made_and_every_frame_is_counted() {
+        let mut f = feed(Clock::Lockstep);
+        let c = encode(&proto::Control { k: 0, u: 0.5, w_next: 1.0, ack: None });
+        let plant = f.topic("/control/plant");
+        let outs = f.frame_for(Channel::Control, &c, 0, &|t| t == plant);
+        assert_eq!(names(&f, &outs), ["/control/plant"]);
+        let o = encode(&proto::Output { k: 0, y: 0.25 });
+        assert!(f.frame_for(Channel::Output, &o, 0, &|_| false).is_empty());
+        let m = f.metrics(None);
+        assert_eq!(m.steps, 1);
+        let frames: Vec<u64> = m.links.iter().map(|l| l.frames).collect();
+        assert_eq!(frames[..3], [1, 0, 1], "output, event, control: each frame counted");
     }
 }

@@ -152,6 +152,11 @@ impl Live {
         }
     }
 
+    /// Whether some viewer subscribes to topic `topic` (an index into the view's topics).
+    pub fn wanted(&self, topic: usize) -> bool {
+        self.channels.get(topic).is_some_and(|c| c.has_sinks())
+    }
+
     /// Sends `out` to every viewer subscribed to its topic (never waits).
     pub fn publish(&self, out: &Out) {
         if let Some(c) = self.channels.get(out.topic) {

@@ -304,7 +304,7 @@ fn publish(live: &Live, mut feed: Feed, rx: &Receiver<Frame>, dropped: &AtomicU6
     loop {
         match rx.recv_timeout(METRICS_EVERY) {
             Ok((channel, frame, wall)) => {
-                for out in feed.frame(channel, &frame, wall) {
+                for out in feed.frame_for(channel, &frame, wall, &|t| live.wanted(t)) {
                     live.publish(&out);
                 }
                 if let (Channel::Output, Some(t)) = (channel, feed.sim_time()) {

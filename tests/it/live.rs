@@ -208,6 +208,7 @@ fn a_foxglove_client_gets_every_frame_of_a_lockstep_run_its_metrics_and_its_time
     assert_eq!(last["events"], summary["events"], "the events seen are the run's");
     assert!((last["mste"].as_f64().unwrap() - summary["mste"].as_f64().unwrap()).abs() < 1e-9, "{last}");
     assert_eq!(last["viewer_dropped"], 0);
+    assert_eq!(last["timing"], Value::Null, "lock-step has no schedule");
     // The simulated time: broadcast as it went, up to the last step's.
     assert!(got.times.windows(2).all(|w| w[0] <= w[1]));
     assert_eq!(got.times.last().copied(), Some(step_ns(steps - 1)));
@@ -486,6 +487,15 @@ fn view_attaches_to_a_run_started_elsewhere_and_ends_with_it() {
         ks[ks.len() - 1] - ks[0] + 1
     );
     assert_eq!(last["final"], true);
+    // Real time: the view's own timing, so far: the misses, and the jitter's quantiles in order
+    // if the view saw the start (it attached while the run went: it may not have).
+    let t = &last["timing"];
+    assert!(t["deadline_misses"].is_u64(), "{last}");
+    if let [Some(p50), Some(p99), Some(max)] =
+        ["jitter_us_p50", "jitter_us_p99", "jitter_us_max"].map(|q| t[q].as_f64())
+    {
+        assert!(p50 <= p99 && p99 <= max && max > 0.0, "{t}");
+    }
     assert!(table.contains("plant -> observer"));
     crate::common::assert_nothing_left(&id);
 }
