@@ -8,7 +8,8 @@
 //!   (base64); the times a recording adds (sent, received) are null, as a watcher does not
 //!   know them.
 //! * `/tracking`: per step, `y(k)`, `yd(k)` and the tracking error `z1(k) = y(k) - yd(k)` (24).
-//! * `/metrics`: what the run has done so far ([`Metrics`]).
+//! * `/metrics`: what the run has done so far ([`Metrics`]); in real time also its timing as the
+//!   view sees it ([`LiveTiming`]: deadline misses and the sampling jitter's quantiles).
 //!
 //! A message's time is the run's own clock: `k T` in lock-step (the simulated time, which the
 //! server also broadcasts), the wall clock in real time.
@@ -20,6 +21,7 @@ use proto::{Channel, ChannelKind, Clock, Msg, NodeId, Scenario};
 use record::file::{Delivery, TopicKind, msg_fields, schema};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
+use sim::joined::Timings;
 
 /// The derived topic of `y`, `yd` and `z1` per step.
 pub const TRACKING: &str = "/tracking";
@@ -56,6 +58,10 @@ pub fn topics(clock: Clock) -> Vec<Topic> {
             "trigger_rate": real, "savings": real, "mste": real,
             "links": {"type": "array", "items": {"type": "object"}},
             "viewer_dropped": {"type": "integer", "description": "frames the viewer could not keep up with"},
+            "clients": {"type": "array", "items": {"type": "object"},
+                        "description": "each viewer connected: its address and the messages it lost (it did not read them in time)"},
+            "timing": {"type": ["object", "null"],
+                       "description": "real time, as the view sees it: deadline_misses, jitter_us_p50, jitter_us_p99, jitter_us_max"},
             "final": {"type": "boolean"},
             "summary": {"type": ["object", "null"], "description": "the run's summary (final only)"},
         },
@@ -103,6 +109,28 @@ pub struct LinkSeen {
     next: Option<u64>,
 }
 
+/// A viewer and the messages it lost: its outbox was full (it did not read them in time).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClientSeen {
+    pub addr: String,
+    pub dropped: u64,
+}
+
+/// Real time, as the view sees the frames: the sampling instants are `t0 + k T` (the plant's
+/// start frame).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LiveTiming {
+    /// Steps `k > 0` whose output came before the control of step `k - 1`: the control input was
+    /// not there when the plant sampled (the nodes count theirs, in the summary's `timing`).
+    pub deadline_misses: u64,
+    /// Lateness of each output `y(k)`, `k > 0`, against its instant `t0 + k T`, as it reached the
+    /// view (the plant's sampling lateness and the frame's way to the view), in microseconds;
+    /// `None` until there is one (a view that attached after the start has no `t0`).
+    pub jitter_us_p50: Option<f64>,
+    pub jitter_us_p99: Option<f64>,
+    pub jitter_us_max: Option<f64>,
+}
+
 /// The metrics of a run so far: a [`METRICS`] message.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Metrics {
@@ -115,6 +143,9 @@ pub struct Metrics {
     pub mste: Option<f64>,
     pub links: Vec<LinkSeen>,
     pub viewer_dropped: u64,
+    pub clients: Vec<ClientSeen>,
+    /// Real time only.
+    pub timing: Option<LiveTiming>,
     #[serde(rename = "final")]
     pub last: bool,
     pub summary: Option<Value>,
@@ -136,6 +167,14 @@ pub struct Feed {
     diverged: Option<u64>,
     /// Frames the view's queue had no room for.
     pub viewer_dropped: u64,
+    /// The viewers and what each lost.
+    pub clients: Vec<ClientSeen>,
+    /// Real time: the start (`t0`, `T`), the newest control step seen, the misses and the
+    /// outputs' lateness.
+    start: Option<(u64, u64)>,
+    control: Option<u64>,
+    misses: u64,
+    lateness: Timings,
 }
 
 impl Feed {
@@ -161,6 +200,11 @@ impl Feed {
             newest: None,
             diverged: None,
             viewer_dropped: 0,
+            clients: Vec::new(),
+            start: None,
+            control: None,
+            misses: 0,
+            lateness: Timings::default(),
         }
     }
 
@@ -194,6 +238,18 @@ impl Feed {
     /// A frame of `channel` that came at `wall_ns` (ns since the Unix epoch): the messages it
     /// makes.
     pub fn frame(&mut self, channel: Channel, frame: &[u8], wall_ns: u64) -> Vec<Out> {
+        self.frame_for(channel, frame, wall_ns, &|_| true)
+    }
+
+    /// [`Feed::frame`], making only the messages of the topics `wanted` (by index into
+    /// [`topics`]: those some viewer subscribes to); the metrics count every frame.
+    pub fn frame_for(
+        &mut self,
+        channel: Channel,
+        frame: &[u8],
+        wall_ns: u64,
+        wanted: &dyn Fn(usize) -> bool,
+    ) -> Vec<Out> {
         let msg = decode_msg_any(channel, frame).ok();
         let k = msg.as_ref().and_then(step);
         let log_time = match (self.clock, k) {
@@ -217,23 +273,13 @@ impl Feed {
         }
         let names = link.topics.clone();
         let mut out = Vec::with_capacity(names.len() + 1);
-        let fields = match &msg {
-            Some(m) => msg_fields(m),
-            None => Map::from_iter([("rejected".to_string(), Value::from("the frame does not decode"))]),
-        };
-        let delivery = Delivery {
-            fields,
-            frame: BASE64.encode(frame),
-            sent_ns: None,
-            received_ns: None,
-            handled_ns: None,
-            latency_ns: None,
-            sender_seq: None,
-            receiver_seq: None,
-        };
-        let data = serde_json::to_vec(&delivery).expect("a delivery always serialises");
-        for name in &names {
-            out.push(Out { topic: self.topic(name), log_time, data: data.clone() });
+        let to: Vec<usize> = names.iter().map(|n| self.topic(n)).filter(|&t| wanted(t)).collect();
+        if !to.is_empty() {
+            let data = delivery(msg.as_ref(), frame);
+            out.extend(to.into_iter().map(|topic| Out { topic, log_time, data: data.clone() }));
+        }
+        if self.clock == Clock::Realtime {
+            self.time(msg.as_ref(), wall_ns);
         }
         match msg {
             Some(Msg::Output(o)) => {
@@ -246,14 +292,47 @@ impl Feed {
                 } else {
                     self.diverged.get_or_insert(o.k);
                 }
-                let t = o.k as f64 * self.scenario.ts;
-                let data = json!({"k": o.k, "t": t, "y": finite(o.y), "yd": finite(yd), "z1": finite(z1)});
-                out.push(Out { topic: self.topic(TRACKING), log_time, data: data.to_string().into_bytes() });
+                let topic = self.topic(TRACKING);
+                if wanted(topic) {
+                    let t = o.k as f64 * self.scenario.ts;
+                    let data =
+                        json!({"k": o.k, "t": t, "y": finite(o.y), "yd": finite(yd), "z1": finite(z1)});
+                    out.push(Out { topic, log_time, data: data.to_string().into_bytes() });
+                }
             }
             Some(Msg::Event(_)) => self.events += 1,
             _ => {}
         }
         out
+    }
+
+    /// Real time: a frame's part in the timing, seen at `wall_ns`.
+    fn time(&mut self, msg: Option<&Msg>, wall_ns: u64) {
+        match msg {
+            Some(Msg::Start(s)) => self.start = Some((s.t0, s.period)),
+            Some(Msg::Control(c)) => self.control = Some(self.control.map_or(c.k, |n| n.max(c.k))),
+            Some(Msg::Output(o)) if o.k > 0 => {
+                if self.control.is_none_or(|c| c + 1 < o.k) {
+                    self.misses += 1;
+                }
+                if let Some((t0, period)) = self.start {
+                    let due = t0.saturating_add(o.k.saturating_mul(period));
+                    self.lateness.add(wall_ns.saturating_sub(due));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Real time: the timing so far.
+    pub fn timing(&self) -> Option<LiveTiming> {
+        let us = |ns: u64| (!self.lateness.is_empty()).then_some(ns as f64 / 1000.0);
+        (self.clock == Clock::Realtime).then(|| LiveTiming {
+            deadline_misses: self.misses,
+            jitter_us_p50: us(self.lateness.quantile(0.5)),
+            jitter_us_p99: us(self.lateness.quantile(0.99)),
+            jitter_us_max: us(self.lateness.max()),
+        })
     }
 
     /// The metrics so far; the last one carries the run's summary.
@@ -268,6 +347,8 @@ impl Feed {
             mste: (self.steps > 0).then(|| self.sq_sum / self.steps as f64).filter(|m| m.is_finite()),
             links: self.links.clone(),
             viewer_dropped: self.viewer_dropped,
+            clients: self.clients.clone(),
+            timing: self.timing(),
             last: summary.is_some(),
             summary,
         }
@@ -278,6 +359,25 @@ impl Feed {
         let data = serde_json::to_vec(&self.metrics(summary)).expect("metrics always serialise");
         Out { topic: self.topic(METRICS), log_time, data }
     }
+}
+
+/// A link message: the frame's decoded fields (or that it does not decode) and the frame.
+fn delivery(msg: Option<&Msg>, frame: &[u8]) -> Vec<u8> {
+    let fields = match msg {
+        Some(m) => msg_fields(m),
+        None => Map::from_iter([("rejected".to_string(), Value::from("the frame does not decode"))]),
+    };
+    let delivery = Delivery {
+        fields,
+        frame: BASE64.encode(frame),
+        sent_ns: None,
+        received_ns: None,
+        handled_ns: None,
+        latency_ns: None,
+        sender_seq: None,
+        receiver_seq: None,
+    };
+    serde_json::to_vec(&delivery).expect("a delivery always serialises")
 }
 
 /// The step a message is of.
@@ -355,5 +455,49 @@ mod tests {
         assert_eq!(f.diverged(), Some(3));
         let output = f.metrics(None).links.into_iter().find(|l| l.channel == Some(Channel::Output)).unwrap();
         assert_eq!((output.frames, output.gaps), (1, 1));
+    }
+
+    #[test]
+    fn real_time_counts_an_output_before_the_last_control_as_a_miss_and_its_lateness() {
+        let mut f = feed(Clock::Realtime);
+        let (t0, p) = (1_000_000_000u64, 10_000_000u64);
+        let output = |k| encode(&proto::Output { k, y: 0.0 });
+        let control = |k| encode(&proto::Control { k, u: 0.0, w_next: 0.0, ack: None });
+        f.frame(Channel::Start, &encode(&proto::Start { t0, period: p }), t0 - 5);
+        f.frame(Channel::Output, &output(0), t0 + 90_000);
+        f.frame(Channel::Control, &control(0), t0 + p / 2);
+        f.frame(Channel::Output, &output(1), t0 + p + 10_000);
+        // No control of step 1 before the output of step 2: a miss.
+        f.frame(Channel::Output, &output(2), t0 + 2 * p + 30_000);
+        f.frame(Channel::Control, &control(1), t0 + 2 * p + 40_000);
+        f.frame(Channel::Control, &control(2), t0 + 2 * p + p / 2);
+        f.frame(Channel::Output, &output(3), t0 + 3 * p + 5_000);
+        let t = f.metrics(None).timing.expect("real time has a timing");
+        assert_eq!(t.deadline_misses, 1);
+        assert_eq!(t.jitter_us_max, Some(30.0), "the largest exactly; step 0 is no sample of the schedule");
+        assert!((t.jitter_us_p50.unwrap() - 10.0).abs() < 0.011, "{t:?}");
+        assert!((t.jitter_us_p99.unwrap() - 30.0).abs() < 0.031, "{t:?}");
+        assert_eq!(feed(Clock::Lockstep).metrics(None).timing, None);
+        // Attached after the start: the misses, but no schedule to be late against.
+        let mut late = feed(Clock::Realtime);
+        late.frame(Channel::Output, &output(5), t0 + 5 * p);
+        late.frame(Channel::Output, &output(6), t0 + 6 * p);
+        let t = late.metrics(None).timing.unwrap();
+        assert_eq!((t.deadline_misses, t.jitter_us_max), (2, None));
+    }
+
+    #[test]
+    fn only_the_wanted_topics_are_made_and_every_frame_is_counted() {
+        let mut f = feed(Clock::Lockstep);
+        let c = encode(&proto::Control { k: 0, u: 0.5, w_next: 1.0, ack: None });
+        let plant = f.topic("/control/plant");
+        let outs = f.frame_for(Channel::Control, &c, 0, &|t| t == plant);
+        assert_eq!(names(&f, &outs), ["/control/plant"]);
+        let o = encode(&proto::Output { k: 0, y: 0.25 });
+        assert!(f.frame_for(Channel::Output, &o, 0, &|_| false).is_empty());
+        let m = f.metrics(None);
+        assert_eq!(m.steps, 1);
+        let frames: Vec<u64> = m.links.iter().map(|l| l.frames).collect();
+        assert_eq!(frames[..3], [1, 0, 1], "output, event, control: each frame counted");
     }
 }
