@@ -20,6 +20,8 @@
 
 pub mod node;
 
+use std::sync::Arc;
+
 pub use node::ControllerNode;
 
 use honn::Basis;
@@ -41,7 +43,7 @@ pub struct Step {
 /// Critic and action weights, their histories, and the held event.
 #[derive(Debug, Clone)]
 pub struct Controller {
-    scenario: Scenario,
+    scenario: Arc<Scenario>,
     pattern: Pattern,
     critic: Basis,
     action: Basis,
@@ -74,7 +76,7 @@ pub struct Controller {
     /// `D`, the largest lateness the controller predicts over (0: no prediction).
     bound: u64,
     /// The observer's model (10), run forward from a late event (with a bound only).
-    predictor: Option<Observer>,
+    predictor: Option<Box<Observer>>,
     /// How many steps old the controls are at the plant, as the held event's model says (its
     /// `lag`, at most `D`; 0 without a model): `u(k)` is applied at `k + lag`.
     lag: u64,
@@ -94,13 +96,13 @@ pub enum Receipt {
 
 impl Controller {
     /// A controller whose events all come on time.
-    pub fn new(s: &Scenario, pattern: Pattern) -> Self {
+    pub fn new(s: impl Into<Arc<Scenario>>, pattern: Pattern) -> Self {
         Self::with_lateness(s, pattern, 0)
     }
 
     /// A controller that keeps `PhiA(j)`, `J(j)` long enough for an event up to `late` steps late
     /// to feed its update (65).
-    pub fn with_lateness(s: &Scenario, pattern: Pattern, late: u64) -> Self {
+    pub fn with_lateness(s: impl Into<Arc<Scenario>>, pattern: Pattern, late: u64) -> Self {
         Self::delay_tolerant(s, pattern, late, 0)
     }
 
@@ -108,7 +110,8 @@ impl Controller {
     /// (`D`): it predicts a late event's estimate to the step its control is applied at, and
     /// keeps `PhiA`, `J` and `u` `3 D` steps deeper (an event `D` late, of an output `D` late,
     /// of an input `D` old).
-    pub fn delay_tolerant(s: &Scenario, pattern: Pattern, late: u64, bound: u64) -> Self {
+    pub fn delay_tolerant(s: impl Into<Arc<Scenario>>, pattern: Pattern, late: u64, bound: u64) -> Self {
+        let s: Arc<Scenario> = s.into();
         let n = s.n;
         let depth = n + late as usize + 3 * bound as usize;
         let action = Basis::new(n + 1, s.action.neurons);
@@ -129,9 +132,9 @@ impl Controller {
             phi_c: DVector::zeros(s.critic.neurons),
             xi: Vec::with_capacity(n + 1),
             bound,
-            predictor: (bound > 0).then(|| Observer::new(&s.observer)),
+            predictor: (bound > 0).then(|| Box::new(Observer::new(&s.observer))),
             lag: 0,
-            scenario: s.clone(),
+            scenario: s,
         }
     }
 

@@ -12,6 +12,7 @@
 //! ([`crate::Controller::receive`], `docs/NETWORK.md`). The run ends after step `K-1`.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use proto::Clock;
 use proto::divergence::scalar;
@@ -52,7 +53,8 @@ pub struct ControllerNode {
 }
 
 impl ControllerNode {
-    pub fn new(s: &Scenario, pace: Pace) -> Self {
+    pub fn new(s: impl Into<Arc<Scenario>>, pace: Pace) -> Self {
+        let s: Arc<Scenario> = s.into();
         let report = NodeReport::with_order(NodeId::Controller, s.n);
         let t = &s.trigger;
         let max_silence = match t.mode {
@@ -61,9 +63,9 @@ impl ControllerNode {
         };
         Self {
             controller: Controller::delay_tolerant(
-                s,
+                s.clone(),
                 Pattern::Networked,
-                lateness(s, &pace),
+                lateness(&s, &pace),
                 s.link.bound(&pace),
             ),
             steps: s.steps,
@@ -174,6 +176,10 @@ impl ControllerNode {
         }
         let mut kept = self.spare.pop().unwrap_or_default();
         kept.clone_from(e);
+        // Grown one at a time: one or two wait at a step.
+        if self.events.len() == self.events.capacity() {
+            self.events.reserve_exact(1);
+        }
         self.events.push_back(kept);
         if self.pace.clock == Clock::Lockstep {
             self.try_act();
@@ -265,7 +271,7 @@ impl Machine for ControllerNode {
     }
 
     fn handle_message(&mut self, now: Time, msg: &Msg) {
-        if self.status != Status::Running {
+        if !self.status.is_running() {
             return;
         }
         match msg {
@@ -284,7 +290,7 @@ impl Machine for ControllerNode {
     }
 
     fn handle_timeout(&mut self, now: Time) {
-        if self.status != Status::Running {
+        if !self.status.is_running() {
             return;
         }
         let (deadline, fault) = self.next();
@@ -305,7 +311,7 @@ impl Machine for ControllerNode {
     }
 
     fn poll_timeout(&self) -> Option<Time> {
-        (self.status == Status::Running).then(|| self.next().0)
+        self.status.is_running().then(|| self.next().0)
     }
 
     fn status(&self) -> &Status {

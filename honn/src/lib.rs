@@ -6,6 +6,7 @@
 //! kept. For `m = 2`: `(0,0) (1,0) (0,1) (2,0) (1,1) (0,2) (3,0) ...`.
 
 use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, PoisonError, Weak};
 
 use nalgebra::DVector;
 
@@ -23,13 +24,26 @@ use nalgebra::DVector;
 ///
 /// Both factors are of a lower degree, so they come earlier: a graded basis holds every monomial of
 /// a lower degree than any it holds.
+///
+/// A basis never changes once made, and every basis of the same `m` and `l` is the same: they
+/// share one copy of their terms (made by the first [`Basis::new`] of that shape while another
+/// is alive), so that the thousands of loops of a fleet hold one.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Basis {
+pub struct Basis(Arc<Terms>);
+
+/// What a basis is made of.
+#[derive(Debug, PartialEq)]
+struct Terms {
     inputs: usize,
-    exponents: Vec<Vec<u32>>,
+    neurons: usize,
+    /// The exponent vectors `e_i`, `inputs` values each, one after the other.
+    exponents: Vec<u32>,
     /// The factors `(a, b)` of each neuron past `1 + m`: `phi_i = phi_a * phi_b`.
     products: Vec<(usize, usize)>,
 }
+
+/// The terms of the bases alive, one of each shape.
+static SHARED: Mutex<Vec<Weak<Terms>>> = Mutex::new(Vec::new());
 
 impl Basis {
     /// The first `neurons` monomials over `inputs` variables, in the order of (4) above.
@@ -38,6 +52,65 @@ impl Basis {
     /// If `inputs` or `neurons` is zero (scenario validation refuses both before this is reached).
     pub fn new(inputs: usize, neurons: usize) -> Self {
         assert!(inputs > 0 && neurons > 0, "a HONN basis needs inputs and neurons");
+        let mut shared = SHARED.lock().unwrap_or_else(PoisonError::into_inner);
+        let alike = |t: &Arc<Terms>| (t.inputs, t.neurons) == (inputs, neurons);
+        if let Some(terms) = shared.iter().filter_map(Weak::upgrade).find(alike) {
+            return Self(terms);
+        }
+        let terms = Arc::new(Terms::new(inputs, neurons));
+        shared.retain(|t| t.strong_count() > 0);
+        shared.push(Arc::downgrade(&terms));
+        Self(terms)
+    }
+
+    /// `m`, the input dimension.
+    pub fn inputs(&self) -> usize {
+        self.0.inputs
+    }
+
+    /// `l`, the number of neurons.
+    pub fn neurons(&self) -> usize {
+        self.0.neurons
+    }
+
+    /// The exponent vector `e_i` of neuron `i` (0-based).
+    pub fn exponent(&self, i: usize) -> &[u32] {
+        let m = self.0.inputs;
+        &self.0.exponents[i * m..(i + 1) * m]
+    }
+
+    /// `Phi(xi)`, (4).
+    ///
+    /// # Panics
+    /// If `xi.len() != self.inputs()`.
+    pub fn eval(&self, xi: &[f64]) -> DVector<f64> {
+        let mut phi = DVector::zeros(self.neurons());
+        self.eval_into(xi, phi.as_mut_slice());
+        phi
+    }
+
+    /// `Phi(xi)`, (4), written into `phi`: one `tanh` an input, one multiplication every other
+    /// neuron, and no allocation.
+    ///
+    /// # Panics
+    /// If `xi.len() != self.inputs()` or `phi.len() != self.neurons()`.
+    pub fn eval_into(&self, xi: &[f64], phi: &mut [f64]) {
+        let terms = &*self.0;
+        assert_eq!(xi.len(), terms.inputs, "HONN input dimension");
+        assert_eq!(phi.len(), terms.neurons, "HONN output dimension");
+        let head = phi.len().min(1 + terms.inputs);
+        phi[0] = 1.0;
+        for (p, x) in phi[1..head].iter_mut().zip(xi) {
+            *p = x.tanh();
+        }
+        for (i, &(a, b)) in (head..).zip(&terms.products) {
+            phi[i] = phi[a] * phi[b];
+        }
+    }
+}
+
+impl Terms {
+    fn new(inputs: usize, neurons: usize) -> Self {
         let mut exponents = Vec::with_capacity(neurons);
         let mut degree = 0;
         while exponents.len() < neurons {
@@ -69,50 +142,7 @@ impl Basis {
                 }
             })
             .collect();
-        Self { inputs, exponents, products }
-    }
-
-    /// `m`, the input dimension.
-    pub fn inputs(&self) -> usize {
-        self.inputs
-    }
-
-    /// `l`, the number of neurons.
-    pub fn neurons(&self) -> usize {
-        self.exponents.len()
-    }
-
-    /// The exponent vector `e_i` of neuron `i` (0-based).
-    pub fn exponent(&self, i: usize) -> &[u32] {
-        &self.exponents[i]
-    }
-
-    /// `Phi(xi)`, (4).
-    ///
-    /// # Panics
-    /// If `xi.len() != self.inputs()`.
-    pub fn eval(&self, xi: &[f64]) -> DVector<f64> {
-        let mut phi = DVector::zeros(self.neurons());
-        self.eval_into(xi, phi.as_mut_slice());
-        phi
-    }
-
-    /// `Phi(xi)`, (4), written into `phi`: one `tanh` an input, one multiplication every other
-    /// neuron, and no allocation.
-    ///
-    /// # Panics
-    /// If `xi.len() != self.inputs()` or `phi.len() != self.neurons()`.
-    pub fn eval_into(&self, xi: &[f64], phi: &mut [f64]) {
-        assert_eq!(xi.len(), self.inputs, "HONN input dimension");
-        assert_eq!(phi.len(), self.exponents.len(), "HONN output dimension");
-        let head = phi.len().min(1 + self.inputs);
-        phi[0] = 1.0;
-        for (p, x) in phi[1..head].iter_mut().zip(xi) {
-            *p = x.tanh();
-        }
-        for (i, &(a, b)) in (head..).zip(&self.products) {
-            phi[i] = phi[a] * phi[b];
-        }
+        Self { inputs, neurons, exponents: exponents.concat(), products }
     }
 }
 
@@ -205,6 +235,18 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn bases_of_one_shape_share_their_terms_while_one_is_alive() {
+        let a = Basis::new(5, 33);
+        let b = Basis::new(5, 33);
+        assert!(Arc::ptr_eq(&a.0, &b.0), "one copy");
+        let other = Basis::new(5, 34);
+        assert!(!Arc::ptr_eq(&a.0, &other.0), "another shape, other terms");
+        assert_eq!(other.exponent(33), Basis::new(5, 40).exponent(33));
+        drop((a, b));
+        assert_eq!(Basis::new(5, 33).neurons(), 33, "made again once none is alive");
     }
 
     #[test]

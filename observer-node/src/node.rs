@@ -16,6 +16,8 @@
 //! control channel's step `K-1` has arrived (lock-step); in real time after the last step, or a
 //! period after `u(K-1)` if the last outputs never come.
 
+use std::sync::Arc;
+
 use proto::Clock;
 use proto::divergence::components;
 use proto::machine::{Outbox, after};
@@ -29,7 +31,7 @@ use crate::sensor::Late;
 #[derive(Debug)]
 pub struct ObserverNode {
     sensor: Sensor,
-    scenario: Scenario,
+    scenario: Arc<Scenario>,
     pace: Pace,
     /// The next step to decide.
     k: u64,
@@ -60,11 +62,11 @@ pub struct ObserverNode {
 }
 
 impl ObserverNode {
-    pub fn new(s: &Scenario, pace: Pace) -> Self {
+    pub fn new(s: impl Into<Arc<Scenario>>, pace: Pace) -> Self {
+        let s: Arc<Scenario> = s.into();
         let report = NodeReport::with_order(NodeId::Observer, s.n);
         Self {
-            sensor: Sensor::with_bound(s, s.link.bound(&pace)),
-            scenario: s.clone(),
+            sensor: Sensor::with_bound(s.clone(), s.link.bound(&pace)),
             pace,
             k: 0,
             output: None,
@@ -80,6 +82,7 @@ impl ObserverNode {
             outbox: Outbox::default(),
             status: Status::Running,
             report,
+            scenario: s,
         }
     }
 
@@ -310,7 +313,7 @@ impl Machine for ObserverNode {
     }
 
     fn handle_message(&mut self, now: Time, msg: &Msg) {
-        if self.status != Status::Running {
+        if !self.status.is_running() {
             return;
         }
         match msg {
@@ -327,7 +330,7 @@ impl Machine for ObserverNode {
     }
 
     fn handle_timeout(&mut self, now: Time) {
-        if self.status != Status::Running {
+        if !self.status.is_running() {
             return;
         }
         if self.pace.clock == Clock::Realtime && self.output.is_some() {
@@ -360,7 +363,7 @@ impl Machine for ObserverNode {
         let held = self.pace.clock == Clock::Realtime && self.output.is_some();
         let next =
             if held { self.output_at } else { self.ends_at.unwrap_or(Time::MAX).min(self.awaited().0) };
-        (self.status == Status::Running).then_some(next)
+        self.status.is_running().then_some(next)
     }
 
     fn status(&self) -> &Status {

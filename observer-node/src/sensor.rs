@@ -2,6 +2,7 @@
 //! a delay bound `D`, the replay of a late output (`docs/DELAY.md`).
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use nalgebra::DVector;
 use proto::{Event, Model, Scenario};
@@ -12,7 +13,7 @@ use crate::{Observer, Trigger};
 /// Observer, trigger and the window `chi(k) = [z1(k), .., z1(k-n+1)]` (`z1(j) = 0` for `j < 0`).
 #[derive(Debug, Clone)]
 pub struct Sensor {
-    scenario: Scenario,
+    scenario: Arc<Scenario>,
     observer: Observer,
     trigger: Trigger,
     chi: DVector<f64>,
@@ -50,13 +51,14 @@ pub enum Late {
 }
 
 impl Sensor {
-    pub fn new(s: &Scenario) -> Self {
+    pub fn new(s: impl Into<Arc<Scenario>>) -> Self {
         Self::with_bound(s, 0)
     }
 
     /// A sensor that replays an output up to `bound` steps late (`D`, [`proto::link::LinkConfig::bound`]),
     /// and whose events carry its model ([`proto::Model`]) when `bound > 0`.
-    pub fn with_bound(s: &Scenario, bound: u64) -> Self {
+    pub fn with_bound(s: impl Into<Arc<Scenario>>, bound: u64) -> Self {
+        let s: Arc<Scenario> = s.into();
         let observer = Observer::new(&s.observer);
         let model = (bound > 0).then(|| {
             let mut m = Model::default();
@@ -64,7 +66,6 @@ impl Sensor {
             m
         });
         Self {
-            scenario: s.clone(),
             trigger: Trigger::new(&s.trigger).holding(&s.observer.xhat0),
             chi: DVector::zeros(s.n),
             event: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; s.n], model },
@@ -73,6 +74,7 @@ impl Sensor {
             past: VecDeque::new(),
             spare: Vec::new(),
             newest: None,
+            scenario: s,
         }
     }
 

@@ -216,7 +216,7 @@ impl<P: Dynamics> Machine for PlantNode<P> {
     }
 
     fn handle_message(&mut self, now: Time, msg: &Msg) {
-        if self.status != Status::Running {
+        if !self.status.is_running() {
             return;
         }
         match msg {
@@ -229,7 +229,7 @@ impl<P: Dynamics> Machine for PlantNode<P> {
     }
 
     fn handle_timeout(&mut self, now: Time) {
-        if self.status != Status::Running {
+        if !self.status.is_running() {
             return;
         }
         match self.t0 {
@@ -252,7 +252,7 @@ impl<P: Dynamics> Machine for PlantNode<P> {
     }
 
     fn poll_timeout(&self) -> Option<Time> {
-        if self.status != Status::Running {
+        if !self.status.is_running() {
             return None;
         }
         Some(match self.t0 {

@@ -3,6 +3,12 @@
 //! Frame: `magic (2 bytes "EC") | version (u8) | kind (u8) | payload length (u32 LE) | payload`.
 //! Decoding checks all four, that the payload is consumed exactly, and the vector lengths
 //! against the system order `n`.
+//!
+//! The messages of every step ([`Output`], [`Event`], [`Control`], [`Tick`], [`Gap`]) are written
+//! and read by hand in bincode's layout ([`config`]: fixed-int little-endian; a struct is its
+//! fields in order, an `Option` a tag byte 0 or 1 then the value, a vector its length as a `u64`
+//! then its values): the same bytes as bincode's, at a fraction of the cost (the tests check
+//! both ways against bincode). The others go through bincode.
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -36,6 +42,10 @@ pub trait Message: Serialize + Sized {
     }
     /// The message a payload holds and the bytes it took (bincode 2, [`config`]).
     fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String>;
+    /// Appends the payload (bincode 2, [`config`]).
+    fn write_payload(&self, out: &mut Vec<u8>) {
+        bincode::serde::encode_into_std_write(self, out, config()).expect("etcnet messages always encode");
+    }
 }
 
 /// A payload in bincode 2: the message and the bytes it took.
@@ -57,10 +67,6 @@ macro_rules! messages {
 }
 
 messages! {
-    Output = 1, "output";
-    Control = 3, "control";
-    Tick = 4, "sim_clock";
-    Gap = 6, "gap";
     // The medium's messages (`etcnet run --loops`), on its own channels, never on a loop's link.
     Request = 7, "medium_request";
     Grant = 8, "medium_grant";
@@ -84,6 +90,83 @@ impl Message for ClockAsk {
     }
 }
 
+impl Message for Output {
+    const KIND: u8 = 1;
+    const NAME: &'static str = "output";
+    #[inline]
+    fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
+        let mut r = Words(payload);
+        let m = Output { k: r.word()?, y: r.float()? };
+        Ok((m, r.read(payload)))
+    }
+    #[inline]
+    fn write_payload(&self, out: &mut Vec<u8>) {
+        put(out, self.k);
+        put(out, self.y.to_bits());
+    }
+}
+
+impl Message for Control {
+    const KIND: u8 = 3;
+    const NAME: &'static str = "control";
+    #[inline]
+    fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
+        let mut r = Words(payload);
+        let (k, u, w_next) = (r.word()?, r.float()?, r.float()?);
+        let ack = match r.byte()? {
+            0 => None,
+            1 => Some(r.word()?),
+            tag => return Err(format!("ack: an option's tag is 0 or 1, got {tag}")),
+        };
+        Ok((Control { k, u, w_next, ack }, r.read(payload)))
+    }
+    #[inline]
+    fn write_payload(&self, out: &mut Vec<u8>) {
+        put(out, self.k);
+        put(out, self.u.to_bits());
+        put(out, self.w_next.to_bits());
+        match self.ack {
+            None => out.push(0),
+            Some(ack) => {
+                out.push(1);
+                put(out, ack);
+            }
+        }
+    }
+}
+
+impl Message for Tick {
+    const KIND: u8 = 4;
+    const NAME: &'static str = "sim_clock";
+    #[inline]
+    fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
+        let mut r = Words(payload);
+        let k = r.word()?;
+        let (events, rest) = r.0.split_first_chunk::<4>().ok_or("unexpected end")?;
+        Ok((Tick { k, events: u32::from_le_bytes(*events) }, payload.len() - rest.len()))
+    }
+    #[inline]
+    fn write_payload(&self, out: &mut Vec<u8>) {
+        put(out, self.k);
+        out.extend_from_slice(&self.events.to_le_bytes());
+    }
+}
+
+impl Message for Gap {
+    const KIND: u8 = 6;
+    const NAME: &'static str = "gap";
+    #[inline]
+    fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
+        let mut r = Words(payload);
+        let m = Gap { k: r.word()? };
+        Ok((m, r.read(payload)))
+    }
+    #[inline]
+    fn write_payload(&self, out: &mut Vec<u8>) {
+        put(out, self.k);
+    }
+}
+
 impl Message for Event {
     const KIND: u8 = 2;
     const NAME: &'static str = "event";
@@ -101,6 +184,32 @@ impl Message for Event {
         let mut e = Event::default();
         read_event(payload, &mut e)?;
         Ok((e, payload.len()))
+    }
+    fn write_payload(&self, out: &mut Vec<u8>) {
+        put(out, self.k);
+        put_vector(out, &self.xhat);
+        put_vector(out, &self.chi);
+        if let Some(m) = &self.model {
+            put_vector(out, &m.theta);
+            put(out, m.lag);
+            put(out, m.age);
+            put(out, m.z1.to_bits());
+        }
+    }
+}
+
+/// Appends a word, little-endian.
+#[inline]
+fn put(out: &mut Vec<u8>, word: u64) {
+    out.extend_from_slice(&word.to_le_bytes());
+}
+
+/// Appends a vector: its length, then its values.
+fn put_vector(out: &mut Vec<u8>, v: &[f64]) {
+    out.reserve(8 * (v.len() + 1));
+    put(out, v.len() as u64);
+    for x in v {
+        put(out, x.to_bits());
     }
 }
 
@@ -145,18 +254,17 @@ pub fn encode<M: Message>(m: &M) -> Vec<u8> {
 }
 
 /// Encodes `m` as one frame into `frame` (cleared first; its capacity is reused).
+#[inline]
 pub fn encode_into<M: Message>(m: &M, frame: &mut Vec<u8>) {
     frame.clear();
-    frame.extend_from_slice(&MAGIC);
-    frame.push(VERSION);
-    frame.push(M::KIND);
-    frame.extend_from_slice(&[0; 4]);
-    let len =
-        bincode::serde::encode_into_std_write(m, frame, config()).expect("etcnet messages always encode");
+    frame.extend_from_slice(&[MAGIC[0], MAGIC[1], VERSION, M::KIND, 0, 0, 0, 0]);
+    m.write_payload(frame);
+    let len = frame.len() - HEADER;
     frame[4..HEADER].copy_from_slice(&(len as u32).to_le_bytes());
 }
 
 /// Encodes a message of any channel into `frame`.
+#[inline]
 pub fn encode_msg(m: &Msg, frame: &mut Vec<u8>) {
     match m {
         Msg::Output(m) => encode_into(m, frame),
@@ -171,6 +279,7 @@ pub fn encode_msg(m: &Msg, frame: &mut Vec<u8>) {
 }
 
 /// Whether `channel` may carry a [`Gap`]: the data channels with a frame every step.
+#[inline]
 pub fn carries_gaps(channel: Channel) -> bool {
     matches!(channel, Channel::Output | Channel::Control)
 }
@@ -184,6 +293,7 @@ pub fn frame_step(frame: &[u8]) -> Option<u64> {
 
 /// Decodes a frame taken off `channel`: it must be that channel's message type, or a [`Gap`] on
 /// a channel that [`carries_gaps`].
+#[inline]
 pub fn decode_msg(channel: Channel, frame: &[u8], n: usize) -> Result<Msg, DecodeError> {
     if carries_gaps(channel) && frame.get(3) == Some(&Gap::KIND) {
         return Ok(Msg::Gap(channel, decode(frame, n)?));
@@ -210,6 +320,7 @@ pub fn decode_msg_any(channel: Channel, frame: &[u8]) -> Result<Msg, DecodeError
 }
 
 /// Decodes one frame of type `M` for a system of order `n`.
+#[inline]
 pub fn decode<M: Message>(frame: &[u8], n: usize) -> Result<M, DecodeError> {
     let m: M = parse(frame)?;
     m.check(n).map_err(|reason| DecodeError::Check { what: M::NAME, reason })?;
@@ -252,10 +363,29 @@ fn read_event(payload: &[u8], e: &mut Event) -> Result<(), String> {
 struct Words<'a>(&'a [u8]);
 
 impl Words<'_> {
+    #[inline]
     fn word(&mut self) -> Result<u64, String> {
         let (w, rest) = self.0.split_first_chunk::<8>().ok_or("unexpected end")?;
         self.0 = rest;
         Ok(u64::from_le_bytes(*w))
+    }
+
+    #[inline]
+    fn float(&mut self) -> Result<f64, String> {
+        self.word().map(f64::from_bits)
+    }
+
+    #[inline]
+    fn byte(&mut self) -> Result<u8, String> {
+        let (b, rest) = self.0.split_first().ok_or("unexpected end")?;
+        self.0 = rest;
+        Ok(*b)
+    }
+
+    /// The bytes read of `payload`, of which this is the rest.
+    #[inline]
+    fn read(&self, payload: &[u8]) -> usize {
+        payload.len() - self.0.len()
     }
 
     /// A vector: its length, then its values, into `v` (its capacity reused).
@@ -270,6 +400,7 @@ impl Words<'_> {
 }
 
 /// A frame's payload, once its header is checked for a message of type `M`.
+#[inline]
 fn payload<M: Message>(frame: &[u8]) -> Result<&[u8], DecodeError> {
     if frame.len() < HEADER {
         return Err(DecodeError::Short(frame.len()));
@@ -293,6 +424,7 @@ fn payload<M: Message>(frame: &[u8]) -> Result<&[u8], DecodeError> {
 }
 
 /// Decodes one frame of type `M`, without the checks against `n`.
+#[inline]
 fn parse<M: Message>(frame: &[u8]) -> Result<M, DecodeError> {
     let payload = payload::<M>(frame)?;
     let (m, used) =
@@ -488,7 +620,68 @@ mod tests {
         assert_eq!(decode::<Event>(&encode(&empty), 2).unwrap(), empty);
     }
 
+    /// A message's payload as bincode writes it.
+    fn by_bincode<M: Serialize>(m: &M) -> Vec<u8> {
+        bincode::serde::encode_to_vec(m, config()).unwrap()
+    }
+
+    /// Written by hand.
+    fn by_hand<M: Message>(m: &M) -> Vec<u8> {
+        let mut out = Vec::new();
+        m.write_payload(&mut out);
+        out
+    }
+
+    /// `payload` read by hand and by bincode: the same message (as bincode writes it) and the same
+    /// bytes taken, or both refuse.
+    fn read_alike<M: Message + DeserializeOwned>(payload: &[u8]) -> Result<(), TestCaseError> {
+        match (M::parse_payload(payload), bincode_payload::<M>(payload)) {
+            (Ok((a, used_a)), Ok((b, used_b))) => {
+                prop_assert_eq!(by_bincode(&a), by_bincode(&b));
+                prop_assert_eq!(used_a, used_b);
+            }
+            (Err(_), Err(_)) => {}
+            (a, b) => prop_assert!(
+                false,
+                "by hand {:?}, bincode {:?}",
+                a.map(|m| by_bincode(&m.0)),
+                b.map(|m| by_bincode(&m.0))
+            ),
+        }
+        Ok(())
+    }
+
     proptest! {
+        #[test]
+        fn the_messages_of_every_step_are_written_and_read_as_bincode_does(
+            k in any::<u64>(), a in any::<f64>(), b in any::<f64>(), ack in any::<Option<u64>>(),
+            events in any::<u32>(), xhat in proptest::collection::vec(any::<f64>(), 0..4),
+            theta in proptest::option::of(proptest::collection::vec(any::<f64>(), 0..4)),
+            bytes in proptest::collection::vec(any::<u8>(), 0..48),
+        ) {
+            let output = Output { k, y: a };
+            let control = Control { k, u: a, w_next: b, ack };
+            let tick = Tick { k, events };
+            let model = theta.map(|theta| Model { theta, lag: k / 3, age: k / 5, z1: b });
+            let event = Event { k, xhat: xhat.clone(), chi: xhat.iter().map(|x| -x).collect(), model };
+            prop_assert_eq!(by_hand(&output), by_bincode(&output));
+            prop_assert_eq!(by_hand(&control), by_bincode(&control));
+            prop_assert_eq!(by_hand(&tick), by_bincode(&tick));
+            prop_assert_eq!(by_hand(&Gap { k }), by_bincode(&Gap { k }));
+            prop_assert_eq!(by_hand(&event), by_bincode(&event));
+            let mut bad_tag = by_hand(&control);
+            bad_tag[24] = 2;
+            for payload in [by_hand(&output), by_hand(&control), by_hand(&tick), bad_tag, bytes] {
+                for cut in [0, 1, 9] {
+                    let p = &payload[..payload.len().saturating_sub(cut)];
+                    read_alike::<Output>(p)?;
+                    read_alike::<Control>(p)?;
+                    read_alike::<Tick>(p)?;
+                    read_alike::<Gap>(p)?;
+                }
+            }
+        }
+
         #[test]
         fn decoding_into_an_event_agrees_with_decode_with_a_model_too(
             cut in 0usize..64, flip in 0usize..128, bit in 0u8..8,

@@ -11,8 +11,6 @@
 //! message costs an allocation: a machine copies what it keeps of a message it is handed, and
 //! keeps what it sends in its [`Outbox`], whose event buffers are reused.
 
-use std::collections::VecDeque;
-
 use crate::clock::Clock;
 use crate::message::{Event, Msg};
 use crate::report::NodeReport;
@@ -66,6 +64,13 @@ pub enum Status {
     Failed(Fault),
 }
 
+impl Status {
+    /// Still running (a test of the variant alone: no fault is compared).
+    pub fn is_running(&self) -> bool {
+        matches!(self, Status::Running)
+    }
+}
+
 /// A node's state machine.
 pub trait Machine {
     /// Which node this is.
@@ -90,21 +95,27 @@ pub fn after(t: Time, d: u64) -> Time {
     t.saturating_add(d)
 }
 
-/// A machine's messages waiting to be sent, oldest first, and the one handed out last. Without
-/// an allocation once warm: the queue keeps its capacity, and the vectors of an event handed
-/// out come back for the next one ([`Outbox::event`]).
+/// A machine's messages waiting to be sent, oldest first, and those handed out since the queue
+/// was last empty. Without an allocation once warm: the queue keeps its capacity (grown one
+/// message at a time: a node queues one or two a step), and the vectors of an event handed out
+/// come back for the next one ([`Outbox::event`]). A message is moved once, into the queue;
+/// [`Outbox::pop`] hands it out where it is.
 #[derive(Debug, Default)]
 pub struct Outbox {
-    queue: VecDeque<Msg>,
-    /// What [`Outbox::pop`] gave last.
-    out: Option<Msg>,
+    queue: Vec<Msg>,
+    /// How many of `queue` [`Outbox::pop`] has handed out.
+    next: usize,
     /// Events sent, their buffers kept for the next.
     spare: Vec<Event>,
 }
 
 impl Outbox {
+    #[inline]
     pub fn push(&mut self, msg: Msg) {
-        self.queue.push_back(msg);
+        if self.queue.len() == self.queue.capacity() {
+            self.queue.reserve_exact(1);
+        }
+        self.queue.push(msg);
     }
 
     /// An event to fill and [`Outbox::push`]: one sent before if there is one (its vectors keep
@@ -113,12 +124,55 @@ impl Outbox {
         self.spare.pop().unwrap_or_default()
     }
 
-    /// The next message to send, if any ([`Machine::poll_transmit`]).
+    /// The next message to send, if any ([`Machine::poll_transmit`]). Once all are handed out
+    /// (`None`), the queue is emptied and the events' buffers kept.
+    #[inline]
     pub fn pop(&mut self) -> Option<&Msg> {
-        if let Some(Msg::Event(e)) = self.out.take() {
-            self.spare.push(e);
+        if self.next < self.queue.len() {
+            self.next += 1;
+            return self.queue.get(self.next - 1);
         }
-        self.out = self.queue.pop_front();
-        self.out.as_ref()
+        if self.next > 0 {
+            self.recycle();
+        }
+        None
+    }
+
+    /// Empties the queue, every message handed out, keeping the events' buffers.
+    fn recycle(&mut self) {
+        for msg in &mut self.queue {
+            if let Msg::Event(e) = msg {
+                self.spare.push(std::mem::take(e));
+            }
+        }
+        self.queue.clear();
+        self.next = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::message::{Output, Tick};
+
+    #[test]
+    fn messages_come_out_in_the_order_pushed_and_an_event_s_buffers_come_back() {
+        let mut outbox = Outbox::default();
+        let mut e = outbox.event();
+        e.xhat = vec![1.0; 7];
+        outbox.push(Msg::Output(Output { k: 0, y: 1.0 }));
+        outbox.push(Msg::Event(e));
+        assert_eq!(outbox.pop(), Some(&Msg::Output(Output { k: 0, y: 1.0 })));
+        outbox.push(Msg::Tick(Tick { k: 0, events: 1 }));
+        assert!(matches!(outbox.pop(), Some(Msg::Event(_))));
+        assert!(outbox.event().xhat.is_empty(), "not back before the queue is drained");
+        assert_eq!(outbox.pop(), Some(&Msg::Tick(Tick { k: 0, events: 1 })));
+        assert_eq!(outbox.pop(), None);
+        assert_eq!(outbox.pop(), None);
+        assert_eq!(outbox.event().xhat.capacity(), 7, "the event's vectors, back");
+        outbox.push(Msg::Output(Output { k: 1, y: 2.0 }));
+        assert_eq!(outbox.pop(), Some(&Msg::Output(Output { k: 1, y: 2.0 })));
+        assert_eq!(outbox.pop(), None);
+        assert_eq!(outbox.queue.capacity(), 3, "grown one at a time");
     }
 }

@@ -65,10 +65,23 @@ impl<R> Table<R> {
         self.heads.iter().enumerate().map(move |(i, h)| (h, &self.values[i * w..(i + 1) * w]))
     }
 
+    /// Row `i`'s scalars and values, if it has one.
+    pub fn row(&self, i: usize) -> Option<(&R, &[f64])> {
+        let w = self.width;
+        Some((self.heads.get(i)?, &self.values[i * w..(i + 1) * w]))
+    }
+
     /// Forgets the rows, keeping the room.
     pub fn clear(&mut self) {
         self.heads.clear();
         self.values.clear();
+    }
+
+    /// Forgets the first `rows` rows (all of them if there are fewer), keeping the room.
+    pub fn forget(&mut self, rows: usize) {
+        let rows = rows.min(self.heads.len());
+        self.heads.drain(..rows);
+        self.values.drain(..rows * self.width);
     }
 
     /// Room for `rows` more rows.

@@ -12,11 +12,15 @@
 //! `etcnet fleet` runs them: its wall time, its CPU time (`getrusage`), its loop-steps per second
 //! against the limit, and the heap it held at its peak per loop (a counting allocator, from
 //! before the loops' scenarios are made to the end of the run). Under callgrind,
-//! `--toggle-collect='fleet_limit::measured_*'` counts the fleet alone.
+//! `--toggle-collect='fleet_limit::measured_*'` counts the fleet alone, and
+//! `--toggle-collect='sim::fleet::meet::Meeting::run'` its steps alone (a limited medium; the
+//! loops made before); `LIMIT_STEPS` sets the length of the limit's runs (default STEPS, at least 1,000,000:
+//! under callgrind, 1 saves minutes).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
 use std::ops::ControlFlow;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -59,7 +63,7 @@ unsafe impl GlobalAlloc for Counting {
 static ALLOCATOR: Counting = Counting;
 
 #[inline(never)]
-fn measured_fleet(scenarios: &[Scenario]) -> Vec<LoopResult> {
+fn measured_fleet(scenarios: &[Arc<Scenario>]) -> Vec<LoopResult> {
     fleet::run(scenarios, &scenarios[0].medium, false, |_| {}, &AtomicBool::new(false)).expect("not stopped")
 }
 
@@ -105,7 +109,10 @@ fn main() {
 
     let one = Scenario::load("paper_watch", &set).expect("a scenario");
     // The limit's run is long enough to time, whatever STEPS.
-    let long: Override = format!("steps={}", steps.max(1_000_000)).parse().expect("a key");
+    let limit_steps: u64 = std::env::var("LIMIT_STEPS")
+        .map_or(Ok(steps.max(1_000_000)), |v| v.parse())
+        .expect("LIMIT_STEPS is a count");
+    let long: Override = format!("steps={limit_steps}").parse().expect("a key");
     let (c, c_cpu) = centralized_us(
         &Scenario::load("paper_watch", &[set.clone(), vec![long]].concat()).expect("a scenario"),
     );

@@ -19,8 +19,10 @@ pub mod summary;
 pub mod sweep;
 pub mod vary;
 
+use std::borrow::Borrow;
 use std::cell::Cell;
 use std::ops::ControlFlow;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
@@ -51,20 +53,20 @@ const MIN_PER_THREAD: usize = 256;
 
 /// The scenarios of a fleet's loops: `set` then each `--vary`'s value for the loop, the `--vary`
 /// rules drawn under `seed` (`vary`). Loaded in parallel; the first refusal is the error, naming
-/// the loop and the key.
+/// the loop and the key. Without `--vary` every loop shares one.
 pub fn scenarios(
     name: &str,
     set: &[Override],
     vary: &[Vary],
     loops: usize,
     seed: u64,
-) -> Result<Vec<Scenario>> {
+) -> Result<Vec<Arc<Scenario>>> {
     if loops == 0 {
         anyhow::bail!("--loops 0: a fleet has at least one loop");
     }
     check_loops(loops, available_memory())?;
     if vary.is_empty() {
-        let s = Scenario::load(name, set)?;
+        let s = Arc::new(Scenario::load(name, set)?);
         return Ok(vec![s; loops]);
     }
     let values: Vec<Vec<String>> =
@@ -83,7 +85,7 @@ pub fn scenarios(
                     vary.iter().map(Vary::to_string).collect::<Vec<_>>().join(" --vary ")
                 )
             };
-            Scenario::load(name, &o).with_context(here)
+            Scenario::load(name, &o).map(Arc::new).with_context(here)
         })
         .collect()
 }
@@ -130,6 +132,8 @@ struct Member {
     observer: (ObserverNode, Endpoint<Gate<Lossy<Memory>>>),
     controller: (ControllerNode, Endpoint<Lossy<Memory>>),
     clock: Cell<Time>,
+    /// The queues of its transports.
+    hub: Hub,
     rows: Joiner,
     tally: Tally,
     divergence: Option<Divergence>,
@@ -139,14 +143,19 @@ struct Member {
 }
 
 impl Member {
-    fn new(s: &Scenario, trace: bool) -> Self {
+    /// The loop of `s` (shared by its machines, and with other loops of the same scenario).
+    fn new(s: &Arc<Scenario>, trace: bool) -> Self {
         let hub = Hub::new();
         let lossy = |node| Lossy::new(hub.attach(node, PACE.clock), &s.link, node, &PACE);
         let mut m = Self {
             plant: (PlantNode::new(s, PACE), Endpoint::new(lossy(NodeId::Plant), s.n)),
-            observer: (ObserverNode::new(s, PACE), Endpoint::new(Gate::new(lossy(NodeId::Observer)), s.n)),
-            controller: (ControllerNode::new(s, PACE), Endpoint::new(lossy(NodeId::Controller), s.n)),
+            observer: (
+                ObserverNode::new(s.clone(), PACE),
+                Endpoint::new(Gate::new(lossy(NodeId::Observer)), s.n),
+            ),
+            controller: (ControllerNode::new(s.clone(), PACE), Endpoint::new(lossy(NodeId::Controller), s.n)),
             clock: Cell::new(0),
+            hub: hub.clone(),
             rows: Joiner::default(),
             tally: Tally::default(),
             divergence: None,
@@ -183,6 +192,7 @@ impl Member {
             &self.clock,
             Some(&mut self.rows),
             &mut take,
+            || self.hub.queued() == 0,
         );
         self.ended = !settled || !self.gate().ticked();
     }
@@ -248,7 +258,7 @@ fn alone(s: &Scenario, trace: bool, stop: &AtomicBool) -> LoopResult {
 /// `progress` is told of the loop-steps done as they are (a progress bar). With `trace` each
 /// loop keeps its records. `None` if `stop` was set: every loop ends at the step it was set in.
 pub fn run(
-    scenarios: &[Scenario],
+    scenarios: &[impl Borrow<Scenario> + Sync],
     medium: &MediumConfig,
     trace: bool,
     progress: impl Fn(u64) + Sync,
@@ -260,7 +270,7 @@ pub fn run(
 
 /// [`run`], the loops' results of the steps they had done when `stop` was set.
 fn run_until(
-    scenarios: &[Scenario],
+    scenarios: &[impl Borrow<Scenario> + Sync],
     medium: &MediumConfig,
     trace: bool,
     progress: impl Fn(u64) + Sync,
@@ -270,7 +280,7 @@ fn run_until(
         return scenarios
             .par_iter()
             .map(|s| {
-                let result = alone(s, trace, stop);
+                let result = alone(s.borrow(), trace, stop);
                 progress(result.figures.steps);
                 result
             })
@@ -281,7 +291,21 @@ fn run_until(
     let meeting = meet::Meeting::new(scenarios.len().div_ceil(share), scenarios.len(), medium);
     let run_share = &|i: usize| {
         let part = &scenarios[i * share..((i + 1) * share).min(scenarios.len())];
-        meeting.run(i * share, part.iter().map(|s| Member::new(s, trace)).collect(), &progress, stop)
+        let mut last: Option<Arc<Scenario>> = None;
+        let members = part
+            .iter()
+            .map(|s| {
+                let s: &Scenario = s.borrow();
+                let shared = match last.take() {
+                    Some(same) if *same == *s => same,
+                    _ => Arc::new(s.clone()),
+                };
+                let member = Member::new(&shared, trace);
+                last = Some(shared);
+                member
+            })
+            .collect();
+        meeting.run(i * share, members, &progress, stop)
     };
     std::thread::scope(|scope| {
         let others: Vec<_> = (1..meeting.threads()).map(|i| scope.spawn(move || run_share(i))).collect();

@@ -86,65 +86,54 @@ impl Joiner {
         }
     }
 
-    /// Takes the rows of the three nodes' reports (plant, observer, controller; leaving them
-    /// none) and hands `each` every record they complete, in order, until it breaks (true).
-    /// When nothing is held from before, the records are joined straight from the reports'
-    /// rows, and only the rows left over are kept: the in-process run's steady state.
+    /// Joins the rows of the three nodes' reports (plant, observer, controller) and hands `each`
+    /// every record they complete, in order, until it breaks (true). When nothing is held from
+    /// before (the in-process run), the records are joined straight from the reports' rows, and
+    /// the rows of a step not all three have logged yet stay in their report (the rows of steps
+    /// passed that one of them skipped are dropped): nothing is copied but into the record.
+    /// Otherwise the reports' rows are taken (leaving them none) and joined with those held.
     pub fn join(
         &mut self,
         [plant, observer, controller]: [&mut NodeReport; 3],
         each: &mut impl FnMut(&Record) -> ControlFlow<()>,
     ) -> bool {
+        if self.empty() != [true; 3] {
+            for report in [plant, observer, controller] {
+                self.take_rows(report);
+            }
+            while let Some(record) = self.next_ref() {
+                if each(record).is_break() {
+                    return true;
+                }
+            }
+            return false;
+        }
         let (Rows::Plant(p), Rows::Observer(o), Rows::Controller(c)) =
             (&mut plant.rows, &mut observer.rows, &mut controller.rows)
         else {
             unreachable!("the reports of plant, observer and controller, in that order")
         };
+        let (mut i, mut j, mut l) = (0, 0, 0);
         let mut stopped = false;
-        if self.empty() == [true; 3] {
-            self.plant_width = p.width();
-            self.observer_width = o.width();
-            let (mut ps, mut os, mut cs) =
-                (p.rows().peekable(), o.rows().peekable(), c.heads().iter().peekable());
-            while let (Some((pr, _)), Some((or, _)), Some(cr)) = (ps.peek(), os.peek(), cs.peek()) {
-                let k = pr.k.max(or.k).max(cr.k);
-                if (pr.k, or.k, cr.k) != (k, k, k) {
-                    ps.next_if(|(r, _)| r.k < k);
-                    os.next_if(|(r, _)| r.k < k);
-                    cs.next_if(|r| r.k < k);
-                    continue;
-                }
-                let ((pr, x), (or, v), cr) =
-                    (ps.next().expect("peeked"), os.next().expect("peeked"), cs.next().expect("peeked"));
-                self.record.fill(pr, x.iter().copied(), or, v.iter().copied(), v.len(), cr);
-                if each(&self.record).is_break() {
-                    stopped = true;
-                    break;
-                }
+        while let (Some((pr, x)), Some((or, v)), Some(cr)) = (p.row(i), o.row(j), c.heads().get(l)) {
+            let k = pr.k.max(or.k).max(cr.k);
+            if (pr.k, or.k, cr.k) != (k, k, k) {
+                i += usize::from(pr.k < k);
+                j += usize::from(or.k < k);
+                l += usize::from(cr.k < k);
+                continue;
             }
-            for (r, x) in ps {
-                self.plant.push_back(r.clone());
-                self.x.extend(x);
-            }
-            for (r, v) in os {
-                self.observer.push_back(r.clone());
-                self.values.extend(v);
-            }
-            self.controller.extend(cs.cloned());
-            p.clear();
-            o.clear();
-            c.clear();
-            return stopped;
-        }
-        for report in [plant, observer, controller] {
-            self.take_rows(report);
-        }
-        while let Some(record) = self.next_ref() {
-            if each(record).is_break() {
-                return true;
+            self.record.fill(pr, x.iter().copied(), or, v.iter().copied(), v.len(), cr);
+            (i, j, l) = (i + 1, j + 1, l + 1);
+            if each(&self.record).is_break() {
+                stopped = true;
+                break;
             }
         }
-        false
+        p.forget(i);
+        o.forget(j);
+        c.forget(l);
+        stopped
     }
 
     /// Takes one entry of a node's row stream (timings are not rows: they are left out).

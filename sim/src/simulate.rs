@@ -6,6 +6,7 @@
 //! the step: no network can carry that, so it wires the state machines directly ([`Loop`]).
 
 use std::cell::Cell;
+use std::sync::Arc;
 
 use controller_node::{Controller, ControllerNode};
 use observer_node::{ObserverNode, Sensor};
@@ -37,10 +38,11 @@ pub struct Loop {
 
 impl Loop {
     pub fn new(s: &Scenario, pattern: Pattern) -> Self {
+        let shared: Arc<Scenario> = s.into();
         Self {
             plant: Plant::new(s),
-            sensor: Sensor::new(s),
-            controller: Controller::new(s, pattern),
+            sensor: Sensor::new(shared.clone()),
+            controller: Controller::new(shared, pattern),
             pattern,
             w: s.initial_w(),
         }
@@ -151,10 +153,11 @@ fn networked(s: &Scenario, each: &mut impl FnMut(&Record) -> ControlFlow<()>) ->
     let hub = Hub::new();
     let endpoint =
         |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &PACE), s.n);
+    let shared: Arc<Scenario> = s.into();
     let reports = networked_over(
         (PlantNode::new(s, PACE), endpoint(NodeId::Plant)),
-        (ObserverNode::new(s, PACE), endpoint(NodeId::Observer)),
-        (ControllerNode::new(s, PACE), endpoint(NodeId::Controller)),
+        (ObserverNode::new(shared.clone(), PACE), endpoint(NodeId::Observer)),
+        (ControllerNode::new(shared, PACE), endpoint(NodeId::Controller)),
         &Cell::new(0),
         false,
         each,
@@ -176,10 +179,11 @@ pub fn networked_reports(s: &Scenario) -> Networked {
     let endpoint =
         |node| Endpoint::new(Lossy::new(hub.attach(node, Clock::Lockstep), &s.link, node, &PACE), s.n);
     let mut records = Vec::new();
+    let shared: Arc<Scenario> = s.into();
     let reports = networked_over(
         (PlantNode::new(s, PACE), endpoint(NodeId::Plant)),
-        (ObserverNode::new(s, PACE), endpoint(NodeId::Observer)),
-        (ControllerNode::new(s, PACE), endpoint(NodeId::Controller)),
+        (ObserverNode::new(shared.clone(), PACE), endpoint(NodeId::Observer)),
+        (ControllerNode::new(shared, PACE), endpoint(NodeId::Controller)),
         &Cell::new(0),
         true,
         &mut |r| {
@@ -207,18 +211,23 @@ pub fn networked_over<A: Transport, B: Transport, C: Transport>(
     controller.0.start(clock.get());
     let mut rows = crate::joined::Joiner::default();
     let rows = (!keep_rows).then_some(&mut rows);
-    settle(&mut plant, &mut observer, &mut controller, clock, rows, each);
-    let reports = [report(plant), report(observer), report(controller)];
+    settle(&mut plant, &mut observer, &mut controller, clock, rows, each, || false);
+    let mut reports = [report(plant), report(observer), report(controller)];
     if keep_rows {
         let _ = crate::joined::join(&reports[0], &reports[1], &reports[2]).iter().try_for_each(&mut *each);
+    } else {
+        // The rows of steps that never completed (a node failed first).
+        reports.iter_mut().for_each(|r| r.rows.clear());
     }
     reports
 }
 
 /// Rounds of the three started machines on the simulated `clock` ([`ROUND_NS`] per round) until
 /// nothing moves any more (true) or `each` breaks (false). With `rows`, the nodes' rows are
-/// joined into records and handed to `each` as they come (and the reports keep none, nor any
-/// timings); without, the reports keep them. `etcnet fleet` settles each of its loops once a step,
+/// joined into records and handed to `each` as they come (the reports keep only those of a step
+/// not all three have logged yet, and no timings); without, the reports keep them. `idle` says
+/// that no frame waits for any node (their transports' queues are empty): the round after would
+/// move nothing, and is not run (its simulated time still passes, as if it had been). `etcnet fleet` settles each of its loops once a step,
 /// at the medium's sync point (`crate::fleet`).
 pub fn settle<A: Transport, B: Transport, C: Transport>(
     plant: &mut (impl Machine, Endpoint<A>),
@@ -227,6 +236,7 @@ pub fn settle<A: Transport, B: Transport, C: Transport>(
     clock: &Cell<Time>,
     mut rows: Option<&mut crate::joined::Joiner>,
     each: &mut impl FnMut(&Record) -> ControlFlow<()>,
+    idle: impl Fn() -> bool,
 ) -> bool {
     loop {
         let now = || clock.get();
@@ -240,6 +250,9 @@ pub fn settle<A: Transport, B: Transport, C: Transport>(
             return !stop;
         }
         clock.set(clock.get() + ROUND_NS);
+        if idle() {
+            return true;
+        }
     }
 }
 

@@ -1,6 +1,7 @@
 //! `etcnet fleet` and `etcnet fleet-sweep`: many loops on one shared medium (`sim::fleet`).
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
 use clap::Args;
@@ -46,7 +47,7 @@ pub struct FleetArgs {
 }
 
 /// The loops' scenarios, each checked for lock-step.
-fn scenarios(name: &str, loops: &LoopArgs) -> Result<Vec<Scenario>, Failure> {
+fn scenarios(name: &str, loops: &LoopArgs) -> Result<Vec<Arc<Scenario>>, Failure> {
     let scenarios =
         fleet::scenarios(name, &loops.set, &loops.vary, loops.loops, loops.seed).map_err(Failure::input)?;
     link_for(&scenarios[0], Clock::Lockstep)?;

@@ -17,7 +17,7 @@ fn medium(capacity: Option<u64>, protocol: Protocol, overflow: Overflow) -> Medi
     MediumConfig { capacity, protocol, overflow }
 }
 
-fn run(scenarios: &[Scenario], m: &MediumConfig) -> Vec<LoopResult> {
+fn run(scenarios: &[impl std::borrow::Borrow<Scenario> + Sync], m: &MediumConfig) -> Vec<LoopResult> {
     fleet::run(scenarios, m, true, |_| {}, &AtomicBool::new(false)).expect("not stopped")
 }
 

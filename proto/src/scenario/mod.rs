@@ -8,6 +8,7 @@
 //! key (or file) and the reason, quoting the input at most 200 characters a line.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -48,6 +49,14 @@ pub struct Scenario {
     /// The medium a fleet's loops share (`crate::medium`): absent, unlimited.
     #[serde(default, skip_serializing_if = "MediumConfig::is_default")]
     pub medium: MediumConfig,
+}
+
+/// The nodes hold their scenario shared (the three machines of a loop, and a fleet's loops of one
+/// scenario, one copy): from a `&Scenario`, a copy of it.
+impl From<&Scenario> for Arc<Scenario> {
+    fn from(s: &Scenario) -> Self {
+        Arc::new(s.clone())
+    }
 }
 
 impl Scenario {

@@ -78,16 +78,19 @@ impl Meeting {
         stop: &AtomicBool,
     ) -> Vec<LoopResult> {
         let _breaker = Breaker(self);
-        let (mut claims, mut grants) = (Vec::with_capacity(members.len()), Vec::with_capacity(members.len()));
-        loop {
-            claims.clear();
-            claims.extend(members.iter_mut().map(Member::claim));
-            let running = members.iter().filter(|m| !m.ended).count();
-            if self.meet(first, &claims, running, &mut grants, progress, stop) {
-                break;
-            }
-            for (m, &g) in members.iter_mut().zip(&grants).filter(|(m, _)| !m.ended) {
-                m.grant(g, self.overflow);
+        // One pass over the loops a step: each is granted, runs to its next tick and makes its
+        // next claim while its state is in the cache (a loop that has ended claims nothing more).
+        let mut claims: Vec<Claim> = members.iter_mut().map(Member::claim).collect();
+        let mut running = members.iter().filter(|m| !m.ended).count();
+        let mut grants = Vec::with_capacity(members.len());
+        while !self.meet(first, &claims, running, &mut grants, progress, stop) {
+            running = 0;
+            for ((m, &g), claim) in members.iter_mut().zip(&grants).zip(&mut claims) {
+                if !m.ended {
+                    m.grant(g, self.overflow);
+                    *claim = m.claim();
+                    running += usize::from(!m.ended);
+                }
             }
         }
         members.into_iter().map(Member::result).collect()

@@ -5,6 +5,7 @@
 //! did not diverge and its MSTE is at most [`CARRIED`] times its MSTE alone.
 
 use std::path::Path;
+use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::Result;
@@ -34,7 +35,7 @@ pub fn default_schemes() -> Vec<Scheme> {
 /// Every fleet of the sweep, its scenarios loaded and checked before any runs.
 #[derive(Debug, Clone)]
 pub struct Plan {
-    pub schemes: Vec<(Scheme, Vec<Scenario>)>,
+    pub schemes: Vec<(Scheme, Vec<Arc<Scenario>>)>,
     pub capacities: Vec<u64>,
     pub protocols: Vec<Protocol>,
     pub overflow: Overflow,
