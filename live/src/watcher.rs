@@ -280,6 +280,10 @@ fn read(
         for (channel, m) in monitors.iter_mut().rev() {
             while let Some(frame) = m.try_recv() {
                 got = true;
+                // A publisher's last word to its peers (over iceoryx2), no frame of the channel.
+                if proto::codec::is_bye(&frame) {
+                    continue;
+                }
                 if tx.try_send((*channel, frame, wall_ns())).is_err() {
                     dropped.fetch_add(1, Ordering::Relaxed);
                 }

@@ -146,11 +146,11 @@ def test_the_peers_of_a_failed_plant_exit_naming_it(etcnet_bin, tmp_path, run_id
     with pytest.raises(ValueError):
         etcnet.serve_plant(Raises(3), s, run_id=run_id, out=out)
     ends = peers.wait()
-    # Both exit 1; the observer, the plant's one peer in lock-step, names it and the step it did
-    # not get (the controller then names the observer, which stopped ticking).
+    # Both exit 1 at once, on the plant's last word: the observer names the plant and its
+    # failure, and the controller the observer's end with the plant's failure in it.
     assert [code for code, _ in ends.values()] == [1, 1]
-    assert "plant-node is not answering: no output message for step 4" in ends["observer"][1]
-    assert "observer-node is not answering" in ends["controller"][1]
+    assert "plant-node ended: it failed: the plant model failed at step 3" in ends["observer"][1]
+    assert "observer-node ended: it failed: plant-node ended: it failed: the plant model failed at step 3" in ends["controller"][1]
     assert leftovers(run_id) == []
 
 
