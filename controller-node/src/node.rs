@@ -108,6 +108,9 @@ impl ControllerNode {
             }
             taken |= receipt != Receipt::Stale;
             self.last_event = self.last_event.max(e.k);
+            if self.spare.len() == self.spare.capacity() {
+                self.spare.reserve_exact(1);
+            }
             self.spare.push(e);
         }
         let step = self.controller.decide(k, taken);
@@ -418,7 +421,7 @@ mod tests {
 
     #[test]
     fn lockstep_an_event_from_the_future_is_out_of_step() {
-        let mut m = ControllerNode::new(&scenario(5, &[]), Pace::lockstep(MS));
+        let mut m = ControllerNode::new(scenario(5, &[]), Pace::lockstep(MS));
         m.start(0);
         m.handle_message(1, &Msg::Event(event(1)));
         assert!(matches!(

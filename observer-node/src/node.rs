@@ -652,7 +652,7 @@ mod tests {
 
     #[test]
     fn an_output_from_the_future_is_out_of_step() {
-        let mut m = ObserverNode::new(&scenario(5), Pace::lockstep(MS));
+        let mut m = ObserverNode::new(scenario(5), Pace::lockstep(MS));
         m.start(0);
         m.handle_message(1, &output(3, 0.0));
         assert!(matches!(m.status(), Status::Failed(Fault::OutOfStep { want: 0, got: 3, .. })));

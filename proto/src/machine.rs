@@ -142,6 +142,9 @@ impl Outbox {
     fn recycle(&mut self) {
         for msg in &mut self.queue {
             if let Msg::Event(e) = msg {
+                if self.spare.len() == self.spare.capacity() {
+                    self.spare.reserve_exact(1);
+                }
                 self.spare.push(std::mem::take(e));
             }
         }
