@@ -59,7 +59,13 @@ def one(etcnet, clock, delay, victim, peer_timeout_ms):
         time.sleep(0.001)
     killed_at = time.monotonic()
     os.kill(pids[victim], signal.SIGKILL)
-    out, err = launcher.communicate(timeout=60)
+    try:
+        out, err = launcher.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        launcher.kill()
+        out, err = launcher.communicate()
+        print(f"the run did not end within 60 s of the kill of {victim}; its log ends:\n{err[-3000:]}")
+        return 60.0, None, False, [], list(pids.values())
     took = time.monotonic() - killed_at
     run_id = re.search(r"run (r[0-9a-f-]+)", out + err)
     left = []

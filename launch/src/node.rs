@@ -641,13 +641,17 @@ fn drive_until(
         None => RowSink::none(),
     };
     let progress = Progress::new(s, machine.node(), args.pace.clock, args.progress_every);
-    let n = s.n;
+    let (n, steps) = (s.n, s.steps);
     match recorder {
-        None => shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report, stop),
+        None => {
+            let endpoint = Endpoint::new(transport, n).with_horizon(steps);
+            shell(Watched { machine, rows, progress }, endpoint, args, report, stop)
+        }
         Some(r) => {
             let transport = Tap::new(transport, r.log(), endpoint::now);
             let machine = Traced::new(machine, r.log());
-            shell(Watched { machine, rows, progress }, Endpoint::new(transport, n), args, report, stop)
+            let endpoint = Endpoint::new(transport, n).with_horizon(steps);
+            shell(Watched { machine, rows, progress }, endpoint, args, report, stop)
         }
     }
 }

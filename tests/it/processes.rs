@@ -312,9 +312,14 @@ fn node_error<'a>(log: &'a str, node: &str) -> Option<&'a str> {
 fn a_killed_node_s_peers_end_at_once_naming_it_not_after_their_peer_timeout() {
     let realtime = ["--clock", "realtime", "--period-ms", "2", "--set", "steps=100000"];
     let lockstep = ["--set", "steps=100000000"];
-    for (victim, clock) in
-        [("plant", &realtime[..]), ("observer", &lockstep[..]), ("controller", &realtime[..])]
-    {
+    // In real time at 2 ms the plant and the controller never wait long: they look between steps.
+    let runs = [
+        ("plant", &realtime[..]),
+        ("observer", &realtime[..]),
+        ("observer", &lockstep[..]),
+        ("controller", &realtime[..]),
+    ];
+    for (victim, clock) in runs {
         let live = Live::run(&[clock, NEVER].concat());
         let pids: Vec<i32> = ["plant", "observer", "controller"].iter().map(|n| live.node_pid(n)).collect();
         let killed =

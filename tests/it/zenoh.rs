@@ -556,18 +556,16 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     );
 }
 
-/// What TLS does not promise: whoever holds the run's credentials is one of the run. (What the
-/// second controller then does to the run depends on whose frames come first.)
+/// What TLS does not promise: whoever holds the run's credentials is one of the run. A second
+/// controller has the run's controller's Zenoh id too: whichever of the two the peers meet
+/// first, it connects like the run's own, or the run does not run as the sim (the one kept out
+/// is the run's own controller).
 #[test]
 fn with_tls_a_peer_with_the_runs_own_credentials_gets_in() {
     let run = tls_run_with_an_intruder(true);
     let (_, log) = &run.intruder;
-    assert!(
-        log.iter().any(|l| l.contains("controller node connected to plant and observer")),
-        "it did not get in: {}\nthe run:\n{}",
-        log.join("\n"),
-        run.logs()
-    );
+    let got_in = log.iter().any(|l| l.contains("controller node connected to plant and observer"));
+    assert!(got_in || !run.as_the_sim, "it changed nothing: {}\nthe run:\n{}", log.join("\n"), run.logs());
 }
 
 #[test]
@@ -632,4 +630,64 @@ fn real_time_across_namespaces_with_a_link_one_and_two_periods_late_tracks() {
             assert!(mste < 0.05, "{tag}: MSTE {mste}: {}", both(&out));
         }
     }
+}
+
+/// The run's `--connect` endpoints and id, from the line a Zenoh run prints as it starts
+/// (`run <id> is live over Zenoh: ... --connect tcp/... --connect tcp/...`).
+fn live_over_zenoh(lines: &mpsc::Receiver<String>, seen: &mut Vec<String>) -> (String, Vec<String>) {
+    let until = Instant::now() + Duration::from_secs(60);
+    loop {
+        let line = lines
+            .recv_timeout(until.saturating_duration_since(Instant::now()))
+            .unwrap_or_else(|_| panic!("no `is live over Zenoh` line: {seen:#?}"));
+        seen.push(line.clone());
+        if let Some(rest) = line.split_once("is live over Zenoh: ").map(|(_, r)| r) {
+            let words: Vec<&str> = rest.split_whitespace().collect();
+            let after = |flag: &str| -> Vec<String> {
+                words
+                    .windows(2)
+                    .filter(|w| w[0] == flag)
+                    .map(|w| w[1].trim_end_matches('`').to_string())
+                    .collect()
+            };
+            return (after("--run-id").remove(0), after("--connect"));
+        }
+    }
+}
+
+#[test]
+fn an_outside_subscriber_that_stops_reading_cannot_stall_the_run() {
+    // A real-time run whose every step sends a 352-byte event; `etcnet topic echo` over plain TCP
+    // attaches to the observer, the event's publisher, takes a frame and is stopped (SIGSTOP):
+    // its TCP window closes, Zenoh's queue to it fills, and its lease runs out mid-run.
+    let set = ["steps=8000", "trigger.mode=time", "link.bound=3"];
+    let mut run = etcnet()
+        .args(["run", "--transport", "zenoh", "--clock", "realtime", "--period-ms", "2", "--no-baseline"])
+        .args(set.iter().flat_map(|s| ["--set", s]))
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut run);
+    let mut seen = Vec::new();
+    let (id, endpoints) = live_over_zenoh(&lines, &mut seen);
+    let mut echo = etcnet()
+        .args(["topic", "echo", "event", "--run-id", &id, "--connect", &endpoints[1]])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut frames = std::io::BufRead::lines(std::io::BufReader::new(echo.stdout.take().unwrap()));
+    assert!(frames.any(|l| l.unwrap().starts_with("event k=")), "the outsider got no event");
+    let stopped = nix::unistd::Pid::from_raw(echo.id() as i32);
+    nix::sys::signal::kill(stopped, nix::sys::signal::Signal::SIGSTOP).unwrap();
+    let status = run.wait().unwrap();
+    seen.extend(lines.iter());
+    let _ = echo.kill();
+    echo.wait().unwrap();
+    let log = seen.join("\n");
+    assert!(status.success(), "the run did not end well with a stopped outsider:\n{log}");
+    assert!(!log.contains("is not answering") && !log.contains(" ended: "), "{log}");
+    assert_no_shared_memory(&id);
 }

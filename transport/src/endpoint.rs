@@ -10,9 +10,9 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::time::Duration;
 
-use proto::codec::{decode_event_into, decode_msg, encode_msg};
+use proto::codec::{decode_event_into, decode_msg, encode_msg, frame_step};
 use proto::report::{Count, NodeReport};
-use proto::{Channel, Event, Fault, Machine, Msg, Status, Time};
+use proto::{Channel, ChannelKind, Event, Fault, Machine, Msg, Status, Time};
 
 use crate::{Error, Transport};
 
@@ -65,6 +65,8 @@ pub struct Endpoint<T> {
     received: [Count; CHANNELS],
     rejected: [u64; CHANNELS],
     gaps: [u64; CHANNELS],
+    /// The run's steps `K`: a frame of a step at or beyond it is from no peer ([`Endpoint::with_horizon`]).
+    horizon: u64,
 }
 
 const CHANNELS: usize = Channel::ALL.len();
@@ -80,7 +82,16 @@ impl<T: Transport> Endpoint<T> {
             received: [Count::default(); CHANNELS],
             rejected: [0; CHANNELS],
             gaps: [0; CHANNELS],
+            horizon: u64::MAX,
         }
+    }
+
+    /// Rejects (and counts) a frame of the loop whose step is `steps` or more: no peer of a run
+    /// of `steps` steps sends one, so it is an outsider's (over Zenoh without TLS), not taken as
+    /// the peer's being out of step.
+    pub fn with_horizon(mut self, steps: u64) -> Self {
+        self.horizon = steps;
+        self
     }
 
     pub fn transport(&mut self) -> &mut T {
@@ -104,6 +115,12 @@ impl<T: Transport> Endpoint<T> {
         let mut any = false;
         while let Some(channel) = self.transport.try_recv(&mut self.frame)? {
             any = true;
+            let stepped = matches!(channel.kind(), ChannelKind::Data | ChannelKind::SimClock);
+            if let Some(k) = frame_step(&self.frame).filter(|&k| stepped && k >= self.horizon) {
+                self.rejected[channel as usize] += 1;
+                tracing::warn!(%channel, "rejected a frame of step {k}, beyond the run's {} steps: no peer's", self.horizon);
+                continue;
+            }
             let decoded = match channel {
                 Channel::Event => decode_event_into(&self.frame, self.n, &mut self.event)
                     .map(|()| Msg::Event(std::mem::take(&mut self.event))),

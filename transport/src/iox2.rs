@@ -909,23 +909,32 @@ impl Iox2 {
         })
     }
 
-    /// The nodes of the run's other two processes that are alive now, by their names, and their
-    /// process ids.
-    fn alive_peers(&self) -> Vec<(NodeId, UniqueNodeId, i32)> {
-        let mut alive = Vec::new();
+    /// The nodes of the run's other two processes, by their names, and their process ids: the
+    /// one alive, or, if none is, the one left dead (a peer killed after its ports were made and
+    /// before this node had connected to them), whose id is then 0 (no process).
+    fn peer_nodes(&self) -> Vec<(NodeId, UniqueNodeId, i32)> {
+        let (mut alive, mut dead) = (Vec::new(), Vec::new());
         let me = self.ports.node.name().as_str().to_owned();
         let _ = Node::<ipc::Service>::list(self.ports.node.config(), |state| {
-            if let NodeState::Alive(view) = &state {
-                if let Some(details) = view.details() {
-                    let name = details.name().as_str();
-                    let peer = NodeId::ALL.into_iter().find(|p| p.process() == name && name != me);
-                    if let Some(peer) = peer {
-                        alive.push((peer, *view.id(), details.process_id().value()));
-                    }
+            let (view, pid, list) = match &state {
+                NodeState::Alive(v) => {
+                    (v.details(), v.details().as_ref().map(|d| d.process_id().value()), &mut alive)
                 }
+                NodeState::Dead(v) => (v.details(), Some(0), &mut dead),
+                _ => return CallbackProgression::Continue,
+            };
+            let name = view.as_ref().map(|d| d.name().as_str().to_owned()).unwrap_or_default();
+            let peer = NodeId::ALL.into_iter().find(|p| p.process() == name && name != me);
+            if let (Some(peer), Some(pid)) = (peer, pid) {
+                list.push((peer, *state.node_id(), pid));
             }
             CallbackProgression::Continue
         });
+        for d in dead {
+            if !alive.iter().any(|a| a.0 == d.0) {
+                alive.push(d);
+            }
+        }
         alive
     }
 
@@ -990,7 +999,7 @@ impl crate::Transport for Iox2 {
         for (_, s) in &mut self.subscribers {
             s.connect(until.saturating_duration_since(Instant::now()), stop)?;
         }
-        self.peers = self.alive_peers();
+        self.peers = self.peer_nodes();
         self.looked = Instant::now();
         Ok(())
     }
@@ -1022,6 +1031,9 @@ impl crate::Transport for Iox2 {
                 return Ok(Some(*channel));
             }
         }
+        // Here too, not only in a wait: a node whose next instant is always near (real time at
+        // short periods) sleeps without waiting.
+        self.look_at_peers()?;
         Ok(None)
     }
 

@@ -6,8 +6,15 @@
 //!   `etcnet/r42-1f/control/observer`), so runs never cross-talk and a publisher's matching
 //!   status says whether *that* subscriber is routed: a frame sent to two subscribers is two
 //!   puts, which on the wire it is anyway (one TCP connection per peer).
-//! * Each node declares a liveliness token `etcnet/<run id>/node/<name>` once its subscribers
-//!   are declared, and watches its peers' tokens. Its last frame, its bye
+//! * Each node's session has the Zenoh id [`node_zid`] of its run and name, so that every node
+//!   knows its peers' before they meet. Each declares a liveliness token
+//!   `etcnet/<run id>/node/<name>/<its id>` once its subscribers are declared, and watches its
+//!   peers' tokens; a token whose id is not that node's (an outsider's) is said and ignored.
+//! * Outsiders over plain TCP: the run's publishers drop a frame for a session whose queue is
+//!   full (a read-only subscriber that stopped reading holds nothing up), and block only for the
+//!   run's own peers (Zenoh's `qos/network` overwrite by Zenoh id); a frame is taken only from
+//!   the session of its channel's publisher (its source, which every put carries): one from
+//!   another is said once, counted `rejected` and dropped. Its last frame, its bye
 //!   ([`proto::message::Bye`]), goes to every peer on `etcnet/<run id>/bye/<name>`: once
 //!   connected, a peer that says it failed, or whose token goes without a bye (its process
 //!   killed: the session's TCP connection closes), ends this node at once, naming it.
@@ -48,7 +55,8 @@ use zenoh::config::Locator;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
-use zenoh::sample::SampleKind;
+use zenoh::sample::{SampleKind, SourceInfo};
+use zenoh::session::ZenohId;
 use zenoh::{Config, Session, Wait};
 
 use crate::{Error, RunScope};
@@ -156,6 +164,12 @@ fn call(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> Error {
 #[derive(Debug)]
 enum Incoming {
     Frame(Channel, Vec<u8>),
+    /// A frame on `channel` (none: a last frame) from a session that is not its publisher's
+    /// (its id, if it said it).
+    Foreign(Option<Channel>, Option<ZenohId>),
+    /// A liveliness token under the run's `node/` not declared by the run's own session of
+    /// the node it names: its key.
+    Impostor(String),
     /// A peer's last frame.
     Bye(NodeId, Vec<u8>),
     /// A peer's liveliness token appeared (true) or went (false).
@@ -181,6 +195,8 @@ struct Out {
     to: NodeId,
     publisher: Publisher<'static>,
     matched: bool,
+    /// The sequence number of the next frame, in its source info.
+    sn: u32,
 }
 
 /// A node's [`crate::Transport`] over a Zenoh session.
@@ -205,6 +221,10 @@ pub struct Zenoh {
     said_bye: BTreeSet<NodeId>,
     /// A peer's end, for the next [`crate::Transport::try_recv`].
     ended: Option<Error>,
+    /// Frames taken from sessions other than their channel's publisher, by channel.
+    foreign: [u64; Channel::ALL.len()],
+    /// The outsiders already named (a session's id, or a token's key), each said once.
+    named: BTreeSet<String>,
     bye: Publisher<'static>,
     _byes: Subscriber<()>,
     _token: LivelinessToken,
@@ -226,6 +246,40 @@ impl std::fmt::Debug for Zenoh {
 /// `etcnet/<run>/<rest>`.
 fn key(run_id: &str, rest: &str) -> String {
     format!("{ROOT}/{run_id}/{rest}")
+}
+
+/// The Zenoh id of `node`'s session in run `run_id`: 64 bits of FNV-1a of the run id (its top
+/// bit set), then the node, so that every node of the run knows its peers' ids before they meet. Not a secret:
+/// anyone who knows the run id can take it (only `--tls` keeps such a peer out).
+pub fn node_zid(run_id: &str, node: NodeId) -> ZenohId {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in run_id.bytes() {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    // The top bit set: a Zenoh id's hex form has no leading zero.
+    ZenohId::from_str(&format!("{:016x}{:02x}", h | 1 << 63, node as u8 + 1))
+        .expect("18 lowercase hex digits, the first not 0, are a Zenoh id")
+}
+
+/// What a node's session adds to [`config`]: its [`node_zid`], and a `qos/network` rule (after
+/// any of the file's) that makes its puts to the run's own two peers block when their queue is
+/// full; its publishers drop, so that to anyone else a full queue loses the frame instead of
+/// holding the node up.
+fn own_session(config: &mut Config, run_id: &str, node: NodeId) -> Result<(), Error> {
+    let bad = |e: zenoh::Error| Error::from(ZenohError::Config { path: None, reason: e.to_string() });
+    config.insert_json5("id", &format!("\"{}\"", node_zid(run_id, node))).map_err(bad)?;
+    let peers: Vec<String> =
+        NodeId::ALL.into_iter().filter(|&p| p != node).map(|p| node_zid(run_id, p).to_string()).collect();
+    let mut rules: Vec<serde_json::Value> =
+        serde_json::from_str(&config.get_json("qos/network").map_err(bad)?).unwrap_or_default();
+    rules.push(serde_json::json!({
+        "id": "etcnet_own_links_block",
+        "zids": peers,
+        "messages": ["put"],
+        "flows": ["egress"],
+        "overwrite": { "congestion_control": "block" },
+    }));
+    config.insert_json5("qos/network", &serde_json::Value::Array(rules).to_string()).map_err(bad)
 }
 
 /// The Zenoh configuration of `options`: the file (or Zenoh's defaults), etcnet's defaults where
@@ -284,10 +338,14 @@ pub fn config(options: &Options, peer_timeout: Duration) -> Result<Config, Error
 
 /// The environment variable Zenoh reads its runtime's threads from.
 pub const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
-/// etcnet's setting of it when it is not set: one receive worker thread instead of two, which
-/// takes 1.5 to 2 context switches off each round trip (`BENCHMARKS.md`, "Zenoh close to the
-/// wire"). The `etcnet` binary sets it at its start, so that every process it starts has it.
-pub const RUNTIME: &str = "(rx: (worker_threads: 1))";
+/// etcnet's setting of it when it is not set: two receive worker threads, Zenoh's own default.
+/// One (`(rx: (worker_threads: 1))`) took 1.5 to 2 context switches off each round trip
+/// (`BENCHMARKS.md`, "Zenoh close to the wire"), but then an outside session that stops reading
+/// stalls the node: when its lease runs out, closing it holds the one receive thread for over a
+/// second, and the node's peers take it for lost (`tests/it/zenoh.rs`,
+/// `an_outside_subscriber_that_stops_reading_cannot_stall_the_run`). The `etcnet` binary sets it
+/// at its start, so that every process it starts has it.
+pub const RUNTIME: &str = "(rx: (worker_threads: 2))";
 
 /// The largest configuration, certificate or key file Zenoh is given to read (1 MiB).
 const MAX_FILE: u64 = 1 << 20;
@@ -322,8 +380,9 @@ fn check_protocols(config: &Config, tls: bool) -> Result<(), Error> {
     Ok(())
 }
 
-/// A publisher on `key` that blocks rather than drops a frame and sends it at once (express),
-/// whose subscriber coming and going is handed to `matching`; and whether it has one now.
+/// A publisher on `key` that sends a frame at once (express) and drops it for a session whose
+/// queue is full (blocks for the run's own peers: [`own_session`]), whose subscriber coming and
+/// going is handed to `matching`; and whether it has one now.
 fn declare_matched(
     session: &Session,
     key: &str,
@@ -331,7 +390,7 @@ fn declare_matched(
 ) -> Result<(Publisher<'static>, bool), Error> {
     let publisher = session
         .declare_publisher(key.to_string())
-        .congestion_control(CongestionControl::Block)
+        .congestion_control(CongestionControl::Drop)
         .express(true)
         .wait()
         .map_err(call(format!("declaring the publisher {key}")))?;
@@ -357,9 +416,10 @@ impl Zenoh {
         options: &Options,
         peer_timeout: Duration,
     ) -> Result<Self, Error> {
-        let config = config(options, peer_timeout)?;
-        let connect = configured(&config, "connect/endpoints");
         let run_id = scope.run_id().to_owned();
+        let mut config = config(options, peer_timeout)?;
+        own_session(&mut config, &run_id, node)?;
+        let connect = configured(&config, "connect/endpoints");
         let session = zenoh::open(config).wait().map_err(call(format!("opening the {node} session")))?;
         let (tx, rx) = mpsc::channel();
         let mut outs = Vec::new();
@@ -369,7 +429,7 @@ impl Zenoh {
                 let (i, tx) = (outs.len(), tx.clone());
                 let (publisher, matched) =
                     declare_matched(&session, &k, move |m| drop(tx.send(Incoming::Matching(i, m))))?;
-                outs.push(Out { channel, to, publisher, matched });
+                outs.push(Out { channel, to, publisher, matched, sn: 0 });
             }
         }
         let subscribers = node
@@ -377,10 +437,17 @@ impl Zenoh {
             .map(|channel| {
                 let k = key(&run_id, &format!("{}/{}", channel.service(), node.name()));
                 let tx = tx.clone();
+                let publisher = node_zid(&run_id, channel.publisher());
                 session
                     .declare_subscriber(k.clone())
                     .callback(move |s| {
-                        drop(tx.send(Incoming::Frame(channel, s.payload().to_bytes().into_owned())))
+                        let from = s.source_info().map(|i| i.source_id().zid());
+                        drop(tx.send(match from {
+                            Some(zid) if zid == publisher => {
+                                Incoming::Frame(channel, s.payload().to_bytes().into_owned())
+                            }
+                            other => Incoming::Foreign(Some(channel), other),
+                        }))
                     })
                     .wait()
                     .map_err(call(format!("declaring the subscriber {k}")))
@@ -388,37 +455,47 @@ impl Zenoh {
             .collect::<Result<Vec<_>, Error>>()?;
         let bye = session
             .declare_publisher(key(&run_id, &format!("bye/{}", node.name())))
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(CongestionControl::Drop)
             .express(true)
             .wait()
             .map_err(call("declaring the publisher of the last frame"))?;
         let byes_key = key(&run_id, "bye/*");
-        let bye_tx = tx.clone();
+        let (bye_tx, id) = (tx.clone(), run_id.clone());
         let byes = session
             .declare_subscriber(byes_key.clone())
             .callback(move |s| {
                 let name = s.key_expr().as_str().rsplit('/').next().unwrap_or_default();
-                if let Some(peer) = name.parse::<NodeId>().ok().filter(|&p| p != node) {
-                    let _ = bye_tx.send(Incoming::Bye(peer, s.payload().to_bytes().into_owned()));
-                }
+                let Some(peer) = name.parse::<NodeId>().ok().filter(|&p| p != node) else { return };
+                let from = s.source_info().map(|i| i.source_id().zid());
+                let _ = bye_tx.send(match from {
+                    Some(zid) if zid == node_zid(&id, peer) => {
+                        Incoming::Bye(peer, s.payload().to_bytes().into_owned())
+                    }
+                    other => Incoming::Foreign(None, other),
+                });
             })
             .wait()
             .map_err(call(format!("declaring the subscriber {byes_key}")))?;
-        let nodes_key = key(&run_id, "node/*");
-        let node_tx = tx.clone();
+        let nodes_key = key(&run_id, "node/**");
+        let (node_tx, id) = (tx.clone(), run_id.clone());
         let nodes = session
             .liveliness()
             .declare_subscriber(nodes_key.clone())
             .history(true)
             .callback(move |s| {
-                let name = s.key_expr().as_str().rsplit('/').next().unwrap_or_default();
-                if let Ok(peer) = name.parse::<NodeId>() {
-                    let _ = node_tx.send(Incoming::Node(peer, s.kind() == SampleKind::Put));
-                }
+                let key = s.key_expr().as_str();
+                let mut chunks = key.rsplit('/');
+                let (zid, name) = (chunks.next().unwrap_or_default(), chunks.next().unwrap_or_default());
+                let _ = node_tx.send(match name.parse::<NodeId>() {
+                    Ok(peer) if zid == node_zid(&id, peer).to_string() => {
+                        Incoming::Node(peer, s.kind() == SampleKind::Put)
+                    }
+                    _ => Incoming::Impostor(key.to_string()),
+                });
             })
             .wait()
             .map_err(call(format!("watching the tokens {nodes_key}")))?;
-        let token_key = key(&run_id, &format!("node/{}", node.name()));
+        let token_key = key(&run_id, &format!("node/{}/{}", node.name(), session.zid()));
         let token = session
             .liveliness()
             .declare_token(token_key.clone())
@@ -444,6 +521,8 @@ impl Zenoh {
             running: false,
             said_bye: BTreeSet::new(),
             ended: None,
+            foreign: [0; Channel::ALL.len()],
+            named: BTreeSet::new(),
             bye,
             _byes: byes,
             _token: token,
@@ -461,6 +540,32 @@ impl Zenoh {
     fn take(&mut self, incoming: Incoming) {
         match incoming {
             Incoming::Frame(channel, frame) => self.queued.push_back((channel, frame)),
+            Incoming::Foreign(channel, from) => {
+                let on = match channel {
+                    Some(c) => {
+                        self.foreign[c as usize] += 1;
+                        format!("{c}, which only {} does", c.publisher())
+                    }
+                    None => "the nodes' last frames".to_string(),
+                };
+                let who = from.map_or_else(
+                    || "a session that does not say which".into(),
+                    |z| format!("Zenoh session {z}"),
+                );
+                if self.named.insert(who.clone()) {
+                    tracing::warn!(
+                        "{who} publishes on {on} in run {}: an outsider, its frames are rejected (over plain TCP anyone who can connect can; --tls keeps them out)",
+                        self.run_id
+                    );
+                }
+            }
+            Incoming::Impostor(key) => {
+                if self.named.insert(key.clone()) {
+                    tracing::warn!(
+                        "a liveliness token {key} not declared by the run's own session of the node it names: an outsider, ignored (over plain TCP anyone who can connect can declare one; --tls keeps them out)"
+                    );
+                }
+            }
             Incoming::Bye(peer, frame) => match crate::peer_bye(&frame, peer) {
                 Ok(true) => drop(self.said_bye.insert(peer)),
                 Ok(false) => {}
@@ -614,8 +719,14 @@ impl crate::Transport for Zenoh {
 
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         let mut sent = false;
-        for out in self.outs.iter().filter(|o| o.channel == channel) {
-            out.publisher.put(frame).wait().map_err(call(format!("sending on {channel} to {}", out.to)))?;
+        for out in self.outs.iter_mut().filter(|o| o.channel == channel) {
+            let source = SourceInfo::new(out.publisher.id(), out.sn);
+            out.sn = out.sn.wrapping_add(1);
+            out.publisher
+                .put(frame)
+                .source_info(source)
+                .wait()
+                .map_err(call(format!("sending on {channel} to {}", out.to)))?;
             sent = true;
         }
         if sent { Ok(()) } else { Err(Error::NotPublished(channel)) }
@@ -650,8 +761,15 @@ impl crate::Transport for Zenoh {
         self.queued.clear();
     }
 
+    /// Frames rejected as another session's.
+    fn count_into(&self, report: &mut proto::report::NodeReport) {
+        for (c, &n) in Channel::ALL.into_iter().zip(&self.foreign).filter(|(_, n)| **n > 0) {
+            *report.rejected.entry(c).or_default() += n;
+        }
+    }
+
     fn bye(&mut self, frame: &[u8]) {
-        if let Err(e) = self.bye.put(frame).wait() {
+        if let Err(e) = self.bye.put(frame).source_info(SourceInfo::new(self.bye.id(), 0)).wait() {
             tracing::debug!("the last frame: {e}");
         }
     }

@@ -67,7 +67,10 @@ impl Watch {
             })
             .wait()
             .map_err(call(format!("declaring the subscriber {k}")))?;
-        let token = key(run_id, &format!("node/{}", channel.publisher().name()));
+        let token = key(
+            run_id,
+            &format!("node/{}/{}", channel.publisher().name(), super::node_zid(run_id, channel.publisher())),
+        );
         let (seen, gone) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
         let (s, g) = (seen.clone(), gone.clone());
         let tokens = session

@@ -108,3 +108,82 @@ fn linger_ends_once_the_subscribers_have_left() {
     controller.linger(WAIT);
     assert!(start.elapsed() < WAIT, "linger ran to its timeout with no subscriber left");
 }
+
+/// An outside Zenoh session (plain TCP) connected to `to`'s endpoint of `options(net, ..)`.
+fn outsider(net: u8, to: NodeId) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut config = zenoh::Config::default();
+    let at = options(net, to).listen[0].to_string();
+    for (key, value) in [
+        ("mode", r#""peer""#.to_string()),
+        ("scouting/multicast/enabled", "false".into()),
+        ("listen/endpoints", "[]".into()),
+        ("connect/endpoints", format!("[\"{at}\"]")),
+    ] {
+        config.insert_json5(key, &value).unwrap();
+    }
+    zenoh::open(config).wait().unwrap()
+}
+
+#[test]
+fn an_outsider_s_tokens_of_the_run_s_nodes_do_not_start_a_node_alone() {
+    use zenoh::Wait;
+    let (id, net) = ("zt-tokens", 64);
+    let scope = RunScope::new(id).unwrap();
+    let mut plant = Zenoh::open(
+        &scope,
+        NodeId::Plant,
+        Clock::Lockstep,
+        &options(net, NodeId::Plant),
+        Duration::from_secs(1),
+    )
+    .unwrap();
+    // Before the run's other nodes: tokens of all three, in the old form and under the outsider's
+    // own Zenoh id, and subscribers on everything the plant publishes.
+    let intruder = outsider(net, NodeId::Plant);
+    let zid = intruder.zid();
+    let mut held = Vec::new();
+    for node in NodeId::ALL {
+        for key in
+            [format!("etcnet/{id}/node/{}", node.name()), format!("etcnet/{id}/node/{}/{zid}", node.name())]
+        {
+            held.push(intruder.liveliness().declare_token(key).wait().unwrap());
+        }
+    }
+    let _listening = intruder.declare_subscriber(format!("etcnet/{id}/**")).wait().unwrap();
+    let refused = plant.connect(Duration::from_secs(3), &|| false).unwrap_err().to_string();
+    assert!(refused.contains("could not reach observer-node, controller-node"), "{refused}");
+}
+
+#[test]
+fn a_frame_from_an_outside_session_on_a_run_s_channel_is_rejected_and_counted() {
+    use zenoh::Wait;
+    let net = 65;
+    let mut ts = three(net, "zt-foreign");
+    // The plant's own output, and the outsider's copy of it from the future (k = 2^63).
+    let frame = proto::codec::encode(&proto::Output { k: 1 << 63, y: 0.5 });
+    let intruder = outsider(net, NodeId::Observer);
+    let until = Instant::now() + WAIT;
+    let mut report = proto::report::NodeReport::new(NodeId::Observer);
+    while !report.rejected.contains_key(&Channel::Output) {
+        assert!(Instant::now() < until, "the outsider's frame was never seen");
+        intruder.put("etcnet/zt-foreign/output/observer", frame.clone()).wait().unwrap();
+        assert_eq!(ts[1].try_recv(&mut Vec::new()).unwrap(), None, "an outsider's frame was handed over");
+        ts[1].wait(Duration::from_millis(50)).unwrap();
+        report = proto::report::NodeReport::new(NodeId::Observer);
+        ts[1].count_into(&mut report);
+    }
+    ts[0].send(Channel::Output, b"y0").unwrap();
+    assert_eq!(recv(&mut ts[1]), (Channel::Output, b"y0".to_vec()), "the plant's own frame still is");
+}
+
+#[test]
+fn every_run_id_gives_its_nodes_zenoh_ids_of_their_own() {
+    for i in 0..2000 {
+        let id = format!("r{i}-{:x}", i * 7919);
+        let zids: Vec<String> =
+            NodeId::ALL.iter().map(|&n| transport::zenoh::node_zid(&id, n).to_string()).collect();
+        assert!(zids[0] != zids[1] && zids[1] != zids[2] && zids[0] != zids[2], "{id}: {zids:?}");
+        assert_ne!(zids[0], transport::zenoh::node_zid(&format!("{id}x"), NodeId::Plant).to_string());
+    }
+}
