@@ -874,6 +874,8 @@ pub struct Iox2 {
     peers: Vec<(NodeId, UniqueNodeId, i32)>,
     /// When [`Iox2::peers`] were last looked at.
     looked: Instant,
+    /// The peers whose normal bye this node took.
+    said_bye: Vec<NodeId>,
     /// Last, so that it is dropped last: once the node is gone, peers may take the run as
     /// ended and remove its files, which the ports above must not find gone.
     ports: Ports,
@@ -895,7 +897,7 @@ impl Iox2 {
             .map(|c| Ok((c, ports.subscriber(c.service(), proto::codec::MAX_FRAME, wait)?)))
             .collect::<Result<_, Error>>()?;
         let wake_fds = subscribers.iter().map(|(_, s)| s.wake_fd()).collect();
-        let (peers, looked) = (Vec::new(), Instant::now());
+        let (peers, looked, said_bye) = (Vec::new(), Instant::now(), Vec::new());
         Ok(Self {
             publishers,
             subscribers,
@@ -905,6 +907,7 @@ impl Iox2 {
             next: 0,
             peers,
             looked,
+            said_bye,
             ports,
         })
     }
@@ -954,7 +957,11 @@ impl Iox2 {
             Node::<ipc::Service>::state_of(self.ports.node.config(), id),
             Ok(Some(NodeState::Dead(_)))
         );
-        if dead {
+        // A dead node may already be cleaned up (by a peer that ended): a peer that publishes to
+        // this node and left without its bye (the last frame it would have queued) was killed too.
+        let owes =
+            self.subscribers.iter().any(|(c, _)| c.publisher() == peer) && !self.said_bye.contains(&peer);
+        if dead || owes {
             return Err(Error::PeerEnded {
                 peer,
                 how: "its process ended without a last word (killed, or crashed)".into(),
@@ -1001,7 +1008,17 @@ impl crate::Transport for Iox2 {
         }
         self.peers = self.peer_nodes();
         self.looked = Instant::now();
-        Ok(())
+        // Every peer's ports were there, so its node was: one gone now has ended (a dead node
+        // that iceoryx2 has already cleaned up, or one that left).
+        let me = self.ports.node.name().as_str().to_owned();
+        let gone =
+            NodeId::ALL.into_iter().find(|p| p.process() != me && !self.peers.iter().any(|q| q.0 == *p));
+        match gone {
+            Some(peer) => {
+                Err(Error::PeerEnded { peer, how: "its process ended as this node connected".into() })
+            }
+            None => Ok(()),
+        }
     }
 
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
@@ -1025,7 +1042,10 @@ impl crate::Transport for Iox2 {
                 self.next = (at + 1) % n;
                 if proto::codec::is_bye(buf) {
                     // One publisher a channel: it is the bye of the channel's publisher.
-                    crate::peer_bye(buf, channel.publisher())?;
+                    let from = channel.publisher();
+                    if crate::peer_bye(buf, from)? {
+                        self.said_bye.push(from);
+                    }
                     return self.try_recv(buf);
                 }
                 return Ok(Some(*channel));
