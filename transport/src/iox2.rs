@@ -1008,17 +1008,7 @@ impl crate::Transport for Iox2 {
         }
         self.peers = self.peer_nodes();
         self.looked = Instant::now();
-        // Every peer's ports were there, so its node was: one gone now has ended (a dead node
-        // that iceoryx2 has already cleaned up, or one that left).
-        let me = self.ports.node.name().as_str().to_owned();
-        let gone =
-            NodeId::ALL.into_iter().find(|p| p.process() != me && !self.peers.iter().any(|q| q.0 == *p));
-        match gone {
-            Some(peer) => {
-                Err(Error::PeerEnded { peer, how: "its process ended as this node connected".into() })
-            }
-            None => Ok(()),
-        }
+        Ok(())
     }
 
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
