@@ -584,7 +584,7 @@ fn trace_events(path: &std::path::Path) -> Vec<u64> {
 
 #[cfg(feature = "zenoh")]
 #[test]
-fn view_follows_a_lockstep_run_over_zenoh_with_the_run_s_endpoints_frame_for_frame() {
+fn view_follows_a_lockstep_run_over_zenoh_with_the_run_s_endpoints_in_order_counting_what_it_missed() {
     let dir = tmp_dir("zview");
     let (summary, trace) = (dir.join("s.json"), dir.join("t.csv"));
     let steps = 3_000u64;
@@ -648,26 +648,41 @@ fn view_follows_a_lockstep_run_over_zenoh_with_the_run_s_endpoints_frame_for_fra
     let summary: Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     let last = &got.messages["/metrics"].last().unwrap().1;
     assert_eq!(last["viewer_dropped"], 0, "{last}");
-    // The view attached while the run went (or before it), and from then on got every frame of
-    // every link: a channel with a frame every step from its first step seen to the run's last,
-    // the events exactly the trace's from the first one seen.
+    // The view attached while the run went (or before it), and from then on saw the frames of
+    // every link in order, each step it did not see counted as unseen: over Zenoh the run's
+    // publishers drop for a watcher that falls behind rather than wait for it (docs/LIVE.md).
+    // The events are the trace's, from the first one seen.
     let ks = |topic: &str| -> Vec<u64> {
         got.messages.get(topic).map_or(vec![], |m| m.iter().map(|(_, m)| m["k"].as_u64().unwrap()).collect())
     };
+    let metrics = last["links"].as_array().unwrap();
     for link in summary["links"].as_array().unwrap() {
-        let topic = format!("/{}/{}", link["channel"].as_str().unwrap(), link["to"].as_str().unwrap());
+        let channel = link["channel"].as_str().unwrap();
+        let topic = format!("/{channel}/{}", link["to"].as_str().unwrap());
         let seen = ks(&topic);
         assert!(!seen.is_empty(), "{topic}: nothing seen");
+        assert!(seen.windows(2).all(|w| w[0] < w[1]), "{topic}: {seen:?}");
         let sent = link["sent"]["messages"].as_u64().unwrap();
-        let want: Vec<u64> = if topic == "/event/controller" {
-            trace_events(&trace).into_iter().filter(|&k| k >= seen[0]).collect()
+        if topic == "/event/controller" {
+            let events: std::collections::BTreeSet<u64> = trace_events(&trace).into_iter().collect();
+            assert!(seen.iter().all(|k| events.contains(k)), "{topic}: a step without an event");
         } else {
-            (seen[0]..sent).collect()
-        };
-        assert_eq!(seen, want, "{topic}");
+            assert!(*seen.last().unwrap() < sent, "{topic}");
+            let m = metrics.iter().find(|l| l["channel"] == channel).unwrap_or_else(|| panic!("{last}"));
+            let (frames, unseen) = (m["frames"].as_u64().unwrap(), m["unseen"].as_u64().unwrap());
+            // The view may have seen the link's first frames before this client came.
+            let span = seen.last().unwrap() - seen[0] + 1;
+            assert!(
+                frames >= seen.len() as u64 && frames + unseen >= span && frames + unseen <= sent,
+                "{topic}: {m}"
+            );
+        }
     }
     let ticks = ks("/sim_clock/controller");
-    assert_eq!(ticks, (ticks[0]..steps).collect::<Vec<_>>(), "a tick every step");
+    assert!(
+        ticks.windows(2).all(|w| w[0] < w[1]) && *ticks.last().unwrap() == steps - 1,
+        "a tick to the last step"
+    );
     assert_eq!(
         got.times.last().copied(),
         Some((((steps - 1) as f64) * scenario("paper_kmax", &[]).ts * 1e9).round() as u64)

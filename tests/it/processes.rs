@@ -575,7 +575,14 @@ fn garbage_frames_are_rejected_and_counted_not_a_crash() {
         output.send(b"not a frame").unwrap();
         output.send(&valid[..valid.len() - 3]).unwrap();
         output.send(&encode(&Output { k, y: 0.1 * k as f64 })).unwrap();
-        let tick = decode::<Tick>(&clock.recv_timeout(second).unwrap().expect("a tick per step"), 2).unwrap();
+        let frame = clock.recv_timeout(second).unwrap().expect("a tick per step");
+        if proto::codec::is_bye(&frame) {
+            let _ = observer.kill();
+            let mut log = String::new();
+            std::io::Read::read_to_string(observer.stderr.as_mut().unwrap(), &mut log).unwrap();
+            panic!("the observer ended before its tick of step {k}: {log}");
+        }
+        let tick = decode::<Tick>(&frame, 2).unwrap();
         assert_eq!(tick.k, k);
         if tick.events == 1 {
             let e: Event =
