@@ -231,14 +231,7 @@ fn kill_one_node(args: &[&str], i: usize, node: &str, host: Option<&str>) {
         .unwrap();
     let launcher = child.id();
     let lines = stderr_lines(&mut child);
-    let mut seen: Vec<String> = Vec::new();
-    let until = Instant::now() + Duration::from_secs(60);
-    while seen.iter().filter(|l| l.contains("node connected")).count() < 12 {
-        match lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
-            Ok(l) => seen.push(l),
-            Err(_) => panic!("not all 12 nodes connected: {seen:#?}"),
-        }
-    }
+    let mut seen = until_said(&lines, "node connected", 12);
     let nodes = nodes(launcher);
     assert_eq!(nodes.len(), 12, "{nodes:?}");
     let (victim, _) = nodes
@@ -560,14 +553,7 @@ fn a_cut_host_link_ends_the_fleet_naming_the_loop_its_nodes_and_their_hosts() {
         .unwrap();
     let launcher = child.id();
     let lines = stderr_lines(&mut child);
-    let mut seen: Vec<String> = Vec::new();
-    let until = Instant::now() + Duration::from_secs(60);
-    while seen.iter().filter(|l| l.contains("node connected")).count() < 6 {
-        match lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
-            Ok(l) => seen.push(l),
-            Err(_) => panic!("not all 6 nodes connected: {seen:#?}"),
-        }
-    }
+    let mut seen = until_said(&lines, "node connected", 6);
     let nodes = nodes(launcher);
     let ns = namespaces_of(launcher).into_iter().find(|n| n.ends_with("-h1")).expect("host h1");
     let down = Command::new("ip").args(["-n", &ns, "link", "set", "eth0", "down"]).status().unwrap();
@@ -616,14 +602,7 @@ fn with_tls_every_loop_talks_tls_and_is_the_in_process_fleet() {
     let lines = stderr_lines(&mut child);
     // Every node's command line, read while the nodes wait for the fleet's go (each is opened
     // and logs "open" before it connects).
-    let mut seen: Vec<String> = Vec::new();
-    let until = Instant::now() + Duration::from_secs(60);
-    while seen.iter().filter(|l| l.contains("node open")).count() < 3 * loops {
-        match lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
-            Ok(l) => seen.push(l),
-            Err(_) => panic!("not all nodes opened: {seen:#?}"),
-        }
-    }
+    let mut seen = until_said(&lines, "node open", 3 * loops);
     let nodes = nodes(launcher);
     assert_eq!(nodes.len(), 3 * loops, "{nodes:?}");
     for (_, cmd) in &nodes {
@@ -702,4 +681,17 @@ fn on_one_host_every_loop_is_the_in_process_fleet_and_its_links_stay_off_the_wir
     // In lock-step a link crossing hosts sends a packet every step (600 loop-steps here).
     let packets = hosts[0]["tx_packets"].as_u64().unwrap();
     assert!(packets < 60, "h0's eth0 sent {packets} packets: the loops' links crossed it");
+}
+
+/// The launcher's log lines until `nodes` of them say `what` (at most a minute).
+fn until_said(lines: &std::sync::mpsc::Receiver<String>, what: &str, nodes: usize) -> Vec<String> {
+    let mut seen: Vec<String> = Vec::new();
+    let until = Instant::now() + Duration::from_secs(60);
+    while seen.iter().filter(|l| l.contains(what)).count() < nodes {
+        match lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+            Ok(l) => seen.push(l),
+            Err(_) => panic!("not {nodes} lines saying {what:?}: {seen:#?}"),
+        }
+    }
+    seen
 }

@@ -190,7 +190,9 @@ fn a_killed_node_s_peers_over_zenoh_end_at_once_naming_it() {
     assert_eq!(status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("error: observer-node failed: it was killed by signal 9"), "{stderr}");
     for peer in ["plant", "controller"] {
-        let said = stderr.lines().find(|l| l.starts_with(&format!("[{peer}] ")) && l.contains("ERROR"));
+        let said = stderr
+            .lines()
+            .find(|l| l.starts_with(&format!("[{peer}] ")) && l.contains(&format!("ERROR {peer}-node:")));
         let said = said.unwrap_or_else(|| panic!("{peer} said nothing: {stderr}"));
         assert!(said.contains("observer-node ended: its session ended without a last word"), "{said}");
     }
@@ -477,8 +479,9 @@ impl Intruded {
     }
 }
 
-/// The run's three nodes with their credentials, and the intruder with the run's own
-/// (`credentials` true) or another authority's for the same address.
+/// The run's nodes with their credentials, and the intruder, a controller, with another
+/// authority's for the same address beside the run's three nodes, or with the run's own
+/// (`credentials` true) in the run's controller's place: the two would share one Zenoh id.
 fn tls_run_with_an_intruder(credentials: bool) -> Intruded {
     let dir = tmp("tls-hand");
     let (ours, theirs) = (dir.join("ours"), dir.join("theirs"));
@@ -513,6 +516,9 @@ fn tls_run_with_an_intruder(credentials: bool) -> Intruded {
         (NodeId::Observer, observer, vec![plant]),
         (NodeId::Controller, controller, vec![plant, observer]),
     ] {
+        if credentials && node == NodeId::Controller {
+            continue;
+        }
         nodes.push((node, tls_node(node, node.name(), &ours, &id, listen, &connect, &dir)));
     }
     // Every node's status and log, so that a failure shows all three sides.
@@ -523,7 +529,7 @@ fn tls_run_with_an_intruder(credentials: bool) -> Intruded {
         })
         .collect();
     let s = scenario("paper", &["steps=400"]);
-    let as_the_sim = ends.iter().all(|(_, status, _)| status.success()) && {
+    let as_the_sim = !credentials && ends.iter().all(|(_, status, _)| status.success()) && {
         let report = |n: NodeId| {
             NodeReport::from_bytes(&std::fs::read(dir.join(format!("{}.report", n.name()))).unwrap()).unwrap()
         };
@@ -559,16 +565,18 @@ fn with_tls_a_peer_without_the_runs_credentials_cannot_get_in_and_the_run_goes_o
     );
 }
 
-/// What TLS does not promise: whoever holds the run's credentials is one of the run. A second
-/// controller has the run's controller's Zenoh id too: whichever of the two the peers meet
-/// first, it connects like the run's own, or the run does not run as the sim (the one kept out
-/// is the run's own controller).
+/// What TLS does not promise: whoever holds the run's credentials is one of the run. An
+/// intruder with them in the controller's place is taken for it, and the run goes on with it
+/// to its end.
 #[test]
 fn with_tls_a_peer_with_the_runs_own_credentials_gets_in() {
     let run = tls_run_with_an_intruder(true);
     let (_, log) = &run.intruder;
     let got_in = log.iter().any(|l| l.contains("controller node connected to plant and observer"));
-    assert!(got_in || !run.as_the_sim, "it changed nothing: {}\nthe run:\n{}", log.join("\n"), run.logs());
+    assert!(got_in, "it did not get in: {}\nthe run:\n{}", log.join("\n"), run.logs());
+    for (node, status, _) in &run.ends {
+        assert!(status.success(), "{node} did not run to its end with the intruder: {}", run.logs());
+    }
 }
 
 #[test]
