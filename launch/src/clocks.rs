@@ -226,6 +226,10 @@ impl<T: Transport> Transport for Clocked<T> {
         self.inner.linger(timeout)
     }
 
+    fn said_bye(&self, peer: NodeId) -> bool {
+        self.inner.said_bye(peer)
+    }
+
     fn bye(&mut self, frame: &[u8]) {
         self.inner.bye(frame)
     }

@@ -193,6 +193,15 @@ pub fn run<T: Transport>(
         endpoint.flush(machine)?;
         match machine.status() {
             Status::Done => return Ok(()),
+            // A peer that ended normally before this node had what it waited for from it had
+            // nothing more to send: in real time it skipped its last steps (woken too late).
+            Status::Failed(Fault::PeerLost { peer, step, .. }) if endpoint.transport.said_bye(*peer) => {
+                tracing::warn!(
+                    "{} ended normally before step {step}: the steps after it are skipped",
+                    peer.process()
+                );
+                return Ok(());
+            }
             Status::Failed(f) => return Err(f.clone().into()),
             Status::Running => {}
         }

@@ -1093,6 +1093,10 @@ impl crate::Transport for Iox2 {
 
     /// On every channel the node publishes: together they reach every peer (in lock-step the
     /// plant's reaches the observer only, whose own failure then tells the controller).
+    fn said_bye(&self, peer: NodeId) -> bool {
+        self.said_bye.contains(&peer)
+    }
+
     fn bye(&mut self, frame: &[u8]) {
         for (channel, p) in &mut self.publishers {
             if let Err(e) = p.send(frame) {

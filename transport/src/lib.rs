@@ -57,6 +57,11 @@ macro_rules! forward {
             self.$inner.bye(frame)
         }
     };
+    (@ $inner:ident said_bye) => {
+        fn said_bye(&self, peer: proto::NodeId) -> bool {
+            self.$inner.said_bye(peer)
+        }
+    };
     (@ $inner:ident count_into) => {
         fn count_into(&self, report: &mut proto::report::NodeReport) {
             self.$inner.count_into(report)
@@ -113,6 +118,9 @@ pub trait Transport {
     /// peer, [`Transport::try_recv`] gives [`Error::PeerEnded`] for a failed one, and a peer
     /// whose process ends without one (killed) ends this node too.
     fn bye(&mut self, frame: &[u8]);
+    /// Whether `peer` has ended normally (its bye said so): real time, before this node has
+    /// what it waits for from it, means the peer skipped its last steps (woken too late).
+    fn said_bye(&self, peer: NodeId) -> bool;
     /// Adds what a decorator counted itself (the link model's dropped and delayed frames) to the
     /// node's report. Nothing for a backend: the shell counts what it sends and receives.
     fn count_into(&self, _report: &mut proto::report::NodeReport) {}
@@ -162,6 +170,9 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     }
     fn bye(&mut self, frame: &[u8]) {
         (**self).bye(frame)
+    }
+    fn said_bye(&self, peer: NodeId) -> bool {
+        (**self).said_bye(peer)
     }
     fn count_into(&self, report: &mut proto::report::NodeReport) {
         (**self).count_into(report)

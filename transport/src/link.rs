@@ -213,7 +213,7 @@ impl<T: Transport> Transport for Lossy<T> {
         self.release_due()
     }
 
-    crate::forward!(inner: connect, close_inputs, linger, bye);
+    crate::forward!(inner: connect, close_inputs, linger, bye, said_bye);
 }
 
 #[cfg(test)]

@@ -131,7 +131,7 @@ impl<T: Transport> Transport for Gate<T> {
         }
     }
 
-    crate::forward!(inner: connect, try_recv, wait, close_inputs, linger, bye, count_into);
+    crate::forward!(inner: connect, try_recv, wait, close_inputs, linger, bye, said_bye, count_into);
 }
 
 /// One loop's claim on the medium at a step: its frames waiting and its trigger margin.

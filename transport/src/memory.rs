@@ -130,6 +130,10 @@ impl Transport for Memory {
 
     /// Nothing: in process every node ends with the run, and none outlives a failed one.
     fn bye(&mut self, _frame: &[u8]) {}
+
+    fn said_bye(&self, _peer: NodeId) -> bool {
+        false
+    }
 }
 
 #[cfg(test)]

@@ -78,7 +78,7 @@ impl<T: Transport> Transport for Tap<T> {
         Ok(got)
     }
 
-    crate::forward!(inner: connect, wait, close_inputs, linger, bye, count_into);
+    crate::forward!(inner: connect, wait, close_inputs, linger, bye, said_bye, count_into);
 }
 
 /// A machine whose inputs from the shell are logged.

@@ -768,6 +768,10 @@ impl crate::Transport for Zenoh {
         }
     }
 
+    fn said_bye(&self, peer: NodeId) -> bool {
+        self.said_bye.contains(&peer)
+    }
+
     fn bye(&mut self, frame: &[u8]) {
         if let Err(e) = self.bye.put(frame).source_info(SourceInfo::new(self.bye.id(), 0)).wait() {
             tracing::debug!("the last frame: {e}");

@@ -158,7 +158,7 @@ impl<T: Transport, L: MediumLine> Transport for Reserved<T, L> {
         report.medium = Some(MediumCount { held: self.held.len() as u64, ..self.counts });
     }
 
-    crate::forward!(inner: close_inputs, linger, bye);
+    crate::forward!(inner: close_inputs, linger, bye, said_bye);
 }
 
 #[cfg(test)]

@@ -91,7 +91,7 @@ impl<T: Transport, L: MediumLine> Transport for Consulted<T, L> {
         });
     }
 
-    crate::forward!(gate: try_recv, wait, close_inputs, linger, bye);
+    crate::forward!(gate: try_recv, wait, close_inputs, linger, bye, said_bye);
 }
 
 /// A fleet loop's node's transport: connected, it waits for the fleet's go (every loop's nodes
@@ -117,5 +117,5 @@ impl<T: Transport, G: GoReceiver> Transport for AfterGo<T, G> {
         decode::<Go>(&frame, 0).map(drop).map_err(|e| Error::Medium(format!("the fleet's go: {e}")))
     }
 
-    crate::forward!(inner: send, try_recv, wait, close_inputs, linger, bye, count_into);
+    crate::forward!(inner: send, try_recv, wait, close_inputs, linger, bye, said_bye, count_into);
 }

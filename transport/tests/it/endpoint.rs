@@ -63,3 +63,62 @@ fn a_frame_of_a_step_beyond_the_run_is_rejected_and_counted_not_handed_over() {
     assert_eq!(report.rejected.get(&Channel::Output), Some(&2));
     assert_eq!(report.received.get(&Channel::Output).map(|c| c.messages), Some(2));
 }
+
+/// The in-memory backend, with what a real backend says of the plant's last word.
+struct Said {
+    inner: transport::memory::Memory,
+    plant_said_bye: bool,
+}
+
+impl Transport for Said {
+    fn connect(
+        &mut self,
+        timeout: std::time::Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<(), transport::Error> {
+        self.inner.connect(timeout, stop)
+    }
+    fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), transport::Error> {
+        self.inner.send(channel, frame)
+    }
+    fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, transport::Error> {
+        self.inner.try_recv(buf)
+    }
+    fn wait(&mut self, timeout: std::time::Duration) -> Result<(), transport::Error> {
+        self.inner.wait(timeout)
+    }
+    fn close_inputs(&mut self) {}
+    fn linger(&mut self, _timeout: std::time::Duration) {}
+    fn bye(&mut self, _frame: &[u8]) {}
+    fn said_bye(&self, peer: NodeId) -> bool {
+        peer == NodeId::Plant && self.plant_said_bye
+    }
+}
+
+#[test]
+fn a_wait_on_a_peer_that_ended_normally_ends_the_node_not_as_a_fault() {
+    for said in [true, false] {
+        let hub = Hub::new();
+        let _plant = hub.attach(NodeId::Plant, Clock::Realtime);
+        let inner = hub.attach(NodeId::Observer, Clock::Realtime);
+        let mut endpoint = Endpoint::new(Said { inner, plant_said_bye: said }, 2);
+        // A machine that has waited its peer timeout for the plant's output of step 5.
+        let lost =
+            proto::Fault::PeerLost { peer: NodeId::Plant, channel: Channel::Output, step: 5, waited: 1 };
+        let mut taker = Taker {
+            steps: Vec::new(),
+            outbox: Outbox::default(),
+            status: Status::Failed(lost),
+            report: NodeReport::new(NodeId::Observer),
+        };
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let ended = transport::endpoint::run(
+            &mut taker,
+            &mut endpoint,
+            std::time::Duration::from_secs(1),
+            &stop,
+            || {},
+        );
+        assert_eq!(ended.is_ok(), said, "the plant said its bye: {said}");
+    }
+}
