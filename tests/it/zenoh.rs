@@ -126,10 +126,10 @@ const ACROSS: &[&str] = &[
 ];
 
 /// Starts a real-time run across namespaces, does `fault` to it, and checks that it ends with
-/// `expect` in its log and leaves nothing.
-fn fault_test(test: &str, more: &[&str], fault: impl FnOnce(&Live), expect: &[&str]) {
+/// `expect` in its log and leaves nothing; its log (none if it could not run).
+fn fault_test(test: &str, more: &[&str], fault: impl FnOnce(&Live), expect: &[&str]) -> Option<String> {
     if !namespaces_or_skip(test) {
-        return;
+        return None;
     }
     let live = Live::run(&[ACROSS, more].concat());
     let launcher = live.child.id();
@@ -152,11 +152,12 @@ fn fault_test(test: &str, more: &[&str], fault: impl FnOnce(&Live), expect: &[&s
     assert_eq!(namespaces_of(launcher), Vec::<String>::new(), "namespaces left behind");
     let id = stdout.lines().find_map(|l| l.strip_prefix("run ")).and_then(|l| l.split(':').next()).unwrap();
     assert_no_shared_memory(id);
+    Some(stderr)
 }
 
 #[test]
 fn a_node_killed_across_namespaces_is_named_by_its_peers_and_the_launcher() {
-    fault_test(
+    let log = fault_test(
         "a_node_killed_across_namespaces",
         NEVER,
         |live| {
@@ -168,10 +169,14 @@ fn a_node_killed_across_namespaces_is_named_by_its_peers_and_the_launcher() {
         // deadline pass: they wait 600 s for a frame.
         &[
             "controller-node failed: it was killed by signal 9",
-            "plant-node: controller-node ended: its session ended without a last word",
             "observer-node: controller-node ended: its session ended without a last word",
         ],
     );
+    // The plant sees it itself, or first hears it in the observer's last word.
+    if let Some(log) = log {
+        let plant = log.lines().find(|l| l.contains("ERROR plant-node: ")).unwrap_or_else(|| panic!("{log}"));
+        assert!(plant.contains("controller-node ended: its session ended without a last word"), "{plant}");
+    }
 }
 
 /// A peer timeout no run here waits out: only a peer's end seen at once ends a node.
