@@ -364,17 +364,22 @@ fn stop_run(live: Live, id: &str) {
 /// SIGINT or SIGTERM of `topic echo` on a lock-step run: it detaches, says how many frames it
 /// took and that it was stopped, and exits 0, while the run goes on; it also ends so while it
 /// waits for a run that never comes.
+/// `etcnet topic echo output` of run `id`, its output and log piped.
+fn echo_output(id: &str) -> Child {
+    etcnet()
+        .args(["topic", "echo", "output", "--run-id", id])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 fn topic_echo_ends_on_either_signal_while_the_run_goes_on() {
     let live = busy_run();
     let id = live_run_id(&live);
     for signal in [Signal::SIGINT, Signal::SIGTERM] {
-        let mut echo = etcnet()
-            .args(["topic", "echo", "output", "--run-id", &id])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let mut echo = echo_output(&id);
         let (out, err) = (stdout_lines(&mut echo), stderr_lines(&mut echo));
         let first = out.recv_timeout(Duration::from_secs(60)).expect("the echo shows a frame");
         assert!(first.starts_with("output k="), "{first}");
@@ -517,12 +522,7 @@ fn wait_for_handlers(child: &Child) {
 fn a_second_signal_ends_a_blocked_topic_echo_at_once() {
     let live = busy_run();
     let id = live_run_id(&live);
-    let mut echo = etcnet()
-        .args(["topic", "echo", "output", "--run-id", &id])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut echo = echo_output(&id);
     let err = stderr_lines(&mut echo);
     assert_eq!(
         err.recv_timeout(Duration::from_secs(60)).ok(),
