@@ -142,6 +142,12 @@ function render() {
     s.textContent = `${name}: ${fmt(v, 6)}`;
     $("figures").appendChild(s);
   }
+  for (const c of m.clocks || []) {
+    const s = document.createElement("span");
+    s.dataset.figure = `${c.node} clock`;
+    s.textContent = `${c.node}'s clock: ${fmt(c.offset_ns / 1e6, 3)} ms off the plant's, round trip ${fmt(c.rtt_ns / 1e6, 3)} ms`;
+    $("figures").appendChild(s);
+  }
   rows($("live-links").tBodies[0], m.links.map((l) => [l.topics.join(" "), l.frames, l.bytes, l.gaps, l.unseen]));
   if (m.final && m.summary) {
     const s = m.summary;

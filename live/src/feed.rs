@@ -9,7 +9,8 @@
 //!   know them.
 //! * `/tracking`: per step, `y(k)`, `yd(k)` and the tracking error `z1(k) = y(k) - yd(k)` (24).
 //! * `/metrics`: what the run has done so far ([`Metrics`]); in real time also its timing as the
-//!   view sees it ([`LiveTiming`]: deadline misses and the sampling jitter's quantiles).
+//!   view sees it ([`LiveTiming`]: deadline misses and the sampling jitter's quantiles) and each
+//!   node's clock against the plant's ([`ClockSeen`], from the clock checks' asks).
 //!
 //! A message's time is the run's own clock: `k T` in lock-step (the simulated time, which the
 //! server also broadcasts), the wall clock in real time.
@@ -62,6 +63,8 @@ pub fn topics(clock: Clock) -> Vec<Topic> {
                         "description": "each viewer connected: its address and the messages it lost (it did not read them in time)"},
             "timing": {"type": ["object", "null"],
                        "description": "real time, as the view sees it: deadline_misses, jitter_us_p50, jitter_us_p99, jitter_us_max"},
+            "clocks": {"type": "array", "items": {"type": "object"},
+                       "description": "real time: each node's clock against the plant's, as its clock checks measured it (node, rounds, offset_ns and rtt_ns of the newest round, worst_offset_ns)"},
             "final": {"type": "boolean"},
             "summary": {"type": ["object", "null"], "description": "the run's summary (final only)"},
         },
@@ -75,10 +78,24 @@ pub fn topics(clock: Clock) -> Vec<Topic> {
         .collect()
 }
 
-/// The channels a view watches in `clock`: the run's links and its pacing, not the clock checks
-/// of real time (below the nodes' taps, as in a recording: `launch::clocks`).
+/// The channels a view watches in `clock`: the run's links and its pacing, and in real time the
+/// nodes' asks of the clock checks (each tells the node's round before it,
+/// [`proto::clock_sync::ClockAsk::last`]; the plant's replies tell the view nothing more).
 pub fn watched(clock: Clock) -> impl Iterator<Item = Channel> {
-    Channel::ALL.into_iter().filter(move |c| c.used_in(clock) && c.kind() != ChannelKind::Clock)
+    Channel::ALL.into_iter().filter(move |c| c.used_in(clock) && *c != Channel::ClockReply)
+}
+
+/// A node's clock as the asks of its clock checks tell it (real time).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClockSeen {
+    pub node: NodeId,
+    /// Rounds told so far.
+    pub rounds: u64,
+    /// The newest round: the node's clock less the plant's, and the round trip.
+    pub offset_ns: i64,
+    pub rtt_ns: u64,
+    /// The round of the largest offset (either sign) told so far.
+    pub worst_offset_ns: i64,
 }
 
 /// One message for topic `topic` (an index into [`topics`]) at `log_time` ns.
@@ -146,6 +163,8 @@ pub struct Metrics {
     pub clients: Vec<ClientSeen>,
     /// Real time only.
     pub timing: Option<LiveTiming>,
+    /// Real time only: the observer's and the controller's, once each has told a round.
+    pub clocks: Vec<ClockSeen>,
     #[serde(rename = "final")]
     pub last: bool,
     pub summary: Option<Value>,
@@ -175,12 +194,14 @@ pub struct Feed {
     control: Option<u64>,
     misses: u64,
     lateness: Timings,
+    clocks: Vec<ClockSeen>,
 }
 
 impl Feed {
     pub fn new(scenario: &Scenario, clock: Clock) -> Self {
         let topics = topics(clock);
         let links = watched(clock)
+            .filter(|c| c.kind() != ChannelKind::Clock)
             .map(|c| LinkSeen {
                 channel: Some(c),
                 from: Some(c.publisher()),
@@ -205,6 +226,7 @@ impl Feed {
             control: None,
             misses: 0,
             lateness: Timings::default(),
+            clocks: Vec::new(),
         }
     }
 
@@ -251,6 +273,10 @@ impl Feed {
         wanted: &dyn Fn(usize) -> bool,
     ) -> Vec<Out> {
         let msg = decode_msg_any(channel, frame).ok();
+        if let Some(Msg::ClockAsk(ask)) = &msg {
+            self.clock_told(ask);
+            return Vec::new();
+        }
         let k = msg.as_ref().and_then(step);
         let log_time = match (self.clock, k) {
             (Clock::Lockstep, Some(k)) => self.step_time(k),
@@ -306,6 +332,28 @@ impl Feed {
         out
     }
 
+    /// Real time: what a node's ask tells of its clock.
+    fn clock_told(&mut self, ask: &proto::clock_sync::ClockAsk) {
+        let Some(s) = ask.last else { return };
+        let i = self.clocks.iter().position(|c| c.node == ask.from).unwrap_or_else(|| {
+            let offset_ns = s.offset_ns;
+            self.clocks.push(ClockSeen {
+                node: ask.from,
+                rounds: 0,
+                offset_ns,
+                rtt_ns: 0,
+                worst_offset_ns: offset_ns,
+            });
+            self.clocks.len() - 1
+        });
+        let seen = &mut self.clocks[i];
+        seen.rounds += 1;
+        (seen.offset_ns, seen.rtt_ns) = (s.offset_ns, s.rtt_ns);
+        if s.offset_ns.unsigned_abs() > seen.worst_offset_ns.unsigned_abs() {
+            seen.worst_offset_ns = s.offset_ns;
+        }
+    }
+
     /// Real time: a frame's part in the timing, seen at `wall_ns`.
     fn time(&mut self, msg: Option<&Msg>, wall_ns: u64) {
         match msg {
@@ -349,6 +397,7 @@ impl Feed {
             viewer_dropped: self.viewer_dropped,
             clients: self.clients.clone(),
             timing: self.timing(),
+            clocks: self.clocks.clone(),
             last: summary.is_some(),
             summary,
         }
@@ -445,6 +494,33 @@ mod tests {
         assert_eq!((output.frames, output.unseen), (3, 2), "steps 2 and 3 were not seen");
         let yd: f64 = [0, 1, 4].iter().map(|&k| f.scenario.yd(k).powi(2)).sum();
         assert!((m.mste.unwrap() - yd / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_clock_checks_asks_give_each_nodes_offset_and_show_nothing() {
+        use proto::clock_sync::{ClockAsk, Sample};
+        let mut f = feed(Clock::Realtime);
+        assert!(watched(Clock::Realtime).any(|c| c == Channel::ClockController));
+        assert!(
+            f.metrics(None).links.iter().all(|l| l.channel.is_some_and(|c| c.kind() != ChannelKind::Clock))
+        );
+        let ask = |from, last| encode(&ClockAsk { from, seq: 1, t1: 5, last });
+        let round = |offset_ns, rtt_ns| Some(Sample { offset_ns, rtt_ns });
+        assert!(f.frame(Channel::ClockController, &ask(NodeId::Controller, None), 0).is_empty());
+        assert!(f.metrics(None).clocks.is_empty(), "no round told yet");
+        for (offset, rtt) in [(-3_000, 40_000), (7_000, 50_000), (2_000, 30_000)] {
+            let outs = f.frame(Channel::ClockController, &ask(NodeId::Controller, round(offset, rtt)), 0);
+            assert!(outs.is_empty(), "no topic of its own");
+        }
+        f.frame(Channel::ClockObserver, &ask(NodeId::Observer, round(100, 20_000)), 0);
+        let m = f.metrics(None);
+        let controller = m.clocks.iter().find(|c| c.node == NodeId::Controller).unwrap();
+        assert_eq!(
+            (controller.rounds, controller.offset_ns, controller.rtt_ns, controller.worst_offset_ns),
+            (3, 2_000, 30_000, 7_000)
+        );
+        assert_eq!(m.clocks.iter().find(|c| c.node == NodeId::Observer).unwrap().offset_ns, 100);
+        assert_eq!(m.steps, 0, "asks are not steps");
     }
 
     #[test]

@@ -24,6 +24,9 @@ pub struct ClockAsk {
     pub seq: u32,
     /// `t1`, sent at, on the asking node's clock.
     pub t1: Time,
+    /// The node's round before this one, as it measured it: what a watcher of the run, which
+    /// never sees `t4`, shows as the node's offset and round trip.
+    pub last: Option<Sample>,
 }
 
 /// Plant to the asking node ([`Channel::ClockReply`], which both nodes take: each keeps its own).
@@ -126,6 +129,8 @@ pub struct ClockClient {
     rounds: u32,
     /// The next round during the run, once the start check is done.
     next: Time,
+    /// The newest round, told with the next ask ([`ClockAsk::last`]).
+    last: Option<Sample>,
     pub check: ClockCheck,
 }
 
@@ -137,6 +142,7 @@ impl ClockClient {
             pending: None,
             rounds: 0,
             next: 0,
+            last: None,
             check: ClockCheck {
                 budget_ns,
                 start: None,
@@ -165,7 +171,7 @@ impl ClockClient {
         }
         self.seq = self.seq.wrapping_add(1);
         self.pending = Some((self.seq, now));
-        Some(ClockAsk { from: self.node, seq: self.seq, t1: now })
+        Some(ClockAsk { from: self.node, seq: self.seq, t1: now, last: self.last })
     }
 
     /// A reply taken at `now` (`t4`): the round, if it answers the ask out.
@@ -192,6 +198,7 @@ impl ClockClient {
             c.rtt_max_ns = c.rtt_max_ns.max(s.rtt_ns);
         }
         self.next = now.saturating_add(EVERY);
+        self.last = Some(s);
         Some(s)
     }
 
@@ -270,5 +277,16 @@ mod tests {
         let s = c.handle_reply(again.t1 + 100, &again.answer(again.t1 + 50, again.t1 + 50)).unwrap();
         assert_eq!(s, Sample { offset_ns: 0, rtt_ns: 100 });
         assert_eq!(c.refusal(), None);
+    }
+
+    #[test]
+    fn each_ask_tells_the_round_before_it() {
+        let mut c = ClockClient::new(NodeId::Observer, 1_000_000);
+        let first = c.poll_ask(1_000).unwrap();
+        assert_eq!(first.last, None, "no round yet");
+        let s = c.handle_reply(1_400, &first.answer(1_100, 1_200)).unwrap();
+        let second = c.poll_ask(1_500).unwrap();
+        assert_eq!(second.last, Some(s));
+        assert_eq!(s, Sample::of(1_000, 1_100, 1_200, 1_400));
     }
 }

@@ -21,8 +21,8 @@ use crate::message::{
 /// The frame header's magic bytes.
 pub const MAGIC: [u8; 2] = *b"EC";
 /// The wire version; bumped whenever a message type changes or one is added (3: `Control::ack`,
-/// `Tick::events`, [`Gap`]; 4: [`Bye`]).
-pub const VERSION: u8 = 4;
+/// `Tick::events`, [`Gap`]; 4: [`Bye`]; 5: [`ClockAsk::last`]).
+pub const VERSION: u8 = 5;
 /// Header length in bytes.
 pub const HEADER: usize = 8;
 /// The largest frame any channel carries (an [`Event`] of order up to 200 fits).

@@ -204,7 +204,11 @@ pub fn schema(kind: TopicKind) -> Value {
                 Channel::SimClock => json!({"k": int, "event": {"type": "boolean"}}),
                 Channel::Start => json!({"t0": int, "period": int}),
                 Channel::ClockObserver | Channel::ClockController => {
-                    json!({"from": {"type": "string"}, "seq": int, "t1": int})
+                    json!({"from": {"type": "string"}, "seq": int, "t1": int, "last": {
+                        "type": ["object", "null"],
+                        "description": "the node's round before this one, as it measured it",
+                        "properties": {"offset_ns": int, "rtt_ns": int},
+                    }})
                 }
                 Channel::ClockReply => {
                     json!({"to": {"type": "string"}, "seq": int, "t1": int, "t2": int, "t3": int})
