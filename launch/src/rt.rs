@@ -155,9 +155,41 @@ fn lock_memory() -> Knob {
     Knob { knob, applied: true, detail: "current and future pages locked".into() }
 }
 
+/// Puts the calling thread under SCHED_IDLE, for work that must never take a CPU from the run's
+/// nodes (the live view's encoding and serving): a node that wakes preempts it at once (a nice
+/// value, even 19, lets the thread finish its slice first, which delays the node's every
+/// wake-up on a busy machine), and on a machine the nodes keep busy it gets what they leave,
+/// never starving outright (the scheduler still gives it a small weight). The policy is per
+/// thread on Linux, and any thread may lower itself. Refused, it is a warning.
+pub fn background() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param (0, as SCHED_IDLE needs).
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } != 0 {
+        tracing::warn!("could not put a background thread under SCHED_IDLE: {}", errno());
+    }
+}
+
+/// The calling thread's scheduling policy (`libc::SCHED_IDLE`, `libc::SCHED_OTHER`, ...).
+pub fn policy() -> i32 {
+    // SAFETY: pid 0 is the calling thread.
+    unsafe { libc::sched_getscheduler(0) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_background_thread_is_lowered_alone() {
+        let before = policy();
+        let lowered = std::thread::spawn(|| {
+            background();
+            policy()
+        });
+        assert_eq!(lowered.join().unwrap(), libc::SCHED_IDLE);
+        assert_eq!(policy(), before, "the thread that spawned it keeps its policy");
+        assert_ne!(before, libc::SCHED_IDLE);
+    }
 
     #[test]
     fn cpu_lists_parse_and_bad_ones_name_the_part() {

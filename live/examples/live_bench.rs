@@ -7,7 +7,7 @@
 //! on a machine the nodes already saturate, what the view's threads take is what the nodes lose.
 //!
 //! ```sh
-//! cargo build --release && cargo run --release -p live --example live_bench -- target/release/etcnet 7 20000
+//! cargo build --release && cargo run --release -p live --example live_bench -- target/release/etcnet 7 20000 [watcher]
 //! ```
 
 use std::sync::Arc;
@@ -27,6 +27,12 @@ fn main() -> anyhow::Result<()> {
     let program = args.get(1).map(std::path::PathBuf::from).expect("the etcnet binary");
     let pairs: usize = args.get(2).map_or(Ok(7), |a| a.parse())?;
     let steps: u64 = args.get(3).map_or(Ok(20_000), |a| a.parse())?;
+    // `watcher`: the watched runs have a watcher but no viewer (nothing is encoded), to tell
+    // the watcher's part of the cost from the viewer's.
+    let with_viewer = args.get(4).is_none_or(|a| a != "watcher");
+    // The nodes' wait (`--wait`: blocking, busy-poll, adaptive; the default is lock-step's own).
+    let wait =
+        std::env::var("LIVE_BENCH_WAIT").ok().map(|w| w.parse()).transpose().map_err(anyhow::Error::msg)?;
     transport::quiet_iceoryx_logs();
     let steps_key = format!("steps={steps}").parse().map_err(anyhow::Error::msg)?;
     let scenario = Scenario::load("paper_kmax", &[steps_key])?;
@@ -36,7 +42,7 @@ fn main() -> anyhow::Result<()> {
         let opts = LaunchOptions {
             program: program.clone(),
             scenario_toml: scenario.to_toml(),
-            pace: PaceArgs { clock: Clock::Lockstep, ..PaceArgs::DEFAULT },
+            pace: PaceArgs { clock: Clock::Lockstep, wait, ..PaceArgs::DEFAULT },
             network: Network::Iceoryx2,
             tls: false,
             timeout: Duration::from_secs(600),
@@ -62,14 +68,19 @@ fn main() -> anyhow::Result<()> {
         let page =
             Page { view: live::view_json("live", "bench", &scenario, Clock::Lockstep), recording: None };
         let server = Arc::new(Live::start("127.0.0.1:0".parse()?, &topics, Clock::Lockstep, page)?);
-        let viewer = viewer(server.addr().to_string());
-        anyhow::ensure!(server.wait_for_viewer(Duration::from_secs(30)), "the viewer did not subscribe");
+        let viewer = with_viewer.then(|| viewer(server.addr().to_string()));
+        anyhow::ensure!(
+            !with_viewer || server.wait_for_viewer(Duration::from_secs(30)),
+            "the viewer did not subscribe"
+        );
         let watcher = Arc::new(Watcher::new(server.clone(), &scenario, Clock::Lockstep, true));
         let (step, cpu) = run(Some(watcher.clone()))?;
         watched.push(step);
         watched_cpu.push(cpu);
         watcher.finish(serde_json::Value::Null, None, None);
-        received.push(viewer.join().expect("the viewer"));
+        if let Some(v) = viewer {
+            received.push(v.join().expect("the viewer"));
+        }
         eprintln!("pair {}/{pairs}: {:.2} us plain, {:.2} us watched", i + 1, plain[i], watched[i]);
     }
     let median = |v: &mut Vec<f64>| {
@@ -81,7 +92,8 @@ fn main() -> anyhow::Result<()> {
         "lock-step step, paper_kmax, {steps} steps, {pairs} pairs side by side (median of the plant's loop per step):"
     );
     println!("  without --live                 {p:8.2} us");
-    println!("  with --live and one viewer     {w:8.2} us   ({:+.1} %)", (w / p - 1.0) * 100.0);
+    let watched_by = if with_viewer { "and one viewer" } else { "and no viewer " };
+    println!("  with --live {watched_by}     {w:8.2} us   ({:+.1} %)", (w / p - 1.0) * 100.0);
     println!("  messages the viewer received per run: {received:?}");
     let mean = |v: &[[f64; 2]], i: usize| v.iter().map(|c| c[i]).sum::<f64>() / v.len() as f64;
     let (nodes, watcher) = (mean(&watched_cpu, 1), mean(&watched_cpu, 0) - mean(&plain_cpu, 0));
@@ -114,6 +126,10 @@ fn cpu() -> anyhow::Result<[f64; 2]> {
 /// until the final metrics; the messages it got.
 fn viewer(addr: String) -> std::thread::JoinHandle<u64> {
     std::thread::spawn(move || {
+        // A viewer that never takes a CPU from the nodes, as one on another machine would not.
+        if std::env::var_os("LIVE_BENCH_VIEWER_IDLE").is_some() {
+            launch::rt::background();
+        }
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("a runtime");
         rt.block_on(async move {
             let mut req = format!("ws://{addr}/").into_client_request().expect("a request");

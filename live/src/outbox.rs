@@ -156,6 +156,9 @@ impl Clients {
     }
 }
 
+/// The most a relay writes to its client at once (then it takes what came meanwhile).
+pub const WRITE: usize = 64 * 1024;
+
 /// Relays a WebSocket connection between `client` and the Foxglove `server` once upgraded:
 /// the client's bytes as they are, the server's frames through the client's [`Outbox`]. Ends
 /// when either side closes.
@@ -184,13 +187,23 @@ pub async fn relay(client: TcpStream, server: TcpStream, stat: Arc<ClientStat>) 
         ready.notify_one();
         Ok::<_, std::io::Error>(())
     };
+    // What the outbox holds goes out in one write, up to [`WRITE`] bytes: one system call for
+    // many frames, not one a frame.
     let give = async {
+        let mut out = Vec::with_capacity(WRITE);
         loop {
-            let next = outbox.lock().map_err(|_| bad("the outbox"))?.pop();
-            match next {
-                Some(frame) => client_w.write_all(&frame).await?,
-                None if closed.load(Ordering::Acquire) => return client_w.shutdown().await,
-                None => ready.notified().await,
+            out.clear();
+            {
+                let mut o = outbox.lock().map_err(|_| bad("the outbox"))?;
+                while out.len() < WRITE {
+                    let Some(frame) = o.pop() else { break };
+                    out.extend_from_slice(&frame);
+                }
+            }
+            match out.is_empty() {
+                false => client_w.write_all(&out).await?,
+                true if closed.load(Ordering::Acquire) => return client_w.shutdown().await,
+                true => ready.notified().await,
             }
         }
     };

@@ -83,6 +83,7 @@ impl Live {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("etcnet-live")
+            .on_thread_start(launch::rt::background)
             .enable_all()
             .build()
             .context("the live server's runtime")?;

@@ -2,16 +2,20 @@
 //!
 //! Two threads: the reader attaches to every channel of the run — over iceoryx2 a [`Monitor`]
 //! each, over Zenoh a [`transport::zenoh::watch::Watch`] each on one session to the run's
-//! endpoints — gives the nodes their go (iceoryx2, a run the launcher started), and takes the
-//! frames off as they come into a queue of [`QUEUE`] frames (a frame that finds it full is
-//! dropped and counted); the publisher turns them into the view's messages ([`Feed`]), the
-//! simulated time and, every [`METRICS_EVERY`], the metrics. The run never waits for either: a
-//! monitor that falls behind loses frames ([`transport::iox2::MONITOR_DEPTH`]; a Zenoh watch's
-//! queue, [`transport::zenoh::watch::QUEUE`], counted with the rest), and so does a viewer
-//! ([`crate::server::BACKLOG`]).
+//! endpoints — gives the nodes their go (iceoryx2, a run the launcher started), and every
+//! [`transport::iox2::POLL`] takes off the frames that came, as one batch, into a queue of at
+//! most [`QUEUE`] frames (a batch that finds no room is dropped and counted); the publisher
+//! turns them into the view's messages ([`Feed`]), the simulated time and, every
+//! [`METRICS_EVERY`], the metrics. The run never waits for either: a monitor that falls behind
+//! loses frames ([`transport::iox2::MONITOR_DEPTH`]; a Zenoh watch's queue,
+//! [`transport::zenoh::watch::QUEUE`], counted with the rest), and so does a viewer
+//! ([`crate::server::BACKLOG`]). Both threads, and the server's, run under SCHED_IDLE
+//! ([`launch::rt::background`]): a node that wakes takes the CPU from them at once. The reader
+//! sleeps a poll between its looks and wakes the publisher once a poll, not once a frame (in
+//! lock-step a frame comes every few microseconds).
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, SyncSender, channel, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -27,12 +31,32 @@ use transport::medium::GoSender;
 use crate::feed::Feed;
 use crate::server::Live;
 
-/// Frames between the reader and the publisher.
+/// Frames between the reader and the publisher, at most.
 pub const QUEUE: usize = 65_536;
 /// The metrics go out at most this often (and once at the end).
 pub const METRICS_EVERY: Duration = Duration::from_millis(50);
 
 type Frame = (Channel, Vec<u8>, u64);
+
+/// The reader's batches on their way to the publisher, and the frames they hold (at most
+/// [`QUEUE`]).
+struct Batches {
+    tx: Sender<Vec<Frame>>,
+    queued: Arc<AtomicUsize>,
+}
+
+impl Batches {
+    /// Queues `batch` if there is room for all of it; whether there was.
+    fn send(&self, batch: Vec<Frame>) -> bool {
+        let n = batch.len();
+        if self.queued.load(Ordering::Acquire) + n > QUEUE {
+            return false;
+        }
+        self.queued.fetch_add(n, Ordering::AcqRel);
+        self.tx.send(batch).is_ok()
+    }
+}
+
 /// The reader's ends of a run: a tap per channel, and the go it gave (kept until the end:
 /// a frame lives in its publisher's memory).
 type Attached = (Vec<(Channel, Tap)>, Option<GoSend>);
@@ -165,7 +189,9 @@ impl launch::watch::Watch for Watcher {
     fn attach(&self, run_id: &str, timeout: Duration) -> Result<()> {
         let done = Arc::new(AtomicBool::new(false));
         let dropped = Arc::new(AtomicU64::new(0));
-        let (tx, rx) = sync_channel::<Frame>(QUEUE);
+        let (tx, rx) = channel::<Vec<Frame>>();
+        let queued = Arc::new(AtomicUsize::new(0));
+        let (tx, rx) = (Batches { tx, queued: queued.clone() }, (rx, queued));
         let (ready_tx, ready) = sync_channel::<Result<()>>(1);
         let reader = {
             let (run_id, clock, go, via) = (run_id.to_string(), self.clock, self.go, self.via.clone());
@@ -234,10 +260,11 @@ fn read(
     (clock, give_go, via): (Clock, bool, &Via),
     timeout: Duration,
     done: &AtomicBool,
-    tx: &SyncSender<Frame>,
+    tx: &Batches,
     ready: &SyncSender<Result<()>>,
     dropped: &AtomicU64,
 ) {
+    launch::rt::background();
     let stop = || done.load(Ordering::Acquire);
     let attached = || -> Result<Attached> {
         match via {
@@ -275,43 +302,55 @@ fn read(
         // Look before taking: what was queued before the run ended is taken below.
         let ending = stop() || monitors.iter().all(|(_, m)| m.gone());
         let mut got = false;
+        let mut batch = Vec::new();
         // Controls before outputs: a control that came before the next step's output is taken
         // first (the live deadline misses, `Feed`), and the start before either.
         for (channel, m) in monitors.iter_mut().rev() {
             while let Some(frame) = m.try_recv() {
                 got = true;
                 // A publisher's last word to its peers (over iceoryx2), no frame of the channel.
-                if proto::codec::is_bye(&frame) {
-                    continue;
-                }
-                if tx.try_send((*channel, frame, wall_ns())).is_err() {
-                    dropped.fetch_add(1, Ordering::Relaxed);
+                if !proto::codec::is_bye(&frame) {
+                    batch.push((*channel, frame, wall_ns()));
                 }
             }
+        }
+        let n = batch.len() as u64;
+        if n > 0 && !tx.send(batch) {
+            dropped.fetch_add(n, Ordering::Relaxed);
         }
         let now_lost: u64 = monitors.iter().map(|(_, m)| m.lost()).sum();
         dropped.fetch_add(now_lost - lost, Ordering::Relaxed);
         lost = now_lost;
-        if !got {
-            if ending {
-                return;
-            }
-            std::thread::sleep(transport::iox2::POLL);
+        match (got, ending) {
+            (false, true) => return,
+            (true, true) => {}
+            _ => std::thread::sleep(transport::iox2::POLL),
         }
     }
 }
 
 /// The publisher: every frame into the view, the time, and the metrics now and then.
-fn publish(live: &Live, mut feed: Feed, rx: &Receiver<Frame>, dropped: &AtomicU64) -> Feed {
+fn publish(
+    live: &Live,
+    mut feed: Feed,
+    (rx, queued): &(Receiver<Vec<Frame>>, Arc<AtomicUsize>),
+    dropped: &AtomicU64,
+) -> Feed {
+    launch::rt::background();
     let mut metrics_at = Instant::now();
     let mut told = false;
     loop {
         match rx.recv_timeout(METRICS_EVERY) {
-            Ok((channel, frame, wall)) => {
-                for out in feed.frame_for(channel, &frame, wall, &|t| live.wanted(t)) {
-                    live.publish(&out);
+            Ok(batch) => {
+                queued.fetch_sub(batch.len(), Ordering::AcqRel);
+                let before = feed.sim_time();
+                for (channel, frame, wall) in batch {
+                    for out in feed.frame_for(channel, &frame, wall, &|t| live.wanted(t)) {
+                        live.publish(&out);
+                    }
                 }
-                if let (Channel::Output, Some(t)) = (channel, feed.sim_time()) {
+                // The time once a batch, at its newest step.
+                if let Some(t) = feed.sim_time().filter(|&t| Some(t) != before) {
                     live.time(t);
                 }
             }
