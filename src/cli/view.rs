@@ -4,8 +4,7 @@
 
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, LazyLock};
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::anyhow;
@@ -157,16 +156,12 @@ pub struct ViewArgs {
     serve_s: Option<f64>,
 }
 
-/// Set by SIGINT or SIGTERM: the view ends.
-static STOP: LazyLock<Arc<AtomicBool>> = LazyLock::new(|| Arc::new(AtomicBool::new(false)));
-
 pub fn main(args: ViewArgs) -> Result<(), Failure> {
     crate::cli::run::init_logging();
     transport::quiet_iceoryx_logs();
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&STOP)).map_err(|e| Failure::failed(e.into()))?;
-    }
-    let stop = || STOP.load(Ordering::Relaxed);
+    // SIGINT or SIGTERM: the view ends; a second one ends it at once.
+    launch::stop::flag();
+    let stop = launch::stop::requested;
     match (&args.file, &args.run_id) {
         (Some(file), _) => view_file(&args, file, &stop),
         (None, Some(run_id)) => view_run(&args, run_id, &stop),

@@ -134,6 +134,29 @@ fn replay_ends_on_a_signal() {
     std::fs::remove_file(&rec).unwrap();
 }
 
+#[test]
+fn view_of_a_recording_ends_on_either_signal_and_on_sigint_when_started_ignoring_it() {
+    let rec = tmp("view.mcap");
+    let made = crate::common::etcnet_output(&[
+        "sim",
+        "--pattern",
+        "networked",
+        "--set",
+        "steps=300",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(made.status.success(), "{}", crate::common::both(&made));
+    for (signal, ignoring) in [(Signal::SIGINT, false), (Signal::SIGTERM, false), (Signal::SIGINT, true)] {
+        let view = started(&["view", rec.to_str().unwrap(), "--addr", "127.0.0.1:0"], ignoring);
+        let out = interrupted(view, signal);
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "view, {signal}, SIGINT ignored: {ignoring}: {}\n{e}", out.status);
+        assert!(!e.contains("panicked"), "{e}");
+    }
+    std::fs::remove_file(&rec).unwrap();
+}
+
 /// The bench's peer process started with `flag peer` (e.g. `--peer pong`), once the bench has
 /// started it: its pid and run id.
 fn peer_of(bench: &mut Child, flag: &str, peer: &str) -> (i32, String) {
