@@ -368,13 +368,13 @@ mod tests {
         // Tick before its event: wait for the event.
         m.handle_message(1, &tick(0, true));
         assert!(drain(&mut m).is_empty());
-        m.handle_message(2, &Msg::Event(event(0)));
+        m.handle_message(2, &Msg::Event(Box::new(event(0))));
         assert_eq!(drain(&mut m), [Msg::Control(reference.act(0, Some(&event(0))).control)]);
         // No event: act on the tick alone.
         m.handle_message(3, &tick(1, false));
         assert_eq!(drain(&mut m), [Msg::Control(reference.act(1, None).control)]);
         // Event before its tick.
-        m.handle_message(4, &Msg::Event(event(2)));
+        m.handle_message(4, &Msg::Event(Box::new(event(2))));
         assert!(drain(&mut m).is_empty());
         m.handle_message(5, &tick(2, true));
         assert_eq!(drain(&mut m), [Msg::Control(reference.act(2, Some(&event(2))).control)]);
@@ -395,7 +395,7 @@ mod tests {
         m.handle_message(1, &ticks(0, 0));
         assert_eq!(drain(&mut m), [Msg::Control(reference.act(0, None).control)]);
         // Step 1: the event of step 0 comes with the tick of 1: late, taken.
-        m.handle_message(2, &Msg::Event(event(0)));
+        m.handle_message(2, &Msg::Event(Box::new(event(0))));
         assert!(drain(&mut m).is_empty(), "the tick of step 1 is not here yet");
         m.handle_message(3, &ticks(1, 1));
         assert_eq!(reference.receive(1, &event(0)), Receipt::Late);
@@ -405,14 +405,14 @@ mod tests {
         assert_eq!(m.report().late_events, 1);
         // Step 2: the tick first, then the event it announces; then one older than the held: stale.
         m.handle_message(4, &ticks(2, 2));
-        m.handle_message(5, &Msg::Event(event(1)));
+        m.handle_message(5, &Msg::Event(Box::new(event(1))));
         assert!(drain(&mut m).is_empty(), "two announced, one here");
-        m.handle_message(6, &Msg::Event(event(0)));
+        m.handle_message(6, &Msg::Event(Box::new(event(0))));
         reference.receive(2, &event(1));
         assert_eq!(drain(&mut m), [Msg::Control(reference.decide(2, true).control)]);
         assert_eq!((m.report().late_events, m.report().stale[&Channel::Event]), (2, 1));
         // Step 3: a duplicate of the held event is stale, and no event is taken (no critic update).
-        m.handle_message(7, &Msg::Event(event(1)));
+        m.handle_message(7, &Msg::Event(Box::new(event(1))));
         m.handle_message(8, &ticks(3, 1));
         assert_eq!(reference.receive(3, &event(1)), Receipt::Stale);
         assert_eq!(drain(&mut m), [Msg::Control(reference.decide(3, false).control)]);
@@ -423,7 +423,7 @@ mod tests {
     fn lockstep_an_event_from_the_future_is_out_of_step() {
         let mut m = ControllerNode::new(scenario(5, &[]), Pace::lockstep(MS));
         m.start(0);
-        m.handle_message(1, &Msg::Event(event(1)));
+        m.handle_message(1, &Msg::Event(Box::new(event(1))));
         assert!(matches!(
             m.status(),
             Status::Failed(Fault::OutOfStep { channel: Channel::Event, want: 0, got: 1, .. })
@@ -454,12 +454,12 @@ mod tests {
         let t0 = 10 * MS;
         m.handle_message(1, &Msg::Start(Start { t0, period }));
         assert_eq!(m.poll_timeout(), Some(t0 + offset));
-        m.handle_message(t0 + 10, &Msg::Event(event(0)));
+        m.handle_message(t0 + 10, &Msg::Event(Box::new(event(0))));
         m.handle_timeout(t0 + offset);
         assert_eq!(controls(&drain(&mut m)), [0]);
         // Step 1 without an event: the hold; then the event of step 1 comes late.
         m.handle_timeout(t0 + period + offset);
-        m.handle_message(t0 + period + offset + 5, &Msg::Event(event(1)));
+        m.handle_message(t0 + period + offset + 5, &Msg::Event(Box::new(event(1))));
         assert_eq!(m.report().late_events, 1);
         // Step 2 acts with the late event as the newest estimate.
         let mut reference = Controller::with_lateness(&s, Pattern::Networked, 2);
@@ -469,9 +469,9 @@ mod tests {
         assert_eq!(drain(&mut m).last(), Some(&Msg::Control(reference.act(2, Some(&event(1))).control)));
         // Three events queued for one step: the two newer than the one held are both taken (the
         // older late, feeding the update (65) of its own step), the one older than it is stale.
-        m.handle_message(t0 + 3 * period, &Msg::Event(event(2)));
-        m.handle_message(t0 + 3 * period + 1, &Msg::Event(event(3)));
-        m.handle_message(t0 + 3 * period + 2, &Msg::Event(event(1)));
+        m.handle_message(t0 + 3 * period, &Msg::Event(Box::new(event(2))));
+        m.handle_message(t0 + 3 * period + 1, &Msg::Event(Box::new(event(3))));
+        m.handle_message(t0 + 3 * period + 2, &Msg::Event(Box::new(event(1))));
         m.handle_timeout(t0 + 3 * period + offset);
         assert_eq!(m.report().stale[&Channel::Event], 1);
         assert_eq!(reference.receive(3, &event(2)), Receipt::Late);
@@ -481,7 +481,7 @@ mod tests {
         assert_eq!(m.report().late_events, 3, "events 1, 2 and 1 again arrived after their instants");
         // The run ends at t0 + K T: a late event of the last step is still counted.
         assert_eq!(m.poll_timeout(), Some(t0 + 4 * period));
-        m.handle_message(t0 + 4 * period - 1, &Msg::Event(event(3)));
+        m.handle_message(t0 + 4 * period - 1, &Msg::Event(Box::new(event(3))));
         assert_eq!(m.report().late_events, 4);
         assert_eq!(m.status(), &Status::Running);
         m.handle_timeout(t0 + 4 * period);
@@ -496,7 +496,7 @@ mod tests {
         let mut m = ControllerNode::new(&s, pace);
         m.start(0);
         m.handle_message(0, &Msg::Start(Start { t0: 0, period }));
-        m.handle_message(1, &Msg::Event(event(0)));
+        m.handle_message(1, &Msg::Event(Box::new(event(0))));
         m.handle_timeout(offset);
         assert_eq!(controls(&drain(&mut m)), [0]);
         // Paused until just after the instant of step 7: steps 1 to 6 are skipped.
@@ -514,7 +514,7 @@ mod tests {
         let mut m = ControllerNode::new(&s, pace);
         m.start(0);
         m.handle_message(0, &Msg::Start(Start { t0: 0, period }));
-        m.handle_message(1, &Msg::Event(event(0)));
+        m.handle_message(1, &Msg::Event(Box::new(event(0))));
         let mut now = 0;
         while let Some(t) = m.poll_timeout() {
             now = t;

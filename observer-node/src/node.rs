@@ -22,7 +22,7 @@ use proto::Clock;
 use proto::divergence::components;
 use proto::machine::{Outbox, after};
 use proto::report::{NodeReport, ObserverRow, Rows};
-use proto::{Channel, Control, Fault, Machine, Msg, NodeId, Pace, Scenario, Status, Tick, Time};
+use proto::{Channel, Control, Event, Fault, Machine, Msg, NodeId, Pace, Scenario, Status, Tick, Time};
 
 use crate::Sensor;
 use crate::sensor::Late;
@@ -253,7 +253,7 @@ impl ObserverNode {
         let fired = match self.sensor.decide(k, self.w) {
             Some(e) => {
                 let mut sent = self.outbox.event();
-                sent.clone_from(e);
+                Event::clone_from(&mut sent, e);
                 if let Some(m) = &mut sent.model {
                     m.lag = self.lag;
                 }
@@ -427,7 +427,7 @@ mod tests {
         m.start(0);
         m.handle_message(1, &output(0, ys[0]));
         let tick = |k: u64, e: &Option<Event>| Msg::Tick(Tick { k, events: u32::from(e.is_some()) });
-        let mut step0: Vec<Msg> = want[0].iter().cloned().map(Msg::Event).collect();
+        let mut step0: Vec<Msg> = want[0].iter().cloned().map(|e| Msg::Event(Box::new(e))).collect();
         step0.push(tick(0, &want[0]));
         assert_eq!(drain(&mut m), step0);
         // Control first, then output.
@@ -443,7 +443,7 @@ mod tests {
         assert_eq!(sent.last(), Some(&tick(2, &want[2])));
         assert_eq!(sent.len(), 1 + usize::from(want[2].is_some()));
         if let Some(e) = &want[2] {
-            assert_eq!(sent[0], Msg::Event(e.clone()));
+            assert_eq!(sent[0], Msg::Event(Box::new(e.clone())));
         }
         assert_eq!(m.status(), &Status::Running, "the run ends on u(K-1)");
         m.handle_message(6, &control(2, 0.0, 0.0));

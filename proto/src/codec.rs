@@ -278,7 +278,7 @@ pub fn encode_into<M: Message>(m: &M, frame: &mut Vec<u8>) {
 pub fn encode_msg(m: &Msg, frame: &mut Vec<u8>) {
     match m {
         Msg::Output(m) => encode_into(m, frame),
-        Msg::Event(m) => encode_into(m, frame),
+        Msg::Event(m) => encode_into(&**m, frame),
         Msg::Control(m) => encode_into(m, frame),
         Msg::Tick(m) => encode_into(m, frame),
         Msg::Start(m) => encode_into(m, frame),
@@ -303,20 +303,32 @@ pub fn frame_step(frame: &[u8]) -> Option<u64> {
 
 /// Decodes a frame taken off `channel`: it must be that channel's message type, or a [`Gap`] on
 /// a channel that [`carries_gaps`].
-#[inline]
 pub fn decode_msg(channel: Channel, frame: &[u8], n: usize) -> Result<Msg, DecodeError> {
+    let mut msg = Msg::Gap(channel, Gap { k: 0 });
+    decode_msg_into(channel, frame, n, &mut msg)?;
+    Ok(msg)
+}
+
+/// [`decode_msg`] into `msg`: an event into the vectors of the event `msg` holds, if it holds
+/// one (no allocation once they have the capacity, as [`decode_event_into`]), any other message
+/// written over it. On an error `msg` is left as it was, or (an event into one) partly written.
+#[inline]
+pub fn decode_msg_into(channel: Channel, frame: &[u8], n: usize, msg: &mut Msg) -> Result<(), DecodeError> {
     if carries_gaps(channel) && frame.get(3) == Some(&Gap::KIND) {
-        return Ok(Msg::Gap(channel, decode(frame, n)?));
+        *msg = Msg::Gap(channel, decode(frame, n)?);
+        return Ok(());
     }
-    Ok(match channel {
-        Channel::Output => Msg::Output(decode(frame, n)?),
-        Channel::Event => Msg::Event(decode(frame, n)?),
-        Channel::Control => Msg::Control(decode(frame, n)?),
-        Channel::SimClock => Msg::Tick(decode(frame, n)?),
-        Channel::Start => Msg::Start(decode(frame, n)?),
-        Channel::ClockObserver | Channel::ClockController => Msg::ClockAsk(decode(frame, n)?),
-        Channel::ClockReply => Msg::ClockReply(decode(frame, n)?),
-    })
+    match (channel, &mut *msg) {
+        (Channel::Event, Msg::Event(e)) => decode_event_into(frame, n, e)?,
+        (Channel::Event, _) => *msg = Msg::Event(Box::new(decode(frame, n)?)),
+        (Channel::Output, _) => *msg = Msg::Output(decode(frame, n)?),
+        (Channel::Control, _) => *msg = Msg::Control(decode(frame, n)?),
+        (Channel::SimClock, _) => *msg = Msg::Tick(decode(frame, n)?),
+        (Channel::Start, _) => *msg = Msg::Start(decode(frame, n)?),
+        (Channel::ClockObserver | Channel::ClockController, _) => *msg = Msg::ClockAsk(decode(frame, n)?),
+        (Channel::ClockReply, _) => *msg = Msg::ClockReply(decode(frame, n)?),
+    }
+    Ok(())
 }
 
 /// Decodes a frame taken off `channel` without knowing the system order (a monitor of a run):
@@ -500,7 +512,7 @@ mod tests {
         );
         for m in [
             Msg::Output(o.clone()),
-            Msg::Event(e.clone()),
+            Msg::Event(Box::new(e.clone())),
             Msg::Control(c.clone()),
             Msg::Tick(t.clone()),
             Msg::Start(st.clone()),
@@ -511,6 +523,39 @@ mod tests {
             encode_msg(&m, &mut f);
             assert_eq!(decode_msg(m.channel(), &f, 2).unwrap(), m);
         }
+    }
+
+    #[test]
+    fn a_message_decoded_into_a_used_one_is_the_message_and_an_event_keeps_the_buffers() {
+        let e = Event { model: Some(Model { theta: vec![0.5; 3], lag: 1, age: 2, z1: -0.25 }), ..event() };
+        let messages = [
+            Msg::Output(Output { k: 3, y: -2.5 }),
+            Msg::Event(Box::new(event())),
+            Msg::Event(Box::new(e)),
+            Msg::Control(Control { k: 4, u: 0.5, w_next: 2.0, ack: Some(1) }),
+            Msg::Tick(Tick { k: 9, events: 1 }),
+            Msg::Start(Start { t0: 1, period: 2 }),
+            Msg::Gap(Channel::Control, Gap { k: 5 }),
+        ];
+        for m in &messages {
+            let mut f = Vec::new();
+            encode_msg(m, &mut f);
+            for before in &messages {
+                let mut slot = before.clone();
+                let buffers = match &slot {
+                    Msg::Event(b) => Some((b.xhat.as_ptr(), b.chi.as_ptr())),
+                    _ => None,
+                };
+                decode_msg_into(m.channel(), &f, 2, &mut slot).unwrap();
+                assert_eq!(&slot, m, "decoded into {before:?}");
+                if let (Msg::Event(after), Some(buffers)) = (&slot, buffers) {
+                    assert_eq!((after.xhat.as_ptr(), after.chi.as_ptr()), buffers, "into {before:?}");
+                }
+            }
+        }
+        let mut slot = messages[0].clone();
+        assert!(decode_msg_into(Channel::Output, &[0; 4], 2, &mut slot).is_err());
+        assert_eq!(slot, messages[0], "a frame that does not decode leaves the message as it was");
     }
 
     #[test]
@@ -576,7 +621,11 @@ mod tests {
     fn vector_lengths_are_checked_against_n() {
         let f = encode(&event());
         assert!(matches!(decode::<Event>(&f, 3), Err(DecodeError::Check { what: "event", .. })));
-        assert_eq!(decode_msg_any(Channel::Event, &f), Ok(Msg::Event(event())), "without n, xhat gives it");
+        assert_eq!(
+            decode_msg_any(Channel::Event, &f),
+            Ok(Msg::Event(Box::new(event()))),
+            "without n, xhat gives it"
+        );
         let odd = encode(&Event { k: 1, xhat: vec![0.0; 2], chi: vec![0.0; 3], model: None });
         assert!(matches!(decode_msg_any(Channel::Event, &odd), Err(DecodeError::Check { .. })));
     }
@@ -628,7 +677,7 @@ mod tests {
         assert_eq!(f.len(), 64 + 8 + 24 + 24);
         assert_eq!(&f[HEADER..64], &plain[HEADER..64], "the model follows the event's fields");
         assert_eq!(decode::<Event>(&f, 2).unwrap(), with);
-        assert_eq!(decode_msg(Channel::Event, &f, 2).unwrap(), Msg::Event(with.clone()));
+        assert_eq!(decode_msg(Channel::Event, &f, 2).unwrap(), Msg::Event(Box::new(with.clone())));
         let mut into = event();
         decode_event_into(&f, 2, &mut into).unwrap();
         assert_eq!(into, with);

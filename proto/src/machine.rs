@@ -106,7 +106,7 @@ pub struct Outbox {
     /// How many of `queue` [`Outbox::pop`] has handed out.
     next: usize,
     /// Events sent, their buffers kept for the next.
-    spare: Vec<Event>,
+    spare: Vec<Box<Event>>,
 }
 
 impl Outbox {
@@ -120,7 +120,7 @@ impl Outbox {
 
     /// An event to fill and [`Outbox::push`]: one sent before if there is one (its vectors keep
     /// their capacity), else a new one.
-    pub fn event(&mut self) -> Event {
+    pub fn event(&mut self) -> Box<Event> {
         self.spare.pop().unwrap_or_default()
     }
 
@@ -140,15 +140,14 @@ impl Outbox {
 
     /// Empties the queue, every message handed out, keeping the events' buffers.
     fn recycle(&mut self) {
-        for msg in &mut self.queue {
+        while let Some(msg) = self.queue.pop() {
             if let Msg::Event(e) = msg {
                 if self.spare.len() == self.spare.capacity() {
                     self.spare.reserve_exact(1);
                 }
-                self.spare.push(std::mem::take(e));
+                self.spare.push(e);
             }
         }
-        self.queue.clear();
         self.next = 0;
     }
 }

@@ -154,11 +154,13 @@ impl Bye {
     }
 }
 
-/// A message of any channel.
+/// A message of any channel. The event, the one message whose size grows with the system order
+/// and sent at events only, is boxed: a `Msg` moved through the nodes' queues stays small (48
+/// bytes, against 104 with the event inline).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Msg {
     Output(Output),
-    Event(Event),
+    Event(Box<Event>),
     Control(Control),
     Tick(Tick),
     Start(Start),

@@ -11,7 +11,8 @@
 //! `cores / c` loop-steps per second. Then `sim::fleet::run` of `LOOPS` such loops, as
 //! `etcnet fleet` runs them: its wall time, its CPU time (`getrusage`), its loop-steps per second
 //! against the limit, and the heap it held at its peak per loop (a counting allocator, from
-//! before the loops' scenarios are made to the end of the run). Under callgrind,
+//! before the loops' scenarios are made to the end of the run), and whether the fleet meets the
+//! goal (at least 0.5 of the limit by wall clock, at most 10 KiB a loop). Under callgrind,
 //! `--toggle-collect='fleet_limit::measured_*'` counts the fleet alone, and
 //! `--toggle-collect='sim::fleet::meet::Meeting::run'` its steps alone (a limited medium; the
 //! loops made before); `LIMIT_STEPS` sets the length of the limit's runs (default STEPS, at least 1,000,000:
@@ -149,9 +150,13 @@ fn main() {
         cpu_us / c_cpu,
         c_cpu / cpu_us
     );
+    let kib = peak as f64 / 1024.0 / loops as f64;
+    println!("heap at its peak: {:.1} MiB, {kib:.2} KiB a loop", peak as f64 / 1048576.0);
+    let met = |yes: bool| if yes { "met" } else { "not met" };
     println!(
-        "heap at its peak: {:.1} MiB, {:.2} KiB a loop",
-        peak as f64 / 1048576.0,
-        peak as f64 / 1024.0 / loops as f64
+        "goal: at least 0.5 of the limit ({:.3}: {}), at most 10 KiB a loop ({kib:.2}: {})",
+        rate / limit,
+        met(rate / limit >= 0.5),
+        met(kib <= 10.0)
     );
 }

@@ -192,7 +192,7 @@ impl Member {
             &self.clock,
             Some(&mut self.rows),
             &mut take,
-            || self.hub.queued() == 0,
+            || self.hub.is_idle(),
         );
         self.ended = !settled || !self.gate().ticked();
     }

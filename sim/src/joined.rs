@@ -19,9 +19,19 @@ use crate::trace::Record;
 /// nodes have logged its step. The tracking error is the plant's, `z1 = y - yd` (the observer's
 /// own `z1` is the same unless the link lost `y(k)`, when the observer had only its prediction).
 /// The rows' values are held flat, and [`Joiner::next_ref`] writes each record into the vectors
-/// of the one before: once its queues have grown, joining allocates nothing.
+/// of the one before: once its queues have grown, joining allocates nothing. The queues are made
+/// with the first rows taken: joined straight from the reports ([`Joiner::join`], the in-process
+/// run) it has none.
 #[derive(Debug)]
 pub struct Joiner {
+    held: Option<Box<Held>>,
+    /// The record handed out last.
+    record: Record,
+}
+
+/// The rows a [`Joiner`] holds, of each node, oldest first.
+#[derive(Debug, Default)]
+struct Held {
     plant: VecDeque<PlantRow>,
     /// `x` of each plant row, `plant_width` values a row.
     x: VecDeque<f64>,
@@ -31,20 +41,12 @@ pub struct Joiner {
     values: VecDeque<f64>,
     observer_width: usize,
     controller: VecDeque<ControllerRow>,
-    /// The record handed out last.
-    record: Record,
 }
 
 impl Default for Joiner {
     fn default() -> Self {
         Self {
-            plant: VecDeque::new(),
-            x: VecDeque::new(),
-            plant_width: 0,
-            observer: VecDeque::new(),
-            values: VecDeque::new(),
-            observer_width: 0,
-            controller: VecDeque::new(),
+            held: None,
             record: Record {
                 k: 0,
                 y: 0.0,
@@ -66,21 +68,22 @@ impl Default for Joiner {
 impl Joiner {
     /// Takes the rows `report` holds (leaving it none, with the room they took).
     pub fn take_rows(&mut self, report: &mut NodeReport) {
+        let held = self.held.get_or_insert_default();
         match &mut report.rows {
             Rows::Plant(t) => {
-                self.plant_width = t.width();
-                self.plant.extend(t.heads().iter().cloned());
-                t.rows().for_each(|(_, x)| self.x.extend(x));
+                held.plant_width = t.width();
+                held.plant.extend(t.heads().iter().cloned());
+                t.rows().for_each(|(_, x)| held.x.extend(x));
                 t.clear();
             }
             Rows::Observer(t) => {
-                self.observer_width = t.width();
-                self.observer.extend(t.heads().iter().cloned());
-                t.rows().for_each(|(_, v)| self.values.extend(v));
+                held.observer_width = t.width();
+                held.observer.extend(t.heads().iter().cloned());
+                t.rows().for_each(|(_, v)| held.values.extend(v));
                 t.clear();
             }
             Rows::Controller(t) => {
-                self.controller.extend(t.heads().iter().cloned());
+                held.controller.extend(t.heads().iter().cloned());
                 t.clear();
             }
         }
@@ -138,48 +141,52 @@ impl Joiner {
 
     /// Takes one entry of a node's row stream (timings are not rows: they are left out).
     pub fn push(&mut self, entry: Entry) {
+        let held = self.held.get_or_insert_default();
         match entry {
             Entry::Plant(r, x) => {
-                self.plant_width = x.len();
-                self.plant.push_back(r);
-                self.x.extend(x);
+                held.plant_width = x.len();
+                held.plant.push_back(r);
+                held.x.extend(x);
             }
             Entry::Observer(r, v) => {
-                self.observer_width = v.len();
-                self.observer.push_back(r);
-                self.values.extend(v);
+                held.observer_width = v.len();
+                held.observer.push_back(r);
+                held.values.extend(v);
             }
-            Entry::Controller(r) => self.controller.push_back(r),
+            Entry::Controller(r) => held.controller.push_back(r),
             Entry::Round(_) | Entry::Lateness(_) => {}
         }
     }
 
     /// Which nodes (plant, observer, controller) it has no row of at hand.
     pub fn empty(&self) -> [bool; 3] {
-        [self.plant.is_empty(), self.observer.is_empty(), self.controller.is_empty()]
+        self.held
+            .as_ref()
+            .map_or([true; 3], |h| [h.plant.is_empty(), h.observer.is_empty(), h.controller.is_empty()])
     }
 
     /// The next step's record, once all three have logged it, written over the one handed out
     /// before. A step that one of them skipped (real time, after a pause) has no record: the
     /// others' rows of it are dropped.
     pub fn next_ref(&mut self) -> Option<&Record> {
-        let (pw, ow) = (self.plant_width, self.observer_width);
+        let h = self.held.as_deref_mut()?;
+        let (pw, ow) = (h.plant_width, h.observer_width);
         loop {
-            let ks = [self.plant.front()?.k, self.observer.front()?.k, self.controller.front()?.k];
+            let ks = [h.plant.front()?.k, h.observer.front()?.k, h.controller.front()?.k];
             let k = ks.into_iter().max()?;
             if ks == [k; 3] {
                 break;
             }
-            if self.plant.pop_front_if(|r| r.k < k).is_some() {
-                self.x.drain(..pw);
+            if h.plant.pop_front_if(|r| r.k < k).is_some() {
+                h.x.drain(..pw);
             }
-            if self.observer.pop_front_if(|r| r.k < k).is_some() {
-                self.values.drain(..ow);
+            if h.observer.pop_front_if(|r| r.k < k).is_some() {
+                h.values.drain(..ow);
             }
-            self.controller.pop_front_if(|r| r.k < k);
+            h.controller.pop_front_if(|r| r.k < k);
         }
-        let (p, o, c) = (self.plant.pop_front()?, self.observer.pop_front()?, self.controller.pop_front()?);
-        self.record.fill(&p, self.x.drain(..pw), &o, self.values.drain(..ow), ow, &c);
+        let (p, o, c) = (h.plant.pop_front()?, h.observer.pop_front()?, h.controller.pop_front()?);
+        self.record.fill(&p, h.x.drain(..pw), &o, h.values.drain(..ow), ow, &c);
         Some(&self.record)
     }
 }

@@ -10,9 +10,9 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::time::Duration;
 
-use proto::codec::{decode_event_into, decode_msg, encode_msg, frame_step};
+use proto::codec::{decode_msg_into, encode_msg, frame_step};
 use proto::report::{Count, NodeReport};
-use proto::{Channel, ChannelKind, Event, Fault, Machine, Msg, Status, Time};
+use proto::{Channel, ChannelKind, Event, Fault, Gap, Machine, Msg, Status, Time};
 
 use crate::{Error, Transport};
 
@@ -58,8 +58,11 @@ pub struct Endpoint<T> {
     /// The system order, which the decoder checks vector lengths against.
     n: usize,
     frame: Vec<u8>,
-    /// The event last received, whose vectors the next is decoded into.
-    event: Event,
+    /// The message last received, written over by the next ([`slot`]).
+    msg: Msg,
+    /// The event last received, while `msg` holds another message: the next is decoded into its
+    /// vectors.
+    event: Option<Box<Event>>,
     /// By channel (`Channel as usize`).
     sent: [Count; CHANNELS],
     received: [Count; CHANNELS],
@@ -77,7 +80,8 @@ impl<T: Transport> Endpoint<T> {
             transport,
             n,
             frame: Vec::new(),
-            event: Event::default(),
+            msg: Msg::Gap(Channel::Output, Gap { k: 0 }),
+            event: None,
             sent: [Count::default(); CHANNELS],
             received: [Count::default(); CHANNELS],
             rejected: [0; CHANNELS],
@@ -121,22 +125,14 @@ impl<T: Transport> Endpoint<T> {
                 tracing::warn!(%channel, "rejected a frame of step {k}, beyond the run's {} steps: no peer's", self.horizon);
                 continue;
             }
-            let decoded = match channel {
-                Channel::Event => decode_event_into(&self.frame, self.n, &mut self.event)
-                    .map(|()| Msg::Event(std::mem::take(&mut self.event))),
-                _ => decode_msg(channel, &self.frame, self.n),
-            };
-            match &decoded {
-                Ok(Msg::Gap(..)) => self.gaps[channel as usize] += 1,
+            let slot = slot(&mut self.msg, &mut self.event, channel);
+            let decoded = decode_msg_into(channel, &self.frame, self.n, slot);
+            match (&decoded, &*slot) {
+                (Ok(()), Msg::Gap(..)) => self.gaps[channel as usize] += 1,
                 _ => count(&mut self.received, channel, self.frame.len()),
             }
             match decoded {
-                Ok(msg) => {
-                    machine.handle_message(now(), &msg);
-                    if let Msg::Event(e) = msg {
-                        self.event = e;
-                    }
-                }
+                Ok(()) => machine.handle_message(now(), slot),
                 Err(e) => {
                     self.rejected[channel as usize] += 1;
                     tracing::warn!(%channel, "rejected a frame: {e}");
@@ -159,6 +155,24 @@ impl<T: Transport> Endpoint<T> {
         report.rejected = by_channel(&self.rejected, |&n| n > 0);
         report.gaps = by_channel(&self.gaps, |&n| n > 0);
     }
+}
+
+/// What a frame of `channel` is decoded into: `msg`, the message last received; for an event,
+/// the event before (`event` keeps it aside while other messages come), into whose vectors it is
+/// decoded.
+#[inline]
+fn slot<'a>(msg: &'a mut Msg, event: &mut Option<Box<Event>>, channel: Channel) -> &'a mut Msg {
+    if (channel == Channel::Event) != matches!(msg, Msg::Event(_)) {
+        match std::mem::replace(msg, Msg::Gap(channel, Gap { k: 0 })) {
+            Msg::Event(e) => *event = Some(e),
+            _ => {
+                if let Some(e) = event.take() {
+                    *msg = Msg::Event(e);
+                }
+            }
+        }
+    }
+    msg
 }
 
 /// The channels' counts that `any` says are there, as a report holds them.

@@ -116,6 +116,7 @@ impl<T: Transport> Lossy<T> {
     }
 
     /// Real time: sends every held frame that is due.
+    #[inline]
     fn release_due(&mut self) -> Result<(), Error> {
         if self.clock == Clock::Realtime && self.wires.iter().any(|w| !w.held.is_empty()) {
             let t = now();
@@ -172,7 +173,12 @@ impl<T: Transport> Transport for Lossy<T> {
         }
     }
 
+    #[inline]
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
+        if self.wires.is_empty() {
+            // A perfect link: no frame is held, no tick rewritten (the events counted are a tick's).
+            return self.inner.send(channel, frame);
+        }
         self.release_due()?;
         if channel == Channel::SimClock && self.wire(Channel::Event).is_some() {
             return self.tick(frame);
@@ -199,8 +205,11 @@ impl<T: Transport> Transport for Lossy<T> {
         }
     }
 
+    #[inline]
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
-        self.release_due()?;
+        if !self.wires.is_empty() {
+            self.release_due()?;
+        }
         self.inner.try_recv(buf)
     }
 

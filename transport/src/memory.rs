@@ -35,16 +35,22 @@ struct Queue {
 const HEAD: usize = 5;
 
 impl Queue {
+    #[inline]
     fn push(&mut self, channel: Channel, frame: &[u8]) {
-        let len = u32::try_from(frame.len()).expect("a frame is at most MAX_FRAME bytes");
-        self.bytes.push(channel as u8);
-        self.bytes.extend_from_slice(&len.to_ne_bytes());
+        let [a, b, c, d] =
+            u32::try_from(frame.len()).expect("a frame is at most MAX_FRAME bytes").to_ne_bytes();
+        self.bytes.reserve(HEAD + frame.len());
+        self.bytes.extend_from_slice(&[channel as u8, a, b, c, d]);
         self.bytes.extend_from_slice(frame);
     }
 
     /// The oldest frame's channel, its bytes copied into `buf`, if there is one.
+    #[inline]
     fn pop_into(&mut self, buf: &mut Vec<u8>) -> Option<Channel> {
-        let head = self.bytes.get(self.read..self.read + HEAD)?;
+        if self.is_empty() {
+            return None;
+        }
+        let head = &self.bytes[self.read..self.read + HEAD];
         let channel = Channel::ALL[usize::from(head[0])];
         let len = u32::from_ne_bytes([head[1], head[2], head[3], head[4]]) as usize;
         let at = self.read + HEAD;
@@ -56,6 +62,11 @@ impl Queue {
             self.read = 0;
         }
         Some(channel)
+    }
+
+    #[inline]
+    fn is_empty(&self) -> bool {
+        self.read == self.bytes.len()
     }
 
     fn frames(&self) -> usize {
@@ -84,6 +95,11 @@ impl Hub {
     pub fn queued(&self) -> usize {
         self.queues.borrow().iter().map(Queue::frames).sum()
     }
+
+    /// No frame is queued for any node ([`Hub::queued`] is 0, without counting them).
+    pub fn is_idle(&self) -> bool {
+        self.queues.borrow().iter().all(Queue::is_empty)
+    }
 }
 
 /// One node's end of a [`Hub`].
@@ -100,6 +116,7 @@ impl Transport for Memory {
         Ok(())
     }
 
+    #[inline]
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         if channel.publisher() != self.node {
             return Err(Error::NotPublished(channel));
@@ -111,6 +128,7 @@ impl Transport for Memory {
         Ok(())
     }
 
+    #[inline]
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
         if !self.open {
             return Ok(None);
@@ -176,6 +194,7 @@ mod tests {
         observer.send(Channel::SimClock, b"t0").unwrap();
         observer.send(Channel::Event, b"e2").unwrap();
         assert_eq!(hub.queued(), 4);
+        assert!(!hub.is_idle());
         let mut buf = Vec::new();
         let mut got = Vec::new();
         while let Some(c) = controller.try_recv(&mut buf).unwrap() {
@@ -189,6 +208,7 @@ mod tests {
         ];
         assert_eq!(got, want);
         assert_eq!(hub.queued(), 0);
+        assert!(hub.is_idle());
     }
 
     #[test]
@@ -200,6 +220,7 @@ mod tests {
         observer.close_inputs();
         assert_eq!(observer.try_recv(&mut Vec::new()).unwrap(), None);
         assert_eq!(hub.queued(), 1);
+        assert!(!hub.is_idle());
     }
 
     #[test]
