@@ -313,6 +313,7 @@ fn read(
                     batch.push((*channel, frame, wall_ns()));
                 }
             }
+            std::thread::yield_now();
         }
         let n = batch.len() as u64;
         if n > 0 && !tx.send(batch) {
@@ -348,6 +349,9 @@ fn publish(
                     for out in feed.frame_for(channel, &frame, wall, &|t| live.wanted(t)) {
                         live.publish(&out);
                     }
+                    // SCHED_IDLE gives way to a node that wakes, not to one that spins: a node
+                    // that spins yields, and would wait for this thread's whole slice.
+                    std::thread::yield_now();
                 }
                 // The time once a batch, at its newest step.
                 if let Some(t) = feed.sim_time().filter(|&t| Some(t) != before) {
