@@ -98,7 +98,7 @@ impl ControllerNode {
     fn act(&mut self, arrived: usize) {
         let k = self.k;
         let mut taken = false;
-        for e in self.events.drain(..arrived) {
+        for e in std::iter::from_fn(|| self.events.pop_front()).take(arrived) {
             let receipt = self.controller.receive(k, &e);
             match receipt {
                 Receipt::Stale => *self.report.stale.entry(Channel::Event).or_default() += 1,
@@ -309,6 +309,7 @@ impl Machine for ControllerNode {
         }
     }
 
+    #[inline]
     fn poll_transmit(&mut self) -> Option<&Msg> {
         self.outbox.pop()
     }
@@ -317,6 +318,7 @@ impl Machine for ControllerNode {
         self.status.is_running().then(|| self.next().0)
     }
 
+    #[inline]
     fn status(&self) -> &Status {
         &self.status
     }

@@ -355,6 +355,7 @@ impl Machine for ObserverNode {
         }
     }
 
+    #[inline]
     fn poll_transmit(&mut self) -> Option<&Msg> {
         self.outbox.pop()
     }
@@ -366,6 +367,7 @@ impl Machine for ObserverNode {
         self.status.is_running().then_some(next)
     }
 
+    #[inline]
     fn status(&self) -> &Status {
         &self.status
     }

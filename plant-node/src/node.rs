@@ -247,6 +247,7 @@ impl<P: Dynamics> Machine for PlantNode<P> {
         }
     }
 
+    #[inline]
     fn poll_transmit(&mut self) -> Option<&Msg> {
         self.outbox.pop()
     }
@@ -261,6 +262,7 @@ impl<P: Dynamics> Machine for PlantNode<P> {
         })
     }
 
+    #[inline]
     fn status(&self) -> &Status {
         &self.status
     }

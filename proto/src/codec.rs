@@ -264,7 +264,7 @@ pub fn encode<M: Message>(m: &M) -> Vec<u8> {
 }
 
 /// Encodes `m` as one frame into `frame` (cleared first; its capacity is reused).
-#[inline]
+#[inline(always)]
 pub fn encode_into<M: Message>(m: &M, frame: &mut Vec<u8>) {
     frame.clear();
     frame.extend_from_slice(&[MAGIC[0], MAGIC[1], VERSION, M::KIND, 0, 0, 0, 0]);
@@ -274,7 +274,7 @@ pub fn encode_into<M: Message>(m: &M, frame: &mut Vec<u8>) {
 }
 
 /// Encodes a message of any channel into `frame`.
-#[inline]
+#[inline(always)]
 pub fn encode_msg(m: &Msg, frame: &mut Vec<u8>) {
     match m {
         Msg::Output(m) => encode_into(m, frame),
@@ -312,7 +312,7 @@ pub fn decode_msg(channel: Channel, frame: &[u8], n: usize) -> Result<Msg, Decod
 /// [`decode_msg`] into `msg`: an event into the vectors of the event `msg` holds, if it holds
 /// one (no allocation once they have the capacity, as [`decode_event_into`]), any other message
 /// written over it. On an error `msg` is left as it was, or (an event into one) partly written.
-#[inline]
+#[inline(always)]
 pub fn decode_msg_into(channel: Channel, frame: &[u8], n: usize, msg: &mut Msg) -> Result<(), DecodeError> {
     if carries_gaps(channel) && frame.get(3) == Some(&Gap::KIND) {
         *msg = Msg::Gap(channel, decode(frame, n)?);
@@ -342,7 +342,7 @@ pub fn decode_msg_any(channel: Channel, frame: &[u8]) -> Result<Msg, DecodeError
 }
 
 /// Decodes one frame of type `M` for a system of order `n`.
-#[inline]
+#[inline(always)]
 pub fn decode<M: Message>(frame: &[u8], n: usize) -> Result<M, DecodeError> {
     let m: M = parse(frame)?;
     m.check(n).map_err(|reason| DecodeError::Check { what: M::NAME, reason })?;
@@ -422,8 +422,17 @@ impl Words<'_> {
 }
 
 /// A frame's payload, once its header is checked for a message of type `M`.
-#[inline]
+#[inline(always)]
 fn payload<M: Message>(frame: &[u8]) -> Result<&[u8], DecodeError> {
+    // The frame as expected, at one comparison of its header; else which field is wrong.
+    if let Some((head, payload)) = frame.split_first_chunk::<HEADER>()
+        && let Ok(len) = u32::try_from(payload.len())
+    {
+        let [a, b, c, d] = len.to_le_bytes();
+        if *head == [MAGIC[0], MAGIC[1], VERSION, M::KIND, a, b, c, d] {
+            return Ok(payload);
+        }
+    }
     if frame.len() < HEADER {
         return Err(DecodeError::Short(frame.len()));
     }
@@ -446,7 +455,7 @@ fn payload<M: Message>(frame: &[u8]) -> Result<&[u8], DecodeError> {
 }
 
 /// Decodes one frame of type `M`, without the checks against `n`.
-#[inline]
+#[inline(always)]
 fn parse<M: Message>(frame: &[u8]) -> Result<M, DecodeError> {
     let payload = payload::<M>(frame)?;
     let (m, used) =

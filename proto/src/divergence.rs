@@ -33,6 +33,7 @@ pub fn components<'a>(prefix: &'a str, v: &'a [f64]) -> impl Iterator<Item = (Na
 }
 
 /// The first of `named` that has diverged, by its name.
+#[inline]
 pub fn first<'a>(named: impl IntoIterator<Item = (Name<'a>, f64)>) -> Option<(String, f64)> {
     named.into_iter().find(|(_, v)| !v.is_finite() || v.abs() > BOUND).map(|(n, v)| (n.to_string(), v))
 }

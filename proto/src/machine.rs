@@ -105,7 +105,9 @@ pub struct Outbox {
     queue: Vec<Msg>,
     /// How many of `queue` [`Outbox::pop`] has handed out.
     next: usize,
-    /// Events sent, their buffers kept for the next.
+    /// Events sent, their buffers kept for the next: the boxes [`Msg::Event`] moves, kept as
+    /// they are so that reusing one moves a pointer.
+    #[expect(clippy::vec_box, reason = "the boxes of the messages sent, reused as they are")]
     spare: Vec<Box<Event>>,
 }
 

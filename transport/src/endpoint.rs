@@ -103,6 +103,7 @@ impl<T: Transport> Endpoint<T> {
     }
 
     /// Sends everything `machine` has to send.
+    #[inline]
     pub fn flush(&mut self, machine: &mut impl Machine) -> Result<(), Error> {
         while let Some(msg) = machine.poll_transmit() {
             let channel = msg.channel();

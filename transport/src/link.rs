@@ -173,7 +173,7 @@ impl<T: Transport> Transport for Lossy<T> {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         if self.wires.is_empty() {
             // A perfect link: no frame is held, no tick rewritten (the events counted are a tick's).
@@ -205,7 +205,7 @@ impl<T: Transport> Transport for Lossy<T> {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
         if !self.wires.is_empty() {
             self.release_due()?;

@@ -45,7 +45,7 @@ impl Queue {
     }
 
     /// The oldest frame's channel, its bytes copied into `buf`, if there is one.
-    #[inline]
+    #[inline(always)]
     fn pop_into(&mut self, buf: &mut Vec<u8>) -> Option<Channel> {
         if self.is_empty() {
             return None;
@@ -116,7 +116,7 @@ impl Transport for Memory {
         Ok(())
     }
 
-    #[inline]
+    #[inline(always)]
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error> {
         if channel.publisher() != self.node {
             return Err(Error::NotPublished(channel));
@@ -128,7 +128,7 @@ impl Transport for Memory {
         Ok(())
     }
 
-    #[inline]
+    #[inline(always)]
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error> {
         if !self.open {
             return Ok(None);
