@@ -79,7 +79,9 @@ impl<R> Table<R> {
 
     /// Forgets the first `rows` rows (all of them if there are fewer), keeping the room.
     pub fn forget(&mut self, rows: usize) {
-        let rows = rows.min(self.heads.len());
+        if rows >= self.heads.len() {
+            return self.clear();
+        }
         self.heads.drain(..rows);
         self.values.drain(..rows * self.width);
     }
