@@ -261,13 +261,35 @@ fn signal_all(pids: &[Option<u32>], sig: Signal) {
     }
 }
 
-/// The file in a run's files directory that names the launcher's process id.
+/// The file in a run's files directory that names the launcher: its process id and its start
+/// time ([`launcher_id`]).
 const LAUNCHER: &str = "launcher.pid";
+
+/// `pid start`: this process's id and its start time in clock ticks since boot (`/proc/<pid>/stat`
+/// field 22), which tell it from a later process given the same id.
+fn launcher_id(pid: u32) -> Option<String> {
+    let stat = sim::files::read_limited(Path::new(&format!("/proc/{pid}/stat")), 4096).ok()?;
+    let stat = String::from_utf8(stat).ok()?;
+    // `pid (comm) state ...`: comm may hold anything, so the fields are counted after its `)`;
+    // the start time is the 20th of them.
+    let start = stat.rsplit_once(')')?.1.split_whitespace().nth(19)?;
+    Some(format!("{pid} {start}"))
+}
+
+/// Whether the launcher that `written` ([`launcher_id`]) names has ended; false if it does not
+/// name one.
+fn launcher_gone(written: &str) -> bool {
+    let Some(pid) = written.split_whitespace().next().and_then(|p| p.parse::<u32>().ok()) else {
+        return false;
+    };
+    launcher_id(pid).is_none_or(|now| now != written.trim())
+}
 
 /// Removes what runs whose launcher was killed (`kill -9`: no clean-up) left in the user's
 /// runtime directory: a run's files directory whose [`LAUNCHER`] names a process that no longer
-/// exists, and the run's iceoryx2 files if none of its nodes is alive. Runs of nodes started by
-/// hand have no launcher file and are never touched.
+/// exists (none of that id, or one started at another time: ids are reused), and the run's
+/// iceoryx2 files if none of its nodes is alive. Runs of nodes started by hand have no launcher
+/// file and are never touched.
 fn remove_stale_runs() {
     let Ok(runtime) = transport::iox2::runtime_dir() else { return };
     let Ok(entries) = std::fs::read_dir(&runtime) else { return };
@@ -276,11 +298,8 @@ fn remove_stale_runs() {
         else {
             continue;
         };
-        let pid = sim::files::read_limited(&dir.join(LAUNCHER), 64).ok();
-        let Some(pid) = pid.and_then(|p| String::from_utf8(p).ok()?.trim().parse::<u32>().ok()) else {
-            continue;
-        };
-        if Path::new(&format!("/proc/{pid}")).exists() {
+        let written = sim::files::read_limited(&dir.join(LAUNCHER), 64).ok();
+        if !written.and_then(|w| String::from_utf8(w).ok()).is_some_and(|w| launcher_gone(&w)) {
             continue;
         }
         let Ok(scope) = transport::RunScope::new(run_id) else { continue };
@@ -358,7 +377,8 @@ async fn launch_nodes(
     // The run's files sit in its own directory inside the user's private runtime directory.
     remove_stale_runs();
     let dir = scope.files_dir()?;
-    std::fs::write(dir.join(LAUNCHER), std::process::id().to_string())?;
+    let me = launcher_id(std::process::id()).context("reading this process's /proc/self/stat")?;
+    std::fs::write(dir.join(LAUNCHER), me)?;
     if opts.tls {
         place.use_tls(&dir.join("tls"))?;
     }
@@ -588,4 +608,23 @@ fn join_streams(dir: &Path, nodes: &[NodeEnd], each: &mut dyn FnMut(&Record)) ->
         tracing::warn!("{e}");
     }
     (summed, timings)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_launcher_is_gone_once_its_id_is_free_or_taken_by_a_process_started_later() {
+        let me = launcher_id(std::process::id()).unwrap();
+        assert!(!launcher_gone(&me));
+        // The same id, another start time: a later process given this one's id.
+        let pid = me.split_whitespace().next().unwrap();
+        assert!(launcher_gone(&format!("{pid} 1")));
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let id = launcher_id(child.id()).unwrap();
+        child.wait().unwrap();
+        assert!(launcher_gone(&id));
+        assert!(!launcher_gone("not a launcher"));
+    }
 }

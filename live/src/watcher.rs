@@ -4,15 +4,18 @@
 //! each, over Zenoh a [`transport::zenoh::watch::Watch`] each on one session to the run's
 //! endpoints — gives the nodes their go (iceoryx2, a run the launcher started), and every
 //! [`transport::iox2::POLL`] takes off the frames that came, as one batch, into a queue of at
-//! most [`QUEUE`] frames (a batch that finds no room is dropped and counted); the publisher
+//! most [`QUEUE`] bytes (a batch that finds no room is dropped and counted); the publisher
 //! turns them into the view's messages ([`Feed`]), the simulated time and, every
 //! [`METRICS_EVERY`], the metrics. The run never waits for either: a monitor that falls behind
 //! loses frames ([`transport::iox2::MONITOR_DEPTH`]; a Zenoh watch's queue,
 //! [`transport::zenoh::watch::QUEUE`], counted with the rest), and so does a viewer
-//! ([`crate::server::BACKLOG`]). Both threads, and the server's, run under SCHED_IDLE
-//! ([`launch::rt::background`]): a node that wakes takes the CPU from them at once. The reader
-//! sleeps a poll between its looks and wakes the publisher once a poll, not once a frame (in
-//! lock-step a frame comes every few microseconds).
+//! ([`crate::server::BACKLOG`]). The reader runs at the nodes' priority and sleeps a poll between
+//! its looks: it only moves frames, and a monitor holds a few hundred steps of a lock-step run,
+//! so it must not wait for a CPU behind nodes that spin. The publisher, which encodes every
+//! message, runs under SCHED_IDLE ([`launch::rt::background`]), as the server's threads do, and
+//! yields after each frame: a node that wakes or spins takes the CPU from it at once. The
+//! reader wakes the publisher once a poll, not once a frame (in lock-step a frame comes every
+//! few microseconds).
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, SyncSender, channel, sync_channel};
@@ -31,14 +34,17 @@ use transport::medium::GoSender;
 use crate::feed::Feed;
 use crate::server::Live;
 
-/// Frames between the reader and the publisher, at most.
-pub const QUEUE: usize = 65_536;
+/// Bytes of frames between the reader and the publisher, at most (each frame counted with
+/// [`FRAME_COST`] more): a lock-step run of 20 000 steps, about 110 000 frames, fits.
+pub const QUEUE: usize = 64 << 20;
+/// What a queued frame costs beyond its bytes.
+const FRAME_COST: usize = 64;
 /// The metrics go out at most this often (and once at the end).
 pub const METRICS_EVERY: Duration = Duration::from_millis(50);
 
 type Frame = (Channel, Vec<u8>, u64);
 
-/// The reader's batches on their way to the publisher, and the frames they hold (at most
+/// The reader's batches on their way to the publisher, and the bytes they hold (at most
 /// [`QUEUE`]).
 struct Batches {
     tx: Sender<Vec<Frame>>,
@@ -48,13 +54,18 @@ struct Batches {
 impl Batches {
     /// Queues `batch` if there is room for all of it; whether there was.
     fn send(&self, batch: Vec<Frame>) -> bool {
-        let n = batch.len();
+        let n = cost(&batch);
         if self.queued.load(Ordering::Acquire) + n > QUEUE {
             return false;
         }
         self.queued.fetch_add(n, Ordering::AcqRel);
         self.tx.send(batch).is_ok()
     }
+}
+
+/// What `batch` counts for in the queue.
+fn cost(batch: &[Frame]) -> usize {
+    batch.iter().map(|(_, f, _)| f.len() + FRAME_COST).sum()
 }
 
 /// The reader's ends of a run: a tap per channel, and the go it gave (kept until the end:
@@ -264,7 +275,6 @@ fn read(
     ready: &SyncSender<Result<()>>,
     dropped: &AtomicU64,
 ) {
-    launch::rt::background();
     let stop = || done.load(Ordering::Acquire);
     let attached = || -> Result<Attached> {
         match via {
@@ -313,7 +323,6 @@ fn read(
                     batch.push((*channel, frame, wall_ns()));
                 }
             }
-            std::thread::yield_now();
         }
         let n = batch.len() as u64;
         if n > 0 && !tx.send(batch) {
@@ -343,7 +352,7 @@ fn publish(
     loop {
         match rx.recv_timeout(METRICS_EVERY) {
             Ok(batch) => {
-                queued.fetch_sub(batch.len(), Ordering::AcqRel);
+                queued.fetch_sub(cost(&batch), Ordering::AcqRel);
                 let before = feed.sim_time();
                 for (channel, frame, wall) in batch {
                     for out in feed.frame_for(channel, &frame, wall, &|t| live.wanted(t)) {
