@@ -261,13 +261,14 @@ fn signal_all(pids: &[Option<u32>], sig: Signal) {
     }
 }
 
-/// The file in a run's files directory that names the launcher: its process id and its start
-/// time ([`launcher_id`]).
+/// The file in a run's files directory that names the launcher ([`process_mark`]).
 const LAUNCHER: &str = "launcher.pid";
+/// The file in a run's files directory that names the nodes the launcher started, a line each.
+const NODES: &str = "nodes.pid";
 
-/// `pid start`: this process's id and its start time in clock ticks since boot (`/proc/<pid>/stat`
-/// field 22), which tell it from a later process given the same id.
-fn launcher_id(pid: u32) -> Option<String> {
+/// `pid start`: process `pid`'s id and its start time in clock ticks since boot
+/// (`/proc/<pid>/stat` field 22), which tell it from a later process given the same id.
+fn process_mark(pid: u32) -> Option<String> {
     let stat = sim::files::read_limited(Path::new(&format!("/proc/{pid}/stat")), 4096).ok()?;
     let stat = String::from_utf8(stat).ok()?;
     // `pid (comm) state ...`: comm may hold anything, so the fields are counted after its `)`;
@@ -276,20 +277,27 @@ fn launcher_id(pid: u32) -> Option<String> {
     Some(format!("{pid} {start}"))
 }
 
-/// Whether the launcher that `written` ([`launcher_id`]) names has ended; false if it does not
-/// name one.
-fn launcher_gone(written: &str) -> bool {
-    let Some(pid) = written.split_whitespace().next().and_then(|p| p.parse::<u32>().ok()) else {
+/// Whether the process that `mark` ([`process_mark`]) names still exists (a zombie not yet
+/// reaped does); false if it names none.
+fn exists(mark: &str) -> bool {
+    let Some(pid) = mark.split_whitespace().next().and_then(|p| p.parse::<u32>().ok()) else {
         return false;
     };
-    launcher_id(pid).is_none_or(|now| now != written.trim())
+    process_mark(pid).is_some_and(|now| now == mark.trim())
+}
+
+/// The process marks in file `name` of `dir`, a line each (none if it cannot be read).
+fn marks(dir: &Path, name: &str) -> Vec<String> {
+    let bytes = sim::files::read_limited(&dir.join(name), 4096).unwrap_or_default();
+    String::from_utf8_lossy(&bytes).lines().map(str::to_string).collect()
 }
 
 /// Removes what runs whose launcher was killed (`kill -9`: no clean-up) left in the user's
 /// runtime directory: a run's files directory whose [`LAUNCHER`] names a process that no longer
-/// exists (none of that id, or one started at another time: ids are reused), and the run's
-/// iceoryx2 files if none of its nodes is alive. Runs of nodes started by hand have no launcher
-/// file and are never touched.
+/// exists (none of that id, or one started at another time: ids are reused), once none of the
+/// nodes it started ([`NODES`]) exists either (a node still ending writes its report there) and
+/// none of the run's iceoryx2 nodes is alive; then the run's iceoryx2 files. Runs of nodes
+/// started by hand have no launcher file and are never touched.
 fn remove_stale_runs() {
     let Ok(runtime) = transport::iox2::runtime_dir() else { return };
     let Ok(entries) = std::fs::read_dir(&runtime) else { return };
@@ -298,8 +306,11 @@ fn remove_stale_runs() {
         else {
             continue;
         };
-        let written = sim::files::read_limited(&dir.join(LAUNCHER), 64).ok();
-        if !written.and_then(|w| String::from_utf8(w).ok()).is_some_and(|w| launcher_gone(&w)) {
+        let launcher = marks(&dir, LAUNCHER);
+        if launcher.is_empty()
+            || launcher.iter().any(|m| exists(m))
+            || marks(&dir, NODES).iter().any(|m| exists(m))
+        {
             continue;
         }
         let Ok(scope) = transport::RunScope::new(run_id) else { continue };
@@ -377,7 +388,7 @@ async fn launch_nodes(
     // The run's files sit in its own directory inside the user's private runtime directory.
     remove_stale_runs();
     let dir = scope.files_dir()?;
-    let me = launcher_id(std::process::id()).context("reading this process's /proc/self/stat")?;
+    let me = process_mark(std::process::id()).context("reading this process's /proc/self/stat")?;
     std::fs::write(dir.join(LAUNCHER), me)?;
     if opts.tls {
         place.use_tls(&dir.join("tls"))?;
@@ -434,6 +445,11 @@ async fn launch_nodes(
         });
     }
     drop(tx);
+    let nodes: Vec<String> = pids.iter().flatten().filter_map(|&p| process_mark(p)).collect();
+    if let Err(e) = std::fs::write(dir.join(NODES), nodes.join("\n")) {
+        signal_all(&pids, Signal::SIGKILL);
+        return Err(anyhow::Error::from(e).context("writing the run's node list"));
+    }
     // A watched run: the watcher attaches while the nodes wait for its go.
     let mut attached = opts.watch.clone().map(|w| {
         let (id, timeout) = (run_id.clone(), Duration::from_millis(opts.pace.peer_timeout_ms.max(10_000)));
@@ -615,16 +631,37 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_launcher_is_gone_once_its_id_is_free_or_taken_by_a_process_started_later() {
-        let me = launcher_id(std::process::id()).unwrap();
-        assert!(!launcher_gone(&me));
+    fn a_process_mark_ends_with_its_process_and_is_not_a_later_one_of_the_same_id() {
+        let me = process_mark(std::process::id()).unwrap();
+        assert!(exists(&me));
         // The same id, another start time: a later process given this one's id.
         let pid = me.split_whitespace().next().unwrap();
-        assert!(launcher_gone(&format!("{pid} 1")));
+        assert!(!exists(&format!("{pid} 1")));
         let mut child = std::process::Command::new("true").spawn().unwrap();
-        let id = launcher_id(child.id()).unwrap();
+        let mark = process_mark(child.id()).unwrap();
         child.wait().unwrap();
-        assert!(launcher_gone(&id));
-        assert!(!launcher_gone("not a launcher"));
+        assert!(!exists(&mark));
+        assert!(!exists("not a process"));
+    }
+
+    #[test]
+    fn a_killed_launchers_files_wait_for_the_nodes_it_started_to_end() {
+        let dead = {
+            let mut child = std::process::Command::new("true").spawn().unwrap();
+            let mark = process_mark(child.id()).unwrap();
+            child.wait().unwrap();
+            mark
+        };
+        let run_id = format!("r{}-5a1e00", std::process::id());
+        let dir = transport::RunScope::new(&run_id).unwrap().files_dir().unwrap();
+        std::fs::write(dir.join(LAUNCHER), &dead).unwrap();
+        // A node still ending (this process stands in for it).
+        std::fs::write(dir.join(NODES), format!("{dead}\n{}", process_mark(std::process::id()).unwrap()))
+            .unwrap();
+        remove_stale_runs();
+        assert!(dir.join(LAUNCHER).exists(), "removed while a node of the run was still there");
+        std::fs::write(dir.join(NODES), &dead).unwrap();
+        remove_stale_runs();
+        assert!(!dir.exists(), "{} outlived its launcher and nodes", dir.display());
     }
 }

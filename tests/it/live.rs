@@ -427,11 +427,12 @@ fn the_vendored_uplot_is_the_npm_package_s() {
 
 #[test]
 fn view_attaches_to_a_run_started_elsewhere_and_ends_with_it() {
-    // The controller's clock shifted 5 ms (within a budget of 20): the view tells the offset
-    // its clock checks measure.
+    // The controller's clock 2 ms behind (within a budget of 20): the view tells the offset its
+    // clock checks measure. (Ahead by half the period, it would act at the instant the plant
+    // samples, before the event of its step can be there, and the loop can diverge.)
     let mut run = etcnet()
         .args(["run", "--clock", "realtime", "--period-ms", "10", "--set", "steps=600", "--no-baseline"])
-        .args(["--clock-offset-ms", "controller=5", "--clock-budget-ms", "20"])
+        .args(["--clock-offset-ms", "controller=-2", "--clock-budget-ms", "20"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -504,7 +505,7 @@ fn view_attaches_to_a_run_started_elsewhere_and_ends_with_it() {
     // view, attached within the run's first seconds, heard of at least one. The true offset is
     // within half the round trip of the measured one.
     let clocks = last["clocks"].as_array().unwrap();
-    for (node, shift_ns) in [("observer", 0), ("controller", 5_000_000)] {
+    for (node, shift_ns) in [("observer", 0), ("controller", -2_000_000)] {
         let c = clocks.iter().find(|c| c["node"] == node).unwrap_or_else(|| panic!("{node}: {last}"));
         let (offset, rtt) = (c["offset_ns"].as_i64().unwrap(), c["rtt_ns"].as_i64().unwrap());
         assert!(c["rounds"].as_u64().unwrap() >= 1, "{c}");
