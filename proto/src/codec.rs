@@ -103,23 +103,24 @@ impl Message for ClockAsk {
 impl Message for Output {
     const KIND: u8 = 1;
     const NAME: &'static str = "output";
-    #[inline]
+    #[inline(always)]
     fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
         let mut r = Words(payload);
         let m = Output { k: r.word()?, y: r.float()? };
         Ok((m, r.read(payload)))
     }
-    #[inline]
+    #[inline(always)]
     fn write_payload(&self, out: &mut Vec<u8>) {
-        put(out, self.k);
-        put(out, self.y.to_bits());
+        let mut bytes = [0; 16];
+        words(&mut bytes, [self.k, self.y.to_bits()]);
+        out.extend_from_slice(&bytes);
     }
 }
 
 impl Message for Control {
     const KIND: u8 = 3;
     const NAME: &'static str = "control";
-    #[inline]
+    #[inline(always)]
     fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
         let mut r = Words(payload);
         let (k, u, w_next) = (r.word()?, r.float()?, r.float()?);
@@ -130,16 +131,16 @@ impl Message for Control {
         };
         Ok((Control { k, u, w_next, ack }, r.read(payload)))
     }
-    #[inline]
+    #[inline(always)]
     fn write_payload(&self, out: &mut Vec<u8>) {
-        put(out, self.k);
-        put(out, self.u.to_bits());
-        put(out, self.w_next.to_bits());
+        let mut bytes = [0; 33];
+        words(&mut bytes, [self.k, self.u.to_bits(), self.w_next.to_bits()]);
         match self.ack {
-            None => out.push(0),
+            None => out.extend_from_slice(&bytes[..25]),
             Some(ack) => {
-                out.push(1);
-                put(out, ack);
+                bytes[24] = 1;
+                bytes[25..].copy_from_slice(&ack.to_le_bytes());
+                out.extend_from_slice(&bytes);
             }
         }
     }
@@ -148,17 +149,19 @@ impl Message for Control {
 impl Message for Tick {
     const KIND: u8 = 4;
     const NAME: &'static str = "sim_clock";
-    #[inline]
+    #[inline(always)]
     fn parse_payload(payload: &[u8]) -> Result<(Self, usize), String> {
         let mut r = Words(payload);
         let k = r.word()?;
         let (events, rest) = r.0.split_first_chunk::<4>().ok_or("unexpected end")?;
         Ok((Tick { k, events: u32::from_le_bytes(*events) }, payload.len() - rest.len()))
     }
-    #[inline]
+    #[inline(always)]
     fn write_payload(&self, out: &mut Vec<u8>) {
-        put(out, self.k);
-        out.extend_from_slice(&self.events.to_le_bytes());
+        let mut bytes = [0; 12];
+        words(&mut bytes, [self.k]);
+        bytes[8..].copy_from_slice(&self.events.to_le_bytes());
+        out.extend_from_slice(&bytes);
     }
 }
 
@@ -212,6 +215,15 @@ impl Message for Event {
 #[inline]
 fn put(out: &mut Vec<u8>, word: u64) {
     out.extend_from_slice(&word.to_le_bytes());
+}
+
+/// Writes words, little-endian, side by side from the start of `bytes` (a payload built on the
+/// stack, then appended at one capacity check).
+#[inline(always)]
+fn words<const N: usize>(bytes: &mut [u8], w: [u64; N]) {
+    for (chunk, w) in bytes[..8 * N].chunks_exact_mut(8).zip(w) {
+        chunk.copy_from_slice(&w.to_le_bytes());
+    }
 }
 
 /// Appends a vector: its length, then its values.

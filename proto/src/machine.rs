@@ -140,9 +140,21 @@ impl Outbox {
         None
     }
 
-    /// Empties the queue, every message handed out, keeping the events' buffers.
+    /// Empties the queue, every message handed out, keeping the events' buffers (a queue without
+    /// an event, most steps' outbox, is only cleared).
+    #[inline]
     fn recycle(&mut self) {
-        while let Some(msg) = self.queue.pop() {
+        if self.queue.iter().any(|m| matches!(m, Msg::Event(_))) {
+            self.keep_events();
+        } else {
+            self.queue.clear();
+        }
+        self.next = 0;
+    }
+
+    /// Empties the queue into `spare`, its events' boxes kept.
+    fn keep_events(&mut self) {
+        for msg in self.queue.drain(..) {
             if let Msg::Event(e) = msg {
                 if self.spare.len() == self.spare.capacity() {
                     self.spare.reserve_exact(1);
@@ -150,7 +162,6 @@ impl Outbox {
                 self.spare.push(e);
             }
         }
-        self.next = 0;
     }
 }
 

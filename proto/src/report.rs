@@ -72,12 +72,14 @@ impl<R> Table<R> {
     }
 
     /// Forgets the rows, keeping the room.
+    #[inline]
     pub fn clear(&mut self) {
         self.heads.clear();
         self.values.clear();
     }
 
     /// Forgets the first `rows` rows (all of them if there are fewer), keeping the room.
+    #[inline]
     pub fn forget(&mut self, rows: usize) {
         if rows >= self.heads.len() {
             return self.clear();

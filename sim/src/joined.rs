@@ -126,7 +126,7 @@ impl Joiner {
                 l += usize::from(cr.k < k);
                 continue;
             }
-            self.record.fill(pr, x.iter().copied(), or, v.iter().copied(), v.len(), cr);
+            self.record.fill(pr, x, or, v, cr);
             (i, j, l) = (i + 1, j + 1, l + 1);
             if each(&self.record).is_break() {
                 stopped = true;
@@ -186,7 +186,9 @@ impl Joiner {
             h.controller.pop_front_if(|r| r.k < k);
         }
         let (p, o, c) = (h.plant.pop_front()?, h.observer.pop_front()?, h.controller.pop_front()?);
-        self.record.fill(&p, h.x.drain(..pw), &o, h.values.drain(..ow), ow, &c);
+        self.record.fill(&p, &h.x.make_contiguous()[..pw], &o, &h.values.make_contiguous()[..ow], &c);
+        h.x.drain(..pw);
+        h.values.drain(..ow);
         Some(&self.record)
     }
 }
@@ -202,25 +204,27 @@ impl Iterator for Joiner {
 
 impl Record {
     /// This record, written over with step `k`'s rows: the plant's (`x(k)`), the observer's
-    /// (`xhat(k)`, then `|Theta_i|`: `width` values) and the controller's.
-    fn fill(
-        &mut self,
-        p: &PlantRow,
-        x: impl Iterator<Item = f64>,
-        o: &ObserverRow,
-        values: impl Iterator<Item = f64>,
-        width: usize,
-        c: &ControllerRow,
-    ) {
-        self.x.clear();
-        self.x.extend(x);
-        let mut values = values;
-        self.xhat.clear();
-        self.xhat.extend(values.by_ref().take(width / 2));
-        self.theta.clear();
-        self.theta.extend(values);
+    /// (`xhat(k)`, then `|Theta_i|`, as many) and the controller's.
+    #[inline]
+    fn fill(&mut self, p: &PlantRow, x: &[f64], o: &ObserverRow, values: &[f64], c: &ControllerRow) {
+        let (xhat, theta) = values.split_at(values.len() / 2);
+        overwrite(&mut self.x, x);
+        overwrite(&mut self.xhat, xhat);
+        overwrite(&mut self.theta, theta);
         (self.k, self.y, self.yd, self.z1, self.u, self.j, self.event, self.wc, self.wa) =
             (p.k, p.y, o.yd, p.y - o.yd, c.u, c.j, o.event, c.wc, c.wa);
+    }
+}
+
+/// `v`, written over with `from`: in place, value by value, when it has as many (every record
+/// after the first).
+#[inline]
+fn overwrite(v: &mut Vec<f64>, from: &[f64]) {
+    if v.len() == from.len() {
+        v.iter_mut().zip(from).for_each(|(a, b)| *a = *b);
+    } else {
+        v.clear();
+        v.extend_from_slice(from);
     }
 }
 

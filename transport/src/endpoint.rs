@@ -55,21 +55,67 @@ pub fn shift_clock(ns: i64) {
 #[derive(Debug)]
 pub struct Endpoint<T> {
     transport: T,
+    /// What is sent is encoded into it; what arrives is copied into it by a transport that
+    /// cannot hand a frame where it lies ([`Transport::recv_with`]).
+    frame: Vec<u8>,
+    /// By channel (`Channel as usize`).
+    sent: [Count; CHANNELS],
+    inbox: Inbox,
+}
+
+/// The receiving side of an [`Endpoint`]: what an arriving frame is decoded into and counted by.
+#[derive(Debug)]
+struct Inbox {
     /// The system order, which the decoder checks vector lengths against.
     n: usize,
-    frame: Vec<u8>,
     /// The message last received, written over by the next ([`slot`]).
     msg: Msg,
     /// The event last received, while `msg` holds another message: the next is decoded into its
     /// vectors.
     event: Option<Box<Event>>,
     /// By channel (`Channel as usize`).
-    sent: [Count; CHANNELS],
     received: [Count; CHANNELS],
     rejected: [u64; CHANNELS],
     gaps: [u64; CHANNELS],
     /// The run's steps `K`: a frame of a step at or beyond it is from no peer ([`Endpoint::with_horizon`]).
     horizon: u64,
+}
+
+/// What became of a frame taken.
+enum Taken {
+    /// Decoded into [`Inbox::msg`], for the machine.
+    Message,
+    /// It did not decode (rejected, logged and counted).
+    Bad,
+    /// Of a step beyond the run's (rejected, logged and counted): no peer's.
+    Outsider,
+}
+
+impl Inbox {
+    /// Decodes `frame`, taken off `channel`, into [`Inbox::msg`], counting it.
+    #[inline(always)]
+    fn take(&mut self, channel: Channel, frame: &[u8]) -> Taken {
+        let stepped = matches!(channel.kind(), ChannelKind::Data | ChannelKind::SimClock);
+        if let Some(k) = frame_step(frame).filter(|&k| stepped && k >= self.horizon) {
+            self.rejected[channel as usize] += 1;
+            tracing::warn!(%channel, "rejected a frame of step {k}, beyond the run's {} steps: no peer's", self.horizon);
+            return Taken::Outsider;
+        }
+        let slot = slot(&mut self.msg, &mut self.event, channel);
+        let decoded = decode_msg_into(channel, frame, self.n, slot);
+        match (&decoded, &*slot) {
+            (Ok(()), Msg::Gap(..)) => self.gaps[channel as usize] += 1,
+            _ => count(&mut self.received, channel, frame.len()),
+        }
+        match decoded {
+            Ok(()) => Taken::Message,
+            Err(e) => {
+                self.rejected[channel as usize] += 1;
+                tracing::warn!(%channel, "rejected a frame: {e}");
+                Taken::Bad
+            }
+        }
+    }
 }
 
 const CHANNELS: usize = Channel::ALL.len();
@@ -78,15 +124,17 @@ impl<T: Transport> Endpoint<T> {
     pub fn new(transport: T, n: usize) -> Self {
         Self {
             transport,
-            n,
             frame: Vec::new(),
-            msg: Msg::Gap(Channel::Output, Gap { k: 0 }),
-            event: None,
             sent: [Count::default(); CHANNELS],
-            received: [Count::default(); CHANNELS],
-            rejected: [0; CHANNELS],
-            gaps: [0; CHANNELS],
-            horizon: u64::MAX,
+            inbox: Inbox {
+                n,
+                msg: Msg::Gap(Channel::Output, Gap { k: 0 }),
+                event: None,
+                received: [Count::default(); CHANNELS],
+                rejected: [0; CHANNELS],
+                gaps: [0; CHANNELS],
+                horizon: u64::MAX,
+            },
         }
     }
 
@@ -94,7 +142,7 @@ impl<T: Transport> Endpoint<T> {
     /// of `steps` steps sends one, so it is an outsider's (over Zenoh without TLS), not taken as
     /// the peer's being out of step.
     pub fn with_horizon(mut self, steps: u64) -> Self {
-        self.horizon = steps;
+        self.inbox.horizon = steps;
         self
     }
 
@@ -118,26 +166,17 @@ impl<T: Transport> Endpoint<T> {
     /// was any. A [`proto::Gap`] is counted apart from the frames received (it is pacing).
     pub fn pump(&mut self, machine: &mut impl Machine, now: impl Fn() -> Time) -> Result<bool, Error> {
         let mut any = false;
-        while let Some(channel) = self.transport.try_recv(&mut self.frame)? {
+        loop {
+            let inbox = &mut self.inbox;
+            let Some(taken) = self.transport.recv_with(&mut self.frame, |c, frame| inbox.take(c, frame))?
+            else {
+                break;
+            };
             any = true;
-            let stepped = matches!(channel.kind(), ChannelKind::Data | ChannelKind::SimClock);
-            if let Some(k) = frame_step(&self.frame).filter(|&k| stepped && k >= self.horizon) {
-                self.rejected[channel as usize] += 1;
-                tracing::warn!(%channel, "rejected a frame of step {k}, beyond the run's {} steps: no peer's", self.horizon);
-                continue;
-            }
-            let slot = slot(&mut self.msg, &mut self.event, channel);
-            let decoded = decode_msg_into(channel, &self.frame, self.n, slot);
-            match (&decoded, &*slot) {
-                (Ok(()), Msg::Gap(..)) => self.gaps[channel as usize] += 1,
-                _ => count(&mut self.received, channel, self.frame.len()),
-            }
-            match decoded {
-                Ok(()) => machine.handle_message(now(), slot),
-                Err(e) => {
-                    self.rejected[channel as usize] += 1;
-                    tracing::warn!(%channel, "rejected a frame: {e}");
-                }
+            match taken {
+                Taken::Message => machine.handle_message(now(), &self.inbox.msg),
+                Taken::Bad => {}
+                Taken::Outsider => continue,
             }
             self.flush(machine)?;
             // A machine that failed says so before anything else it might take: a peer's last
@@ -152,9 +191,9 @@ impl<T: Transport> Endpoint<T> {
     /// Writes the transport's counts into `report`: each channel that had any.
     pub fn count_into(&self, report: &mut NodeReport) {
         report.sent = by_channel(&self.sent, |c| c.messages > 0);
-        report.received = by_channel(&self.received, |c| c.messages > 0);
-        report.rejected = by_channel(&self.rejected, |&n| n > 0);
-        report.gaps = by_channel(&self.gaps, |&n| n > 0);
+        report.received = by_channel(&self.inbox.received, |c| c.messages > 0);
+        report.rejected = by_channel(&self.inbox.rejected, |&n| n > 0);
+        report.gaps = by_channel(&self.inbox.gaps, |&n| n > 0);
     }
 }
 

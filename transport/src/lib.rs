@@ -105,6 +105,20 @@ pub trait Transport {
     fn send(&mut self, channel: Channel, frame: &[u8]) -> Result<(), Error>;
     /// The next frame of any subscribed channel, copied into `buf`, if one is queued.
     fn try_recv(&mut self, buf: &mut Vec<u8>) -> Result<Option<Channel>, Error>;
+    /// The next frame as [`Transport::try_recv`] takes it, handed to `take` with its channel; a
+    /// backend that holds its frames in memory hands it where it lies, without the copy into
+    /// `buf` (`take` must not call the transport).
+    #[inline(always)]
+    fn recv_with<R>(
+        &mut self,
+        buf: &mut Vec<u8>,
+        take: impl FnOnce(Channel, &[u8]) -> R,
+    ) -> Result<Option<R>, Error>
+    where
+        Self: Sized,
+    {
+        Ok(self.try_recv(buf)?.map(|channel| take(channel, buf)))
+    }
     /// Blocks until a frame may be queued, `timeout` passes, or a signal arrives.
     fn wait(&mut self, timeout: Duration) -> Result<(), Error>;
     /// Leaves the subscribed channels, so that peers waiting in [`Transport::linger`] can end.

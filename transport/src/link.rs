@@ -213,6 +213,18 @@ impl<T: Transport> Transport for Lossy<T> {
         self.inner.try_recv(buf)
     }
 
+    #[inline(always)]
+    fn recv_with<R>(
+        &mut self,
+        buf: &mut Vec<u8>,
+        take: impl FnOnce(Channel, &[u8]) -> R,
+    ) -> Result<Option<R>, Error> {
+        if !self.wires.is_empty() {
+            self.release_due()?;
+        }
+        self.inner.recv_with(buf, take)
+    }
+
     fn wait(&mut self, timeout: Duration) -> Result<(), Error> {
         let timeout = match (self.clock, self.next_release()) {
             (Clock::Realtime, Some(at)) => timeout.min(Duration::from_nanos(at.saturating_sub(now()))),

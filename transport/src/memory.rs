@@ -47,6 +47,16 @@ impl Queue {
     /// The oldest frame's channel, its bytes copied into `buf`, if there is one.
     #[inline(always)]
     fn pop_into(&mut self, buf: &mut Vec<u8>) -> Option<Channel> {
+        self.pop_with(|channel, frame| {
+            buf.clear();
+            buf.extend_from_slice(frame);
+            channel
+        })
+    }
+
+    /// The oldest frame, if there is one, handed to `take` where it lies, then taken off.
+    #[inline(always)]
+    fn pop_with<R>(&mut self, take: impl FnOnce(Channel, &[u8]) -> R) -> Option<R> {
         if self.is_empty() {
             return None;
         }
@@ -54,14 +64,13 @@ impl Queue {
         let channel = Channel::ALL[usize::from(head[0])];
         let len = u32::from_ne_bytes([head[1], head[2], head[3], head[4]]) as usize;
         let at = self.read + HEAD;
-        buf.clear();
-        buf.extend_from_slice(&self.bytes[at..at + len]);
+        let taken = take(channel, &self.bytes[at..at + len]);
         self.read = at + len;
         if self.read == self.bytes.len() {
             self.bytes.clear();
             self.read = 0;
         }
-        Some(channel)
+        Some(taken)
     }
 
     #[inline]
@@ -134,6 +143,19 @@ impl Transport for Memory {
             return Ok(None);
         }
         Ok(self.hub.queues.borrow_mut()[self.node as usize].pop_into(buf))
+    }
+
+    /// The frame where it lies in the queue: `take` must not touch the hub (it is borrowed).
+    #[inline(always)]
+    fn recv_with<R>(
+        &mut self,
+        _buf: &mut Vec<u8>,
+        take: impl FnOnce(Channel, &[u8]) -> R,
+    ) -> Result<Option<R>, Error> {
+        if !self.open {
+            return Ok(None);
+        }
+        Ok(self.hub.queues.borrow_mut()[self.node as usize].pop_with(take))
     }
 
     fn wait(&mut self, _timeout: Duration) -> Result<(), Error> {
