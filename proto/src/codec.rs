@@ -397,19 +397,19 @@ fn read_event(payload: &[u8], e: &mut Event) -> Result<(), String> {
 struct Words<'a>(&'a [u8]);
 
 impl Words<'_> {
-    #[inline]
+    #[inline(always)]
     fn word(&mut self) -> Result<u64, String> {
         let (w, rest) = self.0.split_first_chunk::<8>().ok_or("unexpected end")?;
         self.0 = rest;
         Ok(u64::from_le_bytes(*w))
     }
 
-    #[inline]
+    #[inline(always)]
     fn float(&mut self) -> Result<f64, String> {
         self.word().map(f64::from_bits)
     }
 
-    #[inline]
+    #[inline(always)]
     fn byte(&mut self) -> Result<u8, String> {
         let (b, rest) = self.0.split_first().ok_or("unexpected end")?;
         self.0 = rest;
@@ -417,7 +417,7 @@ impl Words<'_> {
     }
 
     /// The bytes read of `payload`, of which this is the rest.
-    #[inline]
+    #[inline(always)]
     fn read(&self, payload: &[u8]) -> usize {
         payload.len() - self.0.len()
     }

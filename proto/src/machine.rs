@@ -105,6 +105,8 @@ pub struct Outbox {
     queue: Vec<Msg>,
     /// How many of `queue` [`Outbox::pop`] has handed out.
     next: usize,
+    /// How many of `queue` are events.
+    events: usize,
     /// Events sent, their buffers kept for the next: the boxes [`Msg::Event`] moves, kept as
     /// they are so that reusing one moves a pointer.
     #[expect(clippy::vec_box, reason = "the boxes of the messages sent, reused as they are")]
@@ -117,6 +119,7 @@ impl Outbox {
         if self.queue.len() == self.queue.capacity() {
             self.queue.reserve_exact(1);
         }
+        self.events += usize::from(matches!(msg, Msg::Event(_)));
         self.queue.push(msg);
     }
 
@@ -128,7 +131,7 @@ impl Outbox {
 
     /// The next message to send, if any ([`Machine::poll_transmit`]). Once all are handed out
     /// (`None`), the queue is emptied and the events' buffers kept.
-    #[inline]
+    #[inline(always)]
     pub fn pop(&mut self) -> Option<&Msg> {
         if self.next < self.queue.len() {
             self.next += 1;
@@ -142,9 +145,9 @@ impl Outbox {
 
     /// Empties the queue, every message handed out, keeping the events' buffers (a queue without
     /// an event, most steps' outbox, is only cleared).
-    #[inline]
+    #[inline(always)]
     fn recycle(&mut self) {
-        if self.queue.iter().any(|m| matches!(m, Msg::Event(_))) {
+        if self.events > 0 {
             self.keep_events();
         } else {
             self.queue.clear();
@@ -153,7 +156,9 @@ impl Outbox {
     }
 
     /// Empties the queue into `spare`, its events' boxes kept.
+    #[inline(never)]
     fn keep_events(&mut self) {
+        self.events = 0;
         for msg in self.queue.drain(..) {
             if let Msg::Event(e) = msg {
                 if self.spare.len() == self.spare.capacity() {

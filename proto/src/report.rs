@@ -59,6 +59,11 @@ impl<R> Table<R> {
         self.heads.is_empty()
     }
 
+    /// Every row's values, side by side, in the order logged.
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
     /// Each row's scalars and values, in the order logged.
     pub fn rows(&self) -> impl Iterator<Item = (&R, &[f64])> {
         let w = self.width;

@@ -116,6 +116,17 @@ impl Joiner {
         else {
             unreachable!("the reports of plant, observer and controller, in that order")
         };
+        // Lock-step, every round: one row of each, of the same step.
+        if let ([pr], [or], [cr]) = (p.heads(), o.heads(), c.heads())
+            && pr.k == or.k
+            && or.k == cr.k
+        {
+            self.record.fill(pr, p.values(), or, o.values(), cr);
+            p.clear();
+            o.clear();
+            c.clear();
+            return each(&self.record).is_break();
+        }
         let (mut i, mut j, mut l) = (0, 0, 0);
         let mut stopped = false;
         while let (Some((pr, x)), Some((or, v)), Some(cr)) = (p.row(i), o.row(j), c.heads().get(l)) {

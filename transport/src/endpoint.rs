@@ -200,7 +200,7 @@ impl<T: Transport> Endpoint<T> {
 /// What a frame of `channel` is decoded into: `msg`, the message last received; for an event,
 /// the event before (`event` keeps it aside while other messages come), into whose vectors it is
 /// decoded.
-#[inline]
+#[inline(always)]
 fn slot<'a>(msg: &'a mut Msg, event: &mut Option<Box<Event>>, channel: Channel) -> &'a mut Msg {
     if (channel == Channel::Event) != matches!(msg, Msg::Event(_)) {
         match std::mem::replace(msg, Msg::Gap(channel, Gap { k: 0 })) {
@@ -220,6 +220,7 @@ fn by_channel<C: Copy>(counts: &[C; CHANNELS], any: impl Fn(&C) -> bool) -> BTre
     Channel::ALL.into_iter().zip(counts.iter().copied()).filter(|(_, c)| any(c)).collect()
 }
 
+#[inline(always)]
 fn count(counts: &mut [Count; CHANNELS], channel: Channel, len: usize) {
     let c = &mut counts[channel as usize];
     c.messages += 1;
