@@ -68,8 +68,15 @@ impl Trigger {
     /// With `ack`: the controller holds the event of step `ack` (from a control message). The
     /// trigger's reference becomes that event, if it is one sent since the last acknowledgement;
     /// anything else (none, an older or unknown step) changes nothing. Without `ack`, ignored.
+    #[inline]
     pub fn acknowledge(&mut self, ack: Option<u64>) {
-        let Some(j) = ack.filter(|_| self.cfg.ack) else { return };
+        if let Some(j) = ack.filter(|_| self.cfg.ack) {
+            self.acknowledged(j);
+        }
+    }
+
+    /// [`Trigger::acknowledge`] of step `j`, with `ack`.
+    fn acknowledged(&mut self, j: u64) {
         while let Some(sent) = self.unacked.pop_front_if(|s| s.k <= j) {
             let forgotten = if sent.k == j { self.acked.replace(sent) } else { Some(sent) };
             self.spare.extend(forgotten);
