@@ -150,11 +150,7 @@ impl Outbox {
         if self.events > 0 {
             self.keep_events();
         } else {
-            // SAFETY: a length of 0 is within the capacity and exposes no element. What it
-            // forgets owns nothing: of the messages only an event owns memory (its box; the test
-            // `only_an_event_owns_memory` checks it) and there is none in the queue, so nothing
-            // leaks. `clear` would walk the queue for a drop that does nothing.
-            unsafe { self.queue.set_len(0) };
+            self.queue.clear();
         }
         self.next = 0;
     }
@@ -178,16 +174,6 @@ impl Outbox {
 mod tests {
     use super::*;
     use crate::message::{Output, Tick};
-
-    #[test]
-    fn only_an_event_owns_memory() {
-        use crate::message::{ClockAsk, ClockReply, Control, Gap, Start};
-        use std::mem::needs_drop;
-        assert!(needs_drop::<Box<Event>>());
-        assert!(!needs_drop::<Output>() && !needs_drop::<Control>() && !needs_drop::<Tick>());
-        assert!(!needs_drop::<Start>() && !needs_drop::<(Channel, Gap)>());
-        assert!(!needs_drop::<ClockAsk>() && !needs_drop::<ClockReply>());
-    }
 
     #[test]
     fn messages_come_out_in_the_order_pushed_and_an_event_s_buffers_come_back() {
