@@ -59,6 +59,11 @@ impl<R> Table<R> {
         self.heads.is_empty()
     }
 
+    /// Every row's values, side by side, in the order logged.
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
     /// Each row's scalars and values, in the order logged.
     pub fn rows(&self) -> impl Iterator<Item = (&R, &[f64])> {
         let w = self.width;
@@ -72,12 +77,14 @@ impl<R> Table<R> {
     }
 
     /// Forgets the rows, keeping the room.
+    #[inline]
     pub fn clear(&mut self) {
         self.heads.clear();
         self.values.clear();
     }
 
     /// Forgets the first `rows` rows (all of them if there are fewer), keeping the room.
+    #[inline]
     pub fn forget(&mut self, rows: usize) {
         if rows >= self.heads.len() {
             return self.clear();
