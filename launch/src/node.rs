@@ -303,7 +303,7 @@ impl NodeArgs {
                     MediumSession::connect(arbiter, Duration::from_millis(self.pace.peer_timeout_ms))?;
                 let line: Option<Box<dyn MediumLine>> =
                     if observer { Some(Box::new(session.line(&self.run_id, request, grant)?)) } else { None };
-                (Box::new(session.go_wait(&self.run_id, node)?), line)
+                (Box::new(session.go_wait(&self.run_id, node)), line)
             }
             #[cfg(not(feature = "zenoh"))]
             Some(_) => return Err(NodeError::Argument(crate::NO_ZENOH.into())),

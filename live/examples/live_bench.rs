@@ -94,7 +94,14 @@ fn main() -> anyhow::Result<()> {
     println!("  without --live                 {p:8.2} us");
     let watched_by = if with_viewer { "and one viewer" } else { "and no viewer " };
     println!("  with --live {watched_by}     {w:8.2} us   ({:+.1} %)", (w / p - 1.0) * 100.0);
-    println!("  messages the viewer received per run: {received:?}");
+    println!(
+        "  messages the viewer received per run: {:?}",
+        received.iter().map(|r| r.0).collect::<Vec<_>>()
+    );
+    println!(
+        "  lost per run, frames before the publisher (monitors, queue) / messages in the outbox: {:?}",
+        received.iter().map(|r| (r.1, r.2)).collect::<Vec<_>>()
+    );
     let mean = |v: &[[f64; 2]], i: usize| v.iter().map(|c| c[i]).sum::<f64>() / v.len() as f64;
     let (nodes, watcher) = (mean(&watched_cpu, 1), mean(&watched_cpu, 0) - mean(&plain_cpu, 0));
     println!("CPU per step (mean over the pairs; /proc/self/stat, 10 ms ticks):");
@@ -123,8 +130,9 @@ fn cpu() -> anyhow::Result<[f64; 2]> {
 }
 
 /// A Foxglove protocol client on its own thread: subscribes to every channel, reads everything
-/// until the final metrics; the messages it got.
-fn viewer(addr: String) -> std::thread::JoinHandle<u64> {
+/// until the final metrics; the messages it got, and the frames the view lost before them and
+/// the messages its outbox lost, as the final metrics tell.
+fn viewer(addr: String) -> std::thread::JoinHandle<(u64, u64, u64)> {
     std::thread::spawn(move || {
         // A viewer that never takes a CPU from the nodes, as one on another machine would not.
         if std::env::var_os("LIVE_BENCH_VIEWER_IDLE").is_some() {
@@ -158,17 +166,21 @@ fn viewer(addr: String) -> std::thread::JoinHandle<u64> {
                     Message::Binary(b) if b.first() == Some(&1) && b.len() > 13 => {
                         got += 1;
                         let sub = u32::from_le_bytes([b[1], b[2], b[3], b[4]]) as u64;
-                        if topics.get(&sub).is_some_and(|t| t == "/metrics")
-                            && serde_json::from_slice::<serde_json::Value>(&b[13..])
-                                .is_ok_and(|v| v["final"] == true)
-                        {
-                            break;
+                        let metrics = topics.get(&sub).is_some_and(|t| t == "/metrics");
+                        let last = serde_json::from_slice::<serde_json::Value>(&b[13..])
+                            .ok()
+                            .filter(|v| metrics && v["final"] == true);
+                        if let Some(v) = last {
+                            let outbox = v["clients"]
+                                .as_array()
+                                .map_or(0, |c| c.iter().filter_map(|c| c["dropped"].as_u64()).sum());
+                            return (got, v["viewer_dropped"].as_u64().unwrap_or(0), outbox);
                         }
                     }
                     _ => {}
                 }
             }
-            got
+            (got, 0, 0)
         })
     })
 }

@@ -106,15 +106,18 @@ impl MediumSession {
         })
     }
 
-    /// Where `node` of loop `run_id` waits for the fleet's go.
-    pub fn go_wait(&self, run_id: &str, node: NodeId) -> Result<GoWait, Error> {
+    /// Where `node` of loop `run_id` waits for the fleet's go. Its subscriber is declared at its
+    /// first [`GoReceiver::wait`]: the arbiter, which gives the go once every node's is there,
+    /// then gives it once every node has connected to its peers and waits, not before.
+    pub fn go_wait(&self, run_id: &str, node: NodeId) -> GoWait {
         let (tx, rx) = mpsc::channel();
-        let input = self.subscriber(go_key(run_id, node), &tx)?;
-        Ok(GoWait {
+        GoWait {
             ends: Ends { rx, queued: VecDeque::new(), matched: Vec::new() },
-            _input: input,
-            _session: self.clone(),
-        })
+            key: go_key(run_id, node),
+            tx,
+            input: None,
+            session: self.clone(),
+        }
     }
 
     /// The arbiter's end of loop `run_id`'s go, to each of its nodes.
@@ -220,12 +223,18 @@ impl MediumLine for Line {
 /// Where a node waits for the fleet's go over Zenoh.
 pub struct GoWait {
     ends: Ends,
-    _input: Subscriber<()>,
-    _session: MediumSession,
+    key: String,
+    tx: Sender<Incoming>,
+    /// Declared at the first wait.
+    input: Option<Subscriber<()>>,
+    session: MediumSession,
 }
 
 impl GoReceiver for GoWait {
     fn wait(&mut self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<Vec<u8>, Error> {
+        if self.input.is_none() {
+            self.input = Some(self.session.subscriber(self.key.clone(), &self.tx)?);
+        }
         self.ends.recv(timeout, stop)?.ok_or_else(|| no_go(timeout))
     }
 }
@@ -283,17 +292,25 @@ mod tests {
         assert_eq!(theirs.recv(wait, &never).unwrap().as_deref(), Some(&b"request"[..]));
         assert_eq!(other.recv(Duration::from_millis(50), &never).unwrap(), None);
 
+        // A node is waited for once it waits, not once its end is made.
         let mut go = arbiter.go_send("r1-l0").unwrap();
-        let mut waiting: Vec<GoWait> =
-            NodeId::ALL[..2].iter().map(|&n| node.go_wait("r1-l0", n).unwrap()).collect();
-        let short = go.connect(3, Duration::from_millis(300), &never).unwrap_err().to_string();
-        assert!(short.contains("medium_go/controller"), "{short}");
-        waiting.push(node.go_wait("r1-l0", NodeId::Controller).unwrap());
+        let made = node.go_wait("r1-l0", NodeId::Plant);
+        let short = go.connect(1, Duration::from_millis(300), &never).unwrap_err().to_string();
+        assert!(short.contains("medium_go/plant"), "{short}");
+        let waiting: Vec<_> = std::iter::once(made)
+            .chain(NodeId::ALL[1..].iter().map(|&n| node.go_wait("r1-l0", n)))
+            .map(|mut w| std::thread::spawn(move || (w.wait(wait, &|| false), w)))
+            .collect();
         go.connect(3, wait, &never).unwrap();
         go.send(b"go").unwrap();
-        for w in &mut waiting {
-            assert_eq!(w.wait(wait, &never).unwrap(), b"go");
-        }
+        let mut waiting: Vec<GoWait> = waiting
+            .into_iter()
+            .map(|t| {
+                let (got, w) = t.join().unwrap();
+                assert_eq!(got.unwrap(), b"go");
+                w
+            })
+            .collect();
         assert!(matches!(waiting[0].wait(Duration::from_millis(50), &|| true), Err(Error::Stopped)));
     }
 }
