@@ -3,12 +3,15 @@
 //! until the client reads them. A client that does not keep up loses the oldest data message
 //! (a whole unfragmented `messageData` or `time` frame; never a control or text frame), and the
 //! loss is counted for that client ([`ClientStat`], `/metrics` `clients`): the server's own
-//! outbox never fills, so it never drops uncounted. Sans I/O but for [`relay`].
+//! outbox never fills, so it never drops uncounted. The view's publisher waits for a client that
+//! reads but is behind ([`Clients::wait_for_readers`]), never for one that does not read. Sans
+//! I/O but for [`relay`].
 
 use std::collections::VecDeque;
 use std::net::SocketAddr;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
@@ -18,6 +21,11 @@ use crate::feed::ClientSeen;
 
 /// Frames a client's outbox holds before it loses the oldest data message.
 pub const OUTBOX: usize = 16_384;
+/// A client that reads with more than this many frames in its outbox is waited for.
+pub const BEHIND: usize = OUTBOX / 2;
+/// A client behind that takes nothing for this long is stuck: not waited for until it takes
+/// something.
+pub const STUCK: Duration = Duration::from_millis(250);
 /// A frame from the server longer than this ends the connection (the view's are far shorter).
 pub const MAX_FRAME: u64 = 64 << 20;
 /// Clients remembered: those connected, then those gone that lost messages, the newest first.
@@ -61,6 +69,15 @@ impl Outbox {
 
     pub fn pop(&mut self) -> Option<Vec<u8>> {
         self.queue.pop_front().map(|f| f.bytes)
+    }
+
+    /// Frames held.
+    pub fn len(&self) -> usize {
+        self.queue.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.queue.is_empty()
     }
 
     /// Data frames lost so far.
@@ -117,12 +134,37 @@ impl Frames {
     }
 }
 
-/// One client of the view: where from, whether it is still connected, what it lost.
+/// One client of the view: where from, whether it is still connected, what it lost, what its
+/// outbox holds and what it has taken.
 #[derive(Debug)]
 pub struct ClientStat {
     pub addr: SocketAddr,
     pub open: AtomicBool,
     pub dropped: AtomicU64,
+    pub queued: AtomicUsize,
+    pub written: AtomicU64,
+    /// Behind and took nothing for [`STUCK`]: not waited for until it takes something.
+    pub stuck: AtomicBool,
+}
+
+impl ClientStat {
+    fn new(addr: SocketAddr) -> Self {
+        Self {
+            addr,
+            open: AtomicBool::new(true),
+            dropped: AtomicU64::new(0),
+            queued: AtomicUsize::new(0),
+            written: AtomicU64::new(0),
+            stuck: AtomicBool::new(false),
+        }
+    }
+
+    /// Connected, not stuck, and more than [`BEHIND`] frames behind.
+    fn behind(&self) -> bool {
+        self.open.load(Ordering::Relaxed)
+            && !self.stuck.load(Ordering::Relaxed)
+            && self.queued.load(Ordering::Relaxed) > BEHIND
+    }
 }
 
 /// The view's clients, as [`crate::Live::clients`] reports them.
@@ -135,7 +177,7 @@ impl Clients {
     /// A new client from `addr`; the list forgets gone clients that lost nothing, then the
     /// oldest gone, beyond [`MAX_CLIENTS`].
     pub fn join(&self, addr: SocketAddr) -> Arc<ClientStat> {
-        let stat = Arc::new(ClientStat { addr, open: AtomicBool::new(true), dropped: AtomicU64::new(0) });
+        let stat = Arc::new(ClientStat::new(addr));
         if let Ok(mut list) = self.list.lock() {
             list.retain(|c| c.open.load(Ordering::Relaxed) || c.dropped.load(Ordering::Relaxed) > 0);
             while list.len() >= MAX_CLIENTS {
@@ -145,6 +187,35 @@ impl Clients {
             list.push(stat.clone());
         }
         stat
+    }
+
+    /// Waits, at most `max`, while a client that reads is more than [`BEHIND`] frames behind: the
+    /// view then makes messages no faster than its readers take them. A client behind that
+    /// takes nothing for [`STUCK`] is stuck and no longer waited for (it loses messages, counted)
+    /// until it takes something.
+    pub fn wait_for_readers(&self, max: Duration) {
+        let started = Instant::now();
+        let behind = || -> Vec<(Arc<ClientStat>, u64, Instant)> {
+            let list = self.list.lock().map(|l| l.clone()).unwrap_or_default();
+            let now = Instant::now();
+            list.into_iter()
+                .filter(|c| c.behind())
+                .map(|c| (c.clone(), c.written.load(Ordering::Relaxed), now))
+                .collect()
+        };
+        let mut waiting = behind();
+        while !waiting.is_empty() && started.elapsed() < max {
+            std::thread::sleep(PACE);
+            waiting.retain_mut(|(c, before, since)| {
+                let now = c.written.load(Ordering::Relaxed);
+                if now != *before {
+                    (*before, *since) = (now, Instant::now());
+                } else if since.elapsed() >= STUCK {
+                    c.stuck.store(true, Ordering::Relaxed);
+                }
+                c.behind()
+            });
+        }
     }
 
     /// Each client still remembered and the messages it lost.
@@ -158,6 +229,8 @@ impl Clients {
 
 /// The most a relay writes to its client at once (then it takes what came meanwhile).
 pub const WRITE: usize = 64 * 1024;
+/// How long [`Clients::wait_for_readers`] sleeps between its looks.
+pub const PACE: Duration = Duration::from_millis(1);
 
 /// Relays a WebSocket connection between `client` and the Foxglove `server` once upgraded:
 /// the client's bytes as they are, the server's frames through the client's [`Outbox`]. Ends
@@ -180,6 +253,7 @@ pub async fn relay(client: TcpStream, server: TcpStream, stat: Arc<ClientStat>) 
                 let mut o = outbox.lock().map_err(|_| bad("the outbox"))?;
                 o.push(frame, data).map_err(|_| bad("the client's outbox is full of control frames"))?;
                 stat.dropped.store(o.dropped(), Ordering::Relaxed);
+                stat.queued.store(o.len(), Ordering::Relaxed);
             }
             ready.notify_one();
         }
@@ -193,15 +267,22 @@ pub async fn relay(client: TcpStream, server: TcpStream, stat: Arc<ClientStat>) 
         let mut out = Vec::with_capacity(WRITE);
         loop {
             out.clear();
+            let mut frames = 0u64;
             {
                 let mut o = outbox.lock().map_err(|_| bad("the outbox"))?;
                 while out.len() < WRITE {
                     let Some(frame) = o.pop() else { break };
                     out.extend_from_slice(&frame);
+                    frames += 1;
                 }
+                stat.queued.store(o.len(), Ordering::Relaxed);
             }
             match out.is_empty() {
-                false => client_w.write_all(&out).await?,
+                false => {
+                    client_w.write_all(&out).await?;
+                    stat.written.fetch_add(frames, Ordering::Relaxed);
+                    stat.stuck.store(false, Ordering::Relaxed);
+                }
                 true if closed.load(Ordering::Acquire) => return client_w.shutdown().await,
                 true => ready.notified().await,
             }
@@ -218,6 +299,55 @@ pub async fn relay(client: TcpStream, server: TcpStream, stat: Arc<ClientStat>) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn readers_behind_are_waited_for_and_one_that_takes_nothing_is_not() {
+        let clients = Clients::default();
+        let stuck = clients.join("127.0.0.1:1".parse().unwrap());
+        let gone = clients.join("127.0.0.1:2".parse().unwrap());
+        gone.open.store(false, Ordering::Relaxed);
+        gone.queued.store(OUTBOX, Ordering::Relaxed);
+        let fine = clients.join("127.0.0.1:3".parse().unwrap());
+        fine.queued.store(BEHIND, Ordering::Relaxed);
+        stuck.queued.store(BEHIND + 1, Ordering::Relaxed);
+        // The one behind takes nothing: after STUCK it is stuck, and the wait is over long
+        // before its bound.
+        let started = Instant::now();
+        clients.wait_for_readers(Duration::from_secs(600));
+        assert!(stuck.stuck.load(Ordering::Relaxed));
+        assert!(started.elapsed() >= STUCK && started.elapsed() < Duration::from_secs(600));
+        assert!(!fine.stuck.load(Ordering::Relaxed) && !gone.stuck.load(Ordering::Relaxed));
+        // Not waited for again while stuck.
+        assert!(!stuck.behind());
+        // Taking something makes it a reader again (the relay clears the mark as it writes).
+        stuck.stuck.store(false, Ordering::Relaxed);
+        assert!(stuck.behind());
+    }
+
+    #[test]
+    fn a_reader_behind_that_takes_is_waited_for_until_it_is_not_behind() {
+        let clients = Clients::default();
+        let reader = clients.join("127.0.0.1:1".parse().unwrap());
+        reader.queued.store(BEHIND + 3000, Ordering::Relaxed);
+        let taking = {
+            let reader = reader.clone();
+            std::thread::spawn(move || {
+                // Takes a frame every 0.1 ms, for longer than STUCK, until it is no longer behind.
+                for left in (BEHIND - 1..BEHIND + 3000).rev() {
+                    reader.queued.store(left, Ordering::Relaxed);
+                    reader.written.fetch_add(1, Ordering::Relaxed);
+                    std::thread::sleep(Duration::from_micros(100));
+                }
+            })
+        };
+        clients.wait_for_readers(Duration::from_secs(600));
+        assert!(
+            reader.queued.load(Ordering::Relaxed) <= BEHIND,
+            "the wait ended while the reader was behind"
+        );
+        assert!(!reader.stuck.load(Ordering::Relaxed));
+        taking.join().unwrap();
+    }
 
     fn frame(opcode: u8, fin: bool, payload: &[u8]) -> Vec<u8> {
         let mut f = vec![if fin { 0x80 } else { 0 } | opcode];

@@ -158,6 +158,12 @@ impl Live {
         self.channels.get(topic).is_some_and(|c| c.has_sinks())
     }
 
+    /// Waits, at most `max`, for the viewers that read but are behind
+    /// ([`crate::outbox::Clients::wait_for_readers`]).
+    pub fn wait_for_readers(&self, max: Duration) {
+        self.clients.wait_for_readers(max);
+    }
+
     /// Sends `out` to every viewer subscribed to its topic (never waits).
     pub fn publish(&self, out: &Out) {
         if let Some(c) = self.channels.get(out.topic) {

@@ -6,7 +6,8 @@
 //! [`transport::iox2::POLL`] takes off the frames that came, as one batch, into a queue of at
 //! most [`QUEUE`] bytes (a batch that finds no room is dropped and counted); the publisher
 //! turns them into the view's messages ([`Feed`]), the simulated time and, every
-//! [`METRICS_EVERY`], the metrics. The run never waits for either: a monitor that falls behind
+//! [`METRICS_EVERY`], the metrics, no faster than its viewers that read take them
+//! ([`Live::wait_for_readers`]). The run never waits for either: a monitor that falls behind
 //! loses frames ([`transport::iox2::MONITOR_DEPTH`]; a Zenoh watch's queue,
 //! [`transport::zenoh::watch::QUEUE`], counted with the rest), and so does a viewer
 //! ([`crate::server::BACKLOG`]). The reader runs at the nodes' priority and sleeps a poll between
@@ -39,6 +40,11 @@ use crate::server::Live;
 pub const QUEUE: usize = 64 << 20;
 /// What a queued frame costs beyond its bytes.
 const FRAME_COST: usize = 64;
+/// The longest the publisher waits at once for a viewer that reads but is behind.
+const READERS_WAIT: Duration = Duration::from_secs(1);
+/// The longest it waits for them in all: past it, a slow viewer loses messages (counted) and the
+/// view ends with the run.
+const READERS_BUDGET: Duration = Duration::from_secs(10);
 /// The metrics go out at most this often (and once at the end).
 pub const METRICS_EVERY: Duration = Duration::from_millis(50);
 
@@ -349,6 +355,7 @@ fn publish(
     launch::rt::background();
     let mut metrics_at = Instant::now();
     let mut told = false;
+    let mut waited = Duration::ZERO;
     loop {
         match rx.recv_timeout(METRICS_EVERY) {
             Ok(batch) => {
@@ -365,6 +372,11 @@ fn publish(
                 // The time once a batch, at its newest step.
                 if let Some(t) = feed.sim_time().filter(|&t| Some(t) != before) {
                     live.time(t);
+                }
+                if let Some(left) = READERS_BUDGET.checked_sub(waited).filter(|l| !l.is_zero()) {
+                    let at = Instant::now();
+                    live.wait_for_readers(READERS_WAIT.min(left));
+                    waited += at.elapsed();
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
