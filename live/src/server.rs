@@ -5,7 +5,9 @@
 //! WebSocket upgrade on to it. Every client has an outbox of [`crate::outbox::OUTBOX`] frames in
 //! the front: a client that does not keep up loses the oldest data messages, counted for it
 //! ([`Live::clients`]), and nothing ever waits for it. The crate's own outbox of [`BACKLOG`]
-//! messages behind it is emptied by the front as fast as the server fills it.
+//! messages behind it, which loses messages uncounted, is emptied by the front as fast as the
+//! server fills it: the server and the front run at the nodes' priority (they only move bytes),
+//! while the publisher that fills them runs under SCHED_IDLE.
 
 use std::collections::HashSet;
 use std::net::SocketAddr;
@@ -83,7 +85,6 @@ impl Live {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("etcnet-live")
-            .on_thread_start(launch::rt::background)
             .enable_all()
             .build()
             .context("the live server's runtime")?;

@@ -12,9 +12,10 @@
 //! [`transport::zenoh::watch::QUEUE`], counted with the rest), and so does a viewer
 //! ([`crate::server::BACKLOG`]). The reader runs at the nodes' priority and sleeps a poll between
 //! its looks: it only moves frames, and a monitor holds a few hundred steps of a lock-step run,
-//! so it must not wait for a CPU behind nodes that spin. The publisher, which encodes every
-//! message, runs under SCHED_IDLE ([`launch::rt::background`]), as the server's threads do, and
-//! yields after each frame: a node that wakes or spins takes the CPU from it at once. The
+//! so it must not wait for a CPU behind nodes that spin; nor do the server's threads, which only
+//! move bytes. The publisher, which encodes every message, runs under SCHED_IDLE
+//! ([`launch::rt::background`]) and yields after each frame: a node that wakes or spins takes
+//! the CPU from it at once. The
 //! reader wakes the publisher once a poll, not once a frame (in lock-step a frame comes every
 //! few microseconds).
 
