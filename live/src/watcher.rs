@@ -51,28 +51,27 @@ pub const METRICS_EVERY: Duration = Duration::from_millis(50);
 
 type Frame = (Channel, Vec<u8>, u64);
 
+/// A batch of frames and what it counts for in the queue ([`FRAME_COST`] a frame more than its
+/// bytes).
+type Batch = (Vec<Frame>, usize);
+
 /// The reader's batches on their way to the publisher, and the bytes they hold (at most
 /// [`QUEUE`]).
 struct Batches {
-    tx: Sender<Vec<Frame>>,
+    tx: Sender<Batch>,
     queued: Arc<AtomicUsize>,
 }
 
 impl Batches {
     /// Queues `batch` if there is room for all of it; whether there was.
     fn send(&self, batch: Vec<Frame>) -> bool {
-        let n = cost(&batch);
+        let n = batch.iter().map(|(_, f, _)| f.len() + FRAME_COST).sum();
         if self.queued.load(Ordering::Acquire) + n > QUEUE {
             return false;
         }
         self.queued.fetch_add(n, Ordering::AcqRel);
-        self.tx.send(batch).is_ok()
+        self.tx.send((batch, n)).is_ok()
     }
-}
-
-/// What `batch` counts for in the queue.
-fn cost(batch: &[Frame]) -> usize {
-    batch.iter().map(|(_, f, _)| f.len() + FRAME_COST).sum()
 }
 
 /// The reader's ends of a run: a tap per channel, and the go it gave (kept until the end:
@@ -207,7 +206,7 @@ impl launch::watch::Watch for Watcher {
     fn attach(&self, run_id: &str, timeout: Duration) -> Result<()> {
         let done = Arc::new(AtomicBool::new(false));
         let dropped = Arc::new(AtomicU64::new(0));
-        let (tx, rx) = channel::<Vec<Frame>>();
+        let (tx, rx) = channel::<Batch>();
         let queued = Arc::new(AtomicUsize::new(0));
         let (tx, rx) = (Batches { tx, queued: queued.clone() }, (rx, queued));
         let (ready_tx, ready) = sync_channel::<Result<()>>(1);
@@ -350,7 +349,7 @@ fn read(
 fn publish(
     live: &Live,
     mut feed: Feed,
-    (rx, queued): &(Receiver<Vec<Frame>>, Arc<AtomicUsize>),
+    (rx, queued): &(Receiver<Batch>, Arc<AtomicUsize>),
     dropped: &AtomicU64,
 ) -> Feed {
     launch::rt::background();
@@ -359,8 +358,8 @@ fn publish(
     let mut waited = Duration::ZERO;
     loop {
         match rx.recv_timeout(METRICS_EVERY) {
-            Ok(batch) => {
-                queued.fetch_sub(cost(&batch), Ordering::AcqRel);
+            Ok((batch, n)) => {
+                queued.fetch_sub(n, Ordering::AcqRel);
                 let before = feed.sim_time();
                 for (channel, frame, wall) in batch {
                     for out in feed.frame_for(channel, &frame, wall, &|t| live.wanted(t)) {

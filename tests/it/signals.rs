@@ -112,21 +112,28 @@ fn the_sweeps_end_on_a_signal_with_nothing_in_their_directories() {
     }
 }
 
-/// The signal comes while the recording is read or replayed: either way, the replay does not
-/// end with a verdict.
-#[test]
-fn replay_ends_on_a_signal() {
-    let rec = tmp("long.mcap");
+/// A recording of a networked simulation of `steps` steps, in the test directory as `name`.
+fn recording(name: &str, steps: u64) -> std::path::PathBuf {
+    let rec = tmp(name);
+    let steps = format!("steps={steps}");
     let made = crate::common::etcnet_output(&[
         "sim",
         "--pattern",
         "networked",
         "--set",
-        "steps=20000",
+        &steps,
         "--record",
         rec.to_str().unwrap(),
     ]);
     assert!(made.status.success(), "{}", crate::common::both(&made));
+    rec
+}
+
+/// The signal comes while the recording is read or replayed: either way, the replay does not
+/// end with a verdict.
+#[test]
+fn replay_ends_on_a_signal() {
+    let rec = recording("long.mcap", 20_000);
     let out =
         interrupted(started(&["replay", rec.to_str().unwrap(), "--node", "observer"], false), Signal::SIGINT);
     assert_interrupted(&out, "replay");
@@ -136,17 +143,7 @@ fn replay_ends_on_a_signal() {
 
 #[test]
 fn view_of_a_recording_ends_on_either_signal_and_on_sigint_when_started_ignoring_it() {
-    let rec = tmp("view.mcap");
-    let made = crate::common::etcnet_output(&[
-        "sim",
-        "--pattern",
-        "networked",
-        "--set",
-        "steps=300",
-        "--record",
-        rec.to_str().unwrap(),
-    ]);
-    assert!(made.status.success(), "{}", crate::common::both(&made));
+    let rec = recording("view.mcap", 300);
     for (signal, ignoring) in [(Signal::SIGINT, false), (Signal::SIGTERM, false), (Signal::SIGINT, true)] {
         let view = started(&["view", rec.to_str().unwrap(), "--addr", "127.0.0.1:0"], ignoring);
         let out = interrupted(view, signal);
