@@ -269,12 +269,7 @@ const NODES: &str = "nodes.pid";
 /// `pid start`: process `pid`'s id and its start time in clock ticks since boot
 /// (`/proc/<pid>/stat` field 22), which tell it from a later process given the same id.
 fn process_mark(pid: u32) -> Option<String> {
-    let stat = sim::files::read_limited(Path::new(&format!("/proc/{pid}/stat")), 4096).ok()?;
-    let stat = String::from_utf8(stat).ok()?;
-    // `pid (comm) state ...`: comm may hold anything, so the fields are counted after its `)`;
-    // the start time is the 20th of them.
-    let start = stat.rsplit_once(')')?.1.split_whitespace().nth(19)?;
-    Some(format!("{pid} {start}"))
+    transport::process::stat(pid).map(|s| format!("{pid} {}", s.start))
 }
 
 /// Whether the process that `mark` ([`process_mark`]) names still exists (a zombie not yet

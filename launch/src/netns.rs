@@ -391,7 +391,7 @@ fn remove_stale() {
         else {
             continue;
         };
-        if pid.parse::<u32>().is_ok_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists()) {
+        if pid.parse::<u32>().is_ok_and(|pid| transport::process::stat(pid).is_none()) {
             tracing::info!("removing the namespace {ns} of a run whose launcher is gone");
             let _ = ip(&["netns", "del", &ns]);
         }

@@ -951,7 +951,11 @@ impl Iox2 {
             return Ok(());
         }
         self.looked = Instant::now();
-        let Some(at) = self.peers.iter().position(|&(_, _, pid)| !process_runs(pid)) else { return Ok(()) };
+        let Some(at) = self.peers.iter().position(|&(_, _, pid)| {
+            !u32::try_from(pid).ok().and_then(crate::process::stat).is_some_and(|s| s.runs())
+        }) else {
+            return Ok(());
+        };
         let (peer, id, _) = self.peers.swap_remove(at);
         let dead = matches!(
             Node::<ipc::Service>::state_of(self.ports.node.config(), id),
@@ -987,14 +991,6 @@ impl Iox2 {
         // long as it (both are emptied together).
         ppoll(&mut self.wake_fds, timeout).map_err(|e| iox_err("wait", self.ports.node.name().as_str(), e))
     }
-}
-
-/// Whether process `pid` runs: it exists and has not ended (a zombie, not yet reaped, has).
-fn process_runs(pid: i32) -> bool {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    // `pid (comm) state ...`: the state follows the last parenthesis (comm may hold any).
-    stat.rsplit_once(')')
-        .is_some_and(|(_, rest)| !matches!(rest.trim_start().chars().next(), None | Some('Z' | 'X')))
 }
 
 impl crate::Transport for Iox2 {

@@ -77,6 +77,7 @@ pub mod iox2;
 pub mod link;
 pub mod medium;
 pub mod memory;
+pub mod process;
 pub mod scope;
 pub mod tap;
 pub mod wait;
