@@ -50,6 +50,9 @@ fn link(links: &serde_json::Value, from: &str, to: &str) -> (u64, u64) {
 
 fn assert_equals_the_sim(tag: &str, out: &Output, trace: &Path, j: &serde_json::Value, s: &Scenario) {
     assert!(out.status.success(), "{tag}: {}", both(out));
+    // Zenoh's errors about frames still arriving while a node closes its session are left out.
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(!log.lines().any(|l| l.contains(" ERROR ")), "{tag}: a clean run logged an error:\n{log}");
     assert_eq!(std::fs::read(trace).unwrap(), sim_trace_bytes(s), "{tag}: traces differ");
     let events = j["events"].as_u64().unwrap();
     assert!(events > 1 && events < s.steps, "{tag}: {events} events");

@@ -2,7 +2,7 @@
 //! each backend's cargo feature, the variants that backend adds.
 
 use std::path::PathBuf;
-#[cfg(feature = "iceoryx2")]
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 use std::time::Duration;
 
 use proto::Channel;
@@ -55,7 +55,7 @@ pub enum Error {
         max_len: usize,
     },
     /// Not enough peers connected within the timeout.
-    #[cfg(feature = "iceoryx2")]
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
     #[error("service {service:?}: only {have} of {want} {peers} connected within {timeout:?}")]
     PeersMissing {
         /// The service concerned.

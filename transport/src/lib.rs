@@ -94,6 +94,18 @@ pub use iox2::quiet_iceoryx_logs;
 pub use scope::RunScope;
 pub use wait::Wait;
 
+/// Whether a log event is kept: the logging of the nodes and of `etcnet` filters with it, to leave
+/// out what a backend knows to be noise (Zenoh's errors about frames still arriving while this
+/// process closes its session).
+pub fn kept_in_logs(meta: &tracing::Metadata<'_>) -> bool {
+    #[cfg(feature = "zenoh")]
+    if zenoh::closing_noise(meta) {
+        return false;
+    }
+    let _ = meta;
+    true
+}
+
 /// One node's attachment to its run's channels. A backend is opened for one node, and its
 /// channels are that node's in the topology (`proto::topology`): it publishes and subscribes
 /// to exactly those.

@@ -45,6 +45,7 @@ use std::collections::{BTreeSet, VecDeque};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::time::{Duration, Instant};
 
@@ -664,16 +665,35 @@ fn same_place(a: &Locator, b: &Locator) -> bool {
     a.protocol() == b.protocol() && addrs(a).iter().any(|x| addrs(b).contains(x))
 }
 
+/// Sessions of this process being closed ([`close_within`]).
+static CLOSING: AtomicUsize = AtomicUsize::new(0);
+
+/// Whether a log event is Zenoh's complaint, while this process closes a session, about a frame
+/// that arrived after the session had dropped what it knew of its peers: Zenoh's close clears
+/// them before it closes the links, so a peer's last frames still in flight ("Received Data for
+/// unknown key_expr") find nothing. The frames are of no use to a node that ends; the error is
+/// left out of the logs ([`crate::kept_in_logs`]).
+pub(crate) fn closing_noise(meta: &tracing::Metadata<'_>) -> bool {
+    noise(*meta.level(), meta.target(), CLOSING.load(Ordering::Relaxed))
+}
+
+/// [`closing_noise`] of an event at `level` from `target`, with `closing` sessions being closed.
+fn noise(level: tracing::Level, target: &str, closing: usize) -> bool {
+    level == tracing::Level::ERROR && target == "zenoh::api::session" && closing > 0
+}
+
 /// Closes `session`, waiting at most `timeout`: a graceful close waits up to 10 s for a peer it
 /// cannot reach (its link cut), and the process is about to end anyway. `who` names it in the
 /// warning.
 fn close_within(session: &Session, timeout: Duration, who: &str) {
     let session = session.clone();
     let (done, closed) = mpsc::channel();
+    CLOSING.fetch_add(1, Ordering::Relaxed);
     let closing = std::thread::spawn(move || {
         if let Err(e) = session.close().wait() {
             tracing::debug!("closing the Zenoh session: {e}");
         }
+        CLOSING.fetch_sub(1, Ordering::Relaxed);
         let _ = done.send(());
     });
     match closed.recv_timeout(timeout) {
@@ -792,6 +812,16 @@ impl crate::Transport for Zenoh {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_the_session_s_errors_while_one_closes_are_left_out_of_the_logs() {
+        use tracing::Level;
+        assert!(noise(Level::ERROR, "zenoh::api::session", 1));
+        assert!(!noise(Level::ERROR, "zenoh::api::session", 0), "no session closing");
+        assert!(!noise(Level::WARN, "zenoh::api::session", 1), "a warning");
+        assert!(!noise(Level::ERROR, "zenoh::net::routing", 1), "another module's error");
+        assert!(!noise(Level::ERROR, "transport::zenoh", 1), "ours");
+    }
 
     #[test]
     fn files_for_zenoh_must_be_small_regular_files() {
