@@ -267,7 +267,7 @@ impl Controller {
             };
             if i == j { p.step(y, u) } else { p.predict(u) }
         }
-        self.held.xhat.copy_from_slice(p.estimate().as_slice());
+        self.held.xhat.copy_from_slice(p.estimate());
         true
     }
 

@@ -13,7 +13,7 @@ fn event(o: &Observer, k: u64, z1: f64, lag: u64) -> Event {
     let mut theta = Vec::new();
     o.weights_into(&mut theta);
     let model = Some(Model { theta, lag, age: 0, z1 });
-    Event { k, xhat: o.estimate().as_slice().to_vec(), chi: vec![z1, 0.02], model }
+    Event { k, xhat: o.estimate().to_vec(), chi: vec![z1, 0.02], model }
 }
 
 /// An observer that has run a few steps, so that its weights are no longer all alike.
@@ -57,7 +57,7 @@ fn a_late_event_is_predicted_through_the_observer_s_model_to_the_step_it_is_used
     want.step(0.07 + s.yd(3), us[3]);
     want.predict(us[4]);
     assert_eq!(c.receive(5, &e), Receipt::Late);
-    assert_eq!(c.held_estimate(), want.estimate().as_slice());
+    assert_eq!(c.held_estimate(), want.estimate());
     // On time it is used as it came.
     assert_eq!(on_time.receive(5, &Event { k: 5, ..e.clone() }), Receipt::Fresh);
     assert_eq!(on_time.held_estimate(), e.xhat.as_slice());
@@ -80,7 +80,7 @@ fn under_a_control_lag_the_estimate_is_carried_to_where_the_control_lands_and_65
     let mut want = o.clone();
     want.step(0.09 + s.yd(7), us[6]);
     assert_eq!(c.receive(7, &e), Receipt::Fresh);
-    assert_eq!(c.held_estimate(), want.estimate().as_slice());
+    assert_eq!(c.held_estimate(), want.estimate());
     // (65) of step 7 under lag 1: z1(7) came from u(4) = Wa(4)^T PhiA(4) (n = 2): residue 0 is
     // updated with PhiA(4), J(4), as an event of step 6 without lag would update it.
     let (r0, r1) = (twin.action_norm(4), twin.action_norm(5));

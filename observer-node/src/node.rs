@@ -265,7 +265,7 @@ impl ObserverNode {
         if self.pace.clock == Clock::Lockstep {
             self.outbox.push(Msg::Tick(Tick { k, events: u32::from(fired) }));
         }
-        let xhat = self.sensor.estimate().as_slice();
+        let xhat = self.sensor.estimate();
         let diverged = proto::divergence::first(components("xhat", xhat));
         if let Rows::Observer(rows) = &mut self.report.rows {
             let values = xhat.iter().copied().chain(self.sensor.observer_norms());

@@ -1,7 +1,7 @@
 //! The NN state observer (10) with the weight update (13).
 
 use honn::Basis;
-use nalgebra::DVector;
+use nalgebra::DVectorView;
 use proto::scenario::ObserverConfig;
 
 /// A saved `xhat(k)` and `Theta(k)` ([`Observer::save`]), for a replay from step `k`.
@@ -22,80 +22,77 @@ impl Snapshot {
 #[derive(Debug, Clone)]
 pub struct Observer {
     bases: Vec<Basis>,
-    theta: Vec<DVector<f64>>,
-    kappa: Vec<f64>,
-    g: Vec<f64>,
-    rho: Vec<f64>,
-    sigma: Vec<f64>,
-    xhat: DVector<f64>,
-    /// Reused by each step: `psi_i`, the input of `psi_n` (`[xhat, u]`), and `xhat(k+1)`.
-    psi: Vec<DVector<f64>>,
-    input: Vec<f64>,
-    next: DVector<f64>,
+    /// The system order `n`, and `sum l_oi`.
+    n: usize,
+    weights: usize,
+    /// Everything a step reads and writes, in one block (a fleet steps thousands of observers
+    /// in turn: one run of cache lines each, not a dozen scattered blocks): `Theta_1 .. Theta_n`,
+    /// then `psi_1 .. psi_n` (each `l_oi` long), `xhat`, `xhat(k+1)`, the input of `psi_n`
+    /// (`[xhat, u]`), and for each `i` its gains `kappa_i, g_i, rho_i, sigma_i` (`g_n` unused).
+    state: Vec<f64>,
 }
+
+/// The gains of one dimension in [`Observer::state`].
+const GAINS: usize = 4;
 
 impl Observer {
     /// The observer at `xhat(0)`, every weight `theta0`.
     pub fn new(cfg: &ObserverConfig) -> Self {
         // psi_i has dimension i + 1 (1-based), psi_n has n + 1: 0-based i has i + 2.
         let bases: Vec<Basis> = cfg.neurons.iter().enumerate().map(|(i, &l)| Basis::new(i + 2, l)).collect();
-        let theta = bases.iter().map(|b| DVector::from_element(b.neurons(), cfg.theta0)).collect();
-        let psi = bases.iter().map(|b| DVector::zeros(b.neurons())).collect();
         let n = cfg.xhat0.len();
-        Self {
-            bases,
-            theta,
-            psi,
-            input: Vec::with_capacity(n + 1),
-            next: DVector::zeros(n),
-            kappa: cfg.kappa.clone(),
-            g: cfg.g.clone(),
-            rho: cfg.rho.clone(),
-            sigma: cfg.sigma.clone(),
-            xhat: DVector::from_column_slice(&cfg.xhat0),
+        let weights = bases.iter().map(Basis::neurons).sum();
+        let mut state = Vec::with_capacity(2 * weights + (3 + GAINS) * n + 1);
+        state.resize(weights, cfg.theta0);
+        state.resize(2 * weights, 0.0);
+        state.extend_from_slice(&cfg.xhat0);
+        state.resize(2 * weights + 3 * n + 1, 0.0);
+        for i in 0..n {
+            let gain = |v: &[f64]| v.get(i).copied().unwrap_or(0.0);
+            state.extend([gain(&cfg.kappa), gain(&cfg.g), gain(&cfg.rho), gain(&cfg.sigma)]);
         }
+        Self { bases, n, weights, state }
+    }
+
+    fn theta(&self) -> &[f64] {
+        &self.state[..self.weights]
     }
 
     /// `xhat(k)`.
-    pub fn estimate(&self) -> &DVector<f64> {
-        &self.xhat
+    pub fn estimate(&self) -> &[f64] {
+        let at = 2 * self.weights;
+        &self.state[at..at + self.n]
     }
 
     /// `Theta_1 .. Theta_n` concatenated into `out` (cleared first): what an event carries with
     /// a delay bound ([`proto::Model`]).
     pub fn weights_into(&self, out: &mut Vec<f64>) {
         out.clear();
-        for t in &self.theta {
-            out.extend_from_slice(t.as_slice());
-        }
+        out.extend_from_slice(self.theta());
     }
 
     /// The number of weights, `sum l_oi`.
     pub fn weight_count(&self) -> usize {
-        self.theta.iter().map(|t| t.len()).sum()
+        self.weights
     }
 
     /// Puts the observer at `xhat` with the weights `theta` (concatenated, as
     /// [`Observer::weights_into`] gives them): the controller's copy of the observer's model at
     /// an event. False, and nothing changed, if the lengths are not this observer's.
     pub fn set(&mut self, xhat: &[f64], theta: &[f64]) -> bool {
-        if xhat.len() != self.xhat.len() || theta.len() != self.weight_count() {
+        if xhat.len() != self.n || theta.len() != self.weights {
             return false;
         }
-        self.xhat.copy_from_slice(xhat);
-        let mut rest = theta;
-        for t in &mut self.theta {
-            let (mine, tail) = rest.split_at(t.len());
-            t.copy_from_slice(mine);
-            rest = tail;
-        }
+        let at = 2 * self.weights;
+        self.state[at..at + self.n].copy_from_slice(xhat);
+        self.state[..self.weights].copy_from_slice(theta);
         true
     }
 
     /// Saves `xhat(k)` and `Theta(k)` into `into` (its buffers reused).
     pub fn save(&self, into: &mut Snapshot) {
         into.xhat.clear();
-        into.xhat.extend_from_slice(self.xhat.as_slice());
+        into.xhat.extend_from_slice(self.estimate());
         self.weights_into(&mut into.theta);
     }
 
@@ -107,43 +104,57 @@ impl Observer {
 
     /// `|Theta_i|` for each `i`.
     pub fn weight_norms(&self) -> impl Iterator<Item = f64> + '_ {
-        self.theta.iter().map(|t| t.norm())
+        let mut rest = self.theta();
+        self.bases.iter().map(move |b| {
+            let (theta, tail) = rest.split_at(b.neurons());
+            rest = tail;
+            DVectorView::from_slice(theta, theta.len()).norm()
+        })
     }
 
     /// One step without `y(k)`: (10), (13) with `e(k) = 0` (the prediction `xhat1(k)` stands in
     /// for `y(k)`), so no correction, and the weights only leak.
     pub fn predict(&mut self, u: f64) {
-        self.step(self.xhat[0], u);
+        let y = self.estimate()[0];
+        self.step(y, u);
     }
 
     /// One step with `y(k)` and `u(k)`: `xhat(k+1)` by (10) with `Theta(k)`, then `Theta(k+1)`
     /// by (13), both with the same `psi_i`.
     pub fn step(&mut self, y: f64, u: f64) {
-        let n = self.xhat.len();
-        let e = self.xhat[0] - y;
-        for i in 0..n {
-            let psi = &mut self.psi[i];
+        let n = self.n;
+        let (weights, rest) = self.state.split_at_mut(2 * self.weights);
+        let (mut thetas, mut psis) = weights.split_at_mut(self.weights);
+        let (xhat, rest) = rest.split_at_mut(n);
+        let (next, rest) = rest.split_at_mut(n);
+        let (input, gains) = rest.split_at_mut(n + 1);
+        let e = xhat[0] - y;
+        for (i, (basis, gains)) in self.bases.iter().zip(gains.chunks_exact(GAINS)).enumerate() {
+            let &[kappa, g, rho, sigma] = gains else { unreachable!("chunks of GAINS") };
+            let l = basis.neurons();
+            let (theta, t_rest) = std::mem::take(&mut thetas).split_at_mut(l);
+            let (psi, p_rest) = std::mem::take(&mut psis).split_at_mut(l);
+            (thetas, psis) = (t_rest, p_rest);
             if i + 1 < n {
-                self.bases[i].eval_into(&self.xhat.as_slice()[..i + 2], psi.as_mut_slice());
+                basis.eval_into(&xhat[..i + 2], psi);
             } else {
-                self.input.clear();
-                self.input.extend_from_slice(self.xhat.as_slice());
-                self.input.push(u);
-                self.bases[i].eval_into(&self.input, psi.as_mut_slice());
+                input[..n].copy_from_slice(xhat);
+                input[n] = u;
+                basis.eval_into(input, psi);
             }
-            let theta = &mut self.theta[i];
-            self.next[i] = if i + 1 < n {
-                theta.dot(psi) + self.g[i] * self.xhat[i + 1] + self.kappa[i] * e
+            let (theta_v, psi_v) = (DVectorView::from_slice(theta, l), DVectorView::from_slice(psi, l));
+            next[i] = if i + 1 < n {
+                theta_v.dot(&psi_v) + g * xhat[i + 1] + kappa * e
             } else {
-                theta.dot(psi) + self.kappa[i] * e
+                theta_v.dot(&psi_v) + kappa * e
             };
-            let scale = self.rho[i] * e / (1.0 + psi.norm_squared() * e * e);
-            let decay = 1.0 - self.sigma[i];
-            for (w, p) in theta.as_mut_slice().iter_mut().zip(psi.as_slice()) {
+            let scale = rho * e / (1.0 + psi_v.norm_squared() * e * e);
+            let decay = 1.0 - sigma;
+            for (w, p) in theta.iter_mut().zip(psi.iter()) {
                 *w = *w * decay - p * scale;
             }
         }
-        std::mem::swap(&mut self.xhat, &mut self.next);
+        xhat.copy_from_slice(next);
     }
 }
 
@@ -188,7 +199,7 @@ mod tests {
         let mut o = Observer::new(&cfg);
         o.step(1.0, 0.7);
         // e = 0: xhat_i(k+1) = g_i xhat_{i+1}, xhat_n(k+1) = 0; weights stay at zero.
-        assert_eq!(o.estimate().as_slice(), &[0.4 * 2.0, 0.4 * 3.0, 0.0]);
+        assert_eq!(o.estimate(), &[0.4 * 2.0, 0.4 * 3.0, 0.0]);
         assert!(o.weight_norms().all(|w| w == 0.0));
     }
 }

@@ -79,7 +79,7 @@ impl Sensor {
     }
 
     /// `xhat(k)`.
-    pub fn estimate(&self) -> &DVector<f64> {
+    pub fn estimate(&self) -> &[f64] {
         self.observer.estimate()
     }
 
@@ -107,7 +107,7 @@ impl Sensor {
             return None;
         }
         self.event.k = k;
-        self.event.xhat.copy_from_slice(xhat.as_slice());
+        self.event.xhat.copy_from_slice(xhat);
         self.event.chi.copy_from_slice(self.chi.as_slice());
         if let Some(m) = &mut self.event.model {
             self.observer.weights_into(&mut m.theta);

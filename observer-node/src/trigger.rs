@@ -84,14 +84,14 @@ impl Trigger {
     }
 
     /// `(k, xhat, z1)` to remember, in the buffer of a forgotten event if there is one.
-    fn remember(&mut self, k: u64, xhat: &DVector<f64>, z1: f64) -> Sent {
+    fn remember(&mut self, k: u64, xhat: &[f64], z1: f64) -> Sent {
         match self.spare.pop() {
             Some(mut s) if s.xhat.len() == xhat.len() => {
                 (s.k, s.z1) = (k, z1);
-                s.xhat.copy_from(xhat);
+                s.xhat.copy_from_slice(xhat);
                 s
             }
-            _ => Sent { k, xhat: xhat.clone(), z1 },
+            _ => Sent { k, xhat: DVector::from_column_slice(xhat), z1 },
         }
     }
 
@@ -139,7 +139,7 @@ impl Trigger {
     /// With `ack = true`, `xhat(k_s)` and `z1(k_s)` in `D` and the watch's change are those of
     /// the acknowledged event ([`Trigger::acknowledge`]) instead of the last sent; the heartbeat
     /// and the minimum interval still count from the last sent.
-    pub fn decide(&mut self, k: u64, xhat: &DVector<f64>, z1: f64, w: f64) -> bool {
+    pub fn decide(&mut self, k: u64, xhat: &[f64], z1: f64, w: f64) -> bool {
         let threshold = self.threshold(z1, w);
         let cfg = &self.cfg;
         // The event `Delta` and the watch's change are measured from: with `ack` the acknowledged
@@ -152,7 +152,7 @@ impl Trigger {
         let mut d = 0.0;
         self.margin = f64::INFINITY;
         if let (Some(_), Some(sent)) = (&self.last, reference) {
-            self.delta.copy_from(xhat);
+            self.delta.copy_from_slice(xhat);
             self.delta -= &sent.xhat;
             d = self.delta.norm_squared();
             self.margin = match &cfg.dynamic {
@@ -214,8 +214,8 @@ mod tests {
         Trigger::new(&cfg)
     }
 
-    fn v(a: f64, b: f64) -> DVector<f64> {
-        DVector::from_vec(vec![a, b])
+    fn v(a: f64, b: f64) -> [f64; 2] {
+        [a, b]
     }
 
     #[test]

@@ -70,7 +70,7 @@ impl Loop {
             yd: s.yd(k),
             z1,
             x: self.plant.state().as_slice().to_vec(),
-            xhat: self.sensor.estimate().as_slice().to_vec(),
+            xhat: self.sensor.estimate().to_vec(),
             u: step.control.u,
             j: step.j,
             event: fired,

@@ -12,8 +12,8 @@ fn unit(ack: bool) -> Trigger {
     Trigger::new(&cfg).holding(&[0.0, 0.0])
 }
 
-fn v(a: f64, b: f64) -> DVector<f64> {
-    DVector::from_vec(vec![a, b])
+fn v(a: f64, b: f64) -> [f64; 2] {
+    [a, b]
 }
 
 const ABOVE: f64 = 1.0 + 4.0 * f64::EPSILON;
