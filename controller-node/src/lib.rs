@@ -25,7 +25,7 @@ use std::sync::Arc;
 pub use node::ControllerNode;
 
 use honn::Basis;
-use nalgebra::DVector;
+use nalgebra::DVectorView;
 use observer_node::Observer;
 #[cfg(test)]
 use proto::Model;
@@ -47,19 +47,16 @@ pub struct Controller {
     pattern: Pattern,
     critic: Basis,
     action: Basis,
-    /// `Wc`.
-    wc: DVector<f64>,
-    /// `Wa` by residue `k mod n`: before step `k` slot `k mod n` holds `Wa(k-n)` (with the late
-    /// updates that came since), after it `Wa(k)`.
-    wa: Vec<DVector<f64>>,
-    /// `PhiA(j)` of the last `n + late` steps, by `j mod (n + late)`, for the update of `j + n`
-    /// (on time, or up to `late` steps late).
-    phi_a: Vec<DVector<f64>>,
-    /// `J(j)`, likewise.
-    j_at: Vec<f64>,
-    /// `u(j)`, likewise (for the prediction of a late event).
-    u_at: Vec<f64>,
-    /// The step each slot of `phi_a`, `j_at` and `u_at` holds, once written (a step a real-time
+    /// The weights and what each step reuses, in one block (a fleet steps thousands of
+    /// controllers in turn: one run of cache lines each, not a dozen scattered blocks), at the
+    /// offsets of [`Layout`]: `Wc`; `PhiC(chi(k_s))`; `Wa` by residue `k mod n` (before step `k`
+    /// slot `k mod n` holds `Wa(k-n)`, with the late updates that came since, after it
+    /// `Wa(k)`); `PhiA(j)` of the last `depth` steps by `j mod depth`, for the update of `j + n`
+    /// (on time, or up to `late` steps late); `J(j)` and `u(j)` likewise (`u` for the prediction
+    /// of a late event); the action's input `[xhat(k_s), yd(k+n)]`.
+    state: Vec<f64>,
+    layout: Layout,
+    /// The step each history slot (`PhiA`, `J`, `u`) holds, once written (a step a real-time
     /// controller skipped after a pause leaves its slot to an older step).
     at: Vec<Option<u64>>,
     /// Whether an event fired at `j`, by residue (the centralized pattern's due rule).
@@ -70,9 +67,6 @@ pub struct Controller {
     held: Event,
     /// `k_s`, the step of the held event, once one has come.
     held_k: Option<u64>,
-    /// Reused by each step: `PhiC(chi(k_s))` and the action's input `[xhat(k_s), yd(k+n)]`.
-    phi_c: DVector<f64>,
-    xi: Vec<f64>,
     /// `D`, the largest lateness the controller predicts over (0: no prediction).
     bound: u64,
     /// The observer's model (10), run forward from a late event (with a bound only).
@@ -80,6 +74,47 @@ pub struct Controller {
     /// How many steps old the controls are at the plant, as the held event's model says (its
     /// `lag`, at most `D`; 0 without a model): `u(k)` is applied at `k + lag`.
     lag: u64,
+}
+
+/// Where the parts of [`Controller::state`] start: `lc` critic and `la` action neurons, `depth`
+/// history slots.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    lc: usize,
+    la: usize,
+    depth: usize,
+    wa: usize,
+    phi_a: usize,
+    j_at: usize,
+    u_at: usize,
+    xi: usize,
+    len: usize,
+}
+
+impl Layout {
+    const WC: usize = 0;
+
+    fn new(lc: usize, la: usize, n: usize, depth: usize) -> Self {
+        let wa = 2 * lc;
+        let phi_a = wa + n * la;
+        let j_at = phi_a + depth * la;
+        let (u_at, xi) = (j_at + depth, j_at + 2 * depth);
+        Self { lc, la, depth, wa, phi_a, j_at, u_at, xi, len: xi + n + 1 }
+    }
+
+    fn phi_c(self) -> usize {
+        self.lc
+    }
+
+    /// `Wa` of residue `r`.
+    fn wa(self, r: usize) -> usize {
+        self.wa + r * self.la
+    }
+
+    /// `PhiA` of history slot `h`.
+    fn phi_a(self, h: usize) -> usize {
+        self.phi_a + h * self.la
+    }
 }
 
 /// What became of an event the controller got (networked pattern).
@@ -115,22 +150,23 @@ impl Controller {
         let n = s.n;
         let depth = n + late as usize + 3 * bound as usize;
         let action = Basis::new(n + 1, s.action.neurons);
+        let layout = Layout::new(s.critic.neurons, action.neurons(), n, depth);
+        let mut state = Vec::with_capacity(layout.len);
+        state.resize(layout.phi_c(), s.critic.w0);
+        state.resize(layout.wa, 0.0);
+        state.resize(layout.phi_a, s.action.w0);
+        state.resize(layout.len, 0.0);
         Self {
             pattern,
             critic: Basis::new(n, s.critic.neurons),
-            wc: DVector::from_element(s.critic.neurons, s.critic.w0),
-            wa: vec![DVector::from_element(s.action.neurons, s.action.w0); n],
-            phi_a: vec![DVector::zeros(action.neurons()); depth],
             action,
-            j_at: vec![0.0; depth],
-            u_at: vec![0.0; depth],
+            state,
+            layout,
             at: vec![None; depth],
             fired: vec![false; n],
             j_prev: 0.0,
             held: Event { k: 0, xhat: s.observer.xhat0.clone(), chi: vec![0.0; n], model: None },
             held_k: None,
-            phi_c: DVector::zeros(s.critic.neurons),
-            xi: Vec::with_capacity(n + 1),
             bound,
             predictor: (bound > 0).then(|| Box::new(Observer::new(&s.observer))),
             lag: 0,
@@ -148,7 +184,17 @@ impl Controller {
 
     /// Where `PhiA(j)` and `J(j)` are kept.
     fn history(&self, j: u64) -> usize {
-        (j % self.phi_a.len() as u64) as usize
+        (j % self.layout.depth as u64) as usize
+    }
+
+    /// The `len` numbers of [`Controller::state`] at `at`, as a vector.
+    fn view(&self, at: usize, len: usize) -> DVectorView<'_, f64> {
+        DVectorView::from_slice(&self.state[at..at + len], len)
+    }
+
+    /// `Wa` of residue `r`.
+    fn wa(&self, r: usize) -> DVectorView<'_, f64> {
+        self.view(self.layout.wa(r), self.layout.la)
     }
 
     /// `k_s`, the step of the newest event held, if one has come.
@@ -163,12 +209,12 @@ impl Controller {
 
     /// `|Wc|`.
     pub fn critic_norm(&self) -> f64 {
-        self.wc.norm()
+        self.view(Layout::WC, self.layout.lc).norm()
     }
 
     /// `|Wa(k)|` for the step last prepared or taken.
     pub fn action_norm(&self, k: u64) -> f64 {
-        self.wa[self.slot(k)].norm()
+        self.wa(self.slot(k)).norm()
     }
 
     /// Where `PhiA(i)`, `J(i)`, `u(i)` are kept, if they still are (not too old, nor a step that
@@ -189,14 +235,17 @@ impl Controller {
         let Some(m) = j.checked_sub(self.n() as u64 + lag) else { return };
         let Some(h) = self.kept(m) else { return };
         let gamma_a = self.scenario.action.gamma_a;
+        let l = self.layout;
         let rate = if delay == 0 {
             gamma_a
         } else {
-            gamma_a.min(delayed_gain(delay) / self.phi_a[h].norm_squared())
+            gamma_a.min(delayed_gain(delay) / self.view(l.phi_a(h), l.la).norm_squared())
         };
-        let scale = rate * (z1 + self.j_at[h]);
+        let scale = rate * (z1 + self.state[l.j_at + h]);
         let r = self.slot(m);
-        for (w, p) in self.wa[r].as_mut_slice().iter_mut().zip(self.phi_a[h].as_slice()) {
+        let (weights, history) = self.state.split_at_mut(l.phi_a(h));
+        let wa = &mut weights[l.wa(r)..][..l.la];
+        for (w, p) in wa.iter_mut().zip(&history[..l.la]) {
             *w -= p * scale;
         }
     }
@@ -208,7 +257,7 @@ impl Controller {
         if self.pattern == Pattern::Centralized && self.fired[self.slot(k)] {
             self.action_update(k, z1, 0, 0);
         }
-        self.wa[self.slot(k)].norm_squared()
+        self.wa(self.slot(k)).norm_squared()
     }
 
     /// Networked pattern, before [`Controller::decide`] at step `k`: an event that reached the
@@ -253,7 +302,7 @@ impl Controller {
             return false;
         }
         let y = self.held.chi[0] + self.scenario.yd(j);
-        let depth = self.phi_a.len() as u64;
+        let depth = self.layout.depth as u64;
         for i in j..k + self.lag {
             let u = match i.checked_sub(self.lag) {
                 None => 0.0,
@@ -262,7 +311,7 @@ impl Controller {
                     if self.at[h] != Some(s) {
                         break;
                     }
-                    self.u_at[h]
+                    self.state[self.layout.u_at + h]
                 }
             };
             if i == j { p.step(y, u) } else { p.predict(u) }
@@ -291,31 +340,38 @@ impl Controller {
     /// Steps 2 to 5 at `k` with the held event; `event` says whether one was taken at this step
     /// (then the critic update (56) is due, with `p` of the held `z1(k_s)`).
     pub fn decide(&mut self, k: u64, event: bool) -> Step {
-        let c = &self.scenario.critic;
-        self.critic.eval_into(&self.held.chi, self.phi_c.as_mut_slice());
-        let j = if c.enabled { self.wc.dot(&self.phi_c) } else { 0.0 };
+        let (c, l) = (&self.scenario.critic, self.layout);
+        let (wc, rest) = self.state.split_at_mut(l.phi_c());
+        let phi_c = &mut rest[..l.lc];
+        self.critic.eval_into(&self.held.chi, phi_c);
+        let j = if c.enabled {
+            DVectorView::from_slice(wc, l.lc).dot(&DVectorView::from_slice(phi_c, l.lc))
+        } else {
+            0.0
+        };
         if event && c.enabled {
             let e = &self.held;
             let p = if e.chi[0].abs() <= c.tau { 0.0 } else { 1.0 };
             let td = j - c.gamma * self.j_prev + discount(c.gamma, c.horizon) * p;
             let scale = c.gamma_c * td;
-            for (w, p) in self.wc.as_mut_slice().iter_mut().zip(self.phi_c.as_slice()) {
+            for (w, p) in wc.iter_mut().zip(phi_c.iter()) {
                 *w -= p * scale;
             }
         }
         let n = self.n();
-        self.xi.clear();
-        self.xi.extend_from_slice(&self.held.xhat);
-        self.xi.push(self.scenario.yd(k + self.lag + n as u64));
+        let yd = self.scenario.yd(k + self.lag + n as u64);
         let (r, h) = (self.slot(k), self.history(k));
-        self.action.eval_into(&self.xi, self.phi_a[h].as_mut_slice());
-        let u = self.wa[r].dot(&self.phi_a[h]);
-        self.j_at[h] = j;
-        self.u_at[h] = u;
+        let (front, xi) = self.state.split_at_mut(l.xi);
+        xi[..n].copy_from_slice(&self.held.xhat);
+        xi[n] = yd;
+        self.action.eval_into(xi, &mut front[l.phi_a(h)..][..l.la]);
+        let u = self.wa(r).dot(&self.view(l.phi_a(h), l.la));
+        self.state[l.j_at + h] = j;
+        self.state[l.u_at + h] = u;
         self.at[h] = Some(k);
         self.fired[r] = event;
         self.j_prev = j;
-        let w_next = self.wa[self.slot(k + 1)].norm_squared();
+        let w_next = self.wa(self.slot(k + 1)).norm_squared();
         Step { control: Control { k, u, w_next, ack: self.held_k }, j }
     }
 }
