@@ -1,7 +1,7 @@
 //! etcnet as processes: one node as its own process ([`node`], the shell around a node's state
 //! machine), the launcher of a run's three nodes ([`launcher`]) where its [`network`] puts them
 //! (this host, or network namespaces: [`netns`]), credentials for mutual TLS ([`certs`]),
-//! real-time knobs ([`rt`]), the clock checks of a real-time run ([`clocks`]), the nodes' row streams and reports ([`stream`], [`reports`]), many
+//! real-time knobs ([`rt`]), the processes' logging ([`log`]), the clock checks of a real-time run ([`clocks`]), the nodes' row streams and reports ([`stream`], [`reports`]), many
 //! loops as processes ([`fleet`]), a live run's channels ([`live`]), clean stops on a signal
 //! ([`stop`]) and the transport against its limit ([`bench`]).
 
@@ -11,6 +11,7 @@ pub mod clocks;
 pub mod fleet;
 pub mod launcher;
 pub mod live;
+pub mod log;
 pub mod netns;
 pub mod network;
 pub mod node;

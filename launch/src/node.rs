@@ -359,22 +359,7 @@ fn init() {
         eprintln!("cannot install the handler of SIGUSR1: {e}");
     }
     transport::quiet_iceoryx_logs();
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    use std::io::IsTerminal;
-    use tracing_subscriber::prelude::*;
-    let stderr = tracing_subscriber::fmt::layer()
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal())
-        .with_target(false)
-        // The launcher reads the logs through a pipe; if it is gone, a node must still end
-        // cleanly rather than panic on "failed printing to stderr".
-        .log_internal_errors(false);
-    tracing_subscriber::registry()
-        .with(filter)
-        .with(tracing_subscriber::filter::filter_fn(transport::kept_in_logs))
-        .with(stderr)
-        .init();
+    crate::log::init("info");
 }
 
 /// A node process from start to end; returns its exit code.

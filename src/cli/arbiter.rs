@@ -37,7 +37,7 @@ pub struct ArbiterArgs {
 }
 
 pub fn main(args: ArbiterArgs) -> Result<(), Failure> {
-    crate::cli::run::init_logging();
+    launch::log::init("warn");
     if !(1..=launch::fleet::MAX_LOOPS).contains(&args.loops) {
         return Err(Failure::input(anyhow!(
             "--loops must be in [1, {}], got {}",

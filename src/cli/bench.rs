@@ -131,7 +131,7 @@ pub fn main(args: BenchArgs) -> Result<(), Failure> {
         let id = args.run_id.as_deref().expect("clap requires --run-id with --peer");
         return bench::peer(peer.into(), id, args.wait, args.ring_fanout).map_err(Failure::failed);
     }
-    crate::cli::run::init_logging();
+    launch::log::init("warn");
     let report = bench::measure(&args.options()).map_err(Failure::failed)?;
     if let Some(path) = &args.json {
         write_json(path, &report)?;

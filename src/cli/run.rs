@@ -225,7 +225,7 @@ fn failure(l: &Launched, scenario: &Scenario, clock: Clock) -> Option<String> {
 }
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
-    init_logging();
+    launch::log::init("warn");
     if let Some(loops) = args.loops {
         if args.live.live.is_some() {
             return Err(Failure::input(anyhow!("--live watches one loop: leave out --loops")));
@@ -408,16 +408,4 @@ fn launch_options(
         medium: false,
         watch: None,
     })
-}
-
-pub(crate) fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    use tracing_subscriber::prelude::*;
-    let stderr = tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_target(false);
-    let _ = tracing_subscriber::registry()
-        .with(filter)
-        .with(tracing_subscriber::filter::filter_fn(transport::kept_in_logs))
-        .with(stderr)
-        .try_init();
 }

@@ -157,7 +157,7 @@ pub struct ViewArgs {
 }
 
 pub fn main(args: ViewArgs) -> Result<(), Failure> {
-    crate::cli::run::init_logging();
+    launch::log::init("warn");
     transport::quiet_iceoryx_logs();
     // SIGINT or SIGTERM: the view ends; a second one ends it at once.
     launch::stop::flag();
