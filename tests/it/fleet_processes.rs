@@ -55,6 +55,9 @@ fn assert_equals_the_in_process_fleet(
     set.extend(medium);
     let mut cmd = etcnet();
     cmd.args(["run", "--loops", &loops.to_string(), "--scenario", scenario, "--seed", "7"]).args(args);
+    // Lock-step results do not depend on the peer timeout; a long one spares a loaded machine's
+    // slow first steps.
+    cmd.args(["--peer-timeout-ms", "10000"]);
     for s in &set {
         cmd.args(["--set", s]);
     }
@@ -209,7 +212,9 @@ fn nodes(launcher: u32) -> Vec<(i32, String)> {
 /// Starts `etcnet run --loops 4 ARGS` (a medium of capacity 2, long), kills loop `i`'s `node`
 /// once all 12 nodes are connected, and checks that the fleet ends within 30 s, exit 1, naming
 /// loop and node (and, on namespaced hosts, `host`: where the node ran), its row marked, with no
-/// process, shared memory or namespace left.
+/// process, shared memory or namespace left. The peer timeout is one no run here waits out: the
+/// kill is seen at once, and a loaded machine's slow first steps end nothing (with the default
+/// second, twelve debug Zenoh nodes on five hosts once missed step 0 in CI).
 fn kill_one_node(args: &[&str], i: usize, node: &str, host: Option<&str>) {
     let mut child = etcnet()
         .args([
@@ -222,6 +227,8 @@ fn kill_one_node(args: &[&str], i: usize, node: &str, host: Option<&str>) {
             "steps=1000000",
             "--set",
             "medium.capacity=2",
+            "--peer-timeout-ms",
+            "600000",
         ])
         .args(args)
         .env("RUST_LOG", "info")
