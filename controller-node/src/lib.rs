@@ -130,6 +130,11 @@ pub enum Receipt {
 }
 
 impl Controller {
+    /// Its numbers toward the CPU's caches ([`proto::machine::prefetch`]).
+    pub fn prefetch(&self) {
+        proto::machine::prefetch(self.state.as_slice());
+    }
+
     /// A controller whose events all come on time.
     pub fn new(s: impl Into<Arc<Scenario>>, pattern: Pattern) -> Self {
         Self::with_lateness(s, pattern, 0)

@@ -53,6 +53,11 @@ pub struct ControllerNode {
 }
 
 impl ControllerNode {
+    /// What its step reads most toward the CPU's caches ([`proto::machine::prefetch`]).
+    pub fn prefetch(&self) {
+        self.controller.prefetch();
+    }
+
     pub fn new(s: impl Into<Arc<Scenario>>, pace: Pace) -> Self {
         let s: Arc<Scenario> = s.into();
         let report = NodeReport::with_order(NodeId::Controller, s.n);

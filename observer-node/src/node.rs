@@ -62,6 +62,11 @@ pub struct ObserverNode {
 }
 
 impl ObserverNode {
+    /// What its step reads most toward the CPU's caches ([`proto::machine::prefetch`]).
+    pub fn prefetch(&self) {
+        self.sensor.prefetch();
+    }
+
     pub fn new(s: impl Into<Arc<Scenario>>, pace: Pace) -> Self {
         let s: Arc<Scenario> = s.into();
         let report = NodeReport::with_order(NodeId::Observer, s.n);

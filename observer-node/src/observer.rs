@@ -54,6 +54,11 @@ impl Observer {
         Self { bases, n, weights, state }
     }
 
+    /// Its numbers toward the CPU's caches ([`proto::machine::prefetch`]).
+    pub fn prefetch(&self) {
+        proto::machine::prefetch(self.state.as_slice());
+    }
+
     fn theta(&self) -> &[f64] {
         &self.state[..self.weights]
     }

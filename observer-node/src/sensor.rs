@@ -51,6 +51,11 @@ pub enum Late {
 }
 
 impl Sensor {
+    /// Its observer's numbers toward the CPU's caches ([`proto::machine::prefetch`]).
+    pub fn prefetch(&self) {
+        self.observer.prefetch();
+    }
+
     pub fn new(s: impl Into<Arc<Scenario>>) -> Self {
         Self::with_bound(s, 0)
     }

@@ -90,6 +90,28 @@ pub trait Machine {
     fn report(&mut self) -> &mut NodeReport;
 }
 
+/// Asks the CPU to bring the cache lines of `x` toward its caches: a hint, which reads nothing
+/// into the program and cannot fault (a fleet steps thousands of loops in turn, each loop's
+/// state long out of the cache; its next loop's is asked for while it steps one). Does nothing
+/// where no such instruction is known.
+#[inline]
+pub fn prefetch<T: ?Sized>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let p = (x as *const T).cast::<i8>();
+        let start = p.wrapping_sub(p as usize % 64);
+        let lines = (p as usize % 64 + size_of_val(x)).div_ceil(64);
+        for i in 0..lines {
+            // SAFETY: a prefetch is a hint: it neither faults nor reads into the program,
+            // whatever the address.
+            unsafe { _mm_prefetch(start.wrapping_add(64 * i), _MM_HINT_T0) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
 /// `t + d`, saturating.
 pub fn after(t: Time, d: u64) -> Time {
     t.saturating_add(d)

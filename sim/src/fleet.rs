@@ -197,6 +197,15 @@ impl Member {
         self.ended = !settled || !self.gate().ticked();
     }
 
+    /// Its state toward the CPU's caches ([`proto::machine::prefetch`]): the loop's own
+    /// struct and the observer's and the controller's numbers (asking for the rest of its heap
+    /// blocks too, its transport's buffers, its rows, measured no better).
+    fn prefetch(&self) {
+        proto::machine::prefetch(self);
+        self.observer.0.prefetch();
+        self.controller.0.prefetch();
+    }
+
     fn claim(&mut self) -> Claim {
         let waiting = if self.ended { 0 } else { self.gate().waiting() };
         Claim { waiting, margin: self.observer.0.margin() }

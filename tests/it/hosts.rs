@@ -49,7 +49,10 @@ fn a_fleet_started_by_hand_on_three_hosts_is_the_in_process_fleet_loop_by_loop()
     let common = ["steps=300", "medium.capacity=1", "medium.protocol=priority"];
     let arbiter = format!("tcp/{}:7500", netns::address(NodeId::Controller));
     let set = |extra: &[String]| -> Vec<String> {
-        let mut v = vec!["--scenario".to_string(), "paper_kmax".into()];
+        // Lock-step results do not depend on the peer timeout; a long one spares a loaded
+        // machine's slow first steps.
+        let mut v =
+            vec!["--scenario".to_string(), "paper_kmax".into(), "--peer-timeout-ms".into(), "10000".into()];
         for s in common.iter().map(|s| s.to_string()).chain(extra.iter().cloned()) {
             v.extend(["--set".to_string(), s]);
         }

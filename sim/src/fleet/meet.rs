@@ -11,6 +11,11 @@ use transport::medium::{Arbiter, Claim};
 
 use super::{LoopResult, Member};
 
+/// A loop's state is asked of the memory ([`Member::prefetch`]) this many loops before its turn
+/// in a step's pass: by then the walk over thousands of loops has long pushed it out of the
+/// cache. (1 to 4 measured alike; without it a pass took 1.15-1.2 times as long.)
+const AHEAD: usize = 2;
+
 /// The fleet's threads at their meeting point.
 pub(super) struct Meeting {
     threads: usize,
@@ -79,16 +84,21 @@ impl Meeting {
     ) -> Vec<LoopResult> {
         let _breaker = Breaker(self);
         // One pass over the loops a step: each is granted, runs to its next tick and makes its
-        // next claim while its state is in the cache (a loop that has ended claims nothing more).
+        // next claim while its state is in the cache (a loop that has ended claims nothing more),
+        // the state of the loop `AHEAD` on already asked for.
         let mut claims: Vec<Claim> = members.iter_mut().map(Member::claim).collect();
         let mut running = members.iter().filter(|m| !m.ended).count();
         let mut grants = Vec::with_capacity(members.len());
         while !self.meet(first, &claims, running, &mut grants, progress, stop) {
             running = 0;
-            for ((m, &g), claim) in members.iter_mut().zip(&grants).zip(&mut claims) {
+            for j in 0..members.len() {
+                if let Some(next) = members.get(j + AHEAD) {
+                    next.prefetch();
+                }
+                let m = &mut members[j];
                 if !m.ended {
-                    m.grant(g, self.overflow);
-                    *claim = m.claim();
+                    m.grant(grants[j], self.overflow);
+                    claims[j] = m.claim();
                     running += usize::from(!m.ended);
                 }
             }
