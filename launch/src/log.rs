@@ -1,5 +1,6 @@
 //! The logging of every etcnet process (the nodes and the command): to stderr, filtered by
-//! `RUST_LOG` (else `default`) and by [`transport::kept_in_logs`], coloured only on a terminal.
+//! `RUST_LOG` (else `default`) and by [`transport::kept_in_logs`], coloured only on a terminal;
+//! iceoryx2's own console logging limited as [`transport::quiet_iceoryx_logs`] says.
 
 use std::io::IsTerminal;
 
@@ -7,6 +8,7 @@ use tracing_subscriber::prelude::*;
 
 /// Installs the logging, unless this process already has some.
 pub fn init(default: &str) {
+    transport::quiet_iceoryx_logs();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     let stderr = tracing_subscriber::fmt::layer()

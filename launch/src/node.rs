@@ -358,7 +358,6 @@ fn init() {
     if let Err(e) = installed {
         eprintln!("cannot install the handler of SIGUSR1: {e}");
     }
-    transport::quiet_iceoryx_logs();
     crate::log::init("info");
 }
 
@@ -404,8 +403,7 @@ fn finish(node: NodeId, args: &NodeArgs, report: &mut NodeReport, result: &Resul
             if lost_peer { Duration::ZERO } else { Duration::from_millis(args.pace.peer_timeout_ms) },
         );
     }
-    report.peak_rss_kb = status_kb("VmHWM:");
-    report.anon_rss_kb = status_kb("RssAnon:");
+    [report.peak_rss_kb, report.anon_rss_kb] = status_kb(["VmHWM:", "RssAnon:"]);
     if let Some(dir) = &args.out {
         // Whole or not at all: a full disk leaves no report rather than a cut one.
         let path = dir.join(format!("{}.report", node.name()));
@@ -867,13 +865,15 @@ impl Progress {
     }
 }
 
-/// A figure of the process's memory from `/proc/self/status` (`VmHWM:`, ...), in kB; 0 if it
-/// does not say.
-fn status_kb(field: &str) -> u64 {
+/// Figures of the process's memory from one read of `/proc/self/status` (`VmHWM:`, ...), in kB;
+/// 0 for one it does not say.
+fn status_kb<const N: usize>(fields: [&str; N]) -> [u64; N] {
     let status = sim::files::read_limited(Path::new("/proc/self/status"), 64 << 10).unwrap_or_default();
     let status = String::from_utf8_lossy(&status);
-    let line = status.lines().find_map(|l| l.strip_prefix(field));
-    line.and_then(|l| l.trim().trim_end_matches("kB").trim().parse().ok()).unwrap_or(0)
+    fields.map(|field| {
+        let line = status.lines().find_map(|l| l.strip_prefix(field));
+        line.and_then(|l| l.trim().trim_end_matches("kB").trim().parse().ok()).unwrap_or(0)
+    })
 }
 
 /// Without a launcher (nodes started by hand) nobody else removes the run's files: the node that

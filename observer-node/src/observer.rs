@@ -63,10 +63,14 @@ impl Observer {
         &self.state[..self.weights]
     }
 
+    /// Where `xhat` lies in [`Observer::state`]: after the weights and the `psi_i`.
+    fn xhat(&self) -> std::ops::Range<usize> {
+        2 * self.weights..2 * self.weights + self.n
+    }
+
     /// `xhat(k)`.
     pub fn estimate(&self) -> &[f64] {
-        let at = 2 * self.weights;
-        &self.state[at..at + self.n]
+        &self.state[self.xhat()]
     }
 
     /// `Theta_1 .. Theta_n` concatenated into `out` (cleared first): what an event carries with
@@ -88,8 +92,8 @@ impl Observer {
         if xhat.len() != self.n || theta.len() != self.weights {
             return false;
         }
-        let at = 2 * self.weights;
-        self.state[at..at + self.n].copy_from_slice(xhat);
+        let at = self.xhat();
+        self.state[at].copy_from_slice(xhat);
         self.state[..self.weights].copy_from_slice(theta);
         true
     }

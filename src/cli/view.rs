@@ -158,7 +158,6 @@ pub struct ViewArgs {
 
 pub fn main(args: ViewArgs) -> Result<(), Failure> {
     launch::log::init("warn");
-    transport::quiet_iceoryx_logs();
     // SIGINT or SIGTERM: the view ends; a second one ends it at once.
     launch::stop::flag();
     let stop = launch::stop::requested;
