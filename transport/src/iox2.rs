@@ -112,10 +112,14 @@ fn iox_err(what: &'static str, subject: &str, reason: impl std::fmt::Debug) -> E
     Error::Iceoryx { what, subject: subject.to_owned(), reason: format!("{reason:?}") }
 }
 
-/// Limits iceoryx2's own console logging to warnings and errors, unless the environment
-/// variable `IOX2_LOG_LEVEL` (e.g. `debug`) says otherwise. Call once at start-up.
+/// Limits iceoryx2's own console logging to errors, unless the environment variable
+/// `IOX2_LOG_LEVEL` (e.g. `warn`, `debug`) says otherwise. Call once at start-up. Its warnings
+/// are about what etcnet says itself, in its own words, or about nothing a user can act on: the
+/// cleanup of a dead node whose details are gone falls back to iceoryx2's global config ("No
+/// config file was loaded", iceoryx2 0.10), and two peers cleaning up the same dead node find
+/// its files "already removed".
 pub fn quiet_iceoryx_logs() {
-    set_log_level_from_env_or(LogLevel::Warn);
+    set_log_level_from_env_or(LogLevel::Error);
 }
 
 /// What a [`RunScope`] means to iceoryx2: the run's config, its live nodes, and its files.
