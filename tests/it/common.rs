@@ -46,9 +46,11 @@ pub fn scenario(name: &str, set: &[&str]) -> Scenario {
     Scenario::load(name, &o).unwrap()
 }
 
-/// A process's stdout and stderr, for an assertion's message.
+/// A process's stdout and stderr, and last how it ended (a signal has no message of its own), for
+/// an assertion's message.
 pub fn both(out: &Output) -> String {
-    format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    format!("{stdout}\n{stderr}\nthe process ended: {}", out.status)
 }
 
 /// The trace file the in-process networked simulation of `s` writes.
@@ -69,6 +71,27 @@ pub fn run_id(stdout: &[u8]) -> String {
 pub fn assert_nothing_left(id: &str) {
     let scope = transport::RunScope::new(id).unwrap();
     assert_eq!(scope.leftovers(), Vec::<PathBuf>::new(), "run {id} left shared memory behind");
+}
+
+/// The state letter of process `pid` in `/proc/<pid>/stat` (`T` stopped), or `gone`.
+pub fn state(pid: i32) -> String {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    stat.rsplit(')').next().and_then(|r| r.split_whitespace().next()).unwrap_or("gone").to_string()
+}
+
+/// A process the test stopped with SIGSTOP: killed when the test ends, however it ends, if it is
+/// still stopped. (Once it has ended and been reaped its pid may be another process's: this
+/// machine's pid_max is 32768, which a full test run goes round.)
+pub struct Stopped(pub i32);
+
+impl Drop for Stopped {
+    fn drop(&mut self) {
+        if state(self.0) == "T" {
+            let pid = nix::unistd::Pid::from_raw(self.0);
+            let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL);
+            let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGCONT);
+        }
+    }
 }
 
 /// The lines a process writes to its (piped) stderr, read on a thread of their own.

@@ -13,7 +13,9 @@ use proto::Pattern;
 use serde_json::Value;
 use sim::simulate::simulate;
 
-use crate::common::{Live, assert_nothing_left, both, etcnet, pid_alive, scenario, stderr_lines, tmp};
+use crate::common::{
+    Live, Stopped, assert_nothing_left, both, etcnet, pid_alive, scenario, state, stderr_lines, tmp,
+};
 
 /// Starts node `node` of run `id` by hand on `scenario` with `set`, its report into `dir`, its
 /// log into `dir/NODE.log`.
@@ -324,12 +326,6 @@ fn pending(pid: u32) -> Option<u64> {
     Some(mask("SigPnd:")? | mask("ShdPnd:")?)
 }
 
-/// Process `pid`'s state (`/proc/PID/stat`: `R`, `S`, `T` for stopped, ...), `gone` once reaped.
-fn state(pid: i32) -> String {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    stat.rsplit(')').next().and_then(|r| r.split_whitespace().next()).unwrap_or("gone").to_string()
-}
-
 /// Stops `pid` with SIGSTOP and waits (bounded) until it is stopped.
 fn sigstop(pid: i32) {
     kill(Pid::from_raw(pid), Signal::SIGSTOP).unwrap();
@@ -572,14 +568,7 @@ fn a_second_signal_ends_a_run_at_once() {
     let id = live_run_id(&live);
     let launcher = Pid::from_raw(live.child.id() as i32);
     let observer = live.node_pid("observer");
-    struct Held(i32);
-    impl Drop for Held {
-        fn drop(&mut self) {
-            let _ = kill(Pid::from_raw(self.0), Signal::SIGKILL);
-            let _ = kill(Pid::from_raw(self.0), Signal::SIGCONT);
-        }
-    }
-    let _held = Held(observer);
+    let _held = Stopped(observer);
     sigstop(observer);
     kill(launcher, Signal::SIGINT).unwrap();
     live.wait_for(&format!(
