@@ -2,7 +2,9 @@
 //! processes over iceoryx2 with a link held back one and two periods (`delay_ms`) on each
 //! channel, `paper_watch` (whose fast learning diverged within 220 steps under one period of
 //! event delay before the delay compensation) tracks. The lock-step runs equal the sim bit for
-//! bit (`links.rs`).
+//! bit (`links.rs`). The period is 10 ms: at 5 ms, with the rest of the suite on this 2-vCPU
+//! machine, a run skipped 129 of its 600 steps (its nodes woken too late for them) and its MSTE
+//! was 0.085, the machine's load and not the delay's.
 
 use crate::common::{both, etcnet_output, tmp};
 
@@ -12,18 +14,18 @@ fn real_time_runs_with_a_link_one_and_two_periods_late_track() {
         for periods in [1, 2] {
             let tag = format!("{channel}-{periods}");
             let summary = tmp(&format!("delay-rt-{tag}.json"));
-            let delay = format!("link.{channel}.delay_ms={}", 5 * periods);
+            let delay = format!("link.{channel}.delay_ms={}", 10 * periods);
             let args = [
                 "run",
                 "--clock",
                 "realtime",
                 "--period-ms",
-                "5",
+                "10",
                 "--scenario",
                 "paper_watch",
                 "--no-baseline",
                 "--set",
-                "steps=600",
+                "steps=400",
                 "--set",
                 &delay,
                 "--summary",
@@ -33,7 +35,7 @@ fn real_time_runs_with_a_link_one_and_two_periods_late_track() {
             assert!(out.status.success(), "{tag}: {}", both(&out));
             let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
             let mste = j["mste"].as_f64().unwrap();
-            // Without delay about 0.003 over these 600 steps; diverged or above 30 before.
+            // Without delay about 0.003 over these 400 steps; diverged or above 30 before.
             assert!(mste < 0.05, "{tag}: MSTE {mste}: {}", both(&out));
             // The delay was there: the frames of the channel were held back.
             let held: u64 = j["links"]

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-use crate::common::{Stopped, assert_nothing_left, pid_alive, tmp, tmp_dir};
+use crate::common::{assert_nothing_left, pid_alive, tmp, tmp_dir};
 
 /// A run that would take minutes: the signal always comes in the middle of it.
 const LONG: &str = "steps=10000000";
@@ -201,7 +201,7 @@ fn bench_ends_on_a_signal_in_its_zenoh_rows_with_its_peers_killed_and_its_namesp
     let launcher = bench.id();
     let (pong, _) = peer_of(&mut bench, "--zenoh-peer", "zenoh-pong");
     // Whatever happens below, the stopped pong does not outlive the test.
-    let _held = Stopped(pong);
+    let _held = crate::common::Stopped(pong);
     kill(Pid::from_raw(pong), Signal::SIGSTOP).unwrap();
     let (ping, _) = peer_of(&mut bench, "--zenoh-peer", "zenoh-ping");
     let out = interrupted(bench, Signal::SIGINT);
