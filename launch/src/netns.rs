@@ -20,7 +20,9 @@
 //! namespaces of launchers that died without cleaning up (killed with SIGKILL).
 
 use std::net::Ipv4Addr;
+use std::path::Path;
 use std::process::Command;
+use std::time::SystemTime;
 
 use proto::NodeId;
 use sim::links::{Bucket, Counters, Wire};
@@ -383,7 +385,7 @@ fn namespaces() -> Vec<String> {
 }
 
 /// Removes the namespaces of runs whose launcher is gone: ids `r<pid>-...` (the launcher's
-/// [`crate::launcher::fresh_run_id`]) whose process no longer exists.
+/// [`crate::launcher::fresh_run_id`]) whose process has ended ([`launcher_gone`]).
 fn remove_stale() {
     for ns in namespaces() {
         let Some(pid) =
@@ -391,16 +393,45 @@ fn remove_stale() {
         else {
             continue;
         };
-        if pid.parse::<u32>().is_ok_and(|pid| transport::process::stat(pid).is_none()) {
+        let made = std::fs::metadata(Path::new(NETNS_DIR).join(&ns)).and_then(|m| m.modified());
+        if let (Ok(pid), Ok(made)) = (pid.parse::<u32>(), made)
+            && launcher_gone(pid, made)
+        {
             tracing::info!("removing the namespace {ns} of a run whose launcher is gone");
             let _ = ip(&["netns", "del", &ns]);
         }
     }
 }
 
+/// Where `ip netns` keeps a namespace, a file of its name whose time is when it was made.
+const NETNS_DIR: &str = "/run/netns";
+
+/// Whether the launcher `pid` of a namespace made at `made` is gone: no process has that id, it
+/// has ended (a zombie), or the process that has it now started after the namespace was made
+/// (ids are reused: 32768 of them here).
+fn launcher_gone(pid: u32, made: SystemTime) -> bool {
+    transport::process::stat(pid).is_none_or(|s| !s.runs() || s.started().is_some_and(|t| t > made))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_launcher_is_gone_once_ended_a_zombie_or_its_id_another_later_process_s() {
+        let me = std::process::id();
+        assert!(!launcher_gone(me, SystemTime::now()), "this process started before now");
+        assert!(launcher_gone(me, SystemTime::UNIX_EPOCH), "a namespace made before this process started");
+        assert!(launcher_gone(u32::MAX, SystemTime::now()), "no process has that id");
+        let mut child = Command::new("true").spawn().unwrap();
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while transport::process::stat(child.id()).is_some_and(|s| s.runs()) {
+            assert!(std::time::Instant::now() < until, "`true` did not end");
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        assert!(launcher_gone(child.id(), SystemTime::now()), "a zombie, not yet reaped");
+        child.wait().unwrap();
+    }
 
     #[test]
     fn counters_come_from_ip_json_and_subtract() {

@@ -505,6 +505,8 @@ fn a_pause_shorter_than_the_peer_timeout_is_survived_and_tracking_recovers() {
 #[test]
 fn a_second_publisher_is_refused_and_a_reader_that_never_reads_cannot_stall_the_loop() {
     use transport::iox2::{Ports, ServiceSettings};
+    // The intruder's ports open iceoryx2 in this process: its console logging limited as a node's.
+    transport::quiet_iceoryx_logs();
     let mut live = Live::run(&["--set", "steps=20000", "--summary", tmp("intruded.json").to_str().unwrap()]);
     let id = live_run_id(&live);
     let scope = transport::RunScope::new(&id).unwrap();

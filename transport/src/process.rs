@@ -2,9 +2,13 @@
 //! from a later process given the same id: ids are reused).
 
 use std::io::Read;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 /// The most of `/proc/<pid>/stat` read: the line is a few hundred bytes (its `comm` at most 64).
 const STAT_BYTES: u64 = 4096;
+
+/// The most of `/proc/stat` read: `btime` comes after a line per CPU and the interrupt counts.
+const PROC_STAT_BYTES: u64 = 1 << 20;
 
 /// What `/proc/<pid>/stat` says of a process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -19,6 +23,20 @@ impl Stat {
     /// It exists and has not ended (a zombie has).
     pub fn runs(&self) -> bool {
         !matches!(self.state, 'Z' | 'X')
+    }
+
+    /// When it started by the wall clock, to within a second at worst and never later than it
+    /// did: the boot time (`btime` of `/proc/stat`, whole seconds, rounded down) and the ticks
+    /// since. `None` if `/proc/stat` cannot be read.
+    pub fn started(&self) -> Option<SystemTime> {
+        // SAFETY: sysconf only reads a configuration value.
+        let hz = u64::try_from(unsafe { libc::sysconf(libc::_SC_CLK_TCK) }).ok().filter(|&hz| hz > 0)?;
+        let mut text = String::new();
+        std::fs::File::open("/proc/stat").ok()?.take(PROC_STAT_BYTES).read_to_string(&mut text).ok()?;
+        let boot: u64 = text.lines().find_map(|l| l.strip_prefix("btime "))?.trim().parse().ok()?;
+        let since =
+            Duration::from_secs(self.start / hz) + Duration::from_nanos(self.start % hz * 1_000_000_000 / hz);
+        Some(UNIX_EPOCH + Duration::from_secs(boot) + since)
     }
 }
 
@@ -47,6 +65,19 @@ mod tests {
         let me = stat(std::process::id()).expect("this process's stat");
         assert!(me.runs());
         assert_eq!(stat(std::process::id()).map(|s| s.start), Some(me.start));
+    }
+
+    #[test]
+    fn a_process_started_now_started_within_a_second_before_now_by_the_wall_clock() {
+        let before = SystemTime::now();
+        let mut child = std::process::Command::new("sleep").arg("30").spawn().unwrap();
+        let started = stat(child.id()).and_then(|s| s.started());
+        let after = SystemTime::now();
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let started = started.expect("the child's start time");
+        assert!(started <= after, "{started:?} after {after:?}");
+        assert!(started + Duration::from_millis(1100) >= before, "{started:?} long before {before:?}");
     }
 
     #[test]
