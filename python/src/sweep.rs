@@ -137,6 +137,7 @@ pub fn fleet<'py>(
         .map_err(|e| raise(format!("{e:#}"), None))?;
     crate::simulate::lockstep_link(&scenarios[0])?;
     let medium = scenarios[0].medium.clone();
+    let estimate = sim::fleet::estimated_loop_bytes(&scenarios, !vary.is_empty());
     let (results, seconds, watch) = py.detach(|| {
         let start = std::time::Instant::now();
         // Told of the loop-steps done, from any of the fleet's threads.
@@ -160,6 +161,7 @@ pub fn fleet<'py>(
         seconds,
     );
     summary.peak_rss_mib = peak_rss_mib();
+    summary.estimated_kib_a_loop = Some(estimate as f64 / 1024.0);
     let dict = crate::convert::serialized(py, &summary)?.into_bound(py).cast_into::<PyDict>()?;
     let lines = &summary.per_loop;
     let per_loop = PyDict::new(py);

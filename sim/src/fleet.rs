@@ -64,61 +64,125 @@ pub fn scenarios(
     if loops == 0 {
         anyhow::bail!("--loops 0: a fleet has at least one loop");
     }
-    check_loops(loops, available_memory())?;
+    if loops > MAX_LOOPS {
+        anyhow::bail!("--loops {loops}: a fleet has at most {MAX_LOOPS} loops");
+    }
     if vary.is_empty() {
         let s = Arc::new(Scenario::load(name, set)?);
+        check_loops(loops, loop_bytes(std::slice::from_ref(&s), false), available_memory())?;
         return Ok(vec![s; loops]);
     }
     let values: Vec<Vec<String>> =
         vary.iter().enumerate().map(|(j, v)| v.values(loops, seed, j as u64)).collect();
-    (0..loops)
-        .into_par_iter()
-        .map(|i| {
-            let mut o = set.to_vec();
-            for (v, values) in vary.iter().zip(&values) {
-                let text = format!("{}={}", v.key, values[i]);
-                o.push(text.parse().map_err(|e: String| anyhow::anyhow!("--vary {v}: loop {i}: {e}"))?);
-            }
-            let here = || {
-                format!(
-                    "--vary {}: loop {i}",
-                    vary.iter().map(Vary::to_string).collect::<Vec<_>>().join(" --vary ")
-                )
-            };
-            Scenario::load(name, &o).map(Arc::new).with_context(here)
-        })
-        .collect()
+    let load = |i: usize| {
+        let mut o = set.to_vec();
+        for (v, values) in vary.iter().zip(&values) {
+            let text = format!("{}={}", v.key, values[i]);
+            o.push(text.parse().map_err(|e: String| anyhow::anyhow!("--vary {v}: loop {i}: {e}"))?);
+        }
+        let here = || {
+            format!(
+                "--vary {}: loop {i}",
+                vary.iter().map(Vary::to_string).collect::<Vec<_>>().join(" --vary ")
+            )
+        };
+        Scenario::load(name, &o).map(Arc::new).with_context(here)
+    };
+    let sample = (0..loops.min(SAMPLE)).map(load).collect::<Result<Vec<_>>>()?;
+    check_loops(loops, loop_bytes(&sample, true), available_memory())?;
+    (0..loops).into_par_iter().map(load).collect()
 }
 
-/// What one loop of a fleet holds, about: 40 KiB (33 KiB measured for paper_watch's loops,
-/// whatever the steps: a loop keeps running sums, not its trace).
-pub const LOOP_BYTES: u64 = 40 << 10;
+/// What one loop holds where the heap cannot be measured ([`loop_bytes`]): 80 KiB, about the
+/// most measured of the shipped scenarios' loops (`chain6` with `link.event.delay=3`: 77 KiB;
+/// `paper_watch` 10 KiB).
+pub const LOOP_BYTES: u64 = 80 << 10;
 
-/// The most loops a fleet has, whatever the memory: ten million (400 GiB of loops).
+/// The most loops a fleet has, whatever the memory: ten million.
 pub const MAX_LOOPS: usize = 10_000_000;
 
+/// The loops [`loop_bytes`] measures: the fleet's first ones, as many times over as it takes
+/// to make [`COPIES`].
+const SAMPLE: usize = 8;
+
+/// The loops (and scenarios) [`loop_bytes`] makes to measure: enough that the few blocks a size
+/// glibc keeps for reuse per thread (its tcache, 7 a size, which it counts as in use) are lost in
+/// them.
+const COPIES: usize = 64;
+
+/// The steps a measured loop runs beyond three times its delay bound `D` (its histories hold
+/// `n + 3D` steps): its buffers have grown to their size by then.
+const WARM: u64 = 40;
+
 /// Refuses, before anything is allocated for them, more loops than [`MAX_LOOPS`] or than the
-/// `available` memory holds (in bytes, if known), with the estimate.
-pub fn check_loops(loops: usize, available: Option<u64>) -> Result<()> {
-    let need = (loops as u64).saturating_mul(LOOP_BYTES);
-    let gib = |bytes: u64| bytes as f64 / f64::from(1u32 << 30);
-    let estimate = format!("about {:.1} GiB, {} KiB a loop", gib(need), LOOP_BYTES >> 10);
+/// `available` memory holds (in bytes, if known) at `per_loop` bytes a loop, with the estimate.
+pub fn check_loops(loops: usize, per_loop: u64, available: Option<u64>) -> Result<()> {
     if loops > MAX_LOOPS {
-        anyhow::bail!("--loops {loops}: a fleet has at most {MAX_LOOPS} loops (these would need {estimate})");
+        anyhow::bail!("--loops {loops}: a fleet has at most {MAX_LOOPS} loops");
     }
+    let need = (loops as u64).saturating_mul(per_loop);
+    let gib = |bytes: u64| bytes as f64 / f64::from(1u32 << 30);
     if let Some(available) = available.filter(|&a| need > a) {
         anyhow::bail!(
-            "--loops {loops}: the fleet would need {estimate}, more than the {:.1} GiB of memory available",
+            "--loops {loops}: the fleet would need about {:.1} GiB, {:.1} KiB a loop, more than the {:.1} GiB of memory available",
+            gib(need),
+            per_loop as f64 / 1024.0,
             gib(available)
         );
     }
     Ok(())
 }
 
+/// What a loop of `sample`'s kind holds in a fleet whose loops are all in memory at once (a
+/// limited medium; on an unlimited one a loop is in memory only while it runs), measured: the
+/// heap's growth while [`COPIES`] of the sample's loops are made and run a while (every frame
+/// granted), a share of it each, and what the fleet keeps beside a loop (its claim, grant and result);
+/// with `own_scenarios` (`--vary`) its scenario too, twice (the fleet's and its loop's copy).
+/// Every loop of a fleet alike: `--vary` changes values, not sizes. [`LOOP_BYTES`] where the
+/// heap cannot be measured. (Frames held for the medium, `overflow = "delay"`, come on top:
+/// at most [`transport::medium::MAX_HELD`] a loop.)
+fn loop_bytes(sample: &[Arc<Scenario>], own_scenarios: bool) -> u64 {
+    let Some(before) = heap_in_use() else { return LOOP_BYTES };
+    let each = || sample.iter().cycle().take(COPIES);
+    let copies: Vec<Arc<Scenario>> = each().map(|s| Arc::new(Scenario::clone(s))).collect();
+    let scenario = heap_in_use().map_or(0, |h| h.saturating_sub(before)) / COPIES as u64;
+    drop(copies);
+    let before = heap_in_use().unwrap_or(before);
+    let warm = |s: &Arc<Scenario>| (WARM + 3 * s.link.bound(&PACE)).min(s.steps);
+    let loops: Vec<Member> = each().map(|s| Member::warm(s, warm(s))).collect();
+    let grown = heap_in_use().map_or(0, |h| h.saturating_sub(before)) / COPIES as u64;
+    drop(loops);
+    let beside =
+        size_of::<Claim>() + size_of::<usize>() + size_of::<LoopResult>() + size_of::<Arc<Scenario>>();
+    grown + beside as u64 + if own_scenarios { 2 * scenario } else { 0 }
+}
+
+/// [`loop_bytes`] of a fleet of `scenarios` (the first [`SAMPLE`] measured), `varied` by `--vary`:
+/// what [`scenarios`] checks the memory with.
+pub fn estimated_loop_bytes(scenarios: &[Arc<Scenario>], varied: bool) -> u64 {
+    loop_bytes(&scenarios[..scenarios.len().min(SAMPLE)], varied)
+}
+
+/// The bytes the allocator has handed out and not had back (glibc's `mallinfo2`: its arenas'
+/// chunks in use and its mapped blocks), if it says.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn heap_in_use() -> Option<u64> {
+    // SAFETY: mallinfo2 takes nothing and only reads the allocator's counts.
+    let m = unsafe { libc::mallinfo2() };
+    u64::try_from(m.uordblks + m.hblkhd).ok()
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn heap_in_use() -> Option<u64> {
+    None
+}
+
 /// The memory available to a new allocation (`MemAvailable` of `/proc/meminfo`), in bytes, if
 /// the system says.
 fn available_memory() -> Option<u64> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    use std::io::Read;
+    let mut info = String::new();
+    std::fs::File::open("/proc/meminfo").ok()?.take(1 << 16).read_to_string(&mut info).ok()?;
     let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib.saturating_mul(1024))
@@ -166,6 +230,19 @@ impl Member {
         m.observer.0.start(0);
         m.controller.0.start(0);
         m.advance();
+        m
+    }
+
+    /// The loop of `s` run `steps` steps alone, every frame it offers granted ([`loop_bytes`]).
+    fn warm(s: &Arc<Scenario>, steps: u64) -> Self {
+        let mut m = Self::new(s, false);
+        for _ in 0..steps {
+            if m.ended {
+                break;
+            }
+            let offered = m.gate().waiting();
+            m.grant(offered, proto::medium::Overflow::Drop);
+        }
         m
     }
 
@@ -410,11 +487,12 @@ mod tests {
 
     #[test]
     fn too_many_loops_are_refused_up_front_with_the_estimate() {
-        check_loops(1000, Some(1 << 30)).unwrap();
-        check_loops(1000, None).unwrap();
-        let e = check_loops(4_000_000, Some(8 << 30)).unwrap_err().to_string();
+        check_loops(1000, 40 << 10, Some(1 << 30)).unwrap();
+        check_loops(1000, 40 << 10, None).unwrap();
+        let e = check_loops(4_000_000, 40 << 10, Some(8 << 30)).unwrap_err().to_string();
         assert!(e.contains("--loops 4000000") && e.contains("152.6 GiB") && e.contains("8.0 GiB"), "{e}");
-        let e = check_loops(usize::MAX, None).unwrap_err().to_string();
+        assert!(e.contains("40.0 KiB a loop"), "{e}");
+        let e = check_loops(usize::MAX, 1, None).unwrap_err().to_string();
         assert!(e.contains("at most 10000000 loops"), "{e}");
         // Refused before a scenario is cloned for each loop.
         let e = scenarios("paper_watch", &[], &[], usize::MAX, 0).unwrap_err().to_string();

@@ -57,6 +57,7 @@ fn scenarios(name: &str, loops: &LoopArgs) -> Result<Vec<Arc<Scenario>>, Failure
 pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
     let scenarios = scenarios(&args.scenario, &args.loops)?;
     let medium = scenarios[0].medium.clone();
+    let estimate = fleet::estimated_loop_bytes(&scenarios, !args.loops.vary.is_empty());
     let progress = bar(scenarios.iter().map(|s| s.steps).sum(), "loop-steps");
     let start = Instant::now();
     let results = fleet::run(&scenarios, &medium, false, |n| progress.inc(n), launch::stop::flag());
@@ -74,6 +75,7 @@ pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
         seconds,
     );
     summary.peak_rss_mib = peak_rss_mib();
+    summary.estimated_kib_a_loop = Some(estimate as f64 / 1024.0);
     if let Some(path) = &args.summary {
         write_json(path, &summary)?;
     }

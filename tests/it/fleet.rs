@@ -203,3 +203,34 @@ fn the_fleet_command_reports_every_loop_and_the_spread() {
     assert_eq!(worst, per.iter().copied().fold(f64::MIN, f64::max));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `etcnet fleet` of `loops` loops of `scenario` with `set` on a medium that keeps them all in
+/// memory (limited): its peak memory and its estimate of a loop's, in KiB.
+fn memory(scenario: &str, set: &[&str], loops: usize) -> (f64, f64) {
+    let summary = crate::common::tmp(&format!("memory-{scenario}-{loops}.json"));
+    let loops = loops.to_string();
+    let mut args = vec!["fleet", "--loops", &loops, "--scenario", scenario, "--set", "steps=10"];
+    args.extend(["--set", "medium.capacity=1000", "--summary", summary.to_str().unwrap()]);
+    for s in set {
+        args.extend(["--set", s]);
+    }
+    let o = etcnet_output(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", crate::common::both(&o));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+    (j["peak_rss_mib"].as_f64().unwrap() * 1024.0, j["estimated_kib_a_loop"].as_f64().unwrap())
+}
+
+#[test]
+fn the_memory_estimated_up_front_is_what_a_loop_holds() {
+    // A loop of paper_watch holds about 10 KiB, of chain6 with an event delay eight times that
+    // (its events carry the observer's weights): one figure for both would be wrong for one.
+    for (scenario, set) in [("paper_watch", &[][..]), ("chain6", &["link.event.delay=3"][..])] {
+        let (alone, _) = memory(scenario, set, 1);
+        let (peak, estimated) = memory(scenario, set, 2001);
+        let measured = (peak - alone) / 2000.0;
+        assert!(
+            (0.6 * measured..1.6 * measured).contains(&estimated),
+            "{scenario} {set:?}: estimated {estimated:.1} KiB a loop, measured {measured:.1}"
+        );
+    }
+}

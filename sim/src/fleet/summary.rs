@@ -73,6 +73,9 @@ pub struct FleetSummary {
     /// The process's peak resident memory (`VmHWM`), where the system tells it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub peak_rss_mib: Option<f64>,
+    /// What a loop holds, as estimated up front to check the memory (`sim::fleet::estimated_loop_bytes`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimated_kib_a_loop: Option<f64>,
     /// As processes on namespaced hosts: what each host's `eth0` carried, every loop's links
     /// together.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -112,6 +115,7 @@ impl FleetSummary {
             seconds: 0.0,
             loop_steps_per_second: 0.0,
             peak_rss_mib: None,
+            estimated_kib_a_loop: None,
             hosts: None,
             per_loop: results
                 .iter()
@@ -212,6 +216,9 @@ impl FleetSummary {
         );
         if let Some(mib) = self.peak_rss_mib {
             out += &format!(", peak RSS {mib:.1} MiB");
+        }
+        if let Some(kib) = self.estimated_kib_a_loop {
+            out += &format!(" (estimated up front: {kib:.1} KiB a loop)");
         }
         out + "\n"
     }
