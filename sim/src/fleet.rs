@@ -64,13 +64,12 @@ pub fn scenarios(
     if loops == 0 {
         anyhow::bail!("--loops 0: a fleet has at least one loop");
     }
-    if loops > MAX_LOOPS {
-        anyhow::bail!("--loops {loops}: a fleet has at most {MAX_LOOPS} loops");
-    }
+    // Before anything is made for each loop, the estimate of the loops without their `--vary`
+    // values (which change values, not sizes).
+    let base = Arc::new(Scenario::load(name, set)?);
+    check_loops(loops, loop_bytes(std::slice::from_ref(&base), !vary.is_empty()), available_memory())?;
     if vary.is_empty() {
-        let s = Arc::new(Scenario::load(name, set)?);
-        check_loops(loops, loop_bytes(std::slice::from_ref(&s), false), available_memory())?;
-        return Ok(vec![s; loops]);
+        return Ok(vec![base; loops]);
     }
     let values: Vec<Vec<String>> =
         vary.iter().enumerate().map(|(j, v)| v.values(loops, seed, j as u64)).collect();
@@ -88,8 +87,6 @@ pub fn scenarios(
         };
         Scenario::load(name, &o).map(Arc::new).with_context(here)
     };
-    let sample = (0..loops.min(SAMPLE)).map(load).collect::<Result<Vec<_>>>()?;
-    check_loops(loops, loop_bytes(&sample, true), available_memory())?;
     (0..loops).into_par_iter().map(load).collect()
 }
 
@@ -101,8 +98,8 @@ pub const LOOP_BYTES: u64 = 80 << 10;
 /// The most loops a fleet has, whatever the memory: ten million.
 pub const MAX_LOOPS: usize = 10_000_000;
 
-/// The loops [`loop_bytes`] measures: the fleet's first ones, as many times over as it takes
-/// to make [`COPIES`].
+/// The loops [`estimated_loop_bytes`] measures: the fleet's first ones, as many times over as
+/// it takes to make [`COPIES`].
 const SAMPLE: usize = 8;
 
 /// The loops (and scenarios) [`loop_bytes`] makes to measure: enough that the few blocks a size
@@ -117,16 +114,15 @@ const WARM: u64 = 40;
 /// Refuses, before anything is allocated for them, more loops than [`MAX_LOOPS`] or than the
 /// `available` memory holds (in bytes, if known) at `per_loop` bytes a loop, with the estimate.
 pub fn check_loops(loops: usize, per_loop: u64, available: Option<u64>) -> Result<()> {
-    if loops > MAX_LOOPS {
-        anyhow::bail!("--loops {loops}: a fleet has at most {MAX_LOOPS} loops");
-    }
     let need = (loops as u64).saturating_mul(per_loop);
     let gib = |bytes: u64| bytes as f64 / f64::from(1u32 << 30);
+    let estimate = format!("about {:.1} GiB, {:.1} KiB a loop", gib(need), per_loop as f64 / 1024.0);
+    if loops > MAX_LOOPS {
+        anyhow::bail!("--loops {loops}: a fleet has at most {MAX_LOOPS} loops (these would need {estimate})");
+    }
     if let Some(available) = available.filter(|&a| need > a) {
         anyhow::bail!(
-            "--loops {loops}: the fleet would need about {:.1} GiB, {:.1} KiB a loop, more than the {:.1} GiB of memory available",
-            gib(need),
-            per_loop as f64 / 1024.0,
+            "--loops {loops}: the fleet would need {estimate}, more than the {:.1} GiB of memory available",
             gib(available)
         );
     }
@@ -158,7 +154,8 @@ fn loop_bytes(sample: &[Arc<Scenario>], own_scenarios: bool) -> u64 {
 }
 
 /// [`loop_bytes`] of a fleet of `scenarios` (the first [`SAMPLE`] measured), `varied` by `--vary`:
-/// what [`scenarios`] checks the memory with.
+/// what the fleet's summary gives. ([`scenarios`] checks the memory before the loops are made,
+/// with the estimate of a loop without its `--vary` values, which change values, not sizes.)
 pub fn estimated_loop_bytes(scenarios: &[Arc<Scenario>], varied: bool) -> u64 {
     loop_bytes(&scenarios[..scenarios.len().min(SAMPLE)], varied)
 }
