@@ -133,11 +133,10 @@ pub fn fleet<'py>(
             v.parse::<Vary>().map_err(|e| raise(format!("vary: {e}"), v.split_once('=').map(|(k, _)| k)))
         })
         .collect::<PyResult<_>>()?;
-    let scenarios = sim::fleet::scenarios(scenario, &set, &vary, loops, seed)
-        .map_err(|e| raise(format!("{e:#}"), None))?;
+    let sim::fleet::Loops { scenarios, loop_bytes } =
+        sim::fleet::loops(scenario, &set, &vary, loops, seed).map_err(|e| raise(format!("{e:#}"), None))?;
     crate::simulate::lockstep_link(&scenarios[0])?;
     let medium = scenarios[0].medium.clone();
-    let estimate = sim::fleet::estimated_loop_bytes(&scenarios, !vary.is_empty());
     let (results, seconds, watch) = py.detach(|| {
         let start = std::time::Instant::now();
         // Told of the loop-steps done, from any of the fleet's threads.
@@ -161,7 +160,7 @@ pub fn fleet<'py>(
         seconds,
     );
     summary.peak_rss_mib = peak_rss_mib();
-    summary.estimated_kib_a_loop = Some(estimate as f64 / 1024.0);
+    summary.estimated_kib_a_loop = Some(loop_bytes as f64 / 1024.0);
     let dict = crate::convert::serialized(py, &summary)?.into_bound(py).cast_into::<PyDict>()?;
     let lines = &summary.per_loop;
     let per_loop = PyDict::new(py);

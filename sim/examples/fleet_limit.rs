@@ -122,7 +122,7 @@ fn main() {
 
     let before = LIVE.load(Ordering::Relaxed);
     PEAK.store(before, Ordering::Relaxed);
-    let scenarios = fleet::scenarios("paper_watch", &set, &[], loops, 0).expect("the loops");
+    let scenarios = fleet::loops("paper_watch", &set, &[], loops, 0).expect("the loops").scenarios;
     let (cpu, start) = (cpu_seconds(), Instant::now());
     let results = measured_fleet(&scenarios);
     let (wall, cpu) = (start.elapsed().as_secs_f64(), cpu_seconds() - cpu);

@@ -51,25 +51,29 @@ pub use vary::Vary;
 /// loop-steps.
 const MIN_PER_THREAD: usize = 256;
 
-/// The scenarios of a fleet's loops: `set` then each `--vary`'s value for the loop, the `--vary`
-/// rules drawn under `seed` (`vary`). Loaded in parallel; the first refusal is the error, naming
-/// the loop and the key. Without `--vary` every loop shares one.
-pub fn scenarios(
-    name: &str,
-    set: &[Override],
-    vary: &[Vary],
-    loops: usize,
-    seed: u64,
-) -> Result<Vec<Arc<Scenario>>> {
+/// A fleet's loops before they are made: each one's scenario, and what a loop holds, as the
+/// memory was checked with ([`loop_bytes`]).
+#[derive(Debug)]
+pub struct Loops {
+    pub scenarios: Vec<Arc<Scenario>>,
+    pub loop_bytes: u64,
+}
+
+/// The `loops` loops of a fleet: `set` then each `--vary`'s value for the loop, the `--vary`
+/// rules drawn under `seed` (`vary`), once the memory they need is known to be there
+/// ([`check_loops`]). Loaded in parallel; the first refusal is the error, naming the loop and the
+/// key. Without `--vary` every loop shares one scenario.
+pub fn loops(name: &str, set: &[Override], vary: &[Vary], loops: usize, seed: u64) -> Result<Loops> {
     if loops == 0 {
         anyhow::bail!("--loops 0: a fleet has at least one loop");
     }
     // Before anything is made for each loop, the estimate of the loops without their `--vary`
     // values (which change values, not sizes).
     let base = Arc::new(Scenario::load(name, set)?);
-    check_loops(loops, loop_bytes(std::slice::from_ref(&base), !vary.is_empty()), available_memory())?;
+    let loop_bytes = loop_bytes(std::slice::from_ref(&base), !vary.is_empty());
+    check_loops(loops, loop_bytes, available_memory())?;
     if vary.is_empty() {
-        return Ok(vec![base; loops]);
+        return Ok(Loops { scenarios: vec![base; loops], loop_bytes });
     }
     let values: Vec<Vec<String>> =
         vary.iter().enumerate().map(|(j, v)| v.values(loops, seed, j as u64)).collect();
@@ -87,7 +91,8 @@ pub fn scenarios(
         };
         Scenario::load(name, &o).map(Arc::new).with_context(here)
     };
-    (0..loops).into_par_iter().map(load).collect()
+    let scenarios = (0..loops).into_par_iter().map(load).collect::<Result<_>>()?;
+    Ok(Loops { scenarios, loop_bytes })
 }
 
 /// What one loop holds where the heap cannot be measured ([`loop_bytes`]): 80 KiB, about the
@@ -98,14 +103,14 @@ pub const LOOP_BYTES: u64 = 80 << 10;
 /// The most loops a fleet has, whatever the memory: ten million.
 pub const MAX_LOOPS: usize = 10_000_000;
 
-/// The loops [`estimated_loop_bytes`] measures: the fleet's first ones, as many times over as
-/// it takes to make [`COPIES`].
-const SAMPLE: usize = 8;
-
 /// The loops (and scenarios) [`loop_bytes`] makes to measure: enough that the few blocks a size
 /// glibc keeps for reuse per thread (its tcache, 7 a size, which it counts as in use) are lost in
-/// them.
+/// them; fewer, down to 2, for loops that run long to warm up (a long delay bound), each of
+/// which holds that much more: at most [`WARM_STEPS`] loop-steps in all, or two loops' warm-up.
 const COPIES: usize = 64;
+
+/// The loop-steps [`loop_bytes`] runs at most (a few tens of milliseconds).
+const WARM_STEPS: u64 = 64 * 100;
 
 /// The steps a measured loop runs beyond three times its delay bound `D` (its histories hold
 /// `n + 3D` steps): its buffers have grown to their size by then.
@@ -139,25 +144,20 @@ pub fn check_loops(loops: usize, per_loop: u64, available: Option<u64>) -> Resul
 /// at most [`transport::medium::MAX_HELD`] a loop.)
 fn loop_bytes(sample: &[Arc<Scenario>], own_scenarios: bool) -> u64 {
     let Some(before) = heap_in_use() else { return LOOP_BYTES };
-    let each = || sample.iter().cycle().take(COPIES);
-    let copies: Vec<Arc<Scenario>> = each().map(|s| Arc::new(Scenario::clone(s))).collect();
-    let scenario = heap_in_use().map_or(0, |h| h.saturating_sub(before)) / COPIES as u64;
-    drop(copies);
-    let before = heap_in_use().unwrap_or(before);
     let warm = |s: &Arc<Scenario>| (WARM + 3 * s.link.bound(&PACE)).min(s.steps);
+    let longest = sample.iter().map(warm).max().unwrap_or(0).max(1);
+    let copies = usize::try_from(WARM_STEPS / longest).unwrap_or(COPIES).clamp(2, COPIES);
+    let each = || sample.iter().cycle().take(copies);
+    let scenarios: Vec<Arc<Scenario>> = each().map(|s| Arc::new(Scenario::clone(s))).collect();
+    let scenario = heap_in_use().map_or(0, |h| h.saturating_sub(before)) / copies as u64;
+    drop(scenarios);
+    let before = heap_in_use().unwrap_or(before);
     let loops: Vec<Member> = each().map(|s| Member::warm(s, warm(s))).collect();
-    let grown = heap_in_use().map_or(0, |h| h.saturating_sub(before)) / COPIES as u64;
+    let grown = heap_in_use().map_or(0, |h| h.saturating_sub(before)) / copies as u64;
     drop(loops);
     let beside =
         size_of::<Claim>() + size_of::<usize>() + size_of::<LoopResult>() + size_of::<Arc<Scenario>>();
     grown + beside as u64 + if own_scenarios { 2 * scenario } else { 0 }
-}
-
-/// [`loop_bytes`] of a fleet of `scenarios` (the first [`SAMPLE`] measured), `varied` by `--vary`:
-/// what the fleet's summary gives. ([`scenarios`] checks the memory before the loops are made,
-/// with the estimate of a loop without its `--vary` values, which change values, not sizes.)
-pub fn estimated_loop_bytes(scenarios: &[Arc<Scenario>], varied: bool) -> u64 {
-    loop_bytes(&scenarios[..scenarios.len().min(SAMPLE)], varied)
 }
 
 /// The bytes the allocator has handed out and not had back (glibc's `mallinfo2`: its arenas'
@@ -492,7 +492,7 @@ mod tests {
         let e = check_loops(usize::MAX, 1, None).unwrap_err().to_string();
         assert!(e.contains("at most 10000000 loops"), "{e}");
         // Refused before a scenario is cloned for each loop.
-        let e = scenarios("paper_watch", &[], &[], usize::MAX, 0).unwrap_err().to_string();
+        let e = loops("paper_watch", &[], &[], usize::MAX, 0).unwrap_err().to_string();
         assert!(e.contains("at most"), "{e}");
     }
 }

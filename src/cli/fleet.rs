@@ -1,12 +1,11 @@
 //! `etcnet fleet` and `etcnet fleet-sweep`: many loops on one shared medium (`sim::fleet`).
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Instant;
 
 use clap::Args;
 use proto::medium::{Overflow, Protocol};
-use proto::{Clock, Override, Scenario};
+use proto::{Clock, Override};
 use sim::fleet::summary::{FleetSummary, peak_rss_mib};
 use sim::fleet::{self, Vary};
 use sim::link_sweep::Scheme;
@@ -46,18 +45,17 @@ pub struct FleetArgs {
     summary: Option<PathBuf>,
 }
 
-/// The loops' scenarios, each checked for lock-step.
-fn scenarios(name: &str, loops: &LoopArgs) -> Result<Vec<Arc<Scenario>>, Failure> {
-    let scenarios =
-        fleet::scenarios(name, &loops.set, &loops.vary, loops.loops, loops.seed).map_err(Failure::input)?;
-    link_for(&scenarios[0], Clock::Lockstep)?;
-    Ok(scenarios)
+/// The fleet's loops, their scenarios checked for lock-step.
+fn loops(name: &str, loops: &LoopArgs) -> Result<fleet::Loops, Failure> {
+    let made =
+        fleet::loops(name, &loops.set, &loops.vary, loops.loops, loops.seed).map_err(Failure::input)?;
+    link_for(&made.scenarios[0], Clock::Lockstep)?;
+    Ok(made)
 }
 
 pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
-    let scenarios = scenarios(&args.scenario, &args.loops)?;
+    let fleet::Loops { scenarios, loop_bytes } = loops(&args.scenario, &args.loops)?;
     let medium = scenarios[0].medium.clone();
-    let estimate = fleet::estimated_loop_bytes(&scenarios, !args.loops.vary.is_empty());
     let progress = bar(scenarios.iter().map(|s| s.steps).sum(), "loop-steps");
     let start = Instant::now();
     let results = fleet::run(&scenarios, &medium, false, |n| progress.inc(n), launch::stop::flag());
@@ -75,7 +73,7 @@ pub fn fleet(args: FleetArgs) -> Result<(), Failure> {
         seconds,
     );
     summary.peak_rss_mib = peak_rss_mib();
-    summary.estimated_kib_a_loop = Some(estimate as f64 / 1024.0);
+    summary.estimated_kib_a_loop = Some(loop_bytes as f64 / 1024.0);
     if let Some(path) = &args.summary {
         write_json(path, &summary)?;
     }

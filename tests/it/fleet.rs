@@ -64,7 +64,8 @@ fn a_fleet_of_one_on_an_unlimited_medium_is_the_networked_sim_bit_for_bit() {
 fn loops_on_an_unlimited_medium_do_not_interact() {
     let base = scenario("paper_watch", &["steps=500"]);
     let vary: Vec<Vary> = vec!["plant.x0.0=linspace(-0.2,0.2)".parse().unwrap()];
-    let scenarios = fleet::scenarios("paper_watch", &["steps=500".parse().unwrap()], &vary, 3, 0).unwrap();
+    let scenarios =
+        fleet::loops("paper_watch", &["steps=500".parse().unwrap()], &vary, 3, 0).unwrap().scenarios;
     assert_ne!(scenarios[0], scenarios[2]);
     assert_eq!(scenarios[1].plant.x0[0], 0.0);
     assert_eq!(scenarios[1].plant.x0[1], base.plant.x0[1]);
@@ -127,7 +128,7 @@ fn vary_is_a_function_of_the_seed() {
         "plant.x0.0=uniform(-0.3,0.3)".parse().unwrap(),
         "reference.sine.0.omega_pi=list(0.4,0.5,0.6)".parse().unwrap(),
     ];
-    let load = |seed| fleet::scenarios("paper_watch", &[], &vary, 5, seed).unwrap();
+    let load = |seed| fleet::loops("paper_watch", &[], &vary, 5, seed).unwrap().scenarios;
     let (a, b, c) = (load(1), load(1), load(2));
     assert_eq!(a, b);
     assert_ne!(a, c);
@@ -135,8 +136,7 @@ fn vary_is_a_function_of_the_seed() {
     assert!(x0.windows(2).all(|w| w[0] != w[1]) && x0.iter().all(|x| (-0.3..0.3).contains(x)), "{x0:?}");
     let omegas: Vec<f64> = a.iter().map(|s| s.reference.sine[0].omega_pi).collect();
     assert_eq!(omegas, [0.4, 0.5, 0.6, 0.4, 0.5]);
-    let e =
-        fleet::scenarios("paper_watch", &[], &["plant.bogus=list(1,2)".parse().unwrap()], 2, 0).unwrap_err();
+    let e = fleet::loops("paper_watch", &[], &["plant.bogus=list(1,2)".parse().unwrap()], 2, 0).unwrap_err();
     assert!(format!("{e:#}").contains("plant.bogus"), "{e:#}");
 }
 

@@ -82,7 +82,7 @@ fn assert_equals_the_in_process_fleet(
 
     let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
     let vary: Vec<Vary> = vary.iter().map(|v| v.parse().unwrap()).collect();
-    let scenarios = fleet::scenarios(scenario, &o, &vary, loops, 7).unwrap();
+    let scenarios = fleet::loops(scenario, &o, &vary, loops, 7).unwrap().scenarios;
     let results = fleet::run(&scenarios, &scenarios[0].medium, true, |_| {}, &AtomicBool::new(false))
         .expect("not stopped");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
@@ -188,7 +188,7 @@ fn thirty_six_processes_begin_together_and_equal_the_in_process_fleet() {
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
     assert_nothing_left(&fleet_id(&stdout), 12);
     let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-    let scenarios = fleet::scenarios("paper_kmax", &o, &[VARY.parse().unwrap()], 12, 2).unwrap();
+    let scenarios = fleet::loops("paper_kmax", &o, &[VARY.parse().unwrap()], 12, 2).unwrap().scenarios;
     let results = fleet::run(&scenarios, &scenarios[0].medium, false, |_| {}, &AtomicBool::new(false))
         .expect("not stopped");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
@@ -626,7 +626,7 @@ fn with_tls_every_loop_talks_tls_and_is_the_in_process_fleet() {
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), seen.join("\n"));
     assert_nothing_left(&fleet_id(&String::from_utf8_lossy(&out.stdout)), loops);
     let o: Vec<Override> = set.iter().map(|s| s.parse().unwrap()).collect();
-    let scenarios = fleet::scenarios("paper_kmax", &o, &[VARY.parse().unwrap()], loops, 4).unwrap();
+    let scenarios = fleet::loops("paper_kmax", &o, &[VARY.parse().unwrap()], loops, 4).unwrap().scenarios;
     let results = fleet::run(&scenarios, &scenarios[0].medium, false, |_| {}, &AtomicBool::new(false))
         .expect("not stopped");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();

@@ -99,7 +99,7 @@ fn a_fleet_started_by_hand_on_three_hosts_is_the_in_process_fleet_loop_by_loop()
 
     let o: Vec<Override> = common.iter().map(|s| s.parse().unwrap()).collect();
     let vary: Vec<Vary> = vec!["plant.x0.0=list(0.1,-0.2)".parse().unwrap()];
-    let scenarios = fleet::scenarios("paper_kmax", &o, &vary, loops, 0).unwrap();
+    let scenarios = fleet::loops("paper_kmax", &o, &vary, loops, 0).unwrap().scenarios;
     let results = fleet::run(&scenarios, &scenarios[0].medium, true, |_| {}, &AtomicBool::new(false))
         .expect("not stopped");
     assert!(

@@ -73,7 +73,7 @@ pub struct FleetSummary {
     /// The process's peak resident memory (`VmHWM`), where the system tells it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub peak_rss_mib: Option<f64>,
-    /// What a loop holds, as estimated up front to check the memory (`sim::fleet::estimated_loop_bytes`).
+    /// What a loop holds, as estimated up front to check the memory (`sim::fleet::Loops::loop_bytes`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimated_kib_a_loop: Option<f64>,
     /// As processes on namespaced hosts: what each host's `eth0` carried, every loop's links

@@ -71,8 +71,9 @@ pub fn plan(
         .map(|scheme| {
             let mut o = set.to_vec();
             o.extend(scheme.set.iter().cloned());
-            let scenarios = super::scenarios(&scheme.scenario, &o, vary, loops, seed)
-                .map_err(|e| e.context(format!("scheme `{}`", scheme.label)))?;
+            let scenarios = super::loops(&scheme.scenario, &o, vary, loops, seed)
+                .map_err(|e| e.context(format!("scheme `{}`", scheme.label)))?
+                .scenarios;
             Ok((scheme, scenarios))
         })
         .collect::<Result<_>>()?;

@@ -90,7 +90,7 @@ pub(super) fn run(args: &RunArgs, loops: usize) -> Result<(), Failure> {
     let seed = args.seed.unwrap_or(0);
     let name = args.scenario.name(DEFAULT_SCENARIO);
     let scenarios =
-        fleets::scenarios(name, &args.scenario.set, &args.vary, loops, seed).map_err(Failure::input)?;
+        fleets::loops(name, &args.scenario.set, &args.vary, loops, seed).map_err(Failure::input)?.scenarios;
     let medium = scenarios[0].medium.clone();
     if args.pace.clock == Clock::Realtime && medium.protocol == Protocol::Priority {
         return Err(Failure::input(anyhow!(
