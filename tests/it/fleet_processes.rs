@@ -56,8 +56,11 @@ fn assert_equals_the_in_process_fleet(
     let mut cmd = etcnet();
     cmd.args(["run", "--loops", &loops.to_string(), "--scenario", scenario, "--seed", "7"]).args(args);
     // Lock-step results do not depend on the peer timeout; a long one spares a loaded machine's
-    // slow first steps.
-    cmd.args(["--peer-timeout-ms", "10000"]);
+    // slow start. A fleet's go comes once every node has subscribed to it, not once every node
+    // has connected to its peers, so the loop's first peers to connect wait for the last within
+    // this timeout: in CI a controller over Zenoh was still connecting after 10 s (a stalled
+    // handshake waits out Zenoh's open timeout, 10 s).
+    cmd.args(["--peer-timeout-ms", "30000"]);
     for s in &set {
         cmd.args(["--set", s]);
     }

@@ -50,9 +50,9 @@ fn a_fleet_started_by_hand_on_three_hosts_is_the_in_process_fleet_loop_by_loop()
     let arbiter = format!("tcp/{}:7500", netns::address(NodeId::Controller));
     let set = |extra: &[String]| -> Vec<String> {
         // Lock-step results do not depend on the peer timeout; a long one spares a loaded
-        // machine's slow first steps.
+        // machine's slow start (fleet_processes.rs, `assert_equals_the_in_process_fleet`).
         let mut v =
-            vec!["--scenario".to_string(), "paper_kmax".into(), "--peer-timeout-ms".into(), "10000".into()];
+            vec!["--scenario".to_string(), "paper_kmax".into(), "--peer-timeout-ms".into(), "30000".into()];
         for s in common.iter().map(|s| s.to_string()).chain(extra.iter().cloned()) {
             v.extend(["--set".to_string(), s]);
         }
