@@ -7,7 +7,7 @@
 
 use std::cell::Cell;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::rc::Rc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -403,7 +403,8 @@ fn finish(node: NodeId, args: &NodeArgs, report: &mut NodeReport, result: &Resul
             if lost_peer { Duration::ZERO } else { Duration::from_millis(args.pace.peer_timeout_ms) },
         );
     }
-    [report.peak_rss_kb, report.anon_rss_kb] = status_kb(["VmHWM:", "RssAnon:"]);
+    [report.peak_rss_kb, report.anon_rss_kb] =
+        sim::files::proc_kb("/proc/self/status", ["VmHWM:", "RssAnon:"]).map(|kb| kb.unwrap_or(0));
     if let Some(dir) = &args.out {
         // Whole or not at all: a full disk leaves no report rather than a cut one.
         let path = dir.join(format!("{}.report", node.name()));
@@ -863,17 +864,6 @@ impl Progress {
             list(&report.received)
         )
     }
-}
-
-/// Figures of the process's memory from one read of `/proc/self/status` (`VmHWM:`, ...), in kB;
-/// 0 for one it does not say.
-fn status_kb<const N: usize>(fields: [&str; N]) -> [u64; N] {
-    let status = sim::files::read_limited(Path::new("/proc/self/status"), 64 << 10).unwrap_or_default();
-    let status = String::from_utf8_lossy(&status);
-    fields.map(|field| {
-        let line = status.lines().find_map(|l| l.strip_prefix(field));
-        line.and_then(|l| l.trim().trim_end_matches("kB").trim().parse().ok()).unwrap_or(0)
-    })
 }
 
 /// Without a launcher (nodes started by hand) nobody else removes the run's files: the node that

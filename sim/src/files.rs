@@ -289,6 +289,17 @@ pub fn open_regular(path: &Path) -> std::result::Result<File, String> {
     Ok(file)
 }
 
+/// The `kB` figures named by `fields` (`VmHWM:`, `MemAvailable:`, ...) in one read of a `/proc`
+/// table such as `/proc/self/status` or `/proc/meminfo`: `None` for one it does not give.
+pub fn proc_kb<const N: usize>(path: &str, fields: [&str; N]) -> [Option<u64>; N] {
+    let text = read_limited(Path::new(path), 64 << 10).unwrap_or_default();
+    let text = String::from_utf8_lossy(&text);
+    fields.map(|field| {
+        let value = text.lines().find_map(|l| l.strip_prefix(field))?;
+        value.trim().trim_end_matches("kB").trim().parse().ok()
+    })
+}
+
 /// The bytes of the regular file `path`, at most `limit` of them: a larger file, or anything
 /// but a regular file, is an error naming it, found before anything is allocated for it.
 pub fn read_limited(path: &Path, limit: u64) -> std::result::Result<Vec<u8>, String> {
@@ -329,6 +340,15 @@ pub fn output_dir(dir: &Path) -> std::result::Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_proc_table_gives_its_figures_in_one_read_and_none_for_one_it_lacks() {
+        let [peak, resident, none] = proc_kb("/proc/self/status", ["VmHWM:", "VmRSS:", "NoSuchField:"]);
+        let (peak, resident) = (peak.expect("VmHWM"), resident.expect("VmRSS"));
+        assert!(peak >= resident && resident > 0, "VmHWM {peak} kB, VmRSS {resident} kB");
+        assert_eq!(none, None);
+        assert_eq!(proc_kb("/proc/no-such-table", ["MemAvailable:"]), [None]);
+    }
 
     /// A fresh, empty directory for one test.
     fn scratch(test: &str) -> PathBuf {

@@ -70,7 +70,7 @@ pub fn loops(name: &str, set: &[Override], vary: &[Vary], loops: usize, seed: u6
     // Before anything is made for each loop, the estimate of the loops without their `--vary`
     // values (which change values, not sizes).
     let base = Arc::new(Scenario::load(name, set)?);
-    let loop_bytes = loop_bytes(std::slice::from_ref(&base), !vary.is_empty());
+    let loop_bytes = loop_bytes(&base, !vary.is_empty());
     check_loops(loops, loop_bytes, available_memory())?;
     if vary.is_empty() {
         return Ok(Loops { scenarios: vec![base; loops], loop_bytes });
@@ -134,25 +134,23 @@ pub fn check_loops(loops: usize, per_loop: u64, available: Option<u64>) -> Resul
     Ok(())
 }
 
-/// What a loop of `sample`'s kind holds in a fleet whose loops are all in memory at once (a
-/// limited medium; on an unlimited one a loop is in memory only while it runs), measured: the
-/// heap's growth while [`COPIES`] of the sample's loops are made and run a while (every frame
-/// granted), a share of it each, and what the fleet keeps beside a loop (its claim, grant and result);
+/// What a loop of `s` holds in a fleet whose loops are all in memory at once (a limited medium;
+/// on an unlimited one a loop is in memory only while it runs), measured: the heap's growth
+/// while [`COPIES`] of the loop are made and run a while (every frame granted), a share of it
+/// each, and what the fleet keeps beside a loop (its claim, grant and result);
 /// with `own_scenarios` (`--vary`) its scenario too, twice (the fleet's and its loop's copy).
 /// Every loop of a fleet alike: `--vary` changes values, not sizes. [`LOOP_BYTES`] where the
 /// heap cannot be measured. (Frames held for the medium, `overflow = "delay"`, come on top:
 /// at most [`transport::medium::MAX_HELD`] a loop.)
-fn loop_bytes(sample: &[Arc<Scenario>], own_scenarios: bool) -> u64 {
+fn loop_bytes(s: &Arc<Scenario>, own_scenarios: bool) -> u64 {
     let Some(before) = heap_in_use() else { return LOOP_BYTES };
-    let warm = |s: &Arc<Scenario>| (WARM + 3 * s.link.bound(&PACE)).min(s.steps);
-    let longest = sample.iter().map(warm).max().unwrap_or(0).max(1);
-    let copies = usize::try_from(WARM_STEPS / longest).unwrap_or(COPIES).clamp(2, COPIES);
-    let each = || sample.iter().cycle().take(copies);
-    let scenarios: Vec<Arc<Scenario>> = each().map(|s| Arc::new(Scenario::clone(s))).collect();
+    let warm = (WARM + 3 * s.link.bound(&PACE)).min(s.steps);
+    let copies = usize::try_from(WARM_STEPS / warm.max(1)).unwrap_or(COPIES).clamp(2, COPIES);
+    let scenarios: Vec<Arc<Scenario>> = (0..copies).map(|_| Arc::new(Scenario::clone(s))).collect();
     let scenario = heap_in_use().map_or(0, |h| h.saturating_sub(before)) / copies as u64;
     drop(scenarios);
     let before = heap_in_use().unwrap_or(before);
-    let loops: Vec<Member> = each().map(|s| Member::warm(s, warm(s))).collect();
+    let loops: Vec<Member> = (0..copies).map(|_| Member::warm(s, warm)).collect();
     let grown = heap_in_use().map_or(0, |h| h.saturating_sub(before)) / copies as u64;
     drop(loops);
     let beside =
@@ -177,12 +175,8 @@ fn heap_in_use() -> Option<u64> {
 /// The memory available to a new allocation (`MemAvailable` of `/proc/meminfo`), in bytes, if
 /// the system says.
 fn available_memory() -> Option<u64> {
-    use std::io::Read;
-    let mut info = String::new();
-    std::fs::File::open("/proc/meminfo").ok()?.take(1 << 16).read_to_string(&mut info).ok()?;
-    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib.saturating_mul(1024))
+    let [kib] = crate::files::proc_kb("/proc/meminfo", ["MemAvailable:"]);
+    kib.map(|kib| kib.saturating_mul(1024))
 }
 
 /// One loop of the fleet: its three machines over their in-memory transports behind its link

@@ -226,10 +226,8 @@ impl FleetSummary {
 
 /// The process's peak resident set (`VmHWM` of `/proc/self/status`), in MiB, if the system has it.
 pub fn peak_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib / 1024.0)
+    let [kib] = crate::files::proc_kb("/proc/self/status", ["VmHWM:"]);
+    kib.map(|kib| kib as f64 / 1024.0)
 }
 
 #[cfg(test)]
